@@ -1,0 +1,1 @@
+"""The ``crane-sil`` command line: launcher, interactive tools, bag and analysis tools."""

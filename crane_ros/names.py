@@ -1,0 +1,48 @@
+"""Names of the node-graph contract (../shared/DESIGN.md sections 3-4), free of rclpy."""
+
+from __future__ import annotations
+
+__all__ = [
+    'ACTUATED_JOINTS', 'SWING_JOINTS', 'TOPIC_JOINT_STATES', 'TOPIC_SWING_STATES',
+    'TOPIC_PAYLOAD', 'TOPIC_EFFORT_COMMAND', 'TOPIC_SETPOINT', 'TOPIC_REFERENCE',
+    'TOPIC_LAMBDA1', 'TOPIC_DISTURBANCE', 'TOPIC_SURFACES', 'TOPIC_FAULT', 'TOPIC_CLOCK',
+    'ALL_TOPICS', 'TOPIC_TYPES', 'JOINT_ALIASES',
+]
+
+ACTUATED_JOINTS: tuple[str, str, str] = ('trolley_x', 'bridge_y', 'drum_psi')
+SWING_JOINTS: tuple[str, str, str] = ('swing_x', 'swing_y', 'cable_delta')
+
+#: Short names accepted on the command line for the actuated joints.
+JOINT_ALIASES: dict[str, str] = {
+    'trolley': 'trolley_x', 'x': 'trolley_x', 'bridge': 'bridge_y', 'y': 'bridge_y',
+    'drum': 'drum_psi', 'psi': 'drum_psi', 'hoist': 'drum_psi',
+}
+
+TOPIC_JOINT_STATES = '/crane/joint_states'
+TOPIC_SWING_STATES = '/crane/swing_states'
+TOPIC_PAYLOAD = '/crane/payload'
+TOPIC_EFFORT_COMMAND = '/crane/effort_command'
+TOPIC_SETPOINT = '/crane/setpoint'
+TOPIC_REFERENCE = '/crane/reference'
+TOPIC_LAMBDA1 = '/crane/lambda1'
+TOPIC_DISTURBANCE = '/crane/disturbance'
+TOPIC_SURFACES = '/crane/controller/surfaces'
+TOPIC_FAULT = '/crane/fault'
+TOPIC_CLOCK = '/clock'
+
+#: Contract topic -> ROS type name (``pkg/msg/Type``).
+TOPIC_TYPES: dict[str, str] = {
+    TOPIC_JOINT_STATES: 'sensor_msgs/msg/JointState',
+    TOPIC_SWING_STATES: 'sensor_msgs/msg/JointState',
+    TOPIC_PAYLOAD: 'geometry_msgs/msg/PointStamped',
+    TOPIC_EFFORT_COMMAND: 'sensor_msgs/msg/JointState',
+    TOPIC_SETPOINT: 'sensor_msgs/msg/JointState',
+    TOPIC_REFERENCE: 'sensor_msgs/msg/JointState',
+    TOPIC_LAMBDA1: 'geometry_msgs/msg/Vector3Stamped',
+    TOPIC_DISTURBANCE: 'sensor_msgs/msg/JointState',
+    TOPIC_SURFACES: 'std_msgs/msg/Float64MultiArray',
+    TOPIC_FAULT: 'std_msgs/msg/String',
+    TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
+}
+
+ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)

@@ -1,0 +1,69 @@
+"""Packaging for crane_ros: an ament_python package and a pip project at once."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'crane_ros'
+
+# The Jazzy wheels; in a sourced ROS workspace these come from the distribution instead.
+ROS_WHEELS = [
+    'ros-jazzy-rclpy[fastrtps]',
+    'ros-jazzy-std-msgs',
+    'ros-jazzy-geometry-msgs',
+    'ros-jazzy-sensor-msgs',
+    'ros-jazzy-rosgraph-msgs',
+]
+
+NODES = {
+    'crane_plant': 'crane_ros.nodes.plant_node:main',
+    'crane_controller': 'crane_ros.nodes.controller_node:main',
+    'crane_fuzzy_tuner': 'crane_ros.nodes.fuzzy_tuner_node:main',
+    'crane_disturbance': 'crane_ros.nodes.disturbance_node:main',
+    'crane_recorder': 'crane_ros.nodes.recorder_node:main',
+    'crane_graph': 'crane_ros.nodes.container:main',
+    'crane_sil': 'crane_ros.cli.main:main',
+}
+
+
+def _data_files():
+    files = [
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),
+    ]
+    return [(dest, srcs) for dest, srcs in files if srcs]
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    package_data={PACKAGE: ['py.typed', 'data/*.yaml', 'data/scenarios/*.yaml']},
+    data_files=_data_files(),
+    python_requires='>=3.10',
+    install_requires=[
+        'setuptools',
+        'numpy>=1.24',
+        'scipy>=1.10',
+        'pyyaml>=6',
+        'matplotlib>=3.7',
+        'mcap>=1.2',
+        'mcap-ros2-support>=0.5',
+    ],
+    extras_require={
+        'ros': ROS_WHEELS,
+        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10'],
+    },
+    zip_safe=True,
+    maintainer='crane_ros developers',
+    maintainer_email='crane-ros@example.com',
+    description='6-DOF overhead crane SIL: plant, BHSMC/AFBHSMC, recorder, launcher, analysis',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in NODES.items()]
+        + ['crane-sil = crane_ros.cli.main:main'],
+    },
+)
