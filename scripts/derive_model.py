@@ -1,0 +1,314 @@
+#!/usr/bin/env python3
+"""Derive the 6-DOF crane model from its Lagrangian with sympy and generate the fast path.
+
+Development tool (needs sympy, the package's ``test`` extra). It
+
+1. builds the Lagrangian of ``DESIGN.md`` section 2: kinematics (2)-(4), kinetic energy (6),
+   dissipation (7) and the corrected potential ``E = -m_c g z_c + 1/2 rho (delta + dd)^2``
+   with ``l = delta + dd + r (thx + psi)``;
+2. derives ``M = d^2 T / d qd^2``, the Euler-Lagrange bias ``h = C(q, qd) qd + G(q)`` (with
+   ``C`` in Christoffel form) and ``G = dE/dq``, and checks them against the closed forms
+   ``M = diag(m_t, m_t + m_b, J, 0, 0, 0) + m_c Jc^T Jc`` and ``C = m_c Jc^T dJc/dt``;
+3. writes ``crane_ros/_model_generated.py``: straight-line scalar ``math`` code (sympy ``cse``)
+   for M, h and an unrolled LDL^T solve of ``M qdd = (u, 0, 0, 0) - D qd - h``.
+
+Usage::
+
+    python scripts/derive_model.py            # (re)write crane_ros/_model_generated.py
+    python scripts/derive_model.py --check    # exit 1 if the file differs from a fresh run
+"""
+
+from __future__ import annotations
+
+import argparse
+from functools import lru_cache
+from pathlib import Path
+import sys
+
+import sympy as sp
+
+__all__ = ['derive', 'generate', 'main', 'OUTPUT']
+
+OUTPUT = Path(__file__).resolve().parent.parent / 'crane_ros' / '_model_generated.py'
+
+# Parameter tuple layout shared with crane_ros.model.CraneParams._k
+PARAM_NAMES = ('m_t', 'm_b', 'm_c', 'J', 'r', 'rho', 'dd', 'g',
+               'eta_t', 'eta_b', 'eta_m', 'eta_r')
+
+
+@lru_cache(maxsize=1)
+def derive() -> dict:
+    """Derive the model symbolically.
+
+    Returns
+    -------
+    dict
+        ``q``, ``qd`` (coordinate and velocity symbols), ``params`` (dict name -> symbol),
+        ``pc`` (payload position), ``T``, ``E``, ``Phi``, ``M`` (6x6), ``C`` (6x6 Christoffel
+        form), ``G`` (6,), ``h`` (= C qd + G from Euler-Lagrange), ``D`` (6x6).
+    """
+    q = sp.symbols('x y psi thx thy delta', real=True)
+    qd = sp.symbols('xd yd psid thxd thyd deltad', real=True)
+    par = {n: sp.Symbol(n, positive=True) for n in PARAM_NAMES}
+    m_t, m_b, m_c, J, r, rho, dd, g = (par[n] for n in PARAM_NAMES[:8])
+    eta_t, eta_b, eta_m, eta_r = (par[n] for n in PARAM_NAMES[8:])
+    x, y, psi, thx, thy, delta = q
+    xd, yd, psid, thxd, thyd, deltad = qd
+
+    l_expr = delta + dd + r * (thx + psi)
+    pc = sp.Matrix([
+        x + l_expr * sp.sin(thx) + r * sp.cos(thx),                       # (2)
+        y + l_expr * sp.sin(thy) * sp.cos(thx),                           # (3)
+        l_expr * sp.cos(thy) * sp.cos(thx) - r * sp.sin(thx) * sp.cos(thy),  # (4), Z down
+    ])
+    qv = sp.Matrix(q)
+    qdv = sp.Matrix(qd)
+    jc = pc.jacobian(qv)
+    vc = jc * qdv
+    T = (J / 2 * psid**2 + m_c / 2 * (vc.T * vc)[0]
+         + m_t / 2 * (xd**2 + yd**2) + m_b / 2 * yd**2)                  # (6)
+    E = -m_c * g * pc[2] + rho / 2 * (delta + dd)**2                       # corrected (5)
+    Phi = (eta_m / 2 * psid**2 + eta_r / 2 * deltad**2
+           + eta_t / 2 * xd**2 + eta_b / 2 * yd**2)                        # (7)
+    L = T - E
+    n = len(q)
+    M = sp.hessian(T, qd)
+    M = M.applyfunc(sp.simplify)
+    # Euler-Lagrange: d/dt dL/dqd - dL/dq = M qdd + h(q, qd); h = (d/dq dL/dqd) qd - dL/dq
+    dl_dqd = [sp.diff(L, v) for v in qd]
+    h = sp.Matrix([sum(sp.diff(dl_dqd[k], q[j]) * qd[j] for j in range(n)) - sp.diff(L, q[k])
+                   for k in range(n)])
+    G = sp.Matrix([sp.diff(E, v) for v in q])
+    # Christoffel form C_kj = sum_i 1/2 (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i
+    dM = [M.diff(v) for v in q]
+    C = sp.zeros(n, n)
+    for k in range(n):
+        for j in range(n):
+            C[k, j] = sum(sp.Rational(1, 2) * (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i]
+                          for i in range(n))
+    D = sp.hessian(Phi, qd)
+    return dict(q=q, qd=qd, params=par, l=l_expr, pc=pc, jc=jc, T=T, E=E, Phi=Phi, M=M, C=C,
+                G=G, h=h, D=D)
+
+
+def verify(d: dict) -> list[str]:
+    """Check the derivation against the closed forms; return a list of failures (empty: ok)."""
+    par = d['params']
+    q, qd, jc = d['q'], d['qd'], d['jc']
+    failures = []
+    m0 = sp.diag(par['m_t'], par['m_t'] + par['m_b'], par['J'], 0, 0, 0)
+    if sp.simplify(d['M'] - m0 - par['m_c'] * jc.T * jc) != sp.zeros(6, 6):
+        failures.append('M != diag + m_c Jc^T Jc')
+    jdot = sp.zeros(3, 6)
+    for i in range(6):
+        jdot += jc.diff(q[i]) * qd[i]
+    if sp.simplify(d['C'] - par['m_c'] * jc.T * jdot) != sp.zeros(6, 6):
+        failures.append('Christoffel C != m_c Jc^T dJc/dt')
+    if sp.simplify(d['C'] * sp.Matrix(qd) + d['G'] - d['h']) != sp.zeros(6, 1):
+        failures.append('Euler-Lagrange bias h != C qd + G')
+    want_d = sp.diag(par['eta_t'], par['eta_b'], par['eta_m'], 0, 0, par['eta_r'])
+    if sp.simplify(d['D'] - want_d) != sp.zeros(6, 6):
+        failures.append('D != diag(eta_t, eta_b, eta_m, 0, 0, eta_r)')
+    return failures
+
+
+def _scalar_form(d: dict, exprs: list) -> tuple[list, dict]:
+    """Rewrite expressions in the code symbols q0..q5, v0..v5, sx, cx, sy, cy, l, st.
+
+    ``l`` is the cable length, ``st = delta + dd`` the cable stretch; the angles then only
+    appear through their sines and cosines, which are reduced modulo ``s^2 + c^2 = 1``.
+    """
+    q, qd, par = d['q'], d['qd'], d['params']
+    sx, cx, sy, cy, lsym, st = sp.symbols('sx cx sy cy l st', real=True)
+    qs = sp.symbols('q0:6', real=True)
+    vs = sp.symbols('v0:6', real=True)
+    thx, thy, delta = q[3], q[4], q[5]
+    # the elastic term rho (delta + dd) is the only place delta appears outside l
+    elastic = par['rho'] * (delta + par['dd'])
+    sub_delta = {delta: lsym - par['dd'] - par['r'] * (thx + q[2])}
+    trig = {sp.sin(thx): sx, sp.cos(thx): cx, sp.sin(thy): sy, sp.cos(thy): cy}
+    pyth = [sx**2 + cx**2 - 1, sy**2 + cy**2 - 1]
+    ren = dict(zip(q, qs))
+    ren.update(zip(qd, vs))
+    out = []
+    for e in exprs:
+        n_el = sp.expand(e).coeff(par['rho'])
+        e = sp.expand(e - par['rho'] * n_el)
+        e = sp.expand(sp.expand_trig(e)).subs(trig)
+        e = sp.expand(e.subs(sub_delta))
+        if e.has(sx, sy, cx, cy):
+            e = sp.reduced(e, pyth, sx, sy, cx, cy, order='lex')[1]
+        e = sp.factor_terms(sp.expand(e))
+        if n_el != 0:
+            if sp.expand(par['rho'] * n_el - elastic) != 0:
+                raise RuntimeError(f'unexpected stiffness term {par["rho"] * n_el}')
+            e = e + par['rho'] * st
+        out.append(e.subs(ren))
+    return out, dict(sx=sx, cx=cx, sy=sy, cy=cy, l=lsym, st=st, qs=qs, vs=vs)
+
+
+def _fmt(e) -> str:
+    return sp.pycode(e, fully_qualified_modules=False).replace('math.', '')
+
+
+def generate(d: dict | None = None) -> str:
+    """Return the source text of ``crane_ros/_model_generated.py``."""
+    d = derive() if d is None else d
+    M, h, par = d['M'], d['h'], d['params']
+    upper = [(i, j) for i in range(6) for j in range(i, 6)]
+    exprs = [M[i, j] for i, j in upper] + list(h)
+    exprs, s = _scalar_form(d, exprs)
+    leftover = set().union(*(e.free_symbols for e in exprs)) & (
+        set(d['q']) | set(s['qs']) | {d['params']['dd']})
+    if leftover:
+        raise RuntimeError(f'coordinates left after substitution: {leftover}')
+    m_exprs = exprs[:len(upper)]
+    h_exprs = exprs[len(upper):]
+    zero = {(i, j) for (i, j), e in zip(upper, m_exprs) if e == 0}
+    repl, reduced = sp.cse(m_exprs + h_exprs, symbols=sp.numbered_symbols('t'),
+                           optimizations='basic')
+    rm = reduced[:len(upper)]
+    rh = reduced[len(upper):]
+
+    pre = [
+        f"    {', '.join(PARAM_NAMES)} = k",
+        '    sx = sin(q3)',
+        '    cx = cos(q3)',
+        '    sy = sin(q4)',
+        '    cy = cos(q4)',
+        '    st = q5 + dd',
+        '    l = st + r * (q3 + q2)',
+    ]
+    body = [f'    {sym} = {_fmt(e)}' for sym, e in repl]
+    m_lines = []
+    mname = {}
+    for (i, j), e in zip(upper, rm):
+        if (i, j) in zero:
+            continue
+        mname[(i, j)] = f'm{i}{j}'
+        m_lines.append(f'    m{i}{j} = {_fmt(e)}')
+    h_lines = [f'    h{k} = {_fmt(e)}' for k, e in enumerate(rh)]
+
+    # right-hand side: (f, 0, 0, 0) - D v - h
+    damp = {0: 'eta_t', 1: 'eta_b', 2: 'eta_m', 5: 'eta_r'}
+    rhs = []
+    for k in range(6):
+        terms = []
+        if k < 3:
+            terms.append(f'f{k}')
+        if k in damp:
+            terms.append(f'- {damp[k]} * v{k}')
+        terms.append(f'- h{k}')
+        rhs.append(f"    b{k} = {' '.join(terms).lstrip('+ ')}")
+
+    solve = _ldl_lines(mname)
+    terms_fn = _terms_fn(pre, body, m_lines, h_lines, mname)
+    src = [
+        '"""Generated by scripts/derive_model.py from the Lagrangian: do not edit by hand.',
+        '',
+        'accel(q0..q5, v0..v5, f0, f1, f2, k) -> qdd (6-tuple) solves',
+        'M(q) qdd = (f, 0, 0, 0) - D v - (C(q, v) v + G(q)) with an unrolled LDL^T',
+        f"factorisation; k = ({', '.join(PARAM_NAMES)}).",
+        'terms(q0..q5, v0..v5, k) -> (M upper triangle row-major (21), h = C v + G (6)).',
+        '"""',
+        '# flake8: noqa',
+        '',
+        'from math import cos, sin',
+        '',
+        "__all__ = ['accel', 'terms', 'PARAM_NAMES']",
+        '',
+        f'PARAM_NAMES = {PARAM_NAMES!r}',
+        '',
+        '',
+        'def accel(q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5, f0, f1, f2, k):',
+        *pre, *body, *m_lines, *h_lines, *rhs, *solve,
+        '',
+        '',
+        *terms_fn,
+        '',
+    ]
+    return '\n'.join(src)
+
+
+def _ldl_lines(mname: dict) -> list[str]:
+    """Unrolled LDL^T solve of the symmetric system with entries ``mname`` (upper, row-major).
+
+    Structural zeros (absent from ``mname``) and their fill-in are tracked and skipped.
+    """
+    n = 6
+    a = {}
+    for (i, j), nm in mname.items():
+        a[(i, j)] = nm
+        a[(j, i)] = nm
+    lines = []
+    lnz = {}          # (i, j), i > j -> name of L_ij if structurally nonzero
+    for j in range(n):
+        # d_j = a_jj - sum_k L_jk^2 d_k
+        terms = [f'L{j}{k} * w{j}{k}' for k in range(j) if (j, k) in lnz]
+        lines.append(f"    d{j} = {a[(j, j)]}" + ''.join(f' - {t}' for t in terms))
+        lines.append(f'    id{j} = 1.0 / d{j}')
+        for i in range(j + 1, n):
+            # w_ij = L_ij d_j (unscaled); L_ij = (a_ij - sum_k L_ik L_jk d_k) / d_j
+            terms = [f'L{i}{k} * w{j}{k}' for k in range(j) if (i, k) in lnz and (j, k) in lnz]
+            base = a.get((i, j))
+            if base is None and not terms:
+                continue
+            expr = (base or '') + ''.join(f' - {t}' for t in terms)
+            expr = expr.lstrip(' ')
+            if expr.startswith('- '):
+                expr = '-' + expr[2:]
+            lines.append(f'    w{i}{j} = {expr}')
+            lines.append(f'    L{i}{j} = w{i}{j} * id{j}')
+            lnz[(i, j)] = True
+    # forward: L z = b
+    for i in range(n):
+        terms = [f'L{i}{k} * z{k}' for k in range(i) if (i, k) in lnz]
+        lines.append(f'    z{i} = b{i}' + ''.join(f' - {t}' for t in terms))
+    # diagonal and backward: L^T a = D^-1 z
+    for i in reversed(range(n)):
+        terms = [f'L{k}{i} * a{k}' for k in range(i + 1, n) if (k, i) in lnz]
+        lines.append(f'    a{i} = z{i} * id{i}' + ''.join(f' - {t}' for t in terms))
+    lines.append('    return a0, a1, a2, a3, a4, a5')
+    return lines
+
+
+def _terms_fn(pre, body, m_lines, h_lines, mname) -> list[str]:
+    upper = [(i, j) for i in range(6) for j in range(i, 6)]
+    mlist = ', '.join(mname.get(ij, '0.0') for ij in upper)
+    hlist = ', '.join(f'h{k}' for k in range(6))
+    return ['def terms(q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5, k):',
+            *pre, *body, *m_lines, *h_lines,
+            f'    return ({mlist}), ({hlist})']
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line entry point."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--check', action='store_true',
+                    help='only compare the generated file with a fresh derivation')
+    ap.add_argument('--no-verify', action='store_true',
+                    help='skip the (slow) symbolic check against the closed forms')
+    args = ap.parse_args(argv)
+    d = derive()
+    if not args.no_verify:
+        failures = verify(d)
+        if failures:
+            print('derivation check FAILED: ' + '; '.join(failures), file=sys.stderr)
+            return 1
+        print('derivation check ok: M, Christoffel C, G, D match the closed forms')
+    src = generate(d)
+    if args.check:
+        current = OUTPUT.read_text() if OUTPUT.exists() else ''
+        if current != src:
+            print(f'{OUTPUT} is out of date: run scripts/derive_model.py', file=sys.stderr)
+            return 1
+        print(f'{OUTPUT} is up to date')
+        return 0
+    OUTPUT.write_text(src)
+    print(f'wrote {OUTPUT}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
