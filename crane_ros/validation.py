@@ -7,11 +7,13 @@ input is rejected with a logged reason and the last valid value stays in force.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ['Rejected', 'joint_vector']
+__all__ = ['Rejected', 'joint_vector', 'Workspace', 'psi_range', 'setpoint_targets',
+           'lambda1_vector', 'stamp_ns']
 
 
 class Rejected(ValueError):
@@ -67,3 +69,128 @@ def joint_vector(names: Sequence[str], values: Sequence[float], expected: Sequen
             i = int(np.argmax(bad))
             raise Rejected(f'{field} {out[i]!r} for {expected[i]} beyond {lim[i]!r}')
     return out
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Closed position ranges of the actuated joints a setpoint may ask for.
+
+    Attributes
+    ----------
+    x, y
+        Trolley and bridge ranges ``(min, max)`` [m].
+    psi
+        Drum angle range ``(min, max)`` [rad], usually from :func:`psi_range`.
+    """
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    psi: tuple[float, float]
+
+    def ranges(self) -> tuple[tuple[float, float], ...]:
+        """The three ranges in :data:`crane_ros.names.ACTUATED_JOINTS` order."""
+        return (self.x, self.y, self.psi)
+
+
+def psi_range(min_cable_length: float, max_cable_length: float, static_stretch: float,
+              r: float, margin: float = 0.0) -> tuple[float, float]:
+    """Drum angles whose rest cable length ``dd + r psi`` lies in the valid cable range.
+
+    Parameters
+    ----------
+    min_cable_length, max_cable_length
+        Valid cable lengths [m] (the model's validity limits).
+    static_stretch
+        Resolved static stretch ``dd`` [m].
+    r
+        Drum radius [m].
+    margin
+        Cable length kept clear of either limit [m] (room for swing and axial oscillation).
+    """
+    lo = (min_cable_length + margin - static_stretch) / r
+    hi = (max_cable_length - margin - static_stretch) / r
+    return (lo, hi)
+
+
+def setpoint_targets(names: Sequence[str], positions: Sequence[float],
+                     joints: Sequence[str], workspace: Workspace) -> dict[int, float]:
+    """Validate a setpoint: any non-empty subset of ``joints`` with finite in-range targets.
+
+    Parameters
+    ----------
+    names, positions
+        The message's ``name`` and ``position`` fields.
+    joints
+        The actuated joint names, in axis order.
+    workspace
+        Allowed ranges per axis.
+
+    Returns
+    -------
+    dict
+        Axis index -> target position.
+
+    Raises
+    ------
+    Rejected
+        Empty, unknown or duplicate names, length mismatch, non-finite or out-of-range values.
+    """
+    names = list(names)
+    positions = list(positions)
+    if not names:
+        raise Rejected('setpoint names no joint')
+    if len(positions) != len(names):
+        raise Rejected(f'{len(names)} names but {len(positions)} positions')
+    if len(set(names)) != len(names):
+        raise Rejected(f'duplicate joint names {names}')
+    unknown = [n for n in names if n not in joints]
+    if unknown:
+        raise Rejected(f'unknown joint names {unknown} (expected a subset of {list(joints)})')
+    ranges = workspace.ranges()
+    out: dict[int, float] = {}
+    for name, value in zip(names, positions):
+        v = float(value)
+        axis = list(joints).index(name)
+        if not math.isfinite(v):
+            raise Rejected(f'non-finite target {v!r} for {name}')
+        lo, hi = ranges[axis]
+        if not lo <= v <= hi:
+            raise Rejected(f'target {v!r} for {name} outside the workspace [{lo:.6g}, {hi:.6g}]')
+        out[axis] = v
+    return out
+
+
+def lambda1_vector(values: Sequence[float], lower: Sequence[float],
+                   upper: Sequence[float]) -> tuple[float, float, float]:
+    """Validate a lambda1 message ``(a, b, c)``: finite, > 0 and inside ``[lower, upper]``.
+
+    Raises
+    ------
+    Rejected
+        Naming the offending entry.
+    """
+    vals = [float(v) for v in values]
+    if len(vals) != 3:
+        raise Rejected(f'lambda1 needs 3 values, got {len(vals)}')
+    for i, (v, lo, hi) in enumerate(zip(vals, lower, upper)):
+        label = 'abc'[i]
+        if not math.isfinite(v):
+            raise Rejected(f'non-finite lambda1 {label} = {v!r}')
+        if v <= 0.0:
+            raise Rejected(f'lambda1 {label} = {v!r} must be > 0')
+        if not lo <= v <= hi:
+            raise Rejected(f'lambda1 {label} = {v!r} outside [{lo:.6g}, {hi:.6g}]')
+    return vals[0], vals[1], vals[2]
+
+
+def stamp_ns(sec: int, nanosec: int) -> int:
+    """Validate a header stamp and return it in integer nanoseconds.
+
+    Raises
+    ------
+    Rejected
+        Negative seconds or nanoseconds out of ``[0, 1e9)``.
+    """
+    if sec < 0 or not 0 <= nanosec < 1_000_000_000:
+        raise Rejected(f'invalid stamp {sec}.{nanosec:09d}')
+    return int(sec) * 1_000_000_000 + int(nanosec)
