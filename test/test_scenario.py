@@ -1,0 +1,301 @@
+"""Scenario schema: shipped files load, bad files are refused with file, key and reason."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+import subprocess
+import sys
+
+from hypothesis import given, settings, strategies as st
+import pytest
+import yaml
+
+from crane_ros import paths
+from crane_ros.scenario import (
+    load_scenario, MAX_DURATION, parse_scenario, Scenario, scenario_to_dict, ScenarioError,
+)
+
+SHIPPED = ('paper_5_1_step', 'paper_5_2_trapezoid', 'paper_5_3_disturbed', 'operator_cycle')
+
+BASE = {
+    'name': 'base', 'duration': 20.0, 'mode': 'lockstep', 'seed': 1,
+    'controller': {'type': 'bhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'},
+    'initial_state': [0, 0, 0, 0, 0, 0.01],
+    'setpoints': [{'t': 0.0, 'trolley_x': 10.0, 'bridge_y': 10.0, 'drum_psi': 15.0},
+                  {'t': 10.0, 'trolley': 5.0}],
+    'disturbance': {'pulses': [{'joint': 'bridge_y', 'start': 5.0, 'width': 1.0,
+                                'amplitude': 500.0}]},
+    'parameters': {'crane_controller': {'v_max': [1.0, 1.0, 2.0]}},
+}
+
+
+def _edit(path: str, value, base=BASE):
+    """Return a copy of ``base`` with the dotted ``path`` set to ``value`` (DELETE removes)."""
+    data = copy.deepcopy(base)
+    keys = path.replace('[', '.').replace(']', '').split('.')
+    node = data
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
+    last = keys[-1]
+    if isinstance(node, list):
+        node[int(last)] = value
+    elif value is DELETE:
+        del node[last]
+    else:
+        node[last] = value
+    return data
+
+
+DELETE = object()
+
+# (dotted key to change, new value, key named in the error, fragment of the reason)
+BAD = [
+    ('foo', 1, 'foo', 'unknown key'),
+    ('name', DELETE, 'name', 'missing'),
+    ('duration', DELETE, 'duration', 'missing'),
+    ('name', 'a/b', 'name', 'file-name'),
+    ('name', 3, 'name', 'string'),
+    ('mode', 'fast', 'mode', 'one of'),
+    ('duration', 0, 'duration', '(0,'),
+    ('duration', -5.0, 'duration', '(0,'),
+    ('duration', MAX_DURATION * 2, 'duration', '(0,'),
+    ('duration', '20 s', 'duration', 'number'),
+    ('duration', float('nan'), 'duration', 'finite'),
+    ('duration', float('inf'), 'duration', 'finite'),
+    ('duration', True, 'duration', 'number'),
+    ('seed', -1, 'seed', '2**32'),
+    ('seed', 1.5, 'seed', 'integer'),
+    ('seed', 2 ** 40, 'seed', '2**32'),
+    ('controller.type', 'pid', 'controller.type', 'one of'),
+    ('controller.gain_set', 'fast', 'controller.gain_set', 'one of'),
+    ('controller.trajectory', 'sine', 'controller.trajectory', 'one of'),
+    ('controller.kp', 1.0, 'controller.kp', 'unknown key'),
+    ('controller', [1], 'controller', 'mapping'),
+    ('initial_state', [0, 0, 0], 'initial_state', '6 entries'),
+    ('initial_state', 'zero', 'initial_state', 'list'),
+    ('initial_state', [0, 0, 0, 0, 0, 'a'], 'initial_state[5]', 'number'),
+    ('initial_state', [0, 0, 0, 2.0, 0, 0], 'initial_state[3]', 'pi/2'),
+    ('initial_state', [0, 0, 0, 0, -1.6, 0], 'initial_state[4]', 'pi/2'),
+    ('initial_state', [0, 0, 0, 0, 0, -0.5], 'initial_state[5]', 'slack'),
+    ('initial_state', [0, 0, 0, 0, 0, 5.0], 'initial_state[5]', 'impossible'),
+    ('initial_state', [0, 0, -1.0, 0, 0, 0], 'initial_state[2]', 'minimum length'),
+    ('initial_state', [5000.0, 0, 0, 0, 0, 0], 'initial_state[0]', 'beyond'),
+    ('initial_velocity', [0, 0, 0, 0, float('nan'), 0], 'initial_velocity[4]', 'finite'),
+    ('setpoints', {'t': 0}, 'setpoints', 'list'),
+    ('setpoints[1]', 5.0, 'setpoints[1]', 'mapping'),
+    ('setpoints[1]', {'trolley_x': 1.0}, 'setpoints[1].t', 'missing'),
+    ('setpoints[1]', {'t': 1.0}, 'setpoints[1]', 'names no joint'),
+    ('setpoints[1]', {'t': 1.0, 'swing_x': 0.1}, 'setpoints[1].swing_x', 'unknown key'),
+    ('setpoints[1]', {'t': 1.0, 'x': 1.0, 'trolley_x': 2.0}, 'setpoints[1].trolley_x', 'twice'),
+    ('setpoints[1]', {'t': 30.0, 'x': 1.0}, 'setpoints[1].t', 'after the end'),
+    ('setpoints[1]', {'t': -1.0, 'x': 1.0}, 'setpoints[1].t', '>= 0'),
+    ('setpoints[1]', {'t': 1.0, 'x': float('nan')}, 'setpoints[1].x', 'finite'),
+    ('setpoints[1]', {'t': 1.0, 'x': 1e9}, 'setpoints[1].trolley_x', 'beyond'),
+    ('setpoints[1]', {'t': 1.0, 'drum': -2.0}, 'setpoints[1].drum_psi', 'minimum length'),
+    ('setpoints[1]', {'t': 1.0, 'drum': 5000.0}, 'setpoints[1].drum_psi', 'exceeds'),
+    ('setpoints[1]', {'t': 1.0, 'bridge': 'far'}, 'setpoints[1].bridge', 'number'),
+    ('setpoints[0]', {'t': 15.0, 'x': 1.0}, 'setpoints[1].t', 'time order'),
+    ('setpoint_lead', 0.0, 'setpoint_lead', '> 0'),
+    ('disturbance', 3, 'disturbance', 'mapping'),
+    ('disturbance.wind', 1, 'disturbance.wind', 'unknown key'),
+    ('disturbance.pulses', 'x', 'disturbance.pulses', 'list'),
+    ('disturbance.pulses[0]', {'joint': 'bridge_y', 'start': 1.0, 'width': 1.0},
+     'disturbance.pulses[0].amplitude', 'missing'),
+    ('disturbance.pulses[0].joint', 'swing_x', 'disturbance.pulses[0].joint', 'unknown joint'),
+    ('disturbance.pulses[0].width', 0.0, 'disturbance.pulses[0].width', '> 0'),
+    ('disturbance.pulses[0].width', -1.0, 'disturbance.pulses[0].width', '> 0'),
+    ('disturbance.pulses[0].start', -1.0, 'disturbance.pulses[0].start', '>= 0'),
+    ('disturbance.pulses[0].start', 25.0, 'disturbance.pulses[0].start', 'end of the run'),
+    ('disturbance.pulses[0].amplitude', 1e9, 'disturbance.pulses[0].amplitude', 'exceeds'),
+    ('disturbance.pulses[0].amplitude', 'big', 'disturbance.pulses[0].amplitude', 'number'),
+    ('disturbance.lead_time', -0.1, 'disturbance.lead_time', '> 0'),
+    ('disturbance.random', {'count': [1, 1]}, 'disturbance.random.count', '3 entries'),
+    ('disturbance.random', {'count': [1, -1, 0], 'window_end': 5.0},
+     'disturbance.random.count[1]', '>= 0'),
+    ('disturbance.random', {'count': [1, 1, 1.5]}, 'disturbance.random.count[2]', 'integer'),
+    ('disturbance.random', {'count': [1, 0, 0], 'window_start': 5.0, 'window_end': 2.0},
+     'disturbance.random.window_end', 'after'),
+    ('disturbance.random', {'count': [1, 0, 0], 'window_end': 5.0,
+                            'amplitude_min': [5, 0, 0], 'amplitude_max': [1, 0, 0]},
+     'disturbance.random.amplitude_max[0]', 'amplitude_min'),
+    ('disturbance.random', {'amplitude_min': [-5, 0, 0]},
+     'disturbance.random.amplitude_min[0]', '>= 0'),
+    ('disturbance.random', {'width_min': [0, 1, 1]}, 'disturbance.random.width_min[0]', '> 0'),
+    ('disturbance.random', {'width_min': [2, 1, 1], 'width_max': [1, 1, 1]},
+     'disturbance.random.width_max[0]', 'width_min'),
+    ('disturbance.random', {'gust': 1}, 'disturbance.random.gust', 'unknown key'),
+    ('parameters', [1], 'parameters', 'mapping'),
+    ('parameters.crane_camera', {'a': 1}, 'parameters.crane_camera', 'unknown node'),
+    ('parameters.crane_plant', 5, 'parameters.crane_plant', 'mapping'),
+    ('parameters.crane_plant.mode', 'realtime', 'parameters.crane_plant.mode', "'mode'"),
+    ('parameters.crane_controller.controller_type', 'lqr',
+     'parameters.crane_controller.controller_type', 'controller.type'),
+    ('parameters./**.use_sim_time', True, 'parameters./**.use_sim_time', 'mode'),
+    ('parameters.crane_recorder.bag_path', '/tmp/x', 'parameters.crane_recorder.bag_path',
+     'launcher'),
+    ('parameters.crane_plant.m_c', float('nan'), 'parameters.crane_plant.m_c', 'finite'),
+    ('parameters.crane_plant.m_c', {'a': 1}, 'parameters.crane_plant.m_c', 'number, string'),
+    ('parameters.crane_plant.x', [1, 'a'], 'parameters.crane_plant.x', 'one type'),
+    ('parameters.crane_plant.x', [[1]], 'parameters.crane_plant.x', 'plain values'),
+    ('parameters./**.static_stretch', -0.05, 'initial_state[5]', 'slack'),
+]
+
+
+@pytest.mark.parametrize('key,value,err_key,reason', BAD,
+                         ids=[f'{b[0]}={b[1]!r}'[:60] for b in BAD])
+def test_bad_scenario_refused_with_key_and_reason(key, value, err_key, reason):
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(_edit(key, value), 'bad.yaml')
+    err = info.value
+    assert err.file == 'bad.yaml'
+    assert err.key == err_key, str(err)
+    assert reason in err.reason, str(err)
+    assert str(err).startswith(f'bad.yaml: {err_key}: ')
+
+
+def test_base_is_valid():
+    sc = parse_scenario(BASE, 'base.yaml')
+    assert sc.setpoints[1].as_dict == {'trolley_x': 5.0}
+    assert sc.initial_target == {'trolley_x': 10.0, 'bridge_y': 10.0, 'drum_psi': 15.0}
+    assert [s.t for s in sc.timed_setpoints] == [10.0]
+    assert sc.disturbance.pulses[0].joint == 'bridge_y'
+    assert not sc.disturbance.empty
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_shipped_scenarios_load(name):
+    sc = load_scenario(paths.scenario_file(name))
+    assert sc.name == name
+    assert sc.setpoints and sc.setpoints[0].t == 0.0, 'the t=0 target makes lock-step runs exact'
+    assert all(s.t <= sc.duration for s in sc.setpoints)
+
+
+def test_paper_5_1_matches_the_paper():
+    sc = load_scenario(paths.scenario_file('paper_5_1_step'))
+    assert sc.initial_state == (0.0, 0.0, 0.0, 0.0, 0.0, 0.01)
+    assert sc.initial_target == {'trolley_x': 10.0, 'bridge_y': 10.0, 'drum_psi': 15.0}
+    assert sc.controller.trajectory == 'step'
+    assert sc.disturbance.empty
+
+
+def test_paper_5_2_and_5_3_change_references_at_20_40_60_s():
+    for name in ('paper_5_2_trapezoid', 'paper_5_3_disturbed'):
+        sc = load_scenario(paths.scenario_file(name))
+        assert [s.t for s in sc.setpoints] == [0.0, 20.0, 40.0, 60.0]
+        assert sc.controller.trajectory == 'trapezoid'
+    sc2 = load_scenario(paths.scenario_file('paper_5_2_trapezoid'))
+    sc3 = load_scenario(paths.scenario_file('paper_5_3_disturbed'))
+    assert sc2.setpoints == sc3.setpoints
+    assert sc2.disturbance.empty
+    assert {p.joint for p in sc3.disturbance.pulses} == {'trolley_x', 'bridge_y', 'drum_psi'}
+
+
+def test_operator_cycle_lowers_and_lifts():
+    sc = load_scenario(paths.scenario_file('operator_cycle'))
+    psi = [s.as_dict['drum_psi'] for s in sc.setpoints if 'drum_psi' in s.as_dict]
+    assert len(psi) >= 4
+    assert any(b > a for a, b in zip(psi, psi[1:])) and any(b < a for a, b in zip(psi, psi[1:]))
+
+
+@pytest.mark.parametrize('text,reason', [
+    ('name: [unclosed\n', 'not valid YAML (line'),
+    ('', 'empty'),
+    ('- 1\n- 2\n', 'mapping'),
+    ('name: a\nduration: 1\nname: b\n', None),   # PyYAML keeps the last duplicate; still valid
+    ('{1: 2}', 'strings'),
+])
+def test_malformed_files(tmp_path, text, reason):
+    path = tmp_path / 'sc.yaml'
+    path.write_text(text)
+    if reason is None:
+        assert load_scenario(path).name == 'b'
+        return
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.file == str(path)
+    assert reason in info.value.reason
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(tmp_path / 'missing.yaml')
+    binary = tmp_path / 'bin.yaml'
+    binary.write_bytes(b'\xff\xfe\x00\x81')
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(binary)
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(tmp_path)
+
+
+def test_round_trip_through_plain_data_and_yaml():
+    sc = parse_scenario(_edit('disturbance.random', {
+        'count': [1, 2, 0], 'amplitude_min': [1, 2, 3], 'amplitude_max': [4, 5, 6],
+        'width_min': [0.1, 0.1, 0.1], 'width_max': [1, 1, 1],
+        'window_start': 1.0, 'window_end': 9.0}))
+    again = parse_scenario(yaml.safe_load(yaml.safe_dump(scenario_to_dict(sc))))
+    assert again == sc
+
+
+def test_with_overrides_revalidates():
+    sc = parse_scenario(BASE)
+    sc2 = sc.with_overrides(mode='realtime', duration=None, controller_type='lqr', seed=7)
+    assert (sc2.mode, sc2.duration, sc2.controller.type, sc2.seed) == ('realtime', 20.0, 'lqr', 7)
+    assert sc.mode == 'lockstep'
+    with pytest.raises(ScenarioError, match='setpoints'):
+        sc.with_overrides(duration=5.0)   # the setpoint at 10 s is now after the end
+    with pytest.raises(ScenarioError, match='controller'):
+        sc.with_overrides(controller_type='pid')
+
+
+def test_scenario_is_frozen():
+    sc = parse_scenario(BASE)
+    with pytest.raises(AttributeError):
+        sc.duration = 1.0  # type: ignore[misc]
+
+
+_finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
+
+
+@settings(max_examples=100, deadline=None)
+@given(times=st.lists(st.floats(0, 20, allow_nan=False), min_size=1, max_size=8),
+       xs=st.lists(_finite, min_size=8, max_size=8),
+       psis=st.lists(st.floats(0, 1000, allow_nan=False), min_size=8, max_size=8))
+def test_valid_schedules_round_trip(times, xs, psis):
+    times = sorted(times)
+    data = {'name': 'h', 'duration': 20.0,
+            'setpoints': [{'t': t, 'x': x, 'drum': p} for t, x, p in zip(times, xs, psis)]}
+    sc = parse_scenario(data)
+    assert [s.t for s in sc.setpoints] == times
+    assert parse_scenario(scenario_to_dict(sc)) == sc
+
+
+_json = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+    lambda inner: (st.lists(inner, max_size=4)
+                   | st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+    max_leaves=12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(key=st.sampled_from(['name', 'duration', 'seed', 'mode', 'controller', 'initial_state',
+                            'setpoints', 'disturbance', 'parameters', 'setpoint_lead',
+                            'setpoints[1]', 'disturbance.pulses[0]', 'controller.type',
+                            'initial_velocity', 'description']),
+       value=_json)
+def test_any_garbage_gives_scenario_error_or_valid_scenario(key, value):
+    try:
+        sc = parse_scenario(_edit(key, value), 'fuzz.yaml')
+    except ScenarioError as exc:
+        assert exc.file == 'fuzz.yaml' and exc.reason
+        return
+    assert isinstance(sc, Scenario)
+    assert math.isfinite(sc.duration) and all(math.isfinite(v) for v in sc.initial_state)
+
+
+def test_does_not_import_rclpy():
+    code = ('import sys, crane_ros.scenario; '
+            'sys.exit(1 if "rclpy" in sys.modules else 0)')
+    assert subprocess.run([sys.executable, '-c', code], cwd=Path(__file__).parent.parent,
+                          timeout=60).returncode == 0
