@@ -90,3 +90,70 @@ def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
 
 def iter_procs(procs: Sequence[Proc]) -> Iterator[Proc]:
     yield from procs
+
+
+class GraphProbe:
+    """An rclpy node inside the test process, on the domain of ``env``, spun in a thread.
+
+    Use as a context manager::
+
+        with GraphProbe(rosenv) as probe:
+            msgs = probe.collect(JointState, '/crane/joint_states')
+            pub = probe.node.create_publisher(...)
+            probe.wait_until(lambda: len(msgs) > 10, 5.0)
+    """
+
+    def __init__(self, env: dict[str, str], name: str = 'test_probe'):
+        self.env = env
+        self.name = name
+        self._saved: dict[str, str | None] = {}
+
+    def __enter__(self) -> 'GraphProbe':
+        import threading
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID'):
+            self._saved[key] = os.environ.get(key)
+            os.environ[key] = self.env[key]
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node(self.name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+        return self
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:  # noqa: BLE001 - context shut down under us
+            pass
+
+    def collect(self, msg_type, topic: str, qos=None) -> list:
+        """Subscribe and return the list the received messages are appended to."""
+        from rclpy.qos import QoSProfile
+        out: list = []
+        self.node.create_subscription(msg_type, topic, out.append,
+                                      qos if qos is not None else QoSProfile(depth=1000))
+        return out
+
+    def wait_until(self, predicate, timeout: float) -> bool:
+        return wait_for(predicate, timeout)
+
+    def __exit__(self, *exc) -> None:
+        import rclpy
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+        try:
+            self.node.destroy_node()
+        except Exception:  # noqa: BLE001
+            pass
+        for key, val in self._saved.items():
+            if val is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = val

@@ -13,6 +13,7 @@ from typing import Any, Callable, Iterable, Sequence, TypeVar
 
 from builtin_interfaces.msg import Time as TimeMsg
 import rclpy
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -78,6 +79,14 @@ def _ros_default(value: Any) -> Any:
     return value
 
 
+def _array_type(hint: Any) -> Parameter.Type:
+    args = typing.get_args(hint)
+    item = args[0] if args else float
+    return {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+            str: Parameter.Type.STRING_ARRAY, bool: Parameter.Type.BOOL_ARRAY}.get(
+                item, Parameter.Type.DOUBLE_ARRAY)
+
+
 def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
                       defaults: T | None = None) -> T:
     """Declare one ROS parameter per field of the parameter dataclass ``cls`` and build it.
@@ -101,9 +110,24 @@ def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
         pname = prefix + f.name
         desc = ParameterDescriptor(description=str(f.metadata.get('doc', '')),
                                    dynamic_typing=True)
-        node.declare_parameter(pname, _ros_default(getattr(base, f.name)), desc)
-        value = node.get_parameter(pname).value
         hint = hints[f.name]
+        default = _ros_default(getattr(base, f.name))
+        try:
+            if default == []:
+                # An empty list has no ROS type: declare the type from the annotation (a
+                # typed declaration cannot be dynamically typed).
+                desc.dynamic_typing = False
+                node.declare_parameter(pname, _array_type(hint), desc)
+                try:
+                    value = node.get_parameter(pname).value
+                except ParameterUninitializedException:
+                    value = None  # no override, or an empty list in YAML
+                value = () if value is None else value
+            else:
+                node.declare_parameter(pname, default, desc)
+                value = node.get_parameter(pname).value
+        except Exception as exc:  # rclpy raises several types for a bad override
+            raise ParameterError(f"parameter '{pname}': {exc}") from None
         optional = type(None) in typing.get_args(hint)
         if optional and value in ('', 'auto', 'none', 'None'):
             value = None

@@ -1,0 +1,68 @@
+"""``crane_disturbance``: publishes square force/torque pulses on ``/crane/disturbance``.
+
+One message per edge of the schedule (:func:`crane_ros.disturbance.edges`), stamped with the
+edge time and published ``lead_time`` ahead of it, so the plant applies it exactly at its
+stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from crane_ros import names
+from crane_ros.disturbance import DisturbanceConfig, edges, schedule
+from crane_ros.nodes.common import QOS_DEFAULT, declare_dataclass, make_joint_state, \
+    run_nodes, stamp_to_ns
+
+__all__ = ['DisturbanceNode', 'main']
+
+
+class DisturbanceNode(Node):
+    """The disturbance node (name ``crane_disturbance``)."""
+
+    def __init__(self) -> None:
+        super().__init__('crane_disturbance')
+        self.cfg = declare_dataclass(self, DisturbanceConfig)
+        self.pulses = schedule(self.cfg)
+        self.edges = edges(self.pulses)
+        self._next = 0
+        self._t0_ns: int | None = None
+        self.pub = self.create_publisher(JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT)
+        self._sub = self.create_subscription(JointState, names.TOPIC_JOINT_STATES,
+                                             self._on_first_state, QOS_DEFAULT)
+        self._timer = self.create_timer(0.01, self._on_timer)
+        for p in self.pulses:
+            self.get_logger().info(f'pulse {p.joint}: {p.amplitude:+.1f} from {p.start:.3f} s '
+                                   f'for {p.width:.3f} s')
+        self.get_logger().info(f'{len(self.pulses)} pulses, {len(self.edges)} edges')
+
+    def _on_first_state(self, msg: JointState) -> None:
+        if self._t0_ns is None:
+            self._t0_ns = stamp_to_ns(msg.header.stamp)
+            self.destroy_subscription(self._sub)
+
+    def _on_timer(self) -> None:
+        if self._t0_ns is None or self._next >= len(self.edges):
+            return
+        now = self.get_clock().now().nanoseconds - self._t0_ns
+        horizon = now + int(self.cfg.lead_time * 1e9)
+        while self._next < len(self.edges):
+            edge = self.edges[self._next]
+            t_ns = int(round(edge.t * 1e9))
+            if t_ns > horizon:
+                break
+            self.pub.publish(make_joint_state(self._t0_ns + t_ns, names.ACTUATED_JOINTS,
+                                              effort=edge.effort))
+            self._next += 1
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console entry point of ``crane_disturbance``."""
+    sys.exit(run_nodes([DisturbanceNode], args=args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,207 @@
+"""``crane_plant``: integrates the 6-DOF crane model and publishes its state at 1 kHz.
+
+Thin node over :class:`crane_ros.plant.PlantSim`: converts messages, calls ``advance`` once
+per 1 ms step and publishes ``/crane/joint_states``, ``/crane/swing_states`` and
+``/crane/payload`` with the same stamp (plus ``/clock`` in lock-step).
+
+Time modes (DESIGN.md section 5):
+
+* real-time: a 1 ms steady-clock timer; missed ticks are caught up (up to 20 steps) so graph
+  time tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time.
+* lock-step: publish ``/clock`` and state k (stamp ``k * 1 ms``), wait for the command stamped
+  k, then step. If no command comes for ``lockstep_wall_timeout`` the plant switches to safe
+  hold and steps on the 1 ms timer until commands return.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from geometry_msgs.msg import PointStamped
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from crane_ros import names
+from crane_ros.model import CraneParams
+from crane_ros.nodes.common import (QOS_DEFAULT, declare_dataclass, make_joint_state,
+                                    ns_to_stamp, run_nodes, stamp_to_ns)
+from crane_ros.plant import DT_NS, PlantConfig, PlantSim
+from crane_ros.validation import Rejected, joint_vector
+
+__all__ = ['PlantNode', 'main']
+
+_MAX_CATCH_UP = 20
+
+
+class PlantNode(Node):
+    """The plant-simulator node (name ``crane_plant``)."""
+
+    def __init__(self) -> None:
+        super().__init__('crane_plant')
+        self.params = declare_dataclass(self, CraneParams)
+        self.cfg = declare_dataclass(self, PlantConfig)
+        self.sim = PlantSim(self.params, self.cfg)
+        self.lockstep = self.cfg.mode == 'lockstep'
+        self.exit_code: int | None = None
+
+        self.pub_joint = self.create_publisher(JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT)
+        self.pub_swing = self.create_publisher(JointState, names.TOPIC_SWING_STATES, QOS_DEFAULT)
+        self.pub_payload = self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, QOS_DEFAULT)
+        self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
+        self.pub_clock = (self.create_publisher(ClockMsg, names.TOPIC_CLOCK, QOS_DEFAULT)
+                          if self.lockstep else None)
+        self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
+                                 QOS_DEFAULT)
+        self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
+                                 QOS_DEFAULT)
+
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
+        self._wall0: float | None = None    # steady time of step 0 (real-time mode)
+        self._started = False
+        self._waiting_since = 0.0           # lock-step: wall time the current state went out
+        self._warn_last = 0.0
+        self._n_published = 0
+        self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
+        self.get_logger().info(
+            f'mode={self.cfg.mode}, chi0={list(self.cfg.initial_state)}, '
+            f'cable length {self._cable_length():.3f} m, waiting for '
+            f'{self.cfg.min_subscribers} subscriber(s) of {names.TOPIC_JOINT_STATES}')
+
+    # ----------------------------------------------------------------- helpers
+    def _cable_length(self) -> float:
+        from crane_ros.model import cable_length
+        return cable_length(self.sim.x[:6], self.params)
+
+    def _stamp(self) -> int:
+        """ROS stamp of the current state."""
+        return self.sim.stamp_ns + (self._t0_ns or 0)
+
+    def _warn(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._warn_last > 1.0:
+            self._warn_last = now
+            self.get_logger().warning(text)
+
+    def _fault(self, code_text: str) -> None:
+        msg = String()
+        msg.data = f'crane_plant: {code_text}'
+        self.pub_fault.publish(msg)
+        self.get_logger().error(msg.data)
+
+    def _publish_state(self) -> None:
+        stamp = self._stamp()
+        if self.pub_clock is not None:
+            clock = ClockMsg()
+            clock.clock = ns_to_stamp(stamp)
+            self.pub_clock.publish(clock)
+        x = self.sim.x
+        self.pub_joint.publish(make_joint_state(
+            stamp, names.ACTUATED_JOINTS, x[0:3], x[6:9], self._applied))
+        self.pub_swing.publish(make_joint_state(stamp, names.SWING_JOINTS, x[3:6], x[9:12]))
+        pt = PointStamped()
+        pt.header.stamp = ns_to_stamp(stamp)
+        pt.header.frame_id = 'crane'
+        pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.sim.payload())
+        self.pub_payload.publish(pt)
+        self._n_published += 1
+
+    def _step(self, command_fresh: bool | None = None) -> None:
+        res = self.sim.advance(command_fresh=command_fresh)
+        self._applied = res.applied
+        if res.fault is not None:
+            self._fault(f'model_invalid: {res.fault}; integration stopped, last valid state '
+                        'held')
+        if res.hold_started:
+            self._fault('command_timeout: no command, safe hold (zero trolley/bridge force, '
+                        'drum holding torque)')
+        if res.hold_ended:
+            self.get_logger().info('commands are back: normal control resumed')
+        self._publish_state()
+
+    # ----------------------------------------------------------------- callbacks
+    def _start(self) -> None:
+        self._started = True
+        self._applied = np.array([0.0, 0.0, self.sim._safe_hold_input()[2]])
+        if not self.lockstep:
+            self._t0_ns = self.get_clock().now().nanoseconds
+            self._wall0 = time.monotonic()
+        self._waiting_since = time.monotonic()
+        self._publish_state()
+
+    def _on_tick(self) -> None:
+        if not self._started:
+            if self.pub_joint.get_subscription_count() >= self.cfg.min_subscribers:
+                self._start()
+            return
+        if self.lockstep:
+            waited = time.monotonic() - self._waiting_since
+            if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
+                # Degraded lock-step: step on the wall timer with safe hold until a command
+                # answers the current state again.
+                self._step(command_fresh=False)
+            return
+        target = int((time.monotonic() - self._wall0) * 1e9) // DT_NS
+        behind = target - self.sim.k
+        if behind > _MAX_CATCH_UP:
+            self._warn(f'plant fell {behind} steps behind wall time; resynchronising')
+            self._wall0 += (behind - 1) * DT_NS * 1e-9
+            behind = 1
+        for _ in range(max(behind, 0)):
+            cmd = self.sim.command_stamp_ns
+            if cmd is not None and cmd != self._stamp():
+                self.sim.late_commands += 1
+            self._step()
+
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            effort = joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
+        except Rejected as exc:
+            self.sim.rejected_commands += 1
+            self._warn(f'command rejected, previous command held: {exc}')
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        if not self._started:
+            return
+        if self.lockstep:
+            if stamp != self._stamp():
+                return  # answers an older state (e.g. after a resend): ignore
+            self.sim.set_command(stamp, effort)
+            self._step(command_fresh=True)
+            self._waiting_since = time.monotonic()
+        else:
+            self.sim.set_command(stamp, effort)
+
+    def _on_disturbance(self, msg: JointState) -> None:
+        try:
+            effort = joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
+        except Rejected as exc:
+            self._warn(f'disturbance rejected: {exc}')
+            return
+        stamp = stamp_to_ns(msg.header.stamp) - (self._t0_ns or 0)
+        if self.sim.add_disturbance(stamp, effort):
+            self._warn(f'disturbance edge stamped {stamp * 1e-9:.3f} s arrived late; applied '
+                       'on arrival')
+
+    def close(self) -> None:
+        """Log the run's counters (called by run_nodes on shutdown)."""
+        s = self.sim
+        print(
+            f'[crane_plant] steps={s.k} published={self._n_published} late_commands={s.late_commands} '
+            f'rejected_commands={s.rejected_commands} '
+            f'late_disturbances={s.late_disturbances} fault={s.faulted}', file=sys.stderr, flush=True)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console entry point of ``crane_plant``."""
+    import sys
+    sys.exit(run_nodes([PlantNode], args=args))
+
+
+if __name__ == '__main__':
+    main()

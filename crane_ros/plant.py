@@ -1,0 +1,224 @@
+"""The plant simulator's logic, free of rclpy: ZOH command, disturbances, watchdog, faults.
+
+:class:`PlantSim` owns the state and the step counter. The node feeds it commands and
+disturbance edges (with their stamps) and calls :meth:`PlantSim.advance` once per 1 ms step;
+everything that decides *what* is integrated lives here so it is testable without ROS.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+import logging
+import math
+from typing import Optional
+
+import numpy as np
+
+from crane_ros import model
+from crane_ros.model import CraneParams, ModelFault
+from crane_ros.params import (ParameterError, require_in, require_nonnegative,
+                              require_positive, require_vector)
+
+__all__ = ['PlantConfig', 'PlantSim', 'StepResult', 'DT_NS', 'DT']
+
+_log = logging.getLogger(__name__)
+
+DT_NS = 1_000_000
+"""Fixed integration step of the contract [ns] (1 ms)."""
+DT = DT_NS * 1e-9
+
+
+def _doc(text: str) -> dict:
+    return {'doc': text}
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Parameters of ``crane_plant`` besides the model (see ``config/crane.yaml``)."""
+
+    mode: str = field(default='realtime', metadata=_doc('realtime | lockstep'))
+    substeps: int = field(default=1, metadata=_doc('RK4 sub-steps per 1 ms step'))
+    initial_state: tuple[float, float, float, float, float, float] = field(
+        default=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        metadata=_doc('chi0 = x [m], y [m], psi [rad], thx [rad], thy [rad], delta [m]'))
+    initial_velocity: tuple[float, float, float, float, float, float] = field(
+        default=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), metadata=_doc('d(chi0)/dt, SI units'))
+    effort_limit: tuple[float, float, float] = field(
+        default=(10e3, 15e3, 30e3),
+        metadata=_doc('actuator saturation: trolley [N], bridge [N], drum [N m]'))
+    command_timeout: float = field(
+        default=0.02, metadata=_doc('no command for this long (graph time) -> safe hold [s]'))
+    lockstep_wall_timeout: float = field(
+        default=1.0, metadata=_doc('lock-step: wait this long (wall) for a command, then '
+                                   'safe hold [s]'))
+    min_subscribers: int = field(
+        default=0, metadata=_doc('start publishing once /crane/joint_states has this many '
+                                 'subscribers'))
+
+    def __post_init__(self) -> None:
+        require_in('mode', self.mode, ('realtime', 'lockstep'))
+        if not 1 <= self.substeps <= 100:
+            raise ParameterError(f"parameter 'substeps' must be in [1, 100], got {self.substeps}")
+        require_vector('initial_state', self.initial_state, 6)
+        require_vector('initial_velocity', self.initial_velocity, 6)
+        require_vector('effort_limit', self.effort_limit, 3, positive=True)
+        require_positive('command_timeout', self.command_timeout)
+        require_positive('lockstep_wall_timeout', self.lockstep_wall_timeout)
+        require_nonnegative('min_subscribers', self.min_subscribers)
+
+
+@dataclass
+class StepResult:
+    """What one :meth:`PlantSim.advance` did."""
+
+    stamp_ns: int
+    applied: np.ndarray          # input applied (after limits, before disturbance), (3,)
+    fault: Optional[str] = None  # set when this step raised a new fault
+    hold_started: bool = False   # the watchdog switched to safe hold in this step
+    hold_ended: bool = False     # commands came back in this step
+
+
+class PlantSim:
+    """Discrete-time plant: state, command hold, disturbance queue, watchdog, fault latch.
+
+    Parameters
+    ----------
+    params
+        Physical parameters.
+    cfg
+        Plant configuration; ``initial_state`` is checked with :func:`model.check_state`.
+
+    Raises
+    ------
+    ParameterError
+        If the initial state is not a valid model state.
+    """
+
+    def __init__(self, params: CraneParams, cfg: PlantConfig):
+        self.params = params
+        self.cfg = cfg
+        x0 = np.concatenate([np.asarray(cfg.initial_state, float),
+                             np.asarray(cfg.initial_velocity, float)])
+        try:
+            model.check_state(x0, params)
+        except ModelFault as exc:
+            raise ParameterError(f"parameter 'initial_state' is not a valid state: {exc}") \
+                from None
+        self.x = x0
+        self.k = 0
+        self.limit = np.asarray(cfg.effort_limit, float)
+        self._command = np.array([0.0, 0.0, model.holding_torque(x0[:6], params)])
+        self._command_stamp_ns: int | None = None
+        self._command_step = 0          # step index at which the last command arrived
+        self._dist_times: list[int] = []
+        self._dist_values: list[np.ndarray] = []
+        self.disturbance = np.zeros(3)
+        self.faulted: Optional[str] = None
+        self.holding = False
+        self.late_commands = 0
+        self.missed_commands = 0
+        self.rejected_commands = 0
+        self.late_disturbances = 0
+
+    # ------------------------------------------------------------------ inputs
+    @property
+    def stamp_ns(self) -> int:
+        """Stamp of the current state (graph time relative to the start, ns)."""
+        return self.k * DT_NS
+
+    @property
+    def command_stamp_ns(self) -> int | None:
+        """Stamp of the state the held command answers (None before the first command)."""
+        return self._command_stamp_ns
+
+    def set_command(self, stamp_ns: int, effort: np.ndarray) -> None:
+        """Hold ``effort`` (validated by the caller) from now on (zero-order hold)."""
+        self._command = np.asarray(effort, float)
+        self._command_stamp_ns = int(stamp_ns)
+        self._command_step = self.k
+
+    def add_disturbance(self, stamp_ns: int, effort: np.ndarray) -> bool:
+        """Queue a disturbance edge that applies from ``stamp_ns`` on.
+
+        Returns
+        -------
+        bool
+            True if the edge arrived late (its stamp is before the current state's); it is
+            then applied from the next step and counted in ``late_disturbances``.
+        """
+        late = stamp_ns < self.stamp_ns
+        if late:
+            self.late_disturbances += 1
+            stamp_ns = self.stamp_ns
+        i = bisect.bisect_right(self._dist_times, stamp_ns)
+        self._dist_times.insert(i, stamp_ns)
+        self._dist_values.insert(i, np.asarray(effort, float))
+        return late
+
+    # ------------------------------------------------------------------ stepping
+    def _safe_hold_input(self) -> np.ndarray:
+        return np.array([0.0, 0.0, model.holding_torque(self.x[:6], self.params)])
+
+    def advance(self, *, command_fresh: bool | None = None) -> StepResult:
+        """Integrate one 1 ms step from the current state and return what was applied.
+
+        Parameters
+        ----------
+        command_fresh
+            Overrides the watchdog decision (lock-step passes False once its wall time-out
+            expired, True when the command answers this state); by default the command is
+            stale when none arrived for ``command_timeout`` of graph time.
+        """
+        result = StepResult(stamp_ns=self.stamp_ns + DT_NS, applied=self._command)
+        if self.faulted is not None:
+            # Integration stopped: hold the last valid state, keep the clock running.
+            self.k += 1
+            result.applied = np.zeros(3)
+            return result
+        if command_fresh is None:
+            age_ns = (self.k - self._command_step) * DT_NS
+            command_fresh = (self._command_stamp_ns is not None
+                             and age_ns <= self.cfg.command_timeout * 1e9)
+            if self._command_stamp_ns is None:
+                # Before the first command: the drum holds the load (a safe start), no fault.
+                command_fresh = not self.holding
+        if not command_fresh and not self.holding:
+            self.holding = True
+            result.hold_started = True
+        elif command_fresh and self.holding and self._command_stamp_ns is not None:
+            self.holding = False
+            result.hold_ended = True
+        u = self._safe_hold_input() if self.holding else self._command
+        u = np.clip(u, -self.limit, self.limit)
+        result.applied = u
+        # Disturbance edges whose stamp has come.
+        t_now = self.stamp_ns
+        while self._dist_times and self._dist_times[0] <= t_now:
+            self._dist_times.pop(0)
+            self.disturbance = self._dist_values.pop(0)
+        try:
+            x_next = model.step(self.x, u, DT, self.params, substeps=self.cfg.substeps,
+                                f_ext=self.disturbance)
+            model.check_state(x_next, self.params)
+        except ModelFault as exc:
+            self.faulted = f'{exc.code}: {exc}'
+            result.fault = self.faulted
+            self.k += 1
+            return result
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError) as exc:
+            self.faulted = f'non_finite: integration failed ({exc})'
+            result.fault = self.faulted
+            self.k += 1
+            return result
+        self.x = x_next
+        self.k += 1
+        return result
+
+    def payload(self) -> np.ndarray:
+        """Payload position (x_c, y_c, z_c) of the current state [m]."""
+        return model.payload_position(self.x[:6], self.params)
+
+    def is_finite(self) -> bool:
+        """True if every state entry is finite (always, by construction)."""
+        return bool(np.all(np.isfinite(self.x))) and math.isfinite(float(self.k))
