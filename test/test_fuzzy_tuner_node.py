@@ -165,6 +165,7 @@ def test_node_joins_by_stamp_and_publishes_lambda1(rosenv, procs, tmp_path):
             first[1].publish(first[0])
             second[1].publish(second[0])
             time.sleep(0.003)
+
         def run():
             return [m for m in out if _stamp_ns(m) < HANDSHAKE_NS]
 
