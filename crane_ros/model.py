@@ -96,7 +96,7 @@ class CraneParams:
 
     @property
     def dd(self) -> float:
-        """Resolved static stretch Delta_delta [m] (``m_c g / rho`` when ``static_stretch`` is None)."""
+        """Resolved static stretch Delta_delta [m] (``m_c g / rho`` if ``static_stretch`` is None)."""
         return self._dd  # type: ignore[attr-defined]
 
 
@@ -246,16 +246,17 @@ try:
     from crane_ros._model_generated import accel as _gen_accel
 except ImportError:  # pragma: no cover - only while the generated module is absent
     _gen_accel = None
+    _log.warning('crane_ros._model_generated missing: using the slow reference path; '
+                 'run scripts/derive_model.py')
+
+_K_TO_PARAMS: dict = {}
 
 
 def _accel_ref_scalar(q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5, f0, f1, f2, k):
-    # Fallback with the generated signature (used only if _model_generated is missing).
+    """Reference path with the generated signature (only if _model_generated is missing)."""
     p = _K_TO_PARAMS[k]
     return tuple(accelerations_ref((q0, q1, q2, q3, q4, q5), (v0, v1, v2, v3, v4, v5),
                                    (f0, f1, f2), p).tolist())
-
-
-_K_TO_PARAMS: dict = {}
 
 
 def _accel_fn(p: CraneParams):
@@ -263,6 +264,12 @@ def _accel_fn(p: CraneParams):
         return _gen_accel
     _K_TO_PARAMS[p._k] = p  # type: ignore[attr-defined]
     return _accel_ref_scalar
+
+
+_NAN6 = (math.nan,) * N_DOF
+# Raised by the scalar code on a degenerate or non-finite state (e.g. math.sin(inf),
+# 1 / 0 at zero cable length); the fast path then returns NaN, which check_state reports.
+_SCALAR_ERRORS = (ZeroDivisionError, OverflowError, ValueError)
 
 
 def accelerations(q: Sequence[float], qd: Sequence[float], u: Sequence[float],
@@ -288,7 +295,10 @@ def accelerations(q: Sequence[float], qd: Sequence[float], u: Sequence[float],
         f2 += float(f_ext[2])
     qq = [float(v) for v in q]
     vv = [float(v) for v in qd]
-    return np.array(_accel_fn(p)(*qq, *vv, f0, f1, f2, p._k))  # type: ignore[attr-defined]
+    try:
+        return np.array(_accel_fn(p)(*qq, *vv, f0, f1, f2, p._k))  # type: ignore[attr-defined]
+    except _SCALAR_ERRORS:
+        return np.array(_NAN6)
 
 
 def dynamics(t: float, x: Sequence[float], u: Sequence[float],
@@ -303,7 +313,9 @@ def step(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DE
     """Advance the state by ``dt`` with classical RK4 and a zero-order hold on the input.
 
     This is the plant's integrator (scalar fast path). ``substeps`` RK4 steps of ``dt /
-    substeps`` are taken. No validity check is made; call :func:`check_state` on the result.
+    substeps`` are taken. No validity check is made: call :func:`check_state` on the result.
+    A degenerate or non-finite state (e.g. ``inf`` or zero cable length) gives an all-NaN
+    result rather than an exception, which :func:`check_state` reports as ``non_finite``.
 
     Returns
     -------
@@ -318,6 +330,15 @@ def step(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DE
         f1 += float(f_ext[1])
         f2 += float(f_ext[2])
     s = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+    if len(s) != N_STATE:
+        raise ValueError(f'state must have {N_STATE} entries, got {len(s)}')
+    try:
+        return np.array(_rk4(acc, k, s, f0, f1, f2, dt, substeps))
+    except _SCALAR_ERRORS:
+        return np.full(N_STATE, math.nan)
+
+
+def _rk4(acc, k, s, f0, f1, f2, dt, substeps):
     q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5 = s
     h = dt / substeps
     h2 = 0.5 * h
@@ -355,7 +376,7 @@ def step(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DE
         v3 += h6 * (a3 + 2.0 * (b3 + c3) + d3)
         v4 += h6 * (a4 + 2.0 * (b4 + c4) + d4)
         v5 += h6 * (a5 + 2.0 * (b5 + c5) + d5)
-    return np.array((q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5))
+    return q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5
 
 
 # ---------------------------------------------------------------------------------------------
