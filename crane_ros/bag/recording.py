@@ -1,0 +1,108 @@
+"""What the recorder records and how (no rclpy): parameters, contract QoS, run info.
+
+The node ``crane_recorder`` (:mod:`crane_ros.nodes.recorder_node`) is a thin shell around
+:class:`crane_ros.bag.writer.BagWriter` configured by :class:`RecorderParams`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from crane_ros import __version__, names
+from crane_ros.bag.metadata import QosSpec
+from crane_ros.bag.writer import COMPRESSIONS
+from crane_ros.params import ParameterError, require_in, require_nonnegative, require_positive
+
+__all__ = [
+    'RecorderParams', 'contract_qos', 'QOS_CONTRACT_DEFAULT', 'QOS_CONTRACT_SETPOINT',
+    'load_run_info', 'default_bag_path', 'SUBSCRIPTION_DEPTH',
+]
+
+#: Offered QoS of the contract (DESIGN.md section 4): RELIABLE, VOLATILE, KEEP_LAST 10.
+QOS_CONTRACT_DEFAULT = QosSpec(history='keep_last', depth=10, reliability='reliable',
+                               durability='volatile')
+#: ``/crane/setpoint``: TRANSIENT_LOCAL, KEEP_LAST 1.
+QOS_CONTRACT_SETPOINT = QosSpec(history='keep_last', depth=1, reliability='reliable',
+                                durability='transient_local')
+
+#: History depth of the recorder's own subscriptions: deep enough for a 1 s stall at 1 kHz.
+SUBSCRIPTION_DEPTH = 1000
+
+
+def contract_qos(topic: str) -> QosSpec:
+    """The QoS a contract publisher offers on ``topic`` (stored in the bag)."""
+    return QOS_CONTRACT_SETPOINT if topic == names.TOPIC_SETPOINT else QOS_CONTRACT_DEFAULT
+
+
+@dataclasses.dataclass(frozen=True)
+class RecorderParams:
+    """Parameters of ``crane_recorder`` (defaults equal ``config/recorder.yaml``)."""
+
+    bag_path: str = dataclasses.field(default='', metadata={
+        'doc': "bag directory to create ('' = ./rosbag2_<UTC time>); an existing bag is "
+               'never overwritten'})
+    compression: str = dataclasses.field(default='zstd', metadata={
+        'doc': 'MCAP chunk compression: none, lz4 or zstd'})
+    chunk_size: int = dataclasses.field(default=1048576, metadata={
+        'doc': 'close a chunk above this many bytes [B]'})
+    flush_interval: float = dataclasses.field(default=0.5, metadata={
+        'doc': 'close the chunk and flush the file at least this often [s]; bounds the loss '
+               'on SIGKILL (0 = by chunk size only)'})
+    topics: tuple[str, ...] = dataclasses.field(default=names.ALL_TOPICS, metadata={
+        'doc': 'topics to record (contract topics only: their types are known)'})
+    run_info_file: str = dataclasses.field(default='', metadata={
+        'doc': "YAML file with scenario, parameters and version to embed ('' = version only)"})
+
+    def __post_init__(self) -> None:
+        require_in('compression', self.compression, sorted(COMPRESSIONS))
+        require_positive('chunk_size', self.chunk_size)
+        require_nonnegative('flush_interval', self.flush_interval)
+        if self.flush_interval > 1.0:
+            raise ParameterError("parameter 'flush_interval' must be <= 1.0 s (loss bound), "
+                                 f'got {self.flush_interval!r}')
+        if not self.topics:
+            raise ParameterError("parameter 'topics' must name at least one topic")
+        unknown = [t for t in self.topics if t not in names.TOPIC_TYPES]
+        if unknown:
+            raise ParameterError(f"parameter 'topics': not contract topics: {unknown} "
+                                 f'(known: {list(names.TOPIC_TYPES)})')
+        if len(set(self.topics)) != len(self.topics):
+            raise ParameterError("parameter 'topics' lists a topic twice")
+
+
+def default_bag_path(now: datetime.datetime | None = None) -> str:
+    """rosbag2's default name: ``rosbag2_YYYY_MM_DD-HH_MM_SS`` (UTC)."""
+    now = now or datetime.datetime.now(datetime.timezone.utc)
+    return now.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+def load_run_info(path: str, params: RecorderParams | None = None) -> dict[str, Any]:
+    """Read the launcher's run-info YAML (a mapping) and add the package version.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``run_info_file`` if the file is missing, not YAML or not a mapping.
+    """
+    info: dict[str, Any] = {}
+    if path:
+        p = Path(path)
+        try:
+            data = yaml.safe_load(p.read_text(encoding='utf-8'))
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise ParameterError(f"parameter 'run_info_file': cannot read {p}: {exc}") from None
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ParameterError(f"parameter 'run_info_file': {p} does not hold a mapping")
+        info.update(data)
+    info.setdefault('crane_ros_version', __version__)
+    if params is not None:
+        info.setdefault('recorder', {k: (list(v) if isinstance(v, tuple) else v)
+                                     for k, v in dataclasses.asdict(params).items()})
+    return info

@@ -1,0 +1,114 @@
+"""ROS 2 node ``crane_recorder``: records contract topics into a rosbag2-compatible MCAP bag.
+
+Raw (serialized) subscriptions with the contract types, no discovery needed; each message's
+CDR bytes go unchanged into the bag with log time = receive time (wall clock) and publish time
+= header stamp. ``close()`` (called by :func:`crane_ros.nodes.common.run_nodes` on SIGINT /
+SIGTERM) writes the summary and ``metadata.yaml``. After a SIGKILL, ``crane-sil bag reindex``
+recovers everything up to the last flush (at most ``flush_interval`` s lost).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import time
+from typing import Any, Callable
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from crane_ros import names
+from crane_ros.bag.recording import (
+    contract_qos, default_bag_path, load_run_info, RecorderParams, SUBSCRIPTION_DEPTH)
+from crane_ros.bag.writer import BagExistsError, BagWriter
+from crane_ros.nodes.common import declare_dataclass, node_main
+from crane_ros.params import ParameterError, to_dict
+
+__all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
+
+_LOG = logging.getLogger(__name__)
+
+
+def msg_class(msgtype: str) -> type:
+    """Import the Python class of ``pkg/msg/Type``."""
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def subscription_qos(topic: str) -> QoSProfile:
+    """The recorder's subscription QoS: the contract's, with a deep history."""
+    spec = contract_qos(topic)
+    durable = spec.durability == 'transient_local'
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=spec.depth if durable else SUBSCRIPTION_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    """``crane_recorder``: one raw subscription per recorded topic, one bag."""
+
+    def __init__(self) -> None:
+        super().__init__('crane_recorder')
+        self.params: RecorderParams = declare_dataclass(self, RecorderParams)
+        p = self.params
+        bag_path = p.bag_path or default_bag_path()
+        run_info = load_run_info(p.run_info_file, p)
+        run_info['recorder'] = dict(to_dict(p), bag_path=bag_path)
+        try:
+            self.writer = BagWriter(bag_path, compression=p.compression,
+                                    chunk_size=p.chunk_size, flush_interval=p.flush_interval,
+                                    run_info=run_info)
+        except BagExistsError as exc:
+            raise ParameterError(f"parameter 'bag_path': {exc}") from None
+        except OSError as exc:
+            raise ParameterError(f"parameter 'bag_path': cannot create {bag_path}: {exc}") \
+                from None
+        self._subs = []
+        for topic in p.topics:
+            msgtype = names.TOPIC_TYPES[topic]
+            self.writer.add_topic(topic, msgtype, contract_qos(topic))
+            self._subs.append(self.create_subscription(
+                msg_class(msgtype), topic, self._callback(topic), subscription_qos(topic),
+                raw=True))
+        self.writer.flush()
+        period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
+        self._timer = self.create_timer(period, self._tick)
+        self.exit_code: int | None = None
+        self.get_logger().info(
+            f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
+            f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
+
+    def _callback(self, topic: str) -> Callable[[bytes], None]:
+        write = self.writer.write
+        clock = time.time_ns
+
+        def on_message(data: bytes) -> None:
+            write(topic, data, clock())
+        return on_message
+
+    def _tick(self) -> None:
+        try:
+            self.writer.tick()
+        except OSError as exc:
+            self.get_logger().error(f'cannot write the bag: {exc}')
+            self.exit_code = 1
+
+    def close(self) -> None:
+        """Finalise the bag (summary + metadata.yaml); idempotent."""
+        if getattr(self, 'writer', None) is None or self.writer.closed:
+            return
+        path = self.writer.close()
+        counts = {t.name: t.message_count for t in self.writer.topics}
+        _LOG.info('bag %s closed: %s', path, counts)
+        print(f'crane_recorder: wrote {path} ({sum(counts.values())} messages)', flush=True)
+
+
+def main(args: Any = None) -> int:
+    """Console entry point ``crane_recorder``."""
+    return node_main(RecorderNode)(args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,176 @@
+"""Integration: crane_recorder records real topics from a real publisher process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+import pickle
+import signal
+import sys
+
+import pytest
+import yaml
+
+from crane_ros import names
+from rosgraph import wait_for
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+pytestmark = pytest.mark.integration
+
+
+def recorder_cmd(bag: Path, *params: str) -> list[str]:
+    return [sys.executable, '-m', 'crane_ros.nodes.recorder_node', '--ros-args',
+            '-p', f'bag_path:={bag}', *[x for p in params for x in ('-p', p)]]
+
+
+def publisher_cmd(*args: str) -> list[str]:
+    return [sys.executable, str(HERE / 'bag_publisher.py'), *args]
+
+
+def _wait_output(proc, text: str, timeout: float) -> bool:
+    return wait_for(lambda: text in proc.output() or proc.popen.poll() is not None, timeout) \
+        and text in proc.output()
+
+
+def _record(procs, rosenv, bag: Path, pub_args: list[str], rec_params: tuple[str, ...] = ()):
+    rec = procs.start(recorder_cmd(bag, *rec_params), rosenv, 'recorder')
+    assert _wait_output(rec, 'recording', 20), rec.output()
+    dump = bag.parent / f'{bag.name}.sent.pickle'
+    pub = procs.start(publisher_cmd(*pub_args, '--dump', str(dump)), rosenv, 'publisher')
+    assert pub.wait(60) == 0, pub.output()
+    with open(dump, 'rb') as f:
+        sent = pickle.load(f)
+    return rec, sent
+
+
+def wire(data: bytes) -> bytes:
+    """What a subscriber receives for published CDR bytes: DDS pads payloads to 4 bytes."""
+    return data + b'\0' * (-len(data) % 4)
+
+
+def _by_topic_mcap(mcap: Path) -> dict[str, list[tuple[bytes, object, int, int]]]:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict[str, list] = {}
+    with open(mcap, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            out.setdefault(channel.topic, []).append(
+                (message.data, decoded, message.log_time, message.publish_time))
+        summary = reader.get_summary()
+    assert summary is not None and summary.statistics is not None
+    return out
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'none'])
+def test_round_trip_all_topics(procs, rosenv, tmp_path, compression):
+    bag = tmp_path / 'bag'
+    count = 200
+    run_info = tmp_path / 'run_info.yaml'
+    run_info.write_text(yaml.safe_dump({'scenario': {'name': 'unit'}, 'params': {'a': 1}}))
+    rec, sent = _record(procs, rosenv, bag, ['--count', str(count), '--rate', '500'],
+                        (f'compression:={compression}', f'run_info_file:={run_info}'))
+    rec.signal(signal.SIGINT)
+    assert rec.wait(20) == 0, rec.output()
+
+    mcap = bag / 'bag_0.mcap'
+    got = _by_topic_mcap(mcap)
+    for topic in names.ALL_TOPICS:
+        want = [wire(d) for d in sent[topic]]
+        have = [d for d, _, _, _ in got.get(topic, [])]
+        if topic == names.TOPIC_SETPOINT:
+            # TRANSIENT_LOCAL depth 1 may coalesce on late join; the last one is always there.
+            assert have and have[-1] == want[-1] and all(h in want for h in have)
+            assert have == sorted(have, key=want.index)
+        else:
+            assert len(have) == len(want), topic
+            assert have == want, topic
+    # decoded content, publish time = header stamp, log time = receive time (non-decreasing)
+    js = got[names.TOPIC_JOINT_STATES]
+    assert list(js[5][1].name) == list(names.ACTUATED_JOINTS)
+    assert js[5][1].position[1] == pytest.approx(0.005 + 1)
+    assert [pt for _, _, _, pt in js] == [k * 1_000_000 for k in range(count)]
+    logs = [lt for t in got.values() for _, _, lt, _ in t]
+    assert min(logs) > 1_600_000_000 * 10**9
+    fault_pt = [(lt, pt) for _, _, lt, pt in got[names.TOPIC_FAULT]]
+    assert all(lt == pt for lt, pt in fault_pt)
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts == {t: len(got.get(t, [])) for t in names.ALL_TOPICS}
+    assert meta['message_count'] == sum(counts.values())
+
+    # independent reader 2: rosbags
+    from rosbags.highlevel import AnyReader
+    seen: dict[str, int] = {}
+    with AnyReader([bag]) as reader:
+        for con, _, raw in reader.messages():
+            msg = reader.deserialize(raw, con.msgtype)
+            seen[con.topic] = seen.get(con.topic, 0) + 1
+            if con.topic == names.TOPIC_SURFACES:
+                assert [d.label for d in msg.layout.dim] == ['surface', 'axis']
+    assert seen == {t: c for t, c in counts.items() if c}
+
+    # run info embedded
+    from crane_ros.bag import bag_info
+    info = bag_info(bag)
+    assert info.run_info['scenario'] == {'name': 'unit'}
+    assert info.run_info['crane_ros_version']
+    assert info.run_info['recorder']['compression'] == compression
+
+
+def test_refuses_existing_bag(procs, rosenv, tmp_path):
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    (bag / 'metadata.yaml').write_text('x: 1\n')
+    rec = procs.start(recorder_cmd(bag), rosenv, 'recorder')
+    assert rec.wait(20) == 2
+    assert 'bag_path' in rec.output() and 'Traceback' not in rec.output()
+    assert (bag / 'metadata.yaml').read_text() == 'x: 1\n'
+
+
+def test_bad_parameter_is_refused(procs, rosenv, tmp_path):
+    rec = procs.start(recorder_cmd(tmp_path / 'b', 'compression:=gzip'), rosenv, 'recorder')
+    assert rec.wait(20) == 2
+    assert 'compression' in rec.output() and 'Traceback' not in rec.output()
+    assert not (tmp_path / 'b').exists()
+
+
+def test_sigkill_then_reindex(procs, rosenv, tmp_path):
+    import time
+
+    from crane_ros.bag.reader import load_bag, read_raw
+    from crane_ros.bag.reindex import reindex
+
+    bag = tmp_path / 'killed'
+    dump = tmp_path / 'sent.pickle'
+    topics = [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND]
+    rec = procs.start(recorder_cmd(bag, 'flush_interval:=0.25', 'compression:=lz4'),
+                      rosenv, 'recorder')
+    assert _wait_output(rec, 'recording', 20), rec.output()
+    pub = procs.start(publisher_cmd('--count', '6000', '--rate', '1000', '--topics', *topics,
+                                    '--dump', str(dump), '--linger', '0'),
+                      rosenv, 'publisher')
+    assert _wait_output(pub, 'START', 30), pub.output()
+    time.sleep(2.0)
+    kill_ns = time.time_ns()
+    rec.signal(signal.SIGKILL)
+    rec.wait(10)
+    assert not (bag / 'metadata.yaml').exists()
+    with pytest.raises(Exception, match='reindex'):
+        list(read_raw(bag))
+    report = reindex(bag)
+    assert report.message_count > 0 and not report.was_complete
+    assert pub.wait(30) == 0
+    with open(dump, 'rb') as f:
+        sent = pickle.load(f)
+    raws = list(read_raw(bag))
+    for topic in topics:
+        have = [r.data for r in raws if r.topic == topic]
+        assert have and have == [wire(d) for d in sent[topic][:len(have)]]
+    last_log = max(r.log_time for r in raws)
+    assert kill_ns - last_log <= 1_000_000_000
+    assert len(load_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
