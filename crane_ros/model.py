@@ -96,7 +96,7 @@ class CraneParams:
 
     @property
     def dd(self) -> float:
-        """Resolved static stretch Delta_delta [m] (``m_c g / rho`` if ``static_stretch`` is None)."""
+        """Resolved static stretch Delta_delta [m] (m_c g / rho if static_stretch is None)."""
         return self._dd  # type: ignore[attr-defined]
 
 

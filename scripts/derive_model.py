@@ -154,7 +154,7 @@ def _fmt(e) -> str:
 def generate(d: dict | None = None) -> str:
     """Return the source text of ``crane_ros/_model_generated.py``."""
     d = derive() if d is None else d
-    M, h, par = d['M'], d['h'], d['params']
+    M, h = d['M'], d['h']
     upper = [(i, j) for i in range(6) for j in range(i, 6)]
     exprs = [M[i, j] for i, j in upper] + list(h)
     exprs, s = _scalar_form(d, exprs)

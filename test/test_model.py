@@ -241,9 +241,23 @@ def test_mdot_minus_2c_is_skew(x):
     q, qd = x[:6], x[6:]
     e = 1e-6
     mdot = (model.mass_matrix(q + e * qd, P) - model.mass_matrix(q - e * qd, P)) / (2 * e)
-    n = mdot - 2.0 * model.coriolis_matrix(q, qd, P)
-    scale = 1.0 + np.abs(mdot).max()
-    np.testing.assert_allclose(n + n.T, 0.0, atol=1e-6 * scale)
+    c = model.coriolis_matrix(q, qd, P)
+    n = mdot - 2.0 * c
+    # finite-difference round-off ~ 1e-16 |M| / e; an error in C would be of order |C|
+    tol = 1e-8 * np.abs(model.mass_matrix(q, P)).max() * (1.0 + np.abs(qd).max())
+    np.testing.assert_allclose(n + n.T, 0.0, atol=tol)
+
+
+def test_mdot_minus_c_is_not_skew():
+    """The skew check above discriminates: a wrongly scaled C fails it."""
+    x = model.rest_state(psi=20.0)
+    x[3:6] = (0.2, -0.1, 0.01)
+    x[6:] = (0.5, -0.3, 0.4, 0.3, -0.2, 0.1)
+    q, qd = x[:6], x[6:]
+    e = 1e-6
+    mdot = (model.mass_matrix(q + e * qd, P) - model.mass_matrix(q - e * qd, P)) / (2 * e)
+    n = mdot - model.coriolis_matrix(q, qd, P)
+    assert np.abs(n + n.T).max() > 1e3
 
 
 @settings(max_examples=50, deadline=None)
