@@ -94,6 +94,9 @@ def test_round_trip_all_topics(procs, rosenv, tmp_path, compression):
     assert [pt for _, _, _, pt in js] == [k * 1_000_000 for k in range(count)]
     logs = [lt for t in got.values() for _, _, lt, _ in t]
     assert min(logs) > 1_600_000_000 * 10**9
+    from crane_ros.bag.reader import read_raw
+    file_order = [m.log_time for m in read_raw(bag)]
+    assert file_order == sorted(file_order)
     fault_pt = [(lt, pt) for _, _, lt, pt in got[names.TOPIC_FAULT]]
     assert all(lt == pt for lt, pt in fault_pt)
 
