@@ -39,7 +39,7 @@ __all__ = [
     'ScenarioError', 'ControllerSpec', 'SetpointSpec', 'PulseSpec', 'RandomDisturbanceSpec',
     'DisturbanceSpec', 'Scenario', 'load_scenario', 'parse_scenario', 'scenario_to_dict',
     'MODES', 'CONTROLLER_TYPES', 'GAIN_SETS', 'TRAJECTORIES', 'NODE_NAMES', 'LAUNCHER_OWNED',
-    'MAX_DURATION', 'MAX_TRAVEL', 'MAX_DRUM_ANGLE', 'MAX_DISTURBANCE',
+    'MAX_DURATION', 'MAX_TRAVEL', 'MAX_DRUM_ANGLE', 'MAX_DISTURBANCE', 'check_target',
 ]
 
 MODES = ('realtime', 'lockstep')
@@ -167,6 +167,22 @@ def _joint(key: str, value: Any) -> str:
     return name
 
 
+def check_target(joint: str, value: float, key: str | None = None) -> float:
+    """Refuse a non-finite or physically impossible target for an actuated joint.
+
+    ``joint`` may be a short name (``JOINT_ALIASES``). Returns the value as float.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``key`` (default: the joint).
+    """
+    name = _joint(key or joint, joint)
+    v = _num(key or name, value)
+    _check_target(key or name, name, v)
+    return v
+
+
 def _check_target(key: str, joint: str, value: float) -> None:
     if joint == 'drum_psi':
         if value < 0.0:
@@ -256,7 +272,7 @@ class RandomDisturbanceSpec:
     width_min: tuple[float, float, float] = (0.5, 0.5, 0.5)
     width_max: tuple[float, float, float] = (1.0, 1.0, 1.0)
     window_start: float = 0.0
-    window_end: float = 0.0
+    window_end: float | None = None   # None: the end of the run
 
     def __post_init__(self) -> None:
         for i in range(3):
@@ -279,7 +295,8 @@ class RandomDisturbanceSpec:
                 raise ScenarioError(f'width_max[{i}]', f'{j}: {whi} < width_min {wlo}')
         if self.window_start < 0.0:
             raise ScenarioError('window_start', f'must be >= 0 s, got {self.window_start}')
-        if any(self.count) and self.window_end <= self.window_start:
+        if self.window_end is not None and any(self.count) \
+                and self.window_end <= self.window_start:
             raise ScenarioError('window_end', f'{self.window_end} s must be after '
                                               f'window_start {self.window_start} s')
 
@@ -488,7 +505,7 @@ def _parse_random(key: str, raw: Any) -> RandomDisturbanceSpec:
         if name in raw:
             kw[name] = _vec(f'{key}.{name}', raw[name], 3)
     for name in ('window_start', 'window_end'):
-        if name in raw:
+        if raw.get(name) is not None:
             kw[name] = _num(f'{key}.{name}', raw[name])
     return _wrap(key, RandomDisturbanceSpec, **kw)
 

@@ -1,0 +1,334 @@
+"""crane-sil run / up / setpoint / status: run scenarios and command a running graph."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Any
+
+from crane_ros import names, paths
+
+__all__ = ['register', 'cmd_run', 'cmd_up', 'cmd_setpoint', 'cmd_status', 'UP_SCENARIO']
+
+DEFAULT_SCENARIO = 'paper_5_1_step'
+
+#: The graph ``crane-sil up`` starts without a scenario: hanging load, real time, hold.
+UP_SCENARIO: dict[str, Any] = {
+    'name': 'up', 'description': 'interactive graph (crane-sil up)', 'mode': 'realtime',
+    'duration': 24 * 3600.0, 'controller': {'type': 'afbhsmc', 'trajectory': 'scurve'},
+    'initial_state': [0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+}
+
+_JOINT_OPTIONS = {
+    'trolley_x': ('--trolley', '--trolley-x', '-x'),
+    'bridge_y': ('--bridge', '--bridge-y', '-y'),
+    'drum_psi': ('--drum', '--drum-psi', '--psi', '--hoist'),
+}
+
+
+def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> None:
+    p.add_argument('--mode', choices=('realtime', 'lockstep'), default=mode_default,
+                   help="time mode (default: the scenario's)")
+    p.add_argument('--controller', choices=('bhsmc', 'afbhsmc', 'lqr'),
+                   help="controller (default: the scenario's)")
+    p.add_argument('--gain-set', choices=('tuned', 'paper'),
+                   help="gain set (default: the scenario's)")
+    p.add_argument('--out', type=Path, default=Path('runs'),
+                   help='parent of the run directory (default: ./runs)')
+    p.add_argument('--seed', type=int, help="random seed (default: the scenario's)")
+    p.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    p.add_argument('--layout', metavar='GROUPS',
+                   help="process layout, e.g. 'plant,controller;fuzzy_tuner,disturbance;"
+                        "recorder' (';' separates processes)")
+    p.add_argument('--domain', type=int, metavar='ID',
+                   help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one)')
+    p.add_argument('--network', choices=('localhost', 'subnet'), default='localhost',
+                   help='discovery range (default: localhost; subnet opens the graph to the '
+                        'local network, see docs/)')
+    p.add_argument('--static-peers', metavar='ADDRS',
+                   help='ROS_STATIC_PEERS for a cross-host graph (semicolon-separated)')
+    p.add_argument('--keep-going', action='store_true',
+                   help='report faults and the death of the tuner or disturbance process '
+                        'but keep running (exit code still non-zero)')
+    p.add_argument('--progress', choices=('auto', 'bar', 'plain'), default='auto',
+                   help='progress display (default: a bar on a terminal, else plain lines)')
+    p.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
+                   help='seconds to wait for the first state (default 60)')
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``run``, ``up``, ``setpoint`` and ``status`` to the crane-sil parser."""
+    p = subparsers.add_parser(
+        'run', help='run a scenario, record a bag, print the metrics',
+        description='Start the node graph for SCENARIO (a file or a shipped name), run it '
+                    'for its duration, record a bag, stop the graph, print the metrics table '
+                    'and write the plots next to the bag.')
+    p.add_argument('scenario', nargs='?', default=DEFAULT_SCENARIO,
+                   help=f'scenario file or shipped name (default: {DEFAULT_SCENARIO}); '
+                        'shipped: ' + ', '.join(_shipped()))
+    _graph_options(p, mode_default=None)
+    p.add_argument('--duration', type=float, metavar='S', help='graph seconds to run')
+    p.add_argument('--no-analysis', action='store_true', help='skip metrics and plots')
+    p.set_defaults(func=cmd_run)
+
+    p = subparsers.add_parser(
+        'up', help='start the graph and keep it running until Ctrl-C',
+        description='Start the node graph (real time by default) and run until Ctrl-C; '
+                    'command it with "crane-sil setpoint", watch it with "crane-sil status".')
+    p.add_argument('scenario', nargs='?', help='optional scenario (initial state, controller, '
+                                               'setpoints over time); default: hold position')
+    _graph_options(p, mode_default=None)
+    p.set_defaults(func=cmd_up)
+
+    p = subparsers.add_parser(
+        'setpoint', help='command a running graph (targets of trolley, bridge, drum)',
+        description='Publish a setpoint to the graph started by "crane-sil up" or "run" '
+                    '(found through its state file unless --domain or --run is given). '
+                    'Targets apply on arrival.')
+    for joint, opts in _JOINT_OPTIONS.items():
+        unit = 'rad' if joint == 'drum_psi' else 'm'
+        p.add_argument(*opts, dest=joint, type=float, metavar=unit.upper(),
+                       help=f'{joint} target [{unit}]')
+    _target_options(p)
+    p.add_argument('--timeout', type=float, default=5.0, metavar='S',
+                   help='seconds to wait for the controller (default 5)')
+    p.set_defaults(func=cmd_setpoint)
+
+    p = subparsers.add_parser(
+        'status', help='show the latest state of a running graph',
+        description='Print the latest joint and swing states of a running graph.')
+    _target_options(p)
+    p.add_argument('--timeout', type=float, default=5.0, metavar='S',
+                   help='seconds to wait for a state (default 5)')
+    p.set_defaults(func=cmd_status)
+
+
+def _target_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--domain', type=int, metavar='ID', help='ROS_DOMAIN_ID of the graph')
+    p.add_argument('--run', type=Path, metavar='DIR',
+                   help="the graph's run directory (its run_info.yaml names the domain)")
+
+
+def _shipped() -> list[str]:
+    try:
+        return sorted(p.stem for p in (paths.config_dir() / 'scenarios').glob('*.yaml'))
+    except FileNotFoundError:
+        return []
+
+
+def _err(text: str) -> int:
+    print(f'crane-sil: error: {text}', file=sys.stderr, flush=True)
+    return 2
+
+
+def _options(args: argparse.Namespace, sc, scenario_file: str | None, *, open_ended: bool):
+    from crane_ros.launcher import graph
+    from crane_ros.launcher.runner import RunOptions
+
+    layout = graph.parse_layout(args.layout) if args.layout else None
+    tty = {'auto': None, 'bar': True, 'plain': False}[args.progress]
+    return RunOptions(
+        scenario=sc, scenario_file=scenario_file, out_dir=args.out, record=not args.no_record,
+        layout=layout, domain_id=args.domain, discovery_range=args.network.upper(),
+        static_peers=args.static_peers, open_ended=open_ended, keep_going=args.keep_going,
+        startup_timeout=args.startup_timeout, tty=tty,
+        analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
+
+
+def _load(args: argparse.Namespace, default: dict[str, Any] | None = None):
+    from crane_ros.scenario import load_scenario, parse_scenario
+
+    if args.scenario is None and default is not None:
+        return parse_scenario(default, '<crane-sil up>'), None
+    path = paths.scenario_file(args.scenario)
+    return load_scenario(path), str(path)
+
+
+def _overrides(args: argparse.Namespace, sc):
+    sc = sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
+                           duration=getattr(args, 'duration', None))
+    if args.gain_set:
+        import dataclasses
+        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
+                                                                    gain_set=args.gain_set))
+    return sc
+
+
+def _start(args: argparse.Namespace, *, open_ended: bool, default=None) -> int:
+    from crane_ros.launcher.runner import run
+    from crane_ros.scenario import ScenarioError
+
+    try:
+        sc, source = _load(args, default)
+        sc = _overrides(args, sc)
+        options = _options(args, sc, source, open_ended=open_ended)
+    except FileNotFoundError as exc:
+        return _err(str(exc))
+    except ScenarioError as exc:
+        return _err(str(exc))
+    except ValueError as exc:
+        return _err(str(exc))
+    return run(options).exit_code
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``crane-sil run``."""
+    return _start(args, open_ended=False)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    """``crane-sil up``."""
+    if args.scenario is None and args.mode is None:
+        args.mode = 'realtime'
+    return _start(args, open_ended=True, default=UP_SCENARIO)
+
+
+# ----------------------------------------------------------------------------- clients
+
+def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
+    """Domain id of the graph to talk to, and what is known about it."""
+    import yaml
+
+    from crane_ros.launcher.runner import read_state
+
+    if args.domain is not None:
+        return args.domain, {}
+    if args.run is not None:
+        info_file = Path(args.run) / 'run_info.yaml'
+        try:
+            info = yaml.safe_load(info_file.read_text(encoding='utf-8'))
+            return int(info['ros_domain_id']), {
+                'run_dir': str(args.run), 'discovery_range': info.get('discovery_range')}
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            raise LookupError(f'cannot read the domain from {info_file}: {exc}') from None
+    state = read_state()
+    if state is None:
+        raise LookupError('no running graph found (start one with "crane-sil up", or give '
+                          '--domain / --run)')
+    return int(state['domain_id']), state
+
+
+class _Client:
+    """A short-lived rclpy node on the graph's domain."""
+
+    def __init__(self, domain_id: int, info: dict[str, Any], name: str):
+        self.domain_id = domain_id
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = str(
+            info.get('discovery_range') or 'LOCALHOST')
+        self.name = name
+
+    def __enter__(self):
+        import rclpy
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.node = rclpy.create_node(self.name, context=self.context)
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        return self
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return bool(predicate())
+
+    def __exit__(self, *exc) -> None:
+        try:
+            self.node.destroy_node()
+        finally:
+            self.rclpy.try_shutdown(context=self.context)
+
+
+def cmd_setpoint(args: argparse.Namespace) -> int:
+    """``crane-sil setpoint``: publish targets to a running graph."""
+    from crane_ros.scenario import check_target, ScenarioError
+
+    targets = {j: getattr(args, j) for j in names.ACTUATED_JOINTS
+               if getattr(args, j) is not None}
+    if not targets:
+        return _err('give at least one target: --trolley M, --bridge M, --drum RAD')
+    try:
+        targets = {j: check_target(j, v, key=_JOINT_OPTIONS[j][0]) for j, v in targets.items()}
+        domain_id, info = _target_domain(args)
+    except ScenarioError as exc:
+        return _err(f'{exc.key}: {exc.reason}')
+    except LookupError as exc:
+        return _err(str(exc))
+    from rclpy.duration import Duration
+    from sensor_msgs.msg import JointState
+
+    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT
+
+    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
+        pub = c.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+        if not c.spin_until(lambda: pub.get_subscription_count() > 0, args.timeout):
+            print(f'crane-sil: error: no subscriber of {names.TOPIC_SETPOINT} on '
+                  f'ROS_DOMAIN_ID {domain_id} within {args.timeout:g} s (is the graph '
+                  'running?)', file=sys.stderr)
+            return 1
+        pub.publish(make_joint_state(0, list(targets), targets.values()))
+        acked = pub.wait_for_all_acked(Duration(seconds=args.timeout))
+        c.spin_until(lambda: False, 0.1)
+    text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
+    if not acked:
+        print(f'crane-sil: error: setpoint {text} not acknowledged by the graph on '
+              f'ROS_DOMAIN_ID {domain_id}', file=sys.stderr)
+        return 1
+    print(f'setpoint sent (ROS_DOMAIN_ID {domain_id}): {text}')
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    """``crane-sil status``: print the latest state of a running graph."""
+    try:
+        domain_id, info = _target_domain(args)
+    except LookupError as exc:
+        return _err(str(exc))
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import JointState
+
+    from crane_ros.nodes.common import stamp_to_ns
+
+    latest: dict[str, JointState] = {}
+    with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
+        for topic in (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES):
+            c.node.create_subscription(JointState, topic,
+                                       lambda m, t=topic: latest.__setitem__(t, m),
+                                       QoSProfile(depth=1))
+        ok = c.spin_until(lambda: len(latest) == 2, args.timeout)
+    where = f'ROS_DOMAIN_ID {domain_id}'
+    if info.get('run_dir'):
+        where += f", run {info['run_dir']}"
+    if info.get('scenario'):
+        where += f", scenario {info['scenario']} ({info.get('mode', '?')})"
+    if not ok:
+        print(f'crane-sil: error: no state from {where} within {args.timeout:g} s',
+              file=sys.stderr)
+        return 1
+    js = latest[names.TOPIC_JOINT_STATES]
+    print(f'graph: {where}')
+    print(f'state stamp: {stamp_to_ns(js.header.stamp) * 1e-9:.3f} s')
+    print(f'| {"joint":<12} | {"position":>12} | {"velocity":>12} | {"effort":>12} |')
+    print(f'|{"-" * 14}|{"-" * 14}|{"-" * 14}|{"-" * 14}|')
+    for msg in (js, latest[names.TOPIC_SWING_STATES]):
+        for i, name in enumerate(msg.name):
+            vals = [_at(msg.position, i), _at(msg.velocity, i), _at(msg.effort, i)]
+            cells = ' | '.join(f'{v:>12.5g}' if v is not None else f'{"":>12}' for v in vals)
+            print(f'| {name:<12} | {cells} |')
+    return 0
+
+
+def _at(seq, i: int) -> float | None:
+    try:
+        v = float(seq[i])
+    except (IndexError, TypeError):
+        return None
+    return v if math.isfinite(v) else None

@@ -1,0 +1,10 @@
+"""The crane-sil launcher: start, drive, watch and stop the node graph of a scenario.
+
+Pure parts (no rclpy): :mod:`.process` (child processes), :mod:`.graph` (layout, command lines,
+merged parameters, environment), :mod:`.domain` (free ROS_DOMAIN_ID), :mod:`.progress`.
+:mod:`.monitor` is the launcher's rclpy node; :mod:`.runner` ties them together.
+"""
+
+from crane_ros.launcher.process import ChildExit, ProcessManager, ProcessSpec
+
+__all__ = ['ChildExit', 'ProcessManager', 'ProcessSpec']

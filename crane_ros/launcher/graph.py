@@ -1,0 +1,314 @@
+"""The node graph of a run: process layout, command lines, merged parameters (no rclpy).
+
+A *layout* is a tuple of process groups, each a tuple of node keys (``plant``, ``controller``,
+``fuzzy_tuner``, ``disturbance``, ``recorder``); a group of one node runs that node's own
+executable, a larger group runs ``crane_graph KEY...``. Every process gets the same merged
+parameter file (:func:`build_params`): the shipped ``config/*.yaml`` files, then what the
+scenario sets (mode, initial state, controller, disturbance, ...), then the scenario's
+``parameters`` overrides.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import logging
+import os
+from pathlib import Path
+import shutil
+import sys
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+
+from crane_ros.launcher.process import ProcessSpec
+from crane_ros.names import ACTUATED_JOINTS
+from crane_ros.scenario import Scenario, ScenarioError
+
+__all__ = [
+    'NODE_KEYS', 'OPTIONAL_NODES', 'JOINT_STATE_SUBSCRIPTIONS', 'node_name', 'default_layout',
+    'parse_layout', 'format_layout', 'filter_layout', 'available_nodes', 'process_specs',
+    'executable', 'shipped_param_files', 'load_param_files', 'build_params',
+    'check_overrides', 'child_env', 'write_params',
+]
+
+_LOG = logging.getLogger('crane_ros.launcher')
+
+NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder')
+#: Nodes a run can do without (a warning says what is lost).
+OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder')
+#: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
+JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'disturbance': 1,
+                             'recorder': 1}
+
+Layout = tuple[tuple[str, ...], ...]
+
+
+def node_name(key: str) -> str:
+    """ROS node name of a node key: ``'plant'`` -> ``'crane_plant'``."""
+    return f'crane_{key}'
+
+
+def default_layout() -> Layout:
+    """plant + controller in one process, tuner + disturbance in a second, recorder alone."""
+    return (('plant', 'controller'), ('fuzzy_tuner', 'disturbance'), ('recorder',))
+
+
+def parse_layout(text: str) -> Layout:
+    """Parse ``'plant,controller;fuzzy_tuner,disturbance;recorder'`` into a layout.
+
+    Raises
+    ------
+    ValueError
+        On an unknown node key, a node given twice, or a layout without plant or controller.
+    """
+    groups = []
+    seen: set[str] = set()
+    for part in text.split(';'):
+        keys = tuple(k.strip() for k in part.split(',') if k.strip())
+        if not keys:
+            continue
+        for k in keys:
+            if k not in NODE_KEYS:
+                raise ValueError(f'layout: unknown node {k!r} (nodes: {", ".join(NODE_KEYS)})')
+            if k in seen:
+                raise ValueError(f'layout: node {k!r} appears twice')
+            seen.add(k)
+        groups.append(keys)
+    for k in ('plant', 'controller'):
+        if k not in seen:
+            raise ValueError(f'layout: the graph needs the {k} node')
+    return tuple(groups)
+
+
+def format_layout(layout: Layout) -> str:
+    """Inverse of :func:`parse_layout`."""
+    return ';'.join(','.join(g) for g in layout)
+
+
+def filter_layout(layout: Layout, wanted: Iterable[str]) -> Layout:
+    """Keep only the ``wanted`` nodes (in layout order), dropping empty groups."""
+    wanted = set(wanted)
+    out = tuple(tuple(k for k in g if k in wanted) for g in layout)
+    return tuple(g for g in out if g)
+
+
+def available_nodes() -> set[str]:
+    """Node keys whose module is installed (``crane_ros.nodes.<key>_node``)."""
+    out = set()
+    for key in NODE_KEYS:
+        try:
+            if importlib.util.find_spec(f'crane_ros.nodes.{key}_node') is not None:
+                out.add(key)
+        except (ImportError, ValueError):
+            pass
+    return out
+
+
+def executable(name: str) -> list[str]:
+    """Command that runs the console script ``name`` of this installation.
+
+    Looks next to the interpreter (a venv's ``bin/``), in ``<prefix>/lib/crane_ros`` (colcon
+    and ``setup.cfg`` script dir), then on ``PATH``; falls back to running the entry point
+    with this interpreter.
+    """
+    here = Path(sys.executable).parent
+    for cand in (here / name, Path(sys.prefix) / 'lib' / 'crane_ros' / name):
+        if cand.is_file() and os.access(cand, os.X_OK):
+            return [str(cand)]
+    found = shutil.which(name)
+    if found:
+        return [found]
+    module = 'container' if name == 'crane_graph' else name.replace('crane_', '') + '_node'
+    return [sys.executable, '-c',
+            f'import sys; from crane_ros.nodes.{module} import main; sys.exit(main())']
+
+
+def process_specs(layout: Layout, params_file: Path) -> list[ProcessSpec]:
+    """One :class:`ProcessSpec` per group of ``layout``, all reading ``params_file``.
+
+    Groups with the recorder are stopped last; groups without plant, controller or recorder
+    are not critical.
+    """
+    specs = []
+    for group in layout:
+        if len(group) == 1:
+            argv = executable(node_name(group[0]))
+        else:
+            argv = [*executable('crane_graph'), *group]
+        argv += ['--ros-args', '--params-file', str(params_file)]
+        name = '_'.join(group)
+        critical = bool({'plant', 'controller', 'recorder'} & set(group))
+        specs.append(ProcessSpec(name=name, argv=tuple(argv),
+                                 nodes=tuple(node_name(k) for k in group),
+                                 stop_order=1 if 'recorder' in group else 0,
+                                 critical=critical))
+    return specs
+
+
+# ----------------------------------------------------------------------------- parameters
+
+def shipped_param_files(config_dir: Path, gain_set: str) -> list[Path]:
+    """The shipped parameter files of a run, in merge order (missing ones are skipped)."""
+    names = ['crane.yaml', 'controller.yaml', f'gains_{gain_set}.yaml', 'fuzzy_tuner.yaml',
+             'disturbance.yaml', 'recorder.yaml']
+    out = []
+    for n in names:
+        p = Path(config_dir) / n
+        if p.is_file():
+            out.append(p)
+        else:
+            _LOG.warning('shipped parameter file %s not found: its nodes use their defaults', p)
+    return out
+
+
+def load_param_files(files: Sequence[Path]) -> dict[str, dict[str, Any]]:
+    """Merge ROS parameter files into ``{node: {param: value}}`` (later files win)."""
+    merged: dict[str, dict[str, Any]] = {}
+    for path in files:
+        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f'{path}: a parameter file must be a mapping')
+        for node, section in data.items():
+            params = (section or {}).get('ros__parameters', {}) or {}
+            merged.setdefault(str(node), {}).update(params)
+    return merged
+
+
+def check_overrides(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]],
+                    source: str | None = None) -> None:
+    """Refuse scenario overrides of parameters that no shipped file declares (typos).
+
+    ROS silently ignores an override of a parameter a node does not declare; the shipped
+    files list every parameter (they equal the dataclass defaults), so they are the check.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``parameters.<node>.<param>``.
+    """
+    shared = set(shipped.get('/**', {}))
+    for node, values in scenario.parameters.items():
+        if node not in shipped and node != '/**':
+            continue  # nothing shipped for that node: its own validation decides
+        known = shared | set(shipped.get(node, {}))
+        if node == '/**':
+            known = set().union(*(set(v) for v in shipped.values())) if shipped else set()
+        for key in values:
+            if key not in known:
+                raise ScenarioError(f'parameters.{node}.{key}',
+                                    f'unknown parameter (known: {", ".join(sorted(known))})',
+                                    source)
+
+
+def _initial_target(scenario: Scenario) -> list[float]:
+    target = scenario.initial_target
+    if not target:
+        return []
+    chi = scenario.initial_state
+    return [float(target.get(j, chi[i])) for i, j in enumerate(ACTUATED_JOINTS)]
+
+
+def build_params(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]], *,
+                 min_subscribers: int, bag_path: Path | None = None,
+                 run_info_file: Path | None = None) -> dict[str, dict[str, Any]]:
+    """The merged ROS parameter file of a run, as ``{node: {'ros__parameters': {...}}}``.
+
+    Shared (``/**``) values are copied into every node section so that node-specific values
+    win unambiguously; the ``/**`` section keeps only ``use_sim_time``.
+    """
+    per_node: dict[str, dict[str, Any]] = {}
+    shared = dict(shipped.get('/**', {}))
+    shared.update(scenario.parameters.get('/**', {}))
+    for key in NODE_KEYS:
+        name = node_name(key)
+        per_node[name] = {**shared, **copy.deepcopy(dict(shipped.get(name, {})))}
+    plant = per_node['crane_plant']
+    plant.update(mode=scenario.mode, initial_state=list(scenario.initial_state),
+                 initial_velocity=list(scenario.initial_velocity),
+                 min_subscribers=int(min_subscribers))
+    ctl = per_node['crane_controller']
+    ctl.update(controller_type=scenario.controller.type, gain_set=scenario.controller.gain_set,
+               trajectory=scenario.controller.trajectory,
+               initial_target=_initial_target(scenario))
+    dist = per_node['crane_disturbance']
+    spec = scenario.disturbance
+    dist.update(pulse_joint=[p.joint for p in spec.pulses],
+                pulse_start=[p.start for p in spec.pulses],
+                pulse_width=[p.width for p in spec.pulses],
+                pulse_amplitude=[p.amplitude for p in spec.pulses],
+                seed=scenario.seed)
+    if spec.random is not None:
+        r = spec.random
+        dist.update(random_count=list(r.count), random_amplitude_min=list(r.amplitude_min),
+                    random_amplitude_max=list(r.amplitude_max),
+                    random_width_min=list(r.width_min), random_width_max=list(r.width_max),
+                    random_window_start=r.window_start,
+                    random_window_end=(r.window_end if r.window_end is not None
+                                       else scenario.duration))
+    else:
+        dist['random_count'] = [0, 0, 0]
+    if spec.lead_time is not None:
+        dist['lead_time'] = spec.lead_time
+    rec = per_node['crane_recorder']
+    if bag_path is not None:
+        rec['bag_path'] = str(bag_path)
+    if run_info_file is not None:
+        rec['run_info_file'] = str(run_info_file)
+    for node, values in scenario.parameters.items():
+        if node != '/**':
+            per_node.setdefault(node, {}).update(copy.deepcopy(values))
+    out: dict[str, dict[str, Any]] = {
+        '/**': {'ros__parameters': {'use_sim_time': scenario.mode == 'lockstep'}}}
+    for name, params in per_node.items():
+        out[name] = {'ros__parameters': {k: _drop_empty(v) for k, v in params.items()
+                                         if _drop_empty(v) is not _EMPTY}}
+    return out
+
+
+_EMPTY = object()
+
+
+def _drop_empty(value: Any) -> Any:
+    # An empty list has no type in a ROS parameter file; the node's typed declaration then
+    # keeps its (empty) default, which is what an empty list means.
+    if isinstance(value, list) and not value:
+        return _EMPTY
+    return value
+
+
+def write_params(params: Mapping[str, Any], path: Path) -> Path:
+    """Write the merged parameter file (ROS 2 ``--params-file`` format)."""
+    path = Path(path)
+    path.write_text('# Merged parameters of this run, written by crane-sil (shipped config + '
+                    'scenario).\n' + yaml.safe_dump(dict(params), sort_keys=False,
+                                                    default_flow_style=None, width=99),
+                    encoding='utf-8')
+    return path
+
+
+# ----------------------------------------------------------------------------- environment
+
+def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
+              discovery_range: str = 'LOCALHOST', static_peers: str | None = None,
+              same_venv: bool = True) -> dict[str, str]:
+    """Environment of the graph's processes: own domain, discovery range, logs in the run.
+
+    ``same_venv=False`` strips the rclpy-wheel bootstrap variables, which break a child
+    interpreter from another environment (PLATFORM.md).
+    """
+    env = dict(base)
+    env['ROS_DOMAIN_ID'] = str(int(domain_id))
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
+    if static_peers:
+        env['ROS_STATIC_PEERS'] = static_peers
+    else:
+        env.pop('ROS_STATIC_PEERS', None)
+    env['ROS_LOG_DIR'] = str(ros_log_dir)
+    env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    if not same_venv:
+        env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+        env.pop('LD_LIBRARY_PATH', None)
+    return env

@@ -1,0 +1,195 @@
+"""The launcher's own ROS node: watches the graph and publishes the scenario's setpoints.
+
+It subscribes to ``/crane/joint_states`` and ``/crane/effort_command`` *serialized* (only the
+header stamp is read, straight from the CDR bytes, so 1 kHz costs almost nothing) and to
+``/crane/fault``; it publishes ``/crane/setpoint``. Graph time is the stamp of the latest
+state relative to the first one (lock-step stamps start at 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import struct
+import threading
+import time
+from typing import Mapping
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from crane_ros import names
+from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT, QOS_SETPOINT
+
+__all__ = ['Fault', 'parse_fault', 'stamp_from_cdr', 'Monitor', 'MonitorContext']
+
+_STAMP = struct.Struct('<iI')
+
+
+def stamp_from_cdr(data: bytes) -> int:
+    """Header stamp [ns] of a serialized message whose first field is a std_msgs/Header.
+
+    CDR: 4 bytes encapsulation header, then ``int32 sec``, ``uint32 nanosec`` (little endian
+    when the second header byte is 1, which is what every supported host writes).
+    """
+    if data[1] == 1:
+        sec, nsec = _STAMP.unpack_from(data, 4)
+    else:
+        sec, nsec = struct.unpack_from('>iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A message from ``/crane/fault``: ``"<node>: <code>: <text>"``."""
+
+    node: str
+    code: str
+    text: str
+    raw: str
+    graph_time: float
+
+    def __str__(self) -> str:
+        return f'{self.node} reported {self.code}: {self.text}' if self.code else self.raw
+
+
+def parse_fault(raw: str, graph_time: float = 0.0) -> Fault:
+    """Split a fault string; malformed ones keep the whole text with node ``'unknown'``."""
+    parts = [p.strip() for p in raw.split(':', 2)]
+    if len(parts) == 3 and parts[0] and parts[1]:
+        return Fault(parts[0], parts[1], parts[2], raw, graph_time)
+    if len(parts) == 2 and parts[0]:
+        return Fault(parts[0], '', parts[1], raw, graph_time)
+    return Fault('unknown', '', raw, raw, graph_time)
+
+
+class Monitor(Node):
+    """Counters, latest state and faults of a running graph; setpoint publisher."""
+
+    def __init__(self, *, lockstep: bool, context=None, name: str = 'crane_sil'):
+        super().__init__(name, context=context)
+        self.lockstep = lockstep
+        self.t0_ns: int | None = 0 if lockstep else None
+        self.last_stamp_ns: int | None = None
+        self.states = 0
+        self.commands = 0
+        self.late_commands = 0
+        self.faults: list[Fault] = []
+        self.first_state_wall: float | None = None
+        self.last_state_wall: float | None = None
+        self._last_state_raw: bytes | None = None
+        self._lock = threading.Lock()
+        self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
+                                 QOS_DEFAULT, raw=True)
+        self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
+                                 QOS_DEFAULT, raw=True)
+        self.create_subscription(String, names.TOPIC_FAULT, self._on_fault,
+                                 QoSProfile(depth=100))
+        self.pub_setpoint = self.create_publisher(JointState, names.TOPIC_SETPOINT,
+                                                  QOS_SETPOINT)
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_state(self, data: bytes) -> None:
+        stamp = stamp_from_cdr(data)
+        now = time.monotonic()
+        if self.t0_ns is None:
+            self.t0_ns = stamp
+        if self.first_state_wall is None:
+            self.first_state_wall = now
+        self.last_state_wall = now
+        self.last_stamp_ns = stamp
+        self._last_state_raw = data
+        self.states += 1
+
+    def _on_command(self, data: bytes) -> None:
+        self.commands += 1
+        if not self.lockstep and self.last_stamp_ns is not None \
+                and stamp_from_cdr(data) < self.last_stamp_ns:
+            self.late_commands += 1
+
+    def _on_fault(self, msg: String) -> None:
+        with self._lock:
+            self.faults.append(parse_fault(msg.data, self.graph_time))
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def started(self) -> bool:
+        """True once a state has arrived."""
+        return self.last_stamp_ns is not None
+
+    @property
+    def graph_time(self) -> float:
+        """Seconds of graph time since the first state (0 before it)."""
+        if self.last_stamp_ns is None or self.t0_ns is None:
+            return 0.0
+        return (self.last_stamp_ns - self.t0_ns) * 1e-9
+
+    def latest_state(self) -> JointState | None:
+        """The latest ``/crane/joint_states`` message, deserialized."""
+        raw = self._last_state_raw
+        return None if raw is None else deserialize_message(raw, JointState)
+
+    def take_faults(self) -> list[Fault]:
+        """Faults received since the last call."""
+        with self._lock:
+            out, self.faults = self.faults, []
+        return out
+
+    def publish_setpoint(self, t: float, targets: Mapping[str, float]) -> None:
+        """Publish targets that apply from scenario time ``t`` [s] (stamped ``t0 + t``)."""
+        base = self.t0_ns if self.t0_ns is not None else 0
+        stamp = base + int(round(t * 1e9))
+        self.pub_setpoint.publish(make_joint_state(stamp, list(targets), targets.values()))
+
+
+class MonitorContext:
+    """rclpy context + :class:`Monitor` spun in a background thread (``with`` block).
+
+    The launcher handles SIGINT/SIGTERM itself, so rclpy installs no signal handlers.
+    """
+
+    def __init__(self, domain_id: int, lockstep: bool):
+        self.domain_id = domain_id
+        self.lockstep = lockstep
+        self.context = rclpy.Context()
+        self.node: Monitor | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def __enter__(self) -> Monitor:
+        from rclpy.experimental import EventsExecutor
+        rclpy.init(context=self.context, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Monitor(lockstep=self.lockstep, context=self.context)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name='crane_sil_monitor',
+                                        daemon=True)
+        self._thread.start()
+        return self.node
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set() and self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:  # noqa: BLE001 - the context was shut down under the executor
+            pass
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: BLE001
+            pass
+        if self.node is not None:
+            try:
+                self.node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        rclpy.try_shutdown(context=self.context)

@@ -1,0 +1,126 @@
+"""Progress display of a run: sim time, real-time factor, loop rate, late commands (no rclpy).
+
+On a terminal one line is redrawn in place with a progress bar; otherwise (a log file, CI)
+a plain line is printed every ``interval`` seconds.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+import sys
+import time
+from typing import TextIO
+
+__all__ = ['ProgressSnapshot', 'Progress', 'format_bar']
+
+
+@dataclass(frozen=True)
+class ProgressSnapshot:
+    """Rates over the last window: graph time [s], RTF, states/s, late commands (total)."""
+
+    graph_time: float
+    rtf: float
+    rate: float
+    states: int
+    commands: int
+    late: int
+
+    @property
+    def late_percent(self) -> float:
+        """Late commands in percent of the commands seen."""
+        return 100.0 * self.late / self.commands if self.commands else 0.0
+
+
+def format_bar(fraction: float, width: int = 24) -> str:
+    """``[#########---------------]`` for ``fraction`` in [0, 1] (clipped)."""
+    fraction = min(max(fraction, 0.0), 1.0)
+    n = int(round(fraction * width))
+    return '[' + '#' * n + '-' * (width - n) + ']'
+
+
+class Progress:
+    """Collects counters from the monitor and renders them.
+
+    Parameters
+    ----------
+    duration
+        Run length [s of graph time], or None for an open-ended run (``crane-sil up``).
+    stream
+        Where to write (default ``sys.stderr``).
+    tty
+        Force terminal (bar) or plain output; default: ``stream.isatty()``.
+    interval
+        Seconds between plain lines (terminal redraws are 5 per second).
+    """
+
+    def __init__(self, duration: float | None, stream: TextIO | None = None,
+                 tty: bool | None = None, interval: float = 5.0, window: float = 1.0):
+        self.duration = duration
+        self.stream = stream if stream is not None else sys.stderr
+        if tty is None:
+            try:
+                tty = self.stream.isatty()
+            except (AttributeError, ValueError):
+                tty = False
+        self.tty = tty
+        self.interval = 0.2 if tty else interval
+        self.window = window
+        self._samples: deque[tuple[float, float, int]] = deque()
+        self._last_draw = -1e9
+        self._drawn = False
+        self.last = ProgressSnapshot(0.0, 0.0, 0.0, 0, 0, 0)
+
+    def update(self, graph_time: float, states: int, commands: int, late: int,
+               now: float | None = None) -> ProgressSnapshot:
+        """Record the current counters; redraw if it is time. Returns the snapshot."""
+        now = time.monotonic() if now is None else now
+        self._samples.append((now, graph_time, states))
+        while len(self._samples) > 2 and now - self._samples[1][0] >= self.window:
+            self._samples.popleft()
+        t0, g0, s0 = self._samples[0]
+        dt = now - t0
+        rtf = (graph_time - g0) / dt if dt > 0 else 0.0
+        rate = (states - s0) / dt if dt > 0 else 0.0
+        self.last = ProgressSnapshot(graph_time, rtf, rate, states, commands, late)
+        if now - self._last_draw >= self.interval:
+            self._last_draw = now
+            self.draw()
+        return self.last
+
+    def line(self, snap: ProgressSnapshot | None = None) -> str:
+        """The text of one progress line (without bar)."""
+        s = snap or self.last
+        end = f'/{self.duration:.1f}' if self.duration else ''
+        return (f't={s.graph_time:7.2f}{end} s  RTF {s.rtf:5.2f}  {s.rate:6.0f} states/s  '
+                f'late commands {s.late} ({s.late_percent:.2f}%)')
+
+    def draw(self) -> None:
+        """Write the current line (in place on a terminal)."""
+        text = self.line()
+        if self.tty:
+            if self.duration:
+                frac = self.last.graph_time / self.duration
+                text = f'{format_bar(frac)} {100 * min(frac, 1.0):3.0f}%  {text}'
+            self.stream.write('\r\x1b[2K' + text)
+            self._drawn = True
+        else:
+            self.stream.write(f'progress: {text}\n')
+        self.stream.flush()
+
+    def message(self, text: str) -> None:
+        """Print a message line without breaking the bar."""
+        if self.tty and self._drawn:
+            self.stream.write('\r\x1b[2K')
+        self.stream.write(text + '\n')
+        if self.tty and self._drawn:
+            self.draw()
+        else:
+            self.stream.flush()
+
+    def finish(self) -> None:
+        """Final line; ends the in-place line on a terminal."""
+        self.draw()
+        if self.tty:
+            self.stream.write('\n')
+            self.stream.flush()

@@ -1,0 +1,449 @@
+"""Run a scenario: start the graph, drive it, watch it, stop it, report.
+
+:func:`run` is what ``crane-sil run`` and ``crane-sil up`` call. The sequence:
+
+1. run directory ``<out>/<scenario>-<UTC time>/`` with ``params.yaml`` (one merged parameter
+   file for every process), ``run_info.yaml``, ``logs/`` (one log per process, ROS logs in
+   ``logs/ros``), the bag ``bag/``, and after the run ``metrics.md`` and ``plots/``;
+2. an isolated domain (a free ``ROS_DOMAIN_ID`` unless the user set one) with localhost
+   discovery;
+3. the processes of the layout, each in its own process group, and the launcher's monitor node;
+4. until graph time reaches the duration (never, for ``up``): setpoints published a lead time
+   ahead of their stamps, progress, watchdog on child exits, ``/crane/fault`` and stalls;
+5. ordered shutdown within 5 s (SIGINT, then SIGKILL; the recorder last);
+6. the metrics table and the plot paths of the bag.
+
+Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall),
+2 refused input (scenario, options), 130 / 143 interrupted by SIGINT / SIGTERM.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import datetime as _dt
+import logging
+import os
+from pathlib import Path
+import signal
+import socket
+import sys
+import time
+from typing import Any, Sequence, TextIO
+
+import yaml
+
+from crane_ros import __version__, paths
+from crane_ros.launcher import graph
+from crane_ros.launcher.domain import acquire_domain
+from crane_ros.launcher.process import ChildExit, ProcessManager
+from crane_ros.launcher.progress import Progress
+from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
+
+__all__ = ['RunOptions', 'RunResult', 'run', 'make_run_dir', 'state_file', 'read_state',
+           'EXIT_OK', 'EXIT_FAILED', 'EXIT_USAGE', 'EXIT_SIGINT', 'EXIT_SIGTERM']
+
+_LOG = logging.getLogger('crane_ros.launcher')
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+
+
+@dataclass
+class RunOptions:
+    """What to run and how (the CLI fills it in)."""
+
+    scenario: Scenario
+    scenario_file: str | None = None
+    out_dir: Path = Path('runs')
+    record: bool = True
+    layout: graph.Layout | None = None
+    domain_id: int | None = None
+    discovery_range: str = 'LOCALHOST'
+    static_peers: str | None = None
+    open_ended: bool = False          # crane-sil up: run until Ctrl-C
+    keep_going: bool = False          # a fault / optional node exit is reported, run goes on
+    startup_timeout: float = 60.0     # [s wall] until the first state
+    stall_timeout: float = 10.0       # [s wall] without a new state once started
+    stop_timeout: float = 5.0         # [s wall] for the whole ordered shutdown
+    analyze: bool = True
+    tty: bool | None = None
+    progress_interval: float = 5.0
+    argv: Sequence[str] = field(default_factory=lambda: list(sys.argv))
+    write_state_file: bool = True
+    stream: TextIO | None = None      # progress + messages (default stderr)
+    out: TextIO | None = None         # results (default stdout)
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run`."""
+
+    exit_code: int
+    run_dir: Path | None = None
+    bag: Path | None = None
+    domain_id: int | None = None
+    reason: str = ''
+    graph_time: float = 0.0
+    states: int = 0
+    late_commands: int = 0
+    pids: list[int] = field(default_factory=list)
+    exits: list[ChildExit] = field(default_factory=list)
+    metrics: str = ''
+    plots: list[Path] = field(default_factory=list)
+
+
+def _utc_stamp() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+
+
+def make_run_dir(out_dir: Path, name: str) -> Path:
+    """Create ``<out_dir>/<name>-<UTC time>[-N]/`` (never reuses an existing directory)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = f'{name}-{_utc_stamp()}'
+    for i in range(1000):
+        cand = out_dir / (base if i == 0 else f'{base}-{i}')
+        try:
+            cand.mkdir()
+            return cand
+        except FileExistsError:
+            continue
+    raise RuntimeError(f'cannot create a run directory under {out_dir}')
+
+
+def state_file() -> Path:
+    """``$XDG_CACHE_HOME/crane_ros/current.yaml``: the latest running graph (for setpoint)."""
+    base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')
+    return base / 'crane_ros' / 'current.yaml'
+
+
+def read_state(path: Path | None = None) -> dict[str, Any] | None:
+    """The state of the latest running graph, or None if there is none (or it is gone)."""
+    path = path or state_file()
+    try:
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError):
+        return None
+    if not isinstance(data, dict) or 'domain_id' not in data:
+        return None
+    pid = data.get('pid')
+    if isinstance(pid, int):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            pass
+    return data
+
+
+def _write_state(info: dict[str, Any]) -> Path | None:
+    path = state_file()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f'.{os.getpid()}.tmp')
+        tmp.write_text(yaml.safe_dump(info, sort_keys=False), encoding='utf-8')
+        tmp.replace(path)
+        return path
+    except OSError as exc:
+        _LOG.warning('cannot write the state file %s: %s', path, exc)
+        return None
+
+
+def _remove_state(path: Path | None) -> None:
+    if path is None:
+        return
+    try:
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        if isinstance(data, dict) and data.get('pid') == os.getpid():
+            path.unlink()
+    except (OSError, yaml.YAMLError):
+        pass
+
+
+class _Signals:
+    """Turns SIGINT/SIGTERM into a flag while installed (restored on exit)."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._saved: dict[int, Any] = {}
+
+    def __enter__(self) -> '_Signals':
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._saved[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame) -> None:  # noqa: ARG002
+        if self.received is None:
+            self.received = signum
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+
+
+def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
+    wanted = {'plant', 'controller'}
+    if sc.controller.type == 'afbhsmc':
+        wanted.add('fuzzy_tuner')
+    if not sc.disturbance.empty:
+        wanted.add('disturbance')
+    if record:
+        wanted.add('recorder')
+    have = graph.available_nodes()
+    missing_required = sorted({'plant', 'controller'} - have)
+    if missing_required:
+        raise ScenarioError('', 'node(s) not installed: ' + ', '.join(
+            graph.node_name(k) for k in missing_required))
+    for key in sorted(wanted - have):
+        wanted.discard(key)
+        if key == 'fuzzy_tuner':
+            say('warning: crane_fuzzy_tuner is not installed: running bhsmc instead of afbhsmc')
+            sc = sc.with_overrides(controller_type='bhsmc')
+        elif key == 'disturbance':
+            say('warning: crane_disturbance is not installed: the run has no disturbance')
+        else:
+            say('warning: crane_recorder is not installed: nothing is recorded')
+    return wanted, sc
+
+
+def _layout(options: RunOptions, wanted: set[str]) -> graph.Layout:
+    base = options.layout or graph.default_layout()
+    layout = graph.filter_layout(base, wanted)
+    placed = {k for g in layout for k in g}
+    extra = tuple((k,) for k in graph.NODE_KEYS if k in wanted and k not in placed)
+    return layout + extra
+
+
+def run(options: RunOptions) -> RunResult:
+    """Run a scenario (or an open-ended graph); see the module docstring."""
+    stream = options.stream or sys.stderr
+    out = options.out or sys.stdout
+
+    def say(text: str) -> None:
+        stream.write(text + '\n')
+        stream.flush()
+
+    with _Signals() as sigs:
+        try:
+            return _run(options, sigs, say, stream, out)
+        except ScenarioError as exc:
+            say(f'error: {exc}')
+            return RunResult(EXIT_USAGE, reason=str(exc))
+
+
+def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) -> RunResult:
+    sc = options.scenario
+    wanted, sc = _plan_nodes(sc, options.record, say)
+    layout = _layout(options, wanted)
+    shipped = graph.load_param_files(
+        graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
+    graph.check_overrides(sc, shipped, options.scenario_file)
+
+    run_dir = make_run_dir(options.out_dir, sc.name)
+    logs = run_dir / 'logs'
+    (logs / 'ros').mkdir(parents=True)
+    bag = run_dir / 'bag' if 'recorder' in wanted else None
+    requested = options.domain_id
+    if requested is None and os.environ.get('ROS_DOMAIN_ID', '').strip():
+        requested = int(os.environ['ROS_DOMAIN_ID'])
+    lock = acquire_domain(requested)
+    result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
+    state_path = None
+    try:
+        min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
+        params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
+                                    run_info_file=run_dir / 'run_info.yaml')
+        params_file = graph.write_params(params, run_dir / 'params.yaml')
+        specs = graph.process_specs(layout, params_file)
+        info = {
+            'scenario': scenario_to_dict(sc),
+            'scenario_file': options.scenario_file,
+            'seed': sc.seed,
+            'mode': sc.mode,
+            'crane_ros_version': __version__,
+            'command_line': list(options.argv),
+            'started_utc': _dt.datetime.now(_dt.timezone.utc).isoformat(),
+            'host': socket.gethostname(),
+            'ros_domain_id': lock.domain_id,
+            'discovery_range': options.discovery_range,
+            'layout': graph.format_layout(layout),
+            'processes': {s.name: list(s.argv) for s in specs},
+            'parameters': params,
+        }
+        (run_dir / 'run_info.yaml').write_text(
+            yaml.safe_dump(info, sort_keys=False, default_flow_style=None, width=99),
+            encoding='utf-8')
+        say(f'crane-sil: {sc.name} ({sc.mode}, {sc.controller.type}/{sc.controller.gain_set}, '
+            f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
+        say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE={options.discovery_range}; processes: '
+            + '; '.join(s.label for s in specs))
+        env = graph.child_env(os.environ, lock.domain_id, logs / 'ros',
+                              discovery_range=options.discovery_range,
+                              static_peers=options.static_peers)
+        # The monitor (this process) joins the same domain with the same discovery settings.
+        for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS'):
+            if key in env:
+                os.environ[key] = env[key]
+            else:
+                os.environ.pop(key, None)
+        os.environ['ROS_DOMAIN_ID'] = str(lock.domain_id)
+        if options.write_state_file:
+            state_path = _write_state({
+                'domain_id': lock.domain_id, 'pid': os.getpid(), 'run_dir': str(run_dir),
+                'scenario': sc.name, 'mode': sc.mode,
+                'discovery_range': options.discovery_range,
+                'started_utc': info['started_utc']})
+        manager = ProcessManager(env, logs, cwd=run_dir)
+        try:
+            # Start order: recorder first, so it is subscribed early; the plant waits anyway.
+            for spec in sorted(specs, key=lambda s: -s.stop_order):
+                manager.start(spec)
+            result.pids = manager.pids
+            _supervise(options, sc, manager, sigs, result, say, stream)
+        finally:
+            exits = manager.stop(options.stop_timeout)
+            result.exits.extend(exits)
+            _report_stop(exits, result, say)
+        if bag is not None and not (bag / 'metadata.yaml').is_file() and result.exit_code == 0:
+            result.exit_code = EXIT_FAILED
+            result.reason = f'the recorder did not finalise {bag} (see {logs})'
+            say(f'error: {result.reason}')
+    finally:
+        _remove_state(state_path)
+        lock.release()
+    _finish(options, result, say, out)
+    return result
+
+
+def _describe(ex: ChildExit) -> str:
+    text = f'{ex.spec.label}, pid {ex.pid}, {ex.description}'
+    tail = [ln for ln in ex.log_tail.splitlines() if ln.strip()]
+    words = ('error', 'exception', 'refused', 'traceback', 'fault')
+    hints = [ln for ln in tail if any(w in ln.lower() for w in words)]
+    if hints:
+        text += ': ' + hints[-1].strip()
+    return text
+
+
+def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs: _Signals,
+               result: RunResult, say, stream: TextIO) -> None:
+    from crane_ros.launcher.monitor import MonitorContext
+
+    progress = Progress(None if options.open_ended else sc.duration, stream=stream,
+                        tty=options.tty, interval=options.progress_interval)
+    pending = list(sc.timed_setpoints)
+    t_start = time.monotonic()
+    failures: list[str] = []
+    with MonitorContext(result.domain_id or 0, sc.mode == 'lockstep') as mon:
+        while True:
+            time.sleep(0.02)
+            if sigs.received is not None:
+                name = signal.Signals(sigs.received).name
+                result.exit_code = EXIT_SIGINT if sigs.received == signal.SIGINT \
+                    else EXIT_SIGTERM
+                result.reason = f'interrupted by {name}'
+                progress.message(f'crane-sil: {name}: stopping the graph')
+                break
+            for ex in manager.poll():
+                result.exits.append(ex)
+                msg = f'{_describe(ex)}'
+                if ex.spec.critical or not options.keep_going:
+                    failures.append(f'node died: {msg}')
+                else:
+                    progress.message(f'warning: node died, run goes on: {msg}')
+                    result.reason = result.reason or f'node died: {msg}'
+            for fault in mon.take_faults():
+                text = f'fault at t={fault.graph_time:.3f} s: {fault}'
+                if options.keep_going:
+                    progress.message(f'warning: {text}')
+                    result.reason = result.reason or text
+                else:
+                    failures.append(text)
+            if failures:
+                result.exit_code = EXIT_FAILED
+                result.reason = failures[0]
+                for f in failures:
+                    progress.message(f'error: {f}')
+                break
+            now = time.monotonic()
+            if not mon.started:
+                if now - t_start > options.startup_timeout:
+                    result.exit_code = EXIT_FAILED
+                    result.reason = (f'no state on /crane/joint_states within '
+                                     f'{options.startup_timeout:g} s (see {manager.log_dir})')
+                    progress.message(f'error: {result.reason}')
+                    break
+                continue
+            gt = mon.graph_time
+            while pending and gt >= pending[0].t - sc.setpoint_lead:
+                sp = pending.pop(0)
+                mon.publish_setpoint(sp.t, sp.as_dict)
+                if gt > sp.t:
+                    progress.message(f'warning: setpoint for t={sp.t:g} s sent late '
+                                     f'(t={gt:.3f} s): the run is not exactly reproducible')
+            progress.update(gt, mon.states, mon.commands, mon.late_commands, now)
+            if mon.last_state_wall is not None and now - mon.last_state_wall \
+                    > options.stall_timeout:
+                result.exit_code = EXIT_FAILED
+                result.reason = (f'the graph stalled: no state for {options.stall_timeout:g} s '
+                                 f'at t={gt:.3f} s')
+                progress.message(f'error: {result.reason}')
+                break
+            if not options.open_ended and gt >= sc.duration:
+                result.exit_code = EXIT_OK if not result.reason else EXIT_FAILED
+                break
+        if mon.started:
+            progress.update(mon.graph_time, mon.states, mon.commands, mon.late_commands)
+            progress.finish()
+        result.graph_time = mon.graph_time
+        result.states = mon.states
+        result.late_commands = mon.late_commands
+        # Faults raised while stopping are expected (e.g. command time-outs): ignored.
+
+
+def _report_stop(exits: list[ChildExit], result: RunResult, say) -> None:
+    for ex in exits:
+        if ex.returncode not in (0, -signal.SIGINT, -signal.SIGTERM) and ex.expected:
+            say(f'warning: while stopping: {_describe(ex)}')
+
+
+def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
+    run_dir = result.run_dir
+    if run_dir is None:
+        return
+    summary = {'exit_code': result.exit_code, 'reason': result.reason,
+               'graph_time': result.graph_time, 'states': result.states,
+               'late_commands': result.late_commands,
+               'finished_utc': _dt.datetime.now(_dt.timezone.utc).isoformat()}
+    try:
+        (run_dir / 'result.yaml').write_text(yaml.safe_dump(summary, sort_keys=False),
+                                             encoding='utf-8')
+    except OSError:
+        pass
+    if result.bag is not None and (result.bag / 'metadata.yaml').is_file() \
+            and options.analyze and result.exit_code in (EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM):
+        try:
+            from crane_ros.cli.analysis import analyze_bag
+        except ImportError as exc:
+            say(f'warning: analysis not available ({exc}); bag: {result.bag}')
+        else:
+            try:
+                table, plots = analyze_bag(result.bag, plots_dir=run_dir / 'plots')
+            except Exception as exc:  # noqa: BLE001 - report, keep the run's result
+                say(f'warning: analysis of {result.bag} failed: {exc}')
+            else:
+                result.metrics, result.plots = table, list(plots)
+                (run_dir / 'metrics.md').write_text(table + '\n', encoding='utf-8')
+                out.write(table.rstrip() + '\n\n')
+                for p in plots:
+                    out.write(f'plot: {p}\n')
+    if result.bag is not None and (result.bag / 'metadata.yaml').is_file():
+        out.write(f'bag: {result.bag}\n')
+    out.write(f'run directory: {run_dir}\n')
+    out.flush()
+    if result.exit_code == EXIT_OK:
+        say(f'crane-sil: done: {result.graph_time:.3f} s of graph time, {result.states} states')
+    else:
+        say(f'crane-sil: FAILED ({result.exit_code}): {result.reason}')

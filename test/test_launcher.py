@@ -1,0 +1,368 @@
+"""The launcher: process manager (stand-in children), graph planning, and end-to-end runs.
+
+Unit tests use stand-in children (``python -c ...``) only for the process manager; the
+integration tests run the real nodes through ``crane-sil``.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from crane_ros import paths
+from crane_ros.launcher import graph
+from crane_ros.launcher.domain import acquire_domain, domain_port_in_use
+from crane_ros.launcher.process import describe_exit, ProcessManager, ProcessSpec
+from crane_ros.launcher.progress import format_bar, Progress
+from crane_ros.scenario import load_scenario, parse_scenario, ScenarioError
+
+PY = sys.executable
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f'/proc/{pid}/stat') as fh:
+            return fh.read().split(')')[-1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
+def _spec(name, code, order=0, critical=True):
+    return ProcessSpec(name=name, argv=(PY, '-c', code), nodes=(f'crane_{name}',),
+                       stop_order=order, critical=critical)
+
+
+SLEEPER = 'import time\nwhile True: time.sleep(0.05)'
+# Ends on SIGINT after writing a marker (like the recorder finalising its bag).
+GRACEFUL = ('import signal, sys, time, pathlib\n'
+            'def h(*a):\n'
+            '    pathlib.Path(sys.argv[1]).write_text(str(time.monotonic()))\n'
+            '    sys.exit(0)\n'
+            'signal.signal(signal.SIGINT, h)\n'
+            'print("ready", flush=True)\n'
+            'while True: time.sleep(0.01)')
+STUBBORN = ('import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n'
+            'signal.signal(signal.SIGTERM, signal.SIG_IGN)\nprint("ready", flush=True)\n'
+            'while True: time.sleep(0.05)')
+# Starts a grandchild in its own process group's... same group (the default), then sleeps.
+FORKER = ('import subprocess, sys, time\n'
+          'p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])\n'
+          'print(p.pid, flush=True)\n'
+          'while True: time.sleep(0.05)')
+
+
+def _wait_log(child, text, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if text in child.log_path.read_text(errors='replace'):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+# ----------------------------------------------------------------------------- process manager
+
+@pytest.mark.parametrize('code,expected', [
+    ('import sys; sys.exit(0)', 0),
+    ('import sys; sys.exit(2)', 2),
+    ('raise SystemExit(1)', 1),
+    ('import os, signal; os.kill(os.getpid(), signal.SIGKILL)', -signal.SIGKILL),
+])
+def test_child_exit_is_reported_once_with_its_code(tmp_path, code, expected):
+    with ProcessManager(os.environ, tmp_path) as pm:
+        child = pm.start(_spec('c', code))
+        assert child.wait(20.0) == expected
+        exits = pm.poll()
+        assert [(e.pid, e.returncode, e.expected) for e in exits] == [
+            (child.pid, expected, False)]
+        assert pm.poll() == []
+        assert exits[0].spec.nodes == ('crane_c',)
+
+
+@pytest.mark.parametrize('code,text', [
+    (0, 'exited cleanly'), (1, 'crashed'), (2, 'refused its parameters'), (7, 'code 7'),
+    (-9, 'SIGKILL'), (-2, 'SIGINT'), (-15, 'SIGTERM'),
+])
+def test_describe_exit(code, text):
+    assert text in describe_exit(code)
+
+
+def test_log_of_each_child_goes_to_its_file(tmp_path):
+    with ProcessManager(os.environ, tmp_path / 'logs') as pm:
+        a = pm.start(_spec('a', 'print("hello from a")'))
+        b = pm.start(_spec('b', 'import sys; print("oops", file=sys.stderr); sys.exit(1)'))
+        a.wait(20.0)
+        b.wait(20.0)
+        assert 'hello from a' in (tmp_path / 'logs' / 'a.log').read_text()
+        assert 'oops' in (tmp_path / 'logs' / 'b.log').read_text()
+        exits = {e.spec.name: e for e in pm.poll()}
+        assert 'oops' in exits['b'].log_tail
+
+
+def test_duplicate_names_are_refused(tmp_path):
+    with ProcessManager(os.environ, tmp_path) as pm:
+        pm.start(_spec('a', 'pass'))
+        with pytest.raises(ValueError, match='already'):
+            pm.start(_spec('a', 'pass'))
+
+
+def test_children_run_in_their_own_process_group(tmp_path):
+    with ProcessManager(os.environ, tmp_path) as pm:
+        child = pm.start(_spec('a', SLEEPER))
+        assert os.getpgid(child.pid) == child.pid != os.getpgid(0)
+
+
+def test_stop_is_ordered_and_graceful(tmp_path):
+    """Order 0 gets SIGINT first; the 'recorder' (order 1) only after order 0 has ended."""
+    m0, m1 = tmp_path / 'm0', tmp_path / 'm1'
+    pm = ProcessManager(os.environ, tmp_path)
+    graph_proc = pm.start(ProcessSpec('graph', (PY, '-c', GRACEFUL, str(m0)), stop_order=0))
+    rec = pm.start(ProcessSpec('recorder', (PY, '-c', GRACEFUL, str(m1)), stop_order=1))
+    assert _wait_log(graph_proc, 'ready') and _wait_log(rec, 'ready')
+    t0 = time.monotonic()
+    exits = pm.stop(5.0)
+    assert time.monotonic() - t0 < 5.0
+    assert {e.spec.name: e.returncode for e in exits} == {'graph': 0, 'recorder': 0}
+    assert all(e.expected for e in exits)
+    assert float(m0.read_text()) < float(m1.read_text())
+    assert not _alive(graph_proc.pid) and not _alive(rec.pid)
+
+
+def test_stop_kills_a_stubborn_child_within_the_budget(tmp_path):
+    pm = ProcessManager(os.environ, tmp_path)
+    stubborn = pm.start(ProcessSpec('stubborn', (PY, '-c', STUBBORN), stop_order=0))
+    last = pm.start(ProcessSpec('last', (PY, '-c', STUBBORN), stop_order=1))
+    assert _wait_log(stubborn, 'ready') and _wait_log(last, 'ready')
+    t0 = time.monotonic()
+    exits = pm.stop(2.0)
+    elapsed = time.monotonic() - t0
+    assert elapsed < 2.5
+    assert {e.returncode for e in exits} == {-signal.SIGKILL}
+    assert not _alive(stubborn.pid) and not _alive(last.pid)
+
+
+def test_no_orphans_grandchildren_die_with_the_group(tmp_path):
+    pm = ProcessManager(os.environ, tmp_path)
+    child = pm.start(_spec('forker', FORKER))
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not child.log_path.read_text().strip():
+        time.sleep(0.02)
+    grandchild = int(child.log_path.read_text().split()[0])
+    assert _alive(grandchild)
+    pm.stop(3.0)
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline and _alive(grandchild):
+        time.sleep(0.02)
+    assert not _alive(grandchild)
+
+
+def test_a_crashed_childs_group_is_cleaned_up(tmp_path):
+    """The child dies by itself; its grandchild must not outlive it (killpg on exit)."""
+    code = FORKER.replace('while True: time.sleep(0.05)', 'time.sleep(0.3)\nraise SystemExit(1)')
+    with ProcessManager(os.environ, tmp_path) as pm:
+        child = pm.start(_spec('forker', code))
+        assert child.wait(20.0) == 1
+        grandchild = int(child.log_path.read_text().split()[0])
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline and _alive(grandchild):
+            time.sleep(0.02)
+        assert not _alive(grandchild)
+
+
+def test_children_die_when_the_launcher_is_killed(tmp_path):
+    """PR_SET_PDEATHSIG: SIGKILL of the managing process still ends its children."""
+    script = (
+        'import os, sys, time\n'
+        'from crane_ros.launcher.process import ProcessManager, ProcessSpec\n'
+        'pm = ProcessManager(os.environ, sys.argv[1])\n'
+        'c = pm.start(ProcessSpec("s", (sys.executable, "-c", "import time; time.sleep(60)")))\n'
+        'print(c.pid, flush=True)\n'
+        'time.sleep(60)\n')
+    mgr = subprocess.Popen([PY, '-c', script, str(tmp_path)], stdout=subprocess.PIPE,
+                           text=True)
+    try:
+        child_pid = int(mgr.stdout.readline())
+        assert _alive(child_pid)
+        mgr.kill()
+        mgr.wait(5)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and _alive(child_pid):
+            time.sleep(0.02)
+        assert not _alive(child_pid)
+    finally:
+        mgr.kill()
+        mgr.wait(5)
+
+
+# ----------------------------------------------------------------------------- planning
+
+def test_default_layout_and_parse_round_trip():
+    layout = graph.default_layout()
+    assert layout == (('plant', 'controller'), ('fuzzy_tuner', 'disturbance'), ('recorder',))
+    assert graph.parse_layout(graph.format_layout(layout)) == layout
+
+
+@pytest.mark.parametrize('text,reason', [
+    ('plant', 'controller'), ('controller', 'plant'), ('plant,controller;camera', 'unknown'),
+    ('plant,controller;plant', 'twice'),
+])
+def test_bad_layouts(text, reason):
+    with pytest.raises(ValueError, match=reason):
+        graph.parse_layout(text)
+
+
+def test_filter_layout_drops_empty_groups():
+    layout = graph.filter_layout(graph.default_layout(), {'plant', 'controller', 'recorder'})
+    assert layout == (('plant', 'controller'), ('recorder',))
+
+
+def test_process_specs(tmp_path):
+    specs = graph.process_specs(graph.default_layout(), tmp_path / 'params.yaml')
+    by = {s.name: s for s in specs}
+    assert set(by) == {'plant_controller', 'fuzzy_tuner_disturbance', 'recorder'}
+    pc = by['plant_controller']
+    assert pc.argv[-5:] == ('plant', 'controller', '--ros-args', '--params-file',
+                            str(tmp_path / 'params.yaml'))
+    assert 'crane_graph' in ' '.join(pc.argv)
+    assert 'crane_recorder' in ' '.join(by['recorder'].argv)
+    assert by['recorder'].stop_order > pc.stop_order
+    assert pc.critical and by['recorder'].critical
+    assert not by['fuzzy_tuner_disturbance'].critical
+    assert pc.nodes == ('crane_plant', 'crane_controller')
+
+
+def _shipped(gain_set='tuned'):
+    return graph.load_param_files(graph.shipped_param_files(paths.config_dir(), gain_set))
+
+
+def test_build_params_for_the_paper_5_3_scenario(tmp_path):
+    sc = load_scenario(paths.scenario_file('paper_5_3_disturbed'))
+    params = graph.build_params(sc, _shipped(), min_subscribers=5,
+                                bag_path=tmp_path / 'bag', run_info_file=tmp_path / 'ri.yaml')
+    assert params['/**'] == {'ros__parameters': {'use_sim_time': True}}
+    plant = params['crane_plant']['ros__parameters']
+    assert plant['mode'] == 'lockstep' and plant['min_subscribers'] == 5
+    assert plant['initial_state'] == [0.0, 0.0, 0.0, 0.0, 0.0, 0.01]
+    assert plant['m_c'] == 5000.0   # shared model parameters copied from /**
+    ctl = params['crane_controller']['ros__parameters']
+    assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'trapezoid'
+    assert ctl['initial_target'] == [10.0, 5.0, 15.0]
+    dist = params['crane_disturbance']['ros__parameters']
+    assert dist['pulse_joint'] == [p.joint for p in sc.disturbance.pulses]
+    assert dist['pulse_amplitude'][0] == 1000.0 and dist['seed'] == 3
+    rec = params['crane_recorder']['ros__parameters']
+    assert rec['bag_path'] == str(tmp_path / 'bag')
+    assert rec['run_info_file'] == str(tmp_path / 'ri.yaml')
+    path = graph.write_params(params, tmp_path / 'params.yaml')
+    assert yaml.safe_load(path.read_text()) == params
+
+
+def test_build_params_partial_initial_target_holds_the_other_joints():
+    sc = load_scenario(paths.scenario_file('operator_cycle'))
+    params = graph.build_params(sc, _shipped(), min_subscribers=3)
+    ctl = params['crane_controller']['ros__parameters']
+    assert ctl['initial_target'] == [4.0, 3.0, 5.0]   # drum stays at the initial 5 rad
+    assert 'pulse_joint' not in params['crane_disturbance']['ros__parameters']  # empty lists
+
+
+def test_scenario_overrides_win_and_unknown_ones_are_refused():
+    base = {'name': 'o', 'duration': 5.0, 'parameters': {'crane_plant': {'substeps': 3},
+                                                         '/**': {'m_c': 4000.0}}}
+    sc = parse_scenario(base)
+    shipped = _shipped()
+    graph.check_overrides(sc, shipped)
+    params = graph.build_params(sc, shipped, min_subscribers=2)
+    assert params['crane_plant']['ros__parameters']['substeps'] == 3
+    assert params['crane_plant']['ros__parameters']['m_c'] == 4000.0
+    assert params['crane_recorder']['ros__parameters']['m_c'] == 4000.0
+    bad = parse_scenario({**base, 'parameters': {'crane_plant': {'substepz': 3}}})
+    with pytest.raises(ScenarioError) as info:
+        graph.check_overrides(bad, shipped, 'x.yaml')
+    assert info.value.key == 'parameters.crane_plant.substepz'
+    assert 'unknown parameter' in info.value.reason and info.value.file == 'x.yaml'
+
+
+def test_realtime_scenario_has_no_sim_time():
+    sc = parse_scenario({'name': 'r', 'duration': 5.0, 'mode': 'realtime'})
+    params = graph.build_params(sc, _shipped(), min_subscribers=2)
+    assert params['/**']['ros__parameters']['use_sim_time'] is False
+    assert params['crane_plant']['ros__parameters']['mode'] == 'realtime'
+
+
+def test_child_env(tmp_path):
+    base = {'ROS_STATIC_PEERS': '1.2.3.4', '_ROS_WHEELS_BOOTSTRAP_COMPLETE': '1',
+            'LD_LIBRARY_PATH': '/x', 'HOME': '/root'}
+    env = graph.child_env(base, 17, tmp_path)
+    assert env['ROS_DOMAIN_ID'] == '17'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert env['ROS_LOG_DIR'] == str(tmp_path) and 'ROS_STATIC_PEERS' not in env
+    assert env['_ROS_WHEELS_BOOTSTRAP_COMPLETE'] == '1'
+    other = graph.child_env(base, 3, tmp_path, same_venv=False, discovery_range='SUBNET',
+                            static_peers='10.0.0.2')
+    assert '_ROS_WHEELS_BOOTSTRAP_COMPLETE' not in other and 'LD_LIBRARY_PATH' not in other
+    assert other['ROS_STATIC_PEERS'] == '10.0.0.2'
+    assert other['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+
+
+def test_acquire_domain_gives_distinct_ids_while_held():
+    locks = [acquire_domain() for _ in range(5)]
+    try:
+        ids = [lk.domain_id for lk in locks]
+        assert len(set(ids)) == 5 and all(1 <= d <= 232 for d in ids)
+    finally:
+        for lk in locks:
+            lk.release()
+    with acquire_domain(42) as lk:
+        assert lk.domain_id == 42
+    with pytest.raises(ValueError):
+        acquire_domain(233)
+
+
+def test_domain_port_probe_sees_a_bound_port():
+    import socket
+    free = next(d for d in range(150, 232) if not domain_port_in_use(d))
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(('127.0.0.1', 7400 + 250 * free + 10))
+    try:
+        assert domain_port_in_use(free)
+    finally:
+        s.close()
+
+
+def test_progress_plain_and_bar():
+    out = io.StringIO()
+    p = Progress(20.0, stream=out, tty=False, interval=1.0)
+    p.update(0.0, 0, 0, 0, now=0.0)
+    p.update(2.0, 2000, 2000, 4, now=1.0)
+    snap = p.update(4.0, 4000, 4000, 4, now=2.0)
+    assert snap.rtf == pytest.approx(2.0) and snap.rate == pytest.approx(2000.0)
+    assert snap.late_percent == pytest.approx(0.1)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 3 and all(ln.startswith('progress: t=') for ln in lines)
+    assert 'RTF  2.00' in lines[-1] and 'late commands 4' in lines[-1]
+    bar = io.StringIO()
+    q = Progress(10.0, stream=bar, tty=True)
+    q.update(5.0, 10, 10, 0, now=0.0)
+    q.finish()
+    assert '\r' in bar.getvalue() and format_bar(0.5) in bar.getvalue()
+    assert format_bar(2.0, 4) == '[####]' and format_bar(-1, 4) == '[----]'
+
+
+def test_launcher_pure_modules_do_not_import_rclpy():
+    code = ('import sys\n'
+            'import crane_ros.launcher.process, crane_ros.launcher.graph\n'
+            'import crane_ros.launcher.domain, crane_ros.launcher.progress\n'
+            'import crane_ros.launcher.runner\n'
+            'sys.exit(1 if "rclpy" in sys.modules else 0)')
+    assert subprocess.run([PY, '-c', code], timeout=60).returncode == 0
