@@ -428,9 +428,16 @@ class Scenario:
     def with_overrides(self, **changes: Any) -> 'Scenario':
         """Return a re-validated copy; ``None`` values are ignored (CLI options not given).
 
-        ``controller_type`` replaces ``controller.type``.
+        ``controller_type`` replaces ``controller.type``. A shorter ``duration`` drops the
+        setpoints and pulses after the new end (a run cut short, as ``--duration`` asks).
         """
         changes = {k: v for k, v in changes.items() if v is not None}
+        if 'duration' in changes:
+            end = _num('duration', changes['duration'])
+            changes.setdefault('setpoints', tuple(s for s in self.setpoints if s.t <= end))
+            dist = changes.get('disturbance', self.disturbance)
+            changes['disturbance'] = dataclasses.replace(
+                dist, pulses=tuple(p for p in dist.pulses if p.start < end))
         ctype = changes.pop('controller_type', None)
         if ctype is not None:
             changes['controller'] = _wrap('controller', dataclasses.replace, self.controller,

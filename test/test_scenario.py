@@ -243,8 +243,11 @@ def test_with_overrides_revalidates():
     sc2 = sc.with_overrides(mode='realtime', duration=None, controller_type='lqr', seed=7)
     assert (sc2.mode, sc2.duration, sc2.controller.type, sc2.seed) == ('realtime', 20.0, 'lqr', 7)
     assert sc.mode == 'lockstep'
-    with pytest.raises(ScenarioError, match='setpoints'):
-        sc.with_overrides(duration=5.0)   # the setpoint at 10 s is now after the end
+    short = sc.with_overrides(duration=5.0)   # cut short: later setpoints, pulses dropped
+    assert [s.t for s in short.setpoints] == [0.0] and short.disturbance.pulses == ()
+    assert sc.with_overrides(duration=5.5).disturbance.pulses == sc.disturbance.pulses
+    with pytest.raises(ScenarioError, match='duration'):
+        sc.with_overrides(duration=-1.0)
     with pytest.raises(ScenarioError, match='controller'):
         sc.with_overrides(controller_type='pid')
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 from pathlib import Path
@@ -161,6 +162,9 @@ def _overrides(args: argparse.Namespace, sc):
 def _start(args: argparse.Namespace, *, open_ended: bool, default=None) -> int:
     from crane_ros.launcher.runner import run
     from crane_ros.scenario import ScenarioError
+
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.WARNING, format='crane-sil: %(levelname)s: %(message)s')
 
     try:
         sc, source = _load(args, default)

@@ -39,13 +39,17 @@ from crane_ros.launcher.process import ChildExit, ProcessManager
 from crane_ros.launcher.progress import Progress
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
-__all__ = ['RunOptions', 'RunResult', 'run', 'make_run_dir', 'state_file', 'read_state',
-           'EXIT_OK', 'EXIT_FAILED', 'EXIT_USAGE', 'EXIT_SIGINT', 'EXIT_SIGTERM']
+__all__ = ['LaunchError', 'RunOptions', 'RunResult', 'run', 'make_run_dir', 'state_file',
+           'read_state', 'EXIT_OK', 'EXIT_FAILED', 'EXIT_USAGE', 'EXIT_SIGINT', 'EXIT_SIGTERM']
 
 _LOG = logging.getLogger('crane_ros.launcher')
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+
+
+class LaunchError(RuntimeError):
+    """The graph cannot be started (e.g. a required node is not installed)."""
 
 
 @dataclass
@@ -193,7 +197,7 @@ def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
     have = graph.available_nodes()
     missing_required = sorted({'plant', 'controller'} - have)
     if missing_required:
-        raise ScenarioError('', 'node(s) not installed: ' + ', '.join(
+        raise LaunchError('node(s) not installed: ' + ', '.join(
             graph.node_name(k) for k in missing_required))
     for key in sorted(wanted - have):
         wanted.discard(key)
@@ -230,6 +234,9 @@ def run(options: RunOptions) -> RunResult:
         except ScenarioError as exc:
             say(f'error: {exc}')
             return RunResult(EXIT_USAGE, reason=str(exc))
+        except LaunchError as exc:
+            say(f'error: {exc}')
+            return RunResult(EXIT_FAILED, reason=str(exc))
 
 
 def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) -> RunResult:
@@ -341,9 +348,12 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
             time.sleep(0.02)
             if sigs.received is not None:
                 name = signal.Signals(sigs.received).name
-                result.exit_code = EXIT_SIGINT if sigs.received == signal.SIGINT \
-                    else EXIT_SIGTERM
-                result.reason = f'interrupted by {name}'
+                if options.open_ended and not result.reason:
+                    result.exit_code = EXIT_OK   # crane-sil up ends with Ctrl-C by design
+                else:
+                    result.exit_code = EXIT_SIGINT if sigs.received == signal.SIGINT \
+                        else EXIT_SIGTERM
+                result.reason = result.reason or f'interrupted by {name}'
                 progress.message(f'crane-sil: {name}: stopping the graph')
                 break
             for ex in manager.poll():
@@ -444,6 +454,7 @@ def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
     out.write(f'run directory: {run_dir}\n')
     out.flush()
     if result.exit_code == EXIT_OK:
-        say(f'crane-sil: done: {result.graph_time:.3f} s of graph time, {result.states} states')
+        say(f'crane-sil: done: {result.graph_time:.3f} s of graph time, {result.states} states'
+            + (f' ({result.reason})' if result.reason else ''))
     else:
         say(f'crane-sil: FAILED ({result.exit_code}): {result.reason}')
