@@ -1,0 +1,230 @@
+"""Metrics on synthetic signals with known answers."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from crane_ros import metrics as M
+from crane_ros import names
+from crane_ros.bag.reader import BagData, TopicData
+from crane_ros.params import ParameterError
+
+
+def second_order(t, zeta, wn):
+    """Unit step response of wn^2 / (s^2 + 2 zeta wn s + wn^2), 0 < zeta < 1."""
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    return 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t)
+                                         + zeta / math.sqrt(1 - zeta ** 2) * np.sin(wd * t))
+
+
+def exact_settling(zeta, wn, band=0.02, t_end=60.0):
+    """Last instant |y - 1| = band, found on the closed form (fine bracket + brentq)."""
+    t = np.linspace(0, t_end, 2_000_001)
+    e = np.abs(second_order(t, zeta, wn) - 1) - band
+    i = np.flatnonzero(e > 0)[-1]
+    return brentq(lambda s: abs(second_order(s, zeta, wn) - 1) - band, t[i], t[i + 1])
+
+
+def exact_crossing(level, zeta, wn):
+    t = np.linspace(0, 20, 200_001)
+    i = np.flatnonzero(second_order(t, zeta, wn) >= level)[0]
+    return brentq(lambda s: second_order(s, zeta, wn) - level, t[i - 1], t[i])
+
+
+CASES = [  # zeta, wn [rad/s], amplitude, offset
+    (0.3, 2.0, 1.0, 0.0),
+    (0.5, 1.0, 5.0, 2.0),
+    (0.7, 3.0, -2.0, 1.0),
+    (0.15, 1.5, 0.5, -3.0),
+]
+
+
+@pytest.mark.parametrize('zeta,wn,amp,y0', CASES)
+def test_second_order_step(zeta, wn, amp, y0):
+    t = np.arange(0, 40, 1e-3)
+    y = y0 + amp * second_order(t, zeta, wn)
+    m = M.step_metrics(t, y, y0 + amp)
+    os_exact = 100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2))
+    assert m.overshoot_pct == pytest.approx(os_exact, rel=1e-4, abs=1e-4)
+    assert m.peak_time == pytest.approx(math.pi / (wn * math.sqrt(1 - zeta ** 2)), abs=1e-3)
+    ts = exact_settling(zeta, wn)
+    assert m.settling_time == pytest.approx(ts, abs=1e-3)
+    # the classical envelope bound holds
+    assert m.settling_time <= -math.log(0.02 * math.sqrt(1 - zeta ** 2)) / (zeta * wn) + 1e-3
+    tr = exact_crossing(0.9, zeta, wn) - exact_crossing(0.1, zeta, wn)
+    assert m.rise_time == pytest.approx(tr, abs=1e-4)
+    assert m.steady_state_error == pytest.approx(0.0, abs=1e-3 * abs(amp))
+
+
+def test_first_order_settling_is_ln50_tau():
+    tau = 0.8
+    t = np.arange(0, 20, 1e-3)
+    y = 1 - np.exp(-t / tau)
+    m = M.step_metrics(t, y, 1.0)
+    assert m.settling_time == pytest.approx(tau * math.log(50), abs=1e-4)
+    assert m.overshoot_pct == 0.0
+    assert m.rise_time == pytest.approx(tau * math.log(9), abs=1e-4)
+    band5 = M.step_metrics(t, y, 1.0, config=M.MetricsConfig(band=0.05))
+    assert band5.settling_time == pytest.approx(tau * math.log(20), abs=1e-4)
+
+
+def test_step_start_and_steady_state_error():
+    t = np.arange(0, 30, 1e-3)
+    y = np.where(t < 5, 1.0, 1.0 + 2 * (1 - np.exp(-(t - 5) / 0.5)) * 0.99)
+    m = M.step_metrics(t, y, 3.0, t_start=5.0)
+    assert m.initial == 1.0 and m.t_start == 5.0
+    assert m.steady_state_error == pytest.approx(0.02, abs=1e-6)
+    assert m.settled_at == pytest.approx(5.0 + m.settling_time)
+
+
+def test_unsettled_and_no_step():
+    t = np.arange(0, 5, 1e-3)
+    m = M.step_metrics(t, np.sin(3 * t), 1.0)
+    assert math.isnan(m.settling_time)
+    flat = M.step_metrics(t, np.full_like(t, 2.0), 2.0)
+    assert math.isnan(flat.overshoot_pct) and flat.steady_state_error == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(zeta=st.floats(0.1, 0.9), amp=st.floats(-10, 10).filter(lambda a: abs(a) > 1e-2),
+       y0=st.floats(-10, 10))
+def test_metrics_invariant_under_affine_maps(zeta, amp, y0):
+    t = np.arange(0, 30, 2e-3)
+    base = M.step_metrics(t, second_order(t, zeta, 2.0), 1.0)
+    m = M.step_metrics(t, y0 + amp * second_order(t, zeta, 2.0), y0 + amp)
+    assert m.overshoot_pct == pytest.approx(base.overshoot_pct, rel=1e-6, abs=1e-6)
+    assert m.settling_time == pytest.approx(base.settling_time, abs=1e-6)
+    assert m.rise_time == pytest.approx(base.rise_time, abs=1e-6)
+    assert m.overshoot_pct >= 0
+
+
+@pytest.mark.parametrize('kw', [{'band': 0.0}, {'rise_low': 0.9, 'rise_high': 0.1},
+                                {'final_window': -1.0}])
+def test_config_validation(kw):
+    with pytest.raises(ParameterError):
+        M.MetricsConfig(**kw)
+
+
+def test_abs_stats_tv_manhattan():
+    x = np.array([[1.0, -2.0], [-3.0, 2.0], [1.0, 2.0]])
+    mx, rms = M.abs_stats(x)
+    assert list(mx) == [3.0, 2.0]
+    assert rms == pytest.approx([math.sqrt(11 / 3), 2.0])
+    assert list(M.total_variation(x)) == [8.0, 4.0]
+    rows = np.arange(18, dtype=float).reshape(2, 9) - 4
+    norms = M.manhattan_norms(rows)
+    assert norms['s1'][0] == 4 + 3 + 2 and norms['s2'][0] == 1 + 0 + 1 and norms['S'][0] == 9
+    with pytest.raises(ValueError):
+        M.manhattan_norms(np.zeros((2, 6)))
+
+
+def test_command_timing():
+    ss = np.arange(10) * 1_000_000
+    sl = 10**18 + np.arange(10) * 1_000_000
+    # commands: state 3 missing, state 5 answered after state 6 arrived, state 9 (last) unjudged
+    cs = np.array([0, 1, 2, 4, 5, 6, 7, 8]) * 1_000_000
+    cl = sl[[0, 1, 2, 4, 5, 6, 7, 8]] + 200_000
+    cl[4] = sl[6] + 1
+    tm = M.command_timing(ss, sl, cs, cl)
+    assert (tm.states, tm.answered, tm.late, tm.missed) == (10, 8, 1, 1)
+    assert tm.max_latency_ms == pytest.approx(1.0 + 1e-6)
+    none = M.command_timing(ss, sl, np.zeros(0, np.int64), np.zeros(0, np.int64))
+    assert none.missed == 9 and none.late == 0
+
+
+def test_deviation_and_targets():
+    sa = np.arange(5)
+    xa = np.array([[0.0], [1.0], [2.0], [3.0], [4.0]])
+    mx, rms, n = M.deviation(sa, xa, sa[1:], xa[1:] + np.array([[0.0], [1.0], [0.0], [-2.0]]))
+    assert n == 4 and mx[0] == 2.0 and rms[0] == pytest.approx(math.sqrt(5 / 4))
+    pos = np.array([[1.0, np.nan, np.nan], [np.nan, 2.0, np.nan], [3.0, np.nan, np.nan]])
+    target, when = M.targets_from_setpoints(np.array([10, 20, 30]), pos)
+    assert target[:2].tolist() == [3.0, 2.0] and math.isnan(target[2])
+    assert when.tolist() == [30, 20, -1]
+
+
+def _js(topic, jn, stamps, pos, vel=None, eff=None):
+    n = len(stamps)
+    nan = np.full((n, len(jn)), np.nan)
+    return TopicData(topic, 'sensor_msgs/msg/JointState', stamps + 5000, stamps, tuple(jn),
+                     {'position': pos if pos is not None else nan,
+                      'velocity': vel if vel is not None else nan,
+                      'effort': eff if eff is not None else nan})
+
+
+def synthetic_bag(zeta=0.5, wn=2.0, steps=(1.0, 2.0, 0.5), dt=1e-3, T=20.0, t_sp=1.0):
+    t = np.arange(0, T, dt)
+    stamps = (t * 1e9).astype(np.int64)
+    resp = np.where(t[:, None] >= t_sp,
+                    np.array(steps) * second_order(np.clip(t - t_sp, 0, None), zeta, wn)[:, None],
+                    0.0)
+    u = np.column_stack([np.sin(t), 2 * np.ones_like(t), -np.ones_like(t)])
+    swing = np.column_stack([0.1 * np.exp(-t) * np.sin(5 * t), 0.02 * np.exp(-t),
+                             0.001 * np.sin(t)])
+    sp_stamp = np.array([int(t_sp * 1e9)])
+    topics = {
+        names.TOPIC_JOINT_STATES: _js(names.TOPIC_JOINT_STATES, names.ACTUATED_JOINTS,
+                                      stamps, resp, eff=u),
+        names.TOPIC_SWING_STATES: _js(names.TOPIC_SWING_STATES, names.SWING_JOINTS, stamps,
+                                      swing),
+        names.TOPIC_EFFORT_COMMAND: _js(names.TOPIC_EFFORT_COMMAND, names.ACTUATED_JOINTS,
+                                        stamps, None, eff=u),
+        names.TOPIC_SETPOINT: _js(names.TOPIC_SETPOINT, names.ACTUATED_JOINTS, sp_stamp,
+                                  np.array([steps])),
+        names.TOPIC_SURFACES: TopicData(names.TOPIC_SURFACES, 'std_msgs/msg/Float64MultiArray',
+                                        stamps, stamps, ('surface', 'axis'),
+                                        {'data': np.ones((len(t), 9))}),
+        names.TOPIC_FAULT: TopicData(names.TOPIC_FAULT, 'std_msgs/msg/String',
+                                     np.array([5]), np.array([5]), (),
+                                     {'text': ['crane_plant: x: y']}),
+    }
+    return BagData(None, topics, 0, {}), t
+
+
+def test_run_metrics_on_synthetic_bag():
+    data, t = synthetic_bag()
+    rm = M.run_metrics(data)
+    ts = exact_settling(0.5, 2.0)
+    for j, s in zip(names.ACTUATED_JOINTS, (1.0, 2.0, 0.5)):
+        assert rm.step[j].target == s
+        assert rm.step[j].t_start == pytest.approx(1.0)
+        assert rm.step[j].settling_time == pytest.approx(ts, abs=2e-3)
+        assert rm.step[j].overshoot_pct == pytest.approx(
+            100 * math.exp(-math.pi * 0.5 / math.sqrt(0.75)), rel=1e-3)
+    assert rm.swing_max['swing_x'] == pytest.approx(np.max(np.abs(
+        0.1 * np.exp(-t) * np.sin(5 * t))), rel=1e-9)
+    sel = t >= 1.0 + ts - 1e-3
+    assert rm.swing_residual['swing_y'] == pytest.approx(np.max(0.02 * np.exp(-t[sel])),
+                                                          rel=1e-2)
+    assert rm.delta_max == pytest.approx(0.001, rel=1e-3)
+    assert rm.input_peak['bridge_y'] == 2.0 and rm.input_tv['bridge_y'] == 0.0
+    assert rm.input_rms['drum_psi'] == 1.0
+    assert rm.surfaces['S'] == pytest.approx(
+        {'max': 3.0, 'mean': 3.0, 'final': 3.0, 'integral': 3.0 * t[-1]})
+    assert rm.timing.late == 0 and rm.timing.missed == 0
+    assert rm.faults == ['crane_plant: x: y']
+    table = M.metric_table({'run': rm})
+    assert '| trolley_x settling time (2%) | s |' in table
+    assert table.count('\n') == len(rm.rows()) + 1
+
+
+def test_run_deviation():
+    a, _ = synthetic_bag()
+    b, _ = synthetic_bag(steps=(1.0, 2.5, 0.5))
+    dev = M.run_deviation(a, b)
+    assert dev['trolley_x'] == (0.0, 0.0)
+    assert dev['bridge_y'][0] == pytest.approx(0.5 * (1 + math.exp(
+        -math.pi * 0.5 / math.sqrt(0.75))), rel=1e-3)
+
+
+def test_metrics_module_is_pure():
+    import subprocess
+    import sys
+    code = ('import sys, crane_ros.metrics, crane_ros.bag.reader, crane_ros.bag.writer, '
+            'crane_ros.bag.reindex; assert "rclpy" not in sys.modules')
+    subprocess.run([sys.executable, '-c', code], check=True)
