@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -366,3 +367,239 @@ def test_launcher_pure_modules_do_not_import_rclpy():
             'import crane_ros.launcher.runner\n'
             'sys.exit(1 if "rclpy" in sys.modules else 0)')
     assert subprocess.run([PY, '-c', code], timeout=60).returncode == 0
+
+
+# ----------------------------------------------------------------------------- CLI, no ROS
+
+@pytest.mark.parametrize('body,key,reason', [
+    ('name: x\nduration: 5\nbogus: 1\n', 'bogus', 'unknown key'),
+    ('name: x\nduration: -5\n', 'duration', '(0,'),
+    ('name: x\nduration: 5\nsetpoints: [{t: 1, trolley: .nan}]\n', 'setpoints[0].trolley',
+     'finite'),
+    ('name: x\nduration: 5\ninitial_state: [0, 0, 0, 2, 0, 0]\n', 'initial_state[3]', 'pi/2'),
+    ('name: x\nduration: 5\nparameters: {crane_plant: {substepz: 2}}\n',
+     'parameters.crane_plant.substepz', 'unknown parameter'),
+    ('name: [x\n', '<top level>', 'not valid YAML'),
+])
+def test_cli_refuses_bad_scenario_files(tmp_path, capsys, body, key, reason):
+    from crane_ros.cli.main import main
+    path = tmp_path / 'bad.yaml'
+    path.write_text(body)
+    code = main(['run', str(path), '--out', str(tmp_path / 'runs'), '--no-record'])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f'{path}: {key}: ' in err and reason in err, err
+    assert not list((tmp_path / 'runs').glob('*')), 'no run directory for a refused scenario'
+
+
+def test_cli_refuses_bad_options(tmp_path, capsys):
+    from crane_ros.cli.main import main
+    assert main(['run', 'no_such_scenario', '--out', str(tmp_path)]) == 2
+    assert 'no_such_scenario' in capsys.readouterr().err
+    assert main(['run', '--layout', 'plant;camera', '--out', str(tmp_path)]) == 2
+    assert 'camera' in capsys.readouterr().err
+    assert main(['setpoint', '--domain', '5']) == 2
+    assert 'at least one target' in capsys.readouterr().err
+    assert main(['setpoint', '--drum', '-3', '--domain', '5']) == 2
+    assert 'minimum length' in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- integration
+
+NODES_PRESENT = {'plant', 'controller'} <= graph.available_nodes()
+needs_nodes = pytest.mark.skipif(not NODES_PRESENT, reason='plant/controller nodes missing')
+
+
+def _cli(*args: str) -> list[str]:
+    return [PY, '-m', 'crane_ros.cli.main', *args]
+
+
+def _run_dir(out: Path) -> Path:
+    dirs = [d for d in out.iterdir() if d.is_dir()]
+    assert len(dirs) == 1, dirs
+    return dirs[0]
+
+
+def _bag_summary(bag: Path):
+    from mcap.reader import make_reader
+    mcap_file = next(bag.glob('*.mcap'))
+    with open(mcap_file, 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    channels = {c.id: c.topic for c in summary.channels.values()}
+    counts = {channels[cid]: n for cid, n in summary.statistics.channel_message_counts.items()}
+    return set(channels.values()), counts
+
+
+def _raw(bag: Path, topic: str) -> list[bytes]:
+    from mcap.reader import make_reader
+    mcap_file = next(bag.glob('*.mcap'))
+    with open(mcap_file, 'rb') as fh:
+        return [m.data for _, _, m in make_reader(fh).iter_messages(topics=[topic])]
+
+
+def _scenario_file(tmp_path: Path, **extra) -> Path:
+    data = {
+        'name': 'short', 'mode': 'lockstep', 'duration': 3.0, 'seed': 5,
+        'controller': {'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'},
+        'initial_state': [0, 0, 5.0, 0, 0, 0],
+        'setpoints': [{'t': 0.0, 'trolley_x': 1.0}, {'t': 1.0, 'bridge_y': 1.0},
+                      {'t': 2.0, 'drum_psi': 6.0}],
+        'disturbance': {'pulses': [{'joint': 'trolley_x', 'start': 0.5, 'width': 0.3,
+                                    'amplitude': 500.0}]},
+    }
+    data.update(extra)
+    path = tmp_path / f'{data["name"]}.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_end_to_end_paper_5_1_lockstep(tmp_path, rosenv):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from crane_ros.names import ALL_TOPICS
+
+    out = tmp_path / 'runs'
+    proc = subprocess.run(_cli('run', 'paper_5_1_step.yaml', '--mode', 'lockstep',
+                               '--duration', '10', '--out', str(out)),
+                          env=rosenv, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    run_dir = _run_dir(out)
+    for name in ('params.yaml', 'run_info.yaml', 'logs', 'bag/metadata.yaml'):
+        assert (run_dir / name).exists(), name
+    assert {p.name for p in (run_dir / 'logs').glob('*.log')} >= {
+        'plant_controller.log', 'recorder.log'}
+    info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
+    assert info['ros_domain_id'] == int(rosenv['ROS_DOMAIN_ID'])
+    assert info['scenario']['name'] == 'paper_5_1_step' and info['seed'] == 1
+    bag = run_dir / 'bag'
+    topics, counts = _bag_summary(bag)
+    assert topics >= set(ALL_TOPICS)
+    for topic in ('/crane/joint_states', '/crane/swing_states', '/crane/payload',
+                  '/crane/effort_command', '/crane/reference', '/clock'):
+        assert counts.get(topic, 0) >= 10000, (topic, counts)
+    assert counts.get('/crane/lambda1', 0) > 0   # afbhsmc: the tuner ran
+    last = deserialize_message(_raw(bag, '/crane/joint_states')[-1], JointState)
+    x, y, psi = last.position
+    assert abs(x - 10.0) < 0.2 and abs(y - 10.0) < 0.2 and abs(psi - 15.0) < 0.3, last
+    swing = deserialize_message(_raw(bag, '/crane/swing_states')[-1], JointState)
+    assert max(abs(v) for v in swing.position[:2]) < 0.02, swing
+    if (run_dir / 'metrics.md').exists():
+        assert '|' in (run_dir / 'metrics.md').read_text()
+        assert '|' in proc.stdout
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_two_runs_at_once_are_isolated_and_identical(tmp_path, rosenv):
+    """Same scenario and seed, concurrently, on free domains picked by the launcher."""
+    scenario = _scenario_file(tmp_path)
+    env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}
+    runs = []
+    for name in ('a', 'b'):
+        runs.append(subprocess.Popen(
+            _cli('run', str(scenario), '--out', str(tmp_path / name), '--no-analysis'),
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+    outputs = [p.communicate(timeout=240)[0] for p in runs]
+    assert [p.returncode for p in runs] == [0, 0], outputs
+    dirs = [_run_dir(tmp_path / n) for n in ('a', 'b')]
+    domains = [yaml.safe_load((d / 'run_info.yaml').read_text())['ros_domain_id']
+               for d in dirs]
+    assert domains[0] != domains[1]
+    states = []
+    for d in dirs:
+        raw = _raw(d / 'bag', '/crane/joint_states')
+        from crane_ros.launcher.monitor import stamp_from_cdr
+        stamps = [stamp_from_cdr(m) for m in raw]
+        assert stamps == sorted(set(stamps)), 'duplicate or foreign states: cross-talk'
+        assert stamps[0] == 0 and len(stamps) >= 3000
+        swing = _raw(d / 'bag', '/crane/swing_states')
+        states.append((raw, swing))
+        assert len(_raw(d / 'bag', '/crane/setpoint')) == 2   # t = 1 s and 2 s, sent by us
+        assert len(_raw(d / 'bag', '/crane/disturbance')) == 2   # one pulse: two edges
+    n = min(len(states[0][0]), len(states[1][0]), 3001)
+    assert states[0][0][:n] == states[1][0][:n], 'lock-step runs differ'
+    n = min(len(states[0][1]), len(states[1][1]), 3001)
+    assert states[0][1][:n] == states[1][1][:n]
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(['ps', '-o', 'pid=', '--ppid', str(pid)], capture_output=True,
+                         text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def _start_and_wait(tmp_path, rosenv, args, until_t=1.0, timeout=120.0):
+    log = open(tmp_path / 'launcher.log', 'w+')
+    proc = subprocess.Popen(_cli(*args, '--progress', 'plain'), env=rosenv, stdout=log,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + timeout
+    out = tmp_path / 'runs'
+    while time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        dirs = list(out.glob('*/bag/*.mcap')) if out.exists() else []
+        if dirs and dirs[0].stat().st_size > 50000:
+            break
+    time.sleep(until_t)
+    return proc, log
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, rosenv):
+    proc, log = _start_and_wait(tmp_path, rosenv, [
+        'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
+    assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
+    children = _children(proc.pid)
+    assert len(children) >= 3
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    code = proc.wait(timeout=15)
+    elapsed = time.monotonic() - t0
+    text = (tmp_path / 'launcher.log').read_text()
+    assert code == 130, text
+    assert elapsed < 5.0, f'{elapsed:.2f} s'
+    assert not [p for p in children if _alive(p)], 'orphans left'
+    run_dir = _run_dir(tmp_path / 'runs')
+    assert (run_dir / 'bag' / 'metadata.yaml').is_file(), 'bag not finalised'
+    _, counts = _bag_summary(run_dir / 'bag')
+    assert counts['/crane/joint_states'] > 100
+    assert 'SIGINT' in text
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, rosenv):
+    """SIGKILL the controller (its own process here): exit 1, the message names it."""
+    proc, log = _start_and_wait(tmp_path, rosenv, [
+        'run', 'paper_5_1_step', '--controller', 'bhsmc', '--mode', 'lockstep',
+        '--layout', 'plant;controller;recorder', '--out', str(tmp_path / 'runs')])
+    assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
+    run_dir = _run_dir(tmp_path / 'runs')
+    argv = yaml.safe_load((run_dir / 'run_info.yaml').read_text())['processes']['controller']
+    ctl = [p for p in _children(proc.pid)
+           if open(f'/proc/{p}/cmdline').read().split('\0')[:len(argv)] == argv
+           or 'crane_controller' in open(f'/proc/{p}/cmdline').read()]
+    assert len(ctl) == 1
+    children = _children(proc.pid)
+    os.kill(ctl[0], signal.SIGKILL)
+    code = proc.wait(timeout=30)
+    text = (tmp_path / 'launcher.log').read_text()
+    assert code == 1, text
+    assert 'crane_controller' in text and 'SIGKILL' in text, text
+    assert not [p for p in children if _alive(p)]
+    assert (run_dir / 'bag' / 'metadata.yaml').is_file()
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_refused_node_parameters_end_the_run_with_the_reason(tmp_path, rosenv):
+    scenario = _scenario_file(tmp_path, name='refused',
+                              parameters={'crane_plant': {'substeps': 0}})
+    proc = subprocess.run(_cli('run', str(scenario), '--out', str(tmp_path / 'runs'),
+                               '--no-record'),
+                          env=rosenv, capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 1, text
+    assert 'crane_plant' in text and 'refused its parameters' in text and 'substeps' in text

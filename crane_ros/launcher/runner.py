@@ -241,11 +241,11 @@ def run(options: RunOptions) -> RunResult:
 
 def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) -> RunResult:
     sc = options.scenario
-    wanted, sc = _plan_nodes(sc, options.record, say)
-    layout = _layout(options, wanted)
     shipped = graph.load_param_files(
         graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
     graph.check_overrides(sc, shipped, options.scenario_file)
+    wanted, sc = _plan_nodes(sc, options.record, say)
+    layout = _layout(options, wanted)
 
     run_dir = make_run_dir(options.out_dir, sc.name)
     logs = run_dir / 'logs'
@@ -432,8 +432,11 @@ def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
                                              encoding='utf-8')
     except OSError:
         pass
-    if result.bag is not None and (result.bag / 'metadata.yaml').is_file() \
-            and options.analyze and result.exit_code in (EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM):
+    finalised = result.bag is not None and (result.bag / 'metadata.yaml').is_file()
+    if finalised and (result.exit_code != EXIT_OK or options.open_ended):
+        say(f'crane-sil: analyse the bag with: crane-sil analyze {result.bag}')
+    if finalised and options.analyze and result.exit_code == EXIT_OK \
+            and not options.open_ended:
         try:
             from crane_ros.cli.analysis import analyze_bag
         except ImportError as exc:
