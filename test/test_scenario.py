@@ -302,3 +302,14 @@ def test_does_not_import_rclpy():
             'sys.exit(1 if "rclpy" in sys.modules else 0)')
     assert subprocess.run([sys.executable, '-c', code], cwd=Path(__file__).parent.parent,
                           timeout=60).returncode == 0
+
+
+def test_the_readme_scenario_example_is_valid():
+    readme = (Path(__file__).parent.parent / 'README.md').read_text()
+    marker = 'name: my_move'
+    if marker not in readme:
+        pytest.skip('README has no scenario example')
+    start = readme.index(marker)
+    block = readme[start:readme.index('```', start)]
+    sc = parse_scenario(yaml.safe_load(block), 'README.md')
+    assert sc.name == 'my_move' and sc.disturbance.random is not None
