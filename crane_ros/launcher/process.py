@@ -248,11 +248,13 @@ class ProcessManager:
                                  child.log_tail()))
         return out
 
-    def stop(self, timeout: float = 5.0, first_signal: int = signal.SIGINT) -> list[ChildExit]:
+    def stop(self, timeout: float = 5.0, first_signal: int = signal.SIGINT,
+             drain: float = 0.2) -> list[ChildExit]:
         """Stop every child by ``stop_order``, all within ``timeout`` seconds.
 
         Each order group gets ``first_signal`` and a share of the remaining budget (the last
-        group gets all of it), then SIGKILL of its process groups.
+        group gets all of it), then SIGKILL of its process groups. Between groups the manager
+        waits ``drain`` seconds, so that a recorder has taken the last messages off the wire.
 
         Returns
         -------
@@ -265,6 +267,8 @@ class ProcessManager:
             group = [c for c in self.children if c.spec.stop_order == order and c.alive]
             if not group:
                 continue
+            if i > 0 and drain > 0 and end - time.monotonic() > 4 * drain:
+                time.sleep(drain)
             for child in group:
                 child.stopping = True
                 child.signal(first_signal)

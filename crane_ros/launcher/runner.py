@@ -313,10 +313,14 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             exits = manager.stop(options.stop_timeout)
             result.exits.extend(exits)
             _report_stop(exits, result, say)
-        if bag is not None and not (bag / 'metadata.yaml').is_file() and result.exit_code == 0:
-            result.exit_code = EXIT_FAILED
-            result.reason = f'the recorder did not finalise {bag} (see {logs})'
-            say(f'error: {result.reason}')
+        if bag is not None and not (bag / 'metadata.yaml').is_file():
+            if result.exit_code == EXIT_OK:
+                result.exit_code = EXIT_FAILED
+                result.reason = f'the recorder did not finalise {bag} (see {logs})'
+                say(f'error: {result.reason}')
+            if any(bag.glob('*.mcap')):
+                say(f'crane-sil: the bag was not finalised; recover it with: '
+                    f'crane-sil bag reindex {bag}')
     finally:
         _remove_state(state_path)
         lock.release()
