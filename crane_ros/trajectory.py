@@ -9,7 +9,7 @@ acceleration), so the reference stays continuous when a new target arrives mid-m
     runs the rest-to-rest profile to the target: never time-optimal for a retarget in the
     direction of travel, but always within the limits and C2-continuous.
 ``trapezoid``
-    The paper's Section 5.2 reference: a position ramp at ``v_max`` between levels
+    The paper's Section 5.2 reference: a position ramp at ``ramp_speed`` between levels
     (trapezoidal position signal; velocity steps, acceleration not limited).
 ``step``
     The position jumps to the target (paper Section 5.1 as printed).
@@ -196,11 +196,15 @@ def scurve(t0: float, p0: float, target: float, v_max: float, a_max: float, j_ma
 
 @dataclass(frozen=True)
 class AxisLimits:
-    """Velocity, acceleration and jerk limit of one axis (units of that axis per s^n)."""
+    """Velocity, acceleration and jerk limit of one axis (units of that axis per s^n).
+
+    ``ramp_speed`` is the speed of the trapezoid mode's ramps (``None``: ``v_max``).
+    """
 
     v_max: float
     a_max: float
     j_max: float
+    ramp_speed: float | None = None
 
 
 def make_profile(mode: str, t0: float, state: tuple[float, float, float], target: float,
@@ -210,7 +214,7 @@ def make_profile(mode: str, t0: float, state: tuple[float, float, float], target
     if mode == 'scurve':
         return scurve(t0, p0, target, limits.v_max, limits.a_max, limits.j_max, v0, a0)
     if mode == 'trapezoid':
-        return ramp(t0, p0, target, limits.v_max)
+        return ramp(t0, p0, target, limits.ramp_speed or limits.v_max)
     if mode == 'step':
         return step_to(t0, target)
     raise ValueError(f'unknown trajectory mode {mode!r} (expected one of {MODES})')

@@ -1,0 +1,25 @@
+# crane_controller: reference generation, limits, timeouts (docs/controller.md).
+# Gains: config/gains_tuned.yaml (default) or config/gains_paper.yaml; model: crane.yaml.
+crane_controller:
+  ros__parameters:
+    controller_type: bhsmc                    # bhsmc | afbhsmc | lqr
+    gain_set: tuned                           # tuned | paper: defaults of the BHSMC gain parameters
+    trajectory: scurve                        # scurve | trapezoid | step
+    v_max: [3.0, 3.0, 4.0]                    # reference velocity limit x [m/s], y [m/s], psi [rad/s]
+    a_max: [1.0, 1.0, 2.0]                    # reference acceleration limit x [m/s^2], y [m/s^2], psi [rad/s^2]
+    j_max: [2.0, 2.0, 4.0]                    # reference jerk limit x [m/s^3], y [m/s^3], psi [rad/s^3]
+    ramp_speed: [1.0, 1.0, 2.0]               # trapezoid mode ramp speed x [m/s], y [m/s], psi [rad/s]
+    x_range: [-1.0, 30.0]                     # trolley workspace [m]
+    y_range: [-1.0, 60.0]                     # bridge workspace [m]
+    cable_margin: 0.0                         # psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]
+    u_max: [10000.0, 15000.0, 30000.0]        # actuator limits trolley [N], bridge [N], drum [N m]
+    state_timeout: 0.1                        # no complete state for this long (graph time) -> stale_state fault [s]
+    lambda1_timeout: 0.05                     # afbhsmc: no valid lambda1 for this long -> nominal gains [s]
+    lambda1_ratio_range: [0.05, 20.0]         # accepted lambda1 / nominal lambda1 range [-]
+    divergence_factor: 20.0                   # demand beyond this factor times u_max -> diverged fault [-]
+    max_swing: 1.0                            # swing angle beyond this -> diverged fault [rad]
+    max_pending_setpoints: 64                 # future setpoints kept in the queue [-]
+    # LQR baseline (controller_type: lqr)
+    lqr_q: [100.0, 100.0, 10.0, 400.0, 400.0, 10000.0, 4.0, 4.0, 1.0, 100.0, 100.0, 100.0, 10.0, 10.0, 1.0]  # state weight diagonal: x y psi thx thy delta, their rates, int e_x int e_y int e_psi [1/unit^2]
+    lqr_r: [1.0e-08, 1.0e-08, 1.0e-08]        # input weight diagonal [1/N^2, 1/(N m)^2]
+    lqr_schedule_points: 12                   # cable lengths of the gain schedule (geometric) [-]

@@ -1,0 +1,200 @@
+"""The controller pipeline, free of rclpy: setpoint queue -> reference -> control law -> limits.
+
+:class:`Controller` is what ``crane_controller`` runs once per state and what the pure
+closed-loop simulation (:mod:`crane_ros.simulate`) runs at 1 kHz, so both behave identically.
+Parameters are :class:`ControllerConfig` (node-level), :class:`crane_ros.bhsmc.BhsmcGains`
+and :class:`crane_ros.lqr.LqrParams`; the model parameters are the shared
+:class:`crane_ros.model.CraneParams`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import logging
+from typing import Mapping, Sequence
+
+from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
+from crane_ros.lqr import Lqr, LqrParams
+from crane_ros.model import CraneParams
+from crane_ros.params import ParameterError, require_in, require_positive, require_vector
+from crane_ros.trajectory import AxisLimits, MODES, ReferenceGenerator, SetpointQueue
+from crane_ros.validation import psi_range, Workspace
+
+__all__ = ['CONTROLLER_TYPES', 'ControllerConfig', 'Controller', 'StepOutput',
+           'ControllerFault']
+
+_log = logging.getLogger(__name__)
+
+CONTROLLER_TYPES = ('bhsmc', 'afbhsmc', 'lqr')
+
+
+def _doc(text: str) -> dict:
+    return {'doc': text}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Parameters of ``crane_controller`` besides gains and model (``config/controller.yaml``)."""
+
+    controller_type: str = field(default='bhsmc', metadata=_doc('bhsmc | afbhsmc | lqr'))
+    gain_set: str = field(default='tuned', metadata=_doc(
+        'tuned | paper: defaults of the BHSMC gain parameters'))
+    trajectory: str = field(default='scurve', metadata=_doc('scurve | trapezoid | step'))
+    v_max: tuple[float, float, float] = field(default=(3.0, 3.0, 4.0), metadata=_doc(
+        'reference velocity limit x [m/s], y [m/s], psi [rad/s]'))
+    a_max: tuple[float, float, float] = field(default=(1.0, 1.0, 2.0), metadata=_doc(
+        'reference acceleration limit x [m/s^2], y [m/s^2], psi [rad/s^2]'))
+    j_max: tuple[float, float, float] = field(default=(2.0, 2.0, 4.0), metadata=_doc(
+        'reference jerk limit x [m/s^3], y [m/s^3], psi [rad/s^3]'))
+    ramp_speed: tuple[float, float, float] = field(default=(1.0, 1.0, 2.0), metadata=_doc(
+        'trapezoid mode ramp speed x [m/s], y [m/s], psi [rad/s]'))
+    x_range: tuple[float, float] = field(default=(-1.0, 30.0), metadata=_doc(
+        'trolley workspace [m]'))
+    y_range: tuple[float, float] = field(default=(-1.0, 60.0), metadata=_doc(
+        'bridge workspace [m]'))
+    cable_margin: float = field(default=0.0, metadata=_doc(
+        'psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]'))
+    u_max: tuple[float, float, float] = field(default=(10e3, 15e3, 30e3), metadata=_doc(
+        'actuator limits trolley [N], bridge [N], drum [N m]'))
+    state_timeout: float = field(default=0.1, metadata=_doc(
+        'no complete state for this long (graph time) -> stale_state fault [s]'))
+    lambda1_timeout: float = field(default=0.05, metadata=_doc(
+        'afbhsmc: no valid lambda1 for this long -> nominal gains [s]'))
+    lambda1_ratio_range: tuple[float, float] = field(default=(0.05, 20.0), metadata=_doc(
+        'accepted lambda1 / nominal lambda1 range [-]'))
+    divergence_factor: float = field(default=20.0, metadata=_doc(
+        'demand beyond this factor times u_max -> diverged fault [-]'))
+    max_swing: float = field(default=1.0, metadata=_doc(
+        'swing angle beyond this -> diverged fault [rad]'))
+    max_pending_setpoints: int = field(default=64, metadata=_doc(
+        'future setpoints kept in the queue [-]'))
+
+    def __post_init__(self) -> None:
+        require_in('controller_type', self.controller_type, CONTROLLER_TYPES)
+        require_in('gain_set', self.gain_set, tuple(GAIN_SETS))
+        require_in('trajectory', self.trajectory, MODES)
+        for name in ('v_max', 'a_max', 'j_max', 'ramp_speed', 'u_max'):
+            require_vector(name, getattr(self, name), 3, positive=True)
+        for name in ('x_range', 'y_range', 'lambda1_ratio_range'):
+            value = getattr(self, name)
+            require_vector(name, value, 2)
+            if not value[0] < value[1]:
+                raise ParameterError(f"parameter '{name}' must be [min, max] with min < max, "
+                                     f'got {list(value)}')
+        if self.lambda1_ratio_range[0] <= 0.0:
+            raise ParameterError("parameter 'lambda1_ratio_range' must be > 0, got "
+                                 f'{list(self.lambda1_ratio_range)}')
+        if self.cable_margin < 0.0:
+            raise ParameterError(f"parameter 'cable_margin' must be >= 0, got "
+                                 f'{self.cable_margin!r}')
+        for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing'):
+            require_positive(name, getattr(self, name))
+        if self.max_pending_setpoints < 1:
+            raise ParameterError("parameter 'max_pending_setpoints' must be >= 1, got "
+                                 f'{self.max_pending_setpoints}')
+
+    def workspace(self, crane: CraneParams) -> Workspace:
+        """Setpoint workspace: x, y ranges and the psi range from the cable-length limits."""
+        return Workspace(x=self.x_range, y=self.y_range,
+                         psi=psi_range(crane.min_cable_length, crane.max_cable_length,
+                                       crane.dd, crane.r, self.cable_margin))
+
+    def lambda1_bounds(self, nominal: Sequence[float]) -> tuple[list[float], list[float]]:
+        """Absolute ``(lower, upper)`` bounds of an accepted lambda1."""
+        lo, hi = self.lambda1_ratio_range
+        return [lo * v for v in nominal], [hi * v for v in nominal]
+
+
+@dataclass
+class StepOutput:
+    """Result of one :meth:`Controller.step`."""
+
+    u: tuple[float, float, float]
+    demand: tuple[float, float, float]
+    saturated: tuple[bool, bool, bool]
+    ref_pos: list[float]
+    ref_vel: list[float]
+    s1: tuple[float, float, float]
+    s2: tuple[float, float, float]
+    S: tuple[float, float, float]
+    applied_setpoints: list[tuple[int, dict[int, float]]]
+
+
+class Controller:
+    """Reference generation + control law for one crane (any of :data:`CONTROLLER_TYPES`).
+
+    Parameters
+    ----------
+    config
+        Node-level parameters.
+    gains
+        BHSMC gains (nominal; used by bhsmc and afbhsmc).
+    crane
+        The controller's model parameters.
+    lqr
+        LQR weights (used by ``lqr``).
+    dt
+        Control period [s].
+    """
+
+    def __init__(self, config: ControllerConfig, gains: BhsmcGains, crane: CraneParams,
+                 lqr: LqrParams | None = None, dt: float = 1e-3):
+        self.config = config
+        self.gains = gains
+        self.crane = crane
+        self.dt = dt
+        limits = [AxisLimits(v, a, j, r) for v, a, j, r in zip(
+            config.v_max, config.a_max, config.j_max, config.ramp_speed)]
+        self.reference = ReferenceGenerator(config.trajectory, limits)
+        self.queue = SetpointQueue(config.max_pending_setpoints)
+        self.law: Bhsmc | Lqr
+        if config.controller_type == 'lqr':
+            self.law = Lqr(lqr or LqrParams(), crane, config.u_max, dt=dt,
+                           divergence_factor=config.divergence_factor,
+                           max_swing=config.max_swing)
+        else:
+            self.law = Bhsmc(gains, crane, config.u_max, dt=dt,
+                             divergence_factor=config.divergence_factor,
+                             max_swing=config.max_swing)
+        self.started = False
+
+    @property
+    def adaptive(self) -> bool:
+        """Whether lambda1 is scheduled from outside (afbhsmc)."""
+        return self.config.controller_type == 'afbhsmc'
+
+    def start(self, t_ns: int, x: Sequence[float]) -> None:
+        """Hold the actuated positions of the first state; integrals so that ``xi = 0``."""
+        t = t_ns * 1e-9
+        self.reference.reset(t, [float(v) for v in x[:3]])
+        pos, vel, _ = self.reference.sample(t)
+        self.law.reset(x, pos, vel)
+        self.started = True
+
+    def push_setpoint(self, stamp_ns: int, targets: Mapping[int, float]) -> bool:
+        """Queue validated targets that apply from ``stamp_ns`` (False: queue full)."""
+        return self.queue.push(stamp_ns, targets)
+
+    def step(self, t_ns: int, x: Sequence[float],
+             lambda1: Sequence[float] | None = None) -> StepOutput:
+        """Apply due setpoints, sample the reference and evaluate the law for state ``x``.
+
+        Raises
+        ------
+        ControllerFault
+            From the law (the caller stops commanding and reports it).
+        """
+        if not self.started:
+            self.start(t_ns, x)
+        t = t_ns * 1e-9
+        applied = self.queue.due(t_ns)
+        for _, targets in applied:
+            self.reference.set_targets(t, targets)
+        pos, vel, acc = self.reference.sample(t)
+        if applied:
+            self.law.reset(x, pos, vel)
+        out: LawOutput = self.law.step(x, pos, vel, acc,
+                                       lambda1 if self.adaptive else None)
+        return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
+                          ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
+                          applied_setpoints=applied)

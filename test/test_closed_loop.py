@@ -1,0 +1,99 @@
+"""Pure closed loop (model + controller, 1 kHz, ZOH): the paper's 5.1 and 5.2 acceptance.
+
+Each scenario is simulated once per module (fixtures) and shared by its assertions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crane_ros.bhsmc import PAPER_GAINS
+from crane_ros.simulate import make_controller, metrics, paper_initial_state, simulate
+
+TARGET = (10.0, 10.0, 15.0)
+STEP_51 = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]
+# the first two reference changes of config/scenarios/paper_5_2_trapezoid.yaml (shorter moves)
+SETPOINTS_52 = [(0.0, {0: 10.0, 1: 5.0, 2: 15.0}), (20.0, {0: 15.0, 1: 10.0})]
+
+
+def run_51(controller_type):
+    ctl = make_controller(controller_type)
+    res = simulate(ctl, paper_initial_state(), 20.0, setpoints=STEP_51)
+    return res, metrics(res, TARGET, start=(0.0, 0.0, 0.0))
+
+
+@pytest.fixture(scope='module')
+def bhsmc_51():
+    return run_51('bhsmc')
+
+
+@pytest.fixture(scope='module')
+def lqr_51():
+    return run_51('lqr')
+
+
+@pytest.fixture(scope='module')
+def bhsmc_52():
+    ctl = make_controller('bhsmc', trajectory='trapezoid', ramp_speed=(0.5, 0.5, 1.0))
+    return simulate(ctl, paper_initial_state(), 40.0, setpoints=SETPOINTS_52)
+
+
+@pytest.mark.parametrize('fixture', ['bhsmc_51', 'lqr_51'])
+def test_51_step_converges_inside_band_by_10s(fixture, request):
+    res, m = request.getfixturevalue(fixture)
+    assert res.fault is None
+    assert len(res.t) == 20001
+    assert max(m['settling_time']) <= 10.0, m
+    assert m['final_swing_deg'] < 0.1 if fixture == 'bhsmc_51' else m['final_swing_deg'] < 0.5
+    assert m['final_abs_delta'] < 1e-3
+    assert np.all(np.abs(res.x[-1, :3] - TARGET) <= 0.02 * np.abs(TARGET))
+
+
+@pytest.mark.parametrize('fixture', ['bhsmc_51', 'lqr_51'])
+def test_51_limits_respected(fixture, request):
+    res, m = request.getfixturevalue(fixture)
+    assert np.all(np.abs(res.u) <= np.asarray(res.u_max) + 1e-9)
+    assert np.all(np.isfinite(res.x))
+
+
+def test_51_bhsmc_reference_and_surfaces(bhsmc_51):
+    res, m = bhsmc_51
+    # the reference is the S-curve: starts at the initial position and ends on the target
+    assert res.ref_pos[0].tolist() == [0.0, 0.0, 0.0]
+    assert res.ref_pos[-1].tolist() == list(TARGET)
+    # the run starts on the sliding surface (xi = 0) and ends near it
+    assert np.allclose(res.surfaces[0], 0.0, atol=1e-12)
+    assert np.abs(res.surfaces[-1, 6:]).max() < 1e-3
+    assert m['max_abs_delta'] < 0.03
+
+
+def test_52_trapezoid_tracks_and_ends_at_rest(bhsmc_52):
+    res = bhsmc_52
+    assert res.fault is None
+    err = np.abs(res.x[:, :3] - res.ref_pos)
+    assert err[:, :2].max() < 0.5 and err[:, 2].max() < 0.5
+    assert np.all(np.abs(res.u) <= np.asarray(res.u_max) + 1e-9)
+    end = res.t >= 39.0
+    assert np.abs(res.x[end][:, :3] - [15.0, 10.0, 15.0]).max() < 0.1
+    assert np.degrees(np.abs(res.x[end][:, 3:5])).max() < 0.5
+    assert np.abs(res.x[end][:, 5]).max() < 1e-3
+
+
+def test_paper_gains_end_in_explicit_fault_not_nan():
+    ctl = make_controller('bhsmc', PAPER_GAINS, trajectory='step')
+    res = simulate(ctl, paper_initial_state(), 1.0, setpoints=STEP_51)
+    assert res.fault is not None and res.fault.startswith('crane_controller: diverged')
+    assert res.fault_time < 0.011
+    assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.u))
+
+
+def test_disturbance_is_applied():
+    ctl = make_controller('bhsmc')
+    x0 = np.zeros(12)
+    x0[2] = 5.0
+    res = simulate(ctl, x0, 2.0, disturbance=lambda t: (2000.0, 0.0, 0.0) if t < 1.0
+                   else (0.0, 0.0, 0.0))
+    assert res.fault is None
+    assert res.x[:, 0].max() > 1e-3            # pushed away
+    assert res.u[500, 0] < 0.0                  # and the controller pushes back

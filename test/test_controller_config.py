@@ -1,0 +1,56 @@
+"""Controller configuration: shipped YAML equals the dataclass defaults; validation."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import yaml
+
+from crane_ros.controller import Controller, ControllerConfig
+from crane_ros.bhsmc import TUNED_GAINS
+from crane_ros.lqr import LqrParams
+from crane_ros.model import CraneParams
+from crane_ros.params import from_dict, ParameterError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_shipped_controller_yaml_equals_defaults():
+    doc = yaml.safe_load((ROOT / 'config' / 'controller.yaml').read_text())
+    values = doc['crane_controller']['ros__parameters']
+    lqr_keys = {f.name for f in dataclasses.fields(LqrParams)}
+    assert from_dict(ControllerConfig, {k: v for k, v in values.items()
+                                        if k not in lqr_keys}) == ControllerConfig()
+    assert from_dict(LqrParams, {k: v for k, v in values.items()
+                                 if k in lqr_keys}) == LqrParams()
+
+
+@pytest.mark.parametrize('field, value', [
+    ('controller_type', 'pid'), ('trajectory', 'cubic'), ('v_max', (1.0, 0.0, 1.0)),
+    ('x_range', (5.0, 1.0)), ('u_max', (1.0, 1.0)), ('lambda1_timeout', 0.0),
+    ('lambda1_ratio_range', (0.0, 2.0)), ('gain_set', 'fast'),
+])
+def test_config_validation(field, value):
+    with pytest.raises(ParameterError, match=field):
+        dataclasses.replace(ControllerConfig(), **{field: value})
+
+
+def test_workspace_psi_from_cable_limits():
+    crane = CraneParams()
+    ws = ControllerConfig().workspace(crane)
+    assert crane.dd + crane.r * ws.psi[0] == pytest.approx(crane.min_cable_length)
+    assert crane.dd + crane.r * ws.psi[1] == pytest.approx(crane.max_cable_length)
+
+
+def test_pipeline_holds_first_state_then_follows_setpoint():
+    ctl = Controller(ControllerConfig(), TUNED_GAINS, CraneParams())
+    x = [1.0, 2.0, 3.0] + [0.0] * 9
+    out = ctl.step(0, x)
+    assert out.ref_pos == [1.0, 2.0, 3.0]
+    ctl.push_setpoint(5_000_000, {2: 4.0})
+    assert ctl.step(1_000_000, x).ref_pos == [1.0, 2.0, 3.0]
+    out = ctl.step(5_000_000, x)
+    assert out.applied_setpoints == [(5_000_000, {2: 4.0})]
+    assert ctl.reference.targets == (1.0, 2.0, 4.0)
