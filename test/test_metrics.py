@@ -199,8 +199,8 @@ def test_run_metrics_on_synthetic_bag():
     assert rm.swing_max['swing_x'] == pytest.approx(np.max(np.abs(
         0.1 * np.exp(-t) * np.sin(5 * t))), rel=1e-9)
     sel = t >= 1.0 + ts - 1e-3
-    assert rm.swing_residual['swing_y'] == pytest.approx(np.max(0.02 * np.exp(-t[sel])),
-                                                          rel=1e-2)
+    want = np.max(0.02 * np.exp(-t[sel]))
+    assert rm.swing_residual['swing_y'] == pytest.approx(want, rel=1e-2)
     assert rm.delta_max == pytest.approx(0.001, rel=1e-3)
     assert rm.input_peak['bridge_y'] == 2.0 and rm.input_tv['bridge_y'] == 0.0
     assert rm.input_rms['drum_psi'] == 1.0

@@ -723,6 +723,8 @@ def load_bag(bag: Path, topics: Iterable[str] | None = None, *,
     -------
     BagData
         ``t0_ns`` is the first ``/crane/joint_states`` stamp (else the first stamp of any topic).
+        Topics without a header (surfaces, faults) get as ``stamp`` the stamp of the latest
+        joint state received before them, so all topics share the stamp time base.
 
     Raises
     ------
@@ -762,10 +764,27 @@ def load_bag(bag: Path, topics: Iterable[str] | None = None, *,
     js = out.get('/crane/joint_states')
     if js is not None and len(js):
         t0 = int(js.stamp[0])
+        for td in out.values():
+            if len(td) and td.msgtype in _UNSTAMPED:
+                td.stamp = _stamp_from_states(td.log_time, js)
     else:
         firsts = [int(td.stamp[0]) for td in out.values() if len(td)]
         t0 = min(firsts) if firsts else 0
     return BagData(info.path, out, t0, info.run_info, info)
+
+
+_UNSTAMPED = frozenset({'std_msgs/msg/Float64MultiArray', 'std_msgs/msg/String'})
+
+
+def _stamp_from_states(log_time: np.ndarray, js: TopicData) -> np.ndarray:
+    """Stamp domain for messages without a header: the stamp of the latest joint state
+    received at or before each message (the state a controller output answers); before the
+    first state, the first stamp shifted by the log-time difference."""
+    order = np.argsort(js.log_time, kind='stable')
+    logs, stamps = js.log_time[order], js.stamp[order]
+    idx = np.searchsorted(logs, log_time, side='right') - 1
+    early = stamps[0] - (logs[0] - log_time)
+    return np.where(idx >= 0, stamps[np.clip(idx, 0, None)], early).astype(np.int64)
 
 
 def join_on_stamp(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,380 @@
+"""``crane-sil`` analysis sub-commands: analyze, compare, replay, bag info, bag reindex.
+
+Thin wrappers over :mod:`crane_ros.bag`, :mod:`crane_ros.metrics` and :mod:`crane_ros.plots`.
+Problems with a bag are reported as one ``error: ...`` line (exit code 1), never a traceback.
+Only ``replay`` needs rclpy (imported when it runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import logging
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from crane_ros import names
+from crane_ros.bag.metadata import BagFormatError, qos_from_yaml, QosSpec
+from crane_ros.bag.reader import bag_info, BagData, load_bag, read_raw, resolve_bag
+from crane_ros.metrics import metric_table, run_deviation, run_metrics
+from crane_ros.params import ParameterError
+
+__all__ = [
+    'register', 'analyze_bag', 'compare_bags', 'export_csv', 'info_text', 'replay',
+    'ANALYSIS_TOPICS',
+]
+
+_LOG = logging.getLogger(__name__)
+
+#: Topics the metrics and plots use (``/clock``, payload and lambda1 are not needed).
+ANALYSIS_TOPICS = (
+    names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_EFFORT_COMMAND,
+    names.TOPIC_SETPOINT, names.TOPIC_REFERENCE, names.TOPIC_DISTURBANCE,
+    names.TOPIC_SURFACES, names.TOPIC_FAULT,
+)
+
+
+def _label(bag: Path) -> str:
+    return Path(bag).resolve().name.removesuffix('.mcap')
+
+
+def _load(bag: Path, topics: Sequence[str] | None = ANALYSIS_TOPICS) -> BagData:
+    info = bag_info(bag)
+    wanted = [t for t in (topics or info.topics) if t in info.topics]
+    return load_bag(bag, wanted)
+
+
+def export_csv(data: BagData, csv_dir: Path) -> list[Path]:
+    """Write one CSV per non-empty topic: ``log_time_ns, stamp_ns, t_s, <fields>``."""
+    csv_dir = Path(csv_dir)
+    csv_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for topic, td in data.topics.items():
+        if not len(td):
+            continue
+        path = csv_dir / (topic.strip('/').replace('/', '_') + '.csv')
+        cols: list[tuple[str, Any]] = [('log_time_ns', td.log_time), ('stamp_ns', td.stamp),
+                                       ('t_s', (td.stamp - data.t0_ns) * 1e-9)]
+        for field, arr in td.fields.items():
+            if field == 'text':
+                cols.append(('text', arr))
+            elif isinstance(arr, np.ndarray) and arr.ndim == 2:
+                labels = list(td.names) if td.msgtype.endswith('JointState') else []
+                for i in range(arr.shape[1]):
+                    suffix = labels[i] if i < len(labels) else str(i)
+                    cols.append((f'{field}_{suffix}', arr[:, i]))
+            elif isinstance(arr, np.ndarray):
+                cols.append((field, arr))
+        with open(path, 'w', newline='') as f:
+            w = csv.writer(f)
+            w.writerow([c for c, _ in cols])
+            rows = zip(*[(v.tolist() if isinstance(v, np.ndarray) else v) for _, v in cols])
+            w.writerows(rows)
+        written.append(path)
+    return written
+
+
+def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None = None
+                ) -> tuple[str, list[Path]]:
+    """Metrics table (Markdown) of one bag, optionally with plots and CSV files.
+
+    Parameters
+    ----------
+    bag
+        Bag directory (or its ``.mcap``).
+    plots_dir
+        Write the PNG figures there (``None``: no plots).
+    csv_dir
+        Write one CSV per topic there (``None``: no CSV).
+
+    Returns
+    -------
+    tuple
+        ``(markdown, plot paths)``.
+
+    Raises
+    ------
+    crane_ros.bag.metadata.BagFormatError
+        For a missing, truncated or corrupted bag.
+    """
+    data = _load(bag, ANALYSIS_TOPICS if csv_dir is None else None)
+    rm = run_metrics(data)
+    label = _label(bag)
+    parts = [f'## {label}', '']
+    scenario = data.run_info.get('scenario')
+    if isinstance(scenario, dict) and scenario.get('name'):
+        parts += [f"scenario: {scenario['name']}", '']
+    elif isinstance(scenario, str):
+        parts += [f'scenario: {scenario}', '']
+    parts.append(metric_table({label: rm}))
+    if rm.faults:
+        parts += ['', 'faults:'] + [f'- {f}' for f in rm.faults[:20]]
+        if len(rm.faults) > 20:
+            parts.append(f'- ... ({len(rm.faults) - 20} more)')
+    empty = [t for t in ANALYSIS_TOPICS if t in data.topics and not len(data.topics[t])]
+    if empty:
+        parts += ['', 'empty topics: ' + ', '.join(empty)]
+    plots: list[Path] = []
+    if plots_dir is not None:
+        from crane_ros.plots import plot_runs
+        plots = plot_runs({label: data}, Path(plots_dir))
+    if csv_dir is not None:
+        export_csv(data, Path(csv_dir))
+    return '\n'.join(parts) + '\n', plots
+
+
+def compare_bags(bags: Sequence[Path], plots_dir: Path | None = None,
+                 labels: Sequence[str] | None = None) -> tuple[str, list[Path]]:
+    """Side-by-side metrics of several bags, deviations from the first, overlay plots."""
+    if labels and len(labels) != len(bags):
+        raise ParameterError(f'--labels: {len(labels)} labels for {len(bags)} bags')
+    labs = list(labels) if labels else [_label(b) for b in bags]
+    if len(set(labs)) != len(labs):
+        labs = [f'{i + 1}:{lab}' for i, lab in enumerate(labs)]
+    datas = {lab: _load(b) for lab, b in zip(labs, bags)}
+    mets = {lab: run_metrics(d) for lab, d in datas.items()}
+    parts = ['## comparison', '', metric_table(mets)]
+    if len(datas) > 1:
+        base = labs[0]
+        parts += ['', f'### deviation from {base} (same stamps)', '',
+                  '| state | unit | ' + ' | '.join(f'{lab} max | {lab} RMS' for lab in labs[1:])
+                  + ' |', '|---|---|' + '---|---|' * (len(labs) - 1)]
+        devs = {lab: run_deviation(datas[lab], datas[base]) for lab in labs[1:]}
+        units = {'trolley_x': 'm', 'bridge_y': 'm', 'drum_psi': 'rad', 'swing_x': 'rad',
+                 'swing_y': 'rad', 'cable_delta': 'm'}
+        for j in names.ACTUATED_JOINTS + names.SWING_JOINTS:
+            cells = []
+            for lab in labs[1:]:
+                mx, rms = devs[lab].get(j, (math.nan, math.nan))
+                cells += [_num(mx), _num(rms)]
+            parts.append(f'| {j} | {units[j]} | ' + ' | '.join(cells) + ' |')
+    plots: list[Path] = []
+    if plots_dir is not None:
+        from crane_ros.plots import plot_runs
+        plots = plot_runs(datas, Path(plots_dir), prefix='compare_')
+    return '\n'.join(parts) + '\n', plots
+
+
+def _num(v: float) -> str:
+    return 'n/a' if not math.isfinite(v) else f'{v:.4g}'
+
+
+def info_text(bag: Path) -> str:
+    """``bag info``: path, duration, counts per topic, run info summary."""
+    info = bag_info(bag)
+    start = info.start_ns * 1e-9
+    lines = [f'bag:       {info.path}', f'file:      {info.mcap.name} '
+             f'({info.mcap.stat().st_size / 1e6:.2f} MB)',
+             f'duration:  {info.duration_ns * 1e-9:.3f} s',
+             f"start:     {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(start))} UTC "
+             f'({info.start_ns} ns)',
+             f'messages:  {info.message_count}',
+             f"version:   crane_ros {info.run_info.get('crane_ros_version', '?')}"]
+    scen = info.run_info.get('scenario')
+    if scen:
+        lines.append(f"scenario:  {scen.get('name', scen) if isinstance(scen, dict) else scen}")
+    lines.append('topics:')
+    width = max((len(t) for t in info.topics), default=10)
+    for t, ty in info.topics.items():
+        lines.append(f'  {t:<{width}}  {info.counts[t]:>9}  {ty}')
+    return '\n'.join(lines) + '\n'
+
+
+def _rclpy_qos(specs: list[QosSpec]) -> Any:
+    from rclpy.duration import Duration
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                           ReliabilityPolicy)
+
+    q = specs[0] if specs else QosSpec()
+    kw: dict[str, Any] = {
+        'history': HistoryPolicy.KEEP_ALL if q.history == 'keep_all' else
+        HistoryPolicy.KEEP_LAST,
+        'depth': max(1, q.depth),
+        'reliability': ReliabilityPolicy.BEST_EFFORT if q.reliability == 'best_effort' else
+        ReliabilityPolicy.RELIABLE,
+        'durability': DurabilityPolicy.TRANSIENT_LOCAL if q.durability == 'transient_local'
+        else DurabilityPolicy.VOLATILE,
+        'liveliness': LivelinessPolicy.AUTOMATIC,
+    }
+    for name, ns in (('deadline', q.deadline_ns), ('lifespan', q.lifespan_ns)):
+        if ns:
+            kw[name] = Duration(nanoseconds=ns)
+    return QoSProfile(**kw)
+
+
+def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
+           loop: bool = False, wait_subscribers: float = 0.0,
+           progress: Callable[[str], None] | None = None) -> int:
+    """Republish a bag's messages with their recorded timing and QoS.
+
+    Parameters
+    ----------
+    rate
+        Time scale (2.0: twice as fast); 0 publishes as fast as possible.
+    topics
+        Only these topics (default: all recorded).
+    loop
+        Start over at the end until interrupted.
+    wait_subscribers
+        Wait up to this long [s] until every publisher has a subscriber.
+
+    Returns
+    -------
+    int
+        Messages published.
+    """
+    import rclpy
+    from rclpy.node import Node
+
+    from crane_ros.nodes.recorder_node import msg_class
+
+    info = bag_info(bag)
+    chosen = list(topics) if topics else list(info.topics)
+    unknown = [t for t in chosen if t not in info.topics]
+    if unknown:
+        raise ParameterError(f'--topics: not in the bag: {unknown}')
+    qos_text = {t['topic_metadata']['name']: t['topic_metadata'].get('offered_qos_profiles', '')
+                for t in info.metadata.get('topics_with_message_count') or []}
+    msgs = [(m.log_time, m.topic, m.data) for m in read_raw(bag, chosen)]
+    msgs.sort(key=lambda m: m[0])
+    rclpy.init(args=None)
+    published = 0
+    try:
+        node = Node('crane_replay')
+        pubs = {}
+        for t in chosen:
+            try:
+                cls = msg_class(info.topics[t])
+            except (ImportError, AttributeError, ValueError):
+                raise BagFormatError(f'{t}: message type {info.topics[t]} is not installed') \
+                    from None
+            pubs[t] = node.create_publisher(cls, t, _rclpy_qos(qos_from_yaml(qos_text.get(t, ''))))
+        if wait_subscribers > 0:
+            deadline = time.monotonic() + wait_subscribers
+            while time.monotonic() < deadline and not all(
+                    p.get_subscription_count() for p in pubs.values()):
+                time.sleep(0.05)
+            time.sleep(0.2)
+        if progress:
+            progress(f'replaying {len(msgs)} messages on {len(pubs)} topics')
+        while True:
+            if not msgs:
+                break
+            first = msgs[0][0]
+            t0 = time.monotonic()
+            for log, topic, data in msgs:
+                if rate > 0:
+                    delay = t0 + (log - first) * 1e-9 / rate - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                pubs[topic].publish(data)
+                published += 1
+            if not loop:
+                break
+        time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return published
+
+
+# ---------------------------------------------------------------------------------------------
+# argparse wiring
+# ---------------------------------------------------------------------------------------------
+def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return fn(args)
+        except (BagFormatError, ParameterError, FileNotFoundError, FileExistsError,
+                PermissionError, IsADirectoryError) as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 1
+        except OSError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 1
+    return run
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    text, plots = analyze_bag(Path(args.bag), args.plots, args.csv)
+    print(text, end='')
+    for p in plots:
+        print(f'plot: {p}')
+    if args.csv:
+        print(f'csv:  {args.csv}')
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    text, plots = compare_bags([Path(b) for b in args.bags], args.plots, args.labels)
+    print(text, end='')
+    for p in plots:
+        print(f'plot: {p}')
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    if args.rate < 0 or not math.isfinite(args.rate):
+        raise ParameterError(f'--rate must be >= 0, got {args.rate}')
+    n = replay(Path(args.bag), rate=args.rate, topics=args.topics, loop=args.loop,
+               wait_subscribers=args.wait_subscribers,
+               progress=lambda s: print(s, flush=True))
+    print(f'published {n} messages', flush=True)
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    print(info_text(Path(args.bag)), end='')
+    return 0
+
+
+def _cmd_reindex(args: argparse.Namespace) -> int:
+    from crane_ros.bag.reindex import reindex
+    resolve_bag(Path(args.bag))
+    report = reindex(Path(args.bag), compression=args.compression)
+    print(report.summary())
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    """Add ``analyze``, ``compare``, ``replay`` and ``bag {info,reindex}`` to ``crane-sil``."""
+    p = subparsers.add_parser('analyze', help='metrics table (Markdown), plots, CSV of a bag',
+                              description=analyze_bag.__doc__.split('\n')[0])
+    p.add_argument('bag', help='bag directory (or its .mcap)')
+    p.add_argument('--plots', type=Path, metavar='DIR', help='write PNG figures here')
+    p.add_argument('--csv', type=Path, metavar='DIR', help='write one CSV per topic here')
+    p.set_defaults(func=_guard(_cmd_analyze))
+
+    p = subparsers.add_parser('compare', help='side-by-side metrics and overlay plots',
+                              description=compare_bags.__doc__.split('\n')[0])
+    p.add_argument('bags', nargs='+', help='bag directories')
+    p.add_argument('--plots', type=Path, metavar='DIR', help='write overlay PNGs here')
+    p.add_argument('--labels', nargs='+', help='run labels (default: bag names)')
+    p.set_defaults(func=_guard(_cmd_compare))
+
+    p = subparsers.add_parser('replay', help='republish a bag with recorded timing and QoS',
+                              description=replay.__doc__.split('\n')[0])
+    p.add_argument('bag')
+    p.add_argument('--rate', type=float, default=1.0, help='time scale (0: as fast as possible)')
+    p.add_argument('--topics', nargs='+', help='only these topics')
+    p.add_argument('--loop', action='store_true', help='repeat until Ctrl-C')
+    p.add_argument('--wait-subscribers', type=float, default=0.0, metavar='S',
+                   help='wait up to S seconds for a subscriber on every topic')
+    p.set_defaults(func=_guard(_cmd_replay))
+
+    p = subparsers.add_parser('bag', help='bag tools: info, reindex')
+    sub = p.add_subparsers(dest='bag_command', metavar='{info,reindex}')
+    q = sub.add_parser('info', help='duration, counts per topic, run info')
+    q.add_argument('bag')
+    q.set_defaults(func=_guard(_cmd_info))
+    q = sub.add_parser('reindex', help='rebuild index and metadata.yaml of a killed recording')
+    q.add_argument('bag')
+    q.add_argument('--compression', choices=['none', 'lz4', 'zstd'], default='zstd')
+    q.set_defaults(func=_guard(_cmd_reindex))
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
