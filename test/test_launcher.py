@@ -267,6 +267,7 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     assert rec['run_info_file'] == str(tmp_path / 'ri.yaml')
     path = graph.write_params(params, tmp_path / 'params.yaml')
     assert yaml.safe_load(path.read_text()) == params
+    assert '&id' not in path.read_text() and '*id' not in path.read_text(), 'rcl: no aliases'
 
 
 def test_build_params_partial_initial_target_holds_the_other_joints():

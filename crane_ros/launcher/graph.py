@@ -29,7 +29,7 @@ __all__ = [
     'NODE_KEYS', 'OPTIONAL_NODES', 'JOINT_STATE_SUBSCRIPTIONS', 'node_name', 'default_layout',
     'parse_layout', 'format_layout', 'filter_layout', 'available_nodes', 'process_specs',
     'executable', 'shipped_param_files', 'load_param_files', 'build_params',
-    'check_overrides', 'child_env', 'write_params',
+    'check_overrides', 'child_env', 'write_params', 'dump_yaml',
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
@@ -277,13 +277,24 @@ def _drop_empty(value: Any) -> Any:
     return value
 
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """The rcl YAML parser refuses anchors and aliases: write every value out."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+def dump_yaml(data: Any) -> str:
+    """YAML text without anchors/aliases, keys in insertion order."""
+    return yaml.dump(data, Dumper=_NoAliasDumper, sort_keys=False, default_flow_style=None,
+                     width=99)
+
+
 def write_params(params: Mapping[str, Any], path: Path) -> Path:
     """Write the merged parameter file (ROS 2 ``--params-file`` format)."""
     path = Path(path)
     path.write_text('# Merged parameters of this run, written by crane-sil (shipped config + '
-                    'scenario).\n' + yaml.safe_dump(dict(params), sort_keys=False,
-                                                    default_flow_style=None, width=99),
-                    encoding='utf-8')
+                    'scenario).\n' + dump_yaml(dict(params)), encoding='utf-8')
     return path
 
 

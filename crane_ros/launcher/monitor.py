@@ -4,6 +4,12 @@ It subscribes to ``/crane/joint_states`` and ``/crane/effort_command`` *serializ
 header stamp is read, straight from the CDR bytes, so 1 kHz costs almost nothing) and to
 ``/crane/fault``; it publishes ``/crane/setpoint``. Graph time is the stamp of the latest
 state relative to the first one (lock-step stamps start at 0).
+
+Start gate: the plant waits for ``min_subscribers`` subscriptions of ``/crane/joint_states``;
+the launcher counts one more than the graph has and adds that last one
+(:meth:`Monitor.open_gate`) only once it sees every node and the endpoints the run needs
+(:meth:`Monitor.missing`), so nothing published at t = 0 (the first disturbance edge, the first
+lambda1) is lost to a recorder or controller that has not matched its publisher yet.
 """
 
 from __future__ import annotations
@@ -12,11 +18,11 @@ from dataclasses import dataclass
 import struct
 import threading
 import time
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -83,6 +89,7 @@ class Monitor(Node):
         self.last_state_wall: float | None = None
         self._last_state_raw: bytes | None = None
         self._lock = threading.Lock()
+        self._gate: Node | None = None
         self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
                                  QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
@@ -114,6 +121,42 @@ class Monitor(Node):
     def _on_fault(self, msg: String) -> None:
         with self._lock:
             self.faults.append(parse_fault(msg.data, self.graph_time))
+
+    # ------------------------------------------------------------------ start gate
+    def missing(self, expectations: Mapping[str, tuple[int, int]],
+                node_names: Sequence[str]) -> list[str]:
+        """What this node cannot see yet of the expected graph (empty: all discovered).
+
+        ``expectations`` maps a topic to (minimum publishers, minimum subscriptions).
+        """
+        seen = set(self.get_node_names())
+        out = [f'node {n}' for n in node_names if n not in seen]
+        for topic, (pubs, subs) in expectations.items():
+            if self.count_publishers(topic) < pubs:
+                out.append(f'{pubs} publisher(s) of {topic}')
+            if self.count_subscribers(topic) < subs:
+                out.append(f'{subs} subscription(s) of {topic}')
+        return out
+
+    def open_gate(self) -> None:
+        """Add the last /crane/joint_states subscription the plant waits for: it starts.
+
+        The gate node is never spun: a best-effort subscription only has to exist.
+        """
+        if self._gate is None:
+            self._gate = rclpy.create_node(f'{self.get_name()}_gate', context=self.context)
+            self._gate.create_subscription(
+                JointState, names.TOPIC_JOINT_STATES, lambda _m: None,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+
+    def destroy_node(self) -> None:
+        if self._gate is not None:
+            try:
+                self._gate.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+            self._gate = None
+        super().destroy_node()
 
     # ------------------------------------------------------------------ queries
     @property

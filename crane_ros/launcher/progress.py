@@ -12,7 +12,10 @@ import sys
 import time
 from typing import TextIO
 
-__all__ = ['ProgressSnapshot', 'Progress', 'format_bar']
+__all__ = ['ProgressSnapshot', 'Progress', 'format_bar', 'STEP']
+
+#: Plant step [s of graph time] (DESIGN.md section 2).
+STEP = 1e-3
 
 
 @dataclass(frozen=True)
@@ -78,10 +81,12 @@ class Progress:
         self._samples.append((now, graph_time, states))
         while len(self._samples) > 2 and now - self._samples[1][0] >= self.window:
             self._samples.popleft()
-        t0, g0, s0 = self._samples[0]
+        t0, g0, _ = self._samples[0]
         dt = now - t0
         rtf = (graph_time - g0) / dt if dt > 0 else 0.0
-        rate = (states - s0) / dt if dt > 0 else 0.0
+        # Loop rate from the stamps (one state per 1 ms of graph time): exact even when the
+        # monitor itself misses messages on a loaded machine.
+        rate = rtf / STEP
         self.last = ProgressSnapshot(graph_time, rtf, rate, states, commands, late)
         if now - self._last_draw >= self.interval:
             self._last_draw = now
@@ -92,7 +97,7 @@ class Progress:
         """The text of one progress line (without bar)."""
         s = snap or self.last
         end = f'/{self.duration:.1f}' if self.duration else ''
-        return (f't={s.graph_time:7.2f}{end} s  RTF {s.rtf:5.2f}  {s.rate:6.0f} states/s  '
+        return (f't={s.graph_time:7.2f}{end} s  RTF {s.rtf:5.2f}  loop {s.rate:5.0f} Hz  '
                 f'late commands {s.late} ({s.late_percent:.2f}%)')
 
     def draw(self) -> None:

@@ -67,6 +67,8 @@ class RunOptions:
     open_ended: bool = False          # crane-sil up: run until Ctrl-C
     keep_going: bool = False          # a fault / optional node exit is reported, run goes on
     startup_timeout: float = 60.0     # [s wall] until the first state
+    ready_timeout: float = 30.0       # [s wall] for discovery of the whole graph (then warn)
+    settle_time: float = 0.3          # [s wall] after full discovery, before the plant starts
     stall_timeout: float = 10.0       # [s wall] without a new state once started
     stop_timeout: float = 5.0         # [s wall] for the whole ordered shutdown
     analyze: bool = True
@@ -102,7 +104,7 @@ def _utc_stamp() -> str:
 
 def make_run_dir(out_dir: Path, name: str) -> Path:
     """Create ``<out_dir>/<name>-<UTC time>[-N]/`` (never reuses an existing directory)."""
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).expanduser().resolve()   # children run with cwd = the run dir
     out_dir.mkdir(parents=True, exist_ok=True)
     base = f'{name}-{_utc_stamp()}'
     for i in range(1000):
@@ -258,7 +260,8 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
     result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
     state_path = None
     try:
-        min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
+        # + the monitor's own subscription + its start gate (see monitor.py)
+        min_subs = 2 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
         params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
                                     run_info_file=run_dir / 'run_info.yaml')
         params_file = graph.write_params(params, run_dir / 'params.yaml')
@@ -278,9 +281,7 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             'processes': {s.name: list(s.argv) for s in specs},
             'parameters': params,
         }
-        (run_dir / 'run_info.yaml').write_text(
-            yaml.safe_dump(info, sort_keys=False, default_flow_style=None, width=99),
-            encoding='utf-8')
+        (run_dir / 'run_info.yaml').write_text(graph.dump_yaml(info), encoding='utf-8')
         say(f'crane-sil: {sc.name} ({sc.mode}, {sc.controller.type}/{sc.controller.gain_set}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
         say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} '
@@ -308,7 +309,8 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             for spec in sorted(specs, key=lambda s: -s.stop_order):
                 manager.start(spec)
             result.pids = manager.pids
-            _supervise(options, sc, manager, sigs, result, say, stream)
+            expect = _expectations(wanted, params)
+            _supervise(options, sc, manager, sigs, result, say, stream, expect)
         finally:
             exits = manager.stop(options.stop_timeout)
             result.exits.extend(exits)
@@ -338,14 +340,41 @@ def _describe(ex: ChildExit) -> str:
     return text
 
 
+def _expectations(wanted: set[str], params: dict[str, Any]
+                  ) -> tuple[dict[str, tuple[int, int]], list[str]]:
+    """Endpoints the monitor must see before it lets the plant start, and the node names."""
+    from crane_ros import names as n
+    exp: dict[str, tuple[int, int]] = {}
+
+    def need(topic: str, pubs: int = 0, subs: int = 0) -> None:
+        p0, s0 = exp.get(topic, (0, 0))
+        exp[topic] = (p0 + pubs, s0 + subs)
+
+    need(n.TOPIC_JOINT_STATES, pubs=1, subs=1)        # plant -> monitor
+    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=2)      # controller -> plant, monitor
+    need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
+    if 'fuzzy_tuner' in wanted:
+        need(n.TOPIC_LAMBDA1, pubs=1, subs=1)         # tuner -> controller
+    if 'disturbance' in wanted:
+        need(n.TOPIC_DISTURBANCE, pubs=1, subs=1)     # disturbance -> plant
+    if 'recorder' in wanted:
+        topics = params.get('crane_recorder', {}).get('ros__parameters', {}).get(
+            'topics', list(n.ALL_TOPICS))
+        for topic in topics:
+            need(topic, subs=1)
+    return exp, [graph.node_name(k) for k in sorted(wanted)]
+
+
 def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs: _Signals,
-               result: RunResult, say, stream: TextIO) -> None:
+               result: RunResult, say, stream: TextIO,
+               expect: tuple[dict[str, tuple[int, int]], list[str]]) -> None:
     from crane_ros.launcher.monitor import MonitorContext
 
     progress = Progress(None if options.open_ended else sc.duration, stream=stream,
                         tty=options.tty, interval=options.progress_interval)
     pending = list(sc.timed_setpoints)
     t_start = time.monotonic()
+    gate_at: float | None = None
     failures: list[str] = []
     with MonitorContext(result.domain_id or 0, sc.mode == 'lockstep') as mon:
         while True:
@@ -382,6 +411,16 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                     progress.message(f'error: {f}')
                 break
             now = time.monotonic()
+            if gate_at is None:
+                missing = mon.missing(*expect)
+                if not missing:
+                    gate_at = now + options.settle_time
+                elif now - t_start > options.ready_timeout:
+                    progress.message('warning: starting although the launcher does not see: '
+                                     + ', '.join(missing))
+                    gate_at = now
+            if gate_at is not None and now >= gate_at:
+                mon.open_gate()
             if not mon.started:
                 if now - t_start > options.startup_timeout:
                     result.exit_code = EXIT_FAILED
