@@ -68,6 +68,8 @@ class ControllerConfig:
         'swing angle beyond this -> diverged fault [rad]'))
     max_pending_setpoints: int = field(default=64, metadata=_doc(
         'future setpoints kept in the queue [-]'))
+    initial_target: tuple[float, ...] | None = field(default=None, metadata=_doc(
+        "x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state"))
 
     def __post_init__(self) -> None:
         require_in('controller_type', self.controller_type, CONTROLLER_TYPES)
@@ -89,6 +91,11 @@ class ControllerConfig:
                                  f'{self.cable_margin!r}')
         for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing'):
             require_positive(name, getattr(self, name))
+        if self.initial_target is not None and len(self.initial_target) not in (0, 3):
+            raise ParameterError("parameter 'initial_target' must be empty or have 3 entries, "
+                                 f'got {list(self.initial_target)}')
+        if self.initial_target:
+            require_vector('initial_target', self.initial_target, 3)
         if self.max_pending_setpoints < 1:
             raise ParameterError("parameter 'max_pending_setpoints' must be >= 1, got "
                                  f'{self.max_pending_setpoints}')
@@ -170,6 +177,8 @@ class Controller:
         pos, vel, _ = self.reference.sample(t)
         self.law.reset(x, pos, vel)
         self.started = True
+        if self.config.initial_target:
+            self.queue.push(0, dict(enumerate(self.config.initial_target)))
 
     def push_setpoint(self, stamp_ns: int, targets: Mapping[int, float]) -> bool:
         """Queue validated targets that apply from ``stamp_ns`` (False: queue full)."""

@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def test_shipped_controller_yaml_equals_defaults():
     doc = yaml.safe_load((ROOT / 'config' / 'controller.yaml').read_text())
-    values = doc['crane_controller']['ros__parameters']
+    values = {k: (None if v == '' else v)
+              for k, v in doc['crane_controller']['ros__parameters'].items()}
     lqr_keys = {f.name for f in dataclasses.fields(LqrParams)}
     assert from_dict(ControllerConfig, {k: v for k, v in values.items()
                                         if k not in lqr_keys}) == ControllerConfig()
@@ -31,6 +32,7 @@ def test_shipped_controller_yaml_equals_defaults():
     ('controller_type', 'pid'), ('trajectory', 'cubic'), ('v_max', (1.0, 0.0, 1.0)),
     ('x_range', (5.0, 1.0)), ('u_max', (1.0, 1.0)), ('lambda1_timeout', 0.0),
     ('lambda1_ratio_range', (0.0, 2.0)), ('gain_set', 'fast'),
+    ('initial_target', (1.0, 2.0)), ('initial_target', (1.0, 2.0, float('nan'))),
 ])
 def test_config_validation(field, value):
     with pytest.raises(ParameterError, match=field):
@@ -54,3 +56,11 @@ def test_pipeline_holds_first_state_then_follows_setpoint():
     out = ctl.step(5_000_000, x)
     assert out.applied_setpoints == [(5_000_000, {2: 4.0})]
     assert ctl.reference.targets == (1.0, 2.0, 4.0)
+
+
+def test_initial_target_is_applied_at_the_first_state():
+    cfg = ControllerConfig(initial_target=(2.0, 3.0, 4.0))
+    ctl = Controller(cfg, TUNED_GAINS, CraneParams())
+    out = ctl.step(0, [0.0] * 12)
+    assert out.applied_setpoints == [(0, {0: 2.0, 1: 3.0, 2: 4.0})]
+    assert ctl.reference.targets == (2.0, 3.0, 4.0)

@@ -1,0 +1,176 @@
+"""Integration tests of ``crane_controller`` with a real ``crane_plant`` in lock-step."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import pytest
+
+from rosgraph import GraphProbe, wait_for
+
+pytestmark = pytest.mark.integration
+
+MS = 1_000_000
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _graph_cmd(nodes, *params: str, gain_set: str = 'tuned') -> list[str]:
+    from crane_ros.paths import config_file
+    files = [config_file('crane.yaml'), config_file('controller.yaml'),
+             config_file(f'gains_{gain_set}.yaml')]
+    if 'fuzzy_tuner' in nodes:
+        files.append(config_file('fuzzy_tuner.yaml'))
+    args = [sys.executable, '-m', 'crane_ros.nodes.container', *nodes, '--ros-args']
+    for f in files:
+        args += ['--params-file', str(f)]
+    # plant values go to the crane_plant section (a node section wins over a global -p)
+    for p in ('crane_plant:mode:=lockstep', 'use_sim_time:=true',
+              'crane_plant:min_subscribers:=2',
+              'crane_plant:initial_state:=[0.0,0.0,0.0,0.0,0.0,0.01]', *params):
+        args += ['-p', p]
+    return args
+
+
+def _setpoint(names_, positions, stamp_ns=0):
+    from crane_ros.nodes.common import make_joint_state
+    return make_joint_state(stamp_ns, names_, position=positions)
+
+
+@pytest.fixture(scope='module')
+def step_run(tmp_path_factory):
+    """One lock-step run of the 5.1 step (12 s graph time) with bad setpoints first."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    from crane_ros import names
+    from crane_ros.nodes.common import QOS_SETPOINT
+    from rosgraph import Proc, ros_env
+
+    tmp = tmp_path_factory.mktemp('ctl')
+    env = ros_env(tmp)
+    with GraphProbe(env) as probe:
+        node = probe.node
+        sp = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+        joints = probe.collect(JointState, names.TOPIC_JOINT_STATES)
+        swings = probe.collect(JointState, names.TOPIC_SWING_STATES)
+        cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
+        refs = probe.collect(JointState, names.TOPIC_REFERENCE)
+        surf = probe.collect(Float64MultiArray, names.TOPIC_SURFACES)
+        faults = probe.collect(String, names.TOPIC_FAULT)
+        graph = Proc(_graph_cmd(['plant', 'controller']), env, tmp / 'graph.log')
+        try:
+            assert wait_for(lambda: sp.get_subscription_count() > 0, 30.0), graph.output()
+            # invalid setpoints (one at a time: depth 1): each is rejected, nothing moves
+            bad = [(['trolley_x'], [math.nan]), (['swing_x'], [1.0]), (['bridge_y'], [1e6]),
+                   (['trolley_x', 'bridge_y'], [1.0])]
+            for i, (n, v) in enumerate(bad):
+                sp.publish(_setpoint(n, v))
+                assert wait_for(lambda: graph.output().count('setpoint rejected') > i, 20.0), \
+                    graph.output()[-3000:]
+            sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0]))
+            done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= 12_000 * MS)
+                            or faults, 240.0)
+            assert done, graph.output()[-3000:]
+        finally:
+            graph.stop()
+        yield {'joints': list(joints), 'swings': list(swings), 'cmds': list(cmds),
+               'refs': list(refs), 'surf': list(surf), 'faults': list(faults),
+               'log': graph.log_path.read_text(errors='replace')}
+
+
+def test_step_converges_in_the_real_graph(step_run):
+    assert not step_run['faults'], [m.data for m in step_run['faults']]
+    joints = {_stamp_ns(m): m for m in step_run['joints']}
+    swings = {_stamp_ns(m): m for m in step_run['swings']}
+    late = [k for k in joints if k >= 10_500 * MS and k in swings]
+    assert len(late) > 100
+    for k in late:
+        pos = joints[k].position
+        assert abs(pos[0] - 10.0) <= 0.2 and abs(pos[1] - 10.0) <= 0.2
+        assert abs(pos[2] - 15.0) <= 0.3
+    k_last = max(late)
+    assert max(abs(v) for v in swings[k_last].position[:2]) < math.radians(0.5)
+    assert abs(swings[k_last].position[2]) < 1e-3
+
+
+def test_commands_answer_states_with_their_stamps_and_limits(step_run):
+    cmds = step_run['cmds']
+    assert cmds, step_run['log'][-2000:]
+    stamps = [_stamp_ns(m) for m in cmds]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    state_stamps = {_stamp_ns(m) for m in step_run['joints']}
+    assert set(stamps[:-1]) <= state_stamps | set(stamps)
+    assert all(list(m.name) == ['trolley_x', 'bridge_y', 'drum_psi'] for m in cmds[:10])
+    lim = (10e3, 15e3, 30e3)
+    assert all(abs(v) <= lim[i] + 1e-6 for m in cmds for i, v in enumerate(m.effort))
+    refs = step_run['refs']
+    assert refs and _stamp_ns(refs[-1]) in set(stamps)
+    assert list(refs[-1].position) == pytest.approx([10.0, 10.0, 15.0])
+
+
+def test_rejected_setpoints_are_logged_with_reasons(step_run):
+    log = step_run['log']
+    for reason in ('non-finite', 'unknown joint names', 'outside the workspace', 'positions'):
+        assert reason in log, reason
+    # the reference held the first state until the valid setpoint came
+    first = step_run['refs'][0]
+    assert list(first.position) == pytest.approx([0.0, 0.0, 0.0])
+
+
+def test_surfaces_layout(step_run):
+    msg = step_run['surf'][-1]
+    assert [d.label for d in msg.layout.dim] == ['surface', 'axis']
+    assert [d.size for d in msg.layout.dim] == [3, 3]
+    assert len(msg.data) == 9 and all(math.isfinite(v) for v in msg.data)
+
+
+def test_paper_gains_fault_explicitly(rosenv, procs):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from crane_ros import names
+    from crane_ros.nodes.common import QOS_SETPOINT
+
+    with GraphProbe(rosenv) as probe:
+        sp = probe.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+        sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0]))
+        faults = probe.collect(String, names.TOPIC_FAULT)
+        probe.collect(JointState, names.TOPIC_JOINT_STATES)
+        graph = procs.start(_graph_cmd(['plant', 'controller'], 'crane_controller:trajectory:=step',
+                                       gain_set='paper'), rosenv, 'graph')
+        assert wait_for(lambda: any('crane_controller: diverged' in m.data for m in faults),
+                        60.0), graph.output()[-3000:]
+    assert 'nan' not in ' '.join(m.data for m in faults).lower().replace('non_finite', '')
+
+
+def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
+    from geometry_msgs.msg import Vector3Stamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from crane_ros import names
+    from crane_ros.nodes.common import QOS_SETPOINT
+
+    with GraphProbe(rosenv) as probe:
+        sp = probe.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+        sp.publish(_setpoint(['trolley_x'], [2.0]))
+        cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
+        lam = probe.collect(Vector3Stamped, names.TOPIC_LAMBDA1)
+        faults = probe.collect(String, names.TOPIC_FAULT)
+        graph = procs.start(_graph_cmd(['plant', 'controller', 'fuzzy_tuner'],
+                                       'crane_controller:controller_type:=afbhsmc'), rosenv,
+                            'graph')
+        assert wait_for(lambda: cmds and _stamp_ns(cmds[-1]) >= 2000 * MS, 120.0), \
+            graph.output()[-3000:]
+        graph.stop()
+    assert not faults, [m.data for m in faults]
+    assert len(lam) > 100
+    # lambda1 arrived in time for (nearly) every step: few or no nominal fallbacks
+    out = graph.log_path.read_text(errors='replace')
+    assert 'nominal_fallbacks=' in out
+    fallbacks = int(out.split('nominal_fallbacks=')[1].split()[0])
+    assert fallbacks < 50, out[-2000:]
