@@ -64,14 +64,15 @@ def _by_topic_mcap(mcap: Path) -> dict[str, list[tuple[bytes, object, int, int]]
     return out
 
 
-@pytest.mark.parametrize('compression', ['zstd', 'none'])
-def test_round_trip_all_topics(procs, rosenv, tmp_path, compression):
+@pytest.mark.parametrize('compression,sim_time', [('zstd', False), ('none', True)])
+def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
     bag = tmp_path / 'bag'
     count = 200
     run_info = tmp_path / 'run_info.yaml'
     run_info.write_text(yaml.safe_dump({'scenario': {'name': 'unit'}, 'params': {'a': 1}}))
     rec, sent = _record(procs, rosenv, bag, ['--count', str(count), '--rate', '500'],
-                        (f'compression:={compression}', f'run_info_file:={run_info}'))
+                        (f'compression:={compression}', f'run_info_file:={run_info}',
+                         f'use_sim_time:={str(sim_time).lower()}'))
     rec.signal(signal.SIGINT)
     assert rec.wait(20) == 0, rec.output()
 

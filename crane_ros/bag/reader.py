@@ -134,7 +134,7 @@ class McapScan:
         msg = f'{self.path}: {text}'
         if self.tolerant:
             self.error = msg
-            _LOG.warning('%s', msg)
+            _LOG.debug('%s', msg)
         else:
             raise BagFormatError(msg)
 
@@ -428,7 +428,8 @@ def read_messages(bag: Path, topics: Iterable[str] | None = None
                 raise BagFormatError(f'{mcap}: topic {ch.topic} has no schema')
             try:
                 dec = factory.decoder_for(ch.message_encoding,
-                                          Schema(sch.id, sch.name, sch.encoding, sch.data))
+                                          Schema(id=sch.id, name=sch.name, encoding=sch.encoding,
+                                                 data=sch.data))
             except Exception as exc:  # noqa: BLE001 - report any schema parse failure
                 raise BagFormatError(f'{mcap}: cannot parse schema {sch.name}: {exc}') from None
             if dec is None:

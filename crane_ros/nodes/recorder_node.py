@@ -23,6 +23,7 @@ import logging
 import time
 from typing import Any, Callable
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -90,7 +91,9 @@ class RecorderNode(Node):
             self._subscribe(topic, msg_class(msgtype))
         self.writer.flush()
         self.exit_code: int | None = None
-        self._timer = self.create_timer(DRAIN_PERIOD, self._drain)
+        # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
+        self._timer = self.create_timer(DRAIN_PERIOD, self._drain,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
