@@ -40,6 +40,7 @@ def test_replay_then_rerecord(procs, rosenv, tmp_path):
     want, got = by_topic(src), by_topic(out)
     assert set(got) == set(want)
     for topic in want:
+        assert len(got[topic]) == len(want[topic]), topic
         assert got[topic] == want[topic], topic
     # recorded timing is kept (rate 1): the re-recorded span is close to the original
     span = bag_info(out).duration_ns * 1e-9
@@ -59,7 +60,7 @@ def test_replay_uses_recorded_qos(tmp_path):
     sp = _rclpy_qos(qos_from_yaml(qos[names.TOPIC_SETPOINT]))
     assert sp.durability == DurabilityPolicy.TRANSIENT_LOCAL and sp.depth == 1
     js = _rclpy_qos(qos_from_yaml(qos[names.TOPIC_JOINT_STATES]))
-    assert js.durability == DurabilityPolicy.VOLATILE and js.depth == 10
+    assert js.durability == DurabilityPolicy.VOLATILE and js.depth >= 10
 
 
 def test_replay_topic_filter_and_errors(procs, rosenv, tmp_path):

@@ -185,7 +185,13 @@ def info_text(bag: Path) -> str:
     return '\n'.join(lines) + '\n'
 
 
+#: History depth of replay publishers on volatile topics: a local setting, compatible with any
+#: subscriber, deep enough that a briefly starved subscriber can still NACK-recover samples.
+REPLAY_DEPTH = 1000
+
+
 def _rclpy_qos(specs: list[QosSpec]) -> Any:
+    """rclpy QoS for a replay publisher: the recorded offered QoS (volatile: deeper history)."""
     from rclpy.duration import Duration
     from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                            ReliabilityPolicy)
@@ -194,7 +200,8 @@ def _rclpy_qos(specs: list[QosSpec]) -> Any:
     kw: dict[str, Any] = {
         'history': HistoryPolicy.KEEP_ALL if q.history == 'keep_all' else
         HistoryPolicy.KEEP_LAST,
-        'depth': max(1, q.depth),
+        'depth': max(1, q.depth) if q.durability == 'transient_local' else
+        max(q.depth, REPLAY_DEPTH),
         'reliability': ReliabilityPolicy.BEST_EFFORT if q.reliability == 'best_effort' else
         ReliabilityPolicy.RELIABLE,
         'durability': DurabilityPolicy.TRANSIENT_LOCAL if q.durability == 'transient_local'
