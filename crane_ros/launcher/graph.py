@@ -29,7 +29,7 @@ __all__ = [
     'NODE_KEYS', 'OPTIONAL_NODES', 'JOINT_STATE_SUBSCRIPTIONS', 'node_name', 'default_layout',
     'parse_layout', 'format_layout', 'filter_layout', 'available_nodes', 'process_specs',
     'executable', 'shipped_param_files', 'load_param_files', 'build_params',
-    'check_overrides', 'child_env', 'write_params', 'dump_yaml',
+    'check_overrides', 'child_env', 'write_params', 'dump_yaml', 'LOCKSTEP_LAMBDA1_WAIT',
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
@@ -42,6 +42,9 @@ JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'dis
                              'recorder': 1}
 
 Layout = tuple[tuple[str, ...], ...]
+
+#: Lock-step runs: the controller's wall-time wait for lambda1 [s] (at least).
+LOCKSTEP_LAMBDA1_WAIT = 0.5
 
 
 def node_name(key: str) -> str:
@@ -231,6 +234,11 @@ def build_params(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]], *
     ctl.update(controller_type=scenario.controller.type, gain_set=scenario.controller.gain_set,
                trajectory=scenario.controller.trajectory,
                initial_target=_initial_target(scenario))
+    if scenario.mode == 'lockstep' and 'lambda1_timeout' in ctl:
+        # In lock-step the controller waits this long (wall time) for the tuner's lambda1
+        # before it falls back to the nominal gains; a loaded machine misses 50 ms and the
+        # run is no longer reproducible. Stay below the plant's lock-step wait (1 s).
+        ctl['lambda1_timeout'] = max(float(ctl['lambda1_timeout']), LOCKSTEP_LAMBDA1_WAIT)
     dist = per_node['crane_disturbance']
     spec = scenario.disturbance
     dist.update(pulse_joint=[p.joint for p in spec.pulses],
