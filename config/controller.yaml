@@ -16,7 +16,7 @@ crane_controller:
     state_timeout: 0.1                        # no complete state for this long (graph time) -> stale_state fault [s]
     lambda1_timeout: 0.05                     # afbhsmc: no valid lambda1 for this long -> nominal gains [s]
     lambda1_ratio_range: [0.05, 20.0]         # accepted lambda1 / nominal lambda1 range [-]
-    divergence_factor: 20.0                   # demand beyond this factor times u_max -> diverged fault [-]
+    divergence_factor: 20.0                   # bhsmc/afbhsmc: demand beyond this factor times u_max -> diverged fault [-]
     max_swing: 1.0                            # swing angle beyond this -> diverged fault [rad]
     max_pending_setpoints: 64                 # future setpoints kept in the queue [-]
     initial_target: ''                        # x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import logging
+import math
 from typing import Mapping, Sequence
 
 from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
@@ -63,7 +64,7 @@ class ControllerConfig:
     lambda1_ratio_range: tuple[float, float] = field(default=(0.05, 20.0), metadata=_doc(
         'accepted lambda1 / nominal lambda1 range [-]'))
     divergence_factor: float = field(default=20.0, metadata=_doc(
-        'demand beyond this factor times u_max -> diverged fault [-]'))
+        'bhsmc/afbhsmc: demand beyond this factor times u_max -> diverged fault [-]'))
     max_swing: float = field(default=1.0, metadata=_doc(
         'swing angle beyond this -> diverged fault [rad]'))
     max_pending_setpoints: int = field(default=64, metadata=_doc(
@@ -156,9 +157,10 @@ class Controller:
         self.queue = SetpointQueue(config.max_pending_setpoints)
         self.law: Bhsmc | Lqr
         if config.controller_type == 'lqr':
+            # a saturated linear law legitimately asks for far more than the limit on a
+            # large step: only the state checks (swing, non-finite) apply to the LQR
             self.law = Lqr(lqr or LqrParams(), crane, config.u_max, dt=dt,
-                           divergence_factor=config.divergence_factor,
-                           max_swing=config.max_swing)
+                           divergence_factor=math.inf, max_swing=config.max_swing)
         else:
             self.law = Bhsmc(gains, crane, config.u_max, dt=dt,
                              divergence_factor=config.divergence_factor,

@@ -147,7 +147,8 @@ def metrics(res: SimResult, target: Sequence[float], start: Sequence[float] | No
     """Step-response figures of a run towards ``target`` (x, y, psi) from time ``t0``.
 
     Returns settling time per axis (last entry into the ``band`` of the step size, measured
-    from ``t0``), overshoot per axis [% of the step], maximum swing [deg], maximum ``|delta|``
+    from ``t0``; 0 for an axis without a step, inf if it never settles), overshoot per axis
+    [% of the step], maximum swing [deg], maximum ``|delta|``
     [m], peak ``|u|`` per axis, final swing [deg] and final ``|delta|`` [m].
     """
     sel = res.t >= t0 - 1e-12
@@ -158,16 +159,17 @@ def metrics(res: SimResult, target: Sequence[float], start: Sequence[float] | No
     settle, over = [], []
     for i in range(3):
         step = float(target[i] - start[i])
+        if abs(step) < 1e-9:          # this axis does not move: nothing to settle
+            settle.append(0.0)
+            over.append(0.0)
+            continue
         err = np.abs(x[:, i] - target[i])
-        tol = band * abs(step) if step != 0 else band
+        tol = band * abs(step)
         outside = np.nonzero(err > tol)[0]
         settle.append(0.0 if outside.size == 0 else
                       (math.inf if outside[-1] == len(t) - 1 else float(t[outside[-1] + 1])))
-        if step == 0:
-            over.append(0.0)
-        else:
-            over.append(float(max(0.0, np.max((x[:, i] - target[i]) * np.sign(step)))
-                              / abs(step) * 100.0))
+        over.append(float(max(0.0, np.max((x[:, i] - target[i]) * np.sign(step)))
+                          / abs(step) * 100.0))
     swing = np.degrees(np.hypot(x[:, 3], x[:, 4]))
     return {
         'settling_time': settle,

@@ -45,7 +45,7 @@ K_HOIST = -1.0             # alpha2/alpha1 of the hoist pair (opposite sign to t
 LAMBDA1 = (10.0, 10.0, 10.0)   # [1/s] linear reaching gain
 LAMBDA2 = (1.0, 1.0, 1.0)      # switching gain
 PHI = (0.1, 0.1, 0.1)          # boundary layer
-BETA = 25.0                    # [1/s^2] (1-gamma)^p Xi
+BETA = 100.0                   # [1/s^2] (1-gamma)^p Xi: S dynamics (s + 10)^2
 
 
 def swing_poly(L, k, l1e, l2e, l1t, l2t):
@@ -143,16 +143,136 @@ def design():
     }
 
 
+def closed_loop_eigenvalues(gains, psi: float, h: float = 1e-6) -> np.ndarray:
+    """Eigenvalues of the full closed loop (plant + BHSMC, unsaturated) linearised at rest.
+
+    The state is (plant 12, int Z1 6, int xi 6). Expected: the zero-dynamics roots of the
+    three pairs, two reaching poles per axis, and six zeros (int xi1/int xi2 enter only as
+    their alpha-combination, and the rest equilibria form a 3-dimensional set).
+    """
+    from crane_ros import model
+    from crane_ros.bhsmc import Bhsmc
+
+    crane = model.CraneParams()
+    ref = [0.0, 0.0, psi]
+
+    def field(z):
+        law = Bhsmc(gains, crane, u_max=(1e12,) * 3, divergence_factor=1e12, max_swing=10.0)
+        law.int_z = list(z[12:18])
+        law.int_xi = list(z[18:24])
+        out = law.step(z[:12], ref, [0.0] * 3, [0.0] * 3)
+        z1 = z[:6] - np.r_[ref, 0.0, 0.0, 0.0]
+        return np.r_[model.dynamics(0.0, z[:12], out.demand, crane), z1, out.s1, out.s2]
+
+    z0 = np.zeros(24)
+    z0[:12] = model.rest_state(0.0, 0.0, psi)
+    jac = np.zeros((24, 24))
+    for i in range(24):
+        e = np.zeros(24)
+        e[i] = h
+        jac[:, i] = (field(z0 + e) - field(z0 - e)) / (2 * h)
+    return np.linalg.eigvals(jac)
+
+
+def predicted_eigenvalues(gains, psi: float) -> np.ndarray:
+    """Zero-dynamics and reaching poles predicted by the per-pair analysis (18 values)."""
+    from crane_ros.model import CraneParams
+
+    crane = CraneParams()
+    length = crane.dd + crane.r * psi
+    l1, l2 = gains.l1(), gains.l2()
+    out = []
+    for i in range(2):
+        k = gains.alpha2[i] / gains.alpha1[i]
+        out += list(np.roots(swing_poly(length, k, l1[i], l2[i], l1[3 + i], l2[3 + i])))
+    k = gains.alpha2[2] / gains.alpha1[2]
+    out += list(np.roots(hoist_poly(k, l1[2], l2[2], l1[5], l2[5])))
+    for i in range(3):
+        lam = gains.lambda1[i] + gains.lambda2[i] / gains.phi[i]
+        out += list(np.roots([1.0, lam, gains.beta()[i]]))
+    return np.array(out)
+
+
+SCENARIO_51 = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]
+SCENARIO_52 = [(0.0, {0: 10.0, 1: 5.0, 2: 15.0}), (20.0, {0: 20.0, 1: 10.0}),
+               (40.0, {1: 15.0, 2: 10.0}), (60.0, {0: 5.0, 2: 15.0})]
+
+
+def evaluate() -> list[str]:
+    """Run the 5.1 and 5.2 scenarios in the pure closed loop; return Markdown table rows."""
+    from crane_ros.bhsmc import PAPER_GAINS, TUNED_GAINS
+    from crane_ros.simulate import make_controller, metrics, paper_initial_state, simulate
+
+    rows = []
+    cases = [('5.1', 'scurve', 20.0, SCENARIO_51), ('5.1', 'step', 20.0, SCENARIO_51),
+             ('5.2', 'trapezoid', 80.0, SCENARIO_52)]
+    for name, traj, dur, sps in cases:
+        for label, ctype, gains in (('bhsmc tuned', 'bhsmc', TUNED_GAINS),
+                                    ('lqr', 'lqr', TUNED_GAINS),
+                                    ('bhsmc paper', 'bhsmc', PAPER_GAINS)):
+            res = simulate(make_controller(ctype, gains, trajectory=traj),
+                           paper_initial_state(), dur, setpoints=sps)
+            if res.fault:
+                rows.append(f'| {name} | {traj} | {label} | fault at {res.fault_time:.3f} s: '
+                            f'`{res.fault[:60]}` | | | | | |')
+                continue
+            segs = []
+            start = res.x[0, :3].copy()
+            for j, (t0, _) in enumerate(sps):
+                t_end = sps[j + 1][0] if j + 1 < len(sps) else dur
+                sel = res.t < t_end - 1e-9
+                k0 = int(round(t0 / 1e-3))
+                target = res.ref_pos[int(round(t_end / 1e-3)) - 1]
+                part = type(res)(t=res.t[sel], x=res.x[sel], u=res.u[sel],
+                                 demand=res.demand[sel], ref_pos=res.ref_pos[sel],
+                                 ref_vel=res.ref_vel[sel], surfaces=res.surfaces[sel])
+                prev = res.ref_pos[k0 - 1] if k0 > 0 else start
+                m = metrics(part, target, start=prev, t0=t0)
+                segs.append(m)
+            ts = [max(m['settling_time']) for m in segs]
+            over = max(max(m['overshoot_pct']) for m in segs)
+            swing = max(m['max_swing_deg'] for m in segs)
+            delta = max(m['max_abs_delta'] for m in segs)
+            peak = np.max(np.abs(res.u), axis=0)
+            settle = ', '.join(f'{v:.2f}' for v in ts)
+            rows.append(f'| {name} | {traj} | {label} | {settle} | {over:.1f} | {swing:.2f} | '
+                        f'{delta * 100:.2f} | {peak[0] / 1e3:.2f}, {peak[1] / 1e3:.2f}, '
+                        f'{peak[2] / 1e3:.2f} | {segs[-1]["final_swing_deg"]:.3f} |')
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.parse_args(argv)
+    parser.add_argument('--check', action='store_true',
+                        help='compare the full closed-loop linearisation with the analysis')
+    parser.add_argument('--evaluate', action='store_true',
+                        help='run the 5.1 / 5.2 scenarios and print the results table')
+    args = parser.parse_args(argv)
+    if args.check or args.evaluate:
+        from crane_ros.bhsmc import TUNED_GAINS
+    if args.check:
+        for psi in (0.0, 5.0, 15.0):
+            ev = np.sort_complex(closed_loop_eigenvalues(TUNED_GAINS, psi))
+            print(f'psi={psi}: closed loop {np.round(ev[np.abs(ev) > 1e-6], 3)}')
+            pred = np.sort_complex(predicted_eigenvalues(TUNED_GAINS, psi))
+            print(f'         predicted   {np.round(pred, 3)}')
+        return 0
+    if args.evaluate:
+        print('| scenario | reference | controller | settling [s] per reference change | '
+              'overshoot [%] | max swing [deg] | max abs(delta) [cm] | peak u [kN, kN, kN m] | '
+              'final swing [deg] |')
+        print('|---|---|---|---|---:|---:|---:|---|---:|')
+        for row in evaluate():
+            print(row)
+        return 0
     kx, l1e, l2e, l1t, l2t = design_swing()
     worst = max(abscissa(swing_poly(L, kx, l1e, l2e, l1t, l2t))
                 for L in np.linspace(*L_RANGE, 50))
     print(f'swing pairs: k={kx} L1e={l1e} L2e={l2e} L1t={l1t} L2t={l2t}; worst abscissa '
           f'{worst:.3f} 1/s over L in {L_RANGE} m')
     for L in np.linspace(*L_RANGE, 6):
-        print(f'  L={L:5.2f} m poles {np.round(np.roots(swing_poly(L, kx, l1e, l2e, l1t, l2t)), 3)}')
+        poles = np.roots(swing_poly(L, kx, l1e, l2e, l1t, l2t))
+        print(f'  L={L:5.2f} m poles {np.round(poles, 3)}')
     kp, *hg = design_hoist()
     print(f'hoist pair: k={kp} L1p, L2p, L1d, L2d = {np.round(hg, 4)}; poles '
           f'{np.round(np.roots(hoist_poly(kp, *hg)), 3)}')

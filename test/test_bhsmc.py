@@ -218,13 +218,30 @@ def test_paper_defaults_are_the_printed_values():
     assert (g.gamma, g.gamma1, g.gamma2, g.p) == (0.9, 0.9, 0.9, 3)
 
 
-def test_design_script_reproduces_tuned_gains():
+def _design_module():
     sys.path.insert(0, str(ROOT / 'scripts'))
     try:
-        design = importlib.import_module('design_gains')
+        return importlib.import_module('design_gains')
     finally:
         sys.path.pop(0)
-    assert from_dict(BhsmcGains, design.design()) == TUNED_GAINS
+
+
+@pytest.mark.parametrize('psi', [0.0, 15.0])
+def test_closed_loop_linearisation_matches_the_zero_dynamics_analysis(psi):
+    design = _design_module()
+    ev = design.closed_loop_eigenvalues(TUNED_GAINS, psi)
+    nonzero = np.sort_complex(ev[np.abs(ev) > 1e-5])
+    assert np.sum(np.abs(ev) <= 1e-5) == 6
+    pred = np.sort_complex(design.predicted_eigenvalues(TUNED_GAINS, psi))
+    assert len(nonzero) == len(pred) == 18
+    # match each predicted root to the nearest closed-loop eigenvalue
+    for p in pred:
+        assert np.min(np.abs(nonzero - p)) < 2e-2 * max(1.0, abs(p))
+    assert nonzero.real.max() < -0.2
+
+
+def test_design_script_reproduces_tuned_gains():
+    assert from_dict(BhsmcGains, _design_module().design()) == TUNED_GAINS
 
 
 def test_core_modules_do_not_import_rclpy():

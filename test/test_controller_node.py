@@ -140,8 +140,9 @@ def test_paper_gains_fault_explicitly(rosenv, procs):
         sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0]))
         faults = probe.collect(String, names.TOPIC_FAULT)
         probe.collect(JointState, names.TOPIC_JOINT_STATES)
-        graph = procs.start(_graph_cmd(['plant', 'controller'], 'crane_controller:trajectory:=step',
-                                       gain_set='paper'), rosenv, 'graph')
+        graph = procs.start(_graph_cmd(['plant', 'controller'],
+                                       'crane_controller:trajectory:=step', gain_set='paper'),
+                            rosenv, 'graph')
         assert wait_for(lambda: any('crane_controller: diverged' in m.data for m in faults),
                         60.0), graph.output()[-3000:]
     assert 'nan' not in ' '.join(m.data for m in faults).lower().replace('non_finite', '')
