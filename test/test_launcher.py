@@ -616,3 +616,69 @@ def test_refused_node_parameters_end_the_run_with_the_reason(tmp_path, rosenv):
     text = proc.stdout + proc.stderr
     assert proc.returncode == 1, text
     assert 'crane_plant' in text and 'refused its parameters' in text and 'substeps' in text
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, rosenv):
+    """The paper's printed gains diverge on the consistent model: an explicit fault."""
+    proc = subprocess.run(_cli('run', 'paper_5_1_step', '--gain-set', 'paper', '--controller',
+                               'bhsmc', '--duration', '3', '--out', str(tmp_path / 'runs')),
+                          env=rosenv, capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 1, text
+    assert 'fault at t=' in text and 'crane_controller reported' in text, text
+    run_dir = _run_dir(tmp_path / 'runs')
+    assert (run_dir / 'bag' / 'metadata.yaml').is_file(), 'bag finalised after a fault'
+    assert yaml.safe_load((run_dir / 'result.yaml').read_text())['exit_code'] == 1
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
+    env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
+    log = open(tmp_path / 'up.log', 'w+')
+    up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
+                               str(tmp_path / 'runs'), '--progress', 'plain'),
+                          env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    try:
+        state = tmp_path / 'cache' / 'crane_ros' / 'current.yaml'
+        deadline = time.monotonic() + 60
+        status = None
+        while time.monotonic() < deadline and up.poll() is None:
+            if state.exists():
+                status = subprocess.run(_cli('status', '--timeout', '2'), env=env,
+                                        capture_output=True, text=True, timeout=60)
+                if status.returncode == 0:
+                    break
+            time.sleep(0.5)
+        assert status is not None and status.returncode == 0, (tmp_path / 'up.log').read_text()
+        assert 'trolley_x' in status.stdout and 'cable_delta' in status.stdout
+        info = yaml.safe_load(state.read_text())
+        assert info['domain_id'] == int(rosenv['ROS_DOMAIN_ID']) and info['pid'] == up.pid
+        sp = subprocess.run(_cli('setpoint', '--trolley', '0.5', '-y', '0.2'), env=env,
+                            capture_output=True, text=True, timeout=60)
+        assert sp.returncode == 0, sp.stdout + sp.stderr
+        assert 'trolley_x=0.5' in sp.stdout
+
+        def trolley() -> float:
+            out = subprocess.run(_cli('status', '--timeout', '3'), env=env,
+                                 capture_output=True, text=True, timeout=60).stdout
+            row = [ln for ln in out.splitlines() if ln.startswith('| trolley_x')]
+            return float(row[0].split('|')[2]) if row else float('nan')
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not trolley() > 0.05:
+            time.sleep(0.5)
+        assert trolley() > 0.05, 'the setpoint did not move the trolley'
+        children = _children(up.pid)
+        up.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        assert up.wait(timeout=15) == 0, (tmp_path / 'up.log').read_text()
+        assert time.monotonic() - t0 < 5.0
+        assert not [p for p in children if _alive(p)]
+        assert not state.exists(), 'the state file is removed at the end'
+    finally:
+        if up.poll() is None:
+            up.kill()
+            up.wait()
+        log.close()

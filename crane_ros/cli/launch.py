@@ -188,6 +188,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     """``crane-sil up``."""
     if args.scenario is None and args.mode is None:
         args.mode = 'realtime'
+    # An interactive graph survives recoverable faults (e.g. a command time-out on a busy
+    # machine: the plant holds safely and resumes); they are reported as warnings.
+    args.keep_going = True
     return _start(args, open_ended=True, default=UP_SCENARIO)
 
 

@@ -72,6 +72,7 @@ class Progress:
         self._samples: deque[tuple[float, float, int]] = deque()
         self._last_draw = -1e9
         self._drawn = False
+        self._last_text = ''
         self.last = ProgressSnapshot(0.0, 0.0, 0.0, 0, 0, 0)
 
     def update(self, graph_time: float, states: int, commands: int, late: int,
@@ -101,8 +102,11 @@ class Progress:
                 f'late commands {s.late} ({s.late_percent:.2f}%)')
 
     def draw(self) -> None:
-        """Write the current line (in place on a terminal)."""
+        """Write the current line (in place on a terminal; plain lines are not repeated)."""
         text = self.line()
+        if not self.tty and text == self._last_text:
+            return
+        self._last_text = text
         if self.tty:
             if self.duration:
                 frac = self.last.graph_time / self.duration

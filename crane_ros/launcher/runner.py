@@ -381,8 +381,9 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
             time.sleep(0.02)
             if sigs.received is not None:
                 name = signal.Signals(sigs.received).name
-                if options.open_ended and not result.reason:
-                    result.exit_code = EXIT_OK   # crane-sil up ends with Ctrl-C by design
+                if options.open_ended:
+                    # crane-sil up ends with Ctrl-C by design; anything fatal ended it before
+                    result.exit_code = EXIT_OK
                 else:
                     result.exit_code = EXIT_SIGINT if sigs.received == signal.SIGINT \
                         else EXIT_SIGTERM
