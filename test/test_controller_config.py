@@ -64,3 +64,16 @@ def test_initial_target_is_applied_at_the_first_state():
     out = ctl.step(0, [0.0] * 12)
     assert out.applied_setpoints == [(0, {0: 2.0, 1: 3.0, 2: 4.0})]
     assert ctl.reference.targets == (2.0, 3.0, 4.0)
+
+
+def test_afbhsmc_pipeline_applies_lambda1():
+    x = [0.0, 0.0, 5.0] + [0.0] * 9
+    outs = []
+    for lam in (None, (20.0, 20.0, 20.0)):
+        ctl = Controller(ControllerConfig(controller_type='afbhsmc'), TUNED_GAINS,
+                         CraneParams())
+        ctl.step(0, x)
+        ctl.push_setpoint(0, {0: 1.0})
+        ctl.step(1_000_000, x)
+        outs.append(ctl.step(100_000_000, x, lam))
+    assert outs[0].u != outs[1].u

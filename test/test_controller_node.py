@@ -18,7 +18,9 @@ def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-def _graph_cmd(nodes, *params: str, gain_set: str = 'tuned') -> list[str]:
+def _graph_cmd(nodes, *params: str, gain_set: str = 'tuned', subscribers: int = 2) -> list[str]:
+    """``crane_graph`` in lock-step; the plant starts once ``subscribers`` (the controller, the
+    tuner, the probe) subscribe to the joint states, so the probe sees every step."""
     from crane_ros.paths import config_file
     files = [config_file('crane.yaml'), config_file('controller.yaml'),
              config_file(f'gains_{gain_set}.yaml')]
@@ -29,7 +31,7 @@ def _graph_cmd(nodes, *params: str, gain_set: str = 'tuned') -> list[str]:
         args += ['--params-file', str(f)]
     # plant values go to the crane_plant section (a node section wins over a global -p)
     for p in ('crane_plant:mode:=lockstep', 'use_sim_time:=true',
-              'crane_plant:min_subscribers:=2',
+              f'crane_plant:min_subscribers:={subscribers}',
               'crane_plant:initial_state:=[0.0,0.0,0.0,0.0,0.0,0.01]', *params):
         args += ['-p', p]
     return args
@@ -162,16 +164,40 @@ def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
         cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
         lam = probe.collect(Vector3Stamped, names.TOPIC_LAMBDA1)
         faults = probe.collect(String, names.TOPIC_FAULT)
+        probe.collect(JointState, names.TOPIC_JOINT_STATES)
         graph = procs.start(_graph_cmd(['plant', 'controller', 'fuzzy_tuner'],
-                                       'crane_controller:controller_type:=afbhsmc'), rosenv,
-                            'graph')
-        assert wait_for(lambda: cmds and _stamp_ns(cmds[-1]) >= 2000 * MS, 120.0), \
+                                       'crane_controller:controller_type:=afbhsmc',
+                                       subscribers=3), rosenv, 'graph')
+        assert wait_for(lambda: len(cmds) >= 2000 and len(lam) >= 1000, 120.0), \
             graph.output()[-3000:]
         graph.stop()
     assert not faults, [m.data for m in faults]
-    assert len(lam) > 100
+    assert _stamp_ns(cmds[0]) == 0
+    assert all(math.isfinite(v) for m in lam for v in (m.vector.x, m.vector.y, m.vector.z))
     # lambda1 arrived in time for (nearly) every step: few or no nominal fallbacks
     out = graph.log_path.read_text(errors='replace')
     assert 'nominal_fallbacks=' in out
     fallbacks = int(out.split('nominal_fallbacks=')[1].split()[0])
     assert fallbacks < 50, out[-2000:]
+    print(f"afbhsmc: {len(cmds)} commands, {fallbacks} nominal fallbacks")
+
+
+def test_afbhsmc_without_tuner_falls_back_to_nominal_and_says_so(rosenv, procs):
+    from sensor_msgs.msg import JointState
+
+    from crane_ros import names
+
+    with GraphProbe(rosenv) as probe:
+        cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
+        probe.collect(JointState, names.TOPIC_JOINT_STATES)
+        graph = procs.start(_graph_cmd(['plant', 'controller'],
+                                       'crane_controller:controller_type:=afbhsmc',
+                                       'crane_controller:lambda1_timeout:=0.02'),
+                            rosenv, 'graph')
+        assert wait_for(lambda: len(cmds) >= 30, 60.0), graph.output()[-3000:]
+        graph.stop()
+    out = graph.log_path.read_text(errors='replace')
+    assert 'nominal gains in force' in out
+    assert int(out.split('nominal_fallbacks=')[1].split()[0]) >= 29
+    stamps = [_stamp_ns(m) for m in cmds]
+    assert stamps[:30] == [k * MS for k in range(30)]
