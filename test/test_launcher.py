@@ -402,6 +402,9 @@ def test_cli_refuses_bad_options(tmp_path, capsys):
     assert 'no_such_scenario' in capsys.readouterr().err
     assert main(['run', '--layout', 'plant;camera', '--out', str(tmp_path)]) == 2
     assert 'camera' in capsys.readouterr().err
+    assert main(['run', '--domain', '300', '--out', str(tmp_path), '--no-record']) == 1
+    assert '0..232' in capsys.readouterr().err
+    assert not list(tmp_path.glob('*-*')), 'no run directory for a refused domain'
     assert main(['setpoint', '--domain', '5']) == 2
     assert 'at least one target' in capsys.readouterr().err
     assert main(['setpoint', '--drum', '-3', '--domain', '5']) == 2

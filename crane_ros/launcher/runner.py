@@ -239,6 +239,11 @@ def run(options: RunOptions) -> RunResult:
         except LaunchError as exc:
             say(f'error: {exc}')
             return RunResult(EXIT_FAILED, reason=str(exc))
+        except Exception as exc:  # noqa: BLE001 - the graph is stopped; say what happened
+            import traceback
+            say(traceback.format_exc().rstrip())
+            say(f'error: the launcher failed: {exc!r} (the graph was stopped)')
+            return RunResult(EXIT_FAILED, reason=repr(exc))
 
 
 def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) -> RunResult:
@@ -249,17 +254,24 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
     wanted, sc = _plan_nodes(sc, options.record, say)
     layout = _layout(options, wanted)
 
-    run_dir = make_run_dir(options.out_dir, sc.name)
-    logs = run_dir / 'logs'
-    (logs / 'ros').mkdir(parents=True)
-    bag = run_dir / 'bag' if 'recorder' in wanted else None
     requested = options.domain_id
     if requested is None and os.environ.get('ROS_DOMAIN_ID', '').strip():
-        requested = int(os.environ['ROS_DOMAIN_ID'])
-    lock = acquire_domain(requested)
-    result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
+        try:
+            requested = int(os.environ['ROS_DOMAIN_ID'])
+        except ValueError:
+            raise LaunchError(f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']!r} is not an "
+                              'integer') from None
+    try:
+        lock = acquire_domain(requested)
+    except (ValueError, RuntimeError) as exc:
+        raise LaunchError(str(exc)) from None
     state_path = None
     try:
+        run_dir = make_run_dir(options.out_dir, sc.name)
+        logs = run_dir / 'logs'
+        (logs / 'ros').mkdir(parents=True)
+        bag = run_dir / 'bag' if 'recorder' in wanted else None
+        result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
         # + the monitor's own subscription + its start gate (see monitor.py)
         min_subs = 2 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
         params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
