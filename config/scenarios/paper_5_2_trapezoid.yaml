@@ -18,4 +18,4 @@ setpoints:                    # t [s]; trolley_x, bridge_y [m]; drum_psi [rad]
   - {t: 0.0, trolley_x: 10.0, bridge_y: 5.0, drum_psi: 15.0}
   - {t: 20.0, trolley_x: 20.0, bridge_y: 10.0}
   - {t: 40.0, bridge_y: 15.0, drum_psi: 10.0}
-  - {t: 60.0, trolley_x: 5.0, drum_psi: 15.0}
+  - {t: 60.0, trolley_x: 10.0, drum_psi: 15.0}
