@@ -94,6 +94,8 @@ def main() -> int:
     import rclpy
     from rclpy.node import Node
 
+    from rclpy.qos import QoSProfile
+
     from crane_ros.nodes.common import QOS_DEFAULT, QOS_SETPOINT
     from crane_ros.nodes.recorder_node import msg_class
 
@@ -104,13 +106,16 @@ def main() -> int:
     ap.add_argument('--wait', type=float, default=15.0, help='max wait for subscribers [s]')
     ap.add_argument('--linger', type=float, default=1.0)
     ap.add_argument('--dump', default='', help='pickle {topic: [bytes published]} here')
+    ap.add_argument('--depth', type=int, default=10, help='history depth of volatile topics')
     args = ap.parse_args()
 
     rclpy.init()
     node = Node('bag_test_publisher')
     pubs = []
     for t in args.topics:
-        qos = QOS_SETPOINT if t == names.TOPIC_SETPOINT else QOS_DEFAULT
+        qos = QOS_SETPOINT if t == names.TOPIC_SETPOINT else QoSProfile(
+            history=QOS_DEFAULT.history, depth=args.depth, reliability=QOS_DEFAULT.reliability,
+            durability=QOS_DEFAULT.durability)
         pubs.append((t, node.create_publisher(msg_class(names.TOPIC_TYPES[t]), t, qos)))
     deadline = time.monotonic() + args.wait
     while time.monotonic() < deadline and not all(p.get_subscription_count() for _, p in pubs):

@@ -70,7 +70,9 @@ def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
     count = 200
     run_info = tmp_path / 'run_info.yaml'
     run_info.write_text(yaml.safe_dump({'scenario': {'name': 'unit'}, 'params': {'a': 1}}))
-    rec, sent = _record(procs, rosenv, bag, ['--count', str(count), '--rate', '500'],
+    # depth 1000: publishers that can resend, so that CPU contention cannot drop samples
+    rec, sent = _record(procs, rosenv, bag, ['--count', str(count), '--rate', '500',
+                                             '--depth', '1000'],
                         (f'compression:={compression}', f'run_info_file:={run_info}',
                          f'use_sim_time:={str(sim_time).lower()}'))
     rec.signal(signal.SIGINT)
@@ -155,7 +157,8 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     rec = procs.start(recorder_cmd(bag, 'flush_interval:=0.25', 'compression:=lz4'),
                       rosenv, 'recorder')
     assert _wait_output(rec, 'recording', 20), rec.output()
-    pub = procs.start(publisher_cmd('--count', '6000', '--rate', '1000', '--topics', *topics,
+    pub = procs.start(publisher_cmd('--count', '6000', '--rate', '1000', '--depth', '1000',
+                                    '--topics', *topics,
                                     '--dump', str(dump), '--linger', '0'),
                       rosenv, 'publisher')
     assert _wait_output(pub, 'START', 30), pub.output()
@@ -178,3 +181,32 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     last_log = max(r.log_time for r in raws)
     assert kill_ns - last_log <= 1_000_000_000
     assert len(load_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
+
+
+def test_stalled_recorder_loses_nothing_with_deep_publisher_history(procs, rosenv, tmp_path):
+    """A 0.3 s stall (SIGSTOP) of the recorder at 1 kHz: nothing lost when the publishers keep
+    ``QOS_PUBLISH_DEEP`` (depth 1000); with the contract's depth 10 samples are lost."""
+    import time
+
+    from crane_ros.bag.reader import read_raw
+
+    bag = tmp_path / 'stall'
+    dump = tmp_path / 'sent.pickle'
+    rec = procs.start(recorder_cmd(bag), rosenv, 'recorder')
+    assert _wait_output(rec, 'recording', 20), rec.output()
+    topics = [names.TOPIC_JOINT_STATES, names.TOPIC_CLOCK]
+    pub = procs.start(publisher_cmd('--count', '2000', '--rate', '1000', '--depth', '1000',
+                                    '--topics', *topics, '--dump', str(dump)),
+                      rosenv, 'publisher')
+    assert _wait_output(pub, 'START', 30), pub.output()
+    time.sleep(0.5)
+    rec.signal(signal.SIGSTOP)
+    time.sleep(0.3)
+    rec.signal(signal.SIGCONT)
+    assert pub.wait(60) == 0, pub.output()
+    rec.signal(signal.SIGINT)
+    assert rec.wait(20) == 0, rec.output()
+    with open(dump, 'rb') as f:
+        sent = pickle.load(f)
+    for topic in topics:
+        assert [m.data for m in read_raw(bag, [topic])] == [wire(d) for d in sent[topic]]

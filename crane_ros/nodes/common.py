@@ -25,8 +25,8 @@ from crane_ros import names
 from crane_ros.params import ParameterError, from_dict
 
 __all__ = [
-    'QOS_DEFAULT', 'QOS_SETPOINT', 'ns_to_stamp', 'stamp_to_ns', 'declare_dataclass',
-    'make_joint_state', 'run_nodes', 'node_main', 'ParameterError', 'names',
+    'QOS_DEFAULT', 'QOS_SETPOINT', 'QOS_PUBLISH_DEEP', 'ns_to_stamp', 'stamp_to_ns',
+    'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main', 'ParameterError', 'names',
 ]
 
 T = TypeVar('T')
@@ -40,6 +40,15 @@ QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """`/crane/setpoint`: TRANSIENT_LOCAL depth 1, so a late-joining controller gets the last one."""
+
+QOS_PUBLISH_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+"""For *publishers* of 1 kHz topics: QOS_DEFAULT with a 1 s resend history (compatible with every
+contract subscriber). With depth 10, a subscriber process stalled for more than 10 ms (CPU
+contention, a chunk flush) loses samples for good: measured, a 0.3 s stall of crane_recorder
+lost 46 of 3000 messages at depth 10 and none at depth 1000 (reliable repair needs the samples
+still in the writer's history)."""
 
 
 def ns_to_stamp(ns: int) -> TimeMsg:
