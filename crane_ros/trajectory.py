@@ -5,9 +5,10 @@ acceleration), so the reference stays continuous when a new target arrives mid-m
 
 ``scurve``
     Jerk-limited (7-segment S-curve) rest-to-rest motion with per-axis velocity, acceleration
-    and jerk limits. A profile that starts in motion first brakes to rest (jerk-limited), then
-    runs the rest-to-rest profile to the target: never time-optimal for a retarget in the
-    direction of travel, but always within the limits and C2-continuous.
+    and jerk limits. A profile that starts in motion towards a target beyond its stopping
+    point changes its speed (jerk-limited), cruises and decelerates; a target behind the
+    stopping point is reached by braking to rest and moving back. Within the limits and
+    continuous in position, velocity and acceleration (not strictly time-optimal).
 ``trapezoid``
     The paper's Section 5.2 reference: a position ramp at ``ramp_speed`` between levels
     (trapezoidal position signal; velocity steps, acceleration not limited).
@@ -190,8 +191,39 @@ def scurve(t0: float, p0: float, target: float, v_max: float, a_max: float, j_ma
     """
     segs = brake(v0, a0, a_max, j_max)
     p_stop = Profile(t0, p0, v0, a0, segs).target
-    segs = segs + _rest_to_rest(target - p_stop, v_max, a_max, j_max)
+    ahead = target - p_stop
+    if segs and ahead != 0.0 and (ahead > 0) == (p_stop > p0):
+        # the target lies beyond the stopping point, in the direction of travel: change the
+        # speed to v1 (bisection), cruise, decelerate -- no stop on the way
+        return Profile(t0, p0, v0, a0, _continue(p0, v0, a0, target, v_max, a_max, j_max),
+                       target=target)
+    segs = segs + _rest_to_rest(ahead, v_max, a_max, j_max)
     return Profile(t0, p0, v0, a0, segs, target=target)
+
+
+def _continue(p0: float, v0: float, a0: float, target: float, v_max: float, a_max: float,
+              j_max: float) -> list[tuple[float, float]]:
+    """Segments from a moving state to rest at a target ahead (beyond the stopping point)."""
+    sgn = 1.0 if target > p0 else -1.0
+
+    def plan(v1: float) -> tuple[list[tuple[float, float]], float]:
+        segs = brake(v0 - sgn * v1, a0, a_max, j_max) + brake(sgn * v1, 0.0, a_max, j_max)
+        return segs, Profile(0.0, 0.0, v0, a0, segs).target
+
+    dist = target - p0
+    segs, d_max = plan(v_max)
+    if abs(d_max) <= abs(dist):
+        cruise = (abs(dist) - abs(d_max)) / v_max
+        first = brake(v0 - sgn * v_max, a0, a_max, j_max)
+        return first + [(cruise, 0.0)] + brake(sgn * v_max, 0.0, a_max, j_max)
+    lo, hi = 0.0, v_max
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if abs(plan(mid)[1]) < abs(dist):
+            lo = mid
+        else:
+            hi = mid
+    return plan(0.5 * (lo + hi))[0]
 
 
 @dataclass(frozen=True)

@@ -128,3 +128,28 @@ def test_setpoint_queue_orders_by_stamp_then_arrival():
     assert q.due(150) == [(100, {1: 2.0}), (100, {1: 3.0})]
     assert q.due(10_000) == [(200, {0: 1.0})]
     assert len(q) == 0
+
+
+@pytest.mark.parametrize('v0, a0, target', [(2.0, 0.5, 10.0), (2.0, 0.0, 3.0), (-2.0, 1.0, -10.0),
+                                            (0.5, -0.9, 0.3), (3.0, 0.0, 100.0)])
+def test_retarget_ahead_does_not_stop_on_the_way(v0, a0, target):
+    prof = scurve(0.0, 0.0, target, 3.0, 1.0, 2.0, v0=v0, a0=a0)
+    ts = np.arange(0.0, prof.t_end - 1e-3, DT)
+    vel = np.array([prof.sample(t)[1] for t in ts])
+    assert (vel * np.sign(v0)).min() > 0.0
+    # faster than braking to rest and starting again
+    stop = Profile(0.0, 0.0, v0, a0, brake(v0, a0, 1.0, 2.0))
+    again = scurve(stop.t_end, stop.target, target, 3.0, 1.0, 2.0)
+    assert prof.t_end < again.t_end
+    assert prof.sample(prof.t_end - 1e-9)[0] == pytest.approx(target, abs=1e-7)
+
+
+@settings(max_examples=300, deadline=None)
+@given(v0=st.floats(-4.0, 4.0), a0=st.floats(-1.0, 1.0), target=st.floats(-50.0, 50.0),
+       v=st.floats(0.2, 4.0), a=st.floats(0.2, 3.0), j=st.floats(0.2, 10.0))
+def test_scurve_end_point_is_continuous_for_any_limits(v0, a0, target, v, a, j):
+    prof = scurve(0.0, 1.0, target, v, a, j, v0=v0, a0=a0)
+    end = prof.sample(prof.t_end - 1e-9)
+    assert end[0] == pytest.approx(target, abs=1e-6)
+    assert end[1] == pytest.approx(0.0, abs=1e-6)
+    assert abs(end[2]) <= 1e-6 + 1e-8 * j

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 import pytest
 
 from crane_ros.names import ACTUATED_JOINTS
@@ -41,6 +41,7 @@ def test_setpoint_rejections_name_the_reason(names, positions, reason):
         setpoint_targets(names, positions, ACTUATED_JOINTS, WS)
 
 
+@settings(deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True))
 def test_setpoint_result_is_always_inside_workspace(v):
     try:
