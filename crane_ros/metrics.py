@@ -352,6 +352,31 @@ class RunMetrics:
         return out
 
 
+def _scenario_targets(run_info: Mapping[str, Any], t0_ns: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Targets from the run info's ``scenario.setpoints`` (``{t, <joint>: value}`` entries,
+    ``t`` in s from the first state) when no ``/crane/setpoint`` was recorded."""
+    target = np.full(3, math.nan)
+    when = np.full(3, -1, dtype=np.int64)
+    scenario = run_info.get('scenario') if isinstance(run_info, Mapping) else None
+    sps = scenario.get('setpoints') if isinstance(scenario, Mapping) else None
+    if not isinstance(sps, list):
+        return target, when
+    rows, stamps = [], []
+    for sp in sps:
+        if not isinstance(sp, Mapping):
+            continue
+        try:
+            t = float(sp.get('t', 0.0))
+            rows.append([float(sp[j]) if j in sp else math.nan for j in names.ACTUATED_JOINTS])
+        except (TypeError, ValueError):
+            continue
+        stamps.append(t0_ns + int(round(t * 1e9)))
+    if rows:
+        target, when = targets_from_setpoints(np.asarray(stamps), np.asarray(rows))
+    return target, when
+
+
 def _nan_dict(keys: Sequence[str]) -> dict[str, float]:
     return {k: math.nan for k in keys}
 
@@ -360,8 +385,9 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
     """Compute every metric of a loaded bag (:class:`crane_ros.bag.reader.BagData`).
 
     Targets per actuated axis: the final ``/crane/setpoint`` value naming it (step start: that
-    setpoint's stamp, or the first state if earlier), else the final ``/crane/reference``
-    position, else none (no step metrics).
+    setpoint's stamp, or the first state if earlier); without recorded setpoints, the run
+    info's ``scenario.setpoints``; else the final ``/crane/reference`` position; else none (no
+    step metrics).
     """
     js = data.get(names.TOPIC_JOINT_STATES)
     sw = data.get(names.TOPIC_SWING_STATES)
@@ -383,7 +409,7 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
                                    np.full(len(sp), math.nan) for c in cols])
             target, when = targets_from_setpoints(sp.stamp, pos)
         else:
-            target, when = np.full(3, math.nan), np.full(3, -1, dtype=np.int64)
+            target, when = _scenario_targets(getattr(data, 'run_info', {}) or {}, data.t0_ns)
         for i, j in enumerate(act):
             if j not in js.names:
                 continue

@@ -64,8 +64,10 @@ def _figure(nrows: int, ncols: int, title: str, size: tuple[float, float]) -> tu
     fig = Figure(figsize=size, dpi=100)
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.92, wspace=0.28,
-                        hspace=0.3)
+    # margins in inches, so that titles and labels fit whatever the figure height
+    h, w = size[1], size[0]
+    fig.subplots_adjust(left=1.0 / w, right=1 - 0.15 / w, bottom=0.55 / h, top=1 - 0.6 / h,
+                        wspace=0.28, hspace=0.35)
     fig.suptitle(title)
     return fig, axes
 
@@ -105,9 +107,10 @@ def _states(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
                 if ok.any():
                     t_sp = np.append(_t(data, sp)[ok], _t(data, js)[-1])
                     v_sp = np.append(col[ok], col[ok][-1])
+                    labelled = 'setpoint' in a.get_legend_handles_labels()[1]
                     a.step(np.maximum(t_sp, _t(data, js)[0]), v_sp, where='post', color='k',
                            linestyle=':', linewidth=1.0,
-                           label='setpoint' if c == colors[0] else None)
+                           label=None if labelled else 'setpoint')
             a.set_ylabel(_AXIS_LABEL[j])
         if sw is not None:
             for i, (j, scale, unit) in enumerate(

@@ -228,3 +228,15 @@ def test_metrics_module_is_pure():
     code = ('import sys, crane_ros.metrics, crane_ros.bag.reader, crane_ros.bag.writer, '
             'crane_ros.bag.reindex; assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+def test_targets_from_scenario_when_no_setpoint_recorded():
+    data, t = synthetic_bag(t_sp=1.0)
+    del data.topics[names.TOPIC_SETPOINT]
+    data.run_info = {'scenario': {'setpoints': [
+        {'t': 0.0, 'trolley_x': 5.0}, {'t': 1.0, 'trolley_x': 1.0, 'bridge_y': 2.0},
+        {'t': 1.0, 'drum_psi': 'bad'}]}}
+    rm = M.run_metrics(data)
+    assert rm.step['trolley_x'].target == 1.0 and rm.step['trolley_x'].t_start == 1.0
+    assert rm.step['bridge_y'].settling_time == pytest.approx(exact_settling(0.5, 2.0), abs=2e-3)
+    assert math.isnan(rm.step['drum_psi'].target)
