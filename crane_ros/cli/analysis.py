@@ -114,8 +114,8 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
     parts.append(metric_table({label: rm}))
     if data.run_info.get('mode') == 'lockstep' or (
             isinstance(scenario, dict) and scenario.get('mode') == 'lockstep'):
-        parts += ['', 'note: lock-step run; late/missed commands are judged on the recorder\'s '
-                  'receive times (the plant itself waits for every command)']
+        parts += ['', 'note: lock-step run; late/missed commands are judged on the receive '
+                  'times of the recorder (the plant itself waits for every command)']
     if rm.faults:
         parts += ['', 'faults:'] + [f'- {f}' for f in rm.faults[:20]]
         if len(rm.faults) > 20:
