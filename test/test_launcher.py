@@ -685,3 +685,20 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
             up.kill()
             up.wait()
         log.close()
+
+
+@pytest.mark.parametrize('code,log,expected', [
+    (2, "[INFO] error_scale=[1.0]\nerror: parameter 'substeps' must be in [1, 100], got 0",
+     "refused its parameters (exit code 2): error: parameter 'substeps'"),
+    (1, 'Traceback (most recent call last):\n  File "x"\nRuntimeError: boom',
+     'crashed (exit code 1): RuntimeError: boom'),
+    (-9, '[ERROR] something earlier', 'killed by SIGKILL'),
+    (1, '[INFO] error_scale=[1.0]', 'crashed (exit code 1)'),
+])
+def test_exit_messages_name_node_process_and_reason(code, log, expected):
+    from crane_ros.launcher.process import ChildExit
+    from crane_ros.launcher.runner import _describe
+    spec = ProcessSpec('plant_controller', ('x',), ('crane_plant', 'crane_controller'))
+    text = _describe(ChildExit(spec, 42, code, False, log))
+    assert text.startswith('crane_plant + crane_controller (process plant_controller), pid 42, ')
+    assert text.endswith(expected), text

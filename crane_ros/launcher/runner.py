@@ -24,6 +24,7 @@ import datetime as _dt
 import logging
 import os
 from pathlib import Path
+import re
 import signal
 import socket
 import sys
@@ -342,13 +343,17 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
     return result
 
 
+_HINT = re.compile(r'\[(ERROR|FATAL)\]|^error:|Error:|Exception|refused|fault', re.IGNORECASE)
+
+
 def _describe(ex: ChildExit) -> str:
+    """``'<nodes> (process <name>), pid N, <how it ended>[: <last error line of its log>]'``."""
     text = f'{ex.spec.label}, pid {ex.pid}, {ex.description}'
-    tail = [ln for ln in ex.log_tail.splitlines() if ln.strip()]
-    words = ('error', 'exception', 'refused', 'traceback', 'fault')
-    hints = [ln for ln in tail if any(w in ln.lower() for w in words)]
-    if hints:
-        text += ': ' + hints[-1].strip()
+    if ex.returncode > 0:
+        hints = [ln.strip() for ln in ex.log_tail.splitlines()
+                 if ln.strip() and _HINT.search(ln) and not ln.startswith('[INFO]')]
+        if hints:
+            text += ': ' + hints[-1]
     return text
 
 
