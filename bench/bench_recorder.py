@@ -1,4 +1,4 @@
-"""Benchmark: crane_recorder CPU at 1 kHz on every 1 kHz contract topic; drops.
+"""Benchmark: crane_recorder CPU at 1 kHz on every contract topic; drops.
 
 Starts the recorder and a publisher process (``test/bag_publisher.py``) that publishes every
 contract topic at ``--rate`` (setpoint a few times), measures the recorder's CPU time (user +
@@ -6,6 +6,7 @@ system from /proc) over the publishing window, stops the recorder with SIGINT an
 is in the bag. Prints a Markdown table.
 
     python bench/bench_recorder.py [--seconds 10] [--rate 1000] [--compression zstd]
+                                   [--depth 10 1000]
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run(seconds: float, rate: float, compression: str, tmp: Path) -> dict:
+def run(seconds: float, rate: float, compression: str, depth: int, tmp: Path) -> dict:
     env = ros_env(tmp)
     bag = tmp / f'bench_{compression}'
     rec_log = open(tmp / 'rec.log', 'wb')
@@ -52,7 +53,7 @@ def run(seconds: float, rate: float, compression: str, tmp: Path) -> dict:
     pub_log = open(tmp / 'pub.log', 'wb')
     pub = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'bag_publisher.py'),
                             '--count', str(count), '--rate', str(rate), '--dump', str(dump),
-                            '--linger', '0.5'], env=env, stdout=pub_log,
+                            '--linger', '0.5', '--depth', str(depth)], env=env, stdout=pub_log,
                            stderr=subprocess.STDOUT)
     wait_for(lambda: b'START' in (tmp / 'pub.log').read_bytes(), 60)
     c0, w0 = cpu_seconds(rec.pid), time.monotonic()
@@ -72,7 +73,8 @@ def run(seconds: float, rate: float, compression: str, tmp: Path) -> dict:
     sent_n = sum(len(v) for k, v in sent.items() if k != names.TOPIC_SETPOINT)
     got_n = sum(v for k, v in got.items() if k != names.TOPIC_SETPOINT)
     return {
-        'compression': compression, 'window_s': w1 - w0, 'msgs_per_s': sent_n / (w1 - w0),
+        'compression': compression, 'depth': depth, 'window_s': w1 - w0,
+        'msgs_per_s': sent_n / (w1 - w0),
         'cpu_pct': 100 * (c1 - c0) / (w1 - w0), 'pub_cpu_pct': 100 * (pc1 - pc0) / (w1 - w0),
         'sent': sent_n, 'recorded': got_n, 'dropped': sent_n - got_n,
         'bag_mb': sum(p.stat().st_size for p in bag.iterdir()) / 1e6,
@@ -85,20 +87,24 @@ def main() -> int:
     ap.add_argument('--seconds', type=float, default=10.0)
     ap.add_argument('--rate', type=float, default=1000.0)
     ap.add_argument('--compression', nargs='*', default=['zstd'])
+    ap.add_argument('--depth', type=int, nargs='*', default=[10],
+                    help='publisher history depth(s): 10 = contract, 1000 = QOS_PUBLISH_DEEP')
     args = ap.parse_args()
     rows = []
     for comp in args.compression:
-        with tempfile.TemporaryDirectory() as d:
-            rows.append(run(args.seconds, args.rate, comp, Path(d)))
+        for depth in args.depth:
+            with tempfile.TemporaryDirectory() as d:
+                rows.append(run(args.seconds, args.rate, comp, depth, Path(d)))
     print(f'Recorder at {args.rate:.0f} Hz per topic, {len(names.ALL_TOPICS) - 1} topics '
           f'(+ setpoint), {args.seconds:.0f} s (target: <= 15 % of one core, no drops)\n')
-    print('| compression | window [s] | msgs/s | recorder CPU [% core] | publisher CPU '
-          '[% core] | sent | recorded | dropped | bag [MB] |')
-    print('|---|---|---|---|---|---|---|---|---|')
+    print(f'load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n')
+    print('| compression | publisher depth | window [s] | msgs/s | recorder CPU [% core] | '
+          'publisher CPU [% core] | sent | recorded | dropped | bag [MB] |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
     for r in rows:
-        print(f"| {r['compression']} | {r['window_s']:.1f} | {r['msgs_per_s']:.0f} | "
-              f"{r['cpu_pct']:.1f} | {r['pub_cpu_pct']:.1f} | {r['sent']} | {r['recorded']} | "
-              f"{r['dropped']} | {r['bag_mb']:.1f} |")
+        print(f"| {r['compression']} | {r['depth']} | {r['window_s']:.1f} | "
+              f"{r['msgs_per_s']:.0f} | {r['cpu_pct']:.1f} | {r['pub_cpu_pct']:.1f} | "
+              f"{r['sent']} | {r['recorded']} | {r['dropped']} | {r['bag_mb']:.1f} |")
     return 0
 
 
