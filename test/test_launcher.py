@@ -689,7 +689,8 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
 
 @pytest.mark.parametrize('code,log,expected', [
     (2, "[INFO] error_scale=[1.0]\nerror: parameter 'substeps' must be in [1, 100], got 0",
-     "refused its parameters (exit code 2): error: parameter 'substeps'"),
+     "refused its parameters (exit code 2): error: parameter 'substeps' must be in [1, 100], "
+     'got 0'),
     (1, 'Traceback (most recent call last):\n  File "x"\nRuntimeError: boom',
      'crashed (exit code 1): RuntimeError: boom'),
     (-9, '[ERROR] something earlier', 'killed by SIGKILL'),
