@@ -225,8 +225,9 @@ def test_run_deviation():
 def test_metrics_module_is_pure():
     import subprocess
     import sys
-    code = ('import sys, crane_ros.metrics, crane_ros.bag.reader, crane_ros.bag.writer, '
-            'crane_ros.bag.reindex; assert "rclpy" not in sys.modules')
+    code = ('import sys, crane_ros.metrics, crane_ros.plots, crane_ros.bag.reader, '
+            'crane_ros.bag.writer, crane_ros.bag.reindex, crane_ros.bag.recording, '
+            'crane_ros.bag.cdr, crane_ros.cli.analysis; assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
 
 
