@@ -476,8 +476,11 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
 def metric_table(runs: Mapping[str, RunMetrics]) -> str:
     """Markdown table with one value column per run."""
     labels = list(runs)
-    first = next(iter(runs.values()))
-    keys = [(k, u) for k, u, _ in first.rows()]
+    keys: list[tuple[str, str]] = []
+    for r in runs.values():
+        for k, u, _ in r.rows():
+            if (k, u) not in keys:
+                keys.append((k, u))
     vals = {lab: {k: v for k, _, v in r.rows()} for lab, r in runs.items()}
     lines = ['| metric | unit | ' + ' | '.join(labels) + ' |',
              '|---|---|' + '---|' * len(labels)]

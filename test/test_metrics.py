@@ -241,3 +241,12 @@ def test_targets_from_scenario_when_no_setpoint_recorded():
     assert rm.step['trolley_x'].target == 1.0 and rm.step['trolley_x'].t_start == 1.0
     assert rm.step['bridge_y'].settling_time == pytest.approx(exact_settling(0.5, 2.0), abs=2e-3)
     assert math.isnan(rm.step['drum_psi'].target)
+
+
+def test_table_takes_the_union_of_rows():
+    data, _ = synthetic_bag()
+    full = M.run_metrics(data)
+    empty = M.run_metrics(BagData(None, {}, 0, {}))
+    table = M.metric_table({'empty': empty, 'full': full})
+    line = next(ln for ln in table.splitlines() if ln.startswith('| trolley_x overshoot'))
+    assert line.split('|')[3].strip() == '-' and line.split('|')[4].strip() != '-'
