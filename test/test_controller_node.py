@@ -73,22 +73,26 @@ def step_run(tmp_path_factory):
                 sp.publish(_setpoint(n, v))
                 assert wait_for(lambda: graph.output().count('setpoint rejected') > i, 20.0), \
                     graph.output()[-3000:]
-            sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0]))
-            done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= 12_000 * MS)
+            # the valid setpoint applies from a future stamp: the run is deterministic
+            assert wait_for(lambda: joints, 20.0)
+            t_sp = (_stamp_ns(joints[-1]) // MS + 2000) * MS
+            sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0], t_sp))
+            done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= t_sp + 12_000 * MS)
                             or faults, 240.0)
             assert done, graph.output()[-3000:]
         finally:
             graph.stop()
         yield {'joints': list(joints), 'swings': list(swings), 'cmds': list(cmds),
                'refs': list(refs), 'surf': list(surf), 'faults': list(faults),
-               'log': graph.log_path.read_text(errors='replace')}
+               'log': graph.log_path.read_text(errors='replace'), 't_sp': t_sp}
 
 
 def test_step_converges_in_the_real_graph(step_run):
     assert not step_run['faults'], [m.data for m in step_run['faults']]
+    t_sp = step_run['t_sp']
     joints = {_stamp_ns(m): m for m in step_run['joints']}
     swings = {_stamp_ns(m): m for m in step_run['swings']}
-    late = [k for k in joints if k >= 10_500 * MS and k in swings]
+    late = [k for k in joints if k >= t_sp + 10_000 * MS and k in swings]
     assert len(late) > 100
     for k in late:
         pos = joints[k].position
@@ -97,6 +101,28 @@ def test_step_converges_in_the_real_graph(step_run):
     k_last = max(late)
     assert max(abs(v) for v in swings[k_last].position[:2]) < math.radians(0.5)
     assert abs(swings[k_last].position[2]) < 1e-3
+
+
+def test_real_graph_reproduces_the_pure_closed_loop(step_run):
+    """Lock-step with a future-stamped setpoint is deterministic: same states as simulate()."""
+    import numpy as np
+
+    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+
+    t_sp = step_run['t_sp']
+    t_end = (t_sp + 12_000 * MS) * 1e-9
+    res = simulate(make_controller('bhsmc'), paper_initial_state(), t_end,
+                   setpoints=[(t_sp * 1e-9, {0: 10.0, 1: 10.0, 2: 15.0})])
+    joints = {_stamp_ns(m): m for m in step_run['joints']}
+    swings = {_stamp_ns(m): m for m in step_run['swings']}
+    checked = 0
+    for k in range(0, len(res.t), 50):
+        stamp = k * MS
+        if stamp in joints and stamp in swings:
+            graph_x = list(joints[stamp].position) + list(swings[stamp].position)
+            np.testing.assert_allclose(graph_x, res.x[k, :6], rtol=0, atol=1e-9)
+            checked += 1
+    assert checked > 10
 
 
 def test_commands_answer_states_with_their_stamps_and_limits(step_run):
@@ -118,9 +144,9 @@ def test_rejected_setpoints_are_logged_with_reasons(step_run):
     log = step_run['log']
     for reason in ('non-finite', 'unknown joint names', 'outside the workspace', 'positions'):
         assert reason in log, reason
-    # the reference held the first state until the valid setpoint came
-    first = step_run['refs'][0]
-    assert list(first.position) == pytest.approx([0.0, 0.0, 0.0])
+    # the reference held the first state until the valid setpoint applied
+    before = [m for m in step_run['refs'] if _stamp_ns(m) < step_run['t_sp']]
+    assert before and all(list(m.position) == [0.0, 0.0, 0.0] for m in before)
 
 
 def test_surfaces_layout(step_run):
