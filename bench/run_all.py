@@ -1,0 +1,305 @@
+#!/usr/bin/env python3
+"""Run every benchmark of issue 7 and write the Markdown report ``docs/performance.md``.
+
+One entry point: the component benchmarks (``bench_model``, ``bench_plant``,
+``bench_controller``, ``bench_fuzzy``, ``bench_recorder``, ``bench_analysis``) run as child
+processes and their tables are copied; the step costs the targets name are measured here in
+process; the graph benchmark (``bench_graph``) runs last. The report starts with the machine
+(cores, CPU model, kernel, Python), the date, the load average before and after and the other
+processes that were busy while it ran (the numbers are only comparable under the same load),
+then a targets table and the individual tables.
+
+    python bench/run_all.py [--quick] [--out docs/performance.md | --no-write]
+                            [--only graph,model,...] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+from pathlib import Path
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(ROOT))
+
+from _util import table, time_calls  # noqa: E402
+
+__all__ = ['machine_facts', 'busy_processes', 'step_costs', 'main']
+
+#: name -> (script, full arguments, --quick arguments)
+COMPONENTS: dict[str, tuple[str, list[str], list[str]]] = {
+    'model': ('bench_model.py', [], ['-n', '2000']),
+    'plant': ('bench_plant.py', ['--seconds', '10'], ['--seconds', '5']),
+    'controller': ('bench_controller.py', [], ['-n', '2000']),
+    'fuzzy': ('bench_fuzzy.py', [], ['--n', '5000']),
+    'recorder': ('bench_recorder.py', ['--seconds', '10'], ['--seconds', '5']),
+    'analysis': ('bench_analysis.py', ['--seconds', '100'], ['--seconds', '20']),
+}
+
+
+def machine_facts() -> dict[str, Any]:
+    """Cores, CPU model, memory, kernel, Python, load average."""
+    model = platform.processor() or '?'
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                model = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = '?'
+    try:
+        for line in Path('/proc/meminfo').read_text().splitlines():
+            if line.startswith('MemTotal'):
+                mem = f'{int(line.split()[1]) / 2 ** 20:.1f} GiB'
+    except OSError:
+        pass
+    return {'nproc': os.cpu_count(), 'cpu': model, 'memory': mem,
+            'kernel': platform.release(), 'python': platform.python_version(),
+            'load': os.getloadavg()}
+
+
+def _cpu_ticks() -> dict[int, tuple[int, str]]:
+    out = {}
+    for d in os.listdir('/proc'):
+        if not d.isdigit():
+            continue
+        try:
+            text = Path(f'/proc/{d}/stat').read_text()
+        except OSError:
+            continue
+        name = text[text.index('(') + 1:text.rindex(')')]
+        try:
+            argv = Path(f'/proc/{d}/cmdline').read_bytes().split(b'\0')
+            words = [Path(a.decode(errors='replace')).name for a in argv[:3] if a]
+            if words:
+                name = ' '.join(words)[:40]
+        except OSError:
+            pass
+        fields = text.rsplit(')', 1)[1].split()
+        out[int(d)] = (int(fields[11]) + int(fields[12]), name)
+    return out
+
+
+def busy_processes(seconds: float = 2.0, threshold: float = 5.0) -> list[tuple[str, float]]:
+    """Other processes using more than ``threshold`` % of a core over ``seconds``."""
+    mine = {os.getpid()}
+    a = _cpu_ticks()
+    time.sleep(seconds)
+    b = _cpu_ticks()
+    tck = os.sysconf('SC_CLK_TCK')
+    busy: dict[str, float] = {}
+    for pid, (ticks, name) in b.items():
+        if pid in mine or pid not in a:
+            continue
+        pct = 100.0 * (ticks - a[pid][0]) / tck / seconds
+        if pct > 0:
+            busy[name] = busy.get(name, 0.0) + pct
+    return sorted(((n, p) for n, p in busy.items() if p >= threshold), key=lambda x: -x[1])
+
+
+def step_costs(n: int = 3000) -> dict[str, np.ndarray]:
+    """The step costs the issue's targets name, per call [us]."""
+    from crane_ros import model
+    from crane_ros.bhsmc import TUNED_GAINS
+    from crane_ros.controller import Controller, ControllerConfig
+    from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+    from crane_ros.model import CraneParams
+    from crane_ros.plant import PlantConfig, PlantSim
+    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+
+    p = CraneParams()
+    run = simulate(make_controller('afbhsmc'), paper_initial_state(), 2.0,
+                   setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0})])
+    xs = [x.tolist() for x in run.x]
+    m = len(xs)
+    x0 = run.x[m // 4]
+    sim = PlantSim(p, PlantConfig(initial_state=tuple(x0[:6]),
+                                  initial_velocity=tuple(x0[6:])))
+    sim.set_command(0, run.u[m // 4])
+    k = [0]
+
+    def plant_step() -> None:
+        sim.set_command(sim.stamp_ns, run.u[m // 4])
+        sim.advance()
+        k[0] += 1
+        if k[0] % 500 == 0:   # stay near the recorded state
+            sim.x = run.x[m // 4].copy()
+
+    out = {'plant step (PlantSim.advance: RK4 + checks)': time_calls(plant_step, n),
+           'model.step (RK4 1 ms)': time_calls(lambda: model.step(x0, run.u[m // 4], 1e-3, p),
+                                               n)}
+    for ctype in ('bhsmc', 'afbhsmc', 'lqr'):
+        ctl = Controller(ControllerConfig(controller_type=ctype), TUNED_GAINS, p)
+        ctl.push_setpoint(0, {0: 10.0, 1: 10.0, 2: 15.0})
+        lam = list(TUNED_GAINS.lambda1) if ctype == 'afbhsmc' else None
+        i = [0]
+
+        def ctl_step(c=ctl, la=lam, i=i) -> None:
+            c.step(i[0] * 1_000_000, xs[i[0] % m], la)
+            i[0] += 1
+        out[f'controller step ({ctype}: Controller.step)'] = time_calls(ctl_step, n)
+    tuner = FuzzyTuner(FuzzyParams())
+    rng = np.random.default_rng(0)
+    ins = [(tuple(rng.normal(size=3)), tuple(rng.normal(size=3))) for _ in range(256)]
+    j = [0]
+
+    def tuner_step() -> None:
+        e, de = ins[j[0] % 256]
+        tuner.step(e, de)
+        j[0] += 1
+    out['tuner step (FuzzyTuner.step)'] = time_calls(tuner_step, n)
+    return out
+
+
+def _run_script(script: str, args: list[str], timeout: float) -> str:
+    t = time.monotonic()
+    try:
+        res = subprocess.run([sys.executable, str(HERE / script), *args], capture_output=True,
+                             text=True, timeout=timeout, cwd=ROOT)
+    except subprocess.TimeoutExpired:
+        return f'*{script} timed out after {timeout:.0f} s*'
+    text = res.stdout.strip()
+    if res.returncode != 0:
+        text += f'\n\n*{script} failed ({res.returncode}):*\n```\n{res.stderr[-1500:]}\n```'
+    return text + f'\n\n*({script} {" ".join(args)}: {time.monotonic() - t:.0f} s)*'
+
+
+def _targets(costs: dict[str, np.ndarray], graph: dict[str, Any] | None) -> str:
+    def ok(good: bool) -> str:
+        return 'yes' if good else '**no**'
+
+    rows = []
+    limits = {'plant step': 100.0, 'controller step (afbhsmc': 150.0, 'tuner step': 30.0}
+    for name, us in costs.items():
+        for prefix, lim in limits.items():
+            if name.startswith(prefix):
+                p50 = float(np.percentile(us, 50))
+                rows.append(f'| {name} p50 | {p50:.1f} us | <= {lim:.0f} us | {ok(p50 <= lim)} |')
+    if graph:
+        rt = graph.get('realtime')
+        if rt:
+            cpu = sum(p['cpu_pct'] for p in rt['procs'].values()) / 100
+            rows += [
+                f"| real time: mean rate | {rt['rate_hz']:.1f} Hz | >= 999 Hz | "
+                f"{ok(rt['rate_hz'] >= 999)} |",
+                f"| real time: period p99 | {rt['period_p99_ms']:.3f} ms | <= 1.1 ms | "
+                f"{ok(rt['period_p99_ms'] <= 1.1)} |",
+                f"| real time: late commands | {rt['late_pct']:.3f} % | <= 0.1 % | "
+                f"{ok(rt['late_pct'] <= 0.1)} |",
+                f'| real time: total CPU (graph + launcher) | {cpu:.2f} cores | <= 1.2 cores | '
+                f'{ok(cpu <= 1.2)} |',
+            ]
+        reps = graph.get('lockstep')
+        if reps:
+            full = float(np.median([r['full']['rate_hz'] for r in reps]))
+            ratio = float(np.median([r['full']['rate_hz'] / r['echo']['rate_hz']
+                                     for r in reps]))
+            rows += [f'| lock-step: full graph with recording | {full:.0f} steps/s | >= 2000 | '
+                     f'{ok(full >= 2000)} |',
+                     f'| lock-step: full / bare echo graph | {ratio:.2f} | >= 0.75 | '
+                     f'{ok(ratio >= 0.75)} |']
+    rows.append('| RSS growth over 10 min (scripts/soak.py, not run here) | see the soak '
+                'section | < 5 % | - |')
+    return table(['target (issue 7)', 'measured', 'target', 'met'], rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks, print the report, write it (unless ``--no-write``)."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--quick', action='store_true', help='shorter runs (noisier numbers)')
+    ap.add_argument('--out', type=Path, default=ROOT / 'docs' / 'performance.md')
+    ap.add_argument('--no-write', action='store_true', help='print only')
+    ap.add_argument('--only', default='',
+                    help='comma-separated subset of: steps,' + ','.join(COMPONENTS) + ',graph')
+    ap.add_argument('--repeat', type=int, default=3, help='lock-step graph repeats')
+    ap.add_argument('--realtime-seconds', type=float, default=None)
+    ap.add_argument('--lockstep-seconds', type=float, default=None)
+    args = ap.parse_args(argv)
+    only = {s.strip() for s in args.only.split(',') if s.strip()}
+
+    def wanted(name: str) -> bool:
+        return not only or name in only
+
+    facts = machine_facts()
+    started = _dt.datetime.now(_dt.timezone.utc)
+    busy_before = busy_processes()
+    t0 = time.monotonic()
+    sections: list[tuple[str, str]] = []
+    costs: dict[str, np.ndarray] = {}
+    if wanted('steps'):
+        costs = step_costs(2000 if args.quick else 5000)
+        rows = [f'| {k} | {np.percentile(v, 50):.1f} | {np.percentile(v, 99):.1f} | '
+                f'{v.max():.0f} |' for k, v in costs.items()]
+        sections.append(('Step costs (in process)',
+                         table(['step', 'p50 [us]', 'p99 [us]', 'max [us]'], rows)))
+    for name, (script, full, quick) in COMPONENTS.items():
+        if wanted(name):
+            print(f'running {script} ...', file=sys.stderr, flush=True)
+            sections.append((f'{name} ({script})',
+                             _run_script(script, quick if args.quick else full, 900)))
+    graph = None
+    if wanted('graph'):
+        print('running bench_graph.py ...', file=sys.stderr, flush=True)
+        rt_s = args.realtime_seconds or (20.0 if args.quick else 60.0)
+        ls_s = args.lockstep_seconds or (10.0 if args.quick else 20.0)
+        with tempfile.TemporaryDirectory() as d:
+            js = Path(d) / 'graph.json'
+            text = _run_script('bench_graph.py', [
+                '--realtime-seconds', str(rt_s), '--lockstep-seconds', str(ls_s),
+                '--repeat', str(1 if args.quick else args.repeat), '--json', str(js)], 1800)
+            if js.is_file():
+                graph = json.loads(js.read_text())
+        sections.append(('Node graph (bench_graph.py)', text))
+    busy_after = busy_processes()
+    la, lb = facts['load'], os.getloadavg()
+    others = sorted({n for n, _ in busy_before + busy_after})
+    lines = [
+        '# crane_ros performance (issue 7)', '',
+        f'Generated by `python bench/run_all.py{" --quick" if args.quick else ""}` on '
+        f'{started:%Y-%m-%d %H:%M} UTC in {time.monotonic() - t0:.0f} s.', '',
+        f"Machine: {facts['nproc']} cores, {facts['cpu']}, {facts['memory']} RAM, Linux "
+        f"{facts['kernel']}, Python {facts['python']}, rclpy (Jazzy wheels) with "
+        'rmw_fastrtps_cpp.', '',
+        f'Load average (1 min) before {la[0]:.2f}, after {lb[0]:.2f}.',
+    ]
+    if others:
+        lines += ['', '**Other processes were running** (> 5 % of a core before or after the '
+                  'benchmarks: ' + ', '.join(f'`{n}`' for n in others) + '); the numbers '
+                  'below include their interference and are only comparable with runs under '
+                  'the same load.']
+    else:
+        lines += ['', 'No other busy processes were seen before or after the benchmarks.']
+    lines += ['', '## Targets', '', _targets(costs, graph)]
+    for title, text in sections:
+        lines += ['', f'## {title}', '', text]
+    report = '\n'.join(lines) + '\n'
+    print(report)
+    if not args.no_write:
+        keep = ''
+        if args.out.is_file():
+            old = args.out.read_text(encoding='utf-8')
+            marker = '\n<!-- notes: kept by run_all.py -->'
+            if marker in old:
+                keep = old[old.index(marker):]
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(report + keep, encoding='utf-8')
+        print(f'written to {args.out}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
