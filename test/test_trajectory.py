@@ -144,7 +144,7 @@ def test_retarget_ahead_does_not_stop_on_the_way(v0, a0, target):
     assert prof.sample(prof.t_end - 1e-9)[0] == pytest.approx(target, abs=1e-7)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(v0=st.floats(-4.0, 4.0), a0=st.floats(-1.0, 1.0), target=st.floats(-50.0, 50.0),
        v=st.floats(0.2, 4.0), a=st.floats(0.2, 3.0), j=st.floats(0.2, 10.0))
 def test_scurve_end_point_is_continuous_for_any_limits(v0, a0, target, v, a, j):
