@@ -57,8 +57,8 @@ class ControllerConfig:
         'psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]'))
     u_max: tuple[float, float, float] = field(default=(10e3, 15e3, 30e3), metadata=_doc(
         'actuator limits trolley [N], bridge [N], drum [N m]'))
-    state_timeout: float = field(default=0.1, metadata=_doc(
-        'no complete state for this long (graph time) -> stale_state fault [s]'))
+    state_timeout: float = field(default=0.5, metadata=_doc(
+        'real time: no complete state for this long (wall) -> stale_state fault [s]'))
     lambda1_timeout: float = field(default=0.05, metadata=_doc(
         'afbhsmc: no valid lambda1 for this long -> nominal gains [s]'))
     lambda1_ratio_range: tuple[float, float] = field(default=(0.05, 20.0), metadata=_doc(
