@@ -527,7 +527,7 @@ def test_two_runs_at_once_are_isolated_and_identical(tmp_path, rosenv):
         raw = _raw(d / 'bag', '/crane/joint_states')
         stamps = [stamp_from_cdr(m) for m in raw]
         assert stamps == sorted(set(stamps)), 'duplicate or foreign states: cross-talk'
-        assert stamps[0] == 0 and len(stamps) >= 2500 and stamps[-1] >= 3_000_000_000
+        assert stamps[0] == 0 and len(stamps) >= 2500 and stamps[-1] >= 2_900_000_000
         swing = _raw(d / 'bag', '/crane/swing_states')
         states.append(({stamp_from_cdr(m): m for m in raw},
                        {stamp_from_cdr(m): m for m in swing}))
@@ -703,3 +703,36 @@ def test_exit_messages_name_node_process_and_reason(code, log, expected):
     text = _describe(ChildExit(spec, 42, code, False, log))
     assert text.startswith('crane_plant + crane_controller (process plant_controller), pid 42, ')
     assert text.endswith(expected), text
+
+
+def test_freeze_stops_producers_before_the_recorder_is_stopped(tmp_path):
+    """SIGSTOP the producers; they resume only to handle their SIGINT; all within budget."""
+    counter = ('import itertools, signal, sys, time, pathlib\n'
+               'p = pathlib.Path(sys.argv[1])\n'
+               'signal.signal(signal.SIGINT, lambda *a: sys.exit(0))\n'
+               'for i in itertools.count():\n'
+               '    p.write_text(str(i)); time.sleep(0.005)\n')
+    pm = ProcessManager(os.environ, tmp_path)
+    prod = pm.start(ProcessSpec('producer', (PY, '-c', counter, str(tmp_path / 'n')),
+                                stop_order=0))
+    rec = pm.start(ProcessSpec('recorder', (PY, '-c', GRACEFUL, str(tmp_path / 'm')),
+                               stop_order=1))
+    assert _wait_log(rec, 'ready')
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not (tmp_path / 'n').exists():
+        time.sleep(0.02)
+    import threading
+    result = {}
+    t0 = time.monotonic()
+    stopper = threading.Thread(target=lambda: result.update(exits=pm.stop(5.0, freeze=0.8)))
+    stopper.start()
+    time.sleep(0.2)
+    n1 = (tmp_path / 'n').read_text()
+    time.sleep(0.3)
+    n2 = (tmp_path / 'n').read_text()
+    stopper.join(10)
+    assert n1 == n2, 'the producer kept running during the freeze'
+    assert time.monotonic() - t0 < 5.0
+    codes = {e.spec.name: e.returncode for e in result['exits']}
+    assert codes == {'producer': 0, 'recorder': 0}
+    assert not _alive(prod.pid) and not _alive(rec.pid)

@@ -249,12 +249,17 @@ class ProcessManager:
         return out
 
     def stop(self, timeout: float = 5.0, first_signal: int = signal.SIGINT,
-             drain: float = 0.2) -> list[ChildExit]:
+             drain: float = 0.2, freeze: float = 0.0) -> list[ChildExit]:
         """Stop every child by ``stop_order``, all within ``timeout`` seconds.
 
         Each order group gets ``first_signal`` and a share of the remaining budget (the last
         group gets all of it), then SIGKILL of its process groups. Between groups the manager
         waits ``drain`` seconds, so that a recorder has taken the last messages off the wire.
+
+        ``freeze`` > 0 first SIGSTOPs every child but the last order group for that long (at
+        most a fifth of the budget): the producers stop publishing at once, and a lagging
+        recorder can take what was already sent before its publishers exit (a publisher that
+        exits takes its undelivered samples with it).
 
         Returns
         -------
@@ -263,6 +268,14 @@ class ProcessManager:
         """
         end = time.monotonic() + max(timeout - 0.25, 0.1)
         orders = sorted({c.spec.stop_order for c in self.children})
+        frozen: list[Child] = []
+        if freeze > 0 and len(orders) > 1:
+            frozen = [c for c in self.children if c.spec.stop_order != orders[-1] and c.alive]
+            for child in frozen:
+                child.stopping = True
+                child.signal(signal.SIGSTOP)
+            if frozen:
+                time.sleep(min(freeze, timeout / 5))
         for i, order in enumerate(orders):
             group = [c for c in self.children if c.spec.stop_order == order and c.alive]
             if not group:
@@ -272,6 +285,8 @@ class ProcessManager:
             for child in group:
                 child.stopping = True
                 child.signal(first_signal)
+                if child in frozen:
+                    child.signal(signal.SIGCONT)   # the pending signal is handled now
             remaining = end - time.monotonic()
             share = remaining if i == len(orders) - 1 else remaining / 2
             deadline = time.monotonic() + max(share, 0.05)

@@ -72,6 +72,7 @@ class RunOptions:
     settle_time: float = 0.3          # [s wall] after full discovery, before the plant starts
     stall_timeout: float = 10.0       # [s wall] without a new state once started
     stop_timeout: float = 5.0         # [s wall] for the whole ordered shutdown
+    freeze_time: float = 0.5          # [s wall] producers SIGSTOPped so the recorder catches up
     analyze: bool = True
     tty: bool | None = None
     progress_interval: float = 5.0
@@ -325,7 +326,7 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             expect = _expectations(wanted, params)
             _supervise(options, sc, manager, sigs, result, say, stream, expect)
         finally:
-            exits = manager.stop(options.stop_timeout)
+            exits = manager.stop(options.stop_timeout, freeze=options.freeze_time)
             result.exits.extend(exits)
             _report_stop(exits, result, say)
         if bag is not None and not (bag / 'metadata.yaml').is_file():
