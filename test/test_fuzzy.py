@@ -251,3 +251,19 @@ def test_shipped_gains_lambda1_valid():
         shared = (doc.get('/**') or {}).get('ros__parameters', {})
         if 'lambda1' in shared:
             assert from_dict(FuzzyParams, {'lambda1': shared['lambda1']}).lambda1, path
+
+
+@pytest.mark.slow
+def test_study_script_smoke(tmp_path):
+    # scripts/study_afbhsmc.py keeps working against the controller and simulation API.
+    root = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(root / 'scripts'))
+    try:
+        import study_afbhsmc
+    finally:
+        sys.path.remove(str(root / 'scripts'))
+    assert study_afbhsmc.main(['--out', str(tmp_path), '--cases', '5.1',
+                               '--variants', 'bhsmc,afbhsmc', '--duration', '0.3']) == 0
+    text = (tmp_path / 'study_afbhsmc.md').read_text()
+    assert '| lambda1/nominal max |' in text
+    assert (tmp_path / 'study_afbhsmc_5_1.png').stat().st_size > 10_000
