@@ -128,15 +128,17 @@ def test_real_graph_reproduces_the_pure_closed_loop(step_run):
 def test_commands_answer_states_with_their_stamps_and_limits(step_run):
     cmds = step_run['cmds']
     assert cmds, step_run['log'][-2000:]
+    # (the probe may drop messages under load: compare sets, not sequences)
     stamps = [_stamp_ns(m) for m in cmds]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert all(s % MS == 0 for s in stamps)
     state_stamps = {_stamp_ns(m) for m in step_run['joints']}
-    assert set(stamps[:-1]) <= state_stamps | set(stamps)
+    assert len(set(stamps) & state_stamps) > 0.5 * len(stamps)
     assert all(list(m.name) == ['trolley_x', 'bridge_y', 'drum_psi'] for m in cmds[:10])
     lim = (10e3, 15e3, 30e3)
     assert all(abs(v) <= lim[i] + 1e-6 for m in cmds for i, v in enumerate(m.effort))
     refs = step_run['refs']
-    assert refs and _stamp_ns(refs[-1]) in set(stamps)
+    assert len({_stamp_ns(m) for m in refs} & set(stamps)) > 0.5 * len(refs)
     assert list(refs[-1].position) == pytest.approx([10.0, 10.0, 15.0])
 
 
