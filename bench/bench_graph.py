@@ -643,6 +643,15 @@ def lockstep_table(reps: Sequence[dict[str, Any]], seconds: float, layout: str) 
     return text
 
 
+def full_only_table(reps: Sequence[dict[str, Any]]) -> str:
+    """One row per lock-step run of the full graph (``--full-only``)."""
+    rows = [f"| {i} | {r['full']['rate_hz']:.0f} | {r['full']['period_p50_ms']:.3f} | "
+            f"{r['full']['period_p99_ms']:.2f} | {r['full']['steps_skipped']} | "
+            f"{_cpu_per_step(r['full'])} |" for i, r in enumerate(reps)]
+    return table(['lock-step run', 'steps/s', 'step p50 [ms]', 'step p99 [ms]',
+                  'unrecorded steps', 'CPU [% core] (CPU per step) per process'], rows)
+
+
 def _strip(d: Any) -> Any:
     if isinstance(d, dict):
         return {k: _strip(v) for k, v in d.items()}
@@ -669,6 +678,8 @@ def main(argv: list[str] | None = None) -> int:
                     help=f'process layout of both graphs (default {DEFAULT_LAYOUT!r})')
     ap.add_argument('--skip-realtime', action='store_true')
     ap.add_argument('--skip-lockstep', action='store_true')
+    ap.add_argument('--full-only', action='store_true',
+                    help='lock-step: the full graph only, no echo graph or pure loop (A/B runs)')
     ap.add_argument('--scenario', default='paper_5_1_step')
     ap.add_argument('--json', type=Path, help='also write the raw numbers here')
     args = ap.parse_args(argv)
@@ -687,11 +698,15 @@ def main(argv: list[str] | None = None) -> int:
                 sub = tmp / f'ls{i}'
                 full = run_graph('lockstep', args.lockstep_seconds, sub, args.scenario,
                                  layout=args.layout)
+                if args.full_only:
+                    reps.append({'full': full})
+                    continue
                 echo = run_echo(full['wall_s'], sub, args.layout)
                 pure = pure_loop(min(args.lockstep_seconds, 5.0))
                 reps.append({'full': full, 'echo': echo, 'pure': pure})
             results['lockstep'] = reps
-            texts.append(lockstep_table(reps, args.lockstep_seconds, args.layout))
+            texts.append(full_only_table(reps) if args.full_only else
+                         lockstep_table(reps, args.lockstep_seconds, args.layout))
     results['load_after'] = machine_load()
     la, lb = results['load_before'], results['load_after']
     print(f'Graph benchmark ({os.cpu_count()} cores; load average before '

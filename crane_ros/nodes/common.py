@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import struct
 import sys
 import typing
-from typing import Any, Callable, Iterable, Sequence, TypeVar
+from typing import Any, Callable, Iterable, NamedTuple, Sequence, TypeVar
 
 from builtin_interfaces.msg import Time as TimeMsg
 import rclpy
@@ -27,6 +28,8 @@ from crane_ros.params import ParameterError, from_dict
 __all__ = [
     'QOS_DEFAULT', 'QOS_SETPOINT', 'QOS_PUBLISH_DEEP', 'ns_to_stamp', 'stamp_to_ns',
     'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main', 'ParameterError', 'names',
+    'JointStateEncoder', 'encode_joint_state', 'encode_point_stamped', 'encode_clock',
+    'JointStateData', 'decode_joint_state',
 ]
 
 T = TypeVar('T')
@@ -78,6 +81,250 @@ def make_joint_state(stamp_ns: int, joint_names: Sequence[str],
     if effort is not None:
         msg.effort = [float(v) for v in effort]
     return msg
+
+
+# ----------------------------------------------------------------------------- raw CDR
+# Publishing bytes (``Publisher.publish(bytes)``) and raw subscriptions skip rclpy's Python
+# message objects and their C conversion: building + publishing a JointState costs about 20 us,
+# packing its CDR with one precompiled ``struct`` and publishing the bytes about 3 us;
+# deserialising one costs about 23 us, parsing it here about 3 us. The layout is XCDR1 little
+# endian as rmw_fastrtps writes it (4-byte encapsulation header ``00 01 00 00``, alignment
+# relative to its end, strings with a length that counts the NUL, zero padding); the tests
+# check byte equality with ``rclpy.serialization.serialize_message``.
+
+_ENCAP = b'\x00\x01\x00\x00'
+
+
+class _Layout:
+    """Accumulates a ``struct`` format of constant chunks and float64 runs with alignment."""
+
+    def __init__(self) -> None:
+        self.fmt = ['<4s']
+        self.args: list[Any] = [_ENCAP]   # constant arguments, None where a value goes
+        self.pos = 0                      # offset after the encapsulation header
+
+    def _pad(self, n: int) -> None:
+        pad = (-self.pos) % n
+        if pad:
+            self.fmt.append(f'{pad}x')
+            self.pos += pad
+
+    def const(self, data: bytes, align: int = 4) -> None:
+        self._pad(align)
+        self.fmt.append(f'{len(data)}s')
+        self.args.append(data)
+        self.pos += len(data)
+
+    def stamp(self) -> None:
+        self._pad(4)
+        self.fmt.append('iI')
+        self.args += [None, None]
+        self.pos += 8
+
+    def string(self, text: str) -> None:
+        raw = text.encode('utf-8') + b'\0'
+        self.const(struct.pack('<I', len(raw)) + raw)
+
+    def doubles(self, n: int, counted: bool = True) -> None:
+        if counted:
+            self.const(struct.pack('<I', n))
+        if n:
+            self._pad(8)
+            self.fmt.append(f'{n}d')
+            self.args += [None] * n
+            self.pos += 8 * n
+
+    def compile(self) -> tuple[struct.Struct, list[Any]]:
+        return struct.Struct(''.join(self.fmt)), self.args
+
+
+class JointStateEncoder:
+    """CDR bytes of ``sensor_msgs/JointState`` for fixed names and array lengths.
+
+    Parameters
+    ----------
+    joint_names
+        The ``name`` field.
+    n_position, n_velocity, n_effort
+        Lengths of the three arrays (0: empty).
+    frame_id
+        ``header.frame_id``.
+    """
+
+    def __init__(self, joint_names: Sequence[str], n_position: int, n_velocity: int,
+                 n_effort: int, frame_id: str = ''):
+        lay = _Layout()
+        lay.stamp()
+        lay.string(frame_id)
+        lay.const(struct.pack('<I', len(joint_names)))
+        for name in joint_names:
+            lay.string(name)
+        for n in (n_position, n_velocity, n_effort):
+            lay.doubles(n)
+        self._struct, args = lay.compile()
+        self.sizes = (int(n_position), int(n_velocity), int(n_effort))
+        self._template = args
+        # argument index of each value run: stamp (2), position, velocity, effort
+        runs, i = [], 0
+        while i < len(args):
+            if args[i] is None:
+                j = i
+                while j < len(args) and args[j] is None:
+                    j += 1
+                runs.append((i, j))
+                i = j
+            else:
+                i += 1
+        self._stamp_at = runs[0][0]
+        self._runs = runs[1:]
+        self._arrays = [k for k, n in enumerate(self.sizes) if n]
+        self._pack = self._struct.pack
+
+    def encode(self, stamp_ns: int, position: Sequence[float] = (),
+               velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
+        """Serialize one message (the arrays must have the lengths given at construction).
+
+        Raises
+        ------
+        struct.error
+            If a length differs or a value is not a number.
+        """
+        values = (position, velocity, effort)
+        if (len(position), len(velocity), len(effort)) != self.sizes:
+            raise struct.error(f'array lengths {tuple(len(v) for v in values)}, layout '
+                               f'{self.sizes}')
+        args = self._template[:]
+        i = self._stamp_at
+        args[i], args[i + 1] = divmod(int(stamp_ns), 1_000_000_000)
+        for (a, b), k in zip(self._runs, self._arrays):
+            args[a:b] = values[k]
+        return self._pack(*args)
+
+
+_JS_CACHE: dict[tuple, JointStateEncoder] = {}
+
+
+def encode_joint_state(stamp_ns: int, joint_names: Sequence[str],
+                       position: Sequence[float] | None = None,
+                       velocity: Sequence[float] | None = None,
+                       effort: Sequence[float] | None = None, frame_id: str = '') -> bytes:
+    """CDR bytes of the ``sensor_msgs/JointState`` :func:`make_joint_state` would build."""
+    pos = () if position is None else [float(v) for v in position]
+    vel = () if velocity is None else [float(v) for v in velocity]
+    eff = () if effort is None else [float(v) for v in effort]
+    key = (tuple(joint_names), len(pos), len(vel), len(eff), frame_id)
+    enc = _JS_CACHE.get(key)
+    if enc is None:
+        if len(_JS_CACHE) > 256:
+            _JS_CACHE.clear()
+        enc = _JS_CACHE[key] = JointStateEncoder(*key)
+    return enc.encode(stamp_ns, pos, vel, eff)
+
+
+_POINT_CACHE: dict[str, tuple[struct.Struct, bytes]] = {}
+
+
+def encode_point_stamped(stamp_ns: int, x: float, y: float, z: float,
+                         frame_id: str = '') -> bytes:
+    """CDR bytes of a ``geometry_msgs/PointStamped`` (also the layout of Vector3Stamped)."""
+    cached = _POINT_CACHE.get(frame_id)
+    if cached is None:
+        lay = _Layout()
+        lay.stamp()
+        lay.string(frame_id)
+        lay.doubles(3, counted=False)
+        st, args = lay.compile()
+        cached = _POINT_CACHE[frame_id] = (st, args[3])
+    st, frame = cached
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return st.pack(_ENCAP, sec, nsec, frame, x, y, z)
+
+
+_CLOCK = struct.Struct('<4siI')
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """CDR bytes of a ``rosgraph_msgs/Clock``."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return _CLOCK.pack(_ENCAP, sec, nsec)
+
+
+class JointStateData(NamedTuple):
+    """The fields of a parsed ``sensor_msgs/JointState``."""
+
+    stamp_ns: int
+    frame_id: str
+    name: list[str]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+
+
+def decode_joint_state(data: bytes) -> JointStateData:
+    """Parse the CDR bytes of a ``sensor_msgs/JointState`` (raw subscription).
+
+    Big-endian payloads go through ``rclpy.serialization.deserialize_message``.
+
+    Raises
+    ------
+    ValueError
+        If the bytes are not a well-formed JointState.
+    """
+    if len(data) < 4 or data[1] != 1:
+        return _decode_slow(data)
+    u32 = _U32.unpack_from
+    try:
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        off = 12
+
+        def string(off: int) -> tuple[str, int]:
+            off += (-(off - 4)) % 4
+            (n,) = u32(data, off)
+            end = off + 4 + n
+            if n < 1 or end > len(data):
+                raise ValueError('string out of bounds')
+            return data[off + 4:end - 1].decode('utf-8'), end
+
+        frame_id, off = string(off)
+        off += (-(off - 4)) % 4
+        (count,) = u32(data, off)
+        off += 4
+        if count > len(data):
+            raise ValueError('name count out of bounds')
+        names_out = []
+        for _ in range(count):
+            name, off = string(off)
+            names_out.append(name)
+        arrays = []
+        for _ in range(3):
+            off += (-(off - 4)) % 4
+            (n,) = u32(data, off)
+            off += 4
+            if n:
+                off += (-(off - 4)) % 8
+                if off + 8 * n > len(data):
+                    raise ValueError('array out of bounds')
+                arrays.append(struct.unpack_from(f'<{n}d', data, off))
+                off += 8 * n
+            else:
+                arrays.append(())
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ValueError(f'malformed JointState: {exc}') from None
+    return JointStateData(sec * 1_000_000_000 + nsec, frame_id, names_out, *arrays)
+
+
+def _decode_slow(data: bytes) -> JointStateData:
+    from rclpy.serialization import deserialize_message
+    try:
+        msg = deserialize_message(data, JointState)
+    except Exception as exc:  # noqa: BLE001 - rclpy raises several types
+        raise ValueError(f'malformed JointState: {exc}') from None
+    return JointStateData(stamp_to_ns(msg.header.stamp), msg.header.frame_id, list(msg.name),
+                          tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
 
 
 def _ros_default(value: Any) -> Any:

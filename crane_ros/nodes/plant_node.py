@@ -10,7 +10,13 @@ Time modes (DESIGN.md section 5):
   time tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time.
 * lock-step: publish ``/clock`` and state k (stamp ``k * 1 ms``), wait for the command stamped
   k, then step. If no command comes for ``lockstep_wall_timeout`` the plant switches to safe
-  hold and steps on the 1 ms timer until commands return.
+  hold and steps on the 1 ms timer until commands return. The plant is the clock source: it
+  turns its own ``use_sim_time`` off, so it does not receive its ``/clock`` back each step.
+
+Hot path (issue 7): the state messages are packed as CDR bytes and published raw, commands
+arrive on a raw subscription and are parsed without rclpy message objects
+(:mod:`crane_ros.nodes.common` raw CDR helpers); 1 kHz publishers keep a deep history
+(``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.
 """
 
 from __future__ import annotations
@@ -22,14 +28,16 @@ from geometry_msgs.msg import PointStamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
 from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (QOS_DEFAULT, declare_dataclass, make_joint_state,
-                                    ns_to_stamp, run_nodes, stamp_to_ns)
+from crane_ros.nodes.common import (decode_joint_state, declare_dataclass, encode_clock,
+                                    encode_point_stamped, JointStateEncoder, QOS_DEFAULT,
+                                    QOS_PUBLISH_DEEP, run_nodes, stamp_to_ns, use_sim_time)
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim
 from crane_ros.validation import Rejected, joint_vector
 
@@ -49,14 +57,21 @@ class PlantNode(Node):
         self.lockstep = self.cfg.mode == 'lockstep'
         self.exit_code: int | None = None
 
-        self.pub_joint = self.create_publisher(JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT)
-        self.pub_swing = self.create_publisher(JointState, names.TOPIC_SWING_STATES, QOS_DEFAULT)
-        self.pub_payload = self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, QOS_DEFAULT)
+        if self.lockstep and use_sim_time(self):
+            # The plant is the clock source: receiving its own /clock back costs a message
+            # and a callback per step and tells it nothing.
+            self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
+        deep = QOS_PUBLISH_DEEP
+        self.pub_joint = self.create_publisher(JointState, names.TOPIC_JOINT_STATES, deep)
+        self.pub_swing = self.create_publisher(JointState, names.TOPIC_SWING_STATES, deep)
+        self.pub_payload = self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, deep)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
-        self.pub_clock = (self.create_publisher(ClockMsg, names.TOPIC_CLOCK, QOS_DEFAULT)
+        self.pub_clock = (self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep)
                           if self.lockstep else None)
+        self._enc_joint = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 3)
+        self._enc_swing = JointStateEncoder(names.SWING_JOINTS, 3, 3, 0)
         self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
-                                 QOS_DEFAULT)
+                                 QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
                                  QOS_DEFAULT)
 
@@ -97,18 +112,13 @@ class PlantNode(Node):
     def _publish_state(self) -> None:
         stamp = self._stamp()
         if self.pub_clock is not None:
-            clock = ClockMsg()
-            clock.clock = ns_to_stamp(stamp)
-            self.pub_clock.publish(clock)
-        x = self.sim.x
-        self.pub_joint.publish(make_joint_state(
-            stamp, names.ACTUATED_JOINTS, x[0:3], x[6:9], self._applied))
-        self.pub_swing.publish(make_joint_state(stamp, names.SWING_JOINTS, x[3:6], x[9:12]))
-        pt = PointStamped()
-        pt.header.stamp = ns_to_stamp(stamp)
-        pt.header.frame_id = 'crane'
-        pt.point.x, pt.point.y, pt.point.z = (float(v) for v in self.sim.payload())
-        self.pub_payload.publish(pt)
+            self.pub_clock.publish(encode_clock(stamp))
+        x = self.sim.x.tolist()
+        self.pub_joint.publish(self._enc_joint.encode(stamp, x[0:3], x[6:9],
+                                                      self._applied.tolist()))
+        self.pub_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
+        px, py, pz = self.sim.payload().tolist()
+        self.pub_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
         self._n_published += 1
 
     def _step(self, command_fresh: bool | None = None) -> None:
@@ -158,14 +168,15 @@ class PlantNode(Node):
                 self.sim.late_commands += 1
             self._step()
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
         try:
+            msg = decode_joint_state(data)
             effort = joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
-        except Rejected as exc:
+        except (Rejected, ValueError) as exc:
             self.sim.rejected_commands += 1
             self._warn(f'command rejected, previous command held: {exc}')
             return
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         if not self._started:
             return
         if self.lockstep:
@@ -191,10 +202,10 @@ class PlantNode(Node):
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
         s = self.sim
-        print(
-            f'[crane_plant] steps={s.k} published={self._n_published} late_commands={s.late_commands} '
-            f'rejected_commands={s.rejected_commands} '
-            f'late_disturbances={s.late_disturbances} fault={s.faulted}', file=sys.stderr, flush=True)
+        print(f'[crane_plant] steps={s.k} published={self._n_published} '
+              f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
+              f'late_disturbances={s.late_disturbances} fault={s.faulted}', file=sys.stderr,
+              flush=True)
 
 
 def main(args: list[str] | None = None) -> None:

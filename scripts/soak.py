@@ -1,0 +1,159 @@
+#!/usr/bin/env python3
+"""Real-time soak of the full graph with recording (issue 7; not run in CI).
+
+Runs ``crane-sil run SCENARIO --mode realtime --duration MINUTES*60 --no-analysis`` (default:
+the operator cycle, 10 minutes), samples CPU and RSS of the launcher and every graph process
+from ``/proc`` every ``--sample`` seconds, and afterwards reads the bag. Prints Markdown
+tables: per minute the achieved rate, period p99, late and missed commands and the RSS of each
+process; then RSS at the start, after the first minute and at the end with the growth (target:
+< 5 % over 10 minutes, measured from the one-minute sample so start-up allocations do not
+count, and also from the first sample).
+
+    python scripts/soak.py [--minutes 10] [--scenario operator_cycle] [--sample 5]
+                           [--json FILE] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / 'bench'))
+sys.path.insert(0, str(ROOT))
+
+from _util import table  # noqa: E402
+from bench_graph import launcher_children, ProcSampler  # noqa: E402
+
+__all__ = ['per_minute', 'rss_growth', 'main']
+
+
+def per_minute(bag: Path) -> list[dict[str, Any]]:
+    """Rate, period p99, late and missed commands per minute of graph time."""
+    from crane_ros import names
+    from crane_ros.bag.reader import load_bag
+    from crane_ros.metrics import command_timing
+
+    data = load_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])
+    js, cmd = data[names.TOPIC_JOINT_STATES], data[names.TOPIC_EFFORT_COMMAND]
+    st, lt = js.stamp.astype(np.int64), js.log_time.astype(np.int64)
+    cs, cl = cmd.stamp.astype(np.int64), cmd.log_time.astype(np.int64)
+    out = []
+    minute = 60_000_000_000
+    for m in range(int((st[-1] - st[0]) // minute) + 1):
+        a, b = st[0] + m * minute, st[0] + (m + 1) * minute
+        k = (st >= a) & (st < b)
+        if k.sum() < 10:
+            continue
+        s, t = st[k], lt[k]
+        ck = (cs >= a) & (cs < b)
+        timing = command_timing(s, t, cs[ck], cl[ck])
+        span = (t[-1] - t[0]) * 1e-9
+        out.append({'minute': m + 1, 'states': int(k.sum()),
+                    'rate_hz': (len(s) - 1) / span if span > 0 else float('nan'),
+                    'period_p99_ms': float(np.percentile(np.diff(t) * 1e-6, 99)),
+                    'late': timing.late, 'missed': timing.missed,
+                    'late_pct': 100.0 * timing.late / max(timing.states - 1, 1),
+                    't0': t[0] * 1e-9, 't1': t[-1] * 1e-9})
+    return out
+
+
+def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
+    """Per process: RSS at the first sample after ``t_start``, at +60 s and at the end."""
+    rows = []
+    samples = [(t, s) for t, s in sampler.samples if t >= t_start]
+    if not samples:
+        return rows
+    pids = sorted(set(samples[0][1]) & set(samples[-1][1]))
+    for pid in pids:
+        series = [(t, s[pid][1]) for t, s in samples if pid in s]
+        first = series[0][1]
+        after = next((r for t, r in series if t >= series[0][0] + 60), series[-1][1])
+        last = series[-1][1]
+        rows.append({'process': f'{sampler.labels.get(pid, pid)} [{pid}]', 'first': first,
+                     'one_min': after, 'last': last, 'max': max(r for _, r in series),
+                     'growth_pct': 100.0 * (last - after) / after,
+                     'growth_from_first_pct': 100.0 * (last - first) / first})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the soak and print the tables."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--minutes', type=float, default=10.0)
+    ap.add_argument('--scenario', default='operator_cycle')
+    ap.add_argument('--sample', type=float, default=5.0, help='/proc sampling period [s]')
+    ap.add_argument('--json', type=Path)
+    ap.add_argument('--keep', type=Path, help='keep the run directory under DIR')
+    args = ap.parse_args(argv)
+    seconds = args.minutes * 60.0
+    tmp = Path(tempfile.mkdtemp(prefix='crane_soak_'))
+    out_dir = args.keep or tmp
+    argv_run = [str(Path(sys.executable).parent / 'crane-sil'), 'run', args.scenario,
+                '--mode', 'realtime', '--duration', str(seconds), '--no-analysis',
+                '--out', str(out_dir), '--progress', 'plain']
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    load0 = os.getloadavg()
+    log_path = tmp / 'soak.log'
+    with open(log_path, 'wb') as log:
+        proc = subprocess.Popen(argv_run, env=env, stdout=log, stderr=subprocess.STDOUT)
+        sampler = ProcSampler(lambda: [proc.pid, *launcher_children(proc.pid)],
+                              period=args.sample).start()
+        try:
+            code = proc.wait(timeout=seconds * 3 + 300)
+        except (subprocess.TimeoutExpired, KeyboardInterrupt):
+            proc.send_signal(signal.SIGINT)
+            code = proc.wait(timeout=60)
+        finally:
+            sampler.stop()
+    runs = sorted(p for p in Path(out_dir).glob(f'{args.scenario}-*/') if p.is_dir())
+    if not runs or not (runs[-1] / 'bag' / 'metadata.yaml').is_file():
+        print(log_path.read_text(errors='replace')[-3000:], file=sys.stderr)
+        print(f'soak: the run failed (exit {code})', file=sys.stderr)
+        return 1
+    minutes = per_minute(runs[-1] / 'bag')
+    t_start = minutes[0]['t0'] if minutes else 0.0
+    growth = rss_growth(sampler, t_start)
+    by_minute = []
+    for m in minutes:
+        snap = min(sampler.samples, key=lambda s: abs(s[0] - m['t1']))[1]
+        rss = ', '.join(f"{sampler.labels.get(pid, pid).split()[0]} {v[1]:.0f}"
+                        for pid, v in sorted(snap.items()))
+        by_minute.append(f"| {m['minute']} | {m['rate_hz']:.1f} | {m['period_p99_ms']:.3f} | "
+                         f"{m['late']} ({m['late_pct']:.3f} %) | {m['missed']} | {rss} |")
+    load1 = os.getloadavg()
+    print(f'Soak: {args.scenario}, real time, recording, {args.minutes:g} min ({os.cpu_count()} '
+          f'cores; load average before {load0[0]:.2f}, after {load1[0]:.2f}; exit {code})\n')
+    print(table(['minute', 'rate [Hz]', 'period p99 [ms]', 'late commands', 'missed',
+                 'RSS [MiB] per process'], by_minute))
+    print()
+    worst = max((g['growth_pct'] for g in growth), default=float('nan'))
+    rows = [f"| {g['process']} | {g['first']:.1f} | {g['one_min']:.1f} | {g['last']:.1f} | "
+            f"{g['max']:.1f} | {g['growth_pct']:+.2f} % | {g['growth_from_first_pct']:+.2f} % |"
+            for g in growth]
+    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end', 'max',
+                 'growth from 1 min (target < 5 %)', 'growth from start'], rows))
+    print(f'\nworst RSS growth from the one-minute sample: {worst:+.2f} % '
+          f'({"met" if worst < 5 else "NOT met"})')
+    if args.json:
+        args.json.write_text(json.dumps({'minutes': minutes, 'rss': growth,
+                                         'load': [load0, load1], 'exit_code': code},
+                                        indent=1, default=str))
+    if args.keep is None:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""Raw CDR helpers of nodes/common.py against rclpy's own (de)serialisation.
+
+rmw_fastrtps leaves padding bytes uninitialised and may append bytes, so equality is checked
+through deserialisation in both directions, not byte by byte.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from hypothesis import given, settings, strategies as st
+import pytest
+
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from crane_ros.nodes.common import (decode_joint_state, encode_clock, encode_joint_state,
+                                    encode_point_stamped, JointStateEncoder,
+                                    make_joint_state, stamp_to_ns)
+
+stamps = st.integers(min_value=0, max_value=2 ** 31 * 1_000_000_000 - 1)
+floats = st.floats(allow_nan=True, allow_infinity=True)
+arrays = st.one_of(st.none(), st.lists(floats, max_size=7))
+joint_names = st.lists(st.text(max_size=12).filter(lambda s: '\0' not in s), max_size=6)
+frames = st.text(max_size=9).filter(lambda s: '\0' not in s)
+
+
+def _same(a, b) -> bool:
+    a, b = list(a), list(b)
+    return len(a) == len(b) and all(x == y or (math.isnan(x) and math.isnan(y))
+                                    for x, y in zip(a, b))
+
+
+@settings(max_examples=150, deadline=None)
+@given(stamps, joint_names, arrays, arrays, arrays, frames)
+def test_encode_joint_state_deserialises_to_the_message(stamp, names_, pos, vel, eff, frame):
+    data = encode_joint_state(stamp, names_, pos, vel, eff, frame_id=frame)
+    msg = deserialize_message(data, JointState)
+    assert stamp_to_ns(msg.header.stamp) == stamp
+    assert msg.header.frame_id == frame
+    assert list(msg.name) == names_
+    for got, want in ((msg.position, pos), (msg.velocity, vel), (msg.effort, eff)):
+        assert _same(got, want or [])
+
+
+@settings(max_examples=150, deadline=None)
+@given(stamps, joint_names, arrays, arrays, arrays, frames)
+def test_decode_joint_state_reads_rclpy_bytes(stamp, names_, pos, vel, eff, frame):
+    msg = make_joint_state(stamp, names_, pos, vel, eff)
+    msg.header.frame_id = frame
+    out = decode_joint_state(serialize_message(msg))
+    assert out.stamp_ns == stamp and out.frame_id == frame and out.name == names_
+    assert _same(out.position, pos or []) and _same(out.velocity, vel or [])
+    assert _same(out.effort, eff or [])
+
+
+def test_joint_state_encoder_refuses_wrong_lengths():
+    enc = JointStateEncoder(('a', 'b', 'c'), 3, 3, 0)
+    assert len(enc.encode(1, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))) > 0
+    with pytest.raises(struct.error):
+        enc.encode(1, (1.0, 2.0), (4.0, 5.0, 6.0))
+    with pytest.raises(struct.error):
+        enc.encode(1, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0), (7.0,))
+
+
+@pytest.mark.parametrize('data', [
+    b'', b'\x00\x01\x00\x00', b'\x00\x01\x00\x00' + b'\x00' * 8 + b'\xff\xff\xff\x7f',
+    encode_joint_state(5, ['a', 'b'], [1.0, 2.0])[:-3],
+    encode_joint_state(5, ['a', 'b'], [1.0, 2.0])[:30],
+])
+def test_decode_joint_state_rejects_malformed_bytes(data):
+    with pytest.raises(ValueError):
+        decode_joint_state(data)
+
+
+@settings(max_examples=60, deadline=None)
+@given(stamps, floats, floats, floats, frames)
+def test_point_and_vector_stamped(stamp, x, y, z, frame):
+    data = encode_point_stamped(stamp, x, y, z, frame)
+    for cls, field in ((PointStamped, 'point'), (Vector3Stamped, 'vector')):
+        msg = deserialize_message(data, cls)
+        v = getattr(msg, field)
+        assert stamp_to_ns(msg.header.stamp) == stamp and msg.header.frame_id == frame
+        assert _same((v.x, v.y, v.z), (x, y, z))
+
+
+@settings(max_examples=30, deadline=None)
+@given(stamps)
+def test_clock(stamp):
+    assert stamp_to_ns(deserialize_message(encode_clock(stamp), Clock).clock) == stamp
