@@ -1,0 +1,303 @@
+"""Faults survived by the real graph: processes killed by PID, concurrent isolated graphs.
+
+Issue 8, sections 3 and 4 (the cases the launcher, recorder and plant tests do not cover):
+
+* SIGKILL the controller mid-run: the plant keeps stepping in safe hold (zero trolley and
+  bridge force, drum holding torque), says so on ``/crane/fault``, and the bag stays valid
+  for both independent readers;
+* SIGKILL the fuzzy tuner of an AFBHSMC run: the controller falls back to the nominal gains
+  and the loop keeps running to the end of the run;
+* three graphs at once on different domains: each bag holds only its own run.
+
+``docs/reliability.md`` lists every failure case and the test that proves it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from rosgraph import wait_for
+
+pytestmark = pytest.mark.integration
+
+MS = 1_000_000
+PY = sys.executable
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def _cli(*args: str) -> list[str]:
+    return [PY, '-m', 'crane_ros.cli.main', *args]
+
+
+def _mcap(bag: Path) -> Path:
+    return next(Path(bag).glob('*.mcap'))
+
+
+def _read_bag(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
+    """``{topic: [(log_time, cdr), ...]}`` read with the ``mcap`` package."""
+    from mcap.reader import make_reader
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with open(_mcap(bag), 'rb') as fh:
+        for _, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((msg.log_time, msg.data))
+    return out
+
+
+def _check_bag_valid(bag: Path) -> dict[str, int]:
+    """Finalised, readable by mcap (+ ROS 2 decoder) and rosbags, counts as in metadata.yaml.
+
+    Returns the per-topic message counts.
+    """
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count'] if t['message_count']}
+    seen: dict[str, int] = {}
+    with open(_mcap(bag), 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, _ in reader.iter_decoded_messages():
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+    assert seen == counts, (seen, counts)
+    seen = {}
+    with AnyReader([bag]) as reader:
+        for con, _, raw in reader.messages():
+            reader.deserialize(raw, con.msgtype)
+            seen[con.topic] = seen.get(con.topic, 0) + 1
+    assert seen == counts, (seen, counts)
+    return counts
+
+
+def _js(data: bytes):
+    from crane_ros.nodes.common import decode_joint_state
+    return decode_joint_state(data)
+
+
+def _fault_text(data: bytes) -> str:
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+    return deserialize_message(data, String).data
+
+
+def _scenario(**kw) -> dict:
+    data = {'name': 'fault', 'mode': 'realtime', 'duration': 4.0, 'seed': 3,
+            'controller': {'type': 'bhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'},
+            'initial_state': [0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
+            'setpoints': [{'t': 0.0, 'trolley_x': 2.0, 'bridge_y': 1.0}]}
+    data.update(kw)
+    return data
+
+
+def _params_file(tmp_path: Path, scenario: dict, *, min_subscribers: int,
+                 bag: Path | None) -> Path:
+    """The launcher's merged parameter file for ``scenario`` (shipped config + scenario)."""
+    from crane_ros import paths
+    from crane_ros.launcher import graph
+    from crane_ros.scenario import parse_scenario
+
+    sc = parse_scenario(scenario, 'test')
+    shipped = graph.load_param_files(
+        graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
+    params = graph.build_params(sc, shipped, min_subscribers=min_subscribers, bag_path=bag)
+    return graph.write_params(params, tmp_path / 'params.yaml')
+
+
+def _exe(name: str, params: Path) -> list[str]:
+    from crane_ros.launcher import graph
+    return [*graph.executable(name), '--ros-args', '--params-file', str(params)]
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(['ps', '-o', 'pid=', '--ppid', str(pid)], capture_output=True,
+                         text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def _child_running(launcher_pid: int, argv: list[str]) -> int:
+    """PID of the launcher's child whose command line ends with ``argv`` (a console script
+    runs as ``python <script> args``, so its command line is ``argv`` behind the interpreter).
+    """
+    found = []
+    for pid in _children(launcher_pid):
+        try:
+            cmdline = Path(f'/proc/{pid}/cmdline').read_bytes().decode().split('\0')[:-1]
+        except OSError:
+            continue
+        if cmdline[-len(argv):] == argv:
+            found.append(pid)
+    assert len(found) == 1, (argv, found)
+    return found[0]
+
+
+def _wait_recording(out: Path, size: int, timeout: float, proc) -> Path:
+    """Wait until the run's bag file has ``size`` bytes; return the run directory."""
+    def grown():
+        files = list(out.glob('*/bag/*.mcap')) if out.exists() else []
+        return bool(files) and files[0].stat().st_size >= size
+    assert wait_for(grown, timeout, 0.1), 'the run did not start recording'
+    assert proc.poll() is None
+    return next(d for d in out.iterdir() if d.is_dir())
+
+
+# ----------------------------------------------------------------------------- tests
+
+def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, rosenv, procs):
+    """Plant, controller and recorder as three real processes in real time."""
+    from crane_ros import model
+
+    bag = tmp_path / 'bag'
+    params = _params_file(tmp_path, _scenario(), min_subscribers=2, bag=bag)
+    rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
+    ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
+    plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
+    running = wait_for(lambda: bag.exists() and any(bag.glob('*.mcap'))
+                       and _mcap(bag).stat().st_size > 150_000, 90.0, 0.1)
+    assert running, plant.output()[-2000:] + ctl.output()[-2000:] + rec.output()[-2000:]
+    os.kill(ctl.pid, signal.SIGKILL)
+    kill_ns = time.time_ns()
+    assert ctl.wait(10) == -signal.SIGKILL
+    time.sleep(1.5)
+    assert plant.popen.poll() is None, 'the plant must survive its controller'
+    rec.signal(signal.SIGINT)
+    assert rec.wait(20) == 0, rec.output()[-2000:]
+    counts = _check_bag_valid(bag)
+    assert counts['/crane/effort_command'] > 50
+
+    msgs = _read_bag(bag)
+    # The watchdog counts from the arrival of the last command (about its log time in the
+    # bag), not from its stamp (real time: commands answer states some ms old).
+    last_cmd_log, last_cmd_data = max(msgs['/crane/effort_command'])
+    last_cmd = _js(last_cmd_data).stamp_ns
+    states = {s.stamp_ns: s for s in (_js(d) for _, d in msgs['/crane/joint_states'])}
+    swings = {s.stamp_ns: s for s in (_js(d) for _, d in msgs['/crane/swing_states'])}
+    after = [k for k in sorted(states) if k > last_cmd]
+    first_hold = next(k for k in after if states[k].effort[:2] == (0.0, 0.0))
+    assert first_hold <= last_cmd_log + (20 + 100) * MS, 'safe hold within the time-out'
+    held = [k for k in after if k >= first_hold]
+    assert len(held) >= 200, 'the plant kept stepping after the controller died'
+    p = model.CraneParams()
+    for k in held:
+        s = states[k]
+        assert all(math.isfinite(v) for v in (*s.position, *s.velocity, *s.effort))
+        assert s.effort[0] == 0.0 and s.effort[1] == 0.0, (k, s.effort)
+        prev = swings.get(k - MS)   # the applied input was computed from the previous state
+        if prev is not None and k - MS in states:
+            q = (*states[k - MS].position, *prev.position)
+            assert s.effort[2] == pytest.approx(model.holding_torque(q, p), rel=1e-9)
+    faults = [(lt, _fault_text(d)) for lt, d in msgs.get('/crane/fault', [])]
+    assert [t for lt, t in faults if lt >= kill_ns - 100 * MS
+            and t.startswith('crane_plant: command_timeout')], faults
+
+
+@pytest.mark.parametrize('mode', [
+    'realtime',
+    pytest.param('lockstep', marks=pytest.mark.xfail(strict=True, reason=(
+        'controller_node: in lock-step without a tuner every step waits lambda1_timeout '
+        '(0.5 s wall) for a lambda1 that never comes: the loop crawls at 2 steps/s'))),
+])
+def test_tuner_sigkill_controller_falls_back_to_nominal_and_loop_keeps_running(
+        tmp_path, rosenv, mode):
+    out = tmp_path / 'runs'
+    duration = 3.0
+    sc = tmp_path / 'afb.yaml'
+    sc.write_text(yaml.safe_dump(_scenario(
+        name='afb', mode=mode, duration=duration,
+        controller={'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'})))
+    log_path = tmp_path / 'launcher.log'
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(
+            _cli('run', str(sc), '--layout', 'plant,controller;fuzzy_tuner;recorder',
+                 '--keep-going', '--no-analysis', '--progress', 'plain', '--out', str(out)),
+            env=rosenv, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            run_dir = _wait_recording(out, 150_000, 120.0, proc)
+            info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
+            tuner = _child_running(proc.pid, info['processes']['fuzzy_tuner'])
+            os.kill(tuner, signal.SIGKILL)
+            kill_ns = time.time_ns()
+            # lock-step: the rest of the run must not take longer than it would with the tuner
+            proc.wait(timeout=60 if mode == 'realtime' else 20)
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                proc.wait(15)
+    text = log_path.read_text()
+    assert 'node died, run goes on: crane_fuzzy_tuner' in text, text
+    assert 'SIGKILL' in text
+    counts = _check_bag_valid(run_dir / 'bag')
+    msgs = _read_bag(run_dir / 'bag')
+    lam = msgs.get('/crane/lambda1', [])
+    assert lam and all(lt <= kill_ns + 200 * MS for lt, _ in lam), 'lambda1 after the kill?'
+    from crane_ros.launcher.monitor import stamp_from_cdr
+    last_lam = max(stamp_from_cdr(d) for _, d in lam)
+    cmds = [_js(d) for _, d in msgs['/crane/effort_command']]
+    after = [c for c in cmds if c.stamp_ns > last_lam]
+    t0 = min(_js(d).stamp_ns for _, d in msgs['/crane/joint_states'])
+    end = max(_js(d).stamp_ns for _, d in msgs['/crane/joint_states'])
+    assert (end - t0) * 1e-9 >= duration - 0.01, 'the run reached its end'
+    assert after and (after[-1].stamp_ns - last_lam) * 1e-9 > 0.5, 'commands went on'
+    assert all(math.isfinite(v) for c in after for v in c.effort)
+    assert counts['/crane/effort_command'] > 500
+    ctl_log = (run_dir / 'logs' / 'plant_controller.log').read_text()
+    assert 'nominal gains in force' in ctl_log
+
+
+def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
+    """Distinct initial states and setpoints; each bag holds only its own run."""
+    from crane_ros import names
+    from crane_ros.launcher.monitor import stamp_from_cdr
+
+    env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}
+    runs = {}
+    for i, x0 in enumerate((0.0, 4.0, 8.0)):
+        sc = tmp_path / f'g{i}.yaml'
+        sc.write_text(yaml.safe_dump(_scenario(
+            name=f'g{i}', mode='lockstep', duration=1.5,
+            initial_state=[x0, 0.0, 5.0, 0.0, 0.0, 0.0],
+            setpoints=[{'t': 0.0, 'trolley_x': x0}, {'t': 0.5, 'bridge_y': 1.0 + i}])))
+        log = open(tmp_path / f'g{i}.log', 'w')
+        runs[i] = (x0, log, subprocess.Popen(
+            _cli('run', str(sc), '--out', str(tmp_path / f'g{i}'), '--no-analysis',
+                 '--progress', 'plain'), env=env, stdout=log, stderr=subprocess.STDOUT))
+    codes = {}
+    for i, (_, log, proc) in runs.items():
+        try:
+            codes[i] = proc.wait(timeout=240)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            log.close()
+    texts = {i: (tmp_path / f'g{i}.log').read_text() for i in runs}
+    assert codes == {0: 0, 1: 0, 2: 0}, texts
+    domains = set()
+    for i, (x0, _, _) in runs.items():
+        run_dir = next((tmp_path / f'g{i}').iterdir())
+        domains.add(yaml.safe_load((run_dir / 'run_info.yaml').read_text())['ros_domain_id'])
+        bag = run_dir / 'bag'
+        _check_bag_valid(bag)
+        msgs = _read_bag(bag)
+        states = [_js(d) for _, d in msgs[names.TOPIC_JOINT_STATES]]
+        stamps = [s.stamp_ns for s in states]
+        assert stamps == sorted(set(stamps)), f'graph {i}: duplicate or foreign states'
+        assert stamps[0] == 0 and len(stamps) > 100
+        # every state is this graph's: the trolley never leaves its own start
+        assert max(abs(s.position[0] - x0) for s in states) < 0.5, f'graph {i}: cross-talk'
+        sps = [_js(d) for _, d in msgs[names.TOPIC_SETPOINT]]
+        assert [(list(s.name), list(s.position)) for s in sps] == [(['bridge_y'], [1.0 + i])]
+        cmd_stamps = [stamp_from_cdr(d) for _, d in msgs[names.TOPIC_EFFORT_COMMAND]]
+        assert len(cmd_stamps) == len(set(cmd_stamps)), f'graph {i}: foreign commands'
+        result = yaml.safe_load((run_dir / 'result.yaml').read_text())
+        assert result['graph_time'] >= 1.5, result
+    assert len(domains) == 3
