@@ -312,7 +312,7 @@ def plot(runs: dict[str, Run], case: Case, path: Path) -> None:
     FigureCanvasAgg(fig)
     axs = fig.subplots(5, 3)
     fig.suptitle(f'{case.label}: BHSMC (red dashed) vs AFBHSMC (blue) '
-                 '[other colours: beyond the paper]')
+                 '[orange dotted: X-wide, beyond the paper]')
     for name, run in runs.items():
         r = run.res
         kw = dict(color=COLORS.get(name, 'k'), ls=STYLES.get(name, ':'), lw=1.0, label=name)
@@ -403,12 +403,15 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr, flush=True)
         rows = {name: run_metrics(run, case) for name, run in runs.items()}
         stem = 'study_afbhsmc_' + key.replace('.', '_').replace('%', 'pct').replace('+', 'p')
-        ok = {n: r for n, r in runs.items() if r.res.fault is None}
+        # plots: eq (46) variants without a fault (the surface-turning X-ratio* variants
+        # swamp the figures; their numbers are in the table)
+        ok = {n: r for n, r in runs.items()
+              if r.res.fault is None and r.variant.schedule is None}
         if ok:
             plot(ok, case, args.out / f'{stem}.png')
             plot_zoom(ok, case, args.out / f'{stem}_diff.png',
                       (0.0, float(next(iter(ok.values())).res.t[-1])))
-        faults = [f'- {n}: {r.res.fault} at {r.res.fault_time:.3f} s (not plotted)'
+        faults = [f'- {n}: {r.res.fault} at {r.res.fault_time:.3f} s'
                   for n, r in runs.items() if r.res.fault]
         sections.append(f'### {case.label} (`{case.scenario}`)\n\n{table(rows)}\n\n'
                         + ('\n'.join(faults) + '\n\n' if faults else '')
@@ -423,7 +426,8 @@ def main(argv: list[str] | None = None) -> int:
             'Summary and discussion: `fuzzy.md`, section "Study". Pure closed loop '
             '(`crane_ros.simulate`, 1 kHz, RK4, ZOH; lambda1 of step k-1 applies at step k), '
             'gain set `tuned`, fuzzy sets of `config/fuzzy_tuner.yaml`. `c` = lambda1 / '
-            'nominal. Faulted runs stop at the fault; their metrics cover the run up to it.'
+            'nominal. Faulted runs stop at the fault; their metrics cover the run up to it. '
+            'Plots show the eq (46) variants only (`bhsmc`, `afbhsmc`, `X-wide`).'
             '\n\n' + provenance + '\n\nVariants:\n\n' + legend + '\n\n'
             + '\n'.join(sections))
     (args.out / 'study_afbhsmc.md').write_text(text)
