@@ -57,6 +57,8 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                         'but keep running (exit code still non-zero)')
     p.add_argument('--progress', choices=('auto', 'bar', 'plain'), default='auto',
                    help='progress display (default: a bar on a terminal, else plain lines)')
+    p.add_argument('--progress-interval', type=float, default=5.0, metavar='S',
+                   help='seconds between plain progress lines (default 5)')
     p.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
                    help='seconds to wait for the first state (default 60)')
 
@@ -137,6 +139,7 @@ def _options(args: argparse.Namespace, sc, scenario_file: str | None, *, open_en
         layout=layout, domain_id=args.domain, discovery_range=args.network.upper(),
         static_peers=args.static_peers, open_ended=open_ended, keep_going=args.keep_going,
         startup_timeout=args.startup_timeout, tty=tty,
+        progress_interval=args.progress_interval,
         analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
 
 

@@ -35,7 +35,7 @@ import yaml
 
 from crane_ros import __version__, paths
 from crane_ros.launcher import graph
-from crane_ros.launcher.domain import acquire_domain
+from crane_ros.launcher.domain import acquire_domain, domain_port_in_use
 from crane_ros.launcher.process import ChildExit, ProcessManager
 from crane_ros.launcher.progress import Progress
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
@@ -267,6 +267,9 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
         lock = acquire_domain(requested)
     except (ValueError, RuntimeError) as exc:
         raise LaunchError(str(exc)) from None
+    if requested is not None and domain_port_in_use(requested):
+        say(f'warning: ROS_DOMAIN_ID {requested} already has DDS participants on this host: '
+            'another graph there would mix with this run (unset ROS_DOMAIN_ID for a free one)')
     state_path = None
     try:
         run_dir = make_run_dir(options.out_dir, sc.name)
