@@ -250,8 +250,11 @@ def test_tuner_sigkill_controller_falls_back_to_nominal_and_loop_keeps_running(
     assert after and (after[-1].stamp_ns - last_lam) * 1e-9 > 0.5, 'commands went on'
     assert all(math.isfinite(v) for c in after for v in c.effort)
     assert counts['/crane/effort_command'] > 500
-    ctl_log = (run_dir / 'logs' / 'plant_controller.log').read_text()
-    assert 'nominal gains in force' in ctl_log
+    # the controller said so after the kill ('[WARN] [<wall s>] [crane_controller]: ...')
+    said = [float(line.split('[')[2].split(']')[0])
+            for line in (run_dir / 'logs' / 'plant_controller.log').read_text().splitlines()
+            if 'nominal gains in force' in line and line.startswith('[WARN] [')]
+    assert said and said[-1] >= kill_ns * 1e-9 - 0.2, said
 
 
 def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
