@@ -1,6 +1,6 @@
 # crane_fuzzy_tuner: fuzzy scheduling of lambda1 (paper Section 4, Table 1; docs/fuzzy.md).
 # The nominal lambda1 [a, b, c] is NOT set here: config/gains_*.yaml set it under `/**:` so
-# that the controller and the tuner share one value (default 0.05, 0.06, 0.01).
+# that the controller and the tuner share one value (default: the tuned set's 10, 10, 10).
 crane_fuzzy_tuner:
   ros__parameters:
     # scaled input = error / scale; scaled 1.0 is the centre of PB

@@ -33,6 +33,7 @@ from typing import Sequence
 
 import numpy as np
 
+from crane_ros.bhsmc import TUNED_GAINS
 from crane_ros.params import ParameterError, require_positive, require_vector
 
 __all__ = [
@@ -90,7 +91,8 @@ class FuzzyParams:
     Attributes
     ----------
     lambda1
-        Nominal ``[a, b, c]`` of lambda1 (paper Section 5: 0.05, 0.06, 0.01). Shared with the
+        Nominal ``[a, b, c]`` of lambda1; defaults to the default (tuned) gain set's value so
+        a tuner started alone agrees with a controller started alone. Shared with the
         controller through the ``/**:`` section of ``config/gains_*.yaml``.
     error_scale
         Position error that maps to scaled input 1.0 (centre of PB) per axis [m, m, rad].
@@ -107,7 +109,7 @@ class FuzzyParams:
     """
 
     lambda1: tuple[float, float, float] = field(
-        default=(0.05, 0.06, 0.01), metadata={'doc': 'nominal lambda1 [a, b, c] [1/s]'})
+        default=TUNED_GAINS.lambda1, metadata={'doc': 'nominal lambda1 [a, b, c] [1/s]'})
     error_scale: tuple[float, float, float] = field(
         default=(1.0, 1.0, 3.0), metadata={'doc': 'error at PB centre [m, m, rad]'})
     rate_scale: tuple[float, float, float] = field(
