@@ -362,6 +362,8 @@ def test_progress_plain_and_bar():
     q.finish()
     assert '\r' in bar.getvalue() and format_bar(0.5) in bar.getvalue()
     assert format_bar(2.0, 4) == '[####]' and format_bar(-1, 4) == '[----]'
+    ls = Progress(10.0, stream=io.StringIO(), tty=False, lockstep=True)
+    assert 'late commands n/a' in ls.line()
 
 
 def test_launcher_pure_modules_do_not_import_rclpy():

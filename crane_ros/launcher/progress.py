@@ -55,11 +55,15 @@ class Progress:
         Force terminal (bar) or plain output; default: ``stream.isatty()``.
     interval
         Seconds between plain lines (terminal redraws are 5 per second).
+    lockstep
+        Commands are never late by construction: the count is not shown.
     """
 
     def __init__(self, duration: float | None, stream: TextIO | None = None,
-                 tty: bool | None = None, interval: float = 5.0, window: float = 1.0):
+                 tty: bool | None = None, interval: float = 5.0, window: float = 1.0,
+                 lockstep: bool = False):
         self.duration = duration
+        self.lockstep = lockstep
         self.stream = stream if stream is not None else sys.stderr
         if tty is None:
             try:
@@ -98,8 +102,9 @@ class Progress:
         """The text of one progress line (without bar)."""
         s = snap or self.last
         end = f'/{self.duration:.1f}' if self.duration else ''
-        return (f't={s.graph_time:7.2f}{end} s  RTF {s.rtf:5.2f}  loop {s.rate:5.0f} Hz  '
-                f'late commands {s.late} ({s.late_percent:.2f}%)')
+        late = ('late commands n/a (lock-step)' if self.lockstep
+                else f'late commands {s.late} ({s.late_percent:.2f}%)')
+        return f't={s.graph_time:7.2f}{end} s  RTF {s.rtf:5.2f}  loop {s.rate:5.0f} Hz  {late}'
 
     def draw(self) -> None:
         """Write the current line (in place on a terminal; plain lines are not repeated)."""

@@ -392,7 +392,8 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
     from crane_ros.launcher.monitor import MonitorContext
 
     progress = Progress(None if options.open_ended else sc.duration, stream=stream,
-                        tty=options.tty, interval=options.progress_interval)
+                        tty=options.tty, interval=options.progress_interval,
+                        lockstep=sc.mode == 'lockstep')
     pending = list(sc.timed_setpoints)
     t_start = time.monotonic()
     gate_at: float | None = None
