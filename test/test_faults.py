@@ -304,3 +304,56 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
         result = yaml.safe_load((run_dir / 'result.yaml').read_text())
         assert result['graph_time'] >= 1.5, result
     assert len(domains) == 3
+
+
+def test_plant_sigkill_controller_reports_stale_states_and_stops(tmp_path, rosenv, procs):
+    """Real time: no complete state for ``state_timeout`` -> ``stale_state`` fault."""
+    bag = tmp_path / 'bag'
+    params = _params_file(tmp_path, _scenario(), min_subscribers=2, bag=bag)
+    rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
+    ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
+    plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
+    running = wait_for(lambda: bag.exists() and any(bag.glob('*.mcap'))
+                       and _mcap(bag).stat().st_size > 150_000, 90.0, 0.1)
+    assert running, plant.output()[-2000:] + ctl.output()[-2000:]
+    os.kill(plant.pid, signal.SIGKILL)
+    kill_ns = time.time_ns()
+    assert plant.wait(10) == -signal.SIGKILL
+    assert wait_for(lambda: 'stale_state' in ctl.output(), 10.0), ctl.output()[-2000:]
+    assert ctl.popen.poll() is None, 'the controller must survive its plant'
+    rec.signal(signal.SIGINT)
+    assert rec.wait(20) == 0, rec.output()[-2000:]
+    _check_bag_valid(bag)
+    msgs = _read_bag(bag)
+    faults = [(lt, _fault_text(d)) for lt, d in msgs.get('/crane/fault', [])]
+    stale = [lt for lt, t in faults if t.startswith('crane_controller: stale_state: ')]
+    assert stale and min(stale) >= kill_ns, faults
+    last_state = max(_js(d).stamp_ns for _, d in msgs['/crane/joint_states'])
+    assert max(_js(d).stamp_ns for _, d in msgs['/crane/effort_command']) <= last_state
+
+
+def test_model_invalid_fault_ends_the_run_cleanly_with_a_valid_bag(tmp_path, rosenv):
+    """The drum pays in fast from a short cable: cable_too_short, never NaN."""
+    sc = tmp_path / 'short.yaml'
+    sc.write_text(yaml.safe_dump(_scenario(
+        name='short', mode='lockstep', duration=3.0,
+        initial_state=[0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        initial_velocity=[0.0, 0.0, -20.0, 0.0, 0.0, 0.0],
+        setpoints=[{'t': 0.0, 'drum_psi': 1.0}])))
+    proc = subprocess.run(_cli('run', str(sc), '--out', str(tmp_path / 'runs'),
+                               '--no-analysis', '--progress', 'plain'),
+                          env=rosenv, capture_output=True, text=True, timeout=180)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 1, text
+    assert 'crane_plant reported model_invalid: cable_too_short' in text, text
+    assert 'Traceback' not in text
+    run_dir = next((tmp_path / 'runs').iterdir())
+    counts = _check_bag_valid(run_dir / 'bag')
+    assert counts['/crane/joint_states'] > 10
+    msgs = _read_bag(run_dir / 'bag')
+    faults = [_fault_text(d) for _, d in msgs['/crane/fault']]
+    assert [f for f in faults if f.startswith('crane_plant: model_invalid: cable_too_short')]
+    for topic in ('/crane/joint_states', '/crane/swing_states'):
+        for _, d in msgs[topic]:
+            s = _js(d)
+            assert all(math.isfinite(v) for v in (*s.position, *s.velocity, *s.effort))
