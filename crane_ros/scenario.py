@@ -39,7 +39,8 @@ __all__ = [
     'ScenarioError', 'ControllerSpec', 'SetpointSpec', 'PulseSpec', 'RandomDisturbanceSpec',
     'DisturbanceSpec', 'Scenario', 'load_scenario', 'parse_scenario', 'scenario_to_dict',
     'MODES', 'CONTROLLER_TYPES', 'GAIN_SETS', 'TRAJECTORIES', 'NODE_NAMES', 'LAUNCHER_OWNED',
-    'MAX_DURATION', 'MAX_TRAVEL', 'MAX_DRUM_ANGLE', 'MAX_DISTURBANCE', 'check_target',
+    'MAX_DURATION', 'MAX_TRAVEL', 'MAX_DRUM_ANGLE', 'MIN_DRUM_ANGLE', 'MAX_DISTURBANCE',
+    'check_target',
 ]
 
 MODES = ('realtime', 'lockstep')
@@ -71,6 +72,9 @@ MAX_DURATION = 24 * 3600.0
 MAX_TRAVEL = 1000.0
 #: Largest drum angle [rad] (about 310 m of cable on the paper's 0.31 m drum).
 MAX_DRUM_ANGLE = 1000.0
+#: Drum angle [rad] at which the default model's cable length ``dd + r psi`` reaches 0; the
+#: launcher checks the precise range (the model's minimum / maximum cable length).
+MIN_DRUM_ANGLE = -(5000.0 * 9.81 / 3.0e5) / 0.31
 #: Largest disturbance amplitude [N or N m].
 MAX_DISTURBANCE = 1.0e6
 #: Default model values used for the slack-rope check of the initial state (DESIGN.md 2).
@@ -185,9 +189,10 @@ def check_target(joint: str, value: float, key: str | None = None) -> float:
 
 def _check_target(key: str, joint: str, value: float) -> None:
     if joint == 'drum_psi':
-        if value < 0.0:
-            raise ScenarioError(key, f'drum angle {value} rad < 0 would wind the cable shorter '
-                                     'than its minimum length (psi = 0 is the top position)')
+        if value <= MIN_DRUM_ANGLE:
+            raise ScenarioError(key, f'drum angle {value} rad <= {MIN_DRUM_ANGLE:.3f} rad winds '
+                                     'the whole cable onto the drum (cable length r psi + '
+                                     'static stretch <= 0, below any minimum length)')
         if value > MAX_DRUM_ANGLE:
             raise ScenarioError(key, f'drum angle {value} rad exceeds {MAX_DRUM_ANGLE} rad')
     elif abs(value) > MAX_TRAVEL:
@@ -388,6 +393,8 @@ class Scenario:
             stretch = m_c * g / rho if stretch in (None, '', 'auto') else float(stretch)
         except (TypeError, ValueError, ZeroDivisionError):
             return  # the plant itself refuses such model parameters, naming them
+        if not (m_c > 0 and g > 0 and rho > 0 and math.isfinite(stretch)):
+            return  # idem: refused by the model's own validation, with its name
         if chi[5] + stretch <= 0.0:
             raise ScenarioError('initial_state[5]',
                                 f'delta = {chi[5]} m makes the rope slack (delta + static '

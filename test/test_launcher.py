@@ -386,6 +386,16 @@ def test_launcher_pure_modules_do_not_import_rclpy():
     ('name: x\nduration: 5\nparameters: {crane_plant: {substepz: 2}}\n',
      'parameters.crane_plant.substepz', 'unknown parameter'),
     ('name: [x\n', '<top level>', 'not valid YAML'),
+    ('name: x\nduration: 5\nparameters: {crane_plant: {substeps: 0}}\n',
+     'parameters.crane_plant.substeps', 'crane_plant would refuse it'),
+    ('name: x\nduration: 5\nparameters: {/**: {m_c: -1.0}}\n', 'parameters./**.m_c',
+     'would refuse it'),
+    ('name: x\nduration: 5\nsetpoints: [{t: 0, trolley: 100}]\n', 'setpoints[0].trolley_x',
+     'workspace'),
+    ('name: x\nduration: 5\nsetpoints: [{t: 0, drum: -0.4}]\n', 'setpoints[0].drum_psi',
+     'workspace'),
+    ('name: x\nduration: 5\ninitial_state: [0, 0, 200, 0, 0, 0]\n', 'initial_state[2]',
+     'model limits'),
 ])
 def test_cli_refuses_bad_scenario_files(tmp_path, capsys, body, key, reason):
     from crane_ros.cli.main import main
@@ -410,7 +420,7 @@ def test_cli_refuses_bad_options(tmp_path, capsys):
     assert main(['setpoint', '--domain', '5']) == 2
     assert 'at least one target' in capsys.readouterr().err
     assert main(['setpoint', '--drum', '-3', '--domain', '5']) == 2
-    assert 'minimum length' in capsys.readouterr().err
+    assert 'whole cable' in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- integration
@@ -754,3 +764,16 @@ def test_freeze_stops_producers_before_the_recorder_is_stopped(tmp_path):
     codes = {e.spec.name: e.returncode for e in result['exits']}
     assert codes == {'producer': 0, 'recorder': 0}
     assert not _alive(prod.pid) and not _alive(rec.pid)
+
+
+@pytest.mark.parametrize('name', ['paper_5_1_step', 'paper_5_2_trapezoid', 'paper_5_3_disturbed',
+                                  'operator_cycle', None])
+def test_shipped_scenarios_pass_the_pre_start_checks(name):
+    from crane_ros.cli.launch import UP_SCENARIO
+    sc = (load_scenario(paths.scenario_file(name)) if name
+          else parse_scenario(UP_SCENARIO))
+    shipped = _shipped(sc.controller.gain_set)
+    graph.check_overrides(sc, shipped)
+    params = graph.build_params(sc, shipped, min_subscribers=0)
+    graph.check_node_parameters(sc, params, [graph.node_name(k) for k in graph.NODE_KEYS])
+    graph.check_workspace(sc, params)

@@ -15,6 +15,7 @@ import importlib.util
 import logging
 import os
 from pathlib import Path
+import re
 import shutil
 import sys
 from typing import Any, Iterable, Mapping, Sequence
@@ -29,7 +30,9 @@ __all__ = [
     'NODE_KEYS', 'OPTIONAL_NODES', 'JOINT_STATE_SUBSCRIPTIONS', 'node_name', 'default_layout',
     'parse_layout', 'format_layout', 'filter_layout', 'available_nodes', 'process_specs',
     'executable', 'shipped_param_files', 'load_param_files', 'build_params',
-    'check_overrides', 'child_env', 'write_params', 'dump_yaml', 'LOCKSTEP_LAMBDA1_WAIT',
+    'check_overrides', 'check_node_parameters', 'check_workspace', 'NODE_PARAMETER_CLASSES',
+    'child_env',
+    'write_params', 'dump_yaml', 'LOCKSTEP_LAMBDA1_WAIT',
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
@@ -202,6 +205,135 @@ def check_overrides(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]]
                 raise ScenarioError(f'parameters.{node}.{key}',
                                     f'unknown parameter (known: {", ".join(sorted(known))})',
                                     source)
+
+
+#: node -> the pure parameter dataclasses it builds with declare_dataclass ('module:Class').
+NODE_PARAMETER_CLASSES: dict[str, tuple[str, ...]] = {
+    'crane_plant': ('crane_ros.model:CraneParams', 'crane_ros.plant:PlantConfig'),
+    'crane_controller': ('crane_ros.model:CraneParams', 'crane_ros.controller:ControllerConfig',
+                         'crane_ros.bhsmc:BhsmcGains', 'crane_ros.lqr:LqrParams'),
+    'crane_fuzzy_tuner': ('crane_ros.fuzzy:FuzzyParams',),
+    'crane_disturbance': ('crane_ros.disturbance:DisturbanceConfig',),
+    'crane_recorder': ('crane_ros.bag.recording:RecorderParams',),
+}
+
+_PARAM_NAME = re.compile(r"parameter '([^']+)'")
+
+
+def _load_class(target: str) -> Any | None:
+    module, _, name = target.partition(':')
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        return None
+
+
+def check_node_parameters(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
+                          nodes: Iterable[str], source: str | None = None) -> None:
+    """Build each started node's parameter dataclasses from the merged values, as it will.
+
+    A value the node would refuse at start-up (exit code 2) is refused here, before any
+    process starts, naming the scenario key that set it.
+
+    Raises
+    ------
+    ScenarioError
+        ``parameters.<node>.<param>`` (a scenario override), the scenario key the launcher
+        derived the value from, or ``<node>.<param>``, with the node's reason.
+    """
+    import dataclasses as dc
+    import typing
+
+    from crane_ros.params import from_dict, ParameterError
+
+    for node in nodes:
+        values = dict(params.get(node, {}).get('ros__parameters', {}))
+        for target in NODE_PARAMETER_CLASSES.get(node, ()):
+            cls = _load_class(target)
+            if cls is None:
+                continue
+            hints = typing.get_type_hints(cls)
+            kw = {}
+            for f in dc.fields(cls):
+                if not f.init or f.name not in values:
+                    continue
+                v = values[f.name]
+                optional = type(None) in typing.get_args(hints[f.name])
+                if optional and v in ('', 'auto', 'none', 'None'):
+                    v = None
+                kw[f.name] = v
+            if node == 'crane_controller' and target.endswith('BhsmcGains'):
+                continue  # its defaults depend on gain_set; the shipped gain files are valid
+            try:
+                from_dict(cls, kw, strict=False)
+            except ParameterError as exc:
+                m = _PARAM_NAME.search(str(exc))
+                name = m.group(1).split('[')[0] if m else ''
+                if name in scenario.parameters.get(node, {}):
+                    key = f'parameters.{node}.{name}'
+                elif name in scenario.parameters.get('/**', {}):
+                    key = f'parameters./**.{name}'
+                elif name in ('initial_state', 'initial_velocity'):
+                    key = name
+                elif name.startswith('pulse_') or name.startswith('random_'):
+                    key = 'disturbance'
+                else:
+                    key = f'{node}.{name}' if name else node
+                raise ScenarioError(key, f'{node} would refuse it: {exc}', source) from None
+
+
+def check_workspace(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
+                    source: str | None = None) -> None:
+    """Refuse setpoints outside the controller's workspace and an invalid initial cable.
+
+    The controller would reject such a setpoint at run time (and keep its previous target);
+    the plant would fault at t = 0 on an initial cable length outside the model's limits.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``setpoints[i].<joint>`` or ``initial_state[2]``.
+    """
+    from crane_ros.params import from_dict, ParameterError
+
+    crane_cls = _load_class('crane_ros.model:CraneParams')
+    cfg_cls = _load_class('crane_ros.controller:ControllerConfig')
+    length = _load_class('crane_ros.model:cable_length')
+    if crane_cls is None:
+        return
+    ctl = dict(params.get('crane_controller', {}).get('ros__parameters', {}))
+    plant = dict(params.get('crane_plant', {}).get('ros__parameters', {}))
+
+    def build(cls, values):
+        import dataclasses as dc
+        names = {f.name for f in dc.fields(cls) if f.init}
+        kw = {k: (None if v in ('', 'auto') else v) for k, v in values.items() if k in names}
+        try:
+            return from_dict(cls, kw, strict=False)
+        except ParameterError:
+            return None   # check_node_parameters names it
+    crane = build(crane_cls, plant)
+    if crane is not None and length is not None:
+        lc = length(list(scenario.initial_state), crane)
+        if not crane.min_cable_length <= lc <= crane.max_cable_length:
+            raise ScenarioError('initial_state[2]',
+                                f'initial cable length {lc:.3f} m is outside the model limits '
+                                f'[{crane.min_cable_length}, {crane.max_cable_length}] m',
+                                source)
+    crane = build(crane_cls, ctl)
+    cfg = build(cfg_cls, ctl) if cfg_cls is not None else None
+    if crane is None or cfg is None or not hasattr(cfg, 'workspace'):
+        return
+    ws = cfg.workspace(crane)
+    ranges = dict(zip(ACTUATED_JOINTS, (ws.x, ws.y, ws.psi)))
+    for i, sp in enumerate(scenario.setpoints):
+        for joint, value in sp.as_dict.items():
+            lo, hi = ranges[joint]
+            if not lo <= value <= hi:
+                raise ScenarioError(f'setpoints[{i}].{joint}',
+                                    f'{value:g} is outside the controller workspace '
+                                    f'[{lo:.4g}, {hi:.4g}] (crane_controller x_range, y_range, '
+                                    'cable limits)', source)
 
 
 def _initial_target(scenario: Scenario) -> list[float]:

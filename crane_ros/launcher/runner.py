@@ -190,7 +190,8 @@ class _Signals:
             signal.signal(sig, handler)
 
 
-def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
+def _nodes_for(sc: Scenario, record: bool) -> set[str]:
+    """The node keys a scenario needs."""
     wanted = {'plant', 'controller'}
     if sc.controller.type == 'afbhsmc':
         wanted.add('fuzzy_tuner')
@@ -198,6 +199,11 @@ def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
         wanted.add('disturbance')
     if record:
         wanted.add('recorder')
+    return wanted
+
+
+def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
+    wanted = _nodes_for(sc, record)
     have = graph.available_nodes()
     missing_required = sorted({'plant', 'controller'} - have)
     if missing_required:
@@ -253,6 +259,10 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
     shipped = graph.load_param_files(
         graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
     graph.check_overrides(sc, shipped, options.scenario_file)
+    draft = graph.build_params(sc, shipped, min_subscribers=0)
+    graph.check_node_parameters(sc, draft, [graph.node_name(k) for k in _nodes_for(sc, True)],
+                                options.scenario_file)
+    graph.check_workspace(sc, draft, options.scenario_file)
     wanted, sc = _plan_nodes(sc, options.record, say)
     layout = _layout(options, wanted)
 
