@@ -153,12 +153,14 @@ def _wait_recording(out: Path, size: int, timeout: float, proc) -> Path:
 
 # ----------------------------------------------------------------------------- tests
 
-def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, rosenv, procs):
-    """Plant, controller and recorder as three real processes in real time."""
+@pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
+def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, rosenv, procs,
+                                                                    mode):
+    """Plant, controller and recorder as three real processes."""
     from crane_ros import model
 
     bag = tmp_path / 'bag'
-    params = _params_file(tmp_path, _scenario(), min_subscribers=2, bag=bag)
+    params = _params_file(tmp_path, _scenario(mode=mode), min_subscribers=2, bag=bag)
     rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
     ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
     plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
@@ -168,7 +170,7 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, ros
     os.kill(ctl.pid, signal.SIGKILL)
     kill_ns = time.time_ns()
     assert ctl.wait(10) == -signal.SIGKILL
-    time.sleep(1.5)
+    time.sleep(1.5 if mode == 'realtime' else 2.0)   # lock-step: 1 s wall wait, then hold
     assert plant.popen.poll() is None, 'the plant must survive its controller'
     rec.signal(signal.SIGINT)
     assert rec.wait(20) == 0, rec.output()[-2000:]
@@ -184,9 +186,12 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, ros
     swings = {s.stamp_ns: s for s in (_js(d) for _, d in msgs['/crane/swing_states'])}
     after = [k for k in sorted(states) if k > last_cmd]
     first_hold = next(k for k in after if states[k].effort[:2] == (0.0, 0.0))
-    assert first_hold <= last_cmd_log + (20 + 100) * MS, 'safe hold within the time-out'
+    if mode == 'realtime':
+        assert first_hold <= last_cmd_log + (20 + 100) * MS, 'safe hold within the time-out'
+    else:   # state k+1 applies command k; from k+2 on (after the wall wait) safe hold
+        assert first_hold == last_cmd + 2 * MS
     held = [k for k in after if k >= first_hold]
-    assert len(held) >= 200, 'the plant kept stepping after the controller died'
+    assert len(held) >= (200 if mode == 'realtime' else 50), 'the plant went on stepping'
     p = model.CraneParams()
     for k in held:
         s = states[k]
