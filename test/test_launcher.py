@@ -639,14 +639,18 @@ def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
 @pytest.mark.integration
 @needs_nodes
 def test_refused_node_parameters_end_the_run_with_the_reason(tmp_path, freeenv):
+    """A value only the node itself checks (a node-module dataclass): it exits 2, the run
+    ends naming node, process and parameter (values of the pure dataclasses are refused
+    before the start, see test_cli_refuses_bad_scenario_files)."""
     scenario = _scenario_file(tmp_path, name='refused',
-                              parameters={'crane_plant': {'substeps': 0}})
+                              parameters={'crane_fuzzy_tuner': {'warn_period': -1.0}})
     proc = subprocess.run(_cli('run', str(scenario), '--out', str(tmp_path / 'runs'),
                                '--no-record'),
                           env=freeenv, capture_output=True, text=True, timeout=120)
     text = proc.stdout + proc.stderr
     assert proc.returncode == 1, text
-    assert 'crane_plant' in text and 'refused its parameters' in text and 'substeps' in text
+    assert 'crane_fuzzy_tuner' in text and 'refused its parameters' in text, text
+    assert 'warn_period' in text, text
 
 
 @pytest.mark.integration
