@@ -91,3 +91,33 @@ def test_point_and_vector_stamped(stamp, x, y, z, frame):
 @given(stamps)
 def test_clock(stamp):
     assert stamp_to_ns(deserialize_message(encode_clock(stamp), Clock).clock) == stamp
+
+
+@pytest.mark.parametrize('value', ['', '0', 'abc', '-3', '100', '12.5'])
+def test_sched_priority_bad_or_off_values_change_nothing(value, monkeypatch):
+    import os
+
+    from crane_ros.nodes import common
+
+    calls = []
+    monkeypatch.setattr(os, 'sched_setscheduler', lambda *a: calls.append(a))
+    assert common.apply_sched_priority(value) == 0
+    assert calls == []
+
+
+def test_sched_priority_applies_to_every_thread_and_survives_refusal(monkeypatch):
+    import os
+
+    from crane_ros.nodes import common
+
+    calls = []
+    monkeypatch.setattr(os, 'sched_setscheduler',
+                        lambda tid, pol, param: calls.append((tid, pol, param.sched_priority)))
+    assert common.apply_sched_priority('7') == 7
+    assert os.getpid() in {c[0] for c in calls}   # the main thread's tid is the pid
+    assert all(c[1] == os.SCHED_FIFO and c[2] == 7 for c in calls)
+
+    def refuse(*a):
+        raise PermissionError(1, 'Operation not permitted')
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    assert common.apply_sched_priority(7) == 0

@@ -6,7 +6,9 @@ Everything node-specific lives in the node modules; everything ROS-free lives in
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
+import os
 import struct
 import sys
 import typing
@@ -29,7 +31,7 @@ __all__ = [
     'QOS_DEFAULT', 'QOS_SETPOINT', 'QOS_PUBLISH_DEEP', 'ns_to_stamp', 'stamp_to_ns',
     'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main', 'ParameterError', 'names',
     'JointStateEncoder', 'encode_joint_state', 'encode_point_stamped', 'encode_clock',
-    'JointStateData', 'decode_joint_state',
+    'JointStateData', 'decode_joint_state', 'apply_sched_priority', 'SCHED_PRIORITY_ENV',
 ]
 
 T = TypeVar('T')
@@ -403,6 +405,54 @@ def set_sim_time(node: Node, enabled: bool) -> None:
     node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, enabled)])
 
 
+SCHED_PRIORITY_ENV = 'CRANE_SCHED_PRIORITY'
+"""Environment variable: SCHED_FIFO priority (1-99) of every crane_ros node process."""
+
+
+def apply_sched_priority(value: str | int) -> int:
+    """Run every thread of this process under ``SCHED_FIFO`` with priority ``value``.
+
+    An empty value or 0 leaves the scheduling alone. Real-time priority lets the 1 kHz loop
+    preempt ordinary processes on a loaded machine (measured: lock-step 437-516 -> 944-1156
+    steps/s with 8-10 runnable processes on 2 cores); the kernel's RT throttling
+    (``sched_rt_runtime_us``, 95 %) still leaves time to everything else. Threads created
+    later inherit the setting from their creator.
+
+    Returns
+    -------
+    int
+        The priority applied (0 if none). A bad value or a refusal (no ``CAP_SYS_NICE``) is
+        logged as a warning, never raised.
+    """
+    log = logging.getLogger('crane_ros')
+    text = str(value).strip()
+    if not text or text == '0':
+        return 0
+    try:
+        prio = int(text)
+        if not 1 <= prio <= 99:
+            raise ValueError('not in 1..99')
+    except ValueError as exc:
+        log.warning('%s=%r ignored: %s', SCHED_PRIORITY_ENV, text, exc)
+        return 0
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    try:
+        for tid in tids:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+            except ProcessLookupError:
+                pass   # the thread ended meanwhile
+    except (OSError, AttributeError) as exc:
+        log.warning('%s=%d not applied: %s', SCHED_PRIORITY_ENV, prio, exc)
+        print(f'warning: {SCHED_PRIORITY_ENV}={prio} not applied: {exc}', file=sys.stderr,
+              flush=True)
+        return 0
+    return prio
+
+
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
     """Create the nodes, spin them in one EventsExecutor until shutdown, clean up.
 
@@ -410,6 +460,14 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     executor is driven by a ``spin_once`` loop that checks :func:`rclpy.ok`. Nodes may define
     ``close()``; it is called before the node is destroyed (the recorder finalises its bag
     there).
+
+    Hot-path settings (issue 7): once the nodes exist, the objects allocated so far are moved
+    out of the cyclic garbage collector's reach (``gc.freeze()``: a full collection of a node
+    process costs about 15 ms, a missed step at 1 kHz; afterwards well under 1 ms). With the
+    environment variable ``CRANE_SCHED_PRIORITY=N`` (1-99) every thread of the process runs
+    under ``SCHED_FIFO`` priority N (see :func:`apply_sched_priority`), plus the largest
+    ``sched_boost`` attribute of its nodes (the plant has 1: a FIFO thread is never preempted
+    by one of equal priority, so a recorder's chunk flush must not hold the 1 kHz loop).
 
     Returns
     -------
@@ -430,7 +488,14 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         _close(nodes)
         rclpy.try_shutdown()
         return 2
-    executor = EventsExecutor()
+    prio = os.environ.get(SCHED_PRIORITY_ENV, '').strip()
+    boost = max((int(getattr(n, 'sched_boost', 0)) for n in nodes), default=0)
+    if boost and prio.isdigit() and int(prio) > 0:
+        prio = str(min(int(prio) + boost, 99))
+    apply_sched_priority(prio)
+    gc.collect()
+    gc.freeze()
+    executor = EventsExecutor()   # its threads inherit the main thread's scheduling
     for node in nodes:
         executor.add_node(node)
     try:

@@ -7,7 +7,9 @@ per 1 ms step and publishes ``/crane/joint_states``, ``/crane/swing_states`` and
 Time modes (DESIGN.md section 5):
 
 * real-time: a 1 ms steady-clock timer; missed ticks are caught up (up to 20 steps) so graph
-  time tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time.
+  time tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time. While commands flow, a
+  catch-up step waits for the command answering the previous state (it comes within the
+  controller's compute time) instead of reusing a stale one.
 * lock-step: publish ``/clock`` and state k (stamp ``k * 1 ms``), wait for the command stamped
   k, then step. If no command comes for ``lockstep_wall_timeout`` the plant switches to safe
   hold and steps on the 1 ms timer until commands return. The plant is the clock source: it
@@ -21,6 +23,7 @@ arrive on a raw subscription and are parsed without rclpy message objects
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -44,10 +47,16 @@ from crane_ros.validation import Rejected, joint_vector
 __all__ = ['PlantNode', 'main']
 
 _MAX_CATCH_UP = 20
+_HIST_BIN_NS = 10_000
+_HIST_BINS = 10_000
 
 
 class PlantNode(Node):
     """The plant-simulator node (name ``crane_plant``)."""
+
+    #: With CRANE_SCHED_PRIORITY set, the plant's process runs one priority level above the
+    #: other node processes (see :func:`crane_ros.nodes.common.run_nodes`).
+    sched_boost = 1
 
     def __init__(self) -> None:
         super().__init__('crane_plant')
@@ -82,6 +91,8 @@ class PlantNode(Node):
         self._waiting_since = 0.0           # lock-step: wall time the current state went out
         self._warn_last = 0.0
         self._n_published = 0
+        self._last_pub_ns = 0
+        self._period_hist = [0] * _HIST_BINS   # wall time between published states
         self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
         self.get_logger().info(
             f'mode={self.cfg.mode}, chi0={list(self.cfg.initial_state)}, '
@@ -120,6 +131,30 @@ class PlantNode(Node):
         px, py, pz = self.sim.payload().tolist()
         self.pub_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
         self._n_published += 1
+        now = time.monotonic_ns()
+        if self._last_pub_ns:
+            self._period_hist[min((now - self._last_pub_ns) // _HIST_BIN_NS, _HIST_BINS - 1)] += 1
+        self._last_pub_ns = now
+
+    def period_stats(self) -> tuple[float, float, float, int]:
+        """(p50, p99, max) of the wall time between two published states [us] and the count.
+
+        From a 10 us histogram (the last bin collects everything above 100 ms).
+        """
+        hist = self._period_hist
+        n = sum(hist)
+        if n == 0:
+            return math.nan, math.nan, math.nan, 0
+        out = []
+        for q in (0.5, 0.99):
+            acc, want = 0, q * n
+            for i, c in enumerate(hist):
+                acc += c
+                if acc >= want:
+                    out.append((i + 0.5) * _HIST_BIN_NS / 1000)
+                    break
+        top = max(i for i, c in enumerate(hist) if c)
+        return out[0], out[1], (top + 1) * _HIST_BIN_NS / 1000, n
 
     def _step(self, command_fresh: bool | None = None) -> None:
         res = self.sim.advance(command_fresh=command_fresh)
@@ -156,17 +191,24 @@ class PlantNode(Node):
                 # answers the current state again.
                 self._step(command_fresh=False)
             return
-        target = int((time.monotonic() - self._wall0) * 1e9) // DT_NS
-        behind = target - self.sim.k
+        behind = self._behind()
         if behind > _MAX_CATCH_UP:
             self._warn(f'plant fell {behind} steps behind wall time; resynchronising')
             self._wall0 += (behind - 1) * DT_NS * 1e-9
             behind = 1
-        for _ in range(max(behind, 0)):
+        # While commands flow, catch-up steps after the first wait for the command answering
+        # the state just published (_on_command steps on at once): a step behind wall time
+        # then does not also use a stale command. Without commands, catch up here.
+        flowing = self.sim.command_stamp_ns is not None and not self.sim.holding
+        for _ in range(min(max(behind, 0), 1) if flowing else max(behind, 0)):
             cmd = self.sim.command_stamp_ns
             if cmd is not None and cmd != self._stamp():
                 self.sim.late_commands += 1
             self._step()
+
+    def _behind(self) -> int:
+        """Real time: steps the plant is behind wall time (0: on time)."""
+        return int((time.monotonic() - self._wall0) * 1e9) // DT_NS - self.sim.k
 
     def _on_command(self, data: bytes) -> None:
         try:
@@ -187,6 +229,8 @@ class PlantNode(Node):
             self._waiting_since = time.monotonic()
         else:
             self.sim.set_command(stamp, effort)
+            if stamp == self._stamp() and self._behind() > 0:
+                self._step()   # catching up (see _on_tick), with the fresh command
 
     def _on_disturbance(self, msg: JointState) -> None:
         try:
@@ -202,10 +246,12 @@ class PlantNode(Node):
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
         s = self.sim
+        p50, p99, pmax, _ = self.period_stats()
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
-              f'late_disturbances={s.late_disturbances} fault={s.faulted}', file=sys.stderr,
-              flush=True)
+              f'late_disturbances={s.late_disturbances} fault={s.faulted} '
+              f'period_p50_us={p50:.0f} period_p99_us={p99:.0f} period_max_us={pmax:.0f}',
+              file=sys.stderr, flush=True)
 
 
 def main(args: list[str] | None = None) -> None:
