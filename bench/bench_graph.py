@@ -55,6 +55,7 @@ TARGETS = {
     'rate_hz': 999.0, 'period_p99_ms': 1.1, 'late_pct': 0.1, 'cpu_cores': 1.2,
     'lockstep_steps_s': 2000.0, 'lockstep_vs_echo': 0.75,
 }
+SCHED_ENV = 'CRANE_SCHED_PRIORITY'   # = crane_ros.nodes.common.SCHED_PRIORITY_ENV
 _SKIP_S = 1.0          # left out at the start of a window (discovery, JIT of caches, GC)
 _TCK = os.sysconf('SC_CLK_TCK')
 _PAGE = os.sysconf('SC_PAGE_SIZE')
@@ -227,7 +228,8 @@ def _plant_counters(run_dir: Path) -> dict[str, int]:
 # ----------------------------------------------------------------------------- full graph
 
 def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_step',
-              layout: str | None = None, extra: Sequence[str] = ()) -> dict[str, Any]:
+              layout: str | None = None, extra: Sequence[str] = (),
+              priority: int = 0) -> dict[str, Any]:
     """One ``crane-sil run`` (recording on, no analysis) with /proc sampling; bag statistics."""
     tmp.mkdir(parents=True, exist_ok=True)
     out_dir = tmp / f'graph_{mode}'
@@ -237,6 +239,8 @@ def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_s
     if layout:
         argv += ['--layout', layout]
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    if priority:
+        env[SCHED_ENV] = str(priority)
     log = open(tmp / f'graph_{mode}.log', 'wb')
     t_start = time.time()
     proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -278,6 +282,8 @@ def _echo_nodes(keys: Sequence[str], steps: int) -> list:
                                         stamp_to_ns)
 
     class EchoPlant(Node):
+        sched_boost = 1   # like the real plant
+
         def __init__(self) -> None:
             super().__init__('echo_plant')
             self.k = 0
@@ -465,11 +471,14 @@ def _echo_main(keys: Sequence[str], steps: int, ros_args: list[str]) -> int:
 DEFAULT_LAYOUT = 'plant,controller;fuzzy_tuner;recorder'
 
 
-def run_echo(seconds: float, tmp: Path, layout: str = DEFAULT_LAYOUT) -> dict[str, Any]:
+def run_echo(seconds: float, tmp: Path, layout: str = DEFAULT_LAYOUT,
+             priority: int = 0) -> dict[str, Any]:
     """The bare echo graph in ``layout`` (+ a monitor process like the launcher's), recorded
     by the real crane_recorder (in its group of the layout)."""
     tmp.mkdir(parents=True, exist_ok=True)
     env = isolated_env()
+    if priority:
+        env[SCHED_ENV] = str(priority)
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     steps = int(seconds * 5000) + 5000   # ample: stopped by time
@@ -570,6 +579,9 @@ def realtime_table(rt: dict[str, Any], seconds: float) -> str:
         f"| missed commands (bag) | {rt['missed']} ({rt['missed_pct']:.3f} %) | - | - |",
         f"| plant's late-command counter | {rt['plant'].get('late_commands', '?')} of "
         f"{rt['plant'].get('steps', '?')} steps | - | - |",
+        f"| publish period at the plant p50 / p99 / max | {rt['plant'].get('period_p50_us', '?')}"
+        f" / {rt['plant'].get('period_p99_us', '?')} / {rt['plant'].get('period_max_us', '?')} "
+        f"us | - | - |",
         f"| total CPU, graph + launcher | {total / 100:.2f} cores | <= 1.2 cores | "
         f"{_ok(total / 100, 1.2, False)} |",
         f"| total CPU, graph only | {graph_only / 100:.2f} cores | - | - |",
@@ -681,15 +693,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--full-only', action='store_true',
                     help='lock-step: the full graph only, no echo graph or pure loop (A/B runs)')
     ap.add_argument('--scenario', default='paper_5_1_step')
+    ap.add_argument('--priority', type=int, default=0,
+                    help=f'{SCHED_ENV} for every node process (SCHED_FIFO; 0 = normal)')
     ap.add_argument('--json', type=Path, help='also write the raw numbers here')
     args = ap.parse_args(argv)
-    results: dict[str, Any] = {'load_before': machine_load(), 'layout': args.layout}
+    results: dict[str, Any] = {'load_before': machine_load(), 'layout': args.layout,
+                               'priority': args.priority}
     texts = []
     with tempfile.TemporaryDirectory(prefix='crane_bench_graph_') as d:
         tmp = Path(d)
         if not args.skip_realtime:
             rt = run_graph('realtime', args.realtime_seconds, tmp / 'rt', args.scenario,
-                           layout=args.layout)
+                           layout=args.layout, priority=args.priority)
             results['realtime'] = rt
             texts.append(realtime_table(rt, args.realtime_seconds))
         if not args.skip_lockstep:
@@ -697,11 +712,11 @@ def main(argv: list[str] | None = None) -> int:
             for i in range(max(args.repeat, 1)):
                 sub = tmp / f'ls{i}'
                 full = run_graph('lockstep', args.lockstep_seconds, sub, args.scenario,
-                                 layout=args.layout)
+                                 layout=args.layout, priority=args.priority)
                 if args.full_only:
                     reps.append({'full': full})
                     continue
-                echo = run_echo(full['wall_s'], sub, args.layout)
+                echo = run_echo(full['wall_s'], sub, args.layout, args.priority)
                 pure = pure_loop(min(args.lockstep_seconds, 5.0))
                 reps.append({'full': full, 'echo': echo, 'pure': pure})
             results['lockstep'] = reps
@@ -709,7 +724,9 @@ def main(argv: list[str] | None = None) -> int:
                          lockstep_table(reps, args.lockstep_seconds, args.layout))
     results['load_after'] = machine_load()
     la, lb = results['load_before'], results['load_after']
-    print(f'Graph benchmark ({os.cpu_count()} cores; load average before '
+    sched = (f'{SCHED_ENV}={args.priority} (SCHED_FIFO)' if args.priority else
+             'normal scheduling')
+    print(f'Graph benchmark ({os.cpu_count()} cores; {sched}; load average before '
           f'{la[0]:.2f}, after {lb[0]:.2f})\n')
     print('\n\n'.join(texts))
     if args.json:

@@ -228,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--repeat', type=int, default=3, help='lock-step graph repeats')
     ap.add_argument('--realtime-seconds', type=float, default=None)
     ap.add_argument('--lockstep-seconds', type=float, default=None)
+    ap.add_argument('--priority', type=int, default=0,
+                    help='graph benchmark: also run it with CRANE_SCHED_PRIORITY=N (SCHED_FIFO)')
     args = ap.parse_args(argv)
     only = {s.strip() for s in args.only.split(',') if s.strip()}
 
@@ -253,17 +255,21 @@ def main(argv: list[str] | None = None) -> int:
                              _run_script(script, quick if args.quick else full, 900)))
     graph = None
     if wanted('graph'):
-        print('running bench_graph.py ...', file=sys.stderr, flush=True)
         rt_s = args.realtime_seconds or (20.0 if args.quick else 60.0)
         ls_s = args.lockstep_seconds or (10.0 if args.quick else 20.0)
-        with tempfile.TemporaryDirectory() as d:
-            js = Path(d) / 'graph.json'
-            text = _run_script('bench_graph.py', [
-                '--realtime-seconds', str(rt_s), '--lockstep-seconds', str(ls_s),
-                '--repeat', str(1 if args.quick else args.repeat), '--json', str(js)], 1800)
-            if js.is_file():
-                graph = json.loads(js.read_text())
-        sections.append(('Node graph (bench_graph.py)', text))
+        for prio in ([0, args.priority] if args.priority else [0]):
+            print(f'running bench_graph.py (priority {prio}) ...', file=sys.stderr, flush=True)
+            with tempfile.TemporaryDirectory() as d:
+                js = Path(d) / 'graph.json'
+                text = _run_script('bench_graph.py', [
+                    '--realtime-seconds', str(rt_s), '--lockstep-seconds', str(ls_s),
+                    '--repeat', str(1 if args.quick else args.repeat), '--json', str(js),
+                    '--priority', str(prio)], 1800)
+                if js.is_file() and prio == 0:
+                    graph = json.loads(js.read_text())
+            title = ('Node graph (bench_graph.py), normal scheduling' if not prio else
+                     f'Node graph (bench_graph.py --priority {prio}: SCHED_FIFO)')
+            sections.append((title, text))
     busy_after = busy_processes()
     la, lb = facts['load'], os.getloadavg()
     others = sorted({n for n, _ in busy_before + busy_after})
@@ -283,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
                   'the same load.']
     else:
         lines += ['', 'No other busy processes were seen before or after the benchmarks.']
-    lines += ['', '## Targets', '', _targets(costs, graph)]
+    lines += ['', '## Targets (normal scheduling)', '', _targets(costs, graph)]
     for title, text in sections:
         lines += ['', f'## {title}', '', text]
     report = '\n'.join(lines) + '\n'
