@@ -362,3 +362,38 @@ def test_model_invalid_fault_ends_the_run_cleanly_with_a_valid_bag(tmp_path, ros
         for _, d in msgs[topic]:
             s = _js(d)
             assert all(math.isfinite(v) for v in (*s.position, *s.velocity, *s.effort))
+
+
+def test_recorder_sigkill_in_a_run_then_reindex_recovers_the_bag(tmp_path, rosenv):
+    """The launcher names the dead recorder and says how to recover; reindex does."""
+    out = tmp_path / 'runs'
+    sc = tmp_path / 'rec.yaml'
+    sc.write_text(yaml.safe_dump(_scenario(name='rec', mode='lockstep', duration=30.0)))
+    log_path = tmp_path / 'launcher.log'
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(
+            _cli('run', str(sc), '--no-analysis', '--progress', 'plain', '--out', str(out)),
+            env=rosenv, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            run_dir = _wait_recording(out, 400_000, 120.0, proc)
+            info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
+            rec = _child_running(proc.pid, info['processes']['recorder'])
+            os.kill(rec, signal.SIGKILL)
+            kill_ns = time.time_ns()
+            code = proc.wait(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    text = log_path.read_text()
+    assert code == 1, text
+    assert 'node died: crane_recorder' in text and 'SIGKILL' in text, text
+    bag = run_dir / 'bag'
+    assert f'crane-sil bag reindex {bag}' in text, text
+    assert not (bag / 'metadata.yaml').exists()
+    res = subprocess.run(_cli('bag', 'reindex', str(bag)), env=rosenv, capture_output=True,
+                         text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    counts = _check_bag_valid(bag)
+    assert counts['/crane/joint_states'] > 100
+    last_log = max(lt for msgs in _read_bag(bag).values() for lt, _ in msgs)
+    assert kill_ns - last_log <= 1_000_000_000, (kill_ns - last_log) * 1e-9
