@@ -339,9 +339,9 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             expect = _expectations(wanted, params)
             _supervise(options, sc, manager, sigs, result, say, stream, expect)
         finally:
-            exits = manager.stop(options.stop_timeout, freeze=options.freeze_time)
-            result.exits.extend(exits)
-            _report_stop(exits, result, say)
+            # No-op after a normal end (_supervise stopped the graph); after an error: stop.
+            result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
+            _report_stop(result.exits, result, say)
         if bag is not None and not (bag / 'metadata.yaml').is_file():
             if result.exit_code == EXIT_OK:
                 result.exit_code = EXIT_FAILED
@@ -480,6 +480,8 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
             if not options.open_ended and gt >= sc.duration:
                 result.exit_code = EXIT_OK if not result.reason else EXIT_FAILED
                 break
+        # Stop the graph first (within the budget), then take the monitor down.
+        result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
         if mon.started:
             progress.update(mon.graph_time, mon.states, mon.commands, mon.late_commands)
             progress.finish()
