@@ -151,6 +151,55 @@ def _wait_recording(out: Path, size: int, timeout: float, proc) -> Path:
     return next(d for d in out.iterdir() if d.is_dir())
 
 
+def _run_and_kill(tmp_path: Path, rosenv: dict, scenario: dict, process: str, *args: str,
+                  size: int = 150_000, timeout: float = 60.0):
+    """``crane-sil run`` the scenario, SIGKILL its ``process`` once the bag has ``size``
+    bytes, wait up to ``timeout`` s for the launcher to end (SIGINT after that, so the run
+    directory is complete for the asserts).
+
+    Returns ``(exit code or None if it had to be interrupted, launcher output, run
+    directory, wall time of the kill [ns])``.
+    """
+    out = tmp_path / 'runs'
+    sc = tmp_path / f'{scenario["name"]}.yaml'
+    sc.write_text(yaml.safe_dump(scenario))
+    log_path = tmp_path / 'launcher.log'
+    code = None
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(
+            _cli('run', str(sc), *args, '--no-analysis', '--progress', 'plain', '--out',
+                 str(out)), env=rosenv, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            run_dir = _wait_recording(out, size, 120.0, proc)
+            info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
+            os.kill(_child_running(proc.pid, info['processes'][process]), signal.SIGKILL)
+            kill_ns = time.time_ns()
+            code = proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            pass
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                proc.wait(15)
+    return code, log_path.read_text(), run_dir, kill_ns
+
+
+def _start_graph(tmp_path: Path, rosenv: dict, procs, scenario: dict):
+    """Recorder, controller and plant as three processes; wait until the loop records.
+
+    Returns ``(bag, recorder, controller, plant)``.
+    """
+    bag = tmp_path / 'bag'
+    params = _params_file(tmp_path, scenario, min_subscribers=2, bag=bag)
+    rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
+    ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
+    plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
+    running = wait_for(lambda: bag.exists() and any(bag.glob('*.mcap'))
+                       and _mcap(bag).stat().st_size > 150_000, 90.0, 0.1)
+    assert running, plant.output()[-2000:] + ctl.output()[-2000:] + rec.output()[-2000:]
+    return bag, rec, ctl, plant
+
+
 # ----------------------------------------------------------------------------- tests
 
 @pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
@@ -159,14 +208,7 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, ros
     """Plant, controller and recorder as three real processes."""
     from crane_ros import model
 
-    bag = tmp_path / 'bag'
-    params = _params_file(tmp_path, _scenario(mode=mode), min_subscribers=2, bag=bag)
-    rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
-    ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
-    plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
-    running = wait_for(lambda: bag.exists() and any(bag.glob('*.mcap'))
-                       and _mcap(bag).stat().st_size > 150_000, 90.0, 0.1)
-    assert running, plant.output()[-2000:] + ctl.output()[-2000:] + rec.output()[-2000:]
+    bag, rec, ctl, plant = _start_graph(tmp_path, rosenv, procs, _scenario(mode=mode))
     os.kill(ctl.pid, signal.SIGKILL)
     kill_ns = time.time_ns()
     assert ctl.wait(10) == -signal.SIGKILL
@@ -214,31 +256,15 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, ros
 ])
 def test_tuner_sigkill_controller_falls_back_to_nominal_and_loop_keeps_running(
         tmp_path, rosenv, mode):
-    out = tmp_path / 'runs'
     duration = 3.0
-    sc = tmp_path / 'afb.yaml'
-    sc.write_text(yaml.safe_dump(_scenario(
-        name='afb', mode=mode, duration=duration,
-        controller={'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'})))
-    log_path = tmp_path / 'launcher.log'
-    with open(log_path, 'w') as log:
-        proc = subprocess.Popen(
-            _cli('run', str(sc), '--layout', 'plant,controller;fuzzy_tuner;recorder',
-                 '--keep-going', '--no-analysis', '--progress', 'plain', '--out', str(out)),
-            env=rosenv, stdout=log, stderr=subprocess.STDOUT)
-        try:
-            run_dir = _wait_recording(out, 150_000, 120.0, proc)
-            info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
-            tuner = _child_running(proc.pid, info['processes']['fuzzy_tuner'])
-            os.kill(tuner, signal.SIGKILL)
-            kill_ns = time.time_ns()
-            # lock-step: the rest of the run must not take longer than it would with the tuner
-            proc.wait(timeout=60 if mode == 'realtime' else 20)
-        finally:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                proc.wait(15)
-    text = log_path.read_text()
+    # lock-step: the rest of the run must not take much longer than it would with the tuner
+    code, text, run_dir, kill_ns = _run_and_kill(
+        tmp_path, rosenv, _scenario(
+            name='afb', mode=mode, duration=duration,
+            controller={'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'}),
+        'fuzzy_tuner', '--layout', 'plant,controller;fuzzy_tuner;recorder', '--keep-going',
+        timeout=60 if mode == 'realtime' else 20)
+    assert code == 1, text   # --keep-going: the run goes on, the exit code says what died
     assert 'node died, run goes on: crane_fuzzy_tuner' in text, text
     assert 'SIGKILL' in text
     counts = _check_bag_valid(run_dir / 'bag')
@@ -255,11 +281,11 @@ def test_tuner_sigkill_controller_falls_back_to_nominal_and_loop_keeps_running(
     assert after and (after[-1].stamp_ns - last_lam) * 1e-9 > 0.5, 'commands went on'
     assert all(math.isfinite(v) for c in after for v in c.effort)
     assert counts['/crane/effort_command'] > 500
-    # the controller said so after the kill ('[WARN] [<wall s>] [crane_controller]: ...')
-    said = [float(line.split('[')[2].split(']')[0])
-            for line in (run_dir / 'logs' / 'plant_controller.log').read_text().splitlines()
-            if 'nominal gains in force' in line and line.startswith('[WARN] [')]
-    assert said and said[-1] >= kill_ns * 1e-9 - 0.2, said
+    # the controller said so and stayed on the nominal gains (it may have fallen back
+    # already before the kill, under load: it says so once per fallback)
+    said = [line for line in (run_dir / 'logs' / 'plant_controller.log').read_text()
+            .splitlines() if 'nominal gains in force' in line or 'lambda1 is back' in line]
+    assert said and 'nominal gains in force' in said[-1], said
 
 
 def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
@@ -313,14 +339,7 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
 
 def test_plant_sigkill_controller_reports_stale_states_and_stops(tmp_path, rosenv, procs):
     """Real time: no complete state for ``state_timeout`` -> ``stale_state`` fault."""
-    bag = tmp_path / 'bag'
-    params = _params_file(tmp_path, _scenario(), min_subscribers=2, bag=bag)
-    rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
-    ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
-    plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
-    running = wait_for(lambda: bag.exists() and any(bag.glob('*.mcap'))
-                       and _mcap(bag).stat().st_size > 150_000, 90.0, 0.1)
-    assert running, plant.output()[-2000:] + ctl.output()[-2000:]
+    bag, rec, ctl, plant = _start_graph(tmp_path, rosenv, procs, _scenario())
     os.kill(plant.pid, signal.SIGKILL)
     kill_ns = time.time_ns()
     assert plant.wait(10) == -signal.SIGKILL
@@ -366,25 +385,9 @@ def test_model_invalid_fault_ends_the_run_cleanly_with_a_valid_bag(tmp_path, ros
 
 def test_recorder_sigkill_in_a_run_then_reindex_recovers_the_bag(tmp_path, rosenv):
     """The launcher names the dead recorder and says how to recover; reindex does."""
-    out = tmp_path / 'runs'
-    sc = tmp_path / 'rec.yaml'
-    sc.write_text(yaml.safe_dump(_scenario(name='rec', mode='lockstep', duration=30.0)))
-    log_path = tmp_path / 'launcher.log'
-    with open(log_path, 'w') as log:
-        proc = subprocess.Popen(
-            _cli('run', str(sc), '--no-analysis', '--progress', 'plain', '--out', str(out)),
-            env=rosenv, stdout=log, stderr=subprocess.STDOUT)
-        try:
-            run_dir = _wait_recording(out, 400_000, 120.0, proc)
-            info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
-            rec = _child_running(proc.pid, info['processes']['recorder'])
-            os.kill(rec, signal.SIGKILL)
-            kill_ns = time.time_ns()
-            code = proc.wait(timeout=30)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-    text = log_path.read_text()
+    code, text, run_dir, kill_ns = _run_and_kill(
+        tmp_path, rosenv, _scenario(name='rec', mode='lockstep', duration=30.0), 'recorder',
+        size=400_000, timeout=30)
     assert code == 1, text
     assert 'node died: crane_recorder' in text and 'SIGKILL' in text, text
     bag = run_dir / 'bag'
