@@ -203,8 +203,8 @@ def _start_graph(tmp_path: Path, rosenv: dict, procs, scenario: dict):
 # ----------------------------------------------------------------------------- tests
 
 @pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
-def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(tmp_path, rosenv, procs,
-                                                                    mode):
+def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
+        tmp_path, rosenv, procs, mode):
     """Plant, controller and recorder as three real processes."""
     from crane_ros import model
 
