@@ -17,9 +17,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from crane_ros.nodes.common import (decode_joint_state, encode_clock, encode_joint_state,
+from crane_ros.nodes.common import (decode_joint_state, decode_vector3_stamped, encode_clock,
+                                    encode_float64_multi_array, encode_joint_state,
                                     encode_point_stamped, JointStateEncoder,
-                                    make_joint_state, stamp_to_ns)
+                                    make_joint_state, ns_to_stamp, stamp_to_ns)
 
 stamps = st.integers(min_value=0, max_value=2 ** 31 * 1_000_000_000 - 1)
 floats = st.floats(allow_nan=True, allow_infinity=True)
@@ -121,3 +122,36 @@ def test_sched_priority_applies_to_every_thread_and_survives_refusal(monkeypatch
         raise PermissionError(1, 'Operation not permitted')
     monkeypatch.setattr(os, 'sched_setscheduler', refuse)
     assert common.apply_sched_priority(7) == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(stamps, floats, floats, floats, frames)
+def test_decode_vector3_stamped_reads_rclpy_bytes(stamp, x, y, z, frame):
+    msg = Vector3Stamped()
+    msg.header.stamp = ns_to_stamp(stamp)
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = x, y, z
+    got = decode_vector3_stamped(serialize_message(msg))
+    assert got[0] == stamp and _same(got[1:], (x, y, z))
+
+
+@pytest.mark.parametrize('data', [b'', b'\x00\x01\x00\x00' + b'\x00' * 10,
+                                  encode_point_stamped(1, 1.0, 2.0, 3.0, 'f')[:-1]])
+def test_decode_vector3_stamped_rejects_malformed_bytes(data):
+    with pytest.raises(ValueError):
+        decode_vector3_stamped(data)
+
+
+labels = st.text(max_size=8).filter(lambda s: '\0' not in s)
+dims_st = st.lists(st.tuples(labels, st.integers(0, 2 ** 32 - 1), st.integers(0, 2 ** 32 - 1)),
+                   max_size=3)
+
+
+@settings(max_examples=80, deadline=None)
+@given(dims_st, st.lists(floats, max_size=12), st.integers(0, 2 ** 32 - 1))
+def test_encode_float64_multi_array(dims, data, offset):
+    from std_msgs.msg import Float64MultiArray
+
+    msg = deserialize_message(encode_float64_multi_array(dims, data, offset), Float64MultiArray)
+    assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == dims
+    assert msg.layout.data_offset == offset and _same(msg.data, data)

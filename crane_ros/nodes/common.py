@@ -32,6 +32,7 @@ __all__ = [
     'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main', 'ParameterError', 'names',
     'JointStateEncoder', 'encode_joint_state', 'encode_point_stamped', 'encode_clock',
     'JointStateData', 'decode_joint_state', 'apply_sched_priority', 'SCHED_PRIORITY_ENV',
+    'encode_float64_multi_array', 'decode_vector3_stamped',
 ]
 
 T = TypeVar('T')
@@ -249,6 +250,64 @@ def encode_clock(stamp_ns: int) -> bytes:
     """CDR bytes of a ``rosgraph_msgs/Clock``."""
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     return _CLOCK.pack(_ENCAP, sec, nsec)
+
+
+_FMA_CACHE: dict[tuple, tuple[struct.Struct, list[Any], int]] = {}
+
+
+def encode_float64_multi_array(dims: Sequence[tuple[str, int, int]], data: Sequence[float],
+                               data_offset: int = 0) -> bytes:
+    """CDR bytes of a ``std_msgs/Float64MultiArray``; ``dims`` are (label, size, stride)."""
+    key = (tuple(dims), len(data), int(data_offset))
+    cached = _FMA_CACHE.get(key)
+    if cached is None:
+        lay = _Layout()
+        lay.const(struct.pack('<I', len(dims)))
+        for label, size, stride in dims:
+            lay.string(label)
+            lay.const(struct.pack('<II', size, stride))
+        lay.const(struct.pack('<I', data_offset))
+        lay.doubles(len(data))
+        st, args = lay.compile()
+        if len(_FMA_CACHE) > 64:
+            _FMA_CACHE.clear()
+        cached = _FMA_CACHE[key] = (st, args, args.index(None) if None in args else len(args))
+    st, args, first = cached
+    return st.pack(*args[:first], *data)
+
+
+_V3 = struct.Struct('<3d')
+
+
+def decode_vector3_stamped(data: bytes) -> tuple[int, float, float, float]:
+    """(stamp [ns], x, y, z) of the CDR bytes of a ``geometry_msgs/Vector3Stamped`` (or
+    PointStamped).
+
+    Raises
+    ------
+    ValueError
+        If the bytes are malformed.
+    """
+    if len(data) < 4 or data[1] != 1:
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.serialization import deserialize_message
+        try:
+            msg = deserialize_message(data, Vector3Stamped)
+        except Exception as exc:  # noqa: BLE001 - rclpy raises several types
+            raise ValueError(f'malformed Vector3Stamped: {exc}') from None
+        v = msg.vector
+        return stamp_to_ns(msg.header.stamp), v.x, v.y, v.z
+    try:
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        (n,) = _U32.unpack_from(data, 12)
+        off = 16 + n
+        off += (-(off - 4)) % 8
+        if n < 1 or off + 24 > len(data):
+            raise ValueError('out of bounds')
+        x, y, z = _V3.unpack_from(data, off)
+    except struct.error as exc:
+        raise ValueError(f'malformed Vector3Stamped: {exc}') from None
+    return sec * 1_000_000_000 + nsec, x, y, z
 
 
 class JointStateData(NamedTuple):
