@@ -2,7 +2,8 @@
 
 Issue 8, section 2. Every row calls the real code a node or the CLI calls on that input: the
 message validators of :mod:`crane_ros.validation` with the bounds the nodes use, the raw CDR
-decoder of the plant's command subscription, the scenario loader, the bag reader and
+decoder of the plant's command subscription, the scenario loader with the launcher's checks
+before start-up (``crane-sil run``), the bag reader and
 reindexer, and for node parameters the real executables (exit code 2, parameter named, no
 traceback). A row passes only if the input is refused with the documented exception and a
 reason that names the offending field; a validator that accepted bad input, or any other
@@ -90,10 +91,23 @@ def stamp(sec, nsec):
 
 
 def scenario(text: str):
+    """``crane-sil run``'s checks before anything starts: the loader, then the launcher's
+    checks against the merged parameters (overrides, node parameters, workspace)."""
     def call(tmp):
+        from crane_ros import paths
+        from crane_ros.launcher import graph
+
         path = tmp / 'scenario.yaml'
         path.write_text(text)
-        return load_scenario(path)
+        sc = load_scenario(path)
+        shipped = graph.load_param_files(
+            graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
+        graph.check_overrides(sc, shipped, str(path))
+        draft = graph.build_params(sc, shipped, min_subscribers=0)
+        graph.check_node_parameters(sc, draft, [graph.node_name(k) for k in graph.NODE_KEYS],
+                                    str(path))
+        graph.check_workspace(sc, draft, str(path))
+        return sc
     return call
 
 
@@ -204,7 +218,13 @@ CASES: dict[str, Case] = {
                                 'duration: .*number'),
     'scenario-impossible-cable': Case(
         scenario(GOOD_SCENARIO + 'initial_state: [0, 0, 200.0, 0, 0, 0]\n'), ScenarioError,
-        r'initial_state\[2\]'),
+        r'initial_state\[2\]: initial cable length 62.16'),
+    'scenario-setpoint-outside-workspace': Case(
+        scenario(GOOD_SCENARIO + 'setpoints: [{t: 1, trolley_x: 100.0}]\n'), ScenarioError,
+        r'setpoints\[0\].trolley_x: .*workspace'),
+    'scenario-override-negative-mass': Case(
+        scenario(GOOD_SCENARIO + 'parameters: {crane_plant: {m_c: -5.0}}\n'), ScenarioError,
+        r'parameters.crane_plant.m_c: .*> 0'),
     'scenario-setpoint-infinite': Case(
         scenario(GOOD_SCENARIO + 'setpoints: [{t: 1, bridge_y: .inf}]\n'), ScenarioError,
         r'setpoints\[0\].bridge_y: .*finite'),
@@ -239,10 +259,6 @@ _NODE_CASES = {k for k in CASES if k.startswith('param-')}
 
 #: Bugs found by this table in other modules (strict: remove the entry once fixed).
 KNOWN_BUGS = {
-    'scenario-impossible-cable': (
-        'scenario.py checks the initial drum angle against the minimum cable length only: '
-        'psi0 = 200 rad (62 m > max_cable_length 30 m) loads, then crane_plant refuses '
-        'initial_state at run time (cable_too_long)'),
     'bag-plain-file': (
         'bag/reader.py resolve_bag takes any regular file for the .mcap: a text file gives '
         '"<dir>/metadata.yaml: missing ... run crane-sil bag reindex <dir>" (the parent '
