@@ -667,7 +667,8 @@ def test_refused_node_parameters_end_the_run_with_the_reason(tmp_path, freeenv):
 def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
     """The paper's printed gains diverge on the consistent model: an explicit fault."""
     proc = subprocess.run(_cli('run', 'paper_5_1_step', '--gain-set', 'paper', '--controller',
-                               'bhsmc', '--duration', '3', '--out', str(tmp_path / 'runs')),
+                               'bhsmc', '--trajectory', 'step', '--duration', '3', '--out',
+                               str(tmp_path / 'runs')),
                           env=freeenv, capture_output=True, text=True, timeout=120)
     text = proc.stdout + proc.stderr
     assert proc.returncode == 1, text

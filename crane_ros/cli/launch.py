@@ -38,6 +38,9 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help="controller (default: the scenario's)")
     p.add_argument('--gain-set', choices=('tuned', 'paper'),
                    help="gain set (default: the scenario's)")
+    p.add_argument('--trajectory', choices=('scurve', 'trapezoid', 'step'),
+                   help="reference shape (default: the scenario's; step = the paper's raw "
+                        'set-point)')
     p.add_argument('--out', type=Path, default=Path('runs'),
                    help='parent of the run directory (default: ./runs)')
     p.add_argument('--seed', type=int, help="random seed (default: the scenario's)")
@@ -155,10 +158,13 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None):
 def _overrides(args: argparse.Namespace, sc):
     sc = sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
                            duration=getattr(args, 'duration', None))
+    import dataclasses
     if args.gain_set:
-        import dataclasses
         sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
                                                                     gain_set=args.gain_set))
+    if args.trajectory:
+        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
+                                                                    trajectory=args.trajectory))
     return sc
 
 

@@ -31,7 +31,7 @@ from std_msgs.msg import String
 from crane_ros import names
 from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT, QOS_SETPOINT
 
-__all__ = ['Fault', 'parse_fault', 'stamp_from_cdr', 'Monitor', 'MonitorContext']
+__all__ = ['Fault', 'RECOVERABLE', 'parse_fault', 'stamp_from_cdr', 'Monitor', 'MonitorContext']
 
 _STAMP = struct.Struct('<iI')
 
@@ -61,6 +61,20 @@ class Fault:
 
     def __str__(self) -> str:
         return f'{self.node} reported {self.code}: {self.text}' if self.code else self.raw
+
+    @property
+    def recoverable(self) -> bool:
+        """True for faults the graph recovers from by itself (see :data:`RECOVERABLE`)."""
+        return (self.node, self.code) in RECOVERABLE
+
+
+#: Faults after which the node returns to normal operation by itself: the plant's command
+#: watchdog (safe hold until commands return) and the controller's stale-state time-out
+#: (cleared when states return). Every other fault code, and any unknown one, is fatal.
+RECOVERABLE: frozenset[tuple[str, str]] = frozenset({
+    ('crane_plant', 'command_timeout'),
+    ('crane_controller', 'stale_state'),
+})
 
 
 def parse_fault(raw: str, graph_time: float = 0.0) -> Fault:

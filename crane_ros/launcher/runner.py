@@ -67,6 +67,7 @@ class RunOptions:
     static_peers: str | None = None
     open_ended: bool = False          # crane-sil up: run until Ctrl-C
     keep_going: bool = False          # a fault / optional node exit is reported, run goes on
+    max_recoverable: int = 20         # recoverable faults (command_timeout, stale_state) tolerated
     startup_timeout: float = 60.0     # [s wall] until the first state
     ready_timeout: float = 30.0       # [s wall] for discovery of the whole graph (then warn)
     settle_time: float = 0.3          # [s wall] after full discovery, before the plant starts
@@ -94,6 +95,7 @@ class RunResult:
     graph_time: float = 0.0
     states: int = 0
     late_commands: int = 0
+    recoverable_faults: int = 0
     pids: list[int] = field(default_factory=list)
     exits: list[ChildExit] = field(default_factory=list)
     metrics: str = ''
@@ -432,9 +434,17 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                     result.reason = result.reason or f'node died: {msg}'
             for fault in mon.take_faults():
                 text = f'fault at t={fault.graph_time:.3f} s: {fault}'
-                if options.keep_going:
+                if fault.recoverable:
+                    result.recoverable_faults += 1
+                if fault.recoverable and result.recoverable_faults <= options.max_recoverable:
+                    # The node recovers by itself (safe hold / stale state): report, go on.
+                    progress.message(f'warning: {text} (recoverable; the run goes on)')
+                elif options.keep_going:
                     progress.message(f'warning: {text}')
                     result.reason = result.reason or text
+                elif fault.recoverable:
+                    failures.append(f'{text} (more than {options.max_recoverable} '
+                                    'recoverable faults)')
                 else:
                     failures.append(text)
             if failures:
@@ -504,6 +514,7 @@ def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
     summary = {'exit_code': result.exit_code, 'reason': result.reason,
                'graph_time': result.graph_time, 'states': result.states,
                'late_commands': result.late_commands,
+               'recoverable_faults': result.recoverable_faults,
                'finished_utc': _dt.datetime.now(_dt.timezone.utc).isoformat()}
     try:
         (run_dir / 'result.yaml').write_text(yaml.safe_dump(summary, sort_keys=False),

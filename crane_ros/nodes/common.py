@@ -9,6 +9,7 @@ import dataclasses
 import gc
 import logging
 import os
+import signal
 import struct
 import sys
 import typing
@@ -534,8 +535,15 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         Process exit code: 0 on a clean shutdown, 2 if a parameter was refused, 1 on a crash.
     """
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    # Our own SIGINT/SIGTERM handlers only set a flag: rclpy's would shut the context down
+    # (or raise KeyboardInterrupt) in the middle of a callback, which then fails publishing
+    # into a dead context. The spin loop below sees the flag within 0.1 s, the nodes close
+    # while the context is alive, and a second signal ends the process at once.
+    stop = _StopFlag()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop.install()
     nodes: list[Node] = []
     code = 0
     try:
@@ -558,7 +566,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok():
+        while rclpy.ok() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
             if any(getattr(n, 'exit_code', None) is not None for n in nodes):
                 code = max(int(getattr(n, 'exit_code', 0) or 0) for n in nodes)
@@ -577,6 +585,23 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         _close(nodes)
         rclpy.try_shutdown()
     return code
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM -> ``requested``; the second signal restores the default behaviour."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            signal.signal(signum, signal.SIG_DFL)
+            raise KeyboardInterrupt
+        self.requested = True
 
 
 def _close(nodes: Sequence[Node]) -> None:
