@@ -6,7 +6,8 @@ __all__ = [
     'ACTUATED_JOINTS', 'SWING_JOINTS', 'TOPIC_JOINT_STATES', 'TOPIC_SWING_STATES',
     'TOPIC_PAYLOAD', 'TOPIC_EFFORT_COMMAND', 'TOPIC_SETPOINT', 'TOPIC_REFERENCE',
     'TOPIC_LAMBDA1', 'TOPIC_DISTURBANCE', 'TOPIC_SURFACES', 'TOPIC_FAULT', 'TOPIC_CLOCK',
-    'ALL_TOPICS', 'TOPIC_TYPES', 'JOINT_ALIASES',
+    'ALL_TOPICS', 'TOPIC_TYPES', 'JOINT_ALIASES', 'DEEP_PUBLISHER_TOPICS',
+    'DEEP_PUBLISHER_DEPTH',
 ]
 
 ACTUATED_JOINTS: tuple[str, str, str] = ('trolley_x', 'bridge_y', 'drum_psi')
@@ -46,3 +47,13 @@ TOPIC_TYPES: dict[str, str] = {
 }
 
 ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)
+
+#: The 1 kHz topics. Their publishers keep 1000 samples of history (1 s) instead of the
+#: contract's 10, so a subscriber stalled by CPU contention (the recorder above all) loses
+#: nothing; subscribers and every other topic keep the contract's QoS (docs/architecture.md).
+DEEP_PUBLISHER_TOPICS: frozenset[str] = frozenset({
+    TOPIC_JOINT_STATES, TOPIC_SWING_STATES, TOPIC_PAYLOAD, TOPIC_CLOCK, TOPIC_EFFORT_COMMAND,
+    TOPIC_REFERENCE, TOPIC_SURFACES, TOPIC_LAMBDA1,
+})
+#: History depth of the publishers of :data:`DEEP_PUBLISHER_TOPICS`.
+DEEP_PUBLISHER_DEPTH = 1000

@@ -34,9 +34,17 @@ QOS_CONTRACT_SETPOINT = QosSpec(history='keep_last', depth=1, reliability='relia
 SUBSCRIPTION_DEPTH = 1000
 
 
+#: Offered QoS of the publishers of the 1 kHz topics (``names.DEEP_PUBLISHER_TOPICS``).
+QOS_CONTRACT_DEEP = dataclasses.replace(QOS_CONTRACT_DEFAULT, depth=names.DEEP_PUBLISHER_DEPTH)
+
+
 def contract_qos(topic: str) -> QosSpec:
-    """The QoS a contract publisher offers on ``topic`` (stored in the bag)."""
-    return QOS_CONTRACT_SETPOINT if topic == names.TOPIC_SETPOINT else QOS_CONTRACT_DEFAULT
+    """The QoS the crane_ros publisher offers on ``topic`` (stored in the bag)."""
+    if topic == names.TOPIC_SETPOINT:
+        return QOS_CONTRACT_SETPOINT
+    if topic in names.DEEP_PUBLISHER_TOPICS:
+        return QOS_CONTRACT_DEEP
+    return QOS_CONTRACT_DEFAULT
 
 
 @dataclasses.dataclass(frozen=True)

@@ -48,7 +48,7 @@ QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """`/crane/setpoint`: TRANSIENT_LOCAL depth 1, so a late-joining controller gets the last one."""
 
-QOS_PUBLISH_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+QOS_PUBLISH_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=names.DEEP_PUBLISHER_DEPTH,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
 """For *publishers* of 1 kHz topics: QOS_DEFAULT with a 1 s resend history (compatible with every

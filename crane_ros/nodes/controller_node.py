@@ -11,7 +11,8 @@ Thin node over :class:`crane_ros.controller.Controller`:
   (:func:`crane_ros.validation.setpoint_targets`), applied from its stamp on (stamp 0 or in the
   past: from the next state); a rejected setpoint is logged and the previous target stays;
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
-  lock-step (``use_sim_time``) the node waits for it up to ``lambda1_timeout`` (wall time),
+  lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
+  ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
   then falls back to the nominal gains and says so; in real time it uses the latest valid
   value not older than ``lambda1_timeout``. Invalid values are ignored with a warning;
 * faults on ``/crane/fault`` as ``crane_controller: <code>: <text>``; after a control-law
@@ -38,8 +39,9 @@ from crane_ros.bhsmc import BhsmcGains, ControllerFault, GAIN_SETS
 from crane_ros.controller import Controller, ControllerConfig
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (QOS_DEFAULT, QOS_SETPOINT, declare_dataclass,
-                                    make_joint_state, run_nodes, stamp_to_ns, use_sim_time)
+from crane_ros.nodes.common import (QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT,
+                                    declare_dataclass, make_joint_state, run_nodes,
+                                    stamp_to_ns, use_sim_time)
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -71,10 +73,12 @@ class ControllerNode(Node):
         self.lockstep = use_sim_time(self)
         self.exit_code: int | None = None
 
-        self.pub_cmd = self.create_publisher(JointState, names.TOPIC_EFFORT_COMMAND, QOS_DEFAULT)
-        self.pub_ref = self.create_publisher(JointState, names.TOPIC_REFERENCE, QOS_DEFAULT)
+        self.pub_cmd = self.create_publisher(JointState, names.TOPIC_EFFORT_COMMAND,
+                                             QOS_PUBLISH_DEEP)
+        self.pub_ref = self.create_publisher(JointState, names.TOPIC_REFERENCE,
+                                             QOS_PUBLISH_DEEP)
         self.pub_surf = self.create_publisher(Float64MultiArray, names.TOPIC_SURFACES,
-                                              QOS_DEFAULT)
+                                              QOS_PUBLISH_DEEP)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
                                  QOS_DEFAULT)
@@ -96,6 +100,7 @@ class ControllerNode(Node):
         self._lam_valid: tuple[int, tuple[float, float, float]] | None = None
         self._lam_seen = -1                     # stamp of the latest lambda1 (valid or not)
         self._waiting: tuple[int, list[float], float] | None = None  # (stamp, x, since)
+        self._lam_stalled = False               # lock-step: the tuner missed lambda1_timeout
         self._nominal_since: bool = False
         self._warned: dict[str, float] = {}
         self.n_commands = 0
@@ -175,6 +180,12 @@ class ControllerNode(Node):
         if lam is not None or not self.lockstep:
             self._compute(stamp, x, lam if lam is not None else self._nominal(stamp))
             return
+        if self._lam_stalled or self.count_publishers(names.TOPIC_LAMBDA1) == 0:
+            # No tuner in the graph (it died or never came), or it stalled beyond
+            # lambda1_timeout: nominal gains at full speed until a lambda1 arrives again,
+            # instead of a wall-clock wait at every step.
+            self._compute(stamp, x, self._nominal(stamp))
+            return
         self._waiting = (stamp, x, time.monotonic())
 
     def _compute(self, stamp: int, x: list[float], lam) -> None:
@@ -199,6 +210,7 @@ class ControllerNode(Node):
     def _on_lambda1(self, msg: Vector3Stamped) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
         self._lam_seen = max(self._lam_seen, stamp)
+        self._lam_stalled = False
         try:
             lam = lambda1_vector((msg.vector.x, msg.vector.y, msg.vector.z), self.lam_lo,
                                  self.lam_hi)
@@ -274,6 +286,7 @@ class ControllerNode(Node):
     def _on_timer(self) -> None:
         if self._waiting is not None and (time.monotonic() - self._waiting[2]
                                           > self.cfg.lambda1_timeout):
+            self._lam_stalled = True
             self._compute_waiting(reason='timeout')
         if (not self.lockstep and self._last_stamp is not None and not self._stale
                 and time.monotonic() - self._last_state_wall > self.cfg.state_timeout):

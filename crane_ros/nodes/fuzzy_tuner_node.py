@@ -26,7 +26,8 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
-from crane_ros.nodes.common import QOS_DEFAULT, declare_dataclass, run_nodes, stamp_to_ns
+from crane_ros.nodes.common import (QOS_DEFAULT, QOS_PUBLISH_DEEP, declare_dataclass, run_nodes,
+                                    stamp_to_ns)
 from crane_ros.params import require_positive, require_range
 from crane_ros.validation import Rejected, joint_vector
 
@@ -122,7 +123,7 @@ class FuzzyTunerNode(Node):
         self.n_rejected = {'state': 0, 'reference': 0}
         self._warned: dict[str, float] = {}
 
-        self.pub = self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_DEFAULT)
+        self.pub = self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP)
         self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
                                  QOS_DEFAULT)
         self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
