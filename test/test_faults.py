@@ -400,3 +400,33 @@ def test_recorder_sigkill_in_a_run_then_reindex_recovers_the_bag(tmp_path, rosen
     assert counts['/crane/joint_states'] > 100
     last_log = max(lt for msgs in _read_bag(bag).values() for lt, _ in msgs)
     assert kill_ns - last_log <= 1_000_000_000, (kill_ns - last_log) * 1e-9
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'launcher/runner.py: command_timeout is recoverable and never clears, so a controller '
+    'that hangs (alive, no commands) leaves the plant in safe hold to the end of the run '
+    'and the run exits 0'))
+def test_a_hung_controller_does_not_pass_as_a_successful_run(tmp_path, rosenv):
+    """SIGSTOP (not kill) the controller: the crane holds; the run must not succeed."""
+    out = tmp_path / 'runs'
+    sc = tmp_path / 'hung.yaml'
+    sc.write_text(yaml.safe_dump(_scenario(name='hung', duration=4.0)))
+    log_path = tmp_path / 'launcher.log'
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen(
+            _cli('run', str(sc), '--layout', 'plant;controller;recorder', '--no-analysis',
+                 '--progress', 'plain', '--out', str(out)),
+            env=rosenv, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            run_dir = _wait_recording(out, 150_000, 120.0, proc)
+            info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
+            ctl = _child_running(proc.pid, info['processes']['controller'])
+            os.kill(ctl, signal.SIGSTOP)
+            code = proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                proc.wait(15)
+    text = log_path.read_text()
+    assert 'command_timeout' in text, text
+    assert code != 0, text
