@@ -26,5 +26,6 @@ crane_plant:
     initial_velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # d(chi0)/dt [m/s, rad/s]
     effort_limit: [10000.0, 15000.0, 30000.0]       # actuator saturation: trolley [N], bridge [N], drum [N m]
     command_timeout: 0.02                           # [s graph time] no command -> safe hold + fault
+    command_loss_timeout: 1.0                       # [s graph time] safe hold this long -> command_lost (ends a run)
     lockstep_wall_timeout: 1.0                      # [s wall] lock-step wait for a command before safe hold
     min_subscribers: 0                              # start once /crane/joint_states has this many subscribers

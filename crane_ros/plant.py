@@ -49,6 +49,9 @@ class PlantConfig:
         metadata=_doc('actuator saturation: trolley [N], bridge [N], drum [N m]'))
     command_timeout: float = field(
         default=0.02, metadata=_doc('no command for this long (graph time) -> safe hold [s]'))
+    command_loss_timeout: float = field(
+        default=1.0, metadata=_doc('safe hold for this long (graph time) -> command_lost '
+                                   'fault, which ends a run [s]'))
     lockstep_wall_timeout: float = field(
         default=1.0, metadata=_doc('lock-step: wait this long (wall) for a command, then '
                                    'safe hold [s]'))
@@ -64,6 +67,7 @@ class PlantConfig:
         require_vector('initial_velocity', self.initial_velocity, 6)
         require_vector('effort_limit', self.effort_limit, 3, positive=True)
         require_positive('command_timeout', self.command_timeout)
+        require_positive('command_loss_timeout', self.command_loss_timeout)
         require_positive('lockstep_wall_timeout', self.lockstep_wall_timeout)
         require_nonnegative('min_subscribers', self.min_subscribers)
 
@@ -77,6 +81,7 @@ class StepResult:
     fault: Optional[str] = None  # set when this step raised a new fault
     hold_started: bool = False   # the watchdog switched to safe hold in this step
     hold_ended: bool = False     # commands came back in this step
+    command_lost: bool = False   # the safe hold has lasted command_loss_timeout in this step
 
 
 class PlantSim:
@@ -116,6 +121,7 @@ class PlantSim:
         self.disturbance = np.zeros(3)
         self.faulted: Optional[str] = None
         self.holding = False
+        self._hold_since = 0
         self.late_commands = 0
         self.missed_commands = 0
         self.rejected_commands = 0
@@ -185,10 +191,15 @@ class PlantSim:
                 command_fresh = not self.holding
         if not command_fresh and not self.holding:
             self.holding = True
+            self._hold_since = self.k
             result.hold_started = True
         elif command_fresh and self.holding and self._command_stamp_ns is not None:
             self.holding = False
             result.hold_ended = True
+        if (self.holding and self._command_stamp_ns is not None
+                and (self.k - self._hold_since) * DT_NS
+                == round(self.cfg.command_loss_timeout * 1e9 / DT_NS) * DT_NS):
+            result.command_lost = True
         u = self._safe_hold_input() if self.holding else self._command
         u = np.clip(u, -self.limit, self.limit)
         result.applied = u

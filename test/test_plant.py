@@ -54,6 +54,15 @@ def test_watchdog_safe_hold_fault_and_resume():
     assert res.hold_ended and res.applied[0] == 100.0
 
 
+def test_long_safe_hold_reports_command_lost_once():
+    sim = _sim(command_timeout=0.02, command_loss_timeout=0.1)
+    sim.set_command(0, [0.0, 0.0, _hold()])
+    results = [sim.advance() for _ in range(400)]
+    lost = [i for i, r in enumerate(results) if r.command_lost]
+    assert lost == [121]   # hold from step 21, lost 100 ms later, reported once
+    assert sim.holding
+
+
 def test_effort_limits_saturate_the_applied_input():
     sim = _sim(effort_limit=(1000.0, 2000.0, 30000.0))
     sim.set_command(0, [1e6, -1e6, _hold()])
@@ -108,6 +117,7 @@ def test_model_fault_latches_and_holds_last_valid_state():
     (dict(initial_state=(0.0, 0.0, math.nan, 0.0, 0.0, 0.0)), 'initial_state[2]'),
     (dict(effort_limit=(1.0, -1.0, 1.0)), 'effort_limit[1]'),
     (dict(command_timeout=0.0), 'command_timeout'),
+    (dict(command_loss_timeout=-1.0), 'command_loss_timeout'),
 ])
 def test_bad_plant_config_is_refused(kw, name):
     with pytest.raises(ParameterError, match=re.escape(f"'{name}'")):

@@ -165,6 +165,9 @@ class PlantNode(Node):
         if res.hold_started:
             self._fault('command_timeout: no command, safe hold (zero trolley/bridge force, '
                         'drum holding torque)')
+        if res.command_lost:
+            self._fault(f'command_lost: safe hold for {self.cfg.command_loss_timeout:g} s '
+                        'without a command')
         if res.hold_ended:
             self.get_logger().info('commands are back: normal control resumed')
         self._publish_state()
