@@ -58,21 +58,29 @@ TARGETS = {
 SCHED_ENV = 'CRANE_SCHED_PRIORITY'   # = crane_ros.nodes.common.SCHED_PRIORITY_ENV
 _SKIP_S = 1.0          # left out at the start of a window (discovery, JIT of caches, GC)
 _TCK = os.sysconf('SC_CLK_TCK')
-_PAGE = os.sysconf('SC_PAGE_SIZE')
 
 
 # ----------------------------------------------------------------------------- /proc
 
-def proc_sample(pid: int) -> tuple[float, float] | None:
-    """(CPU seconds user + system, RSS [MiB]) of a process, None if it is gone."""
+def proc_sample(pid: int) -> tuple[float, float, float] | None:
+    """(CPU seconds user + system, RSS [MiB], RssAnon [MiB]) of a process, None if it is gone.
+
+    RSS counts the shared-memory pages of the middleware's transport as they are touched;
+    RssAnon (private memory) is what a leak would grow.
+    """
     try:
         with open(f'/proc/{pid}/stat') as f:
             fields = f.read().rsplit(')', 1)[1].split()
-        with open(f'/proc/{pid}/statm') as f:
-            rss_pages = int(f.read().split()[1])
+        rss = anon = math.nan
+        with open(f'/proc/{pid}/status') as f:
+            for line in f:
+                if line.startswith('VmRSS:'):
+                    rss = int(line.split()[1]) / 1024
+                elif line.startswith('RssAnon:'):
+                    anon = int(line.split()[1]) / 1024
     except (OSError, IndexError, ValueError):
         return None
-    return (int(fields[11]) + int(fields[12])) / _TCK, rss_pages * _PAGE / 2 ** 20
+    return (int(fields[11]) + int(fields[12])) / _TCK, rss, anon
 
 
 def proc_label(pid: int) -> str:
@@ -150,11 +158,12 @@ class ProcSampler:
         (ta, sa), (tb, sb) = inside[0], inside[-1]
         for pid in sorted(set(sa) & set(sb)):
             rss = [s[pid][1] for _, s in inside if pid in s]
+            anon = [s[pid][2] for _, s in inside if pid in s]
             label = self.labels.get(pid, str(pid))
             out[f'{label} [{pid}]'] = {
                 'cpu_pct': 100.0 * (sb[pid][0] - sa[pid][0]) / (tb - ta),
                 'rss_first': rss[0], 'rss_last': rss[-1], 'rss_max': max(rss),
-                'seconds': tb - ta}
+                'anon_first': anon[0], 'anon_last': anon[-1], 'seconds': tb - ta}
         return out
 
 
@@ -589,9 +598,10 @@ def realtime_table(rt: dict[str, Any], seconds: float) -> str:
     out = [table([f'real-time graph, recording, {seconds:g} s', 'measured', 'target', 'met'],
                  rows), '']
     prows = [f"| {k} | {p['cpu_pct']:.1f} | {p['rss_first']:.0f} | {p['rss_last']:.0f} | "
-             f"{p['rss_max']:.0f} |" for k, p in rt['procs'].items()]
+             f"{p['rss_max']:.0f} | {p['anon_first']:.0f} / {p['anon_last']:.0f} |"
+             for k, p in rt['procs'].items()]
     out.append(table(['process (real time)', 'CPU [% core]', 'RSS first [MiB]',
-                      'RSS last [MiB]', 'RSS max [MiB]'], prows))
+                      'RSS last [MiB]', 'RSS max [MiB]', 'RssAnon first / last [MiB]'], prows))
     return '\n'.join(out)
 
 

@@ -53,8 +53,8 @@ def per_minute(bag: Path) -> list[dict[str, Any]]:
     for m in range(int((st[-1] - st[0]) // minute) + 1):
         a, b = st[0] + m * minute, st[0] + (m + 1) * minute
         k = (st >= a) & (st < b)
-        if k.sum() < 10:
-            continue
+        if k.sum() < 10 or st[-1] < b - minute // 2:
+            continue   # nothing, or the last half-empty minute (the run's end)
         s, t = st[k], lt[k]
         ck = (cs >= a) & (cs < b)
         timing = command_timing(s, t, cs[ck], cl[ck])
@@ -69,21 +69,24 @@ def per_minute(bag: Path) -> list[dict[str, Any]]:
 
 
 def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
-    """Per process: RSS at the first sample after ``t_start``, at +60 s and at the end."""
+    """Per process: RSS and RssAnon at the first sample after ``t_start``, +60 s, the end."""
     rows = []
     samples = [(t, s) for t, s in sampler.samples if t >= t_start]
     if not samples:
         return rows
     pids = sorted(set(samples[0][1]) & set(samples[-1][1]))
     for pid in pids:
-        series = [(t, s[pid][1]) for t, s in samples if pid in s]
-        first = series[0][1]
-        after = next((r for t, r in series if t >= series[0][0] + 60), series[-1][1])
-        last = series[-1][1]
-        rows.append({'process': f'{sampler.labels.get(pid, pid)} [{pid}]', 'first': first,
-                     'one_min': after, 'last': last, 'max': max(r for _, r in series),
-                     'growth_pct': 100.0 * (last - after) / after,
-                     'growth_from_first_pct': 100.0 * (last - first) / first})
+        row: dict[str, Any] = {'process': f'{sampler.labels.get(pid, pid)} [{pid}]'}
+        for key, idx in (('rss', 1), ('anon', 2)):
+            series = [(t, s[pid][idx]) for t, s in samples if pid in s]
+            first = series[0][1]
+            after = next((r for t, r in series if t >= series[0][0] + 60), series[-1][1])
+            last = series[-1][1]
+            row.update({f'{key}_first': first, f'{key}_one_min': after, f'{key}_last': last,
+                        f'{key}_max': max(r for _, r in series),
+                        f'{key}_growth_pct': 100.0 * (last - after) / after,
+                        f'{key}_growth_from_first_pct': 100.0 * (last - first) / first})
+        rows.append(row)
     return rows
 
 
@@ -138,14 +141,19 @@ def main(argv: list[str] | None = None) -> int:
     print(table(['minute', 'rate [Hz]', 'period p99 [ms]', 'late commands', 'missed',
                  'RSS [MiB] per process'], by_minute))
     print()
-    worst = max((g['growth_pct'] for g in growth), default=float('nan'))
-    rows = [f"| {g['process']} | {g['first']:.1f} | {g['one_min']:.1f} | {g['last']:.1f} | "
-            f"{g['max']:.1f} | {g['growth_pct']:+.2f} % | {g['growth_from_first_pct']:+.2f} % |"
+    worst = max((g['rss_growth_pct'] for g in growth), default=float('nan'))
+    worst_anon = max((g['anon_growth_pct'] for g in growth), default=float('nan'))
+    rows = [f"| {g['process']} | {g['rss_first']:.1f} | {g['rss_one_min']:.1f} | "
+            f"{g['rss_last']:.1f} | {g['rss_growth_pct']:+.2f} % | "
+            f"{g['rss_growth_from_first_pct']:+.2f} % | {g['anon_first']:.1f} / "
+            f"{g['anon_one_min']:.1f} / {g['anon_last']:.1f} | {g['anon_growth_pct']:+.2f} % |"
             for g in growth]
-    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end', 'max',
-                 'growth from 1 min (target < 5 %)', 'growth from start'], rows))
-    print(f'\nworst RSS growth from the one-minute sample: {worst:+.2f} % '
-          f'({"met" if worst < 5 else "NOT met"})')
+    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end',
+                 'RSS growth from 1 min (target < 5 %)', 'from start',
+                 'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
+    print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
+          f'({"met" if worst < 5 else "NOT met"}), RssAnon {worst_anon:+.2f} % (RSS includes '
+          'the middleware\'s shared-memory pages as they are touched)')
     if args.json:
         args.json.write_text(json.dumps({'minutes': minutes, 'rss': growth,
                                          'load': [load0, load1], 'exit_code': code},
