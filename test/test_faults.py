@@ -231,7 +231,8 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
     if mode == 'realtime':
         assert first_hold <= last_cmd_log + (20 + 100) * MS, 'safe hold within the time-out'
     else:   # state k+1 applies command k; from k+2 on (after the wall wait) safe hold
-        assert first_hold == last_cmd + 2 * MS
+        # (+ a few steps if the recorder missed the dead controller's last commands)
+        assert last_cmd + 2 * MS <= first_hold <= last_cmd + 20 * MS
     held = [k for k in after if k >= first_hold]
     assert len(held) >= (200 if mode == 'realtime' else 50), 'the plant went on stepping'
     p = model.CraneParams()
