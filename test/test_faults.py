@@ -426,3 +426,26 @@ def test_a_hung_controller_does_not_pass_as_a_successful_run(tmp_path, rosenv):
     text = log_path.read_text()
     assert 'command_timeout' in text, text
     assert code == 1 and 'crane_plant reported command_lost' in text, text
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    'controller.py: cable_margin defaults to 0, so the workspace admits a drum target whose '
+    'rest cable length is exactly min_cable_length; the approach undershoots it '
+    '(0.0998 m at t = 2.12 s) and the plant faults model_invalid: cable_too_short'))
+def test_a_setpoint_at_the_workspace_edge_does_not_fault_the_model(tmp_path, rosenv):
+    """Every setpoint the launcher and the controller accept must be reachable."""
+    from crane_ros.controller import ControllerConfig
+    from crane_ros.model import CraneParams
+
+    psi_min = ControllerConfig().workspace(CraneParams()).psi[0]
+    sc = tmp_path / 'edge.yaml'
+    sc.write_text(yaml.safe_dump(_scenario(
+        name='edge', mode='lockstep', duration=4.0,
+        initial_state=[0.0, 0.0, 2.0, 0.0, 0.0, 0.0],
+        setpoints=[{'t': 0.0, 'drum_psi': float(psi_min) + 1e-9}])))
+    proc = subprocess.run(_cli('run', str(sc), '--out', str(tmp_path / 'runs'),
+                               '--no-analysis', '--progress', 'plain'),
+                          env=rosenv, capture_output=True, text=True, timeout=180)
+    text = proc.stdout + proc.stderr
+    assert 'outside the controller workspace' not in text, text
+    assert proc.returncode == 0, text
