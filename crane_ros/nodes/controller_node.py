@@ -39,14 +39,17 @@ from crane_ros.bhsmc import BhsmcGains, ControllerFault, GAIN_SETS
 from crane_ros.controller import Controller, ControllerConfig
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT,
-                                    declare_dataclass, make_joint_state, run_nodes,
-                                    stamp_to_ns, use_sim_time)
+from crane_ros.nodes.common import (decode_joint_state, decode_vector3_stamped,
+                                    declare_dataclass, encode_float64_multi_array,
+                                    JointStateEncoder, QOS_DEFAULT, QOS_PUBLISH_DEEP,
+                                    QOS_SETPOINT, run_nodes, stamp_to_ns, use_sim_time)
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
 
 _MAX_PENDING = 32
+#: layout of /crane/controller/surfaces: (label, size, stride)
+_SURFACE_DIMS = (('surface', 3, 9), ('axis', 3, 3))
 
 
 def _surfaces_msg(values: tuple[float, ...]) -> Float64MultiArray:
@@ -80,15 +83,21 @@ class ControllerNode(Node):
         self.pub_surf = self.create_publisher(Float64MultiArray, names.TOPIC_SURFACES,
                                               QOS_PUBLISH_DEEP)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
+        # Hot path (issue 7, docs/performance.md): states and lambda1 arrive on raw
+        # subscriptions and are parsed without rclpy message objects; the three outputs are
+        # published as packed CDR bytes (nodes.common raw CDR helpers).
+        self._enc_ref = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 0)
+        self._enc_cmd = JointStateEncoder(names.ACTUATED_JOINTS, 0, 0, 3)
+        self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
         self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
-                                 QOS_DEFAULT)
+                                 QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
-                                 QOS_DEFAULT)
+                                 QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
                                  QOS_SETPOINT)
         if self.ctl.adaptive:
             self.create_subscription(Vector3Stamped, names.TOPIC_LAMBDA1, self._on_lambda1,
-                                     QOS_DEFAULT)
+                                     QOS_DEFAULT, raw=True)
 
         # state join: stamp -> [joint (pos, vel) | None, swing (pos, vel) | None]
         self._pending: OrderedDict[int, list] = OrderedDict()
@@ -130,20 +139,21 @@ class ControllerNode(Node):
         self.get_logger().error(msg.data)
 
     # ----------------------------------------------------------------- states
-    def _on_joint(self, msg: JointState) -> None:
-        self._add_half(msg, 0, names.ACTUATED_JOINTS)
+    def _on_joint(self, data: bytes) -> None:
+        self._add_half(data, 0, names.ACTUATED_JOINTS)
 
-    def _on_swing(self, msg: JointState) -> None:
-        self._add_half(msg, 1, names.SWING_JOINTS)
+    def _on_swing(self, data: bytes) -> None:
+        self._add_half(data, 1, names.SWING_JOINTS)
 
-    def _add_half(self, msg: JointState, side: int, joints: tuple[str, ...]) -> None:
+    def _add_half(self, data: bytes, side: int, joints: tuple[str, ...]) -> None:
         try:
+            msg = decode_joint_state(data)
             pos = joint_vector(msg.name, msg.position, joints, field='position')
             vel = joint_vector(msg.name, msg.velocity, joints, field='velocity')
-        except Rejected as exc:
+        except (Rejected, ValueError) as exc:
             self._warn(f'state{side}', f'state ignored: {exc}')
             return
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         if self._last_stamp is not None and stamp <= self._last_stamp:
             if stamp < self._last_stamp and not self.lockstep:
                 self._warn('old', f'state stamped {stamp} ns older than the last computed '
@@ -180,13 +190,22 @@ class ControllerNode(Node):
         if lam is not None or not self.lockstep:
             self._compute(stamp, x, lam if lam is not None else self._nominal(stamp))
             return
-        if self._lam_stalled or self.count_publishers(names.TOPIC_LAMBDA1) == 0:
+        if self._lam_stalled or self._lambda1_publishers() == 0:
             # No tuner in the graph (it died or never came), or it stalled beyond
             # lambda1_timeout: nominal gains at full speed until a lambda1 arrives again,
             # instead of a wall-clock wait at every step.
             self._compute(stamp, x, self._nominal(stamp))
             return
         self._waiting = (stamp, x, time.monotonic())
+
+    def _lambda1_publishers(self) -> int:
+        """Publishers of lambda1, counted at most every 5 ms (a graph query costs ~14 us)."""
+        count, when = self._lam_publishers
+        now = time.monotonic()
+        if now - when > 0.005:
+            count = self.count_publishers(names.TOPIC_LAMBDA1)
+            self._lam_publishers = (count, now)
+        return count
 
     def _compute(self, stamp: int, x: list[float], lam) -> None:
         self._last_stamp = stamp
@@ -200,20 +219,23 @@ class ControllerNode(Node):
             self.get_logger().info(
                 'setpoint applied at %.3f s: %s' % (stamp * 1e-9, ', '.join(
                     f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))))
-        self.pub_ref.publish(make_joint_state(stamp, names.ACTUATED_JOINTS, out.ref_pos,
-                                              out.ref_vel))
-        self.pub_cmd.publish(make_joint_state(stamp, names.ACTUATED_JOINTS, effort=out.u))
-        self.pub_surf.publish(_surfaces_msg(out.s1 + out.s2 + out.S))
+        self.pub_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
+        self.pub_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
+        self.pub_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
+                                                         (*out.s1, *out.s2, *out.S)))
         self.n_commands += 1
 
     # ----------------------------------------------------------------- lambda1
-    def _on_lambda1(self, msg: Vector3Stamped) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
+    def _on_lambda1(self, data: bytes) -> None:
+        try:
+            stamp, lx, ly, lz = decode_vector3_stamped(data)
+        except ValueError as exc:
+            self._warn('lambda1', f'lambda1 ignored: {exc}')
+            return
         self._lam_seen = max(self._lam_seen, stamp)
         self._lam_stalled = False
         try:
-            lam = lambda1_vector((msg.vector.x, msg.vector.y, msg.vector.z), self.lam_lo,
-                                 self.lam_hi)
+            lam = lambda1_vector((lx, ly, lz), self.lam_lo, self.lam_hi)
         except Rejected as exc:
             self._warn('lambda1', f'lambda1 ignored: {exc}')
         else:

@@ -26,8 +26,8 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
-from crane_ros.nodes.common import (QOS_DEFAULT, QOS_PUBLISH_DEEP, declare_dataclass, run_nodes,
-                                    stamp_to_ns)
+from crane_ros.nodes.common import (decode_joint_state, declare_dataclass, encode_point_stamped,
+                                    JointStateData, QOS_DEFAULT, QOS_PUBLISH_DEEP, run_nodes)
 from crane_ros.params import require_positive, require_range
 from crane_ros.validation import Rejected, joint_vector
 
@@ -124,10 +124,12 @@ class FuzzyTunerNode(Node):
         self._warned: dict[str, float] = {}
 
         self.pub = self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP)
+        # Hot path (issue 7): raw subscriptions parsed without rclpy message objects; lambda1
+        # published as packed CDR bytes (Vector3Stamped has the layout of PointStamped).
         self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
-                                 QOS_DEFAULT)
+                                 QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
-                                 QOS_DEFAULT)
+                                 QOS_DEFAULT, raw=True)
         lo, hi = self.tuner.bounds
         self.get_logger().info(
             f'nominal lambda1={list(self.fuzzy.lambda1)}, range '
@@ -142,7 +144,7 @@ class FuzzyTunerNode(Node):
             self._warned[key] = now
             self.get_logger().warning(text)
 
-    def _sample(self, msg: JointState, kind: str) -> Sample | None:
+    def _sample(self, msg: JointStateData, kind: str) -> Sample | None:
         try:
             pos = joint_vector(msg.name, msg.position, names.ACTUATED_JOINTS, field='position')
             vel = joint_vector(msg.name, msg.velocity, names.ACTUATED_JOINTS, field='velocity')
@@ -154,17 +156,23 @@ class FuzzyTunerNode(Node):
                 (float(vel[0]), float(vel[1]), float(vel[2])))
 
     # ----------------------------------------------------------------- callbacks
-    def _on_state(self, msg: JointState) -> None:
-        self._handle(0, msg, 'state')
+    def _on_state(self, data: bytes) -> None:
+        self._handle(0, data, 'state')
 
-    def _on_reference(self, msg: JointState) -> None:
-        self._handle(1, msg, 'reference')
+    def _on_reference(self, data: bytes) -> None:
+        self._handle(1, data, 'reference')
 
-    def _handle(self, side: int, msg: JointState, kind: str) -> None:
+    def _handle(self, side: int, data: bytes, kind: str) -> None:
+        try:
+            msg = decode_joint_state(data)
+        except ValueError as exc:
+            self.n_rejected[kind] += 1
+            self._warn(kind, f'{kind} ignored ({self.n_rejected[kind]} so far): {exc}')
+            return
         sample = self._sample(msg, kind)
         if sample is None:
             return
-        stamp = stamp_to_ns(msg.header.stamp)
+        stamp = msg.stamp_ns
         pair = self.join.add(side, stamp, sample)
         if pair is None:
             return
@@ -177,10 +185,7 @@ class FuzzyTunerNode(Node):
         if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
             self._warn('compute', f'lambda1 not finite ({a}, {b}, {c}); not published')
             return
-        out = Vector3Stamped()
-        out.header.stamp = msg.header.stamp
-        out.vector.x, out.vector.y, out.vector.z = a, b, c
-        self.pub.publish(out)
+        self.pub.publish(encode_point_stamped(stamp, a, b, c))
         self.n_published += 1
 
     def close(self) -> None:
