@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 import pytest
 import yaml
 
@@ -24,6 +24,7 @@ qos_specs = st.builds(
     avoid_ros_namespace_conventions=st.booleans())
 
 
+@settings(deadline=None)  # YAML emission can exceed 200 ms on a loaded 2-core machine
 @given(st.lists(qos_specs, max_size=3))
 def test_qos_text_round_trip(profiles):
     text = md.qos_to_yaml(profiles)

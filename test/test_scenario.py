@@ -176,7 +176,10 @@ def test_paper_5_1_matches_the_paper():
     sc = load_scenario(paths.scenario_file('paper_5_1_step'))
     assert sc.initial_state == (0.0, 0.0, 0.0, 0.0, 0.0, 0.01)
     assert sc.initial_target == {'trolley_x': 10.0, 'bridge_y': 10.0, 'drum_psi': 15.0}
-    assert sc.controller.trajectory == 'step'
+    # The paper's constant reference is shaped by the S-curve generator (the raw step swings
+    # the load by 21 deg on the consistent plant: docs/controller.md); --trajectory step
+    # reproduces the paper's raw step.
+    assert sc.controller.trajectory == 'scurve'
     assert sc.disturbance.empty
 
 
