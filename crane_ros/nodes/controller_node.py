@@ -190,10 +190,11 @@ class ControllerNode(Node):
         if lam is not None or not self.lockstep:
             self._compute(stamp, x, lam if lam is not None else self._nominal(stamp))
             return
-        if self._lam_stalled or self._lambda1_publishers() == 0:
-            # No tuner in the graph (it died or never came), or it stalled beyond
-            # lambda1_timeout: nominal gains at full speed until a lambda1 arrives again,
-            # instead of a wall-clock wait at every step.
+        if self._lam_stalled or (self._lam_seen >= 0 and self._lambda1_publishers() == 0):
+            # The tuner left the graph, or it stalled beyond lambda1_timeout (also when it
+            # never came): nominal gains at full speed until a lambda1 arrives again, instead
+            # of a wall-clock wait at every step. Before the first lambda1 the node waits, so
+            # a tuner discovered late does not change a lock-step run.
             self._compute(stamp, x, self._nominal(stamp))
             return
         self._waiting = (stamp, x, time.monotonic())
