@@ -11,7 +11,7 @@ crane_controller:
     ramp_speed: [1.0, 1.0, 2.0]               # trapezoid mode ramp speed x [m/s], y [m/s], psi [rad/s]
     x_range: [-1.0, 30.0]                     # trolley workspace [m]
     y_range: [-1.0, 60.0]                     # bridge workspace [m]
-    cable_margin: 0.0                         # psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]
+    cable_margin: 0.2                         # psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]
     u_max: [10000.0, 15000.0, 30000.0]        # actuator limits trolley [N], bridge [N], drum [N m]
     state_timeout: 0.5                        # real time: no complete state for this long (wall) -> stale_state fault [s]
     lambda1_timeout: 0.05                     # afbhsmc: no valid lambda1 for this long -> nominal gains [s]

@@ -53,8 +53,10 @@ class ControllerConfig:
         'trolley workspace [m]'))
     y_range: tuple[float, float] = field(default=(-1.0, 60.0), metadata=_doc(
         'bridge workspace [m]'))
-    cable_margin: float = field(default=0.0, metadata=_doc(
-        'psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]'))
+    cable_margin: float = field(default=0.2, metadata=_doc(
+        'psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]; the '
+        'hoist approach undershoots its target by several cm, so 0 would admit targets that '
+        'fault the model'))
     u_max: tuple[float, float, float] = field(default=(10e3, 15e3, 30e3), metadata=_doc(
         'actuator limits trolley [N], bridge [N], drum [N m]'))
     state_timeout: float = field(default=0.5, metadata=_doc(

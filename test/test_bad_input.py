@@ -258,12 +258,7 @@ CASES: dict[str, Case] = {
 _NODE_CASES = {k for k in CASES if k.startswith('param-')}
 
 #: Bugs found by this table in other modules (strict: remove the entry once fixed).
-KNOWN_BUGS = {
-    'bag-plain-file': (
-        'bag/reader.py resolve_bag takes any regular file for the .mcap: a text file gives '
-        '"<dir>/metadata.yaml: missing ... run crane-sil bag reindex <dir>" (the parent '
-        'directory) instead of "not an MCAP file"'),
-}
+KNOWN_BUGS: dict[str, str] = {}
 
 
 def _marks(key: str) -> list:

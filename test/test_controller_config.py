@@ -41,9 +41,12 @@ def test_config_validation(field, value):
 
 def test_workspace_psi_from_cable_limits():
     crane = CraneParams()
-    ws = ControllerConfig().workspace(crane)
-    assert crane.dd + crane.r * ws.psi[0] == pytest.approx(crane.min_cable_length)
-    assert crane.dd + crane.r * ws.psi[1] == pytest.approx(crane.max_cable_length)
+    cfg = ControllerConfig()
+    ws = cfg.workspace(crane)
+    margin = cfg.cable_margin
+    assert margin > 0.0
+    assert crane.dd + crane.r * ws.psi[0] == pytest.approx(crane.min_cable_length + margin)
+    assert crane.dd + crane.r * ws.psi[1] == pytest.approx(crane.max_cable_length - margin)
 
 
 def test_pipeline_holds_first_state_then_follows_setpoint():

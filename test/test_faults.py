@@ -436,11 +436,6 @@ def test_a_hung_controller_does_not_pass_as_a_successful_run(tmp_path, rosenv):
     assert code == 1 and 'crane_plant reported command_lost' in text, text
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'controller.py: cable_margin defaults to 0, so the workspace admits a drum target whose '
-    'rest cable length is exactly min_cable_length; the approach undershoots it by about '
-    '6 cm (0.0998 m at t = 2.12 s) and the plant faults model_invalid: cable_too_short '
-    '(cable_margin 0.05 m: still faults; 0.2 m: passes)'))
 def test_a_setpoint_at_the_workspace_edge_does_not_fault_the_model(tmp_path, rosenv):
     """Every setpoint the launcher and the controller accept must be reachable."""
     from crane_ros.controller import ControllerConfig

@@ -285,6 +285,7 @@ def resolve_bag(bag: Path) -> tuple[Path, Path]:
     if not bag.exists():
         raise BagFormatError(f'{bag}: no such bag (directory or .mcap file)')
     if bag.is_file():
+        _require_mcap_magic(bag)
         return bag.parent, bag
     cands = sorted(bag.glob('*.mcap'))
     preferred = bag / f'{bag.name}_0.mcap'
@@ -293,6 +294,20 @@ def resolve_bag(bag: Path) -> tuple[Path, Path]:
     if not cands:
         raise BagFormatError(f'{bag}: holds no .mcap file')
     return bag, cands[0]
+
+
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def _require_mcap_magic(path: Path) -> None:
+    """Refuse a file that does not start with the MCAP magic bytes."""
+    try:
+        with open(path, 'rb') as f:
+            head = f.read(len(_MCAP_MAGIC))
+    except OSError as exc:
+        raise BagFormatError(f'{path}: cannot read: {exc.strerror or exc}') from None
+    if head != _MCAP_MAGIC:
+        raise BagFormatError(f'{path}: not an MCAP file (no MCAP magic at its start)')
 
 
 @dataclasses.dataclass
