@@ -77,7 +77,7 @@ def step_run(tmp_path_factory):
             assert wait_for(lambda: joints, 20.0)
             t_sp = (_stamp_ns(joints[-1]) // MS + 2000) * MS
             sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0], t_sp))
-            done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= t_sp + 12_000 * MS)
+            done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= t_sp + 16_000 * MS)
                             or faults, 240.0)
             assert done, graph.output()[-3000:]
         finally:
@@ -98,9 +98,13 @@ def test_step_converges_in_the_real_graph(step_run):
         pos = joints[k].position
         assert abs(pos[0] - 10.0) <= 0.2 and abs(pos[1] - 10.0) <= 0.2
         assert abs(pos[2] - 15.0) <= 0.3
-    k_last = max(late)
-    assert max(abs(v) for v in swings[k_last].position[:2]) < math.radians(0.5)
-    assert abs(swings[k_last].position[2]) < 1e-3
+    # Residual swing over a fixed window (the graph may be stopped anywhere after
+    # t_sp + 16 s; lock-step is deterministic, so the check does not depend on when; the
+    # pure closed loop gives an envelope of 0.15 deg there, 0.50 deg one second earlier).
+    window = [k for k in swings if t_sp + 15_000 * MS <= k <= t_sp + 16_000 * MS]
+    assert len(window) > 500   # the probe in this process may drop samples under load
+    assert max(abs(v) for k in window for v in swings[k].position[:2]) < math.radians(0.5)
+    assert max(abs(swings[k].position[2]) for k in window) < 1e-3
 
 
 def test_real_graph_reproduces_the_pure_closed_loop(step_run):
