@@ -45,6 +45,7 @@ from crane_ros.params import ParameterError, require_positive, require_range, re
 
 __all__ = [
     'BhsmcGains', 'PAPER_GAINS', 'TUNED_GAINS', 'GAIN_SETS', 'ControllerFault', 'LawOutput',
+    'checked_state',
     'Bhsmc', 'afbhsmc_gains', 'scheduled_gains', 'reference_law', 'sat',
 ]
 
@@ -177,6 +178,24 @@ class ControllerFault(Exception):
         super().__init__(f'{code}: {message}')
         self.code = code
         self.message = message
+
+
+def checked_state(x: Sequence[float], max_swing: float) -> list[float]:
+    """The state as floats, or :class:`ControllerFault` (shared by every control law).
+
+    Raises
+    ------
+    ControllerFault
+        ``non_finite`` for NaN/inf entries, ``diverged`` for a swing beyond ``max_swing``.
+    """
+    s = [float(v) for v in x]
+    for v in s:
+        if not math.isfinite(v):
+            raise ControllerFault('non_finite', f'non-finite state {s}')
+    if abs(s[3]) > max_swing or abs(s[4]) > max_swing:
+        raise ControllerFault('diverged', f'swing ({s[3]:.3g}, {s[4]:.3g}) rad beyond '
+                              f'max_swing {max_swing} rad')
+    return s
 
 
 @dataclass
@@ -383,13 +402,7 @@ class Bhsmc:
             ``non_finite``, ``singular`` or ``diverged``; the integrals are left unchanged.
         """
         g = self.gains
-        s = [float(v) for v in x]
-        for v in s:
-            if not math.isfinite(v):
-                raise ControllerFault('non_finite', f'non-finite state {s}')
-        if abs(s[3]) > self.max_swing or abs(s[4]) > self.max_swing:
-            raise ControllerFault('diverged', f'swing ({s[3]:.3g}, {s[4]:.3g}) rad beyond '
-                                  f'max_swing {self.max_swing} rad')
+        s = checked_state(x, self.max_swing)
         if lambda1 is None:
             al1, al2, lam1, lam2 = g.alpha1, g.alpha2, g.lambda1, g.lambda2
         else:

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from crane_ros import model
-from crane_ros.bhsmc import ControllerFault, LawOutput
+from crane_ros.bhsmc import ControllerFault, LawOutput, checked_state
 from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError, require_vector
 
@@ -120,13 +120,7 @@ class Lqr:
     def step(self, x: Sequence[float], ref_pos: Sequence[float], ref_vel: Sequence[float],
              ref_acc: Sequence[float], lambda1: Sequence[float] | None = None) -> LawOutput:
         """Command for state ``x``; advances the integrals (see :meth:`bhsmc.Bhsmc.step`)."""
-        s = [float(v) for v in x]
-        for v in s:
-            if not math.isfinite(v):
-                raise ControllerFault('non_finite', f'non-finite state {s}')
-        if abs(s[3]) > self.max_swing or abs(s[4]) > self.max_swing:
-            raise ControllerFault('diverged', f'swing ({s[3]:.3g}, {s[4]:.3g}) rad beyond '
-                                  f'max_swing {self.max_swing} rad')
+        s = checked_state(x, self.max_swing)
         e = [s[0] - ref_pos[0], s[1] - ref_pos[1], s[2] - ref_pos[2], s[3], s[4], s[5],
              s[6] - ref_vel[0], s[7] - ref_vel[1], s[8] - ref_vel[2], s[9], s[10], s[11],
              self.integral[0], self.integral[1], self.integral[2]]
