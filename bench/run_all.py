@@ -142,14 +142,17 @@ def step_costs(n: int = 3000) -> dict[str, np.ndarray]:
            'model.step (RK4 1 ms)': time_calls(lambda: model.step(x0, run.u[m // 4], 1e-3, p),
                                                n)}
     for ctype in ('bhsmc', 'afbhsmc', 'lqr'):
-        ctl = Controller(ControllerConfig(controller_type=ctype), TUNED_GAINS, p)
-        ctl.push_setpoint(0, {0: 10.0, 1: 10.0, 2: 15.0})
         lam = list(TUNED_GAINS.lambda1) if ctype == 'afbhsmc' else None
-        i = [0]
+        state: dict[str, Any] = {'i': 0, 'ctl': None}
 
-        def ctl_step(c=ctl, la=lam, i=i) -> None:
-            c.step(i[0] * 1_000_000, xs[i[0] % m], la)
-            i[0] += 1
+        def ctl_step(ctype=ctype, la=lam, state=state) -> None:
+            k = state['i'] % m
+            if k == 0:   # replay from the start with a fresh controller (integral states)
+                state['ctl'] = Controller(ControllerConfig(controller_type=ctype),
+                                          TUNED_GAINS, p)
+                state['ctl'].push_setpoint(0, {0: 10.0, 1: 10.0, 2: 15.0})
+            state['ctl'].step(k * 1_000_000, xs[k], la)
+            state['i'] += 1
         out[f'controller step ({ctype}: Controller.step)'] = time_calls(ctl_step, n)
     tuner = FuzzyTuner(FuzzyParams())
     rng = np.random.default_rng(0)
