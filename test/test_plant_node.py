@@ -84,8 +84,14 @@ def test_realtime_publishes_contract_topics_with_joint_stamps(rosenv, procs):
     assert list(swings[0].name) == list(names.SWING_JOINTS)
     assert len(joints[0].position) == len(joints[0].velocity) == len(joints[0].effort) == 3
     stamps_j = {_stamp_ns(m) for m in joints}
-    common = stamps_j & {_stamp_ns(m) for m in swings} & {_stamp_ns(m) for m in payload}
-    assert len(common) > 250
+    sets = [stamps_j, {_stamp_ns(m) for m in swings}, {_stamp_ns(m) for m in payload}]
+    # The three subscriptions match the plant at slightly different times: compare the
+    # window in which all three were receiving.
+    lo, hi = max(min(x) for x in sets), min(max(x) for x in sets)
+    window = [{t for t in x if lo <= t <= hi} for x in sets]
+    common = window[0] & window[1] & window[2]
+    assert len(common) > 200
+    assert len(common) >= 0.95 * max(len(w) for w in window)
     ordered = sorted(stamps_j)
     assert all(b - a == 1_000_000 for a, b in zip(ordered[:50], ordered[1:51]))
     assert all(math.isfinite(v) for m in joints for v in (*m.position, *m.effort))
