@@ -20,6 +20,18 @@ class Rejected(ValueError):
     """A message was rejected; ``str(exc)`` is the human-readable reason."""
 
 
+def _check_names(names: list[str], n_values: int, values_text: str, known: Sequence[str],
+                 known_text: str) -> None:
+    """Refuse a length mismatch, duplicate names and names outside ``known``."""
+    if n_values != len(names):
+        raise Rejected(f'{len(names)} names but {n_values} {values_text}')
+    if len(set(names)) != len(names):
+        raise Rejected(f'duplicate joint names {names}')
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise Rejected(f'unknown joint names {unknown} ({known_text})')
+
+
 def joint_vector(names: Sequence[str], values: Sequence[float], expected: Sequence[str],
                  *, field: str = 'effort', limit: float | Sequence[float] | None = None
                  ) -> np.ndarray:
@@ -46,13 +58,7 @@ def joint_vector(names: Sequence[str], values: Sequence[float], expected: Sequen
     """
     names = list(names)
     values = list(values)
-    if len(values) != len(names):
-        raise Rejected(f'{len(names)} names but {len(values)} {field} values')
-    if len(set(names)) != len(names):
-        raise Rejected(f'duplicate joint names {names}')
-    unknown = [n for n in names if n not in expected]
-    if unknown:
-        raise Rejected(f'unknown joint names {unknown} (expected {list(expected)})')
+    _check_names(names, len(values), f'{field} values', expected, f'expected {list(expected)}')
     missing = [n for n in expected if n not in names]
     if missing:
         raise Rejected(f'missing joints {missing}')
@@ -139,13 +145,8 @@ def setpoint_targets(names: Sequence[str], positions: Sequence[float],
     positions = list(positions)
     if not names:
         raise Rejected('setpoint names no joint')
-    if len(positions) != len(names):
-        raise Rejected(f'{len(names)} names but {len(positions)} positions')
-    if len(set(names)) != len(names):
-        raise Rejected(f'duplicate joint names {names}')
-    unknown = [n for n in names if n not in joints]
-    if unknown:
-        raise Rejected(f'unknown joint names {unknown} (expected a subset of {list(joints)})')
+    _check_names(names, len(positions), 'positions', joints,
+                 f'expected a subset of {list(joints)}')
     ranges = workspace.ranges()
     out: dict[int, float] = {}
     for name, value in zip(names, positions):
