@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence as _SequenceABC
 import itertools
 import os
 from pathlib import Path
@@ -92,10 +93,51 @@ def iter_procs(procs: Sequence[Proc]) -> Iterator[Proc]:
     yield from procs
 
 
+class Collected(_SequenceABC):
+    """Messages of one topic as received: raw CDR bytes, decoded on first access.
+
+    Storing bytes keeps the probe's callback to one list append, so a probe in the test
+    process keeps up with a lock-step graph stepping thousands of times a second.
+    """
+
+    def __init__(self, msg_type):
+        self._type = msg_type
+        self.raw: list[bytes] = []
+        self._decoded: list = []
+
+    def append(self, data: bytes) -> None:
+        self.raw.append(data)
+
+    def _decode_upto(self, n: int) -> None:
+        from rclpy.serialization import deserialize_message
+        for data in self.raw[len(self._decoded):n]:
+            self._decoded.append(deserialize_message(data, self._type))
+
+    def __len__(self) -> int:
+        return len(self.raw)
+
+    def __getitem__(self, index):
+        n = len(self.raw)   # a snapshot: the spin thread may append meanwhile
+        if isinstance(index, slice):
+            self._decode_upto(n)
+            return self._decoded[:n][index]
+        if index < 0:
+            index += n
+        if not 0 <= index < n:
+            raise IndexError(index)
+        self._decode_upto(index + 1)
+        return self._decoded[index]
+
+    def __iter__(self):
+        return iter(self[:])
+
+
 class GraphProbe:
     """An rclpy node inside the test process, on the domain of ``env``, spun in a thread.
 
-    Use as a context manager::
+    It spins an ``EventsExecutor`` and subscribes raw, so it keeps up with the graph's 1 kHz
+    topics (a ``SingleThreadedExecutor`` deserialising every message dropped most of the
+    states of a lock-step run on a loaded 2-core machine). Use as a context manager::
 
         with GraphProbe(rosenv) as probe:
             msgs = probe.collect(JointState, '/crane/joint_states')
@@ -112,7 +154,7 @@ class GraphProbe:
         import threading
 
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
 
         for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_DOMAIN_ID'):
             self._saved[key] = os.environ.get(key)
@@ -120,7 +162,7 @@ class GraphProbe:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node(self.name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -133,12 +175,13 @@ class GraphProbe:
         except Exception:  # noqa: BLE001 - context shut down under us
             pass
 
-    def collect(self, msg_type, topic: str, qos=None) -> list:
-        """Subscribe and return the list the received messages are appended to."""
+    def collect(self, msg_type, topic: str, qos=None) -> Collected:
+        """Subscribe and return the sequence the received messages are appended to."""
         from rclpy.qos import QoSProfile
-        out: list = []
+        out = Collected(msg_type)
         self.node.create_subscription(msg_type, topic, out.append,
-                                      qos if qos is not None else QoSProfile(depth=1000))
+                                      qos if qos is not None else QoSProfile(depth=1000),
+                                      raw=True)
         return out
 
     def wait_until(self, predicate, timeout: float) -> bool:
@@ -149,6 +192,7 @@ class GraphProbe:
         rclpy.try_shutdown(context=self.context)
         self._thread.join(timeout=2.0)
         try:
+            self.executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
         except Exception:  # noqa: BLE001
             pass

@@ -101,8 +101,12 @@ def test_step_converges_in_the_real_graph(step_run):
     # Residual swing over a fixed window (the graph may be stopped anywhere after
     # t_sp + 16 s; lock-step is deterministic, so the check does not depend on when; the
     # pure closed loop gives an envelope of 0.15 deg there, 0.50 deg one second earlier).
-    window = [k for k in swings if t_sp + 15_000 * MS <= k <= t_sp + 16_000 * MS]
-    assert len(window) > 500   # the probe in this process may drop samples under load
+    window = sorted(k for k in swings if t_sp + 15_000 * MS <= k <= t_sp + 16_000 * MS)
+    # the probe in this process may drop samples on a loaded machine; the envelope needs the
+    # window covered (the swing period is about 6 s), not every sample
+    assert len(window) >= 20, len(window)
+    gaps = [b - a for a, b in zip([t_sp + 15_000 * MS, *window], [*window, t_sp + 16_000 * MS])]
+    assert max(gaps) <= 100 * MS, max(gaps) / MS
     assert max(abs(v) for k in window for v in swings[k].position[:2]) < math.radians(0.5)
     assert max(abs(swings[k].position[2]) for k in window) < 1e-3
 
