@@ -12,10 +12,25 @@ from typing import Iterable, Sequence
 
 __all__ = [
     'joint_state', 'point_stamped', 'vector3_stamped', 'float64_multi_array', 'string',
-    'clock', 'pad4',
+    'clock', 'pad4', 'stamp_from_cdr',
 ]
 
 _HEADER = b'\x00\x01\x00\x00'
+_STAMP_LE = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+
+
+def stamp_from_cdr(data: bytes) -> int | None:
+    """Return the leading ``builtin_interfaces/Time`` of a CDR payload in ns (None if short).
+
+    That is the header stamp of every stamped contract message, and the time of a
+    ``rosgraph_msgs/Clock``. The payload starts with a 4-byte encapsulation header (byte 1:
+    0 big, 1 little endian), then ``int32 sec, uint32 nanosec``.
+    """
+    if len(data) < 12:
+        return None
+    sec, nsec = (_STAMP_LE if data[1] & 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 class _Buf:

@@ -21,7 +21,6 @@ import dataclasses
 import io
 import logging
 from pathlib import Path
-import struct
 import time
 from typing import Any, Mapping
 
@@ -30,6 +29,7 @@ import yaml
 
 from crane_ros import __version__
 from crane_ros.bag import metadata as md
+from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.bag.msgdefs import message_definition, type_hash
 
 __all__ = [
@@ -53,24 +53,10 @@ STAMPED_TYPES = frozenset({
 RUN_INFO_METADATA = 'crane_ros'
 RUN_INFO_ATTACHMENT = 'run_info.yaml'
 
-_LE = struct.Struct('<iI')
-_BE = struct.Struct('>iI')
 
 
 class BagExistsError(FileExistsError):
     """The bag directory already holds a bag; the writer never overwrites one."""
-
-
-def stamp_from_cdr(data: bytes) -> int | None:
-    """Return the leading ``builtin_interfaces/Time`` of a CDR payload in ns (None if short).
-
-    The payload starts with a 4-byte encapsulation header (byte 1: 0 big, 1 little endian),
-    then ``int32 sec, uint32 nanosec``.
-    """
-    if len(data) < 12:
-        return None
-    sec, nsec = (_LE if data[1] & 1 else _BE).unpack_from(data, 4)
-    return sec * 1_000_000_000 + nsec
 
 
 def mcap_file_name(bag_dir: Path) -> str:

@@ -15,7 +15,6 @@ lambda1) is lost to a recorder or controller that has not matched its publisher 
 from __future__ import annotations
 
 from dataclasses import dataclass
-import struct
 import threading
 import time
 from typing import Mapping, Sequence
@@ -29,25 +28,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
+from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT, QOS_SETPOINT
 
 __all__ = ['Fault', 'RECOVERABLE', 'parse_fault', 'stamp_from_cdr', 'Monitor', 'MonitorContext']
-
-_STAMP = struct.Struct('<iI')
-
-
-def stamp_from_cdr(data: bytes) -> int:
-    """Header stamp [ns] of a serialized message whose first field is a std_msgs/Header.
-
-    CDR: 4 bytes encapsulation header, then ``int32 sec``, ``uint32 nanosec`` (little endian
-    when the second header byte is 1, which is what every supported host writes).
-    """
-    if data[1] == 1:
-        sec, nsec = _STAMP.unpack_from(data, 4)
-    else:
-        sec, nsec = struct.unpack_from('>iI', data, 4)
-    return sec * 1_000_000_000 + nsec
-
 
 @dataclass(frozen=True)
 class Fault:
@@ -116,6 +100,8 @@ class Monitor(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_state(self, data: bytes) -> None:
         stamp = stamp_from_cdr(data)
+        if stamp is None:
+            return
         now = time.monotonic()
         if self.t0_ns is None:
             self.t0_ns = stamp
@@ -129,7 +115,7 @@ class Monitor(Node):
     def _on_command(self, data: bytes) -> None:
         self.commands += 1
         if not self.lockstep and self.last_stamp_ns is not None \
-                and stamp_from_cdr(data) < self.last_stamp_ns:
+                and (stamp_from_cdr(data) or 0) < self.last_stamp_ns:
             self.late_commands += 1
 
     def _on_fault(self, msg: String) -> None:
