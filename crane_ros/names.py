@@ -7,7 +7,7 @@ __all__ = [
     'TOPIC_PAYLOAD', 'TOPIC_EFFORT_COMMAND', 'TOPIC_SETPOINT', 'TOPIC_REFERENCE',
     'TOPIC_LAMBDA1', 'TOPIC_DISTURBANCE', 'TOPIC_SURFACES', 'TOPIC_FAULT', 'TOPIC_CLOCK',
     'ALL_TOPICS', 'TOPIC_TYPES', 'JOINT_ALIASES', 'DEEP_PUBLISHER_TOPICS',
-    'DEEP_PUBLISHER_DEPTH',
+    'DEEP_PUBLISHER_DEPTH', 'TOPIC_RECORDER_PROGRESS', 'RECORDER_PROGRESS_TYPE',
 ]
 
 ACTUATED_JOINTS: tuple[str, str, str] = ('trolley_x', 'bridge_y', 'drum_psi')
@@ -30,6 +30,13 @@ TOPIC_DISTURBANCE = '/crane/disturbance'
 TOPIC_SURFACES = '/crane/controller/surfaces'
 TOPIC_FAULT = '/crane/fault'
 TOPIC_CLOCK = '/clock'
+
+#: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
+#: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL
+#: depth 1); the plant in lock-step never runs more than ``recorder_window`` ahead of it.
+#: Not recorded (it is not in :data:`ALL_TOPICS`).
+TOPIC_RECORDER_PROGRESS = '/crane/recorder/progress'
+RECORDER_PROGRESS_TYPE = 'rosgraph_msgs/msg/Clock'
 
 #: Contract topic -> ROS type name (``pkg/msg/Type``).
 TOPIC_TYPES: dict[str, str] = {

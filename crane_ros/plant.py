@@ -20,7 +20,7 @@ from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import (ParameterError, require_in, require_nonnegative,
                               require_positive, require_vector)
 
-__all__ = ['PlantConfig', 'PlantSim', 'StepResult', 'DT_NS', 'DT']
+__all__ = ['PlantConfig', 'PlantSim', 'RecorderPacer', 'StepResult', 'DT_NS', 'DT']
 
 _log = logging.getLogger(__name__)
 
@@ -58,6 +58,12 @@ class PlantConfig:
     min_subscribers: int = field(
         default=0, metadata=_doc('start publishing once /crane/joint_states has this many '
                                  'subscribers'))
+    recorder_window: float = field(
+        default=0.25, metadata=_doc('lock-step: never run more than this far (graph time) '
+                                    'ahead of the recorder\'s progress; 0: never wait [s]'))
+    recorder_wait_timeout: float = field(
+        default=2.0, metadata=_doc('lock-step: stop waiting for a recorder whose progress '
+                                   'stalls this long (wall) [s]'))
 
     def __post_init__(self) -> None:
         require_in('mode', self.mode, ('realtime', 'lockstep'))
@@ -70,6 +76,12 @@ class PlantConfig:
         require_positive('command_loss_timeout', self.command_loss_timeout)
         require_positive('lockstep_wall_timeout', self.lockstep_wall_timeout)
         require_nonnegative('min_subscribers', self.min_subscribers)
+        require_nonnegative('recorder_window', self.recorder_window)
+        if 0 < self.recorder_window < 0.01:
+            raise ParameterError("parameter 'recorder_window' must be 0 (off) or >= 0.01 s "
+                                 f'(the recorder reports every 50 states), got '
+                                 f'{self.recorder_window}')
+        require_positive('recorder_wait_timeout', self.recorder_wait_timeout)
 
 
 @dataclass
@@ -233,3 +245,67 @@ class PlantSim:
     def is_finite(self) -> bool:
         """True if every state entry is finite (always, by construction)."""
         return bool(np.all(np.isfinite(self.x))) and math.isfinite(float(self.k))
+
+
+class RecorderPacer:
+    """Lock-step back-pressure: the plant stays within a window of the recorder's progress.
+
+    In lock-step the graph runs as fast as plant and controller allow; a recorder that falls
+    behind by more than its publishers' history (1 s of states) loses samples for good. The
+    recorder reports the stamp of the latest state it has written; the plant asks
+    :meth:`may_step` before it steps and waits (event driven, no polling of the maths) while the
+    next state would be more than ``window_ns`` ahead of it.
+
+    Without any report (no recorder in the graph) or with ``window_ns == 0`` it never waits. A
+    recorder whose report does not move for ``wait_timeout`` seconds (wall) while the plant
+    waits is declared stalled (it died or hangs): the plant stops waiting for it until its
+    report moves again, so a broken recorder never stops the simulation.
+
+    Parameters
+    ----------
+    window_ns
+        Largest lead of the next state over the recorded stamp [ns]; 0 disables pacing.
+    wait_timeout
+        Wall time after which a wait declares the recorder stalled [s].
+    """
+
+    def __init__(self, window_ns: int, wait_timeout: float):
+        self.window_ns = int(window_ns)
+        self.wait_timeout = float(wait_timeout)
+        self.recorded_ns: Optional[int] = None
+        self.stalled = False
+        self.waits = 0                       # number of times the plant had to wait
+        self._wait_since: Optional[float] = None
+
+    def update(self, recorded_ns: int) -> bool:
+        """Take a progress report; returns True when it ends a stall."""
+        if self.recorded_ns is not None and recorded_ns <= self.recorded_ns:
+            return False
+        self.recorded_ns = int(recorded_ns)
+        resumed, self.stalled = self.stalled, False
+        if self._wait_since is not None:
+            self._wait_since = None
+        return resumed
+
+    def may_step(self, next_stamp_ns: int, now: float) -> bool:
+        """Whether the state stamped ``next_stamp_ns`` may be computed now.
+
+        ``now`` is the caller's monotonic wall time [s]; a refusal starts (or continues) a
+        wait that :meth:`stall_check` times out.
+        """
+        if self.window_ns <= 0 or self.recorded_ns is None or self.stalled \
+                or next_stamp_ns - self.recorded_ns <= self.window_ns:
+            self._wait_since = None
+            return True
+        if self._wait_since is None:
+            self._wait_since = now
+            self.waits += 1
+        return False
+
+    def stall_check(self, now: float) -> bool:
+        """True (once) when the current wait has lasted ``wait_timeout``: stalled from now on."""
+        if self._wait_since is None or now - self._wait_since < self.wait_timeout:
+            return False
+        self.stalled = True
+        self._wait_since = None
+        return True

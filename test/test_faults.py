@@ -327,6 +327,10 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
         stamps = [s.stamp_ns for s in states]
         assert stamps == sorted(set(stamps)), f'graph {i}: duplicate or foreign states'
         assert stamps[0] == 0 and len(stamps) > 100
+        # lock-step back-pressure (RecorderPacer): a recorder slowed by the other graphs slows
+        # its run, it loses no state
+        gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a != 1_000_000]
+        assert not gaps, f'graph {i}: {len(gaps)} gaps in the states, first {gaps[:3]}'
         # every state is this graph's: the trolley never leaves its own start
         assert max(abs(s.position[0] - x0) for s in states) < 0.5, f'graph {i}: cross-talk'
         sps = [_js(d) for _, d in msgs[names.TOPIC_SETPOINT]]

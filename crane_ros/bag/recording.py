@@ -20,7 +20,7 @@ from crane_ros.params import ParameterError, require_in, require_nonnegative, re
 
 __all__ = [
     'RecorderParams', 'contract_qos', 'QOS_CONTRACT_DEFAULT', 'QOS_CONTRACT_SETPOINT',
-    'load_run_info', 'default_bag_path', 'SUBSCRIPTION_DEPTH',
+    'load_run_info', 'default_bag_path', 'SUBSCRIPTION_DEPTH', 'StateProgress',
 ]
 
 #: Offered QoS of the contract (DESIGN.md section 4): RELIABLE, VOLATILE, KEEP_LAST 10.
@@ -32,6 +32,45 @@ QOS_CONTRACT_SETPOINT = QosSpec(history='keep_last', depth=1, reliability='relia
 
 #: History depth of the recorder's own subscriptions: deep enough for a 1 s stall at 1 kHz.
 SUBSCRIPTION_DEPTH = 1000
+
+
+class StateProgress:
+    """The recorder's account of the states it wrote: progress reports, missing stamps.
+
+    The plant stamps consecutive states exactly ``period_ns`` apart (both time modes), so a
+    jump between two written states counts the states the bag is missing (lost before the
+    recorder took them). On the first state and every ``report_every`` states after it
+    :meth:`observe` says a progress report is due (``/crane/recorder/progress``, the
+    lock-step back-pressure of :class:`crane_ros.plant.RecorderPacer`).
+
+    Parameters
+    ----------
+    period_ns
+        Stamp spacing of consecutive states [ns].
+    report_every
+        States between two progress reports.
+    """
+
+    def __init__(self, period_ns: int = 1_000_000, report_every: int = 50):
+        self.period_ns = int(period_ns)
+        self.report_every = int(report_every)
+        self.last_ns: int | None = None
+        self.count = 0
+        self.missing = 0
+        self.gaps = 0
+
+    def observe(self, stamp_ns: int) -> bool:
+        """Account for one written state; True when a progress report is due."""
+        last = self.last_ns
+        if last is not None:
+            step = stamp_ns - last
+            if step > self.period_ns:
+                self.missing += round(step / self.period_ns) - 1
+                self.gaps += 1
+        if last is None or stamp_ns > last:
+            self.last_ns = stamp_ns
+        self.count += 1
+        return self.count == 1 or self.count % self.report_every == 0
 
 
 #: Offered QoS of the publishers of the 1 kHz topics (``names.DEEP_PUBLISHER_TOPICS``).

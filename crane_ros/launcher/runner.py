@@ -395,6 +395,9 @@ def _expectations(wanted: set[str], params: dict[str, Any]
             'topics', list(n.ALL_TOPICS))
         for topic in topics:
             need(topic, subs=1)
+        mode = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode')
+        if mode == 'lockstep' and n.TOPIC_JOINT_STATES in topics:
+            need(n.TOPIC_RECORDER_PROGRESS, pubs=1, subs=1)   # recorder -> plant (pacing)
     return exp, [graph.node_name(k) for k in sorted(wanted)]
 
 

@@ -29,8 +29,9 @@ from crane_ros import names
 from crane_ros.params import ParameterError, from_dict
 
 __all__ = [
-    'QOS_DEFAULT', 'QOS_SETPOINT', 'QOS_PUBLISH_DEEP', 'ns_to_stamp', 'stamp_to_ns',
-    'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main', 'ParameterError', 'names',
+    'QOS_DEFAULT', 'QOS_SETPOINT', 'QOS_LATCHED', 'QOS_PUBLISH_DEEP', 'ns_to_stamp',
+    'stamp_to_ns', 'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main',
+    'ParameterError', 'names',
     'JointStateEncoder', 'encode_joint_state', 'encode_point_stamped', 'encode_clock',
     'JointStateData', 'decode_joint_state', 'apply_sched_priority', 'SCHED_PRIORITY_ENV',
     'encode_float64_multi_array', 'decode_vector3_stamped',
@@ -47,6 +48,11 @@ QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """`/crane/setpoint`: TRANSIENT_LOCAL depth 1, so a late-joining controller gets the last one."""
+
+QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Latest-value topics (``/crane/recorder/progress``): a late subscriber gets the last one."""
 
 QOS_PUBLISH_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=names.DEEP_PUBLISHER_DEPTH,
                               reliability=ReliabilityPolicy.RELIABLE,

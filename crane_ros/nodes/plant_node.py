@@ -14,6 +14,11 @@ Time modes (DESIGN.md section 5):
   k, then step. If no command comes for ``lockstep_wall_timeout`` the plant switches to safe
   hold and steps on the 1 ms timer until commands return. The plant is the clock source: it
   turns its own ``use_sim_time`` off, so it does not receive its ``/clock`` back each step.
+  Back-pressure: once a recorder reports its progress on ``/crane/recorder/progress``, the
+  plant never computes a state more than ``recorder_window`` ahead of the latest state the
+  recorder has written (:class:`crane_ros.plant.RecorderPacer`), so a recorder slowed by CPU
+  contention slows the run instead of losing states; a stalled recorder is waited for at most
+  ``recorder_wait_timeout``.
 
 Hot path (issue 7): the state messages are packed as CDR bytes and published raw, commands
 arrive on a raw subscription and are parsed without rclpy message objects
@@ -37,11 +42,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
+from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.model import CraneParams
 from crane_ros.nodes.common import (decode_joint_state, declare_dataclass, encode_clock,
                                     encode_point_stamped, JointStateEncoder, QOS_DEFAULT,
-                                    QOS_PUBLISH_DEEP, run_nodes, stamp_to_ns, use_sim_time)
-from crane_ros.plant import DT_NS, PlantConfig, PlantSim
+                                    QOS_LATCHED, QOS_PUBLISH_DEEP, run_nodes, stamp_to_ns,
+                                    use_sim_time)
+from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import Rejected, joint_vector
 
 __all__ = ['PlantNode', 'main']
@@ -83,6 +90,13 @@ class PlantNode(Node):
                                  QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
                                  QOS_DEFAULT)
+        self.pacer: RecorderPacer | None = None
+        self._paced = False                 # lock-step: a command waits for the recorder
+        if self.lockstep:
+            self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
+                                       self.cfg.recorder_wait_timeout)
+            self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
+                                     self._on_recorder_progress, QOS_LATCHED, raw=True)
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
@@ -188,6 +202,14 @@ class PlantNode(Node):
                 self._start()
             return
         if self.lockstep:
+            if self._paced:
+                if self.pacer.stall_check(time.monotonic()):
+                    self.get_logger().warning(
+                        f'recorder progress stalled for {self.cfg.recorder_wait_timeout:g} s '
+                        f'at {self.pacer.recorded_ns * 1e-9:.3f} s: not waiting for it (the '
+                        'bag may miss states)')
+                    self._paced_step()
+                return
             waited = time.monotonic() - self._waiting_since
             if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
                 # Degraded lock-step: step on the wall timer with safe hold until a command
@@ -228,12 +250,29 @@ class PlantNode(Node):
             if stamp != self._stamp():
                 return  # answers an older state (e.g. after a resend): ignore
             self.sim.set_command(stamp, effort)
-            self._step(command_fresh=True)
-            self._waiting_since = time.monotonic()
+            if self.pacer.may_step(stamp + DT_NS, time.monotonic()):
+                self._step(command_fresh=True)
+                self._waiting_since = time.monotonic()
+            else:
+                self._paced = True   # stepped by _on_recorder_progress (or _on_tick on stall)
         else:
             self.sim.set_command(stamp, effort)
             if stamp == self._stamp() and self._behind() > 0:
                 self._step()   # catching up (see _on_tick), with the fresh command
+
+    def _paced_step(self) -> None:
+        self._paced = False
+        self._step(command_fresh=True)
+        self._waiting_since = time.monotonic()
+
+    def _on_recorder_progress(self, data: bytes) -> None:
+        stamp = stamp_from_cdr(data)
+        if stamp is None:
+            return
+        if self.pacer.update(stamp):
+            self.get_logger().info('recorder progress moves again: pacing on it')
+        if self._paced and self.pacer.may_step(self._stamp() + DT_NS, time.monotonic()):
+            self._paced_step()
 
     def _on_disturbance(self, msg: JointState) -> None:
         try:
@@ -253,6 +292,7 @@ class PlantNode(Node):
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
               f'late_disturbances={s.late_disturbances} fault={s.faulted} '
+              f'recorder_waits={self.pacer.waits if self.pacer else 0} '
               f'period_p50_us={p50:.0f} period_p99_us={p99:.0f} period_max_us={pmax:.0f}',
               file=sys.stderr, flush=True)
 

@@ -7,6 +7,12 @@ writes the summary and ``metadata.yaml``. After a SIGKILL,
 ``crane-sil bag reindex`` recovers everything up to the last flush (at most ``flush_interval``
 s lost).
 
+The recorder also accounts for the states it wrote
+(:class:`crane_ros.bag.recording.StateProgress`): on the first and every 50 states it
+publishes the latest stamp on ``/crane/recorder/progress`` (the plant paces a lock-step run on
+it, so nothing is lost there), and on close it reports states missing from the bag (real
+time: lost when the recorder lagged by more than the publishers' history).
+
 Log time is ``time.time_ns()`` when the callback runs (the EventsExecutor cannot pass
 ``MessageInfo``), so the file is in log-time order. Cost: rclpy's per-message dispatch (about
 25 us) dominates, which puts the recorder above its 15 % CPU target at 8-10 k messages/s (see
@@ -25,12 +31,15 @@ from typing import Any, Callable
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from crane_ros import names
+from crane_ros.bag.cdr import clock as encode_clock, stamp_from_cdr
 from crane_ros.bag.recording import (
-    contract_qos, default_bag_path, load_run_info, RecorderParams, SUBSCRIPTION_DEPTH)
+    contract_qos, default_bag_path, load_run_info, RecorderParams, StateProgress,
+    SUBSCRIPTION_DEPTH)
 from crane_ros.bag.writer import BagExistsError, BagWriter
-from crane_ros.nodes.common import declare_dataclass, node_main
+from crane_ros.nodes.common import declare_dataclass, node_main, QOS_LATCHED
 from crane_ros.params import ParameterError, to_dict
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
@@ -76,11 +85,15 @@ class RecorderNode(Node):
                 from None
         self._subs: list[Any] = []
         self.exit_code: int | None = None
+        self.progress = StateProgress()
+        self._pub_progress = self.create_publisher(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
+                                                   QOS_LATCHED)
         for topic in p.topics:
             msgtype = names.TOPIC_TYPES[topic]
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
             self._subscribe(topic, msg_class(msgtype))
         self.writer.flush()
+        self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
         # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
         period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
         self._timer = self.create_timer(period, self._tick,
@@ -102,7 +115,18 @@ class RecorderNode(Node):
                 write(topic, data, clock())
             except OSError as exc:
                 self._fail(exc)
-        return on_message
+
+        if topic != names.TOPIC_JOINT_STATES:
+            return on_message
+        observe = self.progress.observe
+        publish = self._pub_progress.publish
+
+        def on_state(data: bytes) -> None:
+            on_message(data)
+            stamp = stamp_from_cdr(data)
+            if stamp is not None and observe(stamp):
+                publish(encode_clock(stamp))
+        return on_state
 
     def _fail(self, exc: OSError) -> None:
         if self.exit_code is None:
@@ -124,6 +148,10 @@ class RecorderNode(Node):
         counts = {t.name: t.message_count for t in self.writer.topics}
         _LOG.info('bag %s closed: %s', path, counts)
         print(f'crane_recorder: wrote {path} ({sum(counts.values())} messages)', flush=True)
+        if self.progress.missing:
+            print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '
+                  f'of {names.TOPIC_JOINT_STATES} in {self.progress.gaps} gap(s) (lost before '
+                  'the recorder took them: it fell behind)', flush=True)
 
 
 def main(args: Any = None) -> int:
