@@ -23,6 +23,7 @@ __all__ = [
     'overshoot', 'steady_state_error', 'abs_stats', 'total_variation', 'manhattan_norms',
     'CommandTiming', 'command_timing', 'deviation', 'targets_from_setpoints', 'run_metrics',
     'RunMetrics', 'SURFACES', 'surfaces_array', 'metric_table', 'run_deviation',
+    'missing_samples',
 ]
 
 SURFACES = ('s1', 's2', 'S')
@@ -270,6 +271,28 @@ def command_timing(state_stamp: np.ndarray, state_log: np.ndarray, cmd_stamp: np
         p99_latency_ms=float(np.percentile(lat, 99)) if lat.size else math.nan)
 
 
+def missing_samples(stamp: np.ndarray, period_ns: int = 1_000_000) -> tuple[int, int]:
+    """Samples missing from a stream stamped every ``period_ns``: ``(missing, gaps)``.
+
+    The plant stamps consecutive states exactly one period apart in both time modes, so a jump
+    of ``n`` periods between neighbours in stamp order is ``n - 1`` lost states (a lagging
+    recorder); duplicates count nothing.
+
+    Parameters
+    ----------
+    stamp
+        Header stamps [ns], any order.
+    period_ns
+        Nominal spacing [ns].
+    """
+    st = np.unique(np.asarray(stamp, dtype=np.int64))
+    if st.size < 2:
+        return 0, 0
+    steps = np.rint(np.diff(st) / period_ns).astype(np.int64)
+    jumps = steps[steps > 1]
+    return int((jumps - 1).sum()), int(jumps.size)
+
+
 def deviation(stamp_a: np.ndarray, x_a: np.ndarray, stamp_b: np.ndarray,
               x_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Max and RMS of ``|x_a - x_b|`` over equal stamps, per column, and the number joined."""
@@ -318,6 +341,7 @@ class RunMetrics:
     faults: list[str]
     counts: dict[str, int]
     band: float = 0.02
+    states_missing: int = 0          # joint states lost before the recorder took them
 
     def rows(self) -> list[tuple[str, str, float | int | str]]:
         """Flat ``(metric, unit, value)`` rows, in table order."""
@@ -348,6 +372,7 @@ class RunMetrics:
                     ('commands late', '-', self.timing.late),
                     ('commands missed', '-', self.timing.missed),
                     ('command latency p99', 'ms', self.timing.p99_latency_ms)]
+        out.append(('states missing (gaps)', '-', self.states_missing))
         out.append(('faults', '-', len(self.faults)))
         return out
 
@@ -469,8 +494,9 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
         timing = command_timing(js.stamp, js.log_time, np.zeros(0, np.int64),
                                 np.zeros(0, np.int64))
     faults = list(fault.fields['text']) if fault is not None else []
+    missing = missing_samples(js.stamp)[0] if js is not None else 0
     return RunMetrics(duration, step, swing_max, swing_res, d_max, d_rms, peak, rms, tv,
-                      surfaces, timing, faults, counts, config.band)
+                      surfaces, timing, faults, counts, config.band, missing)
 
 
 def metric_table(runs: Mapping[str, RunMetrics]) -> str:

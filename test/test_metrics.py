@@ -208,6 +208,7 @@ def test_run_metrics_on_synthetic_bag():
         {'max': 3.0, 'mean': 3.0, 'final': 3.0, 'integral': 3.0 * t[-1]})
     assert rm.timing.late == 0 and rm.timing.missed == 0
     assert rm.faults == ['crane_plant: x: y']
+    assert rm.states_missing == 0
     table = M.metric_table({'run': rm})
     assert '| trolley_x settling time (2%) | s |' in table
     assert table.count('\n') == len(rm.rows()) + 1
@@ -250,3 +251,36 @@ def test_table_takes_the_union_of_rows():
     table = M.metric_table({'empty': empty, 'full': full})
     line = next(ln for ln in table.splitlines() if ln.startswith('| trolley_x overshoot'))
     assert line.split('|')[3].strip() == '-' and line.split('|')[4].strip() != '-'
+
+
+@pytest.mark.parametrize('stamps_ms, want', [
+    ([], (0, 0)), ([3], (0, 0)), ([0, 1, 2], (0, 0)), ([0, 2], (1, 1)),
+    ([0, 1, 5, 6, 9], (5, 2)), ([2, 0, 1, 1], (0, 0)),      # order and duplicates ignored
+])
+def test_missing_samples(stamps_ms, want):
+    assert M.missing_samples(np.array(stamps_ms, dtype=np.int64) * 1_000_000) == want
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sets(st.integers(min_value=1, max_value=498), max_size=200))
+def test_missing_samples_counts_every_dropped_inner_state(dropped):
+    grid = np.arange(500, dtype=np.int64) * 1_000_000 + 123
+    kept = np.array([s for k, s in enumerate(grid) if k not in dropped], dtype=np.int64)
+    missing, gaps = M.missing_samples(kept)
+    assert missing == len(dropped)
+    runs = sum(1 for k in dropped if k - 1 not in dropped)
+    assert gaps == runs
+
+
+def test_run_metrics_reports_missing_states():
+    data, _ = synthetic_bag()
+    js = data.topics[names.TOPIC_JOINT_STATES]
+    keep = np.ones(len(js.stamp), dtype=bool)
+    keep[100:130] = False
+    keep[400] = False
+    data.topics[names.TOPIC_JOINT_STATES] = TopicData(
+        js.topic, js.msgtype, js.log_time[keep], js.stamp[keep], js.names,
+        {k: v[keep] for k, v in js.fields.items()})
+    rm = M.run_metrics(data)
+    assert rm.states_missing == 31
+    assert ('states missing (gaps)', '-', 31) in rm.rows()
