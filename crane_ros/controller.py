@@ -59,6 +59,9 @@ class ControllerConfig:
         'fault the model'))
     u_max: tuple[float, float, float] = field(default=(10e3, 15e3, 30e3), metadata=_doc(
         'actuator limits trolley [N], bridge [N], drum [N m]'))
+    resync_gap: float = field(default=0.1, metadata=_doc(
+        'a state this far (graph time) after the previous one answered -> bumpless restart: '
+        'reference re-planned from the measured state, integrals re-initialised [s]'))
     state_timeout: float = field(default=0.5, metadata=_doc(
         'real time: no complete state for this long (wall) -> stale_state fault [s]'))
     lambda1_timeout: float = field(default=0.05, metadata=_doc(
@@ -92,7 +95,8 @@ class ControllerConfig:
         if self.cable_margin < 0.0:
             raise ParameterError(f"parameter 'cable_margin' must be >= 0, got "
                                  f'{self.cable_margin!r}')
-        for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing'):
+        for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing',
+                     'resync_gap'):
             require_positive(name, getattr(self, name))
         if self.initial_target is not None and len(self.initial_target) not in (0, 3):
             raise ParameterError("parameter 'initial_target' must be empty or have 3 entries, "
@@ -128,6 +132,7 @@ class StepOutput:
     s2: tuple[float, float, float]
     S: tuple[float, float, float]
     applied_setpoints: list[tuple[int, dict[int, float]]]
+    resync_gap_ns: int = 0        # > 0: this step restarted after a gap of that length [ns]
 
 
 class Controller:
@@ -168,6 +173,8 @@ class Controller:
                              divergence_factor=config.divergence_factor,
                              max_swing=config.max_swing)
         self.started = False
+        self.resyncs = 0
+        self._last_ns: int | None = None
 
     @property
     def adaptive(self) -> bool:
@@ -200,6 +207,12 @@ class Controller:
         if not self.started:
             self.start(t_ns, x)
         t = t_ns * 1e-9
+        gap = 0 if self._last_ns is None else t_ns - self._last_ns
+        self._last_ns = t_ns
+        if gap > self.config.resync_gap * 1e9:
+            self.resync(t_ns, x)
+        else:
+            gap = 0
         applied = self.queue.due(t_ns)
         for _, targets in applied:
             self.reference.set_targets(t, targets)
@@ -210,4 +223,21 @@ class Controller:
                                        lambda1 if self.adaptive else None)
         return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
                           ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
-                          applied_setpoints=applied)
+                          applied_setpoints=applied, resync_gap_ns=gap)
+
+    def resync(self, t_ns: int, x: Sequence[float]) -> None:
+        """Bumpless restart from the measured state ``x`` (12,) at ``t_ns``.
+
+        After an outage (states starved, the plant in safe hold) the crane has coasted while the
+        reference went on: the demand for the accumulated error (about 3e5 N on the bridge
+        after 0.8 s under CPU starvation) would end the run as ``diverged``. Instead the
+        reference is re-planned from the measured positions and velocities towards the same
+        targets and the integrals are re-initialised (reaching phase, ``xi = 0``), as at a new
+        setpoint. :meth:`step` calls it when a state comes more than ``resync_gap`` after the
+        previous one.
+        """
+        t = t_ns * 1e-9
+        self.reference.restart(t, x[:3], x[6:9])
+        pos, vel, _ = self.reference.sample(t)
+        self.law.reset(x, pos, vel)
+        self.resyncs += 1

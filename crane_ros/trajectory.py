@@ -279,6 +279,21 @@ class ReferenceGenerator:
         """Hold ``positions`` from ``t`` on (the initial target)."""
         self._profiles = [hold(t, float(p)) for p in positions]
 
+    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float]
+                ) -> None:
+        """Re-plan every axis from the measured state towards its current target.
+
+        Bumpless restart after an outage (the crane moved on its own while nothing was
+        commanded): each profile starts again at ``t`` from ``(position, velocity, 0)``, the
+        velocity clipped to the axis's ``v_max``, with this generator's mode and limits.
+        """
+        assert self._profiles is not None, 'reset() first'
+        for axis, (p, v) in enumerate(zip(positions, velocities)):
+            lim = self.limits[axis]
+            v0 = max(-lim.v_max, min(lim.v_max, float(v)))
+            self._profiles[axis] = make_profile(self.mode, t, (float(p), v0, 0.0),
+                                                self._profiles[axis].target, lim)
+
     @property
     def targets(self) -> tuple[float, ...]:
         """Current final targets of the axes."""

@@ -97,3 +97,53 @@ def test_disturbance_is_applied():
     assert res.fault is None
     assert res.x[:, 0].max() > 1e-3            # pushed away
     assert res.u[500, 0] < 0.0                  # and the controller pushes back
+
+
+def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: float = 25.0):
+    """Paper 5.1 with the controller absent during ``outage`` [s] (the plant's safe hold:
+    zero trolley/bridge force, drum holding torque), as when CPU starvation stops it."""
+    from crane_ros import model
+    from crane_ros.controller import ControllerFault
+
+    crane = model.CraneParams()
+    ctl = make_controller('bhsmc', resync_gap=resync_gap)
+    for t_sp, targets in STEP_51:
+        ctl.push_setpoint(int(t_sp * 1e9), targets)
+    x = np.asarray(paper_initial_state(), dtype=float)
+    peak = np.zeros(3)
+    late_swing = 0.0
+    for k in range(int(round(t_end * 1000))):
+        t = k * 1e-3
+        if outage[0] <= t < outage[1]:
+            u = (0.0, 0.0, model.holding_torque(x[:6], crane))
+        else:
+            try:
+                out = ctl.step(k * 1_000_000, x)
+            except ControllerFault as exc:
+                return dict(fault=exc.code, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs)
+            u = out.u
+            peak = np.maximum(peak, np.abs(out.demand))
+        x = model.step(x, u, 1e-3, crane)
+        model.check_state(x, crane)
+        if t >= t_end - 2.0:
+            late_swing = max(late_swing, float(np.degrees(np.abs(x[3:5])).max()))
+    return dict(fault=None, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs)
+
+
+@pytest.mark.parametrize('outage', [(1.0, 2.0), (2.6, 3.4), (4.0, 4.8)])
+def test_controller_outage_is_followed_by_a_bumpless_restart(outage):
+    """A 0.8-1 s controller outage mid-travel (seen in real time on a starved 2-core machine:
+    the first command after it asked 3e5 N and ended the run as ``diverged``)."""
+    res = _run_with_outage(0.1, outage)
+    assert res['fault'] is None and res['resyncs'] == 1
+    u_max = np.array([10e3, 15e3, 30e3])
+    assert np.all(res['peak'] <= 1.5 * u_max), res['peak']
+    assert np.allclose(res['x'][:3], TARGET, atol=0.1), res['x'][:3]
+    assert res['swing'] < 0.5
+
+
+def test_without_the_restart_an_outage_asks_for_an_order_of_magnitude_too_much():
+    """The contrast that makes the restart necessary (resync off)."""
+    res = _run_with_outage(1e6, (1.0, 2.0))
+    assert res['resyncs'] == 0
+    assert res['fault'] == 'diverged' or res['peak'][:2].max() > 10 * 15e3, res['peak']

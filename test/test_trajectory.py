@@ -153,3 +153,26 @@ def test_scurve_end_point_is_continuous_for_any_limits(v0, a0, target, v, a, j):
     assert end[0] == pytest.approx(target, abs=1e-6)
     assert end[1] == pytest.approx(0.0, abs=1e-6)
     assert abs(end[2]) <= 1e-6 + 1e-8 * j
+
+
+@pytest.mark.parametrize('mode', ['scurve', 'trapezoid', 'step'])
+@pytest.mark.parametrize('v_meas', [0.0, 1.2, -0.8, 7.5])
+def test_restart_replans_from_the_measured_state_to_the_same_target(mode, v_meas):
+    lim = AxisLimits(3.0, 1.0, 2.0, 1.0)
+    gen = ReferenceGenerator(mode, [lim] * 3)
+    gen.reset(0.0, [0.0, 0.0, 0.0])
+    gen.set_targets(0.0, {0: 10.0, 1: -4.0})
+    gen.restart(2.0, [3.5, -1.0, 0.2], [v_meas, -v_meas, 0.0])
+    assert gen.targets == (10.0, -4.0, 0.0)
+    pos, vel, _ = gen.sample(2.0)
+    if mode == 'step':
+        assert pos == [10.0, -4.0, 0.0]
+        return
+    assert pos == pytest.approx([3.5, -1.0, 0.2])
+    if mode == 'scurve':
+        # starts with the measured velocity, clipped to v_max
+        clip = max(-3.0, min(3.0, v_meas))
+        assert vel == pytest.approx([clip, -clip, 0.0])
+    end = 2.0 + 60.0
+    assert gen.sample(end)[0] == pytest.approx([10.0, -4.0, 0.0], abs=1e-9)
+    assert not gen.moving(end)

@@ -216,6 +216,11 @@ class ControllerNode(Node):
             self._fault_code = exc.code
             self._fault(exc.code, f'{exc.message}; commanding stopped at stamp {stamp} ns')
             return
+        if out.resync_gap_ns:
+            self.get_logger().warning(
+                f'no state answered for {out.resync_gap_ns * 1e-9:.3f} s (graph time) before '
+                f'{stamp * 1e-9:.3f} s: restarted bumplessly (reference re-planned from the '
+                'measured state, integrals re-initialised)')
         for sp_stamp, targets in out.applied_setpoints:
             self.get_logger().info(
                 'setpoint applied at %.3f s: %s' % (stamp * 1e-9, ', '.join(
@@ -321,7 +326,8 @@ class ControllerNode(Node):
         """Log the run's counters (called by run_nodes on shutdown)."""
         print(f'[crane_controller] commands={self.n_commands} '
               f'rejected_setpoints={self.n_rejected_setpoints} '
-              f'nominal_fallbacks={self.n_nominal_fallbacks} fault={self._fault_code}',
+              f'nominal_fallbacks={self.n_nominal_fallbacks} resyncs={self.ctl.resyncs} '
+              f'fault={self._fault_code}',
               file=sys.stderr, flush=True)
 
 
