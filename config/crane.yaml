@@ -30,4 +30,4 @@ crane_plant:
     lockstep_wall_timeout: 1.0                      # [s wall] lock-step wait for a command before safe hold
     min_subscribers: 0                              # start once /crane/joint_states has this many subscribers
     recorder_window: 0.25                           # [s graph time] lock-step: run at most this far ahead of the recorder's progress; 0 = off
-    recorder_wait_timeout: 2.0                      # [s wall] lock-step: stop waiting for a recorder whose progress stalls this long
+    recorder_wait_timeout: 10.0                     # [s wall] lock-step: stop waiting for a recorder whose progress stalls this long

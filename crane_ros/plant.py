@@ -62,7 +62,7 @@ class PlantConfig:
         default=0.25, metadata=_doc('lock-step: never run more than this far (graph time) '
                                     'ahead of the recorder\'s progress; 0: never wait [s]'))
     recorder_wait_timeout: float = field(
-        default=2.0, metadata=_doc('lock-step: stop waiting for a recorder whose progress '
+        default=10.0, metadata=_doc('lock-step: stop waiting for a recorder whose progress '
                                    'stalls this long (wall) [s]'))
 
     def __post_init__(self) -> None:

@@ -202,19 +202,18 @@ class PlantNode(Node):
                 self._start()
             return
         if self.lockstep:
+            now = time.monotonic()
             if self._paced:
-                if self.pacer.stall_check(time.monotonic()):
-                    self.get_logger().warning(
-                        f'recorder progress stalled for {self.cfg.recorder_wait_timeout:g} s '
-                        f'at {self.pacer.recorded_ns * 1e-9:.3f} s: not waiting for it (the '
-                        'bag may miss states)')
+                if self._recorder_stalled(now):
                     self._paced_step()
                 return
-            waited = time.monotonic() - self._waiting_since
+            waited = now - self._waiting_since
             if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
                 # Degraded lock-step: step on the wall timer with safe hold until a command
-                # answers the current state again.
-                self._step(command_fresh=False)
+                # answers the current state again (paced on the recorder like normal steps).
+                if self.pacer.may_step(self._stamp() + DT_NS, now) \
+                        or self._recorder_stalled(now):
+                    self._step(command_fresh=False)
             return
         behind = self._behind()
         if behind > _MAX_CATCH_UP:
@@ -259,6 +258,16 @@ class PlantNode(Node):
             self.sim.set_command(stamp, effort)
             if stamp == self._stamp() and self._behind() > 0:
                 self._step()   # catching up (see _on_tick), with the fresh command
+
+    def _recorder_stalled(self, now: float) -> bool:
+        """True (once, with a warning) when the current wait for the recorder times out."""
+        if not self.pacer.stall_check(now):
+            return False
+        self.get_logger().warning(
+            f'recorder progress stalled for {self.cfg.recorder_wait_timeout:g} s at '
+            f'{self.pacer.recorded_ns * 1e-9:.3f} s: not waiting for it (the bag may miss '
+            'states)')
+        return True
 
     def _paced_step(self) -> None:
         self._paced = False
