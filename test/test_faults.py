@@ -209,9 +209,17 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
     from crane_ros import model
 
     bag, rec, ctl, plant = _start_graph(tmp_path, rosenv, procs, _scenario(mode=mode))
+
+    def holds() -> int:
+        return plant.output().count('crane_plant: command_timeout')
+
+    before = holds()    # (a start-up hold under load is possible in real time)
     os.kill(ctl.pid, signal.SIGKILL)
     assert ctl.wait(10) == -signal.SIGKILL
-    time.sleep(1.5 if mode == 'realtime' else 3.0)   # lock-step: 1 s wall wait, then hold
+    # The hold starts when the plant says so (lock-step: after its 1 s wall wait); waiting
+    # for its log line instead of a fixed time keeps the test valid on a starved machine.
+    assert wait_for(lambda: holds() > before, 30.0), plant.output()[-2000:]
+    time.sleep(1.5)   # >= 200 held states in real time; lock-step paced on the recorder
     assert plant.popen.poll() is None, 'the plant must survive its controller'
     rec.signal(signal.SIGINT)
     assert rec.wait(20) == 0, rec.output()[-2000:]
