@@ -1,9 +1,12 @@
 """The launcher's own ROS node: watches the graph and publishes the scenario's setpoints.
 
-It subscribes to ``/crane/joint_states`` and ``/crane/effort_command`` *serialized* (only the
-header stamp is read, straight from the CDR bytes, so 1 kHz costs almost nothing) and to
-``/crane/fault``; it publishes ``/crane/setpoint``. Graph time is the stamp of the latest
-state relative to the first one (lock-step stamps start at 0).
+It takes ``/crane/joint_states`` and ``/crane/effort_command`` *serialized* and *polled*: the
+two subscriptions belong to a node that is never spun, and a 20 ms timer drains them with
+``take_message`` (about 3 us a message instead of an executor dispatch for each of 2000
+messages a second; only the header stamp is read, straight from the CDR bytes). Late
+commands are judged from the middleware's receive times (:class:`LoopCounter`). It also
+subscribes to ``/crane/fault`` and publishes ``/crane/setpoint``. Graph time is the stamp of
+the latest state relative to the first one (lock-step stamps start at 0).
 
 Start gate: the plant waits for ``min_subscribers`` subscriptions of ``/crane/joint_states``;
 the launcher counts one more than the graph has and adds that last one
@@ -20,8 +23,9 @@ import time
 from typing import Mapping, Sequence
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -29,7 +33,15 @@ from std_msgs.msg import String
 
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
-from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT, QOS_SETPOINT
+from crane_ros.launcher.progress import LoopCounter
+from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT
+
+#: The polled 1 kHz subscriptions keep 1 s: a launcher starved for that long loses counts.
+_QOS_POLLED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+#: Drain period of the polled subscriptions [s wall].
+POLL_PERIOD = 0.02
 
 __all__ = ['Fault', 'RECOVERABLE', 'parse_fault', 'stamp_from_cdr', 'Monitor', 'MonitorContext']
 
@@ -79,44 +91,62 @@ class Monitor(Node):
         self.lockstep = lockstep
         self.t0_ns: int | None = 0 if lockstep else None
         self.last_stamp_ns: int | None = None
-        self.states = 0
-        self.commands = 0
-        self.late_commands = 0
+        self.counter = LoopCounter(count_late=not lockstep)
         self.faults: list[Fault] = []
         self.first_state_wall: float | None = None
         self.last_state_wall: float | None = None
         self._last_state_raw: bytes | None = None
         self._lock = threading.Lock()
         self._gate: Node | None = None
-        self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
-                                 QOS_DEFAULT, raw=True)
-        self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
-                                 QOS_DEFAULT, raw=True)
+        # Polled, never spun (see the module docstring); the callbacks are never called.
+        self._poll: Node | None = rclpy.create_node(f'{name}_poll', context=context)
+        self._sub_state = self._poll.create_subscription(
+            JointState, names.TOPIC_JOINT_STATES, _never, _QOS_POLLED, raw=True)
+        self._sub_cmd = self._poll.create_subscription(
+            JointState, names.TOPIC_EFFORT_COMMAND, _never, _QOS_POLLED, raw=True)
+        self.create_timer(POLL_PERIOD, self._drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(String, names.TOPIC_FAULT, self._on_fault,
                                  QoSProfile(depth=100))
         self.pub_setpoint = self.create_publisher(JointState, names.TOPIC_SETPOINT,
                                                   QOS_SETPOINT)
 
-    # ------------------------------------------------------------------ callbacks
-    def _on_state(self, data: bytes) -> None:
-        stamp = stamp_from_cdr(data)
-        if stamp is None:
-            return
-        now = time.monotonic()
-        if self.t0_ns is None:
-            self.t0_ns = stamp
-        if self.first_state_wall is None:
-            self.first_state_wall = now
-        self.last_state_wall = now
-        self.last_stamp_ns = stamp
-        self._last_state_raw = data
-        self.states += 1
+    @property
+    def states(self) -> int:
+        """States taken so far."""
+        return self.counter.states
 
-    def _on_command(self, data: bytes) -> None:
-        self.commands += 1
-        if not self.lockstep and self.last_stamp_ns is not None \
-                and (stamp_from_cdr(data) or 0) < self.last_stamp_ns:
-            self.late_commands += 1
+    @property
+    def commands(self) -> int:
+        """Commands taken so far."""
+        return self.counter.commands
+
+    @property
+    def late_commands(self) -> int:
+        """Real time: commands received after the next state (0 in lock-step)."""
+        return self.counter.late_commands
+
+    # ------------------------------------------------------------------ polling
+    def _drain(self) -> None:
+        """Take every state, then every command, that arrived since the last drain."""
+        latest = None
+        for data, recv in _take_all(self._sub_state):
+            stamp = stamp_from_cdr(data)
+            if stamp is None:
+                continue
+            if self.t0_ns is None:
+                self.t0_ns = stamp
+            self.counter.state(stamp, recv)
+            latest = (stamp, data)
+        if latest is not None:
+            now = time.monotonic()
+            if self.first_state_wall is None:
+                self.first_state_wall = now
+            self.last_state_wall = now
+            self.last_stamp_ns, self._last_state_raw = latest
+        for data, recv in _take_all(self._sub_cmd):
+            stamp = stamp_from_cdr(data)
+            if stamp is not None:
+                self.counter.command(stamp, recv)
 
     def _on_fault(self, msg: String) -> None:
         with self._lock:
@@ -150,12 +180,14 @@ class Monitor(Node):
                 QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
 
     def destroy_node(self) -> None:
-        if self._gate is not None:
-            try:
-                self._gate.destroy_node()
-            except Exception:  # noqa: BLE001
-                pass
-            self._gate = None
+        for attr in ('_gate', '_poll'):
+            node = getattr(self, attr)
+            if node is not None:
+                try:
+                    node.destroy_node()
+                except Exception:  # noqa: BLE001
+                    pass
+                setattr(self, attr, None)
         super().destroy_node()
 
     # ------------------------------------------------------------------ queries
@@ -187,6 +219,23 @@ class Monitor(Node):
         base = self.t0_ns if self.t0_ns is not None else 0
         stamp = base + int(round(t * 1e9))
         self.pub_setpoint.publish(make_joint_state(stamp, list(targets), targets.values()))
+
+
+def _never(_msg: bytes) -> None:   # the polled subscriptions' callback (never called)
+    raise AssertionError('a polled subscription was spun')
+
+
+def _take_all(sub) -> list[tuple[bytes, int]]:
+    """Every message waiting in ``sub`` with its middleware receive time [ns]."""
+    out = []
+    handle = sub.handle
+    with handle:
+        while True:
+            taken = handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return out
+            data, info = taken
+            out.append((data, info.get('received_timestamp') or time.time_ns()))
 
 
 class MonitorContext:

@@ -6,13 +6,14 @@ a plain line is printed every ``interval`` seconds.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 import sys
 import time
 from typing import TextIO
 
-__all__ = ['ProgressSnapshot', 'Progress', 'format_bar', 'STEP']
+__all__ = ['ProgressSnapshot', 'Progress', 'format_bar', 'STEP', 'LoopCounter']
 
 #: Plant step [s of graph time] (DESIGN.md section 2).
 STEP = 1e-3
@@ -33,6 +34,65 @@ class ProgressSnapshot:
     def late_percent(self) -> float:
         """Late commands in percent of the commands seen."""
         return 100.0 * self.late / self.commands if self.commands else 0.0
+
+
+class LoopCounter:
+    """States, commands and late commands of a running graph, from their receive times.
+
+    The launcher takes the 1 kHz topics in batches (it polls them), so arrival order between
+    the two topics is not the order it sees them in; each message carries its middleware
+    receive time instead. A command answering state ``k`` is *late* when the first state
+    stamped after ``k`` was received before it (the definition of
+    :func:`crane_ros.metrics.command_timing`). States arrive in stamp order.
+
+    Parameters
+    ----------
+    count_late
+        False in lock-step (there a command is never late by construction).
+    keep
+        Recent states remembered for the late check.
+    """
+
+    def __init__(self, count_late: bool = True, keep: int = 4096):
+        self.count_late = count_late
+        self.keep = int(keep)
+        self.states = 0
+        self.commands = 0
+        self.late_commands = 0
+        self._stamps: list[int] = []        # recent state stamps, increasing
+        self._recv: list[int] = []          # their receive times [ns]
+        self._pending: list[tuple[int, int]] = []   # commands whose next state is unseen
+
+    def state(self, stamp_ns: int, recv_ns: int) -> None:
+        """Account for one state."""
+        self.states += 1
+        if not self.count_late:
+            return
+        if self._stamps and stamp_ns <= self._stamps[-1]:
+            return                          # out of order or repeated: not a next state
+        self._stamps.append(stamp_ns)
+        self._recv.append(recv_ns)
+        if len(self._stamps) > 2 * self.keep:
+            del self._stamps[:self.keep], self._recv[:self.keep]
+        if self._pending:
+            still = []
+            for cmd_stamp, cmd_recv in self._pending:
+                if stamp_ns > cmd_stamp:
+                    self.late_commands += recv_ns < cmd_recv
+                else:
+                    still.append((cmd_stamp, cmd_recv))
+            self._pending = still
+
+    def command(self, stamp_ns: int, recv_ns: int) -> None:
+        """Account for one command (answering the state stamped ``stamp_ns``)."""
+        self.commands += 1
+        if not self.count_late:
+            return
+        i = bisect_right(self._stamps, stamp_ns)
+        if i < len(self._stamps):
+            self.late_commands += self._recv[i] < recv_ns
+        elif len(self._pending) < self.keep:
+            self._pending.append((stamp_ns, recv_ns))
 
 
 def format_bar(fraction: float, width: int = 24) -> str:
