@@ -386,6 +386,8 @@ def _expectations(wanted: set[str], params: dict[str, Any]
     need(n.TOPIC_JOINT_STATES, pubs=1, subs=1)        # plant -> monitor
     need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=2)      # controller -> plant, monitor
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
+    # plant, controller -> monitor: a fault must not be published before its reader matched
+    need(n.TOPIC_FAULT, pubs=('plant' in wanted) + ('controller' in wanted), subs=1)
     if 'fuzzy_tuner' in wanted:
         need(n.TOPIC_LAMBDA1, pubs=1, subs=1)         # tuner -> controller
     if 'disturbance' in wanted:
@@ -401,6 +403,10 @@ def _expectations(wanted: set[str], params: dict[str, Any]
     return exp, [graph.node_name(k) for k in sorted(wanted)]
 
 
+#: After the run's duration is reached, faults are still taken for this long [s wall].
+_FAULT_GRACE = 0.1
+
+
 def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs: _Signals,
                result: RunResult, say, stream: TextIO,
                expect: tuple[dict[str, tuple[int, int]], list[str]]) -> None:
@@ -412,6 +418,7 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
     pending = list(sc.timed_setpoints)
     t_start = time.monotonic()
     gate_at: float | None = None
+    end_at: float | None = None
     failures: list[str] = []
     with MonitorContext(result.domain_id or 0, sc.mode == 'lockstep') as mon:
         while True:
@@ -491,8 +498,13 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                 progress.message(f'error: {result.reason}')
                 break
             if not options.open_ended and gt >= sc.duration:
-                result.exit_code = EXIT_OK if not result.reason else EXIT_FAILED
-                break
+                # One more pass of the loop for a fault already on its way (the monitor
+                # thread may have taken it just after this loop looked).
+                if end_at is None:
+                    end_at = now + _FAULT_GRACE
+                elif now >= end_at:
+                    result.exit_code = EXIT_OK if not result.reason else EXIT_FAILED
+                    break
         # Stop the graph first (within the budget), then take the monitor down.
         result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
         if mon.started:
