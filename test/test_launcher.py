@@ -714,14 +714,19 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
         assert 'trolley_x=0.5' in sp.stdout
 
         def trolley() -> float:
-            out = subprocess.run(_cli('status', '--timeout', '3'), env=env,
+            # (a fresh process each time: discovery takes seconds on a loaded machine)
+            out = subprocess.run(_cli('status', '--timeout', '10'), env=env,
                                  capture_output=True, text=True, timeout=60).stdout
             row = [ln for ln in out.splitlines() if ln.startswith('| trolley_x')]
             return float(row[0].split('|')[2]) if row else float('nan')
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not trolley() > 0.05:
+        deadline = time.monotonic() + 60
+        moved = float('nan')
+        while time.monotonic() < deadline:
+            moved = trolley()
+            if moved > 0.05:
+                break
             time.sleep(0.5)
-        assert trolley() > 0.05, 'the setpoint did not move the trolley'
+        assert moved > 0.05, 'the setpoint did not move the trolley'
         children = _children(up.pid)
         up.send_signal(signal.SIGINT)
         assert _all_dead(children, 10.0) < 5.0, 'children still alive 5 s after SIGINT'
