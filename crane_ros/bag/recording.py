@@ -102,6 +102,8 @@ class RecorderParams:
                'on SIGKILL (0 = by chunk size only)'})
     topics: tuple[str, ...] = dataclasses.field(default=names.ALL_TOPICS, metadata={
         'doc': 'topics to record (contract topics only: their types are known)'})
+    poll_interval: float = dataclasses.field(default=0.005, metadata={
+        'doc': 'take the arrived messages this often [s wall]'})
     run_info_file: str = dataclasses.field(default='', metadata={
         'doc': "YAML file with scenario, parameters and version to embed ('' = version only)"})
 
@@ -109,6 +111,10 @@ class RecorderParams:
         require_in('compression', self.compression, sorted(COMPRESSIONS))
         require_positive('chunk_size', self.chunk_size)
         require_nonnegative('flush_interval', self.flush_interval)
+        require_positive('poll_interval', self.poll_interval)
+        if self.poll_interval > 0.1:
+            raise ParameterError("parameter 'poll_interval' must be <= 0.1 s (the lock-step "
+                                 f'plant waits for the recorder), got {self.poll_interval!r}')
         if self.flush_interval > 1.0:
             raise ParameterError("parameter 'flush_interval' must be <= 1.0 s (loss bound), "
                                  f'got {self.flush_interval!r}')

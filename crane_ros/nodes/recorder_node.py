@@ -13,21 +13,25 @@ publishes the latest stamp on ``/crane/recorder/progress`` (the plant paces a lo
 it, so nothing is lost there), and on close it reports states missing from the bag (real
 time: lost when the recorder lagged by more than the publishers' history).
 
-Log time is ``time.time_ns()`` when the callback runs (the EventsExecutor cannot pass
-``MessageInfo``), so the file is in log-time order. Cost: rclpy's per-message dispatch (about
-25 us) dominates, which puts the recorder above its 15 % CPU target at 8-10 k messages/s (see
-``bench/bench_recorder.py``). Draining plain rcl subscriptions from a timer with
-``take_message`` was 2x cheaper, but lost up to 17 % of the messages of a real lock-step graph
-(fine with a simple publisher), so it is not used.
+Polled: the subscriptions belong to a second node (``crane_recorder_poll``) that no executor
+spins; a ``poll_interval`` timer drains them with ``take_message`` (about 3 us a message,
+where an executor dispatch cost about 25 us, the recorder's largest cost at 8-10 k messages/s,
+``bench/bench_recorder.py``). Log time is the middleware's receive time of each message; a
+batch is written in log-time order. ``close()`` drains once more, so what arrived before the
+signal is in the bag. (An earlier take-drain lost up to 17 % of a lock-step graph's messages;
+that was before the 1 kHz publishers kept 1000 samples and the plant was paced on the
+recorder. Now a lock-step bag is complete: test_faults.py, test_recorder_node.py.)
 """
 
 from __future__ import annotations
 
+import bisect
 import importlib
 import logging
 import time
-from typing import Any, Callable
+from typing import Any
 
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -45,6 +49,9 @@ from crane_ros.params import ParameterError, to_dict
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
 
 _LOG = logging.getLogger(__name__)
+
+#: Messages received this recently wait for the next drain (log-time order of the file) [ns].
+_HOLD_BACK_NS = 2_000_000
 
 
 def msg_class(msgtype: str) -> type:
@@ -83,50 +90,75 @@ class RecorderNode(Node):
         except OSError as exc:
             raise ParameterError(f"parameter 'bag_path': cannot create {bag_path}: {exc}") \
                 from None
-        self._subs: list[Any] = []
+        self._subs: list[tuple[str, Any]] = []
+        self._held: list[tuple[int, int, str, bytes]] = []   # taken, not written yet
+        self._seq = 0
         self.exit_code: int | None = None
         self.progress = StateProgress()
         self._pub_progress = self.create_publisher(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
                                                    QOS_LATCHED)
+        self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
+                                                    context=self.context)
         for topic in p.topics:
             msgtype = names.TOPIC_TYPES[topic]
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
-            self._subscribe(topic, msg_class(msgtype))
+            self._subs.append((topic, self._poll.create_subscription(
+                msg_class(msgtype), topic, _never, subscription_qos(topic), raw=True)))
         self.writer.flush()
         self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
         # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._drain_timer = self.create_timer(p.poll_interval, self.drain, clock=steady)
         period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
-        self._timer = self.create_timer(period, self._tick,
-                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = self.create_timer(period, self._tick, clock=steady)
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
 
-    def _subscribe(self, topic: str, cls: type) -> None:
-        self._subs.append(self.create_subscription(
-            cls, topic, self._callback(topic), subscription_qos(topic), raw=True))
+    def drain(self, final: bool = False) -> int:
+        """Write the messages that arrived since the last drain, in receive-time order.
 
-    def _callback(self, topic: str) -> Callable[[bytes], None]:
+        Messages received in the last ``_HOLD_BACK_NS`` are kept for the next drain (one of
+        another topic received just before them may not be takeable yet), so the file stays
+        in log-time order; ``final`` writes everything. Returns the number written.
+        """
+        if self.writer.closed:
+            return 0
+        cutoff = time.time_ns() - _HOLD_BACK_NS
+        batch = self._held
+        for topic, sub in self._subs:
+            handle = sub.handle
+            with handle:
+                while True:
+                    taken = handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    self._seq += 1
+                    batch.append((info.get('received_timestamp') or time.time_ns(),
+                                  self._seq, topic, data))
+        if not batch:
+            return 0
+        batch.sort()
+        n = len(batch) if final else bisect.bisect_right(batch, (cutoff, 1 << 62))
+        self._held = batch[n:]
         write = self.writer.write
-        clock = time.time_ns
-
-        def on_message(data: bytes) -> None:
-            try:
-                write(topic, data, clock())
-            except OSError as exc:
-                self._fail(exc)
-
-        if topic != names.TOPIC_JOINT_STATES:
-            return on_message
         observe = self.progress.observe
-        publish = self._pub_progress.publish
-
-        def on_state(data: bytes) -> None:
-            on_message(data)
-            stamp = stamp_from_cdr(data)
-            if stamp is not None and observe(stamp):
-                publish(encode_clock(stamp))
-        return on_state
+        state_topic = names.TOPIC_JOINT_STATES
+        report = None
+        try:
+            for k in range(n):
+                recv, _, topic, data = batch[k]
+                write(topic, data, recv)
+                if topic == state_topic:
+                    stamp = stamp_from_cdr(data)
+                    if stamp is not None and observe(stamp):
+                        report = stamp
+        except OSError as exc:
+            self._fail(exc)
+        if report is not None:
+            self._pub_progress.publish(encode_clock(report))
+        return n
 
     def _fail(self, exc: OSError) -> None:
         if self.exit_code is None:
@@ -141,9 +173,19 @@ class RecorderNode(Node):
             self._fail(exc)
 
     def close(self) -> None:
-        """Finalise the bag (summary + metadata.yaml); idempotent."""
+        """Take what has arrived, finalise the bag (summary + metadata.yaml); idempotent."""
         if getattr(self, 'writer', None) is None or self.writer.closed:
             return
+        try:
+            self.drain(final=True)
+        except Exception as exc:  # noqa: BLE001 - the context may be gone: close anyway
+            _LOG.warning('last drain failed: %s', exc)
+        if self._poll is not None:
+            try:
+                self._poll.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+            self._poll = None
         path = self.writer.close()
         counts = {t.name: t.message_count for t in self.writer.topics}
         _LOG.info('bag %s closed: %s', path, counts)
@@ -152,6 +194,10 @@ class RecorderNode(Node):
             print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '
                   f'of {names.TOPIC_JOINT_STATES} in {self.progress.gaps} gap(s) (lost before '
                   'the recorder took them: it fell behind)', flush=True)
+
+
+def _never(_msg: bytes) -> None:   # the polled subscriptions' callback (never called)
+    raise AssertionError('a polled subscription was spun')
 
 
 def main(args: Any = None) -> int:
