@@ -53,11 +53,12 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
             return False
 
         assert wait_for(find_controller, 60.0)
-        results = list(tmp_path.glob('*/logs'))
-        assert wait_for(lambda: any('crane_plant' in p.read_text(errors='replace') and
-                                    'mode=realtime' in p.read_text(errors='replace')
-                                    for d in results for p in d.glob('*.log')), 60.0)
-        time.sleep(2.0)   # well into the run
+
+        def recorded() -> int:   # about 350 kB per second of the run (zstd)
+            return sum(f.stat().st_size for f in tmp_path.glob('*/bag/*.mcap'))
+        # Well into the run: commands flow (the plant's watchdog is armed by the first
+        # command; the start gate may open seconds after the nodes are up on a loaded machine)
+        assert wait_for(lambda: recorded() > 350_000, 60.0), 'the run did not start'
         os.kill(pid, signal.SIGSTOP)
         time.sleep(0.2)
         os.kill(pid, signal.SIGCONT)
@@ -66,8 +67,25 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
         if launcher.poll() is None:
             launcher.kill()
     assert launcher.returncode == 0, out
-    assert 'command_timeout' in out and 'recoverable' in out
-    result = yaml.safe_load(next(tmp_path.glob('*/result.yaml')).read_text())
+    # Where was the plant during the stall? In about half of the runs here it did not step
+    # while the controller was stopped (its graph time stood still: a stopped subscriber
+    # process blocked its publisher in the middleware, docs/reliability.md); then there is
+    # nothing to hold. When it stepped through the stall, it must have held.
+    import numpy as np
+    from crane_ros.bag.reader import load_bag
+    run_dir = next(tmp_path.glob('*/bag')).parent
+    data = load_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
+    js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
+    cl = np.sort(cmd.log_time)
+    gap = int(np.argmax(np.diff(cl)))
+    assert cl[gap + 1] - cl[gap] > 150_000_000, 'no command gap: the stall did not happen'
+    inside = (js.log_time > cl[gap]) & (js.log_time < cl[gap + 1])
+    stepped = int(inside.sum())
+    if stepped < 25:   # fewer steps than the 20 ms watchdog needs (plus jitter)
+        return
+    assert 'command_timeout' in out and 'recoverable' in out, (stepped, out)
+    result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     assert result['recoverable_faults'] >= 1
-    plant_log = next(tmp_path.glob('*/logs/plant.log')).read_text()
-    assert 'commands are back' in plant_log
+    held = js.fields['effort'][inside]
+    assert np.any((held[:, 0] == 0.0) & (held[:, 1] == 0.0)), 'no safe-hold state in the stall'
+    assert 'commands are back' in (run_dir / 'logs' / 'plant.log').read_text()
