@@ -283,8 +283,7 @@ class RecorderPacer:
             return False
         self.recorded_ns = int(recorded_ns)
         resumed, self.stalled = self.stalled, False
-        if self._wait_since is not None:
-            self._wait_since = None
+        self._wait_since = None
         return resumed
 
     def may_step(self, next_stamp_ns: int, now: float) -> bool:

@@ -34,7 +34,8 @@ from std_msgs.msg import String
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.launcher.progress import LoopCounter
-from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT
+from crane_ros.nodes.common import (create_polled_subscription, make_joint_state,
+                                    QOS_SETPOINT, take_all)
 
 #: The polled 1 kHz subscriptions keep 1 s: a launcher starved for that long loses counts.
 _QOS_POLLED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -98,12 +99,12 @@ class Monitor(Node):
         self._last_state_raw: bytes | None = None
         self._lock = threading.Lock()
         self._gate: Node | None = None
-        # Polled, never spun (see the module docstring); the callbacks are never called.
+        # Polled, never spun (see the module docstring).
         self._poll: Node | None = rclpy.create_node(f'{name}_poll', context=context)
-        self._sub_state = self._poll.create_subscription(
-            JointState, names.TOPIC_JOINT_STATES, _never, _QOS_POLLED, raw=True)
-        self._sub_cmd = self._poll.create_subscription(
-            JointState, names.TOPIC_EFFORT_COMMAND, _never, _QOS_POLLED, raw=True)
+        self._sub_state = create_polled_subscription(
+            self._poll, JointState, names.TOPIC_JOINT_STATES, _QOS_POLLED)
+        self._sub_cmd = create_polled_subscription(
+            self._poll, JointState, names.TOPIC_EFFORT_COMMAND, _QOS_POLLED)
         self.create_timer(POLL_PERIOD, self._drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(String, names.TOPIC_FAULT, self._on_fault,
                                  QoSProfile(depth=100))
@@ -129,7 +130,7 @@ class Monitor(Node):
     def _drain(self) -> None:
         """Take every state, then every command, that arrived since the last drain."""
         latest = None
-        for data, recv in _take_all(self._sub_state):
+        for data, recv in take_all(self._sub_state):
             stamp = stamp_from_cdr(data)
             if stamp is None:
                 continue
@@ -143,7 +144,7 @@ class Monitor(Node):
                 self.first_state_wall = now
             self.last_state_wall = now
             self.last_stamp_ns, self._last_state_raw = latest
-        for data, recv in _take_all(self._sub_cmd):
+        for data, recv in take_all(self._sub_cmd):
             stamp = stamp_from_cdr(data)
             if stamp is not None:
                 self.counter.command(stamp, recv)
@@ -219,23 +220,6 @@ class Monitor(Node):
         base = self.t0_ns if self.t0_ns is not None else 0
         stamp = base + int(round(t * 1e9))
         self.pub_setpoint.publish(make_joint_state(stamp, list(targets), targets.values()))
-
-
-def _never(_msg: bytes) -> None:   # the polled subscriptions' callback (never called)
-    raise AssertionError('a polled subscription was spun')
-
-
-def _take_all(sub) -> list[tuple[bytes, int]]:
-    """Every message waiting in ``sub`` with its middleware receive time [ns]."""
-    out = []
-    handle = sub.handle
-    with handle:
-        while True:
-            taken = handle.take_message(sub.msg_type, True)
-            if taken is None:
-                return out
-            data, info = taken
-            out.append((data, info.get('received_timestamp') or time.time_ns()))
 
 
 class MonitorContext:

@@ -12,6 +12,7 @@ import os
 import signal
 import struct
 import sys
+import time
 import typing
 from typing import Any, Callable, Iterable, NamedTuple, Sequence, TypeVar
 
@@ -34,7 +35,8 @@ __all__ = [
     'ParameterError', 'names',
     'JointStateEncoder', 'encode_joint_state', 'encode_point_stamped', 'encode_clock',
     'JointStateData', 'decode_joint_state', 'apply_sched_priority', 'SCHED_PRIORITY_ENV',
-    'encode_float64_multi_array', 'decode_vector3_stamped',
+    'encode_float64_multi_array', 'decode_vector3_stamped', 'create_polled_subscription',
+    'take_all',
 ]
 
 T = TypeVar('T')
@@ -62,6 +64,37 @@ contract subscriber). With depth 10, a subscriber process stalled for more than 
 contention, a chunk flush) loses samples for good: measured, a 0.3 s stall of crane_recorder
 lost 46 of 3000 messages at depth 10 and none at depth 1000 (reliable repair needs the samples
 still in the writer's history)."""
+
+
+def _never_called(_msg: bytes) -> None:
+    raise AssertionError('a polled subscription was spun by an executor')
+
+
+def create_polled_subscription(poll_node: Node, msg_type: type, topic: str,
+                               qos: QoSProfile) -> Any:
+    """A raw subscription that is *taken* (:func:`take_all`), never dispatched.
+
+    ``poll_node`` must be a node no executor spins: its subscriptions then cost no executor
+    dispatch per message (about 25 us), only about 3 us a message when taken in a batch. Used
+    for the 1 kHz topics by the recorder and the launcher's monitor.
+    """
+    return poll_node.create_subscription(msg_type, topic, _never_called, qos, raw=True)
+
+
+def take_all(sub: Any) -> list[tuple[bytes, int]]:
+    """Every message waiting in ``sub`` as ``(CDR bytes, middleware receive time [ns])``.
+
+    The receive time falls back to ``time.time_ns()`` where the middleware gives none.
+    """
+    out = []
+    handle = sub.handle
+    with handle:
+        while True:
+            taken = handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return out
+            data, info = taken
+            out.append((data, info.get('received_timestamp') or time.time_ns()))
 
 
 def ns_to_stamp(ns: int) -> TimeMsg:

@@ -43,7 +43,8 @@ from crane_ros.bag.recording import (
     contract_qos, default_bag_path, load_run_info, RecorderParams, StateProgress,
     SUBSCRIPTION_DEPTH)
 from crane_ros.bag.writer import BagExistsError, BagWriter
-from crane_ros.nodes.common import declare_dataclass, node_main, QOS_LATCHED
+from crane_ros.nodes.common import (create_polled_subscription, declare_dataclass, node_main,
+                                    QOS_LATCHED, take_all)
 from crane_ros.params import ParameterError, to_dict
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
@@ -102,8 +103,8 @@ class RecorderNode(Node):
         for topic in p.topics:
             msgtype = names.TOPIC_TYPES[topic]
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
-            self._subs.append((topic, self._poll.create_subscription(
-                msg_class(msgtype), topic, _never, subscription_qos(topic), raw=True)))
+            self._subs.append((topic, create_polled_subscription(
+                self._poll, msg_class(msgtype), topic, subscription_qos(topic))))
         self.writer.flush()
         self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
         # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
@@ -127,16 +128,9 @@ class RecorderNode(Node):
         cutoff = time.time_ns() - _HOLD_BACK_NS
         batch = self._held
         for topic, sub in self._subs:
-            handle = sub.handle
-            with handle:
-                while True:
-                    taken = handle.take_message(sub.msg_type, True)
-                    if taken is None:
-                        break
-                    data, info = taken
-                    self._seq += 1
-                    batch.append((info.get('received_timestamp') or time.time_ns(),
-                                  self._seq, topic, data))
+            for data, recv in take_all(sub):
+                self._seq += 1
+                batch.append((recv, self._seq, topic, data))
         if not batch:
             return 0
         batch.sort()
@@ -194,10 +188,6 @@ class RecorderNode(Node):
             print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '
                   f'of {names.TOPIC_JOINT_STATES} in {self.progress.gaps} gap(s) (lost before '
                   'the recorder took them: it fell behind)', flush=True)
-
-
-def _never(_msg: bytes) -> None:   # the polled subscriptions' callback (never called)
-    raise AssertionError('a polled subscription was spun')
 
 
 def main(args: Any = None) -> int:
