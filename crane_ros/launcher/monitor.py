@@ -25,7 +25,7 @@ from typing import Mapping, Sequence
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
@@ -35,12 +35,11 @@ from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.launcher.progress import LoopCounter
 from crane_ros.nodes.common import (create_polled_subscription, make_joint_state,
-                                    QOS_SETPOINT, take_all)
+                                    QOS_PUBLISH_DEEP, QOS_SETPOINT, take_all)
 
-#: The polled 1 kHz subscriptions keep 1 s: a launcher starved for that long loses counts.
-_QOS_POLLED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+#: The polled 1 kHz subscriptions keep what the 1 kHz publishers keep (1 s): a launcher
+#: starved for longer loses counts.
+_QOS_POLLED = QOS_PUBLISH_DEEP
 #: Drain period of the polled subscriptions [s wall].
 POLL_PERIOD = 0.02
 

@@ -51,10 +51,9 @@ QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """`/crane/setpoint`: TRANSIENT_LOCAL depth 1, so a late-joining controller gets the last one."""
 
-QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""Latest-value topics (``/crane/recorder/progress``): a late subscriber gets the last one."""
+QOS_LATCHED = QOS_SETPOINT
+"""Latest-value topics (``/crane/recorder/progress``): the setpoint's profile, a late
+subscriber gets the last one."""
 
 QOS_PUBLISH_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=names.DEEP_PUBLISHER_DEPTH,
                               reliability=ReliabilityPolicy.RELIABLE,
