@@ -154,11 +154,18 @@ def schedule(cfg: DisturbanceConfig) -> list[Pulse]:
     return sorted(explicit_pulses(cfg) + random_pulses(cfg), key=lambda p: (p.start, p.index))
 
 
-def effort_at(pulses: Sequence[Pulse], t: float) -> np.ndarray:
-    """Total disturbance effort (3,) at time ``t`` (a pulse is active on ``[start, end)``)."""
+def _active(p: Pulse, t: float, ndigits: int) -> bool:
+    """Whether ``p`` is on at ``t``: ``[start, end)`` with both bounds rounded to ``ndigits``
+    decimals (nanoseconds by default, the stamps' resolution)."""
+    return round(p.start, ndigits) <= t < round(p.end, ndigits)
+
+
+def effort_at(pulses: Sequence[Pulse], t: float, *, ndigits: int = 9) -> np.ndarray:
+    """Total disturbance effort (3,) at time ``t`` (a pulse is active on ``[start, end)``,
+    bounds on the same nanosecond grid as :func:`edges`, so both agree at every time)."""
     out = np.zeros(_J)
     for p in pulses:
-        if p.start <= t < p.end:
+        if _active(p, t, ndigits):
             out[p.index] += p.amplitude
     return out
 
@@ -177,7 +184,7 @@ def edges(pulses: Sequence[Pulse], *, ndigits: int = 9) -> list[Edge]:
     for t in times:
         total = [0.0] * _J
         for p in pulses:
-            if round(p.start, ndigits) <= t < round(p.end, ndigits):
+            if _active(p, t, ndigits):
                 total[p.index] += p.amplitude
         eff = (total[0], total[1], total[2])
         if eff != prev:
