@@ -1,7 +1,6 @@
 """Packaging for crane_ros: an ament_python package and a pip project at once."""
 
 from glob import glob
-import os
 
 from setuptools import find_packages, setup
 

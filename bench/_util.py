@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 import os
 from pathlib import Path
 import tempfile
 import time
-from typing import Callable, Sequence
 
 import numpy as np
 

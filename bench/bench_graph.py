@@ -27,6 +27,7 @@ left out). Prints Markdown tables.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import json
 import math
 import os
@@ -38,7 +39,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -48,8 +49,18 @@ sys.path.insert(0, str(ROOT))
 
 from _util import isolated_env, table  # noqa: E402
 
-__all__ = ['ProcSampler', 'proc_sample', 'launcher_children', 'bag_stats', 'run_graph',
-           'run_echo', 'pure_loop', 'realtime_table', 'lockstep_table', 'main']
+__all__ = [
+    'ProcSampler',
+    'bag_stats',
+    'launcher_children',
+    'lockstep_table',
+    'main',
+    'proc_sample',
+    'pure_loop',
+    'realtime_table',
+    'run_echo',
+    'run_graph',
+]
 
 TARGETS = {
     'rate_hz': 999.0, 'period_p99_ms': 1.1, 'late_pct': 0.1, 'cpu_cores': 1.2,
@@ -126,7 +137,7 @@ class ProcSampler:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
 
-    def start(self) -> 'ProcSampler':
+    def start(self) -> ProcSampler:
         self._thread.start()
         return self
 
@@ -208,7 +219,7 @@ def bag_stats(bag: Path, *, skip_s: float = _SKIP_S) -> dict[str, Any]:
     ok = (pos < len(st)) & (st[np.clip(pos, 0, len(st) - 1)] == ucs)
     lat = (ucl[ok] - lt[pos[ok]]) * 1e-6
     return {
-        'states': int(len(st)), 'steps': int(steps), 'wall_s': float(span),
+        'states': len(st), 'steps': int(steps), 'wall_s': float(span),
         'rate_hz': float((len(st) - 1) / span), 'graph_rate_hz': float(steps / span),
         'period_p50_ms': float(np.percentile(period, 50)),
         'period_p99_ms': float(np.percentile(period, 99)),
@@ -287,8 +298,7 @@ def _echo_nodes(keys: Sequence[str], steps: int) -> list:
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from crane_ros import names
-    from crane_ros.nodes.common import (QOS_DEFAULT, make_joint_state, ns_to_stamp,
-                                        stamp_to_ns)
+    from crane_ros.nodes.common import make_joint_state, ns_to_stamp, QOS_DEFAULT, stamp_to_ns
 
     class EchoPlant(Node):
         sched_boost = 1   # like the real plant
@@ -591,9 +601,9 @@ def realtime_table(rt: dict[str, Any], seconds: float) -> str:
         f"| publish period at the plant p50 / p99 / max | {rt['plant'].get('period_p50_us', '?')}"
         f" / {rt['plant'].get('period_p99_us', '?')} / {rt['plant'].get('period_max_us', '?')} "
         f"us | - | - |",
-        f"| total CPU, graph + launcher | {total / 100:.2f} cores | <= 1.2 cores | "
-        f"{_ok(total / 100, 1.2, False)} |",
-        f"| total CPU, graph only | {graph_only / 100:.2f} cores | - | - |",
+        f'| total CPU, graph + launcher | {total / 100:.2f} cores | <= 1.2 cores | '
+        f'{_ok(total / 100, 1.2, False)} |',
+        f'| total CPU, graph only | {graph_only / 100:.2f} cores | - | - |',
     ]
     out = [table([f'real-time graph, recording, {seconds:g} s', 'measured', 'target', 'met'],
                  rows), '']

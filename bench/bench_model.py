@@ -8,8 +8,8 @@ Compares the generated scalar fast path with the NumPy reference path (closed-fo
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import time
-from typing import Callable
 
 import numpy as np
 

@@ -18,10 +18,10 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _util import isolated_env, pct_row, table, time_calls  # noqa: E402
+from _util import isolated_env, pct_row, table, time_calls
 
-from crane_ros import model  # noqa: E402
-from crane_ros.plant import PlantConfig, PlantSim  # noqa: E402
+from crane_ros import model
+from crane_ros.plant import PlantConfig, PlantSim
 
 
 def component_costs() -> str:
@@ -42,7 +42,7 @@ def component_costs() -> str:
 
 def realtime_rate(seconds: float) -> str:
     env = isolated_env()
-    probe = r'''
+    probe = r"""
 import sys, time, numpy as np, rclpy
 from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState
@@ -60,7 +60,7 @@ a = np.array(arr); a = a[a > a[0] + 1.0]; s = np.array(st[-len(a):])
 d = np.diff(a) * 1e3
 print(f'{len(a) / (a[-1] - a[0]):.1f} {np.percentile(d, 50):.3f} {np.percentile(d, 99):.3f} '
       f'{d.max():.3f} {int(((np.diff(s) // 1_000_000) - 1).sum())}')
-'''
+"""
     pr = subprocess.Popen([sys.executable, '-c', probe, str(seconds)], env=env,
                           stdout=subprocess.PIPE, text=True)
     plant = subprocess.Popen([sys.executable, '-m', 'crane_ros.nodes.plant_node', '--ros-args',

@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from _util import table, time_calls  # noqa: E402
 
-__all__ = ['machine_facts', 'busy_processes', 'step_costs', 'main']
+__all__ = ['busy_processes', 'machine_facts', 'main', 'step_costs']
 
 #: name -> (script, full arguments, --quick arguments)
 COMPONENTS: dict[str, tuple[str, list[str], list[str]]] = {

@@ -32,10 +32,10 @@ unrolled LDL^T solve); :func:`reference_law` is a NumPy reference used by the te
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 import logging
 import math
-from typing import Sequence
 
 import numpy as np
 
@@ -44,9 +44,18 @@ from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError, require_positive, require_range, require_vector
 
 __all__ = [
-    'BhsmcGains', 'PAPER_GAINS', 'TUNED_GAINS', 'GAIN_SETS', 'ControllerFault', 'LawOutput',
+    'GAIN_SETS',
+    'PAPER_GAINS',
+    'TUNED_GAINS',
+    'Bhsmc',
+    'BhsmcGains',
+    'ControllerFault',
+    'LawOutput',
+    'afbhsmc_gains',
     'checked_state',
-    'Bhsmc', 'afbhsmc_gains', 'scheduled_gains', 'reference_law', 'sat',
+    'reference_law',
+    'sat',
+    'scheduled_gains',
 ]
 
 _log = logging.getLogger(__name__)

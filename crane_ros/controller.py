@@ -9,10 +9,10 @@ and :class:`crane_ros.lqr.LqrParams`; the model parameters are the shared
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 import logging
 import math
-from typing import Mapping, Sequence
 
 from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
 from crane_ros.lqr import Lqr, LqrParams
@@ -21,8 +21,13 @@ from crane_ros.params import ParameterError, require_in, require_positive, requi
 from crane_ros.trajectory import AxisLimits, MODES, ReferenceGenerator, SetpointQueue
 from crane_ros.validation import psi_range, Workspace
 
-__all__ = ['CONTROLLER_TYPES', 'ControllerConfig', 'Controller', 'StepOutput',
-           'ControllerFault']
+__all__ = [
+    'CONTROLLER_TYPES',
+    'Controller',
+    'ControllerConfig',
+    'ControllerFault',
+    'StepOutput',
+]
 
 _log = logging.getLogger(__name__)
 

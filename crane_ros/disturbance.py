@@ -7,17 +7,25 @@ time). Overlapping pulses on one joint add up.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import math
-from typing import Sequence
 
 import numpy as np
 
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import ParameterError, require_finite, require_nonnegative
 
-__all__ = ['Pulse', 'Edge', 'DisturbanceConfig', 'explicit_pulses', 'random_pulses',
-           'schedule', 'edges', 'effort_at']
+__all__ = [
+    'DisturbanceConfig',
+    'Edge',
+    'Pulse',
+    'edges',
+    'effort_at',
+    'explicit_pulses',
+    'random_pulses',
+    'schedule',
+]
 
 _J = len(ACTUATED_JOINTS)
 

@@ -26,10 +26,10 @@ double precision.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import logging
 import math
-from typing import Sequence
 
 import numpy as np
 
@@ -37,8 +37,14 @@ from crane_ros.bhsmc import TUNED_GAINS
 from crane_ros.params import ParameterError, require_positive, require_vector
 
 __all__ = [
-    'SET_NAMES', 'OUTPUT_NAMES', 'RULES', 'INPUT_CLIP', 'FuzzyParams', 'FuzzySystem',
-    'FuzzyTuner', 'crossing_sigma',
+    'INPUT_CLIP',
+    'OUTPUT_NAMES',
+    'RULES',
+    'SET_NAMES',
+    'FuzzyParams',
+    'FuzzySystem',
+    'FuzzyTuner',
+    'crossing_sigma',
 ]
 
 _LOG = logging.getLogger(__name__)

@@ -16,20 +16,20 @@ practitioner would pick; it uses the same model knowledge as the BHSMC.
 from __future__ import annotations
 
 import bisect
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import logging
 import math
-from typing import Sequence
 
 import numpy as np
 import scipy.linalg
 
 from crane_ros import model
-from crane_ros.bhsmc import ControllerFault, LawOutput, checked_state
+from crane_ros.bhsmc import checked_state, ControllerFault, LawOutput
 from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError, require_vector
 
-__all__ = ['LqrParams', 'Lqr', 'design_gain']
+__all__ = ['Lqr', 'LqrParams', 'design_gain']
 
 _log = logging.getLogger(__name__)
 

@@ -9,9 +9,10 @@ disturbance causes between two runs, and late / missed command counts from the l
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 import dataclasses
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -19,11 +20,27 @@ from crane_ros import names
 from crane_ros.params import ParameterError, require_positive, require_range
 
 __all__ = [
-    'MetricsConfig', 'StepMetrics', 'step_metrics', 'settling_time', 'rise_time',
-    'overshoot', 'steady_state_error', 'abs_stats', 'total_variation', 'manhattan_norms',
-    'CommandTiming', 'command_timing', 'deviation', 'targets_from_setpoints', 'run_metrics',
-    'RunMetrics', 'SURFACES', 'surfaces_array', 'metric_table', 'run_deviation',
+    'SURFACES',
+    'CommandTiming',
+    'MetricsConfig',
+    'RunMetrics',
+    'StepMetrics',
+    'abs_stats',
+    'command_timing',
+    'deviation',
+    'manhattan_norms',
+    'metric_table',
     'missing_samples',
+    'overshoot',
+    'rise_time',
+    'run_deviation',
+    'run_metrics',
+    'settling_time',
+    'steady_state_error',
+    'step_metrics',
+    'surfaces_array',
+    'targets_from_setpoints',
+    'total_variation',
 ]
 
 SURFACES = ('s1', 's2', 'S')
@@ -403,7 +420,7 @@ def _scenario_targets(run_info: Mapping[str, Any], t0_ns: int
 
 
 def _nan_dict(keys: Sequence[str]) -> dict[str, float]:
-    return {k: math.nan for k in keys}
+    return dict.fromkeys(keys, math.nan)
 
 
 def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetrics:

@@ -28,20 +28,40 @@ unrolled LDL^T solve of the 6x6 system.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import logging
 import math
-from typing import Sequence
 
 import numpy as np
 
 from crane_ros.params import ParameterError, require_nonnegative, require_positive
 
 __all__ = [
-    'N_DOF', 'N_STATE', 'N_INPUT', 'CraneParams', 'ModelFault', 'cable_length', 'mass_matrix',
-    'coriolis_matrix', 'gravity_vector', 'damping_matrix', 'accelerations', 'accelerations_ref',
-    'dynamics', 'step', 'step_ref', 'payload_position', 'payload_jacobian', 'kinetic_energy',
-    'potential_energy', 'energy', 'holding_torque', 'rest_state', 'check_state', 'linearize',
+    'N_DOF',
+    'N_INPUT',
+    'N_STATE',
+    'CraneParams',
+    'ModelFault',
+    'accelerations',
+    'accelerations_ref',
+    'cable_length',
+    'check_state',
+    'coriolis_matrix',
+    'damping_matrix',
+    'dynamics',
+    'energy',
+    'gravity_vector',
+    'holding_torque',
+    'kinetic_energy',
+    'linearize',
+    'mass_matrix',
+    'payload_jacobian',
+    'payload_position',
+    'potential_energy',
+    'rest_state',
+    'step',
+    'step_ref',
 ]
 
 _log = logging.getLogger(__name__)

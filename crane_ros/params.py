@@ -8,15 +8,23 @@ scenario files) and the dataclass' ``__post_init__`` validates it, raising
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import math
 import types
 import typing
-from typing import Any, Mapping, TypeVar, Union
+from typing import Any, TypeVar, Union
 
 __all__ = [
-    'ParameterError', 'from_dict', 'to_dict', 'require_positive', 'require_nonnegative',
-    'require_finite', 'require_in', 'require_range', 'require_vector',
+    'ParameterError',
+    'from_dict',
+    'require_finite',
+    'require_in',
+    'require_nonnegative',
+    'require_positive',
+    'require_range',
+    'require_vector',
+    'to_dict',
 ]
 
 T = TypeVar('T')

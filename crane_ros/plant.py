@@ -11,16 +11,20 @@ import bisect
 from dataclasses import dataclass, field
 import logging
 import math
-from typing import Optional
 
 import numpy as np
 
 from crane_ros import model
 from crane_ros.model import CraneParams, ModelFault
-from crane_ros.params import (ParameterError, require_in, require_nonnegative,
-                              require_positive, require_vector)
+from crane_ros.params import (
+    ParameterError,
+    require_in,
+    require_nonnegative,
+    require_positive,
+    require_vector,
+)
 
-__all__ = ['PlantConfig', 'PlantSim', 'RecorderPacer', 'StepResult', 'DT_NS', 'DT']
+__all__ = ['DT', 'DT_NS', 'PlantConfig', 'PlantSim', 'RecorderPacer', 'StepResult']
 
 _log = logging.getLogger(__name__)
 
@@ -60,7 +64,7 @@ class PlantConfig:
                                  'subscribers'))
     recorder_window: float = field(
         default=0.25, metadata=_doc('lock-step: never run more than this far (graph time) '
-                                    'ahead of the recorder\'s progress; 0: never wait [s]'))
+                                    "ahead of the recorder's progress; 0: never wait [s]"))
     recorder_wait_timeout: float = field(
         default=10.0, metadata=_doc('lock-step: stop waiting for a recorder whose progress '
                                    'stalls this long (wall) [s]'))
@@ -90,7 +94,7 @@ class StepResult:
 
     stamp_ns: int
     applied: np.ndarray          # input applied (after limits, before disturbance), (3,)
-    fault: Optional[str] = None  # set when this step raised a new fault
+    fault: str | None = None  # set when this step raised a new fault
     hold_started: bool = False   # the watchdog switched to safe hold in this step
     hold_ended: bool = False     # commands came back in this step
     command_lost: bool = False   # the safe hold has lasted command_loss_timeout in this step
@@ -131,7 +135,7 @@ class PlantSim:
         self._dist_times: list[int] = []
         self._dist_values: list[np.ndarray] = []
         self.disturbance = np.zeros(3)
-        self.faulted: Optional[str] = None
+        self.faulted: str | None = None
         self.holding = False
         self._hold_since = 0
         self.late_commands = 0
@@ -272,10 +276,10 @@ class RecorderPacer:
     def __init__(self, window_ns: int, wait_timeout: float):
         self.window_ns = int(window_ns)
         self.wait_timeout = float(wait_timeout)
-        self.recorded_ns: Optional[int] = None
+        self.recorded_ns: int | None = None
         self.stalled = False
         self.waits = 0                       # number of times the plant had to wait
-        self._wait_since: Optional[float] = None
+        self._wait_since: float | None = None
 
     def update(self, recorded_ns: int) -> bool:
         """Take a progress report; returns True when it ends a stall."""

@@ -9,9 +9,10 @@ to a min/max envelope per pixel column, which keeps chattering visible.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 import math
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -20,7 +21,7 @@ import numpy as np
 from crane_ros import names
 from crane_ros.metrics import manhattan_norms, SURFACES, surfaces_array
 
-__all__ = ['FIGURES', 'plot_runs', 'decimate']
+__all__ = ['FIGURES', 'decimate', 'plot_runs']
 
 #: Figure name -> one-line description.
 FIGURES = {

@@ -25,22 +25,40 @@ a :class:`ScenarioError` that names the file, the key and the reason.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 import dataclasses
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
 
 from crane_ros.names import ACTUATED_JOINTS, JOINT_ALIASES
 
 __all__ = [
-    'ScenarioError', 'ControllerSpec', 'SetpointSpec', 'PulseSpec', 'RandomDisturbanceSpec',
-    'DisturbanceSpec', 'Scenario', 'load_scenario', 'parse_scenario', 'scenario_to_dict',
-    'MODES', 'CONTROLLER_TYPES', 'GAIN_SETS', 'TRAJECTORIES', 'NODE_NAMES', 'LAUNCHER_OWNED',
-    'MAX_DURATION', 'MAX_TRAVEL', 'MAX_DRUM_ANGLE', 'MIN_DRUM_ANGLE', 'MAX_DISTURBANCE',
+    'CONTROLLER_TYPES',
+    'GAIN_SETS',
+    'LAUNCHER_OWNED',
+    'MAX_DISTURBANCE',
+    'MAX_DRUM_ANGLE',
+    'MAX_DURATION',
+    'MAX_TRAVEL',
+    'MIN_DRUM_ANGLE',
+    'MODES',
+    'NODE_NAMES',
+    'TRAJECTORIES',
+    'ControllerSpec',
+    'DisturbanceSpec',
+    'PulseSpec',
+    'RandomDisturbanceSpec',
+    'Scenario',
+    'ScenarioError',
+    'SetpointSpec',
     'check_target',
+    'load_scenario',
+    'parse_scenario',
+    'scenario_to_dict',
 ]
 
 MODES = ('realtime', 'lockstep')
@@ -93,7 +111,7 @@ class ScenarioError(ValueError):
         where = f'{file}: ' if file else ''
         super().__init__(f'{where}{key or "<top level>"}: {reason}')
 
-    def within(self, prefix: str = '', file: str | None = None) -> 'ScenarioError':
+    def within(self, prefix: str = '', file: str | None = None) -> ScenarioError:
         """Return a copy with ``prefix`` prepended to the key and ``file`` set."""
         if not prefix:
             key = self.key
@@ -432,7 +450,7 @@ class Scenario:
             return self.setpoints[1:]
         return self.setpoints
 
-    def with_overrides(self, **changes: Any) -> 'Scenario':
+    def with_overrides(self, **changes: Any) -> Scenario:
         """Return a re-validated copy; ``None`` values are ignored (CLI options not given).
 
         ``controller_type`` replaces ``controller.type``. A shorter ``duration`` drops the

@@ -10,10 +10,10 @@ lock-step).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 import logging
 import math
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from crane_ros.controller import Controller, ControllerConfig
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams, ModelFault
 
-__all__ = ['SimResult', 'simulate', 'make_controller', 'metrics', 'paper_initial_state']
+__all__ = ['SimResult', 'make_controller', 'metrics', 'paper_initial_state', 'simulate']
 
 _log = logging.getLogger(__name__)
 

@@ -25,15 +25,24 @@ profile holds the target exactly (no round-off drift).
 from __future__ import annotations
 
 import bisect
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import heapq
 import itertools
 import math
-from typing import Mapping, Sequence
 
 __all__ = [
-    'MODES', 'Profile', 'hold', 'scurve', 'ramp', 'step_to', 'brake', 'make_profile',
-    'AxisLimits', 'ReferenceGenerator', 'SetpointQueue',
+    'MODES',
+    'AxisLimits',
+    'Profile',
+    'ReferenceGenerator',
+    'SetpointQueue',
+    'brake',
+    'hold',
+    'make_profile',
+    'ramp',
+    'scurve',
+    'step_to',
 ]
 
 MODES = ('scurve', 'trapezoid', 'step')
@@ -57,7 +66,7 @@ class Profile:
         the target removes round-off; it must agree with the integrated end point.
     """
 
-    __slots__ = ('t0', '_starts', '_states', '_jerks', 't_end', 'target')
+    __slots__ = ('_jerks', '_starts', '_states', 't0', 't_end', 'target')
 
     def __init__(self, t0: float, p0: float, v0: float, a0: float,
                  segments: Sequence[tuple[float, float]], target: float | None = None):

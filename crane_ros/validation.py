@@ -6,14 +6,21 @@ input is rejected with a logged reason and the last valid value stays in force.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+import math
 
 import numpy as np
 
-__all__ = ['Rejected', 'joint_vector', 'Workspace', 'psi_range', 'setpoint_targets',
-           'lambda1_vector', 'stamp_ns']
+__all__ = [
+    'Rejected',
+    'Workspace',
+    'joint_vector',
+    'lambda1_vector',
+    'psi_range',
+    'setpoint_targets',
+    'stamp_ns',
+]
 
 
 class Rejected(ValueError):

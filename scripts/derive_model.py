@@ -27,7 +27,7 @@ import sys
 
 import sympy as sp
 
-__all__ = ['derive', 'generate', 'main', 'OUTPUT']
+__all__ = ['OUTPUT', 'derive', 'generate', 'main']
 
 OUTPUT = Path(__file__).resolve().parent.parent / 'crane_ros' / '_model_generated.py'
 
@@ -245,7 +245,7 @@ def _ldl_lines(mname: dict) -> list[str]:
     for j in range(n):
         # d_j = a_jj - sum_k L_jk^2 d_k
         terms = [f'L{j}{k} * w{j}{k}' for k in range(j) if (j, k) in lnz]
-        lines.append(f"    d{j} = {a[(j, j)]}" + ''.join(f' - {t}' for t in terms))
+        lines.append(f'    d{j} = {a[(j, j)]}' + ''.join(f' - {t}' for t in terms))
         lines.append(f'    id{j} = 1.0 / d{j}')
         for i in range(j + 1, n):
             # w_ij = L_ij d_j (unscaled); L_ij = (a_ij - sum_k L_ik L_jk d_k) / d_j

@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 from _util import table  # noqa: E402
 from bench_graph import launcher_children, ProcSampler  # noqa: E402
 
-__all__ = ['per_minute', 'rss_growth', 'main']
+__all__ = ['main', 'per_minute', 'rss_growth']
 
 
 def per_minute(bag: Path) -> list[dict[str, Any]]:
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     by_minute = []
     for m in minutes:
         snap = min(sampler.samples, key=lambda s: abs(s[0] - m['t1']))[1]
-        rss = ', '.join(f"{sampler.labels.get(pid, pid).split()[0]} {v[1]:.0f}"
+        rss = ', '.join(f'{sampler.labels.get(pid, pid).split()[0]} {v[1]:.0f}'
                         for pid, v in sorted(snap.items()))
         by_minute.append(f"| {m['minute']} | {m['rate_hz']:.1f} | {m['period_p99_ms']:.3f} | "
                          f"{m['late']} ({m['late_pct']:.3f} %) | {m['missed']} | {rss} |")
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                  'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
     print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
           f'({"met" if worst < 5 else "NOT met"}), RssAnon {worst_anon:+.2f} % (RSS includes '
-          'the middleware\'s shared-memory pages as they are touched)')
+          "the middleware's shared-memory pages as they are touched)")
     if args.json:
         args.json.write_text(json.dumps({'minutes': minutes, 'rss': growth,
                                          'load': [load0, load1], 'exit_code': code},

@@ -27,13 +27,14 @@ Usage: ``python scripts/study_afbhsmc.py [--out docs] [--variants bhsmc,afbhsmc,
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Iterator, Sequence
 import contextlib
 import dataclasses
 import math
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -41,8 +42,8 @@ import numpy as np
 import yaml
 
 from crane_ros import bhsmc, metrics, simulate
-from crane_ros.bhsmc import GAIN_SETS, BhsmcGains
-from crane_ros.disturbance import Pulse, effort_at
+from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
+from crane_ros.disturbance import effort_at, Pulse
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import from_dict

@@ -13,15 +13,15 @@ Prints ``READY`` once every topic has a subscriber, ``START <wall ns>`` before t
 from __future__ import annotations
 
 import argparse
-import pickle
 from pathlib import Path
+import pickle
 import sys
 import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from crane_ros import names  # noqa: E402
-from crane_ros.bag.reader import _Cursor  # noqa: E402
+from crane_ros import names
+from crane_ros.bag.reader import _Cursor
 
 N_JOINTS = 3
 
@@ -93,7 +93,6 @@ def expected(topic: str, k: int) -> bytes:
 def main() -> int:
     import rclpy
     from rclpy.node import Node
-
     from rclpy.qos import QoSProfile
 
     from crane_ros.nodes.common import QOS_DEFAULT, QOS_SETPOINT

@@ -9,9 +9,9 @@ and ``missed`` (never answered).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 import math
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 

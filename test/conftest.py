@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from rosgraph import Proc, ros_env  # noqa: E402
+from rosgraph import Proc, ros_env
 
 HAVE_RCLPY = importlib.util.find_spec('rclpy') is not None
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from collections.abc import Sequence as _SequenceABC
 import itertools
 import os
@@ -10,7 +11,6 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Iterator, Sequence
 
 _DOMAIN_COUNTER = itertools.count()
 
@@ -150,7 +150,7 @@ class GraphProbe:
         self.name = name
         self._saved: dict[str, str | None] = {}
 
-    def __enter__(self) -> 'GraphProbe':
+    def __enter__(self) -> GraphProbe:
         import threading
 
         import rclpy
@@ -172,7 +172,7 @@ class GraphProbe:
         try:
             while self.context.ok():
                 self.executor.spin_once(timeout_sec=0.05)
-        except Exception:  # noqa: BLE001 - context shut down under us
+        except Exception:
             pass
 
     def collect(self, msg_type, topic: str, qos=None) -> Collected:
@@ -194,7 +194,7 @@ class GraphProbe:
         try:
             self.executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
         for key, val in self._saved.items():
             if val is None:

@@ -13,13 +13,14 @@ exception, fails it. ``test/test_validation.py``, ``test_scenario.py`` and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 from pathlib import Path
 import shutil
 import struct
 import subprocess
 import sys
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -30,8 +31,7 @@ from crane_ros.bhsmc import GAIN_SETS
 from crane_ros.controller import ControllerConfig
 from crane_ros.model import CraneParams
 from crane_ros.scenario import load_scenario, ScenarioError
-from crane_ros.validation import (joint_vector, lambda1_vector, Rejected, setpoint_targets,
-                                  stamp_ns)
+from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets, stamp_ns
 
 NAN, INF = math.nan, math.inf
 ACT = list(names.ACTUATED_JOINTS)
@@ -115,6 +115,7 @@ def node(executable: str, *params: str):
     """Start the real executable with ``-p`` overrides; raise NodeRefused on a clean exit 2."""
     def call(tmp):
         from rosgraph import ros_env
+
         from crane_ros.launcher import graph
         argv = [*graph.executable(executable), '--ros-args']
         for p in params:

@@ -8,12 +8,11 @@ from pathlib import Path
 import subprocess
 import sys
 
+from bag_synth import write_synthetic_bag
 import pytest
 
 from crane_ros.cli.analysis import analyze_bag, compare_bags
 from crane_ros.cli.main import build_parser, main
-
-from bag_synth import write_synthetic_bag  # noqa: I100
 
 
 @pytest.fixture(scope='module')

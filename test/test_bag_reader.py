@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 import shutil
 
-from hypothesis import given, settings, strategies as st
+from bag_synth import signals, T0_NS, write_synthetic_bag
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
@@ -13,10 +15,15 @@ from crane_ros import names
 from crane_ros.bag import cdr
 from crane_ros.bag.metadata import BagFormatError, QosSpec
 from crane_ros.bag.reader import (
-    _to_arrays, bag_info, hold, join_on_stamp, load_bag, read_messages, read_raw)
+    _to_arrays,
+    bag_info,
+    hold,
+    join_on_stamp,
+    load_bag,
+    read_messages,
+    read_raw,
+)
 from crane_ros.bag.writer import BagWriter
-
-from bag_synth import signals, T0_NS, write_synthetic_bag  # noqa: I100
 
 
 @pytest.fixture(scope='module')

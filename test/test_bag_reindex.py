@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 
+from bag_synth import write_synthetic_bag
 import pytest
 import yaml
 
@@ -14,8 +15,6 @@ from crane_ros.bag.reader import McapScan, read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.reindex import reindex
 from crane_ros.bag.writer import BagWriter
-
-from bag_synth import write_synthetic_bag  # noqa: I100
 
 
 def _killed_bag(tmp_path, n_flushed=400, n_lost=25, chunk_size=4096):

@@ -6,7 +6,9 @@ import shutil
 import struct
 import time
 
-from hypothesis import given, settings, strategies as st
+from bag_synth import write_synthetic_bag
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 import yaml
 
@@ -16,8 +18,6 @@ from crane_ros.bag.metadata import QosSpec
 from crane_ros.bag.reader import McapScan, read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.writer import BagExistsError, BagWriter, stamp_from_cdr
-
-from bag_synth import write_synthetic_bag  # noqa: I100
 
 
 def _mcap_messages(path):

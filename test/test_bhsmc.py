@@ -9,14 +9,24 @@ import math
 from pathlib import Path
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 import yaml
 
 from crane_ros import bhsmc, model
-from crane_ros.bhsmc import (afbhsmc_gains, Bhsmc, BhsmcGains, ControllerFault, PAPER_GAINS,
-                             reference_law, sat, scheduled_gains, TUNED_GAINS)
+from crane_ros.bhsmc import (
+    afbhsmc_gains,
+    Bhsmc,
+    BhsmcGains,
+    ControllerFault,
+    PAPER_GAINS,
+    reference_law,
+    sat,
+    scheduled_gains,
+    TUNED_GAINS,
+)
 from crane_ros.model import CraneParams
 from crane_ros.params import from_dict, ParameterError
 

@@ -9,18 +9,26 @@ from __future__ import annotations
 import math
 import struct
 
-from hypothesis import given, settings, strategies as st
-import pytest
-
 from geometry_msgs.msg import PointStamped, Vector3Stamped
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from crane_ros.nodes.common import (decode_joint_state, decode_vector3_stamped, encode_clock,
-                                    encode_float64_multi_array, encode_joint_state,
-                                    encode_point_stamped, JointStateEncoder,
-                                    make_joint_state, ns_to_stamp, stamp_to_ns)
+from crane_ros.nodes.common import (
+    decode_joint_state,
+    decode_vector3_stamped,
+    encode_clock,
+    encode_float64_multi_array,
+    encode_joint_state,
+    encode_point_stamped,
+    JointStateEncoder,
+    make_joint_state,
+    ns_to_stamp,
+    stamp_to_ns,
+)
 
 stamps = st.integers(min_value=0, max_value=2 ** 31 * 1_000_000_000 - 1)
 floats = st.floats(allow_nan=True, allow_infinity=True)

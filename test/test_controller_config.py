@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crane_ros.controller import Controller, ControllerConfig
 from crane_ros.bhsmc import TUNED_GAINS
+from crane_ros.controller import Controller, ControllerConfig
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.params import from_dict, ParameterError

@@ -6,7 +6,6 @@ import math
 import sys
 
 import pytest
-
 from rosgraph import GraphProbe, wait_for
 
 pytestmark = pytest.mark.integration
@@ -45,12 +44,12 @@ def _setpoint(names_, positions, stamp_ns=0):
 @pytest.fixture(scope='module')
 def step_run(tmp_path_factory):
     """One lock-step run of the 5.1 step (12 s graph time) with bad setpoints first."""
+    from rosgraph import Proc, ros_env
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
     from crane_ros import names
     from crane_ros.nodes.common import QOS_SETPOINT
-    from rosgraph import Proc, ros_env
 
     tmp = tmp_path_factory.mktemp('ctl')
     env = ros_env(tmp)
@@ -215,7 +214,7 @@ def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
     assert 'nominal_fallbacks=' in out
     fallbacks = int(out.split('nominal_fallbacks=')[1].split()[0])
     assert fallbacks < 50, out[-2000:]
-    print(f"afbhsmc: {len(cmds)} commands, {fallbacks} nominal fallbacks")
+    print(f'afbhsmc: {len(cmds)} commands, {fallbacks} nominal fallbacks')
 
 
 def test_afbhsmc_without_tuner_falls_back_to_nominal_and_says_so(rosenv, procs):

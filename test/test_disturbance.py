@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
-from hypothesis import given, settings, strategies as st
 
-from crane_ros.disturbance import (DisturbanceConfig, Edge, Pulse, edges, effort_at,
-                                   random_pulses, schedule)
+from crane_ros.disturbance import (
+    DisturbanceConfig,
+    Edge,
+    edges,
+    effort_at,
+    Pulse,
+    random_pulses,
+    schedule,
+)
 from crane_ros.params import ParameterError
 
 
@@ -68,7 +76,7 @@ def test_edges_reproduce_effort_at_every_time(specs):
     pulses = [Pulse(j, round(s, 3), round(w, 3), a) for j, s, w, a in specs if round(w, 3) > 0]
     e = edges(pulses)
     assert all(a.t < b.t for a, b in zip(e, e[1:]))
-    for t in [x / 10 for x in range(0, 140)]:
+    for t in [x / 10 for x in range(140)]:
         current = (0.0, 0.0, 0.0)
         for edge in e:
             if edge.t <= t:

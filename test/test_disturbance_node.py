@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 
 import pytest
-
 from rosgraph import GraphProbe, wait_for
 
 pytestmark = pytest.mark.integration
@@ -15,7 +14,7 @@ def test_edges_published_with_stamps_relative_to_first_state(rosenv, procs):
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
-    from crane_ros.nodes.common import QOS_DEFAULT, make_joint_state
+    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
 
     t0 = 5_000_000_000  # stamp of the "first state"
     with GraphProbe(rosenv) as probe:

@@ -9,10 +9,10 @@ import sys
 import time
 
 import pytest
+from rosgraph import wait_for
 import yaml
 
 from crane_ros.launcher.monitor import parse_fault
-from rosgraph import wait_for
 
 
 @pytest.mark.parametrize('raw, recoverable', [
@@ -72,6 +72,7 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     # process blocked its publisher in the middleware, docs/reliability.md); then there is
     # nothing to hold. When it stepped through the stall, it must have held.
     import numpy as np
+
     from crane_ros.bag.reader import load_bag
     run_dir = next(tmp_path.glob('*/bag')).parent
     data = load_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])

@@ -23,9 +23,8 @@ import sys
 import time
 
 import pytest
-import yaml
-
 from rosgraph import wait_for
+import yaml
 
 pytestmark = pytest.mark.integration
 

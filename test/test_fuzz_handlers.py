@@ -26,7 +26,8 @@ from __future__ import annotations
 import math
 import struct
 
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
@@ -35,8 +36,7 @@ from crane_ros.bhsmc import GAIN_SETS
 from crane_ros.controller import ControllerConfig
 from crane_ros.fuzzy import FuzzyTuner
 from crane_ros.model import CraneParams
-from crane_ros.validation import (joint_vector, lambda1_vector, Rejected, setpoint_targets,
-                                  stamp_ns)
+from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets, stamp_ns
 
 FUZZ = settings(max_examples=200, deadline=None)
 ACT = names.ACTUATED_JOINTS

@@ -8,15 +8,23 @@ from pathlib import Path
 import subprocess
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 import yaml
 
 from crane_ros.fuzzy import (
-    FuzzyParams, FuzzySystem, FuzzyTuner, INPUT_CLIP, OUTPUT_NAMES, RULES, SET_NAMES,
-    crossing_sigma)
-from crane_ros.params import ParameterError, from_dict, to_dict
+    crossing_sigma,
+    FuzzyParams,
+    FuzzySystem,
+    FuzzyTuner,
+    INPUT_CLIP,
+    OUTPUT_NAMES,
+    RULES,
+    SET_NAMES,
+)
+from crane_ros.params import from_dict, ParameterError, to_dict
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
@@ -38,7 +46,7 @@ def test_rule_table_is_table_1():
                  B Z Z Z S
                  Z Z Z S S
                  Z Z S S S"""
-    assert RULES == tuple(tuple(line.split()) for line in printed.splitlines())
+    assert tuple(tuple(line.split()) for line in printed.splitlines()) == RULES
     assert SET_NAMES == ('NB', 'NS', 'Z', 'PS', 'PB') and OUTPUT_NAMES == ('Z', 'S', 'B')
 
 

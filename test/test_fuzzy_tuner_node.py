@@ -11,15 +11,14 @@ import sys
 import time
 
 import pytest
-import yaml
-
 from rosgraph import GraphProbe, wait_for
+import yaml
 
 pytest.importorskip('rclpy')
 
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner  # noqa: E402
-from crane_ros.nodes.fuzzy_tuner_node import StampJoin, TunerNodeParams  # noqa: E402
-from crane_ros.params import ParameterError, to_dict  # noqa: E402
+from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+from crane_ros.nodes.fuzzy_tuner_node import StampJoin, TunerNodeParams
+from crane_ros.params import ParameterError, to_dict
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 S = ((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))
@@ -121,7 +120,7 @@ def test_node_joins_by_stamp_and_publishes_lambda1(rosenv, procs, tmp_path):
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
-    from crane_ros.nodes.common import QOS_DEFAULT, make_joint_state
+    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
 
     n = 40
     bad = {7: 'nan', 13: 'short', 21: 'names', 30: 'inf_ref'}

@@ -485,6 +485,7 @@ def _scenario_file(tmp_path: Path, **extra) -> Path:
 def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
+
     from crane_ros.names import ALL_TOPICS
 
     out = tmp_path / 'runs'

@@ -9,14 +9,15 @@ from pathlib import Path
 import subprocess
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 import yaml
 
 from crane_ros import model
 from crane_ros.model import CraneParams, ModelFault
-from crane_ros.params import ParameterError, from_dict
+from crane_ros.params import from_dict, ParameterError
 
 ROOT = Path(__file__).resolve().parent.parent
 P = CraneParams()
@@ -387,6 +388,7 @@ def derivation():
 
 def test_generated_code_matches_fresh_sympy(derivation):
     import sympy as sp
+
     from crane_ros import _model_generated as gen
 
     _, d = derivation

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from rosgraph import GraphProbe, wait_for
 
 pytestmark = pytest.mark.integration
@@ -28,7 +27,7 @@ def _run_lockstep(rosenv, procs, steps, *, nan_steps=(), disturbance=None):
     from sensor_msgs.msg import JointState
 
     from crane_ros import model, names
-    from crane_ros.nodes.common import QOS_DEFAULT, make_joint_state
+    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
 
     p = model.CraneParams()
     u_hold = model.holding_torque([0, 0, PSI0, 0, 0, 0], p)

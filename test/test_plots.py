@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from hypothesis import given, settings, strategies as st
+from bag_synth import write_synthetic_bag
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from matplotlib.image import imread
 import numpy as np
 import pytest
@@ -10,8 +12,6 @@ import pytest
 from crane_ros import names
 from crane_ros.bag.reader import load_bag
 from crane_ros.plots import decimate, FIGURES, plot_runs
-
-from bag_synth import write_synthetic_bag  # noqa: I100
 
 
 @pytest.fixture(scope='module')

@@ -8,10 +8,10 @@ import signal
 import sys
 
 import pytest
+from rosgraph import wait_for
 import yaml
 
 from crane_ros import names
-from rosgraph import wait_for
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))

@@ -5,13 +5,12 @@ from __future__ import annotations
 import signal
 import sys
 
+from bag_synth import write_synthetic_bag
 import pytest
+from rosgraph import wait_for
 
 from crane_ros import names
 from crane_ros.bag.reader import bag_info, read_raw
-from rosgraph import wait_for
-
-from bag_synth import write_synthetic_bag  # noqa: I100
 
 pytestmark = pytest.mark.integration
 

@@ -8,13 +8,19 @@ from pathlib import Path
 import subprocess
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 import yaml
 
 from crane_ros import paths
 from crane_ros.scenario import (
-    load_scenario, MAX_DURATION, parse_scenario, Scenario, scenario_to_dict, ScenarioError,
+    load_scenario,
+    MAX_DURATION,
+    parse_scenario,
+    Scenario,
+    scenario_to_dict,
+    ScenarioError,
 )
 
 SHIPPED = ('paper_5_1_step', 'paper_5_2_trapezoid', 'paper_5_3_disturbed', 'operator_cycle')

@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros.trajectory import (AxisLimits, brake, make_profile, Profile, ramp,
-                                  ReferenceGenerator, scurve, SetpointQueue, step_to)
+from crane_ros.trajectory import (
+    AxisLimits,
+    brake,
+    make_profile,
+    Profile,
+    ramp,
+    ReferenceGenerator,
+    scurve,
+    SetpointQueue,
+    step_to,
+)
 
 DT = 1e-3
 

@@ -4,12 +4,20 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 
 from crane_ros.names import ACTUATED_JOINTS
-from crane_ros.validation import (joint_vector, lambda1_vector, psi_range, Rejected,
-                                  setpoint_targets, stamp_ns, Workspace)
+from crane_ros.validation import (
+    joint_vector,
+    lambda1_vector,
+    psi_range,
+    Rejected,
+    setpoint_targets,
+    stamp_ns,
+    Workspace,
+)
 
 WS = Workspace(x=(-1.0, 20.0), y=(0.0, 20.0), psi=(-0.2, 90.0))
 

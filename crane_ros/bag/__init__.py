@@ -5,10 +5,28 @@ See ``../shared/DESIGN.md`` section 6 for the contract.
 
 from crane_ros.bag.metadata import BagFormatError, QosSpec
 from crane_ros.bag.reader import (
-    BagData, bag_info, BagInfo, load_bag, RawMessage, read_messages, read_raw, TopicData)
+    bag_info,
+    BagData,
+    BagInfo,
+    load_bag,
+    RawMessage,
+    read_messages,
+    read_raw,
+    TopicData,
+)
 from crane_ros.bag.writer import BagExistsError, BagWriter
 
 __all__ = [
-    'BagFormatError', 'QosSpec', 'BagWriter', 'BagExistsError', 'BagData', 'BagInfo',
-    'TopicData', 'RawMessage', 'bag_info', 'load_bag', 'read_raw', 'read_messages',
+    'BagData',
+    'BagExistsError',
+    'BagFormatError',
+    'BagInfo',
+    'BagWriter',
+    'QosSpec',
+    'RawMessage',
+    'TopicData',
+    'bag_info',
+    'load_bag',
+    'read_messages',
+    'read_raw',
 ]

@@ -7,12 +7,18 @@ the end of that header, strings with a length that counts the terminating NUL.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 import struct
-from typing import Iterable, Sequence
 
 __all__ = [
-    'joint_state', 'point_stamped', 'vector3_stamped', 'float64_multi_array', 'string',
-    'clock', 'pad4', 'stamp_from_cdr',
+    'clock',
+    'float64_multi_array',
+    'joint_state',
+    'pad4',
+    'point_stamped',
+    'stamp_from_cdr',
+    'string',
+    'vector3_stamped',
 ]
 
 _HEADER = b'\x00\x01\x00\x00'

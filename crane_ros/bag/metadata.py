@@ -9,16 +9,26 @@ The bag directory holds ``metadata.yaml`` with the top key ``rosbag2_bagfile_inf
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 import dataclasses
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
 
 __all__ = [
-    'METADATA_FILE', 'METADATA_VERSION', 'ROS_DISTRO', 'BagFormatError', 'QosSpec',
-    'TopicInfo', 'qos_to_yaml', 'qos_from_yaml', 'build_metadata', 'write_metadata',
-    'read_metadata', 'metadata_to_yaml',
+    'METADATA_FILE',
+    'METADATA_VERSION',
+    'ROS_DISTRO',
+    'BagFormatError',
+    'QosSpec',
+    'TopicInfo',
+    'build_metadata',
+    'metadata_to_yaml',
+    'qos_from_yaml',
+    'qos_to_yaml',
+    'read_metadata',
+    'write_metadata',
 ]
 
 METADATA_FILE = 'metadata.yaml'

@@ -18,8 +18,14 @@ import re
 import sys
 
 __all__ = [
-    'DELIMITER', 'MessageDefinitionError', 'share_dirs', 'find_interface_file',
-    'message_definition', 'type_hash', 'dependencies', 'normalize_type',
+    'DELIMITER',
+    'MessageDefinitionError',
+    'dependencies',
+    'find_interface_file',
+    'message_definition',
+    'normalize_type',
+    'share_dirs',
+    'type_hash',
 ]
 
 _LOG = logging.getLogger(__name__)
@@ -86,7 +92,7 @@ def find_interface_file(msgtype: str, suffix: str = '.msg') -> Path:
         f'no {suffix} file for {pkg}/msg/{name} in ' + ', '.join(str(d) for d in share_dirs()))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _read_msg(pkg: str, name: str) -> str:
     path = find_interface_file(f'{pkg}/{name}', '.msg')
     try:
@@ -124,7 +130,7 @@ def dependencies(text: str, package: str) -> list[str]:
     return sorted(deps)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(msgtype: str) -> str:
     """Return the full ``ros2msg`` definition of ``msgtype`` the way rosbag2 writes it.
 
@@ -155,7 +161,7 @@ def message_definition(msgtype: str) -> str:
     return append(pkg, name, 50)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(msgtype: str) -> str:
     """Return the RIHS01 type hash of ``msgtype`` from its ``.json`` file, or '' if unknown."""
     pkg, name = normalize_type(msgtype)

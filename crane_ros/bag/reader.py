@@ -14,12 +14,13 @@ meant for a user; the CLI prints it without a traceback.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Iterator, Sequence
 import dataclasses
 import logging
 import mmap
 from pathlib import Path
 import struct
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 import zlib
 
 import numpy as np
@@ -28,9 +29,22 @@ import yaml
 from crane_ros.bag.metadata import BagFormatError, METADATA_FILE, read_metadata
 
 __all__ = [
-    'BagFormatError', 'MCAP_MAGIC', 'RawMessage', 'McapScan', 'scan_mcap', 'resolve_bag',
-    'BagInfo', 'bag_info', 'read_raw', 'read_messages', 'TopicData', 'BagData', 'load_bag',
-    'join_on_stamp', 'hold', 'decode_cdr_layout',
+    'MCAP_MAGIC',
+    'BagData',
+    'BagFormatError',
+    'BagInfo',
+    'McapScan',
+    'RawMessage',
+    'TopicData',
+    'bag_info',
+    'decode_cdr_layout',
+    'hold',
+    'join_on_stamp',
+    'load_bag',
+    'read_messages',
+    'read_raw',
+    'resolve_bag',
+    'scan_mcap',
 ]
 
 _LOG = logging.getLogger(__name__)
@@ -242,7 +256,7 @@ class McapScan:
             else:
                 self._fail(f'unsupported chunk compression {comp!r}')
                 return
-        except Exception as exc:  # noqa: BLE001 - any codec error means a corrupted chunk
+        except Exception as exc:
             self._fail(f'corrupted {comp} chunk at byte {body - 9}: {exc}')
             return
         if len(raw) != usize or (crc and zlib.crc32(raw) != crc):
@@ -445,7 +459,7 @@ def read_messages(bag: Path, topics: Iterable[str] | None = None
                 dec = factory.decoder_for(ch.message_encoding,
                                           Schema(id=sch.id, name=sch.name, encoding=sch.encoding,
                                                  data=sch.data))
-            except Exception as exc:  # noqa: BLE001 - report any schema parse failure
+            except Exception as exc:
                 raise BagFormatError(f'{mcap}: cannot parse schema {sch.name}: {exc}') from None
             if dec is None:
                 raise BagFormatError(f'{mcap}: no decoder for {ch.message_encoding}/'

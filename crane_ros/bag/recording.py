@@ -19,8 +19,14 @@ from crane_ros.bag.writer import COMPRESSIONS
 from crane_ros.params import ParameterError, require_in, require_nonnegative, require_positive
 
 __all__ = [
-    'RecorderParams', 'contract_qos', 'QOS_CONTRACT_DEFAULT', 'QOS_CONTRACT_SETPOINT',
-    'load_run_info', 'default_bag_path', 'SUBSCRIPTION_DEPTH', 'StateProgress',
+    'QOS_CONTRACT_DEFAULT',
+    'QOS_CONTRACT_SETPOINT',
+    'SUBSCRIPTION_DEPTH',
+    'RecorderParams',
+    'StateProgress',
+    'contract_qos',
+    'default_bag_path',
+    'load_run_info',
 ]
 
 #: Offered QoS of the contract (DESIGN.md section 4): RELIABLE, VOLATILE, KEEP_LAST 10.

@@ -17,12 +17,13 @@ recovers the rest.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import dataclasses
 import io
 import logging
 from pathlib import Path
 import time
-from typing import Any, Mapping
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 import yaml
@@ -33,8 +34,14 @@ from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.bag.msgdefs import message_definition, type_hash
 
 __all__ = [
-    'BagWriter', 'BagExistsError', 'stamp_from_cdr', 'mcap_file_name', 'COMPRESSIONS',
-    'STAMPED_TYPES', 'RUN_INFO_METADATA', 'RUN_INFO_ATTACHMENT',
+    'COMPRESSIONS',
+    'RUN_INFO_ATTACHMENT',
+    'RUN_INFO_METADATA',
+    'STAMPED_TYPES',
+    'BagExistsError',
+    'BagWriter',
+    'mcap_file_name',
+    'stamp_from_cdr',
 ]
 
 _LOG = logging.getLogger(__name__)
@@ -257,7 +264,7 @@ class BagWriter:
         """True once :meth:`close` ran."""
         return self._closed
 
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:

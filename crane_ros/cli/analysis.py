@@ -8,13 +8,14 @@ Only ``replay`` needs rclpy (imported when it runs).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import csv
 import logging
 import math
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,13 @@ from crane_ros.metrics import metric_table, run_deviation, run_metrics
 from crane_ros.params import ParameterError
 
 __all__ = [
-    'register', 'analyze_bag', 'compare_bags', 'export_csv', 'info_text', 'replay',
     'ANALYSIS_TOPICS',
+    'analyze_bag',
+    'compare_bags',
+    'export_csv',
+    'info_text',
+    'register',
+    'replay',
 ]
 
 _LOG = logging.getLogger(__name__)
@@ -199,8 +205,13 @@ REPLAY_DEPTH = 1000
 def _rclpy_qos(specs: list[QosSpec]) -> Any:
     """rclpy QoS for a replay publisher: the recorded offered QoS (volatile: deeper history)."""
     from rclpy.duration import Duration
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                           ReliabilityPolicy)
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
 
     q = specs[0] if specs else QosSpec()
     kw: dict[str, Any] = {

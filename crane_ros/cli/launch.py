@@ -13,7 +13,7 @@ from typing import Any
 
 from crane_ros import names, paths
 
-__all__ = ['register', 'cmd_run', 'cmd_up', 'cmd_setpoint', 'cmd_status', 'UP_SCENARIO']
+__all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register']
 
 DEFAULT_SCENARIO = 'paper_5_1_step'
 

@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-__all__ = ['main', 'build_parser']
+__all__ = ['build_parser', 'main']
 
 #: Modules that contribute sub-commands, in help order.
 COMMAND_MODULES = (

@@ -17,7 +17,7 @@ import socket
 import tempfile
 from typing import IO
 
-__all__ = ['DomainLock', 'acquire_domain', 'domain_port_in_use', 'lock_dir', 'MAX_DOMAIN_ID']
+__all__ = ['MAX_DOMAIN_ID', 'DomainLock', 'acquire_domain', 'domain_port_in_use', 'lock_dir']
 
 #: 0-232 are valid on Linux (PLATFORM.md); 1-101 avoid the ephemeral port range.
 MAX_DOMAIN_ID = 232
@@ -61,7 +61,7 @@ class DomainLock:
                 self._handle.close()
                 self._handle = None
 
-    def __enter__(self) -> 'DomainLock':
+    def __enter__(self) -> DomainLock:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -10,6 +10,7 @@ scenario sets (mode, initial state, controller, disturbance, ...), then the scen
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 import copy
 import importlib.util
 import logging
@@ -18,7 +19,7 @@ from pathlib import Path
 import re
 import shutil
 import sys
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import yaml
 
@@ -27,12 +28,28 @@ from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.scenario import Scenario, ScenarioError
 
 __all__ = [
-    'NODE_KEYS', 'OPTIONAL_NODES', 'JOINT_STATE_SUBSCRIPTIONS', 'node_name', 'default_layout',
-    'parse_layout', 'format_layout', 'filter_layout', 'available_nodes', 'process_specs',
-    'executable', 'shipped_param_files', 'load_param_files', 'build_params',
-    'check_overrides', 'check_node_parameters', 'check_workspace', 'NODE_PARAMETER_CLASSES',
+    'JOINT_STATE_SUBSCRIPTIONS',
+    'LOCKSTEP_LAMBDA1_WAIT',
+    'NODE_KEYS',
+    'NODE_PARAMETER_CLASSES',
+    'OPTIONAL_NODES',
+    'available_nodes',
+    'build_params',
+    'check_node_parameters',
+    'check_overrides',
+    'check_workspace',
     'child_env',
-    'write_params', 'dump_yaml', 'LOCKSTEP_LAMBDA1_WAIT',
+    'default_layout',
+    'dump_yaml',
+    'executable',
+    'filter_layout',
+    'format_layout',
+    'load_param_files',
+    'node_name',
+    'parse_layout',
+    'process_specs',
+    'shipped_param_files',
+    'write_params',
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')

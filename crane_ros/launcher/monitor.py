@@ -17,10 +17,10 @@ lambda1) is lost to a recorder or controller that has not matched its publisher 
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import threading
 import time
-from typing import Mapping, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -34,8 +34,13 @@ from std_msgs.msg import String
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.launcher.progress import LoopCounter
-from crane_ros.nodes.common import (create_polled_subscription, make_joint_state,
-                                    QOS_PUBLISH_DEEP, QOS_SETPOINT, take_all)
+from crane_ros.nodes.common import (
+    create_polled_subscription,
+    make_joint_state,
+    QOS_PUBLISH_DEEP,
+    QOS_SETPOINT,
+    take_all,
+)
 
 #: The polled 1 kHz subscriptions keep what the 1 kHz publishers keep (1 s): a launcher
 #: starved for longer loses counts.
@@ -43,7 +48,7 @@ _QOS_POLLED = QOS_PUBLISH_DEEP
 #: Drain period of the polled subscriptions [s wall].
 POLL_PERIOD = 0.02
 
-__all__ = ['Fault', 'RECOVERABLE', 'parse_fault', 'stamp_from_cdr', 'Monitor', 'MonitorContext']
+__all__ = ['RECOVERABLE', 'Fault', 'Monitor', 'MonitorContext', 'parse_fault', 'stamp_from_cdr']
 
 @dataclass(frozen=True)
 class Fault:
@@ -185,7 +190,7 @@ class Monitor(Node):
             if node is not None:
                 try:
                     node.destroy_node()
-                except Exception:  # noqa: BLE001
+                except Exception:
                     pass
                 setattr(self, attr, None)
         super().destroy_node()
@@ -251,7 +256,7 @@ class MonitorContext:
         try:
             while not self._stop.is_set() and self.context.ok():
                 self.executor.spin_once(timeout_sec=0.05)
-        except Exception:  # noqa: BLE001 - the context was shut down under the executor
+        except Exception:
             pass
 
     def __exit__(self, *exc) -> None:
@@ -260,11 +265,11 @@ class MonitorContext:
             self._thread.join(timeout=2.0)
         try:
             self.executor.shutdown(timeout_sec=1.0)
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
         if self.node is not None:
             try:
                 self.node.destroy_node()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         rclpy.try_shutdown(context=self.context)

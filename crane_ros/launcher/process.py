@@ -15,6 +15,7 @@ be hit.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 import ctypes
 from dataclasses import dataclass
 import logging
@@ -24,9 +25,8 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Mapping
 
-__all__ = ['ProcessSpec', 'ChildExit', 'Child', 'ProcessManager', 'describe_exit']
+__all__ = ['Child', 'ChildExit', 'ProcessManager', 'ProcessSpec', 'describe_exit']
 
 _LOG = logging.getLogger('crane_ros.launcher')
 
@@ -302,7 +302,7 @@ class ProcessManager:
             child.stopping = True
         return self.poll()
 
-    def __enter__(self) -> 'ProcessManager':
+    def __enter__(self) -> ProcessManager:
         return self
 
     def __exit__(self, *exc) -> None:

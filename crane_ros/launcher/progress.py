@@ -13,7 +13,7 @@ import sys
 import time
 from typing import TextIO
 
-__all__ = ['ProgressSnapshot', 'Progress', 'format_bar', 'STEP', 'LoopCounter']
+__all__ = ['STEP', 'LoopCounter', 'Progress', 'ProgressSnapshot', 'format_bar']
 
 #: Plant step [s of graph time] (DESIGN.md section 2).
 STEP = 1e-3

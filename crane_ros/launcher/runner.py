@@ -19,6 +19,7 @@ Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import datetime as _dt
 import logging
@@ -29,7 +30,7 @@ import signal
 import socket
 import sys
 import time
-from typing import Any, Sequence, TextIO
+from typing import Any, TextIO
 
 import yaml
 
@@ -40,8 +41,20 @@ from crane_ros.launcher.process import ChildExit, ProcessManager
 from crane_ros.launcher.progress import Progress
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
-__all__ = ['LaunchError', 'RunOptions', 'RunResult', 'run', 'make_run_dir', 'state_file',
-           'read_state', 'EXIT_OK', 'EXIT_FAILED', 'EXIT_USAGE', 'EXIT_SIGINT', 'EXIT_SIGTERM']
+__all__ = [
+    'EXIT_FAILED',
+    'EXIT_OK',
+    'EXIT_SIGINT',
+    'EXIT_SIGTERM',
+    'EXIT_USAGE',
+    'LaunchError',
+    'RunOptions',
+    'RunResult',
+    'make_run_dir',
+    'read_state',
+    'run',
+    'state_file',
+]
 
 _LOG = logging.getLogger('crane_ros.launcher')
 
@@ -178,12 +191,12 @@ class _Signals:
         self.received: int | None = None
         self._saved: dict[int, Any] = {}
 
-    def __enter__(self) -> '_Signals':
+    def __enter__(self) -> _Signals:
         for sig in (signal.SIGINT, signal.SIGTERM):
             self._saved[sig] = signal.signal(sig, self._handler)
         return self
 
-    def _handler(self, signum, frame) -> None:  # noqa: ARG002
+    def _handler(self, signum, frame) -> None:
         if self.received is None:
             self.received = signum
 
@@ -249,7 +262,7 @@ def run(options: RunOptions) -> RunResult:
         except LaunchError as exc:
             say(f'error: {exc}')
             return RunResult(EXIT_FAILED, reason=str(exc))
-        except Exception as exc:  # noqa: BLE001 - the graph is stopped; say what happened
+        except Exception as exc:
             import traceback
             say(traceback.format_exc().rstrip())
             say(f'error: the launcher failed: {exc!r} (the graph was stopped)')
@@ -548,7 +561,7 @@ def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
         else:
             try:
                 table, plots = analyze_bag(result.bag, plots_dir=run_dir / 'plots')
-            except Exception as exc:  # noqa: BLE001 - report, keep the run's result
+            except Exception as exc:
                 say(f'warning: analysis of {result.bag} failed: {exc}')
             else:
                 result.metrics, result.plots = table, list(plots)

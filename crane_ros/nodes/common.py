@@ -5,6 +5,7 @@ Everything node-specific lives in the node modules; everything ROS-free lives in
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 import dataclasses
 import gc
 import logging
@@ -14,28 +15,45 @@ import struct
 import sys
 import time
 import typing
-from typing import Any, Callable, Iterable, NamedTuple, Sequence, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 from builtin_interfaces.msg import Time as TimeMsg
+from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
-from crane_ros.params import ParameterError, from_dict
+from crane_ros.params import from_dict, ParameterError
 
 __all__ = [
-    'QOS_DEFAULT', 'QOS_SETPOINT', 'QOS_LATCHED', 'QOS_PUBLISH_DEEP', 'ns_to_stamp',
-    'stamp_to_ns', 'declare_dataclass', 'make_joint_state', 'run_nodes', 'node_main',
-    'ParameterError', 'names',
-    'JointStateEncoder', 'encode_joint_state', 'encode_point_stamped', 'encode_clock',
-    'JointStateData', 'decode_joint_state', 'apply_sched_priority', 'SCHED_PRIORITY_ENV',
-    'encode_float64_multi_array', 'decode_vector3_stamped', 'create_polled_subscription',
+    'QOS_DEFAULT',
+    'QOS_LATCHED',
+    'QOS_PUBLISH_DEEP',
+    'QOS_SETPOINT',
+    'SCHED_PRIORITY_ENV',
+    'JointStateData',
+    'JointStateEncoder',
+    'ParameterError',
+    'apply_sched_priority',
+    'create_polled_subscription',
+    'declare_dataclass',
+    'decode_joint_state',
+    'decode_vector3_stamped',
+    'encode_clock',
+    'encode_float64_multi_array',
+    'encode_joint_state',
+    'encode_point_stamped',
+    'make_joint_state',
+    'names',
+    'node_main',
+    'ns_to_stamp',
+    'run_nodes',
+    'stamp_to_ns',
     'take_all',
 ]
 
@@ -332,7 +350,7 @@ def decode_vector3_stamped(data: bytes) -> tuple[int, float, float, float]:
         from rclpy.serialization import deserialize_message
         try:
             msg = deserialize_message(data, Vector3Stamped)
-        except Exception as exc:  # noqa: BLE001 - rclpy raises several types
+        except Exception as exc:
             raise ValueError(f'malformed Vector3Stamped: {exc}') from None
         v = msg.vector
         return stamp_to_ns(msg.header.stamp), v.x, v.y, v.z
@@ -421,7 +439,7 @@ def _decode_slow(data: bytes) -> JointStateData:
     from rclpy.serialization import deserialize_message
     try:
         msg = deserialize_message(data, JointState)
-    except Exception as exc:  # noqa: BLE001 - rclpy raises several types
+    except Exception as exc:
         raise ValueError(f'malformed JointState: {exc}') from None
     return JointStateData(stamp_to_ns(msg.header.stamp), msg.header.frame_id, list(msg.name),
                           tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
@@ -611,14 +629,14 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # noqa: BLE001 - keep shutdown clean, report, non-zero exit
+    except Exception as exc:
         if rclpy.ok():
             logging.getLogger('crane_ros').exception('node crashed: %s', exc)
             code = 1
     finally:
         try:
             executor.shutdown(timeout_sec=1.0)
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
         _close(nodes)
         rclpy.try_shutdown()
@@ -648,11 +666,11 @@ def _close(nodes: Sequence[Node]) -> None:
         try:
             if callable(closer):
                 closer()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             print(f'error closing {node.get_name()}: {exc}', file=sys.stderr, flush=True)
         try:
             node.destroy_node()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
 
 

@@ -6,15 +6,15 @@ plant-controller loop in one process avoids a process hop per step on a 2-core m
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import importlib
 import sys
-from typing import Callable
 
 from rclpy.node import Node
 
 from crane_ros.nodes.common import run_nodes
 
-__all__ = ['NODES', 'main', 'factories']
+__all__ = ['NODES', 'factories', 'main']
 
 #: short name -> (module, class)
 NODES: dict[str, tuple[str, str]] = {

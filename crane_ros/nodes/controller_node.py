@@ -39,10 +39,19 @@ from crane_ros.bhsmc import BhsmcGains, ControllerFault, GAIN_SETS
 from crane_ros.controller import Controller, ControllerConfig
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (decode_joint_state, decode_vector3_stamped,
-                                    declare_dataclass, encode_float64_multi_array,
-                                    JointStateEncoder, QOS_DEFAULT, QOS_PUBLISH_DEEP,
-                                    QOS_SETPOINT, run_nodes, stamp_to_ns, use_sim_time)
+from crane_ros.nodes.common import (
+    declare_dataclass,
+    decode_joint_state,
+    decode_vector3_stamped,
+    encode_float64_multi_array,
+    JointStateEncoder,
+    QOS_DEFAULT,
+    QOS_PUBLISH_DEEP,
+    QOS_SETPOINT,
+    run_nodes,
+    stamp_to_ns,
+    use_sim_time,
+)
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']

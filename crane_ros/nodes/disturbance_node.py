@@ -14,8 +14,13 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.disturbance import DisturbanceConfig, edges, schedule
-from crane_ros.nodes.common import QOS_DEFAULT, declare_dataclass, make_joint_state, \
-    run_nodes, stamp_to_ns
+from crane_ros.nodes.common import (
+    declare_dataclass,
+    make_joint_state,
+    QOS_DEFAULT,
+    run_nodes,
+    stamp_to_ns,
+)
 
 __all__ = ['DisturbanceNode', 'main']
 

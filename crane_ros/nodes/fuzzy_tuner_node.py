@@ -26,12 +26,19 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
-from crane_ros.nodes.common import (decode_joint_state, declare_dataclass, encode_point_stamped,
-                                    JointStateData, QOS_DEFAULT, QOS_PUBLISH_DEEP, run_nodes)
+from crane_ros.nodes.common import (
+    declare_dataclass,
+    decode_joint_state,
+    encode_point_stamped,
+    JointStateData,
+    QOS_DEFAULT,
+    QOS_PUBLISH_DEEP,
+    run_nodes,
+)
 from crane_ros.params import require_positive, require_range
-from crane_ros.validation import Rejected, joint_vector
+from crane_ros.validation import joint_vector, Rejected
 
-__all__ = ['TunerNodeParams', 'StampJoin', 'FuzzyTunerNode', 'main']
+__all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
 
 Sample = tuple[tuple[float, float, float], tuple[float, float, float]]
 

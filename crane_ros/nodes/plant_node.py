@@ -44,12 +44,21 @@ from std_msgs.msg import String
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (decode_joint_state, declare_dataclass, encode_clock,
-                                    encode_point_stamped, JointStateEncoder, QOS_DEFAULT,
-                                    QOS_LATCHED, QOS_PUBLISH_DEEP, run_nodes, stamp_to_ns,
-                                    use_sim_time)
+from crane_ros.nodes.common import (
+    declare_dataclass,
+    decode_joint_state,
+    encode_clock,
+    encode_point_stamped,
+    JointStateEncoder,
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    QOS_PUBLISH_DEEP,
+    run_nodes,
+    stamp_to_ns,
+    use_sim_time,
+)
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
-from crane_ros.validation import Rejected, joint_vector
+from crane_ros.validation import joint_vector, Rejected
 
 __all__ = ['PlantNode', 'main']
 

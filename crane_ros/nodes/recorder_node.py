@@ -38,13 +38,24 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from crane_ros import names
-from crane_ros.bag.cdr import clock as encode_clock, stamp_from_cdr
+from crane_ros.bag.cdr import clock as encode_clock
+from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.bag.recording import (
-    contract_qos, default_bag_path, load_run_info, RecorderParams, StateProgress,
-    SUBSCRIPTION_DEPTH)
+    contract_qos,
+    default_bag_path,
+    load_run_info,
+    RecorderParams,
+    StateProgress,
+    SUBSCRIPTION_DEPTH,
+)
 from crane_ros.bag.writer import BagExistsError, BagWriter
-from crane_ros.nodes.common import (create_polled_subscription, declare_dataclass, node_main,
-                                    QOS_LATCHED, take_all)
+from crane_ros.nodes.common import (
+    create_polled_subscription,
+    declare_dataclass,
+    node_main,
+    QOS_LATCHED,
+    take_all,
+)
 from crane_ros.params import ParameterError, to_dict
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
@@ -172,12 +183,12 @@ class RecorderNode(Node):
             return
         try:
             self.drain(final=True)
-        except Exception as exc:  # noqa: BLE001 - the context may be gone: close anyway
+        except Exception as exc:
             _LOG.warning('last drain failed: %s', exc)
         if self._poll is not None:
             try:
                 self._poll.destroy_node()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
             self._poll = None
         path = self.writer.close()
