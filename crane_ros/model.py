@@ -28,12 +28,15 @@ unrolled LDL^T solve of the 6x6 system.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 import logging
 import math
+from typing import TypeAlias
 
 import numpy as np
+from numpy.typing import NDArray
 
 from crane_ros.params import ParameterError, require_nonnegative, require_positive
 
@@ -42,7 +45,9 @@ __all__ = [
     'N_INPUT',
     'N_STATE',
     'CraneParams',
+    'FloatArray',
     'ModelFault',
+    'Vector',
     'accelerations',
     'accelerations_ref',
     'cable_length',
@@ -69,6 +74,11 @@ _log = logging.getLogger(__name__)
 N_DOF = 6
 N_STATE = 12
 N_INPUT = 3
+
+FloatArray: TypeAlias = NDArray[np.float64]
+"""What the functions here return: a float64 array (state, coordinates, matrices)."""
+Vector: TypeAlias = Sequence[float] | NDArray[np.float64]
+"""What the functions here take: a float64 array or any sequence of floats (tuple, list)."""
 
 
 @dataclass(frozen=True)
@@ -106,18 +116,21 @@ class CraneParams:
             raise ParameterError(
                 f"parameter 'max_cable_length' must be > min_cable_length "
                 f'({self.min_cable_length!r}), got {self.max_cable_length!r}')
-        dd = self.m_c * self.g / self.rho if self.static_stretch is None \
-            else float(self.static_stretch)
-        # Cached scalar constants for the fast path (not dataclass fields).
-        object.__setattr__(self, '_dd', dd)
-        object.__setattr__(self, '_k', (
-            self.m_t, self.m_b, self.m_c, self.J, self.r, self.rho, dd, self.g,
-            self.eta_t, self.eta_b, self.eta_m, self.eta_r))
 
-    @property
+    # Derived constants: computed on first use, then read as plain instance attributes (the
+    # instance is frozen, so they cannot go stale; they are not dataclass fields).
+    @cached_property
     def dd(self) -> float:
         """Resolved static stretch Delta_delta [m] (m_c g / rho if static_stretch is None)."""
-        return self._dd  # type: ignore[attr-defined]
+        if self.static_stretch is None:
+            return self.m_c * self.g / self.rho
+        return float(self.static_stretch)
+
+    @cached_property
+    def _k(self) -> tuple[float, ...]:
+        """Parameter tuple of the generated code (layout: ``_model_generated.PARAM_NAMES``)."""
+        return (self.m_t, self.m_b, self.m_c, self.J, self.r, self.rho, self.dd, self.g,
+                self.eta_t, self.eta_b, self.eta_m, self.eta_r)
 
 
 _DEFAULT = CraneParams()
@@ -144,12 +157,12 @@ class ModelFault(Exception):
 # Reference path (NumPy, closed forms, independent of the generated code)
 # ---------------------------------------------------------------------------------------------
 
-def cable_length(q: Sequence[float], p: CraneParams = _DEFAULT) -> float:
+def cable_length(q: Vector, p: CraneParams = _DEFAULT) -> float:
     """Cable length ``l = delta + dd + r (thx + psi)`` [m]."""
     return float(q[5] + p.dd + p.r * (q[3] + q[2]))
 
 
-def payload_position(q: Sequence[float], p: CraneParams = _DEFAULT) -> np.ndarray:
+def payload_position(q: Vector, p: CraneParams = _DEFAULT) -> FloatArray:
     """Payload position ``(x_c, y_c, z_c)`` [m] by eqs (2)-(4) (Z down)."""
     lc = cable_length(q, p)
     sx, cx, sy, cy = math.sin(q[3]), math.cos(q[3]), math.sin(q[4]), math.cos(q[4])
@@ -158,7 +171,7 @@ def payload_position(q: Sequence[float], p: CraneParams = _DEFAULT) -> np.ndarra
                      lc * cy * cx - p.r * sx * cy])
 
 
-def payload_jacobian(q: Sequence[float], p: CraneParams = _DEFAULT) -> np.ndarray:
+def payload_jacobian(q: Vector, p: CraneParams = _DEFAULT) -> FloatArray:
     """Jacobian ``d p_c / d q`` (3x6) of the payload position."""
     lc = cable_length(q, p)
     r = p.r
@@ -170,8 +183,8 @@ def payload_jacobian(q: Sequence[float], p: CraneParams = _DEFAULT) -> np.ndarra
     ])
 
 
-def _payload_jacobian_dot(q: Sequence[float], qd: Sequence[float],
-                          p: CraneParams) -> np.ndarray:
+def _payload_jacobian_dot(q: Vector, qd: Vector,
+                          p: CraneParams) -> FloatArray:
     """Time derivative of :func:`payload_jacobian` along ``qd``."""
     lc = cable_length(q, p)
     r = p.r
@@ -190,38 +203,39 @@ def _payload_jacobian_dot(q: Sequence[float], qd: Sequence[float],
     ])
 
 
-def mass_matrix(q: Sequence[float], p: CraneParams = _DEFAULT) -> np.ndarray:
+def mass_matrix(q: Vector, p: CraneParams = _DEFAULT) -> FloatArray:
     """Mass matrix ``M(q)`` (6x6, symmetric positive definite)."""
     jc = payload_jacobian(q, p)
-    m = p.m_c * (jc.T @ jc)
+    m: FloatArray = p.m_c * (jc.T @ jc)
     m[0, 0] += p.m_t
     m[1, 1] += p.m_t + p.m_b
     m[2, 2] += p.J
     return m
 
 
-def coriolis_matrix(q: Sequence[float], qd: Sequence[float],
-                    p: CraneParams = _DEFAULT) -> np.ndarray:
+def coriolis_matrix(q: Vector, qd: Vector,
+                    p: CraneParams = _DEFAULT) -> FloatArray:
     """Christoffel-form Coriolis matrix ``C(q, qd) = m_c Jc^T dJc/dt`` (6x6).
 
     ``dM/dt - 2 C`` is skew-symmetric, and ``C qd`` is the Coriolis/centrifugal force.
     """
-    return p.m_c * (payload_jacobian(q, p).T @ _payload_jacobian_dot(q, qd, p))
+    c: FloatArray = p.m_c * (payload_jacobian(q, p).T @ _payload_jacobian_dot(q, qd, p))
+    return c
 
 
-def gravity_vector(q: Sequence[float], p: CraneParams = _DEFAULT) -> np.ndarray:
+def gravity_vector(q: Vector, p: CraneParams = _DEFAULT) -> FloatArray:
     """Generalised gravity + elastic force ``G = dE/dq`` (6,)."""
-    g = -p.m_c * p.g * payload_jacobian(q, p)[2]
+    g: FloatArray = -p.m_c * p.g * payload_jacobian(q, p)[2]
     g[5] += p.rho * (q[5] + p.dd)
     return g
 
 
-def damping_matrix(p: CraneParams = _DEFAULT) -> np.ndarray:
+def damping_matrix(p: CraneParams = _DEFAULT) -> FloatArray:
     """Loss matrix ``D = diag(eta_t, eta_b, eta_m, 0, 0, eta_r)``."""
     return np.diag([p.eta_t, p.eta_b, p.eta_m, 0.0, 0.0, p.eta_r])
 
 
-def _generalised_force(u: Sequence[float], f_ext: Sequence[float] | None) -> np.ndarray:
+def _generalised_force(u: Vector, f_ext: Vector | None) -> FloatArray:
     tau = np.zeros(N_DOF)
     tau[:3] = u
     if f_ext is not None:
@@ -229,39 +243,44 @@ def _generalised_force(u: Sequence[float], f_ext: Sequence[float] | None) -> np.
     return tau
 
 
-def accelerations_ref(q: Sequence[float], qd: Sequence[float], u: Sequence[float],
+def accelerations_ref(q: Vector, qd: Vector, u: Vector,
                       p: CraneParams = _DEFAULT,
-                      f_ext: Sequence[float] | None = None) -> np.ndarray:
+                      f_ext: Vector | None = None) -> FloatArray:
     """Reference forward dynamics ``qdd`` (NumPy, ``np.linalg.solve``)."""
-    q = np.asarray(q, dtype=float)
-    qd = np.asarray(qd, dtype=float)
-    rhs = (_generalised_force(u, f_ext) - coriolis_matrix(q, qd, p) @ qd
-           - damping_matrix(p) @ qd - gravity_vector(q, p))
-    return np.linalg.solve(mass_matrix(q, p), rhs)
+    qa = np.asarray(q, dtype=np.float64)
+    va = np.asarray(qd, dtype=np.float64)
+    rhs = (_generalised_force(u, f_ext) - coriolis_matrix(qa, va, p) @ va
+           - damping_matrix(p) @ va - gravity_vector(qa, p))
+    # numpy's stub types solve() of float64 operands as floating[Any]; the result is float64.
+    return np.linalg.solve(mass_matrix(qa, p), rhs)  # type: ignore[return-value]
 
 
-def step_ref(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DEFAULT,
-             substeps: int = 1, f_ext: Sequence[float] | None = None) -> np.ndarray:
+def step_ref(x: Vector, u: Vector, dt: float, p: CraneParams = _DEFAULT,
+             substeps: int = 1, f_ext: Vector | None = None) -> FloatArray:
     """Reference RK4 step (NumPy); same contract as :func:`step`."""
-    x = np.asarray(x, dtype=float)
+    s = np.asarray(x, dtype=np.float64)
     h = dt / substeps
 
-    def f(s: np.ndarray) -> np.ndarray:
-        return np.concatenate([s[6:], accelerations_ref(s[:6], s[6:], u, p, f_ext)])
+    def f(z: FloatArray) -> FloatArray:
+        return np.concatenate([z[6:], accelerations_ref(z[:6], z[6:], u, p, f_ext)])
 
     for _ in range(substeps):
-        k1 = f(x)
-        k2 = f(x + 0.5 * h * k1)
-        k3 = f(x + 0.5 * h * k2)
-        k4 = f(x + h * k3)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x
+        k1 = f(s)
+        k2 = f(s + 0.5 * h * k1)
+        k3 = f(s + 0.5 * h * k2)
+        k4 = f(s + h * k3)
+        s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return s
 
 
 # ---------------------------------------------------------------------------------------------
 # Fast path (generated scalar code)
 # ---------------------------------------------------------------------------------------------
 
+_AccelFn: TypeAlias = Callable[..., tuple[float, float, float, float, float, float]]
+"""``accel(q0..q5, v0..v5, f0, f1, f2, k) -> qdd``: the generated scalar signature."""
+
+_gen_accel: _AccelFn | None
 try:
     from crane_ros._model_generated import accel as _gen_accel
 except ImportError:  # pragma: no cover - only while the generated module is absent
@@ -269,20 +288,24 @@ except ImportError:  # pragma: no cover - only while the generated module is abs
     _log.warning('crane_ros._model_generated missing: using the slow reference path; '
                  'run scripts/derive_model.py')
 
-_K_TO_PARAMS: dict = {}
+_K_TO_PARAMS: dict[tuple[float, ...], CraneParams] = {}
 
 
-def _accel_ref_scalar(q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5, f0, f1, f2, k):
+def _accel_ref_scalar(q0: float, q1: float, q2: float, q3: float, q4: float, q5: float,
+                      v0: float, v1: float, v2: float, v3: float, v4: float, v5: float,
+                      f0: float, f1: float, f2: float, k: tuple[float, ...]
+                      ) -> tuple[float, float, float, float, float, float]:
     """Reference path with the generated signature (only if _model_generated is missing)."""
     p = _K_TO_PARAMS[k]
-    return tuple(accelerations_ref((q0, q1, q2, q3, q4, q5), (v0, v1, v2, v3, v4, v5),
-                                   (f0, f1, f2), p).tolist())
+    a = accelerations_ref((q0, q1, q2, q3, q4, q5), (v0, v1, v2, v3, v4, v5),
+                          (f0, f1, f2), p).tolist()
+    return a[0], a[1], a[2], a[3], a[4], a[5]
 
 
-def _accel_fn(p: CraneParams):
+def _accel_fn(p: CraneParams) -> _AccelFn:
     if _gen_accel is not None:
         return _gen_accel
-    _K_TO_PARAMS[p._k] = p  # type: ignore[attr-defined]
+    _K_TO_PARAMS[p._k] = p
     return _accel_ref_scalar
 
 
@@ -292,9 +315,9 @@ _NAN6 = (math.nan,) * N_DOF
 _SCALAR_ERRORS = (ZeroDivisionError, OverflowError, ValueError)
 
 
-def accelerations(q: Sequence[float], qd: Sequence[float], u: Sequence[float],
+def accelerations(q: Vector, qd: Vector, u: Vector,
                   p: CraneParams = _DEFAULT,
-                  f_ext: Sequence[float] | None = None) -> np.ndarray:
+                  f_ext: Vector | None = None) -> FloatArray:
     """Forward dynamics ``qdd`` (6,) for input ``u`` plus disturbance ``f_ext`` (fast path).
 
     Parameters
@@ -316,20 +339,20 @@ def accelerations(q: Sequence[float], qd: Sequence[float], u: Sequence[float],
     qq = [float(v) for v in q]
     vv = [float(v) for v in qd]
     try:
-        return np.array(_accel_fn(p)(*qq, *vv, f0, f1, f2, p._k))  # type: ignore[attr-defined]
+        return np.array(_accel_fn(p)(*qq, *vv, f0, f1, f2, p._k))
     except _SCALAR_ERRORS:
         return np.array(_NAN6)
 
 
-def dynamics(t: float, x: Sequence[float], u: Sequence[float],
-             p: CraneParams = _DEFAULT) -> np.ndarray:
+def dynamics(t: float, x: Vector, u: Vector,
+             p: CraneParams = _DEFAULT) -> FloatArray:
     """State derivative ``xdot = (qd, qdd)`` (12,), python-control update-function style."""
-    x = np.asarray(x, dtype=float)
-    return np.concatenate([x[6:], accelerations(x[:6], x[6:], u, p)])
+    s = np.asarray(x, dtype=np.float64)
+    return np.concatenate([s[6:], accelerations(s[:6], s[6:], u, p)])
 
 
-def step(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DEFAULT,
-         substeps: int = 1, f_ext: Sequence[float] | None = None) -> np.ndarray:
+def step(x: Vector, u: Vector, dt: float, p: CraneParams = _DEFAULT,
+         substeps: int = 1, f_ext: Vector | None = None) -> FloatArray:
     """Advance the state by ``dt`` with classical RK4 and a zero-order hold on the input.
 
     This is the plant's integrator (scalar fast path). ``substeps`` RK4 steps of ``dt /
@@ -343,7 +366,7 @@ def step(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DE
         The next state (12,).
     """
     acc = _accel_fn(p)
-    k = p._k  # type: ignore[attr-defined]
+    k = p._k
     f0, f1, f2 = float(u[0]), float(u[1]), float(u[2])
     if f_ext is not None:
         f0 += float(f_ext[0])
@@ -358,7 +381,8 @@ def step(x: Sequence[float], u: Sequence[float], dt: float, p: CraneParams = _DE
         return np.full(N_STATE, math.nan)
 
 
-def _rk4(acc, k, s, f0, f1, f2, dt, substeps):
+def _rk4(acc: _AccelFn, k: tuple[float, ...], s: list[float], f0: float, f1: float, f2: float,
+         dt: float, substeps: int) -> tuple[float, ...]:
     q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5 = s
     h = dt / substeps
     h2 = 0.5 * h
@@ -403,26 +427,26 @@ def _rk4(acc, k, s, f0, f1, f2, dt, substeps):
 # Energy, equilibria, validity, linearisation
 # ---------------------------------------------------------------------------------------------
 
-def kinetic_energy(x: Sequence[float], p: CraneParams = _DEFAULT) -> float:
+def kinetic_energy(x: Vector, p: CraneParams = _DEFAULT) -> float:
     """Kinetic energy ``T = 1/2 qd^T M qd`` [J]."""
-    x = np.asarray(x, dtype=float)
-    qd = x[6:]
-    return float(0.5 * qd @ mass_matrix(x[:6], p) @ qd)
+    s = np.asarray(x, dtype=np.float64)
+    qd = s[6:]
+    return float(0.5 * qd @ mass_matrix(s[:6], p) @ qd)
 
 
-def potential_energy(q: Sequence[float], p: CraneParams = _DEFAULT) -> float:
+def potential_energy(q: Vector, p: CraneParams = _DEFAULT) -> float:
     """Potential energy ``E = -m_c g z_c + 1/2 rho (delta + dd)^2`` [J]."""
     zc = payload_position(q, p)[2]
     return float(-p.m_c * p.g * zc + 0.5 * p.rho * (q[5] + p.dd) ** 2)
 
 
-def energy(x: Sequence[float], p: CraneParams = _DEFAULT) -> float:
+def energy(x: Vector, p: CraneParams = _DEFAULT) -> float:
     """Total mechanical energy ``T + E`` [J]."""
-    x = np.asarray(x, dtype=float)
-    return kinetic_energy(x, p) + potential_energy(x[:6], p)
+    s = np.asarray(x, dtype=np.float64)
+    return kinetic_energy(s, p) + potential_energy(s[:6], p)
 
 
-def holding_torque(q: Sequence[float], p: CraneParams = _DEFAULT) -> float:
+def holding_torque(q: Vector, p: CraneParams = _DEFAULT) -> float:
     """Drum torque [N m] that balances gravity on the drum at ``q`` (``G_3(q)``).
 
     ``-m_c g r cos(thx) cos(thy)``; ``-m_c g r`` (about -15.2 kN m) at ``thx = thy = 0``.
@@ -431,7 +455,7 @@ def holding_torque(q: Sequence[float], p: CraneParams = _DEFAULT) -> float:
 
 
 def rest_state(x: float = 0.0, y: float = 0.0, psi: float = 0.0,
-               p: CraneParams = _DEFAULT) -> np.ndarray:
+               p: CraneParams = _DEFAULT) -> FloatArray:
     """State (12,) at rest with hanging load, ``thx = thy = delta = 0`` and zero velocity.
 
     With the automatic static stretch this is an equilibrium under the input
@@ -442,17 +466,17 @@ def rest_state(x: float = 0.0, y: float = 0.0, psi: float = 0.0,
     return s
 
 
-def check_state(x: Sequence[float], p: CraneParams = _DEFAULT) -> None:
+def check_state(x: Vector, p: CraneParams = _DEFAULT) -> None:
     """Raise :class:`ModelFault` if the state lies outside the model's validity domain."""
-    x = np.asarray(x, dtype=float)
-    if x.shape != (N_STATE,):
-        raise ModelFault('non_finite', f'state must have shape ({N_STATE},), got {x.shape}')
-    if not np.all(np.isfinite(x)):
-        raise ModelFault('non_finite', f'non-finite state {x.tolist()}')
-    stretch = x[5] + p.dd
+    s = np.asarray(x, dtype=np.float64)
+    if s.shape != (N_STATE,):
+        raise ModelFault('non_finite', f'state must have shape ({N_STATE},), got {s.shape}')
+    if not np.all(np.isfinite(s)):
+        raise ModelFault('non_finite', f'non-finite state {s.tolist()}')
+    stretch = s[5] + p.dd
     if stretch < 0.0:
         raise ModelFault('slack_rope', f'slack rope: delta + dd = {stretch:.6g} m < 0')
-    lc = cable_length(x[:6], p)
+    lc = cable_length(s[:6], p)
     if lc < p.min_cable_length:
         raise ModelFault('cable_too_short',
                          f'cable length {lc:.6g} m < min_cable_length {p.min_cable_length} m')
@@ -461,8 +485,8 @@ def check_state(x: Sequence[float], p: CraneParams = _DEFAULT) -> None:
                          f'cable length {lc:.6g} m > max_cable_length {p.max_cable_length} m')
 
 
-def linearize(x0: Sequence[float], u0: Sequence[float], p: CraneParams = _DEFAULT,
-              eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def linearize(x0: Vector, u0: Vector, p: CraneParams = _DEFAULT,
+              eps: float = 1e-6) -> tuple[FloatArray, FloatArray]:
     """Numerical linearisation ``xdot ~ A (x - x0) + B (u - u0)`` by central differences.
 
     Returns
@@ -472,18 +496,18 @@ def linearize(x0: Sequence[float], u0: Sequence[float], p: CraneParams = _DEFAUL
     B : numpy.ndarray
         (12, 3) input matrix.
     """
-    x0 = np.asarray(x0, dtype=float)
-    u0 = np.asarray(u0, dtype=float)
+    xa = np.asarray(x0, dtype=np.float64)
+    ua = np.asarray(u0, dtype=np.float64)
     a = np.zeros((N_STATE, N_STATE))
     b = np.zeros((N_STATE, N_INPUT))
     for i in range(N_STATE):
-        hx = eps * max(1.0, abs(x0[i]))
+        hx = eps * max(1.0, abs(xa[i]))
         e = np.zeros(N_STATE)
         e[i] = hx
-        a[:, i] = (dynamics(0.0, x0 + e, u0, p) - dynamics(0.0, x0 - e, u0, p)) / (2 * hx)
+        a[:, i] = (dynamics(0.0, xa + e, ua, p) - dynamics(0.0, xa - e, ua, p)) / (2 * hx)
     for j in range(N_INPUT):
-        hu = eps * max(1.0, abs(u0[j]))
+        hu = eps * max(1.0, abs(ua[j]))
         e = np.zeros(N_INPUT)
         e[j] = hu
-        b[:, j] = (dynamics(0.0, x0, u0 + e, p) - dynamics(0.0, x0, u0 - e, p)) / (2 * hu)
+        b[:, j] = (dynamics(0.0, xa, ua + e, p) - dynamics(0.0, xa, ua - e, p)) / (2 * hu)
     return a, b
