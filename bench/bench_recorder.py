@@ -41,20 +41,21 @@ def cpu_seconds(pid: int) -> float:
 def run(seconds: float, rate: float, compression: str, depth: int, tmp: Path) -> dict:
     env = ros_env(tmp)
     bag = tmp / f'bench_{compression}'
-    rec_log = open(tmp / 'rec.log', 'wb')
-    rec = subprocess.Popen([sys.executable, '-m', 'crane_ros.nodes.recorder_node', '--ros-args',
-                            '-p', f'bag_path:={bag}', '-p', f'compression:={compression}'],
-                           env=env, stdout=rec_log, stderr=subprocess.STDOUT)
+    with open(tmp / 'rec.log', 'wb') as rec_log:
+        rec = subprocess.Popen([sys.executable, '-m', 'crane_ros.nodes.recorder_node',
+                                '--ros-args', '-p', f'bag_path:={bag}',
+                                '-p', f'compression:={compression}'],
+                               env=env, stdout=rec_log, stderr=subprocess.STDOUT)
     if not wait_for(lambda: b'recording' in (tmp / 'rec.log').read_bytes(), 30):
         rec.kill()
         raise RuntimeError('recorder did not start: ' + (tmp / 'rec.log').read_text())
     count = int(seconds * rate)
     dump = tmp / 'sent.pickle'
-    pub_log = open(tmp / 'pub.log', 'wb')
-    pub = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'bag_publisher.py'),
-                            '--count', str(count), '--rate', str(rate), '--dump', str(dump),
-                            '--linger', '0.5', '--depth', str(depth)], env=env, stdout=pub_log,
-                           stderr=subprocess.STDOUT)
+    with open(tmp / 'pub.log', 'wb') as pub_log:
+        pub = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'bag_publisher.py'),
+                                '--count', str(count), '--rate', str(rate), '--dump', str(dump),
+                                '--linger', '0.5', '--depth', str(depth)], env=env,
+                               stdout=pub_log, stderr=subprocess.STDOUT)
     wait_for(lambda: b'START' in (tmp / 'pub.log').read_bytes(), 60)
     c0, w0 = cpu_seconds(rec.pid), time.monotonic()
     pc0 = cpu_seconds(pub.pid)

@@ -53,7 +53,7 @@ def derive() -> dict:
     m_t, m_b, m_c, J, r, rho, dd, g = (par[n] for n in PARAM_NAMES[:8])
     eta_t, eta_b, eta_m, eta_r = (par[n] for n in PARAM_NAMES[8:])
     x, y, psi, thx, thy, delta = q
-    xd, yd, psid, thxd, thyd, deltad = qd
+    xd, yd, psid, _thxd, _thyd, deltad = qd
 
     l_expr = delta + dd + r * (thx + psi)
     pc = sp.Matrix([

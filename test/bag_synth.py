@@ -36,7 +36,7 @@ def step2(t: np.ndarray, zeta: float, wn: float) -> np.ndarray:
 def signals(seconds: float, rate: float = 1000.0, zeta: float = 0.6, wn: float = 1.5,
             t_setpoint: float = 0.5, disturbance: float = 0.0) -> dict[str, np.ndarray]:
     """The synthetic signals on a time grid (``t`` [s] from the first state)."""
-    n = int(round(seconds * rate))
+    n = round(seconds * rate)
     t = np.arange(n) / rate
     sp = np.array(SETPOINT)
     pos = step2(t - t_setpoint, zeta, wn)[:, None] * sp
@@ -71,10 +71,10 @@ def write_synthetic_bag(bag: Path, seconds: float = 5.0, *, rate: float = 1000.0
         'scenario': {'name': 'synthetic', 'zeta': zeta, 'wn': wn}})
     for topic, msgtype in names.TOPIC_TYPES.items():
         w.add_topic(topic, msgtype, contract_qos(topic))
-    period = int(round(1e9 / rate))
+    period = round(1e9 / rate)
     act, sw = names.ACTUATED_JOINTS, names.SWING_JOINTS
     dims = [('surface', 3, 9), ('axis', 3, 3)]
-    sp_k = int(round(t_setpoint * rate))
+    sp_k = round(t_setpoint * rate)
     w.write(names.TOPIC_SETPOINT, cdr.joint_state(sp_k * period, act, list(s['sp'])),
             T0_NS)
     if disturbance:

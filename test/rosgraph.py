@@ -38,16 +38,16 @@ class Proc:
     def __init__(self, cmd: Sequence[str], env: dict[str, str], log: Path):
         self.cmd = list(cmd)
         self.log_path = log
-        self._log = open(log, 'wb')
-        self.popen = subprocess.Popen(self.cmd, env=env, stdout=self._log,
-                                      stderr=subprocess.STDOUT, start_new_session=True)
+        # The child writes to its own copy of the descriptor; the parent's is closed at once.
+        with open(log, 'wb') as fh:
+            self.popen = subprocess.Popen(self.cmd, env=env, stdout=fh,
+                                          stderr=subprocess.STDOUT, start_new_session=True)
 
     @property
     def pid(self) -> int:
         return self.popen.pid
 
     def output(self) -> str:
-        self._log.flush()
         return self.log_path.read_text(errors='replace')
 
     def signal(self, sig: int) -> None:
@@ -70,7 +70,6 @@ class Proc:
                 except ProcessLookupError:
                     pass
                 self.popen.wait(timeout=5)
-        self._log.close()
         return self.popen.returncode
 
 

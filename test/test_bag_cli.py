@@ -71,9 +71,9 @@ def test_console_entry_points(bags, capsys, tmp_path):
 def test_console_script_process(bags):
     exe = Path(sys.executable).with_name('crane-sil')
     cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
-    res = subprocess.run(cmd + ['bag', 'info', str(bags[0])], capture_output=True, text=True,
+    res = subprocess.run([*cmd, 'bag', 'info', str(bags[0])], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 0 and 'messages:' in res.stdout
-    res = subprocess.run(cmd + ['replay', str(bags[0]), '--rate', '-1'], capture_output=True,
+    res = subprocess.run([*cmd, 'replay', str(bags[0]), '--rate', '-1'], capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 1 and res.stderr.startswith('error: --rate')

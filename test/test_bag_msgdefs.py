@@ -69,7 +69,7 @@ def test_type_hash_from_json():
 
 @pytest.mark.parametrize('bad', ['no_such_pkg/msg/Nothing', 'std_msgs/msg/NoSuchType'])
 def test_missing_definition_is_a_clear_error(bad):
-    with pytest.raises(MessageDefinitionError, match='no .msg file'):
+    with pytest.raises(MessageDefinitionError, match=r'no \.msg file'):
         msgdefs.message_definition(bad)
 
 

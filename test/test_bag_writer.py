@@ -73,7 +73,7 @@ def test_synthetic_bag_with_independent_readers(tmp_path, compression):
     seen = {}
     with AnyReader([bag]) as reader:
         assert reader.message_count == meta['message_count']
-        for con, ts, raw in reader.messages():
+        for con, _ts, raw in reader.messages():
             msg = reader.deserialize(raw, con.msgtype)
             seen[con.topic] = seen.get(con.topic, 0) + 1
             if con.topic == names.TOPIC_SWING_STATES:

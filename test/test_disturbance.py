@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
@@ -75,7 +77,7 @@ def test_random_pulses_respect_ranges(seed):
 def test_edges_reproduce_effort_at_every_time(specs):
     pulses = [Pulse(j, round(s, 3), round(w, 3), a) for j, s, w, a in specs if round(w, 3) > 0]
     e = edges(pulses)
-    assert all(a.t < b.t for a, b in zip(e, e[1:]))
+    assert all(a.t < b.t for a, b in pairwise(e))
     for t in [x / 10 for x in range(140)]:
         current = (0.0, 0.0, 0.0)
         for edge in e:

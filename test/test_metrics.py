@@ -234,7 +234,7 @@ def test_metrics_module_is_pure():
 
 
 def test_targets_from_scenario_when_no_setpoint_recorded():
-    data, t = synthetic_bag(t_sp=1.0)
+    data, _t = synthetic_bag(t_sp=1.0)
     del data.topics[names.TOPIC_SETPOINT]
     data.run_info = {'scenario': {'setpoints': [
         {'t': 0.0, 'trolley_x': 5.0}, {'t': 1.0, 'trolley_x': 1.0, 'bridge_y': 2.0},

@@ -26,7 +26,10 @@ def _ip(*args: str) -> None:
 
 @pytest.fixture
 def two_hosts():
-    """Two namespaces ``a`` and ``b`` joined by a veth pair; yields (ns_a, addr_a, ns_b, addr_b)."""
+    """Two namespaces ``a`` and ``b`` joined by a veth pair.
+
+    Yields (ns_a, addr_a, ns_b, addr_b).
+    """
     if os.geteuid() != 0 or shutil.which('ip') is None:
         pytest.skip('needs root and iproute2')
     tag = f'{os.getpid() % 10000}'

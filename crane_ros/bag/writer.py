@@ -124,7 +124,8 @@ class BagWriter:
         self.bag_dir.mkdir(parents=True, exist_ok=True)
         self._clock = clock
         self._flush_ns = int(flush_interval * 1e9)
-        self._file = open(self.path, 'xb', buffering=io.DEFAULT_BUFFER_SIZE)
+        # Owned by the writer until close() (a context manager cannot span the recording).
+        self._file = open(self.path, 'xb', buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115
         self._writer = Writer(self._file, chunk_size=int(chunk_size),
                               compression=COMPRESSIONS[compression])
         self._writer.start(profile='ros2', library=f'crane_ros {__version__} (mcap python)')

@@ -70,7 +70,8 @@ class DomainLock:
 
 def _try_lock(domain_id: int) -> IO[str] | None:
     path = lock_dir() / f'{domain_id}.lock'
-    handle = open(path, 'a+')
+    # Returned open: the flock lives as long as the handle (closed by DomainLock.release).
+    handle = open(path, 'a+')  # noqa: SIM115
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:

@@ -109,15 +109,16 @@ class Child:
                  cwd: Path | None = None):
         self.spec = spec
         self.log_path = log_path
-        self._log = open(log_path, 'ab', buffering=0)
         self.started = time.monotonic()
         self.stopping = False
         self._exited: int | None = None
         self._reaped = False
-        self.popen = subprocess.Popen(
-            list(spec.argv), env=dict(env), cwd=cwd, stdin=subprocess.DEVNULL,
-            stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
-            preexec_fn=_child_setup if _PRCTL is not None else None)
+        # The child writes to its own copy of the descriptor; the parent's is closed at once.
+        with open(log_path, 'ab', buffering=0) as log:
+            self.popen = subprocess.Popen(
+                list(spec.argv), env=dict(env), cwd=cwd, stdin=subprocess.DEVNULL,
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                preexec_fn=_child_setup if _PRCTL is not None else None)
         self.pid = self.popen.pid
 
     def poll(self) -> int | None:
@@ -137,7 +138,6 @@ class Child:
         self.popen.wait()
         self._reaped = True
         self._exited = self.popen.returncode
-        self._log.close()
         return self._exited
 
     @property

@@ -98,7 +98,7 @@ class LoopCounter:
 def format_bar(fraction: float, width: int = 24) -> str:
     """``[#########---------------]`` for ``fraction`` in [0, 1] (clipped)."""
     fraction = min(max(fraction, 0.0), 1.0)
-    n = int(round(fraction * width))
+    n = round(fraction * width)
     return '[' + '#' * n + '-' * (width - n) + ']'
 
 
