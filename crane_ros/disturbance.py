@@ -58,7 +58,7 @@ class Edge:
     effort: tuple[float, float, float]
 
 
-def _doc(text: str) -> dict:
+def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
 
 

@@ -27,7 +27,10 @@ __all__ = [
     'to_dict',
 ]
 
-T = TypeVar('T')
+if typing.TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar('T', bound='DataclassInstance')
 
 
 class ParameterError(ValueError):

@@ -237,7 +237,7 @@ class BagWriter:
         self._last_flush = time.monotonic_ns()
 
     # -- finalisation ---------------------------------------------------------------------------
-    def metadata(self) -> dict:
+    def metadata(self) -> dict[str, Any]:
         """The ``metadata.yaml`` mapping for the messages written so far."""
         return md.build_metadata(self.path.name, self.topics, self._start_ns or 0,
                                  self._end_ns, custom_data={'crane_ros_version': __version__})

@@ -64,7 +64,7 @@ class DomainLock:
     def __enter__(self) -> DomainLock:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.release()
 
 

@@ -305,5 +305,5 @@ class ProcessManager:
     def __enter__(self) -> ProcessManager:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
