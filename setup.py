@@ -1,10 +1,15 @@
 """Packaging for crane_ros: an ament_python package and a pip project at once."""
 
 from glob import glob
+from pathlib import Path
+import xml.etree.ElementTree as ET
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'crane_ros'
+# The version lives in package.xml (ament's place for it); crane_ros.__version__ reads the
+# installed metadata.
+VERSION = ET.parse(Path(__file__).resolve().with_name('package.xml')).getroot().findtext('version')
 
 # The Jazzy wheels; in a sourced ROS workspace these come from the distribution instead.
 ROS_WHEELS = [
@@ -22,7 +27,7 @@ NODES = {
     'crane_disturbance': 'crane_ros.nodes.disturbance_node:main',
     'crane_recorder': 'crane_ros.nodes.recorder_node:main',
     'crane_graph': 'crane_ros.nodes.container:main',
-    'crane_sil': 'crane_ros.cli.main:main',
+    'crane-sil': 'crane_ros.cli.main:main',
 }
 
 
@@ -38,9 +43,10 @@ def _data_files():
 
 setup(
     name=PACKAGE,
-    version='0.1.0',
+    version=VERSION,
     packages=find_packages(exclude=['test', 'test.*']),
-    package_data={PACKAGE: ['py.typed', 'data/*.yaml', 'data/scenarios/*.yaml']},
+    # The YAML files are data_files (share/crane_ros/config), found by crane_ros.paths.
+    package_data={PACKAGE: ['py.typed']},
     data_files=_data_files(),
     python_requires='>=3.10',
     install_requires=[
@@ -54,7 +60,9 @@ setup(
     ],
     extras_require={
         'ros': ROS_WHEELS,
-        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10'],
+        # ruff, mypy and the stubs pinned: a new release must not fail CI on its own.
+        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10',
+                 'ruff==0.17.7', 'mypy==2.4.1', 'types-PyYAML==6.0.12.20261206'],
     },
     zip_safe=True,
     maintainer='crane_ros developers',
@@ -62,7 +70,6 @@ setup(
     description='6-DOF overhead crane SIL: plant, BHSMC/AFBHSMC, recorder, launcher, analysis',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [f'{name} = {target}' for name, target in NODES.items()]
-        + ['crane-sil = crane_ros.cli.main:main'],
+        'console_scripts': [f'{name} = {target}' for name, target in NODES.items()],
     },
 )
