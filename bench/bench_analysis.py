@@ -15,16 +15,14 @@ import sys
 import tempfile
 import time
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / 'test'))
+from _util import load_test_helper
 
-from bag_synth import write_synthetic_bag  # noqa: E402
+from crane_ros.bag.reader import bag_info
+from crane_ros.cli.analysis import _load, analyze_bag
+from crane_ros.metrics import run_metrics
+from crane_ros.plots import plot_runs
 
-from crane_ros.bag.reader import bag_info  # noqa: E402
-from crane_ros.cli.analysis import _load, analyze_bag  # noqa: E402
-from crane_ros.metrics import run_metrics  # noqa: E402
-from crane_ros.plots import plot_runs  # noqa: E402
+write_synthetic_bag = load_test_helper('bag_synth').write_synthetic_bag
 
 
 def main() -> int:

@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 import subprocess
 import sys
 import time
 
-import numpy as np
-
-sys.path.insert(0, str(Path(__file__).parent))
 from _util import isolated_env, pct_row, table, time_calls
+import numpy as np
 
 from crane_ros import model
 from crane_ros.plant import PlantConfig, PlantSim

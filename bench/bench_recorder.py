@@ -21,14 +21,14 @@ import sys
 import tempfile
 import time
 
+from _util import load_test_helper
+
+from crane_ros import names
+from crane_ros.bag.reader import read_raw
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / 'test'))
-
-from rosgraph import ros_env, wait_for  # noqa: E402
-
-from crane_ros import names  # noqa: E402
-from crane_ros.bag.reader import read_raw  # noqa: E402
+_rosgraph = load_test_helper('rosgraph')
+ros_env, wait_for = _rosgraph.ros_env, _rosgraph.wait_for
 
 
 def cpu_seconds(pid: int) -> float:

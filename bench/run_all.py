@@ -27,15 +27,11 @@ import tempfile
 import time
 from typing import Any
 
+from _util import table, time_calls
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
-
-from _util import table, time_calls  # noqa: E402
-
 __all__ = ['busy_processes', 'machine_facts', 'main', 'step_costs']
 
 #: name -> (script, full arguments, --quick arguments)
@@ -214,7 +210,7 @@ def _targets(costs: dict[str, np.ndarray], graph: dict[str, Any] | None) -> str:
                      f'{ok(full >= 2000)} |',
                      f'| lock-step: full / bare echo graph | {ratio:.2f} | >= 0.75 | '
                      f'{ok(ratio >= 0.75)} |']
-    rows.append('| RSS growth over 10 min (scripts/soak.py, not run here) | see the soak '
+    rows.append('| RSS growth over 10 min (bench/soak.py, not run here) | see the soak '
                 'section | < 5 % | - |')
     return table(['target (issue 7)', 'measured', 'target', 'met'], rows)
 

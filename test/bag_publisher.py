@@ -13,12 +13,9 @@ Prints ``READY`` once every topic has a subscriber, ``START <wall ns>`` before t
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 import pickle
 import sys
 import time
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from crane_ros import names
 from crane_ros.bag.reader import _Cursor

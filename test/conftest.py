@@ -3,13 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
-import sys
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-
 from rosgraph import Proc, ros_env
 
 HAVE_RCLPY = importlib.util.find_spec('rclpy') is not None

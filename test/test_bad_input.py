@@ -19,7 +19,6 @@ from pathlib import Path
 import shutil
 import struct
 import subprocess
-import sys
 from typing import Any, NamedTuple
 
 import pytest
@@ -272,7 +271,6 @@ def _marks(key: str) -> list:
 @pytest.mark.parametrize('case', [
     pytest.param(k, marks=_marks(k)) for k in CASES])
 def test_bad_input_is_refused_with_a_clear_reason(case, tmp_path):
-    sys.path.insert(0, str(Path(__file__).parent))
     call, error, match = CASES[case]
     with pytest.raises(error, match=match) as info:
         got = call(tmp_path)

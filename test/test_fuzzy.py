@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
+from script_loader import load_script
 import yaml
 
 from crane_ros.fuzzy import (
@@ -264,12 +265,7 @@ def test_shipped_gains_lambda1_valid():
 @pytest.mark.slow
 def test_study_script_smoke(tmp_path):
     # scripts/study_afbhsmc.py keeps working against the controller and simulation API.
-    root = Path(__file__).resolve().parent.parent
-    sys.path.insert(0, str(root / 'scripts'))
-    try:
-        import study_afbhsmc
-    finally:
-        sys.path.remove(str(root / 'scripts'))
+    study_afbhsmc = load_script('study_afbhsmc')
     assert study_afbhsmc.main(['--out', str(tmp_path), '--cases', '5.1',
                                '--variants', 'bhsmc,afbhsmc', '--duration', '0.3']) == 0
     text = (tmp_path / 'study_afbhsmc.md').read_text()

@@ -14,7 +14,6 @@ import yaml
 from crane_ros import names
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
 
 pytestmark = pytest.mark.integration
 

@@ -9,8 +9,8 @@ process; then RSS at the start, after the first minute and at the end with the g
 < 5 % over 10 minutes, measured from the one-minute sample so start-up allocations do not
 count, and also from the first sample).
 
-    python scripts/soak.py [--minutes 10] [--scenario operator_cycle] [--sample 5]
-                           [--json FILE] [--keep DIR]
+    python bench/soak.py [--minutes 10] [--scenario operator_cycle] [--sample 5]
+                         [--json FILE] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -26,14 +26,9 @@ import sys
 import tempfile
 from typing import Any
 
+from _util import table
+from bench_graph import launcher_children, ProcSampler
 import numpy as np
-
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'bench'))
-sys.path.insert(0, str(ROOT))
-
-from _util import table  # noqa: E402
-from bench_graph import launcher_children, ProcSampler  # noqa: E402
 
 __all__ = ['main', 'per_minute', 'rss_growth']
 
