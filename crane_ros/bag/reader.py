@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 
 from crane_ros.bag.metadata import BagFormatError, METADATA_FILE, read_metadata
+from crane_ros.cdr import CdrError, decode_layout
 
 __all__ = [
     'MCAP_MAGIC',
@@ -471,60 +472,9 @@ def read_messages(bag: Path, topics: Iterable[str] | None = None
 # ---------------------------------------------------------------------------------------------
 # CDR -> NumPy
 # ---------------------------------------------------------------------------------------------
-class _Cursor:
-    """Minimal CDR (XCDR1) walker that records where fields live."""
-
-    def __init__(self, buf: bytes) -> None:
-        if len(buf) < 4:
-            raise BagFormatError('CDR payload shorter than its encapsulation header')
-        self.buf = buf
-        self.e = '<' if buf[1] & 1 else '>'
-        self.o = 4
-
-    def align(self, n: int) -> None:
-        self.o += (-(self.o - 4)) % n
-
-    def u32(self) -> int:
-        self.align(4)
-        (v,) = struct.unpack_from(self.e + 'I', self.buf, self.o)
-        self.o += 4
-        return v
-
-    def i32(self) -> int:
-        self.align(4)
-        (v,) = struct.unpack_from(self.e + 'i', self.buf, self.o)
-        self.o += 4
-        return v
-
-    def string(self) -> str:
-        n = self.u32()
-        s = self.buf[self.o:self.o + max(n - 1, 0)]
-        self.o += n
-        if self.o > len(self.buf):
-            raise BagFormatError('CDR string overruns the payload')
-        return s.decode('utf-8', errors='replace')
-
-    def stamp(self) -> int:
-        sec = self.i32()
-        nsec = self.u32()
-        return sec * 1_000_000_000 + nsec
-
-    def f64s(self, n: int) -> tuple[int, int]:
-        if n:
-            self.align(8)
-        start = self.o
-        self.o += 8 * n
-        if self.o > len(self.buf):
-            raise BagFormatError('CDR float64 array overruns the payload')
-        return start, n
-
-    def f64seq(self) -> tuple[int, int]:
-        return self.f64s(self.u32())
-
-
 def decode_cdr_layout(msgtype: str, buf: bytes
                       ) -> tuple[dict[str, Any], dict[str, tuple[int, int]]]:
-    """Parse one message of a contract type.
+    """Parse one message of a contract type (:func:`crane_ros.cdr.decode_layout`).
 
     Returns
     -------
@@ -538,41 +488,10 @@ def decode_cdr_layout(msgtype: str, buf: bytes
     BagFormatError
         For an unsupported type or a malformed payload.
     """
-    c = _Cursor(buf)
-    meta: dict[str, Any] = {}
-    floats: dict[str, tuple[int, int]] = {}
     try:
-        if msgtype == 'rosgraph_msgs/msg/Clock':
-            meta['stamp'] = c.stamp()
-        elif msgtype == 'std_msgs/msg/String':
-            meta['text'] = c.string()
-        elif msgtype == 'std_msgs/msg/Float64MultiArray':
-            ndim = c.u32()
-            labels, sizes = [], []
-            for _ in range(ndim):
-                labels.append(c.string())
-                sizes.append(c.u32())
-                c.u32()
-            meta['labels'] = tuple(labels)
-            meta['sizes'] = tuple(sizes)
-            meta['data_offset'] = c.u32()
-            floats['data'] = c.f64seq()
-        else:
-            meta['stamp'] = c.stamp()
-            meta['frame_id'] = c.string()
-            if msgtype == 'sensor_msgs/msg/JointState':
-                meta['names'] = tuple(c.string() for _ in range(c.u32()))
-                for f in ('position', 'velocity', 'effort'):
-                    floats[f] = c.f64seq()
-            elif msgtype == 'geometry_msgs/msg/PointStamped':
-                floats['point'] = c.f64s(3)
-            elif msgtype == 'geometry_msgs/msg/Vector3Stamped':
-                floats['vector'] = c.f64s(3)
-            elif msgtype != 'std_msgs/msg/Header':
-                raise BagFormatError(f'unsupported message type {msgtype!r} for arrays')
-    except struct.error as exc:
+        return decode_layout(msgtype, buf)
+    except (CdrError, struct.error) as exc:
         raise BagFormatError(f'malformed {msgtype} payload: {exc}') from None
-    return meta, floats
 
 
 @dataclasses.dataclass

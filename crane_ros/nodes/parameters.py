@@ -1,0 +1,94 @@
+"""Declare a parameter dataclass as ROS parameters and build it (``declare_dataclass``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import Any, TypeVar
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from crane_ros.params import from_dict, ParameterError
+
+__all__ = ['declare_dataclass', 'set_sim_time', 'use_sim_time']
+
+T = TypeVar('T')
+
+
+def _ros_default(value: Any) -> Any:
+    if value is None:
+        return ''
+    if isinstance(value, tuple):
+        return [float(v) if isinstance(v, int) and not isinstance(v, bool) else v for v in value]
+    return value
+
+
+def _array_type(hint: Any) -> Parameter.Type:
+    args = typing.get_args(hint)
+    item = args[0] if args else float
+    return {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+            str: Parameter.Type.STRING_ARRAY, bool: Parameter.Type.BOOL_ARRAY}.get(
+                item, Parameter.Type.DOUBLE_ARRAY)
+
+
+def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
+                      defaults: T | None = None) -> T:
+    """Declare one ROS parameter per field of the parameter dataclass ``cls`` and build it.
+
+    Parameters are declared with ``dynamic_typing`` so that YAML integers are accepted for
+    float fields; ``from_dict`` coerces and validates. A field whose default is ``None`` is
+    declared as the empty string, which maps back to ``None`` (e.g. ``static_stretch: ''`` or
+    ``auto``).
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter, if a value is refused.
+    """
+    base = defaults if defaults is not None else cls()
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        pname = prefix + f.name
+        desc = ParameterDescriptor(description=str(f.metadata.get('doc', '')),
+                                   dynamic_typing=True)
+        hint = hints[f.name]
+        default = _ros_default(getattr(base, f.name))
+        try:
+            if default == []:
+                # An empty list has no ROS type: declare the type from the annotation (a
+                # typed declaration cannot be dynamically typed).
+                desc.dynamic_typing = False
+                node.declare_parameter(pname, _array_type(hint), desc)
+                try:
+                    value = node.get_parameter(pname).value
+                except ParameterUninitializedException:
+                    value = None  # no override, or an empty list in YAML
+                value = () if value is None else value
+            else:
+                node.declare_parameter(pname, default, desc)
+                value = node.get_parameter(pname).value
+        except Exception as exc:  # rclpy raises several types for a bad override
+            raise ParameterError(f"parameter '{pname}': {exc}") from None
+        optional = type(None) in typing.get_args(hint)
+        if optional and value in ('', 'auto', 'none', 'None'):
+            value = None
+        values[f.name] = value
+    return from_dict(cls, values, prefix=prefix)
+
+
+def use_sim_time(node: Node) -> bool:
+    """Return the node's ``use_sim_time`` parameter (declared by rclpy itself)."""
+    if not node.has_parameter('use_sim_time'):
+        return False
+    return bool(node.get_parameter('use_sim_time').value)
+
+
+def set_sim_time(node: Node, enabled: bool) -> None:
+    """Set ``use_sim_time`` on a node (used by the single-process container)."""
+    node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, enabled)])

@@ -1,0 +1,139 @@
+"""The spin loop of every node process: init, create nodes, EventsExecutor, clean shutdown."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import gc
+import logging
+import os
+import signal
+import sys
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
+from crane_ros.params import ParameterError
+
+__all__ = ['node_main', 'run_nodes']
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
+              setup: Callable[[list[Node]], None] | None = None) -> int:
+    """Create the nodes, spin them in one EventsExecutor until shutdown, clean up.
+
+    ``EventsExecutor.spin()`` does not return on SIGINT/SIGTERM in the pip wheels, so the
+    executor is driven by a ``spin_once`` loop that checks :func:`rclpy.ok`. Nodes may define
+    ``close()``; it is called before the node is destroyed (the recorder finalises its bag
+    there).
+
+    Hot-path settings (issue 7): once the nodes exist, the objects allocated so far are moved
+    out of the cyclic garbage collector's reach (``gc.freeze()``: a full collection of a node
+    process costs about 15 ms, a missed step at 1 kHz; afterwards well under 1 ms). With the
+    environment variable ``CRANE_SCHED_PRIORITY=N`` (1-99) every thread of the process runs
+    under ``SCHED_FIFO`` priority N (see :func:`apply_sched_priority`), plus the largest
+    ``sched_boost`` attribute of its nodes (the plant has 1: a FIFO thread is never preempted
+    by one of equal priority, so a recorder's chunk flush must not hold the 1 kHz loop).
+
+    ``setup(nodes)``, if given, runs once the nodes exist (``crane_graph`` wires local
+    delivery there).
+
+    Returns
+    -------
+    int
+        Process exit code: 0 on a clean shutdown, 2 if a parameter was refused, 1 on a crash.
+    """
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    # Our own SIGINT/SIGTERM handlers only set a flag: rclpy's would shut the context down
+    # (or raise KeyboardInterrupt) in the middle of a callback, which then fails publishing
+    # into a dead context. The spin loop below sees the flag within 0.1 s, the nodes close
+    # while the context is alive, and a second signal ends the process at once.
+    stop = _StopFlag()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop.install()
+    nodes: list[Node] = []
+    code = 0
+    try:
+        for factory in factories:
+            nodes.append(factory())
+    except ParameterError as exc:
+        logging.getLogger('crane_ros').error('refused parameters: %s', exc)
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        _close(nodes)
+        rclpy.try_shutdown()
+        return 2
+    if setup is not None:
+        setup(nodes)
+    prio = os.environ.get(SCHED_PRIORITY_ENV, '').strip()
+    boost = max((int(getattr(n, 'sched_boost', 0)) for n in nodes), default=0)
+    if boost and prio.isdigit() and int(prio) > 0:
+        prio = str(min(int(prio) + boost, 99))
+    apply_sched_priority(prio)
+    gc.collect()
+    gc.freeze()
+    executor = EventsExecutor()   # its threads inherit the main thread's scheduling
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while rclpy.ok() and not stop.requested:
+            executor.spin_once(timeout_sec=0.1)
+            if any(getattr(n, 'exit_code', None) is not None for n in nodes):
+                code = max(int(getattr(n, 'exit_code', 0) or 0) for n in nodes)
+                break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:
+        if rclpy.ok():
+            logging.getLogger('crane_ros').exception('node crashed: %s', exc)
+            code = 1
+    finally:
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception:
+            pass
+        _close(nodes)
+        rclpy.try_shutdown()
+    return code
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM -> ``requested``; the second signal restores the default behaviour."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handler)
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            signal.signal(signum, signal.SIG_DFL)
+            raise KeyboardInterrupt
+        self.requested = True
+
+
+def _close(nodes: Sequence[Node]) -> None:
+    for node in reversed(nodes):
+        closer = getattr(node, 'close', None)
+        try:
+            if callable(closer):
+                closer()
+        except Exception as exc:
+            print(f'error closing {node.get_name()}: {exc}', file=sys.stderr, flush=True)
+        try:
+            node.destroy_node()
+        except Exception:
+            pass
+
+
+def node_main(factory: Callable[[], Node]) -> Callable[[list[str] | None], int]:
+    """Return a console-script ``main(args=None)`` that runs one node."""
+    def main(args: list[str] | None = None) -> int:
+        code = run_nodes([factory], args=args if args is not None else sys.argv)
+        sys.exit(code)
+    return main
