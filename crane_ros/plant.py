@@ -229,7 +229,7 @@ class PlantSim:
                                 f_ext=self.disturbance)
             model.check_state(x_next, self.params)
         except ModelFault as exc:
-            self.faulted = f'{exc.code}: {exc}'
+            self.faulted = str(exc)      # '<code>: <message>'
             result.fault = self.faulted
             self.k += 1
             return result

@@ -1,27 +1,32 @@
 """Pure closed-loop simulation (no ROS): crane model + controller pipeline at 1 kHz with ZOH.
 
-Used by the tests, the gain design, the benchmarks and the fuzzy study. Each step ``k`` the
+Used by the tests, the gain design, the benchmarks and the fuzzy study. It drives
+:class:`crane_ros.kernel.ClosedLoop`, the step kernel the nodes run: each step ``k`` the
 controller sees the state at ``t_k = k dt`` (stamp ``k`` ms, like the plant's state message),
-its command is held over ``[t_k, t_k+1)`` and the model is advanced with RK4. An optional
-disturbance ``f(t) -> (3,)`` is added to the applied input, and an optional ``lambda1(k, x,
-ref) -> (3,)`` plays the tuner (its value from step ``k - 1`` applies at step ``k``, as in
-lock-step).
+the plant (:class:`crane_ros.plant.PlantSim`) holds its command over ``[t_k, t_k+1)`` and
+advances the model with RK4. An optional disturbance ``f(t) -> (3,)`` (or stamped edges, as
+``crane_disturbance`` publishes them) is added to the applied input, and the fuzzy tuner (or
+any ``lambda1(k, x, ref) -> (3,)``) plays ``crane_fuzzy_tuner``: its value from step ``k - 1``
+applies at step ``k``, as in lock-step.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass, field
 import logging
 import math
 
 import numpy as np
 
-from crane_ros import model
-from crane_ros.bhsmc import BhsmcGains, ControllerFault, TUNED_GAINS
+from crane_ros.bhsmc import BhsmcGains, TUNED_GAINS
 from crane_ros.controller import Controller, ControllerConfig
+from crane_ros.fuzzy import FuzzyTuner
+from crane_ros.kernel import ClosedLoop, TunerKernel
 from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams, ModelFault
+from crane_ros.model import CraneParams
+from crane_ros.plant import PlantConfig, PlantSim
 
 __all__ = ['SimResult', 'make_controller', 'metrics', 'paper_initial_state', 'simulate']
 
@@ -67,9 +72,12 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
              setpoints: Sequence[tuple[float, Mapping[int, float]]] = (),
              crane: CraneParams | None = None,
              disturbance: Callable[[float], Sequence[float]] | None = None,
-             lambda1: Callable[[int, np.ndarray, list], Sequence[float]] | None = None,
-             substeps: int = 1) -> SimResult:
-    """Run the closed loop from ``x0`` for ``t_end`` seconds.
+             lambda1: Callable[[int, np.ndarray, list[float]], Sequence[float] | None]
+             | None = None,
+             substeps: int = 1, *, tuner: FuzzyTuner | None = None,
+             disturbance_edges: Sequence[tuple[int, Sequence[float]]] = (),
+             plant: PlantConfig | None = None) -> SimResult:
+    """Run the closed loop from ``x0`` for ``t_end`` seconds (:class:`crane_ros.kernel.ClosedLoop`).
 
     Parameters
     ----------
@@ -85,58 +93,60 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
     crane
         Plant parameters (default: the controller's model parameters, i.e. a perfect model).
     disturbance
-        Optional ``f(t) -> (3,)`` added to the applied input.
+        Optional ``f(t) -> (3,)`` added to the applied input over each step.
     lambda1
-        Optional tuner ``f(k, x, ref_pos) -> (a, b, c)``.
+        Optional tuner ``f(k, x, ref_pos) -> (a, b, c)`` (None: no value for step k).
     substeps
         RK4 sub-steps per 1 ms step.
+    tuner
+        The fuzzy tuner, run as ``crane_fuzzy_tuner`` runs it (instead of ``lambda1``).
+    disturbance_edges
+        ``(stamp [ns], effort (3,))`` edges, as ``crane_disturbance`` publishes them.
+    plant
+        Plant configuration (default: ``effort_limit = u_max`` of the controller).
 
     Returns
     -------
     SimResult
         Stops early at the first controller or model fault (``fault`` set, no NaN rows).
     """
-    plant = crane or controller.crane
-    n = int(round(t_end / DT)) + 1
-    x = np.asarray(x0, dtype=float).copy()
-    ts = np.arange(n) * DT
-    xs = np.empty((n, 12))
-    us = np.empty((n, 3))
-    ds = np.empty((n, 3))
-    rp = np.empty((n, 3))
-    rv = np.empty((n, 3))
-    sf = np.empty((n, 9))
+    model_params = crane or controller.crane
+    x0a = np.asarray(x0, dtype=float)
+    cfg = plant or PlantConfig(effort_limit=controller.config.u_max)
+    cfg = dataclasses.replace(cfg, mode='lockstep', substeps=substeps,
+                              initial_state=tuple(x0a[:6].tolist()),
+                              initial_velocity=tuple(x0a[6:].tolist()))
+    sim = PlantSim(model_params, cfg)
+    for stamp, effort in disturbance_edges:
+        sim.add_disturbance(int(stamp), np.asarray(effort, dtype=float))
     for t_sp, targets in setpoints:
         controller.push_setpoint(int(round(t_sp * 1e9)), targets)
+    stage = TunerKernel(tuner) if tuner is not None else lambda1
+    loop = ClosedLoop(sim, controller, stage)
+    n = int(round(t_end / DT)) + 1
+    ts = np.arange(n) * DT
+    xs, us, ds = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3))
+    rp, rv, sf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
     fault = None
     fault_time = None
-    lam = None
-    k = 0
-    for k in range(n):
-        t_ns = k * DT_NS
-        try:
-            out = controller.step(t_ns, x, lam)
-        except ControllerFault as exc:
-            fault, fault_time = f'crane_controller: {exc.code}: {exc.message}', ts[k]
+    k = n
+    for i in range(n):
+        if disturbance is not None:
+            sim.add_disturbance(sim.stamp_ns, np.asarray(disturbance(ts[i]), dtype=float))
+        step = loop.step()
+        out = step.out
+        if out is None:
+            fault, fault_time, k = step.fault, ts[i], i
             break
-        xs[k] = x
-        us[k] = out.u
-        ds[k] = out.demand
-        rp[k] = out.ref_pos
-        rv[k] = out.ref_vel
-        sf[k] = out.s1 + out.s2 + out.S
-        if lambda1 is not None:
-            lam = lambda1(k, x, out.ref_pos)
-        f_ext = None if disturbance is None else disturbance(ts[k])
-        x = model.step(x, out.u, DT, plant, substeps=substeps, f_ext=f_ext)
-        try:
-            model.check_state(x, plant)
-        except ModelFault as exc:
-            fault, fault_time = f'crane_plant: {exc.code}: {exc.message}', ts[k] + DT
-            k += 1
+        xs[i] = step.x
+        us[i] = out.u
+        ds[i] = out.demand
+        rp[i] = out.ref_pos
+        rv[i] = out.ref_vel
+        sf[i] = out.s1 + out.s2 + out.S
+        if step.fault is not None:
+            fault, fault_time, k = step.fault, ts[i] + DT, i + 1
             break
-    else:
-        k = n
     return SimResult(t=ts[:k], x=xs[:k], u=us[:k], demand=ds[:k], ref_pos=rp[:k],
                      ref_vel=rv[:k], surfaces=sf[:k], fault=fault, fault_time=fault_time,
                      u_max=controller.config.u_max)

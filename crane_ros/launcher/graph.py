@@ -45,6 +45,7 @@ __all__ = [
     'filter_layout',
     'format_layout',
     'load_param_files',
+    'local_subscriptions',
     'node_name',
     'parse_layout',
     'process_specs',
@@ -65,6 +66,14 @@ Layout = tuple[tuple[str, ...], ...]
 
 #: Lock-step runs: the controller's wall-time wait for lambda1 [s] (at least).
 LOCKSTEP_LAMBDA1_WAIT = 0.5
+
+
+def local_subscriptions(layout: Layout, recorded: Iterable[str] = ()) -> list[str]:
+    """DDS subscriptions the processes of ``layout`` do not create (local delivery), one
+    entry per subscription (:func:`crane_ros.nodes.local.local_subscriptions`)."""
+    from crane_ros.nodes.local import local_subscriptions as group_local
+    recorded = list(recorded)
+    return [t for group in layout for t in group_local(group, recorded)]
 
 
 def node_name(key: str) -> str:

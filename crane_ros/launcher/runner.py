@@ -351,7 +351,7 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             for spec in sorted(specs, key=lambda s: -s.stop_order):
                 manager.start(spec)
             result.pids = manager.pids
-            expect = _expectations(wanted, params)
+            expect = _expectations(wanted, params, layout)
             _supervise(options, sc, manager, sigs, result, say, stream, expect)
         finally:
             # No-op after a normal end (_supervise stopped the graph); after an error: stop.
@@ -386,9 +386,12 @@ def _describe(ex: ChildExit) -> str:
     return text
 
 
-def _expectations(wanted: set[str], params: dict[str, Any]
+def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout = ()
                   ) -> tuple[dict[str, tuple[int, int]], list[str]]:
-    """Endpoints the monitor must see before it lets the plant start, and the node names."""
+    """Endpoints the monitor must see before it lets the plant start, and the node names.
+
+    Edges delivered locally inside a process of ``layout`` have no DDS subscription.
+    """
     from crane_ros import names as n
     exp: dict[str, tuple[int, int]] = {}
 
@@ -413,6 +416,11 @@ def _expectations(wanted: set[str], params: dict[str, Any]
         mode = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode')
         if mode == 'lockstep' and n.TOPIC_JOINT_STATES in topics:
             need(n.TOPIC_RECORDER_PROGRESS, pubs=1, subs=1)   # recorder -> plant (pacing)
+    recorded = params.get('crane_recorder', {}).get('ros__parameters', {}).get(
+        'topics', list(n.ALL_TOPICS)) if 'recorder' in wanted else ()
+    for topic in graph.local_subscriptions(layout, recorded):
+        if topic in exp:
+            exp[topic] = (exp[topic][0], max(exp[topic][1] - 1, 0))
     return exp, [graph.node_name(k) for k in sorted(wanted)]
 
 
@@ -429,6 +437,12 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                         tty=options.tty, interval=options.progress_interval,
                         lockstep=sc.mode == 'lockstep')
     pending = list(sc.timed_setpoints)
+    # Lock-step: the next setpoint goes out once the previous one is due (at once for the
+    # first), not only setpoint_lead ahead: a lock-step graph with local delivery runs at
+    # several times real time, and a launcher starved on a loaded machine for the 0.1-0.2 s
+    # of wall time that setpoint_lead then lasts sent setpoints late (not reproducible).
+    # The topic keeps one setpoint (depth 1): the previous one has been applied by then.
+    sent_t = -float('inf') if sc.mode == 'lockstep' else float('inf')
     t_start = time.monotonic()
     gate_at: float | None = None
     end_at: float | None = None
@@ -496,8 +510,9 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                     break
                 continue
             gt = mon.graph_time
-            while pending and gt >= pending[0].t - sc.setpoint_lead:
+            while pending and (gt >= pending[0].t - sc.setpoint_lead or gt >= sent_t):
                 sp = pending.pop(0)
+                sent_t = sp.t
                 mon.publish_setpoint(sp.t, sp.as_dict)
                 if gt > sp.t:
                     progress.message(f'warning: setpoint for t={sp.t:g} s sent late '

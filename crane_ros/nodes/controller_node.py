@@ -3,7 +3,10 @@
 Thin node over :class:`crane_ros.controller.Controller`:
 
 * joins ``/crane/joint_states`` and ``/crane/swing_states`` by ``header.stamp`` and computes
-  once both halves of a state are in;
+  once both halves of a state are in (the join and the lambda1 arbitration below are
+  :class:`crane_ros.kernel.ControlKernel`, the code ``simulate`` runs too); composed with the
+  plant (or the tuner) it takes the state (lambda1) from the local bus instead
+  (:mod:`crane_ros.nodes.local`);
 * publishes ``/crane/effort_command`` (stamp = the state's stamp), ``/crane/reference``
   (position and velocity of the actuated joints, same stamp) and
   ``/crane/controller/surfaces`` (Float64MultiArray, dims ``surface`` (s1, s2, S) x ``axis``);
@@ -23,7 +26,7 @@ Thin node over :class:`crane_ros.controller.Controller`:
 
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections.abc import Sequence
 import math
 import sys
 import time
@@ -32,42 +35,32 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, String
 
 from crane_ros import names
-from crane_ros.bhsmc import BhsmcGains, ControllerFault, GAIN_SETS
-from crane_ros.controller import Controller, ControllerConfig
-from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (
-    declare_dataclass,
+from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
+from crane_ros.cdr import (
     decode_joint_state,
     decode_vector3_stamped,
     encode_float64_multi_array,
     JointStateEncoder,
-    QOS_DEFAULT,
-    QOS_PUBLISH_DEEP,
-    QOS_SETPOINT,
-    run_nodes,
-    stamp_to_ns,
-    use_sim_time,
 )
-from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets
+from crane_ros.controller import Controller, ControllerConfig, StepOutput
+from crane_ros.kernel import ControlKernel
+from crane_ros.lqr import LqrParams
+from crane_ros.model import CraneParams
+from crane_ros.nodes import local
+from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.messages import stamp_to_ns
+from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
+from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT
+from crane_ros.nodes.spin import run_nodes
+from crane_ros.validation import joint_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
 
-_MAX_PENDING = 32
 #: layout of /crane/controller/surfaces: (label, size, stride)
 _SURFACE_DIMS = (('surface', 3, 9), ('axis', 3, 3))
-
-
-def _surfaces_msg(values: tuple[float, ...]) -> Float64MultiArray:
-    msg = Float64MultiArray()
-    d0 = MultiArrayDimension(label='surface', size=3, stride=9)
-    d1 = MultiArrayDimension(label='axis', size=3, stride=3)
-    msg.layout.dim = [d0, d1]
-    msg.data = [float(v) for v in values]
-    return msg
 
 
 class ControllerNode(Node):
@@ -81,49 +74,48 @@ class ControllerNode(Node):
         self.lqr = declare_dataclass(self, LqrParams)
         self.ctl = Controller(self.cfg, self.gains, self.crane, self.lqr)
         self.workspace = self.cfg.workspace(self.crane)
-        self.lam_lo, self.lam_hi = self.cfg.lambda1_bounds(self.gains.lambda1)
         self.lockstep = use_sim_time(self)
         self.exit_code: int | None = None
+        self.bus = bus = local.current()
+        self._tuner_local = bus is not None and bus.has('fuzzy_tuner')
+        self.kernel = ControlKernel(self.ctl, lockstep=self.lockstep, emit=self._publish,
+                                    on_fault=self._fault, log=self._log,
+                                    lambda1_publishers=self._lambda1_publishers)
 
-        self.pub_cmd = self.create_publisher(JointState, names.TOPIC_EFFORT_COMMAND,
-                                             QOS_PUBLISH_DEEP)
-        self.pub_ref = self.create_publisher(JointState, names.TOPIC_REFERENCE,
-                                             QOS_PUBLISH_DEEP)
-        self.pub_surf = self.create_publisher(Float64MultiArray, names.TOPIC_SURFACES,
-                                              QOS_PUBLISH_DEEP)
+        def out(msg_type: type, topic: str) -> LocalPublisher:
+            return LocalPublisher(self.create_publisher(msg_type, topic, QOS_PUBLISH_DEEP),
+                                  bus, topic)
+        self.out_cmd = out(JointState, names.TOPIC_EFFORT_COMMAND)
+        self.out_ref = out(JointState, names.TOPIC_REFERENCE)
+        self.out_surf = out(Float64MultiArray, names.TOPIC_SURFACES)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         # Hot path (issue 7, docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
-        # published as packed CDR bytes (nodes.common raw CDR helpers).
+        # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 0)
         self._enc_cmd = JointStateEncoder(names.ACTUATED_JOINTS, 0, 0, 3)
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
-        self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
-                                 QOS_DEFAULT, raw=True)
-        self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
-                                 QOS_DEFAULT, raw=True)
+        if bus is not None and bus.has('plant'):
+            bus.subscribe(local.LOCAL_STATE, self._on_state_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
+                                     QOS_DEFAULT, raw=True)
+            self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
+                                     QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
                                  QOS_SETPOINT)
         if self.ctl.adaptive:
-            self.create_subscription(Vector3Stamped, names.TOPIC_LAMBDA1, self._on_lambda1,
-                                     QOS_DEFAULT, raw=True)
+            if bus is not None and self._tuner_local:
+                bus.subscribe(local.LOCAL_LAMBDA1, self._on_lambda1_local)
+            else:
+                self.create_subscription(Vector3Stamped, names.TOPIC_LAMBDA1,
+                                         self._on_lambda1, QOS_DEFAULT, raw=True)
 
-        # state join: stamp -> [joint (pos, vel) | None, swing (pos, vel) | None]
-        self._pending: OrderedDict[int, list] = OrderedDict()
-        self._last_stamp: int | None = None     # stamp of the last state computed
-        self._fault_code: str | None = None     # latched control-law fault
         self._stale = False
         self._last_state_wall = time.monotonic()
-        # lambda1 (afbhsmc)
-        self._lam_valid: tuple[int, tuple[float, float, float]] | None = None
-        self._lam_seen = -1                     # stamp of the latest lambda1 (valid or not)
-        self._waiting: tuple[int, list[float], float] | None = None  # (stamp, x, since)
-        self._lam_stalled = False               # lock-step: the tuner missed lambda1_timeout
-        self._nominal_since: bool = False
         self._warned: dict[str, float] = {}
         self.n_commands = 0
         self.n_rejected_setpoints = 0
-        self.n_nominal_fallbacks = 0
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._on_timer, clock=self._steady)
@@ -134,12 +126,23 @@ class ControllerNode(Node):
             f'y={list(self.workspace.y)} psi=[{self.workspace.psi[0]:.4g}, '
             f'{self.workspace.psi[1]:.4g}], time={"lock-step" if self.lockstep else "real"}')
 
+    @property
+    def n_nominal_fallbacks(self) -> int:
+        """States answered with the nominal lambda1 (afbhsmc)."""
+        return self.kernel.n_nominal_fallbacks
+
     # ----------------------------------------------------------------- helpers
     def _warn(self, key: str, text: str, period: float = 2.0) -> None:
         now = time.monotonic()
         if now - self._warned.get(key, -math.inf) >= period:
             self._warned[key] = now
             self.get_logger().warning(text)
+
+    def _log(self, level: str, key: str, text: str) -> None:
+        if level == 'info':
+            self.get_logger().info(text)
+        else:
+            self._warn(key, text, period=0.0 if key == 'nominal' else 2.0)
 
     def _fault(self, code: str, text: str) -> None:
         msg = String()
@@ -162,54 +165,23 @@ class ControllerNode(Node):
         except (Rejected, ValueError) as exc:
             self._warn(f'state{side}', f'state ignored: {exc}')
             return
-        stamp = msg.stamp_ns
-        if self._last_stamp is not None and stamp <= self._last_stamp:
-            if stamp < self._last_stamp and not self.lockstep:
-                self._warn('old', f'state stamped {stamp} ns older than the last computed '
-                                  f'one ({self._last_stamp} ns) ignored')
-            return
-        entry = self._pending.get(stamp)
-        if entry is None:
-            entry = [None, None]
-            self._pending[stamp] = entry
-            while len(self._pending) > _MAX_PENDING:
-                self._pending.popitem(last=False)
-        entry[side] = (pos.tolist(), vel.tolist())
-        if entry[0] is not None and entry[1] is not None:
-            del self._pending[stamp]
-            for old in [s for s in self._pending if s < stamp]:
-                del self._pending[old]
-            (jp, jv), (sp, sv) = entry
-            self._on_state(stamp, jp + sp + jv + sv)
+        self._state_seen()
+        self.kernel.add_half(side, msg.stamp_ns, pos.tolist(), vel.tolist())
 
-    def _on_state(self, stamp: int, x: list[float]) -> None:
+    def _on_state_local(self, state: tuple[int, list[float]]) -> None:
+        self._state_seen()
+        self.kernel.add_state(state[0], state[1])
+
+    def _state_seen(self) -> None:
         self._last_state_wall = time.monotonic()
         if self._stale:
             self._stale = False
             self.get_logger().info('states are back')
-        if self._fault_code is not None:
-            return
-        if self._waiting is not None:
-            # a newer state overtook the one waiting for lambda1: answer it with what we have
-            self._compute_waiting(reason='a newer state arrived')
-        if not self.ctl.adaptive or self._last_stamp is None:
-            self._compute(stamp, x, None)
-            return
-        lam = self._lambda1_for(stamp)
-        if lam is not None or not self.lockstep:
-            self._compute(stamp, x, lam if lam is not None else self._nominal(stamp))
-            return
-        if self._lam_stalled or (self._lam_seen >= 0 and self._lambda1_publishers() == 0):
-            # The tuner left the graph, or it stalled beyond lambda1_timeout (also when it
-            # never came): nominal gains at full speed until a lambda1 arrives again, instead
-            # of a wall-clock wait at every step. Before the first lambda1 the node waits, so
-            # a tuner discovered late does not change a lock-step run.
-            self._compute(stamp, x, self._nominal(stamp))
-            return
-        self._waiting = (stamp, x, time.monotonic())
 
     def _lambda1_publishers(self) -> int:
         """Publishers of lambda1, counted at most every 5 ms (a graph query costs ~14 us)."""
+        if self._tuner_local:
+            return 1
         count, when = self._lam_publishers
         now = time.monotonic()
         if now - when > 0.005:
@@ -217,27 +189,27 @@ class ControllerNode(Node):
             self._lam_publishers = (count, now)
         return count
 
-    def _compute(self, stamp: int, x: list[float], lam) -> None:
-        self._last_stamp = stamp
-        try:
-            out = self.ctl.step(stamp, x, lam)
-        except ControllerFault as exc:
-            self._fault_code = exc.code
-            self._fault(exc.code, f'{exc.message}; commanding stopped at stamp {stamp} ns')
-            return
+    def _publish(self, stamp: int, out: StepOutput) -> None:
         if out.resync_gap_ns:
             self.get_logger().warning(
                 f'no state answered for {out.resync_gap_ns * 1e-9:.3f} s (graph time) before '
                 f'{stamp * 1e-9:.3f} s: restarted bumplessly (reference re-planned from the '
                 'measured state, integrals re-initialised)')
-        for sp_stamp, targets in out.applied_setpoints:
+        for _, targets in out.applied_setpoints:
             self.get_logger().info(
                 'setpoint applied at %.3f s: %s' % (stamp * 1e-9, ', '.join(
                     f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))))
-        self.pub_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
-        self.pub_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
-        self.pub_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
-                                                         (*out.s1, *out.s2, *out.S)))
+        bus = self.bus
+        if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
+            bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
+            bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
+        if self.out_ref.wanted():
+            self.out_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
+        if self.out_cmd.wanted():
+            self.out_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
+        if self.out_surf.wanted():
+            self.out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
+                                                             (*out.s1, *out.s2, *out.S)))
         self.n_commands += 1
 
     # ----------------------------------------------------------------- lambda1
@@ -247,57 +219,10 @@ class ControllerNode(Node):
         except ValueError as exc:
             self._warn('lambda1', f'lambda1 ignored: {exc}')
             return
-        self._lam_seen = max(self._lam_seen, stamp)
-        self._lam_stalled = False
-        try:
-            lam = lambda1_vector((lx, ly, lz), self.lam_lo, self.lam_hi)
-        except Rejected as exc:
-            self._warn('lambda1', f'lambda1 ignored: {exc}')
-        else:
-            if self._lam_valid is None or stamp >= self._lam_valid[0]:
-                self._lam_valid = (stamp, lam)
-        if self._waiting is not None and self._lam_seen >= self._prev_stamp():
-            self._compute_waiting()
+        self.kernel.add_lambda1(stamp, (lx, ly, lz))
 
-    def _prev_stamp(self) -> int:
-        return self._last_stamp if self._last_stamp is not None else -1
-
-    def _lambda1_for(self, stamp: int):
-        """lambda1 for the state at ``stamp`` (the one stamped k-1), or None (not yet)."""
-        want = self._prev_stamp()
-        if self.lockstep:
-            if self._lam_seen < want:
-                return None
-            return self._fresh_lambda1(stamp) or self._nominal(stamp)
-        return self._fresh_lambda1(stamp)
-
-    def _fresh_lambda1(self, stamp: int):
-        if self._lam_valid is None:
-            return None
-        lam_stamp, lam = self._lam_valid
-        if stamp - lam_stamp > self.cfg.lambda1_timeout * 1e9:
-            return None
-        if self._nominal_since:
-            self._nominal_since = False
-            self.get_logger().info('lambda1 is back: fuzzy-tuned gains in force')
-        return lam
-
-    def _nominal(self, stamp: int):
-        self.n_nominal_fallbacks += 1
-        if not self._nominal_since:
-            self._nominal_since = True
-            self._warn('nominal', f'no valid lambda1 within lambda1_timeout '
-                                  f'{self.cfg.lambda1_timeout} s at {stamp * 1e-9:.3f} s: '
-                                  'nominal gains in force', period=0.0)
-        return self.gains.lambda1
-
-    def _compute_waiting(self, reason: str | None = None) -> None:
-        stamp, x, _ = self._waiting  # type: ignore[misc]
-        self._waiting = None
-        lam = self._fresh_lambda1(stamp) if reason is None else None
-        if lam is None:
-            lam = self._nominal(stamp)
-        self._compute(stamp, x, lam)
+    def _on_lambda1_local(self, lam: tuple[int, Sequence[float]]) -> None:
+        self.kernel.add_lambda1(lam[0], lam[1])
 
     # ----------------------------------------------------------------- setpoints
     def _on_setpoint(self, msg: JointState) -> None:
@@ -321,22 +246,20 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- timer
     def _on_timer(self) -> None:
-        if self._waiting is not None and (time.monotonic() - self._waiting[2]
-                                          > self.cfg.lambda1_timeout):
-            self._lam_stalled = True
-            self._compute_waiting(reason='timeout')
-        if (not self.lockstep and self._last_stamp is not None and not self._stale
+        self.kernel.poll()
+        last = self.kernel.last_stamp
+        if (not self.lockstep and last is not None and not self._stale
                 and time.monotonic() - self._last_state_wall > self.cfg.state_timeout):
             self._stale = True
             self._fault('stale_state', f'no complete state for {self.cfg.state_timeout} s '
-                                       f'(last at {self._last_stamp * 1e-9:.3f} s)')
+                                       f'(last at {last * 1e-9:.3f} s)')
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
         print(f'[crane_controller] commands={self.n_commands} '
               f'rejected_setpoints={self.n_rejected_setpoints} '
               f'nominal_fallbacks={self.n_nominal_fallbacks} resyncs={self.ctl.resyncs} '
-              f'fault={self._fault_code}',
+              f'fault={self.kernel.fault_code}',
               file=sys.stderr, flush=True)
 
 

@@ -2,11 +2,13 @@
 
 One message per edge of the schedule (:func:`crane_ros.disturbance.edges`), stamped with the
 edge time and published ``lead_time`` ahead of it, so the plant applies it exactly at its
-stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message.
+stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message. Composed with
+the plant (:mod:`crane_ros.nodes.local`), it hands the plant every edge at the first state.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 from rclpy.node import Node
@@ -14,13 +16,13 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.disturbance import DisturbanceConfig, edges, schedule
-from crane_ros.nodes.common import (
-    declare_dataclass,
-    make_joint_state,
-    QOS_DEFAULT,
-    run_nodes,
-    stamp_to_ns,
-)
+from crane_ros.cdr import encode_joint_state
+from crane_ros.nodes import local
+from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.messages import stamp_to_ns
+from crane_ros.nodes.parameters import declare_dataclass
+from crane_ros.nodes.qos import QOS_DEFAULT
+from crane_ros.nodes.spin import run_nodes
 
 __all__ = ['DisturbanceNode', 'main']
 
@@ -35,9 +37,16 @@ class DisturbanceNode(Node):
         self.edges = edges(self.pulses)
         self._next = 0
         self._t0_ns: int | None = None
-        self.pub = self.create_publisher(JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT)
-        self._sub = self.create_subscription(JointState, names.TOPIC_JOINT_STATES,
-                                             self._on_first_state, QOS_DEFAULT)
+        self.bus = bus = local.current()
+        self.out = LocalPublisher(
+            self.create_publisher(JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT), bus,
+            names.TOPIC_DISTURBANCE)
+        self._sub = None
+        if bus is not None and bus.has('plant'):
+            bus.subscribe(local.LOCAL_STATE, self._on_first_state_local)
+        else:
+            self._sub = self.create_subscription(JointState, names.TOPIC_JOINT_STATES,
+                                                 self._on_first_state, QOS_DEFAULT)
         self._timer = self.create_timer(0.01, self._on_timer)
         for p in self.pulses:
             self.get_logger().info(f'pulse {p.joint}: {p.amplitude:+.1f} from {p.start:.3f} s '
@@ -45,22 +54,39 @@ class DisturbanceNode(Node):
         self.get_logger().info(f'{len(self.pulses)} pulses, {len(self.edges)} edges')
 
     def _on_first_state(self, msg: JointState) -> None:
-        if self._t0_ns is None:
+        if self._t0_ns is None and self._sub is not None:
             self._t0_ns = stamp_to_ns(msg.header.stamp)
             self.destroy_subscription(self._sub)
+
+    def _on_first_state_local(self, state: tuple[int, list[float]]) -> None:
+        """Composed with the plant: every edge at once (the plant queues them by stamp), so
+        no edge depends on when this node's timer runs."""
+        if self._t0_ns is None and self.bus is not None:
+            self._t0_ns = state[0]
+            self.bus.unsubscribe(local.LOCAL_STATE, self._on_first_state_local)
+            self._publish_due(math.inf)
 
     def _on_timer(self) -> None:
         if self._t0_ns is None or self._next >= len(self.edges):
             return
         now = self.get_clock().now().nanoseconds - self._t0_ns
-        horizon = now + int(self.cfg.lead_time * 1e9)
+        self._publish_due(now + int(self.cfg.lead_time * 1e9))
+
+    def _publish_due(self, horizon: float) -> None:
+        """Publish the edges stamped up to ``horizon`` [ns after t0]."""
+        assert self._t0_ns is not None
         while self._next < len(self.edges):
             edge = self.edges[self._next]
             t_ns = int(round(edge.t * 1e9))
             if t_ns > horizon:
                 break
-            self.pub.publish(make_joint_state(self._t0_ns + t_ns, names.ACTUATED_JOINTS,
-                                              effort=edge.effort))
+            stamp = self._t0_ns + t_ns
+            effort = tuple(float(v) for v in edge.effort)
+            if self.bus is not None:
+                self.bus.publish(local.LOCAL_DISTURBANCE, (stamp, effort))
+            if self.out.wanted():
+                self.out.publish(encode_joint_state(stamp, names.ACTUATED_JOINTS,
+                                                    effort=effort))
             self._next += 1
 
 

@@ -1,6 +1,7 @@
 """``crane_fuzzy_tuner``: the fuzzy system of the paper's Table 1, publishing lambda1.
 
-Thin node over :class:`crane_ros.fuzzy.FuzzyTuner`. It joins ``/crane/joint_states`` (actual
+Thin node over :class:`crane_ros.kernel.TunerKernel` (:class:`crane_ros.fuzzy.FuzzyTuner`
+behind a stamp join). It joins ``/crane/joint_states`` (actual
 positions and velocities of the actuated joints) with ``/crane/reference`` (their references,
 published by the controller with the stamp of the state it answers) by ``header.stamp`` and
 publishes, once per joined state, ``/crane/lambda1`` (``geometry_msgs/Vector3Stamped``,
@@ -14,7 +15,7 @@ the ``/**:`` section of ``config/gains_*.yaml``.
 
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import math
 import sys
@@ -25,23 +26,18 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
+from crane_ros.cdr import decode_joint_state, encode_point_stamped, JointStateData
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
-from crane_ros.nodes.common import (
-    declare_dataclass,
-    decode_joint_state,
-    encode_point_stamped,
-    JointStateData,
-    QOS_DEFAULT,
-    QOS_PUBLISH_DEEP,
-    run_nodes,
-)
+from crane_ros.kernel import Sample, StampJoin, state_sample, TunerKernel
+from crane_ros.nodes import local
+from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.parameters import declare_dataclass
+from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
+from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import require_positive, require_range
 from crane_ros.validation import joint_vector, Rejected
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
-
-Sample = tuple[tuple[float, float, float], tuple[float, float, float]]
-
 
 @dataclass(frozen=True)
 class TunerNodeParams:
@@ -63,59 +59,6 @@ class TunerNodeParams:
         require_positive('warn_period', self.warn_period)
 
 
-class StampJoin:
-    """Join two in-order streams by integer stamp (ROS-free helper of the node).
-
-    ``add(side, stamp, value)`` returns ``(state, reference)`` when the partner with the same
-    stamp is already there, else stores the value (at most ``max_pending`` per side, oldest
-    dropped). Since each stream arrives in order, a match at stamp k discards everything
-    older than k on both sides: those can never match.
-    """
-
-    def __init__(self, max_pending: int):
-        self.max_pending = int(max_pending)
-        self.pending: tuple[OrderedDict[int, Sample], OrderedDict[int, Sample]] = (
-            OrderedDict(), OrderedDict())
-        self.unmatched = 0
-        self.last: list[int | None] = [None, None]
-
-    def clear(self) -> None:
-        """Forget everything pending (e.g. after the clock went back)."""
-        self.unmatched += len(self.pending[0]) + len(self.pending[1])
-        self.pending[0].clear()
-        self.pending[1].clear()
-        self.last = [None, None]
-
-    def add(self, side: int, stamp: int, value: Sample) -> tuple[Sample, Sample] | None:
-        """Add a state (``side`` 0) or a reference (``side`` 1); return a joined pair or None.
-
-        Returns ``None`` also for a repeated stamp (once per state).
-        """
-        last = self.last[side]
-        if last is not None and stamp <= last:
-            if stamp == last:
-                return None
-            self.clear()  # the stream went back in time: a new run
-        self.last[side] = stamp
-        other = self.pending[1 - side]
-        if stamp in other:
-            partner = other.pop(stamp)
-            self._drop_older(stamp)
-            return (value, partner) if side == 0 else (partner, value)
-        mine = self.pending[side]
-        mine[stamp] = value
-        while len(mine) > self.max_pending:
-            mine.popitem(last=False)
-            self.unmatched += 1
-        return None
-
-    def _drop_older(self, stamp: int) -> None:
-        for buf in self.pending:
-            while buf and next(iter(buf)) < stamp:
-                buf.popitem(last=False)
-                self.unmatched += 1
-
-
 class FuzzyTunerNode(Node):
     """The fuzzy tuner node (name ``crane_fuzzy_tuner``)."""
 
@@ -124,19 +67,31 @@ class FuzzyTunerNode(Node):
         self.fuzzy = declare_dataclass(self, FuzzyParams)
         self.cfg = declare_dataclass(self, TunerNodeParams)
         self.tuner = FuzzyTuner(self.fuzzy)
-        self.join = StampJoin(self.cfg.max_pending)
+        self.kernel = TunerKernel(self.tuner, self.cfg.max_pending,
+                                  log=lambda level, key, text: self._warn(key, text))
+        self.join: StampJoin = self.kernel.join
         self.exit_code: int | None = None
         self.n_published = 0
         self.n_rejected = {'state': 0, 'reference': 0}
         self._warned: dict[str, float] = {}
 
-        self.pub = self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP)
+        self.bus = bus = local.current()
+        self.out = LocalPublisher(
+            self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP), bus,
+            names.TOPIC_LAMBDA1)
         # Hot path (issue 7): raw subscriptions parsed without rclpy message objects; lambda1
         # published as packed CDR bytes (Vector3Stamped has the layout of PointStamped).
-        self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
-                                 QOS_DEFAULT, raw=True)
-        self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
-                                 QOS_DEFAULT, raw=True)
+        # Composed with the plant / the controller: their local bus instead.
+        if bus is not None and bus.has('plant'):
+            bus.subscribe(local.LOCAL_STATE, self._on_state_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
+                                     QOS_DEFAULT, raw=True)
+        if bus is not None and bus.has('controller'):
+            bus.subscribe(local.LOCAL_REFERENCE, self._on_reference_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
+                                     QOS_DEFAULT, raw=True)
         lo, hi = self.tuner.bounds
         self.get_logger().info(
             f'nominal lambda1={list(self.fuzzy.lambda1)}, range '
@@ -177,22 +132,24 @@ class FuzzyTunerNode(Node):
             self._warn(kind, f'{kind} ignored ({self.n_rejected[kind]} so far): {exc}')
             return
         sample = self._sample(msg, kind)
-        if sample is None:
+        if sample is not None:
+            self._add(side, msg.stamp_ns, sample)
+
+    def _on_state_local(self, state: tuple[int, list[float]]) -> None:
+        self._add(0, state[0], state_sample(state[1]))
+
+    def _on_reference_local(self, ref: tuple[int, Sequence[float], Sequence[float]]) -> None:
+        stamp, pos, vel = ref
+        self._add(1, stamp, ((pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2])))
+
+    def _add(self, side: int, stamp: int, sample: Sample) -> None:
+        lam = self.kernel.add(side, stamp, sample)
+        if lam is None:
             return
-        stamp = msg.stamp_ns
-        pair = self.join.add(side, stamp, sample)
-        if pair is None:
-            return
-        (pos, vel), (ref_pos, ref_vel) = pair
-        try:
-            a, b, c = self.tuner.step_from_states(pos, vel, ref_pos, ref_vel)
-        except ValueError as exc:  # cannot happen after validation; never publish garbage
-            self._warn('compute', f'lambda1 not computed: {exc}')
-            return
-        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-            self._warn('compute', f'lambda1 not finite ({a}, {b}, {c}); not published')
-            return
-        self.pub.publish(encode_point_stamped(stamp, a, b, c))
+        if self.bus is not None:
+            self.bus.publish(local.LOCAL_LAMBDA1, (stamp, lam))
+        if self.out.wanted():
+            self.out.publish(encode_point_stamped(stamp, *lam))
         self.n_published += 1
 
     def close(self) -> None:

@@ -42,21 +42,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
-from crane_ros.bag.cdr import stamp_from_cdr
-from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (
-    declare_dataclass,
+from crane_ros.cdr import (
     decode_joint_state,
     encode_clock,
     encode_point_stamped,
     JointStateEncoder,
-    QOS_DEFAULT,
-    QOS_LATCHED,
-    QOS_PUBLISH_DEEP,
-    run_nodes,
-    stamp_to_ns,
-    use_sim_time,
+    stamp_from_cdr,
 )
+from crane_ros.model import CraneParams
+from crane_ros.nodes import local
+from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.messages import stamp_to_ns
+from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
+from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
+from crane_ros.nodes.spin import run_nodes
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import joint_vector, Rejected
 
@@ -86,26 +85,42 @@ class PlantNode(Node):
             # The plant is the clock source: receiving its own /clock back costs a message
             # and a callback per step and tells it nothing.
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
+        self.bus = bus = local.current()
         deep = QOS_PUBLISH_DEEP
         self.pub_joint = self.create_publisher(JointState, names.TOPIC_JOINT_STATES, deep)
-        self.pub_swing = self.create_publisher(JointState, names.TOPIC_SWING_STATES, deep)
-        self.pub_payload = self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, deep)
+        self.out_joint = LocalPublisher(self.pub_joint, bus, names.TOPIC_JOINT_STATES)
+        self.out_swing = LocalPublisher(
+            self.create_publisher(JointState, names.TOPIC_SWING_STATES, deep), bus,
+            names.TOPIC_SWING_STATES)
+        self.out_payload = LocalPublisher(
+            self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, deep), bus,
+            names.TOPIC_PAYLOAD)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
-        self.pub_clock = (self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep)
-                          if self.lockstep else None)
+        self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
+                                         bus, names.TOPIC_CLOCK) if self.lockstep else None)
         self._enc_joint = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 3)
         self._enc_swing = JointStateEncoder(names.SWING_JOINTS, 3, 3, 0)
-        self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
-                                 QOS_DEFAULT, raw=True)
-        self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
-                                 QOS_DEFAULT)
+        # Local edges (composed peers) are taken from the bus and have no DDS subscription.
+        if bus is not None and bus.has('controller'):
+            bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
+                                     QOS_DEFAULT, raw=True)
+        if bus is not None and bus.has('disturbance'):
+            bus.subscribe(local.LOCAL_DISTURBANCE, self._on_disturbance_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
+                                     QOS_DEFAULT)
         self.pacer: RecorderPacer | None = None
         self._paced = False                 # lock-step: a command waits for the recorder
         if self.lockstep:
             self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
                                        self.cfg.recorder_wait_timeout)
-            self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
-                                     self._on_recorder_progress, QOS_LATCHED, raw=True)
+            if bus is not None and bus.has('recorder'):
+                bus.subscribe(local.LOCAL_PROGRESS, self._on_progress)
+            else:
+                self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
+                                         self._on_recorder_progress, QOS_LATCHED, raw=True)
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
@@ -145,15 +160,24 @@ class PlantNode(Node):
 
     def _publish_state(self) -> None:
         stamp = self._stamp()
-        if self.pub_clock is not None:
-            self.pub_clock.publish(encode_clock(stamp))
+        bus = self.bus
+        if self.out_clock is not None:
+            if bus is not None:
+                bus.publish(local.LOCAL_CLOCK, stamp)
+            if self.out_clock.wanted():
+                self.out_clock.publish(encode_clock(stamp))
         x = self.sim.x.tolist()
-        self.pub_joint.publish(self._enc_joint.encode(stamp, x[0:3], x[6:9],
-                                                      self._applied.tolist()))
-        self.pub_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
-        px, py, pz = self.sim.payload().tolist()
-        self.pub_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
+        if self.out_joint.wanted():
+            self.out_joint.publish(self._enc_joint.encode(stamp, x[0:3], x[6:9],
+                                                          self._applied.tolist()))
+        if self.out_swing.wanted():
+            self.out_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
+        if self.out_payload.wanted():
+            px, py, pz = self.sim.payload().tolist()
+            self.out_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
         self._n_published += 1
+        if bus is not None:
+            bus.publish(local.LOCAL_STATE, (stamp, x))
         now = time.monotonic_ns()
         if self._last_pub_ns:
             self._period_hist[min((now - self._last_pub_ns) // _HIST_BIN_NS, _HIST_BINS - 1)] += 1
@@ -207,7 +231,7 @@ class PlantNode(Node):
 
     def _on_tick(self) -> None:
         if not self._started:
-            if self.pub_joint.get_subscription_count() >= self.cfg.min_subscribers:
+            if self._state_subscribers() >= self.cfg.min_subscribers:
                 self._start()
             return
         if self.lockstep:
@@ -239,6 +263,15 @@ class PlantNode(Node):
                 self.sim.late_commands += 1
             self._step()
 
+    def _state_subscribers(self) -> int:
+        """Subscribers of the joint states: over DDS, plus the composed nodes taking them."""
+        n = self.pub_joint.get_subscription_count()
+        bus = self.bus
+        if bus is not None:
+            n += bus.subscribers(local.LOCAL_STATE)
+            n += bus.recorder(names.TOPIC_JOINT_STATES) is not None
+        return n
+
     def _behind(self) -> int:
         """Real time: steps the plant is behind wall time (0: on time)."""
         return int((time.monotonic() - self._wall0) * 1e9) // DT_NS - self.sim.k
@@ -251,7 +284,17 @@ class PlantNode(Node):
             self.sim.rejected_commands += 1
             self._warn(f'command rejected, previous command held: {exc}')
             return
-        stamp = msg.stamp_ns
+        self._command(msg.stamp_ns, effort)
+
+    def _on_command_local(self, cmd: tuple[int, tuple[float, float, float]]) -> None:
+        stamp, u = cmd
+        if not (math.isfinite(u[0]) and math.isfinite(u[1]) and math.isfinite(u[2])):
+            self.sim.rejected_commands += 1
+            self._warn(f'command rejected, previous command held: non-finite effort {u}')
+            return
+        self._command(stamp, np.array(u, dtype=float))
+
+    def _command(self, stamp: int, effort: np.ndarray) -> None:
         if not self._started:
             return
         if self.lockstep:
@@ -285,8 +328,11 @@ class PlantNode(Node):
 
     def _on_recorder_progress(self, data: bytes) -> None:
         stamp = stamp_from_cdr(data)
-        if stamp is None:
-            return
+        if stamp is not None:
+            self._on_progress(stamp)
+
+    def _on_progress(self, stamp: int) -> None:
+        assert self.pacer is not None
         if self.pacer.update(stamp):
             self.get_logger().info('recorder progress moves again: pacing on it')
         if self._paced and self.pacer.may_step(self._stamp() + DT_NS, time.monotonic()):
@@ -298,7 +344,14 @@ class PlantNode(Node):
         except Rejected as exc:
             self._warn(f'disturbance rejected: {exc}')
             return
-        stamp = stamp_to_ns(msg.header.stamp) - (self._t0_ns or 0)
+        self._disturbance(stamp_to_ns(msg.header.stamp), effort)
+
+    def _on_disturbance_local(self, edge: tuple[int, tuple[float, float, float]]) -> None:
+        stamp, effort = edge
+        self._disturbance(stamp, np.array(effort, dtype=float))
+
+    def _disturbance(self, ros_stamp: int, effort: np.ndarray) -> None:
+        stamp = ros_stamp - (self._t0_ns or 0)
         if self.sim.add_disturbance(stamp, effort):
             self._warn(f'disturbance edge stamped {stamp * 1e-9:.3f} s arrived late; applied '
                        'on arrival')

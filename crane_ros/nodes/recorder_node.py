@@ -38,8 +38,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from crane_ros import names
-from crane_ros.bag.cdr import clock as encode_clock
-from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.bag.recording import (
     contract_qos,
     default_bag_path,
@@ -49,13 +47,12 @@ from crane_ros.bag.recording import (
     SUBSCRIPTION_DEPTH,
 )
 from crane_ros.bag.writer import BagExistsError, BagWriter
-from crane_ros.nodes.common import (
-    create_polled_subscription,
-    declare_dataclass,
-    node_main,
-    QOS_LATCHED,
-    take_all,
-)
+from crane_ros.cdr import encode_clock, stamp_from_cdr
+from crane_ros.nodes import local
+from crane_ros.nodes.parameters import declare_dataclass
+from crane_ros.nodes.polling import create_polled_subscription, take_all
+from crane_ros.nodes.qos import QOS_LATCHED
+from crane_ros.nodes.spin import node_main
 from crane_ros.params import ParameterError, to_dict
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
@@ -111,9 +108,18 @@ class RecorderNode(Node):
                                                    QOS_LATCHED)
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
                                                     context=self.context)
+        _drop_clock_subscription(self._poll)   # never spun: it would only fill a queue
+        self.bus = bus = local.current()
+        self.local_topics: list[str] = []
         for topic in p.topics:
             msgtype = names.TOPIC_TYPES[topic]
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
+            publisher = local.PUBLISHED_BY.get(topic)
+            if bus is not None and publisher is not None and bus.has(publisher):
+                # composed publisher: its bytes come straight from its LocalPublisher
+                bus.set_recorder(topic, self._record_local)
+                self.local_topics.append(topic)
+                continue
             self._subs.append((topic, create_polled_subscription(
                 self._poll, msg_class(msgtype), topic, subscription_qos(topic))))
         self.writer.flush()
@@ -126,6 +132,11 @@ class RecorderNode(Node):
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
+
+    def _record_local(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """A message of a composed publisher: written by the next :meth:`drain`."""
+        self._seq += 1
+        self._held.append((log_time_ns, self._seq, topic, data))
 
     def drain(self, final: bool = False) -> int:
         """Write the messages that arrived since the last drain, in receive-time order.
@@ -163,6 +174,8 @@ class RecorderNode(Node):
             self._fail(exc)
         if report is not None:
             self._pub_progress.publish(encode_clock(report))
+            if self.bus is not None:
+                self.bus.publish(local.LOCAL_PROGRESS, report)
         return n
 
     def _fail(self, exc: OSError) -> None:
@@ -199,6 +212,15 @@ class RecorderNode(Node):
             print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '
                   f'of {names.TOPIC_JOINT_STATES} in {self.progress.gaps} gap(s) (lost before '
                   'the recorder took them: it fell behind)', flush=True)
+
+
+def _drop_clock_subscription(node: Node) -> None:
+    """Remove the ``/clock`` subscription ``use_sim_time`` gave a node that needs no time."""
+    source = getattr(node, '_time_source', None)
+    sub = getattr(source, '_clock_sub', None)
+    if source is not None and sub is not None:
+        node.destroy_subscription(sub)
+        source._clock_sub = None
 
 
 def main(args: Any = None) -> int:
