@@ -249,8 +249,12 @@ def _plant_counters(run_dir: Path) -> dict[str, int]:
 
 def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_step',
               layout: str | None = None, extra: Sequence[str] = (),
-              priority: int = 0) -> dict[str, Any]:
-    """One ``crane-sil run`` (recording on, no analysis) with /proc sampling; bag statistics."""
+              priority: int = 0, env_extra: dict[str, str] | None = None) -> dict[str, Any]:
+    """One ``crane-sil run`` (recording on, no analysis) with /proc sampling; bag statistics.
+
+    ``env_extra`` is added to the launcher's environment (e.g. ``PYTHONPATH`` of another code
+    version, ``CRANE_LOCAL_DELIVERY=0``).
+    """
     tmp.mkdir(parents=True, exist_ok=True)
     out_dir = tmp / f'graph_{mode}'
     argv = [str(Path(sys.executable).parent / 'crane-sil'), 'run', scenario, '--mode', mode,
@@ -261,7 +265,8 @@ def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_s
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
     if priority:
         env[SCHED_ENV] = str(priority)
-    log = open(tmp / f'graph_{mode}.log', 'wb')
+    env.update(env_extra or {})
+    log = open(tmp / f'graph_{mode}.log', 'wb')  # noqa: SIM115  (closed after the run)
     t_start = time.time()
     proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
     sampler = ProcSampler(lambda: [proc.pid, *launcher_children(proc.pid)]).start()
@@ -509,7 +514,7 @@ def run_echo(seconds: float, tmp: Path, layout: str = DEFAULT_LAYOUT,
     logs = {}
     main_key = next(g for g in groups if 'plant' in g.split(','))
     for g in groups:
-        logs[g] = open(tmp / f'echo_{g.replace(",", "_")}.log', 'wb')
+        logs[g] = open(tmp / f'echo_{g.replace(",", "_")}.log', 'wb')  # noqa: SIM115
     # recorder first, plant last (it waits for its subscribers anyway)
     for g in sorted(groups, key=lambda g: ('recorder' not in g, g == main_key)):
         procs[g] = subprocess.Popen([*me, g, '--steps', str(steps),
@@ -550,19 +555,14 @@ def run_echo(seconds: float, tmp: Path, layout: str = DEFAULT_LAYOUT,
 # ----------------------------------------------------------------------------- pure loop
 
 def pure_loop(seconds: float) -> dict[str, Any]:
-    """The plant + AFBHSMC controller + fuzzy tuner loop without ROS (steps/s)."""
+    """The plant + AFBHSMC controller + fuzzy tuner loop without ROS (steps/s): the step kernel
+    (:class:`crane_ros.kernel.ClosedLoop`) that the nodes run, through ``simulate``."""
     from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
     from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
-    tuner = FuzzyTuner(FuzzyParams())
-
-    def lam(k: int, x: np.ndarray, ref_pos: list) -> tuple:
-        return tuner.step_from_states(tuple(x[0:3]), tuple(x[6:9]), tuple(ref_pos),
-                                      (0.0, 0.0, 0.0))
-
     sp = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]
     out = {}
-    for name, kw in (('plant + afbhsmc + tuner', {'lambda1': lam}),
+    for name, kw in (('plant + afbhsmc + tuner', {'tuner': FuzzyTuner(FuzzyParams())}),
                      ('plant + afbhsmc', {})):
         ctl = make_controller('afbhsmc')
         t0 = time.perf_counter()
@@ -675,6 +675,101 @@ def lockstep_table(reps: Sequence[dict[str, Any]], seconds: float, layout: str) 
     return text
 
 
+#: main's layout before local delivery (issue 7): three processes, every edge over DDS.
+BEFORE_LAYOUT = 'plant,controller;fuzzy_tuner,disturbance;recorder'
+
+
+def _cpu_us(st: dict[str, Any]) -> float:
+    """CPU per step of all processes (launcher included) [us]."""
+    total = sum(p['cpu_pct'] for p in st['procs'].values())
+    return total / 100 * 1e6 / st['rate_hz'] if st['rate_hz'] > 0 else math.nan
+
+
+def compare_runs(args: argparse.Namespace, tmp: Path) -> tuple[dict[str, Any], str]:
+    """Before/after in one run: lock-step (pure loop, before, after, echo graph in turn, per
+    repeat) and real time (before, after). ``args.base`` is a checkout of the old code (run
+    with ``PYTHONPATH``); without it "before" is this code with local delivery off."""
+    before_env = ({'PYTHONPATH': str(args.base)} if args.base else
+                  {'CRANE_LOCAL_DELIVERY': '0'})
+    after = args.after_layout or None
+    reps = []
+    for i in range(max(args.repeat, 1)):
+        pure = pure_loop(min(args.lockstep_seconds, 5.0))['plant + afbhsmc + tuner']
+        b = run_graph('lockstep', args.lockstep_seconds, tmp / f'b{i}', args.scenario,
+                      layout=BEFORE_LAYOUT, env_extra=before_env)
+        a = run_graph('lockstep', args.lockstep_seconds, tmp / f'a{i}', args.scenario,
+                      layout=after)
+        e = run_echo(args.lockstep_seconds, tmp / f'e{i}', DEFAULT_LAYOUT)
+        reps.append({'pure': pure, 'before': b, 'after': a, 'echo': e})
+    rt = {}
+    if not args.skip_realtime:
+        rt['before'] = run_graph('realtime', args.realtime_seconds, tmp / 'rtb', args.scenario,
+                                 layout=BEFORE_LAYOUT, env_extra=before_env)
+        rt['after'] = run_graph('realtime', args.realtime_seconds, tmp / 'rta', args.scenario,
+                                layout=after)
+    return {'lockstep': reps, 'realtime': rt}, compare_table(reps, rt, args)
+
+
+def compare_table(reps: Sequence[dict[str, Any]], rt: dict[str, Any],
+                  args: argparse.Namespace) -> str:
+    """Markdown before/after tables (medians over repeats, range in brackets)."""
+    def col(key: str, f: Callable[[dict[str, Any]], float]) -> list[float]:
+        return [f(r[key]) for r in reps]
+    def lat(key: str, q: str) -> str:
+        return f"{_median(col(key, lambda s: s[f'latency_{q}_ms'])):.3f}"
+    pure = [r['pure'] for r in reps]
+    rate_b, rate_a = col('before', lambda s: s['rate_hz']), col('after', lambda s: s['rate_hz'])
+    echo = col('echo', lambda s: s['rate_hz'])
+    ratio_b = [r['before']['rate_hz'] / r['pure'] for r in reps]
+    ratio_a = [r['after']['rate_hz'] / r['pure'] for r in reps]
+    after_layout = args.after_layout or 'default'
+    rows = [
+        f'| full graph, recording [steps/s] | {_median(rate_b):.0f}{_span(rate_b)} | '
+        f'{_median(rate_a):.0f}{_span(rate_a)} | - |',
+        f'| full / pure loop (same repeat) | {_median(ratio_b):.3f} | {_median(ratio_a):.3f} | '
+        f'>= 0.35 {_ok(_median(ratio_a), 0.35)} |',
+        f"| CPU per step, all processes [us] | {_median(col('before', _cpu_us)):.0f} | "
+        f"{_median(col('after', _cpu_us)):.0f} | - |",
+        f'| state -> command p50 / p99 [ms] | {lat("before", "p50")} / {lat("before", "p99")} | '
+        f'{lat("after", "p50")} / {lat("after", "p99")} | - |',
+        f'| (a) echo graph (`{DEFAULT_LAYOUT}`), no maths [steps/s] | '
+        f'{_median(echo):.0f}{_span(echo)} | - | - |',
+        f'| (b) pure loop: plant + afbhsmc + tuner [steps/s] | {_median(pure):.0f}{_span(pure)} | '
+        f'(same) | - |',
+    ]
+    out = [table([f'lock-step, {args.lockstep_seconds:g} s, {len(reps)} repeat(s)',
+                  f'before (`{BEFORE_LAYOUT}`, DDS)', f'after (`{after_layout}`)', 'target'],
+                 rows)]
+    mid = sorted(reps, key=lambda r: r['after']['rate_hz'])[len(reps) // 2]
+    out.append(table(['lock-step CPU (median repeat)', 'per process [% core] (CPU per step)'],
+                     [f"| before | {_cpu_per_step(mid['before'])} |",
+                      f"| after | {_cpu_per_step(mid['after'])} |"]))
+    if rt:
+        def cores(st: dict[str, Any]) -> float:
+            return sum(p['cpu_pct'] for p in st['procs'].values()) / 100
+        b, a = rt['before'], rt['after']
+        rrows = [
+            f"| rate [Hz] | {b['rate_hz']:.1f} | {a['rate_hz']:.1f} | >= 999 "
+            f"{_ok(a['rate_hz'], 999.0)} |",
+            f"| period p99 / max [ms] | {b['period_p99_ms']:.3f} / {b['period_max_ms']:.1f} | "
+            f"{a['period_p99_ms']:.3f} / {a['period_max_ms']:.1f} | p99 <= 1.1 "
+            f"{_ok(a['period_p99_ms'], 1.1, False)} |",
+            f"| late commands (bag) | {b['late_pct']:.3f} % | {a['late_pct']:.3f} % | <= 0.1 % "
+            f"{_ok(a['late_pct'], 0.1, False)} |",
+            f"| state -> command p99 [ms] | {b['latency_p99_ms']:.3f} | "
+            f"{a['latency_p99_ms']:.3f} | <= 0.5 {_ok(a['latency_p99_ms'], 0.5, False)} |",
+            f"| plant's late-command counter | {b['plant'].get('late_commands', '?')} | "
+            f"{a['plant'].get('late_commands', '?')} | - |",
+            f'| CPU, graph + launcher [cores] | {cores(b):.2f} | {cores(a):.2f} | <= 1.0 '
+            f'{_ok(cores(a), 1.0, False)} |',
+        ]
+        out.append(table([f'real time, {args.realtime_seconds:g} s, recording', 'before',
+                          'after', 'target'], rrows))
+        out.append(table(['real-time CPU', 'per process [% core]'],
+                         [f'| before | {_cpu_per_step(b)} |', f'| after | {_cpu_per_step(a)} |']))
+    return '\n\n'.join(out)
+
+
 def full_only_table(reps: Sequence[dict[str, Any]]) -> str:
     """One row per lock-step run of the full graph (``--full-only``)."""
     rows = [f"| {i} | {r['full']['rate_hz']:.0f} | {r['full']['period_p50_ms']:.3f} | "
@@ -716,18 +811,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--priority', type=int, default=0,
                     help=f'{SCHED_ENV} for every node process (SCHED_FIFO; 0 = normal)')
     ap.add_argument('--json', type=Path, help='also write the raw numbers here')
+    ap.add_argument('--compare', action='store_true',
+                    help='before/after local delivery in one run (lock-step and real time)')
+    ap.add_argument('--base', type=Path,
+                    help='--compare: checkout of the code before (run with PYTHONPATH); '
+                    'default: this code with CRANE_LOCAL_DELIVERY=0')
+    ap.add_argument('--after-layout', help='--compare: layout of "after" (default: the '
+                    "launcher's default layout)")
     args = ap.parse_args(argv)
     results: dict[str, Any] = {'load_before': machine_load(), 'layout': args.layout,
                                'priority': args.priority}
     texts = []
     with tempfile.TemporaryDirectory(prefix='crane_bench_graph_') as d:
         tmp = Path(d)
-        if not args.skip_realtime:
+        if args.compare:
+            results['compare'], text = compare_runs(args, tmp)
+            texts.append(text)
+        elif not args.skip_realtime:
             rt = run_graph('realtime', args.realtime_seconds, tmp / 'rt', args.scenario,
                            layout=args.layout, priority=args.priority)
             results['realtime'] = rt
             texts.append(realtime_table(rt, args.realtime_seconds))
-        if not args.skip_lockstep:
+        if not args.skip_lockstep and not args.compare:
             reps = []
             for i in range(max(args.repeat, 1)):
                 sub = tmp / f'ls{i}'

@@ -1,4 +1,4 @@
-"""The one CDR codec of crane_ros (no rclpy): hot-path encoders/decoders and the bag reader's walker.
+"""The one CDR codec of crane_ros (no rclpy): hot-path encoders/decoders, the bag reader's walker.
 
 Nodes publish bytes (``Publisher.publish(bytes)``) and take raw subscriptions, which skips
 rclpy's Python message objects and their C conversion: building + publishing a JointState

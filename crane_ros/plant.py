@@ -8,9 +8,11 @@ everything that decides *what* is integrated lives here so it is testable withou
 from __future__ import annotations
 
 import bisect
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import logging
 import math
+from typing import cast
 
 import numpy as np
 
@@ -33,7 +35,12 @@ DT_NS = 1_000_000
 DT = DT_NS * 1e-9
 
 
-def _doc(text: str) -> dict:
+def _seq(x: np.ndarray) -> Sequence[float]:
+    """An array where the model's signatures say ``Sequence[float]`` (they index it)."""
+    return cast(Sequence[float], x)
+
+
+def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
 
 
@@ -122,14 +129,14 @@ class PlantSim:
         x0 = np.concatenate([np.asarray(cfg.initial_state, float),
                              np.asarray(cfg.initial_velocity, float)])
         try:
-            model.check_state(x0, params)
+            model.check_state(_seq(x0), params)
         except ModelFault as exc:
             raise ParameterError(f"parameter 'initial_state' is not a valid state: {exc}") \
                 from None
         self.x = x0
         self.k = 0
         self.limit = np.asarray(cfg.effort_limit, float)
-        self._command = np.array([0.0, 0.0, model.holding_torque(x0[:6], params)])
+        self._command = np.array([0.0, 0.0, model.holding_torque(_seq(x0[:6]), params)])
         self._command_stamp_ns: int | None = None
         self._command_step = 0          # step index at which the last command arrived
         self._dist_times: list[int] = []
@@ -180,7 +187,7 @@ class PlantSim:
 
     # ------------------------------------------------------------------ stepping
     def _safe_hold_input(self) -> np.ndarray:
-        return np.array([0.0, 0.0, model.holding_torque(self.x[:6], self.params)])
+        return np.array([0.0, 0.0, model.holding_torque(_seq(self.x[:6]), self.params)])
 
     def advance(self, *, command_fresh: bool | None = None) -> StepResult:
         """Integrate one 1 ms step from the current state and return what was applied.
@@ -225,9 +232,9 @@ class PlantSim:
             self._dist_times.pop(0)
             self.disturbance = self._dist_values.pop(0)
         try:
-            x_next = model.step(self.x, u, DT, self.params, substeps=self.cfg.substeps,
-                                f_ext=self.disturbance)
-            model.check_state(x_next, self.params)
+            x_next = model.step(_seq(self.x), _seq(u), DT, self.params,
+                                substeps=self.cfg.substeps, f_ext=_seq(self.disturbance))
+            model.check_state(_seq(x_next), self.params)
         except ModelFault as exc:
             self.faulted = str(exc)      # '<code>: <message>'
             result.fault = self.faulted
@@ -244,7 +251,7 @@ class PlantSim:
 
     def payload(self) -> np.ndarray:
         """Payload position (x_c, y_c, z_c) of the current state [m]."""
-        return model.payload_position(self.x[:6], self.params)
+        return model.payload_position(_seq(self.x[:6]), self.params)
 
     def is_finite(self) -> bool:
         """True if every state entry is finite (always, by construction)."""

@@ -17,6 +17,7 @@ import dataclasses
 from dataclasses import dataclass, field
 import logging
 import math
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,7 @@ class SimResult:
     fault: str | None = None
     fault_time: float | None = None
     u_max: tuple[float, float, float] = (10e3, 15e3, 30e3)
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def make_controller(controller_type: str = 'bhsmc', gains: BhsmcGains = TUNED_GAINS,
@@ -77,7 +78,7 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
              substeps: int = 1, *, tuner: FuzzyTuner | None = None,
              disturbance_edges: Sequence[tuple[int, Sequence[float]]] = (),
              plant: PlantConfig | None = None) -> SimResult:
-    """Run the closed loop from ``x0`` for ``t_end`` seconds (:class:`crane_ros.kernel.ClosedLoop`).
+    """Run the closed loop from ``x0`` for ``t_end`` s (:class:`~crane_ros.kernel.ClosedLoop`).
 
     Parameters
     ----------
@@ -120,10 +121,10 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
     for stamp, effort in disturbance_edges:
         sim.add_disturbance(int(stamp), np.asarray(effort, dtype=float))
     for t_sp, targets in setpoints:
-        controller.push_setpoint(int(round(t_sp * 1e9)), targets)
+        controller.push_setpoint(round(t_sp * 1e9), targets)
     stage = TunerKernel(tuner) if tuner is not None else lambda1
     loop = ClosedLoop(sim, controller, stage)
-    n = int(round(t_end / DT)) + 1
+    n = round(t_end / DT) + 1
     ts = np.arange(n) * DT
     xs, us, ds = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3))
     rp, rv, sf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
@@ -165,10 +166,10 @@ def metrics(res: SimResult, target: Sequence[float], start: Sequence[float] | No
     t = res.t[sel] - t0
     x = res.x[sel]
     u = res.u[sel]
-    start = x[0, :3] if start is None else np.asarray(start, float)
+    start_pos = x[0, :3] if start is None else np.asarray(start, float)
     settle, over = [], []
     for i in range(3):
-        step = float(target[i] - start[i])
+        step = float(target[i] - start_pos[i])
         if abs(step) < 1e-9:          # this axis does not move: nothing to settle
             settle.append(0.0)
             over.append(0.0)

@@ -405,7 +405,8 @@ def test_recorder_sigkill_in_a_run_then_reindex_recovers_the_bag(tmp_path, rosen
     """The launcher names the dead recorder and says how to recover; reindex does."""
     code, text, run_dir, kill_ns = _run_and_kill(
         tmp_path, rosenv, _scenario(name='rec', mode='lockstep', duration=30.0), 'recorder',
-        size=400_000, timeout=30)
+        '--layout', 'plant,controller,fuzzy_tuner,disturbance;recorder', size=400_000,
+        timeout=30)
     assert code == 1, text
     assert 'node died: crane_recorder' in text and 'SIGKILL' in text, text
     bag = run_dir / 'bag'

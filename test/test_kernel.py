@@ -22,7 +22,7 @@ import yaml
 from crane_ros.bhsmc import TUNED_GAINS
 from crane_ros.controller import StepOutput
 from crane_ros.kernel import ControlKernel, StampJoin
-from crane_ros.nodes.local import LocalBus, LocalPublisher, local_subscriptions
+from crane_ros.nodes.local import local_subscriptions, LocalBus, LocalPublisher
 from crane_ros.simulate import make_controller
 
 MS = 1_000_000
@@ -379,3 +379,18 @@ def test_env_switch_reaches_the_children():
                          text=True, check=True).stdout
     assert out.strip() == '0'
     assert len(layout_local((('plant', 'controller'),))) == 3
+
+
+def test_start_gate_expects_no_dds_subscription_on_local_edges():
+    from crane_ros.launcher import graph
+    from crane_ros.launcher.runner import _expectations
+    wanted = {'plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder'}
+    params = {'crane_plant': {'ros__parameters': {'mode': 'lockstep'}}}
+    one, _ = _expectations(wanted, params, graph.default_layout())
+    three, _ = _expectations(wanted, params,
+                             graph.parse_layout('plant,controller;fuzzy_tuner;recorder'))
+    assert one['/crane/effort_command'] == (1, 1)          # the launcher's monitor only
+    assert three['/crane/effort_command'] == (1, 2)        # + the recorder
+    assert one['/crane/lambda1'] == (1, 0) and three['/crane/lambda1'] == (1, 2)
+    assert one['/crane/setpoint'][1] == 2                  # controller + recorder: over DDS
+    assert one['/crane/recorder/progress'] == (1, 0)

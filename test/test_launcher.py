@@ -211,7 +211,7 @@ def test_children_die_when_the_launcher_is_killed(tmp_path):
 
 def test_default_layout_and_parse_round_trip():
     layout = graph.default_layout()
-    assert layout == (('plant', 'controller'), ('fuzzy_tuner', 'disturbance'), ('recorder',))
+    assert layout == (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder'),)
     assert graph.parse_layout(graph.format_layout(layout)) == layout
 
 
@@ -225,12 +225,16 @@ def test_bad_layouts(text, reason):
 
 
 def test_filter_layout_drops_empty_groups():
-    layout = graph.filter_layout(graph.default_layout(), {'plant', 'controller', 'recorder'})
+    main = graph.parse_layout('plant,controller;fuzzy_tuner,disturbance;recorder')
+    layout = graph.filter_layout(main, {'plant', 'controller', 'recorder'})
     assert layout == (('plant', 'controller'), ('recorder',))
+    assert graph.filter_layout(graph.default_layout(), {'plant', 'controller'}) == (
+        ('plant', 'controller'),)
 
 
 def test_process_specs(tmp_path):
-    specs = graph.process_specs(graph.default_layout(), tmp_path / 'params.yaml')
+    main = graph.parse_layout('plant,controller;fuzzy_tuner,disturbance;recorder')
+    specs = graph.process_specs(main, tmp_path / 'params.yaml')
     by = {s.name: s for s in specs}
     assert set(by) == {'plant_controller', 'fuzzy_tuner_disturbance', 'recorder'}
     pc = by['plant_controller']
@@ -497,7 +501,7 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     for name in ('params.yaml', 'run_info.yaml', 'logs', 'bag/metadata.yaml'):
         assert (run_dir / name).exists(), name
     assert {p.name for p in (run_dir / 'logs').glob('*.log')} >= {
-        'plant_controller.log', 'recorder.log'}
+        'plant_controller_fuzzy_tuner_disturbance_recorder.log'}
     info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
     assert 1 <= info['ros_domain_id'] <= 232
     assert info['scenario']['name'] == 'paper_5_1_step' and info['seed'] == 1

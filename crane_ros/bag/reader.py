@@ -156,7 +156,7 @@ class McapScan:
     def messages(self) -> Iterator[tuple[int, int, int, int, bytes]]:
         """Yield ``(channel_id, sequence, log_time, publish_time, data)`` in file order."""
         try:
-            f = open(self.path, 'rb')
+            f = open(self.path, 'rb')  # noqa: SIM115  (closed by the generator's finally)
         except OSError as exc:
             raise BagFormatError(f'{self.path}: cannot open: {exc.strerror}') from None
         with f:

@@ -82,8 +82,13 @@ def node_name(key: str) -> str:
 
 
 def default_layout() -> Layout:
-    """plant + controller in one process, tuner + disturbance in a second, recorder alone."""
-    return (('plant', 'controller'), ('fuzzy_tuner', 'disturbance'), ('recorder',))
+    """Every node in one ``crane_graph`` process, with local delivery between them.
+
+    Measured (docs/performance.md, 2026-12-16): lock-step 2336 steps/s against 529 for main's
+    three processes (plant + controller; tuner + disturbance; recorder) on the same machine;
+    each 1 kHz message then crosses no process and no middleware.
+    """
+    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder'),)
 
 
 def parse_layout(text: str) -> Layout:
@@ -301,7 +306,7 @@ def check_node_parameters(scenario: Scenario, params: Mapping[str, Mapping[str, 
                     key = f'parameters./**.{name}'
                 elif name in ('initial_state', 'initial_velocity'):
                     key = name
-                elif name.startswith('pulse_') or name.startswith('random_'):
+                elif name.startswith(('pulse_', 'random_')):
                     key = 'disturbance'
                 else:
                     key = f'{node}.{name}' if name else node
@@ -330,7 +335,7 @@ def check_workspace(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
     ctl = dict(params.get('crane_controller', {}).get('ros__parameters', {}))
     plant = dict(params.get('crane_plant', {}).get('ros__parameters', {}))
 
-    def build(cls, values):
+    def build(cls: Any, values: Mapping[str, Any]) -> Any:
         import dataclasses as dc
         names = {f.name for f in dc.fields(cls) if f.init}
         kw = {k: (None if v in ('', 'auto') else v) for k, v in values.items() if k in names}

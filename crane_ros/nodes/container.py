@@ -13,8 +13,10 @@ from __future__ import annotations
 from collections.abc import Callable
 import importlib
 import sys
+from typing import Any
 
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 
@@ -54,7 +56,7 @@ def wire_local(bus: local.LocalBus, nodes: list[Node]) -> None:
     """
     if not nodes:
         return
-    timers = []
+    timers: list[Any] = []
 
     def resume() -> None:
         timers[0].cancel()

@@ -32,7 +32,8 @@ import sys
 import time
 
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -197,7 +198,7 @@ class ControllerNode(Node):
                 'measured state, integrals re-initialised)')
         for _, targets in out.applied_setpoints:
             self.get_logger().info(
-                'setpoint applied at %.3f s: %s' % (stamp * 1e-9, ', '.join(
+                'setpoint applied at {:.3f} s: {}'.format(stamp * 1e-9, ', '.join(
                     f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))))
         bus = self.bus
         if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
@@ -239,7 +240,7 @@ class ControllerNode(Node):
                 f'setpoint queue full ({self.cfg.max_pending_setpoints}): setpoint dropped')
             return
         self.get_logger().info(
-            'setpoint accepted for %s: %s' % (
+            'setpoint accepted for {}: {}'.format(
                 'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s',
                 ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}'
                           for a, v in sorted(targets.items()))))

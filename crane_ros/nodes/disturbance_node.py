@@ -15,8 +15,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
-from crane_ros.disturbance import DisturbanceConfig, edges, schedule
 from crane_ros.cdr import encode_joint_state
+from crane_ros.disturbance import DisturbanceConfig, edges, schedule
 from crane_ros.nodes import local
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import stamp_to_ns
@@ -77,7 +77,7 @@ class DisturbanceNode(Node):
         assert self._t0_ns is not None
         while self._next < len(self.edges):
             edge = self.edges[self._next]
-            t_ns = int(round(edge.t * 1e9))
+            t_ns = round(edge.t * 1e9)
             if t_ns > horizon:
                 break
             stamp = self._t0_ns + t_ns

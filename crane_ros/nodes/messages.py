@@ -19,7 +19,7 @@ def ns_to_stamp(ns: int) -> TimeMsg:
 
 def stamp_to_ns(stamp: TimeMsg) -> int:
     """Convert a ``builtin_interfaces/Time`` to integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+    return int(stamp.sec * 1_000_000_000 + stamp.nanosec)
 
 
 def make_joint_state(stamp_ns: int, joint_names: Sequence[str],

@@ -51,7 +51,7 @@ def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
     base = defaults if defaults is not None else cls()
     hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]  # T: a dataclass
         if not f.init:
             continue
         pname = prefix + f.name

@@ -28,13 +28,16 @@ arrive on a raw subscription and are parsed without rclpy message objects
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
 import sys
 import time
+from typing import cast
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -111,11 +114,11 @@ class PlantNode(Node):
         else:
             self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
                                      QOS_DEFAULT)
-        self.pacer: RecorderPacer | None = None
+        # lock-step back-pressure on the recorder (unused in real time)
+        self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
+                                   self.cfg.recorder_wait_timeout)
         self._paced = False                 # lock-step: a command waits for the recorder
         if self.lockstep:
-            self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
-                                       self.cfg.recorder_wait_timeout)
             if bus is not None and bus.has('recorder'):
                 bus.subscribe(local.LOCAL_PROGRESS, self._on_progress)
             else:
@@ -124,7 +127,7 @@ class PlantNode(Node):
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
-        self._wall0: float | None = None    # steady time of step 0 (real-time mode)
+        self._wall0 = 0.0                   # steady time of step 0 (real-time mode)
         self._started = False
         self._waiting_since = 0.0           # lock-step: wall time the current state went out
         self._warn_last = 0.0
@@ -140,7 +143,7 @@ class PlantNode(Node):
     # ----------------------------------------------------------------- helpers
     def _cable_length(self) -> float:
         from crane_ros.model import cable_length
-        return cable_length(self.sim.x[:6], self.params)
+        return float(cable_length(cast(Sequence[float], self.sim.x[:6]), self.params))
 
     def _stamp(self) -> int:
         """ROS stamp of the current state."""
@@ -241,12 +244,12 @@ class PlantNode(Node):
                     self._paced_step()
                 return
             waited = now - self._waiting_since
-            if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
-                # Degraded lock-step: step on the wall timer with safe hold until a command
-                # answers the current state again (paced on the recorder like normal steps).
-                if self.pacer.may_step(self._stamp() + DT_NS, now) \
-                        or self._recorder_stalled(now):
-                    self._step(command_fresh=False)
+            # Degraded lock-step: step on the wall timer with safe hold until a command
+            # answers the current state again (paced on the recorder like normal steps).
+            if (self.sim.holding or waited > self.cfg.lockstep_wall_timeout) and (
+                    self.pacer.may_step(self._stamp() + DT_NS, now)
+                    or self._recorder_stalled(now)):
+                self._step(command_fresh=False)
             return
         behind = self._behind()
         if behind > _MAX_CATCH_UP:
@@ -317,7 +320,7 @@ class PlantNode(Node):
             return False
         self.get_logger().warning(
             f'recorder progress stalled for {self.cfg.recorder_wait_timeout:g} s at '
-            f'{self.pacer.recorded_ns * 1e-9:.3f} s: not waiting for it (the bag may miss '
+            f'{(self.pacer.recorded_ns or 0) * 1e-9:.3f} s: not waiting for it (the bag may miss '
             'states)')
         return True
 
@@ -332,7 +335,6 @@ class PlantNode(Node):
             self._on_progress(stamp)
 
     def _on_progress(self, stamp: int) -> None:
-        assert self.pacer is not None
         if self.pacer.update(stamp):
             self.get_logger().info('recorder progress moves again: pacing on it')
         if self._paced and self.pacer.may_step(self._stamp() + DT_NS, time.monotonic()):
@@ -363,7 +365,7 @@ class PlantNode(Node):
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
               f'late_disturbances={s.late_disturbances} fault={s.faulted} '
-              f'recorder_waits={self.pacer.waits if self.pacer else 0} '
+              f'recorder_waits={self.pacer.waits} '
               f'period_p50_us={p50:.0f} period_p99_us={p99:.0f} period_max_us={pmax:.0f}',
               file=sys.stderr, flush=True)
 

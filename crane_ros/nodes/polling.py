@@ -31,7 +31,7 @@ def take_all(sub: Any) -> list[tuple[bytes, int]]:
 
     The receive time falls back to ``time.time_ns()`` where the middleware gives none.
     """
-    out = []
+    out: list[tuple[bytes, int]] = []
     handle = sub.handle
     with handle:
         while True:

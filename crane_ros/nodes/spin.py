@@ -13,6 +13,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.utilities import ok, try_shutdown
 
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.params import ParameterError
@@ -45,7 +46,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     int
         Process exit code: 0 on a clean shutdown, 2 if a parameter was refused, 1 on a crash.
     """
-    from rclpy.experimental import EventsExecutor
+    from rclpy.experimental.events_executor import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
     # Our own SIGINT/SIGTERM handlers only set a flag: rclpy's would shut the context down
@@ -64,7 +65,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         logging.getLogger('crane_ros').error('refused parameters: %s', exc)
         print(f'error: {exc}', file=sys.stderr, flush=True)
         _close(nodes)
-        rclpy.try_shutdown()
+        try_shutdown()
         return 2
     if setup is not None:
         setup(nodes)
@@ -79,7 +80,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok() and not stop.requested:
+        while ok() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
             if any(getattr(n, 'exit_code', None) is not None for n in nodes):
                 code = max(int(getattr(n, 'exit_code', 0) or 0) for n in nodes)
@@ -87,7 +88,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if rclpy.ok():
+        if ok():
             logging.getLogger('crane_ros').exception('node crashed: %s', exc)
             code = 1
     finally:
@@ -96,7 +97,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         except Exception:
             pass
         _close(nodes)
-        rclpy.try_shutdown()
+        try_shutdown()
     return code
 
 
