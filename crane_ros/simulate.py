@@ -128,9 +128,7 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
     ts = np.arange(n) * DT
     xs, us, ds = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3))
     rp, rv, sf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
-    fault = None
-    fault_time = None
-    k = n
+    fault, fault_time, k = None, None, n
     for i in range(n):
         if disturbance is not None:
             sim.add_disturbance(sim.stamp_ns, np.asarray(disturbance(ts[i]), dtype=float))
@@ -139,12 +137,8 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
         if out is None:
             fault, fault_time, k = step.fault, ts[i], i
             break
-        xs[i] = step.x
-        us[i] = out.u
-        ds[i] = out.demand
-        rp[i] = out.ref_pos
-        rv[i] = out.ref_vel
-        sf[i] = out.s1 + out.s2 + out.S
+        xs[i], us[i], ds[i] = step.x, out.u, out.demand
+        rp[i], rv[i], sf[i] = out.ref_pos, out.ref_vel, out.s1 + out.s2 + out.S
         if step.fault is not None:
             fault, fault_time, k = step.fault, ts[i] + DT, i + 1
             break

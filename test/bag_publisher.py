@@ -21,13 +21,13 @@ import time
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from crane_ros import names
-from crane_ros.bag.reader import _Cursor
+from crane_ros.cdr import Cursor
 
 N_JOINTS = 3
 
 
 def _exact_joint_state(data: bytes) -> bytes:
-    c = _Cursor(data)
+    c = Cursor(data)
     c.stamp()
     c.string()
     for _ in range(c.u32()):
