@@ -500,8 +500,9 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     run_dir = _run_dir(out)
     for name in ('params.yaml', 'run_info.yaml', 'logs', 'bag/metadata.yaml'):
         assert (run_dir / name).exists(), name
-    assert {p.name for p in (run_dir / 'logs').glob('*.log')} >= {
-        'plant_controller_fuzzy_tuner_disturbance_recorder.log'}
+    logs = {p.name for p in (run_dir / 'logs').glob('*.log')}
+    assert [n for n in logs if n.startswith('plant_controller') and n.endswith('recorder.log')], \
+        logs   # the default layout: one process
     info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
     assert 1 <= info['ros_domain_id'] <= 232
     assert info['scenario']['name'] == 'paper_5_1_step' and info['seed'] == 1
@@ -618,7 +619,7 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
         'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     children = _children(proc.pid)
-    assert len(children) >= 3
+    assert children   # one process in the default layout
     proc.send_signal(signal.SIGINT)
     elapsed = _all_dead(children, 10.0)
     code = proc.wait(timeout=30)

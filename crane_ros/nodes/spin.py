@@ -62,9 +62,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         for factory in factories:
             nodes.append(factory())
     except ParameterError as exc:
+        _close(nodes)   # first: the reason is then the last line of the log (composed nodes)
         logging.getLogger('crane_ros').error('refused parameters: %s', exc)
         print(f'error: {exc}', file=sys.stderr, flush=True)
-        _close(nodes)
         try_shutdown()
         return 2
     if setup is not None:
