@@ -801,8 +801,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--lockstep-seconds', type=float, default=20.0)
     ap.add_argument('--repeat', type=int, default=1,
                     help='lock-step repeats (full, echo, pure in turn); medians are reported')
-    ap.add_argument('--layout', default=DEFAULT_LAYOUT,
-                    help=f'process layout of both graphs (default {DEFAULT_LAYOUT!r})')
+    ap.add_argument('--layout', default=None,
+                    help="process layout of both graphs (default: the launcher's for the full "
+                    f'graph, {DEFAULT_LAYOUT!r} for the echo graph, which has no local delivery)')
     ap.add_argument('--skip-realtime', action='store_true')
     ap.add_argument('--skip-lockstep', action='store_true')
     ap.add_argument('--full-only', action='store_true',
@@ -841,12 +842,13 @@ def main(argv: list[str] | None = None) -> int:
                 if args.full_only:
                     reps.append({'full': full})
                     continue
-                echo = run_echo(full['wall_s'], sub, args.layout, args.priority)
+                echo = run_echo(full['wall_s'], sub, args.layout or DEFAULT_LAYOUT,
+                                args.priority)
                 pure = pure_loop(min(args.lockstep_seconds, 5.0))
                 reps.append({'full': full, 'echo': echo, 'pure': pure})
             results['lockstep'] = reps
             texts.append(full_only_table(reps) if args.full_only else
-                         lockstep_table(reps, args.lockstep_seconds, args.layout))
+                         lockstep_table(reps, args.lockstep_seconds, args.layout or 'default'))
     results['load_after'] = machine_load()
     la, lb = results['load_before'], results['load_after']
     sched = (f'{SCHED_ENV}={args.priority} (SCHED_FIFO)' if args.priority else

@@ -22,8 +22,14 @@ Time modes (DESIGN.md section 5):
 
 Hot path (issue 7): the state messages are packed as CDR bytes and published raw, commands
 arrive on a raw subscription and are parsed without rclpy message objects
-(:mod:`crane_ros.nodes.common` raw CDR helpers); 1 kHz publishers keep a deep history
+(:mod:`crane_ros.cdr`); 1 kHz publishers keep a deep history
 (``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.
+
+Composed in a ``crane_graph`` process (:mod:`crane_ros.nodes.local`), the state goes to the
+composed controller, tuner and disturbance node as one object, commands, disturbance edges
+and the recorder's progress come from the local bus (no DDS subscription for them), the
+simulated time of the other nodes is set locally, and the DDS topics are written only while
+another process listens (a composed recorder gets the bytes directly).
 """
 
 from __future__ import annotations
@@ -73,7 +79,7 @@ class PlantNode(Node):
     """The plant-simulator node (name ``crane_plant``)."""
 
     #: With CRANE_SCHED_PRIORITY set, the plant's process runs one priority level above the
-    #: other node processes (see :func:`crane_ros.nodes.common.run_nodes`).
+    #: other node processes (see :func:`crane_ros.nodes.spin.run_nodes`).
     sched_boost = 1
 
     def __init__(self) -> None:

@@ -2,7 +2,7 @@
 
 Raw (serialized) subscriptions with the contract types, no discovery needed; each message's
 CDR bytes go unchanged into the bag with log time = receive time and publish time = header
-stamp. ``close()`` (called by :func:`crane_ros.nodes.common.run_nodes` on SIGINT / SIGTERM)
+stamp. ``close()`` (called by :func:`crane_ros.nodes.spin.run_nodes` on SIGINT / SIGTERM)
 writes the summary and ``metadata.yaml``. After a SIGKILL,
 ``crane-sil bag reindex`` recovers everything up to the last flush (at most ``flush_interval``
 s lost).
