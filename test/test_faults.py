@@ -14,6 +14,7 @@ Issue 8, sections 3 and 4 (the cases the launcher, recorder and plant tests do n
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from pathlib import Path
@@ -309,7 +310,7 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
             name=f'g{i}', mode='lockstep', duration=1.5,
             initial_state=[x0, 0.0, 5.0, 0.0, 0.0, 0.0],
             setpoints=[{'t': 0.0, 'trolley_x': x0}, {'t': 0.5, 'bridge_y': 1.0 + i}])))
-        log = open(tmp_path / f'g{i}.log', 'w')
+        log = open(tmp_path / f'g{i}.log', 'w')  # noqa: SIM115
         runs[i] = (x0, log, subprocess.Popen(
             _cli('run', str(sc), '--out', str(tmp_path / f'g{i}'), '--no-analysis',
                  '--progress', 'plain'), env=env, stdout=log, stderr=subprocess.STDOUT))
@@ -336,7 +337,7 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
         assert stamps[0] == 0 and len(stamps) > 100
         # lock-step back-pressure (RecorderPacer): a recorder slowed by the other graphs slows
         # its run, it loses no state
-        gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a != 1_000_000]
+        gaps = [(a, b) for a, b in itertools.pairwise(stamps) if b - a != 1_000_000]
         assert not gaps, f'graph {i}: {len(gaps)} gaps in the states, first {gaps[:3]}'
         # every state is this graph's: the trolley never leaves its own start
         assert max(abs(s.position[0] - x0) for s in states) < 0.5, f'graph {i}: cross-talk'

@@ -598,7 +598,7 @@ def _children(pid: int) -> list[int]:
 
 def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
     """Start crane-sil; return once its progress shows graph time >= ``until_t``."""
-    log = open(tmp_path / 'launcher.log', 'w+')
+    log = open(tmp_path / 'launcher.log', 'w+')  # noqa: SIM115
     proc = subprocess.Popen(_cli(*args, '--progress', 'plain', '--progress-interval', '0.2'),
                             env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + timeout
@@ -615,7 +615,7 @@ def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
 @pytest.mark.integration
 @needs_nodes
 def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
-    proc, log = _start_and_wait(tmp_path, freeenv, [
+    proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     children = _children(proc.pid)
@@ -638,15 +638,15 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
 @needs_nodes
 def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     """SIGKILL the controller (its own process here): exit 1, the message names it."""
-    proc, log = _start_and_wait(tmp_path, freeenv, [
+    proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_1_step', '--controller', 'bhsmc', '--mode', 'lockstep',
         '--layout', 'plant;controller;recorder', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     run_dir = _run_dir(tmp_path / 'runs')
     argv = yaml.safe_load((run_dir / 'run_info.yaml').read_text())['processes']['controller']
     ctl = [p for p in _children(proc.pid)
-           if open(f'/proc/{p}/cmdline').read().split('\0')[:len(argv)] == argv
-           or 'crane_controller' in open(f'/proc/{p}/cmdline').read()]
+           if open(f'/proc/{p}/cmdline').read().split('\0')[:len(argv)] == argv  # noqa: SIM115
+           or 'crane_controller' in open(f'/proc/{p}/cmdline').read()]  # noqa: SIM115
     assert len(ctl) == 1
     children = _children(proc.pid)
     os.kill(ctl[0], signal.SIGKILL)
@@ -695,7 +695,7 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
 @needs_nodes
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
-    log = open(tmp_path / 'up.log', 'w+')
+    log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115
     up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
                                str(tmp_path / 'runs'), '--progress', 'plain'),
                           env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
