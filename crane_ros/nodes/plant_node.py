@@ -22,19 +22,28 @@ Time modes (DESIGN.md section 5):
 
 Hot path (issue 7): the state messages are packed as CDR bytes and published raw, commands
 arrive on a raw subscription and are parsed without rclpy message objects
-(:mod:`crane_ros.nodes.common` raw CDR helpers); 1 kHz publishers keep a deep history
+(:mod:`crane_ros.cdr`); 1 kHz publishers keep a deep history
 (``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.
+
+Composed in a ``crane_graph`` process (:mod:`crane_ros.nodes.local`), the state goes to the
+composed controller, tuner and disturbance node as one object, commands, disturbance edges
+and the recorder's progress come from the local bus (no DDS subscription for them), the
+simulated time of the other nodes is set locally, and the DDS topics are written only while
+another process listens (a composed recorder gets the bytes directly).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
 import sys
 import time
+from typing import cast
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -42,21 +51,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
-from crane_ros.bag.cdr import stamp_from_cdr
-from crane_ros.model import CraneParams
-from crane_ros.nodes.common import (
-    declare_dataclass,
+from crane_ros.cdr import (
     decode_joint_state,
     encode_clock,
     encode_point_stamped,
     JointStateEncoder,
-    QOS_DEFAULT,
-    QOS_LATCHED,
-    QOS_PUBLISH_DEEP,
-    run_nodes,
-    stamp_to_ns,
-    use_sim_time,
+    stamp_from_cdr,
 )
+from crane_ros.model import CraneParams
+from crane_ros.nodes import local
+from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.messages import stamp_to_ns
+from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
+from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
+from crane_ros.nodes.spin import run_nodes
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import joint_vector, Rejected
 
@@ -71,7 +79,7 @@ class PlantNode(Node):
     """The plant-simulator node (name ``crane_plant``)."""
 
     #: With CRANE_SCHED_PRIORITY set, the plant's process runs one priority level above the
-    #: other node processes (see :func:`crane_ros.nodes.common.run_nodes`).
+    #: other node processes (see :func:`crane_ros.nodes.spin.run_nodes`).
     sched_boost = 1
 
     def __init__(self) -> None:
@@ -86,30 +94,46 @@ class PlantNode(Node):
             # The plant is the clock source: receiving its own /clock back costs a message
             # and a callback per step and tells it nothing.
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
+        self.bus = bus = local.current()
         deep = QOS_PUBLISH_DEEP
         self.pub_joint = self.create_publisher(JointState, names.TOPIC_JOINT_STATES, deep)
-        self.pub_swing = self.create_publisher(JointState, names.TOPIC_SWING_STATES, deep)
-        self.pub_payload = self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, deep)
+        self.out_joint = LocalPublisher(self.pub_joint, bus, names.TOPIC_JOINT_STATES)
+        self.out_swing = LocalPublisher(
+            self.create_publisher(JointState, names.TOPIC_SWING_STATES, deep), bus,
+            names.TOPIC_SWING_STATES)
+        self.out_payload = LocalPublisher(
+            self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, deep), bus,
+            names.TOPIC_PAYLOAD)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
-        self.pub_clock = (self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep)
-                          if self.lockstep else None)
+        self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
+                                         bus, names.TOPIC_CLOCK) if self.lockstep else None)
         self._enc_joint = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 3)
         self._enc_swing = JointStateEncoder(names.SWING_JOINTS, 3, 3, 0)
-        self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
-                                 QOS_DEFAULT, raw=True)
-        self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
-                                 QOS_DEFAULT)
-        self.pacer: RecorderPacer | None = None
+        # Local edges (composed peers) are taken from the bus and have no DDS subscription.
+        if bus is not None and bus.has('controller'):
+            bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
+                                     QOS_DEFAULT, raw=True)
+        if bus is not None and bus.has('disturbance'):
+            bus.subscribe(local.LOCAL_DISTURBANCE, self._on_disturbance_local)
+        else:
+            self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
+                                     QOS_DEFAULT)
+        # lock-step back-pressure on the recorder (unused in real time)
+        self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
+                                   self.cfg.recorder_wait_timeout)
         self._paced = False                 # lock-step: a command waits for the recorder
         if self.lockstep:
-            self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
-                                       self.cfg.recorder_wait_timeout)
-            self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
-                                     self._on_recorder_progress, QOS_LATCHED, raw=True)
+            if bus is not None and bus.has('recorder'):
+                bus.subscribe(local.LOCAL_PROGRESS, self._on_progress)
+            else:
+                self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
+                                         self._on_recorder_progress, QOS_LATCHED, raw=True)
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
-        self._wall0: float | None = None    # steady time of step 0 (real-time mode)
+        self._wall0 = 0.0                   # steady time of step 0 (real-time mode)
         self._started = False
         self._waiting_since = 0.0           # lock-step: wall time the current state went out
         self._warn_last = 0.0
@@ -125,7 +149,7 @@ class PlantNode(Node):
     # ----------------------------------------------------------------- helpers
     def _cable_length(self) -> float:
         from crane_ros.model import cable_length
-        return cable_length(self.sim.x[:6], self.params)
+        return float(cable_length(cast(Sequence[float], self.sim.x[:6]), self.params))
 
     def _stamp(self) -> int:
         """ROS stamp of the current state."""
@@ -145,15 +169,24 @@ class PlantNode(Node):
 
     def _publish_state(self) -> None:
         stamp = self._stamp()
-        if self.pub_clock is not None:
-            self.pub_clock.publish(encode_clock(stamp))
+        bus = self.bus
+        if self.out_clock is not None:
+            if bus is not None:
+                bus.publish(local.LOCAL_CLOCK, stamp)
+            if self.out_clock.wanted():
+                self.out_clock.publish(encode_clock(stamp))
         x = self.sim.x.tolist()
-        self.pub_joint.publish(self._enc_joint.encode(stamp, x[0:3], x[6:9],
-                                                      self._applied.tolist()))
-        self.pub_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
-        px, py, pz = self.sim.payload().tolist()
-        self.pub_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
+        if self.out_joint.wanted():
+            self.out_joint.publish(self._enc_joint.encode(stamp, x[0:3], x[6:9],
+                                                          self._applied.tolist()))
+        if self.out_swing.wanted():
+            self.out_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
+        if self.out_payload.wanted():
+            px, py, pz = self.sim.payload().tolist()
+            self.out_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
         self._n_published += 1
+        if bus is not None:
+            bus.publish(local.LOCAL_STATE, (stamp, x))
         now = time.monotonic_ns()
         if self._last_pub_ns:
             self._period_hist[min((now - self._last_pub_ns) // _HIST_BIN_NS, _HIST_BINS - 1)] += 1
@@ -207,7 +240,7 @@ class PlantNode(Node):
 
     def _on_tick(self) -> None:
         if not self._started:
-            if self.pub_joint.get_subscription_count() >= self.cfg.min_subscribers:
+            if self._state_subscribers() >= self.cfg.min_subscribers:
                 self._start()
             return
         if self.lockstep:
@@ -217,12 +250,12 @@ class PlantNode(Node):
                     self._paced_step()
                 return
             waited = now - self._waiting_since
-            if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
-                # Degraded lock-step: step on the wall timer with safe hold until a command
-                # answers the current state again (paced on the recorder like normal steps).
-                if self.pacer.may_step(self._stamp() + DT_NS, now) \
-                        or self._recorder_stalled(now):
-                    self._step(command_fresh=False)
+            # Degraded lock-step: step on the wall timer with safe hold until a command
+            # answers the current state again (paced on the recorder like normal steps).
+            if (self.sim.holding or waited > self.cfg.lockstep_wall_timeout) and (
+                    self.pacer.may_step(self._stamp() + DT_NS, now)
+                    or self._recorder_stalled(now)):
+                self._step(command_fresh=False)
             return
         behind = self._behind()
         if behind > _MAX_CATCH_UP:
@@ -239,6 +272,15 @@ class PlantNode(Node):
                 self.sim.late_commands += 1
             self._step()
 
+    def _state_subscribers(self) -> int:
+        """Subscribers of the joint states: over DDS, plus the composed nodes taking them."""
+        n = self.pub_joint.get_subscription_count()
+        bus = self.bus
+        if bus is not None:
+            n += bus.subscribers(local.LOCAL_STATE)
+            n += bus.recorder(names.TOPIC_JOINT_STATES) is not None
+        return n
+
     def _behind(self) -> int:
         """Real time: steps the plant is behind wall time (0: on time)."""
         return int((time.monotonic() - self._wall0) * 1e9) // DT_NS - self.sim.k
@@ -251,7 +293,17 @@ class PlantNode(Node):
             self.sim.rejected_commands += 1
             self._warn(f'command rejected, previous command held: {exc}')
             return
-        stamp = msg.stamp_ns
+        self._command(msg.stamp_ns, effort)
+
+    def _on_command_local(self, cmd: tuple[int, tuple[float, float, float]]) -> None:
+        stamp, u = cmd
+        if not (math.isfinite(u[0]) and math.isfinite(u[1]) and math.isfinite(u[2])):
+            self.sim.rejected_commands += 1
+            self._warn(f'command rejected, previous command held: non-finite effort {u}')
+            return
+        self._command(stamp, np.array(u, dtype=float))
+
+    def _command(self, stamp: int, effort: np.ndarray) -> None:
         if not self._started:
             return
         if self.lockstep:
@@ -274,7 +326,7 @@ class PlantNode(Node):
             return False
         self.get_logger().warning(
             f'recorder progress stalled for {self.cfg.recorder_wait_timeout:g} s at '
-            f'{self.pacer.recorded_ns * 1e-9:.3f} s: not waiting for it (the bag may miss '
+            f'{(self.pacer.recorded_ns or 0) * 1e-9:.3f} s: not waiting for it (the bag may miss '
             'states)')
         return True
 
@@ -285,8 +337,10 @@ class PlantNode(Node):
 
     def _on_recorder_progress(self, data: bytes) -> None:
         stamp = stamp_from_cdr(data)
-        if stamp is None:
-            return
+        if stamp is not None:
+            self._on_progress(stamp)
+
+    def _on_progress(self, stamp: int) -> None:
         if self.pacer.update(stamp):
             self.get_logger().info('recorder progress moves again: pacing on it')
         if self._paced and self.pacer.may_step(self._stamp() + DT_NS, time.monotonic()):
@@ -298,7 +352,14 @@ class PlantNode(Node):
         except Rejected as exc:
             self._warn(f'disturbance rejected: {exc}')
             return
-        stamp = stamp_to_ns(msg.header.stamp) - (self._t0_ns or 0)
+        self._disturbance(stamp_to_ns(msg.header.stamp), effort)
+
+    def _on_disturbance_local(self, edge: tuple[int, tuple[float, float, float]]) -> None:
+        stamp, effort = edge
+        self._disturbance(stamp, np.array(effort, dtype=float))
+
+    def _disturbance(self, ros_stamp: int, effort: np.ndarray) -> None:
+        stamp = ros_stamp - (self._t0_ns or 0)
         if self.sim.add_disturbance(stamp, effort):
             self._warn(f'disturbance edge stamped {stamp * 1e-9:.3f} s arrived late; applied '
                        'on arrival')
@@ -310,7 +371,7 @@ class PlantNode(Node):
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
               f'late_disturbances={s.late_disturbances} fault={s.faulted} '
-              f'recorder_waits={self.pacer.waits if self.pacer else 0} '
+              f'recorder_waits={self.pacer.waits} '
               f'period_p50_us={p50:.0f} period_p99_us={p99:.0f} period_max_us={pmax:.0f}',
               file=sys.stderr, flush=True)
 
