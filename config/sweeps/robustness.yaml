@@ -3,7 +3,7 @@
 # `crane-sil sweep config/sweeps/robustness.yaml --out runs/robustness`
 #
 # Base: the paper's 5.1 set-point move, plus one random square pulse per actuated axis after
-# the move (t in [10, 16] s) drawn from the scenario seed. The PLANT's payload mass and cable
+# the move (t in [10, 16] s), the drum starting at 1 rad drawn from the scenario seed. The PLANT's payload mass and cable
 # stiffness vary by -30 %, 0, +30 % (parameters.crane_plant.*: the controller keeps the
 # nominal model m_c = 5000 kg, rho = 3e5 N/m); the targets and the disturbance seed are
 # random (the same n draws for every grid point: common random numbers, so the controllers
@@ -11,6 +11,8 @@
 base: paper_5_1_step          # scenario name (config/scenarios) or a file path
 duration: 20.0                # [s] per case
 set:                          # fixed changes to the base scenario, dotted paths
+  initial_state.2: 1.0        # [rad] drum: start with 0.31 m more cable (at psi = 0 the light,
+                              # stiff plant, 3500 kg / 3.9e5 N/m, has a 0.098 m cable < 0.1 m)
   disturbance.random.count: [1, 1, 1]                         # pulses per axis
   disturbance.random.amplitude_min: [500.0, 750.0, 1500.0]    # [N, N, N m]
   disturbance.random.amplitude_max: [1000.0, 1500.0, 3000.0]  # ~10 % of u_max
