@@ -54,7 +54,9 @@ setup(
     ],
     extras_require={
         'ros': ROS_WHEELS,
-        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10'],
+        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10',
+                 'dask[distributed]>=2023.1'],
+        'cluster': ['dask[distributed]>=2023.1'],   # crane-sil sweep --scheduler
     },
     zip_safe=True,
     maintainer='crane_ros developers',

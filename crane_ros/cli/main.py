@@ -16,6 +16,7 @@ __all__ = ['build_parser', 'main']
 COMMAND_MODULES = (
     'crane_ros.cli.launch',     # run, up, setpoint, status
     'crane_ros.cli.analysis',   # analyze, compare, replay, bag info / reindex
+    'crane_ros.cli.sweep',      # sweep
 )
 
 

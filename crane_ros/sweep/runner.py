@@ -1,0 +1,310 @@
+"""Run the cases of a sweep on a local process pool or a Dask cluster; resumable results.
+
+``DIR/results.csv`` gets one row per case, appended and flushed as each case finishes (a
+Ctrl-C keeps every finished row). Rerunning with the same ``DIR`` skips the cases whose hash
+(:func:`crane_ros.sweep.spec.case_hash`) already has a row. ``DIR/results.parquet`` is written
+at the end when pyarrow is installed. Executors: ``concurrent.futures`` process pool (local,
+the default) or ``dask.distributed`` (``scheduler='tcp://host:port'``, or a ``Client``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+import concurrent.futures as cf
+import csv
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Any, TextIO
+
+from crane_ros.sweep.engine import CaseResult, METRIC_COLUMNS, run_case
+from crane_ros.sweep.spec import Case
+
+__all__ = [
+    'BASE_COLUMNS',
+    'Progress',
+    'SweepResult',
+    'columns',
+    'read_results',
+    'run_cases',
+    'write_parquet',
+]
+
+#: Columns before the varied values.
+BASE_COLUMNS = ('case', 'hash', 'status')
+#: Columns after the metrics.
+TAIL_COLUMNS = ('fault', 'worker', 'wall_s', 'seed', 'bag')
+
+
+def columns(varied: Sequence[str]) -> list[str]:
+    """CSV header of a sweep varying ``varied``."""
+    return [*BASE_COLUMNS, *varied, *METRIC_COLUMNS, *TAIL_COLUMNS]
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, dict)):
+        return json.dumps(value)
+    return '' if value is None else str(value)
+
+
+def read_results(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    """Header and rows of a results CSV (``([], [])`` if absent). A torn last line (a kill
+    mid-write) is dropped."""
+    path = Path(path)
+    if not path.is_file():
+        return [], []
+    with open(path, newline='', encoding='utf-8') as f:
+        reader = csv.DictReader(f)
+        header = list(reader.fieldnames or [])
+        rows = [r for r in reader if None not in r and all(v is not None for v in r.values())]
+    return header, rows
+
+
+def write_parquet(rows: Sequence[Mapping[str, str]], header: Sequence[str], path: Path
+                  ) -> Path | None:
+    """Write the rows as Parquet (numbers typed) when pyarrow is installed; else None."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
+
+    def conv(values: list[str]) -> list[Any]:
+        try:
+            return [float(v) if v != '' else None for v in values]
+        except ValueError:
+            return values
+    table = pa.table({h: conv([r.get(h, '') for r in rows]) for h in header})
+    pq.write_table(table, path)
+    return Path(path)
+
+
+class Progress:
+    """Cases done / total, rate and ETA: a bar on a tty, plain lines otherwise."""
+
+    def __init__(self, total: int, done: int = 0, stream: TextIO | None = None,
+                 tty: bool | None = None, interval: float = 5.0):
+        self.total, self.done, self.skipped = total, done, done
+        self.faults = 0
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.interval = interval
+        self.t0 = time.monotonic()
+        self._last = -math.inf
+
+    def text(self) -> str:
+        """``done/total (pct) rate ETA``."""
+        ran = self.done - self.skipped
+        dt = max(time.monotonic() - self.t0, 1e-9)
+        rate = ran / dt
+        left = self.total - self.done
+        eta = left / rate if rate > 0 else math.inf
+        eta_s = '?' if not math.isfinite(eta) else (f'{eta / 60:.1f} min' if eta >= 120
+                                                     else f'{eta:.0f} s')
+        pct = 100.0 * self.done / self.total if self.total else 100.0
+        return (f'{self.done}/{self.total} cases ({pct:.0f} %), {rate:.2f} cases/s, '
+                f'ETA {eta_s}, {self.faults} not ok')
+
+    def update(self, status: str = 'ok', force: bool = False) -> None:
+        """Count one finished case and show the progress."""
+        if status:
+            self.done += 1
+            self.faults += status != 'ok'
+        now = time.monotonic()
+        if self.tty:
+            width = 30
+            filled = int(width * self.done / self.total) if self.total else width
+            self.stream.write(f'\r[{"#" * filled}{"." * (width - filled)}] {self.text()}  ')
+            if self.done >= self.total:
+                self.stream.write('\n')
+        elif force or self.done >= self.total or now - self._last >= self.interval:
+            self.stream.write(f'sweep: {self.text()}\n')
+            self._last = now
+        self.stream.flush()
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """Outcome of :func:`run_cases`."""
+
+    results_csv: Path
+    total: int
+    skipped: int
+    ran: int
+    interrupted: bool
+    rows: list[dict[str, str]]
+    header: list[str]
+    wall_s: float
+
+
+def _row(case: Case, varied: Sequence[str], res: CaseResult) -> dict[str, Any]:
+    row: dict[str, Any] = {'case': case.case_id, 'hash': case.hash, 'status': res.status}
+    row.update({k: case.values.get(k) for k in varied})
+    row.update(res.metrics)
+    row.update(fault=res.fault, worker=res.worker, wall_s=round(res.wall_s, 4),
+               seed=case.doc.get('seed', 0), bag=res.bag)
+    return row
+
+
+_Done = Iterator[tuple[Case, Any, Callable[[], CaseResult]]]
+_Jobs = Sequence[tuple[Case, tuple[Any, ...]]]
+
+
+def _local_futures(fn: Callable[..., CaseResult], jobs: _Jobs, workers: int, threads: bool
+                   ) -> _Done:
+    """Submit on a process pool (threads for subprocess-bound graph cases)."""
+    ex: cf.Executor
+    if threads:
+        ex = cf.ThreadPoolExecutor(max_workers=workers)
+    else:
+        ctx = multiprocessing.get_context('fork' if sys.platform.startswith('linux')
+                                          else 'spawn')
+        ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    futs = {ex.submit(fn, *args): case for case, args in jobs}
+    try:
+        for fut in cf.as_completed(futs):
+            yield futs[fut], fut, fut.result
+    finally:
+        for f in futs:
+            f.cancel()
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask_futures(fn: Callable[..., CaseResult], jobs: _Jobs, client: Any) -> _Done:
+    from distributed import as_completed
+
+    futs = {}
+    for case, args in jobs:
+        fut = client.submit(fn, *args, key=f'crane-case-{case.hash}', pure=False)
+        futs[fut.key] = (case, fut)
+    try:
+        for fut in as_completed([f for _, f in futs.values()]):  # type: ignore[no-untyped-call]
+            case, _ = futs[fut.key]
+            yield case, fut, fut.result
+    finally:
+        client.cancel([f for _, f in futs.values()])
+
+
+def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
+              engine: str = 'simulate', workers: int | None = None,
+              scheduler: str | Any | None = None, stream: TextIO | None = None,
+              tty: bool | None = None, timeout: float | None = None,
+              on_row: Callable[[dict[str, Any]], None] | None = None) -> SweepResult:
+    """Run ``cases`` (skipping those already in ``out_dir/results.csv``), appending rows.
+
+    Parameters
+    ----------
+    cases
+        Expanded cases (:func:`crane_ros.sweep.spec.expand`).
+    varied
+        Varied paths (result columns).
+    out_dir
+        Results directory (created).
+    engine
+        ``simulate`` or ``graph``.
+    workers
+        Local pool size (default: CPU count for simulate, 1 for graph).
+    scheduler
+        ``tcp://host:port`` of a Dask scheduler, or a ``distributed.Client``; None: local.
+    on_row
+        Called with each row after it is written (tests interrupt a sweep with it).
+
+    Raises
+    ------
+    ValueError
+        If ``results.csv`` exists with other columns (another sweep).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / 'results.csv'
+    header = columns(varied)
+    old_header, old_rows = read_results(path)
+    if old_header and old_header != header:
+        raise ValueError(f'{path} has other columns (another sweep?): use another --out')
+    done = {r['hash'] for r in old_rows}
+    todo = [c for c in cases if c.hash not in done]
+    skipped = len(cases) - len(todo)
+    prog = Progress(len(cases), skipped, stream, tty)
+    if skipped:
+        prog.stream.write(f'sweep: {skipped} of {len(cases)} cases already in {path}: '
+                          'skipped\n')
+    if old_rows and path.read_bytes()[-1:] != b'\n':
+        with open(path, 'a', encoding='utf-8') as f:   # a torn line: end it
+            f.write('\n')
+    t0 = time.monotonic()
+    rows: list[dict[str, str]] = list(old_rows)
+    interrupted = False
+    ran = 0
+    jobs: list[tuple[Case, tuple[Any, ...]]]
+    if engine == 'graph':
+        jobs = [(c, (c.doc, engine, str((out_dir / 'cases' / c.case_id).resolve()), timeout))
+                for c in todo]
+    else:
+        jobs = [(c, (c.doc, engine)) for c in todo]
+    new_file = not old_header
+    with open(path, 'a', newline='', encoding='utf-8') as f:
+        writer = csv.DictWriter(f, fieldnames=header)
+        if new_file:
+            writer.writeheader()
+            f.flush()
+        if not todo:
+            prog.update('', force=True)
+        client = None
+        own_client = False
+        try:
+            if todo and scheduler is not None:
+                if isinstance(scheduler, str):
+                    from distributed import Client
+                    client = Client(scheduler)  # type: ignore[no-untyped-call]
+                    own_client = True
+                else:
+                    client = scheduler
+                it = _dask_futures(run_case, jobs, client)
+            elif todo:
+                n = workers or (1 if engine == 'graph' else (os.cpu_count() or 1))
+                it = _local_futures(run_case, jobs, max(1, min(n, len(todo))),
+                                    threads=engine == 'graph')
+            else:
+                it = iter(())
+            for case, _, result in it:
+                try:
+                    res = result()
+                except Exception as exc:  # a lost worker is a row too
+                    res = CaseResult('error', dict.fromkeys(METRIC_COLUMNS, math.nan),
+                                     f'{type(exc).__name__}: {exc}')
+                row = _row(case, varied, res)
+                writer.writerow({k: _cell(v) for k, v in row.items()})
+                f.flush()
+                rows.append({k: _cell(v) for k, v in row.items()})
+                ran += 1
+                prog.update(res.status)
+                if on_row is not None:
+                    on_row(row)
+        except KeyboardInterrupt:
+            interrupted = True
+            prog.stream.write(f'\nsweep: interrupted: {ran} cases done in this run, '
+                              f'{len(rows)} rows kept in {path}\n')
+        finally:
+            if own_client and client is not None:
+                client.close()  # type: ignore[no-untyped-call]
+    write_parquet(rows, header, out_dir / 'results.parquet')
+    return SweepResult(path, len(cases), skipped, ran, interrupted, rows, header,
+                       time.monotonic() - t0)
+
+
+def iter_numbers(rows: Iterable[Mapping[str, str]], key: str) -> list[float]:
+    """Column ``key`` as floats (NaN for empty / text cells)."""
+    out = []
+    for r in rows:
+        try:
+            out.append(float(r.get(key, '') or 'nan'))
+        except ValueError:
+            out.append(math.nan)
+    return out
