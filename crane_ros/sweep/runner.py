@@ -9,6 +9,7 @@ the default) or ``dask.distributed`` (``scheduler='tcp://host:port'``, or a ``Cl
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 import concurrent.futures as cf
 import csv
@@ -182,7 +183,7 @@ def _dask_futures(fn: Callable[..., CaseResult], jobs: _Jobs, client: Any) -> _D
 
     futs = {}
     for case, args in jobs:
-        fut = client.submit(fn, *args, key=f'crane-case-{case.hash}', pure=False)
+        fut = client.submit(fn, *args, key=f'crane-case-{case.index}-{case.hash}', pure=False)
         futs[fut.key] = (case, fut)
     try:
         for fut in as_completed([f for _, f in futs.values()]):  # type: ignore[no-untyped-call]
@@ -228,8 +229,13 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
     old_header, old_rows = read_results(path)
     if old_header and old_header != header:
         raise ValueError(f'{path} has other columns (another sweep?): use another --out')
-    done = {r['hash'] for r in old_rows}
-    todo = [c for c in cases if c.hash not in done]
+    done = Counter(r['hash'] for r in old_rows)     # equal random draws: equal hashes
+    todo = []
+    for c in cases:
+        if done[c.hash] > 0:
+            done[c.hash] -= 1
+        else:
+            todo.append(c)
     skipped = len(cases) - len(todo)
     prog = Progress(len(cases), skipped, stream, tty)
     if skipped:

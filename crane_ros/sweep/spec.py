@@ -311,6 +311,10 @@ def parse_spec(data: Any, *, spec_dir: Path | None = None, name: str = 'sweep') 
                 raise SweepError(f'vary.{key}', f'must be a list of values, got {values!r}')
             if not values:
                 raise SweepError(f'vary.{key}', 'empty list: the sweep would have no case')
+            texts = [json.dumps(v, sort_keys=True) for v in values]
+            dup = next((v for v, t in zip(values, texts) if texts.count(t) > 1), None)
+            if dup is not None:
+                raise SweepError(f'vary.{key}', f'{dup!r} is given twice')
             grid.append((key, tuple(_plain(key, v) for v in values)))
     n_random, seed, rand = 0, 0, []
     raw_rand = data.get('random')
@@ -470,7 +474,6 @@ def expand(spec: SweepSpec, engine: str = 'simulate') -> list[Case]:
              for key, kind, args in spec.random}
     grid_keys = [k for k, _ in spec.grid]
     cases: list[Case] = []
-    seen: dict[str, int] = {}
     for combo in itertools.product(*(v for _, v in spec.grid)):
         for i in range(max(spec.n_random, 1) if spec.random else 1):
             values = dict(zip(grid_keys, combo))
@@ -480,10 +483,6 @@ def expand(spec: SweepSpec, engine: str = 'simulate') -> list[Case]:
                 set_path(doc, key, value)
             _check_case(doc, values, grid_keys, fixed_keys)
             h = case_hash(doc, engine)
-            if h in seen:
-                raise SweepError('vary', f'case {len(cases)} repeats case {seen[h]} '
-                                         f'({values}): a value is given twice')
-            seen[h] = len(cases)
             cases.append(Case(len(cases), h, values, doc))
     if not cases:
         raise SweepError('vary', 'empty sweep')
