@@ -10,13 +10,15 @@ from pathlib import Path
 import subprocess
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 import yaml
 
 from crane_ros.paths import scenario_file
 from crane_ros.scenario import parse_scenario
-from crane_ros.sweep import engine, report, runner, spec as sp
+from crane_ros.sweep import engine, report, runner
+from crane_ros.sweep import spec as sp
 from crane_ros.sweep.spec import SweepError
 
 PY = sys.executable
@@ -248,7 +250,7 @@ def test_run_case_statuses():
 
 # ----------------------------------------------------------------------------- sweeps
 
-_FIGURES = [c for c in engine.METRIC_COLUMNS] + ['status', 'case', 'hash', 'seed']
+_FIGURES = [*list(engine.METRIC_COLUMNS), 'status', 'case', 'hash', 'seed']
 
 
 def _figures(rows):
@@ -265,7 +267,7 @@ def local_rows(tmp_path_factory):
 
 
 def test_local_sweep_rows(local_rows):
-    out, res = local_rows
+    out, _res = local_rows
     header, rows = runner.read_results(out / 'results.csv')
     assert header == runner.columns(['controller.type', 'parameters.crane_plant.m_c'])
     assert len(rows) == 4
