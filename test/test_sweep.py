@@ -440,3 +440,38 @@ def test_sweep_package_does_not_import_rclpy():
             'crane_ros.sweep.runner, crane_ros.sweep.report, crane_ros.cli.sweep; '
             'assert "rclpy" not in sys.modules')
     subprocess.run([PY, '-c', code], check=True)
+
+
+def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
+    """SIGINT to the whole process group (a terminal's Ctrl-C): exit 130, rows kept."""
+    import os
+    import signal
+    import time
+
+    spec = tmp_path / 's.yaml'
+    spec.write_text(yaml.safe_dump({'base': 'paper_5_1_step', 'duration': 1.0,
+                                    'vary': {'seed': list(range(1, 13))}}))
+    out = tmp_path / 'o'
+    with open(tmp_path / 'log.txt', 'w') as log:
+        proc = subprocess.Popen([PY, '-m', 'crane_ros.cli.main', 'sweep', str(spec), '--out',
+                                 str(out), '--workers', '1', '--progress', 'plain'],
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            deadline = time.monotonic() + 240
+            while time.monotonic() < deadline and proc.poll() is None:
+                if len(runner.read_results(out / 'results.csv')[1]) >= 2:
+                    break
+                time.sleep(0.1)
+            assert proc.poll() is None, 'the sweep ended before it could be interrupted'
+            os.killpg(proc.pid, signal.SIGINT)
+            assert proc.wait(timeout=120) == 130
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    kept = runner.read_results(out / 'results.csv')[1]
+    assert 2 <= len(kept) < 12 and all(r['status'] == 'ok' for r in kept), kept
+    again = _cli(str(spec), '--out', str(out), '--workers', '2', '--progress', 'plain')
+    assert again.returncode == 0, again.stderr
+    assert f'{len(kept)} of 12 cases already in' in again.stderr
+    rows = runner.read_results(out / 'results.csv')[1]
+    assert sorted(int(r['seed']) for r in rows) == list(range(1, 13))

@@ -16,7 +16,7 @@ from typing import Any
 
 __all__ = ['register', 'sweep_main']
 
-EXIT_OK, EXIT_USAGE, EXIT_SIGINT = 0, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT = 0, 1, 2, 130
 
 
 def register(sub: Any) -> None:
@@ -96,4 +96,4 @@ def sweep_main(args: argparse.Namespace) -> int:
         say.write(f'crane-sil sweep: interrupted; rerun the same command to finish the '
                   f'{res.total - len(res.rows)} remaining cases\n')
         return EXIT_SIGINT
-    return EXIT_OK
+    return EXIT_FAILED if res.broken else EXIT_OK

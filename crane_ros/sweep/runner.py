@@ -143,6 +143,7 @@ class SweepResult:
     rows: list[dict[str, str]]
     header: list[str]
     wall_s: float
+    broken: bool = False             # a local pool process died: the sweep stopped early
 
 
 def _row(case: Case, varied: Sequence[str], res: CaseResult) -> dict[str, Any]:
@@ -246,7 +247,7 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
             f.write('\n')
     t0 = time.monotonic()
     rows: list[dict[str, str]] = list(old_rows)
-    interrupted = False
+    interrupted = broken = False
     ran = 0
     jobs: list[tuple[Case, tuple[Any, ...]]]
     if engine == 'graph':
@@ -282,7 +283,14 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
             for case, _, result in it:
                 try:
                     res = result()
-                except Exception as exc:  # a lost worker is a row too
+                except cf.process.BrokenProcessPool:
+                    # a pool process died (killed, out of memory, Ctrl-C in it): the cases
+                    # still pending never ran, so none of them gets a row; a rerun resumes
+                    broken = True
+                    prog.stream.write('\nsweep: a worker process died; the cases not yet '
+                                      'done have no row (rerun to resume)\n')
+                    break
+                except Exception as exc:  # a case that fails on its worker is a row too
                     res = CaseResult('error', dict.fromkeys(METRIC_COLUMNS, math.nan),
                                      f'{type(exc).__name__}: {exc}')
                 row = _row(case, varied, res)
@@ -302,7 +310,7 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
                 client.close()  # type: ignore[no-untyped-call]
     write_parquet(rows, header, out_dir / 'results.parquet')
     return SweepResult(path, len(cases), skipped, ran, interrupted, rows, header,
-                       time.monotonic() - t0)
+                       time.monotonic() - t0, broken)
 
 
 def iter_numbers(rows: Iterable[Mapping[str, str]], key: str) -> list[float]:
