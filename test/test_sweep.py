@@ -475,3 +475,13 @@ def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
     assert f'{len(kept)} of 12 cases already in' in again.stderr
     rows = runner.read_results(out / 'results.csv')[1]
     assert sorted(int(r['seed']) for r in rows) == list(range(1, 13))
+
+
+def test_parquet_when_pyarrow_is_present(local_rows):
+    pq = pytest.importorskip('pyarrow.parquet')
+    out, res = local_rows
+    table = pq.read_table(out / 'results.parquet')
+    assert table.num_rows == 4
+    assert table.column_names == res.header
+    assert sorted(table.column('swing_max_deg').to_pylist(), key=str) == sorted(
+        (float(r['swing_max_deg']) for r in res.rows), key=str)
