@@ -13,7 +13,7 @@ LQR in turn, distinct seeds) run three ways, one after the other (the same load)
 Per way: wall time, cases/s, the mean wall time of one case inside its worker, and the
 overhead per case (``wall x workers / cases - mean case time``: scheduling, pickling, CSV).
 
-    python bench/bench_sweep.py [--cases 12] [--duration 2.0] [--workers 2]
+    python bench/bench_sweep.py [--cases 12] [--duration 2.0] [--workers 2] [--repeat 2]
 """
 
 from __future__ import annotations
@@ -58,25 +58,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=2.0, help='graph seconds per case')
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--skip-dask', action='store_true')
+    ap.add_argument('--repeat', type=int, default=1, help='interleaved repetitions')
     args = ap.parse_args(argv)
     cases, varied = _cases(args.cases, args.duration)
     n = len(cases)
     rows = []
     load0 = os.getloadavg()[0]
 
-    t = time.perf_counter()
-    serial = [engine.run_case(c.doc) for c in cases]
-    rows.append(_row('serial (one process)', time.perf_counter() - t, n, 1,
-                     [r.wall_s for r in serial], args.duration))
-
-    with tempfile.TemporaryDirectory() as tmp:
+    startup = None
+    for rep in range(args.repeat):   # interleaved: the load drifts between the ways
+        tag = f' #{rep + 1}' if args.repeat > 1 else ''
         t = time.perf_counter()
-        res = runner.run_cases(cases, varied, Path(tmp) / 'pool', workers=args.workers,
-                               stream=io.StringIO())
-        rows.append(_row('local process pool', time.perf_counter() - t, n, args.workers,
-                         [float(r['wall_s']) for r in res.rows], args.duration))
-        startup = None
-        if not args.skip_dask:
+        serial = [engine.run_case(c.doc) for c in cases]
+        rows.append(_row('serial (one process)' + tag, time.perf_counter() - t, n, 1,
+                         [r.wall_s for r in serial], args.duration))
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            res = runner.run_cases(cases, varied, Path(tmp) / 'pool', workers=args.workers,
+                                   stream=io.StringIO())
+            rows.append(_row('local process pool' + tag, time.perf_counter() - t, n,
+                             args.workers, [float(r['wall_s']) for r in res.rows],
+                             args.duration))
+            if args.skip_dask:
+                continue
             import distributed
             t = time.perf_counter()
             with distributed.LocalCluster(n_workers=args.workers, threads_per_worker=1,
@@ -86,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                 t = time.perf_counter()
                 res = runner.run_cases(cases, varied, Path(tmp) / 'dask', scheduler=client,
                                        stream=io.StringIO())
-                rows.append(_row('Dask LocalCluster', time.perf_counter() - t, n,
+                rows.append(_row('Dask LocalCluster' + tag, time.perf_counter() - t, n,
                                  args.workers, [float(r['wall_s']) for r in res.rows],
                                  args.duration))
     print(f'Sweep benchmark: {n} cases of {args.duration:g} s (paper_5_1_step; bhsmc, '

@@ -70,6 +70,14 @@ def _fmt(v: float) -> str:
     return f'{v:.3g}' if abs(v) < 1000 else f'{v:.0f}'
 
 
+def _short(v: str) -> str:
+    try:
+        f = float(v)
+    except ValueError:
+        return v
+    return str(int(f)) if f.is_integer() and abs(f) < 1e12 and '.' not in v else f'{f:.4g}'
+
+
 def _stats(values: Sequence[float]) -> tuple[float, float]:
     """Mean over finite values and worst (max, inf included)."""
     fin = [v for v in values if math.isfinite(v)]
@@ -114,17 +122,28 @@ def summary_markdown(rows: Sequence[Mapping[str, str]], varied: Sequence[str],
              '(their rows: `results.csv`).', '']
     head = '| value | cases | not ok | ' + ' | '.join(lab for _, lab in MAIN_FIGURES) + ' |'
     sep = '|---|---|---|' + '---|' * len(MAIN_FIGURES)
-    for key in varied:
-        lines += [f'## `{key}`', '', head, sep]
-        for label, group in _groups(rows, key, key in random_keys):
+
+    def table(groups: list[tuple[str, list[Mapping[str, str]]]]) -> list[str]:
+        out = [head, sep]
+        for label, group in groups:
             ok = [derived(r) for r in group if r.get('status') == 'ok']
             cells = []
             for col, _ in MAIN_FIGURES:
                 mean, worst = _stats([d[col] for d in ok])
                 cells.append(f'{_fmt(mean)} / {_fmt(worst)}')
             bad = sum(1 for r in group if r.get('status') != 'ok')
-            lines.append(f'| {label} | {len(group)} | {bad} | ' + ' | '.join(cells) + ' |')
-        lines.append('')
+            out.append(f'| {label} | {len(group)} | {bad} | ' + ' | '.join(cells) + ' |')
+        return [*out, '']
+    draws = sorted({tuple(r.get(k, '') for k in random_keys) for r in rows})
+    for key in varied:
+        if key in random_keys and len(random_keys) > 1 and len(draws) <= 12:
+            continue    # few joint draws: one table of the draws below
+        lines += [f'## `{key}`', '', *table(_groups(rows, key, key in random_keys))]
+    if len(random_keys) > 1 and len(draws) <= 12:
+        lines += ['## Random draws (' + ', '.join(f'`{k}`' for k in random_keys) + ')', '',
+                  *table([(', '.join(_short(v) for v in d),
+                           [r for r in rows if tuple(r.get(k, '') for k in random_keys) == d])
+                          for d in draws])]
     faults = [r for r in rows if r.get('status') != 'ok']
     if faults:
         lines += ['## Cases not ok', '', '| case | status | ' + ' | '.join(varied) + ' | fault |',
@@ -215,8 +234,9 @@ def heatmap(rows: Sequence[Mapping[str, str]], kx: str, ky: str, col: str, label
         ax.set_xticks(range(len(xs)), [f'{v:.4g}' for v in xs], fontsize=8)
         ax.set_yticks(range(len(ys)), [f'{v:.4g}' for v in ys], fontsize=8)
         ax.set_xlabel(kx, fontsize=8)
-        ax.set_ylabel(ky, fontsize=8)
         ax.set_title(c, fontsize=9)
+    axs[0].set_ylabel(ky, fontsize=8)
+    fig.subplots_adjust(left=0.08, right=0.86, bottom=0.18, top=0.85, wspace=0.25)
     if im is not None:
         fig.colorbar(im, ax=list(axs), label=label)
     fig.suptitle(f'{title}: mean {label} over the ok cases of each cell', fontsize=10)
