@@ -449,8 +449,9 @@ def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
     import time
 
     spec = tmp_path / 's.yaml'
-    spec.write_text(yaml.safe_dump({'base': 'paper_5_1_step', 'duration': 1.0,
-                                    'vary': {'seed': list(range(1, 13))}}))
+    # 10 cases of 3 s: >= 0.3 s each even on an idle machine, time to interrupt after 2
+    spec.write_text(yaml.safe_dump({'base': 'paper_5_1_step', 'duration': 3.0,
+                                    'vary': {'seed': list(range(1, 11))}}))
     out = tmp_path / 'o'
     with open(tmp_path / 'log.txt', 'w') as log:
         proc = subprocess.Popen([PY, '-m', 'crane_ros.cli.main', 'sweep', str(spec), '--out',
@@ -469,12 +470,12 @@ def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
     kept = runner.read_results(out / 'results.csv')[1]
-    assert 2 <= len(kept) < 12 and all(r['status'] == 'ok' for r in kept), kept
+    assert 2 <= len(kept) < 10 and all(r['status'] == 'ok' for r in kept), kept
     again = _cli(str(spec), '--out', str(out), '--workers', '2', '--progress', 'plain')
     assert again.returncode == 0, again.stderr
-    assert f'{len(kept)} of 12 cases already in' in again.stderr
+    assert f'{len(kept)} of 10 cases already in' in again.stderr
     rows = runner.read_results(out / 'results.csv')[1]
-    assert sorted(int(r['seed']) for r in rows) == list(range(1, 13))
+    assert sorted(int(r['seed']) for r in rows) == list(range(1, 11))
 
 
 def test_parquet_when_pyarrow_is_present(local_rows):
