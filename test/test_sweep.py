@@ -486,3 +486,24 @@ def test_parquet_when_pyarrow_is_present(local_rows):
     assert table.column_names == res.header
     assert sorted(table.column('swing_max_deg').to_pylist(), key=str) == sorted(
         (float(r['swing_max_deg']) for r in res.rows), key=str)
+
+
+@settings(max_examples=15, deadline=None)
+@given(good=st.floats(2000.0, 9000.0), bad=st.one_of(st.floats(-1e4, 0.0),
+                                                     st.sampled_from(['heavy', True])),
+       where=st.sampled_from(['/**', 'crane_plant', 'crane_controller']))
+def test_any_refused_value_is_named_with_its_key(good, bad, where):
+    key = f'parameters.{where}.m_c'
+    with pytest.raises(SweepError) as info:
+        sp.expand(sp.parse_spec({'base': 'paper_5_1_step', 'set': {'initial_state.2': 1.0},
+                                 'vary': {key: [good, bad]}}))
+    assert info.value.key == f'vary.{key}', info.value
+    assert repr(bad) in str(info.value)
+
+
+def test_a_refusal_caused_by_another_key_names_the_varied_key():
+    # a 1000 kg plant hangs on a 0.043 m cable at psi = 0: below min_cable_length
+    exc = _refused({'base': 'paper_5_1_step', 'vary': {'parameters.crane_plant.m_c': [1000.0],
+                                                       'seed': [1, 2]}})
+    assert exc.key == 'vary.parameters.crane_plant.m_c', exc
+    assert 'initial_state[2]' in str(exc) and 'cable length' in str(exc)

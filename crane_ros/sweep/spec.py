@@ -449,6 +449,27 @@ def _check_case(doc: dict[str, Any], values: Mapping[str, Any], grid: Sequence[s
     return sc
 
 
+def _culprit(exc: SweepError, base: dict[str, Any], values: Mapping[str, Any],
+             grid: Sequence[str], fixed: Sequence[str]) -> SweepError:
+    """Name the varied key behind a refusal of another key (e.g. a payload mass that makes
+    the initial cable too short): the one whose base value makes the case acceptable."""
+    if exc.key.split('.', 1)[-1] in values or exc.key.startswith(('vary.', 'random.', 'set.')):
+        return exc
+    for key in values:
+        doc = copy.deepcopy(base)
+        for other, value in values.items():
+            if other != key:
+                set_path(doc, other, value)
+        try:
+            _check_case(doc, {k: v for k, v in values.items() if k != key}, grid, fixed)
+        except SweepError:
+            continue
+        section = 'vary' if key in grid else 'random'
+        return SweepError(f'{section}.{key}', f'{key} = {values[key]!r} makes the scenario '
+                                              f'refuse {exc.key}: {exc.reason}')
+    return exc
+
+
 def expand(spec: SweepSpec, engine: str = 'simulate') -> list[Case]:
     """All cases of ``spec``: the grid (cross product, first key slowest) x the random draws.
 
@@ -481,7 +502,10 @@ def expand(spec: SweepSpec, engine: str = 'simulate') -> list[Case]:
             doc = copy.deepcopy(base)
             for key, value in values.items():
                 set_path(doc, key, value)
-            _check_case(doc, values, grid_keys, fixed_keys)
+            try:
+                _check_case(doc, values, grid_keys, fixed_keys)
+            except SweepError as exc:
+                raise _culprit(exc, base, values, grid_keys, fixed_keys) from None
             h = case_hash(doc, engine)
             cases.append(Case(len(cases), h, values, doc))
     if not cases:
