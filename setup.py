@@ -62,7 +62,9 @@ setup(
         'ros': ROS_WHEELS,
         # ruff, mypy and the stubs pinned: a new release must not fail CI on its own.
         'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10',
+                 'dask[distributed]>=2023.1',
                  'ruff==0.17.7', 'mypy==2.4.1', 'types-PyYAML==6.0.12.20261206'],
+        'cluster': ['dask[distributed]>=2023.1'],   # crane-sil sweep --scheduler
     },
     zip_safe=True,
     maintainer='crane_ros developers',
