@@ -180,6 +180,8 @@ class Controller:
         self.started = False
         self.resyncs = 0
         self._last_ns: int | None = None
+        self._accepted: dict[int, float] = {}          # axis -> latest accepted target
+        self._hold: tuple[float, float, float] | None = None   # first state's positions
 
     @property
     def adaptive(self) -> bool:
@@ -193,12 +195,29 @@ class Controller:
         pos, vel, _ = self.reference.sample(t)
         self.law.reset(x, pos, vel)
         self.started = True
+        self._hold = (float(x[0]), float(x[1]), float(x[2]))
         if self.config.initial_target:
-            self.queue.push(0, dict(enumerate(self.config.initial_target)))
+            self.push_setpoint(0, dict(enumerate(self.config.initial_target)))
 
     def push_setpoint(self, stamp_ns: int, targets: Mapping[int, float]) -> bool:
-        """Queue validated targets that apply from ``stamp_ns`` (False: queue full)."""
-        return self.queue.push(stamp_ns, targets)
+        """Queue validated targets that apply from ``stamp_ns`` (False: queue full).
+
+        A stamp of 0 or in the past applies at the next state (on arrival).
+        """
+        if not self.queue.push(stamp_ns, targets):
+            return False
+        self._accepted.update(targets)
+        return True
+
+    def accepted_target(self) -> tuple[float, float, float]:
+        """Full target ``(x, y, psi)`` once every accepted setpoint applied (``/crane/target``).
+
+        An axis no setpoint named holds its position of the first state; before the first
+        state that is not known yet (NaN).
+        """
+        hold = self._hold or (math.nan, math.nan, math.nan)
+        return (self._accepted.get(0, hold[0]), self._accepted.get(1, hold[1]),
+                self._accepted.get(2, hold[2]))
 
     def step(self, t_ns: int, x: Sequence[float],
              lambda1: Sequence[float] | None = None) -> StepOutput:

@@ -8,6 +8,7 @@ __all__ = [
     'DEEP_PUBLISHER_DEPTH',
     'DEEP_PUBLISHER_TOPICS',
     'JOINT_ALIASES',
+    'LATCHED_TOPICS',
     'RECORDER_PROGRESS_TYPE',
     'SWING_JOINTS',
     'TOPIC_CLOCK',
@@ -22,6 +23,7 @@ __all__ = [
     'TOPIC_SETPOINT',
     'TOPIC_SURFACES',
     'TOPIC_SWING_STATES',
+    'TOPIC_TARGET',
     'TOPIC_TYPES',
 ]
 
@@ -45,6 +47,9 @@ TOPIC_DISTURBANCE = '/crane/disturbance'
 TOPIC_SURFACES = '/crane/controller/surfaces'
 TOPIC_FAULT = '/crane/fault'
 TOPIC_CLOCK = '/clock'
+#: The target the controller accepted (full x, y, psi; stamp = the setpoint it answers),
+#: TRANSIENT_LOCAL depth 1; rejections go to :data:`TOPIC_FAULT` as ``setpoint_rejected``.
+TOPIC_TARGET = '/crane/target'
 
 #: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
 #: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL
@@ -52,6 +57,9 @@ TOPIC_CLOCK = '/clock'
 #: Not recorded (it is not in :data:`ALL_TOPICS`).
 TOPIC_RECORDER_PROGRESS = '/crane/recorder/progress'
 RECORDER_PROGRESS_TYPE = 'rosgraph_msgs/msg/Clock'
+
+#: Latched topics (TRANSIENT_LOCAL, KEEP_LAST 1): a late subscriber gets the last message.
+LATCHED_TOPICS: frozenset[str] = frozenset({TOPIC_SETPOINT, TOPIC_TARGET})
 
 #: Contract topic -> ROS type name (``pkg/msg/Type``).
 TOPIC_TYPES: dict[str, str] = {
@@ -66,6 +74,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPIC_SURFACES: 'std_msgs/msg/Float64MultiArray',
     TOPIC_FAULT: 'std_msgs/msg/String',
     TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
+    TOPIC_TARGET: 'sensor_msgs/msg/JointState',
 }
 
 ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)

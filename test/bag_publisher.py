@@ -112,7 +112,7 @@ def main() -> int:
     node = Node('bag_test_publisher')
     pubs = []
     for t in args.topics:
-        qos = QOS_SETPOINT if t == names.TOPIC_SETPOINT else QoSProfile(
+        qos = QOS_SETPOINT if t in names.LATCHED_TOPICS else QoSProfile(
             history=QOS_DEFAULT.history, depth=args.depth, reliability=QOS_DEFAULT.reliability,
             durability=QOS_DEFAULT.durability)
         pubs.append((t, node.create_publisher(msg_class(names.TOPIC_TYPES[t]), t, qos)))
@@ -128,7 +128,7 @@ def main() -> int:
     setpoints = set(setpoint_indices(args.count))
     for k in range(args.count):
         for t, p in pubs:
-            if t == names.TOPIC_SETPOINT and k not in setpoints:
+            if t in names.LATCHED_TOPICS and k not in setpoints:
                 continue
             p.publish(data[t][k])
             sent[t].append(data[t][k])

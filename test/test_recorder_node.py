@@ -83,7 +83,7 @@ def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
     for topic in names.ALL_TOPICS:
         want = [wire(d) for d in sent[topic]]
         have = [d for d, _, _, _ in got.get(topic, [])]
-        if topic == names.TOPIC_SETPOINT:
+        if topic in names.LATCHED_TOPICS:
             # TRANSIENT_LOCAL depth 1 may coalesce on late join; the last one is always there.
             assert have and have[-1] == want[-1] and all(h in want for h in have)
             assert have == sorted(have, key=want.index)

@@ -32,7 +32,7 @@ __all__ = [
 #: Offered QoS of the contract (DESIGN.md section 4): RELIABLE, VOLATILE, KEEP_LAST 10.
 QOS_CONTRACT_DEFAULT = QosSpec(history='keep_last', depth=10, reliability='reliable',
                                durability='volatile')
-#: ``/crane/setpoint``: TRANSIENT_LOCAL, KEEP_LAST 1.
+#: ``/crane/setpoint`` and ``/crane/target``: TRANSIENT_LOCAL, KEEP_LAST 1.
 QOS_CONTRACT_SETPOINT = QosSpec(history='keep_last', depth=1, reliability='reliable',
                                 durability='transient_local')
 
@@ -85,7 +85,7 @@ QOS_CONTRACT_DEEP = dataclasses.replace(QOS_CONTRACT_DEFAULT, depth=names.DEEP_P
 
 def contract_qos(topic: str) -> QosSpec:
     """The QoS the crane_ros publisher offers on ``topic`` (stored in the bag)."""
-    if topic == names.TOPIC_SETPOINT:
+    if topic in names.LATCHED_TOPICS:
         return QOS_CONTRACT_SETPOINT
     if topic in names.DEEP_PUBLISHER_TOPICS:
         return QOS_CONTRACT_DEEP

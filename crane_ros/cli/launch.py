@@ -13,7 +13,8 @@ from typing import Any
 
 from crane_ros import names, paths
 
-__all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register']
+__all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
+           'setpoint_answer']
 
 DEFAULT_SCENARIO = 'paper_5_1_step'
 
@@ -93,8 +94,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         'setpoint', help='command a running graph (targets of trolley, bridge, drum)',
         description='Publish a setpoint to the graph started by "crane-sil up" or "run" '
-                    '(found through its state file unless --domain or --run is given). '
-                    'Targets apply on arrival.')
+                    '(found through its state file unless --domain or --run is given) and '
+                    'wait for the controller\'s answer: prints "accepted: ..." and exits 0, '
+                    'or prints the reason and exits 1 (rejected, e.g. out of the workspace, '
+                    'or no answer within --timeout). Targets apply on arrival; joints not '
+                    'given keep their target.')
     for joint, opts in _JOINT_OPTIONS.items():
         unit = 'rad' if joint == 'drum_psi' else 'm'
         p.add_argument(*opts, dest=joint, type=float, metavar=unit.upper(),
@@ -263,14 +267,79 @@ class _Client:
             self.rclpy.try_shutdown(context=self.context)
 
 
+def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen: int | None,
+                    payload: Any) -> tuple[bool, str] | None:
+    """Whether one message answers the setpoint ``targets`` stamped ``stamp``.
+
+    Parameters
+    ----------
+    kind
+        ``'target'`` (a ``/crane/target`` message: ``payload`` = its positions, x, y, psi) or
+        ``'fault'`` (a ``/crane/fault`` text: ``payload`` = the string).
+    stamp_seen
+        The target's header stamp (``'fault'``: ignored, the stamp is read from the text).
+
+    Returns
+    -------
+    ``(True, target text)`` accepted, ``(False, reason)`` rejected, None: not an answer to it.
+    """
+    from crane_ros.launcher.monitor import parse_fault
+
+    if kind == 'target':
+        if stamp_seen != stamp:
+            return None
+        pos = list(payload)
+        for joint, value in targets.items():
+            i = names.ACTUATED_JOINTS.index(joint)
+            if i >= len(pos) or pos[i] != value:
+                return None
+        return True, ', '.join(f'{j}={v:g}' for j, v in zip(names.ACTUATED_JOINTS, pos))
+    fault = parse_fault(str(payload))
+    if fault.rejection and fault.setpoint_stamp == stamp:
+        return False, fault.text
+    return None
+
+
+def _graph_stamp(c: _Client, timeout: float) -> int | None:
+    """Stamp of the latest ``/crane/joint_states`` (graph time), None if none came in time."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from crane_ros.bag.cdr import stamp_from_cdr
+
+    seen: list[int] = []
+
+    def take(data: bytes) -> None:
+        stamp = stamp_from_cdr(data)
+        if stamp is not None:
+            seen.append(stamp)
+
+    # best effort, depth 1: this short-lived reader can never hold the plant back
+    sub = c.node.create_subscription(
+        JointState, names.TOPIC_JOINT_STATES, take,
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+    c.spin_until(lambda: bool(seen), timeout)
+    c.node.destroy_subscription(sub)
+    return max(seen) if seen else None
+
+
 def cmd_setpoint(args: argparse.Namespace) -> int:
-    """``crane-sil setpoint``: publish targets to a running graph."""
+    """``crane-sil setpoint``: publish targets to a running graph and wait for the answer.
+
+    The setpoint is stamped with the graph time of the latest state (in the past when it
+    arrives: it applies on arrival, and the stamp identifies it). The publisher stays until
+    the controller answered: ``/crane/target`` with that stamp (accepted) or a
+    ``setpoint_rejected`` fault naming it. Exit 0 accepted, 1 rejected or no answer, 2 bad
+    input.
+    """
     from crane_ros.scenario import check_target, ScenarioError
 
     targets = {j: getattr(args, j) for j in names.ACTUATED_JOINTS
                if getattr(args, j) is not None}
     if not targets:
         return _err('give at least one target: --trolley M, --bridge M, --drum RAD')
+    if not math.isfinite(args.timeout) or args.timeout <= 0:
+        return _err(f'--timeout: must be a positive number of seconds, got {args.timeout:g}')
     try:
         targets = {j: check_target(j, v, key=_JOINT_OPTIONS[j][0]) for j, v in targets.items()}
         domain_id, info = _target_domain(args)
@@ -279,26 +348,75 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     except LookupError as exc:
         return _err(str(exc))
     from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
 
-    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT
+    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT, stamp_to_ns
 
-    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
-        pub = c.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
-        if not c.spin_until(lambda: pub.get_subscription_count() > 0, args.timeout):
-            print(f'crane-sil: error: no subscriber of {names.TOPIC_SETPOINT} on '
-                  f'ROS_DOMAIN_ID {domain_id} within {args.timeout:g} s (is the graph '
-                  'running?)', file=sys.stderr)
-            return 1
-        pub.publish(make_joint_state(0, list(targets), targets.values()))
-        acked = pub.wait_for_all_acked(Duration(seconds=args.timeout))
-        c.spin_until(lambda: False, 0.1)
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
-    if not acked:
-        print(f'crane-sil: error: setpoint {text} not acknowledged by the graph on '
-              f'ROS_DOMAIN_ID {domain_id}', file=sys.stderr)
+    where = f'ROS_DOMAIN_ID {domain_id}'
+    deadline = math.inf
+
+    def left() -> float:
+        return max(0.0, deadline - time.monotonic())
+
+    answers: list[tuple[str, int | None, Any]] = []
+    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
+        deadline = time.monotonic() + args.timeout
+        node = c.node
+        sub_target = node.create_subscription(
+            JointState, names.TOPIC_TARGET,
+            lambda m: answers.append(('target', stamp_to_ns(m.header.stamp), tuple(m.position))),
+            QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        sub_fault = node.create_subscription(
+            String, names.TOPIC_FAULT, lambda m: answers.append(('fault', None, m.data)),
+            QoSProfile(depth=100))
+        pub = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+
+        def matched() -> bool:
+            # every reader of /crane/setpoint the graph shows (controller, recorder) matched,
+            # and the controller's answers reach this node
+            return (pub.get_subscription_count() >= max(1, node.count_subscribers(
+                        names.TOPIC_SETPOINT))
+                    and sub_target.get_publisher_count() >= 1
+                    and sub_fault.get_publisher_count() >= max(1, node.count_publishers(
+                        names.TOPIC_FAULT)))
+
+        if not c.spin_until(matched, left()):
+            print(f'crane-sil: error: no controller answering {names.TOPIC_SETPOINT} on '
+                  f'{where} within {args.timeout:g} s (is the graph running?)',
+                  file=sys.stderr)
+            return 1
+        stamp = _graph_stamp(c, min(left(), 2.0))
+        if stamp is None:      # no state yet: a small stamp, on arrival once the graph runs
+            stamp = 1 + time.time_ns() % 999_999
+        latched = [s for k, s, _ in answers if k == 'target' and s is not None]
+        if latched and stamp <= max(latched):
+            stamp = max(latched) + 1          # unique: never the stamp of an older answer
+        answers.clear()
+        pub.publish(make_joint_state(stamp, list(targets), targets.values()))
+
+        def answered() -> tuple[bool, str] | None:
+            for kind, seen, payload in answers:
+                got = setpoint_answer(stamp, targets, kind, seen, payload)
+                if got is not None:
+                    return got
+            return None
+
+        c.spin_until(lambda: answered() is not None, left())
+        result = answered()
+        # the other readers (the recorder) have it too before the publisher goes
+        pub.wait_for_all_acked(Duration(seconds=max(left(), 0.5)))
+    if result is None:
+        print(f'crane-sil: error: setpoint {text} not answered by the controller on {where} '
+              f'within {args.timeout:g} s (stamp {stamp} ns)', file=sys.stderr)
         return 1
-    print(f'setpoint sent (ROS_DOMAIN_ID {domain_id}): {text}')
+    ok, detail = result
+    if not ok:
+        print(f'crane-sil: error: setpoint {text} rejected: {detail}', file=sys.stderr)
+        return 1
+    print(f'accepted: {text} -> target {detail} (stamp {stamp * 1e-9:.3f} s, {where})')
     return 0
 
 

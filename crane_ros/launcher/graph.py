@@ -44,6 +44,7 @@ __all__ = [
     'executable',
     'filter_layout',
     'format_layout',
+    'initial_setpoint',
     'load_param_files',
     'node_name',
     'parse_layout',
@@ -292,7 +293,7 @@ def check_node_parameters(scenario: Scenario, params: Mapping[str, Mapping[str, 
                     key = f'parameters./**.{name}'
                 elif name in ('initial_state', 'initial_velocity'):
                     key = name
-                elif name.startswith('pulse_') or name.startswith('random_'):
+                elif name.startswith(('pulse_', 'random_')):
                     key = 'disturbance'
                 else:
                     key = f'{node}.{name}' if name else node
@@ -353,7 +354,10 @@ def check_workspace(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
                                     'cable limits)', source)
 
 
-def _initial_target(scenario: Scenario) -> list[float]:
+def initial_setpoint(scenario: Scenario) -> list[float]:
+    """The scenario's t = 0 setpoint as a full ``[x, y, psi]`` (a joint it does not name holds
+    its initial position), or ``[]`` without one. The launcher publishes it on
+    ``/crane/setpoint`` before the plant starts (so the bag holds it)."""
     target = scenario.initial_target
     if not target:
         return []
@@ -382,7 +386,7 @@ def build_params(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]], *
     ctl = per_node['crane_controller']
     ctl.update(controller_type=scenario.controller.type, gain_set=scenario.controller.gain_set,
                trajectory=scenario.controller.trajectory,
-               initial_target=_initial_target(scenario))
+               initial_target=[])   # the t = 0 setpoint goes over /crane/setpoint (runner)
     if scenario.mode == 'lockstep' and 'lambda1_timeout' in ctl:
         # In lock-step the controller waits this long (wall time) for the tuner's lambda1
         # before it falls back to the nominal gains; a loaded machine misses 50 ms and the

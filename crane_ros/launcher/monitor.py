@@ -8,6 +8,11 @@ commands are judged from the middleware's receive times (:class:`LoopCounter`). 
 subscribes to ``/crane/fault`` and publishes ``/crane/setpoint``. Graph time is the stamp of
 the latest state relative to the first one (lock-step stamps start at 0).
 
+Setpoint feedback: the monitor keeps the controller's answers, ``/crane/target`` (accepted,
+stamp = the setpoint it answers) and ``setpoint_rejected`` faults (:meth:`Monitor.answer`), and
+the recorder's ``/crane/recorder/progress`` (:meth:`Monitor.recorder_caught_up`: the stop waits
+for it, so the tail of a run is in the bag).
+
 Start gate: the plant waits for ``min_subscribers`` subscriptions of ``/crane/joint_states``;
 the launcher counts one more than the graph has and adds that last one
 (:meth:`Monitor.open_gate`) only once it sees every node and the endpoints the run needs
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+import re
 import threading
 import time
 
@@ -28,6 +34,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -37,8 +44,11 @@ from crane_ros.launcher.progress import LoopCounter
 from crane_ros.nodes.common import (
     create_polled_subscription,
     make_joint_state,
+    QOS_LATCHED,
     QOS_PUBLISH_DEEP,
     QOS_SETPOINT,
+    QOS_TARGET,
+    stamp_to_ns,
     take_all,
 )
 
@@ -48,7 +58,25 @@ _QOS_POLLED = QOS_PUBLISH_DEEP
 #: Drain period of the polled subscriptions [s wall].
 POLL_PERIOD = 0.02
 
-__all__ = ['RECOVERABLE', 'Fault', 'Monitor', 'MonitorContext', 'parse_fault', 'stamp_from_cdr']
+__all__ = [
+    'RECOVERABLE',
+    'SETPOINT_REJECTED',
+    'Fault',
+    'Monitor',
+    'MonitorContext',
+    'parse_fault',
+    'rejected_stamp',
+    'stamp_from_cdr',
+]
+
+_REJECTED_STAMP = re.compile(r'\(stamp (-?\d+) ns\)\s*$')
+
+
+def rejected_stamp(text: str) -> int | None:
+    """The stamp a ``setpoint_rejected`` fault names (``'... (stamp N ns)'``), or None."""
+    m = _REJECTED_STAMP.search(text)
+    return int(m.group(1)) if m else None
+
 
 @dataclass(frozen=True)
 class Fault:
@@ -68,13 +96,30 @@ class Fault:
         """True for faults the graph recovers from by itself (see :data:`RECOVERABLE`)."""
         return (self.node, self.code) in RECOVERABLE
 
+    @property
+    def rejection(self) -> bool:
+        """True for a refused setpoint (:data:`SETPOINT_REJECTED`): an answer, not a failure."""
+        return (self.node, self.code) == SETPOINT_REJECTED
+
+    @property
+    def setpoint_stamp(self) -> int | None:
+        """The stamp of the setpoint a rejection answers (None for other faults)."""
+        return rejected_stamp(self.text) if self.rejection else None
+
+
+#: The controller refused a setpoint (bad names or values, out of the workspace, queue full)
+#: and kept its previous target; the text ends with ``(stamp N ns)`` of that setpoint.
+SETPOINT_REJECTED = ('crane_controller', 'setpoint_rejected')
 
 #: Faults after which the node returns to normal operation by itself: the plant's command
-#: watchdog (safe hold until commands return) and the controller's stale-state time-out
-#: (cleared when states return). Every other fault code, and any unknown one, is fatal.
+#: watchdog (safe hold until commands return), the controller's stale-state time-out (cleared
+#: when states return) and a rejected setpoint (the previous target is kept; the launcher
+#: does not count these against ``max_recoverable``: they answer an operator, they say
+#: nothing about the graph's health). Every other fault code, and any unknown one, is fatal.
 RECOVERABLE: frozenset[tuple[str, str]] = frozenset({
     ('crane_plant', 'command_timeout'),
     ('crane_controller', 'stale_state'),
+    SETPOINT_REJECTED,
 })
 
 
@@ -114,6 +159,15 @@ class Monitor(Node):
                                  QoSProfile(depth=100))
         self.pub_setpoint = self.create_publisher(JointState, names.TOPIC_SETPOINT,
                                                   QOS_SETPOINT)
+        # answers of the controller: stamp of the answered setpoint -> accepted full target
+        self.targets: dict[int, tuple[float, ...]] = {}
+        self.rejections: dict[int, str] = {}
+        self.create_subscription(JointState, names.TOPIC_TARGET, self._on_target,
+                                 QoSProfile(depth=10, durability=QOS_TARGET.durability))
+        # the recorder's latest written state (TRANSIENT_LOCAL, rosgraph_msgs/Clock)
+        self.recorder_progress_ns: int | None = None
+        self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS, self._on_progress,
+                                 QOS_LATCHED)
 
     @property
     def states(self) -> int:
@@ -154,8 +208,39 @@ class Monitor(Node):
                 self.counter.command(stamp, recv)
 
     def _on_fault(self, msg: String) -> None:
+        fault = parse_fault(msg.data, self.graph_time)
         with self._lock:
-            self.faults.append(parse_fault(msg.data, self.graph_time))
+            self.faults.append(fault)
+            stamp = fault.setpoint_stamp
+            if stamp is not None:
+                self.rejections[stamp] = fault.text
+
+    def _on_target(self, msg: JointState) -> None:
+        with self._lock:
+            self.targets[stamp_to_ns(msg.header.stamp)] = tuple(msg.position)
+
+    def _on_progress(self, msg: ClockMsg) -> None:
+        stamp = stamp_to_ns(msg.clock)
+        if self.recorder_progress_ns is None or stamp > self.recorder_progress_ns:
+            self.recorder_progress_ns = stamp
+
+    def answer(self, stamp: int) -> tuple[bool, str] | None:
+        """The controller's answer to the setpoint stamped ``stamp``, None while there is none.
+
+        ``(True, 'x, y, psi')`` for an accepted one (on ``/crane/target``), ``(False, reason)``
+        for a rejected one.
+        """
+        with self._lock:
+            if stamp in self.rejections:
+                return False, self.rejections[stamp]
+            if stamp in self.targets:
+                return True, ', '.join(f'{v:.6g}' for v in self.targets[stamp])
+        return None
+
+    def recorder_caught_up(self) -> bool:
+        """True once the recorder reports the latest state this monitor has seen."""
+        last, rec = self.last_stamp_ns, self.recorder_progress_ns
+        return last is not None and rec is not None and rec >= last
 
     # ------------------------------------------------------------------ start gate
     def missing(self, expectations: Mapping[str, tuple[int, int]],
@@ -219,11 +304,16 @@ class Monitor(Node):
             out, self.faults = self.faults, []
         return out
 
-    def publish_setpoint(self, t: float, targets: Mapping[str, float]) -> None:
-        """Publish targets that apply from scenario time ``t`` [s] (stamped ``t0 + t``)."""
+    def publish_setpoint(self, t: float, targets: Mapping[str, float]) -> int:
+        """Publish targets that apply from scenario time ``t`` [s] (stamped ``t0 + t``).
+
+        Before the first state of a real-time graph the stamp is 0 (apply on arrival: the
+        plant does not step before the start gate). Returns the stamp [ns].
+        """
         base = self.t0_ns if self.t0_ns is not None else 0
-        stamp = base + int(round(t * 1e9))
+        stamp = base + round(t * 1e9)
         self.pub_setpoint.publish(make_joint_state(stamp, list(targets), targets.values()))
+        return stamp
 
 
 class MonitorContext:

@@ -15,7 +15,7 @@ be hit.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 import ctypes
 from dataclasses import dataclass
 import logging
@@ -109,7 +109,7 @@ class Child:
                  cwd: Path | None = None):
         self.spec = spec
         self.log_path = log_path
-        self._log = open(log_path, 'ab', buffering=0)
+        self._log = open(log_path, 'ab', buffering=0)  # noqa: SIM115 (closed in close())
         self.started = time.monotonic()
         self.stopping = False
         self._exited: int | None = None
@@ -249,7 +249,9 @@ class ProcessManager:
         return out
 
     def stop(self, timeout: float = 5.0, first_signal: int = signal.SIGINT,
-             drain: float = 0.2, freeze: float = 0.0) -> list[ChildExit]:
+             drain: float = 0.2, freeze: float = 0.0,
+             settled: Callable[[], bool] | None = None,
+             settle_timeout: float = 0.0) -> list[ChildExit]:
         """Stop every child by ``stop_order``, all within ``timeout`` seconds.
 
         Each order group gets ``first_signal`` and a share of the remaining budget (the last
@@ -260,6 +262,10 @@ class ProcessManager:
         most a fifth of the budget): the producers stop publishing at once, and a lagging
         recorder can take what was already sent before its publishers exit (a publisher that
         exits takes its undelivered samples with it).
+
+        ``settled`` (with ``freeze``): the freeze lasts until it returns True (checked every
+        10 ms after the first ``min(freeze, 0.1)`` s), at most ``settle_timeout`` s, e.g. until
+        the recorder reports the last state; that wait is not part of ``timeout``.
 
         Returns
         -------
@@ -274,8 +280,14 @@ class ProcessManager:
             for child in frozen:
                 child.stopping = True
                 child.signal(signal.SIGSTOP)
-            if frozen:
+            if frozen and settled is None:
                 time.sleep(min(freeze, timeout / 5))
+            elif frozen:
+                t_min = time.monotonic() + min(freeze, 0.1)
+                t_max = time.monotonic() + max(settle_timeout, min(freeze, timeout / 5))
+                while time.monotonic() < t_max and (time.monotonic() < t_min or not settled()):
+                    time.sleep(0.01)
+                end = time.monotonic() + max(timeout - 0.25, 0.1)
         for i, order in enumerate(orders):
             group = [c for c in self.children if c.spec.stop_order == order and c.alive]
             if not group:

@@ -2,16 +2,25 @@
 
 :func:`run` is what ``crane-sil run`` and ``crane-sil up`` call. The sequence:
 
-1. run directory ``<out>/<scenario>-<UTC time>/`` with ``params.yaml`` (one merged parameter
-   file for every process), ``run_info.yaml``, ``logs/`` (one log per process, ROS logs in
-   ``logs/ros``), the bag ``bag/``, and after the run ``metrics.md`` and ``plots/``;
+1. run directory ``<out>/<scenario>-<controller>-<UTC time>/`` with ``params.yaml`` (one
+   merged parameter file for every process), ``run_info.yaml``, ``logs/`` (one log per
+   process, ROS logs in ``logs/ros``), the bag ``bag/``, and after the run ``metrics.md``
+   and ``plots/``;
 2. an isolated domain (a free ``ROS_DOMAIN_ID`` unless the user set one) with localhost
    discovery;
 3. the processes of the layout, each in its own process group, and the launcher's monitor node;
-4. until graph time reaches the duration (never, for ``up``): setpoints published a lead time
-   ahead of their stamps, progress, watchdog on child exits, ``/crane/fault`` and stalls;
-5. ordered shutdown within 5 s (SIGINT, then SIGKILL; the recorder last);
-6. the metrics table and the plot paths of the bag.
+4. the start gate: once the launcher sees the whole graph it publishes the scenario's t = 0
+   setpoint on ``/crane/setpoint`` and lets the plant start when the controller answered it on
+   ``/crane/target`` (so the bag holds every target, and a lock-step run applies it at t = 0
+   exactly as the former ``initial_target`` parameter did);
+5. until graph time reaches the duration (never, for ``up``): setpoints published a lead time
+   ahead of their stamps, progress, watchdog on child exits, ``/crane/fault`` and stalls
+   (``setpoint_rejected`` answers an operator and never ends a run; the scenario's own
+   setpoint rejected does);
+6. ordered shutdown: producers frozen until the recorder reports the last state the launcher
+   saw (at most ``tail_timeout``), then within 5 s SIGINT, then SIGKILL, the recorder last;
+   ``result.yaml`` gets the states seen and recorded (and the loss, if any);
+7. the metrics table and the plot paths of the bag.
 
 Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall),
 2 refused input (scenario, options), 130 / 143 interrupted by SIGINT / SIGTERM.
@@ -34,11 +43,12 @@ from typing import Any, TextIO
 
 import yaml
 
-from crane_ros import __version__, paths
+from crane_ros import __version__, names, paths
 from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use
 from crane_ros.launcher.process import ChildExit, ProcessManager
 from crane_ros.launcher.progress import Progress
+from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = [
@@ -87,6 +97,7 @@ class RunOptions:
     stall_timeout: float = 10.0       # [s wall] without a new state once started
     stop_timeout: float = 5.0         # [s wall] for the whole ordered shutdown
     freeze_time: float = 0.5          # [s wall] producers SIGSTOPped so the recorder catches up
+    tail_timeout: float = 5.0         # [s wall] at most frozen until the recorder has the tail
     analyze: bool = True
     tty: bool | None = None
     progress_interval: float = 5.0
@@ -109,6 +120,10 @@ class RunResult:
     states: int = 0
     late_commands: int = 0
     recoverable_faults: int = 0
+    rejected_setpoints: int = 0       # setpoint_rejected answers (not counted as faults)
+    last_stamp_ns: int | None = None  # the latest state the launcher saw
+    recorder_stamp_ns: int | None = None   # the latest state the recorder reported written
+    states_recorded: int | None = None     # /crane/joint_states in the bag's metadata.yaml
     pids: list[int] = field(default_factory=list)
     exits: list[ChildExit] = field(default_factory=list)
     metrics: str = ''
@@ -297,7 +312,7 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             'another graph there would mix with this run (unset ROS_DOMAIN_ID for a free one)')
     state_path = None
     try:
-        run_dir = make_run_dir(options.out_dir, sc.name)
+        run_dir = make_run_dir(options.out_dir, f'{sc.name}-{sc.controller.type}')
         logs = run_dir / 'logs'
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None
@@ -357,6 +372,8 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
             # No-op after a normal end (_supervise stopped the graph); after an error: stop.
             result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
             _report_stop(result.exits, result, say)
+        if bag is not None and (bag / 'metadata.yaml').is_file():
+            result.states_recorded = _recorded_states(bag)
         if bag is not None and not (bag / 'metadata.yaml').is_file():
             if result.exit_code == EXIT_OK:
                 result.exit_code = EXIT_FAILED
@@ -370,6 +387,20 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
         lock.release()
     _finish(options, result, say, out)
     return result
+
+
+def _recorded_states(bag: Path) -> int | None:
+    """``/crane/joint_states`` messages in the bag's metadata.yaml (None: not readable)."""
+    from crane_ros import names
+    from crane_ros.bag.metadata import BagFormatError, read_metadata
+    try:
+        info = read_metadata(bag)
+    except BagFormatError:
+        return None
+    for t in info.get('topics_with_message_count') or []:
+        if t['topic_metadata']['name'] == names.TOPIC_JOINT_STATES:
+            return int(t['message_count'])
+    return None
 
 
 _HINT = re.compile(r'\[(ERROR|FATAL)\]|^error:|Error:|Exception|refused|fault', re.IGNORECASE)
@@ -399,6 +430,7 @@ def _expectations(wanted: set[str], params: dict[str, Any]
     need(n.TOPIC_JOINT_STATES, pubs=1, subs=1)        # plant -> monitor
     need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=2)      # controller -> plant, monitor
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
+    need(n.TOPIC_TARGET, pubs=1, subs=1)              # controller -> monitor (its answers)
     # plant, controller -> monitor: a fault must not be published before its reader matched
     need(n.TOPIC_FAULT, pubs=('plant' in wanted) + ('controller' in wanted), subs=1)
     if 'fuzzy_tuner' in wanted:
@@ -429,6 +461,9 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                         tty=options.tty, interval=options.progress_interval,
                         lockstep=sc.mode == 'lockstep')
     pending = list(sc.timed_setpoints)
+    initial = dict(zip(ACTUATED_JOINTS, graph.initial_setpoint(sc)))
+    own: set[int] = set()             # stamps of the setpoints this launcher sent
+    initial_stamp: int | None = None
     t_start = time.monotonic()
     gate_at: float | None = None
     end_at: float | None = None
@@ -457,6 +492,15 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                     result.reason = result.reason or f'node died: {msg}'
             for fault in mon.take_faults():
                 text = f'fault at t={fault.graph_time:.3f} s: {fault}'
+                if fault.rejection:
+                    # an answer to a setpoint, not a failure of the graph: the previous target
+                    # is kept; only the scenario's own setpoints must be accepted
+                    result.rejected_setpoints += 1
+                    if fault.setpoint_stamp in own:
+                        failures.append(f"{text} (the scenario's setpoint)")
+                    else:
+                        progress.message(f'warning: {text}')
+                    continue
                 if fault.recoverable:
                     result.recoverable_faults += 1
                 if fault.recoverable and result.recoverable_faults <= options.max_recoverable:
@@ -479,9 +523,16 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
             now = time.monotonic()
             if gate_at is None:
                 missing = mon.missing(*expect)
+                timed_out = now - t_start > options.ready_timeout
+                if initial and initial_stamp is None and (not missing or timed_out):
+                    # the t = 0 setpoint over /crane/setpoint, before the plant starts
+                    initial_stamp = mon.publish_setpoint(0.0, initial)
+                    own.add(initial_stamp)
+                if initial_stamp is not None and mon.answer(initial_stamp) is None:
+                    missing.append(f'the answer to the t = 0 setpoint on {names.TOPIC_TARGET}')
                 if not missing:
                     gate_at = now + options.settle_time
-                elif now - t_start > options.ready_timeout:
+                elif timed_out:
                     progress.message('warning: starting although the launcher does not see: '
                                      + ', '.join(missing))
                     gate_at = now
@@ -498,7 +549,7 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
             gt = mon.graph_time
             while pending and gt >= pending[0].t - sc.setpoint_lead:
                 sp = pending.pop(0)
-                mon.publish_setpoint(sp.t, sp.as_dict)
+                own.add(mon.publish_setpoint(sp.t, sp.as_dict))
                 if gt > sp.t:
                     progress.message(f'warning: setpoint for t={sp.t:g} s sent late '
                                      f'(t={gt:.3f} s): the run is not exactly reproducible')
@@ -518,8 +569,15 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                 elif now >= end_at:
                     result.exit_code = EXIT_OK if not result.reason else EXIT_FAILED
                     break
-        # Stop the graph first (within the budget), then take the monitor down.
-        result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
+        # Stop the graph first (within the budget), then take the monitor down. Frozen
+        # producers first, until the recorder has the last state this monitor saw.
+        recording = result.bag is not None and mon.started
+        result.exits.extend(manager.stop(
+            options.stop_timeout, freeze=options.freeze_time,
+            settled=mon.recorder_caught_up if recording else None,
+            settle_timeout=options.tail_timeout))
+        result.last_stamp_ns = mon.last_stamp_ns
+        result.recorder_stamp_ns = mon.recorder_progress_ns
         if mon.started:
             progress.update(mon.graph_time, mon.states, mon.commands, mon.late_commands)
             progress.finish()
@@ -535,14 +593,32 @@ def _report_stop(exits: list[ChildExit], result: RunResult, say) -> None:
             say(f'warning: while stopping: {_describe(ex)}')
 
 
+def _tail_report(result: RunResult, say) -> int | None:
+    """States the launcher saw but the bag lacks (None: no bag); a warning names the loss."""
+    if result.states_recorded is None:
+        return None
+    lost = max(0, result.states - result.states_recorded)
+    if lost or result.states_recorded > result.states:
+        where = ''
+        if result.last_stamp_ns is not None and result.recorder_stamp_ns is not None:
+            where = (f'; the last state seen at stamp {result.last_stamp_ns} ns, the recorder '
+                     f'reported {result.recorder_stamp_ns} ns')
+        say(f'warning: the launcher saw {result.states} states, the bag has '
+            f'{result.states_recorded} ({lost} lost{where})')
+    return lost
+
+
 def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
     run_dir = result.run_dir
     if run_dir is None:
         return
+    lost = _tail_report(result, say)
     summary = {'exit_code': result.exit_code, 'reason': result.reason,
                'graph_time': result.graph_time, 'states': result.states,
+               'states_recorded': result.states_recorded, 'states_lost': lost,
                'late_commands': result.late_commands,
                'recoverable_faults': result.recoverable_faults,
+               'rejected_setpoints': result.rejected_setpoints,
                'finished_utc': _dt.datetime.now(_dt.timezone.utc).isoformat()}
     try:
         (run_dir / 'result.yaml').write_text(yaml.safe_dump(summary, sort_keys=False),

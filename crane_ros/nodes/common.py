@@ -35,6 +35,7 @@ __all__ = [
     'QOS_LATCHED',
     'QOS_PUBLISH_DEEP',
     'QOS_SETPOINT',
+    'QOS_TARGET',
     'SCHED_PRIORITY_ENV',
     'JointStateData',
     'JointStateEncoder',
@@ -67,7 +68,11 @@ QOS_DEFAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""`/crane/setpoint`: TRANSIENT_LOCAL depth 1, so a late-joining controller gets the last one."""
+"""`/crane/setpoint` and `/crane/target` (:data:`crane_ros.names.LATCHED_TOPICS`):
+TRANSIENT_LOCAL depth 1, so a late-joining controller (or CLI, or recorder) gets the last one."""
+
+QOS_TARGET = QOS_SETPOINT
+"""`/crane/target`: the setpoint's profile (DESIGN.md section 4)."""
 
 QOS_LATCHED = QOS_SETPOINT
 """Latest-value topics (``/crane/recorder/progress``): the setpoint's profile, a late

@@ -45,9 +45,11 @@ from crane_ros.nodes.common import (
     decode_vector3_stamped,
     encode_float64_multi_array,
     JointStateEncoder,
+    make_joint_state,
     QOS_DEFAULT,
     QOS_PUBLISH_DEEP,
     QOS_SETPOINT,
+    QOS_TARGET,
     run_nodes,
     stamp_to_ns,
     use_sim_time,
@@ -68,6 +70,10 @@ def _surfaces_msg(values: tuple[float, ...]) -> Float64MultiArray:
     msg.layout.dim = [d0, d1]
     msg.data = [float(v) for v in values]
     return msg
+
+
+def _targets_text(targets: dict[int, float]) -> str:
+    return ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))
 
 
 class ControllerNode(Node):
@@ -92,6 +98,10 @@ class ControllerNode(Node):
         self.pub_surf = self.create_publisher(Float64MultiArray, names.TOPIC_SURFACES,
                                               QOS_PUBLISH_DEEP)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
+        # Setpoint feedback (DESIGN.md section 4): the accepted target, latched; stamp = the
+        # setpoint it answers. Rejections go to /crane/fault as setpoint_rejected.
+        self.pub_target = self.create_publisher(JointState, names.TOPIC_TARGET, QOS_TARGET)
+        self._answered: int | None = None      # stamp of the latest accepted setpoint
         # Hot path (issue 7, docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (nodes.common raw CDR helpers).
@@ -141,11 +151,19 @@ class ControllerNode(Node):
             self._warned[key] = now
             self.get_logger().warning(text)
 
-    def _fault(self, code: str, text: str) -> None:
+    def _fault(self, code: str, text: str, *, error: bool = True) -> None:
         msg = String()
         msg.data = f'crane_controller: {code}: {text}'
         self.pub_fault.publish(msg)
-        self.get_logger().error(msg.data)
+        if error:
+            self.get_logger().error(msg.data)
+        else:
+            self.get_logger().warning(msg.data)
+
+    def _publish_target(self, stamp: int) -> None:
+        """``/crane/target``: the full accepted target, stamped ``stamp``."""
+        self.pub_target.publish(make_joint_state(stamp, names.ACTUATED_JOINTS,
+                                                 self.ctl.accepted_target()))
 
     # ----------------------------------------------------------------- states
     def _on_joint(self, data: bytes) -> None:
@@ -219,21 +237,25 @@ class ControllerNode(Node):
 
     def _compute(self, stamp: int, x: list[float], lam) -> None:
         self._last_stamp = stamp
+        starting = not self.ctl.started
         try:
             out = self.ctl.step(stamp, x, lam)
         except ControllerFault as exc:
             self._fault_code = exc.code
             self._fault(exc.code, f'{exc.message}; commanding stopped at stamp {stamp} ns')
             return
+        if starting:
+            # the held axes are known now: the target in full (the first state's stamp when
+            # no setpoint was answered yet)
+            self._publish_target(stamp if self._answered is None else self._answered)
         if out.resync_gap_ns:
             self.get_logger().warning(
                 f'no state answered for {out.resync_gap_ns * 1e-9:.3f} s (graph time) before '
                 f'{stamp * 1e-9:.3f} s: restarted bumplessly (reference re-planned from the '
                 'measured state, integrals re-initialised)')
-        for sp_stamp, targets in out.applied_setpoints:
-            self.get_logger().info(
-                'setpoint applied at %.3f s: %s' % (stamp * 1e-9, ', '.join(
-                    f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))))
+        for _, targets in out.applied_setpoints:
+            self.get_logger().info(f'setpoint applied at {stamp * 1e-9:.3f} s: '
+                                   + _targets_text(targets))
         self.pub_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
         self.pub_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
         self.pub_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
@@ -300,24 +322,28 @@ class ControllerNode(Node):
         self._compute(stamp, x, lam)
 
     # ----------------------------------------------------------------- setpoints
+    def _reject(self, stamp: int, reason: str) -> None:
+        """Answer a refused setpoint on /crane/fault (a recoverable fault: target kept)."""
+        self.n_rejected_setpoints += 1
+        self._fault('setpoint_rejected', f'{reason}; previous target kept (stamp {stamp} ns)',
+                    error=False)
+
     def _on_setpoint(self, msg: JointState) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
         try:
             targets = setpoint_targets(msg.name, msg.position, names.ACTUATED_JOINTS,
                                        self.workspace)
         except Rejected as exc:
-            self.n_rejected_setpoints += 1
-            self.get_logger().warning(f'setpoint rejected, previous target kept: {exc}')
+            self._reject(stamp, str(exc))
             return
-        stamp = stamp_to_ns(msg.header.stamp)
         if not self.ctl.push_setpoint(stamp, targets):
-            self.get_logger().warning(
-                f'setpoint queue full ({self.cfg.max_pending_setpoints}): setpoint dropped')
+            self._reject(stamp, f'setpoint queue full ({self.cfg.max_pending_setpoints} '
+                                'pending)')
             return
-        self.get_logger().info(
-            'setpoint accepted for %s: %s' % (
-                'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s',
-                ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}'
-                          for a, v in sorted(targets.items()))))
+        self._answered = stamp
+        self._publish_target(stamp)
+        when = 'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s'
+        self.get_logger().info(f'setpoint accepted for {when}: ' + _targets_text(targets))
 
     # ----------------------------------------------------------------- timer
     def _on_timer(self) -> None:

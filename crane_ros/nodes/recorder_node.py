@@ -10,7 +10,8 @@ s lost).
 The recorder also accounts for the states it wrote
 (:class:`crane_ros.bag.recording.StateProgress`): on the first and every 50 states it
 publishes the latest stamp on ``/crane/recorder/progress`` (the plant paces a lock-step run on
-it, so nothing is lost there), and on close it reports states missing from the bag (real
+it, so nothing is lost there; also whenever it has caught up, so the launcher's stop knows the
+last state is in the bag), and on close it reports states missing from the bag (real
 time: lost when the recorder lagged by more than the publishers' history).
 
 Polled: the subscriptions belong to a second node (``crane_recorder_poll``) that no executor
@@ -73,12 +74,17 @@ def msg_class(msgtype: str) -> type:
 
 
 def subscription_qos(topic: str) -> QoSProfile:
-    """The recorder's subscription QoS: the contract's, with a deep history."""
+    """The recorder's subscription QoS: the contract's, with a deep history.
+
+    Deep for the latched topics too (``/crane/setpoint``, ``/crane/target``): a recorder that
+    lags by seconds on a loaded machine would otherwise keep only the last of several
+    setpoints (measured: 2 of 4 recorded with depth 1).
+    """
     spec = contract_qos(topic)
     durable = spec.durability == 'transient_local'
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=spec.depth if durable else SUBSCRIPTION_DEPTH,
+        depth=SUBSCRIPTION_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
 
@@ -107,6 +113,7 @@ class RecorderNode(Node):
         self._seq = 0
         self.exit_code: int | None = None
         self.progress = StateProgress()
+        self._reported: int | None = None          # stamp of the last progress report
         self._pub_progress = self.create_publisher(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
                                                    QOS_LATCHED)
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
@@ -161,7 +168,13 @@ class RecorderNode(Node):
                         report = stamp
         except OSError as exc:
             self._fail(exc)
+        last = self.progress.last_ns
+        if report is None and not self._held and last is not None and last != self._reported:
+            # caught up (nothing held back): report the latest state too, so the launcher's
+            # stop sees when the last state of a run is in the bag (not only every 50 states)
+            report = last
         if report is not None:
+            self._reported = report
             self._pub_progress.publish(encode_clock(report))
         return n
 
