@@ -1,10 +1,13 @@
 """Performance metrics of crane runs, computed on arrays (pure: no rclpy, no file access).
 
-Step-response metrics per actuated axis (rise time, overshoot, settling time, steady-state
-error against the final setpoint), swing and axial-oscillation measures, input effort and
-chattering (total variation), Manhattan norms of the sliding surfaces, the deviation a
-disturbance causes between two runs, and late / missed command counts from the log times.
-:func:`run_metrics` gathers them all from a :class:`crane_ros.bag.reader.BagData`.
+Step-response metrics per actuated axis and per setpoint change (rise time, overshoot, settling
+time from the change and from the end of the reference ramp, steady-state error against the
+final target), swing (per axis and as the spatial cable angle) and axial-oscillation measures,
+input effort and chattering (total variation), Manhattan norms of the sliding surfaces, the
+deviation a disturbance causes between two runs, and late / missed command counts from the
+log times (real time; in lock-step only the recorder's receive lag, named so).
+:func:`run_metrics` gathers them all from a :class:`crane_ros.bag.reader.BagData`; the targets
+come from the bag (``/crane/target``, else ``/crane/setpoint``).
 """
 
 from __future__ import annotations
@@ -36,9 +39,11 @@ __all__ = [
     'run_deviation',
     'run_metrics',
     'settling_time',
+    'spatial_swing',
     'steady_state_error',
     'step_metrics',
     'surfaces_array',
+    'target_changes',
     'targets_from_setpoints',
     'total_variation',
 ]
@@ -90,11 +95,18 @@ class StepMetrics:
     settling_time: float
     steady_state_error: float
     t_start: float = math.nan
+    ramp_end: float = math.nan    # the reference reached the target, from the change [s]
 
     @property
     def settled_at(self) -> float:
         """Absolute settling instant (``t_start + settling_time``) [s]."""
         return self.t_start + self.settling_time
+
+    @property
+    def settling_after_ramp(self) -> float:
+        """Settling time measured from the end of the reference ramp [s] (negative: settled
+        into the band before the reference arrived)."""
+        return self.settling_time - self.ramp_end
 
 
 def _first_crossing(t: np.ndarray, e: np.ndarray, level: float) -> float:
@@ -340,6 +352,79 @@ def targets_from_setpoints(sp_stamp: np.ndarray, sp_position: np.ndarray,
     return target, when
 
 
+def spatial_swing(thx: np.ndarray, thy: np.ndarray) -> np.ndarray:
+    """Angle of the cable from the vertical [rad]: ``arccos(cos thx cos thy)``.
+
+    The cable direction of the model is ``(sin thx, sin thy cos thx, cos thy cos thx)``
+    (:mod:`crane_ros.model`); to second order this is ``hypot(thx, thy)`` (0.5 % apart at
+    10 deg per axis).
+    """
+    c = np.cos(np.asarray(thx, dtype=float)) * np.cos(np.asarray(thy, dtype=float))
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def _columns(td: Any, joints: Sequence[str]) -> np.ndarray:
+    cols = [td.names.index(j) if j in td.names else None for j in joints]
+    pos = td.fields['position']
+    return np.column_stack([pos[:, c] if c is not None else np.full(len(td), math.nan)
+                            for c in cols])
+
+
+def target_changes(data: Any) -> tuple[np.ndarray, np.ndarray, str]:
+    """The run's targets over time, from the bag.
+
+    Source, in this order: ``/crane/target`` (what the controller accepted: full x, y, psi),
+    ``/crane/setpoint`` (what it was asked; a joint a setpoint does not name is NaN), the run
+    info's ``scenario.setpoints`` (bags recorded before the t = 0 setpoint went over the topic).
+
+    Returns
+    -------
+    tuple
+        ``(stamps [ns] (k,), targets (k, 3), source)``; a stamp before the first state (0 =
+        apply on arrival before the start) is the first state's stamp; sorted by stamp.
+    """
+    act = names.ACTUATED_JOINTS
+    t0 = int(data.t0_ns)
+    for topic in (names.TOPIC_TARGET, names.TOPIC_SETPOINT):
+        td = data.get(topic)
+        if td is not None and len(td):
+            stamps = np.maximum(np.asarray(td.stamp, dtype=np.int64), t0)
+            order = np.argsort(stamps, kind='stable')
+            return stamps[order], _columns(td, act)[order], topic
+    stamps_l, rows = _scenario_rows(getattr(data, 'run_info', {}) or {}, t0)
+    if rows:
+        stamps = np.maximum(np.asarray(stamps_l, dtype=np.int64), t0)
+        order = np.argsort(stamps, kind='stable')
+        return stamps[order], np.asarray(rows, dtype=float)[order], 'run_info'
+    return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), ''
+
+
+def _axis_changes(stamps: np.ndarray, targets: np.ndarray, axis: int) -> list[tuple[int, float]]:
+    """``(stamp, target)`` each time the target of ``axis`` changes (NaN: unchanged)."""
+    out: list[tuple[int, float]] = []
+    cur = math.nan
+    for k in range(len(stamps)):
+        v = float(targets[k, axis])
+        if math.isfinite(v) and v != cur:
+            if out and out[-1][0] == int(stamps[k]):
+                out[-1] = (int(stamps[k]), v)      # same instant: the later one applies
+            else:
+                out.append((int(stamps[k]), v))
+            cur = v
+    return out
+
+
+def _ramp_end(t: np.ndarray, ref: np.ndarray | None, t_change: float, t_next: float,
+              target: float, span: float) -> float:
+    """Time from the change until the reference first equals the target [s] (NaN: never)."""
+    if ref is None:
+        return math.nan
+    sel = (t >= t_change) & (t < t_next)
+    tol = max(1e-9, 1e-6 * abs(span))
+    hit = np.flatnonzero(np.abs(ref[sel] - target) <= tol)
+    return float(t[sel][hit[0]] - t_change) if hit.size else math.nan
+
+
 @dataclasses.dataclass
 class RunMetrics:
     """All metrics of one run (values per axis keyed by joint name)."""
@@ -359,18 +444,33 @@ class RunMetrics:
     counts: dict[str, int]
     band: float = 0.02
     states_missing: int = 0          # joint states lost before the recorder took them
+    steps: dict[str, list[StepMetrics]] = dataclasses.field(default_factory=dict)
+    lockstep: bool = False           # no late commands by construction: receive lag only
+    target_source: str = ''          # topic the targets came from (see target_changes)
 
     def rows(self) -> list[tuple[str, str, float | int | str]]:
         """Flat ``(metric, unit, value)`` rows, in table order."""
         out: list[tuple[str, str, Any]] = [('duration', 's', self.duration_s)]
         units = {'trolley_x': 'm', 'bridge_y': 'm', 'drum_psi': 'rad'}
         force = {'trolley_x': 'N', 'bridge_y': 'N', 'drum_psi': 'N m'}
+        band = f'{100 * self.band:g}%'
         for j, m in self.step.items():
-            out += [(f'{j} target', units[j], m.target),
-                    (f'{j} rise time', 's', m.rise_time),
-                    (f'{j} overshoot', '%', m.overshoot_pct),
-                    (f'{j} settling time ({100 * self.band:g}%)', 's', m.settling_time),
-                    (f'{j} steady-state error', units[j], m.steady_state_error)]
+            out.append((f'{j} target', units[j], m.target))
+            changes = [s for s in self.steps.get(j, []) if math.isfinite(s.overshoot_pct)]
+            if not changes:
+                changes = [m]
+            for k, c in enumerate(changes):
+                p = j if len(changes) == 1 else f'{j} #{k + 1}'
+                if len(changes) > 1:
+                    out += [(f'{p} change at', 's', c.t_start), (f'{p} target', units[j],
+                                                                 c.target)]
+                out += [(f'{p} rise time 10-90%', 's', c.rise_time),
+                        (f'{p} overshoot', '%', c.overshoot_pct),
+                        (f'{p} reference ramp (change to ramp end)', 's', c.ramp_end),
+                        (f'{p} settling ({band}) from the change', 's', c.settling_time),
+                        (f'{p} settling ({band}) from the ramp end', 's',
+                         c.settling_after_ramp)]
+            out.append((f'{j} steady-state error', units[j], m.steady_state_error))
         for j, v in self.swing_max.items():
             out.append((f'{j} max |angle|', 'deg', math.degrees(v)))
         for j, v in self.swing_residual.items():
@@ -384,8 +484,15 @@ class RunMetrics:
         for s, d in self.surfaces.items():
             out += [(f'||{s}||_1 max', '-', d['max']), (f'||{s}||_1 mean', '-', d['mean']),
                     (f'||{s}||_1 final', '-', d['final'])]
-        if self.timing is not None:
-            out += [('states', '-', self.timing.states),
+        if self.timing is not None and self.lockstep:
+            # the plant waits for every command: nothing is late; the log times only show
+            # how far behind the recorder received the command after its state
+            out += [('states recorded', '-', self.timing.states),
+                    ('commands missed', '-', self.timing.missed),
+                    ('recorder receive lag p99 (command after state)', 'ms',
+                     self.timing.p99_latency_ms)]
+        elif self.timing is not None:
+            out += [('states recorded', '-', self.timing.states),
                     ('commands late', '-', self.timing.late),
                     ('commands missed', '-', self.timing.missed),
                     ('command latency p99', 'ms', self.timing.p99_latency_ms)]
@@ -394,17 +501,17 @@ class RunMetrics:
         return out
 
 
-def _scenario_targets(run_info: Mapping[str, Any], t0_ns: int
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Targets from the run info's ``scenario.setpoints`` (``{t, <joint>: value}`` entries,
-    ``t`` in s from the first state) when no ``/crane/setpoint`` was recorded."""
-    target = np.full(3, math.nan)
-    when = np.full(3, -1, dtype=np.int64)
+def _scenario_rows(run_info: Mapping[str, Any], t0_ns: int
+                   ) -> tuple[list[int], list[list[float]]]:
+    """Stamps and target rows of the run info's ``scenario.setpoints`` (``{t, <joint>: value}``
+    entries, ``t`` in s from the first state): old bags without the t = 0 setpoint on the
+    topic."""
     scenario = run_info.get('scenario') if isinstance(run_info, Mapping) else None
     sps = scenario.get('setpoints') if isinstance(scenario, Mapping) else None
+    rows: list[list[float]] = []
+    stamps: list[int] = []
     if not isinstance(sps, list):
-        return target, when
-    rows, stamps = [], []
+        return stamps, rows
     for sp in sps:
         if not isinstance(sp, Mapping):
             continue
@@ -413,10 +520,20 @@ def _scenario_targets(run_info: Mapping[str, Any], t0_ns: int
             rows.append([float(sp[j]) if j in sp else math.nan for j in names.ACTUATED_JOINTS])
         except (TypeError, ValueError):
             continue
-        stamps.append(t0_ns + int(round(t * 1e9)))
-    if rows:
-        target, when = targets_from_setpoints(np.asarray(stamps), np.asarray(rows))
-    return target, when
+        stamps.append(t0_ns + round(t * 1e9))
+    return stamps, rows
+
+
+def _is_lockstep(data: Any) -> bool:
+    info = getattr(data, 'run_info', {}) or {}
+    scenario = info.get('scenario') if isinstance(info, Mapping) else None
+    mode = info.get('mode') if isinstance(info, Mapping) else None
+    if mode is None and isinstance(scenario, Mapping):
+        mode = scenario.get('mode')
+    if mode is not None:
+        return mode == 'lockstep'
+    clock = data.get(names.TOPIC_CLOCK)
+    return clock is not None and len(clock) > 0
 
 
 def _nan_dict(keys: Sequence[str]) -> dict[str, float]:
@@ -426,15 +543,15 @@ def _nan_dict(keys: Sequence[str]) -> dict[str, float]:
 def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetrics:
     """Compute every metric of a loaded bag (:class:`crane_ros.bag.reader.BagData`).
 
-    Targets per actuated axis: the final ``/crane/setpoint`` value naming it (step start: that
-    setpoint's stamp, or the first state if earlier); without recorded setpoints, the run
-    info's ``scenario.setpoints``; else the final ``/crane/reference`` position; else none (no
-    step metrics).
+    Targets per actuated axis from :func:`target_changes` (``/crane/target``, else
+    ``/crane/setpoint``, else the run info of an old bag); each change of an axis's target is
+    one step (``steps``; it ends at the next change of that axis), ``step`` is the last one.
+    Without any, the final ``/crane/reference`` position is the target; else none (no step
+    metrics).
     """
     js = data.get(names.TOPIC_JOINT_STATES)
     sw = data.get(names.TOPIC_SWING_STATES)
     cmd = data.get(names.TOPIC_EFFORT_COMMAND)
-    sp = data.get(names.TOPIC_SETPOINT)
     ref = data.get(names.TOPIC_REFERENCE)
     surf = data.get(names.TOPIC_SURFACES)
     fault = data.get(names.TOPIC_FAULT)
@@ -442,35 +559,61 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
     counts = {t: len(td) for t, td in data.topics.items()}
     duration = 0.0
     step: dict[str, StepMetrics] = {}
+    steps: dict[str, list[StepMetrics]] = {}
+    source = ''
     if js is not None:
         t = (js.stamp - data.t0_ns) * 1e-9
         duration = float(t[-1] - t[0]) if len(t) else 0.0
-        if sp is not None:
-            cols = [sp.names.index(j) if j in sp.names else None for j in act]
-            pos = np.column_stack([sp.fields['position'][:, c] if c is not None else
-                                   np.full(len(sp), math.nan) for c in cols])
-            target, when = targets_from_setpoints(sp.stamp, pos)
-        else:
-            target, when = _scenario_targets(getattr(data, 'run_info', {}) or {}, data.t0_ns)
+        sp_stamps, sp_targets, source = target_changes(data)
+        ref_at = None
+        if ref is not None:
+            # the reference sampled at the state stamps (it answers each state)
+            idx = np.searchsorted(ref.stamp, js.stamp)
+            ok = (idx < len(ref.stamp)) & (ref.stamp[np.clip(idx, 0, len(ref.stamp) - 1)]
+                                           == js.stamp)
+            ref_at = (idx, ok)
         for i, j in enumerate(act):
             if j not in js.names:
                 continue
             y = js.column('position', j)
-            tgt, t_start = float(target[i]), None
-            if math.isfinite(tgt):
-                t_start = max(float((when[i] - data.t0_ns) * 1e-9), float(t[0]))
-            elif ref is not None and j in ref.names:
-                rcol = ref.column('position', j)
-                ok = np.isfinite(rcol)
-                if ok.any():
-                    tgt = float(rcol[ok][-1])
-            if not math.isfinite(tgt):
-                step[j] = StepMetrics(math.nan, float(y[0]), *([math.nan] * 5))
+            rcol = None
+            if ref is not None and ref_at is not None and j in ref.names:
+                idx, ok = ref_at
+                full = ref.column('position', j)
+                rcol = np.where(ok, full[np.clip(idx, 0, len(full) - 1)], math.nan)
+            changes = _axis_changes(sp_stamps, sp_targets, i)
+            if not changes:
+                tgt = math.nan
+                if ref is not None and j in ref.names:
+                    r_all = ref.column('position', j)
+                    fin = np.isfinite(r_all)
+                    if fin.any():
+                        tgt = float(r_all[fin][-1])
+                if not math.isfinite(tgt):
+                    step[j] = StepMetrics(math.nan, float(y[0]), *([math.nan] * 5))
+                    continue
+                step[j] = step_metrics(t, y, tgt, config=config)
+                steps[j] = [step[j]]
                 continue
-            step[j] = step_metrics(t, y, tgt, t_start=t_start, config=config)
+            axis_steps = []
+            for k, (stamp, tgt) in enumerate(changes):
+                t_k = max(float((stamp - data.t0_ns) * 1e-9), float(t[0]))
+                t_next = (float((changes[k + 1][0] - data.t0_ns) * 1e-9)
+                          if k + 1 < len(changes) else math.inf)
+                sel = t < t_next
+                m = step_metrics(t[sel], y[sel], tgt, t_start=t_k, config=config)
+                span = tgt - m.initial if math.isfinite(m.initial) else math.nan
+                m = dataclasses.replace(m, ramp_end=_ramp_end(t, rcol, t_k, t_next, tgt, span))
+                axis_steps.append(m)
+            steps[j] = axis_steps
+            # the final target's steady-state error over the run's last window
+            last = axis_steps[-1]
+            step[j] = dataclasses.replace(last, steady_state_error=steady_state_error(
+                t, y, last.target, config.final_window))
     # swing: max, and residual after the slowest axis settled (else the final window)
-    swing_max = _nan_dict(names.SWING_JOINTS[:2])
-    swing_res = _nan_dict(names.SWING_JOINTS[:2])
+    swing_keys = (*names.SWING_JOINTS[:2], 'swing (spatial)')
+    swing_max = _nan_dict(swing_keys)
+    swing_res = _nan_dict(swing_keys)
     d_max = d_rms = math.nan
     if sw is not None:
         ts = (sw.stamp - data.t0_ns) * 1e-9
@@ -485,6 +628,13 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
                 swing_max[j] = float(np.nanmax(np.abs(th)))
                 sel = ts >= t_res
                 swing_res[j] = float(np.nanmax(np.abs(th[sel]))) if sel.any() else math.nan
+        if all(j in sw.names for j in names.SWING_JOINTS[:2]):
+            sp_ang = spatial_swing(sw.column('position', names.SWING_JOINTS[0]),
+                                   sw.column('position', names.SWING_JOINTS[1]))
+            swing_max['swing (spatial)'] = float(np.nanmax(sp_ang))
+            sel = ts >= t_res
+            swing_res['swing (spatial)'] = float(np.nanmax(sp_ang[sel])) if sel.any() \
+                else math.nan
         if names.SWING_JOINTS[2] in sw.names:
             d = sw.column('position', names.SWING_JOINTS[2])
             d_max, d_rms = (float(v) for v in abs_stats(d))
@@ -513,7 +663,8 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
     faults = list(fault.fields['text']) if fault is not None else []
     missing = missing_samples(js.stamp)[0] if js is not None else 0
     return RunMetrics(duration, step, swing_max, swing_res, d_max, d_rms, peak, rms, tv,
-                      surfaces, timing, faults, counts, config.band, missing)
+                      surfaces, timing, faults, counts, config.band, missing, steps=steps,
+                      lockstep=_is_lockstep(data), target_source=source)
 
 
 def metric_table(runs: Mapping[str, RunMetrics]) -> str:

@@ -11,6 +11,7 @@ import sys
 from bag_synth import write_synthetic_bag
 import pytest
 
+from crane_ros import names
 from crane_ros.cli.analysis import analyze_bag, compare_bags
 from crane_ros.cli.main import build_parser, main
 
@@ -18,7 +19,9 @@ from crane_ros.cli.main import build_parser, main
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
     d = tmp_path_factory.mktemp('cli')
-    write_synthetic_bag(d / 'nominal', 2.0, late=[5, 6], missed=[7])
+    # real time (the synthetic bag has /clock, which alone would mean lock-step)
+    write_synthetic_bag(d / 'nominal', 2.0, late=[5, 6], missed=[7],
+                        run_info={'scenario': {'name': 'synthetic'}, 'mode': 'realtime'})
     write_synthetic_bag(d / 'disturbed', 2.0, disturbance=0.1)
     return d / 'nominal', d / 'disturbed'
 
@@ -71,9 +74,69 @@ def test_console_entry_points(bags, capsys, tmp_path):
 def test_console_script_process(bags):
     exe = Path(sys.executable).with_name('crane-sil')
     cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
-    res = subprocess.run(cmd + ['bag', 'info', str(bags[0])], capture_output=True, text=True,
+    res = subprocess.run([*cmd, 'bag', 'info', str(bags[0])], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 0 and 'messages:' in res.stdout
-    res = subprocess.run(cmd + ['replay', str(bags[0]), '--rate', '-1'], capture_output=True,
+    res = subprocess.run([*cmd, 'replay', str(bags[0]), '--rate', '-1'], capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 1 and res.stderr.startswith('error: --rate')
+
+
+def test_bag_info_duration_is_graph_time_and_the_file_is_checked(bags, capsys):
+    assert main(['bag', 'info', str(bags[0])]) == 0
+    out = capsys.readouterr().out
+    # 2 s at 1 kHz: stamps 0 .. 1.999 s; the synthetic log times span the same here
+    assert 'duration:  1.999 s of graph time (header stamps, realtime)' in out
+    assert 'recorded:' in out and 'wall time' in out
+    assert 'check:     ok' in out
+
+
+@pytest.mark.parametrize('damage', ['truncate', 'count'])
+def test_bag_info_reports_a_truncated_file_or_other_counts(bags, tmp_path, capsys, damage):
+    import shutil
+
+    import yaml
+    bag = tmp_path / 'bag'
+    shutil.copytree(bags[0], bag)
+    mcap = next(bag.glob('*.mcap'))
+    if damage == 'truncate':
+        data = mcap.read_bytes()
+        mcap.write_bytes(data[:len(data) * 2 // 3])
+    else:
+        meta_file = bag / 'metadata.yaml'
+        meta = yaml.safe_load(meta_file.read_text())
+        for t in meta['rosbag2_bagfile_information']['topics_with_message_count']:
+            if t['topic_metadata']['name'] == names.TOPIC_JOINT_STATES:
+                t['message_count'] += 7
+        meta_file.write_text(yaml.safe_dump(meta))
+    assert main(['bag', 'info', str(bag)]) == 1
+    out = capsys.readouterr().out
+    assert 'check:     FAILED' in out
+    if damage == 'truncate':
+        assert 'truncated or corrupted' in out and 'crane-sil bag reindex' in out
+    else:
+        assert (f'{names.TOPIC_JOINT_STATES}: metadata.yaml says 2007 messages, the file has '
+                '2000') in out
+
+
+def test_analyze_accepts_a_run_directory(bags, tmp_path, capsys):
+    import shutil
+    run = tmp_path / 'paper_5_1_step-afbhsmc-20260101T000000Z'
+    run.mkdir()
+    (run / 'run_info.yaml').write_text('mode: realtime\n')
+    shutil.copytree(bags[0], run / 'bag')
+    assert main(['analyze', str(run)]) == 0
+    assert '| duration | s | 1.999 |' in capsys.readouterr().out
+    assert main(['bag', 'info', str(run)]) == 0
+    capsys.readouterr()
+    empty = tmp_path / 'norecord-bhsmc-20260101T000000Z'
+    empty.mkdir()
+    (empty / 'run_info.yaml').write_text('mode: realtime\n')
+    assert main(['analyze', str(empty)]) == 1
+    assert '--no-record' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('domain', ['-1', '233'])
+def test_replay_domain_is_checked(bags, capsys, domain):
+    assert main(['replay', str(bags[0]), '--domain', domain]) == 1
+    assert 'ROS_DOMAIN_ID must be 0-232' in capsys.readouterr().err

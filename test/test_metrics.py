@@ -211,7 +211,9 @@ def test_run_metrics_on_synthetic_bag():
     assert rm.faults == ['crane_plant: x: y']
     assert rm.states_missing == 0
     table = M.metric_table({'run': rm})
-    assert '| trolley_x settling time (2%) | s |' in table
+    assert '| trolley_x settling (2%) from the change | s |' in table
+    assert '| trolley_x settling (2%) from the ramp end | s |' in table
+    assert 'commands late' in table and 'recorder receive lag' not in table
     assert table.count('\n') == len(rm.rows()) + 1
 
 
@@ -234,7 +236,7 @@ def test_metrics_module_is_pure():
 
 
 def test_targets_from_scenario_when_no_setpoint_recorded():
-    data, t = synthetic_bag(t_sp=1.0)
+    data, _t = synthetic_bag(t_sp=1.0)
     del data.topics[names.TOPIC_SETPOINT]
     data.run_info = {'scenario': {'setpoints': [
         {'t': 0.0, 'trolley_x': 5.0}, {'t': 1.0, 'trolley_x': 1.0, 'bridge_y': 2.0},
@@ -285,3 +287,116 @@ def test_run_metrics_reports_missing_states():
     rm = M.run_metrics(data)
     assert rm.states_missing == 31
     assert ('states missing (gaps)', '-', 31) in rm.rows()
+
+
+def _with_reference(data, t, changes):
+    """Add /crane/reference: a linear ramp of 2 s to each (t_change, targets) (x, y, psi)."""
+    stamps = (t * 1e9).astype(np.int64)
+    ref = np.zeros((len(t), 3))
+    prev = np.zeros(3)
+    for k, (tc, tgt) in enumerate(changes):
+        t_end = changes[k + 1][0] if k + 1 < len(changes) else np.inf
+        sel = (t >= tc) & (t < t_end)
+        frac = np.clip((t[sel] - tc) / 2.0, 0.0, 1.0)[:, None]
+        ref[sel] = prev + frac * (np.array(tgt) - prev)
+        prev = np.array(tgt, dtype=float)
+    data.topics[names.TOPIC_REFERENCE] = _js(names.TOPIC_REFERENCE, names.ACTUATED_JOINTS,
+                                             stamps, ref)
+
+
+def test_steps_per_setpoint_change_from_the_target_topic():
+    # two changes on every axis: targets (1, 2, 0.5) at 1 s, then (3, 2, 1.5) at 11 s (y
+    # unchanged: one step only); the response follows the target exactly once the ramp ends
+    t = np.arange(0, 20, 1e-3)
+    stamps = (t * 1e9).astype(np.int64)
+    first, second = np.array([1.0, 2.0, 0.5]), np.array([3.0, 2.0, 1.5])
+    y = np.where(t[:, None] < 1.0, 0.0,
+                 np.where(t[:, None] < 11.0,
+                          first * np.clip((t[:, None] - 1.0) / 3.0, 0, 1),
+                          first + (second - first) * np.clip((t[:, None] - 11.0) / 3.0, 0, 1)))
+    topics = {
+        names.TOPIC_JOINT_STATES: _js(names.TOPIC_JOINT_STATES, names.ACTUATED_JOINTS,
+                                      stamps, y),
+        # the controller's answers: hold at 0 (stamp of the first state), then the two
+        names.TOPIC_TARGET: _js(names.TOPIC_TARGET, names.ACTUATED_JOINTS,
+                                np.array([0, 1_000_000_000, 11_000_000_000]),
+                                np.array([[0.0, 0.0, 0.0], first, second])),
+        # a setpoint the controller did not accept must not count: only /crane/target does
+        names.TOPIC_SETPOINT: _js(names.TOPIC_SETPOINT, names.ACTUATED_JOINTS,
+                                  np.array([5_000_000_000]), np.array([[99.0, 99.0, 99.0]])),
+    }
+    data = BagData(None, topics, 0, {})
+    _with_reference(data, t, [(1.0, first), (11.0, second)])
+    rm = M.run_metrics(data)
+    assert rm.target_source == names.TOPIC_TARGET
+    x_steps = [m for m in rm.steps['trolley_x'] if math.isfinite(m.overshoot_pct)]
+    assert [m.target for m in x_steps] == [1.0, 3.0]
+    assert [m.t_start for m in x_steps] == pytest.approx([1.0, 11.0])
+    for m in x_steps:
+        assert m.ramp_end == pytest.approx(2.0, abs=2e-3)          # the reference ramp
+        assert m.rise_time == pytest.approx(0.8 * 3.0, abs=2e-3)    # 10 % -> 90 % of 3 s
+        # enters the 2 % band at 0.98 * 3 s after the change
+        assert m.settling_time == pytest.approx(0.98 * 3.0, abs=2e-3)
+        assert m.settling_after_ramp == pytest.approx(0.98 * 3.0 - 2.0, abs=3e-3)
+    assert len([m for m in rm.steps['bridge_y'] if math.isfinite(m.overshoot_pct)]) == 1
+    assert rm.step['trolley_x'].target == 3.0
+    rows = {k: v for k, _, v in rm.rows()}
+    assert rows['trolley_x #2 change at'] == pytest.approx(11.0)
+    assert rows['trolley_x #1 settling (2%) from the change'] == pytest.approx(2.94, abs=2e-3)
+    assert rows['trolley_x #2 settling (2%) from the ramp end'] == pytest.approx(0.94, abs=3e-3)
+    assert 'bridge_y settling (2%) from the change' in rows      # one change: no number
+
+
+def test_targets_from_the_setpoint_topic_merge_partial_setpoints():
+    data, _ = synthetic_bag()
+    sp = data.topics[names.TOPIC_SETPOINT]
+    data.topics[names.TOPIC_SETPOINT] = _js(
+        names.TOPIC_SETPOINT, names.ACTUATED_JOINTS, np.array([0, 1_000_000_000]),
+        np.array([[0.0, np.nan, np.nan], sp.fields['position'][0]]))
+    stamps, _targets, source = M.target_changes(data)
+    assert source == names.TOPIC_SETPOINT and list(stamps) == [0, 1_000_000_000]
+    rm = M.run_metrics(data)
+    assert rm.step['bridge_y'].target == 2.0 and rm.step['bridge_y'].t_start == 1.0
+
+
+@pytest.mark.parametrize('thx, thy', [(0.0, 0.0), (0.1, 0.0), (0.0, -0.2), (0.1, 0.1),
+                                      (0.3, -0.2)])
+def test_spatial_swing_is_the_cable_angle_from_the_vertical(thx, thy):
+    from crane_ros.model import CraneParams, payload_position
+    p = CraneParams()
+    q = [0.0, 0.0, 10.0, thx, thy, 0.0]
+    # cable direction from the trolley end: the payload position for two cable lengths
+    a = payload_position(q, p)
+    b = payload_position([0.0, 0.0, 20.0, thx, thy, 0.0], p)
+    d = (b - a) / np.linalg.norm(b - a)
+    want = math.acos(abs(d[2]))
+    assert M.spatial_swing(np.array([thx]), np.array([thy]))[0] == pytest.approx(want, abs=1e-9)
+    assert M.spatial_swing(np.array([thx]), np.array([thy]))[0] == pytest.approx(
+        math.hypot(thx, thy), rel=0.02)
+
+
+def test_spatial_swing_row_beside_the_axes():
+    data, t = synthetic_bag()
+    rm = M.run_metrics(data)
+    thx = 0.1 * np.exp(-t) * np.sin(5 * t)
+    thy = 0.02 * np.exp(-t)
+    assert rm.swing_max['swing (spatial)'] == pytest.approx(
+        np.max(M.spatial_swing(thx, thy)), rel=1e-9)
+    assert rm.swing_max['swing (spatial)'] >= rm.swing_max['swing_x']
+    keys = [k for k, _, _ in rm.rows()]
+    assert keys.index('swing (spatial) max |angle|') == keys.index('swing_y max |angle|') + 1
+
+
+@pytest.mark.parametrize('run_info, lockstep', [
+    ({'mode': 'lockstep'}, True), ({'scenario': {'mode': 'lockstep'}}, True),
+    ({'mode': 'realtime'}, False), ({}, False)])
+def test_lockstep_reports_no_late_commands(run_info, lockstep):
+    data, _ = synthetic_bag()
+    data.run_info = run_info
+    rm = M.run_metrics(data)
+    keys = [k for k, _, _ in rm.rows()]
+    assert rm.lockstep is lockstep
+    assert ('commands late' in keys) is not lockstep
+    assert ('command latency p99' in keys) is not lockstep
+    assert ('recorder receive lag p99 (command after state)' in keys) is lockstep
+    assert 'states recorded' in keys

@@ -30,6 +30,7 @@ from crane_ros.bag.metadata import BagFormatError, METADATA_FILE, read_metadata
 
 __all__ = [
     'MCAP_MAGIC',
+    'BagCheck',
     'BagData',
     'BagFormatError',
     'BagInfo',
@@ -37,6 +38,7 @@ __all__ = [
     'RawMessage',
     'TopicData',
     'bag_info',
+    'check_bag',
     'decode_cdr_layout',
     'hold',
     'join_on_stamp',
@@ -155,7 +157,7 @@ class McapScan:
     def messages(self) -> Iterator[tuple[int, int, int, int, bytes]]:
         """Yield ``(channel_id, sequence, log_time, publish_time, data)`` in file order."""
         try:
-            f = open(self.path, 'rb')
+            f = open(self.path, 'rb')  # noqa: SIM115 (with f: below)
         except OSError as exc:
             raise BagFormatError(f'{self.path}: cannot open: {exc.strerror}') from None
         with f:
@@ -290,6 +292,9 @@ def scan_mcap(path: Path, *, tolerant: bool = False) -> McapScan:
 def resolve_bag(bag: Path) -> tuple[Path, Path]:
     """Return ``(bag_dir, mcap_file)`` for a bag directory or its ``.mcap`` file.
 
+    A run directory of ``crane-sil run`` / ``up`` (no ``.mcap`` of its own, a ``bag/``
+    inside) stands for its bag.
+
     Raises
     ------
     BagFormatError
@@ -305,8 +310,12 @@ def resolve_bag(bag: Path) -> tuple[Path, Path]:
     preferred = bag / f'{bag.name}_0.mcap'
     if preferred.is_file():
         return bag, preferred
+    if not cands and (bag / 'bag').is_dir() and (bag / 'run_info.yaml').is_file():
+        return resolve_bag(bag / 'bag')
     if not cands:
-        raise BagFormatError(f'{bag}: holds no .mcap file')
+        raise BagFormatError(f'{bag}: holds no .mcap file' + (
+            ' (a run directory without a bag: recorded with --no-record?)'
+            if (bag / 'run_info.yaml').is_file() else ''))
     return bag, cands[0]
 
 
@@ -384,6 +393,87 @@ def bag_info(bag: Path) -> BagInfo:
     return BagInfo(bag_dir, mcap, topics, counts, int(info['starting_time'][
         'nanoseconds_since_epoch']), int(info['duration']['nanoseconds']),
         int(info['message_count']), _run_info_from(scan), info)
+
+
+@dataclasses.dataclass
+class BagCheck:
+    """What a full scan of a bag's file says, checked against its ``metadata.yaml``.
+
+    Attributes
+    ----------
+    counts
+        Messages per topic found in the file.
+    first_stamp_ns, last_stamp_ns
+        Per topic, the first and last publish time (= header stamp: graph time).
+    complete
+        The file ends with its data-end record and magic (a closed recording).
+    error
+        Why the scan stopped early ('' if it did not: a truncated or corrupted file).
+    problems
+        Human-readable mismatches against ``metadata.yaml`` (empty: consistent).
+    """
+
+    counts: dict[str, int]
+    first_stamp_ns: dict[str, int]
+    last_stamp_ns: dict[str, int]
+    complete: bool
+    error: str
+    problems: list[str]
+
+    def graph_duration_ns(self, topic: str | None = None) -> int | None:
+        """Graph time between the first and the last stamp of ``topic`` (default: the joint
+        states, else ``/clock``, else every topic), None without messages."""
+        from crane_ros import names
+        for t in ([topic] if topic else [names.TOPIC_JOINT_STATES, names.TOPIC_CLOCK]):
+            if t in self.first_stamp_ns:
+                return self.last_stamp_ns[t] - self.first_stamp_ns[t]
+        if topic is None and self.first_stamp_ns:
+            return max(self.last_stamp_ns.values()) - min(self.first_stamp_ns.values())
+        return None
+
+
+def check_bag(bag: Path, info: BagInfo | None = None) -> BagCheck:
+    """Scan the whole file of a bag and compare it with its ``metadata.yaml``.
+
+    Never raises for a damaged file: a truncated file, a count that differs from the
+    metadata, a topic missing from either side are listed in ``problems``.
+
+    Raises
+    ------
+    BagFormatError
+        If the bag or its metadata cannot be found or read at all (see :func:`bag_info`).
+    """
+    info = info or bag_info(bag)
+    scan = McapScan(info.mcap, tolerant=True)
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    by_cid: dict[int, str] = {}
+    for cid, _, _, pt, _ in scan.messages():
+        topic = by_cid.get(cid)
+        if topic is None:
+            ch = scan.channels.get(cid)
+            topic = ch.topic if ch is not None else f'<channel {cid}>'
+            by_cid[cid] = topic
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic not in first or pt < first[topic]:
+            first[topic] = pt
+        if topic not in last or pt > last[topic]:
+            last[topic] = pt
+    problems = []
+    if scan.error:
+        problems.append(f'the file is truncated or corrupted: {scan.error}')
+    elif not scan.complete:
+        problems.append('the file has no end (the recorder did not close it)')
+    for topic in sorted(set(info.counts) | set(counts)):
+        want, have = info.counts.get(topic), counts.get(topic, 0)
+        if want is None:
+            problems.append(f'{topic}: {have} messages in the file, not in {METADATA_FILE}')
+        elif want != have:
+            problems.append(f'{topic}: {METADATA_FILE} says {want} messages, the file has '
+                            f'{have}')
+    return BagCheck(counts, first, last, scan.complete and not scan.error, scan.error,
+                    problems)
 
 
 def read_raw(bag: Path, topics: Iterable[str] | None = None, *,

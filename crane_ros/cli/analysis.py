@@ -21,7 +21,14 @@ import numpy as np
 
 from crane_ros import names
 from crane_ros.bag.metadata import BagFormatError, qos_from_yaml, QosSpec
-from crane_ros.bag.reader import bag_info, BagData, load_bag, read_raw, resolve_bag
+from crane_ros.bag.reader import (
+    bag_info,
+    BagData,
+    check_bag,
+    load_bag,
+    read_raw,
+    resolve_bag,
+)
 from crane_ros.metrics import metric_table, run_deviation, run_metrics
 from crane_ros.params import ParameterError
 
@@ -41,7 +48,7 @@ _LOG = logging.getLogger(__name__)
 ANALYSIS_TOPICS = (
     names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_EFFORT_COMMAND,
     names.TOPIC_SETPOINT, names.TOPIC_REFERENCE, names.TOPIC_DISTURBANCE,
-    names.TOPIC_SURFACES, names.TOPIC_FAULT,
+    names.TOPIC_SURFACES, names.TOPIC_FAULT, names.TOPIC_TARGET, names.TOPIC_CLOCK,
 )
 
 
@@ -92,7 +99,7 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
     Parameters
     ----------
     bag
-        Bag directory (or its ``.mcap``).
+        Bag directory (or its ``.mcap``, or the run directory that holds it as ``bag/``).
     plots_dir
         Write the PNG figures there (``None``: no plots).
     csv_dir
@@ -118,10 +125,14 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
     elif isinstance(scenario, str):
         parts += [f'scenario: {scenario}', '']
     parts.append(metric_table({label: rm}))
-    if data.run_info.get('mode') == 'lockstep' or (
-            isinstance(scenario, dict) and scenario.get('mode') == 'lockstep'):
-        parts += ['', 'note: lock-step run; late/missed commands are judged on the receive '
-                  'times of the recorder (the plant itself waits for every command)']
+    if rm.lockstep:
+        parts += ['', 'note: lock-step run: the plant waits for every command, so none is '
+                  "late; the receive lag is the recorder's (its receive times), not the "
+                  "graph's"]
+    if rm.target_source:
+        parts += ['', f'targets from {rm.target_source}; settling times from the setpoint '
+                  'change and from the end of its reference ramp; swing (spatial) = angle of '
+                  'the cable from the vertical']
     if rm.faults:
         parts += ['', 'faults:'] + [f'- {f}' for f in rm.faults[:20]]
         if len(rm.faults) > 20:
@@ -176,13 +187,26 @@ def _num(v: float) -> str:
     return 'n/a' if not math.isfinite(v) else f'{v:.4g}'
 
 
-def info_text(bag: Path) -> str:
-    """``bag info``: path, duration, counts per topic, run info summary."""
+def info_text(bag: Path) -> tuple[str, bool]:
+    """``bag info``: path, graph duration, counts per topic, run info, check of the file.
+
+    Returns
+    -------
+    tuple
+        ``(text, ok)``; ``ok`` is False when the file does not match ``metadata.yaml``
+        (truncated, corrupted, other counts).
+    """
     info = bag_info(bag)
+    check = check_bag(bag, info)
     start = info.start_ns * 1e-9
+    graph_ns = check.graph_duration_ns()
+    mode = info.run_info.get('mode')
     lines = [f'bag:       {info.path}', f'file:      {info.mcap.name} '
              f'({info.mcap.stat().st_size / 1e6:.2f} MB)',
-             f'duration:  {info.duration_ns * 1e-9:.3f} s',
+             'duration:  ' + (f'{graph_ns * 1e-9:.3f} s of graph time (header stamps'
+                              + (f', {mode}' if mode else '') + ')'
+                              if graph_ns is not None else 'n/a (no stamped message)'),
+             f'recorded:  {info.duration_ns * 1e-9:.3f} s of wall time (receive times)',
              f"start:     {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(start))} UTC "
              f'({info.start_ns} ns)',
              f'messages:  {info.message_count}',
@@ -194,7 +218,15 @@ def info_text(bag: Path) -> str:
     width = max((len(t) for t in info.topics), default=10)
     for t, ty in info.topics.items():
         lines.append(f'  {t:<{width}}  {info.counts[t]:>9}  {ty}')
-    return '\n'.join(lines) + '\n'
+    if check.problems:
+        lines.append(f'check:     FAILED, the file does not match {info.path.name}/'
+                     'metadata.yaml:')
+        lines += [f'  - {p}' for p in check.problems]
+        if not check.complete:
+            lines.append(f'  recover what is readable with: crane-sil bag reindex {info.path}')
+    else:
+        lines.append('check:     ok (the file is complete; its counts match metadata.yaml)')
+    return '\n'.join(lines) + '\n', not check.problems
 
 
 #: History depth of replay publishers on volatile topics: a local setting, compatible with any
@@ -233,7 +265,7 @@ def _rclpy_qos(specs: list[QosSpec]) -> Any:
 
 def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
            loop: bool = False, wait_subscribers: float = 0.0,
-           progress: Callable[[str], None] | None = None) -> int:
+           progress: Callable[[str], None] | None = None, domain_id: int | None = None) -> int:
     """Republish a bag's messages with their recorded timing and QoS.
 
     Parameters
@@ -246,6 +278,8 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
         Start over at the end until interrupted.
     wait_subscribers
         Wait up to this long [s] until every publisher has a subscriber.
+    domain_id
+        ``ROS_DOMAIN_ID`` to publish on (default: the environment's).
 
     Returns
     -------
@@ -266,7 +300,9 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
                 for t in info.metadata.get('topics_with_message_count') or []}
     msgs = [(m.log_time, m.topic, m.data) for m in read_raw(bag, chosen)]
     msgs.sort(key=lambda m: m[0])
-    rclpy.init(args=None)
+    if domain_id is not None and not 0 <= domain_id <= 232:
+        raise ParameterError(f'--domain: ROS_DOMAIN_ID must be 0-232, got {domain_id}')
+    rclpy.init(args=None, domain_id=domain_id)
     published = 0
     try:
         node = Node('crane_replay')
@@ -348,14 +384,15 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise ParameterError(f'--rate must be >= 0, got {args.rate}')
     n = replay(Path(args.bag), rate=args.rate, topics=args.topics, loop=args.loop,
                wait_subscribers=args.wait_subscribers,
-               progress=lambda s: print(s, flush=True))
+               progress=lambda s: print(s, flush=True), domain_id=args.domain)
     print(f'published {n} messages', flush=True)
     return 0
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    print(info_text(Path(args.bag)), end='')
-    return 0
+    text, ok = info_text(Path(args.bag))
+    print(text, end='')
+    return 0 if ok else 1
 
 
 def _cmd_reindex(args: argparse.Namespace) -> int:
@@ -370,7 +407,7 @@ def register(subparsers: Any) -> None:
     """Add ``analyze``, ``compare``, ``replay`` and ``bag {info,reindex}`` to ``crane-sil``."""
     p = subparsers.add_parser('analyze', help='metrics table (Markdown), plots, CSV of a bag',
                               description=analyze_bag.__doc__.split('\n')[0])
-    p.add_argument('bag', help='bag directory (or its .mcap)')
+    p.add_argument('bag', help='bag directory (or its .mcap), or a run directory (uses its bag/)')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write PNG figures here')
     p.add_argument('--csv', type=Path, metavar='DIR', help='write one CSV per topic here')
     p.set_defaults(func=_guard(_cmd_analyze))
@@ -390,11 +427,18 @@ def register(subparsers: Any) -> None:
     p.add_argument('--loop', action='store_true', help='repeat until Ctrl-C')
     p.add_argument('--wait-subscribers', type=float, default=0.0, metavar='S',
                    help='wait up to S seconds for a subscriber on every topic')
+    p.add_argument('--domain', type=int, metavar='ID',
+                   help='ROS_DOMAIN_ID to publish on (default: $ROS_DOMAIN_ID, else 0); keep '
+                        'it apart from a running graph, or its nodes get both streams')
     p.set_defaults(func=_guard(_cmd_replay))
 
     p = subparsers.add_parser('bag', help='bag tools: info, reindex')
     sub = p.add_subparsers(dest='bag_command', metavar='{info,reindex}')
-    q = sub.add_parser('info', help='duration, counts per topic, run info')
+    q = sub.add_parser('info', help='graph duration, counts per topic, run info, file check',
+                       description='Print what a bag holds: its graph-time duration (header '
+                                   'stamps), message counts per topic, the run it comes from, '
+                                   'and a check of the file against metadata.yaml (exit 1 '
+                                   'when the file is truncated or its counts differ).')
     q.add_argument('bag')
     q.set_defaults(func=_guard(_cmd_info))
     q = sub.add_parser('reindex', help='rebuild index and metadata.yaml of a killed recording')
