@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import pytest
@@ -67,6 +68,25 @@ def test_initial_target_is_applied_at_the_first_state():
     out = ctl.step(0, [0.0] * 12)
     assert out.applied_setpoints == [(0, {0: 2.0, 1: 3.0, 2: 4.0})]
     assert ctl.reference.targets == (2.0, 3.0, 4.0)
+
+
+def test_accepted_target_merges_setpoints_over_the_held_first_state():
+    ctl = Controller(ControllerConfig(), TUNED_GAINS, CraneParams())
+    assert all(math.isnan(v) for v in ctl.accepted_target())     # nothing known yet
+    assert ctl.push_setpoint(0, {1: 3.0})
+    got = ctl.accepted_target()
+    assert math.isnan(got[0]) and got[1] == 3.0 and math.isnan(got[2])
+    ctl.step(0, [1.0, 2.0, 5.0] + [0.0] * 9)
+    assert ctl.accepted_target() == (1.0, 3.0, 5.0)              # held x and psi known now
+    assert ctl.push_setpoint(7_000_000, {0: 4.0, 2: 6.0})        # future: accepted already
+    assert ctl.accepted_target() == (4.0, 3.0, 6.0)
+
+
+def test_a_full_queue_accepts_nothing():
+    ctl = Controller(ControllerConfig(max_pending_setpoints=1), TUNED_GAINS, CraneParams())
+    assert ctl.push_setpoint(5, {0: 1.0})
+    assert not ctl.push_setpoint(6, {0: 2.0})
+    assert ctl.accepted_target()[0] == 1.0
 
 
 def test_afbhsmc_pipeline_applies_lambda1():

@@ -48,6 +48,8 @@ def step_run(tmp_path_factory):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
+    from rclpy.qos import QoSProfile
+
     from crane_ros import names
     from crane_ros.nodes.common import QOS_SETPOINT
 
@@ -62,6 +64,8 @@ def step_run(tmp_path_factory):
         refs = probe.collect(JointState, names.TOPIC_REFERENCE)
         surf = probe.collect(Float64MultiArray, names.TOPIC_SURFACES)
         faults = probe.collect(String, names.TOPIC_FAULT)
+        targets = probe.collect(JointState, names.TOPIC_TARGET,
+                                QoSProfile(depth=100, durability=QOS_SETPOINT.durability))
         graph = Proc(_graph_cmd(['plant', 'controller']), env, tmp / 'graph.log')
         try:
             assert wait_for(lambda: sp.get_subscription_count() > 0, 30.0), graph.output()
@@ -69,25 +73,32 @@ def step_run(tmp_path_factory):
             bad = [(['trolley_x'], [math.nan]), (['swing_x'], [1.0]), (['bridge_y'], [1e6]),
                    (['trolley_x', 'bridge_y'], [1.0])]
             for i, (n, v) in enumerate(bad):
-                sp.publish(_setpoint(n, v))
-                assert wait_for(lambda: graph.output().count('setpoint rejected') > i, 20.0), \
+                sp.publish(_setpoint(n, v, 1000 + i))
+                assert wait_for(lambda i=i: graph.output().count('setpoint rejected') > i,
+                                20.0), \
                     graph.output()[-3000:]
             # the valid setpoint applies from a future stamp: the run is deterministic
             assert wait_for(lambda: joints, 20.0)
             t_sp = (_stamp_ns(joints[-1]) // MS + 2000) * MS
             sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0], t_sp))
             done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= t_sp + 16_000 * MS)
-                            or faults, 240.0)
+                            or _failures(faults), 240.0)
             assert done, graph.output()[-3000:]
         finally:
             graph.stop()
         yield {'joints': list(joints), 'swings': list(swings), 'cmds': list(cmds),
                'refs': list(refs), 'surf': list(surf), 'faults': list(faults),
-               'log': graph.log_path.read_text(errors='replace'), 't_sp': t_sp}
+               'log': graph.log_path.read_text(errors='replace'), 't_sp': t_sp,
+               'targets': list(targets)}
+
+
+def _failures(faults) -> list[str]:
+    """Faults other than the answers to refused setpoints."""
+    return [m.data for m in faults if 'setpoint_rejected' not in m.data]
 
 
 def test_step_converges_in_the_real_graph(step_run):
-    assert not step_run['faults'], [m.data for m in step_run['faults']]
+    assert not _failures(step_run['faults'])
     t_sp = step_run['t_sp']
     joints = {_stamp_ns(m): m for m in step_run['joints']}
     swings = {_stamp_ns(m): m for m in step_run['swings']}
@@ -153,9 +164,29 @@ def test_rejected_setpoints_are_logged_with_reasons(step_run):
     log = step_run['log']
     for reason in ('non-finite', 'unknown joint names', 'outside the workspace', 'positions'):
         assert reason in log, reason
+    # ... and answered on /crane/fault, each naming the stamp of the setpoint it refuses
+    rejected = [m.data for m in step_run['faults'] if 'setpoint_rejected' in m.data]
+    assert len(rejected) == 4, rejected
+    for i, (text, reason) in enumerate(zip(rejected, ('non-finite', 'unknown joint names',
+                                                      'outside the workspace', 'positions'))):
+        assert text.startswith('crane_controller: setpoint_rejected: ') and reason in text
+        assert text.endswith(f'(stamp {1000 + i} ns)'), text
     # the reference held the first state until the valid setpoint applied
     before = [m for m in step_run['refs'] if _stamp_ns(m) < step_run['t_sp']]
     assert before and all(list(m.position) == [0.0, 0.0, 0.0] for m in before)
+
+
+def test_accepted_setpoints_are_answered_on_the_target_topic(step_run):
+    from crane_ros import names
+    targets = step_run['targets']
+    assert targets, step_run['log'][-2000:]
+    assert all(list(m.name) == list(names.ACTUATED_JOINTS) for m in targets)
+    # at the start: the held first state (stamped with it, no setpoint answered yet); then the
+    # valid setpoint, stamped with its stamp; the refused ones are never answered here
+    assert list(targets[0].position) == [0.0, 0.0, 0.0] and _stamp_ns(targets[0]) == 0
+    assert list(targets[-1].position) == [10.0, 10.0, 15.0]
+    assert _stamp_ns(targets[-1]) == step_run['t_sp']
+    assert not any(1000 <= _stamp_ns(m) < 1004 for m in targets)
 
 
 def test_surfaces_layout(step_run):

@@ -259,7 +259,8 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     assert plant['m_c'] == 5000.0   # shared model parameters copied from /**
     ctl = params['crane_controller']['ros__parameters']
     assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'trapezoid'
-    assert ctl['initial_target'] == [10.0, 5.0, 15.0]
+    assert ctl['initial_target'] == []   # the t = 0 setpoint goes over /crane/setpoint
+    assert graph.initial_setpoint(sc) == [10.0, 5.0, 15.0]
     assert ctl['lambda1_timeout'] == graph.LOCKSTEP_LAMBDA1_WAIT   # lock-step: wait for it
     dist = params['crane_disturbance']['ros__parameters']
     assert dist['pulse_joint'] == [p.joint for p in sc.disturbance.pulses]
@@ -274,9 +275,8 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
 
 def test_build_params_partial_initial_target_holds_the_other_joints():
     sc = load_scenario(paths.scenario_file('operator_cycle'))
+    assert graph.initial_setpoint(sc) == [4.0, 3.0, 5.0]   # drum stays at the initial 5 rad
     params = graph.build_params(sc, _shipped(), min_subscribers=3)
-    ctl = params['crane_controller']['ros__parameters']
-    assert ctl['initial_target'] == [4.0, 3.0, 5.0]   # drum stays at the initial 5 rad
     assert 'pulse_joint' not in params['crane_disturbance']['ros__parameters']  # empty lists
 
 
@@ -558,7 +558,7 @@ def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
         swing = _raw(d / 'bag', '/crane/swing_states')
         states.append(({stamp_from_cdr(m): m for m in raw},
                        {stamp_from_cdr(m): m for m in swing}))
-        assert len(_raw(d / 'bag', '/crane/setpoint')) == 2   # t = 1 s and 2 s, sent by us
+        assert len(_raw(d / 'bag', '/crane/setpoint')) == 3   # t = 0, 1 and 2 s, sent by us
         assert len(_raw(d / 'bag', '/crane/disturbance')) == 2   # one pulse: two edges
     fallbacks = [d for d in dirs
                  if 'nominal gains in force' in (next((d / 'logs').glob('plant_controller*.log'))
@@ -593,7 +593,7 @@ def _children(pid: int) -> list[int]:
 
 def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
     """Start crane-sil; return once its progress shows graph time >= ``until_t``."""
-    log = open(tmp_path / 'launcher.log', 'w+')
+    log = open(tmp_path / 'launcher.log', 'w+')  # noqa: SIM115 (returned, closed by caller)
     proc = subprocess.Popen(_cli(*args, '--progress', 'plain', '--progress-interval', '0.2'),
                             env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + timeout
@@ -610,7 +610,7 @@ def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
 @pytest.mark.integration
 @needs_nodes
 def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
-    proc, log = _start_and_wait(tmp_path, freeenv, [
+    proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     children = _children(proc.pid)
@@ -633,15 +633,15 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
 @needs_nodes
 def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     """SIGKILL the controller (its own process here): exit 1, the message names it."""
-    proc, log = _start_and_wait(tmp_path, freeenv, [
+    proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_1_step', '--controller', 'bhsmc', '--mode', 'lockstep',
         '--layout', 'plant;controller;recorder', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     run_dir = _run_dir(tmp_path / 'runs')
     argv = yaml.safe_load((run_dir / 'run_info.yaml').read_text())['processes']['controller']
     ctl = [p for p in _children(proc.pid)
-           if open(f'/proc/{p}/cmdline').read().split('\0')[:len(argv)] == argv
-           or 'crane_controller' in open(f'/proc/{p}/cmdline').read()]
+           if Path(f'/proc/{p}/cmdline').read_text().split('\0')[:len(argv)] == argv
+           or 'crane_controller' in Path(f'/proc/{p}/cmdline').read_text()]
     assert len(ctl) == 1
     children = _children(proc.pid)
     os.kill(ctl[0], signal.SIGKILL)
@@ -690,7 +690,7 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
 @needs_nodes
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
-    log = open(tmp_path / 'up.log', 'w+')
+    log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
     up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
                                str(tmp_path / 'runs'), '--progress', 'plain'),
                           env=env, stdout=log, stderr=subprocess.STDOUT, text=True)

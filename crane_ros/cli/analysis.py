@@ -405,21 +405,22 @@ def _cmd_reindex(args: argparse.Namespace) -> int:
 
 def register(subparsers: Any) -> None:
     """Add ``analyze``, ``compare``, ``replay`` and ``bag {info,reindex}`` to ``crane-sil``."""
-    p = subparsers.add_parser('analyze', help='metrics table (Markdown), plots, CSV of a bag',
+    p = subparsers.add_parser('analyze', help='metrics table, plots and CSV of a run or bag',
                               description=analyze_bag.__doc__.split('\n')[0])
     p.add_argument('bag', help='bag directory (or its .mcap), or a run directory (uses its bag/)')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write PNG figures here')
     p.add_argument('--csv', type=Path, metavar='DIR', help='write one CSV per topic here')
     p.set_defaults(func=_guard(_cmd_analyze))
 
-    p = subparsers.add_parser('compare', help='side-by-side metrics and overlay plots',
+    p = subparsers.add_parser('compare', help='side-by-side metrics and overlay plots of bags',
                               description=compare_bags.__doc__.split('\n')[0])
     p.add_argument('bags', nargs='+', help='bag directories')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write overlay PNGs here')
     p.add_argument('--labels', nargs='+', help='run labels (default: bag names)')
     p.set_defaults(func=_guard(_cmd_compare))
 
-    p = subparsers.add_parser('replay', help='republish a bag with recorded timing and QoS',
+    p = subparsers.add_parser('replay', help='republish a bag with its timing and QoS (for '
+                                             'RViz, Foxglove, your own nodes)',
                               description=replay.__doc__.split('\n')[0])
     p.add_argument('bag')
     p.add_argument('--rate', type=float, default=1.0, help='time scale (0: as fast as possible)')
@@ -432,7 +433,8 @@ def register(subparsers: Any) -> None:
                         'it apart from a running graph, or its nodes get both streams')
     p.set_defaults(func=_guard(_cmd_replay))
 
-    p = subparsers.add_parser('bag', help='bag tools: info, reindex')
+    p = subparsers.add_parser('bag', help='bag tools: info (with a file check), reindex (repair '
+                                          'a killed recording)')
     sub = p.add_subparsers(dest='bag_command', metavar='{info,reindex}')
     q = sub.add_parser('info', help='graph duration, counts per topic, run info, file check',
                        description='Print what a bag holds: its graph-time duration (header '

@@ -70,7 +70,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``run``, ``up``, ``setpoint`` and ``status`` to the crane-sil parser."""
     p = subparsers.add_parser(
-        'run', help='run a scenario, record a bag, print the metrics',
+        'run', help='run a scenario for its duration: record a bag, print metrics and plots',
         description='Start the node graph for SCENARIO (a file or a shipped name), run it '
                     'for its duration, record a bag, stop the graph, print the metrics table '
                     'and write the plots next to the bag.')
@@ -83,16 +83,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_run)
 
     p = subparsers.add_parser(
-        'up', help='start the graph and keep it running until Ctrl-C',
+        'up', help='start a crane that you command (setpoint, status) until Ctrl-C',
         description='Start the node graph (real time by default) and run until Ctrl-C; '
-                    'command it with "crane-sil setpoint", watch it with "crane-sil status".')
+                    'command it with "crane-sil setpoint", watch it with "crane-sil status". '
+                    'It records a bag unless --no-record. Recoverable faults (a command '
+                    'time-out, a stale state) and refused setpoints are reported as warnings '
+                    'and the graph goes on; it exits 0 after Ctrl-C, 1 if a node died or a '
+                    'fatal fault ended it.')
     p.add_argument('scenario', nargs='?', help='optional scenario (initial state, controller, '
                                                'setpoints over time); default: hold position')
     _graph_options(p, mode_default=None)
     p.set_defaults(func=cmd_up)
 
     p = subparsers.add_parser(
-        'setpoint', help='command a running graph (targets of trolley, bridge, drum)',
+        'setpoint', help='send targets (trolley, bridge, drum) to a running graph; waits for '
+                         'the controller to accept or refuse them',
         description='Publish a setpoint to the graph started by "crane-sil up" or "run" '
                     '(found through its state file unless --domain or --run is given) and '
                     'wait for the controller\'s answer: prints "accepted: ..." and exits 0, '
@@ -109,7 +114,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_setpoint)
 
     p = subparsers.add_parser(
-        'status', help='show the latest state of a running graph',
+        'status', help='print the latest joint and swing states of a running graph',
         description='Print the latest joint and swing states of a running graph.')
     _target_options(p)
     p.add_argument('--timeout', type=float, default=5.0, metavar='S',

@@ -12,6 +12,26 @@ import sys
 
 __all__ = ['build_parser', 'main']
 
+#: What ``crane-sil --help`` says (the module docstring is for developers).
+DESCRIPTION = """\
+Simulate the 6-DOF overhead crane of the paper with its BHSMC / AFBHSMC / LQR controllers as a
+ROS 2 node graph, record every run as a bag, and analyse the bags.
+
+Start here:
+  crane-sil run paper_5_1_step      run the paper's Section 5.1 scenario: records a bag under
+                                    runs/<scenario>-<controller>-<UTC time>/, prints the metrics
+                                    table and writes the plots next to it
+  crane-sil analyze runs/<run dir>  metrics and plots of a recorded run (or of its bag)
+
+Drive a crane yourself: "crane-sil up" in one terminal, then "crane-sil setpoint --trolley 5"
+(it prints "accepted: ..." or why the controller refused it) and "crane-sil status" in another.
+"""
+
+EPILOG = """\
+Exit codes: 0 success, 1 the run or command failed (the reason is printed), 2 refused input,
+130/143 interrupted. "crane-sil COMMAND --help" describes each command and its options.
+"""
+
 #: Modules that contribute sub-commands, in help order.
 COMMAND_MODULES = (
     'crane_ros.cli.launch',     # run, up, setpoint, status
@@ -23,10 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
     """Build the ``crane-sil`` argument parser with every available sub-command."""
     from crane_ros import __version__
 
-    parser = argparse.ArgumentParser(prog='crane-sil', description=__doc__,
+    parser = argparse.ArgumentParser(prog='crane-sil', description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--version', action='version', version=f'crane_ros {__version__}')
-    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', title='commands')
     for modname in COMMAND_MODULES:
         try:
             module = importlib.import_module(modname)

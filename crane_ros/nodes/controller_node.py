@@ -151,14 +151,12 @@ class ControllerNode(Node):
             self._warned[key] = now
             self.get_logger().warning(text)
 
-    def _fault(self, code: str, text: str, *, error: bool = True) -> None:
+    def _fault(self, code: str, text: str, *, log: bool = True) -> None:
         msg = String()
         msg.data = f'crane_controller: {code}: {text}'
         self.pub_fault.publish(msg)
-        if error:
+        if log:
             self.get_logger().error(msg.data)
-        else:
-            self.get_logger().warning(msg.data)
 
     def _publish_target(self, stamp: int) -> None:
         """``/crane/target``: the full accepted target, stamped ``stamp``."""
@@ -325,8 +323,9 @@ class ControllerNode(Node):
     def _reject(self, stamp: int, reason: str) -> None:
         """Answer a refused setpoint on /crane/fault (a recoverable fault: target kept)."""
         self.n_rejected_setpoints += 1
-        self._fault('setpoint_rejected', f'{reason}; previous target kept (stamp {stamp} ns)',
-                    error=False)
+        text = f'{reason}; previous target kept (stamp {stamp} ns)'
+        self.get_logger().warning(f'setpoint rejected: {text}')
+        self._fault('setpoint_rejected', text, log=False)
 
     def _on_setpoint(self, msg: JointState) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
