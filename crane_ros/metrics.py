@@ -202,7 +202,8 @@ def step_metrics(t: np.ndarray, y: np.ndarray, target: float, *, t_start: float 
     sel = t >= t_start
     t, y = t[sel] - t_start, y[sel]
     if len(t) == 0:
-        return StepMetrics(target, math.nan, *([math.nan] * 5), t_start=t_start)
+        return StepMetrics(target, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                           t_start=t_start)
     y0 = float(y[0]) if initial is None else float(initial)
     sse = steady_state_error(t, y, target, config.final_window)
     if abs(target - y0) < config.min_step:
@@ -221,7 +222,7 @@ def abs_stats(x: np.ndarray) -> tuple[float, float]:
     x = np.asarray(x, dtype=float)
     if x.shape[0] == 0:
         nan = np.full(x.shape[1:], math.nan)
-        return (nan, nan) if x.ndim > 1 else (math.nan, math.nan)
+        return (nan, nan) if x.ndim > 1 else (math.nan, math.nan)  # type: ignore[return-value]
     return np.nanmax(np.abs(x), axis=0), np.sqrt(np.nanmean(x * x, axis=0))
 
 
@@ -230,7 +231,8 @@ def total_variation(x: np.ndarray) -> np.ndarray | float:
     x = np.asarray(x, dtype=float)
     if x.shape[0] < 2:
         return np.zeros(x.shape[1:]) if x.ndim > 1 else 0.0
-    return np.nansum(np.abs(np.diff(x, axis=0)), axis=0)
+    out: np.ndarray | float = np.nansum(np.abs(np.diff(x, axis=0)), axis=0)
+    return out
 
 
 def surfaces_array(data: np.ndarray) -> np.ndarray:
@@ -356,11 +358,12 @@ def spatial_swing(thx: np.ndarray, thy: np.ndarray) -> np.ndarray:
     """Angle of the cable from the vertical [rad]: ``arccos(cos thx cos thy)``.
 
     The cable direction of the model is ``(sin thx, sin thy cos thx, cos thy cos thx)``
-    (:mod:`crane_ros.model`); to second order this is ``hypot(thx, thy)`` (0.5 % apart at
-    10 deg per axis).
+    (:mod:`crane_ros.model`); to second order this is ``hypot(thx, thy)`` (0.25 % apart at
+    10 deg on both axes).
     """
     c = np.cos(np.asarray(thx, dtype=float)) * np.cos(np.asarray(thy, dtype=float))
-    return np.arccos(np.clip(c, -1.0, 1.0))
+    out: np.ndarray = np.arccos(np.clip(c, -1.0, 1.0))
+    return out
 
 
 def _columns(td: Any, joints: Sequence[str]) -> np.ndarray:
@@ -531,7 +534,7 @@ def _is_lockstep(data: Any) -> bool:
     if mode is None and isinstance(scenario, Mapping):
         mode = scenario.get('mode')
     if mode is not None:
-        return mode == 'lockstep'
+        return bool(mode == 'lockstep')
     clock = data.get(names.TOPIC_CLOCK)
     return clock is not None and len(clock) > 0
 

@@ -46,6 +46,19 @@ def test_setpoint_answer(kind, stamp_seen, payload, want):
     assert setpoint_answer(1234, {'trolley_x': 3.0}, kind, stamp_seen, payload) == want
 
 
+@pytest.mark.parametrize('info, readers', [
+    ({}, 1), ({'layout': 'plant,controller'}, 1),
+    ({'layout': 'plant,controller;fuzzy_tuner;recorder'}, 2),
+    ({'layout': 'plant,controller,recorder', 'parameters': {'crane_recorder': {
+        'ros__parameters': {'topics': ['/crane/joint_states']}}}}, 1),
+    ({'layout': 'recorder;plant,controller', 'parameters': {'crane_recorder': {
+        'ros__parameters': {'topics': ['/crane/setpoint']}}}}, 2),
+    ({'layout': None, 'parameters': 'bad'}, 1)])
+def test_setpoint_readers_from_the_run_info(info, readers):
+    from crane_ros.cli.launch import setpoint_readers
+    assert setpoint_readers(info) == readers
+
+
 @pytest.mark.parametrize('text, stamp', [
     ('x; previous target kept (stamp 0 ns)', 0), ('(stamp 17 ns)  ', 17),
     ('(stamp -3 ns)', -3), ('stamp 17 ns', None), ('(stamp 17 ns) more', None), ('', None)])

@@ -253,7 +253,7 @@ class McapScan:
                 import zstandard
                 raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
             elif comp == 'lz4':
-                import lz4.frame
+                import lz4.frame  # type: ignore[import-untyped]
                 raw = lz4.frame.decompress(data)
             else:
                 self._fail(f'unsupported chunk compression {comp!r}')
@@ -501,8 +501,9 @@ def read_raw(bag: Path, topics: Iterable[str] | None = None, *,
     scan = McapScan(mcap)
     cache: dict[int, tuple[str, str] | None] = {}
     for cid, seq, lt, pt, data in scan.messages():
-        entry = cache.get(cid, False)
-        if entry is False:
+        if cid in cache:
+            entry = cache[cid]
+        else:
             ch = scan.channels.get(cid)
             if ch is None:
                 raise BagFormatError(f'{mcap}: message on unknown channel {cid}')
@@ -578,13 +579,13 @@ class _Cursor:
         self.align(4)
         (v,) = struct.unpack_from(self.e + 'I', self.buf, self.o)
         self.o += 4
-        return v
+        return int(v)
 
     def i32(self) -> int:
         self.align(4)
         (v,) = struct.unpack_from(self.e + 'i', self.buf, self.o)
         self.o += 4
-        return v
+        return int(v)
 
     def string(self) -> str:
         n = self.u32()
@@ -696,7 +697,8 @@ class TopicData:
         """Return the column of joint/label ``name`` of ``field`` (KeyError if absent)."""
         if name not in self.names:
             raise KeyError(f'{self.topic}: no column {name!r} (have {list(self.names)})')
-        return self.fields[field][:, self.names.index(name)]
+        out: np.ndarray = self.fields[field][:, self.names.index(name)]
+        return out
 
 
 @dataclasses.dataclass
@@ -720,7 +722,8 @@ class BagData:
     def t(self, topic: str, which: str = 'stamp') -> np.ndarray:
         """Seconds since ``t0_ns`` of the topic's stamps (or ``which='log_time'``)."""
         td = self.topics[topic]
-        return (getattr(td, which) - self.t0_ns) * 1e-9
+        out: np.ndarray = (getattr(td, which) - self.t0_ns) * 1e-9
+        return out
 
 
 def _empty(topic: str, msgtype: str) -> TopicData:
@@ -800,9 +803,9 @@ def _slow_arrays(msgtype: str, datas: Sequence[bytes]
         for f in ('position', 'velocity', 'effort'):
             arr = np.full((n, len(names)), np.nan)
             for i, (m, v) in enumerate(zip(metas, floats)):
-                vals = v[f]
-                if len(vals) == len(m['names']):
-                    arr[i, [col[nm] for nm in m['names']]] = vals
+                got = v[f]
+                if len(got) == len(m['names']):
+                    arr[i, [col[nm] for nm in m['names']]] = got
             fields[f] = arr
     elif msgtype == 'std_msgs/msg/Float64MultiArray':
         width = max(len(v['data']) for v in floats)
@@ -863,7 +866,7 @@ def load_bag(bag: Path, topics: Iterable[str] | None = None, *,
         if b is False:
             ch = scan.channels.get(cid)
             b = buckets.get(ch.topic) if ch else None
-            if b is not None and not b[0]:
+            if b is not None and ch is not None and not b[0]:
                 sch = scan.schemas.get(ch.schema_id)
                 b = (sch.name if sch else '', b[1], b[2], b[3])
                 buckets[ch.topic] = b

@@ -260,7 +260,7 @@ def _rclpy_qos(specs: list[QosSpec]) -> Any:
     for name, ns in (('deadline', q.deadline_ns), ('lifespan', q.lifespan_ns)):
         if ns:
             kw[name] = Duration(nanoseconds=ns)
-    return QoSProfile(**kw)
+    return QoSProfile(**kw)  # type: ignore[no-untyped-call]
 
 
 def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
@@ -340,7 +340,7 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
     except KeyboardInterrupt:
         pass
     finally:
-        rclpy.try_shutdown()
+        rclpy.try_shutdown()  # type: ignore[attr-defined]
     return published
 
 
@@ -403,17 +403,21 @@ def _cmd_reindex(args: argparse.Namespace) -> int:
     return 0
 
 
+def _first_line(fn: Callable[..., Any]) -> str:
+    return (fn.__doc__ or '').strip().split('\n')[0]
+
+
 def register(subparsers: Any) -> None:
     """Add ``analyze``, ``compare``, ``replay`` and ``bag {info,reindex}`` to ``crane-sil``."""
     p = subparsers.add_parser('analyze', help='metrics table, plots and CSV of a run or bag',
-                              description=analyze_bag.__doc__.split('\n')[0])
+                              description=_first_line(analyze_bag))
     p.add_argument('bag', help='bag directory (or its .mcap), or a run directory (uses its bag/)')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write PNG figures here')
     p.add_argument('--csv', type=Path, metavar='DIR', help='write one CSV per topic here')
     p.set_defaults(func=_guard(_cmd_analyze))
 
     p = subparsers.add_parser('compare', help='side-by-side metrics and overlay plots of bags',
-                              description=compare_bags.__doc__.split('\n')[0])
+                              description=_first_line(compare_bags))
     p.add_argument('bags', nargs='+', help='bag directories')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write overlay PNGs here')
     p.add_argument('--labels', nargs='+', help='run labels (default: bag names)')
@@ -421,7 +425,7 @@ def register(subparsers: Any) -> None:
 
     p = subparsers.add_parser('replay', help='republish a bag with its timing and QoS (for '
                                              'RViz, Foxglove, your own nodes)',
-                              description=replay.__doc__.split('\n')[0])
+                              description=_first_line(replay))
     p.add_argument('bag')
     p.add_argument('--rate', type=float, default=1.0, help='time scale (0: as fast as possible)')
     p.add_argument('--topics', nargs='+', help='only these topics')

@@ -14,7 +14,7 @@ from typing import Any
 from crane_ros import names, paths
 
 __all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
-           'setpoint_answer']
+           'setpoint_answer', 'setpoint_readers']
 
 DEFAULT_SCENARIO = 'paper_5_1_step'
 
@@ -237,6 +237,34 @@ def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
     return int(state['domain_id']), state
 
 
+def setpoint_readers(run_info: dict[str, Any]) -> int:
+    """Subscriptions of ``/crane/setpoint`` a graph has, from its run info (at least 1).
+
+    The controller, and the recorder when the layout has one that records the topic: the
+    CLI keeps its setpoint until all of them have it (a recorder discovered after the CLI's
+    publisher went would miss it).
+    """
+    layout = str(run_info.get('layout') or '')
+    nodes = {k.strip() for group in layout.split(';') for k in group.split(',')}
+    if 'recorder' not in nodes:
+        return 1
+    params = run_info.get('parameters')
+    rec = params.get('crane_recorder', {}) if isinstance(params, dict) else {}
+    topics = rec.get('ros__parameters', {}).get('topics') if isinstance(rec, dict) else None
+    return 2 if not isinstance(topics, list) or names.TOPIC_SETPOINT in topics else 1
+
+
+def _run_info(run_dir: str | None) -> dict[str, Any]:
+    import yaml
+    if not run_dir:
+        return {}
+    try:
+        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError):
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
 class _Client:
     """A short-lived rclpy node on the graph's domain."""
 
@@ -379,10 +407,12 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
             QoSProfile(depth=100))
         pub = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
 
+        readers = setpoint_readers(_run_info(info.get('run_dir')))
+
         def matched() -> bool:
-            # every reader of /crane/setpoint the graph shows (controller, recorder) matched,
-            # and the controller's answers reach this node
-            return (pub.get_subscription_count() >= max(1, node.count_subscribers(
+            # every reader of /crane/setpoint (controller, recorder) matched, and the
+            # controller's answers reach this node
+            return (pub.get_subscription_count() >= max(readers, node.count_subscribers(
                         names.TOPIC_SETPOINT))
                     and sub_target.get_publisher_count() >= 1
                     and sub_fault.get_publisher_count() >= max(1, node.count_publishers(

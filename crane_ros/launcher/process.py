@@ -282,7 +282,7 @@ class ProcessManager:
                 child.signal(signal.SIGSTOP)
             if frozen and settled is None:
                 time.sleep(min(freeze, timeout / 5))
-            elif frozen:
+            elif frozen and settled is not None:
                 t_min = time.monotonic() + min(freeze, 0.1)
                 t_max = time.monotonic() + max(settle_timeout, min(freeze, timeout / 5))
                 while time.monotonic() < t_max and (time.monotonic() < t_min or not settled()):
@@ -317,5 +317,5 @@ class ProcessManager:
     def __enter__(self) -> ProcessManager:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
