@@ -8,7 +8,6 @@ agree on the state count.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 import re
 import signal
@@ -36,6 +35,7 @@ REJECTION = ('crane_controller: setpoint_rejected: target 100.0 for trolley_x ou
     ('target', 1234, (3.5, 2.0, 5.0), None),             # same stamp, other values
     ('target', 1234, (3.0,), (True, 'trolley_x=3')),     # only the joints asked about
     ('target', 1234, (), None),
+    ('target', 1234, (3.0, float('nan'), 5.0), (True, 'trolley_x=3, bridge_y=held, drum_psi=5')),
     ('fault', None, REJECTION, (False, 'target 100.0 for trolley_x outside the workspace '
                                        '[-1, 30]; previous target kept (stamp 1234 ns)')),
     ('fault', None, REJECTION.replace('1234', '1235'), None),
@@ -148,6 +148,13 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
             while time.monotonic() < deadline and up.poll() is None and not state.exists():
                 time.sleep(0.2)
             assert state.exists(), log_path.read_text()
+            status = None
+            while time.monotonic() < deadline and up.poll() is None:
+                status = subprocess.run(_cli('status', '--timeout', '5'), env=env,
+                                        capture_output=True, text=True, timeout=60)
+                if status.returncode == 0:
+                    break
+            assert status is not None and status.returncode == 0, log_path.read_text()
             wanted = [0.5 + 0.25 * k for k in range(10)]
             for k, x in enumerate(wanted):
                 sp = subprocess.run(_cli('setpoint', '--trolley', f'{x:g}', '--bridge',
@@ -199,10 +206,10 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}
     scenario = tmp_path / 'short.yaml'
     scenario.write_text(yaml.safe_dump({
-        'name': 'short', 'mode': 'lockstep', 'duration': 2.0, 'seed': 1,
+        'name': 'short', 'mode': 'lockstep', 'duration': 3.0, 'seed': 1,
         'controller': {'type': 'bhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'},
         'initial_state': [0, 0, 5.0, 0, 0, 0],
-        'setpoints': [{'t': 0.0, 'trolley_x': 1.0}, {'t': 1.0, 'bridge_y': 0.5}]}))
+        'setpoints': [{'t': 0.0, 'trolley_x': 0.3}, {'t': 1.0, 'bridge_y': 0.2}]}))
     out = tmp_path / 'runs'
     proc = subprocess.run(_cli('run', str(scenario), '--out', str(out)), env=env,
                           capture_output=True, text=True, timeout=300)
@@ -230,9 +237,10 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     sp = data[names.TOPIC_SETPOINT]
     assert [int(s) for s in sp.stamp] == [0, 1_000_000_000]
     tg = data[names.TOPIC_TARGET]
-    assert int(tg.stamp[0]) == 0 and tuple(tg.fields['position'][0]) == (1.0, 0.0, 5.0)
-    assert tuple(tg.fields['position'][-1]) == (1.0, 0.5, 5.0)
+    assert int(tg.stamp[0]) == 0 and tuple(tg.fields['position'][0]) == (0.3, 0.0, 5.0)
+    assert tuple(tg.fields['position'][-1]) == (0.3, 0.2, 5.0)
     assert rm.target_source == names.TOPIC_TARGET
-    assert rm.step['trolley_x'].target == 1.0 and rm.step['trolley_x'].t_start == 0.0
-    assert rm.step['bridge_y'].target == 0.5 and rm.step['bridge_y'].t_start == 1.0
-    assert math.isfinite(rm.steps['trolley_x'][0].ramp_end)
+    assert rm.step['trolley_x'].target == 0.3 and rm.step['trolley_x'].t_start == 0.0
+    assert rm.step['bridge_y'].target == 0.2 and rm.step['bridge_y'].t_start == 1.0
+    ramp = rm.steps['trolley_x'][0].ramp_end       # the S-curve reference of 0.3 m: < 2 s
+    assert 0.5 < ramp < 2.0, rm.steps['trolley_x']

@@ -9,9 +9,15 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from crane_ros import names, paths
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+
+    from crane_ros.launcher.runner import RunOptions
+    from crane_ros.scenario import Scenario
 
 __all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
            'setpoint_answer', 'setpoint_readers']
@@ -67,7 +73,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help='seconds to wait for the first state (default 60)')
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``run``, ``up``, ``setpoint`` and ``status`` to the crane-sil parser."""
     p = subparsers.add_parser(
         'run', help='run a scenario for its duration: record a bag, print metrics and plots',
@@ -140,7 +146,8 @@ def _err(text: str) -> int:
     return 2
 
 
-def _options(args: argparse.Namespace, sc, scenario_file: str | None, *, open_ended: bool):
+def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, *,
+             open_ended: bool) -> RunOptions:
     from crane_ros.launcher import graph
     from crane_ros.launcher.runner import RunOptions
 
@@ -155,7 +162,8 @@ def _options(args: argparse.Namespace, sc, scenario_file: str | None, *, open_en
         analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
 
 
-def _load(args: argparse.Namespace, default: dict[str, Any] | None = None):
+def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
+          ) -> tuple[Scenario, str | None]:
     from crane_ros.scenario import load_scenario, parse_scenario
 
     if args.scenario is None and default is not None:
@@ -164,7 +172,7 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None):
     return load_scenario(path), str(path)
 
 
-def _overrides(args: argparse.Namespace, sc):
+def _overrides(args: argparse.Namespace, sc: Scenario) -> Scenario:
     sc = sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
                            duration=getattr(args, 'duration', None))
     import dataclasses
@@ -177,7 +185,8 @@ def _overrides(args: argparse.Namespace, sc):
     return sc
 
 
-def _start(args: argparse.Namespace, *, open_ended: bool, default=None) -> int:
+def _start(args: argparse.Namespace, *, open_ended: bool,
+           default: dict[str, Any] | None = None) -> int:
     from crane_ros.launcher.runner import run
     from crane_ros.scenario import ScenarioError
 
@@ -274,7 +283,7 @@ class _Client:
             info.get('discovery_range') or 'LOCALHOST')
         self.name = name
 
-    def __enter__(self):
+    def __enter__(self) -> _Client:
         import rclpy
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -285,7 +294,7 @@ class _Client:
         self.executor.add_node(self.node)
         return self
 
-    def spin_until(self, predicate, timeout: float) -> bool:
+    def spin_until(self, predicate: Callable[[], object], timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if predicate():
@@ -293,7 +302,7 @@ class _Client:
             self.executor.spin_once(timeout_sec=0.05)
         return bool(predicate())
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         try:
             self.node.destroy_node()
         finally:
@@ -326,7 +335,8 @@ def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen
             i = names.ACTUATED_JOINTS.index(joint)
             if i >= len(pos) or pos[i] != value:
                 return None
-        return True, ', '.join(f'{j}={v:g}' for j, v in zip(names.ACTUATED_JOINTS, pos))
+        return True, ', '.join(f'{j}={v:g}' if math.isfinite(v) else f'{j}=held'
+                               for j, v in zip(names.ACTUATED_JOINTS, pos))
     fault = parse_fault(str(payload))
     if fault.rejection and fault.setpoint_stamp == stamp:
         return False, fault.text
@@ -398,13 +408,18 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
         deadline = time.monotonic() + args.timeout
         node = c.node
+
+        def on_target(m: Any) -> None:
+            answers.append(('target', stamp_to_ns(m.header.stamp), tuple(m.position)))
+
+        def on_fault(m: Any) -> None:
+            answers.append(('fault', None, m.data))
+
         sub_target = node.create_subscription(
-            JointState, names.TOPIC_TARGET,
-            lambda m: answers.append(('target', stamp_to_ns(m.header.stamp), tuple(m.position))),
+            JointState, names.TOPIC_TARGET, on_target,
             QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        sub_fault = node.create_subscription(
-            String, names.TOPIC_FAULT, lambda m: answers.append(('fault', None, m.data)),
-            QoSProfile(depth=100))
+        sub_fault = node.create_subscription(String, names.TOPIC_FAULT, on_fault,
+                                             QoSProfile(depth=100))
         pub = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
 
         readers = setpoint_readers(_run_info(info.get('run_dir')))
@@ -412,7 +427,7 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
         def matched() -> bool:
             # every reader of /crane/setpoint (controller, recorder) matched, and the
             # controller's answers reach this node
-            return (pub.get_subscription_count() >= max(readers, node.count_subscribers(
+            return bool(pub.get_subscription_count() >= max(readers, node.count_subscribers(
                         names.TOPIC_SETPOINT))
                     and sub_target.get_publisher_count() >= 1
                     and sub_fault.get_publisher_count() >= max(1, node.count_publishers(
@@ -424,7 +439,9 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return 1
         stamp = _graph_stamp(c, min(left(), 2.0))
-        if stamp is None:      # no state yet: a small stamp, on arrival once the graph runs
+        if stamp is None:
+            # no state yet (the graph waits at its start gate): a small unique stamp, in the
+            # past once the graph runs (real time; lock-step: from its first millisecond)
             stamp = 1 + time.time_ns() % 999_999
         latched = [s for k, s, _ in answers if k == 'target' and s is not None]
         if latched and stamp <= max(latched):
@@ -468,10 +485,11 @@ def cmd_status(args: argparse.Namespace) -> int:
 
     latest: dict[str, JointState] = {}
     with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
+        def keep(topic: str) -> Callable[[Any], None]:
+            return lambda m: latest.__setitem__(topic, m)
+
         for topic in (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES):
-            c.node.create_subscription(JointState, topic,
-                                       lambda m, t=topic: latest.__setitem__(t, m),
-                                       QoSProfile(depth=1))
+            c.node.create_subscription(JointState, topic, keep(topic), QoSProfile(depth=1))
         ok = c.spin_until(lambda: len(latest) == 2, args.timeout)
     where = f'ROS_DOMAIN_ID {domain_id}'
     if info.get('run_dir'):
@@ -495,7 +513,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
-def _at(seq, i: int) -> float | None:
+def _at(seq: Sequence[float], i: int) -> float | None:
     try:
         v = float(seq[i])
     except (IndexError, TypeError):

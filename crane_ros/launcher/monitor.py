@@ -136,7 +136,8 @@ def parse_fault(raw: str, graph_time: float = 0.0) -> Fault:
 class Monitor(Node):
     """Counters, latest state and faults of a running graph; setpoint publisher."""
 
-    def __init__(self, *, lockstep: bool, context=None, name: str = 'crane_sil'):
+    def __init__(self, *, lockstep: bool, context: rclpy.Context | None = None,
+                 name: str = 'crane_sil') -> None:
         super().__init__(name, context=context)
         self.lockstep = lockstep
         self.t0_ns: int | None = 0 if lockstep else None
@@ -278,7 +279,7 @@ class Monitor(Node):
                 except Exception:
                     pass
                 setattr(self, attr, None)
-        super().destroy_node()
+        super().destroy_node()  # type: ignore[no-untyped-call]
 
     # ------------------------------------------------------------------ queries
     @property
@@ -349,7 +350,7 @@ class MonitorContext:
         except Exception:
             pass
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
