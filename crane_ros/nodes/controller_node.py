@@ -24,9 +24,11 @@ Thin node over :class:`crane_ros.controller.Controller`:
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Sequence
 import math
 import sys
 import time
+from typing import Any
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
@@ -119,7 +121,7 @@ class ControllerNode(Node):
                                      QOS_DEFAULT, raw=True)
 
         # state join: stamp -> [joint (pos, vel) | None, swing (pos, vel) | None]
-        self._pending: OrderedDict[int, list] = OrderedDict()
+        self._pending: OrderedDict[int, list[Any]] = OrderedDict()
         self._last_stamp: int | None = None     # stamp of the last state computed
         self._fault_code: str | None = None     # latched control-law fault
         self._stale = False
@@ -233,7 +235,7 @@ class ControllerNode(Node):
             self._lam_publishers = (count, now)
         return count
 
-    def _compute(self, stamp: int, x: list[float], lam) -> None:
+    def _compute(self, stamp: int, x: list[float], lam: Sequence[float] | None) -> None:
         self._last_stamp = stamp
         starting = not self.ctl.started
         try:
@@ -282,7 +284,7 @@ class ControllerNode(Node):
     def _prev_stamp(self) -> int:
         return self._last_stamp if self._last_stamp is not None else -1
 
-    def _lambda1_for(self, stamp: int):
+    def _lambda1_for(self, stamp: int) -> Sequence[float] | None:
         """lambda1 for the state at ``stamp`` (the one stamped k-1), or None (not yet)."""
         want = self._prev_stamp()
         if self.lockstep:
@@ -291,7 +293,7 @@ class ControllerNode(Node):
             return self._fresh_lambda1(stamp) or self._nominal(stamp)
         return self._fresh_lambda1(stamp)
 
-    def _fresh_lambda1(self, stamp: int):
+    def _fresh_lambda1(self, stamp: int) -> Sequence[float] | None:
         if self._lam_valid is None:
             return None
         lam_stamp, lam = self._lam_valid
@@ -302,7 +304,7 @@ class ControllerNode(Node):
             self.get_logger().info('lambda1 is back: fuzzy-tuned gains in force')
         return lam
 
-    def _nominal(self, stamp: int):
+    def _nominal(self, stamp: int) -> Sequence[float]:
         self.n_nominal_fallbacks += 1
         if not self._nominal_since:
             self._nominal_since = True
