@@ -438,7 +438,7 @@ class Scenario:
 
     @property
     def initial_target(self) -> dict[str, float]:
-        """Targets of the setpoint at t = 0 (given to the controller as a parameter)."""
+        """Targets of the setpoint at t = 0 (the launcher publishes it before the plant starts)."""
         if self.setpoints and self.setpoints[0].t == 0.0:
             return self.setpoints[0].as_dict
         return {}

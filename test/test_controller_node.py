@@ -44,11 +44,10 @@ def _setpoint(names_, positions, stamp_ns=0):
 @pytest.fixture(scope='module')
 def step_run(tmp_path_factory):
     """One lock-step run of the 5.1 step (12 s graph time) with bad setpoints first."""
+    from rclpy.qos import QoSProfile
     from rosgraph import Proc, ros_env
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
-
-    from rclpy.qos import QoSProfile
 
     from crane_ros import names
     from crane_ros.nodes.common import QOS_SETPOINT

@@ -259,7 +259,8 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     assert plant['m_c'] == 5000.0   # shared model parameters copied from /**
     ctl = params['crane_controller']['ros__parameters']
     assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'trapezoid'
-    assert ctl['initial_target'] == []   # the t = 0 setpoint goes over /crane/setpoint
+    # the t = 0 setpoint goes over /crane/setpoint (an empty list is left out of the file)
+    assert ctl.get('initial_target', []) in ([], '')
     assert graph.initial_setpoint(sc) == [10.0, 5.0, 15.0]
     assert ctl['lambda1_timeout'] == graph.LOCKSTEP_LAMBDA1_WAIT   # lock-step: wait for it
     dist = params['crane_disturbance']['ros__parameters']

@@ -478,7 +478,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         domain_id, info = _target_domain(args)
     except LookupError as exc:
         return _err(str(exc))
-    from rclpy.qos import QoSProfile
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
 
     from crane_ros.nodes.common import stamp_to_ns
@@ -490,7 +490,14 @@ def cmd_status(args: argparse.Namespace) -> int:
 
         for topic in (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES):
             c.node.create_subscription(JointState, topic, keep(topic), QoSProfile(depth=1))
-        ok = c.spin_until(lambda: len(latest) == 2, args.timeout)
+        # the controller's latched answer: the target it tracks
+        c.node.create_subscription(JointState, names.TOPIC_TARGET, keep(names.TOPIC_TARGET),
+                                   QoSProfile(depth=1,
+                                              durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        states = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
+        ok = c.spin_until(lambda: all(t in latest for t in states), args.timeout)
+        if ok:
+            c.spin_until(lambda: names.TOPIC_TARGET in latest, 0.5)
     where = f'ROS_DOMAIN_ID {domain_id}'
     if info.get('run_dir'):
         where += f", run {info['run_dir']}"
@@ -510,6 +517,10 @@ def cmd_status(args: argparse.Namespace) -> int:
             vals = [_at(msg.position, i), _at(msg.velocity, i), _at(msg.effort, i)]
             cells = ' | '.join(f'{v:>12.5g}' if v is not None else f'{"":>12}' for v in vals)
             print(f'| {name:<12} | {cells} |')
+    target = latest.get(names.TOPIC_TARGET)
+    if target is not None:
+        print('target: ' + ', '.join(f'{j}={v:g}' for j, v in zip(target.name, target.position))
+              + f' (answering the setpoint stamped {stamp_to_ns(target.header.stamp)} ns)')
     return 0
 
 
