@@ -369,8 +369,8 @@ def _graph_stamp(c: _Client, timeout: float) -> int | None:
 def cmd_setpoint(args: argparse.Namespace) -> int:
     """``crane-sil setpoint``: publish targets to a running graph and wait for the answer.
 
-    The setpoint is stamped with the graph time of the latest state (in the past when it
-    arrives: it applies on arrival, and the stamp identifies it). The publisher stays until
+    The setpoint is stamped just after the latest state (graph time; it applies at the next
+    state, on arrival, and the stamp identifies it). The publisher stays until
     the controller answered: ``/crane/target`` with that stamp (accepted) or a
     ``setpoint_rejected`` fault naming it. Exit 0 accepted, 1 rejected or no answer, 2 bad
     input.
@@ -438,11 +438,14 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
                   f'{where} within {args.timeout:g} s (is the graph running?)',
                   file=sys.stderr)
             return 1
+        # Between the latest state and the next (states are 1 ms apart): it applies at the
+        # next state, and off the millisecond grid the launcher's own setpoints use, with the
+        # pid telling two operators apart.
+        offset = 1 + os.getpid() % 999_998
         stamp = _graph_stamp(c, min(left(), 2.0))
-        if stamp is None:
-            # no state yet (the graph waits at its start gate): a small unique stamp, in the
-            # past once the graph runs (real time; lock-step: from its first millisecond)
-            stamp = 1 + time.time_ns() % 999_999
+        # no state yet (the graph waits at its start gate): a stamp in the first millisecond,
+        # in the past once the graph runs
+        stamp = offset if stamp is None else stamp + offset
         latched = [s for k, s, _ in answers if k == 'target' and s is not None]
         if latched and stamp <= max(latched):
             stamp = max(latched) + 1          # unique: never the stamp of an older answer

@@ -48,7 +48,6 @@ from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use
 from crane_ros.launcher.process import ChildExit, ProcessManager
 from crane_ros.launcher.progress import Progress
-from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = [
@@ -394,7 +393,6 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
 
 def _recorded_states(bag: Path) -> int | None:
     """``/crane/joint_states`` messages in the bag's metadata.yaml (None: not readable)."""
-    from crane_ros import names
     from crane_ros.bag.metadata import BagFormatError, read_metadata
     try:
         info = read_metadata(bag)
@@ -464,7 +462,7 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                         tty=options.tty, interval=options.progress_interval,
                         lockstep=sc.mode == 'lockstep')
     pending = list(sc.timed_setpoints)
-    initial = dict(zip(ACTUATED_JOINTS, graph.initial_setpoint(sc)))
+    initial = dict(zip(names.ACTUATED_JOINTS, graph.initial_setpoint(sc)))
     own: set[int] = set()             # stamps of the setpoints this launcher sent
     initial_stamp: int | None = None
     t_start = time.monotonic()
