@@ -244,3 +244,13 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     assert rm.step['bridge_y'].target == 0.2 and rm.step['bridge_y'].t_start == 1.0
     ramp = rm.steps['trolley_x'][0].ramp_end       # the S-curve reference of 0.3 m: < 2 s
     assert 0.5 < ramp < 2.0, rm.steps['trolley_x']
+
+
+@pytest.mark.integration
+def test_setpoint_without_a_graph_times_out_with_exit_1(rosenv):
+    res = subprocess.run(_cli('setpoint', '--trolley', '1', '--domain', rosenv['ROS_DOMAIN_ID'],
+                              '--timeout', '1'), env=rosenv, capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert 'no controller answering /crane/setpoint' in res.stderr
+    assert f"ROS_DOMAIN_ID {rosenv['ROS_DOMAIN_ID']}" in res.stderr
