@@ -29,6 +29,7 @@ from __future__ import annotations
 import bisect
 import importlib
 import logging
+from pathlib import Path
 import time
 from typing import Any
 
@@ -70,7 +71,8 @@ _HOLD_BACK_NS = 2_000_000
 def msg_class(msgtype: str) -> type:
     """Import the Python class of ``pkg/msg/Type``."""
     pkg, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    cls: type = getattr(importlib.import_module(f'{pkg}.msg'), name)
+    return cls
 
 
 def subscription_qos(topic: str) -> QoSProfile:
@@ -100,7 +102,7 @@ class RecorderNode(Node):
         run_info = load_run_info(p.run_info_file, p)
         run_info['recorder'] = dict(to_dict(p), bag_path=bag_path)
         try:
-            self.writer = BagWriter(bag_path, compression=p.compression,
+            self.writer = BagWriter(Path(bag_path), compression=p.compression,
                                     chunk_size=p.chunk_size, flush_interval=p.flush_interval,
                                     run_info=run_info)
         except BagExistsError as exc:
