@@ -68,6 +68,11 @@ class PlantConfig:
     recorder_wait_timeout: float = field(
         default=10.0, metadata=_doc('lock-step: stop waiting for a recorder whose progress '
                                    'stalls this long (wall) [s]'))
+    lockstep_end: float = field(
+        default=0.0, metadata=_doc('lock-step: no step after the state at this graph time, '
+                                   "so a run ends exactly there and the recorder's tail "
+                                   'is complete (the launcher sets the duration); 0: '
+                                   'never [s]'))
 
     def __post_init__(self) -> None:
         require_in('mode', self.mode, ('realtime', 'lockstep'))
@@ -86,6 +91,7 @@ class PlantConfig:
                                  f'(the recorder reports every 50 states), got '
                                  f'{self.recorder_window}')
         require_positive('recorder_wait_timeout', self.recorder_wait_timeout)
+        require_nonnegative('lockstep_end', self.lockstep_end)
 
 
 @dataclass

@@ -78,6 +78,7 @@ LAUNCHER_OWNED: dict[str, str] = {
     'initial_velocity': "the scenario's 'initial_velocity'",
     'initial_target': "the first entry of 'setpoints'",
     'min_subscribers': 'the launcher (it counts the nodes it starts)',
+    'lockstep_end': "the scenario's 'duration'",
     'controller_type': "'controller.type'",
     'gain_set': "'controller.gain_set'",
     'trajectory': "'controller.trajectory'",

@@ -100,6 +100,7 @@ class RunOptions:
     stop_timeout: float = 5.0         # [s wall] for the whole ordered shutdown
     freeze_time: float = 0.5          # [s wall] producers SIGSTOPped so the recorder catches up
     tail_timeout: float = 5.0         # [s wall] at most frozen until the recorder has the tail
+    tail_grace: float = 1.0           # [s wall] lock-step: then for the other topics' tails
     analyze: bool = True
     tty: bool | None = None
     progress_interval: float = 5.0
@@ -323,6 +324,10 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
         min_subs = 2 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
         params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
                                     run_info_file=run_dir / 'run_info.yaml')
+        if sc.mode == 'lockstep' and not options.open_ended:
+            # the plant takes no step after the run's last state: nothing is produced that
+            # the bag could miss, and the writers stay alive to repair what the recorder lags
+            params['crane_plant']['ros__parameters']['lockstep_end'] = float(sc.duration)
         params_file = graph.write_params(params, run_dir / 'params.yaml')
         specs = graph.process_specs(layout, params_file)
         info = {
@@ -573,8 +578,19 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
         # Stop the graph first (within the budget), then take the monitor down. Frozen
         # producers first, until the recorder has the last state this monitor saw.
         recording = result.bag is not None and mon.started
+        freeze = options.freeze_time
+        if recording and sc.mode == 'lockstep' and not options.open_ended:
+            # The plant stopped at the end by itself (lockstep_end): wait with every process
+            # running (a frozen writer cannot resend what a lagging recorder's transport
+            # dropped: measured, a frozen 2 s run lost its last 250 states), then stop
+            # without freezing.
+            tail_end = time.monotonic() + options.tail_timeout
+            while time.monotonic() < tail_end and not mon.recorder_caught_up():
+                time.sleep(0.02)
+            time.sleep(min(options.tail_grace, max(0.0, tail_end - time.monotonic())))
+            freeze = 0.0
         result.exits.extend(manager.stop(
-            options.stop_timeout, freeze=options.freeze_time,
+            options.stop_timeout, freeze=freeze,
             settled=mon.recorder_caught_up if recording else None,
             settle_timeout=options.tail_timeout))
         result.last_stamp_ns = mon.last_stamp_ns

@@ -237,7 +237,9 @@ class ControllerNode(Node):
 
     def _compute(self, stamp: int, x: list[float], lam: Sequence[float] | None) -> None:
         self._last_stamp = stamp
-        starting = not self.ctl.started
+        # at the start the held axes become known: answer again if the target had gaps
+        starting = not self.ctl.started and (
+            self._answered is None or any(math.isnan(v) for v in self.ctl.accepted_target()))
         try:
             out = self.ctl.step(stamp, x, lam)
         except ControllerFault as exc:
@@ -245,8 +247,7 @@ class ControllerNode(Node):
             self._fault(exc.code, f'{exc.message}; commanding stopped at stamp {stamp} ns')
             return
         if starting:
-            # the held axes are known now: the target in full (the first state's stamp when
-            # no setpoint was answered yet)
+            # the target in full (the first state's stamp when no setpoint was answered yet)
             self._publish_target(stamp if self._answered is None else self._answered)
         if out.resync_gap_ns:
             self.get_logger().warning(

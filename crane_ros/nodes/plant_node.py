@@ -101,6 +101,8 @@ class PlantNode(Node):
                                  QOS_DEFAULT)
         self.pacer: RecorderPacer | None = None
         self._paced = False                 # lock-step: a command waits for the recorder
+        self._end_ns = round(self.cfg.lockstep_end * 1e9) if self.lockstep else 0
+        self._ended = False
         if self.lockstep:
             self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
                                        self.cfg.recorder_wait_timeout)
@@ -180,6 +182,14 @@ class PlantNode(Node):
         return out[0], out[1], (top + 1) * _HIST_BIN_NS / 1000, n
 
     def _step(self, command_fresh: bool | None = None) -> None:
+        if self._end_ns and self._stamp() >= self._end_ns:
+            # lock-step end (set by the launcher): the last state stays published, the
+            # process stays alive, so every subscriber gets (and can repair) the tail
+            if not self._ended:
+                self._ended = True
+                self.get_logger().info(f'lock-step end at {self._stamp() * 1e-9:.3f} s: '
+                                       'no further step')
+            return
         res = self.sim.advance(command_fresh=command_fresh)
         self._applied = res.applied
         if res.fault is not None:
@@ -217,12 +227,12 @@ class PlantNode(Node):
                     self._paced_step()
                 return
             waited = now - self._waiting_since
-            if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
-                # Degraded lock-step: step on the wall timer with safe hold until a command
-                # answers the current state again (paced on the recorder like normal steps).
-                if self.pacer.may_step(self._stamp() + DT_NS, now) \
-                        or self._recorder_stalled(now):
-                    self._step(command_fresh=False)
+            # Degraded lock-step: step on the wall timer with safe hold until a command
+            # answers the current state again (paced on the recorder like normal steps).
+            if (self.sim.holding or waited > self.cfg.lockstep_wall_timeout) and (
+                    self.pacer.may_step(self._stamp() + DT_NS, now)
+                    or self._recorder_stalled(now)):
+                self._step(command_fresh=False)
             return
         behind = self._behind()
         if behind > _MAX_CATCH_UP:
