@@ -89,6 +89,14 @@ def test_tail_report_names_the_exact_loss(states, recorded, lost, warned):
                '8000000 ns)' in said[0]
 
 
+@pytest.mark.parametrize('value', [-1.0, float('nan')])
+def test_lockstep_end_refuses_bad_values(value):
+    from crane_ros.params import ParameterError
+    from crane_ros.plant import PlantConfig
+    with pytest.raises(ParameterError, match='lockstep_end'):
+        PlantConfig(lockstep_end=value)
+
+
 def test_run_directory_names_scenario_and_controller(tmp_path):
     from crane_ros.launcher.runner import make_run_dir
     d = make_run_dir(tmp_path, 'paper_5_1_step-afbhsmc')
@@ -221,6 +229,9 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['rosbag2_bagfile_information']['topics_with_message_count']}
     assert result['states'] == result['states_recorded'] == counts[names.TOPIC_JOINT_STATES]
+    assert result['states'] == 3001             # 0 .. 3 s: the plant stops at the duration
+    for topic in (names.TOPIC_SWING_STATES, names.TOPIC_EFFORT_COMMAND, names.TOPIC_REFERENCE):
+        assert counts[topic] == 3001, (topic, counts)   # no topic loses its tail
     assert result['states_lost'] == 0 and 'lost' not in proc.stderr
     data = load_bag(run_dir / 'bag')
     js = data[names.TOPIC_JOINT_STATES]
