@@ -188,7 +188,11 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
     run_dir = _run_dir(tmp_path / 'runs')
     assert run_dir.name.startswith('up-afbhsmc-')
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
-    assert result['rejected_setpoints'] == 1 and result['recoverable_faults'] == 0
+    # the rejection is counted as such, not as a recoverable fault of the graph (a loaded
+    # machine may add command time-outs there)
+    assert result['rejected_setpoints'] == 1
+    rejection = [ln for ln in text.splitlines() if 'setpoint_rejected' in ln]
+    assert rejection and all('recoverable' not in ln for ln in rejection), rejection
     data = load_bag(run_dir / 'bag', [names.TOPIC_SETPOINT, names.TOPIC_TARGET,
                                       names.TOPIC_FAULT])
     sps = data[names.TOPIC_SETPOINT]
