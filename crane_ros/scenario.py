@@ -61,6 +61,8 @@ __all__ = [
     'scenario_to_dict',
 ]
 
+T = TypeVar('T')
+
 MODES = ('realtime', 'lockstep')
 CONTROLLER_TYPES = ('bhsmc', 'afbhsmc', 'lqr')
 GAIN_SETS = ('tuned', 'paper')
@@ -76,6 +78,7 @@ LAUNCHER_OWNED: dict[str, str] = {
     'initial_velocity': "the scenario's 'initial_velocity'",
     'initial_target': "the first entry of 'setpoints'",
     'min_subscribers': 'the launcher (it counts the nodes it starts)',
+    'lockstep_end': "the scenario's 'duration'",
     'controller_type': "'controller.type'",
     'gain_set': "'controller.gain_set'",
     'trajectory': "'controller.trajectory'",
@@ -439,7 +442,7 @@ class Scenario:
 
     @property
     def initial_target(self) -> dict[str, float]:
-        """Targets of the setpoint at t = 0 (given to the controller as a parameter)."""
+        """Targets of the setpoint at t = 0 (the launcher publishes it before the plant starts)."""
         if self.setpoints and self.setpoints[0].t == 0.0:
             return self.setpoints[0].as_dict
         return {}

@@ -263,7 +263,9 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     assert plant['m_c'] == 5000.0   # shared model parameters copied from /**
     ctl = params['crane_controller']['ros__parameters']
     assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'trapezoid'
-    assert ctl['initial_target'] == [10.0, 5.0, 15.0]
+    # the t = 0 setpoint goes over /crane/setpoint (an empty list is left out of the file)
+    assert ctl.get('initial_target', []) in ([], '')
+    assert graph.initial_setpoint(sc) == [10.0, 5.0, 15.0]
     assert ctl['lambda1_timeout'] == graph.LOCKSTEP_LAMBDA1_WAIT   # lock-step: wait for it
     dist = params['crane_disturbance']['ros__parameters']
     assert dist['pulse_joint'] == [p.joint for p in sc.disturbance.pulses]
@@ -278,9 +280,8 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
 
 def test_build_params_partial_initial_target_holds_the_other_joints():
     sc = load_scenario(paths.scenario_file('operator_cycle'))
+    assert graph.initial_setpoint(sc) == [4.0, 3.0, 5.0]   # drum stays at the initial 5 rad
     params = graph.build_params(sc, _shipped(), min_subscribers=3)
-    ctl = params['crane_controller']['ros__parameters']
-    assert ctl['initial_target'] == [4.0, 3.0, 5.0]   # drum stays at the initial 5 rad
     assert 'pulse_joint' not in params['crane_disturbance']['ros__parameters']  # empty lists
 
 
@@ -563,7 +564,7 @@ def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
         swing = _raw(d / 'bag', '/crane/swing_states')
         states.append(({stamp_from_cdr(m): m for m in raw},
                        {stamp_from_cdr(m): m for m in swing}))
-        assert len(_raw(d / 'bag', '/crane/setpoint')) == 2   # t = 1 s and 2 s, sent by us
+        assert len(_raw(d / 'bag', '/crane/setpoint')) == 3   # t = 0, 1 and 2 s, sent by us
         assert len(_raw(d / 'bag', '/crane/disturbance')) == 2   # one pulse: two edges
     fallbacks = [d for d in dirs
                  if 'nominal gains in force' in (next((d / 'logs').glob('plant_controller*.log'))
@@ -598,7 +599,7 @@ def _children(pid: int) -> list[int]:
 
 def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
     """Start crane-sil; return once its progress shows graph time >= ``until_t``."""
-    log = open(tmp_path / 'launcher.log', 'w+')  # noqa: SIM115
+    log = open(tmp_path / 'launcher.log', 'w+')  # noqa: SIM115 (returned, closed by caller)
     proc = subprocess.Popen(_cli(*args, '--progress', 'plain', '--progress-interval', '0.2'),
                             env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + timeout
@@ -645,8 +646,8 @@ def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     run_dir = _run_dir(tmp_path / 'runs')
     argv = yaml.safe_load((run_dir / 'run_info.yaml').read_text())['processes']['controller']
     ctl = [p for p in _children(proc.pid)
-           if open(f'/proc/{p}/cmdline').read().split('\0')[:len(argv)] == argv  # noqa: SIM115
-           or 'crane_controller' in open(f'/proc/{p}/cmdline').read()]  # noqa: SIM115
+           if Path(f'/proc/{p}/cmdline').read_text().split('\0')[:len(argv)] == argv
+           or 'crane_controller' in Path(f'/proc/{p}/cmdline').read_text()]
     assert len(ctl) == 1
     children = _children(proc.pid)
     os.kill(ctl[0], signal.SIGKILL)
@@ -695,7 +696,7 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
 @needs_nodes
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
-    log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115
+    log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
     up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
                                str(tmp_path / 'runs'), '--progress', 'plain'),
                           env=env, stdout=log, stderr=subprocess.STDOUT, text=True)

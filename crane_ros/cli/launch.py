@@ -9,11 +9,18 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from crane_ros import names, paths
 
-__all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register']
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+
+    from crane_ros.launcher.runner import RunOptions
+    from crane_ros.scenario import Scenario
+
+__all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
+           'setpoint_answer', 'setpoint_readers']
 
 DEFAULT_SCENARIO = 'paper_5_1_step'
 
@@ -66,10 +73,10 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help='seconds to wait for the first state (default 60)')
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``run``, ``up``, ``setpoint`` and ``status`` to the crane-sil parser."""
     p = subparsers.add_parser(
-        'run', help='run a scenario, record a bag, print the metrics',
+        'run', help='run a scenario for its duration: record a bag, print metrics and plots',
         description='Start the node graph for SCENARIO (a file or a shipped name), run it '
                     'for its duration, record a bag, stop the graph, print the metrics table '
                     'and write the plots next to the bag.')
@@ -82,19 +89,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_run)
 
     p = subparsers.add_parser(
-        'up', help='start the graph and keep it running until Ctrl-C',
+        'up', help='start a crane that you command (setpoint, status) until Ctrl-C',
         description='Start the node graph (real time by default) and run until Ctrl-C; '
-                    'command it with "crane-sil setpoint", watch it with "crane-sil status".')
+                    'command it with "crane-sil setpoint", watch it with "crane-sil status". '
+                    'It records a bag unless --no-record. Recoverable faults (a command '
+                    'time-out, a stale state) and refused setpoints are reported as warnings '
+                    'and the graph goes on; it exits 0 after Ctrl-C, 1 if a node died or a '
+                    'fatal fault ended it.')
     p.add_argument('scenario', nargs='?', help='optional scenario (initial state, controller, '
                                                'setpoints over time); default: hold position')
     _graph_options(p, mode_default=None)
     p.set_defaults(func=cmd_up)
 
     p = subparsers.add_parser(
-        'setpoint', help='command a running graph (targets of trolley, bridge, drum)',
+        'setpoint', help='send targets (trolley, bridge, drum) to a running graph; waits for '
+                         'the controller to accept or refuse them',
         description='Publish a setpoint to the graph started by "crane-sil up" or "run" '
-                    '(found through its state file unless --domain or --run is given). '
-                    'Targets apply on arrival.')
+                    '(found through its state file unless --domain or --run is given) and '
+                    'wait for the controller\'s answer: prints "accepted: ..." and exits 0, '
+                    'or prints the reason and exits 1 (rejected, e.g. out of the workspace, '
+                    'or no answer within --timeout). Targets apply on arrival; joints not '
+                    'given keep their target.')
     for joint, opts in _JOINT_OPTIONS.items():
         unit = 'rad' if joint == 'drum_psi' else 'm'
         p.add_argument(*opts, dest=joint, type=float, metavar=unit.upper(),
@@ -105,7 +120,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_setpoint)
 
     p = subparsers.add_parser(
-        'status', help='show the latest state of a running graph',
+        'status', help='print the latest joint and swing states of a running graph',
         description='Print the latest joint and swing states of a running graph.')
     _target_options(p)
     p.add_argument('--timeout', type=float, default=5.0, metavar='S',
@@ -131,7 +146,8 @@ def _err(text: str) -> int:
     return 2
 
 
-def _options(args: argparse.Namespace, sc, scenario_file: str | None, *, open_ended: bool):
+def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, *,
+             open_ended: bool) -> RunOptions:
     from crane_ros.launcher import graph
     from crane_ros.launcher.runner import RunOptions
 
@@ -146,7 +162,8 @@ def _options(args: argparse.Namespace, sc, scenario_file: str | None, *, open_en
         analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
 
 
-def _load(args: argparse.Namespace, default: dict[str, Any] | None = None):
+def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
+          ) -> tuple[Scenario, str | None]:
     from crane_ros.scenario import load_scenario, parse_scenario
 
     if args.scenario is None and default is not None:
@@ -155,7 +172,7 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None):
     return load_scenario(path), str(path)
 
 
-def _overrides(args: argparse.Namespace, sc):
+def _overrides(args: argparse.Namespace, sc: Scenario) -> Scenario:
     sc = sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
                            duration=getattr(args, 'duration', None))
     import dataclasses
@@ -168,7 +185,8 @@ def _overrides(args: argparse.Namespace, sc):
     return sc
 
 
-def _start(args: argparse.Namespace, *, open_ended: bool, default=None) -> int:
+def _start(args: argparse.Namespace, *, open_ended: bool,
+           default: dict[str, Any] | None = None) -> int:
     from crane_ros.launcher.runner import run
     from crane_ros.scenario import ScenarioError
 
@@ -228,6 +246,34 @@ def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
     return int(state['domain_id']), state
 
 
+def setpoint_readers(run_info: dict[str, Any]) -> int:
+    """Subscriptions of ``/crane/setpoint`` a graph has, from its run info (at least 1).
+
+    The controller, and the recorder when the layout has one that records the topic: the
+    CLI keeps its setpoint until all of them have it (a recorder discovered after the CLI's
+    publisher went would miss it).
+    """
+    layout = str(run_info.get('layout') or '')
+    nodes = {k.strip() for group in layout.split(';') for k in group.split(',')}
+    if 'recorder' not in nodes:
+        return 1
+    params = run_info.get('parameters')
+    rec = params.get('crane_recorder', {}) if isinstance(params, dict) else {}
+    topics = rec.get('ros__parameters', {}).get('topics') if isinstance(rec, dict) else None
+    return 2 if not isinstance(topics, list) or names.TOPIC_SETPOINT in topics else 1
+
+
+def _run_info(run_dir: str | None) -> dict[str, Any]:
+    import yaml
+    if not run_dir:
+        return {}
+    try:
+        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError):
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
 class _Client:
     """A short-lived rclpy node on the graph's domain."""
 
@@ -237,7 +283,7 @@ class _Client:
             info.get('discovery_range') or 'LOCALHOST')
         self.name = name
 
-    def __enter__(self):
+    def __enter__(self) -> _Client:
         import rclpy
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -248,7 +294,7 @@ class _Client:
         self.executor.add_node(self.node)
         return self
 
-    def spin_until(self, predicate, timeout: float) -> bool:
+    def spin_until(self, predicate: Callable[[], object], timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if predicate():
@@ -256,21 +302,87 @@ class _Client:
             self.executor.spin_once(timeout_sec=0.05)
         return bool(predicate())
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         try:
             self.node.destroy_node()
         finally:
             self.rclpy.try_shutdown(context=self.context)
 
 
+def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen: int | None,
+                    payload: Any) -> tuple[bool, str] | None:
+    """Whether one message answers the setpoint ``targets`` stamped ``stamp``.
+
+    Parameters
+    ----------
+    kind
+        ``'target'`` (a ``/crane/target`` message: ``payload`` = its positions, x, y, psi) or
+        ``'fault'`` (a ``/crane/fault`` text: ``payload`` = the string).
+    stamp_seen
+        The target's header stamp (``'fault'``: ignored, the stamp is read from the text).
+
+    Returns
+    -------
+    ``(True, target text)`` accepted, ``(False, reason)`` rejected, None: not an answer to it.
+    """
+    from crane_ros.launcher.monitor import parse_fault
+
+    if kind == 'target':
+        if stamp_seen != stamp:
+            return None
+        pos = list(payload)
+        for joint, value in targets.items():
+            i = names.ACTUATED_JOINTS.index(joint)
+            if i >= len(pos) or pos[i] != value:
+                return None
+        return True, ', '.join(f'{j}={v:g}' if math.isfinite(v) else f'{j}=held'
+                               for j, v in zip(names.ACTUATED_JOINTS, pos))
+    fault = parse_fault(str(payload))
+    if fault.rejection and fault.setpoint_stamp == stamp:
+        return False, fault.text
+    return None
+
+
+def _graph_stamp(c: _Client, timeout: float) -> int | None:
+    """Stamp of the latest ``/crane/joint_states`` (graph time), None if none came in time."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from crane_ros.bag.cdr import stamp_from_cdr
+
+    seen: list[int] = []
+
+    def take(data: bytes) -> None:
+        stamp = stamp_from_cdr(data)
+        if stamp is not None:
+            seen.append(stamp)
+
+    # best effort, depth 1: this short-lived reader can never hold the plant back
+    sub = c.node.create_subscription(
+        JointState, names.TOPIC_JOINT_STATES, take,
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+    c.spin_until(lambda: bool(seen), timeout)
+    c.node.destroy_subscription(sub)
+    return max(seen) if seen else None
+
+
 def cmd_setpoint(args: argparse.Namespace) -> int:
-    """``crane-sil setpoint``: publish targets to a running graph."""
+    """``crane-sil setpoint``: publish targets to a running graph and wait for the answer.
+
+    The setpoint is stamped just after the latest state (graph time; it applies at the next
+    state, on arrival, and the stamp identifies it). The publisher stays until
+    the controller answered: ``/crane/target`` with that stamp (accepted) or a
+    ``setpoint_rejected`` fault naming it. Exit 0 accepted, 1 rejected or no answer, 2 bad
+    input.
+    """
     from crane_ros.scenario import check_target, ScenarioError
 
     targets = {j: getattr(args, j) for j in names.ACTUATED_JOINTS
                if getattr(args, j) is not None}
     if not targets:
         return _err('give at least one target: --trolley M, --bridge M, --drum RAD')
+    if not math.isfinite(args.timeout) or args.timeout <= 0:
+        return _err(f'--timeout: must be a positive number of seconds, got {args.timeout:g}')
     try:
         targets = {j: check_target(j, v, key=_JOINT_OPTIONS[j][0]) for j, v in targets.items()}
         domain_id, info = _target_domain(args)
@@ -279,26 +391,87 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     except LookupError as exc:
         return _err(str(exc))
     from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
 
-    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT
+    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT, stamp_to_ns
 
-    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
-        pub = c.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
-        if not c.spin_until(lambda: pub.get_subscription_count() > 0, args.timeout):
-            print(f'crane-sil: error: no subscriber of {names.TOPIC_SETPOINT} on '
-                  f'ROS_DOMAIN_ID {domain_id} within {args.timeout:g} s (is the graph '
-                  'running?)', file=sys.stderr)
-            return 1
-        pub.publish(make_joint_state(0, list(targets), targets.values()))
-        acked = pub.wait_for_all_acked(Duration(seconds=args.timeout))
-        c.spin_until(lambda: False, 0.1)
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
-    if not acked:
-        print(f'crane-sil: error: setpoint {text} not acknowledged by the graph on '
-              f'ROS_DOMAIN_ID {domain_id}', file=sys.stderr)
+    where = f'ROS_DOMAIN_ID {domain_id}'
+    deadline = math.inf
+
+    def left() -> float:
+        return max(0.0, deadline - time.monotonic())
+
+    answers: list[tuple[str, int | None, Any]] = []
+    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
+        deadline = time.monotonic() + args.timeout
+        node = c.node
+
+        def on_target(m: Any) -> None:
+            answers.append(('target', stamp_to_ns(m.header.stamp), tuple(m.position)))
+
+        def on_fault(m: Any) -> None:
+            answers.append(('fault', None, m.data))
+
+        sub_target = node.create_subscription(
+            JointState, names.TOPIC_TARGET, on_target,
+            QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        sub_fault = node.create_subscription(String, names.TOPIC_FAULT, on_fault,
+                                             QoSProfile(depth=100))
+        pub = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+
+        readers = setpoint_readers(_run_info(info.get('run_dir')))
+
+        def matched() -> bool:
+            # every reader of /crane/setpoint (controller, recorder) matched, and the
+            # controller's answers reach this node
+            return bool(pub.get_subscription_count() >= max(readers, node.count_subscribers(
+                        names.TOPIC_SETPOINT))
+                    and sub_target.get_publisher_count() >= 1
+                    and sub_fault.get_publisher_count() >= max(1, node.count_publishers(
+                        names.TOPIC_FAULT)))
+
+        if not c.spin_until(matched, left()):
+            print(f'crane-sil: error: no controller answering {names.TOPIC_SETPOINT} on '
+                  f'{where} within {args.timeout:g} s (is the graph running?)',
+                  file=sys.stderr)
+            return 1
+        # Between the latest state and the next (states are 1 ms apart): it applies at the
+        # next state, and off the millisecond grid the launcher's own setpoints use, with the
+        # pid telling two operators apart.
+        offset = 1 + os.getpid() % 999_998
+        stamp = _graph_stamp(c, min(left(), 2.0))
+        # no state yet (the graph waits at its start gate): a stamp in the first millisecond,
+        # in the past once the graph runs
+        stamp = offset if stamp is None else stamp + offset
+        latched = [s for k, s, _ in answers if k == 'target' and s is not None]
+        if latched and stamp <= max(latched):
+            stamp = max(latched) + 1          # unique: never the stamp of an older answer
+        answers.clear()
+        pub.publish(make_joint_state(stamp, list(targets), targets.values()))
+
+        def answered() -> tuple[bool, str] | None:
+            for kind, seen, payload in answers:
+                got = setpoint_answer(stamp, targets, kind, seen, payload)
+                if got is not None:
+                    return got
+            return None
+
+        c.spin_until(lambda: answered() is not None, left())
+        result = answered()
+        # the other readers (the recorder) have it too before the publisher goes
+        pub.wait_for_all_acked(Duration(seconds=max(left(), 0.5)))
+    if result is None:
+        print(f'crane-sil: error: setpoint {text} not answered by the controller on {where} '
+              f'within {args.timeout:g} s (stamp {stamp} ns)', file=sys.stderr)
         return 1
-    print(f'setpoint sent (ROS_DOMAIN_ID {domain_id}): {text}')
+    ok, detail = result
+    if not ok:
+        print(f'crane-sil: error: setpoint {text} rejected: {detail}', file=sys.stderr)
+        return 1
+    print(f'accepted: {text} -> target {detail} (stamp {stamp * 1e-9:.3f} s, {where})')
     return 0
 
 
@@ -308,18 +481,26 @@ def cmd_status(args: argparse.Namespace) -> int:
         domain_id, info = _target_domain(args)
     except LookupError as exc:
         return _err(str(exc))
-    from rclpy.qos import QoSProfile
+    from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
 
     from crane_ros.nodes.common import stamp_to_ns
 
     latest: dict[str, JointState] = {}
     with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
+        def keep(topic: str) -> Callable[[Any], None]:
+            return lambda m: latest.__setitem__(topic, m)
+
         for topic in (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES):
-            c.node.create_subscription(JointState, topic,
-                                       lambda m, t=topic: latest.__setitem__(t, m),
-                                       QoSProfile(depth=1))
-        ok = c.spin_until(lambda: len(latest) == 2, args.timeout)
+            c.node.create_subscription(JointState, topic, keep(topic), QoSProfile(depth=1))
+        # the controller's latched answer: the target it tracks
+        c.node.create_subscription(JointState, names.TOPIC_TARGET, keep(names.TOPIC_TARGET),
+                                   QoSProfile(depth=1,
+                                              durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        states = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
+        ok = c.spin_until(lambda: all(t in latest for t in states), args.timeout)
+        if ok:
+            c.spin_until(lambda: names.TOPIC_TARGET in latest, 0.5)
     where = f'ROS_DOMAIN_ID {domain_id}'
     if info.get('run_dir'):
         where += f", run {info['run_dir']}"
@@ -339,10 +520,14 @@ def cmd_status(args: argparse.Namespace) -> int:
             vals = [_at(msg.position, i), _at(msg.velocity, i), _at(msg.effort, i)]
             cells = ' | '.join(f'{v:>12.5g}' if v is not None else f'{"":>12}' for v in vals)
             print(f'| {name:<12} | {cells} |')
+    target = latest.get(names.TOPIC_TARGET)
+    if target is not None:
+        print('target: ' + ', '.join(f'{j}={v:g}' for j, v in zip(target.name, target.position))
+              + f' (answering the setpoint stamped {stamp_to_ns(target.header.stamp)} ns)')
     return 0
 
 
-def _at(seq, i: int) -> float | None:
+def _at(seq: Sequence[float], i: int) -> float | None:
     try:
         v = float(seq[i])
     except (IndexError, TypeError):

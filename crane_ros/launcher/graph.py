@@ -44,6 +44,7 @@ __all__ = [
     'executable',
     'filter_layout',
     'format_layout',
+    'initial_setpoint',
     'load_param_files',
     'local_subscriptions',
     'node_name',
@@ -367,7 +368,10 @@ def check_workspace(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
                                     'cable limits)', source)
 
 
-def _initial_target(scenario: Scenario) -> list[float]:
+def initial_setpoint(scenario: Scenario) -> list[float]:
+    """The scenario's t = 0 setpoint as a full ``[x, y, psi]`` (a joint it does not name holds
+    its initial position), or ``[]`` without one. The launcher publishes it on
+    ``/crane/setpoint`` before the plant starts (so the bag holds it)."""
     target = scenario.initial_target
     if not target:
         return []
@@ -396,7 +400,7 @@ def build_params(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]], *
     ctl = per_node['crane_controller']
     ctl.update(controller_type=scenario.controller.type, gain_set=scenario.controller.gain_set,
                trajectory=scenario.controller.trajectory,
-               initial_target=_initial_target(scenario))
+               initial_target=[])   # the t = 0 setpoint goes over /crane/setpoint (runner)
     if scenario.mode == 'lockstep' and 'lambda1_timeout' in ctl:
         # In lock-step the controller waits this long (wall time) for the tuner's lambda1
         # before it falls back to the nominal gains; a loaded machine misses 50 ms and the

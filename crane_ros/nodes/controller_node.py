@@ -12,7 +12,9 @@ Thin node over :class:`crane_ros.controller.Controller`:
   ``/crane/controller/surfaces`` (Float64MultiArray, dims ``surface`` (s1, s2, S) x ``axis``);
 * ``/crane/setpoint`` (TRANSIENT_LOCAL): any subset of the actuated joints, validated
   (:func:`crane_ros.validation.setpoint_targets`), applied from its stamp on (stamp 0 or in the
-  past: from the next state); a rejected setpoint is logged and the previous target stays;
+  past: from the next state). Every setpoint is answered: the full accepted target on latched
+  ``/crane/target`` (stamp = the setpoint's), or ``setpoint_rejected`` with the reason and the
+  setpoint's stamp on ``/crane/fault`` (the previous target stays);
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
   ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
@@ -52,9 +54,9 @@ from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.nodes import local
 from crane_ros.nodes.local import LocalPublisher
-from crane_ros.nodes.messages import stamp_to_ns
+from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
-from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT
+from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.validation import joint_vector, Rejected, setpoint_targets
 
@@ -62,6 +64,10 @@ __all__ = ['ControllerNode', 'main']
 
 #: layout of /crane/controller/surfaces: (label, size, stride)
 _SURFACE_DIMS = (('surface', 3, 9), ('axis', 3, 3))
+
+
+def _targets_text(targets: dict[int, float]) -> str:
+    return ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))
 
 
 class ControllerNode(Node):
@@ -90,6 +96,12 @@ class ControllerNode(Node):
         self.out_ref = out(JointState, names.TOPIC_REFERENCE)
         self.out_surf = out(Float64MultiArray, names.TOPIC_SURFACES)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
+        # Setpoint feedback (DESIGN.md section 4): the accepted target, latched; stamp = the
+        # setpoint it answers. Rejections go to /crane/fault as setpoint_rejected.
+        self.pub_target = self.create_publisher(JointState, names.TOPIC_TARGET, QOS_TARGET)
+        self._answered: int | None = None      # stamp of the latest accepted setpoint
+        self._first_answered = False           # the first state's target has been published
+        self._target_had_gaps = False          # the answered target named held axes (NaN)
         # Hot path (issue 7, docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
@@ -145,11 +157,17 @@ class ControllerNode(Node):
         else:
             self._warn(key, text, period=0.0 if key == 'nominal' else 2.0)
 
-    def _fault(self, code: str, text: str) -> None:
+    def _fault(self, code: str, text: str, *, log: bool = True) -> None:
         msg = String()
         msg.data = f'crane_controller: {code}: {text}'
         self.pub_fault.publish(msg)
-        self.get_logger().error(msg.data)
+        if log:
+            self.get_logger().error(msg.data)
+
+    def _publish_target(self, stamp: int) -> None:
+        """``/crane/target``: the full accepted target, stamped ``stamp``."""
+        self.pub_target.publish(make_joint_state(stamp, names.ACTUATED_JOINTS,
+                                                 self.ctl.accepted_target()))
 
     # ----------------------------------------------------------------- states
     def _on_joint(self, data: bytes) -> None:
@@ -191,15 +209,20 @@ class ControllerNode(Node):
         return count
 
     def _publish(self, stamp: int, out: StepOutput) -> None:
+        if not self._first_answered:
+            # At the first state the held axes become known: answer again in full if no
+            # setpoint was answered yet or the answered target had gaps (held axes).
+            self._first_answered = True
+            if self._answered is None or self._target_had_gaps:
+                self._publish_target(stamp if self._answered is None else self._answered)
         if out.resync_gap_ns:
             self.get_logger().warning(
                 f'no state answered for {out.resync_gap_ns * 1e-9:.3f} s (graph time) before '
                 f'{stamp * 1e-9:.3f} s: restarted bumplessly (reference re-planned from the '
                 'measured state, integrals re-initialised)')
         for _, targets in out.applied_setpoints:
-            self.get_logger().info(
-                'setpoint applied at {:.3f} s: {}'.format(stamp * 1e-9, ', '.join(
-                    f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))))
+            self.get_logger().info(f'setpoint applied at {stamp * 1e-9:.3f} s: '
+                                   + _targets_text(targets))
         bus = self.bus
         if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
             bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
@@ -226,24 +249,30 @@ class ControllerNode(Node):
         self.kernel.add_lambda1(lam[0], lam[1])
 
     # ----------------------------------------------------------------- setpoints
+    def _reject(self, stamp: int, reason: str) -> None:
+        """Answer a refused setpoint on /crane/fault (a recoverable fault: target kept)."""
+        self.n_rejected_setpoints += 1
+        text = f'{reason}; previous target kept (stamp {stamp} ns)'
+        self.get_logger().warning(f'setpoint rejected: {text}')
+        self._fault('setpoint_rejected', text, log=False)
+
     def _on_setpoint(self, msg: JointState) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
         try:
             targets = setpoint_targets(msg.name, msg.position, names.ACTUATED_JOINTS,
                                        self.workspace)
         except Rejected as exc:
-            self.n_rejected_setpoints += 1
-            self.get_logger().warning(f'setpoint rejected, previous target kept: {exc}')
+            self._reject(stamp, str(exc))
             return
-        stamp = stamp_to_ns(msg.header.stamp)
         if not self.ctl.push_setpoint(stamp, targets):
-            self.get_logger().warning(
-                f'setpoint queue full ({self.cfg.max_pending_setpoints}): setpoint dropped')
+            self._reject(stamp, f'setpoint queue full ({self.cfg.max_pending_setpoints} '
+                                'pending)')
             return
-        self.get_logger().info(
-            'setpoint accepted for {}: {}'.format(
-                'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s',
-                ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}'
-                          for a, v in sorted(targets.items()))))
+        self._answered = stamp
+        self._publish_target(stamp)
+        self._target_had_gaps = any(math.isnan(v) for v in self.ctl.accepted_target())
+        when = 'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s'
+        self.get_logger().info(f'setpoint accepted for {when}: ' + _targets_text(targets))
 
     # ----------------------------------------------------------------- timer
     def _on_timer(self) -> None:

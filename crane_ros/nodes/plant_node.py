@@ -124,6 +124,8 @@ class PlantNode(Node):
         self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
                                    self.cfg.recorder_wait_timeout)
         self._paced = False                 # lock-step: a command waits for the recorder
+        self._end_ns = round(self.cfg.lockstep_end * 1e9) if self.lockstep else 0
+        self._ended = False
         if self.lockstep:
             if bus is not None and bus.has('recorder'):
                 bus.subscribe(local.LOCAL_PROGRESS, self._on_progress)
@@ -213,6 +215,14 @@ class PlantNode(Node):
         return out[0], out[1], (top + 1) * _HIST_BIN_NS / 1000, n
 
     def _step(self, command_fresh: bool | None = None) -> None:
+        if self._end_ns and self._stamp() >= self._end_ns:
+            # lock-step end (set by the launcher): the last state stays published, the
+            # process stays alive, so every subscriber gets (and can repair) the tail
+            if not self._ended:
+                self._ended = True
+                self.get_logger().info(f'lock-step end at {self._stamp() * 1e-9:.3f} s: '
+                                       'no further step')
+            return
         res = self.sim.advance(command_fresh=command_fresh)
         self._applied = res.applied
         if res.fault is not None:

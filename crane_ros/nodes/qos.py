@@ -6,7 +6,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from crane_ros import names
 
-__all__ = ['QOS_DEFAULT', 'QOS_LATCHED', 'QOS_PUBLISH_DEEP', 'QOS_SETPOINT']
+__all__ = ['QOS_DEFAULT', 'QOS_LATCHED', 'QOS_PUBLISH_DEEP', 'QOS_SETPOINT', 'QOS_TARGET']
 
 QOS_DEFAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -16,7 +16,11 @@ QOS_DEFAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""`/crane/setpoint`: TRANSIENT_LOCAL depth 1, so a late-joining controller gets the last one."""
+"""`/crane/setpoint` and `/crane/target` (:data:`crane_ros.names.LATCHED_TOPICS`):
+TRANSIENT_LOCAL depth 1, so a late-joining controller (or CLI, or recorder) gets the last one."""
+
+QOS_TARGET = QOS_SETPOINT
+"""`/crane/target`: the setpoint's profile (DESIGN.md section 4)."""
 
 QOS_LATCHED = QOS_SETPOINT
 """Latest-value topics (``/crane/recorder/progress``): the setpoint's profile, a late
