@@ -348,7 +348,8 @@ def test_simulate_gives_the_lockstep_graphs_states_bit_for_bit(two_runs):
                                          for n, v in zip(msg.name, msg.position)}))
     edges = [(s, decode_joint_state(d).effort)
              for s, d in sorted(_by_stamp(bag, names.TOPIC_DISTURBANCE).items())]
-    assert len(setpoints) == 2 and len(edges) == 2
+    # the scenario's t = 0 target goes over /crane/setpoint too (issue 12): three setpoints
+    assert len(setpoints) == 3 and setpoints[0][0] == 0.0 and len(edges) == 2
     x0 = [*plant.initial_state, *plant.initial_velocity]
     res = simulate(Controller(cfg, gains, ctl_crane), x0, 3.0, setpoints=setpoints,
                    crane=crane, tuner=FuzzyTuner(fuzzy), disturbance_edges=edges,
