@@ -13,6 +13,7 @@ ROS_WHEELS = [
     'ros-jazzy-geometry-msgs',
     'ros-jazzy-sensor-msgs',
     'ros-jazzy-rosgraph-msgs',
+    'ros-jazzy-diagnostic-msgs',
 ]
 
 NODES = {

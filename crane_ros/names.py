@@ -11,6 +11,7 @@ __all__ = [
     'RECORDER_PROGRESS_TYPE',
     'SWING_JOINTS',
     'TOPIC_CLOCK',
+    'TOPIC_DIAGNOSTICS',
     'TOPIC_DISTURBANCE',
     'TOPIC_EFFORT_COMMAND',
     'TOPIC_FAULT',
@@ -45,6 +46,9 @@ TOPIC_DISTURBANCE = '/crane/disturbance'
 TOPIC_SURFACES = '/crane/controller/surfaces'
 TOPIC_FAULT = '/crane/fault'
 TOPIC_CLOCK = '/clock'
+#: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics). Not
+#: recorded by default (it is not in :data:`ALL_TOPICS`).
+TOPIC_DIAGNOSTICS = '/diagnostics'
 
 #: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
 #: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL

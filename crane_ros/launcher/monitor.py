@@ -1,18 +1,18 @@
 """The launcher's own ROS node: watches the graph and publishes the scenario's setpoints.
 
-It takes ``/crane/joint_states`` and ``/crane/effort_command`` *serialized* and *polled*: the
-two subscriptions belong to a node that is never spun, and a 20 ms timer drains them with
-``take_message`` (about 3 us a message instead of an executor dispatch for each of 2000
-messages a second; only the header stamp is read, straight from the CDR bytes). Late
-commands are judged from the middleware's receive times (:class:`LoopCounter`). It also
-subscribes to ``/crane/fault`` and publishes ``/crane/setpoint``. Graph time is the stamp of
-the latest state relative to the first one (lock-step stamps start at 0).
+It takes no 1 kHz topic (issue 11): the plant's own health status on ``/diagnostics``
+(5 Hz, :mod:`crane_ros.diagnostics`) gives steps, graph time, commands and late commands
+(the plant's counters: a command is late when the plant stepped before it arrived), so a
+launcher starved of CPU neither loses counts nor holds the plant's writers back. It also
+subscribes to ``/crane/fault`` and publishes ``/crane/setpoint``. Graph time is the plant's
+step count times 1 ms.
 
 Start gate: the plant waits for ``min_subscribers`` subscriptions of ``/crane/joint_states``;
 the launcher counts one more than the graph has and adds that last one
 (:meth:`Monitor.open_gate`) only once it sees every node and the endpoints the run needs
 (:meth:`Monitor.missing`), so nothing published at t = 0 (the first disturbance edge, the first
-lambda1) is lost to a recorder or controller that has not matched its publisher yet.
+lambda1) is lost to a recorder or controller that has not matched its publisher yet. The gate
+is the launcher's only subscription of ``/crane/joint_states``.
 """
 
 from __future__ import annotations
@@ -21,34 +21,23 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import threading
 import time
+from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
-from crane_ros.launcher.progress import LoopCounter
-from crane_ros.nodes.common import (
-    create_polled_subscription,
-    make_joint_state,
-    QOS_PUBLISH_DEEP,
-    QOS_SETPOINT,
-    take_all,
-)
-
-#: The polled 1 kHz subscriptions keep what the 1 kHz publishers keep (1 s): a launcher
-#: starved for longer loses counts.
-_QOS_POLLED = QOS_PUBLISH_DEEP
-#: Drain period of the polled subscriptions [s wall].
-POLL_PERIOD = 0.02
+from crane_ros.diagnostics import parse_plant, PLANT_STATUS_NAME, PlantReport
+from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT
 
 __all__ = ['RECOVERABLE', 'Fault', 'Monitor', 'MonitorContext', 'parse_fault', 'stamp_from_cdr']
+
 
 @dataclass(frozen=True)
 class Fault:
@@ -91,67 +80,63 @@ def parse_fault(raw: str, graph_time: float = 0.0) -> Fault:
 class Monitor(Node):
     """Counters, latest state and faults of a running graph; setpoint publisher."""
 
-    def __init__(self, *, lockstep: bool, context=None, name: str = 'crane_sil'):
+    def __init__(self, *, lockstep: bool, context: Any = None,
+                 name: str = 'crane_sil') -> None:
         super().__init__(name, context=context)
         self.lockstep = lockstep
         self.t0_ns: int | None = 0 if lockstep else None
-        self.last_stamp_ns: int | None = None
-        self.counter = LoopCounter(count_late=not lockstep)
         self.faults: list[Fault] = []
         self.first_state_wall: float | None = None
-        self.last_state_wall: float | None = None
-        self._last_state_raw: bytes | None = None
+        self.last_state_wall: float | None = None   # last report with a new step count
+        self.plant: PlantReport | None = None        # the plant's latest status
         self._lock = threading.Lock()
         self._gate: Node | None = None
-        # Polled, never spun (see the module docstring).
-        self._poll: Node | None = rclpy.create_node(f'{name}_poll', context=context)
-        self._sub_state = create_polled_subscription(
-            self._poll, JointState, names.TOPIC_JOINT_STATES, _QOS_POLLED)
-        self._sub_cmd = create_polled_subscription(
-            self._poll, JointState, names.TOPIC_EFFORT_COMMAND, _QOS_POLLED)
-        self.create_timer(POLL_PERIOD, self._drain, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_subscription(DiagnosticArray, names.TOPIC_DIAGNOSTICS,
+                                 self._on_diagnostics, QoSProfile(depth=10))  # type: ignore[no-untyped-call]
         self.create_subscription(String, names.TOPIC_FAULT, self._on_fault,
-                                 QoSProfile(depth=100))
+                                 QoSProfile(depth=100))  # type: ignore[no-untyped-call]
         self.pub_setpoint = self.create_publisher(JointState, names.TOPIC_SETPOINT,
                                                   QOS_SETPOINT)
 
     @property
     def states(self) -> int:
-        """States taken so far."""
-        return self.counter.states
+        """States the plant published so far (its step count + state 0; 0 before the start)."""
+        p = self.plant
+        return p.steps + 1 if p is not None and p.started else 0
 
     @property
     def commands(self) -> int:
-        """Commands taken so far."""
-        return self.counter.commands
+        """Commands the plant received so far."""
+        return self.plant.commands if self.plant is not None else 0
 
     @property
     def late_commands(self) -> int:
-        """Real time: commands received after the next state (0 in lock-step)."""
-        return self.counter.late_commands
+        """Real time: the plant's late-command counter (0 in lock-step)."""
+        return self.plant.late_commands if self.plant is not None else 0
 
-    # ------------------------------------------------------------------ polling
-    def _drain(self) -> None:
-        """Take every state, then every command, that arrived since the last drain."""
-        latest = None
-        for data, recv in take_all(self._sub_state):
-            stamp = stamp_from_cdr(data)
-            if stamp is None:
-                continue
-            if self.t0_ns is None:
-                self.t0_ns = stamp
-            self.counter.state(stamp, recv)
-            latest = (stamp, data)
-        if latest is not None:
-            now = time.monotonic()
-            if self.first_state_wall is None:
-                self.first_state_wall = now
+    # ------------------------------------------------------------------ diagnostics
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == PLANT_STATUS_NAME:
+                level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
+                self.on_plant_report(parse_plant(
+                    level, st.message, {kv.key: kv.value for kv in st.values}))
+
+    def on_plant_report(self, report: PlantReport) -> None:
+        """Take one plant status (from ``/diagnostics``)."""
+        old = self.plant
+        if old is not None and report.steps < old.steps:
+            return       # an older message, or another plant: counters never go back
+        self.plant = report
+        if not report.started:
+            return
+        now = time.monotonic()
+        if self.t0_ns is None:
+            self.t0_ns = report.t0_ns
+        if self.first_state_wall is None:
+            self.first_state_wall = now
+        if old is None or not old.started or report.steps > old.steps:
             self.last_state_wall = now
-            self.last_stamp_ns, self._last_state_raw = latest
-        for data, recv in take_all(self._sub_cmd):
-            stamp = stamp_from_cdr(data)
-            if stamp is not None:
-                self.counter.command(stamp, recv)
 
     def _on_fault(self, msg: String) -> None:
         with self._lock:
@@ -182,36 +167,28 @@ class Monitor(Node):
             self._gate = rclpy.create_node(f'{self.get_name()}_gate', context=self.context)
             self._gate.create_subscription(
                 JointState, names.TOPIC_JOINT_STATES, lambda _m: None,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),  # type: ignore[no-untyped-call]
+                raw=True)
 
     def destroy_node(self) -> None:
-        for attr in ('_gate', '_poll'):
-            node = getattr(self, attr)
-            if node is not None:
-                try:
-                    node.destroy_node()
-                except Exception:
-                    pass
-                setattr(self, attr, None)
-        super().destroy_node()
+        if self._gate is not None:
+            try:
+                self._gate.destroy_node()  # type: ignore[no-untyped-call]
+            except Exception:
+                pass
+            self._gate = None
+        super().destroy_node()  # type: ignore[no-untyped-call]
 
     # ------------------------------------------------------------------ queries
     @property
     def started(self) -> bool:
-        """True once a state has arrived."""
-        return self.last_stamp_ns is not None
+        """True once the plant reports that it has started (published state 0)."""
+        return self.plant is not None and self.plant.started
 
     @property
     def graph_time(self) -> float:
-        """Seconds of graph time since the first state (0 before it)."""
-        if self.last_stamp_ns is None or self.t0_ns is None:
-            return 0.0
-        return (self.last_stamp_ns - self.t0_ns) * 1e-9
-
-    def latest_state(self) -> JointState | None:
-        """The latest ``/crane/joint_states`` message, deserialized."""
-        raw = self._last_state_raw
-        return None if raw is None else deserialize_message(raw, JointState)
+        """Seconds of graph time the plant reports (0 before the start)."""
+        return self.plant.graph_time if self.started and self.plant is not None else 0.0
 
     def take_faults(self) -> list[Fault]:
         """Faults received since the last call."""
@@ -222,7 +199,7 @@ class Monitor(Node):
     def publish_setpoint(self, t: float, targets: Mapping[str, float]) -> None:
         """Publish targets that apply from scenario time ``t`` [s] (stamped ``t0 + t``)."""
         base = self.t0_ns if self.t0_ns is not None else 0
-        stamp = base + int(round(t * 1e9))
+        stamp = base + round(t * 1e9)
         self.pub_setpoint.publish(make_joint_state(stamp, list(targets), targets.values()))
 
 
@@ -235,13 +212,13 @@ class MonitorContext:
     def __init__(self, domain_id: int, lockstep: bool):
         self.domain_id = domain_id
         self.lockstep = lockstep
-        self.context = rclpy.Context()
+        self.context = rclpy.Context()  # type: ignore[attr-defined]
         self.node: Monitor | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
 
     def __enter__(self) -> Monitor:
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # type: ignore[attr-defined]
         rclpy.init(context=self.context, domain_id=self.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = Monitor(lockstep=self.lockstep, context=self.context)
@@ -259,7 +236,7 @@ class MonitorContext:
         except Exception:
             pass
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
@@ -272,4 +249,4 @@ class MonitorContext:
                 self.node.destroy_node()
             except Exception:
                 pass
-        rclpy.try_shutdown(context=self.context)
+        rclpy.try_shutdown(context=self.context)  # type: ignore[attr-defined]

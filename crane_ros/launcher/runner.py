@@ -302,8 +302,9 @@ def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) 
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None
         result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
-        # + the monitor's own subscription + its start gate (see monitor.py)
-        min_subs = 2 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
+        # + the monitor's start gate (see monitor.py; the monitor reads /diagnostics, not
+        # the 1 kHz topics)
+        min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
         params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
                                     run_info_file=run_dir / 'run_info.yaml')
         params_file = graph.write_params(params, run_dir / 'params.yaml')
@@ -396,8 +397,9 @@ def _expectations(wanted: set[str], params: dict[str, Any]
         p0, s0 = exp.get(topic, (0, 0))
         exp[topic] = (p0 + pubs, s0 + subs)
 
-    need(n.TOPIC_JOINT_STATES, pubs=1, subs=1)        # plant -> monitor
-    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=2)      # controller -> plant, monitor
+    need(n.TOPIC_JOINT_STATES, pubs=1)                # plant -> nodes (gate: open_gate)
+    need(n.TOPIC_DIAGNOSTICS, pubs=1, subs=1)         # plant -> monitor (its counters)
+    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=1)      # controller -> plant
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
     # plant, controller -> monitor: a fault must not be published before its reader matched
     need(n.TOPIC_FAULT, pubs=('plant' in wanted) + ('controller' in wanted), subs=1)

@@ -43,6 +43,7 @@ from std_msgs.msg import String
 
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
+from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
 from crane_ros.model import CraneParams
 from crane_ros.nodes.common import (
     declare_dataclass,
@@ -57,6 +58,7 @@ from crane_ros.nodes.common import (
     stamp_to_ns,
     use_sim_time,
 )
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import joint_vector, Rejected
 
@@ -116,6 +118,12 @@ class PlantNode(Node):
         self._n_published = 0
         self._last_pub_ns = 0
         self._period_hist = [0] * _HIST_BINS   # wall time between published states
+        self._period_max_ns = 0             # the histogram's last bin holds all >= 100 ms
+        # Health on /diagnostics at 5 Hz (issue 11): the launcher takes no 1 kHz topic.
+        self._holds = 0
+        self._n_commands = 0
+        self._rate = RateWindow()
+        self.diagnostics = DiagnosticsPublisher(self, self.health)
         self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
         self.get_logger().info(
             f'mode={self.cfg.mode}, chi0={list(self.cfg.initial_state)}, '
@@ -156,13 +164,17 @@ class PlantNode(Node):
         self._n_published += 1
         now = time.monotonic_ns()
         if self._last_pub_ns:
-            self._period_hist[min((now - self._last_pub_ns) // _HIST_BIN_NS, _HIST_BINS - 1)] += 1
+            period = now - self._last_pub_ns
+            self._period_hist[min(period // _HIST_BIN_NS, _HIST_BINS - 1)] += 1
+            if period > self._period_max_ns:
+                self._period_max_ns = period
         self._last_pub_ns = now
 
     def period_stats(self) -> tuple[float, float, float, int]:
         """(p50, p99, max) of the wall time between two published states [us] and the count.
 
-        From a 10 us histogram (the last bin collects everything above 100 ms).
+        p50 and p99 from a 10 us histogram (its last bin collects everything above 100 ms);
+        the maximum is exact.
         """
         hist = self._period_hist
         n = sum(hist)
@@ -176,8 +188,22 @@ class PlantNode(Node):
                 if acc >= want:
                     out.append((i + 0.5) * _HIST_BIN_NS / 1000)
                     break
-        top = max(i for i, c in enumerate(hist) if c)
-        return out[0], out[1], (top + 1) * _HIST_BIN_NS / 1000, n
+        return out[0], out[1], self._period_max_ns / 1000, n
+
+    def health(self) -> list[Status]:
+        """The plant's /diagnostics status (:func:`crane_ros.diagnostics.plant_status`)."""
+        s = self.sim
+        waiting = ('' if self._started else
+                   f'{self.pub_joint.get_subscription_count()} of {self.cfg.min_subscribers} '
+                   f'subscriptions of {names.TOPIC_JOINT_STATES}')
+        return [plant_status(PlantHealth(
+            mode=self.cfg.mode, started=self._started, steps=s.k,
+            rate=self._rate.add(time.monotonic(), s.k), commands=self._n_commands,
+            late_commands=s.late_commands, rejected_commands=s.rejected_commands,
+            holds=self._holds, holding=s.holding, fault=s.faulted,
+            recorder_waits=self.pacer.waits if self.pacer else 0,
+            late_disturbances=s.late_disturbances, period_max_ms=self._period_max_ns * 1e-6,
+            waiting_for=waiting, t0_ns=self._t0_ns or 0))]
 
     def _step(self, command_fresh: bool | None = None) -> None:
         res = self.sim.advance(command_fresh=command_fresh)
@@ -186,6 +212,7 @@ class PlantNode(Node):
             self._fault(f'model_invalid: {res.fault}; integration stopped, last valid state '
                         'held')
         if res.hold_started:
+            self._holds += 1
             self._fault('command_timeout: no command, safe hold (zero trolley/bridge force, '
                         'drum holding torque)')
         if res.command_lost:
@@ -254,6 +281,7 @@ class PlantNode(Node):
         stamp = msg.stamp_ns
         if not self._started:
             return
+        self._n_commands += 1
         if self.lockstep:
             if stamp != self._stamp():
                 return  # answers an older state (e.g. after a resend): ignore
@@ -307,6 +335,10 @@ class PlantNode(Node):
         """Log the run's counters (called by run_nodes on shutdown)."""
         s = self.sim
         p50, p99, pmax, _ = self.period_stats()
+        try:
+            self.diagnostics.publish_now()   # the final counters, for the launcher
+        except Exception:
+            pass
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
               f'late_disturbances={s.late_disturbances} fault={s.faulted} '
