@@ -12,3 +12,4 @@ crane_fuzzy_tuner:
     normalize_zero: true              # zero error gives exactly the nominal lambda1
     max_pending: 64                   # states/references kept while waiting for their partner [-]
     warn_period: 2.0                  # minimum interval between repeated warnings [s]
+    lambda1_decimation: 1             # answer every N-th state (1 = 1 kHz, 10 = 100 Hz); the controller must agree: set it under `/**:` [-]

@@ -17,7 +17,13 @@ import math
 from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
 from crane_ros.lqr import Lqr, LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.params import ParameterError, require_in, require_positive, require_vector
+from crane_ros.params import (
+    ParameterError,
+    require_in,
+    require_positive,
+    require_range,
+    require_vector,
+)
 from crane_ros.trajectory import AxisLimits, MODES, ReferenceGenerator, SetpointQueue
 from crane_ros.validation import psi_range, Workspace
 
@@ -71,6 +77,9 @@ class ControllerConfig:
         'real time: no complete state for this long (wall) -> stale_state fault [s]'))
     lambda1_timeout: float = field(default=0.05, metadata=_doc(
         'afbhsmc: no valid lambda1 for this long -> nominal gains [s]'))
+    lambda1_decimation: int = field(default=1, metadata=_doc(
+        "afbhsmc: the tuner answers every N-th state (its lambda1_decimation; set both under "
+        "'/**:'); lock-step applies the latest tick at least one tick old [-]"))
     lambda1_ratio_range: tuple[float, float] = field(default=(0.05, 20.0), metadata=_doc(
         'accepted lambda1 / nominal lambda1 range [-]'))
     divergence_factor: float = field(default=20.0, metadata=_doc(
@@ -97,6 +106,7 @@ class ControllerConfig:
         if self.lambda1_ratio_range[0] <= 0.0:
             raise ParameterError("parameter 'lambda1_ratio_range' must be > 0, got "
                                  f'{list(self.lambda1_ratio_range)}')
+        require_range('lambda1_decimation', self.lambda1_decimation, 1, 1000)
         if self.cable_margin < 0.0:
             raise ParameterError(f"parameter 'cable_margin' must be >= 0, got "
                                  f'{self.cable_margin!r}')

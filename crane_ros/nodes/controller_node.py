@@ -14,7 +14,10 @@ Thin node over :class:`crane_ros.controller.Controller`:
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
   ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
   then falls back to the nominal gains and says so; in real time it uses the latest valid
-  value not older than ``lambda1_timeout``. Invalid values are ignored with a warning;
+  value not older than ``lambda1_timeout``. Invalid values are ignored with a warning. With
+  a lower tuner rate (``lambda1_decimation`` N, the tuner's value) lock-step applies the
+  lambda1 of the latest tick at least one tick old (:func:`crane_ros.tuner_rate.lambda1_tick`;
+  nominal gains for the first N steps);
 * faults on ``/crane/fault`` as ``crane_controller: <code>: <text>``; after a control-law
   fault (``diverged``, ``non_finite``, ``singular``) the node stops commanding (the plant's
   watchdog then holds safely). In real time a missing state for ``state_timeout`` is the
@@ -52,6 +55,7 @@ from crane_ros.nodes.common import (
     stamp_to_ns,
     use_sim_time,
 )
+from crane_ros.tuner_rate import lambda1_tick
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -116,6 +120,8 @@ class ControllerNode(Node):
         self._last_state_wall = time.monotonic()
         # lambda1 (afbhsmc)
         self._lam_valid: tuple[int, tuple[float, float, float]] | None = None
+        self._lam_recent: OrderedDict[int, tuple[float, float, float]] = OrderedDict()
+        self._lam_n = self.cfg.lambda1_decimation
         self._lam_seen = -1                     # stamp of the latest lambda1 (valid or not)
         self._waiting: tuple[int, list[float], float] | None = None  # (stamp, x, since)
         self._lam_stalled = False               # lock-step: the tuner missed lambda1_timeout
@@ -192,7 +198,7 @@ class ControllerNode(Node):
         if self._waiting is not None:
             # a newer state overtook the one waiting for lambda1: answer it with what we have
             self._compute_waiting(reason='a newer state arrived')
-        if not self.ctl.adaptive or self._last_stamp is None:
+        if not self.ctl.adaptive or self._last_stamp is None or self._want(stamp) is None:
             self._compute(stamp, x, None)
             return
         lam = self._lambda1_for(stamp)
@@ -256,25 +262,41 @@ class ControllerNode(Node):
         else:
             if self._lam_valid is None or stamp >= self._lam_valid[0]:
                 self._lam_valid = (stamp, lam)
-        if self._waiting is not None and self._lam_seen >= self._prev_stamp():
+            self._lam_recent[stamp] = lam
+            while len(self._lam_recent) > 8:
+                self._lam_recent.popitem(last=False)
+        if self._waiting is not None and self._lam_seen >= (self._want(self._waiting[0]) or 0):
             self._compute_waiting()
 
     def _prev_stamp(self) -> int:
         return self._last_stamp if self._last_stamp is not None else -1
 
+    def _want(self, stamp: int) -> int | None:
+        """Lock-step: stamp of the lambda1 that applies to the state at ``stamp``."""
+        if self._lam_n == 1:
+            return self._prev_stamp()     # the state k-1 (also after a gap)
+        return lambda1_tick(stamp, self._lam_n)
+
     def _lambda1_for(self, stamp: int):
         """lambda1 for the state at ``stamp`` (the one stamped k-1), or None (not yet)."""
-        want = self._prev_stamp()
+        want = self._want(stamp)
         if self.lockstep:
-            if self._lam_seen < want:
+            if want is None or self._lam_seen < want:
                 return None
-            return self._fresh_lambda1(stamp) or self._nominal(stamp)
+            return self._fresh_lambda1(stamp, want) or self._nominal(stamp)
         return self._fresh_lambda1(stamp)
 
-    def _fresh_lambda1(self, stamp: int):
+    def _fresh_lambda1(self, stamp: int, upto: int | None = None):
+        """The latest valid lambda1 (stamped at most ``upto``), None if older than
+        ``lambda1_timeout``."""
         if self._lam_valid is None:
             return None
         lam_stamp, lam = self._lam_valid
+        if upto is not None and lam_stamp > upto:
+            older = [s for s in self._lam_recent if s <= upto]
+            if not older:
+                return None
+            lam_stamp, lam = older[-1], self._lam_recent[older[-1]]
         if stamp - lam_stamp > self.cfg.lambda1_timeout * 1e9:
             return None
         if self._nominal_since:
@@ -294,7 +316,8 @@ class ControllerNode(Node):
     def _compute_waiting(self, reason: str | None = None) -> None:
         stamp, x, _ = self._waiting  # type: ignore[misc]
         self._waiting = None
-        lam = self._fresh_lambda1(stamp) if reason is None else None
+        lam = (self._fresh_lambda1(stamp, self._want(stamp) if self.lockstep else None)
+               if reason is None else None)
         if lam is None:
             lam = self._nominal(stamp)
         self._compute(stamp, x, lam)

@@ -7,6 +7,12 @@ publishes, once per joined state, ``/crane/lambda1`` (``geometry_msgs/Vector3Sta
 ``x = a, y = b, z = c``) stamped with that state's stamp. In lock-step the controller applies
 the lambda1 stamped k-1 at step k, so the tuner is off the critical path.
 
+``lambda1_decimation`` N (default 1: every state) makes it answer only every N-th state (the
+*ticks* of :mod:`crane_ros.tuner_rate`); the others are dropped on arrival, before decoding.
+The controller must use the same N (set it in the ``/**:`` section of the parameters): it
+applies the lambda1 of the latest tick at least one tick old (docs/fuzzy.md, "Tuner rate").
+Health on ``/diagnostics`` (``crane_fuzzy_tuner: lambda1``, 5 Hz).
+
 Bad input (wrong names or lengths, NaN or infinity) is ignored with a throttled warning; no
 non-finite value is ever published. The nominal ``lambda1`` is the shared parameter set in
 the ``/**:`` section of ``config/gains_*.yaml``.
@@ -25,6 +31,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
+from crane_ros.bag.cdr import stamp_from_cdr
+from crane_ros.diagnostics import Status, tuner_status
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.nodes.common import (
     declare_dataclass,
@@ -35,7 +43,9 @@ from crane_ros.nodes.common import (
     QOS_PUBLISH_DEEP,
     run_nodes,
 )
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.params import require_positive, require_range
+from crane_ros.tuner_rate import is_tick
 from crane_ros.validation import joint_vector, Rejected
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
@@ -53,14 +63,20 @@ class TunerNodeParams:
         States (or references) kept while their partner has not arrived [-].
     warn_period
         Minimum interval between two warnings of the same kind [s].
+    lambda1_decimation
+        Answer every N-th state (1: every state, 1 kHz; 10: 100 Hz) [-].
     """
 
     max_pending: int = field(default=64, metadata={'doc': 'unmatched messages kept [-]'})
     warn_period: float = field(default=2.0, metadata={'doc': 'warning throttle period [s]'})
+    lambda1_decimation: int = field(default=1, metadata={
+        'doc': 'answer every N-th state (1 = 1 kHz, 10 = 100 Hz); the controller must use '
+               'the same value [-]'})
 
     def __post_init__(self) -> None:
         require_range('max_pending', self.max_pending, 1, 100_000)
         require_positive('warn_period', self.warn_period)
+        require_range('lambda1_decimation', self.lambda1_decimation, 1, 1000)
 
 
 class StampJoin:
@@ -137,8 +153,10 @@ class FuzzyTunerNode(Node):
                                  QOS_DEFAULT, raw=True)
         self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
                                  QOS_DEFAULT, raw=True)
+        self.diagnostics = DiagnosticsPublisher(self, self.health)
         lo, hi = self.tuner.bounds
-        self.get_logger().info(
+        self.get_logger().info(  # type: ignore[no-untyped-call]
+            f'lambda1_decimation={self.cfg.lambda1_decimation}, '
             f'nominal lambda1={list(self.fuzzy.lambda1)}, range '
             f'[{", ".join(f"{v:.4g}" for v in lo)}] .. [{", ".join(f"{v:.4g}" for v in hi)}], '
             f'error_scale={list(self.fuzzy.error_scale)}, '
@@ -149,7 +167,7 @@ class FuzzyTunerNode(Node):
         now = time.monotonic()
         if now - self._warned.get(key, -math.inf) >= self.cfg.warn_period:
             self._warned[key] = now
-            self.get_logger().warning(text)
+            self.get_logger().warning(text)  # type: ignore[no-untyped-call]
 
     def _sample(self, msg: JointStateData, kind: str) -> Sample | None:
         try:
@@ -169,7 +187,19 @@ class FuzzyTunerNode(Node):
     def _on_reference(self, data: bytes) -> None:
         self._handle(1, data, 'reference')
 
+    def health(self) -> list[Status]:
+        """The tuner's /diagnostics status."""
+        return [tuner_status(published=self.n_published,
+                             rejected=sum(self.n_rejected.values()),
+                             unmatched=self.join.unmatched,
+                             decimation=self.cfg.lambda1_decimation)]
+
     def _handle(self, side: int, data: bytes, kind: str) -> None:
+        n = self.cfg.lambda1_decimation
+        if n > 1:
+            stamp = stamp_from_cdr(data)
+            if stamp is not None and not is_tick(stamp, n):
+                return       # not a tick: not answered (malformed data is decoded below)
         try:
             msg = decode_joint_state(data)
         except ValueError as exc:
