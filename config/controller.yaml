@@ -16,7 +16,7 @@ crane_controller:
     resync_gap: 0.1                           # [s graph time] state gap -> bumpless restart (reference re-planned, integrals reset)
     state_timeout: 0.5                        # real time: no complete state for this long (wall) -> stale_state fault [s]
     lambda1_timeout: 0.05                     # afbhsmc: no valid lambda1 for this long -> nominal gains [s]
-    lambda1_decimation: 1                     # afbhsmc: the tuner answers every N-th state (= its lambda1_decimation; set both under `/**:`) [-]
+    # lambda1_decimation (default 1): shared with the tuner, set it under `/**:`, not here [-]
     lambda1_ratio_range: [0.05, 20.0]         # accepted lambda1 / nominal lambda1 range [-]
     divergence_factor: 20.0                   # bhsmc/afbhsmc: demand beyond this factor times u_max -> diverged fault [-]
     max_swing: 1.0                            # swing angle beyond this -> diverged fault [rad]

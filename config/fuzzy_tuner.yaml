@@ -12,4 +12,5 @@ crane_fuzzy_tuner:
     normalize_zero: true              # zero error gives exactly the nominal lambda1
     max_pending: 64                   # states/references kept while waiting for their partner [-]
     warn_period: 2.0                  # minimum interval between repeated warnings [s]
-    lambda1_decimation: 1             # answer every N-th state (1 = 1 kHz, 10 = 100 Hz); the controller must agree: set it under `/**:` [-]
+    # lambda1_decimation (default 1: answer every state, 1 kHz; 10: 100 Hz) is shared with the
+    # controller: set it under `/**:` (a scenario's parameters./**), not here [-]

@@ -4,6 +4,7 @@
 /**:
   ros__parameters:
     lambda1: [10.0, 10.0, 10.0]               # [1/s] nominal lambda1 = diag(a, b, c)
+    lambda1_decimation: 1                     # [-] the tuner answers every N-th state (1 = 1 kHz, 10 = 100 Hz); docs/fuzzy.md
 
 crane_controller:
   ros__parameters:

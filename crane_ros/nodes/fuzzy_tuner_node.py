@@ -28,6 +28,7 @@ import time
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
@@ -149,10 +150,16 @@ class FuzzyTunerNode(Node):
         self.pub = self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP)
         # Hot path (issue 7): raw subscriptions parsed without rclpy message objects; lambda1
         # published as packed CDR bytes (Vector3Stamped has the layout of PointStamped).
-        self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
-                                 QOS_DEFAULT, raw=True)
-        self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
-                                 QOS_DEFAULT, raw=True)
+        # With decimation N the graph runs up to 2N steps ahead of the tuner (lock-step), so
+        # its readers keep 4N samples: the contract's 10 would drop the very tick it needs.
+        n = self.cfg.lambda1_decimation
+        qos = QOS_DEFAULT if n <= 2 else QoSProfile(  # type: ignore[no-untyped-call]
+            history=HistoryPolicy.KEEP_LAST, depth=4 * n,
+            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state, qos,
+                                 raw=True)
+        self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference, qos,
+                                 raw=True)
         self.diagnostics = DiagnosticsPublisher(self, self.health)
         lo, hi = self.tuner.bounds
         self.get_logger().info(  # type: ignore[no-untyped-call]
