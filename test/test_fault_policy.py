@@ -30,8 +30,12 @@ def test_fault_classification(raw, recoverable):
 
 @pytest.mark.integration
 def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
-    """SIGSTOP the controller for 0.2 s: the plant holds safely and reports command_timeout,
-    control resumes, and the run still ends with exit 0 and the fault counted."""
+    """SIGSTOP the controller for 0.5 s: the plant holds safely and reports command_timeout,
+    control resumes, and the run still ends with exit 0 and the fault counted.
+
+    Always checked: the plant steps through the stall (it takes no stopped process's pace,
+    issue 11) and holds. 0.5 s of wall time is more than the 20 ms watchdog even at a real-time
+    factor of 0.1, and less than the 1 s (graph time) command_loss_timeout at any factor."""
     env = dict(rosenv)
     env.pop('ROS_DOMAIN_ID')  # let the launcher pick a free domain
     launcher = subprocess.Popen(
@@ -60,17 +64,13 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
         # command; the start gate may open seconds after the nodes are up on a loaded machine)
         assert wait_for(lambda: recorded() > 350_000, 60.0), 'the run did not start'
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(0.2)
+        time.sleep(0.5)
         os.kill(pid, signal.SIGCONT)
         out, _ = launcher.communicate(timeout=120)
     finally:
         if launcher.poll() is None:
             launcher.kill()
     assert launcher.returncode == 0, out
-    # Where was the plant during the stall? In about half of the runs here it did not step
-    # while the controller was stopped (its graph time stood still: a stopped subscriber
-    # process blocked its publisher in the middleware, docs/reliability.md); then there is
-    # nothing to hold. When it stepped through the stall, it must have held.
     import numpy as np
 
     from crane_ros.bag.reader import load_bag
@@ -79,11 +79,12 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
     cl = np.sort(cmd.log_time)
     gap = int(np.argmax(np.diff(cl)))
-    assert cl[gap + 1] - cl[gap] > 150_000_000, 'no command gap: the stall did not happen'
+    assert cl[gap + 1] - cl[gap] > 400_000_000, 'no command gap: the stall did not happen'
     inside = (js.log_time > cl[gap]) & (js.log_time < cl[gap + 1])
     stepped = int(inside.sum())
-    if stepped < 25:   # fewer steps than the 20 ms watchdog needs (plus jitter)
-        return
+    assert stepped >= 25, (f'the plant stepped {stepped} times in the '
+                           f'{(cl[gap + 1] - cl[gap]) * 1e-9:.2f} s command gap: it stood still '
+                           'while the controller was stopped, there was nothing to hold')
     assert 'command_timeout' in out and 'recoverable' in out, (stepped, out)
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     assert result['recoverable_faults'] >= 1

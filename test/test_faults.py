@@ -14,6 +14,7 @@ Issue 8, sections 3 and 4 (the cases the launcher, recorder and plant tests do n
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from pathlib import Path
@@ -42,10 +43,25 @@ def _mcap(bag: Path) -> Path:
     return next(Path(bag).glob('*.mcap'))
 
 
+class BagTopics(dict):
+    """``{topic: value}`` of a bag; a topic the bag lacks fails the test naming what it has
+    (instead of ``KeyError: '/crane/effort_command'``)."""
+
+    def __init__(self, values: dict, bag: Path):
+        super().__init__(values)
+        self.bag = bag
+
+    def __missing__(self, topic: str):
+        have = ', '.join(f'{t} ({len(v) if isinstance(v, list) else v})'
+                         for t, v in sorted(self.items()))
+        raise AssertionError(f'the bag {self.bag} has no {topic} messages: the run missed '
+                             f'them (topics with messages: {have or "none"})')
+
+
 def _read_bag(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
     """``{topic: [(log_time, cdr), ...]}`` read with the ``mcap`` package."""
     from mcap.reader import make_reader
-    out: dict[str, list[tuple[int, bytes]]] = {}
+    out: dict[str, list[tuple[int, bytes]]] = BagTopics({}, bag)
     with open(_mcap(bag), 'rb') as fh:
         for _, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
             out.setdefault(channel.topic, []).append((msg.log_time, msg.data))
@@ -76,7 +92,7 @@ def _check_bag_valid(bag: Path) -> dict[str, int]:
             reader.deserialize(raw, con.msgtype)
             seen[con.topic] = seen.get(con.topic, 0) + 1
     assert seen == counts, (seen, counts)
-    return counts
+    return BagTopics(counts, bag)
 
 
 def _js(data: bytes):
@@ -309,7 +325,7 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
             name=f'g{i}', mode='lockstep', duration=1.5,
             initial_state=[x0, 0.0, 5.0, 0.0, 0.0, 0.0],
             setpoints=[{'t': 0.0, 'trolley_x': x0}, {'t': 0.5, 'bridge_y': 1.0 + i}])))
-        log = open(tmp_path / f'g{i}.log', 'w')
+        log = open(tmp_path / f'g{i}.log', 'w')  # noqa: SIM115 (closed after the run)
         runs[i] = (x0, log, subprocess.Popen(
             _cli('run', str(sc), '--out', str(tmp_path / f'g{i}'), '--no-analysis',
                  '--progress', 'plain'), env=env, stdout=log, stderr=subprocess.STDOUT))
@@ -336,7 +352,7 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
         assert stamps[0] == 0 and len(stamps) > 100
         # lock-step back-pressure (RecorderPacer): a recorder slowed by the other graphs slows
         # its run, it loses no state
-        gaps = [(a, b) for a, b in zip(stamps, stamps[1:]) if b - a != 1_000_000]
+        gaps = [(a, b) for a, b in itertools.pairwise(stamps) if b - a != 1_000_000]
         assert not gaps, f'graph {i}: {len(gaps)} gaps in the states, first {gaps[:3]}'
         # every state is this graph's: the trolley never leaves its own start
         assert max(abs(s.position[0] - x0) for s in states) < 0.5, f'graph {i}: cross-talk'

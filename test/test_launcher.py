@@ -528,8 +528,15 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
 @pytest.mark.integration
 @needs_nodes
 def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
-    """Same scenario and seed, concurrently, on free domains picked by the launcher."""
-    scenario = _scenario_file(tmp_path)
+    """Same scenario and seed, concurrently, on free domains picked by the launcher.
+
+    Deterministic, never skipped: the controller waits for each lambda1 up to 20 s (wall) and
+    the plant for each command up to 30 s, so the two graphs starving each other (and
+    whatever else loads the machine) slow the runs down but cannot make a controller fall
+    back to the nominal gains (lock-step waits are wall-time limits, docs/reliability.md)."""
+    scenario = _scenario_file(tmp_path, parameters={
+        'crane_controller': {'lambda1_timeout': 20.0},
+        'crane_plant': {'lockstep_wall_timeout': 30.0}})
     env = freeenv
     runs = []
     for name in ('a', 'b'):
@@ -563,11 +570,7 @@ def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
     fallbacks = [d for d in dirs
                  if 'nominal gains in force' in (next((d / 'logs').glob('plant_controller*.log'))
                                                  .read_text(errors='replace'))]
-    if fallbacks:
-        # The controller waits for lambda1 with a wall-time limit; on a machine this loaded
-        # it fell back to the nominal gains, so the runs cannot be compared (not the
-        # launcher's doing: setpoints, disturbance and start are checked above).
-        pytest.skip(f'controller fell back to nominal lambda1 under load in {fallbacks}')
+    assert not fallbacks, f'a controller fell back to nominal lambda1 in {fallbacks}'
     for topic in (0, 1):   # identical bytes (stamp, names, values) for every common stamp
         a, b = states[0][topic], states[1][topic]
         common = [t for t in set(a) & set(b) if t <= 3_000_000_000]
@@ -593,7 +596,7 @@ def _children(pid: int) -> list[int]:
 
 def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
     """Start crane-sil; return once its progress shows graph time >= ``until_t``."""
-    log = open(tmp_path / 'launcher.log', 'w+')
+    log = open(tmp_path / 'launcher.log', 'w+')  # noqa: SIM115 (returned to the caller)
     proc = subprocess.Popen(_cli(*args, '--progress', 'plain', '--progress-interval', '0.2'),
                             env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + timeout
@@ -610,7 +613,7 @@ def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
 @pytest.mark.integration
 @needs_nodes
 def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
-    proc, log = _start_and_wait(tmp_path, freeenv, [
+    proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     children = _children(proc.pid)
@@ -633,15 +636,15 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
 @needs_nodes
 def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     """SIGKILL the controller (its own process here): exit 1, the message names it."""
-    proc, log = _start_and_wait(tmp_path, freeenv, [
+    proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_1_step', '--controller', 'bhsmc', '--mode', 'lockstep',
         '--layout', 'plant;controller;recorder', '--out', str(tmp_path / 'runs')])
     assert proc.poll() is None, (tmp_path / 'launcher.log').read_text()
     run_dir = _run_dir(tmp_path / 'runs')
     argv = yaml.safe_load((run_dir / 'run_info.yaml').read_text())['processes']['controller']
     ctl = [p for p in _children(proc.pid)
-           if open(f'/proc/{p}/cmdline').read().split('\0')[:len(argv)] == argv
-           or 'crane_controller' in open(f'/proc/{p}/cmdline').read()]
+           if Path(f'/proc/{p}/cmdline').read_text().split('\0')[:len(argv)] == argv
+           or 'crane_controller' in Path(f'/proc/{p}/cmdline').read_text()]
     assert len(ctl) == 1
     children = _children(proc.pid)
     os.kill(ctl[0], signal.SIGKILL)
@@ -690,7 +693,7 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
 @needs_nodes
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
-    log = open(tmp_path / 'up.log', 'w+')
+    log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (read after the run)
     up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
                                str(tmp_path / 'runs'), '--progress', 'plain'),
                           env=env, stdout=log, stderr=subprocess.STDOUT, text=True)

@@ -1,0 +1,123 @@
+"""A stopped consumer in another process never stalls the plant (issue 11, decision 3).
+
+Real time, the default layout, recording: once the run is well under way one consumer is
+SIGSTOPped for 3 s, a foreign plain ``rclpy`` subscriber to joint_states, swing_states and
+effort_command (``ros2 topic echo`` suspended with Ctrl-Z) or the recorder. The plant's graph
+time, read from its own ``/diagnostics`` through the launcher's progress lines, must go on:
+it never stands still for 1 s (a writer blocked on the stopped reader would hold it for the
+whole stop: each write waiting up to the 100 ms max_blocking_time caps it near 1 % of real
+time), and it advances during the stop at least a quarter as fast as in the 3 s before it.
+On this loaded 2-core machine (load 10-16 from parallel jobs) the graph itself runs at
+0.2-1.0 of real time without any stop and its pace varies by 2x from one 3 s window to the
+next, hence the relative bound (each run prints its figures: ``pytest -s``).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from rosgraph import wait_for
+
+HERE = Path(__file__).parent
+STOP = 3.0
+
+
+class _Progress:
+    """Reads ``progress: t=...`` lines of a launcher: (wall time, graph time) samples."""
+
+    def __init__(self, proc: subprocess.Popen):
+        self.samples: list[tuple[float, float]] = []
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._t.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            self.lines.append(line)
+            m = re.search(r't= *([0-9.]+)', line)
+            if line.startswith('progress:') and m:
+                self.samples.append((time.monotonic(), float(m.group(1))))
+
+    def graph(self, at: float) -> float:
+        """Graph time last reported at or before wall time ``at`` (0 before any)."""
+        out = 0.0
+        for w, g in list(self.samples):
+            if w > at:
+                break
+            out = g
+        return out
+
+    def longest_standstill(self, t0: float, t1: float) -> float:
+        """Longest wall time in [t0, t1] over which the reported graph time did not move."""
+        pts = [(w, g) for w, g in list(self.samples) if t0 <= w <= t1]
+        worst, since, last = 0.0, t0, None
+        for w, g in pts:
+            if last is None or g > last:
+                since, last = w, g
+            worst = max(worst, w - since)
+        return worst
+
+
+def _pid_of(pattern: str) -> int | None:
+    out = subprocess.run(['pgrep', '-f', pattern], capture_output=True, text=True).stdout
+    return int(out.split()[0]) if out.split() else None
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize('victim', ['foreign_subscriber', 'recorder'])
+def test_a_stopped_consumer_does_not_stall_the_realtime_plant(tmp_path, rosenv, victim):
+    env = dict(rosenv)
+    launcher = subprocess.Popen(
+        [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step', '--mode',
+         'realtime', '--duration', '14', '--out', str(tmp_path), '--no-analysis',
+         '--progress', 'plain', '--progress-interval', '0.1'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    progress = _Progress(launcher)
+    sub = None
+    pid = None
+    try:
+        if victim == 'foreign_subscriber':
+            sub = subprocess.Popen(
+                [sys.executable, str(HERE / 'plain_subscriber.py'), '/crane/joint_states',
+                 '/crane/swing_states', '/crane/effort_command'],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            assert sub.stdout is not None and sub.stdout.readline().strip() == 'ready'
+            pid = sub.pid
+        assert wait_for(lambda: progress.graph(time.monotonic()) >= 4.0, 120.0), \
+            'the run did not reach 4 s of graph time:\n' + ''.join(progress.lines[-20:])
+        if victim == 'recorder':
+            pid = _pid_of(f'crane_recorder --ros-args --params-file {tmp_path}')
+            assert pid is not None, 'no recorder process found'
+        t_stop = time.monotonic()
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(STOP)
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        t_cont = time.monotonic()
+        out_rest = launcher.communicate(timeout=180)[0]
+    finally:
+        for p in (launcher, sub):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(10)
+    text = ''.join(progress.lines) + (out_rest or '')
+    assert launcher.returncode == 0, text[-3000:]
+    before = progress.graph(t_stop) - progress.graph(t_stop - STOP)
+    during = progress.graph(t_cont) - progress.graph(t_stop)
+    still = progress.longest_standstill(t_stop, t_cont)
+    report = (f'{victim} stopped {STOP:g} s: plant graph time {during:.2f} s during the stop, '
+              f'{before:.2f} s in the {STOP:g} s before it, longest standstill {still:.2f} s')
+    print(report)
+    assert before > 0.0, f'the graph did not run before the stop: {report}'
+    assert still < 1.0, report
+    assert during >= 0.25 * before, report
