@@ -34,12 +34,19 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     control resumes, and the run still ends with exit 0 and the fault counted.
 
     Always checked: the plant steps through the stall (it takes no stopped process's pace,
-    issue 11) and holds. 0.5 s of wall time is more than the 20 ms watchdog even at a real-time
-    factor of 0.1, and less than the 1 s (graph time) command_loss_timeout at any factor."""
+    issue 11) and holds. The watchdog is 50 ms here (20 ms shipped): a controller starved by
+    the machine's load for 20 ms is common here, and more than 20 such holds end a run. The
+    0.5 s stop is more than the watchdog at a real-time factor of 0.15, and less than the 1 s
+    (graph time) command_loss_timeout at any factor."""
+    from crane_ros.paths import scenario_file
+    scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
+    scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05}}
+    (tmp_path / 'stall.yaml').write_text(yaml.safe_dump(scenario))
     env = dict(rosenv)
     env.pop('ROS_DOMAIN_ID')  # let the launcher pick a free domain
     launcher = subprocess.Popen(
-        [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step', '--mode',
+        [sys.executable, '-m', 'crane_ros.cli.main', 'run', str(tmp_path / 'stall.yaml'),
+         '--mode',
          'realtime', '--duration', '6', '--out', str(tmp_path), '--no-analysis',
          '--layout', 'plant;controller;recorder', '--progress', 'plain'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -82,7 +89,7 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     assert cl[gap + 1] - cl[gap] > 400_000_000, 'no command gap: the stall did not happen'
     inside = (js.log_time > cl[gap]) & (js.log_time < cl[gap + 1])
     stepped = int(inside.sum())
-    assert stepped >= 25, (f'the plant stepped {stepped} times in the '
+    assert stepped >= 60, (f'the plant stepped {stepped} times in the '
                            f'{(cl[gap + 1] - cl[gap]) * 1e-9:.2f} s command gap: it stood still '
                            'while the controller was stopped, there was nothing to hold')
     assert 'command_timeout' in out and 'recoverable' in out, (stepped, out)

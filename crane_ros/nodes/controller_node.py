@@ -40,6 +40,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from crane_ros import names
 from crane_ros.bhsmc import BhsmcGains, ControllerFault, GAIN_SETS
 from crane_ros.controller import Controller, ControllerConfig
+from crane_ros.diagnostics import controller_status, Status
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.nodes.common import (
@@ -55,6 +56,7 @@ from crane_ros.nodes.common import (
     stamp_to_ns,
     use_sim_time,
 )
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.tuner_rate import lambda1_tick
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets
 
@@ -130,6 +132,7 @@ class ControllerNode(Node):
         self.n_commands = 0
         self.n_rejected_setpoints = 0
         self.n_nominal_fallbacks = 0
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._on_timer, clock=self._steady)
@@ -353,6 +356,13 @@ class ControllerNode(Node):
             self._stale = True
             self._fault('stale_state', f'no complete state for {self.cfg.state_timeout} s '
                                        f'(last at {self._last_stamp * 1e-9:.3f} s)')
+
+    def health(self) -> list[Status]:
+        """The controller's /diagnostics status."""
+        return [controller_status(
+            commands=self.n_commands, nominal_fallbacks=self.n_nominal_fallbacks,
+            rejected_setpoints=self.n_rejected_setpoints, resyncs=self.ctl.resyncs,
+            fault=self._fault_code, adaptive=self.ctl.adaptive)]
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
