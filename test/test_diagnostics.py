@@ -109,3 +109,22 @@ def test_monitor_counts_come_from_the_plant_report_and_never_go_back():
     seen = mon.last_state_wall
     report(1000)     # older: ignored
     assert mon.states == 1501 and mon.last_state_wall == seen
+
+
+@pytest.mark.parametrize('wanted, js_subs, cmd_subs', [
+    ({'plant', 'controller'}, 0, 1),                        # controller -> plant only
+    ({'plant', 'controller', 'recorder'}, 1, 2),            # + the recorder
+])
+def test_the_launcher_waits_for_diagnostics_not_for_its_own_1khz_readers(wanted, js_subs,
+                                                                        cmd_subs):
+    from crane_ros import names
+    from crane_ros.launcher import graph
+    from crane_ros.launcher.runner import _expectations
+    params = {'crane_recorder': {'ros__parameters': {'topics': list(names.ALL_TOPICS)}},
+              'crane_plant': {'ros__parameters': {'mode': 'realtime'}}}
+    exp, _ = _expectations(wanted, params)
+    assert exp[names.TOPIC_DIAGNOSTICS] == (1, 1)            # plant -> monitor
+    assert exp[names.TOPIC_JOINT_STATES] == (1, js_subs)     # no monitor reader
+    assert exp[names.TOPIC_EFFORT_COMMAND] == (1, cmd_subs)
+    # the plant starts at the nodes' subscriptions + the monitor's start gate
+    assert graph.JOINT_STATE_SUBSCRIPTIONS['plant'] == 0

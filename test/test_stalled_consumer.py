@@ -1,6 +1,7 @@
 """A stopped consumer in another process never stalls the plant (issue 11, decision 3).
 
-Real time, the default layout, recording: once the run is well under way one consumer is
+Real time (and lock-step with the foreign subscriber: the recorder is waited for there by
+design), the default layout, recording: once the run is well under way one consumer is
 SIGSTOPped for 3 s, a foreign plain ``rclpy`` subscriber to joint_states, swing_states and
 effort_command (``ros2 topic echo`` suspended with Ctrl-Z) or the recorder. The plant's graph
 time, read from its own ``/diagnostics`` through the launcher's progress lines, must go on:
@@ -73,12 +74,17 @@ def _pid_of(pattern: str) -> int | None:
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize('victim', ['foreign_subscriber', 'recorder'])
-def test_a_stopped_consumer_does_not_stall_the_realtime_plant(tmp_path, rosenv, victim):
+@pytest.mark.parametrize('mode, victim', [
+    ('realtime', 'foreign_subscriber'), ('realtime', 'recorder'),
+    # lock-step: only the recorder's pacing may wait (as designed), a foreign reader never
+    ('lockstep', 'foreign_subscriber'),
+])
+def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, victim):
     env = dict(rosenv)
     launcher = subprocess.Popen(
         [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step', '--mode',
-         'realtime', '--duration', '14', '--out', str(tmp_path), '--no-analysis',
+         mode, '--duration', '14' if mode == 'realtime' else '9', '--out', str(tmp_path),
+         '--no-analysis',
          '--progress', 'plain', '--progress-interval', '0.1'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     progress = _Progress(launcher)
@@ -92,7 +98,7 @@ def test_a_stopped_consumer_does_not_stall_the_realtime_plant(tmp_path, rosenv, 
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             assert sub.stdout is not None and sub.stdout.readline().strip() == 'ready'
             pid = sub.pid
-        assert wait_for(lambda: progress.graph(time.monotonic()) >= 4.0, 120.0), \
+        assert wait_for(lambda: progress.graph(time.monotonic()) >= 4.0, 150.0), \
             'the run did not reach 4 s of graph time:\n' + ''.join(progress.lines[-20:])
         if victim == 'recorder':
             pid = _pid_of(f'crane_recorder --ros-args --params-file {tmp_path}')
@@ -104,7 +110,7 @@ def test_a_stopped_consumer_does_not_stall_the_realtime_plant(tmp_path, rosenv, 
         finally:
             os.kill(pid, signal.SIGCONT)
         t_cont = time.monotonic()
-        out_rest = launcher.communicate(timeout=180)[0]
+        out_rest = launcher.communicate(timeout=300)[0]
     finally:
         for p in (launcher, sub):
             if p is not None and p.poll() is None:
@@ -115,8 +121,9 @@ def test_a_stopped_consumer_does_not_stall_the_realtime_plant(tmp_path, rosenv, 
     before = progress.graph(t_stop) - progress.graph(t_stop - STOP)
     during = progress.graph(t_cont) - progress.graph(t_stop)
     still = progress.longest_standstill(t_stop, t_cont)
-    report = (f'{victim} stopped {STOP:g} s: plant graph time {during:.2f} s during the stop, '
-              f'{before:.2f} s in the {STOP:g} s before it, longest standstill {still:.2f} s')
+    report = (f'{mode}: {victim} stopped {STOP:g} s: plant graph time {during:.2f} s during '
+              f'the stop, {before:.2f} s in the {STOP:g} s before it, longest standstill '
+              f'{still:.2f} s')
     print(report)
     assert before > 0.0, f'the graph did not run before the stop: {report}'
     assert still < 1.0, report
