@@ -81,6 +81,7 @@ def test_shipped_yaml_is_exactly_the_defaults():
     values = doc['crane_fuzzy_tuner']['ros__parameters']
     expected = {**to_dict(FuzzyParams()), **to_dict(TunerNodeParams())}
     del expected['lambda1']  # shared: /** section of config/gains_*.yaml
+    del expected['lambda1_decimation']  # shared with the controller: /** as well
     assert set(values) == set(expected)
     for key, val in expected.items():
         assert values[key] == pytest.approx(val), key
@@ -198,3 +199,15 @@ def test_node_refuses_bad_parameters(rosenv, procs, tmp_path):
     proc = procs.start(_tuner_cmd(tmp_path, 'output_centres:=[0.0,1.0,2.0]'), rosenv, 'bad')
     assert proc.wait(15.0) == 2
     assert 'output_centres' in proc.output()
+
+
+@pytest.mark.parametrize('gain_set', ['tuned', 'paper'])
+def test_lambda1_decimation_is_shared_by_tuner_and_controller(gain_set):
+    """One value for both nodes (their lock-step rule must agree): the gains' /** section."""
+    doc = yaml.safe_load((CONFIG / f'gains_{gain_set}.yaml').read_text())
+    assert doc['/**']['ros__parameters']['lambda1_decimation'] == \
+        TunerNodeParams().lambda1_decimation == 1
+    for name in ('fuzzy_tuner.yaml', 'controller.yaml'):
+        node = yaml.safe_load((CONFIG / name).read_text())
+        assert all('lambda1_decimation' not in (sec or {}).get('ros__parameters', {})
+                   for sec in node.values()), name
