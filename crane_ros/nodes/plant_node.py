@@ -24,6 +24,10 @@ Hot path (issue 7): the state messages are packed as CDR bytes and published raw
 arrive on a raw subscription and are parsed without rclpy message objects
 (:mod:`crane_ros.nodes.common` raw CDR helpers); 1 kHz publishers keep a deep history
 (``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.
+
+Health on ``/diagnostics`` (``crane_plant: simulation``, 5 Hz, :mod:`crane_ros.diagnostics`):
+steps, graph time, rate, commands, late commands, holds, faults, recorder waits; the
+launcher's monitor reads only that.
 """
 
 from __future__ import annotations
