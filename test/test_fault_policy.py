@@ -84,10 +84,16 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     run_dir = next(tmp_path.glob('*/bag')).parent
     data = load_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
-    cl = np.sort(cmd.log_time)
+    assert js is not None and cmd is not None, f'the bag misses states or commands: {data}'
+    order = np.argsort(cmd.log_time)
+    cl, cs = cmd.log_time[order], cmd.stamp[order]
     gap = int(np.argmax(np.diff(cl)))
     assert cl[gap + 1] - cl[gap] > 400_000_000, 'no command gap: the stall did not happen'
-    inside = (js.log_time > cl[gap]) & (js.log_time < cl[gap + 1])
+    # The plant's steps while no command answered: states stamped between the last command
+    # before the stall and the first one after it (stamps, not receive times: a recorder
+    # lagging behind would shift the latter).
+    c0, c1 = int(cs[gap]), int(cs[gap + 1])
+    inside = (js.stamp > c0) & (js.stamp < c1)
     stepped = int(inside.sum())
     assert stepped >= 60, (f'the plant stepped {stepped} times in the '
                            f'{(cl[gap + 1] - cl[gap]) * 1e-9:.2f} s command gap: it stood still '
@@ -95,6 +101,10 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     assert 'command_timeout' in out and 'recoverable' in out, (stepped, out)
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     assert result['recoverable_faults'] >= 1
-    held = js.fields['effort'][inside]
-    assert np.any((held[:, 0] == 0.0) & (held[:, 1] == 0.0)), 'no safe-hold state in the stall'
+    # beyond the 50 ms watchdog (+ 20 steps for a command that arrived late) every state is
+    # held: zero trolley/bridge force
+    late = inside & (js.stamp > c0 + 70_000_000)
+    held = js.fields['effort'][late]
+    assert len(held) >= 5, (stepped, len(held))
+    assert np.all((held[:, 0] == 0.0) & (held[:, 1] == 0.0)), 'not held after the watchdog'
     assert 'commands are back' in (run_dir / 'logs' / 'plant.log').read_text()
