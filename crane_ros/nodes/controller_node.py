@@ -239,10 +239,10 @@ class ControllerNode(Node):
                 f'no state answered for {out.resync_gap_ns * 1e-9:.3f} s (graph time) before '
                 f'{stamp * 1e-9:.3f} s: restarted bumplessly (reference re-planned from the '
                 'measured state, integrals re-initialised)')
-        for sp_stamp, targets in out.applied_setpoints:
-            self.get_logger().info(
-                'setpoint applied at %.3f s: %s' % (stamp * 1e-9, ', '.join(
-                    f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))))
+        for _sp_stamp, targets in out.applied_setpoints:
+            applied = ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}'
+                                for a, v in sorted(targets.items()))
+            self.get_logger().info(f'setpoint applied at {stamp * 1e-9:.3f} s: {applied}')
         self.pub_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
         self.pub_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
         self.pub_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
@@ -339,11 +339,10 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f'setpoint queue full ({self.cfg.max_pending_setpoints}): setpoint dropped')
             return
-        self.get_logger().info(
-            'setpoint accepted for %s: %s' % (
-                'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s',
-                ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}'
-                          for a, v in sorted(targets.items()))))
+        when = 'next state' if stamp == 0 else f'{stamp * 1e-9:.3f} s'
+        accepted = ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}'
+                             for a, v in sorted(targets.items()))
+        self.get_logger().info(f'setpoint accepted for {when}: {accepted}')
 
     # ----------------------------------------------------------------- timer
     def _on_timer(self) -> None:

@@ -248,12 +248,12 @@ class PlantNode(Node):
                     self._paced_step()
                 return
             waited = now - self._waiting_since
-            if self.sim.holding or waited > self.cfg.lockstep_wall_timeout:
-                # Degraded lock-step: step on the wall timer with safe hold until a command
-                # answers the current state again (paced on the recorder like normal steps).
-                if self.pacer.may_step(self._stamp() + DT_NS, now) \
-                        or self._recorder_stalled(now):
-                    self._step(command_fresh=False)
+            # Degraded lock-step: step on the wall timer with safe hold until a command
+            # answers the current state again (paced on the recorder like normal steps).
+            if (self.sim.holding or waited > self.cfg.lockstep_wall_timeout) and (
+                    self.pacer.may_step(self._stamp() + DT_NS, now)
+                    or self._recorder_stalled(now)):
+                self._step(command_fresh=False)
             return
         behind = self._behind()
         if behind > _MAX_CATCH_UP:
