@@ -17,7 +17,13 @@ import math
 from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
 from crane_ros.lqr import Lqr, LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.params import ParameterError, require_in, require_positive, require_vector
+from crane_ros.params import (
+    ParameterError,
+    require_in,
+    require_positive,
+    require_range,
+    require_vector,
+)
 from crane_ros.trajectory import AxisLimits, MODES, ReferenceGenerator, SetpointQueue
 from crane_ros.validation import psi_range, Workspace
 

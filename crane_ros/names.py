@@ -12,6 +12,7 @@ __all__ = [
     'RECORDER_PROGRESS_TYPE',
     'SWING_JOINTS',
     'TOPIC_CLOCK',
+    'TOPIC_DIAGNOSTICS',
     'TOPIC_DISTURBANCE',
     'TOPIC_EFFORT_COMMAND',
     'TOPIC_FAULT',
@@ -50,6 +51,9 @@ TOPIC_CLOCK = '/clock'
 #: The target the controller accepted (full x, y, psi; stamp = the setpoint it answers),
 #: TRANSIENT_LOCAL depth 1; rejections go to :data:`TOPIC_FAULT` as ``setpoint_rejected``.
 TOPIC_TARGET = '/crane/target'
+#: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics). Not
+#: recorded by default (it is not in :data:`ALL_TOPICS`).
+TOPIC_DIAGNOSTICS = '/diagnostics'
 
 #: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
 #: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL

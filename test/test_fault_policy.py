@@ -30,12 +30,23 @@ def test_fault_classification(raw, recoverable):
 
 @pytest.mark.integration
 def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
-    """SIGSTOP the controller for 0.2 s: the plant holds safely and reports command_timeout,
-    control resumes, and the run still ends with exit 0 and the fault counted."""
+    """SIGSTOP the controller for 0.5 s: the plant holds safely and reports command_timeout,
+    control resumes, and the run still ends with exit 0 and the fault counted.
+
+    Always checked: the plant steps through the stall (it takes no stopped process's pace,
+    issue 11) and holds. The watchdog is 50 ms here (20 ms shipped): a controller starved by
+    the machine's load for 20 ms is common here, and more than 20 such holds end a run. The
+    0.5 s stop is more than the watchdog at a real-time factor of 0.15, and less than the 1 s
+    (graph time) command_loss_timeout at any factor."""
+    from crane_ros.paths import scenario_file
+    scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
+    scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05}}
+    (tmp_path / 'stall.yaml').write_text(yaml.safe_dump(scenario))
     env = dict(rosenv)
     env.pop('ROS_DOMAIN_ID')  # let the launcher pick a free domain
     launcher = subprocess.Popen(
-        [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step', '--mode',
+        [sys.executable, '-m', 'crane_ros.cli.main', 'run', str(tmp_path / 'stall.yaml'),
+         '--mode',
          'realtime', '--duration', '6', '--out', str(tmp_path), '--no-analysis',
          '--layout', 'plant;controller;recorder', '--progress', 'plain'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -60,33 +71,40 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
         # command; the start gate may open seconds after the nodes are up on a loaded machine)
         assert wait_for(lambda: recorded() > 350_000, 60.0), 'the run did not start'
         os.kill(pid, signal.SIGSTOP)
-        time.sleep(0.2)
+        time.sleep(0.5)
         os.kill(pid, signal.SIGCONT)
         out, _ = launcher.communicate(timeout=120)
     finally:
         if launcher.poll() is None:
             launcher.kill()
     assert launcher.returncode == 0, out
-    # Where was the plant during the stall? In about half of the runs here it did not step
-    # while the controller was stopped (its graph time stood still: a stopped subscriber
-    # process blocked its publisher in the middleware, docs/reliability.md); then there is
-    # nothing to hold. When it stepped through the stall, it must have held.
     import numpy as np
 
     from crane_ros.bag.reader import load_bag
     run_dir = next(tmp_path.glob('*/bag')).parent
     data = load_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
-    cl = np.sort(cmd.log_time)
+    assert js is not None and cmd is not None, f'the bag misses states or commands: {data}'
+    order = np.argsort(cmd.log_time)
+    cl, cs = cmd.log_time[order], cmd.stamp[order]
     gap = int(np.argmax(np.diff(cl)))
-    assert cl[gap + 1] - cl[gap] > 150_000_000, 'no command gap: the stall did not happen'
-    inside = (js.log_time > cl[gap]) & (js.log_time < cl[gap + 1])
+    assert cl[gap + 1] - cl[gap] > 400_000_000, 'no command gap: the stall did not happen'
+    # The plant's steps while no command answered: states stamped between the last command
+    # before the stall and the first one after it (stamps, not receive times: a recorder
+    # lagging behind would shift the latter).
+    c0, c1 = int(cs[gap]), int(cs[gap + 1])
+    inside = (js.stamp > c0) & (js.stamp < c1)
     stepped = int(inside.sum())
-    if stepped < 25:   # fewer steps than the 20 ms watchdog needs (plus jitter)
-        return
+    assert stepped >= 60, (f'the plant stepped {stepped} times in the '
+                           f'{(cl[gap + 1] - cl[gap]) * 1e-9:.2f} s command gap: it stood still '
+                           'while the controller was stopped, there was nothing to hold')
     assert 'command_timeout' in out and 'recoverable' in out, (stepped, out)
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     assert result['recoverable_faults'] >= 1
-    held = js.fields['effort'][inside]
-    assert np.any((held[:, 0] == 0.0) & (held[:, 1] == 0.0)), 'no safe-hold state in the stall'
+    # beyond the 50 ms watchdog (+ 20 steps for a command that arrived late) every state is
+    # held: zero trolley/bridge force
+    late = inside & (js.stamp > c0 + 70_000_000)
+    held = js.fields['effort'][late]
+    assert len(held) >= 5, (stepped, len(held))
+    assert np.all((held[:, 0] == 0.0) & (held[:, 1] == 0.0)), 'not held after the watchdog'
     assert 'commands are back' in (run_dir / 'logs' / 'plant.log').read_text()

@@ -43,10 +43,25 @@ def _mcap(bag: Path) -> Path:
     return next(Path(bag).glob('*.mcap'))
 
 
+class BagTopics(dict):
+    """``{topic: value}`` of a bag; a topic the bag lacks fails the test naming what it has
+    (instead of ``KeyError: '/crane/effort_command'``)."""
+
+    def __init__(self, values: dict, bag: Path):
+        super().__init__(values)
+        self.bag = bag
+
+    def __missing__(self, topic: str):
+        have = ', '.join(f'{t} ({len(v) if isinstance(v, list) else v})'
+                         for t, v in sorted(self.items()))
+        raise AssertionError(f'the bag {self.bag} has no {topic} messages: the run missed '
+                             f'them (topics with messages: {have or "none"})')
+
+
 def _read_bag(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
     """``{topic: [(log_time, cdr), ...]}`` read with the ``mcap`` package."""
     from mcap.reader import make_reader
-    out: dict[str, list[tuple[int, bytes]]] = {}
+    out: dict[str, list[tuple[int, bytes]]] = BagTopics({}, bag)
     with open(_mcap(bag), 'rb') as fh:
         for _, channel, msg in make_reader(fh).iter_messages(log_time_order=False):
             out.setdefault(channel.topic, []).append((msg.log_time, msg.data))
@@ -77,7 +92,7 @@ def _check_bag_valid(bag: Path) -> dict[str, int]:
             reader.deserialize(raw, con.msgtype)
             seen[con.topic] = seen.get(con.topic, 0) + 1
     assert seen == counts, (seen, counts)
-    return counts
+    return BagTopics(counts, bag)
 
 
 def _js(data: bytes):

@@ -534,8 +534,15 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
 @pytest.mark.integration
 @needs_nodes
 def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
-    """Same scenario and seed, concurrently, on free domains picked by the launcher."""
-    scenario = _scenario_file(tmp_path)
+    """Same scenario and seed, concurrently, on free domains picked by the launcher.
+
+    Deterministic, never skipped: the controller waits for each lambda1 up to 20 s (wall) and
+    the plant for each command up to 30 s, so the two graphs starving each other (and
+    whatever else loads the machine) slow the runs down but cannot make a controller fall
+    back to the nominal gains (lock-step waits are wall-time limits, docs/reliability.md)."""
+    scenario = _scenario_file(tmp_path, parameters={
+        'crane_controller': {'lambda1_timeout': 20.0},
+        'crane_plant': {'lockstep_wall_timeout': 30.0}})
     env = freeenv
     runs = []
     for name in ('a', 'b'):
@@ -569,11 +576,7 @@ def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
     fallbacks = [d for d in dirs
                  if 'nominal gains in force' in (next((d / 'logs').glob('plant_controller*.log'))
                                                  .read_text(errors='replace'))]
-    if fallbacks:
-        # The controller waits for lambda1 with a wall-time limit; on a machine this loaded
-        # it fell back to the nominal gains, so the runs cannot be compared (not the
-        # launcher's doing: setpoints, disturbance and start are checked above).
-        pytest.skip(f'controller fell back to nominal lambda1 under load in {fallbacks}')
+    assert not fallbacks, f'a controller fell back to nominal lambda1 in {fallbacks}'
     for topic in (0, 1):   # identical bytes (stamp, names, values) for every common stamp
         a, b = states[0][topic], states[1][topic]
         common = [t for t in set(a) & set(b) if t <= 3_000_000_000]

@@ -320,8 +320,9 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None
         result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
-        # + the monitor's own subscription + its start gate (see monitor.py)
-        min_subs = 2 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
+        # + the monitor's start gate (see monitor.py; the monitor reads /diagnostics, not
+        # the 1 kHz topics)
+        min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
         params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
                                     run_info_file=run_dir / 'run_info.yaml')
         if sc.mode == 'lockstep' and not options.open_ended:
@@ -379,6 +380,11 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
             # No-op after a normal end (_supervise stopped the graph); after an error: stop.
             result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
             _report_stop(result.exits, result, say)
+        published = _plant_published(logs)
+        if published is not None:
+            # the plant's own count, printed when it closed: exact, where the monitor's last
+            # /diagnostics report (5 Hz) may be up to 0.2 s old in real time
+            result.states = published
         if bag is not None and (bag / 'metadata.yaml').is_file():
             result.states_recorded = _recorded_states(bag)
         if bag is not None and not (bag / 'metadata.yaml').is_file():
@@ -394,6 +400,22 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
         lock.release()
     _finish(options, result, say, out)
     return result
+
+
+_PLANT_COUNTERS = re.compile(r'^\[crane_plant\] steps=\d+ published=(\d+)', re.MULTILINE)
+
+
+def _plant_published(log_dir: Path) -> int | None:
+    """States the plant published, from the counters it logs on close (None: not found)."""
+    found = None
+    for log in sorted(log_dir.glob('*.log')):
+        try:
+            text = log.read_text(encoding='utf-8', errors='replace')
+        except OSError:
+            continue
+        for m in _PLANT_COUNTERS.finditer(text):
+            found = int(m.group(1))
+    return found
 
 
 def _recorded_states(bag: Path) -> int | None:
@@ -436,8 +458,9 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
         p0, s0 = exp.get(topic, (0, 0))
         exp[topic] = (p0 + pubs, s0 + subs)
 
-    need(n.TOPIC_JOINT_STATES, pubs=1, subs=1)        # plant -> monitor
-    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=2)      # controller -> plant, monitor
+    need(n.TOPIC_JOINT_STATES, pubs=1)                # plant -> nodes (gate: open_gate)
+    need(n.TOPIC_DIAGNOSTICS, pubs=1, subs=1)         # plant -> monitor (its counters)
+    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=1)      # controller -> plant
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
     need(n.TOPIC_TARGET, pubs=1, subs=1)              # controller -> monitor (its answers)
     # plant, controller -> monitor: a fault must not be published before its reader matched

@@ -23,7 +23,8 @@ Thin node over :class:`crane_ros.controller.Controller`:
 * faults on ``/crane/fault`` as ``crane_controller: <code>: <text>``; after a control-law
   fault (``diverged``, ``non_finite``, ``singular``) the node stops commanding (the plant's
   watchdog then holds safely). In real time a missing state for ``state_timeout`` is the
-  ``stale_state`` fault (cleared when states return).
+  ``stale_state`` fault (cleared when states return);
+* health on ``/diagnostics`` (``crane_controller: control``, 5 Hz).
 """
 
 from __future__ import annotations
@@ -49,10 +50,12 @@ from crane_ros.cdr import (
     JointStateEncoder,
 )
 from crane_ros.controller import Controller, ControllerConfig, StepOutput
+from crane_ros.diagnostics import controller_status, Status
 from crane_ros.kernel import ControlKernel
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.nodes import local
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
@@ -129,6 +132,7 @@ class ControllerNode(Node):
         self._warned: dict[str, float] = {}
         self.n_commands = 0
         self.n_rejected_setpoints = 0
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.005, self._on_timer, clock=self._steady)
@@ -283,6 +287,13 @@ class ControllerNode(Node):
             self._stale = True
             self._fault('stale_state', f'no complete state for {self.cfg.state_timeout} s '
                                        f'(last at {last * 1e-9:.3f} s)')
+
+    def health(self) -> list[Status]:
+        """The controller's /diagnostics status."""
+        return [controller_status(
+            commands=self.n_commands, nominal_fallbacks=self.n_nominal_fallbacks,
+            rejected_setpoints=self.n_rejected_setpoints, resyncs=self.ctl.resyncs,
+            fault=self.kernel.fault_code, adaptive=self.ctl.adaptive)]
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""

@@ -27,9 +27,11 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import decode_joint_state, encode_point_stamped, JointStateData
+from crane_ros.diagnostics import Status, tuner_status
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.kernel import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.nodes import local
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
@@ -92,6 +94,7 @@ class FuzzyTunerNode(Node):
         else:
             self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
                                      QOS_DEFAULT, raw=True)
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         lo, hi = self.tuner.bounds
         self.get_logger().info(
             f'nominal lambda1={list(self.fuzzy.lambda1)}, range '
@@ -116,6 +119,12 @@ class FuzzyTunerNode(Node):
             return None
         return ((float(pos[0]), float(pos[1]), float(pos[2])),
                 (float(vel[0]), float(vel[1]), float(vel[2])))
+
+    def health(self) -> list[Status]:
+        """The tuner's /diagnostics status."""
+        return [tuner_status(published=self.n_published,
+                             rejected=sum(self.n_rejected.values()),
+                             unmatched=self.join.unmatched)]
 
     # ----------------------------------------------------------------- callbacks
     def _on_state(self, data: bytes) -> None:
