@@ -13,6 +13,7 @@ ROS_WHEELS = [
     'ros-jazzy-geometry-msgs',
     'ros-jazzy-sensor-msgs',
     'ros-jazzy-rosgraph-msgs',
+    'ros-jazzy-visualization-msgs',
 ]
 
 NODES = {
@@ -21,6 +22,7 @@ NODES = {
     'crane_fuzzy_tuner': 'crane_ros.nodes.fuzzy_tuner_node:main',
     'crane_disturbance': 'crane_ros.nodes.disturbance_node:main',
     'crane_recorder': 'crane_ros.nodes.recorder_node:main',
+    'crane_scene': 'crane_ros.nodes.scene_node:main',
     'crane_graph': 'crane_ros.nodes.container:main',
     'crane_sil': 'crane_ros.cli.main:main',
 }
@@ -32,6 +34,7 @@ def _data_files():
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),
+        ('share/' + PACKAGE + '/config/foxglove', glob('config/foxglove/*.json')),
     ]
     return [(dest, srcs) for dest, srcs in files if srcs]
 
@@ -54,7 +57,7 @@ setup(
     ],
     extras_require={
         'ros': ROS_WHEELS,
-        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10'],
+        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10', 'pandas>=1.5'],
     },
     zip_safe=True,
     maintainer='crane_ros developers',

@@ -18,4 +18,5 @@ crane_recorder:
       - /crane/controller/surfaces
       - /crane/fault
       - /clock
+      - /crane/scene
     run_info_file: ''       # YAML with scenario, parameters, version to embed ('' = version only)

@@ -413,7 +413,7 @@ def _scenario_targets(run_info: Mapping[str, Any], t0_ns: int
             rows.append([float(sp[j]) if j in sp else math.nan for j in names.ACTUATED_JOINTS])
         except (TypeError, ValueError):
             continue
-        stamps.append(t0_ns + int(round(t * 1e9)))
+        stamps.append(t0_ns + round(t * 1e9))
     if rows:
         target, when = targets_from_setpoints(np.asarray(stamps), np.asarray(rows))
     return target, when
@@ -498,12 +498,16 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
                     p_, r_ = abs_stats(u)
                     peak[j], rms[j], tv[j] = float(p_), float(r_), float(total_variation(u))
     surfaces: dict[str, dict[str, float]] = {}
+    from crane_ros.bag.dataset import controller_name
+    lqr = controller_name(getattr(data, 'run_info', None) or {}) == 'lqr'
     if surf is not None and surf.fields['data'].shape[1] == 9:
         t_s = (surf.stamp - data.t0_ns) * 1e-9
         for s, v in manhattan_norms(surf.fields['data']).items():
             surfaces[s] = {'max': float(np.nanmax(v)), 'mean': float(np.nanmean(v)),
                            'final': float(v[-1]),
                            'integral': float(np.trapezoid(v, t_s)) if len(v) > 1 else 0.0}
+            if lqr:   # LQR has no sliding surfaces (it publishes zeros): n/a, not 0
+                surfaces[s] = dict.fromkeys(surfaces[s], math.nan)
     timing = None
     if js is not None and cmd is not None:
         timing = command_timing(js.stamp, js.log_time, cmd.stamp, cmd.log_time)

@@ -19,6 +19,7 @@ __all__ = [
     'TOPIC_PAYLOAD',
     'TOPIC_RECORDER_PROGRESS',
     'TOPIC_REFERENCE',
+    'TOPIC_SCENE',
     'TOPIC_SETPOINT',
     'TOPIC_SURFACES',
     'TOPIC_SWING_STATES',
@@ -45,6 +46,8 @@ TOPIC_DISTURBANCE = '/crane/disturbance'
 TOPIC_SURFACES = '/crane/controller/surfaces'
 TOPIC_FAULT = '/crane/fault'
 TOPIC_CLOCK = '/clock'
+#: 3D scene (rails, bridge, trolley, cable, payload), 30-50 Hz, from ``crane_scene``.
+TOPIC_SCENE = '/crane/scene'
 
 #: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
 #: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL
@@ -66,6 +69,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPIC_SURFACES: 'std_msgs/msg/Float64MultiArray',
     TOPIC_FAULT: 'std_msgs/msg/String',
     TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
+    TOPIC_SCENE: 'visualization_msgs/msg/MarkerArray',
 }
 
 ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)

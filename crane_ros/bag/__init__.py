@@ -1,19 +1,23 @@
 """rosbag2-compatible MCAP bags: writing, reading, metadata, reindexing (no rclpy).
 
-See ``../shared/DESIGN.md`` section 6 for the contract.
+See ``../shared/DESIGN.md`` section 6 for the contract. For your own analysis scripts:
+:func:`load_bag` gives a run as arrays joined on the state stamps
+(:class:`~crane_ros.bag.dataset.RunArrays`, pandas frames optional); the per-topic form is
+:func:`crane_ros.bag.reader.load_bag` (:func:`load_topics`).
 """
 
+from crane_ros.bag.dataset import load_bag, RunArrays
 from crane_ros.bag.metadata import BagFormatError, QosSpec
 from crane_ros.bag.reader import (
     bag_info,
     BagData,
     BagInfo,
-    load_bag,
     RawMessage,
     read_messages,
     read_raw,
     TopicData,
 )
+from crane_ros.bag.reader import load_bag as load_topics
 from crane_ros.bag.writer import BagExistsError, BagWriter
 
 __all__ = [
@@ -24,9 +28,11 @@ __all__ = [
     'BagWriter',
     'QosSpec',
     'RawMessage',
+    'RunArrays',
     'TopicData',
     'bag_info',
     'load_bag',
+    'load_topics',
     'read_messages',
     'read_raw',
 ]

@@ -1,4 +1,4 @@
-"""``crane-sil`` analysis sub-commands: analyze, compare, replay, bag info, bag reindex.
+"""``crane-sil`` analysis sub-commands: analyze, compare, animate, replay, bag info/reindex.
 
 Thin wrappers over :mod:`crane_ros.bag`, :mod:`crane_ros.metrics` and :mod:`crane_ros.plots`.
 Problems with a bag are reported as one ``error: ...`` line (exit code 1), never a traceback.
@@ -37,11 +37,12 @@ __all__ = [
 
 _LOG = logging.getLogger(__name__)
 
-#: Topics the metrics and plots use (``/clock``, payload and lambda1 are not needed).
+#: Topics the metrics and plots use (not ``/clock`` nor the scene; the target if recorded).
 ANALYSIS_TOPICS = (
     names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_EFFORT_COMMAND,
     names.TOPIC_SETPOINT, names.TOPIC_REFERENCE, names.TOPIC_DISTURBANCE,
-    names.TOPIC_SURFACES, names.TOPIC_FAULT,
+    names.TOPIC_SURFACES, names.TOPIC_FAULT, names.TOPIC_LAMBDA1, names.TOPIC_PAYLOAD,
+    getattr(names, 'TOPIC_TARGET', '/crane/target'),
 )
 
 
@@ -366,6 +367,26 @@ def _cmd_reindex(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_animate(args: argparse.Namespace) -> int:
+    """``animate``: refused input (path, bag without states, options) is exit code 2."""
+    from crane_ros.animate import animate, AnimationError
+    from crane_ros.bag.dataset import load_bag as load_run
+
+    try:
+        if not math.isfinite(args.speed) or args.speed <= 0:
+            raise AnimationError(f'--speed must be a finite number > 0, got {args.speed}')
+        run = load_run(Path(args.bag), topics=[
+            names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_PAYLOAD,
+            names.TOPIC_SETPOINT, '/crane/target'])
+        res = animate(run, Path(args.out), speed=args.speed, fps=args.fps)
+    except (AnimationError, BagFormatError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    print(f'animation: {res.path} ({res.frames} frames, {res.fps} fps, x{res.speed:g}, '
+          f'{res.duration:.1f} s of graph time, {res.size_bytes / 1e6:.2f} MB)')
+    return 0
+
+
 def register(subparsers: Any) -> None:
     """Add ``analyze``, ``compare``, ``replay`` and ``bag {info,reindex}`` to ``crane-sil``."""
     p = subparsers.add_parser('analyze', help='metrics table (Markdown), plots, CSV of a bag',
@@ -381,6 +402,19 @@ def register(subparsers: Any) -> None:
     p.add_argument('--plots', type=Path, metavar='DIR', help='write overlay PNGs here')
     p.add_argument('--labels', nargs='+', help='run labels (default: bag names)')
     p.set_defaults(func=_guard(_cmd_compare))
+
+    p = subparsers.add_parser(
+        'animate', help='GIF/MP4 of a bag: crane and payload from above and from the side',
+        description='Animate a recorded run: a top view (x-y) and a side view (x-z) of crane '
+        'and payload, with the graph time and the setpoint in force. GIF via Pillow, MP4 via '
+        'ffmpeg (if installed). Exit code 2 on refused input.')
+    p.add_argument('bag', help='bag directory (or its .mcap, or a run directory)')
+    p.add_argument('--out', required=True, metavar='FILE', help='output file, .gif or .mp4')
+    p.add_argument('--speed', type=float, default=1.0, metavar='K',
+                   help='graph seconds per video second (default 1)')
+    p.add_argument('--fps', type=int, default=10, metavar='N',
+                   help='frames per second, 1-60 (default 10)')
+    p.set_defaults(func=_cmd_animate)
 
     p = subparsers.add_parser('replay', help='republish a bag with recorded timing and QoS',
                               description=replay.__doc__.split('\n')[0])

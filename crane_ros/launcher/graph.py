@@ -1,11 +1,11 @@
 """The node graph of a run: process layout, command lines, merged parameters (no rclpy).
 
 A *layout* is a tuple of process groups, each a tuple of node keys (``plant``, ``controller``,
-``fuzzy_tuner``, ``disturbance``, ``recorder``); a group of one node runs that node's own
-executable, a larger group runs ``crane_graph KEY...``. Every process gets the same merged
-parameter file (:func:`build_params`): the shipped ``config/*.yaml`` files, then what the
-scenario sets (mode, initial state, controller, disturbance, ...), then the scenario's
-``parameters`` overrides.
+``fuzzy_tuner``, ``disturbance``, ``recorder``, ``scene``); a group of one node runs that
+node's own executable, a larger group runs ``crane_graph KEY...``. Every process gets the
+same merged parameter file (:func:`build_params`): the shipped ``config/*.yaml`` files, then
+what the scenario sets (mode, initial state, controller, disturbance, ...), then the
+scenario's ``parameters`` overrides.
 """
 
 from __future__ import annotations
@@ -54,12 +54,12 @@ __all__ = [
 
 _LOG = logging.getLogger('crane_ros.launcher')
 
-NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder')
+NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Nodes a run can do without (a warning says what is lost).
-OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder')
+OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
 JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'disturbance': 1,
-                             'recorder': 1}
+                             'recorder': 1, 'scene': 1}
 
 Layout = tuple[tuple[str, ...], ...]
 
@@ -174,7 +174,7 @@ def process_specs(layout: Layout, params_file: Path) -> list[ProcessSpec]:
 def shipped_param_files(config_dir: Path, gain_set: str) -> list[Path]:
     """The shipped parameter files of a run, in merge order (missing ones are skipped)."""
     names = ['crane.yaml', 'controller.yaml', f'gains_{gain_set}.yaml', 'fuzzy_tuner.yaml',
-             'disturbance.yaml', 'recorder.yaml']
+             'disturbance.yaml', 'recorder.yaml', 'scene.yaml']
     out = []
     for n in names:
         p = Path(config_dir) / n
@@ -232,6 +232,7 @@ NODE_PARAMETER_CLASSES: dict[str, tuple[str, ...]] = {
     'crane_fuzzy_tuner': ('crane_ros.fuzzy:FuzzyParams',),
     'crane_disturbance': ('crane_ros.disturbance:DisturbanceConfig',),
     'crane_recorder': ('crane_ros.bag.recording:RecorderParams',),
+    'crane_scene': ('crane_ros.scene:SceneParams',),
 }
 
 _PARAM_NAME = re.compile(r"parameter '([^']+)'")
@@ -292,7 +293,7 @@ def check_node_parameters(scenario: Scenario, params: Mapping[str, Mapping[str, 
                     key = f'parameters./**.{name}'
                 elif name in ('initial_state', 'initial_velocity'):
                     key = name
-                elif name.startswith('pulse_') or name.startswith('random_'):
+                elif name.startswith(('pulse_', 'random_')):
                     key = 'disturbance'
                 else:
                     key = f'{node}.{name}' if name else node

@@ -213,7 +213,7 @@ def _nodes_for(sc: Scenario, record: bool) -> set[str]:
     if not sc.disturbance.empty:
         wanted.add('disturbance')
     if record:
-        wanted.add('recorder')
+        wanted.update(('recorder', 'scene'))   # the scene is for the bag (Foxglove's 3D panel)
     return wanted
 
 
@@ -231,6 +231,8 @@ def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
             sc = sc.with_overrides(controller_type='bhsmc')
         elif key == 'disturbance':
             say('warning: crane_disturbance is not installed: the run has no disturbance')
+        elif key == 'scene':
+            say('warning: crane_scene is not installed: the bag has no 3D scene')
         else:
             say('warning: crane_recorder is not installed: nothing is recorded')
     return wanted, sc
@@ -410,6 +412,8 @@ def _expectations(wanted: set[str], params: dict[str, Any]
             'topics', list(n.ALL_TOPICS))
         for topic in topics:
             need(topic, subs=1)
+        if 'scene' in wanted and n.TOPIC_SCENE in topics:
+            need(n.TOPIC_SCENE, pubs=1)                # scene -> recorder, from the first state
         mode = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode')
         if mode == 'lockstep' and n.TOPIC_JOINT_STATES in topics:
             need(n.TOPIC_RECORDER_PROGRESS, pubs=1, subs=1)   # recorder -> plant (pacing)

@@ -23,6 +23,7 @@ NODES: dict[str, tuple[str, str]] = {
     'fuzzy_tuner': ('crane_ros.nodes.fuzzy_tuner_node', 'FuzzyTunerNode'),
     'disturbance': ('crane_ros.nodes.disturbance_node', 'DisturbanceNode'),
     'recorder': ('crane_ros.nodes.recorder_node', 'RecorderNode'),
+    'scene': ('crane_ros.nodes.scene_node', 'SceneNode'),
 }
 
 

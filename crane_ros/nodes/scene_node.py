@@ -1,0 +1,139 @@
+"""ROS 2 node ``crane_scene``: the crane as a 3D scene on ``/crane/scene`` (30-50 Hz).
+
+visualization_msgs/MarkerArray (rails, bridge, trolley, cable, payload; geometry in
+:mod:`crane_ros.scene`, frame ``crane``), stamped with the state it shows, one per ``1/rate``
+of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
+
+Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
+second node that no executor spins (:func:`crane_ros.nodes.common.create_polled_subscription`);
+a steady-clock timer at twice the scene rate takes what arrived, reads only the stamps and
+decodes just the states it draws. Its subscriptions keep ``queue_depth`` messages (KEEP_LAST),
+so a stalled scene node loses old states, never slows the plant.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from geometry_msgs.msg import Point, PointStamped
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from crane_ros import names
+from crane_ros.bag.cdr import stamp_from_cdr
+from crane_ros.nodes.common import (
+    create_polled_subscription,
+    declare_dataclass,
+    ns_to_stamp,
+    QOS_DEFAULT,
+    run_nodes,
+    take_all,
+)
+from crane_ros.scene import (
+    CONTRACT_TO_CRANE,
+    FRAME_ID,
+    MarkerSpec,
+    scene_from_cdr,
+    scene_markers,
+    SceneParams,
+    SceneSampler,
+)
+
+__all__ = ['SceneNode', 'main', 'marker_array']
+
+
+def marker_array(specs: list[MarkerSpec], stamp_ns: int) -> MarkerArray:
+    """The MarkerArray message of ``specs`` (frame :data:`~crane_ros.scene.FRAME_ID`)."""
+    stamp = ns_to_stamp(stamp_ns)
+    qx, qy, qz, qw = CONTRACT_TO_CRANE
+    out = MarkerArray()
+    for s in specs:
+        m = Marker()
+        m.header.stamp = stamp
+        m.header.frame_id = FRAME_ID
+        m.ns, m.id, m.type, m.action = s.ns, s.id, s.type, Marker.ADD
+        m.pose.orientation.x, m.pose.orientation.y = qx, qy
+        m.pose.orientation.z, m.pose.orientation.w = qz, qw
+        m.scale.x, m.scale.y, m.scale.z = s.scale
+        m.color.r, m.color.g, m.color.b, m.color.a = s.color
+        m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in s.points]
+        m.frame_locked = False
+        out.markers.append(m)
+    return out
+
+
+class SceneNode(Node):
+    """``crane_scene``: polls state and payload, publishes the scene at ``rate`` Hz."""
+
+    def __init__(self) -> None:
+        super().__init__('crane_scene')
+        self.params: SceneParams = declare_dataclass(self, SceneParams)
+        p = self.params
+        self.sampler = SceneSampler(round(1e9 / p.rate))
+        self.published = 0
+        self.skipped = 0
+        self.pub = self.create_publisher(MarkerArray, names.TOPIC_SCENE, QOS_DEFAULT)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p.queue_depth,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
+                                                    context=self.context)
+        self._state_sub = create_polled_subscription(self._poll, JointState,
+                                                     names.TOPIC_JOINT_STATES, qos)
+        self._payload_sub = create_polled_subscription(self._poll, PointStamped,
+                                                       names.TOPIC_PAYLOAD, qos)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(0.5 / p.rate, self.tick, clock=steady)
+        self.get_logger().info(f'scene on {names.TOPIC_SCENE} at {p.rate:g} Hz of graph time '
+                               f'(frame {FRAME_ID})')
+
+    def tick(self) -> int:
+        """Take what arrived, publish the scenes that are due; returns how many."""
+        add_state, add_payload = self.sampler.add_state, self.sampler.add_payload
+        for data, _ in take_all(self._state_sub):
+            stamp = stamp_from_cdr(data)
+            if stamp is not None:
+                add_state(stamp, data)
+        for data, _ in take_all(self._payload_sub):
+            stamp = stamp_from_cdr(data)
+            if stamp is not None:
+                add_payload(stamp, data)
+        n = 0
+        for stamp, js, pl in self.sampler.due():
+            try:
+                x, y, pc = scene_from_cdr(js, pl)
+                specs = scene_markers(x, y, pc, self.params)
+            except ValueError as exc:
+                self.skipped += 1
+                if self.skipped == 1 or self.skipped % 1000 == 0:
+                    self.get_logger().warning(f'state at {stamp} ns not drawn ({exc}); '
+                                              f'{self.skipped} skipped so far')
+                continue
+            self.pub.publish(marker_array(specs, stamp))
+            n += 1
+        self.published += n
+        return n
+
+    def close(self) -> None:
+        """Destroy the polling node (called by run_nodes at shutdown); idempotent."""
+        poll: Any = self._poll
+        self._poll = None
+        if poll is not None:
+            try:
+                poll.destroy_node()
+            except Exception:
+                pass
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console entry point of ``crane_scene``."""
+    sys.exit(run_nodes([SceneNode], args=args))
+
+
+if __name__ == '__main__':
+    main()
