@@ -87,7 +87,7 @@ def _extent(values: list[np.ndarray], margin: float) -> tuple[float, float]:
 
 
 def animate(run: RunArrays, out: Path, *, speed: float = 1.0, fps: int = 10,
-            size: tuple[float, float] = (8.0, 3.6), dpi: int = 80,
+            size: tuple[float, float] = (8.0, 3.8), dpi: int = 80,
             t_range: tuple[float, float] | None = None) -> AnimationResult:
     """Write the animation of ``run`` to ``out`` (``.gif`` or ``.mp4``).
 
@@ -121,9 +121,12 @@ def animate(run: RunArrays, out: Path, *, speed: float = 1.0, fps: int = 10,
 
     out = Path(out)
     writer_name = _check_output(out)
-    ok = np.isfinite(run.x[:, :3]).all(axis=1)
+    pay_all = payload_path(run)
+    # frames show complete states only (a bag's tail may hold a joint state without swing)
+    ok = np.isfinite(run.x[:, :6]).all(axis=1) & np.isfinite(pay_all).all(axis=1)
     if not ok.any():
-        raise AnimationError(f'{run.path}: no valid states to animate')
+        raise AnimationError(f'{run.path}: no complete states (joint, swing and payload) to '
+                             'animate')
     t_all = run.t[ok]
     t0, t1 = float(t_all[0]), float(t_all[-1])
     if t_range is not None:
@@ -133,7 +136,7 @@ def animate(run: RunArrays, out: Path, *, speed: float = 1.0, fps: int = 10,
                                  f'({t_all[0]:.3f}-{t_all[-1]:.3f} s)')
     times = frame_times(t0, t1, speed, fps)
     x = run.x[ok]
-    pay = payload_path(run)[ok]
+    pay = pay_all[ok]
     sp = run.setpoint[ok]
     crane = crane_params(run.run_info)
     from crane_ros.model import payload_position
@@ -147,7 +150,7 @@ def animate(run: RunArrays, out: Path, *, speed: float = 1.0, fps: int = 10,
     fig = Figure(figsize=size, dpi=dpi)
     FigureCanvasAgg(fig)
     top, side = fig.subplots(1, 2, gridspec_kw={'width_ratios': [1, 1.25]})
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.14, top=0.84, wspace=0.25)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.21, top=0.85, wspace=0.25)
     title = ' / '.join(s for s in (run.scenario, run.controller) if s) or run.path.name
     fig.suptitle(title, fontsize=10)
     for ax in (top, side):

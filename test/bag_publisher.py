@@ -85,6 +85,10 @@ def expected(topic: str, k: int) -> bytes:
         m = String(data=f'test_pub: code{k}: text {k}')
     elif topic == names.TOPIC_CLOCK:
         m = Clock(clock=stamp)
+    elif topic == names.TOPIC_SCENE:
+        from crane_ros.nodes.scene_node import marker_array
+        from crane_ros.scene import scene_markers
+        m = marker_array(scene_markers(x, 2 * x, (x, 2 * x, 10.0 + x)), k * 1_000_000)
     else:
         raise KeyError(topic)
     return bytes(serialize_message(m))
