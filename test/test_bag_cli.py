@@ -52,7 +52,7 @@ def test_compare_with_deviation(bags, tmp_path):
     assert 'deviation from nominal' in text
     line = next(ln for ln in text.splitlines() if ln.startswith('| bridge_y | m |'))
     assert float(line.split('|')[3]) == pytest.approx(0.1, rel=1e-2)
-    assert len(plots) == 5
+    assert len(plots) == 7   # every figure of crane_ros.plots.FIGURES
     with pytest.raises(Exception, match='labels'):
         compare_bags(list(bags), labels=['one'])
 
@@ -71,9 +71,9 @@ def test_console_entry_points(bags, capsys, tmp_path):
 def test_console_script_process(bags):
     exe = Path(sys.executable).with_name('crane-sil')
     cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
-    res = subprocess.run(cmd + ['bag', 'info', str(bags[0])], capture_output=True, text=True,
+    res = subprocess.run([*cmd, 'bag', 'info', str(bags[0])], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 0 and 'messages:' in res.stdout
-    res = subprocess.run(cmd + ['replay', str(bags[0]), '--rate', '-1'], capture_output=True,
+    res = subprocess.run([*cmd, 'replay', str(bags[0]), '--rate', '-1'], capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 1 and res.stderr.startswith('error: --rate')

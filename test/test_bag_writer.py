@@ -73,7 +73,7 @@ def test_synthetic_bag_with_independent_readers(tmp_path, compression):
     seen = {}
     with AnyReader([bag]) as reader:
         assert reader.message_count == meta['message_count']
-        for con, ts, raw in reader.messages():
+        for con, _ts, raw in reader.messages():
             msg = reader.deserialize(raw, con.msgtype)
             seen[con.topic] = seen.get(con.topic, 0) + 1
             if con.topic == names.TOPIC_SWING_STATES:
@@ -135,7 +135,8 @@ def test_empty_bag(tmp_path):
             w.add_topic(t, ty, contract_qos(t))
     meta = yaml.safe_load((tmp_path / 'e' / 'metadata.yaml').read_text())
     info = meta['rosbag2_bagfile_information']
-    assert info['message_count'] == 0 and len(info['topics_with_message_count']) == 11
+    assert info['message_count'] == 0 and len(info['topics_with_message_count']) == len(
+        names.TOPIC_TYPES)
     assert list(read_raw(tmp_path / 'e')) == []
     from rosbags.highlevel import AnyReader
     with AnyReader([tmp_path / 'e']) as reader:
