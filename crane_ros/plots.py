@@ -98,7 +98,7 @@ def _legend(ax: Any) -> None:
 
 
 def _t(data: Any, td: Any) -> np.ndarray:
-    return (td.stamp - data.t0_ns) * 1e-9
+    return np.asarray((td.stamp - data.t0_ns) * 1e-9, dtype=float)
 
 
 def _run_label(label: str, data: Any) -> str:

@@ -392,7 +392,9 @@ def _matched(td: TopicData | None, stamps: np.ndarray, field: str, joints: Seque
 def _held(td: TopicData | None, stamps: np.ndarray, field: str, joints: Sequence[str],
           initial: float | Sequence[float] = np.nan) -> np.ndarray:
     if td is None or field not in td.fields:
-        return np.broadcast_to(np.asarray(initial, float), (len(stamps), len(joints))).copy()
+        out: np.ndarray = np.broadcast_to(np.asarray(initial, float),
+                                          (len(stamps), len(joints))).copy()
+        return out
     cols = [td.column(field, j) if j in td.names else np.full(len(td), np.nan) for j in joints]
     return np.asarray(hold(td.stamp, np.column_stack(cols), stamps, np.asarray(initial, float)))
 

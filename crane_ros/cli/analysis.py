@@ -229,7 +229,7 @@ def _rclpy_qos(specs: list[QosSpec]) -> Any:
     for name, ns in (('deadline', q.deadline_ns), ('lifespan', q.lifespan_ns)):
         if ns:
             kw[name] = Duration(nanoseconds=ns)
-    return QoSProfile(**kw)
+    return QoSProfile(**kw)  # type: ignore[no-untyped-call]
 
 
 def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
@@ -305,7 +305,7 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
     except KeyboardInterrupt:
         pass
     finally:
-        rclpy.try_shutdown()
+        rclpy.try_shutdown()  # type: ignore[attr-defined]
     return published
 
 
@@ -390,14 +390,14 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 def register(subparsers: Any) -> None:
     """Add ``analyze``, ``compare``, ``replay`` and ``bag {info,reindex}`` to ``crane-sil``."""
     p = subparsers.add_parser('analyze', help='metrics table (Markdown), plots, CSV of a bag',
-                              description=analyze_bag.__doc__.split('\n')[0])
+                              description=(analyze_bag.__doc__ or '').split('\n')[0])
     p.add_argument('bag', help='bag directory (or its .mcap)')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write PNG figures here')
     p.add_argument('--csv', type=Path, metavar='DIR', help='write one CSV per topic here')
     p.set_defaults(func=_guard(_cmd_analyze))
 
     p = subparsers.add_parser('compare', help='side-by-side metrics and overlay plots',
-                              description=compare_bags.__doc__.split('\n')[0])
+                              description=(compare_bags.__doc__ or '').split('\n')[0])
     p.add_argument('bags', nargs='+', help='bag directories')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write overlay PNGs here')
     p.add_argument('--labels', nargs='+', help='run labels (default: bag names)')
@@ -417,7 +417,7 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_cmd_animate)
 
     p = subparsers.add_parser('replay', help='republish a bag with recorded timing and QoS',
-                              description=replay.__doc__.split('\n')[0])
+                              description=(replay.__doc__ or '').split('\n')[0])
     p.add_argument('bag')
     p.add_argument('--rate', type=float, default=1.0, help='time scale (0: as fast as possible)')
     p.add_argument('--topics', nargs='+', help='only these topics')

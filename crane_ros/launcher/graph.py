@@ -322,7 +322,7 @@ def check_workspace(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
     ctl = dict(params.get('crane_controller', {}).get('ros__parameters', {}))
     plant = dict(params.get('crane_plant', {}).get('ros__parameters', {}))
 
-    def build(cls, values):
+    def build(cls: Any, values: Mapping[str, Any]) -> Any:
         import dataclasses as dc
         names = {f.name for f in dc.fields(cls) if f.init}
         kw = {k: (None if v in ('', 'auto') else v) for k, v in values.items() if k in names}

@@ -18,7 +18,8 @@ from typing import Any
 
 from geometry_msgs.msg import Point, PointStamped
 import rclpy
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -78,9 +79,9 @@ class SceneNode(Node):
         self.published = 0
         self.skipped = 0
         self.pub = self.create_publisher(MarkerArray, names.TOPIC_SCENE, QOS_DEFAULT)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p.queue_depth,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(  # type: ignore[no-untyped-call]
+            history=HistoryPolicy.KEEP_LAST, depth=p.queue_depth,
+            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
                                                     context=self.context)
         self._state_sub = create_polled_subscription(self._poll, JointState,
@@ -89,7 +90,8 @@ class SceneNode(Node):
                                                        names.TOPIC_PAYLOAD, qos)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.create_timer(0.5 / p.rate, self.tick, clock=steady)
-        self.get_logger().info(f'scene on {names.TOPIC_SCENE} at {p.rate:g} Hz of graph time '
+        self._log = self.get_logger()  # type: ignore[no-untyped-call]
+        self._log.info(f'scene on {names.TOPIC_SCENE} at {p.rate:g} Hz of graph time '
                                f'(frame {FRAME_ID})')
 
     def tick(self) -> int:
@@ -111,7 +113,7 @@ class SceneNode(Node):
             except ValueError as exc:
                 self.skipped += 1
                 if self.skipped == 1 or self.skipped % 1000 == 0:
-                    self.get_logger().warning(f'state at {stamp} ns not drawn ({exc}); '
+                    self._log.warning(f'state at {stamp} ns not drawn ({exc}); '
                                               f'{self.skipped} skipped so far')
                 continue
             self.pub.publish(marker_array(specs, stamp))
