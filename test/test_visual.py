@@ -416,3 +416,40 @@ def test_scene_node_draws_the_published_states_at_its_rate(rosenv, procs, tmp_pa
     assert (payload.points[0].x, payload.points[0].y, payload.points[0].z) == pytest.approx(
         (0.01 * k, 0.02 * k, 1.5))
     assert len(stamps) <= n // 20
+
+
+def test_scene_in_a_bag_reads_with_independent_readers(tmp_path):
+    pytest.importorskip('visualization_msgs')
+    from bag_publisher import expected
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    from crane_ros.bag.reader import read_raw
+    from crane_ros.bag.recording import contract_qos
+    from crane_ros.bag.writer import BagWriter
+
+    bag = tmp_path / 'scene'
+    with BagWriter(bag) as w:
+        w.add_topic(names.TOPIC_SCENE, names.TOPIC_TYPES[names.TOPIC_SCENE],
+                    contract_qos(names.TOPIC_SCENE))
+        for k in range(5):
+            w.write(names.TOPIC_SCENE, expected(names.TOPIC_SCENE, 25 * k), 10**18 + k)
+    # publish time = the first marker's stamp (a MarkerArray has no header of its own)
+    assert [m.publish_time for m in read_raw(bag)] == [25_000_000 * k for k in range(5)]
+    with open(bag / 'scene_0.mcap', 'rb') as f:
+        decoded = [d for _, _, _, d in make_reader(
+            f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    assert [m.ns for m in decoded[-1].markers] == ['rails', 'bridge', 'trolley', 'cable',
+                                                   'payload']
+    assert decoded[-1].markers[4].points[0].z == pytest.approx(10.1)
+    assert decoded[-1].markers[0].header.frame_id == 'crane'
+    with AnyReader([bag]) as reader:
+        msgs = [reader.deserialize(raw, con.msgtype) for con, _, raw in reader.messages()]
+    assert len(msgs) == 5 and msgs[-1].markers[3].points[1].x == pytest.approx(0.1)
+
+
+def test_crane_graph_knows_the_scene_node():
+    from crane_ros.nodes.container import factories
+    from crane_ros.nodes.scene_node import SceneNode
+    assert factories(['scene']) == [SceneNode]

@@ -124,7 +124,7 @@ class BagWriter:
         self.bag_dir.mkdir(parents=True, exist_ok=True)
         self._clock = clock
         self._flush_ns = int(flush_interval * 1e9)
-        self._file = open(self.path, 'xb', buffering=io.DEFAULT_BUFFER_SIZE)
+        self._file = open(self.path, 'xb', buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115
         self._writer = Writer(self._file, chunk_size=int(chunk_size),
                               compression=COMPRESSIONS[compression])
         self._writer.start(profile='ros2', library=f'crane_ros {__version__} (mcap python)')
@@ -202,13 +202,18 @@ class BagWriter:
         log_time_ns
             Receive time [ns]; default: the writer's clock now.
         publish_time_ns
-            Default: the header stamp for stamped types, else the log time.
+            Default: the header stamp for stamped types (a MarkerArray: its first marker's),
+            else the log time.
         """
         t = self._topics[topic]
         if log_time_ns is None:
             log_time_ns = self._clock()
         if publish_time_ns is None:
-            publish_time_ns = stamp_from_cdr(data) if t.stamped else None
+            if t.stamped:
+                publish_time_ns = stamp_from_cdr(data)
+            elif t.info.type == 'visualization_msgs/msg/MarkerArray' and len(data) >= 16:
+                # no header of its own: the stamp of its first marker (after the count)
+                publish_time_ns = stamp_from_cdr(data[:4] + data[8:16])
             if publish_time_ns is None or publish_time_ns < 0:
                 publish_time_ns = log_time_ns
         self._writer.add_message(channel_id=t.channel_id, log_time=log_time_ns, data=data,
@@ -232,11 +237,11 @@ class BagWriter:
         """Close the current chunk and flush the file to the OS."""
         if self._closed:
             return
-        self._writer.flush()
+        self._writer.flush()  # type: ignore[no-untyped-call]
         self._last_flush = time.monotonic_ns()
 
     # -- finalisation ---------------------------------------------------------------------------
-    def metadata(self) -> dict:
+    def metadata(self) -> dict[str, Any]:
         """The ``metadata.yaml`` mapping for the messages written so far."""
         return md.build_metadata(self.path.name, self.topics, self._start_ns or 0,
                                  self._end_ns, custom_data={'crane_ros_version': __version__})
@@ -251,7 +256,7 @@ class BagWriter:
         meta = self.metadata()
         self._writer.add_metadata('rosbag2', {
             'serialized_metadata': md.metadata_to_yaml(meta), 'ROS_DISTRO': md.ROS_DISTRO})
-        self._writer.finish()
+        self._writer.finish()  # type: ignore[no-untyped-call]
         self._file.flush()
         self._file.close()
         self._closed = True
