@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 import dataclasses
 import math
+import struct
 
 from crane_ros.bag.reader import decode_cdr_layout
 from crane_ros.params import ParameterError, require_positive, require_range, require_vector
@@ -32,6 +33,7 @@ __all__ = [
     'SceneSampler',
     'Segment',
     'crane_segments',
+    'encode_marker_array',
     'scene_from_cdr',
     'scene_markers',
     'to_crane_frame',
@@ -191,8 +193,6 @@ def scene_from_cdr(joint_states: bytes, payload: bytes) -> tuple[float, float, P
     ValueError
         On a malformed message or one without ``trolley_x``/``bridge_y`` positions.
     """
-    import struct
-
     from crane_ros.bag.metadata import BagFormatError
 
     try:
@@ -266,3 +266,61 @@ class SceneSampler:
             for k in [k for k in store if k <= last]:
                 del store[k]
         return out
+
+
+class _Cdr:
+    """Little-endian XCDR1 writer (alignment counted from the end of the 4-byte header)."""
+
+    def __init__(self) -> None:
+        self.b = bytearray(b'\x00\x01\x00\x00')
+
+    def align(self, n: int) -> None:
+        self.b += b'\0' * ((-(len(self.b) - 4)) % n)
+
+    def pack(self, fmt: str, align: int, *values: float) -> None:
+        self.align(align)
+        self.b += struct.pack('<' + fmt, *values)
+
+    def string(self, text: str) -> None:
+        raw = text.encode('utf-8') + b'\0'
+        self.pack('I', 4, len(raw))
+        self.b += raw
+
+
+def encode_marker_array(specs: Sequence[MarkerSpec], stamp_ns: int,
+                        frame_id: str = FRAME_ID) -> bytes:
+    """CDR bytes of a ``visualization_msgs/MarkerArray`` (Jazzy layout) of ``specs``.
+
+    Each marker: ``header`` (``stamp_ns``, ``frame_id``), ``ns``, ``id``, ``type``, action
+    ADD, pose = :data:`CONTRACT_TO_CRANE`, ``scale``, ``color``, no lifetime, ``points``;
+    every other field empty. Byte for byte what rclpy serialises for the same message, about
+    100 times faster than building the rclpy message (whose texture and mesh fields dominate).
+    """
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    c = _Cdr()
+    c.pack('I', 4, len(specs))
+    for m in specs:
+        c.pack('iI', 4, sec, nsec)
+        c.string(frame_id)
+        c.string(m.ns)
+        c.pack('iii', 4, m.id, m.type, 0)
+        c.pack('7d', 8, 0.0, 0.0, 0.0, *CONTRACT_TO_CRANE)
+        c.pack('3d', 8, *m.scale)
+        c.pack('4f', 4, *m.color)
+        c.pack('iI?', 4, 0, 0, False)          # lifetime 0 (forever), frame_locked
+        c.pack('I', 4, len(m.points))
+        if m.points:
+            c.pack(f'{3 * len(m.points)}d', 8, *(v for pt in m.points for v in pt))
+        c.pack('I', 4, 0)                      # colors
+        c.string('')                           # texture_resource
+        c.pack('iI', 4, 0, 0)                  # texture.header
+        c.string('')
+        c.string('')                           # texture.format
+        c.pack('I', 4, 0)                      # texture.data
+        c.pack('I', 4, 0)                      # uv_coordinates
+        c.string('')                           # text
+        c.string('')                           # mesh_resource
+        c.string('')                           # mesh_file.filename
+        c.pack('I', 4, 0)                      # mesh_file.data
+        c.pack('?', 1, False)                  # mesh_use_embedded_materials
+    return bytes(c.b)

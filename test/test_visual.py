@@ -405,8 +405,9 @@ def test_scene_node_draws_the_published_states_at_its_rate(rosenv, procs, tmp_pa
                 pub_js.publish(cdr.joint_state(k * 1_000_000, names.ACTUATED_JOINTS,
                                                [x, 2 * x, 5.0], [0] * 3, [0] * 3))
                 pub_pl.publish(cdr.point_stamped(k * 1_000_000, (x, 2 * x, 1.5)))
-            wait_for(lambda b=burst: len(got) >= b + 1, 2.0)
-        assert wait_for(lambda: len(got) >= 25, 10.0), node.output()
+            # the scenes of this burst's stamps before the next (never more than 50 queued)
+            due = (burst * 50 + 49) // 20 + 1
+            assert wait_for(lambda d=due: len(got) >= d, 20.0), (len(got), node.output())
     stamps = [m.markers[0].header.stamp.nanosec for m in got]
     assert stamps == list(range(0, stamps[-1] + 1, 20_000_000))[:len(stamps)]
     last = got[-1]
@@ -415,7 +416,7 @@ def test_scene_node_draws_the_published_states_at_its_rate(rosenv, procs, tmp_pa
     assert payload.header.frame_id == 'crane'
     assert (payload.points[0].x, payload.points[0].y, payload.points[0].z) == pytest.approx(
         (0.01 * k, 0.02 * k, 1.5))
-    assert len(stamps) <= n // 20
+    assert len(stamps) == n // 20
 
 
 def test_scene_in_a_bag_reads_with_independent_readers(tmp_path):
@@ -453,3 +454,21 @@ def test_crane_graph_knows_the_scene_node():
     from crane_ros.nodes.container import factories
     from crane_ros.nodes.scene_node import SceneNode
     assert factories(['scene']) == [SceneNode]
+
+
+def test_packed_marker_array_equals_rclpy_message():
+    pytest.importorskip('visualization_msgs')
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from crane_ros.nodes.scene_node import marker_array
+    from crane_ros.scene import encode_marker_array
+    specs = scene_markers(1.5, -2.5, (1.6, -2.4, 5.0))
+    packed = encode_marker_array(specs, 12_345_678_901)
+    ref = bytes(serialize_message(marker_array(specs, 12_345_678_901)))
+    assert len(packed) == len(ref)            # same layout (rclpy leaves padding unset)
+    msg = deserialize_message(packed, MarkerArray)
+    assert msg == deserialize_message(ref, MarkerArray)
+    assert msg.markers[4].points[0].z == 5.0 and msg.markers[2].pose.orientation.x == 1.0
+    assert msg.markers[0].header.stamp.sec == 12 and msg.markers[0].header.frame_id == 'crane'
+    assert deserialize_message(encode_marker_array([], 0), MarkerArray).markers == []

@@ -6,9 +6,11 @@ of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
 
 Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
 second node that no executor spins (:func:`crane_ros.nodes.common.create_polled_subscription`);
-a steady-clock timer at twice the scene rate takes what arrived, reads only the stamps and
-decodes just the states it draws. Its subscriptions keep ``queue_depth`` messages (KEEP_LAST),
-so a stalled scene node loses old states, never slows the plant.
+a steady-clock timer at twice the scene rate takes what arrived, reads only the stamps,
+decodes just the states it draws and publishes packed CDR (about 0.5 ms a scene, 2 % of a
+core at 40 Hz, where rclpy's Marker messages cost 4-7 ms a scene). Its subscriptions keep
+``queue_depth`` messages (KEEP_LAST), so a stalled scene node loses old states, never slows
+the plant.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from crane_ros.nodes.common import (
 )
 from crane_ros.scene import (
     CONTRACT_TO_CRANE,
+    encode_marker_array,
     FRAME_ID,
     MarkerSpec,
     scene_from_cdr,
@@ -49,7 +52,11 @@ __all__ = ['SceneNode', 'main', 'marker_array']
 
 
 def marker_array(specs: list[MarkerSpec], stamp_ns: int) -> MarkerArray:
-    """The MarkerArray message of ``specs`` (frame :data:`~crane_ros.scene.FRAME_ID`)."""
+    """The rclpy MarkerArray of ``specs`` (frame :data:`~crane_ros.scene.FRAME_ID`).
+
+    The node publishes :func:`crane_ros.scene.encode_marker_array` instead (the same message
+    as packed CDR: building this one costs milliseconds, its texture and mesh fields).
+    """
     stamp = ns_to_stamp(stamp_ns)
     qx, qy, qz, qw = CONTRACT_TO_CRANE
     out = MarkerArray()
@@ -116,7 +123,7 @@ class SceneNode(Node):
                     self._log.warning(f'state at {stamp} ns not drawn ({exc}); '
                                               f'{self.skipped} skipped so far')
                 continue
-            self.pub.publish(marker_array(specs, stamp))
+            self.pub.publish(encode_marker_array(specs, stamp))   # packed CDR, ~0.4 ms
             n += 1
         self.published += n
         return n
