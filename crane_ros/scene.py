@@ -293,8 +293,9 @@ def encode_marker_array(specs: Sequence[MarkerSpec], stamp_ns: int,
 
     Each marker: ``header`` (``stamp_ns``, ``frame_id``), ``ns``, ``id``, ``type``, action
     ADD, pose = :data:`CONTRACT_TO_CRANE`, ``scale``, ``color``, no lifetime, ``points``;
-    every other field empty. Byte for byte what rclpy serialises for the same message, about
-    100 times faster than building the rclpy message (whose texture and mesh fields dominate).
+    every other field empty. The layout rclpy serialises for the same message (its padding
+    bytes are zero here); 3-7 times faster than building and serialising the rclpy message
+    (measured side by side on the loaded 2-core machine: 0.3 ms against 0.9-2.4 ms).
     """
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     c = _Cdr()

@@ -7,8 +7,8 @@ of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
 Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
 second node that no executor spins (:func:`crane_ros.nodes.common.create_polled_subscription`);
 a steady-clock timer at twice the scene rate takes what arrived, reads only the stamps,
-decodes just the states it draws and publishes packed CDR (about 0.5 ms a scene, 2 % of a
-core at 40 Hz, where rclpy's Marker messages cost 4-7 ms a scene). Its subscriptions keep
+decodes just the states it draws and publishes packed CDR (about 0.3 ms a scene, about 1 %
+of a core at 40 Hz; rclpy's Marker messages cost 3-7 times that). Its subscriptions keep
 ``queue_depth`` messages (KEEP_LAST), so a stalled scene node loses old states, never slows
 the plant.
 """
@@ -123,7 +123,7 @@ class SceneNode(Node):
                     self._log.warning(f'state at {stamp} ns not drawn ({exc}); '
                                               f'{self.skipped} skipped so far')
                 continue
-            self.pub.publish(encode_marker_array(specs, stamp))   # packed CDR, ~0.4 ms
+            self.pub.publish(encode_marker_array(specs, stamp))   # packed CDR
             n += 1
         self.published += n
         return n
