@@ -190,7 +190,8 @@ def step_metrics(t: np.ndarray, y: np.ndarray, target: float, *, t_start: float 
     sel = t >= t_start
     t, y = t[sel] - t_start, y[sel]
     if len(t) == 0:
-        return StepMetrics(target, math.nan, *([math.nan] * 5), t_start=t_start)
+        return StepMetrics(target, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
+                           t_start=t_start)
     y0 = float(y[0]) if initial is None else float(initial)
     sse = steady_state_error(t, y, target, config.final_window)
     if abs(target - y0) < config.min_step:
@@ -204,8 +205,9 @@ def step_metrics(t: np.ndarray, y: np.ndarray, target: float, *, t_start: float 
         steady_state_error=sse, t_start=float(t_start))
 
 
-def abs_stats(x: np.ndarray) -> tuple[float, float]:
-    """``(max |x|, RMS x)`` along axis 0 (NaN for no samples)."""
+def abs_stats(x: np.ndarray) -> tuple[Any, Any]:
+    """``(max |x|, RMS x)`` along axis 0 (NaN for no samples): floats for 1-D ``x``, else
+    arrays."""
     x = np.asarray(x, dtype=float)
     if x.shape[0] == 0:
         nan = np.full(x.shape[1:], math.nan)
@@ -218,7 +220,8 @@ def total_variation(x: np.ndarray) -> np.ndarray | float:
     x = np.asarray(x, dtype=float)
     if x.shape[0] < 2:
         return np.zeros(x.shape[1:]) if x.ndim > 1 else 0.0
-    return np.nansum(np.abs(np.diff(x, axis=0)), axis=0)
+    out: np.ndarray | float = np.nansum(np.abs(np.diff(x, axis=0)), axis=0)
+    return out
 
 
 def surfaces_array(data: np.ndarray) -> np.ndarray:

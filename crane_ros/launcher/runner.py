@@ -19,7 +19,7 @@ Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import datetime as _dt
 import logging
@@ -57,6 +57,8 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
+#: The launcher's message sink: one line for the user.
+Say = Callable[[str], None]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
@@ -196,11 +198,11 @@ class _Signals:
             self._saved[sig] = signal.signal(sig, self._handler)
         return self
 
-    def _handler(self, signum, frame) -> None:
+    def _handler(self, signum: int, frame: Any) -> None:
         if self.received is None:
             self.received = signum
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         for sig, handler in self._saved.items():
             signal.signal(sig, handler)
 
@@ -217,7 +219,7 @@ def _nodes_for(sc: Scenario, record: bool) -> set[str]:
     return wanted
 
 
-def _plan_nodes(sc: Scenario, record: bool, say) -> tuple[set[str], Scenario]:
+def _plan_nodes(sc: Scenario, record: bool, say: Say) -> tuple[set[str], Scenario]:
     wanted = _nodes_for(sc, record)
     have = graph.available_nodes()
     missing_required = sorted({'plant', 'controller'} - have)
@@ -271,7 +273,8 @@ def run(options: RunOptions) -> RunResult:
             return RunResult(EXIT_FAILED, reason=repr(exc))
 
 
-def _run(options: RunOptions, sigs: _Signals, say, stream: TextIO, out: TextIO) -> RunResult:
+def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: TextIO
+         ) -> RunResult:
     sc = options.scenario
     shipped = graph.load_param_files(
         graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
@@ -425,7 +428,7 @@ _FAULT_GRACE = 0.1
 
 
 def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs: _Signals,
-               result: RunResult, say, stream: TextIO,
+               result: RunResult, say: Say, stream: TextIO,
                expect: tuple[dict[str, tuple[int, int]], list[str]]) -> None:
     from crane_ros.launcher.monitor import MonitorContext
 
@@ -533,13 +536,13 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
         # Faults raised while stopping are expected (e.g. command time-outs): ignored.
 
 
-def _report_stop(exits: list[ChildExit], result: RunResult, say) -> None:
+def _report_stop(exits: list[ChildExit], result: RunResult, say: Say) -> None:
     for ex in exits:
         if ex.returncode not in (0, -signal.SIGINT, -signal.SIGTERM) and ex.expected:
             say(f'warning: while stopping: {_describe(ex)}')
 
 
-def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
+def _finish(options: RunOptions, result: RunResult, say: Say, out: TextIO) -> None:
     run_dir = result.run_dir
     if run_dir is None:
         return
@@ -564,7 +567,7 @@ def _finish(options: RunOptions, result: RunResult, say, out: TextIO) -> None:
             say(f'warning: analysis not available ({exc}); bag: {result.bag}')
         else:
             try:
-                table, plots = analyze_bag(result.bag, plots_dir=run_dir / 'plots')
+                table, plots = analyze_bag(Path(result.bag or ''), plots_dir=run_dir / 'plots')
             except Exception as exc:
                 say(f'warning: analysis of {result.bag} failed: {exc}')
             else:
