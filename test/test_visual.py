@@ -472,3 +472,20 @@ def test_packed_marker_array_equals_rclpy_message():
     assert msg.markers[4].points[0].z == 5.0 and msg.markers[2].pose.orientation.x == 1.0
     assert msg.markers[0].header.stamp.sec == 12 and msg.markers[0].header.frame_id == 'crane'
     assert deserialize_message(encode_marker_array([], 0), MarkerArray).markers == []
+
+
+def test_pure_modules_do_not_import_rclpy():
+    code = ('import sys, crane_ros.scene, crane_ros.animate, crane_ros.bag, '
+            'crane_ros.bag.dataset, crane_ros.plots; '
+            'sys.exit(1 if "rclpy" in sys.modules else 0)')
+    assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
+
+
+def test_marker_array_definition_is_complete():
+    pytest.importorskip('visualization_msgs')
+    from crane_ros.bag.msgdefs import message_definition
+    text = message_definition(names.TOPIC_TYPES[names.TOPIC_SCENE])
+    for dep in ('visualization_msgs/Marker', 'visualization_msgs/MeshFile',
+                'visualization_msgs/UVCoordinate', 'sensor_msgs/CompressedImage',
+                'geometry_msgs/Pose', 'std_msgs/ColorRGBA', 'builtin_interfaces/Duration'):
+        assert f'MSG: {dep}\n' in text, dep
