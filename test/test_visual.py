@@ -489,3 +489,22 @@ def test_marker_array_definition_is_complete():
                 'visualization_msgs/UVCoordinate', 'sensor_msgs/CompressedImage',
                 'geometry_msgs/Pose', 'std_msgs/ColorRGBA', 'builtin_interfaces/Duration'):
         assert f'MSG: {dep}\n' in text, dep
+
+
+def test_without_visualization_msgs_the_scene_is_left_out(monkeypatch):
+    import importlib.util
+
+    from crane_ros.launcher import graph
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, 'find_spec',
+                        lambda name, *a: None if name == 'visualization_msgs' else real(name, *a))
+    assert 'scene' not in graph.available_nodes() and 'recorder' in graph.available_nodes()
+    params = {'crane_recorder': {'ros__parameters': {'topics': list(names.ALL_TOPICS)}}}
+    graph.prune_recorded_topics(params, {'plant', 'controller', 'recorder', 'scene'})
+    assert names.TOPIC_SCENE in params['crane_recorder']['ros__parameters']['topics']
+    graph.prune_recorded_topics(params, {'plant', 'controller', 'recorder'})
+    topics = params['crane_recorder']['ros__parameters']['topics']
+    assert names.TOPIC_SCENE not in topics and len(topics) == len(names.ALL_TOPICS) - 1
+    params = {'crane_recorder': {'ros__parameters': {}}}
+    graph.prune_recorded_topics(params, {'recorder'})
+    assert names.TOPIC_SCENE not in params['crane_recorder']['ros__parameters']['topics']

@@ -31,6 +31,7 @@ __all__ = [
     'JOINT_STATE_SUBSCRIPTIONS',
     'LOCKSTEP_LAMBDA1_WAIT',
     'NODE_KEYS',
+    'NODE_MESSAGE_PACKAGES',
     'NODE_PARAMETER_CLASSES',
     'OPTIONAL_NODES',
     'available_nodes',
@@ -48,6 +49,7 @@ __all__ = [
     'node_name',
     'parse_layout',
     'process_specs',
+    'prune_recorded_topics',
     'shipped_param_files',
     'write_params',
 ]
@@ -116,16 +118,39 @@ def filter_layout(layout: Layout, wanted: Iterable[str]) -> Layout:
     return tuple(g for g in out if g)
 
 
+#: Message packages a node needs beyond the contract's (a node without them is not available).
+NODE_MESSAGE_PACKAGES: dict[str, tuple[str, ...]] = {'scene': ('visualization_msgs',)}
+
+
 def available_nodes() -> set[str]:
-    """Node keys whose module is installed (``crane_ros.nodes.<key>_node``)."""
+    """Node keys whose module (``crane_ros.nodes.<key>_node``) and message packages are
+    installed."""
     out = set()
     for key in NODE_KEYS:
         try:
-            if importlib.util.find_spec(f'crane_ros.nodes.{key}_node') is not None:
+            if importlib.util.find_spec(f'crane_ros.nodes.{key}_node') is not None and all(
+                    importlib.util.find_spec(pkg) is not None
+                    for pkg in NODE_MESSAGE_PACKAGES.get(key, ())):
                 out.add(key)
         except (ImportError, ValueError):
             pass
     return out
+
+
+def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[str]) -> None:
+    """Drop ``/crane/scene`` from the recorder's topics when the graph has no scene node.
+
+    Nothing would publish it, and without visualization_msgs the recorder could not even
+    subscribe to it (the start gate would then wait for a subscription that never comes).
+    """
+    from crane_ros.names import ALL_TOPICS, TOPIC_SCENE
+
+    rec = params.get('crane_recorder', {}).get('ros__parameters')
+    if rec is None or 'scene' in set(wanted):
+        return
+    topics = list(rec.get('topics') or ALL_TOPICS)
+    if TOPIC_SCENE in topics:
+        rec['topics'] = [t for t in topics if t != TOPIC_SCENE]
 
 
 def executable(name: str) -> list[str]:

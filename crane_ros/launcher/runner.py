@@ -311,6 +311,7 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
         min_subs = 2 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
         params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
                                     run_info_file=run_dir / 'run_info.yaml')
+        graph.prune_recorded_topics(params, wanted)
         params_file = graph.write_params(params, run_dir / 'params.yaml')
         specs = graph.process_specs(layout, params_file)
         info = {

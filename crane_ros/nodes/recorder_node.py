@@ -28,11 +28,13 @@ from __future__ import annotations
 import bisect
 import importlib
 import logging
+from pathlib import Path
 import time
 from typing import Any
 
 import rclpy
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -69,14 +71,15 @@ _HOLD_BACK_NS = 2_000_000
 def msg_class(msgtype: str) -> type:
     """Import the Python class of ``pkg/msg/Type``."""
     pkg, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+    cls: type = getattr(importlib.import_module(f'{pkg}.msg'), name)
+    return cls
 
 
 def subscription_qos(topic: str) -> QoSProfile:
     """The recorder's subscription QoS: the contract's, with a deep history."""
     spec = contract_qos(topic)
     durable = spec.durability == 'transient_local'
-    return QoSProfile(
+    return QoSProfile(  # type: ignore[no-untyped-call]
         history=HistoryPolicy.KEEP_LAST,
         depth=spec.depth if durable else SUBSCRIPTION_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
@@ -94,7 +97,7 @@ class RecorderNode(Node):
         run_info = load_run_info(p.run_info_file, p)
         run_info['recorder'] = dict(to_dict(p), bag_path=bag_path)
         try:
-            self.writer = BagWriter(bag_path, compression=p.compression,
+            self.writer = BagWriter(Path(bag_path), compression=p.compression,
                                     chunk_size=p.chunk_size, flush_interval=p.flush_interval,
                                     run_info=run_info)
         except BagExistsError as exc:
@@ -113,6 +116,13 @@ class RecorderNode(Node):
                                                     context=self.context)
         for topic in p.topics:
             msgtype = names.TOPIC_TYPES[topic]
+            try:
+                msg_class(msgtype)
+            except (ImportError, AttributeError):
+                # e.g. /crane/scene without visualization_msgs: record the rest
+                self.get_logger().warning(  # type: ignore[no-untyped-call]
+                    f'not recording {topic}: its message type {msgtype} is not installed')
+                continue
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
             self._subs.append((topic, create_polled_subscription(
                 self._poll, msg_class(msgtype), topic, subscription_qos(topic))))
@@ -123,7 +133,7 @@ class RecorderNode(Node):
         self._drain_timer = self.create_timer(p.poll_interval, self.drain, clock=steady)
         period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
         self._timer = self.create_timer(period, self._tick, clock=steady)
-        self.get_logger().info(
+        self.get_logger().info(  # type: ignore[no-untyped-call]
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
 
@@ -167,7 +177,8 @@ class RecorderNode(Node):
 
     def _fail(self, exc: OSError) -> None:
         if self.exit_code is None:
-            self.get_logger().error(f'cannot write the bag: {exc}')
+            self.get_logger().error(  # type: ignore[no-untyped-call]
+                f'cannot write the bag: {exc}')
         self.exit_code = 1
 
     def _tick(self) -> None:
@@ -187,7 +198,7 @@ class RecorderNode(Node):
             _LOG.warning('last drain failed: %s', exc)
         if self._poll is not None:
             try:
-                self._poll.destroy_node()
+                self._poll.destroy_node()  # type: ignore[no-untyped-call]
             except Exception:
                 pass
             self._poll = None
