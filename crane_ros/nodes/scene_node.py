@@ -6,7 +6,7 @@ of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
 
 Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
 second node that no executor spins (:func:`crane_ros.nodes.common.create_polled_subscription`);
-a steady-clock timer at twice the scene rate takes what arrived, reads only the stamps,
+a steady-clock timer at the scene rate takes what arrived, reads only the stamps,
 decodes just the states it draws and publishes packed CDR (about 0.3 ms a scene, about 1 %
 of a core at 40 Hz; rclpy's Marker messages cost 3-7 times that). Its subscriptions keep
 ``queue_depth`` messages (KEEP_LAST), so a stalled scene node loses old states, never slows
@@ -96,7 +96,7 @@ class SceneNode(Node):
         self._payload_sub = create_polled_subscription(self._poll, PointStamped,
                                                        names.TOPIC_PAYLOAD, qos)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(0.5 / p.rate, self.tick, clock=steady)
+        self._timer = self.create_timer(1.0 / p.rate, self.tick, clock=steady)
         self._log = self.get_logger()  # type: ignore[no-untyped-call]
         self._log.info(f'scene on {names.TOPIC_SCENE} at {p.rate:g} Hz of graph time '
                                f'(frame {FRAME_ID})')
