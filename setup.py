@@ -19,6 +19,7 @@ ROS_WHEELS = [
     'ros-jazzy-sensor-msgs',
     'ros-jazzy-rosgraph-msgs',
     'ros-jazzy-diagnostic-msgs',
+    'ros-jazzy-visualization-msgs',
 ]
 
 NODES = {
@@ -27,6 +28,7 @@ NODES = {
     'crane_fuzzy_tuner': 'crane_ros.nodes.fuzzy_tuner_node:main',
     'crane_disturbance': 'crane_ros.nodes.disturbance_node:main',
     'crane_recorder': 'crane_ros.nodes.recorder_node:main',
+    'crane_scene': 'crane_ros.nodes.scene_node:main',
     'crane_graph': 'crane_ros.nodes.container:main',
     'crane-sil': 'crane_ros.cli.main:main',
 }
@@ -38,6 +40,7 @@ def _data_files():
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),
+        ('share/' + PACKAGE + '/config/foxglove', glob('config/foxglove/*.json')),
     ]
     return [(dest, srcs) for dest, srcs in files if srcs]
 
@@ -62,7 +65,7 @@ setup(
     extras_require={
         'ros': ROS_WHEELS,
         # ruff, mypy and the stubs pinned: a new release must not fail CI on its own.
-        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10',
+        'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10', 'pandas>=1.5',
                  'dask[distributed]>=2023.1',
                  'ruff==0.17.7', 'mypy==2.4.1', 'types-PyYAML==6.0.12.20261206'],
         'cluster': ['dask[distributed]>=2023.1'],   # crane-sil sweep --scheduler

@@ -19,4 +19,5 @@ crane_recorder:
       - /crane/fault
       - /clock
       - /crane/target
+      - /crane/scene
     run_info_file: ''       # YAML with scenario, parameters, version to embed ('' = version only)

@@ -217,8 +217,9 @@ def step_metrics(t: np.ndarray, y: np.ndarray, target: float, *, t_start: float 
         steady_state_error=sse, t_start=float(t_start))
 
 
-def abs_stats(x: np.ndarray) -> tuple[float, float]:
-    """``(max |x|, RMS x)`` along axis 0 (NaN for no samples)."""
+def abs_stats(x: np.ndarray) -> tuple[Any, Any]:
+    """``(max |x|, RMS x)`` along axis 0 (NaN for no samples): floats for 1-D ``x``, else
+    arrays."""
     x = np.asarray(x, dtype=float)
     if x.shape[0] == 0:
         nan = np.full(x.shape[1:], math.nan)
@@ -651,12 +652,16 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
                     p_, r_ = abs_stats(u)
                     peak[j], rms[j], tv[j] = float(p_), float(r_), float(total_variation(u))
     surfaces: dict[str, dict[str, float]] = {}
+    from crane_ros.bag.dataset import controller_name
+    lqr = controller_name(getattr(data, 'run_info', None) or {}) == 'lqr'
     if surf is not None and surf.fields['data'].shape[1] == 9:
         t_s = (surf.stamp - data.t0_ns) * 1e-9
         for s, v in manhattan_norms(surf.fields['data']).items():
             surfaces[s] = {'max': float(np.nanmax(v)), 'mean': float(np.nanmean(v)),
                            'final': float(v[-1]),
                            'integral': float(np.trapezoid(v, t_s)) if len(v) > 1 else 0.0}
+            if lqr:   # LQR has no sliding surfaces (it publishes zeros): n/a, not 0
+                surfaces[s] = dict.fromkeys(surfaces[s], math.nan)
     timing = None
     if js is not None and cmd is not None:
         timing = command_timing(js.stamp, js.log_time, cmd.stamp, cmd.log_time)

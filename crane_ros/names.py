@@ -21,6 +21,7 @@ __all__ = [
     'TOPIC_PAYLOAD',
     'TOPIC_RECORDER_PROGRESS',
     'TOPIC_REFERENCE',
+    'TOPIC_SCENE',
     'TOPIC_SETPOINT',
     'TOPIC_SURFACES',
     'TOPIC_SWING_STATES',
@@ -54,6 +55,8 @@ TOPIC_TARGET = '/crane/target'
 #: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics). Not
 #: recorded by default (it is not in :data:`ALL_TOPICS`).
 TOPIC_DIAGNOSTICS = '/diagnostics'
+#: 3D scene (rails, bridge, trolley, cable, payload), 30-50 Hz, from ``crane_scene``.
+TOPIC_SCENE = '/crane/scene'
 
 #: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
 #: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL
@@ -79,6 +82,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPIC_FAULT: 'std_msgs/msg/String',
     TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
     TOPIC_TARGET: 'sensor_msgs/msg/JointState',
+    TOPIC_SCENE: 'visualization_msgs/msg/MarkerArray',
 }
 
 ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)

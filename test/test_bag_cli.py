@@ -55,7 +55,7 @@ def test_compare_with_deviation(bags, tmp_path):
     assert 'deviation from nominal' in text
     line = next(ln for ln in text.splitlines() if ln.startswith('| bridge_y | m |'))
     assert float(line.split('|')[3]) == pytest.approx(0.1, rel=1e-2)
-    assert len(plots) == 5
+    assert len(plots) == 7   # every figure of crane_ros.plots.FIGURES
     with pytest.raises(Exception, match='labels'):
         compare_bags(list(bags), labels=['one'])
 

@@ -390,8 +390,9 @@ def test_start_gate_expects_no_dds_subscription_on_local_edges():
     one, _ = _expectations(wanted, params, graph.default_layout())
     three, _ = _expectations(wanted, params,
                              graph.parse_layout('plant,controller;fuzzy_tuner;recorder'))
-    assert one['/crane/effort_command'] == (1, 1)          # the launcher's monitor only
-    assert three['/crane/effort_command'] == (1, 2)        # + the recorder
+    assert one['/crane/effort_command'] == (1, 0)          # plant, recorder: local
+    assert three['/crane/effort_command'] == (1, 1)        # the recorder (the monitor reads
+    #                                                        /diagnostics, issue 11)
     assert one['/crane/lambda1'] == (1, 0) and three['/crane/lambda1'] == (1, 2)
     assert one['/crane/setpoint'][1] == 2                  # controller + recorder: over DDS
     assert one['/crane/recorder/progress'] == (1, 0)

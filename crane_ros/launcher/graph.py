@@ -1,11 +1,11 @@
 """The node graph of a run: process layout, command lines, merged parameters (no rclpy).
 
 A *layout* is a tuple of process groups, each a tuple of node keys (``plant``, ``controller``,
-``fuzzy_tuner``, ``disturbance``, ``recorder``); a group of one node runs that node's own
-executable, a larger group runs ``crane_graph KEY...``. Every process gets the same merged
-parameter file (:func:`build_params`): the shipped ``config/*.yaml`` files, then what the
-scenario sets (mode, initial state, controller, disturbance, ...), then the scenario's
-``parameters`` overrides.
+``fuzzy_tuner``, ``disturbance``, ``recorder``, ``scene``); a group of one node runs that
+node's own executable, a larger group runs ``crane_graph KEY...``. Every process gets the
+same merged parameter file (:func:`build_params`): the shipped ``config/*.yaml`` files, then
+what the scenario sets (mode, initial state, controller, disturbance, ...), then the
+scenario's ``parameters`` overrides.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ __all__ = [
     'JOINT_STATE_SUBSCRIPTIONS',
     'LOCKSTEP_LAMBDA1_WAIT',
     'NODE_KEYS',
+    'NODE_MESSAGE_PACKAGES',
     'NODE_PARAMETER_CLASSES',
     'OPTIONAL_NODES',
     'available_nodes',
@@ -50,18 +51,19 @@ __all__ = [
     'node_name',
     'parse_layout',
     'process_specs',
+    'prune_recorded_topics',
     'shipped_param_files',
     'write_params',
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
 
-NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder')
+NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Nodes a run can do without (a warning says what is lost).
-OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder')
+OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
 JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'disturbance': 1,
-                             'recorder': 1}
+                             'recorder': 1, 'scene': 1}
 
 Layout = tuple[tuple[str, ...], ...]
 
@@ -87,9 +89,11 @@ def default_layout() -> Layout:
 
     Measured (docs/performance.md, 2026-12-16): lock-step 2336 steps/s against 529 for main's
     three processes (plant + controller; tuner + disturbance; recorder) on the same machine;
-    each 1 kHz message then crosses no process and no middleware.
+    each 1 kHz message then crosses no process and no middleware. The scene node (when
+    recording) joins them: it takes the plant's bytes locally, where a process of its own
+    made the plant write two 1 kHz topics to DDS for it.
     """
-    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder'),)
+    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene'),)
 
 
 def parse_layout(text: str) -> Layout:
@@ -131,16 +135,39 @@ def filter_layout(layout: Layout, wanted: Iterable[str]) -> Layout:
     return tuple(g for g in out if g)
 
 
+#: Message packages a node needs beyond the contract's (a node without them is not available).
+NODE_MESSAGE_PACKAGES: dict[str, tuple[str, ...]] = {'scene': ('visualization_msgs',)}
+
+
 def available_nodes() -> set[str]:
-    """Node keys whose module is installed (``crane_ros.nodes.<key>_node``)."""
+    """Node keys whose module (``crane_ros.nodes.<key>_node``) and message packages are
+    installed."""
     out = set()
     for key in NODE_KEYS:
         try:
-            if importlib.util.find_spec(f'crane_ros.nodes.{key}_node') is not None:
+            if importlib.util.find_spec(f'crane_ros.nodes.{key}_node') is not None and all(
+                    importlib.util.find_spec(pkg) is not None
+                    for pkg in NODE_MESSAGE_PACKAGES.get(key, ())):
                 out.add(key)
         except (ImportError, ValueError):
             pass
     return out
+
+
+def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[str]) -> None:
+    """Drop ``/crane/scene`` from the recorder's topics when the graph has no scene node.
+
+    Nothing would publish it, and without visualization_msgs the recorder could not even
+    subscribe to it (the start gate would then wait for a subscription that never comes).
+    """
+    from crane_ros.names import ALL_TOPICS, TOPIC_SCENE
+
+    rec = params.get('crane_recorder', {}).get('ros__parameters')
+    if rec is None or 'scene' in set(wanted):
+        return
+    topics = list(rec.get('topics') or ALL_TOPICS)
+    if TOPIC_SCENE in topics:
+        rec['topics'] = [t for t in topics if t != TOPIC_SCENE]
 
 
 def executable(name: str) -> list[str]:
@@ -189,7 +216,7 @@ def process_specs(layout: Layout, params_file: Path) -> list[ProcessSpec]:
 def shipped_param_files(config_dir: Path, gain_set: str) -> list[Path]:
     """The shipped parameter files of a run, in merge order (missing ones are skipped)."""
     names = ['crane.yaml', 'controller.yaml', f'gains_{gain_set}.yaml', 'fuzzy_tuner.yaml',
-             'disturbance.yaml', 'recorder.yaml']
+             'disturbance.yaml', 'recorder.yaml', 'scene.yaml']
     out = []
     for n in names:
         p = Path(config_dir) / n
@@ -247,6 +274,7 @@ NODE_PARAMETER_CLASSES: dict[str, tuple[str, ...]] = {
     'crane_fuzzy_tuner': ('crane_ros.fuzzy:FuzzyParams',),
     'crane_disturbance': ('crane_ros.disturbance:DisturbanceConfig',),
     'crane_recorder': ('crane_ros.bag.recording:RecorderParams',),
+    'crane_scene': ('crane_ros.scene:SceneParams',),
 }
 
 _PARAM_NAME = re.compile(r"parameter '([^']+)'")

@@ -66,6 +66,8 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
+#: The launcher's message sink: one line for the user.
+Say = Callable[[str], None]
 
 #: How the launcher prints a message line (progress-aware).
 Say = Callable[[str], None]
@@ -231,7 +233,7 @@ def _nodes_for(sc: Scenario, record: bool) -> set[str]:
     if not sc.disturbance.empty:
         wanted.add('disturbance')
     if record:
-        wanted.add('recorder')
+        wanted.update(('recorder', 'scene'))   # the scene is for the bag (Foxglove's 3D panel)
     return wanted
 
 
@@ -249,6 +251,8 @@ def _plan_nodes(sc: Scenario, record: bool, say: Say) -> tuple[set[str], Scenari
             sc = sc.with_overrides(controller_type='bhsmc')
         elif key == 'disturbance':
             say('warning: crane_disturbance is not installed: the run has no disturbance')
+        elif key == 'scene':
+            say('warning: crane_scene is not installed: the bag has no 3D scene')
         else:
             say('warning: crane_recorder is not installed: nothing is recorded')
     return wanted, sc
@@ -329,6 +333,7 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
             # the plant takes no step after the run's last state: nothing is produced that
             # the bag could miss, and the writers stay alive to repair what the recorder lags
             params['crane_plant']['ros__parameters']['lockstep_end'] = float(sc.duration)
+        graph.prune_recorded_topics(params, wanted)
         params_file = graph.write_params(params, run_dir / 'params.yaml')
         specs = graph.process_specs(layout, params_file)
         info = {
@@ -474,6 +479,8 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
             'topics', list(n.ALL_TOPICS))
         for topic in topics:
             need(topic, subs=1)
+        if 'scene' in wanted and n.TOPIC_SCENE in topics:
+            need(n.TOPIC_SCENE, pubs=1)                # scene -> recorder, from the first state
         mode = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode')
         if mode == 'lockstep' and n.TOPIC_JOINT_STATES in topics:
             need(n.TOPIC_RECORDER_PROGRESS, pubs=1, subs=1)   # recorder -> plant (pacing)

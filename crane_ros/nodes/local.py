@@ -75,6 +75,7 @@ PUBLISHED_BY: dict[str, str] = {
     names.TOPIC_SURFACES: 'controller',
     names.TOPIC_LAMBDA1: 'fuzzy_tuner',
     names.TOPIC_DISTURBANCE: 'disturbance',
+    names.TOPIC_SCENE: 'scene',
 }
 
 #: (DDS topic, subscribing node, publishing node) of the edges a composed process delivers
@@ -89,6 +90,8 @@ LOCAL_EDGES: tuple[tuple[str, str, str], ...] = (
     (names.TOPIC_LAMBDA1, 'controller', 'fuzzy_tuner'),
     (names.TOPIC_DISTURBANCE, 'plant', 'disturbance'),
     (names.TOPIC_RECORDER_PROGRESS, 'plant', 'recorder'),
+    (names.TOPIC_JOINT_STATES, 'scene', 'plant'),   # CDR bytes (a tap, like the recorder's)
+    (names.TOPIC_PAYLOAD, 'scene', 'plant'),
 )
 
 
@@ -132,7 +135,8 @@ class LocalBus:
         self._subs: dict[str, list[Callback]] = {}
         self._queue: deque[tuple[list[Callback], Any]] = deque()
         self._draining = False
-        self._recorders: dict[str, RecordFn] = {}
+        self._recorders: dict[str, list[RecordFn]] = {}
+        self._record_fn: dict[str, RecordFn] = {}
         self.wake: Callable[[], None] | None = None   # schedules drain() from the executor
         self.delivered = 0
         self.yields = 0
@@ -194,12 +198,27 @@ class LocalBus:
 
     # ----------------------------------------------------------------- recording
     def set_recorder(self, topic: str, record: RecordFn) -> None:
-        """A composed recorder takes ``topic`` from its local publisher."""
-        self._recorders[topic] = record
+        """A composed consumer of CDR bytes (the recorder, the scene node) takes ``topic``
+        from its local publisher (several may: each gets every message)."""
+        fns = self._recorders.setdefault(topic, [])
+        fns.append(record)
+        if len(fns) == 1:
+            self._record_fn[topic] = record
+        else:
+            chain = tuple(fns)
+
+            def fan_out(t: str, data: bytes, log_time: int) -> None:
+                for fn in chain:
+                    fn(t, data, log_time)
+            self._record_fn[topic] = fan_out
 
     def recorder(self, topic: str) -> RecordFn | None:
-        """The local recorder of ``topic``, if any."""
-        return self._recorders.get(topic)
+        """What takes the CDR bytes of ``topic`` locally (all its consumers), if anything."""
+        return self._record_fn.get(topic)
+
+    def taps(self, topic: str) -> int:
+        """Number of composed consumers of the CDR bytes of ``topic``."""
+        return len(self._recorders.get(topic, ()))
 
 
 class LocalPublisher:

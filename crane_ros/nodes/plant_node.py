@@ -318,7 +318,7 @@ class PlantNode(Node):
         bus = self.bus
         if bus is not None:
             n += bus.subscribers(local.LOCAL_STATE)
-            n += bus.recorder(names.TOPIC_JOINT_STATES) is not None
+            n += bus.taps(names.TOPIC_JOINT_STATES)   # a composed recorder, scene node
         return n
 
     def _behind(self) -> int:
