@@ -227,10 +227,9 @@ class ControllerNode(Node):
         for _, targets in out.applied_setpoints:
             self.get_logger().info(f'setpoint applied at {stamp * 1e-9:.3f} s: '
                                    + _targets_text(targets))
-        bus = self.bus
-        if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
-            bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
-            bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
+        # DDS (and a composed recorder) first, the local bus last: a local delivery may run
+        # the next steps of the loop before it returns (plant -> state k+1 -> controller ...),
+        # and their messages must not overtake this one on the topics.
         if self.out_ref.wanted():
             self.out_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
         if self.out_cmd.wanted():
@@ -239,6 +238,10 @@ class ControllerNode(Node):
             self.out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
                                                              (*out.s1, *out.s2, *out.S)))
         self.n_commands += 1
+        bus = self.bus
+        if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
+            bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
+            bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
 
     # ----------------------------------------------------------------- lambda1
     def _on_lambda1(self, data: bytes) -> None:

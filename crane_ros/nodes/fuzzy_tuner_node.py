@@ -155,11 +155,11 @@ class FuzzyTunerNode(Node):
         lam = self.kernel.add(side, stamp, sample)
         if lam is None:
             return
-        if self.bus is not None:
-            self.bus.publish(local.LOCAL_LAMBDA1, (stamp, lam))
-        if self.out.wanted():
+        if self.out.wanted():   # DDS first: the local delivery may run the next steps
             self.out.publish(encode_point_stamped(stamp, *lam))
         self.n_published += 1
+        if self.bus is not None:
+            self.bus.publish(local.LOCAL_LAMBDA1, (stamp, lam))
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
