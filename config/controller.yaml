@@ -4,7 +4,10 @@ crane_controller:
   ros__parameters:
     controller_type: bhsmc                    # bhsmc | afbhsmc | lqr
     gain_set: tuned                           # tuned | paper: defaults of the BHSMC gain parameters
-    trajectory: scurve                        # scurve | trapezoid | step
+    trajectory: flat                          # flat | scurve | trapezoid | step (flat: swing-aware payload plan, references by differential flatness)
+    swing_limit: 0.1                          # flat: planned bound of the spatial swing hypot(thx, thy) [rad]
+    effort_share: 0.9                         # flat: share of u_max the reference may use, the rest is left to the feedback [-]
+    observer_time_constant: 0.02              # bhsmc/afbhsmc: drum input-disturbance observer filter (holding-torque mismatch), 0 = off [s]
     v_max: [3.0, 3.0, 4.0]                    # reference velocity limit x [m/s], y [m/s], psi [rad/s]
     a_max: [1.0, 1.0, 2.0]                    # reference acceleration limit x [m/s^2], y [m/s^2], psi [rad/s^2]
     j_max: [2.0, 2.0, 4.0]                    # reference jerk limit x [m/s^3], y [m/s^3], psi [rad/s^3]

@@ -155,18 +155,19 @@ class BhsmcGains:
 PAPER_GAINS = BhsmcGains()
 """The gains printed in the paper's Section 5 (they diverge on the consistent model)."""
 
-# Designed by scripts/design_gains.py (docs/controller.md): robust placement of the poles of
-# the sliding-surface (zero) dynamics linearised at rest over the cable-length range, and
-# the reaching dynamics S' = -beta int S - (lambda1 + lambda2/phi) S.
+# Designed by scripts/design_gains.py (docs/controller.md): swing pairs and x/y reaching
+# dynamics by Nelder-Mead on the closed loop linearised at rest over the cable-length range
+# and the robustness set (plant payload mass, cable stiffness +-30 %); exact placement of the
+# hoist pair's zero dynamics; reaching S' = -beta int S - (lambda1 + lambda2/phi) S.
 TUNED_GAINS = BhsmcGains(
     upsilon1=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
-    Gamma1=(1.4956, 1.4956, 5.5893, 17.6309, 17.6309, 193.1622),
-    Gamma2=(6.1795, 6.1795, 5.5845, 1.9609, 1.9609, 49.4307),
+    Gamma1=(0.8952, 0.8952, 5.5893, 28.7538, 28.7538, 193.1622),
+    Gamma2=(2.7732, 2.7732, 5.5845, 5.6537, 5.6537, 49.4307),
     upsilon=(1.0, 1.0, 1.0), upsilon2=(1.0, 1.0, 1.0), upsilon3=(1.0, 1.0, 1.0),
-    xi=(100.0, 100.0, 100.0), xi2=(100.0, 100.0, 100.0), xi3=(100.0, 100.0, 100.0),
+    xi=(9260.54, 9260.54, 100.0), xi2=(9260.54, 9260.54, 100.0), xi3=(9260.54, 9260.54, 100.0),
     gamma=0.0, gamma1=0.0, gamma2=0.0, p=1.0,
-    alpha1=(1.0, 1.0, 1.0), alpha2=(-1.4452, -1.4452, -1.0),
-    lambda1=(10.0, 10.0, 10.0), lambda2=(1.0, 1.0, 1.0), phi=(0.1, 0.1, 0.1),
+    alpha1=(1.0, 1.0, 1.0), alpha2=(-0.4792, -0.4792, -1.0),
+    lambda1=(182.4634, 182.4634, 10.0), lambda2=(1.0, 1.0, 1.0), phi=(0.1, 0.1, 0.1),
 )
 """The default gain set, from ``scripts/design_gains.py`` (``docs/controller.md``)."""
 
@@ -377,7 +378,8 @@ class Bhsmc:
 
     def __init__(self, gains: BhsmcGains, params: CraneParams,
                  u_max: Sequence[float] = (10e3, 15e3, 30e3), dt: float = 1e-3,
-                 divergence_factor: float = 20.0, max_swing: float = 1.0):
+                 divergence_factor: float = 20.0, max_swing: float = 1.0,
+                 observer_time_constant: float = 0.0):
         self.gains = gains
         self.params = params
         self.u_max = tuple(float(v) for v in u_max)
@@ -390,20 +392,62 @@ class Bhsmc:
         self._b2 = gains.beta2()
         self.int_z = [0.0] * 6     # int Z1
         self.int_xi = [0.0] * 6    # int xi
+        if not (observer_time_constant >= 0.0 and math.isfinite(observer_time_constant)):
+            raise ParameterError("parameter 'observer_time_constant' must be >= 0, got "
+                                 f'{observer_time_constant!r}')
+        self.observer_time_constant = float(observer_time_constant)
+        self.disturbance = [0.0, 0.0, 0.0]   # observer estimate d of M chi'' + n = u + d
+        self._prev: tuple[list[float], list[list[float]], list[float], list[float]] | None = None
 
     def reset(self, x: Sequence[float], ref_pos: Sequence[float],
-              ref_vel: Sequence[float]) -> None:
-        """Initialise the integrals so that ``xi = 0`` and ``int xi = 0`` (reaching phase)."""
+              ref_vel: Sequence[float], swing_ref: Sequence[Sequence[float]] | None = None
+              ) -> None:
+        """Initialise the integrals so that ``xi = 0`` and ``int xi = 0`` (reaching phase).
+
+        ``swing_ref``: optional reference swing ``((thx, thy), rates, accelerations)``.
+        """
         l1, l2 = self._l1, self._l2
+        rp, rv = _full_ref(ref_pos, ref_vel, None, swing_ref)[:2]
         for k in range(6):
-            z1 = x[k] - (ref_pos[k] if k < 3 else 0.0)
-            z2 = x[6 + k] - (ref_vel[k] if k < 3 else 0.0)
+            z1 = x[k] - rp[k]
+            z2 = x[6 + k] - rv[k]
             self.int_z[k] = -(z2 + l2[k] * z1) / l1[k]
             self.int_xi[k] = 0.0
 
+    def restart_observer(self) -> None:
+        """Forget the previous state (after a gap); the estimate is kept."""
+        self._prev = None
+
+    def _observe(self, s: list[float], m: list[list[float]], n: list[float]) -> None:
+        """Update the disturbance estimate from the last step (trapezoidal model terms).
+
+        The residual ``M chi'' + n - u`` of the drum row, with ``chi''`` from the change of
+        the measured velocities over ``dt`` and ``u`` the command applied over it, is the
+        drum torque the model misses (the holding torque of a payload heavier or lighter
+        than modelled, a push); a first-order filter of time constant
+        ``observer_time_constant`` smooths it. The trolley and bridge carry no static load;
+        an observer there fed back the fast pendulum of a short cable (plant m_c -30 %:
+        trolley force at its limit 40 ms after the start), so they have none.
+        """
+        prev = self._prev
+        if prev is not None:
+            sp, mp, np_, up = prev
+            dt = self.dt
+            acc = [(s[6 + k] - sp[6 + k]) / dt for k in range(6)]
+            w = min(dt / self.observer_time_constant, 1.0)
+            mi, mpi = m[2], mp[2]
+            res = 0.5 * (n[2] + np_[2]) - up[2]
+            for k in range(6):
+                res += 0.5 * (mi[k] + mpi[k]) * acc[k]
+            self.disturbance[2] += w * (res - self.disturbance[2])
+
     def step(self, x: Sequence[float], ref_pos: Sequence[float], ref_vel: Sequence[float],
-             ref_acc: Sequence[float], lambda1: Sequence[float] | None = None) -> LawOutput:
+             ref_acc: Sequence[float], lambda1: Sequence[float] | None = None,
+             swing_ref: Sequence[Sequence[float]] | None = None) -> LawOutput:
         """Compute the command for state ``x`` (12,) and advance the integrals by ``dt``.
+
+        ``swing_ref`` (optional): reference swing ``((thx, thy), rates, accelerations)`` of a
+        flat reference; ``chi_d`` then has these swing entries (delta_d = 0).
 
         Raises
         ------
@@ -418,10 +462,14 @@ class Bhsmc:
             al1, al2, lam1, lam2 = scheduled_gains(g, lambda1)
         l1, l2, b1, b2, phi = self._l1, self._l2, self._b1, self._b2, g.phi
         iz, ix = self.int_z, self.int_xi
-        z1 = [s[0] - ref_pos[0], s[1] - ref_pos[1], s[2] - ref_pos[2], s[3], s[4], s[5]]
-        z2 = [s[6] - ref_vel[0], s[7] - ref_vel[1], s[8] - ref_vel[2], s[9], s[10], s[11]]
+        rp, rv, ra = _full_ref(ref_pos, ref_vel, ref_acc, swing_ref)
+        z1 = [s[k] - rp[k] for k in range(6)]
+        z2 = [s[6 + k] - rv[k] for k in range(6)]
         xi = [z2[k] + l2[k] * z1[k] + l1[k] * iz[k] for k in range(6)]
         m, n = _model_terms(s, self.params)
+        observe = self.observer_time_constant > 0.0
+        if observe:
+            self._observe(s, m, n)
         kn, ke0, ke1, ke2 = _solve_spd(m, [n, [1.0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0],
                                            [0, 0, 1.0, 0, 0, 0]])
         ss, rhs, amat = [0.0] * 3, [0.0] * 3, []
@@ -430,8 +478,8 @@ class Bhsmc:
             j = 3 + i
             si = al1[i] * xi[i] + al2[i] * xi[j]
             ss[i] = si
-            h1 = -kn[i] - ref_acc[i] + l2[i] * z2[i] + l1[i] * z1[i]
-            h2 = -kn[j] + l2[j] * z2[j] + l1[j] * z1[j]
+            h1 = -kn[i] - ra[i] + l2[i] * z2[i] + l1[i] * z1[i]
+            h2 = -kn[j] - ra[j] + l2[j] * z2[j] + l1[j] * z1[j]
             rhs[i] = (al1[i] * (h1 + b1[i] * ix[i]) + al2[i] * (h2 + b2[i] * ix[j])
                       + lam1[i] * si + lam2[i] * sat(si / phi[i]))
             amat.append([al1[i] * ke0[i] + al2[i] * ke0[j], al1[i] * ke1[i] + al2[i] * ke1[j],
@@ -440,7 +488,8 @@ class Bhsmc:
             scale *= (a1a * (abs(ke0[i]) + abs(ke1[i]) + abs(ke2[i]))
                       + a2a * (abs(ke0[j]) + abs(ke1[j]) + abs(ke2[j])))
         u = _solve3(amat, rhs, scale)
-        demand = (-u[0], -u[1], -u[2])
+        dh = self.disturbance if observe else (0.0, 0.0, 0.0)
+        demand = (-u[0] - dh[0], -u[1] - dh[1], -u[2] - dh[2])
         out_u, satur = [], []
         for i in range(3):
             d, lim = demand[i], self.u_max[i]
@@ -459,6 +508,8 @@ class Bhsmc:
             else:
                 out_u.append(d)
                 satur.append(False)
+        if observe:
+            self._prev = (s, m, n, out_u)
         dt = self.dt
         for i in range(3):
             if satur[i]:
@@ -470,6 +521,21 @@ class Bhsmc:
                          saturated=(satur[0], satur[1], satur[2]),
                          s1=(xi[0], xi[1], xi[2]), s2=(xi[3], xi[4], xi[5]),
                          S=(ss[0], ss[1], ss[2]))
+
+
+def _full_ref(ref_pos: Sequence[float], ref_vel: Sequence[float],
+              ref_acc: Sequence[float] | None, swing_ref: Sequence[Sequence[float]] | None
+              ) -> tuple[list[float], list[float], list[float]]:
+    """``chi_d`` and its derivatives (6 each) from the actuated references and the swing."""
+    acc = (0.0, 0.0, 0.0) if ref_acc is None else ref_acc
+    if swing_ref is None:
+        return ([ref_pos[0], ref_pos[1], ref_pos[2], 0.0, 0.0, 0.0],
+                [ref_vel[0], ref_vel[1], ref_vel[2], 0.0, 0.0, 0.0],
+                [acc[0], acc[1], acc[2], 0.0, 0.0, 0.0])
+    th, thd, thdd = swing_ref
+    return ([ref_pos[0], ref_pos[1], ref_pos[2], th[0], th[1], 0.0],
+            [ref_vel[0], ref_vel[1], ref_vel[2], thd[0], thd[1], 0.0],
+            [acc[0], acc[1], acc[2], thdd[0], thdd[1], 0.0])
 
 
 def reference_law(gains: BhsmcGains, params: CraneParams, x: Sequence[float],

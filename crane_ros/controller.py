@@ -17,8 +17,21 @@ import math
 from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
 from crane_ros.lqr import Lqr, LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.params import ParameterError, require_in, require_positive, require_vector
-from crane_ros.trajectory import AxisLimits, MODES, ReferenceGenerator, SetpointQueue
+from crane_ros.params import (
+    ParameterError,
+    require_in,
+    require_positive,
+    require_range,
+    require_vector,
+)
+from crane_ros.trajectory import (
+    AxisLimits,
+    FlatLimits,
+    FlatReferenceGenerator,
+    MODES,
+    ReferenceGenerator,
+    SetpointQueue,
+)
 from crane_ros.validation import psi_range, Workspace
 
 __all__ = [
@@ -45,7 +58,16 @@ class ControllerConfig:
     controller_type: str = field(default='bhsmc', metadata=_doc('bhsmc | afbhsmc | lqr'))
     gain_set: str = field(default='tuned', metadata=_doc(
         'tuned | paper: defaults of the BHSMC gain parameters'))
-    trajectory: str = field(default='scurve', metadata=_doc('scurve | trapezoid | step'))
+    trajectory: str = field(default='flat', metadata=_doc(
+        'flat | scurve | trapezoid | step (flat: swing-aware payload plan, references by '
+        'differential flatness)'))
+    swing_limit: float = field(default=0.1, metadata=_doc(
+        'flat: planned bound of the spatial swing hypot(thx, thy) [rad]'))
+    effort_share: float = field(default=0.9, metadata=_doc(
+        'flat: share of u_max the reference may use, the rest is left to the feedback [-]'))
+    observer_time_constant: float = field(default=0.02, metadata=_doc(
+        'bhsmc/afbhsmc: input-disturbance observer filter (holding-torque and force '
+        'mismatch), 0 = off [s]'))
     v_max: tuple[float, float, float] = field(default=(3.0, 3.0, 4.0), metadata=_doc(
         'reference velocity limit x [m/s], y [m/s], psi [rad/s]'))
     a_max: tuple[float, float, float] = field(default=(1.0, 1.0, 2.0), metadata=_doc(
@@ -100,6 +122,9 @@ class ControllerConfig:
         if self.cable_margin < 0.0:
             raise ParameterError(f"parameter 'cable_margin' must be >= 0, got "
                                  f'{self.cable_margin!r}')
+        require_range('swing_limit', self.swing_limit, 1e-3, 0.5)
+        require_range('effort_share', self.effort_share, 0.05, 1.0)
+        require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
         for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing',
                      'resync_gap'):
             require_positive(name, getattr(self, name))
@@ -165,7 +190,15 @@ class Controller:
         self.dt = dt
         limits = [AxisLimits(v, a, j, r) for v, a, j, r in zip(
             config.v_max, config.a_max, config.j_max, config.ramp_speed)]
-        self.reference = ReferenceGenerator(config.trajectory, limits)
+        self.reference: ReferenceGenerator | FlatReferenceGenerator
+        if config.trajectory == 'flat':
+            self.reference = FlatReferenceGenerator(FlatLimits(
+                swing_limit=config.swing_limit, effort_share=config.effort_share,
+                u_max=config.u_max, v_max=config.v_max, a_max=config.a_max, m_t=crane.m_t,
+                m_b=crane.m_b, m_c=crane.m_c, r=crane.r, dd=crane.dd, g=crane.g,
+                rho=crane.rho, eta_t=crane.eta_t, eta_b=crane.eta_b))
+        else:
+            self.reference = ReferenceGenerator(config.trajectory, limits)
         self.queue = SetpointQueue(config.max_pending_setpoints)
         self.law: Bhsmc | Lqr
         if config.controller_type == 'lqr':
@@ -176,7 +209,8 @@ class Controller:
         else:
             self.law = Bhsmc(gains, crane, config.u_max, dt=dt,
                              divergence_factor=config.divergence_factor,
-                             max_swing=config.max_swing)
+                             max_swing=config.max_swing,
+                             observer_time_constant=config.observer_time_constant)
         self.started = False
         self.resyncs = 0
         self._last_ns: int | None = None
@@ -191,7 +225,7 @@ class Controller:
         t = t_ns * 1e-9
         self.reference.reset(t, [float(v) for v in x[:3]])
         pos, vel, _ = self.reference.sample(t)
-        self.law.reset(x, pos, vel)
+        self.law.reset(x, pos, vel, self._swing(t))
         self.started = True
         if self.config.initial_target:
             self.queue.push(0, dict(enumerate(self.config.initial_target)))
@@ -222,10 +256,11 @@ class Controller:
         for _, targets in applied:
             self.reference.set_targets(t, targets)
         pos, vel, acc = self.reference.sample(t)
+        swing = self._swing(t)
         if applied:
-            self.law.reset(x, pos, vel)
+            self.law.reset(x, pos, vel, swing)
         out: LawOutput = self.law.step(x, pos, vel, acc,
-                                       lambda1 if self.adaptive else None)
+                                       lambda1 if self.adaptive else None, swing)
         return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
                           ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
                           applied_setpoints=applied, resync_gap_ns=gap)
@@ -244,5 +279,13 @@ class Controller:
         t = t_ns * 1e-9
         self.reference.restart(t, x[:3], x[6:9])
         pos, vel, _ = self.reference.sample(t)
-        self.law.reset(x, pos, vel)
+        self.law.reset(x, pos, vel, self._swing(t))
+        if isinstance(self.law, Bhsmc):
+            self.law.restart_observer()
         self.resyncs += 1
+
+    def _swing(self, t: float) -> tuple[list[float], list[float], list[float]] | None:
+        """Reference swing of a flat reference (None for the other modes)."""
+        if isinstance(self.reference, FlatReferenceGenerator):
+            return self.reference.swing(t)
+        return None

@@ -101,7 +101,8 @@ class Lqr:
         self.integral = [0.0, 0.0, 0.0]
 
     def reset(self, x: Sequence[float], ref_pos: Sequence[float],
-              ref_vel: Sequence[float]) -> None:
+              ref_vel: Sequence[float], swing_ref: Sequence[Sequence[float]] | None = None
+              ) -> None:
         """Zero the integrals (at the start and at every new setpoint)."""
         self.integral = [0.0, 0.0, 0.0]
 
@@ -118,11 +119,18 @@ class Lqr:
         return [[a + w * (b - a) for a, b in zip(r0, r1)] for r0, r1 in zip(k0, k1)]
 
     def step(self, x: Sequence[float], ref_pos: Sequence[float], ref_vel: Sequence[float],
-             ref_acc: Sequence[float], lambda1: Sequence[float] | None = None) -> LawOutput:
-        """Command for state ``x``; advances the integrals (see :meth:`bhsmc.Bhsmc.step`)."""
+             ref_acc: Sequence[float], lambda1: Sequence[float] | None = None,
+             swing_ref: Sequence[Sequence[float]] | None = None) -> LawOutput:
+        """Command for state ``x``; advances the integrals (see :meth:`bhsmc.Bhsmc.step`).
+
+        ``swing_ref``: reference swing of a flat reference (the swing error is then taken
+        against it).
+        """
         s = checked_state(x, self.max_swing)
-        e = [s[0] - ref_pos[0], s[1] - ref_pos[1], s[2] - ref_pos[2], s[3], s[4], s[5],
-             s[6] - ref_vel[0], s[7] - ref_vel[1], s[8] - ref_vel[2], s[9], s[10], s[11],
+        th, thd = ((0.0, 0.0), (0.0, 0.0)) if swing_ref is None else swing_ref[:2]
+        e = [s[0] - ref_pos[0], s[1] - ref_pos[1], s[2] - ref_pos[2], s[3] - th[0],
+             s[4] - th[1], s[5], s[6] - ref_vel[0], s[7] - ref_vel[1], s[8] - ref_vel[2],
+             s[9] - thd[0], s[10] - thd[1], s[11],
              self.integral[0], self.integral[1], self.integral[2]]
         k = self.gain_at(s[2])
         hold = -self.crane.m_c * self.crane.g * self.crane.r * math.cos(s[3]) * math.cos(s[4])

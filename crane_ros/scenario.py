@@ -64,7 +64,7 @@ __all__ = [
 MODES = ('realtime', 'lockstep')
 CONTROLLER_TYPES = ('bhsmc', 'afbhsmc', 'lqr')
 GAIN_SETS = ('tuned', 'paper')
-TRAJECTORIES = ('scurve', 'trapezoid', 'step')
+TRAJECTORIES = ('flat', 'scurve', 'trapezoid', 'step')
 NODE_NAMES = ('/**', 'crane_plant', 'crane_controller', 'crane_fuzzy_tuner',
               'crane_disturbance', 'crane_recorder')
 

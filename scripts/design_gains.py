@@ -16,12 +16,20 @@ zero dynamics have the characteristic polynomial
       (1 - k r) s^4 + (c + L2p - k r L2d) s^3 + (w^2 + c L2p + L1p - k r L1d) s^2
       + (w^2 L2p + c L1p) s + w^2 L1p
 
-The swing-pair gains come from a seeded random search: stable (decay > MIN_DECAY) for every
-operating cable length, scored on the linear response to the default S-curve (settling,
-overshoot, swing; see :func:`design_swing`); the hoist pair (no
-dependence on L) places four poles at ``-P_HOIST`` exactly. The reaching dynamics
-``S' = -beta int S - lambda1 S - lambda2 sat(S / phi)`` get ``lambda1``, ``beta`` and a thin
-boundary layer. ``python scripts/design_gains.py`` prints the gains and the YAML.
+The swing-pair gains ``(k, L1e, L2e, L1t, L2t)`` and the x/y reaching dynamics (double pole
+at ``-rho_s``: ``lambda1 = 2 rho_s - lambda2/phi``, ``beta = rho_s^2``) are designed with
+``scipy.optimize`` (Nelder-Mead, two stages of MAXFEV evaluations each, deterministic) on the
+*robustness set*: the full closed loop (plant + law, 24 states) linearised at rest for the
+plants of ``crane_ros.acceptance.ROBUSTNESS_CASES`` (payload mass and cable stiffness +-30 %
+in the plant, controller nominal) and the drum angles ``PSI_DESIGN`` (cable 0.11 .. 7.9 m).
+Cost: the worst decay rate over that set, each divided by ``min(1, 0.5 sqrt(g / L))`` (a
+long pendulum cannot decay fast), plus a mild penalty on gains far from 5. The slow real
+zero-dynamics pole of the old design (-0.29 1/s at every cable length) and the
+short-cable instability under a 30 % lighter plant (+3.6 1/s at psi = 0) are gone: worst decay
+0.64 1/s up to 2.5 m of cable, 0.56 at 4.8 m (``--check``). Run time of ``--design``: about
+5 min on the shared 2-core machine (2 x 300 evaluations of 25 linearisations); the result is
+the ``tuned`` set. The hoist pair (no dependence on L) places four poles at ``-P_HOIST``
+exactly. ``python scripts/design_gains.py`` prints the gains and the YAML.
 """
 
 from __future__ import annotations
@@ -74,44 +82,115 @@ def _swing_response(L, k, gains, acc, dt):
     return e, th
 
 
-def swing_score(L, k, gains, ref, dt, band=0.02):
-    """(settling time [s], overshoot [%], max swing [deg]) of the linear 5.1-like move."""
-    dist = ref[-1, 0]
-    e, th = _swing_response(L, k, gains, ref[:, 2], dt)
-    x = ref[:, 0] + e
-    out = np.nonzero(np.abs(x - dist) > band * dist)[0]
-    ts = 0.0 if out.size == 0 else (out[-1] + 1) * dt if out[-1] + 1 < len(x) else np.inf
-    return ts, max(0.0, float((x - dist).max())) / dist * 100.0, float(np.degrees(
-        np.abs(th).max()))
+PSI_DESIGN = (0.0, 2.0, 6.0, 15.0, 25.0)   # [rad] drum angles of the robust design
+MAXFEV = 300                               # Nelder-Mead evaluations per stage
+# start of stage 1: the previous (random-search) tuned swing gains, lambda1 = 10
+START = (1.4452, 1.4956, 6.1795, 17.6309, 1.9609, 10.0)
 
 
-def design_swing(samples=SAMPLES, seed=SEED):
-    """Random search for the swing-pair gains ``(k, L1e, L2e, L1t, L2t)``.
+def robust_gains(p, base=None, stage=2):
+    """Gains from the log-parameters ``p`` (stage 1: lambda1 free, stage 2: double pole)."""
+    from dataclasses import replace
 
-    Candidates (log-uniform, fixed seed) must keep the zero dynamics' spectral abscissa below
-    ``-MIN_DECAY`` for every cable length in ``L_RANGE``; among those, the linear response to
-    the default S-curve (10 m, ``V_MAX, A_MAX, J_MAX``) at ``L_EVAL`` is scored by the worst
-    settling time + 0.3 overshoot [%] + 0.5 swing beyond 8 deg.
+    from crane_ros.bhsmc import TUNED_GAINS
+
+    g0 = TUNED_GAINS if base is None else base
+    k = -float(np.exp(p[0]))
+    l1e, l2e, l1t, l2t = (float(v) for v in np.exp(p[1:5]))
+    g1, g2 = list(g0.Gamma1), list(g0.Gamma2)
+    g1[0] = g1[1] = l1e
+    g1[3] = g1[4] = l1t
+    g2[0] = g2[1] = l2e
+    g2[3] = g2[4] = l2t
+    out = replace(g0, Gamma1=tuple(g1), Gamma2=tuple(g2), alpha2=(k, k, g0.alpha2[2]))
+    if stage == 1:
+        lam = float(np.exp(p[5]))
+        return replace(out, lambda1=(lam, lam, g0.lambda1[2]))
+    rho = float(np.exp(p[5]))
+    lam, beta = 2.0 * rho - LAMBDA2[0] / PHI[0], rho * rho
+    return replace(out, lambda1=(lam, lam, g0.lambda1[2]), xi=(beta, beta, BETA),
+                   xi2=(beta, beta, BETA), xi3=(beta, beta, BETA))
+
+
+def mismatch_eigenvalues(gains, psi, plant, h=1e-6):
+    """Eigenvalues of plant ``plant`` + the law with its nominal model, linearised at rest.
+
+    The drum's holding torque is matched (the observer's job), and the six structural zero
+    eigenvalues (see :func:`closed_loop_eigenvalues`) are dropped.
     """
-    rng = np.random.default_rng(seed)
-    prof = scurve(0.0, 0.0, 10.0, V_MAX, A_MAX, J_MAX)
-    dt = 0.01
-    ref = np.array([prof.sample(t) for t in np.arange(0.0, 20.0, dt)])
-    lengths = np.linspace(L_RANGE[0], L_RANGE[1], 10)
-    best = None
-    for _ in range(samples):
-        k = -float(np.exp(rng.uniform(np.log(0.05), np.log(5.0))))
-        gains = [float(v) for v in np.exp(rng.uniform(np.log(0.05), np.log(50.0), 4))]
-        if max(abscissa(swing_poly(L, k, *gains)) for L in lengths) > -MIN_DECAY:
-            continue
-        scores = [swing_score(L, k, gains, ref, dt) for L in L_EVAL]
-        cost = (max(s[0] for s in scores) + 0.3 * max(s[1] for s in scores)
-                + 0.5 * max(0.0, max(s[2] for s in scores) - 8.0))
-        if best is None or cost < best[0]:
-            best = (cost, k, gains)
-    assert best is not None, 'no stable candidate found'
-    _, k, gains = best
-    return (round(k, 4), *[round(v, 4) for v in gains])
+    from crane_ros import model
+    from crane_ros.bhsmc import Bhsmc
+
+    ctl = model.CraneParams()
+    ref = [0.0, 0.0, psi]
+
+    def law(z):
+        b = Bhsmc(gains, ctl, u_max=(1e12,) * 3, divergence_factor=1e12, max_swing=10.0)
+        b.int_z = list(z[12:18])
+        b.int_xi = list(z[18:24])
+        return b.step(z[:12], ref, [0.0] * 3, [0.0] * 3)
+
+    z0 = np.zeros(24)
+    z0[:12] = model.rest_state(0.0, 0.0, psi)
+    off = np.array([0.0, 0.0, -plant.m_c * plant.g * plant.r]) - np.array(law(z0).demand)
+
+    def field(z):
+        out = law(z)
+        z1 = z[:6] - np.r_[ref, 0.0, 0.0, 0.0]
+        return np.r_[model.dynamics(0.0, z[:12], np.array(out.demand) + off, plant), z1,
+                     out.s1, out.s2]
+
+    jac = np.zeros((24, 24))
+    for i in range(24):
+        e = np.zeros(24)
+        e[i] = h
+        jac[:, i] = (field(z0 + e) - field(z0 - e)) / (2 * h)
+    ev = np.linalg.eigvals(jac)
+    return ev[np.argsort(np.abs(ev))[6:]]
+
+
+def robust_decay(gains, psis=PSI_DESIGN, normalised=True):
+    """Worst decay rate [1/s] over the robustness plants and drum angles ``psis``."""
+    from crane_ros.acceptance import plant, ROBUSTNESS_CASES
+
+    worst = np.inf
+    for case in ROBUSTNESS_CASES:
+        pl = plant(case)
+        for psi in psis:
+            d = -float(np.max(mismatch_eigenvalues(gains, psi, pl).real))
+            if normalised:
+                d /= min(1.0, 0.5 * np.sqrt(G / (pl.dd + pl.r * psi)))
+            worst = min(worst, d)
+    return worst
+
+
+def design_robust(maxfev=MAXFEV, verbose=False):
+    """Two Nelder-Mead stages on :func:`robust_decay`; returns the stage-2 log-parameters."""
+    from scipy import optimize
+
+    def cost(p, stage):
+        g = robust_gains(p, stage=stage)
+        penalty = 0.02 * float(np.sum(np.maximum(np.abs(p[1:5] - np.log(5.0)) - np.log(30.0),
+                                                 0.0) ** 2))
+        return -robust_decay(g) + penalty
+
+    p = np.log(np.array(START))
+    for stage in (1, 2):
+        if stage == 2:
+            p[5] = np.log(15.0)
+        res = optimize.minimize(cost, p, args=(stage,), method='Nelder-Mead',
+                                options={'maxfev': maxfev, 'xatol': 1e-3, 'fatol': 1e-4})
+        p = np.array(res.x)
+        if verbose:
+            print(f'stage {stage}: worst normalised decay {-res.fun:.3f} ({res.nfev} evals)')
+    return p
+
+
+def design_swing(maxfev=MAXFEV):
+    """``(k, L1e, L2e, L1t, L2t, rho_s)`` of the robust design, rounded to 4 decimals."""
+    p = design_robust(maxfev)
+    e = np.exp(p)
+    return (round(-float(e[0]), 4), *[round(float(v), 4) for v in e[1:]])
 
 
 def design_hoist(p=P_HOIST, k=K_HOIST, r=0.31, m_c=5000.0, rho=3e5, eta_r=260.0):
@@ -126,20 +205,26 @@ def design_hoist(p=P_HOIST, k=K_HOIST, r=0.31, m_c=5000.0, rho=3e5, eta_r=260.0)
     return k, l1p, l2p, l1d, l2d
 
 
-def design():
+# result of design_swing() (python scripts/design_gains.py --design)
+DESIGNED_SWING = (-0.4792, 0.8952, 2.7732, 28.7538, 5.6537, 96.2317)
+
+
+def design(swing=DESIGNED_SWING):
     """Return the tuned gains as a dict of parameter name -> value."""
-    kx, l1e, l2e, l1t, l2t = design_swing()
+    kx, l1e, l2e, l1t, l2t, rho_s = swing
     kp, l1p, l2p, l1d, l2d = design_hoist()
+    lam = round(2.0 * rho_s - LAMBDA2[0] / PHI[0], 4)
+    beta = round(rho_s * rho_s, 2)
     return {
         'upsilon1': [1.0] * 6,
         'Gamma1': [l1e, l1e, round(float(l1p), 4), l1t, l1t, round(float(l1d), 4)],
         'Gamma2': [l2e, l2e, round(float(l2p), 4), l2t, l2t, round(float(l2d), 4)],
         'upsilon': [1.0] * 3, 'upsilon2': [1.0] * 3, 'upsilon3': [1.0] * 3,
-        'xi': [BETA] * 3, 'xi2': [BETA] * 3, 'xi3': [BETA] * 3,
+        'xi': [beta, beta, BETA], 'xi2': [beta, beta, BETA], 'xi3': [beta, beta, BETA],
         'gamma': 0.0, 'gamma1': 0.0, 'gamma2': 0.0, 'p': 1.0,
         'alpha1': [1.0, 1.0, 1.0],
         'alpha2': [kx, kx, kp],
-        'lambda1': list(LAMBDA1), 'lambda2': list(LAMBDA2), 'phi': list(PHI),
+        'lambda1': [lam, lam, LAMBDA1[2]], 'lambda2': list(LAMBDA2), 'phi': list(PHI),
     }
 
 
@@ -193,91 +278,86 @@ def predicted_eigenvalues(gains, psi: float) -> np.ndarray:
     return np.array(out)
 
 
-SCENARIO_51 = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]
-SCENARIO_52 = [(0.0, {0: 10.0, 1: 5.0, 2: 15.0}), (20.0, {0: 20.0, 1: 10.0}),
-               (40.0, {1: 15.0, 2: 10.0}), (60.0, {0: 5.0, 2: 15.0})]
+def evaluate(cases=None, robustness=True) -> list[str]:
+    """Run 5.1 and 5.2 in the pure closed loop (plants of the robustness set); Markdown rows.
 
-
-def evaluate() -> list[str]:
-    """Run the 5.1 and 5.2 scenarios in the pure closed loop; return Markdown table rows."""
+    Figures of :func:`crane_ros.acceptance.move_figures` per set-point change (5.2: settling
+    from the change, residual swing up to the next change).
+    """
+    from crane_ros.acceptance import plant, ROBUSTNESS_CASES, SCENARIO_51, SCENARIO_52, \
+        segment_figures
     from crane_ros.bhsmc import PAPER_GAINS, TUNED_GAINS
-    from crane_ros.simulate import make_controller, metrics, paper_initial_state, simulate
+    from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
     rows = []
-    cases = [('5.1', 'scurve', 20.0, SCENARIO_51), ('5.1', 'step', 20.0, SCENARIO_51),
-             ('5.2', 'trapezoid', 80.0, SCENARIO_52)]
+    cases = cases or [('5.1', 'flat', 14.0, SCENARIO_51), ('5.1', 'scurve', 20.0, SCENARIO_51),
+                      ('5.2', 'flat', 80.0, SCENARIO_52)]
+    laws = (('bhsmc tuned', 'bhsmc', TUNED_GAINS), ('lqr', 'lqr', TUNED_GAINS),
+            ('bhsmc paper', 'bhsmc', PAPER_GAINS))
+    plants = list(ROBUSTNESS_CASES) if robustness else ['nominal']
     for name, traj, dur, sps in cases:
-        for label, ctype, gains in (('bhsmc tuned', 'bhsmc', TUNED_GAINS),
-                                    ('lqr', 'lqr', TUNED_GAINS),
-                                    ('bhsmc paper', 'bhsmc', PAPER_GAINS)):
-            res = simulate(make_controller(ctype, gains, trajectory=traj),
-                           paper_initial_state(), dur, setpoints=sps)
-            if res.fault:
-                rows.append(f'| {name} | {traj} | {label} | fault at {res.fault_time:.3f} s: '
-                            f'`{res.fault[:60]}` | | | | | |')
-                continue
-            segs = []
-            start = res.x[0, :3].copy()
-            for j, (t0, _) in enumerate(sps):
-                t_end = sps[j + 1][0] if j + 1 < len(sps) else dur
-                sel = res.t < t_end - 1e-9
-                k0 = int(round(t0 / 1e-3))
-                target = res.ref_pos[int(round(t_end / 1e-3)) - 1]
-                part = type(res)(t=res.t[sel], x=res.x[sel], u=res.u[sel],
-                                 demand=res.demand[sel], ref_pos=res.ref_pos[sel],
-                                 ref_vel=res.ref_vel[sel], surfaces=res.surfaces[sel])
-                prev = res.ref_pos[k0 - 1] if k0 > 0 else start
-                m = metrics(part, target, start=prev, t0=t0)
-                segs.append(m)
-            ts = [max(m['settling_time']) for m in segs]
-            over = max(max(m['overshoot_pct']) for m in segs)
-            swing = max(m['max_swing_deg'] for m in segs)
-            delta = max(m['max_abs_delta'] for m in segs)
-            peak = np.max(np.abs(res.u), axis=0)
-            settle = ', '.join(f'{v:.2f}' for v in ts)
-            rows.append(f'| {name} | {traj} | {label} | {settle} | {over:.1f} | {swing:.2f} | '
-                        f'{delta * 100:.2f} | {peak[0] / 1e3:.2f}, {peak[1] / 1e3:.2f}, '
-                        f'{peak[2] / 1e3:.2f} | {segs[-1]["final_swing_deg"]:.3f} |')
+        for label, ctype, gains in laws:
+            for case in plants:
+                res = simulate(make_controller(ctype, gains, trajectory=traj),
+                               paper_initial_state(), dur, setpoints=sps, crane=plant(case))
+                head = f'| {name} | {traj} | {label} | {case} |'
+                if res.fault and res.fault_time is not None and res.fault_time < 1.0:
+                    rows.append(f'{head} fault at {res.fault_time:.3f} s: '
+                                f'`{res.fault[:48]}` | | | | | | |')
+                    continue
+                segs = segment_figures(res, sps, dur, paper_initial_state()[:3])
+                fault = f' (fault at {res.fault_time:.2f} s)' if res.fault else ''
+                ts = ', '.join(f'{m["settle"]:.2f}' for m in segs)
+                resid = ', '.join(f'{m["residual_swing"]:.3f}' for m in segs)
+                rows.append(
+                    f'{head} {ts}{fault} | {max(m["overshoot"] for m in segs):.2f} | '
+                    f'{max(m["max_swing"] for m in segs):.2f} | {resid} | '
+                    f'{max(m["max_delta"] for m in segs) * 100:.2f} | '
+                    f'{max(m["psi_overshoot"] for m in segs):.2f} | '
+                    f'{max(m["peak_u0"] for m in segs) / 1e3:.2f}, '
+                    f'{max(m["peak_u1"] for m in segs) / 1e3:.2f}, '
+                    f'{max(m["peak_u2"] for m in segs) / 1e3:.2f} |')
     return rows
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--check', action='store_true',
-                        help='compare the full closed-loop linearisation with the analysis')
+                        help='compare the full closed-loop linearisation with the analysis and '
+                             'print the robust decay rates')
+    parser.add_argument('--design', action='store_true',
+                        help='run the robust optimisation (about 5 min) and print the result')
     parser.add_argument('--evaluate', action='store_true',
-                        help='run the 5.1 / 5.2 scenarios and print the results table')
+                        help='run 5.1 / 5.2 on the robustness set and print the results table')
+    parser.add_argument('--nominal', action='store_true', help='--evaluate: nominal plant only')
     args = parser.parse_args(argv)
-    if args.check or args.evaluate:
-        from crane_ros.bhsmc import TUNED_GAINS
+    from crane_ros.bhsmc import TUNED_GAINS
     if args.check:
         for psi in (0.0, 5.0, 15.0):
             ev = np.sort_complex(closed_loop_eigenvalues(TUNED_GAINS, psi))
             print(f'psi={psi}: closed loop {np.round(ev[np.abs(ev) > 1e-6], 3)}')
             pred = np.sort_complex(predicted_eigenvalues(TUNED_GAINS, psi))
             print(f'         predicted   {np.round(pred, 3)}')
+        for psi in PSI_DESIGN:
+            print(f'psi={psi}: worst decay over the robustness set '
+                  f'{robust_decay(TUNED_GAINS, (psi,), normalised=False):.3f} 1/s')
         return 0
     if args.evaluate:
-        print('| scenario | reference | controller | settling [s] per reference change | '
-              'overshoot [%] | max swing [deg] | max abs(delta) [cm] | peak u [kN, kN, kN m] | '
-              'final swing [deg] |')
-        print('|---|---|---|---|---:|---:|---:|---|---:|')
-        for row in evaluate():
+        print('| scenario | reference | controller | plant | settling [s] per change | '
+              'overshoot [%] | max spatial swing [deg] | residual swing [deg] per change | '
+              'max abs(delta) [cm] | psi overshoot [%] | peak u [kN, kN, kN m] |')
+        print('|---|---|---|---|---|---:|---:|---|---:|---:|---|')
+        for row in evaluate(robustness=not args.nominal):
             print(row)
         return 0
-    kx, l1e, l2e, l1t, l2t = design_swing()
-    worst = max(abscissa(swing_poly(L, kx, l1e, l2e, l1t, l2t))
-                for L in np.linspace(*L_RANGE, 50))
-    print(f'swing pairs: k={kx} L1e={l1e} L2e={l2e} L1t={l1t} L2t={l2t}; worst abscissa '
-          f'{worst:.3f} 1/s over L in {L_RANGE} m')
-    for L in np.linspace(*L_RANGE, 6):
-        poles = np.roots(swing_poly(L, kx, l1e, l2e, l1t, l2t))
-        print(f'  L={L:5.2f} m poles {np.round(poles, 3)}')
+    swing = design_swing() if args.design else DESIGNED_SWING
+    print(f'swing pairs and x/y reaching (k, L1e, L2e, L1t, L2t, rho_s): {swing}')
+    gains = design(swing)
+    for name, value in gains.items():
+        print(f'{name}: {value}')
     kp, *hg = design_hoist()
     print(f'hoist pair: k={kp} L1p, L2p, L1d, L2d = {np.round(hg, 4)}; poles '
           f'{np.round(np.roots(hoist_poly(kp, *hg)), 3)}')
-    for name, value in design().items():
-        print(f'{name}: {value}')
     return 0
 
 

@@ -11,7 +11,7 @@ seed: 3
 controller:
   type: afbhsmc               # bhsmc | afbhsmc | lqr
   gain_set: tuned             # tuned | paper
-  trajectory: trapezoid       # scurve | trapezoid | step
+  trajectory: flat            # flat | scurve | trapezoid | step (the paper: trapezoid)
 initial_state: [0.0, 0.0, 0.0, 0.0, 0.0, 0.01]   # x [m], y [m], psi [rad], thx, thy [rad], delta [m]
 setpoints:                    # t [s]; trolley_x, bridge_y [m]; drum_psi [rad]
   - {t: 0.0, trolley_x: 10.0, bridge_y: 5.0, drum_psi: 15.0}

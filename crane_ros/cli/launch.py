@@ -38,7 +38,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help="controller (default: the scenario's)")
     p.add_argument('--gain-set', choices=('tuned', 'paper'),
                    help="gain set (default: the scenario's)")
-    p.add_argument('--trajectory', choices=('scurve', 'trapezoid', 'step'),
+    p.add_argument('--trajectory', choices=('flat', 'scurve', 'trapezoid', 'step'),
                    help="reference shape (default: the scenario's; step = the paper's raw "
                         'set-point)')
     p.add_argument('--out', type=Path, default=Path('runs'),
