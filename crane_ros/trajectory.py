@@ -653,11 +653,13 @@ class _Component:
         if self.stop is not None:
             t0, _, dur = self.stop
             u = min(max((t - t0) / dur, 0.0), 1.0)
-            # s(u) = u - u^3 + u^4 / 2 (dist = v0 dur): rate 1 -> 0, acceleration 0 at both ends
-            return (u - u ** 3 + 0.5 * u ** 4, (1.0 - 3.0 * u * u + 2.0 * u ** 3) / dur,
-                    (-6.0 * u + 6.0 * u * u) / dur ** 2,
-                    ((-6.0 + 12.0 * u) / dur ** 3) if u < 1.0 else 0.0,
-                    (12.0 / dur ** 4) if u < 1.0 else 0.0)
+            # s = 1 - 3 w^5 + 2 w^6, w = 1 - u (dist = v0 dur / 3): rate 3/dur -> 0 with every
+            # derivative up to the snap 0 at the end, acceleration 0 at the start
+            w = 1.0 - u
+            return (1.0 - 3.0 * w ** 5 + 2.0 * w ** 6, (15.0 - 12.0 * w) * w ** 4 / dur,
+                    (-60.0 + 60.0 * w) * w ** 3 / dur ** 2,
+                    (180.0 - 240.0 * w) * w * w / dur ** 3,
+                    (-360.0 + 720.0 * w) * w / dur ** 4)
         assert self.move is not None
         return self.move.sample(t)
 
@@ -744,7 +746,8 @@ class FlatReferenceGenerator:
         a_path = self._a_path(t, t + 30.0)
         shares = (abs(dx) / dist, abs(dy) / dist)
         v_path = min(f.v_max[i] / shares[i] for i in range(2) if shares[i] > 1e-12)
-        coef = 0.0    # squared ramp time per metre of cable
+        coef = 0.0    # squared ramp time per metre of cable (effort)
+        lin = 0.0     # ramp time per metre of cable (trolley / bridge speed)
         for i, (m_act, eta) in enumerate(((f.m_t, f.eta_t), (f.m_t + f.m_b, f.eta_b))):
             if shares[i] <= 1e-12:
                 continue
@@ -755,9 +758,12 @@ class FlatReferenceGenerator:
                 a_i = a_path * shares[i]
             room = budget - (f.m_c + m_act) * a_i * _S5_AT_PEAK_ACC
             coef = max(coef, m_act * _S5_PEAK_ACC * a_i / (f.g * room))
+            # the trolley leads the load by l sin(thx): at the start and the end of a move
+            # (load nearly at rest) it moves at about l thx' <= 0.8 v_max
+            lin = max(lin, _S5_PEAK_RATE * a_i / (f.g * 0.8 * f.v_max[i]))
 
         def tau(length: float) -> float:
-            return max(f.tau_min, math.sqrt(coef * length))
+            return max(f.tau_min, math.sqrt(coef * length), lin * length)
 
         # pass 1: every ramp for the longest cable; pass 2: each ramp for the longest cable
         # around its own window (the windows move by less than the padding)
@@ -809,9 +815,9 @@ class FlatReferenceGenerator:
             v = max(-f.v_max[i], min(f.v_max[i], float(velocities[i])))
             if abs(v) > 1e-9:
                 a_stop = f.a_max[2] if i == 2 else f.g * math.tan(f.swing_limit)
-                dur = 2.0 * abs(v) / a_stop      # peak deceleration 1.5 |v| / dur
+                dur = 3.0 * abs(v) / a_stop      # peak deceleration 2.1 |v| / dur
                 dist = [0.0, 0.0, 0.0]
-                dist[i] = 0.5 * v * dur
+                dist[i] = v * dur / 3.0
                 self._comps[0 if i < 2 else 2].append(_Component(None, dist, (t, v, dur)))
         self._cache_t = None
         self.set_targets(t, dict(enumerate(targets)))

@@ -118,7 +118,8 @@ def test_anti_windup_freezes_integrals_of_saturated_axis():
     law = Bhsmc(TUNED_GAINS, P, u_max=(10e3, 15e3, 30e3))
     law.reset(x, [0.0, 0.0, 5.0], [0.0, 0.0, 0.0])
     before = list(law.int_z)
-    out = law.step(x, [-2.0, 0.05, 5.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    # 0.2 m off (the robust gains ask for about 3e4 N: saturated, below the divergence bound)
+    out = law.step(x, [-0.2, 0.05, 5.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     assert out.saturated[0] and not out.saturated[2]
     assert out.u[0] == pytest.approx(10e3 * math.copysign(1, out.demand[0]))
     assert law.int_z[0] == before[0] and law.int_z[3] == before[3]

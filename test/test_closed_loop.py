@@ -95,18 +95,19 @@ def test_disturbance_is_applied():
     res = simulate(ctl, x0, 2.0, disturbance=lambda t: (2000.0, 0.0, 0.0) if t < 1.0
                    else (0.0, 0.0, 0.0))
     assert res.fault is None
-    assert res.x[:, 0].max() > 1e-3            # pushed away
+    assert res.x[:, 0].max() > 1e-4            # pushed away (0.5 mm: the tuned gains are stiff)
     assert res.u[500, 0] < 0.0                  # and the controller pushes back
 
 
-def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: float = 25.0):
+def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: float = 25.0,
+                     trajectory: str = 'scurve'):
     """Paper 5.1 with the controller absent during ``outage`` [s] (the plant's safe hold:
     zero trolley/bridge force, drum holding torque), as when CPU starvation stops it."""
     from crane_ros import model
     from crane_ros.controller import ControllerFault
 
     crane = model.CraneParams()
-    ctl = make_controller('bhsmc', resync_gap=resync_gap)
+    ctl = make_controller('bhsmc', resync_gap=resync_gap, trajectory=trajectory)
     for t_sp, targets in STEP_51:
         ctl.push_setpoint(int(t_sp * 1e9), targets)
     x = np.asarray(paper_initial_state(), dtype=float)
@@ -130,11 +131,17 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
     return dict(fault=None, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs)
 
 
-@pytest.mark.parametrize('outage', [(1.0, 2.0), (2.6, 3.4), (4.0, 4.8)])
-def test_controller_outage_is_followed_by_a_bumpless_restart(outage):
+@pytest.mark.parametrize('trajectory, outage', [
+    ('scurve', (1.0, 2.0)), ('scurve', (2.6, 3.4)), ('scurve', (4.0, 4.8)),
+    ('flat', (1.0, 2.0)), ('flat', (2.6, 3.4)),
+    pytest.param('flat', (4.0, 4.8), marks=pytest.mark.xfail(strict=True, reason=(
+        'flat restart at 2.4 m/s: the re-plan starts the load plan at the trolley with zero '
+        'reference swing while the load swings; peak demand 53 kN (saturated), ends on '
+        'target (issue 13, known problem)')))])
+def test_controller_outage_is_followed_by_a_bumpless_restart(trajectory, outage):
     """A 0.8-1 s controller outage mid-travel (seen in real time on a starved 2-core machine:
     the first command after it asked 3e5 N and ended the run as ``diverged``)."""
-    res = _run_with_outage(0.1, outage)
+    res = _run_with_outage(0.1, outage, trajectory=trajectory)
     assert res['fault'] is None and res['resyncs'] == 1
     u_max = np.array([10e3, 15e3, 30e3])
     assert np.all(res['peak'] <= 1.5 * u_max), res['peak']

@@ -182,10 +182,10 @@ def test_paper_5_1_matches_the_paper():
     sc = load_scenario(paths.scenario_file('paper_5_1_step'))
     assert sc.initial_state == (0.0, 0.0, 0.0, 0.0, 0.0, 0.01)
     assert sc.initial_target == {'trolley_x': 10.0, 'bridge_y': 10.0, 'drum_psi': 15.0}
-    # The paper's constant reference is shaped by the S-curve generator (the raw step swings
-    # the load by 21 deg on the consistent plant: docs/controller.md); --trajectory step
-    # reproduces the paper's raw step.
-    assert sc.controller.trajectory == 'scurve'
+    # The paper's constant reference is shaped by the swing-aware (flat) generator (the raw
+    # step swings the load by 21 deg on the consistent plant: docs/controller.md);
+    # --trajectory step reproduces the paper's raw step.
+    assert sc.controller.trajectory == 'flat'
     assert sc.disturbance.empty
 
 
@@ -193,7 +193,7 @@ def test_paper_5_2_and_5_3_change_references_at_20_40_60_s():
     for name in ('paper_5_2_trapezoid', 'paper_5_3_disturbed'):
         sc = load_scenario(paths.scenario_file(name))
         assert [s.t for s in sc.setpoints] == [0.0, 20.0, 40.0, 60.0]
-        assert sc.controller.trajectory == 'trapezoid'
+        assert sc.controller.trajectory == 'flat'      # the paper: trapezoid (issue 13)
     sc2 = load_scenario(paths.scenario_file('paper_5_2_trapezoid'))
     sc3 = load_scenario(paths.scenario_file('paper_5_3_disturbed'))
     assert sc2.setpoints == sc3.setpoints
