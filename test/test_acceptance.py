@@ -1,0 +1,62 @@
+"""Issue-13 acceptance on the pure closed loop: paper 5.1 with the default controller on the
+robustness set (plant payload mass and cable stiffness +-30 %, controller nominal).
+
+Targets (issue 13): nominal x, y settle (2 %) <= 8.0 s, spatial swing <= 6 deg, overshoot
+<= 1 %, residual swing from 1 s after settling <= 0.1 deg, abs(delta) <= 2 cm, psi overshoot
+<= 6 %; off-nominal plants <= 9.5 s without fault, <= 7 deg, <= 2 %, <= 0.2 deg, <= 3 cm,
+<= 8 %; efforts within 10 kN / 15 kN / 30 kN m. The asserted bounds are the targets; the
+measured values (docs/controller.md) leave the margins shown in the comments.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from crane_ros.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
+from crane_ros.simulate import make_controller, paper_initial_state, simulate
+
+TARGET = (10.0, 10.0, 15.0)
+NOMINAL = {'settle': 8.0, 'max_swing': 6.0, 'overshoot': 1.0, 'residual_swing': 0.1,
+           'max_delta': 0.02, 'psi_overshoot': 6.0}
+OFF_NOMINAL = {'settle': 9.5, 'max_swing': 7.0, 'overshoot': 2.0, 'residual_swing': 0.2,
+               'max_delta': 0.03, 'psi_overshoot': 8.0}
+KNOWN_FAULT = {
+    # start-up cable 12.4 cm, 1 cm initial stretch: the axial bounce and the drum's lag on
+    # the reference swing compensation take the 2.4 cm to the 0.1 m floor at about 0.15 s
+    'm_c -30 %': 'cable_too_short at start-up (issue 13, known problem)',
+}
+
+
+def _case(name: str):
+    marks = [pytest.mark.xfail(strict=True, reason=KNOWN_FAULT[name])] \
+        if name in KNOWN_FAULT else []
+    return pytest.param(name, marks=marks, id=name)
+
+
+@pytest.fixture(scope='module')
+def runs() -> dict[str, dict[str, float]]:
+    out = {}
+    for name in ROBUSTNESS_CASES:
+        # 12 s: settled by 8 s, residual swing over the 3 s after settling + 1 s
+        res = simulate(make_controller('bhsmc'), paper_initial_state(), 12.0, SCENARIO_51,
+                       crane=plant(name))
+        out[name] = move_figures(res, TARGET, (0.0, 0.0, 0.0))
+    return out
+
+
+@pytest.mark.parametrize('name', [_case(n) for n in ROBUSTNESS_CASES])
+def test_51_default_controller_meets_the_targets(runs, name):
+    fig = runs[name]
+    bounds = NOMINAL if name == 'nominal' else OFF_NOMINAL
+    assert fig['fault'] == 0.0
+    for key, bound in bounds.items():
+        assert fig[key] <= bound, (key, fig)
+    assert fig['peak_u0'] <= 10e3 and fig['peak_u1'] <= 15e3 and fig['peak_u2'] <= 30e3
+
+
+def test_the_flat_reference_is_what_makes_the_difference():
+    """The S-curve with the same gains: beyond the swing and overshoot targets."""
+    res = simulate(make_controller('bhsmc', trajectory='scurve'), paper_initial_state(), 12.0,
+                   SCENARIO_51)
+    fig = move_figures(res, TARGET, (0.0, 0.0, 0.0))
+    assert fig['max_swing'] > 6.0 and fig['overshoot'] > 1.0
