@@ -7,6 +7,7 @@ crane_controller:
     trajectory: flat                          # flat | scurve | trapezoid | step (flat: swing-aware payload plan, references by differential flatness)
     swing_limit: 0.1                          # flat: planned bound of the spatial swing hypot(thx, thy) [rad]
     effort_share: 0.9                         # flat: share of u_max the reference may use, the rest is left to the feedback [-]
+    afbhsmc_variant: slope                    # afbhsmc: what the tuner's lambda1 changes: slope (first-layer slopes of x, y, psi) | paper (eq 46: the surface S = 0 never turns)
     observer_time_constant: 0.02              # bhsmc/afbhsmc: drum input-disturbance observer filter (holding-torque mismatch), 0 = off [s]
     v_max: [3.0, 3.0, 4.0]                    # reference velocity limit x [m/s], y [m/s], psi [rad/s]
     a_max: [1.0, 1.0, 2.0]                    # reference acceleration limit x [m/s^2], y [m/s^2], psi [rad/s^2]

@@ -44,6 +44,7 @@ from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError, require_positive, require_range, require_vector
 
 __all__ = [
+    'AFBHSMC_VARIANTS',
     'GAIN_SETS',
     'PAPER_GAINS',
     'TUNED_GAINS',
@@ -61,6 +62,10 @@ __all__ = [
 _log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
+
+AFBHSMC_VARIANTS = ('slope', 'paper')
+"""What the tuner's lambda1 changes: ``paper`` eq (46) (alpha1, alpha2, lambda2 scale with
+lambda1: S = 0 unchanged), ``slope`` the slope of the actuated first-layer surfaces."""
 Vec6 = tuple[float, float, float, float, float, float]
 
 
@@ -379,7 +384,11 @@ class Bhsmc:
     def __init__(self, gains: BhsmcGains, params: CraneParams,
                  u_max: Sequence[float] = (10e3, 15e3, 30e3), dt: float = 1e-3,
                  divergence_factor: float = 20.0, max_swing: float = 1.0,
-                 observer_time_constant: float = 0.0):
+                 observer_time_constant: float = 0.0, variant: str = 'slope'):
+        if variant not in AFBHSMC_VARIANTS:
+            raise ParameterError(f"parameter 'afbhsmc_variant' must be one of "
+                                 f'{AFBHSMC_VARIANTS}, got {variant!r}')
+        self.variant = variant
         self.gains = gains
         self.params = params
         self.u_max = tuple(float(v) for v in u_max)
@@ -456,11 +465,19 @@ class Bhsmc:
         """
         g = self.gains
         s = checked_state(x, self.max_swing)
+        l1, l2, b1, b2, phi = self._l1, self._l2, self._b1, self._b2, g.phi
         if lambda1 is None:
             al1, al2, lam1, lam2 = g.alpha1, g.alpha2, g.lambda1, g.lambda2
-        else:
+        elif self.variant == 'paper':
             al1, al2, lam1, lam2 = scheduled_gains(g, lambda1)
-        l1, l2, b1, b2, phi = self._l1, self._l2, self._b1, self._b2, g.phi
+        else:
+            # 'slope': the tuner's lambda1 / nominal scales the slope L2 of the actuated
+            # first-layer surfaces (a stiffer s1 = Z2 + c L2 Z1 + L1 int Z1 while the errors are
+            # large); S, its weights and the reaching law stay nominal
+            al1, al2, lam1, lam2 = g.alpha1, g.alpha2, g.lambda1, g.lambda2
+            l2 = list(l2)
+            for i in range(3):
+                l2[i] *= float(lambda1[i]) / g.lambda1[i]
         iz, ix = self.int_z, self.int_xi
         rp, rv, ra = _full_ref(ref_pos, ref_vel, ref_acc, swing_ref)
         z1 = [s[k] - rp[k] for k in range(6)]

@@ -14,7 +14,14 @@ from dataclasses import dataclass, field
 import logging
 import math
 
-from crane_ros.bhsmc import Bhsmc, BhsmcGains, ControllerFault, GAIN_SETS, LawOutput
+from crane_ros.bhsmc import (
+    AFBHSMC_VARIANTS,
+    Bhsmc,
+    BhsmcGains,
+    ControllerFault,
+    GAIN_SETS,
+    LawOutput,
+)
 from crane_ros.lqr import Lqr, LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.params import (
@@ -65,6 +72,9 @@ class ControllerConfig:
         'flat: planned bound of the spatial swing hypot(thx, thy) [rad]'))
     effort_share: float = field(default=0.9, metadata=_doc(
         'flat: share of u_max the reference may use, the rest is left to the feedback [-]'))
+    afbhsmc_variant: str = field(default='slope', metadata=_doc(
+        "afbhsmc: what the tuner's lambda1 changes: slope (first-layer slopes of x, y, psi) | "
+        'paper (eq 46: alpha1, alpha2, lambda2 with lambda1; the surface S = 0 never turns)'))
     observer_time_constant: float = field(default=0.02, metadata=_doc(
         'bhsmc/afbhsmc: input-disturbance observer filter (holding-torque and force '
         'mismatch), 0 = off [s]'))
@@ -122,6 +132,7 @@ class ControllerConfig:
         if self.cable_margin < 0.0:
             raise ParameterError(f"parameter 'cable_margin' must be >= 0, got "
                                  f'{self.cable_margin!r}')
+        require_in('afbhsmc_variant', self.afbhsmc_variant, AFBHSMC_VARIANTS)
         require_range('swing_limit', self.swing_limit, 1e-3, 0.5)
         require_range('effort_share', self.effort_share, 0.05, 1.0)
         require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
@@ -210,7 +221,8 @@ class Controller:
             self.law = Bhsmc(gains, crane, config.u_max, dt=dt,
                              divergence_factor=config.divergence_factor,
                              max_swing=config.max_swing,
-                             observer_time_constant=config.observer_time_constant)
+                             observer_time_constant=config.observer_time_constant,
+                             variant=config.afbhsmc_variant)
         self.started = False
         self.resyncs = 0
         self._last_ns: int | None = None
