@@ -69,7 +69,7 @@ lambda1: S = 0 unchanged), ``slope`` the slope of the actuated first-layer surfa
 Vec6 = tuple[float, float, float, float, float, float]
 
 
-def _doc(text: str) -> dict:
+def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
 
 
@@ -136,17 +136,19 @@ class BhsmcGains:
     def beta(self) -> Vec3:
         """``(1 - gamma)^p Xi`` of (39)."""
         c = (1.0 - self.gamma) ** self.p
-        return tuple(c * v for v in self.xi)  # type: ignore[return-value]
+        return (c * self.xi[0], c * self.xi[1], c * self.xi[2])
 
     def beta1(self) -> Vec3:
         """``(1 - gamma1)^p Upsilon2 Xi2``: gain of ``int xi1`` in u11eq (32)."""
         c = (1.0 - self.gamma1) ** self.p
-        return tuple(c * u * x for u, x in zip(self.upsilon2, self.xi2))  # type: ignore
+        u, x = self.upsilon2, self.xi2
+        return (c * u[0] * x[0], c * u[1] * x[1], c * u[2] * x[2])
 
     def beta2(self) -> Vec3:
         """``(1 - gamma2)^p Upsilon3 Xi3``: gain of ``int xi2`` in u12eq (33)."""
         c = (1.0 - self.gamma2) ** self.p
-        return tuple(c * u * x for u, x in zip(self.upsilon3, self.xi3))  # type: ignore
+        u, x = self.upsilon3, self.xi3
+        return (c * u[0] * x[0], c * u[1] * x[1], c * u[2] * x[2])
 
     def l1(self) -> Vec6:
         """``Upsilon1 Gamma1`` (gain of ``int Z1`` in xi)."""
@@ -253,17 +255,18 @@ def scheduled_gains(gains: BhsmcGains, lambda1: Sequence[float]
         a1.append(gains.alpha1[i] * c)
         a2.append(gains.alpha2[i] * c)
         l2.append(gains.lambda2[i] * c)
-    return (tuple(a1), tuple(a2), tuple(float(v) for v in lambda1),  # type: ignore
-            tuple(l2))  # type: ignore
+    return ((a1[0], a1[1], a1[2]), (a2[0], a2[1], a2[2]),
+            (float(lambda1[0]), float(lambda1[1]), float(lambda1[2])), (l2[0], l2[1], l2[2]))
 
 
 # ---------------------------------------------------------------------------------------------
 # Model terms in scalar code
 # ---------------------------------------------------------------------------------------------
 
-def _model_terms(s: Sequence[float], p: CraneParams):
+def _model_terms(s: Sequence[float], p: CraneParams
+                 ) -> tuple[list[list[float]], list[float]]:
     """Return ``(M (6x6 lists), n = C qd + D qd + G (6))`` of the consistent model."""
-    q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5 = s
+    _q0, _q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5 = s
     r = p.r
     mc = p.m_c
     lc = q5 + p.dd + r * (q3 + q2)
@@ -475,9 +478,10 @@ class Bhsmc:
             # first-layer surfaces (a stiffer s1 = Z2 + c L2 Z1 + L1 int Z1 while the errors are
             # large); S, its weights and the reaching law stay nominal
             al1, al2, lam1, lam2 = g.alpha1, g.alpha2, g.lambda1, g.lambda2
-            l2 = list(l2)
+            l2s = list(l2)
             for i in range(3):
-                l2[i] *= float(lambda1[i]) / g.lambda1[i]
+                l2s[i] *= float(lambda1[i]) / g.lambda1[i]
+            l2 = (l2s[0], l2s[1], l2s[2], l2s[3], l2s[4], l2s[5])
         iz, ix = self.int_z, self.int_xi
         rp, rv, ra = _full_ref(ref_pos, ref_vel, ref_acc, swing_ref)
         z1 = [s[k] - rp[k] for k in range(6)]
@@ -564,14 +568,14 @@ def reference_law(gains: BhsmcGains, params: CraneParams, x: Sequence[float],
     ``K = M^-1``, f1, f2 of (22)-(23) (typo fixed), u11eq (32), u12eq (33), the switching part
     (43) with sat, u1 (38), and ``u = u1 + M11 chi_1d'' + C11 chi_1d'``.
     """
-    x = np.asarray(x, float)
-    q, qd = x[:6], x[6:]
+    xa = np.asarray(x, float)
+    q, qd = xa[:6], xa[6:]
     chi_d = np.r_[np.asarray(ref_pos, float), 0.0, 0.0, 0.0]
     chi_dd = np.r_[np.asarray(ref_vel, float), 0.0, 0.0, 0.0]
     chi_ddd = np.r_[np.asarray(ref_acc, float), 0.0, 0.0, 0.0]
-    mm = model.mass_matrix(q, params)
-    cn = model.coriolis_matrix(q, qd, params) + model.damping_matrix(params)
-    gv = model.gravity_vector(q, params)
+    mm = model.mass_matrix(q.tolist(), params)
+    cn = model.coriolis_matrix(q.tolist(), qd.tolist(), params) + model.damping_matrix(params)
+    gv = model.gravity_vector(q.tolist(), params)
     kk = np.linalg.inv(mm)
     z1 = q - chi_d
     z2 = qd - chi_dd
@@ -595,4 +599,5 @@ def reference_law(gains: BhsmcGains, params: CraneParams, x: Sequence[float],
     usw = -np.linalg.solve(a, al1 @ k11 @ u12eq + al2 @ k21 @ u11eq
                            + np.asarray(gains.lambda1) * s_ + np.asarray(gains.lambda2) * sat_s)
     u1 = u11eq + u12eq + usw
-    return u1 + mm[:3, :3] @ chi_ddd[:3] + cn[:3, :3] @ chi_dd[:3]
+    out: np.ndarray = u1 + mm[:3, :3] @ chi_ddd[:3] + cn[:3, :3] @ chi_dd[:3]
+    return out

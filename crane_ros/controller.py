@@ -54,7 +54,7 @@ _log = logging.getLogger(__name__)
 CONTROLLER_TYPES = ('bhsmc', 'afbhsmc', 'lqr')
 
 
-def _doc(text: str) -> dict:
+def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
 
 

@@ -34,7 +34,7 @@ __all__ = ['Lqr', 'LqrParams', 'design_gain']
 _log = logging.getLogger(__name__)
 
 
-def _doc(text: str) -> dict:
+def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
 
 
@@ -64,8 +64,8 @@ class LqrParams:
 def design_gain(psi: float, weights: LqrParams, crane: CraneParams) -> np.ndarray:
     """LQR gain (3x15) at the rest state with drum angle ``psi``."""
     x0 = model.rest_state(0.0, 0.0, psi, crane)
-    u0 = np.array([0.0, 0.0, model.holding_torque(x0[:6], crane)])
-    a, b = model.linearize(x0, u0, crane)
+    u0 = [0.0, 0.0, model.holding_torque(x0[:6].tolist(), crane)]
+    a, b = model.linearize(x0.tolist(), u0, crane)
     aa = np.zeros((15, 15))
     aa[:12, :12] = a
     aa[12:, :3] = np.eye(3)
@@ -94,7 +94,7 @@ class Lqr:
         lengths = np.geomspace(lo, hi, weights.lqr_schedule_points)
         self.psi_grid = [float((ln - crane.dd) / crane.r) for ln in lengths]
         self.gains = [design_gain(psi, weights, crane) for psi in self.psi_grid]
-        self._rows = [k.tolist() for k in self.gains]
+        self._rows: list[list[list[float]]] = [k.tolist() for k in self.gains]
         self.m_x = crane.m_t + crane.m_c
         self.m_y = crane.m_t + crane.m_b + crane.m_c
         self.j_psi = crane.J + crane.m_c * crane.r ** 2

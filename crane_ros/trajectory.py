@@ -220,11 +220,11 @@ def _continue(p0: float, v0: float, a0: float, target: float, v_max: float, a_ma
         return segs, Profile(0.0, 0.0, v0, a0, segs).target
 
     dist = target - p0
-    segs, d_max = plan(v_max)
+    _segs, d_max = plan(v_max)
     if abs(d_max) <= abs(dist):
         cruise = (abs(dist) - abs(d_max)) / v_max
         first = brake(v0 - sgn * v_max, a0, a_max, j_max)
-        return first + [(cruise, 0.0)] + brake(sgn * v_max, 0.0, a_max, j_max)
+        return [*first, (cruise, 0.0), *brake(sgn * v_max, 0.0, a_max, j_max)]
     lo, hi = 0.0, v_max
     for _ in range(60):
         mid = 0.5 * (lo + hi)
@@ -620,7 +620,7 @@ def flat_outputs(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
                 2.0 * (ay[1] * ay[1] + ay[0] * ay[2] + az[1] * az[1] + az[0] * az[2])))
     thx = _jatan2(ax, h)
     sx, cx = _jsincos(thx)
-    sy, cy = _jsincos(thy)
+    sy, _cy = _jsincos(thy)
     ln = (dd + r * psi[0], r * psi[1], r * psi[2])
     lsx = _jmul(ln, sx)
     x = (px[0] + r - lsx[0] - r * cx[0], px[1] - lsx[1] - r * cx[1],

@@ -39,8 +39,6 @@ import argparse
 import numpy as np
 from scipy import signal
 
-from crane_ros.trajectory import scurve
-
 G = 9.81
 L_RANGE = (0.16, 5.0)      # [m] cable lengths of the paper's scenarios (psi 0 .. 15 rad)
 L_EVAL = (0.5, 2.5, 4.8)   # [m] cable lengths at which the linear response is scored
@@ -196,7 +194,7 @@ def design_swing(maxfev=MAXFEV):
 def design_hoist(p=P_HOIST, k=K_HOIST, r=0.31, m_c=5000.0, rho=3e5, eta_r=260.0):
     """Return ``(k, l1p, l2p, l1d, l2d)`` placing the hoist pair's poles at ``-p`` (x4)."""
     w2, c = rho / m_c, eta_r / m_c
-    a4, a3, a2, a1, a0 = np.poly([-p] * 4).real
+    _a4, a3, a2, a1, a0 = np.poly([-p] * 4).real
     dd = 1 - k * r
     l1p = a0 * dd / w2
     l2p = (a1 * dd - c * l1p) / w2
@@ -284,8 +282,13 @@ def evaluate(cases=None, robustness=True) -> list[str]:
     Figures of :func:`crane_ros.acceptance.move_figures` per set-point change (5.2: settling
     from the change, residual swing up to the next change).
     """
-    from crane_ros.acceptance import plant, ROBUSTNESS_CASES, SCENARIO_51, SCENARIO_52, \
-        segment_figures
+    from crane_ros.acceptance import (
+        plant,
+        ROBUSTNESS_CASES,
+        SCENARIO_51,
+        SCENARIO_52,
+        segment_figures,
+    )
     from crane_ros.bhsmc import PAPER_GAINS, TUNED_GAINS
     from crane_ros.simulate import make_controller, paper_initial_state, simulate
 

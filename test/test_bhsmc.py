@@ -177,7 +177,7 @@ def test_afbhsmc_nominal_lambda1_reproduces_fixed_gains_exactly():
 def test_afbhsmc_scales_alpha_and_lambda2_with_lambda1(ratio):
     g = TUNED_GAINS
     lam = [r * v for r, v in zip(ratio, g.lambda1)]
-    a1, a2, l1, l2 = scheduled_gains(g, lam)
+    a1, a2, _l1, l2 = scheduled_gains(g, lam)
     for i in range(3):
         assert a1[i] / g.alpha1[i] == pytest.approx(ratio[i])
         assert a2[i] / g.alpha2[i] == pytest.approx(ratio[i])

@@ -52,7 +52,7 @@ def test_51_step_converges_inside_band_by_10s(fixture, request):
 
 @pytest.mark.parametrize('fixture', ['bhsmc_51', 'lqr_51'])
 def test_51_limits_respected(fixture, request):
-    res, m = request.getfixturevalue(fixture)
+    res, _m = request.getfixturevalue(fixture)
     assert np.all(np.abs(res.u) <= np.asarray(res.u_max) + 1e-9)
     assert np.all(np.isfinite(res.x))
 
@@ -113,7 +113,7 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
     x = np.asarray(paper_initial_state(), dtype=float)
     peak = np.zeros(3)
     late_swing = 0.0
-    for k in range(int(round(t_end * 1000))):
+    for k in range(round(t_end * 1000)):
         t = k * 1e-3
         if outage[0] <= t < outage[1]:
             u = (0.0, 0.0, model.holding_torque(x[:6], crane))

@@ -12,7 +12,7 @@ import pytest
 from crane_ros.controller import ControllerConfig
 from crane_ros.model import CraneParams
 from crane_ros.simulate import make_controller
-from crane_ros.trajectory import FlatReferenceGenerator, flat_outputs, plan_smooth
+from crane_ros.trajectory import flat_outputs, FlatReferenceGenerator, plan_smooth
 
 DT = 1e-3
 CFG = ControllerConfig()
@@ -65,7 +65,8 @@ def test_smooth_move_derivatives_are_consistent():
     s = np.array([m.sample(t) for t in ts])
     for k in range(4):
         num = np.gradient(s[:, k], ts)
-        assert np.abs(num[2:-2] - s[2:-2, k + 1]).max() < 1e-3 * max(1.0, np.abs(s[:, k + 1]).max())
+        scale = max(1.0, np.abs(s[:, k + 1]).max())
+        assert np.abs(num[2:-2] - s[2:-2, k + 1]).max() < 1e-3 * scale
 
 
 def test_flat_outputs_at_rest_and_signs():
@@ -116,7 +117,7 @@ def test_flat_moves_respect_the_limits(dx, dy, psi0, dpsi):
     target = (1.0 + dx, 2.0 + dy, max(0.0, psi0 + dpsi))
     ref.set_targets(0.0, dict(enumerate(target)))
     t_end = ref.moving_until(0.0) + 0.5
-    ts, pos, vel, acc, th, pay = sample(ref, t_end, 0.02)
+    _ts, pos, vel, _acc, th, pay = sample(ref, t_end, 0.02)
     # ends at rest on the target, drum exactly
     assert pos[-1] == pytest.approx(list(target), abs=1e-9)
     assert np.abs(vel[-1]).max() < 1e-9 and np.abs(th[-1]).max() < 1e-12

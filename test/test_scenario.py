@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from pathlib import Path
 import subprocess
@@ -205,7 +206,8 @@ def test_operator_cycle_lowers_and_lifts():
     sc = load_scenario(paths.scenario_file('operator_cycle'))
     psi = [s.as_dict['drum_psi'] for s in sc.setpoints if 'drum_psi' in s.as_dict]
     assert len(psi) >= 4
-    assert any(b > a for a, b in zip(psi, psi[1:])) and any(b < a for a, b in zip(psi, psi[1:]))
+    pairs = list(itertools.pairwise(psi))
+    assert any(b > a for a, b in pairs) and any(b < a for a, b in pairs)
 
 
 @pytest.mark.parametrize('text,reason', [
