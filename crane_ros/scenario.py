@@ -25,12 +25,12 @@ a :class:`ScenarioError` that names the file, the key and the reason.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 import dataclasses
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
@@ -151,7 +151,8 @@ def _str(key: str, value: Any, allowed: Sequence[str] | None = None) -> str:
     return value
 
 
-def _vec(key: str, value: Any, n: int, kind=None) -> tuple:
+def _vec(key: str, value: Any, n: int, kind: Callable[[str, Any], Any] | None = None
+         ) -> tuple[Any, ...]:
     kind = kind or _num
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
         raise ScenarioError(key, f'must be a list of {n} values, got {value!r}')
@@ -498,7 +499,10 @@ _TOP_KEYS = ('name', 'description', 'mode', 'duration', 'seed', 'controller', 'i
 _RANDOM_VEC = ('amplitude_min', 'amplitude_max', 'width_min', 'width_max')
 
 
-def _wrap(prefix: str, fn, *args, **kwargs):
+_T = TypeVar('_T')
+
+
+def _wrap(prefix: str, fn: Callable[..., _T], *args: Any, **kwargs: Any) -> _T:
     try:
         return fn(*args, **kwargs)
     except ScenarioError as exc:
