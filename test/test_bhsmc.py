@@ -261,3 +261,11 @@ def test_core_modules_do_not_import_rclpy():
             'crane_ros.validation, crane_ros.simulate, crane_ros.controller; '
             'assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+@pytest.mark.parametrize('psi', [0.0, 15.0])
+def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
+    """The robust design (issue 13): no slow -0.29 1/s pole, and the short cable stays
+    stable when the plant's payload is 30 % lighter than modelled (+3.6 1/s before)."""
+    decay = _design_module().robust_decay(TUNED_GAINS, (psi,), normalised=False)
+    assert decay > 0.5, decay
