@@ -554,6 +554,10 @@ def _full_ref(ref_pos: Sequence[float], ref_vel: Sequence[float],
                 [ref_vel[0], ref_vel[1], ref_vel[2], 0.0, 0.0, 0.0],
                 [acc[0], acc[1], acc[2], 0.0, 0.0, 0.0])
     th, thd, thdd = swing_ref
+    if len(th) > 2:      # with the axial stretch
+        return ([ref_pos[0], ref_pos[1], ref_pos[2], th[0], th[1], th[2]],
+                [ref_vel[0], ref_vel[1], ref_vel[2], thd[0], thd[1], thd[2]],
+                [acc[0], acc[1], acc[2], thdd[0], thdd[1], thdd[2]])
     return ([ref_pos[0], ref_pos[1], ref_pos[2], th[0], th[1], 0.0],
             [ref_vel[0], ref_vel[1], ref_vel[2], thd[0], thd[1], 0.0],
             [acc[0], acc[1], acc[2], thdd[0], thdd[1], 0.0])

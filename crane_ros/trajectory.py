@@ -631,6 +631,22 @@ def flat_outputs(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
     return x, y, drum, thx, thy
 
 
+def flat_stretch(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
+                 r: float, g: float, m_c: float, rho: float) -> tuple[float, float, float]:
+    """Axial stretch reference ``delta = m_c (|g e_z - a_c| - g) / rho`` (value, rate,
+    acceleration): the cable tension that accelerates the load, quasi-static spring."""
+    fx = (-px[2], -px[3], -px[4])
+    fy = (-py[2], -py[3], -py[4])
+    fz = (g - r * psi[2], -r * psi[3], -r * psi[4])
+    q = (fx[0] * fx[0] + fy[0] * fy[0] + fz[0] * fz[0],
+         2.0 * (fx[0] * fx[1] + fy[0] * fy[1] + fz[0] * fz[1]),
+         2.0 * (fx[1] * fx[1] + fx[0] * fx[2] + fy[1] * fy[1] + fy[0] * fy[2]
+                + fz[1] * fz[1] + fz[0] * fz[2]))
+    n = _jsqrt(q)
+    k = m_c / rho
+    return k * (n[0] - g), k * n[1], k * n[2]
+
+
 class _Component:
     """One planned move: ``dist`` per axis times a normalised :class:`SmoothMove`."""
 
@@ -844,8 +860,11 @@ class FlatReferenceGenerator:
         px, py, psi = self._raw(t)
         f = self.flat
         x, y, drum, thx, thy = flat_outputs(px, py, psi, f.r, f.dd, f.g)
+        dl = flat_stretch(px, py, psi, f.r, f.g, f.m_c, f.rho)
+        # the drum also takes up the stretch, so that the cable stays dd + r psi_plan
+        drum = (drum[0] - dl[0] / f.r, drum[1] - dl[1] / f.r, drum[2] - dl[2] / f.r)
         res = ([x[0], y[0], drum[0]], [x[1], y[1], drum[1]], [x[2], y[2], drum[2]],
-               [thx[0], thy[0]], [thx[1], thy[1]], [thx[2], thy[2]])
+               [thx[0], thy[0], dl[0]], [thx[1], thy[1], dl[1]], [thx[2], thy[2], dl[2]])
         self._cache_t, self._cache = t, res
         return res
 
@@ -856,7 +875,7 @@ class FlatReferenceGenerator:
         return list(pos), list(vel), list(acc)
 
     def swing(self, t: float) -> tuple[list[float], list[float], list[float]]:
-        """Reference swing ``(thx, thy)``: angles, rates, accelerations at ``t``."""
+        """Reference ``(thx, thy, delta)``: values, rates, accelerations at ``t``."""
         assert self._base is not None, 'reset() first'
         _, _, _, th, thd, thdd = self._eval(t)
         return list(th), list(thd), list(thdd)

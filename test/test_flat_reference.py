@@ -83,6 +83,16 @@ def test_flat_outputs_at_rest_and_signs():
     assert drum[0] == pytest.approx(5.0 - thx[0])     # the drum keeps the cable length
 
 
+def test_stretch_reference_is_the_tension_that_accelerates_the_load():
+    from crane_ros.trajectory import flat_stretch
+    rest = (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert flat_stretch(rest, rest, rest, CRANE.r, CRANE.g, CRANE.m_c, CRANE.rho) == (0, 0, 0)
+    # hoisting up at 1 rad/s^2 (psi'' < 0: cable shortening) stretches the cable
+    d = flat_stretch(rest, rest, (0.0, 0.0, -1.0, 0.0, 0.0), CRANE.r, CRANE.g, CRANE.m_c,
+                     CRANE.rho)
+    assert d[0] == pytest.approx(CRANE.m_c * CRANE.r / CRANE.rho)
+
+
 def test_flat_outputs_are_a_solution_of_the_model():
     """Trolley/bridge/drum references and swing from the plan satisfy the unactuated rows."""
     from crane_ros import model
