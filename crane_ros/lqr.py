@@ -34,7 +34,7 @@ __all__ = ['Lqr', 'LqrParams', 'design_gain']
 _log = logging.getLogger(__name__)
 
 
-def _doc(text: str) -> dict:
+def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
 
 
@@ -64,8 +64,8 @@ class LqrParams:
 def design_gain(psi: float, weights: LqrParams, crane: CraneParams) -> np.ndarray:
     """LQR gain (3x15) at the rest state with drum angle ``psi``."""
     x0 = model.rest_state(0.0, 0.0, psi, crane)
-    u0 = np.array([0.0, 0.0, model.holding_torque(x0[:6], crane)])
-    a, b = model.linearize(x0, u0, crane)
+    u0 = [0.0, 0.0, model.holding_torque(x0[:6].tolist(), crane)]
+    a, b = model.linearize(x0.tolist(), u0, crane)
     aa = np.zeros((15, 15))
     aa[:12, :12] = a
     aa[12:, :3] = np.eye(3)
@@ -94,14 +94,15 @@ class Lqr:
         lengths = np.geomspace(lo, hi, weights.lqr_schedule_points)
         self.psi_grid = [float((ln - crane.dd) / crane.r) for ln in lengths]
         self.gains = [design_gain(psi, weights, crane) for psi in self.psi_grid]
-        self._rows = [k.tolist() for k in self.gains]
+        self._rows: list[list[list[float]]] = [k.tolist() for k in self.gains]
         self.m_x = crane.m_t + crane.m_c
         self.m_y = crane.m_t + crane.m_b + crane.m_c
         self.j_psi = crane.J + crane.m_c * crane.r ** 2
         self.integral = [0.0, 0.0, 0.0]
 
     def reset(self, x: Sequence[float], ref_pos: Sequence[float],
-              ref_vel: Sequence[float]) -> None:
+              ref_vel: Sequence[float], swing_ref: Sequence[Sequence[float]] | None = None
+              ) -> None:
         """Zero the integrals (at the start and at every new setpoint)."""
         self.integral = [0.0, 0.0, 0.0]
 
@@ -118,11 +119,18 @@ class Lqr:
         return [[a + w * (b - a) for a, b in zip(r0, r1)] for r0, r1 in zip(k0, k1)]
 
     def step(self, x: Sequence[float], ref_pos: Sequence[float], ref_vel: Sequence[float],
-             ref_acc: Sequence[float], lambda1: Sequence[float] | None = None) -> LawOutput:
-        """Command for state ``x``; advances the integrals (see :meth:`bhsmc.Bhsmc.step`)."""
+             ref_acc: Sequence[float], lambda1: Sequence[float] | None = None,
+             swing_ref: Sequence[Sequence[float]] | None = None) -> LawOutput:
+        """Command for state ``x``; advances the integrals (see :meth:`bhsmc.Bhsmc.step`).
+
+        ``swing_ref``: reference swing of a flat reference (the swing error is then taken
+        against it).
+        """
         s = checked_state(x, self.max_swing)
-        e = [s[0] - ref_pos[0], s[1] - ref_pos[1], s[2] - ref_pos[2], s[3], s[4], s[5],
-             s[6] - ref_vel[0], s[7] - ref_vel[1], s[8] - ref_vel[2], s[9], s[10], s[11],
+        th, thd = ((0.0, 0.0), (0.0, 0.0)) if swing_ref is None else swing_ref[:2]
+        e = [s[0] - ref_pos[0], s[1] - ref_pos[1], s[2] - ref_pos[2], s[3] - th[0],
+             s[4] - th[1], s[5], s[6] - ref_vel[0], s[7] - ref_vel[1], s[8] - ref_vel[2],
+             s[9] - thd[0], s[10] - thd[1], s[11],
              self.integral[0], self.integral[1], self.integral[2]]
         k = self.gain_at(s[2])
         hold = -self.crane.m_c * self.crane.g * self.crane.r * math.cos(s[3]) * math.cos(s[4])

@@ -118,7 +118,8 @@ def test_anti_windup_freezes_integrals_of_saturated_axis():
     law = Bhsmc(TUNED_GAINS, P, u_max=(10e3, 15e3, 30e3))
     law.reset(x, [0.0, 0.0, 5.0], [0.0, 0.0, 0.0])
     before = list(law.int_z)
-    out = law.step(x, [-2.0, 0.05, 5.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    # 0.2 m off (the robust gains ask for about 3e4 N: saturated, below the divergence bound)
+    out = law.step(x, [-0.2, 0.05, 5.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     assert out.saturated[0] and not out.saturated[2]
     assert out.u[0] == pytest.approx(10e3 * math.copysign(1, out.demand[0]))
     assert law.int_z[0] == before[0] and law.int_z[3] == before[3]
@@ -176,7 +177,7 @@ def test_afbhsmc_nominal_lambda1_reproduces_fixed_gains_exactly():
 def test_afbhsmc_scales_alpha_and_lambda2_with_lambda1(ratio):
     g = TUNED_GAINS
     lam = [r * v for r, v in zip(ratio, g.lambda1)]
-    a1, a2, l1, l2 = scheduled_gains(g, lam)
+    a1, a2, _l1, l2 = scheduled_gains(g, lam)
     for i in range(3):
         assert a1[i] / g.alpha1[i] == pytest.approx(ratio[i])
         assert a2[i] / g.alpha2[i] == pytest.approx(ratio[i])
@@ -260,3 +261,11 @@ def test_core_modules_do_not_import_rclpy():
             'crane_ros.validation, crane_ros.simulate, crane_ros.controller; '
             'assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
+
+
+@pytest.mark.parametrize('psi', [0.0, 15.0])
+def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
+    """The robust design (issue 13): no slow -0.29 1/s pole, and the short cable stays
+    stable when the plant's payload is 30 % lighter than modelled (+3.6 1/s before)."""
+    decay = _design_module().robust_decay(TUNED_GAINS, (psi,), normalised=False)
+    assert decay > 0.5, decay
