@@ -168,7 +168,9 @@ class FuzzySystem:
         if len(centres) != 3 or len(input_centres) != 5:
             raise ValueError('need 3 output centres and 5 input centres')
         value = dict(zip(OUTPUT_NAMES, (float(c) for c in centres)))
-        self.centres: tuple[float, float, float] = tuple(value[n] for n in OUTPUT_NAMES)
+        self.centres: tuple[float, float, float] = (value[OUTPUT_NAMES[0]],
+                                                    value[OUTPUT_NAMES[1]],
+                                                    value[OUTPUT_NAMES[2]])
         self.input_centres: tuple[float, ...] = tuple(float(c) for c in input_centres)
         self._k = 0.5 / (float(input_sigma) ** 2)
         self._inv_e = 1.0 / float(error_scale)
@@ -229,7 +231,8 @@ class FuzzySystem:
         nu = np.exp(self._k * (dv.min(axis=-1, keepdims=True) - dv))
         table = np.asarray(self.table)
         num = np.einsum('...j,ji,...i->...', nu, table, mu)
-        return num / (mu.sum(axis=-1) * nu.sum(axis=-1))
+        out: np.ndarray = num / (mu.sum(axis=-1) * nu.sum(axis=-1))
+        return out
 
 
 class FuzzyTuner:

@@ -223,7 +223,7 @@ def abs_stats(x: np.ndarray) -> tuple[Any, Any]:
     x = np.asarray(x, dtype=float)
     if x.shape[0] == 0:
         nan = np.full(x.shape[1:], math.nan)
-        return (nan, nan) if x.ndim > 1 else (math.nan, math.nan)  # type: ignore[return-value]
+        return (nan, nan) if x.ndim > 1 else (math.nan, math.nan)
     return np.nanmax(np.abs(x), axis=0), np.sqrt(np.nanmean(x * x, axis=0))
 
 

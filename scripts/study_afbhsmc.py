@@ -207,7 +207,7 @@ def run_one(case: Case, variant: Variant, duration: float | None,
     pulses = [Pulse(p.joint, p.start, p.width, p.amplitude) for p in sc.disturbance.pulses]
     dist = (lambda t: effort_at(pulses, t)) if pulses else None
     plant = dataclasses.replace(ctl.crane, **case.plant) if case.plant else None
-    n = int(round((duration or sc.duration) / simulate.DT)) + 1
+    n = round((duration or sc.duration) / simulate.DT) + 1
     lam = np.tile(np.asarray(gains.lambda1, float), (n + 1, 1))
     tuner = FuzzyTuner(_shipped_fuzzy(gains, variant.fuzzy)) if variant.adaptive else None
 

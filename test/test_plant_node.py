@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -92,7 +93,7 @@ def test_realtime_publishes_contract_topics_with_joint_stamps(rosenv, procs):
     assert len(common) > 200
     assert len(common) >= 0.95 * max(len(w) for w in window)
     ordered = sorted(stamps_j)
-    assert all(b - a == 1_000_000 for a, b in zip(ordered[:50], ordered[1:51]))
+    assert all(b - a == 1_000_000 for a, b in itertools.pairwise(ordered[:51]))
     assert all(math.isfinite(v) for m in joints for v in (*m.position, *m.effort))
     # The payload hangs below the trolley (z down) by the cable length.
     assert payload[-1].point.z > 0.1
@@ -119,7 +120,7 @@ def test_nan_and_bad_commands_change_nothing(rosenv, procs):
 
 @pytest.mark.parametrize('amplitude', [3000.0, -3000.0])
 def test_trolley_pulse_moves_trolley_in_its_direction(rosenv, procs, amplitude):
-    joints, swings, _ = _run_lockstep(
+    joints, _swings, _ = _run_lockstep(
         rosenv, procs, 700,
         disturbance=[(0.1, [amplitude, 0.0, 0.0]), (0.4, [0.0, 0.0, 0.0])])
     x_at = {(_stamp_ns(m) // 1_000_000): m.position[0] for m in joints}

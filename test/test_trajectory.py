@@ -78,7 +78,7 @@ def test_scurve_from_motion_is_continuous_and_within_limits(v0, a0, target):
 @given(v0=st.floats(-5.0, 5.0), a0=st.floats(-2.0, 2.0))
 def test_brake_reaches_rest(v0, a0):
     prof = Profile(0.0, 0.0, v0, a0, brake(v0, a0, 2.0, 3.0))
-    p, v, a = prof.sample(prof.t_end - 1e-12)
+    _p, v, a = prof.sample(prof.t_end - 1e-12)
     assert v == pytest.approx(0.0, abs=1e-9)
     assert a == pytest.approx(0.0, abs=1e-9)
 

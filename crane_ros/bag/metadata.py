@@ -185,7 +185,8 @@ class TopicInfo:
 
 
 def build_metadata(relative_file: str, topics: Sequence[TopicInfo], start_ns: int,
-                   end_ns: int, *, custom_data: Mapping[str, str] | None = None) -> dict:
+                   end_ns: int, *, custom_data: Mapping[str, str] | None = None
+                   ) -> dict[str, Any]:
     """Build the ``rosbag2_bagfile_information`` mapping of a one-file MCAP bag.
 
     Parameters
@@ -248,7 +249,7 @@ def write_metadata(bag_dir: Path, metadata: Mapping[str, Any]) -> Path:
     return path
 
 
-def read_metadata(bag_dir: Path) -> dict:
+def read_metadata(bag_dir: Path) -> dict[str, Any]:
     """Read and check ``<bag_dir>/metadata.yaml``; return ``rosbag2_bagfile_information``.
 
     Raises
@@ -267,7 +268,7 @@ def read_metadata(bag_dir: Path) -> dict:
         raise BagFormatError(f'{path}: cannot be read as YAML: {exc}') from None
     if not isinstance(data, dict) or 'rosbag2_bagfile_information' not in data:
         raise BagFormatError(f'{path}: no rosbag2_bagfile_information')
-    info = data['rosbag2_bagfile_information']
+    info: dict[str, Any] = data['rosbag2_bagfile_information']
     try:
         if info['storage_identifier'] != 'mcap':
             raise BagFormatError(

@@ -254,7 +254,7 @@ class McapScan:
                 import zstandard
                 raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=usize)
             elif comp == 'lz4':
-                import lz4.frame  # type: ignore[import-untyped]
+                import lz4.frame
                 raw = lz4.frame.decompress(data)
             else:
                 self._fail(f'unsupported chunk compression {comp!r}')

@@ -238,7 +238,7 @@ class BagWriter:
         """Close the current chunk and flush the file to the OS."""
         if self._closed:
             return
-        self._writer.flush()  # type: ignore[no-untyped-call]
+        self._writer.flush()
         self._last_flush = time.monotonic_ns()
 
     # -- finalisation ---------------------------------------------------------------------------
@@ -257,7 +257,7 @@ class BagWriter:
         meta = self.metadata()
         self._writer.add_metadata('rosbag2', {
             'serialized_metadata': md.metadata_to_yaml(meta), 'ROS_DISTRO': md.ROS_DISTRO})
-        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._writer.finish()
         self._file.flush()
         self._file.close()
         self._closed = True

@@ -261,7 +261,7 @@ def _rclpy_qos(specs: list[QosSpec]) -> Any:
     for name, ns in (('deadline', q.deadline_ns), ('lifespan', q.lifespan_ns)):
         if ns:
             kw[name] = Duration(nanoseconds=ns)
-    return QoSProfile(**kw)  # type: ignore[no-untyped-call]
+    return QoSProfile(**kw)
 
 
 def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
@@ -341,7 +341,7 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
     except KeyboardInterrupt:
         pass
     finally:
-        rclpy.try_shutdown()  # type: ignore[attr-defined]
+        rclpy.try_shutdown()
     return published
 
 

@@ -139,9 +139,9 @@ class Monitor(Node):
         self._lock = threading.Lock()
         self._gate: Node | None = None
         self.create_subscription(DiagnosticArray, names.TOPIC_DIAGNOSTICS,
-                                 self._on_diagnostics, QoSProfile(depth=10))  # type: ignore[no-untyped-call]
+                                 self._on_diagnostics, QoSProfile(depth=10))
         self.create_subscription(String, names.TOPIC_FAULT, self._on_fault,
-                                 QoSProfile(depth=100))  # type: ignore[no-untyped-call]
+                                 QoSProfile(depth=100))
         self.pub_setpoint = self.create_publisher(JointState, names.TOPIC_SETPOINT,
                                                   QOS_SETPOINT)
         # answers of the controller: stamp of the answered setpoint -> accepted full target
@@ -262,17 +262,17 @@ class Monitor(Node):
             self._gate = rclpy.create_node(f'{self.get_name()}_gate', context=self.context)
             self._gate.create_subscription(
                 JointState, names.TOPIC_JOINT_STATES, lambda _m: None,
-                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),  # type: ignore[no-untyped-call]
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
                 raw=True)
 
     def destroy_node(self) -> None:
         if self._gate is not None:
             try:
-                self._gate.destroy_node()  # type: ignore[no-untyped-call]
+                self._gate.destroy_node()
             except Exception:
                 pass
             self._gate = None
-        super().destroy_node()  # type: ignore[no-untyped-call]
+        super().destroy_node()
 
     # ------------------------------------------------------------------ queries
     @property
@@ -312,13 +312,13 @@ class MonitorContext:
     def __init__(self, domain_id: int, lockstep: bool):
         self.domain_id = domain_id
         self.lockstep = lockstep
-        self.context = rclpy.Context()  # type: ignore[attr-defined]
+        self.context = rclpy.Context()
         self.node: Monitor | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
 
     def __enter__(self) -> Monitor:
-        from rclpy.experimental import EventsExecutor  # type: ignore[attr-defined]
+        from rclpy.experimental import EventsExecutor
         rclpy.init(context=self.context, domain_id=self.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = Monitor(lockstep=self.lockstep, context=self.context)
@@ -349,4 +349,4 @@ class MonitorContext:
                 self.node.destroy_node()
             except Exception:
                 pass
-        rclpy.try_shutdown(context=self.context)  # type: ignore[attr-defined]
+        rclpy.try_shutdown(context=self.context)

@@ -66,10 +66,7 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger('crane_ros.launcher')
-#: The launcher's message sink: one line for the user.
-Say = Callable[[str], None]
-
-#: How the launcher prints a message line (progress-aware).
+#: How the launcher prints a message line for the user (progress-aware).
 Say = Callable[[str], None]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2

@@ -28,8 +28,13 @@ from crane_ros.cdr import (
 from crane_ros.nodes.messages import make_joint_state, ns_to_stamp, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, set_sim_time, use_sim_time
 from crane_ros.nodes.polling import create_polled_subscription, take_all
-from crane_ros.nodes.qos import (QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP, QOS_SETPOINT,
-                                 QOS_TARGET)
+from crane_ros.nodes.qos import (
+    QOS_DEFAULT,
+    QOS_LATCHED,
+    QOS_PUBLISH_DEEP,
+    QOS_SETPOINT,
+    QOS_TARGET,
+)
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.nodes.spin import node_main, run_nodes
 from crane_ros.params import ParameterError
@@ -39,7 +44,6 @@ __all__ = [
     'QOS_LATCHED',
     'QOS_PUBLISH_DEEP',
     'QOS_SETPOINT',
-    'QOS_TARGET',
     'QOS_TARGET',
     'SCHED_PRIORITY_ENV',
     'JointStateData',

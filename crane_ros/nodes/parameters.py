@@ -15,7 +15,10 @@ from crane_ros.params import from_dict, ParameterError
 
 __all__ = ['declare_dataclass', 'set_sim_time', 'use_sim_time']
 
-T = TypeVar('T')
+if typing.TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar('T', bound='DataclassInstance')
 
 
 def _ros_default(value: Any) -> Any:
@@ -51,7 +54,7 @@ def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
     base = defaults if defaults is not None else cls()
     hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]  # T: a dataclass
+    for f in dataclasses.fields(cls):
         if not f.init:
             continue
         pname = prefix + f.name

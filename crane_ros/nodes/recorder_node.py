@@ -82,7 +82,7 @@ def subscription_qos(topic: str) -> QoSProfile:
     """
     spec = contract_qos(topic)
     durable = spec.durability == 'transient_local'
-    return QoSProfile(  # type: ignore[no-untyped-call]
+    return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=SUBSCRIPTION_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE,
@@ -127,7 +127,7 @@ class RecorderNode(Node):
                 msg_class(msgtype)
             except (ImportError, AttributeError):
                 # e.g. /crane/scene without visualization_msgs: record the rest
-                self.get_logger().warning(  # type: ignore[no-untyped-call]
+                self.get_logger().warning(
                     f'not recording {topic}: its message type {msgtype} is not installed')
                 continue
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
@@ -146,7 +146,7 @@ class RecorderNode(Node):
         self._drain_timer = self.create_timer(p.poll_interval, self.drain, clock=steady)
         period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
         self._timer = self.create_timer(period, self._tick, clock=steady)
-        self.get_logger().info(  # type: ignore[no-untyped-call]
+        self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
 
@@ -203,7 +203,7 @@ class RecorderNode(Node):
 
     def _fail(self, exc: OSError) -> None:
         if self.exit_code is None:
-            self.get_logger().error(  # type: ignore[no-untyped-call]
+            self.get_logger().error(
                 f'cannot write the bag: {exc}')
         self.exit_code = 1
 
@@ -224,7 +224,7 @@ class RecorderNode(Node):
             _LOG.warning('last drain failed: %s', exc)
         if self._poll is not None:
             try:
-                self._poll.destroy_node()  # type: ignore[no-untyped-call]
+                self._poll.destroy_node()
             except Exception:
                 pass
             self._poll = None

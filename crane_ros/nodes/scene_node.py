@@ -32,7 +32,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 from crane_ros import names
 from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.nodes import local
-from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.common import (
     create_polled_subscription,
     declare_dataclass,
@@ -41,6 +40,7 @@ from crane_ros.nodes.common import (
     run_nodes,
     take_all,
 )
+from crane_ros.nodes.local import LocalPublisher
 from crane_ros.scene import (
     CONTRACT_TO_CRANE,
     encode_marker_array,
@@ -101,7 +101,7 @@ class SceneNode(Node):
             bus.set_recorder(names.TOPIC_JOINT_STATES, self._tap_state)
             bus.set_recorder(names.TOPIC_PAYLOAD, self._tap_payload)
         else:
-            qos = QoSProfile(  # type: ignore[no-untyped-call]
+            qos = QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=p.queue_depth,
                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
             self._poll = rclpy.create_node(f'{self.get_name()}_poll', context=self.context)
@@ -111,7 +111,7 @@ class SceneNode(Node):
                                                            names.TOPIC_PAYLOAD, qos)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.create_timer(1.0 / p.rate, self.tick, clock=steady)
-        self._log = self.get_logger()  # type: ignore[no-untyped-call]
+        self._log = self.get_logger()
         self._log.info(f'scene on {names.TOPIC_SCENE} at {p.rate:g} Hz of graph time '
                                f'(frame {FRAME_ID})')
 

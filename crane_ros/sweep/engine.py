@@ -116,7 +116,10 @@ def node_params(sc: Scenario) -> dict[str, dict[str, Any]]:
     return {n: dict(v.get('ros__parameters', {})) for n, v in merged.items()}
 
 
-T = typing.TypeVar('T')
+if typing.TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = typing.TypeVar('T', bound='DataclassInstance')
 
 
 def _build(cls: type[T], values: Mapping[str, Any], defaults: T | None = None) -> T:
@@ -125,7 +128,7 @@ def _build(cls: type[T], values: Mapping[str, Any], defaults: T | None = None) -
 
     hints = typing.get_type_hints(cls)
     kw: dict[str, Any] = dict(to_dict(defaults)) if defaults is not None else {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+    for f in dataclasses.fields(cls):
         if not f.init or f.name not in values:
             continue
         v = values[f.name]
