@@ -17,8 +17,8 @@ import time
 
 from _util import load_test_helper
 
+from crane_ros.analysis import _load, analyze_bag
 from crane_ros.bag.reader import bag_info
-from crane_ros.cli.analysis import _load, analyze_bag
 from crane_ros.metrics import run_metrics
 from crane_ros.plots import plot_runs
 

@@ -41,13 +41,10 @@ import threading
 import time
 from typing import Any
 
+from _util import isolated_env, table
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'bench'))
-sys.path.insert(0, str(ROOT))
-
-from _util import isolated_env, table  # noqa: E402
 
 __all__ = [
     'ProcSampler',

@@ -22,18 +22,15 @@ import argparse
 import io
 import os
 from pathlib import Path
-import sys
 import tempfile
 import time
 
+from _util import table
+
+from crane_ros.sweep import engine, runner
+from crane_ros.sweep import spec as sp
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parent))
-
-from _util import table  # noqa: E402
-
-from crane_ros.sweep import engine, runner  # noqa: E402
-from crane_ros.sweep import spec as sp  # noqa: E402
 
 
 def _cases(n: int, duration: float) -> tuple[list[sp.Case], list[str]]:

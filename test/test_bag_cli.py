@@ -12,7 +12,7 @@ from bag_synth import write_synthetic_bag
 import pytest
 
 from crane_ros import names
-from crane_ros.cli.analysis import analyze_bag, compare_bags
+from crane_ros.analysis import analyze_bag, compare_bags
 from crane_ros.cli.main import build_parser, main
 
 

@@ -4,7 +4,6 @@ AFBHSMC mapping, reaching-phase reset, anti-windup, faults, shipped YAML."""
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 from pathlib import Path
 import sys
@@ -230,11 +229,8 @@ def test_paper_defaults_are_the_printed_values():
 
 
 def _design_module():
-    sys.path.insert(0, str(ROOT / 'scripts'))
-    try:
-        return importlib.import_module('design_gains')
-    finally:
-        sys.path.pop(0)
+    from script_loader import load_script
+    return load_script('design_gains')
 
 
 @pytest.mark.parametrize('psi', [0.0, 15.0])

@@ -50,7 +50,7 @@ def test_replay_uses_recorded_qos(tmp_path):
     from rclpy.qos import DurabilityPolicy
 
     from crane_ros.bag.metadata import qos_from_yaml
-    from crane_ros.cli.analysis import _rclpy_qos
+    from crane_ros.nodes.replay import _rclpy_qos
 
     src = tmp_path / 'src'
     write_synthetic_bag(src, 0.01)

@@ -690,7 +690,7 @@ def _finish(options: RunOptions, result: RunResult, say: Say, out: TextIO) -> No
     if finalised and options.analyze and result.exit_code == EXIT_OK \
             and not options.open_ended:
         try:
-            from crane_ros.cli.analysis import analyze_bag
+            from crane_ros.analysis import analyze_bag
         except ImportError as exc:
             say(f'warning: analysis not available ({exc}); bag: {result.bag}')
         else:

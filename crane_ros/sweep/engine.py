@@ -344,8 +344,8 @@ def run_graph_case(sc: Scenario, out_dir: Path, *, timeout: float | None = None
     RuntimeError
         If the run fails without a usable bag (the message has the tail of its output).
     """
+    from crane_ros.analysis import ANALYSIS_TOPICS
     from crane_ros.bag.reader import bag_info, load_bag
-    from crane_ros.cli.analysis import ANALYSIS_TOPICS
     from crane_ros.launcher.graph import dump_yaml, executable
 
     out_dir = Path(out_dir)
