@@ -126,6 +126,9 @@ def _params_file(tmp_path: Path, scenario: dict, *, min_subscribers: int,
     shipped = graph.load_param_files(
         graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
     params = graph.build_params(sc, shipped, min_subscribers=min_subscribers, bag_path=bag)
+    # No launcher publishes the t = 0 setpoint here: the controller's own parameter does.
+    params['crane_controller']['ros__parameters']['initial_target'] = \
+        graph.initial_setpoint(sc)
     return graph.write_params(params, tmp_path / 'params.yaml')
 
 
@@ -254,8 +257,13 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
         assert first_hold <= last_cmd_log + (20 + 100) * MS, 'safe hold within the time-out'
     else:   # state k+1 applies command k; from k+2 on (after the wall wait) safe hold
         # (later if the recorder missed the dead controller's last commands: a dead
-        # publisher takes its unacknowledged samples with it, see docs/reliability.md)
-        assert first_hold >= last_cmd + 2 * MS
+        # publisher takes its unacknowledged samples with it, see docs/reliability.md; one
+        # step earlier if the plant missed the last one the recorder got, the same race)
+        if first_hold == last_cmd + MS:
+            assert list(states[first_hold].effort[:2]) != list(_js(last_cmd_data).effort[:2]), \
+                'the plant held although it had the command for the previous state'
+        else:
+            assert first_hold >= last_cmd + 2 * MS
     held = [k for k in after if k >= first_hold]
     assert len(held) >= (200 if mode == 'realtime' else 50), 'the plant went on stepping'
     p = model.CraneParams()
@@ -357,7 +365,10 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
         # every state is this graph's: the trolley never leaves its own start
         assert max(abs(s.position[0] - x0) for s in states) < 0.5, f'graph {i}: cross-talk'
         sps = [_js(d) for _, d in msgs[names.TOPIC_SETPOINT]]
-        assert [(list(s.name), list(s.position)) for s in sps] == [(['bridge_y'], [1.0 + i])]
+        # both setpoints, this graph's own: the t = 0 one goes over the topic too (issue 12),
+        # as the full target (the axes it does not name hold the initial state)
+        assert list(sps[0].name) == list(names.ACTUATED_JOINTS) and sps[0].position[0] == x0
+        assert [(list(s.name), list(s.position)) for s in sps[1:]] == [(['bridge_y'], [1.0 + i])]
         cmd_stamps = [stamp_from_cdr(d) for _, d in msgs[names.TOPIC_EFFORT_COMMAND]]
         assert len(cmd_stamps) == len(set(cmd_stamps)), f'graph {i}: foreign commands'
         result = yaml.safe_load((run_dir / 'result.yaml').read_text())

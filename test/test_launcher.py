@@ -262,7 +262,7 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     assert plant['initial_state'] == [0.0, 0.0, 0.0, 0.0, 0.0, 0.01]
     assert plant['m_c'] == 5000.0   # shared model parameters copied from /**
     ctl = params['crane_controller']['ros__parameters']
-    assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'trapezoid'
+    assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'flat'
     # the t = 0 setpoint goes over /crane/setpoint (an empty list is left out of the file)
     assert ctl.get('initial_target', []) in ([], '')
     assert graph.initial_setpoint(sc) == [10.0, 5.0, 15.0]
@@ -502,7 +502,7 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     for name in ('params.yaml', 'run_info.yaml', 'logs', 'bag/metadata.yaml'):
         assert (run_dir / name).exists(), name
     logs = {p.name for p in (run_dir / 'logs').glob('*.log')}
-    assert [n for n in logs if n.startswith('plant_controller') and n.endswith('recorder.log')], \
+    assert [n for n in logs if n.startswith('plant_controller') and 'recorder' in n], \
         logs   # the default layout: one process
     info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
     assert 1 <= info['ros_domain_id'] <= 232

@@ -85,8 +85,10 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
     launcher = subprocess.Popen(
         [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step', '--mode',
          mode, '--duration', '14' if mode == 'realtime' else '9', '--out', str(tmp_path),
-         '--no-analysis',
-         '--progress', 'plain', '--progress-interval', '0.1'],
+         '--no-analysis', '--progress', 'plain', '--progress-interval', '0.1',
+         # the default layout composes the recorder with the plant: stop it in its own process
+         *(['--layout', 'plant,controller,fuzzy_tuner,disturbance,scene;recorder']
+           if victim == 'recorder' else [])],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     progress = _Progress(launcher)
     sub = None

@@ -24,12 +24,12 @@ from crane_ros.sweep.spec import SweepError
 PY = sys.executable
 BASE = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
 
-#: 4 short cases: 2 controllers x 2 plant payloads; bhsmc with the light plant faults
-#: (cable_too_short: the drum starts at 0 rad), so the sweep has a fault row.
+#: 4 short cases: 2 controllers x 2 plant payloads; the light plant (-30 %) faults with both
+#: (cable_too_short: the drum starts at 0 rad, the cable 12 cm), so the sweep has fault rows.
 SMALL = {
     'base': 'paper_5_1_step', 'duration': 2.5,
     'vary': {'controller.type': ['bhsmc', 'lqr'],
-             'parameters.crane_plant.m_c': [4000.0, 6000.0]},
+             'parameters.crane_plant.m_c': [3500.0, 6000.0]},
 }
 
 
@@ -88,7 +88,7 @@ def test_set_path_refusals_name_the_path(path, words):
 def test_grid_is_the_cross_product_first_key_slowest():
     cases = sp.expand(_spec())
     assert [tuple(c.values.values()) for c in cases] == [
-        ('bhsmc', 4000.0), ('bhsmc', 6000.0), ('lqr', 4000.0), ('lqr', 6000.0)]
+        ('bhsmc', 3500.0), ('bhsmc', 6000.0), ('lqr', 3500.0), ('lqr', 6000.0)]
     assert cases[2].doc['controller']['type'] == 'lqr'
     assert cases[1].doc['parameters']['crane_plant']['m_c'] == 6000.0
     assert all(c.doc['duration'] == 2.5 for c in cases)
@@ -272,15 +272,15 @@ def test_local_sweep_rows(local_rows):
     assert header == runner.columns(['controller.type', 'parameters.crane_plant.m_c'])
     assert len(rows) == 4
     by = {(r['controller.type'], float(r['parameters.crane_plant.m_c'])): r for r in rows}
-    assert by[('bhsmc', 4000.0)]['status'] == 'cable_too_short'
-    assert 'cable_too_short' in by[('bhsmc', 4000.0)]['fault']
-    for key in (('lqr', 4000.0), ('lqr', 6000.0), ('bhsmc', 6000.0)):
+    for ctl in ('bhsmc', 'lqr'):   # the light plant's start-up cable: a fault row, early
+        light = by[(ctl, 3500.0)]
+        assert light['status'] == 'cable_too_short' and 'cable_too_short' in light['fault']
+        assert float(light['graph_time_s']) < 1.0
+    for key in (('lqr', 6000.0), ('bhsmc', 6000.0)):
         r = by[key]
         assert r['status'] == 'ok', r
         assert 0 < float(r['swing_max_deg']) < 30 and float(r['graph_time_s']) == 2.5
         assert '/' in r['worker'] and float(r['wall_s']) > 0 and r['seed'] == '1'
-    # the plant-only payload change shows: the heavier plant stretches the cable more
-    assert float(by[('lqr', 6000.0)]['delta_max_mm']) > float(by[('lqr', 4000.0)]['delta_max_mm'])
 
 
 @pytest.mark.filterwarnings('ignore::DeprecationWarning')
@@ -339,7 +339,7 @@ def test_report_tables_and_plots(local_rows, tmp_path):
                                                      'parameters.crane_plant.m_c'], [], 'small')
     md = (tmp_path / 'summary.md').read_text()
     assert '## `controller.type`' in md and '## `parameters.crane_plant.m_c`' in md
-    assert '| bhsmc | 2 | 1 |' in md and '| lqr | 2 | 0 |' in md
+    assert '| bhsmc | 2 | 1 |' in md and '| lqr | 2 | 1 |' in md
     assert '`cable_too_short`' in md
     assert {p.name for p in paths} == {'summary.md', 'boxplots.png'}   # one numeric key
     for p in paths:

@@ -174,7 +174,7 @@ def sim_setup(sc: Scenario) -> SimSetup:
     x0 = np.concatenate([np.asarray(sc.initial_state, float),
                          np.asarray(sc.initial_velocity, float)])
     index = {j: i for i, j in enumerate(names.ACTUATED_JOINTS)}
-    setpoints = [(s.t, {index[j]: v for j, v in s.targets}) for s in sc.timed_setpoints]
+    setpoints = [(s.t, {index[j]: v for j, v in s.targets}) for s in sc.setpoints]
     pulses = schedule(_build(DisturbanceConfig, p['crane_disturbance']))
 
     def disturbance(t: float) -> Sequence[float]:
