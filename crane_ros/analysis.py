@@ -114,8 +114,9 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
                   "graph's"]
     if rm.target_source:
         parts += ['', f'targets from {rm.target_source}; settling times from the setpoint '
-                  'change and from the end of its reference ramp; swing (spatial) = angle of '
-                  'the cable from the vertical']
+                  'change and from the end of its reference ramp (negative: inside the band '
+                  'before the ramp ended); residual swing from 1 s after the slowest axis '
+                  'settled; swing (spatial) = angle of the cable from the vertical']
     if rm.faults:
         parts += ['', 'faults:'] + [f'- {f}' for f in rm.faults[:20]]
         if len(rm.faults) > 20:

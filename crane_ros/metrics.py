@@ -65,6 +65,10 @@ class MetricsConfig:
         Steady-state error: mean error over the last ``final_window`` seconds [s].
     min_step
         Steps smaller than this [m or rad] get no step metrics (NaN).
+    residual_delay
+        Residual swing: the largest swing from this long after the slowest axis settled on
+        [s] (issue 13's definition: a swing-planned move reaches the band while the load
+        still decelerates, for a moment, at its planned swing angle).
     """
 
     band: float = 0.02
@@ -72,6 +76,7 @@ class MetricsConfig:
     rise_high: float = 0.9
     final_window: float = 1.0
     min_step: float = 1e-6
+    residual_delay: float = 1.0
 
     def __post_init__(self) -> None:
         require_range('band', self.band, 1e-6, 0.5)
@@ -81,6 +86,7 @@ class MetricsConfig:
             raise ParameterError("parameter 'rise_low' must be < 'rise_high'")
         require_positive('final_window', self.final_window)
         require_positive('min_step', self.min_step)
+        require_range('residual_delay', self.residual_delay, 0.0, 60.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -478,7 +484,8 @@ class RunMetrics:
         for j, v in self.swing_max.items():
             out.append((f'{j} max |angle|', 'deg', math.degrees(v)))
         for j, v in self.swing_residual.items():
-            out.append((f'{j} residual |angle|', 'deg', math.degrees(v)))
+            out.append((f'{j} residual |angle| (from 1 s after settling)', 'deg',
+                        math.degrees(v)))
         out += [('delta max |.|', 'mm', 1e3 * self.delta_max),
                 ('delta RMS', 'mm', 1e3 * self.delta_rms)]
         for j in self.input_peak:
@@ -614,7 +621,8 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
             last = axis_steps[-1]
             step[j] = dataclasses.replace(last, steady_state_error=steady_state_error(
                 t, y, last.target, config.final_window))
-    # swing: max, and residual after the slowest axis settled (else the final window)
+    # swing: max, and residual from residual_delay after the slowest axis settled (else the
+    # final window)
     swing_keys = (*names.SWING_JOINTS[:2], 'swing (spatial)')
     swing_max = _nan_dict(swing_keys)
     swing_res = _nan_dict(swing_keys)
@@ -623,7 +631,7 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
         ts = (sw.stamp - data.t0_ns) * 1e-9
         moving = [m for m in step.values() if math.isfinite(m.overshoot_pct)]
         if moving and all(math.isfinite(m.settling_time) for m in moving):
-            t_res = max(m.settled_at for m in moving)
+            t_res = max(m.settled_at for m in moving) + config.residual_delay
         else:
             t_res = float(ts[-1]) - config.final_window
         for j in names.SWING_JOINTS[:2]:

@@ -199,7 +199,8 @@ def test_run_metrics_on_synthetic_bag():
             100 * math.exp(-math.pi * 0.5 / math.sqrt(0.75)), rel=1e-3)
     assert rm.swing_max['swing_x'] == pytest.approx(np.max(np.abs(
         0.1 * np.exp(-t) * np.sin(5 * t))), rel=1e-9)
-    sel = t >= 1.0 + ts - 1e-3
+    # the residual window starts residual_delay (1 s) after the slowest axis settled
+    sel = t >= 1.0 + ts + M.MetricsConfig().residual_delay - 1e-3
     want = np.max(0.02 * np.exp(-t[sel]))
     assert rm.swing_residual['swing_y'] == pytest.approx(want, rel=1e-2)
     assert rm.delta_max == pytest.approx(0.001, rel=1e-3)

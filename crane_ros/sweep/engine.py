@@ -273,7 +273,8 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
 
     Step figures, swing, delta and efforts come from :func:`crane_ros.metrics.run_metrics`;
     ``swing_max_deg`` is the spatial swing ``max hypot(theta_x, theta_y)`` [deg] and
-    ``swing_residual_deg`` the larger residual of the two axes after the last axis settled.
+    ``swing_residual_deg`` the larger residual of the two axes from 1 s after the last axis
+    settled.
     Settling times are NaN for an axis that never settles (or does not move).
     """
     out = dict.fromkeys(METRIC_COLUMNS, math.nan)
