@@ -138,6 +138,7 @@ class Monitor(Node):
         self.plant: PlantReport | None = None        # the plant's latest status
         self._lock = threading.Lock()
         self._gate: Node | None = None
+        self._gate_closed = False
         self.create_subscription(DiagnosticArray, names.TOPIC_DIAGNOSTICS,
                                  self._on_diagnostics, QoSProfile(depth=10))
         self.create_subscription(String, names.TOPIC_FAULT, self._on_fault,
@@ -258,20 +259,29 @@ class Monitor(Node):
 
         The gate node is never spun: a best-effort subscription only has to exist.
         """
-        if self._gate is None:
+        if self._gate is None and not self._gate_closed:
             self._gate = rclpy.create_node(f'{self.get_name()}_gate', context=self.context)
             self._gate.create_subscription(
                 JointState, names.TOPIC_JOINT_STATES, lambda _m: None,
                 QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
                 raw=True)
 
-    def destroy_node(self) -> None:
+    def close_gate(self) -> None:
+        """Remove the gate subscription once the plant has started (it only counts before).
+
+        It is a DDS subscription of ``/crane/joint_states`` in another process: while it
+        exists, the plant writes every state to DDS although nobody reads it.
+        """
+        self._gate_closed = True
         if self._gate is not None:
             try:
                 self._gate.destroy_node()
             except Exception:
                 pass
             self._gate = None
+
+    def destroy_node(self) -> None:
+        self.close_gate()
         super().destroy_node()
 
     # ------------------------------------------------------------------ queries

@@ -593,6 +593,7 @@ def _supervise(options: RunOptions, sc: Scenario, manager: ProcessManager, sigs:
                     progress.message(f'error: {result.reason}')
                     break
                 continue
+            mon.close_gate()   # the plant started: no DDS reader of its states is left here
             gt = mon.graph_time
             while pending and (gt >= pending[0].t - sc.setpoint_lead or gt >= sent_t):
                 sp = pending.pop(0)
