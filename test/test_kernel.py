@@ -17,6 +17,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_launcher import _scenario_file
 import yaml
 
 from crane_ros.bhsmc import TUNED_GAINS
@@ -244,18 +245,9 @@ MAIN_LAYOUT = 'plant,controller;fuzzy_tuner,disturbance;recorder'
 
 
 def _scenario(tmp_path: Path) -> Path:
-    data = {
-        'name': 'kernel', 'mode': 'lockstep', 'duration': 3.0, 'seed': 5,
-        'controller': {'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'},
-        'initial_state': [0, 0, 5.0, 0, 0, 0],
-        'setpoints': [{'t': 0.0, 'trolley_x': 1.0}, {'t': 1.0, 'bridge_y': 1.0},
-                      {'t': 2.0, 'drum_psi': 6.0}],
-        'disturbance': {'pulses': [{'joint': 'trolley_x', 'start': 0.5, 'width': 0.3,
-                                    'amplitude': 500.0}]},
-    }
-    path = tmp_path / 'kernel.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
+    """The short lock-step afbhsmc scenario of test_launcher (setpoints on three axes, a
+    trolley pulse), named ``kernel``."""
+    return _scenario_file(tmp_path, name='kernel')
 
 
 def _run(tmp_path: Path, env: dict, name: str, layout: str, local: bool) -> Path:
