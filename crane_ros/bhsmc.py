@@ -40,11 +40,11 @@ import math
 import numpy as np
 
 from crane_ros import model
+from crane_ros.choices import AFBHSMC_VARIANTS
 from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError, require_positive, require_range, require_vector
 
 __all__ = [
-    'AFBHSMC_VARIANTS',
     'GAIN_SETS',
     'PAPER_GAINS',
     'TUNED_GAINS',
@@ -63,9 +63,9 @@ _log = logging.getLogger(__name__)
 
 Vec3 = tuple[float, float, float]
 
-AFBHSMC_VARIANTS = ('slope', 'paper')
-"""What the tuner's lambda1 changes: ``paper`` eq (46) (alpha1, alpha2, lambda2 scale with
-lambda1: S = 0 unchanged), ``slope`` the slope of the actuated first-layer surfaces."""
+# AFBHSMC_VARIANTS (crane_ros.choices): what the tuner's lambda1 changes: ``paper`` eq (46)
+# (alpha1, alpha2, lambda2 scale with lambda1: S = 0 unchanged), ``slope`` the slope of the
+# actuated first-layer surfaces.
 Vec6 = tuple[float, float, float, float, float, float]
 
 

@@ -15,13 +15,12 @@ import logging
 import math
 
 from crane_ros.bhsmc import (
-    AFBHSMC_VARIANTS,
     Bhsmc,
     BhsmcGains,
     ControllerFault,
-    GAIN_SETS,
     LawOutput,
 )
+from crane_ros.choices import AFBHSMC_VARIANTS, CONTROLLER_TYPES, GAIN_SET_NAMES, TRAJECTORIES
 from crane_ros.lqr import Lqr, LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.params import (
@@ -35,14 +34,12 @@ from crane_ros.trajectory import (
     AxisLimits,
     FlatLimits,
     FlatReferenceGenerator,
-    MODES,
     ReferenceGenerator,
     SetpointQueue,
 )
 from crane_ros.validation import psi_range, Workspace
 
 __all__ = [
-    'CONTROLLER_TYPES',
     'Controller',
     'ControllerConfig',
     'ControllerFault',
@@ -50,9 +47,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-
-CONTROLLER_TYPES = ('bhsmc', 'afbhsmc', 'lqr')
-
 
 def _doc(text: str) -> dict[str, str]:
     return {'doc': text}
@@ -116,8 +110,8 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         require_in('controller_type', self.controller_type, CONTROLLER_TYPES)
-        require_in('gain_set', self.gain_set, tuple(GAIN_SETS))
-        require_in('trajectory', self.trajectory, MODES)
+        require_in('gain_set', self.gain_set, GAIN_SET_NAMES)
+        require_in('trajectory', self.trajectory, TRAJECTORIES)
         for name in ('v_max', 'a_max', 'j_max', 'ramp_speed', 'u_max'):
             require_vector(name, getattr(self, name), 3, positive=True)
         for name in ('x_range', 'y_range', 'lambda1_ratio_range'):

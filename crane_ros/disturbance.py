@@ -2,7 +2,8 @@
 
 A schedule is a list of :class:`Pulse`; :func:`edges` turns it into the piecewise-constant
 effort that the disturbance node publishes (one message per edge, stamped with the edge
-time). Overlapping pulses on one joint add up.
+time). Overlapping pulses on one joint add up. :class:`Pulse` is the one rule for a pulse:
+the node's parameters and a scenario's ``disturbance.pulses`` build the same type.
 """
 
 from __future__ import annotations
@@ -14,9 +15,15 @@ import math
 import numpy as np
 
 from crane_ros.names import ACTUATED_JOINTS
-from crane_ros.params import ParameterError, require_finite, require_nonnegative
+from crane_ros.params import (
+    parameter_name,
+    ParameterError,
+    require_finite,
+    require_nonnegative,
+)
 
 __all__ = [
+    'MAX_DISTURBANCE',
     'DisturbanceConfig',
     'Edge',
     'Pulse',
@@ -29,6 +36,9 @@ __all__ = [
 
 _J = len(ACTUATED_JOINTS)
 
+#: Largest pulse amplitude [N or N m] (explicit or random).
+MAX_DISTURBANCE = 1.0e6
+
 
 @dataclass(frozen=True)
 class Pulse:
@@ -38,6 +48,18 @@ class Pulse:
     start: float
     width: float
     amplitude: float
+
+    def __post_init__(self) -> None:
+        if self.joint not in ACTUATED_JOINTS:
+            raise ParameterError(f"parameter 'joint' must be one of {list(ACTUATED_JOINTS)}, "
+                                 f'got {self.joint!r}')
+        require_nonnegative('start', self.start)
+        if not (math.isfinite(self.width) and self.width > 0):
+            raise ParameterError(f"parameter 'width' must be > 0, got {self.width!r}")
+        require_finite('amplitude', self.amplitude)
+        if abs(self.amplitude) > MAX_DISTURBANCE:
+            raise ParameterError(f"parameter 'amplitude' |{self.amplitude!r}| exceeds "
+                                 f'{MAX_DISTURBANCE:g}')
 
     @property
     def end(self) -> float:
@@ -95,15 +117,7 @@ class DisturbanceConfig:
                 raise ParameterError(
                     f"parameter '{name}' must have as many entries as 'pulse_joint' ({n}), "
                     f'got {len(getattr(self, name))}')
-        for i, joint in enumerate(self.pulse_joint):
-            if joint not in ACTUATED_JOINTS:
-                raise ParameterError(f"parameter 'pulse_joint[{i}]' must be one of "
-                                     f'{list(ACTUATED_JOINTS)}, got {joint!r}')
-            require_nonnegative(f'pulse_start[{i}]', self.pulse_start[i])
-            require_finite(f'pulse_amplitude[{i}]', self.pulse_amplitude[i])
-            if not (math.isfinite(self.pulse_width[i]) and self.pulse_width[i] > 0):
-                raise ParameterError(
-                    f"parameter 'pulse_width[{i}]' must be > 0, got {self.pulse_width[i]!r}")
+        _ = self.pulses   # each explicit pulse is a valid Pulse (the one rule)
         for i in range(_J):
             if self.random_count[i] < 0:
                 raise ParameterError(f"parameter 'random_count[{i}]' must be >= 0, "
@@ -120,6 +134,10 @@ class DisturbanceConfig:
                     raise ParameterError(
                         f"parameter '{lo_name}[{i}]' ({lo}) must not exceed '{hi_name}[{i}]' "
                         f'({hi})')
+            if self.random_amplitude_max[i] > MAX_DISTURBANCE:
+                raise ParameterError(f"parameter 'random_amplitude_max[{i}]' "
+                                     f'{self.random_amplitude_max[i]!r} exceeds '
+                                     f'{MAX_DISTURBANCE:g}')
         require_nonnegative('random_window_start', self.random_window_start)
         require_finite('random_window_end', self.random_window_end)
         if any(self.random_count):
@@ -131,11 +149,29 @@ class DisturbanceConfig:
                     f'{self.random_window_end}')
         require_nonnegative('lead_time', self.lead_time)
 
+    @property
+    def pulses(self) -> tuple[Pulse, ...]:
+        """The explicit pulses (``pulse_*`` parameters, one entry per pulse)."""
+        out = []
+        for i, values in enumerate(zip(self.pulse_joint, self.pulse_start, self.pulse_width,
+                                       self.pulse_amplitude)):
+            try:
+                out.append(Pulse(values[0], float(values[1]), float(values[2]),
+                                 float(values[3])))
+            except ParameterError as exc:
+                name, reason = parameter_name(exc)
+                raise ParameterError(f"parameter 'pulse_{name}[{i}]' {reason}") from None
+        return tuple(out)
+
+    @property
+    def empty(self) -> bool:
+        """True if the configuration produces no pulse at all."""
+        return not self.pulse_joint and not any(self.random_count)
+
 
 def explicit_pulses(cfg: DisturbanceConfig) -> list[Pulse]:
     """Return the explicitly listed pulses of ``cfg``."""
-    return [Pulse(j, float(s), float(w), float(a)) for j, s, w, a in
-            zip(cfg.pulse_joint, cfg.pulse_start, cfg.pulse_width, cfg.pulse_amplitude)]
+    return list(cfg.pulses)
 
 
 def random_pulses(cfg: DisturbanceConfig) -> list[Pulse]:

@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from crane_ros.bhsmc import TUNED_GAINS
-from crane_ros.params import ParameterError, require_positive, require_vector
+from crane_ros.params import ParameterError, require_positive, require_range, require_vector
 
 __all__ = [
     'INPUT_CLIP',
@@ -44,6 +44,7 @@ __all__ = [
     'FuzzyParams',
     'FuzzySystem',
     'FuzzyTuner',
+    'TunerNodeParams',
     'crossing_sigma',
 ]
 
@@ -313,3 +314,25 @@ class FuzzyTuner:
                           position[2] - ref_position[2]),
                          (velocity[0] - ref_velocity[0], velocity[1] - ref_velocity[1],
                           velocity[2] - ref_velocity[2]))
+
+
+@dataclass(frozen=True)
+class TunerNodeParams:
+    """Node-level parameters of ``crane_fuzzy_tuner`` (the fuzzy sets are FuzzyParams).
+
+    Kept here, not in the node module, so that the run configuration can build them.
+
+    Attributes
+    ----------
+    max_pending
+        States (or references) kept while their partner has not arrived [-].
+    warn_period
+        Minimum interval between two warnings of the same kind [s].
+    """
+
+    max_pending: int = field(default=64, metadata={'doc': 'unmatched messages kept [-]'})
+    warn_period: float = field(default=2.0, metadata={'doc': 'warning throttle period [s]'})
+
+    def __post_init__(self) -> None:
+        require_range('max_pending', self.max_pending, 1, 100_000)
+        require_positive('warn_period', self.warn_period)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 import dataclasses
 import math
+import re
 import types
 import typing
 from typing import Any, TypeVar, Union
@@ -18,6 +19,7 @@ from typing import Any, TypeVar, Union
 __all__ = [
     'ParameterError',
     'from_dict',
+    'parameter_name',
     'require_finite',
     'require_in',
     'require_nonnegative',
@@ -75,11 +77,11 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
             raise ParameterError(f"parameter '{name}' must be a list, got {value!r}")
         items = list(value)
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(name, v, args[0]) for v in items)
+            return tuple(_coerce(f'{name}[{i}]', v, args[0]) for i, v in enumerate(items))
         if len(items) != len(args):
             raise ParameterError(
                 f"parameter '{name}' must have {len(args)} entries, got {len(items)}")
-        return tuple(_coerce(name, v, a) for v, a in zip(items, args))
+        return tuple(_coerce(f'{name}[{i}]', v, a) for i, (v, a) in enumerate(zip(items, args)))
     if typing.get_origin(hint) is typing.Literal:
         if value not in args:
             raise ParameterError(f"parameter '{name}' must be one of {list(args)}, got {value!r}")
@@ -88,7 +90,7 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
 
 
 def from_dict(cls: type[T], values: Mapping[str, Any], *, strict: bool = True,
-              prefix: str = '') -> T:
+              prefix: str = '', base: T | None = None) -> T:
     """Build the parameter dataclass ``cls`` from plain values, coercing and validating.
 
     Parameters
@@ -101,6 +103,8 @@ def from_dict(cls: type[T], values: Mapping[str, Any], *, strict: bool = True,
         Refuse keys that are not fields of ``cls``.
     prefix
         Prepended to names in error messages (e.g. ``'crane_plant.'``).
+    base
+        Instance whose values replace the dataclass defaults (e.g. a gain set).
 
     Returns
     -------
@@ -121,6 +125,8 @@ def from_dict(cls: type[T], values: Mapping[str, Any], *, strict: bool = True,
                 f"unknown parameter(s) {', '.join(prefix + u for u in unknown)} "
                 f"(known: {', '.join(sorted(names))})")
     kwargs = {k: _coerce(prefix + k, v, hints[k]) for k, v in values.items() if k in names}
+    if base is not None:
+        kwargs = {**{n: getattr(base, n) for n in names}, **kwargs}
     try:
         return cls(**kwargs)
     except ParameterError as exc:
@@ -128,6 +134,16 @@ def from_dict(cls: type[T], values: Mapping[str, Any], *, strict: bool = True,
             raise ParameterError(str(exc).replace("parameter '", f"parameter '{prefix}", 1)) \
                 from None
         raise
+
+
+_NAME = re.compile(r"^parameter '([^']+)':? (.*)$", re.S)
+
+
+def parameter_name(exc: ParameterError) -> tuple[str, str]:
+    """Split ``"parameter 'v_max[1]' must be > 0, got -1"`` into ``('v_max[1]', 'must be > 0,
+    got -1')``; ``('', message)`` when the message names no parameter."""
+    m = _NAME.match(str(exc))
+    return (m.group(1), m.group(2)) if m else ('', str(exc))
 
 
 def to_dict(obj: Any) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from typing import cast
 import numpy as np
 
 from crane_ros import model
+from crane_ros.choices import TIME_MODES
 from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import (
     ParameterError,
@@ -82,7 +83,7 @@ class PlantConfig:
                                    'never [s]'))
 
     def __post_init__(self) -> None:
-        require_in('mode', self.mode, ('realtime', 'lockstep'))
+        require_in('mode', self.mode, TIME_MODES)
         if not 1 <= self.substeps <= 100:
             raise ParameterError(f"parameter 'substeps' must be in [1, 100], got {self.substeps}")
         require_vector('initial_state', self.initial_state, 6)

@@ -31,8 +31,9 @@ import heapq
 import itertools
 import math
 
+from crane_ros.choices import TRAJECTORIES
+
 __all__ = [
-    'MODES',
     'AxisLimits',
     'Profile',
     'ReferenceGenerator',
@@ -45,7 +46,6 @@ __all__ = [
     'step_to',
 ]
 
-MODES = ('flat', 'scurve', 'trapezoid', 'step')
 
 _EPS_T = 1e-12
 
@@ -250,7 +250,7 @@ class AxisLimits:
 
 def make_profile(mode: str, t0: float, state: tuple[float, float, float], target: float,
                  limits: AxisLimits) -> Profile:
-    """Start a profile of ``mode`` (see :data:`MODES`) from the reference ``state``."""
+    """Start a profile of ``mode`` (:data:`crane_ros.choices.TRAJECTORIES`) from ``state``."""
     p0, v0, a0 = state
     if mode == 'scurve':
         return scurve(t0, p0, target, limits.v_max, limits.a_max, limits.j_max, v0, a0)
@@ -258,7 +258,7 @@ def make_profile(mode: str, t0: float, state: tuple[float, float, float], target
         return ramp(t0, p0, target, limits.ramp_speed or limits.v_max)
     if mode == 'step':
         return step_to(t0, target)
-    raise ValueError(f'unknown trajectory mode {mode!r} (expected one of {MODES})')
+    raise ValueError(f'unknown trajectory mode {mode!r} (expected one of {TRAJECTORIES})')
 
 
 class ReferenceGenerator:
@@ -267,15 +267,15 @@ class ReferenceGenerator:
     Parameters
     ----------
     mode
-        One of :data:`MODES`.
+        One of :data:`crane_ros.choices.TRAJECTORIES`.
     limits
         One :class:`AxisLimits` per axis.
     """
 
     def __init__(self, mode: str, limits: Sequence[AxisLimits]):
-        if mode not in MODES or mode == 'flat':
-            raise ValueError(f'unknown trajectory mode {mode!r} (expected one of {MODES[1:]};'
-                             ' flat: FlatReferenceGenerator)')
+        if mode not in TRAJECTORIES or mode == 'flat':
+            raise ValueError(f'unknown trajectory mode {mode!r} (expected one of '
+                             f'{TRAJECTORIES[1:]}; flat: FlatReferenceGenerator)')
         self.mode = mode
         self.limits = tuple(limits)
         self._profiles: list[Profile] | None = None

@@ -16,7 +16,6 @@ the ``/**:`` section of ``config/gains_*.yaml``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 import math
 import sys
 import time
@@ -28,7 +27,7 @@ from sensor_msgs.msg import JointState
 from crane_ros import names
 from crane_ros.cdr import decode_joint_state, encode_point_stamped, JointStateData
 from crane_ros.diagnostics import Status, tuner_status
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+from crane_ros.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
 from crane_ros.kernel import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
@@ -36,30 +35,9 @@ from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.params import require_positive, require_range
 from crane_ros.validation import joint_vector, Rejected
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
-
-@dataclass(frozen=True)
-class TunerNodeParams:
-    """Node-level parameters of ``crane_fuzzy_tuner`` (the fuzzy sets are FuzzyParams).
-
-    Attributes
-    ----------
-    max_pending
-        States (or references) kept while their partner has not arrived [-].
-    warn_period
-        Minimum interval between two warnings of the same kind [s].
-    """
-
-    max_pending: int = field(default=64, metadata={'doc': 'unmatched messages kept [-]'})
-    warn_period: float = field(default=2.0, metadata={'doc': 'warning throttle period [s]'})
-
-    def __post_init__(self) -> None:
-        require_range('max_pending', self.max_pending, 1, 100_000)
-        require_positive('warn_period', self.warn_period)
-
 
 class FuzzyTunerNode(Node):
     """The fuzzy tuner node (name ``crane_fuzzy_tuner``)."""
