@@ -146,7 +146,8 @@ class ControllerConfig:
         """Setpoint workspace: x, y ranges and the psi range from the cable-length limits."""
         return Workspace(x=self.x_range, y=self.y_range,
                          psi=psi_range(crane.min_cable_length, crane.max_cable_length,
-                                       crane.dd, crane.r, self.cable_margin))
+                                       crane.dd, crane.r, self.cable_margin),
+                         crane=crane, cable_margin=self.cable_margin)
 
     def lambda1_bounds(self, nominal: Sequence[float]) -> tuple[list[float], list[float]]:
         """Absolute ``(lower, upper)`` bounds of an accepted lambda1."""

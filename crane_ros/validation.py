@@ -2,6 +2,11 @@
 
 Every handler of an incoming message calls one of these before touching its state, so bad
 input is rejected with a logged reason and the last valid value stays in force.
+
+:func:`check_target` is the one setpoint rule: the scenario loader, the controller node,
+``crane-sil setpoint`` and the sweep's case check all ask it whether a target is acceptable
+for a configuration's :class:`Workspace` (``ControllerConfig.workspace(crane)``: the
+controller's x / y ranges and the model's cable limits).
 """
 
 from __future__ import annotations
@@ -12,9 +17,13 @@ import math
 
 import numpy as np
 
+from crane_ros.model import cable_length, CraneParams
+from crane_ros.names import ACTUATED_JOINTS
+
 __all__ = [
     'Rejected',
     'Workspace',
+    'check_target',
     'joint_vector',
     'lambda1_vector',
     'psi_range',
@@ -93,12 +102,20 @@ class Workspace:
     x, y
         Trolley and bridge ranges ``(min, max)`` [m].
     psi
-        Drum angle range ``(min, max)`` [rad], usually from :func:`psi_range`.
+        Drum angle range ``(min, max)`` [rad], usually from :func:`psi_range` (shown in the
+        reasons).
+    crane, cable_margin
+        With a model, a drum target is accepted when its rest cable length, computed as the
+        model computes it (:func:`crane_ros.model.cable_length`), lies in
+        ``[min_cable_length + margin, max_cable_length - margin]``: a target the rule
+        accepts never faults the model at rest (``test_validation``'s hypothesis test).
     """
 
     x: tuple[float, float]
     y: tuple[float, float]
     psi: tuple[float, float]
+    crane: CraneParams | None = None
+    cable_margin: float = 0.0
 
     def ranges(self) -> tuple[tuple[float, float], ...]:
         """The three ranges in :data:`crane_ros.names.ACTUATED_JOINTS` order."""
@@ -123,6 +140,55 @@ def psi_range(min_cable_length: float, max_cable_length: float, static_stretch: 
     lo = (min_cable_length + margin - static_stretch) / r
     hi = (max_cable_length - margin - static_stretch) / r
     return (lo, hi)
+
+
+def check_target(joint: str, value: float, workspace: Workspace, what: str = 'target'
+                 ) -> float:
+    """The one setpoint rule: ``value`` as a target of the actuated ``joint``, or a reason.
+
+    Parameters
+    ----------
+    joint
+        One of :data:`crane_ros.names.ACTUATED_JOINTS`.
+    value
+        The target [m or rad].
+    workspace
+        The configuration's workspace.
+    what
+        Word for the value in the reason (``'target'``, ``'initial position'``).
+
+    Returns
+    -------
+    float
+        The accepted value.
+
+    Raises
+    ------
+    Rejected
+        Unknown joint, non-finite value or outside the workspace, naming the joint, the value
+        and the limit (``target 100.0 for trolley_x outside the workspace [-1, 30] m``).
+    """
+    if joint not in ACTUATED_JOINTS:
+        raise Rejected(f'unknown joint {joint!r} (expected one of {list(ACTUATED_JOINTS)})')
+    v = float(value)
+    if not math.isfinite(v):
+        raise Rejected(f'non-finite {what} {v!r} for {joint}')
+    axis = ACTUATED_JOINTS.index(joint)
+    lo, hi = workspace.ranges()[axis]
+    unit = 'rad' if axis == 2 else 'm'
+    crane = workspace.crane
+    if axis == 2 and crane is not None:
+        length = cable_length((0.0, 0.0, v, 0.0, 0.0, 0.0), crane)
+        lmin = crane.min_cable_length + workspace.cable_margin
+        lmax = crane.max_cable_length - workspace.cable_margin
+        if not lmin <= length <= lmax:
+            raise Rejected(f'{what} {v!r} for {joint} outside the workspace [{lo:.6g}, '
+                           f'{hi:.6g}] rad (rest cable length {length:.6g} m, allowed '
+                           f'[{lmin:.6g}, {lmax:.6g}] m)')
+    elif not lo <= v <= hi:
+        raise Rejected(f'{what} {v!r} for {joint} outside the workspace [{lo:.6g}, {hi:.6g}] '
+                       f'{unit}')
+    return v
 
 
 def setpoint_targets(names: Sequence[str], positions: Sequence[float],
@@ -154,17 +220,9 @@ def setpoint_targets(names: Sequence[str], positions: Sequence[float],
         raise Rejected('setpoint names no joint')
     _check_names(names, len(positions), 'positions', joints,
                  f'expected a subset of {list(joints)}')
-    ranges = workspace.ranges()
     out: dict[int, float] = {}
     for name, value in zip(names, positions):
-        v = float(value)
-        axis = list(joints).index(name)
-        if not math.isfinite(v):
-            raise Rejected(f'non-finite target {v!r} for {name}')
-        lo, hi = ranges[axis]
-        if not lo <= v <= hi:
-            raise Rejected(f'target {v!r} for {name} outside the workspace [{lo:.6g}, {hi:.6g}]')
-        out[axis] = v
+        out[list(joints).index(name)] = check_target(name, value, workspace)
     return out
 
 

@@ -3,20 +3,18 @@
 A *layout* is a tuple of process groups, each a tuple of node keys (``plant``, ``controller``,
 ``fuzzy_tuner``, ``disturbance``, ``recorder``, ``scene``); a group of one node runs that
 node's own executable, a larger group runs ``crane_graph KEY...``. Every process gets the
-same merged parameter file (:func:`build_params`): the shipped ``config/*.yaml`` files, then
-what the scenario sets (mode, initial state, controller, disturbance, ...), then the
-scenario's ``parameters`` overrides.
+same parameter file (:func:`build_params`): the scenario's typed configuration
+(:class:`crane_ros.runconfig.RunConfig`, already merged from the shipped ``config/*.yaml``,
+the scenario's keys and its ``parameters`` overrides, and validated) written out.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
-import copy
+from collections.abc import Iterable, Mapping
+import dataclasses
 import importlib.util
-import logging
 import os
 from pathlib import Path
-import re
 import shutil
 import sys
 from typing import Any
@@ -25,20 +23,17 @@ import yaml
 
 from crane_ros.launcher.process import ProcessSpec
 from crane_ros.names import ACTUATED_JOINTS
-from crane_ros.scenario import Scenario, ScenarioError
+from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_files
+from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
 __all__ = [
     'JOINT_STATE_SUBSCRIPTIONS',
     'LOCKSTEP_LAMBDA1_WAIT',
     'NODE_KEYS',
     'NODE_MESSAGE_PACKAGES',
-    'NODE_PARAMETER_CLASSES',
     'OPTIONAL_NODES',
     'available_nodes',
     'build_params',
-    'check_node_parameters',
-    'check_overrides',
-    'check_workspace',
     'child_env',
     'default_layout',
     'dump_yaml',
@@ -56,8 +51,6 @@ __all__ = [
     'write_params',
 ]
 
-_LOG = logging.getLogger('crane_ros.launcher')
-
 NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Nodes a run can do without (a warning says what is lost).
 OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
@@ -66,9 +59,6 @@ JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'dis
                              'recorder': 1, 'scene': 1}
 
 Layout = tuple[tuple[str, ...], ...]
-
-#: Lock-step runs: the controller's wall-time wait for lambda1 [s] (at least).
-LOCKSTEP_LAMBDA1_WAIT = 0.5
 
 
 def local_subscriptions(layout: Layout, recorded: Iterable[str] = ()) -> list[str]:
@@ -213,189 +203,6 @@ def process_specs(layout: Layout, params_file: Path) -> list[ProcessSpec]:
 
 # ----------------------------------------------------------------------------- parameters
 
-def shipped_param_files(config_dir: Path, gain_set: str) -> list[Path]:
-    """The shipped parameter files of a run, in merge order (missing ones are skipped)."""
-    names = ['crane.yaml', 'controller.yaml', f'gains_{gain_set}.yaml', 'fuzzy_tuner.yaml',
-             'disturbance.yaml', 'recorder.yaml', 'scene.yaml']
-    out = []
-    for n in names:
-        p = Path(config_dir) / n
-        if p.is_file():
-            out.append(p)
-        else:
-            _LOG.warning('shipped parameter file %s not found: its nodes use their defaults', p)
-    return out
-
-
-def load_param_files(files: Sequence[Path]) -> dict[str, dict[str, Any]]:
-    """Merge ROS parameter files into ``{node: {param: value}}`` (later files win)."""
-    merged: dict[str, dict[str, Any]] = {}
-    for path in files:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
-        if not isinstance(data, dict):
-            raise ValueError(f'{path}: a parameter file must be a mapping')
-        for node, section in data.items():
-            params = (section or {}).get('ros__parameters', {}) or {}
-            merged.setdefault(str(node), {}).update(params)
-    return merged
-
-
-def check_overrides(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]],
-                    source: str | None = None) -> None:
-    """Refuse scenario overrides of parameters that no shipped file declares (typos).
-
-    ROS silently ignores an override of a parameter a node does not declare; the shipped
-    files list every parameter (they equal the dataclass defaults), so they are the check.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``parameters.<node>.<param>``.
-    """
-    shared = set(shipped.get('/**', {}))
-    for node, values in scenario.parameters.items():
-        if node not in shipped and node != '/**':
-            continue  # nothing shipped for that node: its own validation decides
-        known = shared | set(shipped.get(node, {}))
-        if node == '/**':
-            known = set().union(*(set(v) for v in shipped.values())) if shipped else set()
-        for key in values:
-            if key not in known:
-                raise ScenarioError(f'parameters.{node}.{key}',
-                                    f'unknown parameter (known: {", ".join(sorted(known))})',
-                                    source)
-
-
-#: node -> the pure parameter dataclasses it builds with declare_dataclass ('module:Class').
-NODE_PARAMETER_CLASSES: dict[str, tuple[str, ...]] = {
-    'crane_plant': ('crane_ros.model:CraneParams', 'crane_ros.plant:PlantConfig'),
-    'crane_controller': ('crane_ros.model:CraneParams', 'crane_ros.controller:ControllerConfig',
-                         'crane_ros.bhsmc:BhsmcGains', 'crane_ros.lqr:LqrParams'),
-    'crane_fuzzy_tuner': ('crane_ros.fuzzy:FuzzyParams',),
-    'crane_disturbance': ('crane_ros.disturbance:DisturbanceConfig',),
-    'crane_recorder': ('crane_ros.bag.recording:RecorderParams',),
-    'crane_scene': ('crane_ros.scene:SceneParams',),
-}
-
-_PARAM_NAME = re.compile(r"parameter '([^']+)'")
-
-
-def _load_class(target: str) -> Any | None:
-    module, _, name = target.partition(':')
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError):
-        return None
-
-
-def check_node_parameters(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
-                          nodes: Iterable[str], source: str | None = None) -> None:
-    """Build each started node's parameter dataclasses from the merged values, as it will.
-
-    A value the node would refuse at start-up (exit code 2) is refused here, before any
-    process starts, naming the scenario key that set it.
-
-    Raises
-    ------
-    ScenarioError
-        ``parameters.<node>.<param>`` (a scenario override), the scenario key the launcher
-        derived the value from, or ``<node>.<param>``, with the node's reason.
-    """
-    import dataclasses as dc
-    import typing
-
-    from crane_ros.params import from_dict, ParameterError
-
-    for node in nodes:
-        values = dict(params.get(node, {}).get('ros__parameters', {}))
-        for target in NODE_PARAMETER_CLASSES.get(node, ()):
-            cls = _load_class(target)
-            if cls is None:
-                continue
-            hints = typing.get_type_hints(cls)
-            kw = {}
-            for f in dc.fields(cls):
-                if not f.init or f.name not in values:
-                    continue
-                v = values[f.name]
-                optional = type(None) in typing.get_args(hints[f.name])
-                if optional and v in ('', 'auto', 'none', 'None'):
-                    v = None
-                kw[f.name] = v
-            if node == 'crane_controller' and target.endswith('BhsmcGains'):
-                continue  # its defaults depend on gain_set; the shipped gain files are valid
-            try:
-                from_dict(cls, kw, strict=False)
-            except ParameterError as exc:
-                m = _PARAM_NAME.search(str(exc))
-                name = m.group(1).split('[')[0] if m else ''
-                if name in scenario.parameters.get(node, {}):
-                    key = f'parameters.{node}.{name}'
-                elif name in scenario.parameters.get('/**', {}):
-                    key = f'parameters./**.{name}'
-                elif name in ('initial_state', 'initial_velocity'):
-                    key = name
-                elif name.startswith(('pulse_', 'random_')):
-                    key = 'disturbance'
-                else:
-                    key = f'{node}.{name}' if name else node
-                raise ScenarioError(key, f'{node} would refuse it: {exc}', source) from None
-
-
-def check_workspace(scenario: Scenario, params: Mapping[str, Mapping[str, Any]],
-                    source: str | None = None) -> None:
-    """Refuse setpoints outside the controller's workspace and an invalid initial cable.
-
-    The controller would reject such a setpoint at run time (and keep its previous target);
-    the plant would fault at t = 0 on an initial cable length outside the model's limits.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``setpoints[i].<joint>`` or ``initial_state[2]``.
-    """
-    from crane_ros.params import from_dict, ParameterError
-
-    crane_cls = _load_class('crane_ros.model:CraneParams')
-    cfg_cls = _load_class('crane_ros.controller:ControllerConfig')
-    length = _load_class('crane_ros.model:cable_length')
-    if crane_cls is None:
-        return
-    ctl = dict(params.get('crane_controller', {}).get('ros__parameters', {}))
-    plant = dict(params.get('crane_plant', {}).get('ros__parameters', {}))
-
-    def build(cls: Any, values: Mapping[str, Any]) -> Any:
-        import dataclasses as dc
-        names = {f.name for f in dc.fields(cls) if f.init}
-        kw = {k: (None if v in ('', 'auto') else v) for k, v in values.items() if k in names}
-        try:
-            return from_dict(cls, kw, strict=False)
-        except ParameterError:
-            return None   # check_node_parameters names it
-    crane = build(crane_cls, plant)
-    if crane is not None and length is not None:
-        lc = length(list(scenario.initial_state), crane)
-        if not crane.min_cable_length <= lc <= crane.max_cable_length:
-            raise ScenarioError('initial_state[2]',
-                                f'initial cable length {lc:.3f} m is outside the model limits '
-                                f'[{crane.min_cable_length}, {crane.max_cable_length}] m',
-                                source)
-    crane = build(crane_cls, ctl)
-    cfg = build(cfg_cls, ctl) if cfg_cls is not None else None
-    if crane is None or cfg is None or not hasattr(cfg, 'workspace'):
-        return
-    ws = cfg.workspace(crane)
-    ranges = dict(zip(ACTUATED_JOINTS, (ws.x, ws.y, ws.psi)))
-    for i, sp in enumerate(scenario.setpoints):
-        for joint, value in sp.as_dict.items():
-            lo, hi = ranges[joint]
-            if not lo <= value <= hi:
-                raise ScenarioError(f'setpoints[{i}].{joint}',
-                                    f'{value:g} is outside the controller workspace '
-                                    f'[{lo:.4g}, {hi:.4g}] (crane_controller x_range, y_range, '
-                                    'cable limits)', source)
-
-
 def initial_setpoint(scenario: Scenario) -> list[float]:
     """The scenario's t = 0 setpoint as a full ``[x, y, psi]`` (a joint it does not name holds
     its initial position), or ``[]`` without one. The launcher publishes it on
@@ -407,77 +214,23 @@ def initial_setpoint(scenario: Scenario) -> list[float]:
     return [float(target.get(j, chi[i])) for i, j in enumerate(ACTUATED_JOINTS)]
 
 
-def build_params(scenario: Scenario, shipped: Mapping[str, Mapping[str, Any]], *,
-                 min_subscribers: int, bag_path: Path | None = None,
+def build_params(scenario: Scenario, *, min_subscribers: int, bag_path: Path | None = None,
                  run_info_file: Path | None = None) -> dict[str, dict[str, Any]]:
-    """The merged ROS parameter file of a run, as ``{node: {'ros__parameters': {...}}}``.
+    """The ROS parameter file of a run, as ``{node: {'ros__parameters': {...}}}``.
 
-    Shared (``/**``) values are copied into every node section so that node-specific values
-    win unambiguously; the ``/**`` section keeps only ``use_sim_time``.
+    The scenario's typed configuration, with what only the launcher knows (the number of
+    joint-state subscribers to wait for, the bag and run-info paths); nothing is validated
+    again (the configuration was, when the scenario was built).
     """
-    per_node: dict[str, dict[str, Any]] = {}
-    shared = dict(shipped.get('/**', {}))
-    shared.update(scenario.parameters.get('/**', {}))
-    for key in NODE_KEYS:
-        name = node_name(key)
-        per_node[name] = {**shared, **copy.deepcopy(dict(shipped.get(name, {})))}
-    plant = per_node['crane_plant']
-    plant.update(mode=scenario.mode, initial_state=list(scenario.initial_state),
-                 initial_velocity=list(scenario.initial_velocity),
-                 min_subscribers=int(min_subscribers))
-    ctl = per_node['crane_controller']
-    ctl.update(controller_type=scenario.controller.type, gain_set=scenario.controller.gain_set,
-               trajectory=scenario.controller.trajectory,
-               initial_target=[])   # the t = 0 setpoint goes over /crane/setpoint (runner)
-    if scenario.mode == 'lockstep' and 'lambda1_timeout' in ctl:
-        # In lock-step the controller waits this long (wall time) for the tuner's lambda1
-        # before it falls back to the nominal gains; a loaded machine misses 50 ms and the
-        # run is no longer reproducible. Stay below the plant's lock-step wait (1 s).
-        ctl['lambda1_timeout'] = max(float(ctl['lambda1_timeout']), LOCKSTEP_LAMBDA1_WAIT)
-    dist = per_node['crane_disturbance']
-    spec = scenario.disturbance
-    dist.update(pulse_joint=[p.joint for p in spec.pulses],
-                pulse_start=[p.start for p in spec.pulses],
-                pulse_width=[p.width for p in spec.pulses],
-                pulse_amplitude=[p.amplitude for p in spec.pulses],
-                seed=scenario.seed)
-    if spec.random is not None:
-        r = spec.random
-        dist.update(random_count=list(r.count), random_amplitude_min=list(r.amplitude_min),
-                    random_amplitude_max=list(r.amplitude_max),
-                    random_width_min=list(r.width_min), random_width_max=list(r.width_max),
-                    random_window_start=r.window_start,
-                    random_window_end=(r.window_end if r.window_end is not None
-                                       else scenario.duration))
-    else:
-        dist['random_count'] = [0, 0, 0]
-    if spec.lead_time is not None:
-        dist['lead_time'] = spec.lead_time
-    rec = per_node['crane_recorder']
-    if bag_path is not None:
-        rec['bag_path'] = str(bag_path)
-    if run_info_file is not None:
-        rec['run_info_file'] = str(run_info_file)
-    for node, values in scenario.parameters.items():
-        if node != '/**':
-            per_node.setdefault(node, {}).update(copy.deepcopy(values))
-    out: dict[str, dict[str, Any]] = {
-        '/**': {'ros__parameters': {'use_sim_time': scenario.mode == 'lockstep'}}}
-    for name, params in per_node.items():
-        out[name] = {'ros__parameters': {k: _drop_empty(v) for k, v in params.items()
-                                         if _drop_empty(v) is not _EMPTY}}
-    return out
-
-
-_EMPTY = object()
-
-
-def _drop_empty(value: Any) -> Any:
-    # An empty list has no type in a ROS parameter file; the node's typed declaration then
-    # keeps its (empty) default, which is what an empty list means.
-    if isinstance(value, list) and not value:
-        return _EMPTY
-    return value
+    cfg = scenario.config
+    rec = cfg.recorder
+    cfg = dataclasses.replace(
+        cfg, plant=dataclasses.replace(cfg.plant, min_subscribers=int(min_subscribers)),
+        recorder=dataclasses.replace(
+            rec, bag_path=str(bag_path) if bag_path is not None else rec.bag_path,
+            run_info_file=str(run_info_file) if run_info_file is not None
+            else rec.run_info_file))
+    return ros_parameters(cfg, use_sim_time=scenario.mode == 'lockstep')
 
 
 class _NoAliasDumper(yaml.SafeDumper):

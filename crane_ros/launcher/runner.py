@@ -43,7 +43,7 @@ from typing import Any, TextIO
 
 import yaml
 
-from crane_ros import __version__, names, paths
+from crane_ros import __version__, names
 from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use
 from crane_ros.launcher.process import ChildExit, ProcessManager
@@ -225,7 +225,7 @@ class _Signals:
 def _nodes_for(sc: Scenario, record: bool) -> set[str]:
     """The node keys a scenario needs."""
     wanted = {'plant', 'controller'}
-    if sc.controller.type == 'afbhsmc':
+    if sc.controller.controller_type == 'afbhsmc':
         wanted.add('fuzzy_tuner')
     if not sc.disturbance.empty:
         wanted.add('disturbance')
@@ -290,13 +290,6 @@ def run(options: RunOptions) -> RunResult:
 
 def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: TextIO) -> RunResult:
     sc = options.scenario
-    shipped = graph.load_param_files(
-        graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
-    graph.check_overrides(sc, shipped, options.scenario_file)
-    draft = graph.build_params(sc, shipped, min_subscribers=0)
-    graph.check_node_parameters(sc, draft, [graph.node_name(k) for k in _nodes_for(sc, True)],
-                                options.scenario_file)
-    graph.check_workspace(sc, draft, options.scenario_file)
     wanted, sc = _plan_nodes(sc, options.record, say)
     layout = _layout(options, wanted)
 
@@ -316,7 +309,7 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
             'another graph there would mix with this run (unset ROS_DOMAIN_ID for a free one)')
     state_path = None
     try:
-        run_dir = make_run_dir(options.out_dir, f'{sc.name}-{sc.controller.type}')
+        run_dir = make_run_dir(options.out_dir, f'{sc.name}-{sc.controller.controller_type}')
         logs = run_dir / 'logs'
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None
@@ -324,7 +317,7 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
         # + the monitor's start gate (see monitor.py; the monitor reads /diagnostics, not
         # the 1 kHz topics)
         min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
-        params = graph.build_params(sc, shipped, min_subscribers=min_subs, bag_path=bag,
+        params = graph.build_params(sc, min_subscribers=min_subs, bag_path=bag,
                                     run_info_file=run_dir / 'run_info.yaml')
         if sc.mode == 'lockstep' and not options.open_ended:
             # the plant takes no step after the run's last state: nothing is produced that
@@ -349,7 +342,8 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
             'parameters': params,
         }
         (run_dir / 'run_info.yaml').write_text(graph.dump_yaml(info), encoding='utf-8')
-        say(f'crane-sil: {sc.name} ({sc.mode}, {sc.controller.type}/{sc.controller.gain_set}, '
+        ctl = sc.controller
+        say(f'crane-sil: {sc.name} ({sc.mode}, {ctl.controller_type}/{ctl.gain_set}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
         say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} '
             f'ROS_AUTOMATIC_DISCOVERY_RANGE={options.discovery_range}; processes: '

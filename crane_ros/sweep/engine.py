@@ -108,11 +108,8 @@ def fault_code(text: str) -> str:
 def node_params(sc: Scenario) -> dict[str, dict[str, Any]]:
     """``{node: {param: value}}`` of a run of ``sc``: the graph's merged parameter file."""
     from crane_ros.launcher import graph
-    from crane_ros.paths import config_dir
 
-    shipped = graph.load_param_files(
-        graph.shipped_param_files(config_dir(), sc.controller.gain_set))
-    merged = graph.build_params(sc, shipped, min_subscribers=0)
+    merged = graph.build_params(sc, min_subscribers=0)
     return {n: dict(v.get('ros__parameters', {})) for n, v in merged.items()}
 
 

@@ -424,26 +424,11 @@ def _refusal(exc: ScenarioError, values: Mapping[str, Any], grid: Sequence[str],
     return SweepError(exc.key, f'{exc.reason} (case {shown})')
 
 
-_SHIPPED: dict[str, dict[str, dict[str, Any]]] = {}
-
-
 def _check_case(doc: dict[str, Any], values: Mapping[str, Any], grid: Sequence[str],
                 fixed: Sequence[str]) -> Scenario:
-    """Parse a case document and run the launcher's pre-start checks on it."""
-    from crane_ros.launcher import graph
-    from crane_ros.paths import config_dir
-
+    """Parse a case document: its typed configuration, setpoint rule and node checks."""
     try:
         sc = parse_scenario(doc, None)
-        gain_set = sc.controller.gain_set
-        if gain_set not in _SHIPPED:
-            _SHIPPED[gain_set] = graph.load_param_files(
-                graph.shipped_param_files(config_dir(), gain_set))
-        shipped = _SHIPPED[gain_set]
-        graph.check_overrides(sc, shipped)
-        draft = graph.build_params(sc, shipped, min_subscribers=0)
-        graph.check_node_parameters(sc, draft, [graph.node_name(k) for k in graph.NODE_KEYS])
-        graph.check_workspace(sc, draft)
     except ScenarioError as exc:
         raise _refusal(exc, values, grid, fixed) from None
     return sc
