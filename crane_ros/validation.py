@@ -182,9 +182,9 @@ def check_target(joint: str, value: float, workspace: Workspace, what: str = 'ta
         lmin = crane.min_cable_length + workspace.cable_margin
         lmax = crane.max_cable_length - workspace.cable_margin
         if not lmin <= length <= lmax:
-            raise Rejected(f'{what} {v!r} for {joint} outside the workspace [{lo:.6g}, '
-                           f'{hi:.6g}] rad (rest cable length {length:.6g} m, allowed '
-                           f'[{lmin:.6g}, {lmax:.6g}] m)')
+            raise Rejected(f'{what} {v!r} for {joint} outside the workspace [{lo:.4g}, '
+                           f'{hi:.4g}] rad (rest cable length {length:.4g} m, allowed '
+                           f'[{lmin:.4g}, {lmax:.4g}] m)')
     elif not lo <= v <= hi:
         raise Rejected(f'{what} {v!r} for {joint} outside the workspace [{lo:.6g}, {hi:.6g}] '
                        f'{unit}')

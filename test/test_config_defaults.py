@@ -30,3 +30,26 @@ def test_yaml_equals_dataclass_defaults(filename, node, cls):
     assert set(values) == names, f'{filename}:{node} keys differ from {cls.__name__} fields'
     values = {k: (None if v == 'auto' else v) for k, v in values.items()}
     assert from_dict(cls, values) == cls()
+
+
+@pytest.mark.parametrize('gain_set', ['tuned', 'paper'])
+def test_the_shipped_files_build_the_default_run_configuration(gain_set):
+    """config/*.yaml, built into every node's parameter classes, are the classes' defaults
+    (the gains: the named gain set), and serialise back to the same values."""
+    from crane_ros.bhsmc import GAIN_SETS
+    from crane_ros.paths import config_dir
+    from crane_ros.runconfig import build, ros_parameters, RunConfig, shipped_parameters
+
+    shipped = shipped_parameters(config_dir(), gain_set)
+    sections = {node: {**shipped.get('/**', {}), **shipped.get(node, {})}
+                for node in shipped if node != '/**'}
+    cfg = build(sections, lambda node, name: f'{node}.{name}')
+    gains = GAIN_SETS[gain_set]
+    default = RunConfig()
+    want = RunConfig(gains=gains,
+                     controller=dataclasses.replace(default.controller, gain_set=gain_set),
+                     tuner=dataclasses.replace(default.tuner, lambda1=gains.lambda1))
+    assert cfg == want
+    params = ros_parameters(cfg, use_sim_time=False)
+    again = build({n: v['ros__parameters'] for n, v in params.items()}, lambda n, k: k)
+    assert again == cfg

@@ -87,8 +87,9 @@ BAD = [
     ('initial_state', [0, 0, 0, 0, -1.6, 0], 'initial_state[4]', 'pi/2'),
     ('initial_state', [0, 0, 0, 0, 0, -0.5], 'initial_state[5]', 'slack'),
     ('initial_state', [0, 0, 0, 0, 0, 5.0], 'initial_state[5]', 'impossible'),
-    ('initial_state', [0, 0, -1.0, 0, 0, 0], 'initial_state[2]', 'whole cable'),
-    ('initial_state', [5000.0, 0, 0, 0, 0, 0], 'initial_state[0]', 'beyond'),
+    ('initial_state', [0, 0, -1.0, 0, 0, 0], 'initial_state[2]', 'min_cable_length 0.1 m'),
+    ('initial_state', [0, 0, 200.0, 0, 0, 0], 'initial_state[2]', 'max_cable_length 30'),
+    ('initial_state', [5000.0, 0, 0, 0, 0, 0], 'initial_state[0]', 'workspace [-1, 30] m'),
     ('initial_velocity', [0, 0, 0, 0, float('nan'), 0], 'initial_velocity[4]', 'finite'),
     ('setpoints', {'t': 0}, 'setpoints', 'list'),
     ('setpoints[1]', 5.0, 'setpoints[1]', 'mapping'),
@@ -99,9 +100,11 @@ BAD = [
     ('setpoints[1]', {'t': 30.0, 'x': 1.0}, 'setpoints[1].t', 'after the end'),
     ('setpoints[1]', {'t': -1.0, 'x': 1.0}, 'setpoints[1].t', '>= 0'),
     ('setpoints[1]', {'t': 1.0, 'x': float('nan')}, 'setpoints[1].x', 'finite'),
-    ('setpoints[1]', {'t': 1.0, 'x': 1e9}, 'setpoints[1].trolley_x', 'beyond'),
-    ('setpoints[1]', {'t': 1.0, 'drum': -2.0}, 'setpoints[1].drum_psi', 'whole cable'),
-    ('setpoints[1]', {'t': 1.0, 'drum': 5000.0}, 'setpoints[1].drum_psi', 'exceeds'),
+    ('setpoints[1]', {'t': 1.0, 'x': 1e9}, 'setpoints[1].trolley_x',
+     'target 1000000000.0 for trolley_x outside the workspace [-1, 30] m'),
+    ('setpoints[1]', {'t': 1.0, 'y': -2}, 'setpoints[1].bridge_y', 'workspace [-1, 60] m'),
+    ('setpoints[1]', {'t': 1.0, 'drum': -2.0}, 'setpoints[1].drum_psi', 'rest cable length'),
+    ('setpoints[1]', {'t': 1.0, 'drum': 5000.0}, 'setpoints[1].drum_psi', 'allowed [0.3, 29.8] m'),
     ('setpoints[1]', {'t': 1.0, 'bridge': 'far'}, 'setpoints[1].bridge', 'number'),
     ('setpoints[0]', {'t': 15.0, 'x': 1.0}, 'setpoints[1].t', 'time order'),
     ('setpoint_lead', 0.0, 'setpoint_lead', '> 0'),
@@ -117,21 +120,21 @@ BAD = [
     ('disturbance.pulses[0].start', 25.0, 'disturbance.pulses[0].start', 'end of the run'),
     ('disturbance.pulses[0].amplitude', 1e9, 'disturbance.pulses[0].amplitude', 'exceeds'),
     ('disturbance.pulses[0].amplitude', 'big', 'disturbance.pulses[0].amplitude', 'number'),
-    ('disturbance.lead_time', -0.1, 'disturbance.lead_time', '> 0'),
+    ('disturbance.lead_time', -0.1, 'disturbance.lead_time', '>= 0'),
     ('disturbance.random', {'count': [1, 1]}, 'disturbance.random.count', '3 entries'),
     ('disturbance.random', {'count': [1, -1, 0], 'window_end': 5.0},
      'disturbance.random.count[1]', '>= 0'),
     ('disturbance.random', {'count': [1, 1, 1.5]}, 'disturbance.random.count[2]', 'integer'),
     ('disturbance.random', {'count': [1, 0, 0], 'window_start': 5.0, 'window_end': 2.0},
-     'disturbance.random.window_end', 'after'),
+     'disturbance.random.window_end', 'room for the widest random pulse'),
     ('disturbance.random', {'count': [1, 0, 0], 'window_end': 5.0,
                             'amplitude_min': [5, 0, 0], 'amplitude_max': [1, 0, 0]},
-     'disturbance.random.amplitude_max[0]', 'amplitude_min'),
+     'disturbance.random.amplitude_min[0]', "must not exceed 'random_amplitude_max[0]'"),
     ('disturbance.random', {'amplitude_min': [-5, 0, 0]},
      'disturbance.random.amplitude_min[0]', '>= 0'),
     ('disturbance.random', {'width_min': [0, 1, 1]}, 'disturbance.random.width_min[0]', '> 0'),
     ('disturbance.random', {'width_min': [2, 1, 1], 'width_max': [1, 1, 1]},
-     'disturbance.random.width_max[0]', 'width_min'),
+     'disturbance.random.width_min[0]', 'must not exceed'),
     ('disturbance.random', {'gust': 1}, 'disturbance.random.gust', 'unknown key'),
     ('parameters', [1], 'parameters', 'mapping'),
     ('parameters.crane_camera', {'a': 1}, 'parameters.crane_camera', 'unknown node'),
@@ -146,7 +149,16 @@ BAD = [
     ('parameters.crane_plant.m_c', {'a': 1}, 'parameters.crane_plant.m_c', 'number, string'),
     ('parameters.crane_plant.x', [1, 'a'], 'parameters.crane_plant.x', 'one type'),
     ('parameters.crane_plant.x', [[1]], 'parameters.crane_plant.x', 'plain values'),
-    ('parameters./**.static_stretch', -0.05, 'initial_state[5]', 'slack'),
+    ('parameters./**.static_stretch', -0.05, 'parameters./**.static_stretch', '>= 0'),
+    ('parameters./**.static_stretch', 0.001, 'initial_state[2]', 'cable length 0.011 m < min'),
+    ('parameters.crane_controller.x_range', [0, 5], 'setpoints[0].trolley_x', '[0, 5] m'),
+    ('parameters.crane_plant.max_cable_length', 0.05, 'parameters.crane_plant.max_cable_length',
+     'must be > min_cable_length'),
+    ('parameters.crane_controller.v_max', [1, -1, 1], 'parameters.crane_controller.v_max[1]',
+     '> 0'),
+    ('parameters.crane_disturbance.lead_time', -1.0, 'parameters.crane_disturbance.lead_time',
+     '>= 0'),
+    ('parameters.crane_plant.substeps', 0, 'parameters.crane_plant.substeps', '[1, 100]'),
 ]
 
 
@@ -251,7 +263,8 @@ def test_round_trip_through_plain_data_and_yaml():
 def test_with_overrides_revalidates():
     sc = parse_scenario(BASE)
     sc2 = sc.with_overrides(mode='realtime', duration=None, controller_type='lqr', seed=7)
-    assert (sc2.mode, sc2.duration, sc2.controller.type, sc2.seed) == ('realtime', 20.0, 'lqr', 7)
+    assert (sc2.mode, sc2.duration, sc2.controller.controller_type, sc2.seed) == (
+        'realtime', 20.0, 'lqr', 7)
     assert sc.mode == 'lockstep'
     short = sc.with_overrides(duration=5.0)   # cut short: later setpoints, pulses dropped
     assert [s.t for s in short.setpoints] == [0.0] and short.disturbance.pulses == ()
@@ -268,13 +281,13 @@ def test_scenario_is_frozen():
         sc.duration = 1.0  # type: ignore[misc]
 
 
-_finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
+_finite = st.floats(min_value=-1.0, max_value=30.0, allow_nan=False)   # the default x_range
 
 
 @settings(max_examples=100, deadline=None)
 @given(times=st.lists(st.floats(0, 20, allow_nan=False), min_size=1, max_size=8),
        xs=st.lists(_finite, min_size=8, max_size=8),
-       psis=st.lists(st.floats(0, 1000, allow_nan=False), min_size=8, max_size=8))
+       psis=st.lists(st.floats(0.5, 95.0, allow_nan=False), min_size=8, max_size=8))
 def test_valid_schedules_round_trip(times, xs, psis):
     times = sorted(times)
     data = {'name': 'h', 'duration': 20.0,
@@ -322,4 +335,116 @@ def test_the_readme_scenario_example_is_valid():
     start = readme.index(marker)
     block = readme[start:readme.index('```', start)]
     sc = parse_scenario(yaml.safe_load(block), 'README.md')
-    assert sc.name == 'my_move' and sc.disturbance.random is not None
+    assert sc.name == 'my_move' and any(sc.disturbance.random_count)
+
+
+# ----------------------------------------------------------------------------- path-aware errors
+GOOD_YAML = 'name: x\nduration: 10\nsetpoints: [{t: 0, trolley_x: 1.0}]\n'
+
+# (YAML lines added to GOOD_YAML, the error after "<file>: ") -- the node's own rule, at the
+# scenario key the value came from
+SNIPPETS = [
+    ('disturbance: {pulses: [{joint: trolley_x, start: 1, width: -1, amplitude: 5}]}',
+     'disturbance.pulses[0].width: must be > 0, got -1.0'),
+    ('disturbance: {pulses: [{joint: x, start: 1, width: 1, amplitude: 5},\n'
+     '                       {joint: drum, start: -2, width: 1, amplitude: 5}]}',
+     'disturbance.pulses[1].start: must be >= 0, got -2.0'),
+    ('disturbance: {pulses: [{joint: y, start: 1, width: 1, amplitude: 2000000.0}]}',
+     'disturbance.pulses[0].amplitude: |2000000.0| exceeds 1e+06'),
+    ('disturbance: {random: {count: [1, 0, 0], width_min: [0.5, 0.5, -1]}}',
+     'disturbance.random.width_min[2]: must be >= 0, got -1.0'),
+    ('disturbance: {random: {count: [2, 0, 0], amplitude_max: [2000000.0, 0, 0]}}',
+     'disturbance.random.amplitude_max[0]: 2000000.0 exceeds 1e+06'),
+    ('disturbance: {random: {count: [1, 0, 0], window_end: 0.2}}',
+     'disturbance.random.window_end: must leave room for the widest random pulse'),
+    ('disturbance: {lead_time: -1}', 'disturbance.lead_time: must be >= 0, got -1.0'),
+    ('parameters: {crane_controller: {v_max: [1.0, 0.0, 1.0]}}',
+     'parameters.crane_controller.v_max[1]: must be > 0, got 0.0'),
+    ('parameters: {crane_plant: {effort_limit: [1, 2]}}',
+     'parameters.crane_plant.effort_limit: must have 3 entries, got 2'),
+    ('parameters: {crane_fuzzy_tuner: {max_pending: 0}}',
+     'parameters.crane_fuzzy_tuner.max_pending: must be in [1, 100000], got 0'),
+    ('parameters: {crane_fuzzy_tuner: {input_sigma: -1}}',
+     'parameters.crane_fuzzy_tuner.input_sigma: '),
+    ('parameters: {crane_recorder: {compression: brotli}}',
+     'parameters.crane_recorder.compression: '),
+    ('parameters: {crane_scene: {rate: 0}}', 'parameters.crane_scene.rate: '),
+    ('parameters: {"/**": {m_c: -1}}', 'parameters./**.m_c: must be > 0, got -1.0'),
+    ('parameters: {crane_plant: {m_cc: 1}}', 'parameters.crane_plant.m_cc: unknown parameter'),
+    ('controller: {type: pid}',
+     "controller.type: must be one of ['bhsmc', 'afbhsmc', 'lqr'], got 'pid'"),
+    ('controller: {trajectory: sine}', "controller.trajectory: must be one of ['flat', "),
+    ('mode: fast', "mode: must be one of ['realtime', 'lockstep'], got 'fast'"),
+    ('initial_velocity: [0, 0, 0, 0, .nan, 0]', 'initial_velocity[4]: must be finite'),
+    ('initial_state: [0, 0, 100, 0, 0, 0]',
+     'initial_state[2]: cable length 31.1635 m > max_cable_length 30.0 m (the plant would '
+     'fault at t = 0)'),
+    ('setpoints: [{t: 0, bridge_y: 70}]',
+     'setpoints[0].bridge_y: target 70.0 for bridge_y outside the workspace [-1, 60] m'),
+    ('setpoints: [{t: 0, drum: 0.2}]',
+     'setpoints[0].drum_psi: target 0.2 for drum_psi outside the workspace [0.4403, 95.6] rad '
+     '(rest cable length 0.2255 m, allowed [0.3, 29.8] m)'),
+]
+
+
+@pytest.mark.parametrize('snippet,error', SNIPPETS, ids=[e.split(':')[0] for _, e in SNIPPETS])
+def test_yaml_refusals_name_the_file_and_the_key_path(tmp_path, snippet, error):
+    path = tmp_path / 'x.yaml'
+    body = GOOD_YAML
+    top = snippet.split(':', 1)[0]
+    if top in ('setpoints',):
+        body = body.replace('setpoints: [{t: 0, trolley_x: 1.0}]\n', '')
+    path.write_text(body + snippet + '\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(f'{path}: {error}'), str(info.value)
+
+
+def test_the_good_yaml_is_good(tmp_path):
+    path = tmp_path / 'x.yaml'
+    path.write_text(GOOD_YAML)
+    assert load_scenario(path).name == 'x'
+
+
+def test_a_scenario_holds_the_node_parameter_classes():
+    from crane_ros.disturbance import DisturbanceConfig, Pulse
+    from crane_ros.plant import PlantConfig
+
+    sc = parse_scenario(BASE)
+    assert isinstance(sc.config.plant, PlantConfig) and sc.config.plant.mode == 'lockstep'
+    assert isinstance(sc.disturbance, DisturbanceConfig)
+    assert sc.disturbance.pulses == (Pulse('bridge_y', 5.0, 1.0, 500.0),)
+    assert sc.config.controller.v_max == (1.0, 1.0, 2.0)       # the override
+    assert sc.config.controller.controller_type == 'bhsmc'     # controller.type
+    assert sc.config.disturbance.seed == 1                     # the scenario's seed
+    model = parse_scenario(_edit('parameters.crane_plant', {'m_c': 6000.0}))
+    assert model.config.plant_model.m_c == 6000.0 and model.config.controller_model.m_c == 5000.0
+    both = parse_scenario(_edit('parameters', {'/**': {'m_c': 6000.0}}))
+    assert both.config.plant_model.m_c == both.config.controller_model.m_c == 6000.0
+
+
+def test_the_random_window_follows_the_duration():
+    sc = parse_scenario(_edit('disturbance.random', {'count': [1, 0, 0]}))
+    assert sc.disturbance.random_window_end == 20.0
+    assert sc.with_overrides(duration=8.0).disturbance.random_window_end == 8.0
+
+
+def test_no_module_redefines_the_choices():
+    """Every enum tuple lives in crane_ros.choices (argparse choices included)."""
+    import ast
+
+    from crane_ros import choices
+
+    sets = {frozenset(getattr(choices, n)): n for n in choices.__all__}
+    root = Path(choices.__file__).parent
+    found = []
+    for path in root.rglob('*.py'):
+        if path.name in ('choices.py', '_model_generated.py'):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Tuple, ast.List, ast.Set)) and node.elts and all(
+                    isinstance(e, ast.Constant) and isinstance(e.value, str) for e in node.elts):
+                values = frozenset(e.value for e in node.elts)   # type: ignore[attr-defined]
+                if values in sets:
+                    found.append(f'{path.relative_to(root)}:{node.lineno} {sets[values]}')
+    assert not found, found

@@ -103,3 +103,78 @@ def test_stamp():
         stamp_ns(-1, 0)
     with pytest.raises(Rejected):
         stamp_ns(0, 1_000_000_000)
+
+
+# ----------------------------------------------------------------------------- the one rule
+def _default_workspace():
+    from crane_ros.controller import ControllerConfig
+    from crane_ros.model import CraneParams
+    return ControllerConfig().workspace(CraneParams())
+
+
+@pytest.mark.parametrize('joint, value, text', [
+    ('trolley_x', 100.0, 'target 100.0 for trolley_x outside the workspace [-1, 30] m'),
+    ('bridge_y', -1.5, 'target -1.5 for bridge_y outside the workspace [-1, 60] m'),
+    ('drum_psi', 96.0, 'target 96.0 for drum_psi outside the workspace [0.4403, 95.6] rad '
+                       '(rest cable length 29.92 m, allowed [0.3, 29.8] m)'),
+    ('trolley_x', math.nan, 'non-finite target nan for trolley_x'),
+    ('swing_x', 0.0, "unknown joint 'swing_x'"),
+])
+def test_check_target_names_the_joint_the_value_and_the_limit(joint, value, text):
+    from crane_ros.validation import check_target
+    with pytest.raises(Rejected) as info:
+        check_target(joint, value, _default_workspace())
+    assert str(info.value).startswith(text), str(info.value)
+
+
+def _crane(m_c, rho, r, lmin, span, stretch):
+    from crane_ros.model import CraneParams
+    return CraneParams(m_c=m_c, rho=rho, r=r, static_stretch=stretch, min_cable_length=lmin,
+                       max_cable_length=lmin + span)
+
+
+_cranes = st.builds(_crane, m_c=st.floats(100.0, 2e4), rho=st.floats(1e4, 1e7),
+                    r=st.floats(0.05, 1.0), lmin=st.floats(0.01, 5.0),
+                    span=st.floats(0.05, 100.0),
+                    stretch=st.none() | st.floats(0.0, 0.5))
+
+
+@settings(max_examples=400, deadline=None)
+@given(crane=_cranes, margin=st.just(0.0) | st.floats(0.0, 1.0),
+       psi=st.floats(-500.0, 500.0) | st.floats(-1e6, 1e6))
+def test_a_target_the_rule_accepts_never_faults_the_model_at_rest(crane, margin, psi):
+    """The setpoint rule and the plant's own workspace check (model.check_state) agree: an
+    accepted drum target is a valid rest state; with no margin they are the same test."""
+    from crane_ros.controller import ControllerConfig
+    from crane_ros.model import check_state, ModelFault, rest_state
+    from crane_ros.validation import check_target
+
+    ws = ControllerConfig(cable_margin=margin).workspace(crane)
+    try:
+        check_target('drum_psi', psi, ws)
+        accepted = True
+    except Rejected:
+        accepted = False
+    try:
+        check_state(rest_state(5.0, 5.0, psi, crane), crane)
+        faults = False
+    except ModelFault:
+        faults = True
+    if accepted:
+        assert not faults
+    if margin == 0.0:
+        assert accepted == (not faults)
+
+
+def test_the_node_and_a_scenario_share_the_pulse_rule():
+    from crane_ros.disturbance import DisturbanceConfig, Pulse
+    from crane_ros.params import ParameterError
+
+    with pytest.raises(ParameterError, match=r"'width' must be > 0, got -1.0"):
+        Pulse('trolley_x', 0.0, -1.0, 5.0)
+    with pytest.raises(ParameterError, match=r"'pulse_width\[0\]' must be > 0, got -1.0"):
+        DisturbanceConfig(pulse_joint=('trolley_x',), pulse_start=(0.0,), pulse_width=(-1.0,),
+                          pulse_amplitude=(5.0,))
+    with pytest.raises(ParameterError, match=r"'pulse_amplitude\[0\]' \|2000000.0\| exceeds"):
+        DisturbanceConfig(pulse_joint=('trolley_x',), pulse_start=(0.0,), pulse_width=(1.0,),
+                          pulse_amplitude=(2e6,))

@@ -11,7 +11,7 @@ import sys
 import time
 from typing import Any, TYPE_CHECKING
 
-from crane_ros import names, paths
+from crane_ros import choices, names, paths
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -39,13 +39,13 @@ _JOINT_OPTIONS = {
 
 
 def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> None:
-    p.add_argument('--mode', choices=('realtime', 'lockstep'), default=mode_default,
+    p.add_argument('--mode', choices=choices.TIME_MODES, default=mode_default,
                    help="time mode (default: the scenario's)")
-    p.add_argument('--controller', choices=('bhsmc', 'afbhsmc', 'lqr'),
+    p.add_argument('--controller', choices=choices.CONTROLLER_TYPES,
                    help="controller (default: the scenario's)")
-    p.add_argument('--gain-set', choices=('tuned', 'paper'),
+    p.add_argument('--gain-set', choices=choices.GAIN_SET_NAMES,
                    help="gain set (default: the scenario's)")
-    p.add_argument('--trajectory', choices=('flat', 'scurve', 'trapezoid', 'step'),
+    p.add_argument('--trajectory', choices=choices.TRAJECTORIES,
                    help="reference shape (default: the scenario's; step = the paper's raw "
                         'set-point)')
     p.add_argument('--out', type=Path, default=Path('runs'),
@@ -109,7 +109,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                     'wait for the controller\'s answer: prints "accepted: ..." and exits 0, '
                     'or prints the reason and exits 1 (rejected, e.g. out of the workspace, '
                     'or no answer within --timeout). Targets apply on arrival; joints not '
-                    'given keep their target.')
+                    'given keep their target. A target outside the workspace of a graph '
+                    'whose run directory is known is refused without being sent.')
     for joint, opts in _JOINT_OPTIONS.items():
         unit = 'rad' if joint == 'drum_psi' else 'm'
         p.add_argument(*opts, dest=joint, type=float, metavar=unit.upper(),
@@ -173,16 +174,9 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
 
 
 def _overrides(args: argparse.Namespace, sc: Scenario) -> Scenario:
-    sc = sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
-                           duration=getattr(args, 'duration', None))
-    import dataclasses
-    if args.gain_set:
-        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
-                                                                    gain_set=args.gain_set))
-    if args.trajectory:
-        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller,
-                                                                    trajectory=args.trajectory))
-    return sc
+    return sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
+                             duration=getattr(args, 'duration', None), gain_set=args.gain_set,
+                             trajectory=args.trajectory)
 
 
 def _start(args: argparse.Namespace, *, open_ended: bool,
@@ -366,6 +360,37 @@ def _graph_stamp(c: _Client, timeout: float) -> int | None:
     return max(seen) if seen else None
 
 
+def _local_refusal(targets: dict[str, float], info: dict[str, Any]) -> tuple[int, str] | None:
+    """The one setpoint rule, applied here: ``(exit code, text)`` if refused, else None.
+
+    A non-finite value is bad input (2). With the graph's run directory known, its parameter
+    file gives the controller's workspace, and a target outside it is refused (1) as the
+    controller would refuse it; without one (``--domain``) the controller decides.
+    """
+    from crane_ros.runconfig import workspace_from_parameters
+    from crane_ros.validation import check_target, Rejected, Workspace
+
+    unbounded = (-math.inf, math.inf)
+    for joint, value in targets.items():
+        try:
+            check_target(joint, value, Workspace(unbounded, unbounded, unbounded))
+        except Rejected as exc:
+            return 2, f'{_JOINT_OPTIONS[joint][0]}: {exc}'
+    run_dir = info.get('run_dir')
+    try:
+        ws = workspace_from_parameters(_run_info(run_dir).get('parameters') or {})
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return None      # no readable parameter file: the controller's answer decides
+    text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
+    for joint, value in targets.items():
+        try:
+            check_target(joint, value, ws)
+        except Rejected as exc:
+            return 1, (f'setpoint {text} rejected: {exc} (the workspace of the graph in '
+                       f'{run_dir}; not sent)')
+    return None
+
+
 def cmd_setpoint(args: argparse.Namespace) -> int:
     """``crane-sil setpoint``: publish targets to a running graph and wait for the answer.
 
@@ -375,8 +400,6 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     ``setpoint_rejected`` fault naming it. Exit 0 accepted, 1 rejected or no answer, 2 bad
     input.
     """
-    from crane_ros.scenario import check_target, ScenarioError
-
     targets = {j: getattr(args, j) for j in names.ACTUATED_JOINTS
                if getattr(args, j) is not None}
     if not targets:
@@ -384,95 +407,118 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     if not math.isfinite(args.timeout) or args.timeout <= 0:
         return _err(f'--timeout: must be a positive number of seconds, got {args.timeout:g}')
     try:
-        targets = {j: check_target(j, v, key=_JOINT_OPTIONS[j][0]) for j, v in targets.items()}
         domain_id, info = _target_domain(args)
-    except ScenarioError as exc:
-        return _err(f'{exc.key}: {exc.reason}')
     except LookupError as exc:
         return _err(str(exc))
-    from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, QoSProfile
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import String
-
-    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT, stamp_to_ns
-
-    text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
+    refused = _local_refusal(targets, info)
+    if refused is not None:
+        code, text = refused
+        return _err(text) if code == 2 else _fail(text)
     where = f'ROS_DOMAIN_ID {domain_id}'
-    deadline = math.inf
-
-    def left() -> float:
-        return max(0.0, deadline - time.monotonic())
-
-    answers: list[tuple[str, int | None, Any]] = []
     with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
-        deadline = time.monotonic() + args.timeout
+        answer = _SetpointExchange(c, args.timeout, setpoint_readers(
+            _run_info(info.get('run_dir')))).send(targets)
+    text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
+    if answer is None:
+        return _fail(f'no controller answering {names.TOPIC_SETPOINT} on {where} within '
+                     f'{args.timeout:g} s (is the graph running?)')
+    stamp, result = answer
+    if result is None:
+        return _fail(f'setpoint {text} not answered by the controller on {where} within '
+                     f'{args.timeout:g} s (stamp {stamp} ns)')
+    ok, detail = result
+    if not ok:
+        return _fail(f'setpoint {text} rejected: {detail}')
+    print(f'accepted: {text} -> target {detail} (stamp {stamp * 1e-9:.3f} s, {where})')
+    return 0
+
+
+def _fail(text: str) -> int:
+    print(f'crane-sil: error: {text}', file=sys.stderr, flush=True)
+    return 1
+
+
+class _SetpointExchange:
+    """One setpoint sent to the controller and its answer, within ``timeout`` seconds."""
+
+    def __init__(self, c: _Client, timeout: float, readers: int):
+        from rclpy.qos import DurabilityPolicy, QoSProfile
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        from crane_ros.nodes.common import QOS_SETPOINT, stamp_to_ns
+
+        self.c = c
+        self.readers = readers
+        self.deadline = time.monotonic() + timeout
+        self.answers: list[tuple[str, int | None, Any]] = []
         node = c.node
 
         def on_target(m: Any) -> None:
-            answers.append(('target', stamp_to_ns(m.header.stamp), tuple(m.position)))
+            self.answers.append(('target', stamp_to_ns(m.header.stamp), tuple(m.position)))
 
         def on_fault(m: Any) -> None:
-            answers.append(('fault', None, m.data))
+            self.answers.append(('fault', None, m.data))
 
-        sub_target = node.create_subscription(
+        self.sub_target = node.create_subscription(
             JointState, names.TOPIC_TARGET, on_target,
             QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        sub_fault = node.create_subscription(String, names.TOPIC_FAULT, on_fault,
-                                             QoSProfile(depth=100))
-        pub = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+        self.sub_fault = node.create_subscription(String, names.TOPIC_FAULT, on_fault,
+                                                  QoSProfile(depth=100))
+        self.pub = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
 
-        readers = setpoint_readers(_run_info(info.get('run_dir')))
+    def left(self) -> float:
+        return max(0.0, self.deadline - time.monotonic())
 
-        def matched() -> bool:
-            # every reader of /crane/setpoint (controller, recorder) matched, and the
-            # controller's answers reach this node
-            return bool(pub.get_subscription_count() >= max(readers, node.count_subscribers(
-                        names.TOPIC_SETPOINT))
-                    and sub_target.get_publisher_count() >= 1
-                    and sub_fault.get_publisher_count() >= max(1, node.count_publishers(
+    def matched(self) -> bool:
+        """Every reader of /crane/setpoint (controller, recorder) matched, and the
+        controller's answers reach this node."""
+        node = self.c.node
+        return bool(self.pub.get_subscription_count() >= max(
+                        self.readers, node.count_subscribers(names.TOPIC_SETPOINT))
+                    and self.sub_target.get_publisher_count() >= 1
+                    and self.sub_fault.get_publisher_count() >= max(1, node.count_publishers(
                         names.TOPIC_FAULT)))
 
-        if not c.spin_until(matched, left()):
-            print(f'crane-sil: error: no controller answering {names.TOPIC_SETPOINT} on '
-                  f'{where} within {args.timeout:g} s (is the graph running?)',
-                  file=sys.stderr)
-            return 1
-        # Between the latest state and the next (states are 1 ms apart): it applies at the
-        # next state, and off the millisecond grid the launcher's own setpoints use, with the
-        # pid telling two operators apart.
+    def stamp(self) -> int:
+        """A stamp between the latest state and the next (states are 1 ms apart): it applies
+        at the next state, off the millisecond grid the launcher's own setpoints use, with
+        the pid telling two operators apart; never the stamp of an older answer."""
         offset = 1 + os.getpid() % 999_998
-        stamp = _graph_stamp(c, min(left(), 2.0))
+        latest = _graph_stamp(self.c, min(self.left(), 2.0))
         # no state yet (the graph waits at its start gate): a stamp in the first millisecond,
         # in the past once the graph runs
-        stamp = offset if stamp is None else stamp + offset
-        latched = [s for k, s, _ in answers if k == 'target' and s is not None]
+        stamp = offset if latest is None else latest + offset
+        latched = [s for k, s, _ in self.answers if k == 'target' and s is not None]
         if latched and stamp <= max(latched):
-            stamp = max(latched) + 1          # unique: never the stamp of an older answer
-        answers.clear()
-        pub.publish(make_joint_state(stamp, list(targets), targets.values()))
+            stamp = max(latched) + 1
+        return stamp
+
+    def send(self, targets: dict[str, float]
+             ) -> tuple[int, tuple[bool, str] | None] | None:
+        """``(stamp, answer)`` (answer None: none in time), None: no controller matched."""
+        from rclpy.duration import Duration
+
+        from crane_ros.nodes.common import make_joint_state
+
+        if not self.c.spin_until(self.matched, self.left()):
+            return None
+        stamp = self.stamp()
+        self.answers.clear()
+        self.pub.publish(make_joint_state(stamp, list(targets), targets.values()))
 
         def answered() -> tuple[bool, str] | None:
-            for kind, seen, payload in answers:
+            for kind, seen, payload in self.answers:
                 got = setpoint_answer(stamp, targets, kind, seen, payload)
                 if got is not None:
                     return got
             return None
 
-        c.spin_until(lambda: answered() is not None, left())
+        self.c.spin_until(lambda: answered() is not None, self.left())
         result = answered()
         # the other readers (the recorder) have it too before the publisher goes
-        pub.wait_for_all_acked(Duration(seconds=max(left(), 0.5)))
-    if result is None:
-        print(f'crane-sil: error: setpoint {text} not answered by the controller on {where} '
-              f'within {args.timeout:g} s (stamp {stamp} ns)', file=sys.stderr)
-        return 1
-    ok, detail = result
-    if not ok:
-        print(f'crane-sil: error: setpoint {text} rejected: {detail}', file=sys.stderr)
-        return 1
-    print(f'accepted: {text} -> target {detail} (stamp {stamp * 1e-9:.3f} s, {where})')
-    return 0
+        self.pub.wait_for_all_acked(Duration(seconds=max(self.left(), 0.5)))
+        return stamp, result
 
 
 def cmd_status(args: argparse.Namespace) -> int:

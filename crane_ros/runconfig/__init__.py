@@ -28,8 +28,9 @@ from crane_ros.runconfig.typed import (
     RunConfig,
     shipped_param_files,
     shipped_parameters,
+    workspace_from_parameters,
 )
 
 __all__ = ['NODE_CLASSES', 'NODE_NAMES', 'RunConfig', 'ScenarioError', 'build',
            'load_param_files', 'origin', 'ros_parameters', 'shipped_param_files',
-           'shipped_parameters']
+           'shipped_parameters', 'workspace_from_parameters']

@@ -35,7 +35,8 @@ from crane_ros.scene import SceneParams
 from crane_ros.validation import Workspace
 
 __all__ = ['NODE_CLASSES', 'NODE_NAMES', 'RunConfig', 'build', 'load_param_files',
-           'origin', 'ros_parameters', 'shipped_param_files', 'shipped_parameters']
+           'origin', 'ros_parameters', 'shipped_param_files', 'shipped_parameters',
+           'workspace_from_parameters']
 
 Sections = dict[str, dict[str, Any]]
 
@@ -184,9 +185,7 @@ def build(sections: Mapping[str, Mapping[str, Any]],
                 built[attr] = from_dict(cls, _values(cls, section), strict=False, base=base)
             except ParameterError as exc:
                 name, reason = parameter_name(exc)
-                raise ScenarioError(key_of(node, name) if name else node,
-                                    f'{reason} ({node} would refuse it)' if name
-                                    else f'{node} would refuse it: {reason}') from None
+                raise ScenarioError(key_of(node, name) if name else node, reason) from None
     return RunConfig(**built)
 
 
@@ -219,3 +218,18 @@ def ros_parameters(config: RunConfig, *, use_sim_time: bool) -> dict[str, dict[s
                     params[f.name] = value
         out[node] = {'ros__parameters': params}
     return out
+
+
+def workspace_from_parameters(params: Mapping[str, Any]) -> Workspace:
+    """The setpoint workspace of a graph from its parameter file (``run_info.yaml``'s
+    ``parameters``: ``{node: {'ros__parameters': {...}}}``), as its controller builds it.
+
+    Raises
+    ------
+    ParameterError, KeyError, TypeError, AttributeError
+        If the file does not hold a valid controller section.
+    """
+    section = params['crane_controller']['ros__parameters']
+    crane = from_dict(CraneParams, _values(CraneParams, section), strict=False)
+    cfg = from_dict(ControllerConfig, _values(ControllerConfig, section), strict=False)
+    return cfg.workspace(crane)
