@@ -90,23 +90,12 @@ def stamp(sec, nsec):
 
 
 def scenario(text: str):
-    """``crane-sil run``'s checks before anything starts: the loader, then the launcher's
-    checks against the merged parameters (overrides, node parameters, workspace)."""
+    """``crane-sil run``'s checks before anything starts: the loader builds the typed run
+    configuration (overrides, node parameters, the setpoint rule) once."""
     def call(tmp):
-        from crane_ros import paths
-        from crane_ros.launcher import graph
-
         path = tmp / 'scenario.yaml'
         path.write_text(text)
-        sc = load_scenario(path)
-        shipped = graph.load_param_files(
-            graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
-        graph.check_overrides(sc, shipped, str(path))
-        draft = graph.build_params(sc, shipped, min_subscribers=0)
-        graph.check_node_parameters(sc, draft, [graph.node_name(k) for k in graph.NODE_KEYS],
-                                    str(path))
-        graph.check_workspace(sc, draft, str(path))
-        return sc
+        return load_scenario(path)
     return call
 
 
@@ -218,7 +207,7 @@ CASES: dict[str, Case] = {
                                 'duration: .*number'),
     'scenario-impossible-cable': Case(
         scenario(GOOD_SCENARIO + 'initial_state: [0, 0, 200.0, 0, 0, 0]\n'), ScenarioError,
-        r'initial_state\[2\]: initial cable length 62.16'),
+        r'initial_state\[2\]: cable length 62.16.* > max_cable_length'),
     'scenario-setpoint-outside-workspace': Case(
         scenario(GOOD_SCENARIO + 'setpoints: [{t: 1, trolley_x: 100.0}]\n'), ScenarioError,
         r'setpoints\[0\].trolley_x: .*workspace'),

@@ -118,14 +118,11 @@ def _scenario(**kw) -> dict:
 def _params_file(tmp_path: Path, scenario: dict, *, min_subscribers: int,
                  bag: Path | None) -> Path:
     """The launcher's merged parameter file for ``scenario`` (shipped config + scenario)."""
-    from crane_ros import paths
     from crane_ros.launcher import graph
     from crane_ros.scenario import parse_scenario
 
     sc = parse_scenario(scenario, 'test')
-    shipped = graph.load_param_files(
-        graph.shipped_param_files(paths.config_dir(), sc.controller.gain_set))
-    params = graph.build_params(sc, shipped, min_subscribers=min_subscribers, bag_path=bag)
+    params = graph.build_params(sc, min_subscribers=min_subscribers, bag_path=bag)
     # No launcher publishes the t = 0 setpoint here: the controller's own parameter does.
     params['crane_controller']['ros__parameters']['initial_target'] = \
         graph.initial_setpoint(sc)

@@ -252,15 +252,24 @@ def _shipped(gain_set='tuned'):
     return graph.load_param_files(graph.shipped_param_files(paths.config_dir(), gain_set))
 
 
+def test_build_params_writes_the_typed_configuration():
+    """The parameter file is the scenario's RunConfig, nothing re-validated or re-merged."""
+    from crane_ros.runconfig import ros_parameters
+    sc = load_scenario(paths.scenario_file('paper_5_1_step'))
+    params = graph.build_params(sc, min_subscribers=0)
+    assert params == ros_parameters(sc.config, use_sim_time=True)
+    assert 'import_module' not in Path(graph.__file__).read_text()   # no string imports
+
+
 def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     sc = load_scenario(paths.scenario_file('paper_5_3_disturbed'))
-    params = graph.build_params(sc, _shipped(), min_subscribers=5,
+    params = graph.build_params(sc, min_subscribers=5,
                                 bag_path=tmp_path / 'bag', run_info_file=tmp_path / 'ri.yaml')
     assert params['/**'] == {'ros__parameters': {'use_sim_time': True}}
     plant = params['crane_plant']['ros__parameters']
     assert plant['mode'] == 'lockstep' and plant['min_subscribers'] == 5
     assert plant['initial_state'] == [0.0, 0.0, 0.0, 0.0, 0.0, 0.01]
-    assert plant['m_c'] == 5000.0   # shared model parameters copied from /**
+    assert plant['m_c'] == 5000.0   # the model's parameters (shared /** in config/)
     ctl = params['crane_controller']['ros__parameters']
     assert ctl['controller_type'] == 'afbhsmc' and ctl['trajectory'] == 'flat'
     # the t = 0 setpoint goes over /crane/setpoint (an empty list is left out of the file)
@@ -281,7 +290,7 @@ def test_build_params_for_the_paper_5_3_scenario(tmp_path):
 def test_build_params_partial_initial_target_holds_the_other_joints():
     sc = load_scenario(paths.scenario_file('operator_cycle'))
     assert graph.initial_setpoint(sc) == [4.0, 3.0, 5.0]   # drum stays at the initial 5 rad
-    params = graph.build_params(sc, _shipped(), min_subscribers=3)
+    params = graph.build_params(sc, min_subscribers=3)
     assert 'pulse_joint' not in params['crane_disturbance']['ros__parameters']  # empty lists
 
 
@@ -289,22 +298,20 @@ def test_scenario_overrides_win_and_unknown_ones_are_refused():
     base = {'name': 'o', 'duration': 5.0, 'parameters': {'crane_plant': {'substeps': 3},
                                                          '/**': {'m_c': 4000.0}}}
     sc = parse_scenario(base)
-    shipped = _shipped()
-    graph.check_overrides(sc, shipped)
-    params = graph.build_params(sc, shipped, min_subscribers=2)
+    params = graph.build_params(sc, min_subscribers=2)
     assert params['crane_plant']['ros__parameters']['substeps'] == 3
     assert params['crane_plant']['ros__parameters']['m_c'] == 4000.0
-    assert params['crane_recorder']['ros__parameters']['m_c'] == 4000.0
-    bad = parse_scenario({**base, 'parameters': {'crane_plant': {'substepz': 3}}})
+    assert params['crane_controller']['ros__parameters']['m_c'] == 4000.0
+    assert 'm_c' not in params['crane_recorder']['ros__parameters']   # not its parameter
     with pytest.raises(ScenarioError) as info:
-        graph.check_overrides(bad, shipped, 'x.yaml')
+        parse_scenario({**base, 'parameters': {'crane_plant': {'substepz': 3}}}, 'x.yaml')
     assert info.value.key == 'parameters.crane_plant.substepz'
     assert 'unknown parameter' in info.value.reason and info.value.file == 'x.yaml'
 
 
 def test_realtime_scenario_has_no_sim_time():
     sc = parse_scenario({'name': 'r', 'duration': 5.0, 'mode': 'realtime'})
-    params = graph.build_params(sc, _shipped(), min_subscribers=2)
+    params = graph.build_params(sc, min_subscribers=2)
     assert params['/**']['ros__parameters']['use_sim_time'] is False
     assert params['crane_plant']['ros__parameters']['mode'] == 'realtime'
     shipped = _shipped()['crane_controller']['lambda1_timeout']
@@ -393,15 +400,15 @@ def test_launcher_pure_modules_do_not_import_rclpy():
      'parameters.crane_plant.substepz', 'unknown parameter'),
     ('name: [x\n', '<top level>', 'not valid YAML'),
     ('name: x\nduration: 5\nparameters: {crane_plant: {substeps: 0}}\n',
-     'parameters.crane_plant.substeps', 'crane_plant would refuse it'),
+     'parameters.crane_plant.substeps', 'must be in [1, 100]'),
     ('name: x\nduration: 5\nparameters: {/**: {m_c: -1.0}}\n', 'parameters./**.m_c',
-     'would refuse it'),
+     'must be > 0'),
     ('name: x\nduration: 5\nsetpoints: [{t: 0, trolley: 100}]\n', 'setpoints[0].trolley_x',
      'workspace'),
     ('name: x\nduration: 5\nsetpoints: [{t: 0, drum: -0.4}]\n', 'setpoints[0].drum_psi',
      'workspace'),
     ('name: x\nduration: 5\ninitial_state: [0, 0, 200, 0, 0, 0]\n', 'initial_state[2]',
-     'model limits'),
+     'max_cable_length'),
 ])
 def test_cli_refuses_bad_scenario_files(tmp_path, capsys, body, key, reason):
     from crane_ros.cli.main import main
@@ -425,8 +432,18 @@ def test_cli_refuses_bad_options(tmp_path, capsys):
     assert not list(tmp_path.glob('*-*')), 'no run directory for a refused domain'
     assert main(['setpoint', '--domain', '5']) == 2
     assert 'at least one target' in capsys.readouterr().err
-    assert main(['setpoint', '--drum', '-3', '--domain', '5']) == 2
-    assert 'whole cable' in capsys.readouterr().err
+    assert main(['setpoint', '--drum', 'nan', '--domain', '5']) == 2
+    assert '--drum: non-finite target nan for drum_psi' in capsys.readouterr().err
+    # with the graph's run directory, its workspace (the one setpoint rule): not sent
+    sc = load_scenario(paths.scenario_file('paper_5_1_step'))
+    run = tmp_path / 'graph'
+    run.mkdir()
+    (run / 'run_info.yaml').write_text(graph.dump_yaml({
+        'ros_domain_id': 5, 'parameters': graph.build_params(sc, min_subscribers=0)}))
+    assert main(['setpoint', '--drum', '-3', '--run', str(run)]) == 1
+    err = capsys.readouterr().err
+    assert 'rejected: target -3.0 for drum_psi outside the workspace [0.4403, 95.6] rad' in err
+    assert 'not sent' in err
 
 
 # ----------------------------------------------------------------------------- integration
@@ -806,8 +823,5 @@ def test_shipped_scenarios_pass_the_pre_start_checks(name):
     from crane_ros.cli.launch import UP_SCENARIO
     sc = (load_scenario(paths.scenario_file(name)) if name
           else parse_scenario(UP_SCENARIO))
-    shipped = _shipped(sc.controller.gain_set)
-    graph.check_overrides(sc, shipped)
-    params = graph.build_params(sc, shipped, min_subscribers=0)
-    graph.check_node_parameters(sc, params, [graph.node_name(k) for k in graph.NODE_KEYS])
-    graph.check_workspace(sc, params)
+    params = graph.build_params(sc, min_subscribers=0)
+    assert set(params) >= {'crane_plant', 'crane_controller', 'crane_disturbance'}

@@ -116,6 +116,12 @@ def test_help_is_written_for_users(capsys):
     assert 'register(subparsers)' not in out        # no developer text
 
 
+def test_setpoint_refuses_a_non_finite_target(capsys):
+    from crane_ros.cli.main import main
+    assert main(['setpoint', '--bridge', 'inf', '--domain', '5']) == 2
+    assert '--bridge: non-finite target inf for bridge_y' in capsys.readouterr().err
+
+
 def test_setpoint_refuses_a_bad_timeout(capsys):
     from crane_ros.cli.main import main
     assert main(['setpoint', '--trolley', '1', '--timeout', 'nan', '--domain', '5']) == 2
@@ -171,9 +177,17 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
                 assert sp.returncode == 0, sp.stdout + sp.stderr + log_path.read_text()[-2000:]
                 assert sp.stdout.startswith(f'accepted: trolley_x={x:g}, '), sp.stdout
                 assert f'target trolley_x={x:g}, bridge_y={0.1 * k:g}, drum_psi=5' in sp.stdout
-            bad = subprocess.run(_cli('setpoint', '--trolley', '100', '--timeout', '60'),
+            local = subprocess.run(_cli('setpoint', '--trolley', '100', '--timeout', '60'),
+                                   env=env, capture_output=True, text=True, timeout=120)
+            # the CLI knows the graph (its run directory): the one setpoint rule, not sent
+            assert local.returncode == 1, local.stdout + local.stderr
+            assert 'outside the workspace [-1, 30] m' in local.stderr
+            assert 'not sent' in local.stderr
+            domain = str(yaml.safe_load(state.read_text())['domain_id'])
+            bad = subprocess.run(_cli('setpoint', '--trolley', '100', '--timeout', '60',
+                                      '--domain', domain),
                                  env=env, capture_output=True, text=True, timeout=120)
-            # refused by the controller (the CLI's own check passes: 100 m is finite)
+            # by the domain alone the CLI cannot know the workspace: the controller refuses
             assert bad.returncode == 1, bad.stdout + bad.stderr
             assert 'rejected' in bad.stderr and 'outside the workspace' in bad.stderr
             assert up.poll() is None, 'a rejected setpoint must not end the graph'

@@ -221,7 +221,6 @@ def test_a_grid_value_given_twice_is_refused():
 ])
 def test_parameter_sections_reach_plant_and_controller_as_in_the_graph(section, plant, model):
     from crane_ros.launcher import graph
-    from crane_ros.paths import config_dir
 
     doc = copy.deepcopy(BASE)
     sp.set_path(doc, f'parameters.{section}.m_c', 6500.0)
@@ -229,8 +228,7 @@ def test_parameter_sections_reach_plant_and_controller_as_in_the_graph(section, 
     setup = engine.sim_setup(sc)
     assert setup.plant.m_c == plant
     assert setup.controller.crane.m_c == model
-    merged = graph.build_params(sc, graph.load_param_files(
-        graph.shipped_param_files(config_dir(), 'tuned')), min_subscribers=0)
+    merged = graph.build_params(sc, min_subscribers=0)
     assert merged['crane_plant']['ros__parameters']['m_c'] == plant
     assert merged['crane_controller']['ros__parameters']['m_c'] == model
 

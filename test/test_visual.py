@@ -369,7 +369,7 @@ def test_launcher_starts_the_scene_when_recording_and_counts_it():
     assert 'scene' not in runner._nodes_for(sc, False)
     assert graph.JOINT_STATE_SUBSCRIPTIONS['scene'] == 1
     wanted = runner._nodes_for(sc, True)
-    params = graph.build_params(sc, {}, min_subscribers=0)
+    params = graph.build_params(sc, min_subscribers=0)
     exp, nodes = runner._expectations(wanted, params)
     assert exp[names.TOPIC_SCENE] == (1, 1) and 'crane_scene' in nodes
     assert graph.parse_layout('plant,controller;recorder,scene')[1] == ('recorder', 'scene')
