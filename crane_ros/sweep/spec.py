@@ -25,8 +25,8 @@ Each random key has its own generator (seeded by ``seed`` and the key), so addin
 not change the draws of the others.
 
 :func:`expand` validates every case document with :func:`crane_ros.scenario.parse_scenario`
-and the launcher's parameter checks before anything runs; a refusal is a :class:`SweepError`
-naming the spec key.
+(every node's parameters, the one setpoint rule) before anything runs; a refusal is a
+:class:`SweepError` naming the spec key.
 """
 
 from __future__ import annotations
