@@ -27,6 +27,7 @@ __all__ = [
     'require_range',
     'require_vector',
     'to_dict',
+    'unset_to_none',
 ]
 
 if typing.TYPE_CHECKING:
@@ -134,6 +135,18 @@ def from_dict(cls: type[T], values: Mapping[str, Any], *, strict: bool = True,
             raise ParameterError(str(exc).replace("parameter '", f"parameter '{prefix}", 1)) \
                 from None
         raise
+
+
+#: Text values that mean "not set" (None) for an optional field (a ROS parameter cannot be
+#: None: ``static_stretch: auto``, ``initial_target: ''``).
+UNSET = ('', 'auto', 'none', 'None')
+
+
+def unset_to_none(hint: Any, value: Any) -> Any:
+    """``value``, or None if the field's type ``hint`` is optional and ``value`` is in UNSET."""
+    if type(None) in typing.get_args(hint) and isinstance(value, str) and value in UNSET:
+        return None
+    return value
 
 
 _NAME = re.compile(r"^parameter '([^']+)':? (.*)$", re.S)

@@ -183,11 +183,17 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
             assert local.returncode == 1, local.stdout + local.stderr
             assert 'outside the workspace [-1, 30] m' in local.stderr
             assert 'not sent' in local.stderr
-            domain = str(yaml.safe_load(state.read_text())['domain_id'])
+            # a graph whose controller parameters the CLI cannot read (its run info without
+            # them): sent, and the controller refuses it
+            info = yaml.safe_load((Path(yaml.safe_load(state.read_text())['run_dir'])
+                                   / 'run_info.yaml').read_text())
+            del info['parameters']['crane_controller']
+            blind = tmp_path / 'blind'
+            blind.mkdir()
+            (blind / 'run_info.yaml').write_text(yaml.safe_dump(info))
             bad = subprocess.run(_cli('setpoint', '--trolley', '100', '--timeout', '60',
-                                      '--domain', domain),
+                                      '--run', str(blind)),
                                  env=env, capture_output=True, text=True, timeout=120)
-            # by the domain alone the CLI cannot know the workspace: the controller refuses
             assert bad.returncode == 1, bad.stdout + bad.stderr
             assert 'rejected' in bad.stderr and 'outside the workspace' in bad.stderr
             assert up.poll() is None, 'a rejected setpoint must not end the graph'

@@ -11,7 +11,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from crane_ros.params import from_dict, ParameterError
+from crane_ros.params import from_dict, ParameterError, unset_to_none
 
 __all__ = ['declare_dataclass', 'set_sim_time', 'use_sim_time']
 
@@ -78,10 +78,7 @@ def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
                 value = node.get_parameter(pname).value
         except Exception as exc:  # rclpy raises several types for a bad override
             raise ParameterError(f"parameter '{pname}': {exc}") from None
-        optional = type(None) in typing.get_args(hint)
-        if optional and value in ('', 'auto', 'none', 'None'):
-            value = None
-        values[f.name] = value
+        values[f.name] = unset_to_none(hint, value)
     return from_dict(cls, values, prefix=prefix)
 
 

@@ -28,7 +28,7 @@ from crane_ros.disturbance import DisturbanceConfig
 from crane_ros.fuzzy import FuzzyParams, TunerNodeParams
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
-from crane_ros.params import from_dict, parameter_name, ParameterError
+from crane_ros.params import from_dict, parameter_name, ParameterError, unset_to_none
 from crane_ros.plant import PlantConfig
 from crane_ros.runconfig.errors import ScenarioError
 from crane_ros.scene import SceneParams
@@ -158,12 +158,7 @@ def _values(cls: type[Any], section: Mapping[str, Any]) -> dict[str, Any]:
     out = {}
     for f in dataclasses.fields(cls):
         if f.init and f.name in section:
-            v = section[f.name]
-            if type(None) in typing.get_args(hints[f.name]) and v in ('', 'auto', 'none',
-                                                                      'None'):
-                v = None
-            out[f.name] = v
-        # an empty list: the node keeps its (empty) default, as in a ROS parameter file
+            out[f.name] = unset_to_none(hints[f.name], section[f.name])
     return out
 
 
