@@ -88,8 +88,9 @@ _TOP_KEYS = ('name', 'description', 'mode', 'duration', 'seed', 'controller', 'i
              'initial_velocity', 'setpoints', 'setpoint_lead', 'disturbance', 'parameters')
 _RANDOM_VEC = ('amplitude_min', 'amplitude_max', 'width_min', 'width_max')
 _RANDOM_KEYS = ('count', *_RANDOM_VEC, 'window_start', 'window_end')
-_CONTROLLER_KEYS = {'type': 'controller_type', 'gain_set': 'gain_set',
-                    'trajectory': 'trajectory'}
+#: ``controller.<key>`` -> the controller node's parameter
+_CONTROLLER_KEYS = {key.split('.')[1]: param for param, key
+                    in typed.SCENARIO_KEYS['crane_controller'].items()}
 
 
 @dataclass(frozen=True)

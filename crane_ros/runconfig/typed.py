@@ -34,7 +34,7 @@ from crane_ros.runconfig.errors import ScenarioError
 from crane_ros.scene import SceneParams
 from crane_ros.validation import Workspace
 
-__all__ = ['NODE_CLASSES', 'NODE_NAMES', 'RunConfig', 'build', 'load_param_files',
+__all__ = ['NODE_CLASSES', 'NODE_NAMES', 'SCENARIO_KEYS', 'RunConfig', 'build', 'load_param_files',
            'origin', 'ros_parameters', 'shipped_param_files', 'shipped_parameters',
            'workspace_from_parameters']
 
@@ -79,6 +79,15 @@ NODE_CLASSES: dict[str, tuple[tuple[str, type[Any]], ...]] = {
 }
 #: Sections a scenario's ``parameters:`` may name (``/**``: every node).
 NODE_NAMES: tuple[str, ...] = ('/**', *NODE_CLASSES)
+#: Node parameters a scenario sets through its own keys: node -> {parameter: scenario key}.
+SCENARIO_KEYS: dict[str, dict[str, str]] = {
+    'crane_plant': {'mode': 'mode', 'initial_state': 'initial_state',
+                    'initial_velocity': 'initial_velocity'},
+    'crane_controller': {'controller_type': 'controller.type',
+                         'gain_set': 'controller.gain_set',
+                         'trajectory': 'controller.trajectory'},
+    'crane_disturbance': {'seed': 'seed', 'lead_time': 'disturbance.lead_time'},
+}
 
 
 def fields_of(node: str) -> set[str]:
@@ -135,14 +144,7 @@ def origin(node: str, name: str, parameters: Mapping[str, Mapping[str, Any]]) ->
     for section in (node, '/**'):
         if base in parameters.get(section, {}):
             return f'parameters.{section}.{name}'
-    scenario_keys = {
-        'crane_plant': {'mode': 'mode', 'initial_state': 'initial_state',
-                        'initial_velocity': 'initial_velocity'},
-        'crane_controller': {'controller_type': 'controller.type',
-                             'gain_set': 'controller.gain_set',
-                             'trajectory': 'controller.trajectory'},
-        'crane_disturbance': {'seed': 'seed', 'lead_time': 'disturbance.lead_time'},
-    }.get(node, {})
+    scenario_keys = SCENARIO_KEYS.get(node, {})
     if base in scenario_keys:
         return scenario_keys[base] + index
     if node == 'crane_disturbance' and base.startswith('pulse_'):
