@@ -487,5 +487,5 @@ def test_a_setpoint_at_the_workspace_edge_does_not_fault_the_model(tmp_path, ros
                                '--no-analysis', '--progress', 'plain'),
                           env=rosenv, capture_output=True, text=True, timeout=180)
     text = proc.stdout + proc.stderr
-    assert 'outside the controller workspace' not in text, text
+    assert 'outside the workspace' not in text, text
     assert proc.returncode == 0, text
