@@ -63,7 +63,7 @@ TARGETS = {
     'rate_hz': 999.0, 'period_p99_ms': 1.1, 'late_pct': 0.1, 'cpu_cores': 1.2,
     'lockstep_steps_s': 2000.0, 'lockstep_vs_echo': 0.75,
 }
-SCHED_ENV = 'CRANE_SCHED_PRIORITY'   # = crane_ros.nodes.common.SCHED_PRIORITY_ENV
+SCHED_ENV = 'CRANE_SCHED_PRIORITY'   # = crane_ros.nodes.sched.SCHED_PRIORITY_ENV
 _SKIP_S = 1.0          # left out at the start of a window (discovery, JIT of caches, GC)
 _TCK = os.sysconf('SC_CLK_TCK')
 
@@ -300,7 +300,8 @@ def _echo_nodes(keys: Sequence[str], steps: int) -> list:
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from crane_ros import names
-    from crane_ros.nodes.common import make_joint_state, ns_to_stamp, QOS_DEFAULT, stamp_to_ns
+    from crane_ros.nodes.messages import make_joint_state, ns_to_stamp, stamp_to_ns
+    from crane_ros.nodes.qos import QOS_DEFAULT
 
     class EchoPlant(Node):
         sched_boost = 1   # like the real plant
@@ -485,7 +486,7 @@ def _echo_nodes(keys: Sequence[str], steps: int) -> list:
 
 
 def _echo_main(keys: Sequence[str], steps: int, ros_args: list[str]) -> int:
-    from crane_ros.nodes.common import run_nodes
+    from crane_ros.nodes.spin import run_nodes
     return run_nodes(_echo_nodes(keys, steps), args=['echo', *ros_args])
 
 

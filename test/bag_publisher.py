@@ -96,7 +96,7 @@ def main() -> int:
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
 
-    from crane_ros.nodes.common import QOS_DEFAULT, QOS_SETPOINT
+    from crane_ros.nodes.qos import QOS_DEFAULT, QOS_SETPOINT
     from crane_ros.nodes.recorder_node import msg_class
 
     ap = argparse.ArgumentParser(description=__doc__)

@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crane_ros import names
-from crane_ros.bag import cdr
+from crane_ros import cdr, names
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.writer import BagWriter
 

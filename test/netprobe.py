@@ -17,7 +17,8 @@ def main() -> int:
     from sensor_msgs.msg import JointState
 
     from crane_ros import model, names
-    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
+    from crane_ros.nodes.messages import make_joint_state
+    from crane_ros.nodes.qos import QOS_DEFAULT
 
     mode, arg = sys.argv[1], float(sys.argv[2])
     rclpy.init()

@@ -58,7 +58,7 @@ def setpoint(n, v):
 
 def command(n, v):
     """The plant's command handler: raw CDR bytes -> decode -> joint_vector."""
-    from crane_ros.nodes.common import decode_joint_state, encode_joint_state
+    from crane_ros.cdr import decode_joint_state, encode_joint_state
 
     def call(tmp):
         msg = decode_joint_state(encode_joint_state(7 * 10**6, n, effort=v))
@@ -67,7 +67,7 @@ def command(n, v):
 
 
 def raw_command(data: bytes):
-    from crane_ros.nodes.common import decode_joint_state
+    from crane_ros.cdr import decode_joint_state
 
     def call(tmp):
         msg = decode_joint_state(data)

@@ -11,8 +11,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import names
-from crane_ros.bag import cdr
+from crane_ros import cdr, names
 from crane_ros.bag.metadata import BagFormatError, QosSpec
 from crane_ros.bag.reader import (
     _to_arrays,

@@ -8,8 +8,7 @@ from bag_synth import write_synthetic_bag
 import pytest
 import yaml
 
-from crane_ros import names
-from crane_ros.bag import cdr
+from crane_ros import cdr, names
 from crane_ros.bag.metadata import BagFormatError
 from crane_ros.bag.reader import McapScan, read_raw
 from crane_ros.bag.recording import contract_qos

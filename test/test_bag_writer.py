@@ -12,8 +12,7 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from crane_ros import names
-from crane_ros.bag import cdr
+from crane_ros import cdr, names
 from crane_ros.bag.metadata import QosSpec
 from crane_ros.bag.reader import McapScan, read_raw
 from crane_ros.bag.recording import contract_qos

@@ -1,4 +1,4 @@
-"""Raw CDR helpers of nodes/common.py against rclpy's own (de)serialisation.
+"""Raw CDR helpers of crane_ros/cdr.py against rclpy's own (de)serialisation.
 
 rmw_fastrtps leaves padding bytes uninitialised and may append bytes, so equality is checked
 through deserialisation in both directions, not byte by byte.
@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from crane_ros.nodes.common import (
+from crane_ros.cdr import (
     decode_joint_state,
     decode_vector3_stamped,
     encode_clock,
@@ -25,10 +25,8 @@ from crane_ros.nodes.common import (
     encode_joint_state,
     encode_point_stamped,
     JointStateEncoder,
-    make_joint_state,
-    ns_to_stamp,
-    stamp_to_ns,
 )
+from crane_ros.nodes.messages import make_joint_state, ns_to_stamp, stamp_to_ns
 
 stamps = st.integers(min_value=0, max_value=2 ** 31 * 1_000_000_000 - 1)
 floats = st.floats(allow_nan=True, allow_infinity=True)
@@ -106,7 +104,7 @@ def test_clock(stamp):
 def test_sched_priority_bad_or_off_values_change_nothing(value, monkeypatch):
     import os
 
-    from crane_ros.nodes import common
+    from crane_ros.nodes import sched as common
 
     calls = []
     monkeypatch.setattr(os, 'sched_setscheduler', lambda *a: calls.append(a))
@@ -117,7 +115,7 @@ def test_sched_priority_bad_or_off_values_change_nothing(value, monkeypatch):
 def test_sched_priority_applies_to_every_thread_and_survives_refusal(monkeypatch):
     import os
 
-    from crane_ros.nodes import common
+    from crane_ros.nodes import sched as common
 
     calls = []
     monkeypatch.setattr(os, 'sched_setscheduler',

@@ -37,7 +37,7 @@ def _graph_cmd(nodes, *params: str, gain_set: str = 'tuned', subscribers: int = 
 
 
 def _setpoint(names_, positions, stamp_ns=0):
-    from crane_ros.nodes.common import make_joint_state
+    from crane_ros.nodes.messages import make_joint_state
     return make_joint_state(stamp_ns, names_, position=positions)
 
 
@@ -50,7 +50,7 @@ def step_run(tmp_path_factory):
     from std_msgs.msg import Float64MultiArray, String
 
     from crane_ros import names
-    from crane_ros.nodes.common import QOS_SETPOINT
+    from crane_ros.nodes.qos import QOS_SETPOINT
 
     tmp = tmp_path_factory.mktemp('ctl')
     env = ros_env(tmp)
@@ -200,7 +200,7 @@ def test_paper_gains_fault_explicitly(rosenv, procs):
     from std_msgs.msg import String
 
     from crane_ros import names
-    from crane_ros.nodes.common import QOS_SETPOINT
+    from crane_ros.nodes.qos import QOS_SETPOINT
 
     with GraphProbe(rosenv) as probe:
         sp = probe.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
@@ -221,7 +221,7 @@ def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
     from std_msgs.msg import String
 
     from crane_ros import names
-    from crane_ros.nodes.common import QOS_SETPOINT
+    from crane_ros.nodes.qos import QOS_SETPOINT
 
     with GraphProbe(rosenv) as probe:
         sp = probe.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)

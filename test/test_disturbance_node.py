@@ -14,7 +14,8 @@ def test_edges_published_with_stamps_relative_to_first_state(rosenv, procs):
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
-    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
+    from crane_ros.nodes.messages import make_joint_state
+    from crane_ros.nodes.qos import QOS_DEFAULT
 
     t0 = 5_000_000_000  # stamp of the "first state"
     with GraphProbe(rosenv) as probe:

@@ -96,7 +96,7 @@ def _check_bag_valid(bag: Path) -> dict[str, int]:
 
 
 def _js(data: bytes):
-    from crane_ros.nodes.common import decode_joint_state
+    from crane_ros.cdr import decode_joint_state
     return decode_joint_state(data)
 
 

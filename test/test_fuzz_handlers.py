@@ -173,7 +173,7 @@ def test_stamp_join_bounded_and_pairs_equal_stamps(events, max_pending):
 
 # ----------------------------------------------------------------------------- CDR helpers
 
-ros = pytest.importorskip  # the CDR helpers live in nodes/common, which imports rclpy
+ros = pytest.importorskip  # the CDR helpers (crane_ros.cdr)
 
 
 @FUZZ
@@ -182,7 +182,7 @@ ros = pytest.importorskip  # the CDR helpers live in nodes/common, which imports
 @example(b'\x00\x01\x00\x00')
 @example(b'\x00\x01\x00\x00' + b'\xff' * 40)
 def test_decode_joint_state_of_any_bytes_is_data_or_value_error(data):
-    common = ros('crane_ros.nodes.common')
+    common = ros('crane_ros.cdr')
     try:
         msg = common.decode_joint_state(data)
     except ValueError:
@@ -205,7 +205,7 @@ def encoded_commands(draw):
 def test_command_path_round_trip_and_mutations(cmd, data):
     """encode -> decode is exact; a mutated or cut message is data or ValueError, and the
     plant's joint_vector then accepts finite efforts only."""
-    common = ros('crane_ros.nodes.common')
+    common = ros('crane_ros.cdr')
     stamp, n, (pos, vel, eff) = cmd
     raw = common.encode_joint_state(stamp, n, pos, vel, eff)
     msg = common.decode_joint_state(raw)

@@ -120,7 +120,8 @@ def test_node_joins_by_stamp_and_publishes_lambda1(rosenv, procs, tmp_path):
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
-    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
+    from crane_ros.nodes.messages import make_joint_state
+    from crane_ros.nodes.qos import QOS_DEFAULT
 
     n = 40
     bad = {7: 'nan', 13: 'short', 21: 'names', 30: 'inf_ref'}

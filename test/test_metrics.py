@@ -232,7 +232,7 @@ def test_metrics_module_is_pure():
     import sys
     code = ('import sys, crane_ros.metrics, crane_ros.plots, crane_ros.bag.reader, '
             'crane_ros.bag.writer, crane_ros.bag.reindex, crane_ros.bag.recording, '
-            'crane_ros.bag.cdr, crane_ros.analysis, crane_ros.cli.analysis; '
+            'crane_ros.cdr, crane_ros.analysis, crane_ros.cli.analysis; '
             'assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
 

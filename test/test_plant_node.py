@@ -28,7 +28,8 @@ def _run_lockstep(rosenv, procs, steps, *, nan_steps=(), disturbance=None):
     from sensor_msgs.msg import JointState
 
     from crane_ros import model, names
-    from crane_ros.nodes.common import make_joint_state, QOS_DEFAULT
+    from crane_ros.nodes.messages import make_joint_state
+    from crane_ros.nodes.qos import QOS_DEFAULT
 
     p = model.CraneParams()
     u_hold = model.holding_torque([0, 0, PSI0, 0, 0, 0], p)

@@ -384,7 +384,7 @@ def test_scene_node_draws_the_published_states_at_its_rate(rosenv, procs, tmp_pa
     from sensor_msgs.msg import JointState
     from visualization_msgs.msg import MarkerArray
 
-    from crane_ros.nodes.common import QOS_PUBLISH_DEEP
+    from crane_ros.nodes.qos import QOS_PUBLISH_DEEP
 
     with GraphProbe(rosenv) as probe:
         got = probe.collect(MarkerArray, names.TOPIC_SCENE)

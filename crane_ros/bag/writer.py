@@ -30,8 +30,8 @@ import yaml
 
 from crane_ros import __version__
 from crane_ros.bag import metadata as md
-from crane_ros.bag.cdr import stamp_from_cdr
 from crane_ros.bag.msgdefs import message_definition, type_hash
+from crane_ros.cdr import stamp_from_cdr
 
 __all__ = [
     'COMPRESSIONS',

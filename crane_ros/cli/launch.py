@@ -348,7 +348,7 @@ def _graph_stamp(c: _Client, timeout: float) -> int | None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from crane_ros.bag.cdr import stamp_from_cdr
+    from crane_ros.cdr import stamp_from_cdr
 
     seen: list[int] = []
 
@@ -395,7 +395,8 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from crane_ros.nodes.common import make_joint_state, QOS_SETPOINT, stamp_to_ns
+    from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
+    from crane_ros.nodes.qos import QOS_SETPOINT
 
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
     where = f'ROS_DOMAIN_ID {domain_id}'
@@ -484,7 +485,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
 
-    from crane_ros.nodes.common import stamp_to_ns
+    from crane_ros.nodes.messages import stamp_to_ns
 
     latest: dict[str, JointState] = {}
     with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:

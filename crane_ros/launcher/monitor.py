@@ -38,15 +38,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from crane_ros import names
-from crane_ros.bag.cdr import stamp_from_cdr
+from crane_ros.cdr import stamp_from_cdr
 from crane_ros.diagnostics import parse_plant, PLANT_STATUS_NAME, PlantReport
-from crane_ros.nodes.common import (
-    make_joint_state,
-    QOS_LATCHED,
-    QOS_SETPOINT,
-    QOS_TARGET,
-    stamp_to_ns,
-)
+from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
+from crane_ros.nodes.qos import QOS_LATCHED, QOS_SETPOINT, QOS_TARGET
 
 __all__ = [
     'RECOVERABLE',

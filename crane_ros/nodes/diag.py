@@ -11,7 +11,7 @@ from rclpy.node import Node
 
 from crane_ros import names
 from crane_ros.diagnostics import DIAGNOSTICS_PERIOD, Status
-from crane_ros.nodes.common import QOS_DEFAULT
+from crane_ros.nodes.qos import QOS_DEFAULT
 
 __all__ = ['DiagnosticsPublisher', 'to_message']
 

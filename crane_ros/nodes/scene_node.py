@@ -5,7 +5,7 @@ visualization_msgs/MarkerArray (rails, bridge, trolley, cable, payload; geometry
 of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
 
 Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
-second node that no executor spins (:func:`crane_ros.nodes.common.create_polled_subscription`);
+second node that no executor spins (:func:`crane_ros.nodes.polling.create_polled_subscription`);
 a steady-clock timer at the scene rate takes what arrived, reads only the stamps,
 decodes just the states it draws and publishes packed CDR (about 0.3 ms a scene, about 1 %
 of a core at 40 Hz; rclpy's Marker messages cost 3-7 times that). Its subscriptions keep
@@ -30,17 +30,14 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from crane_ros import names
-from crane_ros.bag.cdr import stamp_from_cdr
+from crane_ros.cdr import stamp_from_cdr
 from crane_ros.nodes import local
-from crane_ros.nodes.common import (
-    create_polled_subscription,
-    declare_dataclass,
-    ns_to_stamp,
-    QOS_DEFAULT,
-    run_nodes,
-    take_all,
-)
 from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.messages import ns_to_stamp
+from crane_ros.nodes.parameters import declare_dataclass
+from crane_ros.nodes.polling import create_polled_subscription, take_all
+from crane_ros.nodes.qos import QOS_DEFAULT
+from crane_ros.nodes.spin import run_nodes
 from crane_ros.scene import (
     CONTRACT_TO_CRANE,
     encode_marker_array,
