@@ -7,38 +7,23 @@ The scripts run as ``python bench/<name>.py``: this folder is on ``sys.path`` by
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-import importlib.util
 import os
 from pathlib import Path
-import sys
 import tempfile
 import time
 from types import ModuleType
 
 import numpy as np
 
+from crane_ros._scripts import load_file
+
 TEST_DIR = Path(__file__).resolve().parent.parent / 'test'
 
 
 def load_test_helper(name: str) -> ModuleType:
-    """Import the test helper ``test/<name>.py`` (e.g. ``bag_synth``) by its path.
-
-    The test helpers are not installed; loading the one file keeps ``test/`` off ``sys.path``,
-    so every other import still resolves to the installed package.
-    """
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, TEST_DIR / f'{name}.py')
-    if spec is None or spec.loader is None:
-        raise ImportError(f'no test helper {name!r} in {TEST_DIR}')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # before exec: dataclasses look their module up there
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[name]
-        raise
-    return module
+    """Import the test helper ``test/<name>.py`` (e.g. ``bag_synth``) by its path
+    (:func:`crane_ros._scripts.load_file`: ``test/`` stays off ``sys.path``)."""
+    return load_file(TEST_DIR / f'{name}.py', name)
 
 
 def time_calls(fn: Callable[[], object], n: int = 3000, warmup: int = 200) -> np.ndarray:
