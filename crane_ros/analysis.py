@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from crane_ros import names
-from crane_ros.bag.reader import bag_info, BagData, check_bag, load_bag
+from crane_ros.bag.arrays import BagData
+from crane_ros.bag.reader import bag_info, check_bag, load_bag
 from crane_ros.metrics import metric_table, run_deviation, run_metrics
 from crane_ros.params import ParameterError
 

@@ -4,7 +4,7 @@ Nodes publish bytes (``Publisher.publish(bytes)``) and take raw subscriptions, w
 rclpy's Python message objects and their C conversion: building + publishing a JointState
 costs about 20 us, packing its CDR with one precompiled ``struct`` and publishing the bytes
 about 3 us; deserialising one costs about 23 us, parsing it here about 3 us. The bag reader
-(:mod:`crane_ros.bag.reader`) walks the same layout with :class:`Cursor` to find the float64
+(:mod:`crane_ros.bag.arrays`) walks the same layout with :class:`Cursor` to find the float64
 runs of a whole topic at once, and synthetic bags (tests, benchmarks) use the padded builders
 (:func:`joint_state`, ...).
 

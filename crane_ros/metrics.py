@@ -6,7 +6,7 @@ final target), swing (per axis and as the spatial cable angle) and axial-oscilla
 input effort and chattering (total variation), Manhattan norms of the sliding surfaces, the
 deviation a disturbance causes between two runs, and late / missed command counts from the
 log times (real time; in lock-step only the recorder's receive lag, named so).
-:func:`run_metrics` gathers them all from a :class:`crane_ros.bag.reader.BagData`; the targets
+:func:`run_metrics` gathers them all from a :class:`crane_ros.bag.arrays.BagData`; the targets
 come from the bag (``/crane/target``, else ``/crane/setpoint``).
 """
 
@@ -552,7 +552,7 @@ def _nan_dict(keys: Sequence[str]) -> dict[str, float]:
 
 
 def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetrics:
-    """Compute every metric of a loaded bag (:class:`crane_ros.bag.reader.BagData`).
+    """Compute every metric of a loaded bag (:class:`crane_ros.bag.arrays.BagData`).
 
     Targets per actuated axis from :func:`target_changes` (``/crane/target``, else
     ``/crane/setpoint``, else the run info of an old bag); each change of an axis's target is

@@ -423,7 +423,7 @@ def plot_runs(runs: Mapping[str, Any], out_dir: Path, *, prefix: str = '',
     Parameters
     ----------
     runs
-        Label -> :class:`crane_ros.bag.reader.BagData`.
+        Label -> :class:`crane_ros.bag.arrays.BagData`.
     out_dir
         Created if missing.
     prefix

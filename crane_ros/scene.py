@@ -19,7 +19,7 @@ import dataclasses
 import math
 import struct
 
-from crane_ros.bag.reader import decode_cdr_layout
+from crane_ros.bag.arrays import decode_cdr_layout
 from crane_ros.params import ParameterError, require_positive, require_range, require_vector
 
 __all__ = [

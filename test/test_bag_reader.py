@@ -12,16 +12,9 @@ import numpy as np
 import pytest
 
 from crane_ros import cdr, names
+from crane_ros.bag.arrays import _to_arrays, hold, join_on_stamp
 from crane_ros.bag.metadata import BagFormatError, QosSpec
-from crane_ros.bag.reader import (
-    _to_arrays,
-    bag_info,
-    hold,
-    join_on_stamp,
-    load_bag,
-    read_messages,
-    read_raw,
-)
+from crane_ros.bag.reader import bag_info, load_bag, read_messages, read_raw
 from crane_ros.bag.writer import BagWriter
 
 

@@ -10,9 +10,10 @@ import yaml
 
 from crane_ros import cdr, names
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.bag.reader import McapScan, read_raw
+from crane_ros.bag.reader import read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.reindex import reindex
+from crane_ros.bag.scan import McapScan
 from crane_ros.bag.writer import BagWriter
 
 

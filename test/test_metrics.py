@@ -12,7 +12,7 @@ from scipy.optimize import brentq
 
 from crane_ros import metrics as M
 from crane_ros import names
-from crane_ros.bag.reader import BagData, TopicData
+from crane_ros.bag.arrays import BagData, TopicData
 from crane_ros.params import ParameterError
 
 

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import names
-from crane_ros.bag import BagFormatError, cdr, load_bag, RunArrays
+from crane_ros import cdr, names
+from crane_ros.bag import BagFormatError, load_bag, RunArrays
 from crane_ros.bag.dataset import (
     controller_name,
     disturbance_windows,

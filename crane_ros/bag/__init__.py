@@ -6,17 +6,10 @@ See ``../shared/DESIGN.md`` section 6 for the contract. For your own analysis sc
 :func:`crane_ros.bag.reader.load_bag` (:func:`load_topics`).
 """
 
+from crane_ros.bag.arrays import BagData, TopicData
 from crane_ros.bag.dataset import load_bag, RunArrays
 from crane_ros.bag.metadata import BagFormatError, QosSpec
-from crane_ros.bag.reader import (
-    bag_info,
-    BagData,
-    BagInfo,
-    RawMessage,
-    read_messages,
-    read_raw,
-    TopicData,
-)
+from crane_ros.bag.reader import bag_info, BagInfo, RawMessage, read_messages, read_raw
 from crane_ros.bag.reader import load_bag as load_topics
 from crane_ros.bag.writer import BagExistsError, BagWriter
 

@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from crane_ros import names
+from crane_ros.bag.arrays import BagData, hold, join_on_stamp, TopicData
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.bag.reader import bag_info, BagData, hold, join_on_stamp, TopicData
+from crane_ros.bag.reader import bag_info
 from crane_ros.bag.reader import load_bag as load_topics
 
 __all__ = [
@@ -283,7 +284,7 @@ class RunArrays:
     effort_limit
         Saturation limits (:func:`effort_limits`) or ``None``.
     topics
-        The per-topic arrays (:class:`crane_ros.bag.reader.BagData`).
+        The per-topic arrays (:class:`crane_ros.bag.arrays.BagData`).
     """
 
     path: Path

@@ -19,7 +19,8 @@ from mcap.writer import CompressionType, Writer
 
 from crane_ros import __version__
 from crane_ros.bag import metadata as md
-from crane_ros.bag.reader import McapScan, resolve_bag
+from crane_ros.bag.reader import resolve_bag
+from crane_ros.bag.scan import McapScan
 
 __all__ = ['ReindexReport', 'reindex']
 
@@ -49,6 +50,90 @@ class ReindexReport:
         return text
 
 
+class _Rewrite:
+    """Copy what a :class:`McapScan` finds into a new, complete MCAP file (one pass)."""
+
+    def __init__(self, scan: McapScan, writer: Writer) -> None:
+        self.scan = scan
+        self.writer = writer
+        self.started = False
+        self.schema_map: dict[int, int] = {}
+        self.channel_map: dict[int, int] = {}
+        self.counts: dict[int, int] = {}
+        self.start: int | None = None
+        self.end = 0
+        self.n_meta = self.n_att = 0
+
+    def ensure_started(self) -> None:
+        if not self.started:
+            self.writer.start(profile=self.scan.profile or 'ros2',
+                              library=self.scan.library or f'crane_ros {__version__} reindex')
+            self.started = True
+
+    def ensure_channel(self, cid: int) -> int | None:
+        if cid in self.channel_map:
+            return self.channel_map[cid]
+        ch = self.scan.channels.get(cid)
+        if ch is None:
+            return None
+        if ch.schema_id and ch.schema_id not in self.schema_map:
+            s = self.scan.schemas.get(ch.schema_id)
+            if s is None:
+                return None
+            self.schema_map[ch.schema_id] = self.writer.register_schema(s.name, s.encoding,
+                                                                        s.data)
+        self.channel_map[cid] = self.writer.register_channel(
+            ch.topic, ch.message_encoding, self.schema_map.get(ch.schema_id, 0), ch.metadata)
+        return self.channel_map[cid]
+
+    def copy_records(self) -> None:
+        """Metadata (but the old ``rosbag2`` record) and attachments found so far."""
+        while self.n_meta < len(self.scan.metadata):
+            name, meta = self.scan.metadata[self.n_meta]
+            if name != 'rosbag2':
+                self.writer.add_metadata(name, meta)
+            self.n_meta += 1
+        while self.n_att < len(self.scan.attachments):
+            name, media, blob = self.scan.attachments[self.n_att]
+            self.writer.add_attachment(0, 0, name, media, blob)
+            self.n_att += 1
+
+    def message(self, cid: int, seq: int, lt: int, pt: int, data: bytes) -> None:
+        self.ensure_started()
+        self.copy_records()
+        new = self.ensure_channel(cid)
+        if new is None:
+            return
+        self.writer.add_message(new, lt, data, pt, seq)
+        self.counts[cid] = self.counts.get(cid, 0) + 1
+        self.start = lt if self.start is None else min(self.start, lt)
+        self.end = max(self.end, lt)
+
+    def finish(self, mcap: Path) -> dict[str, object]:
+        """Write the rest, the new ``rosbag2`` metadata record and the summary; return the
+        ``metadata.yaml`` content."""
+        scan = self.scan
+        if scan.profile and scan.profile != 'ros2':
+            raise md.BagFormatError(f'{mcap}: profile {scan.profile!r} is not ros2')
+        self.ensure_started()
+        self.copy_records()
+        for cid in scan.channels:
+            self.ensure_channel(cid)
+        topics = []
+        for cid, ch in scan.channels.items():
+            s = scan.schemas.get(ch.schema_id)
+            topics.append(md.TopicInfo(
+                ch.topic, s.name if s else '', ch.metadata.get('offered_qos_profiles', ''),
+                ch.metadata.get('topic_type_hash', ''), self.counts.get(cid, 0)))
+        meta = md.build_metadata(mcap.name, topics, self.start or 0, self.end,
+                                 custom_data={'crane_ros_version': __version__,
+                                              'reindexed': 'true'})
+        self.writer.add_metadata('rosbag2', {'serialized_metadata': md.metadata_to_yaml(meta),
+                                             'ROS_DISTRO': md.ROS_DISTRO})
+        self.writer.finish()
+        return meta
+
+
 def reindex(bag: Path, *, compression: str = 'zstd', keep_original: bool = False,
             chunk_size: int = 1024 * 1024) -> ReindexReport:
     """Rebuild ``metadata.yaml`` and the MCAP summary of ``bag``.
@@ -72,78 +157,12 @@ def reindex(bag: Path, *, compression: str = 'zstd', keep_original: bool = False
     bag_dir, mcap = resolve_bag(bag)
     scan = McapScan(mcap, tolerant=True)
     tmp = mcap.with_name(mcap.name + '.reindex')
-    counts: dict[int, int] = {}
-    start, end = None, 0
     with open(tmp, 'wb') as f:
-        writer = Writer(f, chunk_size=chunk_size, compression=_COMP[compression])
-        started = False
-        schema_map: dict[int, int] = {}
-        channel_map: dict[int, int] = {}
-
-        def ensure_started() -> None:
-            nonlocal started
-            if not started:
-                writer.start(profile=scan.profile or 'ros2',
-                             library=scan.library or f'crane_ros {__version__} reindex')
-                started = True
-
-        def ensure_channel(cid: int) -> int | None:
-            if cid in channel_map:
-                return channel_map[cid]
-            ch = scan.channels.get(cid)
-            if ch is None:
-                return None
-            if ch.schema_id and ch.schema_id not in schema_map:
-                s = scan.schemas.get(ch.schema_id)
-                if s is None:
-                    return None
-                schema_map[ch.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
-            channel_map[cid] = writer.register_channel(
-                ch.topic, ch.message_encoding, schema_map.get(ch.schema_id, 0), ch.metadata)
-            return channel_map[cid]
-
-        n_meta = n_att = 0
+        rw = _Rewrite(scan, Writer(f, chunk_size=chunk_size, compression=_COMP[compression]))
         try:
             for cid, seq, lt, pt, data in scan.messages():
-                ensure_started()
-                while n_meta < len(scan.metadata):
-                    name, meta = scan.metadata[n_meta]
-                    if name != 'rosbag2':
-                        writer.add_metadata(name, meta)
-                    n_meta += 1
-                while n_att < len(scan.attachments):
-                    name, media, blob = scan.attachments[n_att]
-                    writer.add_attachment(0, 0, name, media, blob)
-                    n_att += 1
-                new = ensure_channel(cid)
-                if new is None:
-                    continue
-                writer.add_message(new, lt, data, pt, seq)
-                counts[cid] = counts.get(cid, 0) + 1
-                start = lt if start is None else min(start, lt)
-                end = max(end, lt)
-            if scan.profile and scan.profile != 'ros2':
-                raise md.BagFormatError(f'{mcap}: profile {scan.profile!r} is not ros2')
-            ensure_started()
-            for name, meta in scan.metadata[n_meta:]:
-                if name != 'rosbag2':
-                    writer.add_metadata(name, meta)
-            for name, media, blob in scan.attachments[n_att:]:
-                writer.add_attachment(0, 0, name, media, blob)
-            for cid in scan.channels:
-                ensure_channel(cid)
-            topics = []
-            for cid, ch in scan.channels.items():
-                s = scan.schemas.get(ch.schema_id)
-                topics.append(md.TopicInfo(
-                    ch.topic, s.name if s else '', ch.metadata.get('offered_qos_profiles', ''),
-                    ch.metadata.get('topic_type_hash', ''), counts.get(cid, 0)))
-            meta = md.build_metadata(mcap.name, topics, start or 0, end,
-                                     custom_data={'crane_ros_version': __version__,
-                                                  'reindexed': 'true'})
-            writer.add_metadata('rosbag2', {'serialized_metadata': md.metadata_to_yaml(meta),
-                                            'ROS_DISTRO': md.ROS_DISTRO})
-            writer.finish()
+                rw.message(cid, seq, lt, pt, data)
+            meta = rw.finish(mcap)
         except BaseException:
             f.close()
             tmp.unlink(missing_ok=True)
@@ -156,9 +175,10 @@ def reindex(bag: Path, *, compression: str = 'zstd', keep_original: bool = False
     if not keep_original:
         orig.unlink()
     md.write_metadata(bag_dir, meta)
-    by_topic = {scan.channels[c].topic: n for c, n in counts.items()}
+    by_topic = {scan.channels[c].topic: n for c, n in rw.counts.items()}
     for ch in scan.channels.values():
         by_topic.setdefault(ch.topic, 0)
-    report = ReindexReport(bag_dir, sum(counts.values()), by_topic, scan.complete, scan.error)
+    report = ReindexReport(bag_dir, sum(rw.counts.values()), by_topic, scan.complete,
+                           scan.error)
     _LOG.info('%s', report.summary())
     return report

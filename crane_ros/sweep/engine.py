@@ -13,7 +13,7 @@
 * ``engine='graph'``: ``crane-sil run CASE.yaml --mode lockstep`` in a subprocess (its own
   free ``ROS_DOMAIN_ID``, recording); metrics from the bag.
 
-Both compute the figures with :func:`case_metrics` on a :class:`crane_ros.bag.reader.BagData`
+Both compute the figures with :func:`case_metrics` on a :class:`crane_ros.bag.arrays.BagData`
 (a simulation is turned into one by :func:`sim_bag`), i.e. with the same
 :func:`crane_ros.metrics.run_metrics` as ``crane-sil analyze``.
 """
@@ -189,20 +189,20 @@ def sim_setup(sc: Scenario) -> SimSetup:
 
 def _topic(topic: str, msgtype: str, stamp: np.ndarray, names_: Sequence[str] = (),
            **fields: Any) -> Any:
-    from crane_ros.bag.reader import TopicData
+    from crane_ros.bag.arrays import TopicData
 
     stamp = np.asarray(stamp, dtype=np.int64)
     return TopicData(topic, msgtype, stamp.copy(), stamp, tuple(names_), dict(fields))
 
 
 def sim_bag(res: Any, sc: Scenario) -> Any:
-    """A :class:`~crane_ros.bag.reader.BagData` of a :class:`~crane_ros.simulate.SimResult`.
+    """A :class:`~crane_ros.bag.arrays.BagData` of a :class:`~crane_ros.simulate.SimResult`.
 
     Holds what a lock-step bag of the run would hold for the metrics: joint and swing states
     (stamp ``k`` ms), the applied efforts, the reference, the surfaces, the scenario's
     setpoints (stamped at their time) and the fault text; log time = stamp (no latency).
     """
-    from crane_ros.bag.reader import BagData
+    from crane_ros.bag.arrays import BagData
 
     n = len(res.t)
     stamp = np.rint(np.asarray(res.t) * 1e9).astype(np.int64)
@@ -249,7 +249,7 @@ def trim_bag(data: Any, t_end: float) -> Any:
     A graph runs a few steps past its duration while it stops; trimming both a bag and a
     simulation to the scenario's duration makes their figures comparable sample for sample.
     """
-    from crane_ros.bag.reader import BagData, TopicData
+    from crane_ros.bag.arrays import BagData, TopicData
 
     limit = int(data.t0_ns) + round(t_end * 1e9)
     topics = {}
