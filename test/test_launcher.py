@@ -760,7 +760,7 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
 ])
 def test_exit_messages_name_node_process_and_reason(code, log, expected):
     from crane_ros.launcher.process import ChildExit
-    from crane_ros.launcher.runner import _describe
+    from crane_ros.launcher.report import describe as _describe
     spec = ProcessSpec('plant_controller', ('x',), ('crane_plant', 'crane_controller'))
     text = _describe(ChildExit(spec, 42, code, False, log))
     assert text.startswith('crane_plant + crane_controller (process plant_controller), pid 42, ')

@@ -138,11 +138,13 @@ class Progress:
         self._drawn = False
         self._last_text = ''
         self.last = ProgressSnapshot(0.0, 0.0, 0.0, 0, 0, 0)
+        self._running: tuple[float, float] | None = None   # (rtf, rate) while it ran
 
     def update(self, graph_time: float, states: int, commands: int, late: int,
                now: float | None = None) -> ProgressSnapshot:
         """Record the current counters; redraw if it is time. Returns the snapshot."""
         now = time.monotonic() if now is None else now
+        prev_g = self._samples[-1][1] if self._samples else None
         self._samples.append((now, graph_time, states))
         while len(self._samples) > 2 and now - self._samples[1][0] >= self.window:
             self._samples.popleft()
@@ -152,6 +154,13 @@ class Progress:
         # Loop rate from the stamps (one state per 1 ms of graph time): exact even when the
         # monitor itself misses messages on a loaded machine.
         rate = rtf / STEP
+        ended = self.duration is not None and graph_time >= self.duration
+        if ended and prev_g is not None and graph_time <= prev_g and self._running:
+            # The graph stopped at its end (the launcher waits for the recorder's tail):
+            # keep the figures of the last window in which it ran, not 0.
+            rtf, rate = self._running
+        elif prev_g is None or graph_time > prev_g:
+            self._running = (rtf, rate)
         self.last = ProgressSnapshot(graph_time, rtf, rate, states, commands, late)
         if now - self._last_draw >= self.interval:
             self._last_draw = now
