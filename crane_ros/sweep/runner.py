@@ -227,16 +227,7 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / 'results.csv'
     header = columns(varied)
-    old_header, old_rows = read_results(path)
-    if old_header and old_header != header:
-        raise ValueError(f'{path} has other columns (another sweep?): use another --out')
-    done = Counter(r['hash'] for r in old_rows)     # equal random draws: equal hashes
-    todo = []
-    for c in cases:
-        if done[c.hash] > 0:
-            done[c.hash] -= 1
-        else:
-            todo.append(c)
+    old_header, old_rows, todo = _resume(path, header, cases)
     skipped = len(cases) - len(todo)
     prog = Progress(len(cases), skipped, stream, tty)
     if skipped:
@@ -246,15 +237,9 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
         with open(path, 'a', encoding='utf-8') as f:   # a torn line: end it
             f.write('\n')
     t0 = time.monotonic()
-    rows: list[dict[str, str]] = list(old_rows)
-    interrupted = broken = False
-    ran = 0
-    jobs: list[tuple[Case, tuple[Any, ...]]]
-    if engine == 'graph':
-        jobs = [(c, (c.doc, engine, str((out_dir / 'cases' / c.case_id).resolve()), timeout))
-                for c in todo]
-    else:
-        jobs = [(c, (c.doc, engine)) for c in todo]
+    sink = _Sink(varied, prog, list(old_rows), on_row)
+    interrupted = False
+    jobs = _jobs(todo, engine, out_dir, timeout)
     new_file = not old_header
     with open(path, 'a', newline='', encoding='utf-8') as f:
         writer = csv.DictWriter(f, fieldnames=header)
@@ -263,54 +248,95 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
             f.flush()
         if not todo:
             prog.update('', force=True)
-        client = None
-        own_client = False
+        own_client = None
         try:
-            if todo and scheduler is not None:
-                if isinstance(scheduler, str):
-                    from distributed import Client
-                    client = Client(scheduler)  # type: ignore[no-untyped-call]
-                    own_client = True
-                else:
-                    client = scheduler
-                it = _dask_futures(run_case, jobs, client)
-            elif todo:
-                n = workers or (1 if engine == 'graph' else (os.cpu_count() or 1))
-                it = _local_futures(run_case, jobs, max(1, min(n, len(todo))),
-                                    threads=engine == 'graph')
-            else:
-                it = iter(())
-            for case, _, result in it:
-                try:
-                    res = result()
-                except cf.process.BrokenProcessPool:
-                    # a pool process died (killed, out of memory, Ctrl-C in it): the cases
-                    # still pending never ran, so none of them gets a row; a rerun resumes
-                    broken = True
-                    prog.stream.write('\nsweep: a worker process died; the cases not yet '
-                                      'done have no row (rerun to resume)\n')
-                    break
-                except Exception as exc:  # a case that fails on its worker is a row too
-                    res = CaseResult('error', dict.fromkeys(METRIC_COLUMNS, math.nan),
-                                     f'{type(exc).__name__}: {exc}')
-                row = _row(case, varied, res)
-                writer.writerow({k: _cell(v) for k, v in row.items()})
-                f.flush()
-                rows.append({k: _cell(v) for k, v in row.items()})
-                ran += 1
-                prog.update(res.status)
-                if on_row is not None:
-                    on_row(row)
+            it, own_client = _executor(jobs, engine, workers, scheduler)
+            sink.take(it, writer, f)
         except KeyboardInterrupt:
             interrupted = True
-            prog.stream.write(f'\nsweep: interrupted: {ran} cases done in this run, '
-                              f'{len(rows)} rows kept in {path}\n')
+            prog.stream.write(f'\nsweep: interrupted: {sink.ran} cases done in this run, '
+                              f'{len(sink.rows)} rows kept in {path}\n')
         finally:
-            if own_client and client is not None:
-                client.close()  # type: ignore[no-untyped-call]
-    write_parquet(rows, header, out_dir / 'results.parquet')
-    return SweepResult(path, len(cases), skipped, ran, interrupted, rows, header,
-                       time.monotonic() - t0, broken)
+            if own_client is not None:
+                own_client.close()
+    write_parquet(sink.rows, header, out_dir / 'results.parquet')
+    return SweepResult(path, len(cases), skipped, sink.ran, interrupted, sink.rows, header,
+                       time.monotonic() - t0, sink.broken)
+
+
+def _resume(path: Path, header: list[str], cases: Sequence[Case]
+            ) -> tuple[list[str], list[dict[str, str]], list[Case]]:
+    """The rows already in ``path`` and the cases that have none (equal random draws: equal
+    hashes, so each row covers one case of its hash)."""
+    old_header, old_rows = read_results(path)
+    if old_header and old_header != header:
+        raise ValueError(f'{path} has other columns (another sweep?): use another --out')
+    done = Counter(r['hash'] for r in old_rows)
+    todo = []
+    for c in cases:
+        if done[c.hash] > 0:
+            done[c.hash] -= 1
+        else:
+            todo.append(c)
+    return old_header, old_rows, todo
+
+
+def _executor(jobs: _Jobs, engine: str, workers: int | None, scheduler: str | Any | None
+              ) -> tuple[_Done, Any]:
+    """The cases as they finish, and the Dask client this sweep opened (None: none to close)."""
+    if jobs and scheduler is not None:
+        if isinstance(scheduler, str):
+            from distributed import Client
+            client = Client(scheduler)  # type: ignore[no-untyped-call]
+            return _dask_futures(run_case, jobs, client), client
+        return _dask_futures(run_case, jobs, scheduler), None
+    if jobs:
+        n = workers or (1 if engine == 'graph' else (os.cpu_count() or 1))
+        return _local_futures(run_case, jobs, max(1, min(n, len(jobs))),
+                              threads=engine == 'graph'), None
+    return iter(()), None
+
+
+def _jobs(todo: Sequence[Case], engine: str, out_dir: Path, timeout: float | None
+          ) -> list[tuple[Case, tuple[Any, ...]]]:
+    """The arguments of :func:`run_case` per case (a graph case gets its own directory)."""
+    if engine == 'graph':
+        return [(c, (c.doc, engine, str((out_dir / 'cases' / c.case_id).resolve()), timeout))
+                for c in todo]
+    return [(c, (c.doc, engine)) for c in todo]
+
+
+class _Sink:
+    """Writes each finished case as a row (flushed), counts them, reports progress."""
+
+    def __init__(self, varied: Sequence[str], prog: Progress, rows: list[dict[str, str]],
+                 on_row: Callable[[dict[str, Any]], None] | None) -> None:
+        self.varied, self.prog, self.rows, self.on_row = varied, prog, rows, on_row
+        self.ran = 0
+        self.broken = False
+
+    def take(self, it: _Done, writer: csv.DictWriter[str], f: TextIO) -> None:
+        for case, _, result in it:
+            try:
+                res = result()
+            except cf.process.BrokenProcessPool:
+                # a pool process died (killed, out of memory, Ctrl-C in it): the cases
+                # still pending never ran, so none of them gets a row; a rerun resumes
+                self.broken = True
+                self.prog.stream.write('\nsweep: a worker process died; the cases not yet '
+                                       'done have no row (rerun to resume)\n')
+                break
+            except Exception as exc:  # a case that fails on its worker is a row too
+                res = CaseResult('error', dict.fromkeys(METRIC_COLUMNS, math.nan),
+                                 f'{type(exc).__name__}: {exc}')
+            row = _row(case, self.varied, res)
+            writer.writerow({k: _cell(v) for k, v in row.items()})
+            f.flush()
+            self.rows.append({k: _cell(v) for k, v in row.items()})
+            self.ran += 1
+            self.prog.update(res.status)
+            if self.on_row is not None:
+                self.on_row(row)
 
 
 def iter_numbers(rows: Iterable[Mapping[str, str]], key: str) -> list[float]:

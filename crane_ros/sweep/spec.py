@@ -256,6 +256,79 @@ def _load_base(base: Any, spec_dir: Path | None) -> tuple[dict[str, Any], str]:
     return doc, str(path)
 
 
+def _parse_set(raw_set: Any) -> list[tuple[str, Any]]:
+    """``set``: fixed values by dotted path."""
+    fixed = []
+    if not isinstance(raw_set, Mapping):
+        raise SweepError('set', f'must be a mapping of dotted paths to values, got {raw_set!r}')
+    for key, value in raw_set.items():
+        split_path(str(key))
+        fixed.append((str(key), _plain(str(key), value)))
+    return fixed
+
+
+def _parse_vary(raw_vary: Any) -> list[tuple[str, tuple[Any, ...]]]:
+    """``vary``: the grid, one list of distinct values per dotted path."""
+    grid: list[tuple[str, tuple[Any, ...]]] = []
+    if raw_vary is None:
+        return grid
+    if not isinstance(raw_vary, Mapping):
+        raise SweepError('vary', f'must be a mapping of dotted paths to lists, got '
+                                 f'{raw_vary!r}')
+    if not raw_vary:
+        raise SweepError('vary', 'empty: give at least one key with a list of values')
+    for key, values in raw_vary.items():
+        key = str(key)
+        split_path(key)
+        if not isinstance(values, list):
+            raise SweepError(f'vary.{key}', f'must be a list of values, got {values!r}')
+        if not values:
+            raise SweepError(f'vary.{key}', 'empty list: the sweep would have no case')
+        texts = [json.dumps(v, sort_keys=True) for v in values]
+        dup = next((v for v, t in zip(values, texts) if texts.count(t) > 1), None)
+        if dup is not None:
+            raise SweepError(f'vary.{key}', f'{dup!r} is given twice')
+        grid.append((key, tuple(_plain(key, v) for v in values)))
+    return grid
+
+
+def _parse_random(raw_rand: Any, grid: Sequence[tuple[str, Any]]
+                  ) -> tuple[int, Any, list[tuple[str, str, tuple[Any, ...]]]]:
+    """``random``: ``(n draws, seed, [(path, distribution, args)])`` (0, 0, [] if absent)."""
+    rand: list[tuple[str, str, tuple[Any, ...]]] = []
+    if raw_rand is None:
+        return 0, 0, rand
+    if not isinstance(raw_rand, Mapping):
+        raise SweepError('random', f'must be a mapping, got {raw_rand!r}')
+    entries = {str(k): v for k, v in raw_rand.items() if k not in ('n', 'seed', 'keys')}
+    extra = raw_rand.get('keys') or {}
+    if not isinstance(extra, Mapping):
+        raise SweepError('random.keys', f'must be a mapping, got {extra!r}')
+    for key, value in extra.items():
+        if str(key) in entries:
+            raise SweepError(f'random.keys.{key}', 'given twice (also directly under random)')
+        entries[str(key)] = value
+    if 'n' not in raw_rand:
+        raise SweepError('random.n', 'missing: how many random draws')
+    n = raw_rand['n']
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise SweepError('random.n', f'must be an integer >= 1, got {n!r}')
+    seed = raw_rand.get('seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
+        raise SweepError('random.seed', f'must be an integer >= 0 (the generator seed), '
+                                        f'got {seed!r}')
+    if not entries:
+        raise SweepError('random', 'no random key: give at least one path with a '
+                                   'distribution')
+    for key, value in entries.items():
+        split_path(key)
+        if key in dict(grid):
+            raise SweepError(f'random.{key}', 'also in vary: a key is varied one way')
+        kind, args = _parse_distribution(f'random.{key}', value)
+        rand.append((key, kind, args))
+    return n, seed, rand
+
+
 def parse_spec(data: Any, *, spec_dir: Path | None = None, name: str = 'sweep') -> SweepSpec:
     """Validate a spec given as plain data (the parsed YAML document).
 
@@ -289,65 +362,9 @@ def parse_spec(data: Any, *, spec_dir: Path | None = None, name: str = 'sweep') 
         duration = _number('duration', data['duration'])
         if duration <= 0:
             raise SweepError('duration', f'must be > 0 s, got {duration}')
-    fixed = []
-    raw_set = data.get('set') or {}
-    if not isinstance(raw_set, Mapping):
-        raise SweepError('set', f'must be a mapping of dotted paths to values, got {raw_set!r}')
-    for key, value in raw_set.items():
-        split_path(str(key))
-        fixed.append((str(key), _plain(str(key), value)))
-    grid = []
-    raw_vary = data.get('vary')
-    if raw_vary is not None:
-        if not isinstance(raw_vary, Mapping):
-            raise SweepError('vary', f'must be a mapping of dotted paths to lists, got '
-                                     f'{raw_vary!r}')
-        if not raw_vary:
-            raise SweepError('vary', 'empty: give at least one key with a list of values')
-        for key, values in raw_vary.items():
-            key = str(key)
-            split_path(key)
-            if not isinstance(values, list):
-                raise SweepError(f'vary.{key}', f'must be a list of values, got {values!r}')
-            if not values:
-                raise SweepError(f'vary.{key}', 'empty list: the sweep would have no case')
-            texts = [json.dumps(v, sort_keys=True) for v in values]
-            dup = next((v for v, t in zip(values, texts) if texts.count(t) > 1), None)
-            if dup is not None:
-                raise SweepError(f'vary.{key}', f'{dup!r} is given twice')
-            grid.append((key, tuple(_plain(key, v) for v in values)))
-    n_random, seed, rand = 0, 0, []
-    raw_rand = data.get('random')
-    if raw_rand is not None:
-        if not isinstance(raw_rand, Mapping):
-            raise SweepError('random', f'must be a mapping, got {raw_rand!r}')
-        entries = {str(k): v for k, v in raw_rand.items() if k not in ('n', 'seed', 'keys')}
-        extra = raw_rand.get('keys') or {}
-        if not isinstance(extra, Mapping):
-            raise SweepError('random.keys', f'must be a mapping, got {extra!r}')
-        for key, value in extra.items():
-            if str(key) in entries:
-                raise SweepError(f'random.keys.{key}', 'given twice (also directly under random)')
-            entries[str(key)] = value
-        if 'n' not in raw_rand:
-            raise SweepError('random.n', 'missing: how many random draws')
-        n = raw_rand['n']
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise SweepError('random.n', f'must be an integer >= 1, got {n!r}')
-        seed = raw_rand.get('seed', 0)
-        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
-            raise SweepError('random.seed', f'must be an integer >= 0 (the generator seed), '
-                                            f'got {seed!r}')
-        if not entries:
-            raise SweepError('random', 'no random key: give at least one path with a '
-                                       'distribution')
-        for key, value in entries.items():
-            split_path(key)
-            if key in dict(grid):
-                raise SweepError(f'random.{key}', 'also in vary: a key is varied one way')
-            kind, args = _parse_distribution(f'random.{key}', value)
-            rand.append((key, kind, args))
-        n_random = n
+    fixed = _parse_set(data.get('set') or {})
+    grid = _parse_vary(data.get('vary'))
+    n_random, seed, rand = _parse_random(data.get('random'), grid)
     if not grid and not rand:
         raise SweepError('vary', 'empty sweep: give vary (a grid) and/or random (draws)')
     total = math.prod(len(v) for _, v in grid) * max(n_random, 1)
