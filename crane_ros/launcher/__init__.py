@@ -1,7 +1,9 @@
 """The crane-sil launcher: start, drive, watch and stop the node graph of a scenario.
 
 Pure parts (no rclpy): :mod:`.process` (child processes), :mod:`.graph` (layout, command lines,
-merged parameters, environment), :mod:`.domain` (free ROS_DOMAIN_ID), :mod:`.progress`.
+merged parameters, environment), :mod:`.domain` (free ROS_DOMAIN_ID), :mod:`.progress`,
+:mod:`.options` (options, result, exit codes), :mod:`.rundir` (run directory, state file),
+:mod:`.supervise` (the loop while a graph runs), :mod:`.report` (what a run reports).
 :mod:`.monitor` is the launcher's rclpy node; :mod:`.runner` ties them together.
 """
 
