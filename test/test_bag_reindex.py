@@ -104,3 +104,59 @@ def test_reindex_cli(tmp_path):
                           str(bag)], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert 'was truncated' in res.stdout and (bag / 'metadata.yaml').exists()
+
+
+# ------------------------------------------- why crane_ros.bag.scan keeps its own framing
+def test_the_mcap_library_cannot_read_a_killed_writers_file(tmp_path):
+    """The reasons in crane_ros.bag.scan's docstring (mcap 1.6): if a later mcap reads a
+    killed writer's file and says where it ends, the own framing can go."""
+    import io
+    import struct
+
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    bag, _ = _killed_bag(tmp_path, n_flushed=300, n_lost=0)
+    mcap = bag / 'killed_0.mcap'
+    data = mcap.read_bytes()[:-50]              # a killed writer: no summary, torn last chunk
+    mcap.write_bytes(data)
+    with pytest.raises((McapError, struct.error, ValueError)):   # no footer: cannot open
+        list(make_reader(io.BytesIO(data)).iter_messages())
+    lib, raised = [], None
+    try:
+        for rec in StreamReader(io.BytesIO(data)).records:
+            if isinstance(rec, Message):
+                lib.append(rec.data)
+    except (McapError, struct.error) as exc:    # the complete records, then a bare error
+        raised = exc
+    assert raised is not None and 'at byte' not in str(raised)   # no offset, no reason
+    scan = McapScan(mcap, tolerant=True)
+    ours = [d for _, _, _, _, d in scan.messages()]
+    assert ours == lib and len(ours) > 0        # the same complete records ...
+    assert 'truncated record (opcode 0x' in scan.error and 'at byte' in scan.error   # + where
+    assert scan.valid_end < len(data) and not scan.complete
+
+
+def test_a_zeroed_record_header_is_corruption_not_a_record_to_skip(tmp_path):
+    """StreamReader skips an opcode-0x00 record silently; the scan stops there."""
+    import io
+    import struct
+
+    from mcap.stream_reader import StreamReader
+
+    bag = tmp_path / 'ok'
+    write_synthetic_bag(bag, 0.05)
+    mcap = next(bag.glob('*.mcap'))
+    data = mcap.read_bytes()
+    (_, n), first = struct.unpack_from('<BQ', data, 8), 8
+    end = first + 9 + n                         # after the header record
+    bad = data[:end] + bytes(9) + data[end:]
+    mcap.write_bytes(bad)
+    list(StreamReader(io.BytesIO(bad)).records)   # no complaint
+    scan = McapScan(mcap, tolerant=True)
+    assert list(scan.messages()) == []
+    assert f'unknown record opcode 0x00 at byte {end}' in scan.error
+    with pytest.raises(BagFormatError, match='corrupted'):
+        list(read_raw(bag, require_metadata=False))

@@ -17,7 +17,10 @@ only, no data end, summary or footer, the last chunk torn):
   :class:`~crane_ros.bag.metadata.BagFormatError` with that text. Covered by
   ``test_bag_reindex.py::test_torn_chunk_is_dropped`` (the last chunk cut by 50 bytes),
   ``::test_reindex_recovers_everything_flushed`` (a writer killed after a flush) and
-  ``test_bag_reader.py::test_broken_bags_raise_clear_errors`` (truncated / zeroed files).
+  ``test_bag_reader.py::test_broken_bags_raise_clear_errors`` (truncated / zeroed files);
+  ``test_bag_reindex.py::test_the_mcap_library_cannot_read_a_killed_writers_file`` and
+  ``::test_a_zeroed_record_header_is_corruption_not_a_record_to_skip`` pin the library's
+  behaviour above (they fail once a later mcap reads such a file: then drop this framing).
 * **The message records inside a chunk** (the 1 kHz bulk of every bag) are walked with two
   precompiled ``struct`` unpacks instead of one :class:`mcap.records.Message` dataclass per
   record through a ``BytesIO`` stream: measured on the 5.1 run's bag (160811 messages), the
