@@ -342,7 +342,7 @@ def _graph_stamp(c: _Client, timeout: float) -> int | None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from crane_ros.bag.cdr import stamp_from_cdr
+    from crane_ros.cdr import stamp_from_cdr
 
     seen: list[int] = []
 
@@ -446,7 +446,8 @@ class _SetpointExchange:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
-        from crane_ros.nodes.common import QOS_SETPOINT, stamp_to_ns
+        from crane_ros.nodes.messages import stamp_to_ns
+        from crane_ros.nodes.qos import QOS_SETPOINT
 
         self.c = c
         self.readers = readers
@@ -499,7 +500,7 @@ class _SetpointExchange:
         """``(stamp, answer)`` (answer None: none in time), None: no controller matched."""
         from rclpy.duration import Duration
 
-        from crane_ros.nodes.common import make_joint_state
+        from crane_ros.nodes.messages import make_joint_state
 
         if not self.c.spin_until(self.matched, self.left()):
             return None
@@ -530,7 +531,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
 
-    from crane_ros.nodes.common import stamp_to_ns
+    from crane_ros.nodes.messages import stamp_to_ns
 
     latest: dict[str, JointState] = {}
     with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
