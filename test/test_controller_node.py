@@ -57,7 +57,6 @@ def step_run(tmp_path_factory):
     with GraphProbe(env) as probe:
         node = probe.node
         sp = node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
-        joints = probe.collect(JointState, names.TOPIC_JOINT_STATES)
         swings = probe.collect(JointState, names.TOPIC_SWING_STATES)
         cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
         refs = probe.collect(JointState, names.TOPIC_REFERENCE)
@@ -76,10 +75,15 @@ def step_run(tmp_path_factory):
                 assert wait_for(lambda i=i: graph.output().count('setpoint rejected') > i,
                                 20.0), \
                     graph.output()[-3000:]
-            # the valid setpoint applies from a future stamp: the run is deterministic
-            assert wait_for(lambda: joints, 20.0)
-            t_sp = (_stamp_ns(joints[-1]) // MS + 2000) * MS
+            # The valid setpoint applies from a future stamp, accepted before the plant takes
+            # its first step (it waits for the probe's joint-state subscription, made only
+            # once the answer is in): deterministic however far the probe lags the graph.
+            t_sp = 2000 * MS
             sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0], t_sp))
+            assert wait_for(lambda: any(_stamp_ns(m) == t_sp for m in targets), 20.0), \
+                graph.output()[-3000:]
+            assert not swings, 'the plant stepped before the probe subscribed to its states'
+            joints = probe.collect(JointState, names.TOPIC_JOINT_STATES)
             done = wait_for(lambda: (joints and _stamp_ns(joints[-1]) >= t_sp + 16_000 * MS)
                             or _failures(faults), 240.0)
             assert done, graph.output()[-3000:]
@@ -180,10 +184,10 @@ def test_accepted_setpoints_are_answered_on_the_target_topic(step_run):
     targets = step_run['targets']
     assert targets, step_run['log'][-2000:]
     assert all(list(m.name) == list(names.ACTUATED_JOINTS) for m in targets)
-    # at the start: the held first state (stamped with it, no setpoint answered yet); then the
-    # valid setpoint, stamped with its stamp; the refused ones are never answered here
-    assert list(targets[0].position) == [0.0, 0.0, 0.0] and _stamp_ns(targets[0]) == 0
-    assert list(targets[-1].position) == [10.0, 10.0, 15.0]
+    # the valid setpoint, answered before the first state and stamped with its stamp; the
+    # first state then publishes no held target (a full one was answered); the refused ones
+    # are never answered here
+    assert [list(m.position) for m in targets] == [[10.0, 10.0, 15.0]]
     assert _stamp_ns(targets[-1]) == step_run['t_sp']
     assert not any(1000 <= _stamp_ns(m) < 1004 for m in targets)
 
