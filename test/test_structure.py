@@ -24,8 +24,6 @@ GENERATED = frozenset({'crane_ros/_model_generated.py'})
 #: h3-realtime: bench/bench_graph.py, bench/run_all.py main). The lead empties this after
 #: the merge; an entry that no longer exceeds its limit fails test_allow_list_is_needed.
 TEMPORARY_ALLOWED = frozenset({
-    'crane_ros/scenario.py',                      # module (h1-config)
-    'crane_ros/cli/launch.py:cmd_setpoint',        # function (h1-config)
     'crane_ros/trajectory.py',                    # module (h4-control)
     'crane_ros/bhsmc.py',                         # module (h4-control)
     'crane_ros/bhsmc.py:step',                    # function (h4-control; qualified: Class.step)
