@@ -354,11 +354,16 @@ def _derived(kw: dict[str, Any], pulses: tuple[Pulse, ...], dist: dict[str, Any]
 
 def _sections(shipped: dict[str, dict[str, Any]], derived: dict[str, dict[str, Any]],
               parameters: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per node: shipped ``/**`` + overrides' ``/**``, the node's shipped section, the
-    scenario's keys, the node's overrides (later wins)."""
-    shared = {**shipped.get('/**', {}), **parameters.get('/**', {})}
-    return {node: {**shared, **shipped.get(node, {}), **derived.get(node, {}),
-                   **parameters.get(node, {})} for node in typed.NODE_CLASSES}
+    """Per node: shipped ``/**``, the node's shipped section, the ``/**`` overrides, the
+    scenario's keys, the node's overrides (later wins).
+
+    A ``/**`` override beats every shipped value: the shipped node sections set all of their
+    parameters, so below them ``parameters./**.substeps`` would be accepted and ignored.
+    """
+    shared = parameters.get('/**', {})
+    return {node: {**shipped.get('/**', {}), **shipped.get(node, {}), **shared,
+                   **derived.get(node, {}), **parameters.get(node, {})}
+            for node in typed.NODE_CLASSES}
 
 
 def _check_state(config: RunConfig) -> None:
@@ -421,7 +426,8 @@ def _parse(data: Any, config_dir: Path | None) -> Scenario:
     shipped = typed.shipped_parameters(config_dir or paths.config_dir(),
                                        kw['controller']['gain_set'])
     derived = _derived(kw, pulses, dist, {**shipped.get('/**', {}),
-                                          **shipped.get('crane_controller', {})})
+                                          **shipped.get('crane_controller', {}),
+                                          **parameters.get('/**', {})})
     config = typed.build(_sections(shipped, derived, parameters),
                          lambda node, name: typed.origin(node, name, parameters))
     _check_state(config)

@@ -448,3 +448,20 @@ def test_no_module_redefines_the_choices():
                 if values in sets:
                     found.append(f'{path.relative_to(root)}:{node.lineno} {sets[values]}')
     assert not found, found
+
+
+@pytest.mark.parametrize('parameters,attr,expected', [
+    ({'/**': {'substeps': 2}}, 'plant.substeps', 2),     # the shipped crane_plant sets it too
+    ({'/**': {'u_max': [9e3, 9e3, 9e3]}}, 'controller.u_max', (9e3, 9e3, 9e3)),
+    ({'/**': {'m_c': 6000.0}, 'crane_plant': {'m_c': 7000.0}}, 'plant_model.m_c', 7000.0),
+    ({'/**': {'m_c': 6000.0}, 'crane_plant': {'m_c': 7000.0}}, 'controller_model.m_c', 6000.0),
+    ({}, 'controller.lambda1_timeout', 0.5),                       # lock-step: at least 0.5 s
+    ({'/**': {'lambda1_timeout': 2.0}}, 'controller.lambda1_timeout', 2.0),
+    ({'crane_controller': {'lambda1_timeout': 0.1}}, 'controller.lambda1_timeout', 0.1),
+])
+def test_shared_overrides_beat_the_shipped_node_sections(parameters, attr, expected):
+    """``parameters./**.X`` sets X for every node that has it; a node's own override wins."""
+    sc = parse_scenario({'name': 'o', 'duration': 5.0, 'mode': 'lockstep',
+                         'parameters': parameters})
+    obj, name = attr.split('.')
+    assert getattr(getattr(sc.config, obj), name) == expected
