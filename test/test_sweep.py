@@ -233,6 +233,18 @@ def test_parameter_sections_reach_plant_and_controller_as_in_the_graph(section, 
     assert merged['crane_controller']['ros__parameters']['m_c'] == model
 
 
+def test_the_simulate_engine_runs_the_plant_configuration_of_the_scenario():
+    """``parameters.crane_plant.effort_limit`` clips the applied effort in the pure loop as
+    in the graph (the engine once built its plant from the controller's u_max)."""
+    doc = copy.deepcopy(BASE)
+    doc.update(duration=0.3, controller={'type': 'bhsmc', 'trajectory': 'step'})
+    free, _ = engine.run_sim_case(parse_scenario(doc))
+    sp.set_path(doc, 'parameters.crane_plant.effort_limit', [500.0, 500.0, 30000.0])
+    clipped, _ = engine.run_sim_case(parse_scenario(doc))
+    # 500 N on a 5.5 t load cannot move the trolley as far as the controller's 10 kN does
+    assert abs(clipped.x[-1, 0]) < 0.5 * abs(free.x[-1, 0]), (clipped.x[-1, 0], free.x[-1, 0])
+
+
 def test_run_case_statuses():
     doc = copy.deepcopy(BASE)
     doc['duration'] = 0.3

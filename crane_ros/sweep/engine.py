@@ -3,13 +3,12 @@
 :func:`run_case` is the one mapping from a scenario document to a run, used by the sweep, by
 ``scripts/study_afbhsmc.py`` and by anyone who wants a scenario without ROS:
 
-* ``engine='simulate'``: the pure closed loop (:func:`crane_ros.simulate.simulate`). The
-  parameters are merged exactly as for the graph (:func:`crane_ros.launcher.graph.build_params`
-  on the shipped ``config/*.yaml``), and each node's dataclasses are built from its own section
-  as the node builds them: the plant model from ``crane_plant``, the controller's model,
-  config, gains and LQR weights from ``crane_controller``, the tuner from
-  ``crane_fuzzy_tuner``, the pulses from ``crane_disturbance``. So ``parameters./**.m_c``
-  changes plant and controller model, ``parameters.crane_plant.m_c`` the plant only.
+* ``engine='simulate'``: the pure closed loop (:func:`crane_ros.simulate.simulate`) on the
+  scenario's run configuration (``sc.config``, the parameter classes the graph's nodes are
+  given): the plant model and configuration of ``crane_plant``, the controller's model,
+  config, gains and LQR weights of ``crane_controller``, the tuner of ``crane_fuzzy_tuner``,
+  the pulses of ``crane_disturbance``. So ``parameters./**.m_c`` changes plant and
+  controller model, ``parameters.crane_plant.m_c`` the plant only.
 * ``engine='graph'``: ``crane-sil run CASE.yaml --mode lockstep`` in a subprocess (its own
   free ``ROS_DOMAIN_ID``, recording); metrics from the bag.
 
@@ -113,28 +112,6 @@ def node_params(sc: Scenario) -> dict[str, dict[str, Any]]:
     return {n: dict(v.get('ros__parameters', {})) for n, v in merged.items()}
 
 
-if typing.TYPE_CHECKING:
-    from _typeshed import DataclassInstance
-
-T = typing.TypeVar('T', bound='DataclassInstance')
-
-
-def _build(cls: type[T], values: Mapping[str, Any], defaults: T | None = None) -> T:
-    """Build a node parameter dataclass from its section as ``declare_dataclass`` does."""
-    from crane_ros.params import from_dict, to_dict
-
-    hints = typing.get_type_hints(cls)
-    kw: dict[str, Any] = dict(to_dict(defaults)) if defaults is not None else {}
-    for f in dataclasses.fields(cls):
-        if not f.init or f.name not in values:
-            continue
-        v = values[f.name]
-        if type(None) in typing.get_args(hints[f.name]) and v in ('', 'auto', 'none', 'None'):
-            v = None
-        kw[f.name] = v
-    return from_dict(cls, kw, strict=False)
-
-
 @dataclasses.dataclass
 class SimSetup:
     """Everything a pure run of a scenario needs, built from the merged node parameters."""
@@ -148,38 +125,30 @@ class SimSetup:
     pulses: list[Any]
     tuner: Any | None               # crane_ros.fuzzy.FuzzyTuner (afbhsmc) or None
     substeps: int = 1
+    plant_config: Any = None        # crane_ros.plant.PlantConfig (effort limit, ...)
 
 
 def sim_setup(sc: Scenario) -> SimSetup:
-    """Build the controller, plant model, tuner and pulses of ``sc`` like the nodes do."""
-    from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
-    from crane_ros.controller import Controller, ControllerConfig
-    from crane_ros.disturbance import DisturbanceConfig, effort_at, schedule
-    from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
-    from crane_ros.lqr import LqrParams
-    from crane_ros.model import CraneParams
-    from crane_ros.plant import PlantConfig
+    """Build the controller, plant model, tuner and pulses of ``sc`` from its run
+    configuration (``sc.config``: the parameter classes the nodes are given)."""
+    from crane_ros.controller import Controller
+    from crane_ros.disturbance import effort_at, schedule
+    from crane_ros.fuzzy import FuzzyTuner
     from crane_ros.simulate import DT
 
-    p = node_params(sc)
-    ctl_p, plant_p = p['crane_controller'], p['crane_plant']
-    cfg = _build(ControllerConfig, ctl_p)
-    ctl = Controller(cfg, _build(BhsmcGains, ctl_p, GAIN_SETS[cfg.gain_set]),
-                     _build(CraneParams, ctl_p), lqr=_build(LqrParams, ctl_p), dt=DT)
-    plant = _build(CraneParams, plant_p)
-    pcfg = _build(PlantConfig, plant_p)
+    cfg = sc.config
+    ctl = Controller(cfg.controller, cfg.gains, cfg.controller_model, lqr=cfg.lqr, dt=DT)
     x0 = np.concatenate([np.asarray(sc.initial_state, float),
                          np.asarray(sc.initial_velocity, float)])
     index = {j: i for i, j in enumerate(names.ACTUATED_JOINTS)}
     setpoints = [(s.t, {index[j]: v for j, v in s.targets}) for s in sc.setpoints]
-    pulses = schedule(_build(DisturbanceConfig, p['crane_disturbance']))
+    pulses = schedule(cfg.disturbance)
 
     def disturbance(t: float) -> Sequence[float]:
         return typing.cast(Sequence[float], effort_at(pulses, t))
-    tuner = (FuzzyTuner(_build(FuzzyParams, p['crane_fuzzy_tuner']))
-             if ctl.adaptive else None)
-    return SimSetup(sc, ctl, plant, x0, setpoints, disturbance if pulses else None, pulses,
-                    tuner, int(getattr(pcfg, 'substeps', 1)))
+    tuner = FuzzyTuner(cfg.tuner) if ctl.adaptive else None
+    return SimSetup(sc, ctl, cfg.plant_model, x0, setpoints, disturbance if pulses else None,
+                    pulses, tuner, cfg.plant.substeps, cfg.plant)
 
 
 # ----------------------------------------------------------------------------- sim -> bag
@@ -326,7 +295,8 @@ def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
             return tuner.step_from_states(x[:3], x[6:9], ref_pos, ref_vel)  # type: ignore
     res = simulate.simulate(ctl, setup.x0.tolist(), sc.duration, setpoints=setup.setpoints,
                             crane=setup.plant, disturbance=setup.disturbance,
-                            lambda1=lam_fn, substeps=setup.substeps)
+                            lambda1=lam_fn, substeps=setup.substeps,
+                            plant=setup.plant_config)
     return res, sim_bag(res, sc)
 
 
