@@ -465,3 +465,21 @@ def test_shared_overrides_beat_the_shipped_node_sections(parameters, attr, expec
                          'parameters': parameters})
     obj, name = attr.split('.')
     assert getattr(getattr(sc.config, obj), name) == expected
+
+
+def test_one_module_says_which_words_mean_unset():
+    """'' / 'auto' -> None is crane_ros.params.unset_to_none's rule; no module keeps a copy."""
+    import ast
+
+    from crane_ros import params
+
+    root = Path(params.__file__).parent
+    found = []
+    for path in root.rglob('*.py'):
+        if path.name == 'params.py':
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Tuple, ast.List, ast.Set)) and {'', 'auto'} <= {
+                    e.value for e in node.elts if isinstance(e, ast.Constant)}:
+                found.append(f'{path.relative_to(root)}:{node.lineno}')
+    assert not found, found

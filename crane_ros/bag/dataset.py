@@ -145,16 +145,17 @@ def crane_params(run_info: Mapping[str, Any]) -> Any:
     """The plant's :class:`crane_ros.model.CraneParams` of the run (defaults where the run
     info has none or refuses them)."""
     import dataclasses as dc
+    import typing
 
     from crane_ros.model import CraneParams
-    from crane_ros.params import from_dict, ParameterError
+    from crane_ros.params import from_dict, ParameterError, unset_to_none
 
-    fields = {f.name for f in dc.fields(CraneParams) if f.init}
+    hints = typing.get_type_hints(CraneParams)
     values = {}
-    for name in fields:
-        v = run_parameter(run_info, 'crane_plant', name)
+    for f in dc.fields(CraneParams):
+        v = run_parameter(run_info, 'crane_plant', f.name) if f.init else None
         if v is not None:
-            values[name] = None if v in ('', 'auto') else v
+            values[f.name] = unset_to_none(hints[f.name], v)
     try:
         return from_dict(CraneParams, values, strict=False)
     except (ParameterError, TypeError, ValueError):
