@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 
 import pytest
 from rosgraph import Proc, ros_env
@@ -17,6 +18,19 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if 'integration' in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(autouse=True, scope='session')
+def _own_state_file(tmp_path_factory):
+    """Runs started by tests write their state file (``crane-sil setpoint`` finds the latest
+    graph by it) under a temporary XDG_CACHE_HOME, never over a user's running ``up``."""
+    old = os.environ.get('XDG_CACHE_HOME')
+    os.environ['XDG_CACHE_HOME'] = str(tmp_path_factory.mktemp('xdg_cache'))
+    yield
+    if old is None:
+        os.environ.pop('XDG_CACHE_HOME', None)
+    else:
+        os.environ['XDG_CACHE_HOME'] = old
 
 
 @pytest.fixture

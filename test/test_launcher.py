@@ -318,6 +318,14 @@ def test_realtime_scenario_has_no_sim_time():
     assert params['crane_controller']['ros__parameters']['lambda1_timeout'] == shipped
 
 
+def test_tests_never_write_the_users_state_file():
+    """conftest points XDG_CACHE_HOME elsewhere: a test's run cannot replace (and then remove)
+    the state file of a user's ``crane-sil up``."""
+    from crane_ros.launcher.rundir import state_file
+
+    assert not state_file().is_relative_to(Path.home() / '.cache'), state_file()
+
+
 def test_child_env(tmp_path):
     base = {'ROS_STATIC_PEERS': '1.2.3.4', '_ROS_WHEELS_BOOTSTRAP_COMPLETE': '1',
             'LD_LIBRARY_PATH': '/x', 'HOME': '/root'}

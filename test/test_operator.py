@@ -117,10 +117,18 @@ def test_help_is_written_for_users(capsys):
     assert 'register(subparsers)' not in out        # no developer text
 
 
-def test_setpoint_refuses_a_non_finite_target(capsys):
+@pytest.mark.parametrize('where', [['--domain', '5'], []])   # [] = no graph to be found
+def test_setpoint_refuses_a_non_finite_target(capsys, where):
     from crane_ros.cli.main import main
-    assert main(['setpoint', '--bridge', 'inf', '--domain', '5']) == 2
+    assert main(['setpoint', '--bridge', 'inf', *where]) == 2
     assert '--bridge: non-finite target inf for bridge_y' in capsys.readouterr().err
+
+
+def test_setpoint_without_a_state_file_names_it(capsys):
+    from crane_ros.cli.main import main
+    from crane_ros.launcher.rundir import state_file
+    assert main(['setpoint', '--bridge', '1']) == 2
+    assert f'no running graph found: {state_file()}' in capsys.readouterr().err
 
 
 def test_setpoint_refuses_a_bad_timeout(capsys):

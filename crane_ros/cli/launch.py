@@ -221,7 +221,7 @@ def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
     """Domain id of the graph to talk to, and what is known about it."""
     import yaml
 
-    from crane_ros.launcher.runner import read_state
+    from crane_ros.launcher.rundir import read_state, state_file
 
     if args.domain is not None:
         return args.domain, {}
@@ -235,8 +235,9 @@ def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
             raise LookupError(f'cannot read the domain from {info_file}: {exc}') from None
     state = read_state()
     if state is None:
-        raise LookupError('no running graph found (start one with "crane-sil up", or give '
-                          '--domain / --run)')
+        raise LookupError(f'no running graph found: {state_file()} names none (it names the '
+                          'latest "crane-sil up" or "run" while that runs); start one with '
+                          '"crane-sil up", or give --domain ID / --run DIR')
     return int(state['domain_id']), state
 
 
@@ -406,11 +407,13 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
         return _err('give at least one target: --trolley M, --bridge M, --drum RAD')
     if not math.isfinite(args.timeout) or args.timeout <= 0:
         return _err(f'--timeout: must be a positive number of seconds, got {args.timeout:g}')
-    try:
-        domain_id, info = _target_domain(args)
-    except LookupError as exc:
-        return _err(str(exc))
-    refused = _local_refusal(targets, info)
+    refused = _local_refusal(targets, {})     # a bad value is refused without a graph
+    if refused is None:
+        try:
+            domain_id, info = _target_domain(args)
+        except LookupError as exc:
+            return _err(str(exc))
+        refused = _local_refusal(targets, info)
     if refused is not None:
         code, text = refused
         return _err(text) if code == 2 else _fail(text)
