@@ -366,6 +366,23 @@ def _sections(shipped: dict[str, dict[str, Any]], derived: dict[str, dict[str, A
             for node in typed.NODE_CLASSES}
 
 
+def _with_overrides_named(exc: ScenarioError, parameters: dict[str, dict[str, Any]]
+                          ) -> ScenarioError:
+    """A refused shipped value (key ``<node>.<name>``) was refused by a rule across fields
+    (``max_cable_length`` > ``min_cable_length``): name the scenario's overrides of that node,
+    which made it invalid."""
+    node = exc.key.partition('.')[0]
+    if node not in typed.NODE_CLASSES:
+        return exc
+    known = typed.fields_of(node)
+    given = [f'parameters.{section}.{name}' for section in ('/**', node)
+             for name in parameters.get(section, {}) if name in known]
+    if not given:
+        return exc
+    return ScenarioError(exc.key, f'{exc.reason} (a shipped value; the scenario sets '
+                                  f'{", ".join(given)})')
+
+
 def _check_state(config: RunConfig) -> None:
     chi = config.plant.initial_state
     for i in (3, 4):
@@ -428,8 +445,11 @@ def _parse(data: Any, config_dir: Path | None) -> Scenario:
     derived = _derived(kw, pulses, dist, {**shipped.get('/**', {}),
                                           **shipped.get('crane_controller', {}),
                                           **parameters.get('/**', {})})
-    config = typed.build(_sections(shipped, derived, parameters),
-                         lambda node, name: typed.origin(node, name, parameters))
+    try:
+        config = typed.build(_sections(shipped, derived, parameters),
+                             lambda node, name: typed.origin(node, name, parameters))
+    except ScenarioError as exc:
+        raise _with_overrides_named(exc, parameters) from None
     _check_state(config)
     sc = Scenario(name=kw['name'], config=config, description=kw['description'],
                   duration=kw['duration'], seed=kw['seed'], setpoints=setpoints,

@@ -483,3 +483,12 @@ def test_one_module_says_which_words_mean_unset():
                     e.value for e in node.elts if isinstance(e, ast.Constant)}:
                 found.append(f'{path.relative_to(root)}:{node.lineno}')
     assert not found, found
+
+
+def test_a_shipped_value_refused_because_of_an_override_names_the_override():
+    """max_cable_length (shipped 30 m) must exceed min_cable_length: the scenario set that."""
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario({'name': 'o', 'duration': 5.0,
+                        'parameters': {'crane_plant': {'min_cable_length': 50.0}}}, 'x.yaml')
+    assert info.value.key == 'crane_plant.max_cable_length'
+    assert 'the scenario sets parameters.crane_plant.min_cable_length' in str(info.value)
