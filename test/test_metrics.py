@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -216,6 +217,10 @@ def test_run_metrics_on_synthetic_bag():
     assert '| trolley_x settling (2%) from the ramp end | s |' in table
     assert 'commands late' in table and 'recorder receive lag' not in table
     assert table.count('\n') == len(rm.rows()) + 1
+    # every row has the header's cells: a '|' in a name ('||s1||_1 max') is escaped
+    cells = [len(re.split(r'(?<!\\)\|', ln)) for ln in table.splitlines()]
+    assert set(cells) == {5}, table
+    assert r'| u bridge_y peak \|.\| | N |' in table and r'| \|\|S\|\|_1 max | - |' in table
 
 
 def test_run_deviation():

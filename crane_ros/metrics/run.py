@@ -296,12 +296,17 @@ def metric_table(runs: Mapping[str, RunMetrics]) -> str:
             if (k, u) not in keys:
                 keys.append((k, u))
     vals = {lab: {k: v for k, _, v in r.rows()} for lab, r in runs.items()}
-    lines = ['| metric | unit | ' + ' | '.join(labels) + ' |',
+    lines = ['| metric | unit | ' + ' | '.join(map(_cell, labels)) + ' |',
              '|---|---|' + '---|' * len(labels)]
     for k, u in keys:
-        lines.append(f'| {k} | {u} | ' + ' | '.join(_fmt(vals[lab].get(k)) for lab in labels)
-                     + ' |')
+        lines.append(f'| {_cell(k)} | {_cell(u)} | '
+                     + ' | '.join(_fmt(vals[lab].get(k)) for lab in labels) + ' |')
     return '\n'.join(lines)
+
+
+def _cell(text: str) -> str:
+    # a '|' inside a cell ('delta max |.|', '||s1||_1 max') would end it
+    return str(text).replace('|', '\\|')
 
 
 def _fmt(v: Any) -> str:
