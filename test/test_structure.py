@@ -20,9 +20,10 @@ MAX_FUNCTION_LINES = 80
 GENERATED = frozenset({'crane_ros/_model_generated.py'})
 
 #: TEMPORARY (issue 14 round of 2026-12-16): files other branches split at the same time
-#: (h1-config: scenario.py, cli/launch.py cmd_setpoint; h4-control: trajectory.py, bhsmc.py;
-#: h3-realtime: bench/bench_graph.py, bench/run_all.py main). The lead empties this after
-#: the merge; an entry that no longer exceeds its limit fails test_allow_list_is_needed.
+#: (h4-control: trajectory.py, bhsmc.py; h3-realtime: bench/bench_graph.py, bench/run_all.py
+#: main; h1-config's scenario.py and cmd_setpoint are within the limits since its merge).
+#: The lead empties this after the merge; an entry that no longer exceeds its limit fails
+#: test_allow_list_is_needed.
 TEMPORARY_ALLOWED = frozenset({
     'crane_ros/trajectory.py',                    # module (h4-control)
     'crane_ros/bhsmc.py',                         # module (h4-control)
