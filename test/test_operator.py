@@ -124,6 +124,17 @@ def test_setpoint_refuses_a_non_finite_target(capsys, where):
     assert '--bridge: non-finite target inf for bridge_y' in capsys.readouterr().err
 
 
+@pytest.mark.parametrize('argv, error', [
+    (['run', 'paper_5_1_step', '--duration', '0'],
+     'paper_5_1_step.yaml with the command-line options: duration: must be in (0, '),
+    (['up', '--seed', '-3'], '<crane-sil up> with the command-line options: seed: must be in'),
+])
+def test_a_refused_option_is_named_as_one(capsys, argv, error):
+    from crane_ros.cli.main import main
+    assert main(argv) == 2
+    assert error in capsys.readouterr().err
+
+
 def test_setpoint_without_a_state_file_names_it(capsys):
     from crane_ros.cli.main import main
     from crane_ros.launcher.rundir import state_file

@@ -173,10 +173,16 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
     return load_scenario(path), str(path)
 
 
-def _overrides(args: argparse.Namespace, sc: Scenario) -> Scenario:
-    return sc.with_overrides(mode=args.mode, controller_type=args.controller, seed=args.seed,
-                             duration=getattr(args, 'duration', None), gain_set=args.gain_set,
-                             trajectory=args.trajectory)
+def _overrides(args: argparse.Namespace, sc: Scenario, source: str | None) -> Scenario:
+    from crane_ros.scenario import ScenarioError
+
+    try:
+        return sc.with_overrides(mode=args.mode, controller_type=args.controller,
+                                 seed=args.seed, duration=getattr(args, 'duration', None),
+                                 gain_set=args.gain_set, trajectory=args.trajectory)
+    except ScenarioError as exc:   # the options changed the scenario: say so (--duration 0)
+        where = source or '<crane-sil up>'
+        raise exc.within('', f'{where} with the command-line options') from None
 
 
 def _start(args: argparse.Namespace, *, open_ended: bool,
@@ -189,7 +195,7 @@ def _start(args: argparse.Namespace, *, open_ended: bool,
 
     try:
         sc, source = _load(args, default)
-        sc = _overrides(args, sc)
+        sc = _overrides(args, sc, source)
         options = _options(args, sc, source, open_ended=open_ended)
     except FileNotFoundError as exc:
         return _err(str(exc))
