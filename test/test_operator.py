@@ -128,6 +128,8 @@ def test_setpoint_refuses_a_non_finite_target(capsys, where):
     (['run', 'paper_5_1_step', '--duration', '0'],
      'paper_5_1_step.yaml with the command-line options: duration: must be in (0, '),
     (['up', '--seed', '-3'], '<crane-sil up> with the command-line options: seed: must be in'),
+    (['run', '--startup-timeout', 'nan'], '--startup-timeout: must be a positive number'),
+    (['up', '--progress-interval', '0'], '--progress-interval: must be a positive number'),
 ])
 def test_a_refused_option_is_named_as_one(capsys, argv, error):
     from crane_ros.cli.main import main

@@ -152,6 +152,11 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
     from crane_ros.launcher import graph
     from crane_ros.launcher.runner import RunOptions
 
+    for option in ('startup_timeout', 'progress_interval'):
+        value = getattr(args, option)
+        if not math.isfinite(value) or value <= 0:    # nan: never times out
+            raise ValueError(f"--{option.replace('_', '-')}: must be a positive number of "
+                             f'seconds, got {value:g}')
     layout = graph.parse_layout(args.layout) if args.layout else None
     tty = {'auto': None, 'bar': True, 'plain': False}[args.progress]
     return RunOptions(
