@@ -240,6 +240,9 @@ CASES: dict[str, Case] = {
                                         "'m_t'"),
     'param-controller-unknown-gain-set': Case(node('crane_controller', 'gain_set:=fast'),
                                               NodeRefused, "'gain_set'"),
+    'param-controller-initial-target-outside-the-workspace': Case(
+        node('crane_controller', 'initial_target:=[100.0, 0.0, 5.0]'), NodeRefused,
+        r"'initial_target\[0\]'.*outside the workspace"),
     'param-recorder-bag-below-a-file': Case(
         node('crane_recorder', f'bag_path:={Path(__file__)}/bag'), NodeRefused, 'bag_path'),
 }

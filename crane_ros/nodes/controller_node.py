@@ -14,7 +14,8 @@ Thin node over :class:`crane_ros.controller.Controller`:
   (:func:`crane_ros.validation.setpoint_targets`), applied from its stamp on (stamp 0 or in the
   past: from the next state). Every setpoint is answered: the full accepted target on latched
   ``/crane/target`` (stamp = the setpoint's), or ``setpoint_rejected`` with the reason and the
-  setpoint's stamp on ``/crane/fault`` (the previous target stays);
+  setpoint's stamp on ``/crane/fault`` (the previous target stays); an ``initial_target``
+  parameter outside the workspace is refused at start (exit code 2);
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
   ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
@@ -61,7 +62,8 @@ from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.validation import joint_vector, Rejected, setpoint_targets
+from crane_ros.params import ParameterError
+from crane_ros.validation import check_target, joint_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
 
@@ -82,8 +84,13 @@ class ControllerNode(Node):
         self.cfg = declare_dataclass(self, ControllerConfig)
         self.gains = declare_dataclass(self, BhsmcGains, defaults=GAIN_SETS[self.cfg.gain_set])
         self.lqr = declare_dataclass(self, LqrParams)
-        self.ctl = Controller(self.cfg, self.gains, self.crane, self.lqr)
         self.workspace = self.cfg.workspace(self.crane)
+        for i, value in enumerate(self.cfg.initial_target or ()):   # the one setpoint rule
+            try:
+                check_target(names.ACTUATED_JOINTS[i], value, self.workspace)
+            except Rejected as exc:
+                raise ParameterError(f"parameter 'initial_target[{i}]': {exc}") from None
+        self.ctl = Controller(self.cfg, self.gains, self.crane, self.lqr)
         self.lockstep = use_sim_time(self)
         self.exit_code: int | None = None
         self.bus = bus = local.current()
