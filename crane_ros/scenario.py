@@ -88,6 +88,10 @@ _TOP_KEYS = ('name', 'description', 'mode', 'duration', 'seed', 'controller', 'i
              'initial_velocity', 'setpoints', 'setpoint_lead', 'disturbance', 'parameters')
 _RANDOM_VEC = ('amplitude_min', 'amplitude_max', 'width_min', 'width_max')
 _RANDOM_KEYS = ('count', *_RANDOM_VEC, 'window_start', 'window_end')
+#: The parameters that bound a joint's targets (named in a refused setpoint).
+_WORKSPACE_KEYS = dict(zip(ACTUATED_JOINTS, (
+    'crane_controller.x_range', 'crane_controller.y_range',
+    'the cable limits min_cable_length, max_cable_length and crane_controller.cable_margin')))
 #: ``controller.<key>`` -> the controller node's parameter
 _CONTROLLER_KEYS = {key.split('.')[1]: param for param, key
                     in typed.SCENARIO_KEYS['crane_controller'].items()}
@@ -423,8 +427,8 @@ def _check_schedule(sc: Scenario) -> None:
                 check_target(joint, value, sc.config.workspace)
             except Rejected as exc:
                 raise ScenarioError(f'setpoints[{i}].{joint}',
-                                    f'{exc} (crane_controller x_range, y_range, cable '
-                                    'limits)') from None
+                                    f'{exc} (workspace from {_WORKSPACE_KEYS[joint]})'
+                                    ) from None
     for i, p in enumerate(sc.disturbance.pulses):
         if p.start >= sc.duration:
             raise ScenarioError(f'disturbance.pulses[{i}].start',

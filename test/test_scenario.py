@@ -492,3 +492,16 @@ def test_a_shipped_value_refused_because_of_an_override_names_the_override():
                         'parameters': {'crane_plant': {'min_cable_length': 50.0}}}, 'x.yaml')
     assert info.value.key == 'crane_plant.max_cable_length'
     assert 'the scenario sets parameters.crane_plant.min_cable_length' in str(info.value)
+
+
+@pytest.mark.parametrize('joint, value, names, not_names', [
+    ('trolley_x', 200.0, ['crane_controller.x_range'], ['y_range', 'cable']),
+    ('bridge_y', -5.0, ['crane_controller.y_range'], ['x_range', 'cable']),
+    ('drum_psi', 500.0, ['max_cable_length', 'cable_margin'], ['x_range', 'y_range']),
+])
+def test_a_refused_target_names_the_parameters_of_its_workspace(joint, value, names, not_names):
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(_edit(f'setpoints[0].{joint}', value))
+    assert info.value.key == f'setpoints[0].{joint}'
+    assert all(n in info.value.reason for n in names), info.value.reason
+    assert not any(n in info.value.reason for n in not_names), info.value.reason
