@@ -37,7 +37,12 @@ ANALYSIS_TOPICS = (
 
 
 def _label(bag: Path) -> str:
-    return Path(bag).resolve().name.removesuffix('.mcap')
+    """The run directory's name for its ``bag/`` (or ``bag/bag_0.mcap``), else the bag's."""
+    path = Path(bag).resolve()
+    folder = path.parent if path.suffix == '.mcap' else path
+    if folder.name == 'bag' and (folder.parent / 'run_info.yaml').is_file():
+        return folder.parent.name
+    return path.name.removesuffix('.mcap')
 
 
 def _load(bag: Path, topics: Sequence[str] | None = ANALYSIS_TOPICS) -> BagData:

@@ -49,6 +49,17 @@ def test_analyze_bag_table_plots_csv(bags, tmp_path):
     assert none == [] and table2 == table
 
 
+def test_a_run_directorys_bag_is_labelled_by_the_run(tmp_path):
+    """``<run>/bag`` (how ``crane-sil run`` analyses it, and the README's ``compare``) is
+    named after its run, not 'bag'."""
+    run = tmp_path / 'paper_5_1_step-bhsmc-20261216T000000Z'
+    write_synthetic_bag(run / 'bag', 0.2)
+    (run / 'run_info.yaml').write_text('scenario: {name: x}\n')
+    for path in (run / 'bag', run / 'bag' / 'bag_0.mcap', run):
+        table, _ = analyze_bag(path)
+        assert table.startswith(f'## {run.name}\n'), (path, table[:80])
+
+
 def test_compare_with_deviation(bags, tmp_path):
     text, plots = compare_bags(list(bags), tmp_path)
     assert '| metric | unit | nominal | disturbed |' in text
