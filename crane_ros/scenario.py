@@ -321,7 +321,8 @@ def _scalars(data: Any) -> dict[str, Any]:
         raise ScenarioError('setpoint_lead', f'must be > 0 s, got {lead}')
     ctl = E.mapping('controller', data.get('controller') or {})
     E.check_keys('controller', ctl, tuple(_CONTROLLER_KEYS))
-    controller = {'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve',
+    # trajectory: absent -> the shipped controller's (config/controller.yaml), not a copy here
+    controller = {'type': 'afbhsmc', 'gain_set': 'tuned',
                   **{k: E.string(f'controller.{k}', v) for k, v in ctl.items()}}
     E.string('controller.gain_set', controller['gain_set'], choices.GAIN_SET_NAMES)
     kw.update(duration=duration, seed=seed, setpoint_lead=lead, controller=controller)
@@ -333,7 +334,8 @@ def _scalars(data: Any) -> dict[str, Any]:
 def _derived(kw: dict[str, Any], pulses: tuple[Pulse, ...], dist: dict[str, Any],
              shipped_ctl: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """The node parameters the scenario's own keys set."""
-    ctl = {param: kw['controller'][key] for key, param in _CONTROLLER_KEYS.items()}
+    ctl = {param: kw['controller'][key] for key, param in _CONTROLLER_KEYS.items()
+           if key in kw['controller']}
     ctl['initial_target'] = None     # the t = 0 setpoint goes over /crane/setpoint (runner)
     if kw['mode'] == 'lockstep' and 'lambda1_timeout' in shipped_ctl:
         # In lock-step the controller waits this long (wall time) for the tuner's lambda1

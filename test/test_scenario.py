@@ -505,3 +505,16 @@ def test_a_refused_target_names_the_parameters_of_its_workspace(joint, value, na
     assert info.value.key == f'setpoints[0].{joint}'
     assert all(n in info.value.reason for n in names), info.value.reason
     assert not any(n in info.value.reason for n in not_names), info.value.reason
+
+
+def test_a_scenario_without_a_trajectory_gets_the_shipped_controllers(tmp_path):
+    """The reference shape left out of a scenario is config/controller.yaml's, not a copy."""
+    import yaml
+
+    from crane_ros.paths import config_file
+    shipped = yaml.safe_load(config_file('controller.yaml').read_text())
+    path = tmp_path / 'x.yaml'
+    path.write_text('name: x\nduration: 5.0\nsetpoints:\n'
+                    '  - {t: 0.0, trolley_x: 2.0, bridge_y: 2.0, drum_psi: 15.0}\n')
+    sc = load_scenario(path)
+    assert sc.controller.trajectory == shipped['crane_controller']['ros__parameters']['trajectory']
