@@ -6,10 +6,17 @@ per 1 ms step and publishes ``/crane/joint_states``, ``/crane/swing_states`` and
 
 Time modes (DESIGN.md section 5):
 
-* real-time: a 1 ms steady-clock timer; missed ticks are caught up (up to 20 steps) so graph
-  time tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time. While commands flow, a
-  catch-up step waits for the command answering the previous state (it comes within the
-  controller's compute time) instead of reusing a stale one.
+* real-time: step k is due at ``wall0 + k * 1 ms`` on the steady clock; missed steps are
+  caught up (up to 20 steps) so graph time tracks wall time; stamps are ``t0 + k * 1 ms`` in
+  ROS time. While commands flow, a catch-up step waits for the command answering the
+  previous state (it comes within the controller's compute time) instead of reusing a stale
+  one. The plant steps from a thread of its own that sleeps to each step's absolute deadline
+  (:func:`crane_ros.nodes.sched.sleep_until`; issue 11), with the composed controller,
+  tuner, disturbance node and recorder served by local delivery on that thread; the
+  executor keeps the low-rate work (parameters, setpoints, diagnostics, DDS subscriptions),
+  and every executor callback of the process runs under :attr:`PlantNode.step_lock`
+  (:func:`crane_ros.nodes.spin.guard_callbacks`), so a step never runs beside one.
+  ``CRANE_PLANT_THREAD=0`` steps on a 1 ms executor timer instead (the design before).
 * lock-step: publish ``/clock`` and state k (stamp ``k * 1 ms``), wait for the command stamped
   k, then step. If no command comes for ``lockstep_wall_timeout`` the plant switches to safe
   hold and steps on the 1 ms timer until commands return. The plant is the clock source: it
@@ -39,7 +46,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import os
 import sys
+import threading
 import time
 from typing import cast
 
@@ -69,13 +78,17 @@ from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
+from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import joint_vector, Rejected
 
-__all__ = ['PlantNode', 'main']
+__all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
 
 _MAX_CATCH_UP = 20
+PLANT_THREAD_ENV = 'CRANE_PLANT_THREAD'
+"""Environment variable: ``0`` steps the real-time plant on an executor timer (no thread)."""
+_SWITCH_INTERVAL_S = 2e-4   # GIL hand-over to the woken step thread (CPython default 5 ms)
 _HIST_BIN_NS = 10_000
 _HIST_BINS = 10_000
 
@@ -153,7 +166,14 @@ class PlantNode(Node):
         self._n_commands = 0
         self._rate = RateWindow()
         self.diagnostics = DiagnosticsPublisher(self, self.health)
-        self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
+        # Real time: a thread of its own (start_stepping); lock-step: the 1 ms executor timer.
+        self.step_lock: threading.RLock | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        if self.lockstep or os.environ.get(PLANT_THREAD_ENV, '1').strip() in ('0', 'off'):
+            self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
+        else:
+            self.step_lock = threading.RLock()
         self.get_logger().info(
             f'mode={self.cfg.mode}, chi0={list(self.cfg.initial_state)}, '
             f'cable length {self._cable_length():.3f} m, waiting for '
@@ -312,6 +332,51 @@ class PlantNode(Node):
                 self.sim.late_commands += 1
             self._step()
 
+    # ----------------------------------------------------------------- step thread
+    def start_stepping(self) -> None:
+        """Start the real-time step thread (called by run_nodes once the executor exists)."""
+        if self.step_lock is None or self._thread is not None:
+            return
+        sys.setswitchinterval(_SWITCH_INTERVAL_S)
+        self._thread = threading.Thread(target=self._run_steps, name='crane_plant_steps',
+                                        daemon=True)
+        self._thread.start()
+
+    def _run_steps(self) -> None:
+        """Real time: sleep to the next step's absolute deadline, step under the lock.
+
+        Before the start the subscribers are checked every 1 ms (as the timer did). A
+        deadline already past (the plant is behind) returns at once: the catch-up policy of
+        :meth:`_on_tick` is unchanged. Local delivery left queued by a drain that spent its
+        budget is finished here, on this thread.
+        """
+        lock = self.step_lock
+        assert lock is not None
+        set_timer_slack(1000)
+        bus = self.bus
+        try:
+            while not self._stop.is_set():
+                if self._started:
+                    sleep_until(self._wall0 + (self.sim.k + 1) * DT_NS * 1e-9)
+                else:
+                    sleep_until(time.monotonic() + DT_NS * 1e-9)
+                with lock:
+                    if self._stop.is_set():
+                        break
+                    self._on_tick()
+                    while bus is not None and bus.pending:
+                        bus.drain()
+        except Exception as exc:   # a crash of the step thread ends the process
+            self.get_logger().error(f'step thread crashed: {exc!r}')
+            self.exit_code = 1
+
+    def stop_stepping(self) -> None:
+        """Stop the step thread and wait for it (idempotent)."""
+        self._stop.set()
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+
     def _state_subscribers(self) -> int:
         """Subscribers of the joint states: over DDS, plus the composed nodes taking them."""
         n = self.pub_joint.get_subscription_count()
@@ -407,6 +472,7 @@ class PlantNode(Node):
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
+        self.stop_stepping()
         s = self.sim
         p50, p99, pmax, _ = self.period_stats()
         try:

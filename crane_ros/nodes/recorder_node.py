@@ -30,6 +30,7 @@ import bisect
 import importlib
 import logging
 from pathlib import Path
+import threading
 import time
 from typing import Any
 
@@ -111,6 +112,10 @@ class RecorderNode(Node):
         self._subs: list[tuple[str, Any]] = []
         self._held: list[tuple[int, int, str, bytes]] = []   # taken, not written yet
         self._seq = 0
+        # A plant stepping in its own thread hands composed messages over here (issue 11):
+        # drain and flush synchronise on this lock only, so a chunk compression never holds
+        # the process's step lock (crane_ros.nodes.spin.guard_callbacks).
+        self._held_lock = threading.Lock()
         self.exit_code: int | None = None
         self.progress = StateProgress()
         self._reported: int | None = None          # stamp of the last progress report
@@ -146,14 +151,16 @@ class RecorderNode(Node):
         self._drain_timer = self.create_timer(p.poll_interval, self.drain, clock=steady)
         period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
         self._timer = self.create_timer(period, self._tick, clock=steady)
+        self.lock_free_callbacks = (self.drain, self._tick)   # they take _held_lock only
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
 
     def _record_local(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """A message of a composed publisher: written by the next :meth:`drain`."""
-        self._seq += 1
-        self._held.append((log_time_ns, self._seq, topic, data))
+        with self._held_lock:
+            self._seq += 1
+            self._held.append((log_time_ns, self._seq, topic, data))
 
     def drain(self, final: bool = False) -> int:
         """Write the messages that arrived since the last drain, in receive-time order.
@@ -165,7 +172,8 @@ class RecorderNode(Node):
         if self.writer.closed:
             return 0
         cutoff = time.time_ns() - _HOLD_BACK_NS
-        batch = self._held
+        with self._held_lock:
+            batch, self._held = self._held, []
         for topic, sub in self._subs:
             for data, recv in take_all(sub):
                 self._seq += 1
@@ -174,7 +182,8 @@ class RecorderNode(Node):
             return 0
         batch.sort()
         n = len(batch) if final else bisect.bisect_right(batch, (cutoff, 1 << 62))
-        self._held = batch[n:]
+        with self._held_lock:
+            self._held = batch[n:] + self._held   # sorted by the next drain
         write = self.writer.write
         observe = self.progress.observe
         state_topic = names.TOPIC_JOINT_STATES

@@ -1,12 +1,17 @@
-"""Opt-in ``SCHED_FIFO`` for node processes (``CRANE_SCHED_PRIORITY``)."""
+"""Opt-in ``SCHED_FIFO`` for node processes (``CRANE_SCHED_PRIORITY``); absolute-deadline sleep."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import logging
+import math
 import os
 import sys
+import time
+from typing import Any
 
-__all__ = ['SCHED_PRIORITY_ENV', 'apply_sched_priority']
+__all__ = ['SCHED_PRIORITY_ENV', 'apply_sched_priority', 'set_timer_slack', 'sleep_until']
 
 SCHED_PRIORITY_ENV = 'CRANE_SCHED_PRIORITY'
 """Environment variable: SCHED_FIFO priority (1-99) of every crane_ros node process."""
@@ -54,3 +59,48 @@ def apply_sched_priority(value: str | int) -> int:
               flush=True)
         return 0
     return prio
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
+
+
+_CLOCK_MONOTONIC = 1      # time.monotonic() reads this clock on Linux
+_TIMER_ABSTIME = 1
+_PR_SET_TIMERSLACK = 29
+try:
+    _LIBC: Any = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+    _NANOSLEEP: Any = _LIBC.clock_nanosleep
+    _NANOSLEEP.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec),
+                           ctypes.c_void_p]
+except (OSError, AttributeError):   # not glibc: fall back to time.sleep
+    _LIBC = None
+    _NANOSLEEP = None
+
+
+def sleep_until(deadline_s: float) -> None:
+    """Sleep until ``time.monotonic()`` reaches ``deadline_s`` (absolute, no drift).
+
+    ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` through ctypes (the GIL is released
+    while it sleeps); a deadline in the past returns at once. Without it, ``time.sleep`` of
+    the remaining time.
+    """
+    if _NANOSLEEP is None:
+        rest = deadline_s - time.monotonic()
+        if rest > 0:
+            time.sleep(rest)
+        return
+    sec = math.floor(deadline_s)
+    ts = _Timespec(int(sec), int((deadline_s - sec) * 1e9))
+    while _NANOSLEEP(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) == 4:
+        pass   # EINTR (a signal): sleep on to the same deadline
+
+
+def set_timer_slack(ns: int) -> bool:
+    """Set the calling thread's timer slack [ns] (Linux default 50 us); True if applied."""
+    if _LIBC is None:
+        return False
+    try:
+        return int(_LIBC.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0)) == 0
+    except AttributeError:
+        return False

@@ -18,7 +18,7 @@ from rclpy.utilities import ok, try_shutdown
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.params import ParameterError
 
-__all__ = ['node_main', 'run_nodes']
+__all__ = ['guard_callbacks', 'node_main', 'run_nodes']
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
@@ -40,6 +40,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     ``setup(nodes)``, if given, runs once the nodes exist (``crane_graph`` wires local
     delivery there).
+
+    A node that steps from a thread of its own (the real-time plant, issue 11) has a
+    ``step_lock`` and a ``start_stepping()`` method: every executor callback of the process
+    then runs under that lock (:func:`guard_callbacks`), and ``start_stepping()`` is called
+    once the executor exists.
 
     Returns
     -------
@@ -76,9 +81,17 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     apply_sched_priority(prio)
     gc.collect()
     gc.freeze()
+    locks = [getattr(n, 'step_lock', None) for n in nodes]
+    lock = next((x for x in locks if x is not None), None)
+    if lock is not None:
+        guard_callbacks(nodes, lock)
     executor = EventsExecutor()   # its threads inherit the main thread's scheduling
     for node in nodes:
         executor.add_node(node)
+    for node in nodes:
+        starter = getattr(node, 'start_stepping', None)
+        if callable(starter):
+            starter()
     try:
         while ok() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
@@ -92,6 +105,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
             logging.getLogger('crane_ros').exception('node crashed: %s', exc)
             code = 1
     finally:
+        for node in nodes:   # no step after the loop: the recorder closes on the last one
+            stopper = getattr(node, 'stop_stepping', None)
+            if callable(stopper):
+                stopper()
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:
@@ -99,6 +116,41 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         _close(nodes)
         try_shutdown()
     return code
+
+
+def guard_callbacks(nodes: Sequence[Node], lock: Any) -> int:
+    """Run every subscription, timer and service callback of ``nodes`` under ``lock``.
+
+    The hand-over to a node stepping in its own thread: executor callbacks (setpoints,
+    parameter changes, disturbance edges, DDS commands, diagnostics) and the step never run
+    at the same time. A callback listed in a node's ``lock_free_callbacks`` (one that
+    synchronises itself, like the recorder's drain and flush, which may take a chunk
+    compression's time) is left alone. Call before the nodes are added to the executor.
+
+    Returns
+    -------
+    int
+        The number of callbacks wrapped.
+    """
+    n = 0
+    for node in nodes:
+        free = tuple(getattr(node, 'lock_free_callbacks', ()))
+        entities: list[Any] = [*node.subscriptions, *node.timers, *node.services]
+        for entity in entities:
+            callback = getattr(entity, 'callback', None)
+            if callback is None or callback in free or getattr(callback, '_crane_guarded', False):
+                continue
+            entity.callback = _guarded(callback, lock)
+            n += 1
+    return n
+
+
+def _guarded(callback: Callable[..., Any], lock: Any) -> Callable[..., Any]:
+    def guarded(*args: Any) -> Any:
+        with lock:
+            return callback(*args)
+    guarded._crane_guarded = True  # type: ignore[attr-defined]
+    return guarded
 
 
 class _StopFlag:
