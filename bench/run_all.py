@@ -16,6 +16,7 @@ then a targets table and the individual tables.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 import datetime as _dt
 import json
 import os
@@ -215,8 +216,7 @@ def _targets(costs: dict[str, np.ndarray], graph: dict[str, Any] | None) -> str:
     return table(['target (issue 7)', 'measured', 'target', 'met'], rows)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmarks, print the report, write it (unless ``--no-write``)."""
+def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--quick', action='store_true', help='shorter runs (noisier numbers)')
@@ -229,20 +229,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--lockstep-seconds', type=float, default=None)
     ap.add_argument('--priority', type=int, default=0,
                     help='graph benchmark: also run it with CRANE_SCHED_PRIORITY=N (SCHED_FIFO)')
-    args = ap.parse_args(argv)
-    only = {s.strip() for s in args.only.split(',') if s.strip()}
+    return ap.parse_args(argv)
 
-    def wanted(name: str) -> bool:
-        return not only or name in only
 
-    facts = machine_facts()
-    started = _dt.datetime.now(_dt.timezone.utc)
-    busy_before = busy_processes()
-    t0 = time.monotonic()
+def _component_sections(args: argparse.Namespace, wanted: Callable[[str], bool],
+                        costs: dict[str, np.ndarray]) -> list[tuple[str, str]]:
+    """Step costs (into ``costs``) and the component benchmarks' tables."""
     sections: list[tuple[str, str]] = []
-    costs: dict[str, np.ndarray] = {}
     if wanted('steps'):
-        costs = step_costs(2000 if args.quick else 5000)
+        costs.update(step_costs(2000 if args.quick else 5000))
         rows = [f'| {k} | {np.percentile(v, 50):.1f} | {np.percentile(v, 99):.1f} | '
                 f'{v.max():.0f} |' for k, v in costs.items()]
         sections.append(('Step costs (in process)',
@@ -252,30 +247,38 @@ def main(argv: list[str] | None = None) -> int:
             print(f'running {script} ...', file=sys.stderr, flush=True)
             sections.append((f'{name} ({script})',
                              _run_script(script, quick if args.quick else full, 900)))
+    return sections
+
+
+def _graph_sections(args: argparse.Namespace) -> tuple[list[tuple[str, str]], Any]:
+    """bench_graph.py at normal priority (and ``--priority``); its tables and raw numbers."""
+    sections: list[tuple[str, str]] = []
     graph = None
-    if wanted('graph'):
-        rt_s = args.realtime_seconds or (20.0 if args.quick else 60.0)
-        ls_s = args.lockstep_seconds or (10.0 if args.quick else 20.0)
-        for prio in ([0, args.priority] if args.priority else [0]):
-            print(f'running bench_graph.py (priority {prio}) ...', file=sys.stderr, flush=True)
-            with tempfile.TemporaryDirectory() as d:
-                js = Path(d) / 'graph.json'
-                text = _run_script('bench_graph.py', [
-                    '--realtime-seconds', str(rt_s), '--lockstep-seconds', str(ls_s),
-                    '--repeat', str(1 if args.quick else args.repeat), '--json', str(js),
-                    '--priority', str(prio)], 1800)
-                if js.is_file() and prio == 0:
-                    graph = json.loads(js.read_text())
-            title = ('Node graph (bench_graph.py), normal scheduling' if not prio else
-                     f'Node graph (bench_graph.py --priority {prio}: SCHED_FIFO)')
-            sections.append((title, text))
-    busy_after = busy_processes()
+    rt_s = args.realtime_seconds or (20.0 if args.quick else 60.0)
+    ls_s = args.lockstep_seconds or (10.0 if args.quick else 20.0)
+    for prio in ([0, args.priority] if args.priority else [0]):
+        print(f'running bench_graph.py (priority {prio}) ...', file=sys.stderr, flush=True)
+        with tempfile.TemporaryDirectory() as d:
+            js = Path(d) / 'graph.json'
+            text = _run_script('bench_graph.py', [
+                '--realtime-seconds', str(rt_s), '--lockstep-seconds', str(ls_s),
+                '--repeat', str(1 if args.quick else args.repeat), '--json', str(js),
+                '--priority', str(prio)], 1800)
+            if js.is_file() and prio == 0:
+                graph = json.loads(js.read_text())
+        title = ('Node graph (bench_graph.py), normal scheduling' if not prio else
+                 f'Node graph (bench_graph.py --priority {prio}: SCHED_FIFO)')
+        sections.append((title, text))
+    return sections, graph
+
+
+def _header(args: argparse.Namespace, facts: dict[str, Any], started: _dt.datetime,
+            seconds: float, others: list[str]) -> list[str]:
     la, lb = facts['load'], os.getloadavg()
-    others = sorted({n for n, _ in busy_before + busy_after})
     lines = [
         '# crane_ros performance (issue 7)', '',
         f'Generated by `python bench/run_all.py{" --quick" if args.quick else ""}` on '
-        f'{started:%Y-%m-%d %H:%M} UTC in {time.monotonic() - t0:.0f} s.', '',
+        f'{started:%Y-%m-%d %H:%M} UTC in {seconds:.0f} s.', '',
         f"Machine: {facts['nproc']} cores, {facts['cpu']}, {facts['memory']} RAM, Linux "
         f"{facts['kernel']}, Python {facts['python']}, rclpy (Jazzy wheels) with "
         'rmw_fastrtps_cpp.', '',
@@ -288,21 +291,49 @@ def main(argv: list[str] | None = None) -> int:
                   'the same load.']
     else:
         lines += ['', 'No other busy processes were seen before or after the benchmarks.']
+    return lines
+
+
+def _write(report: str, out: Path) -> None:
+    """Write the report, keeping what follows the notes marker of the old file."""
+    keep = ''
+    if out.is_file():
+        old = out.read_text(encoding='utf-8')
+        marker = '\n<!-- notes: kept by run_all.py -->'
+        if marker in old:
+            keep = old[old.index(marker):]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(report + keep, encoding='utf-8')
+    print(f'written to {out}', file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks, print the report, write it (unless ``--no-write``)."""
+    args = _parse_args(argv)
+    only = {s.strip() for s in args.only.split(',') if s.strip()}
+
+    def wanted(name: str) -> bool:
+        return not only or name in only
+
+    facts = machine_facts()
+    started = _dt.datetime.now(_dt.timezone.utc)
+    busy_before = busy_processes()
+    t0 = time.monotonic()
+    costs: dict[str, np.ndarray] = {}
+    sections = _component_sections(args, wanted, costs)
+    graph = None
+    if wanted('graph'):
+        more, graph = _graph_sections(args)
+        sections += more
+    others = sorted({n for n, _ in busy_before + busy_processes()})
+    lines = _header(args, facts, started, time.monotonic() - t0, others)
     lines += ['', '## Targets (normal scheduling)', '', _targets(costs, graph)]
     for title, text in sections:
         lines += ['', f'## {title}', '', text]
     report = '\n'.join(lines) + '\n'
     print(report)
     if not args.no_write:
-        keep = ''
-        if args.out.is_file():
-            old = args.out.read_text(encoding='utf-8')
-            marker = '\n<!-- notes: kept by run_all.py -->'
-            if marker in old:
-                keep = old[old.index(marker):]
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(report + keep, encoding='utf-8')
-        print(f'written to {args.out}', file=sys.stderr)
+        _write(report, args.out)
     return 0
 
 

@@ -27,7 +27,7 @@ import tempfile
 from typing import Any
 
 from _util import table
-from bench_graph import launcher_children, ProcSampler
+from graph_measure import launcher_children, ProcSampler
 import numpy as np
 
 __all__ = ['main', 'per_minute', 'rss_growth']
