@@ -79,7 +79,7 @@ from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
-from crane_ros.nodes.spin import run_nodes
+from crane_ros.nodes.spin import run_nodes, StepLock
 from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import joint_vector, Rejected
 
@@ -167,13 +167,13 @@ class PlantNode(Node):
         self._rate = RateWindow()
         self.diagnostics = DiagnosticsPublisher(self, self.health)
         # Real time: a thread of its own (start_stepping); lock-step: the 1 ms executor timer.
-        self.step_lock: threading.RLock | None = None
+        self.step_lock: StepLock | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         if self.lockstep or os.environ.get(PLANT_THREAD_ENV, '1').strip() in ('0', 'off'):
             self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
         else:
-            self.step_lock = threading.RLock()
+            self.step_lock = StepLock()
         self.get_logger().info(
             f'mode={self.cfg.mode}, chi0={list(self.cfg.initial_state)}, '
             f'cable length {self._cable_length():.3f} m, waiting for '
@@ -348,24 +348,27 @@ class PlantNode(Node):
         Before the start the subscribers are checked every 1 ms (as the timer did). A
         deadline already past (the plant is behind) returns at once: the catch-up policy of
         :meth:`_on_tick` is unchanged. Local delivery left queued by a drain that spent its
-        budget is finished here, on this thread.
+        budget (a catch-up chain) goes on here, one budget per hold of the lock, so waiting
+        executor callbacks get in between (:meth:`StepLock.yield_to_waiters`).
         """
-        lock = self.step_lock
-        assert lock is not None
+        assert self.step_lock is not None
+        lock, handover = self.step_lock.step, self.step_lock
         set_timer_slack(1000)
         bus = self.bus
         try:
             while not self._stop.is_set():
-                if self._started:
-                    sleep_until(self._wall0 + (self.sim.k + 1) * DT_NS * 1e-9)
-                else:
-                    sleep_until(time.monotonic() + DT_NS * 1e-9)
+                pending = bus is not None and bus.pending > 0
+                if not pending:
+                    sleep_until(self._wall0 + (self.sim.k + 1) * DT_NS * 1e-9 if self._started
+                                else time.monotonic() + DT_NS * 1e-9)
+                handover.yield_to_waiters()   # a plant behind wall time does not sleep
                 with lock:
                     if self._stop.is_set():
                         break
-                    self._on_tick()
-                    while bus is not None and bus.pending:
-                        bus.drain()
+                    if pending and bus is not None:
+                        bus.drain()   # the rest of a catch-up chain (one budget per hold)
+                    else:
+                        self._on_tick()
         except Exception as exc:   # a crash of the step thread ends the process
             self.get_logger().error(f'step thread crashed: {exc!r}')
             self.exit_code = 1

@@ -8,6 +8,8 @@ import logging
 import os
 import signal
 import sys
+import threading
+import time
 from typing import Any
 
 import rclpy
@@ -18,7 +20,7 @@ from rclpy.utilities import ok, try_shutdown
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.params import ParameterError
 
-__all__ = ['guard_callbacks', 'node_main', 'run_nodes']
+__all__ = ['StepLock', 'guard_callbacks', 'node_main', 'run_nodes']
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
@@ -116,6 +118,48 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         _close(nodes)
         try_shutdown()
     return code
+
+
+class StepLock:
+    """The hand-over lock between a stepping thread and the executor thread (issue 11).
+
+    A re-entrant lock; executor callbacks take it as a context manager (counted as waiting
+    while they wait), the stepping thread takes :attr:`step` and calls
+    :meth:`yield_to_waiters` between two steps. Python's locks are not fair: a plant that
+    is behind wall time steps back to back and would re-take the lock before a woken
+    executor thread gets it, so diagnostics, setpoints and the stop request would starve.
+    """
+
+    def __init__(self) -> None:
+        self.step = threading.RLock()
+        self._count = threading.Lock()
+        self._waiting = 0
+
+    def __enter__(self) -> StepLock:
+        with self._count:
+            self._waiting += 1
+        try:
+            self.step.acquire()
+        finally:
+            with self._count:
+                self._waiting -= 1
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.step.release()
+
+    @property
+    def waiting(self) -> int:
+        """Callbacks waiting for the lock now."""
+        return self._waiting
+
+    def yield_to_waiters(self, timeout: float = 2e-3) -> None:
+        """Called without the lock held: let waiting callbacks take it (at most ``timeout``)."""
+        if not self._waiting:
+            return
+        end = time.monotonic() + timeout
+        while self._waiting and time.monotonic() < end:
+            time.sleep(2e-5)
 
 
 def guard_callbacks(nodes: Sequence[Node], lock: Any) -> int:
