@@ -580,11 +580,16 @@ def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
                  if 'nominal gains in force' in (next((d / 'logs').glob('plant_controller*.log'))
                                                  .read_text(errors='replace'))]
     assert not fallbacks, f'a controller fell back to nominal lambda1 in {fallbacks}'
-    for topic in (0, 1):   # identical bytes (stamp, names, values) for every common stamp
+    for topic, name in enumerate(('/crane/joint_states', '/crane/swing_states')):
+        # identical bytes (stamp, names, values) for every common stamp
         a, b = states[0][topic], states[1][topic]
         common = [t for t in set(a) & set(b) if t <= 3_000_000_000]
-        assert len(common) >= 1000
-        assert [t for t in sorted(common) if a[t] != b[t]] == [], 'lock-step runs differ'
+        assert len(common) >= 1000, f'{name}: only {len(common)} common stamps up to 3 s'
+        differ = [t for t in sorted(common) if a[t] != b[t]]
+        assert differ == [], (f'lock-step runs differ on {name}: {len(differ)} of '
+                              f'{len(common)} common states, the first at '
+                              f'{differ[0] * 1e-9:.3f} s (setpoints of run a: '
+                              f"{_raw(dirs[0] / 'bag', '/crane/setpoint')!r:.300})")
 
 
 def _all_dead(pids: list[int], timeout: float) -> float:
