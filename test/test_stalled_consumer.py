@@ -16,8 +16,10 @@ figures (``pytest -s``).
 Real time since the plant steps from a thread of its own (issue 11): measured on this
 machine at load 5-6 with a foreign subscriber stopped, the longest gap between two states in
 the stop window was 7.6-15.9 ms against 10-14 ms outside it (the load's own noise), and the
-graph made 3295-3543 steps in the 3.5 s window; so the real-time bound is now a standstill
-under 0.5 s and at least half the pace of the 3 s before the stop.
+graph made 3295-3543 steps in the 3.5 s window. With two busy loops beside, the standstill
+was 0.21-0.64 s and the pace during the stop 0.44-1.0 of the 3 s before it (a stopped
+recorder in its own process still costs 50-200 ms steps: docs/performance.md). So the
+real-time bound is a standstill under 1 s and at least 0.3 of the pace before the stop.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from rosgraph import wait_for
 HERE = Path(__file__).parent
 STOP = 3.0
 MAX_STANDSTILL_RT = 1.0   # s of wall time without graph time progress (real time)
-PACE_TOLERANCE = 0.4      # graph time during the stop >= this x the 3 s before it
+PACE_TOLERANCE = 0.3      # graph time during the stop >= this x the 3 s before it
 
 
 class _Progress:
