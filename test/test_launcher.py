@@ -319,8 +319,11 @@ def test_child_env(tmp_path):
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert env['ROS_LOG_DIR'] == str(tmp_path) and 'ROS_STATIC_PEERS' not in env
     assert env['_ROS_WHEELS_BOOTSTRAP_COMPLETE'] == '1'
-    assert env['RMW_FASTRTPS_PUBLICATION_MODE'] == 'ASYNCHRONOUS'   # issue 11, decision 3
-    mine = graph.child_env({**base, 'RMW_FASTRTPS_PUBLICATION_MODE': 'SYNCHRONOUS'}, 1, tmp_path)
+    assert 'RMW_FASTRTPS_PUBLICATION_MODE' not in env   # lock-step: rmw's default
+    rt = graph.child_env(base, 1, tmp_path, asynchronous=True)   # real time (issue 11)
+    assert rt['RMW_FASTRTPS_PUBLICATION_MODE'] == 'ASYNCHRONOUS'
+    mine = graph.child_env({**base, 'RMW_FASTRTPS_PUBLICATION_MODE': 'SYNCHRONOUS'}, 1,
+                           tmp_path, asynchronous=True)
     assert mine['RMW_FASTRTPS_PUBLICATION_MODE'] == 'SYNCHRONOUS'   # the user's setting wins
     other = graph.child_env(base, 3, tmp_path, same_venv=False, discovery_range='SUBNET',
                             static_peers='10.0.0.2')

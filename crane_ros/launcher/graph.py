@@ -504,16 +504,17 @@ def write_params(params: Mapping[str, Any], path: Path) -> Path:
 # ----------------------------------------------------------------------------- environment
 
 PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
-"""rmw_fastrtps's publication mode; the graph's children default to ``ASYNCHRONOUS``."""
+"""rmw_fastrtps's publication mode; real-time graph children default to ``ASYNCHRONOUS``."""
 
 
 def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
               discovery_range: str = 'LOCALHOST', static_peers: str | None = None,
-              same_venv: bool = True) -> dict[str, str]:
+              same_venv: bool = True, asynchronous: bool = False) -> dict[str, str]:
     """Environment of the graph's processes: own domain, discovery range, logs in the run.
 
     ``same_venv=False`` strips the rclpy-wheel bootstrap variables, which break a child
-    interpreter from another environment (PLATFORM.md).
+    interpreter from another environment (PLATFORM.md). ``asynchronous`` (real time) sets
+    Fast DDS's asynchronous publication mode unless the environment sets one.
     """
     env = dict(base)
     env['ROS_DOMAIN_ID'] = str(int(domain_id))
@@ -526,10 +527,12 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
-    # Issue 11, decision 3: writes are sent by Fast DDS's own thread, so a subscriber process
-    # stopped inside its shared-memory port's lock (SIGSTOP, Ctrl-Z) blocks that thread, not
-    # the plant's step (docs/performance.md); the user's own setting wins.
-    env.setdefault(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
+    if asynchronous:
+        # Issue 11, decision 3: writes are sent by Fast DDS's own thread, so a subscriber
+        # stopped inside its shared-memory port's lock (SIGSTOP, Ctrl-Z) blocks that thread,
+        # not the plant's step; not in lock-step, where it halves the speed of a graph over
+        # several processes (docs/performance.md). The user's own setting wins.
+        env.setdefault(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
     if not same_venv:
         env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
         env.pop('LD_LIBRARY_PATH', None)

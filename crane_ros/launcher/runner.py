@@ -356,7 +356,8 @@ def _run(options: RunOptions, sigs: _Signals, say: Say, stream: TextIO, out: Tex
             + '; '.join(s.label for s in specs))
         env = graph.child_env(os.environ, lock.domain_id, logs / 'ros',
                               discovery_range=options.discovery_range,
-                              static_peers=options.static_peers)
+                              static_peers=options.static_peers,
+                              asynchronous=sc.mode == 'realtime')
         # The monitor (this process) joins the same domain with the same discovery settings.
         for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS'):
             if key in env:
