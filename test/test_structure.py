@@ -28,9 +28,6 @@ TEMPORARY_ALLOWED = frozenset({
     'crane_ros/trajectory.py',                    # module (h4-control)
     'crane_ros/bhsmc.py',                         # module (h4-control)
     'crane_ros/bhsmc.py:step',                    # function (h4-control; qualified: Class.step)
-    'bench/bench_graph.py',                       # module (h3-realtime)
-    'bench/bench_graph.py:_echo_nodes',           # function (h3-realtime)
-    'bench/run_all.py:main',                      # function (h3-realtime)
 })
 
 

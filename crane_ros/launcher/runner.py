@@ -173,7 +173,7 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
         say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} '
             f'ROS_AUTOMATIC_DISCOVERY_RANGE={options.discovery_range}; processes: '
             + '; '.join(s.label for s in specs))
-        env = _environment(options, lock.domain_id, logs)
+        env = _environment(options, lock.domain_id, logs, realtime=sc.mode == 'realtime')
         if options.write_state_file:
             state_path = write_state({
                 'domain_id': lock.domain_id, 'pid': os.getpid(), 'run_dir': str(run_dir),
@@ -255,12 +255,14 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
     return params, specs, info
 
 
-def _environment(options: RunOptions, domain_id: int, logs: Path) -> dict[str, str]:
+def _environment(options: RunOptions, domain_id: int, logs: Path, *,
+                 realtime: bool) -> dict[str, str]:
     """The children's environment; the monitor (this process) joins the same domain with the
-    same discovery settings."""
+    same discovery settings. Real time: asynchronous publication (a stopped subscriber
+    process cannot block the plant's write, :func:`graph.child_env`)."""
     env = graph.child_env(os.environ, domain_id, logs / 'ros',
                           discovery_range=options.discovery_range,
-                          static_peers=options.static_peers)
+                          static_peers=options.static_peers, asynchronous=realtime)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS'):
         if key in env:
             os.environ[key] = env[key]

@@ -8,6 +8,8 @@ import logging
 import os
 import signal
 import sys
+import threading
+import time
 from typing import Any
 
 import rclpy
@@ -18,7 +20,7 @@ from rclpy.utilities import ok, try_shutdown
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.params import ParameterError
 
-__all__ = ['node_main', 'run_nodes']
+__all__ = ['StepLock', 'guard_callbacks', 'node_main', 'run_nodes']
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
@@ -41,6 +43,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     ``setup(nodes)``, if given, runs once the nodes exist (``crane_graph`` wires local
     delivery there).
 
+    A node that steps from a thread of its own (the real-time plant, issue 11) has a
+    ``step_lock`` and a ``start_stepping()`` method: every executor callback of the process
+    then runs under that lock (:func:`guard_callbacks`), and ``start_stepping()`` is called
+    once the executor exists.
+
     Returns
     -------
     int
@@ -57,7 +64,6 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop.install()
     nodes: list[Node] = []
-    code = 0
     try:
         for factory in factories:
             nodes.append(factory())
@@ -69,29 +75,21 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         return 2
     if setup is not None:
         setup(nodes)
-    prio = os.environ.get(SCHED_PRIORITY_ENV, '').strip()
-    boost = max((int(getattr(n, 'sched_boost', 0)) for n in nodes), default=0)
-    if boost and prio.isdigit() and int(prio) > 0:
-        prio = str(min(int(prio) + boost, 99))
-    apply_sched_priority(prio)
-    gc.collect()
-    gc.freeze()
+    _tune_process(nodes)
     executor = EventsExecutor()   # its threads inherit the main thread's scheduling
     for node in nodes:
         executor.add_node(node)
+    for node in nodes:
+        starter = getattr(node, 'start_stepping', None)
+        if callable(starter):
+            starter()
     try:
-        while ok() and not stop.requested:
-            executor.spin_once(timeout_sec=0.1)
-            if any(getattr(n, 'exit_code', None) is not None for n in nodes):
-                code = max(int(getattr(n, 'exit_code', 0) or 0) for n in nodes)
-                break
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:
-        if ok():
-            logging.getLogger('crane_ros').exception('node crashed: %s', exc)
-            code = 1
+        code = _spin(executor, nodes, stop)
     finally:
+        for node in nodes:   # no step after the loop: the recorder closes on the last one
+            stopper = getattr(node, 'stop_stepping', None)
+            if callable(stopper):
+                stopper()
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:
@@ -99,6 +97,115 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         _close(nodes)
         try_shutdown()
     return code
+
+
+def _tune_process(nodes: Sequence[Node]) -> None:
+    """Scheduling, garbage collector and step lock of a process whose nodes exist."""
+    prio = os.environ.get(SCHED_PRIORITY_ENV, '').strip()
+    boost = max((int(getattr(n, 'sched_boost', 0)) for n in nodes), default=0)
+    if boost and prio.isdigit() and int(prio) > 0:
+        prio = str(min(int(prio) + boost, 99))
+    apply_sched_priority(prio)
+    gc.collect()
+    gc.freeze()
+    locks = [getattr(n, 'step_lock', None) for n in nodes]
+    lock = next((x for x in locks if x is not None), None)
+    if lock is not None:
+        guard_callbacks(nodes, lock)
+
+
+def _spin(executor: Any, nodes: Sequence[Node], stop: _StopFlag) -> int:
+    """The ``spin_once`` loop until shutdown, a stop signal or a node's exit code."""
+    code = 0
+    try:
+        while ok() and not stop.requested:
+            executor.spin_once(timeout_sec=0.1)
+            if any(getattr(n, 'exit_code', None) is not None for n in nodes):
+                return max(int(getattr(n, 'exit_code', 0) or 0) for n in nodes)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:
+        if ok():
+            logging.getLogger('crane_ros').exception('node crashed: %s', exc)
+            code = 1
+    return code
+
+
+class StepLock:
+    """The hand-over lock between a stepping thread and the executor thread (issue 11).
+
+    A re-entrant lock; executor callbacks take it as a context manager (counted as waiting
+    while they wait), the stepping thread takes :attr:`step` and calls
+    :meth:`yield_to_waiters` between two steps. Python's locks are not fair: a plant that
+    is behind wall time steps back to back and would re-take the lock before a woken
+    executor thread gets it, so diagnostics, setpoints and the stop request would starve.
+    """
+
+    def __init__(self) -> None:
+        self.step = threading.RLock()
+        self._count = threading.Lock()
+        self._waiting = 0
+
+    def __enter__(self) -> StepLock:
+        with self._count:
+            self._waiting += 1
+        try:
+            self.step.acquire()
+        finally:
+            with self._count:
+                self._waiting -= 1
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.step.release()
+
+    @property
+    def waiting(self) -> int:
+        """Callbacks waiting for the lock now."""
+        return self._waiting
+
+    def yield_to_waiters(self, timeout: float = 2e-3) -> None:
+        """Called without the lock held: let waiting callbacks take it (at most ``timeout``)."""
+        if not self._waiting:
+            return
+        end = time.monotonic() + timeout
+        while self._waiting and time.monotonic() < end:
+            time.sleep(2e-5)
+
+
+def guard_callbacks(nodes: Sequence[Node], lock: Any) -> int:
+    """Run every subscription, timer and service callback of ``nodes`` under ``lock``.
+
+    The hand-over to a node stepping in its own thread: executor callbacks (setpoints,
+    parameter changes, disturbance edges, DDS commands, diagnostics) and the step never run
+    at the same time. A callback listed in a node's ``lock_free_callbacks`` (one that
+    synchronises itself, like the recorder's drain and flush, which may take a chunk
+    compression's time) is left alone. Call before the nodes are added to the executor.
+
+    Returns
+    -------
+    int
+        The number of callbacks wrapped.
+    """
+    n = 0
+    for node in nodes:
+        free = tuple(getattr(node, 'lock_free_callbacks', ()))
+        entities: list[Any] = [*node.subscriptions, *node.timers, *node.services]
+        for entity in entities:
+            callback = getattr(entity, 'callback', None)
+            if callback is None or callback in free or getattr(callback, '_crane_guarded', False):
+                continue
+            entity.callback = _guarded(callback, lock)
+            n += 1
+    return n
+
+
+def _guarded(callback: Callable[..., Any], lock: Any) -> Callable[..., Any]:
+    def guarded(*args: Any) -> Any:
+        with lock:
+            return callback(*args)
+    guarded._crane_guarded = True  # type: ignore[attr-defined]
+    return guarded
 
 
 class _StopFlag:
