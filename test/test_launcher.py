@@ -700,19 +700,20 @@ def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
 
 @pytest.mark.integration
 @needs_nodes
-def test_refused_node_parameters_end_the_run_with_the_reason(tmp_path, freeenv):
-    """A value only the node itself checks (a node-module dataclass): it exits 2, the run
-    ends naming node, process and parameter (values of the pure dataclasses are refused
-    before the start, see test_cli_refuses_bad_scenario_files)."""
+def test_refused_node_parameters_stop_the_run_before_any_process_starts(tmp_path, freeenv):
+    """A value the node would refuse (the tuner's ``warn_period``): the typed run
+    configuration holds every node's parameter class, so the launcher refuses it before any
+    process starts (exit 2, file and key path named) instead of a node exiting 2 mid-start."""
     scenario = _scenario_file(tmp_path, name='refused',
                               parameters={'crane_fuzzy_tuner': {'warn_period': -1.0}})
     proc = subprocess.run(_cli('run', str(scenario), '--out', str(tmp_path / 'runs'),
                                '--no-record'),
                           env=freeenv, capture_output=True, text=True, timeout=120)
     text = proc.stdout + proc.stderr
-    assert proc.returncode == 1, text
-    assert 'crane_fuzzy_tuner' in text and 'refused its parameters' in text, text
-    assert 'warn_period' in text, text
+    assert proc.returncode == 2, text
+    assert 'refused.yaml: parameters.crane_fuzzy_tuner.warn_period: must be > 0' in text, text
+    assert not (tmp_path / 'runs').exists() or not any((tmp_path / 'runs').iterdir()), \
+        'a run directory was made for a refused scenario'
 
 
 @pytest.mark.integration

@@ -307,6 +307,12 @@ class Monitor(Node):
         self.pub_setpoint.publish(make_joint_state(stamp, list(targets), targets.values()))
         return stamp
 
+    def setpoint_delivered(self) -> bool:
+        """Every reader of ``/crane/setpoint`` (controller, recorder) has acknowledged the
+        latest setpoint: the next may replace it in the depth-1 history without loss."""
+        from rclpy.duration import Duration
+        return bool(self.pub_setpoint.wait_for_all_acked(Duration(nanoseconds=2_000_000)))
+
 
 class MonitorContext:
     """rclpy context + :class:`Monitor` spun in a background thread (``with`` block).

@@ -33,6 +33,8 @@ Expectations = tuple[dict[str, tuple[int, int]], list[str]]
 
 #: After the run's duration is reached, faults are still taken for this long [s wall].
 _FAULT_GRACE = 0.1
+#: Lock-step: scenario setpoints sent ahead of graph time at most (the controller keeps 64).
+LOCKSTEP_LOOKAHEAD = 32
 
 
 class Signals:
@@ -84,12 +86,14 @@ class Supervisor:
                                  tty=options.tty, interval=options.progress_interval,
                                  lockstep=sc.mode == 'lockstep')
         self.pending = list(sc.timed_setpoints)
-        # Lock-step: the next setpoint goes out once the previous one is due (at once for the
-        # first), not only setpoint_lead ahead: a lock-step graph with local delivery runs at
-        # several times real time, and a launcher starved on a loaded machine for the 0.1-0.2 s
-        # of wall time that setpoint_lead then lasts sent setpoints late (not reproducible).
-        # The topic keeps one setpoint (depth 1): the previous one has been applied by then.
-        self.sent_t = -float('inf') if sc.mode == 'lockstep' else float('inf')
+        # Lock-step: every setpoint goes out ahead of its stamp, the next one once the
+        # controller has answered the previous one and every reader of the topic has it
+        # (depth 1), the first ones before the plant's first step (_start_gate). A lock-step
+        # graph with local delivery runs at several times real time: a launcher that waited
+        # for graph time, starved on a loaded machine, sent setpoints late (not reproducible).
+        # At most LOCKSTEP_LOOKAHEAD not yet due (the controller keeps 64 future setpoints).
+        self.last_sent: int | None = None      # stamp of the latest setpoint sent (lock-step)
+        self.ahead: list[float] = []           # scenario times of those not yet due
         self.initial = dict(zip(names.ACTUATED_JOINTS, graph.initial_setpoint(sc)))
         self.own: set[int] = set()             # stamps of the setpoints this launcher sent
         self.initial_stamp: int | None = None
@@ -216,6 +220,11 @@ class Supervisor:
             self.own.add(self.initial_stamp)
         if self.initial_stamp is not None and mon.answer(self.initial_stamp) is None:
             missing.append(f'the answer to the t = 0 setpoint on {names.TOPIC_TARGET}')
+        if not missing and self.sc.mode == 'lockstep' and self.initial_stamp is not None:
+            self._send_lockstep(mon, 0.0)
+            if (self.pending and len(self.ahead) < LOCKSTEP_LOOKAHEAD) or (
+                    self.last_sent is not None and mon.answer(self.last_sent) is None):
+                missing.append('the answers to the scenario setpoints sent ahead')
         if not missing:
             self.gate_at = now + self.options.settle_time
         elif timed_out:
@@ -224,11 +233,27 @@ class Supervisor:
             self.gate_at = now
 
     def _send_setpoints(self, mon: Any, gt: float) -> None:
-        while self.pending and (gt >= self.pending[0].t - self.sc.setpoint_lead
-                                or gt >= self.sent_t):
+        if self.sc.mode == 'lockstep':
+            self._send_lockstep(mon, gt)
+            return
+        while self.pending and gt >= self.pending[0].t - self.sc.setpoint_lead:
             sp = self.pending.pop(0)
-            self.sent_t = sp.t
             self.own.add(mon.publish_setpoint(sp.t, sp.as_dict))
+            if gt > sp.t:
+                self.progress.message(f'warning: setpoint for t={sp.t:g} s sent late '
+                                      f'(t={gt:.3f} s): the run is not exactly reproducible')
+
+    def _send_lockstep(self, mon: Any, gt: float) -> None:
+        """Lock-step: the next setpoint once the previous one is answered and delivered."""
+        self.ahead = [t for t in self.ahead if t > gt]
+        while self.pending and len(self.ahead) < LOCKSTEP_LOOKAHEAD:
+            if self.last_sent is not None and not (mon.answer(self.last_sent) is not None
+                                                   and mon.setpoint_delivered()):
+                return
+            sp = self.pending.pop(0)
+            self.last_sent = mon.publish_setpoint(sp.t, sp.as_dict)
+            self.own.add(self.last_sent)
+            self.ahead.append(sp.t)
             if gt > sp.t:
                 self.progress.message(f'warning: setpoint for t={sp.t:g} s sent late '
                                       f'(t={gt:.3f} s): the run is not exactly reproducible')
