@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros import bhsmc, model
+from crane_ros import bhsmc, law_terms, model
 from crane_ros.bhsmc import (
     afbhsmc_gains,
     Bhsmc,
@@ -59,7 +59,7 @@ def test_model_terms_match_model_reference_path():
     rng = np.random.default_rng(7)
     for _ in range(5):
         x, _ = random_case(rng)
-        m, n = bhsmc._model_terms(x, P)
+        m, n = law_terms.model_terms(x, P)
         q, qd = x[:6], x[6:]
         np.testing.assert_allclose(m, model.mass_matrix(q, P), atol=1e-9)
         n_ref = (model.coriolis_matrix(q, qd, P) @ qd + model.damping_matrix(P) @ qd
@@ -70,9 +70,9 @@ def test_model_terms_match_model_reference_path():
 def test_ldlt_solve():
     rng = np.random.default_rng(3)
     x, _ = random_case(rng)
-    m, _ = bhsmc._model_terms(x, P)
+    m, _ = law_terms.model_terms(x, P)
     b = [list(rng.normal(size=6)) for _ in range(3)]
-    sol = bhsmc._solve_spd(m, b)
+    sol = law_terms.solve_spd(m, b)
     np.testing.assert_allclose(np.array(m) @ np.array(sol).T, np.array(b).T, atol=1e-9)
 
 

@@ -1,0 +1,403 @@
+"""Swing-aware reference (trajectory mode ``flat``, pure, no rclpy).
+
+The payload's motion is planned within the limits (swing bound, velocity, effort) with
+:class:`crane_ros.smooth_move.SmoothMove`; the trolley, bridge and drum references and the
+swing references follow by differential flatness of the pendulum with the hoist's
+time-varying cable length (:func:`flat_outputs`, :func:`flat_stretch`).
+:class:`FlatReferenceGenerator` has the interface of
+:class:`crane_ros.trajectory.ReferenceGenerator` plus :meth:`FlatReferenceGenerator.swing`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+import math
+
+from crane_ros.smooth_move import (
+    plan_smooth,
+    S5_AT_PEAK_ACC,
+    S5_PEAK_ACC,
+    S5_PEAK_RATE,
+    SmoothMove,
+)
+
+__all__ = ['FlatLimits', 'FlatReferenceGenerator', 'flat_outputs', 'flat_stretch']
+
+
+@dataclass(frozen=True)
+class FlatLimits:
+    """What the swing-aware (``flat``) reference is computed from.
+
+    Attributes
+    ----------
+    swing_limit
+        Planned bound of the spatial swing ``hypot(thx, thy)`` [rad].
+    effort_share
+        Share of ``u_max`` the reference may use (the rest is left to the feedback) [-].
+    u_max
+        Actuator limits trolley [N], bridge [N], drum [N m].
+    v_max, a_max
+        Per-axis velocity / acceleration limits (the drum's ``a_max`` is used as is; the
+        payload's acceleration comes from ``swing_limit``).
+    m_t, m_b, m_c, r, dd, g, rho, eta_t, eta_b
+        The controller's model of the crane (see :class:`crane_ros.model.CraneParams`).
+    tau_min
+        Shortest acceleration ramp [s].
+    """
+
+    swing_limit: float
+    effort_share: float
+    u_max: tuple[float, float, float]
+    v_max: tuple[float, float, float]
+    a_max: tuple[float, float, float]
+    m_t: float
+    m_b: float
+    m_c: float
+    r: float
+    dd: float
+    g: float
+    rho: float
+    eta_t: float
+    eta_b: float
+    tau_min: float = 0.25
+
+
+def _jmul(a: tuple[float, float, float], b: tuple[float, float, float]
+          ) -> tuple[float, float, float]:
+    return (a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2.0 * a[1] * b[1] + a[0] * b[2])
+
+
+def _jatan2(y: tuple[float, float, float], x: tuple[float, float, float]
+            ) -> tuple[float, float, float]:
+    q = y[0] * y[0] + x[0] * x[0]
+    num = x[0] * y[1] - y[0] * x[1]
+    dq = 2.0 * (y[0] * y[1] + x[0] * x[1])
+    dnum = x[0] * y[2] - y[0] * x[2]
+    return math.atan2(y[0], x[0]), num / q, (dnum * q - num * dq) / (q * q)
+
+
+def _jsqrt(q: tuple[float, float, float]) -> tuple[float, float, float]:
+    v = math.sqrt(q[0])
+    d1 = q[1] / (2.0 * v)
+    return v, d1, (q[2] - 2.0 * d1 * d1) / (2.0 * v)
+
+
+def _jsincos(th: tuple[float, float, float]
+             ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    s, c = math.sin(th[0]), math.cos(th[0])
+    w1, w2 = th[1], th[2]
+    return ((s, c * w1, c * w2 - s * w1 * w1), (c, -s * w1, -s * w2 - c * w1 * w1))
+
+
+def flat_outputs(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
+                 r: float, dd: float, g: float
+                 ) -> tuple[tuple[float, float, float], tuple[float, float, float],
+                            tuple[float, float, float], tuple[float, float, float],
+                            tuple[float, float, float]]:
+    """Trolley, bridge, drum and swing references (value, rate, acceleration) from the plans.
+
+    Parameters
+    ----------
+    px, py
+        Payload plan per axis: ``(p, p', p'', p''', p'''')``, where ``p`` is the trolley
+        (bridge) position the payload hangs under at rest.
+    psi
+        Cable plan as a drum angle ``(psi, psi', psi'', psi''', psi'''')``: the cable length
+        is ``dd + r psi`` whatever the swing.
+    r, dd, g
+        Drum radius, static stretch, gravity of the controller's model.
+
+    Returns
+    -------
+    x, y, drum, thx, thy
+        Jets ``(value, first, second derivative)``.
+
+    Notes
+    -----
+    The payload (point mass) is pulled only along the cable, so the cable direction of
+    ``crane_ros.model`` (``sin thx``, ``sin thy cos thx``, ``cos thy cos thx``), Z down, is
+    parallel to ``g e_z - a_c``: ``thy = atan2(-a_y, g - a_z)``,
+    ``thx = atan2(-a_x, hypot(a_y, g - a_z))`` (a load accelerating in +x trails: thx < 0).
+    ``a_z`` is taken as the cable's ``r psi''``. The model's cable length is
+    ``l = delta + dd + r (thx + psi_drum)``: the drum reference ``psi_drum = psi - thx`` keeps
+    ``l = dd + r psi`` (delta = 0) while the load swings (a trailing load, thx < 0, would
+    otherwise shorten a 12 cm start-up cable by 3 cm). With the payload position of the
+    model, the trolley is at ``x = p_x + r - l sin thx - r cos thx`` and the bridge at
+    ``y = p_y - l sin thy cos thx``.
+    """
+    ax = (-px[2], -px[3], -px[4])
+    ay = (-py[2], -py[3], -py[4])
+    az = (g - r * psi[2], -r * psi[3], -r * psi[4])
+    thy = _jatan2(ay, az)
+    h = _jsqrt((ay[0] * ay[0] + az[0] * az[0], 2.0 * (ay[0] * ay[1] + az[0] * az[1]),
+                2.0 * (ay[1] * ay[1] + ay[0] * ay[2] + az[1] * az[1] + az[0] * az[2])))
+    thx = _jatan2(ax, h)
+    sx, cx = _jsincos(thx)
+    sy, _cy = _jsincos(thy)
+    ln = (dd + r * psi[0], r * psi[1], r * psi[2])
+    lsx = _jmul(ln, sx)
+    x = (px[0] + r - lsx[0] - r * cx[0], px[1] - lsx[1] - r * cx[1],
+         px[2] - lsx[2] - r * cx[2])
+    lsy = _jmul(_jmul(ln, sy), cx)
+    y = (py[0] - lsy[0], py[1] - lsy[1], py[2] - lsy[2])
+    drum = (psi[0] - thx[0], psi[1] - thx[1], psi[2] - thx[2])
+    return x, y, drum, thx, thy
+
+
+def flat_stretch(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
+                 r: float, g: float, m_c: float, rho: float) -> tuple[float, float, float]:
+    """Axial stretch reference ``delta = m_c (|g e_z - a_c| - g) / rho`` (value, rate,
+    acceleration): the cable tension that accelerates the load, quasi-static spring."""
+    fx = (-px[2], -px[3], -px[4])
+    fy = (-py[2], -py[3], -py[4])
+    fz = (g - r * psi[2], -r * psi[3], -r * psi[4])
+    q = (fx[0] * fx[0] + fy[0] * fy[0] + fz[0] * fz[0],
+         2.0 * (fx[0] * fx[1] + fy[0] * fy[1] + fz[0] * fz[1]),
+         2.0 * (fx[1] * fx[1] + fx[0] * fx[2] + fy[1] * fy[1] + fy[0] * fy[2]
+                + fz[1] * fz[1] + fz[0] * fz[2]))
+    n = _jsqrt(q)
+    k = m_c / rho
+    return k * (n[0] - g), k * n[1], k * n[2]
+
+
+class _Component:
+    """One planned move: ``dist`` per axis times a normalised :class:`SmoothMove`."""
+
+    __slots__ = ('dist', 'move', 'stop')
+
+    def __init__(self, move: SmoothMove | None, dist: Sequence[float],
+                 stop: tuple[float, float, float] | None = None):
+        self.move = move
+        self.dist = tuple(float(d) for d in dist)
+        self.stop = stop    # (t0, v0, duration) of a braking component (restart)
+
+    @property
+    def t_end(self) -> float:
+        if self.stop is not None:
+            return self.stop[0] + self.stop[2]
+        assert self.move is not None
+        return self.move.t_end
+
+    def sample(self, t: float) -> tuple[float, float, float, float, float]:
+        if self.stop is not None:
+            t0, _, dur = self.stop
+            u = min(max((t - t0) / dur, 0.0), 1.0)
+            # s = 1 - 3 w^5 + 2 w^6, w = 1 - u (dist = v0 dur / 3): rate 3/dur -> 0 with every
+            # derivative up to the snap 0 at the end, acceleration 0 at the start
+            w = 1.0 - u
+            return (1.0 - 3.0 * w ** 5 + 2.0 * w ** 6, (15.0 - 12.0 * w) * w ** 4 / dur,
+                    (-60.0 + 60.0 * w) * w ** 3 / dur ** 2,
+                    (180.0 - 240.0 * w) * w * w / dur ** 3,
+                    (-360.0 + 720.0 * w) * w / dur ** 4)
+        assert self.move is not None
+        return self.move.sample(t)
+
+
+class FlatReferenceGenerator:
+    """Swing-aware references (trajectory mode ``flat``), same interface as
+    :class:`ReferenceGenerator` plus :meth:`swing`.
+
+    A setpoint plans the *payload*: the moving horizontal axes together on a straight line
+    (so the spatial swing, not each axis's, is bounded), peak acceleration
+    ``(g - r a_psi) tan(swing_limit)``, ramp time from the effort share (trolley/bridge force
+    ``~ m_act l p''''/g + (m_c + m_act) p''`` within ``effort_share u_max``), the speed within
+    ``v_max`` per axis; the drum with its own ``a_max``, ``v_max`` and ramps of one axial
+    period. The trolley and bridge references follow from the payload plan and the drum plan
+    by :func:`flat_outputs` (time-varying cable length), and the swing references
+    (:meth:`swing`) go to the control law. A setpoint that arrives during a move adds a new
+    move from the previous end point (superposition: continuous in every derivative; while
+    two moves overlap their accelerations add).
+    """
+
+    mode = 'flat'
+
+    def __init__(self, limits: FlatLimits):
+        self.flat = limits
+        self._base: list[float] | None = None
+        self._comps: list[list[_Component]] = [[], [], []]   # per group: xy -> [0], psi -> [2]
+        self._cache_t: float | None = None
+        self._cache: tuple[list[float], list[float], list[float], list[float], list[float],
+                           list[float]] | None = None
+
+    @property
+    def initialised(self) -> bool:
+        """Whether :meth:`reset` has set a starting position."""
+        return self._base is not None
+
+    def reset(self, t: float, positions: Sequence[float]) -> None:
+        """Hold ``positions`` from ``t`` on."""
+        self._base = [float(p) for p in positions]
+        self._comps = [[], [], []]
+        self._cache_t = None
+
+    @property
+    def targets(self) -> tuple[float, ...]:
+        """Current final targets of the axes."""
+        assert self._base is not None, 'reset() first'
+        out = list(self._base)
+        for comps in self._comps:
+            for c in comps:
+                for i in range(3):
+                    out[i] += c.dist[i]
+        return tuple(out)
+
+    def _fold(self, t: float) -> None:
+        assert self._base is not None
+        for comps in self._comps:
+            for c in [c for c in comps if c.t_end <= t]:
+                for i in range(3):
+                    self._base[i] += c.dist[i]
+                comps.remove(c)
+
+    def _cable(self, t0: float, t1: float) -> float:
+        """Longest planned cable [m] over ``[t0, t1]`` (drum plan, delta = 0)."""
+        f = self.flat
+        n = max(2, int((t1 - t0) / 0.1) + 1)
+        psi = max(self._raw(t0 + (t1 - t0) * k / (n - 1))[2][0] for k in range(n))
+        return f.dd + f.r * psi
+
+    def _a_path(self, t0: float, t1: float) -> float:
+        """Payload acceleration [m/s^2] that keeps the swing within ``swing_limit`` while the
+        drum plan accelerates the load downwards by at most ``r psi''`` over ``[t0, t1]``."""
+        f = self.flat
+        n = max(2, int((t1 - t0) / 0.05) + 1)
+        a_z = max(0.0, max(f.r * self._raw(t0 + (t1 - t0) * k / (n - 1))[2][2]
+                           for k in range(n)))
+        return (f.g - min(a_z, 0.5 * f.g)) * math.tan(f.swing_limit)
+
+    def _plan_xy(self, t: float, dx: float, dy: float) -> _Component | None:
+        f = self.flat
+        dist = math.hypot(dx, dy)
+        if dist <= 1e-12:
+            return None
+        # the load hangs at atan(a / (g - a_z)): a_z = r psi'' of the drum plan (already
+        # planned) over the move's horizon, pass 1 with the drum's a_max
+        a_path = self._a_path(t, t + 30.0)
+        shares = (abs(dx) / dist, abs(dy) / dist)
+        v_path = min(f.v_max[i] / shares[i] for i in range(2) if shares[i] > 1e-12)
+        coef = 0.0    # squared ramp time per metre of cable (effort)
+        lin = 0.0     # ramp time per metre of cable (trolley / bridge speed)
+        for i, (m_act, eta) in enumerate(((f.m_t, f.eta_t), (f.m_t + f.m_b, f.eta_b))):
+            if shares[i] <= 1e-12:
+                continue
+            budget = f.effort_share * f.u_max[i] - eta * f.v_max[i]
+            a_i = a_path * shares[i]
+            if (f.m_c + m_act) * a_i > 0.9 * budget:      # the effort, not the swing, binds
+                a_path *= 0.9 * budget / ((f.m_c + m_act) * a_i)
+                a_i = a_path * shares[i]
+            room = budget - (f.m_c + m_act) * a_i * S5_AT_PEAK_ACC
+            coef = max(coef, m_act * S5_PEAK_ACC * a_i / (f.g * room))
+            # the trolley leads the load by l sin(thx): at the start and the end of a move
+            # (load nearly at rest) it moves at about l thx' <= 0.8 v_max
+            lin = max(lin, S5_PEAK_RATE * a_i / (f.g * 0.8 * f.v_max[i]))
+
+        def tau(length: float) -> float:
+            return max(f.tau_min, math.sqrt(coef * length), lin * length)
+
+        # pass 1: every ramp for the longest cable; pass 2: each ramp for the longest cable
+        # around its own window (the windows move by less than the padding)
+        horizon = self.moving_until(t) + 30.0
+        move = plan_smooth(t, dist, a_path, v_path, tau(self._cable(t, horizon)))
+        a_path = min(a_path, self._a_path(t, move.t_end + 0.5))
+        move = plan_smooth(t, dist, a_path, v_path, tau(self._cable(t, horizon)))
+        taus = [tau(self._cable(max(t, t0 - 0.5), t1 + 0.5)) for t0, t1 in move.ramp_windows()]
+        if len(taus) == 4:
+            move = plan_smooth(t, dist, a_path, v_path, taus)
+        return _Component(move, (dx, dy, 0.0))
+
+    def moving_until(self, t: float) -> float:
+        """End of the last planned move (``t`` if none)."""
+        return max([t] + [c.t_end for comps in self._comps for c in comps])
+
+    def _plan_psi(self, t: float, dpsi: float) -> _Component | None:
+        f = self.flat
+        if abs(dpsi) <= 1e-12:
+            return None
+        tau = max(f.tau_min, 2.0 * math.pi * math.sqrt(f.m_c / f.rho))
+        return _Component(plan_smooth(t, abs(dpsi), f.a_max[2], f.v_max[2], tau),
+                          (0.0, 0.0, dpsi))
+
+    def set_targets(self, t: float, targets: Mapping[int, float]) -> None:
+        """Plan moves from ``t`` to ``targets`` (axis index -> position)."""
+        assert self._base is not None, 'reset() first'
+        self._fold(t)
+        ends = self.targets
+        d = [float(targets[i]) - ends[i] if i in targets else 0.0 for i in range(3)]
+        comp = self._plan_psi(t, d[2])
+        if comp is not None:
+            self._comps[2].append(comp)
+        comp = self._plan_xy(t, d[0], d[1])
+        if comp is not None:
+            self._comps[0].append(comp)
+        self._cache_t = None
+
+    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float]
+                ) -> None:
+        """Re-plan from the measured state (see :meth:`ReferenceGenerator.restart`): a smooth
+        stop from the measured velocity (clipped to ``v_max``) plus a move to the target."""
+        assert self._base is not None, 'reset() first'
+        targets = self.targets
+        self._base = [float(p) for p in positions]
+        self._comps = [[], [], []]
+        f = self.flat
+        for i in range(3):
+            v = max(-f.v_max[i], min(f.v_max[i], float(velocities[i])))
+            if abs(v) > 1e-9:
+                a_stop = f.a_max[2] if i == 2 else f.g * math.tan(f.swing_limit)
+                dur = 3.0 * abs(v) / a_stop      # peak deceleration 2.1 |v| / dur
+                dist = [0.0, 0.0, 0.0]
+                dist[i] = v * dur / 3.0
+                self._comps[0 if i < 2 else 2].append(_Component(None, dist, (t, v, dur)))
+        self._cache_t = None
+        self.set_targets(t, dict(enumerate(targets)))
+
+    def _raw(self, t: float) -> list[list[float]]:
+        """Payload/drum plans per axis: 5 derivatives each."""
+        assert self._base is not None
+        out = [[self._base[i], 0.0, 0.0, 0.0, 0.0] for i in range(3)]
+        for comps in self._comps:
+            for c in comps:
+                s = c.sample(t)
+                for i in range(3):
+                    di = c.dist[i]
+                    if di != 0.0:
+                        row = out[i]
+                        for k in range(5):
+                            row[k] += di * s[k]
+        return out
+
+    def _eval(self, t: float) -> tuple[list[float], list[float], list[float], list[float],
+                                       list[float], list[float]]:
+        if self._cache_t == t and self._cache is not None:
+            return self._cache
+        px, py, psi = self._raw(t)
+        f = self.flat
+        x, y, drum, thx, thy = flat_outputs(px, py, psi, f.r, f.dd, f.g)
+        dl = flat_stretch(px, py, psi, f.r, f.g, f.m_c, f.rho)
+        # the drum also takes up the stretch, so that the cable stays dd + r psi_plan
+        drum = (drum[0] - dl[0] / f.r, drum[1] - dl[1] / f.r, drum[2] - dl[2] / f.r)
+        res = ([x[0], y[0], drum[0]], [x[1], y[1], drum[1]], [x[2], y[2], drum[2]],
+               [thx[0], thy[0], dl[0]], [thx[1], thy[1], dl[1]], [thx[2], thy[2], dl[2]])
+        self._cache_t, self._cache = t, res
+        return res
+
+    def sample(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """Return ``(position, velocity, acceleration)`` lists (3 each) at ``t``."""
+        assert self._base is not None, 'reset() first'
+        pos, vel, acc, _, _, _ = self._eval(t)
+        return list(pos), list(vel), list(acc)
+
+    def swing(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """Reference ``(thx, thy, delta)``: values, rates, accelerations at ``t``."""
+        assert self._base is not None, 'reset() first'
+        _, _, _, th, thd, thdd = self._eval(t)
+        return list(th), list(thd), list(thdd)
+
+    def payload(self, t: float) -> list[list[float]]:
+        """The payload and drum plans (5 derivatives per axis) at ``t`` (for analysis)."""
+        return self._raw(t)
+
+    def moving(self, t: float) -> bool:
+        """Whether any planned move is still running at ``t``."""
+        return any(t < c.t_end for comps in self._comps for c in comps)
