@@ -127,6 +127,7 @@ class Bhsmc:
         self.observer_time_constant = float(observer_time_constant)
         self.disturbance = [0.0, 0.0, 0.0]   # observer estimate d of M chi'' + n = u + d
         self._prev: tuple[list[float], list[list[float]], list[float], list[float]] | None = None
+        self._observations = 0
 
     def reset(self, x: Sequence[float], ref_pos: Sequence[float],
               ref_vel: Sequence[float], swing_ref: Sequence[Sequence[float]] | None = None
@@ -154,16 +155,22 @@ class Bhsmc:
         the measured velocities over ``dt`` and ``u`` the command applied over it, is the
         drum torque the model misses (the holding torque of a payload heavier or lighter
         than modelled, a push); a first-order filter of time constant
-        ``observer_time_constant`` smooths it. The trolley and bridge carry no static load;
-        an observer there fed back the fast pendulum of a short cable (plant m_c -30 %:
-        trolley force at its limit 40 ms after the start), so they have none.
+        ``observer_time_constant`` smooths it, started as a running mean (the first
+        residual is taken as it is: the load is only known once the crane moves). The
+        trolley and bridge carry no static load; an observer there fed back the fast
+        pendulum of a short cable (plant m_c -30 %: trolley force at its limit 40 ms after
+        the start), so they have none.
         """
         prev = self._prev
         if prev is not None:
             sp, mp, np_, up = prev
             dt = self.dt
             acc = [(s[6 + k] - sp[6 + k]) / dt for k in range(6)]
-            w = min(dt / self.observer_time_constant, 1.0)
+            # start-up: the mean of the residuals so far (the first one counts fully) until
+            # the filter weight takes over, so that the first steps do not apply the nominal
+            # holding torque to a payload of another mass for several time constants
+            self._observations += 1
+            w = min(max(dt / self.observer_time_constant, 1.0 / self._observations), 1.0)
             mi, mpi = m[2], mp[2]
             res = 0.5 * (n[2] + np_[2]) - up[2]
             for k in range(6):

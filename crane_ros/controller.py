@@ -207,7 +207,7 @@ class Controller:
                 swing_limit=config.swing_limit, effort_share=config.effort_share,
                 u_max=config.u_max, v_max=config.v_max, a_max=config.a_max, m_t=crane.m_t,
                 m_b=crane.m_b, m_c=crane.m_c, r=crane.r, dd=crane.dd, g=crane.g,
-                rho=crane.rho, eta_t=crane.eta_t, eta_b=crane.eta_b))
+                rho=crane.rho, eta_t=crane.eta_t, eta_b=crane.eta_b, J=crane.J))
         else:
             self.reference = ReferenceGenerator(config.trajectory, limits)
         self.queue = SetpointQueue(config.max_pending_setpoints)
@@ -237,7 +237,7 @@ class Controller:
     def start(self, t_ns: int, x: Sequence[float]) -> None:
         """Hold the actuated positions of the first state; integrals so that ``xi = 0``."""
         t = t_ns * 1e-9
-        self.reference.reset(t, [float(v) for v in x[:3]])
+        self.reference.reset(t, [float(v) for v in x[:3]], stretch=float(x[5]))
         pos, vel, _ = self.reference.sample(t)
         self.law.reset(x, pos, vel, self._swing(t))
         self.started = True

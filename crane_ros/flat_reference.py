@@ -40,10 +40,13 @@ class FlatLimits:
     v_max, a_max
         Per-axis velocity / acceleration limits (the drum's ``a_max`` is used as is; the
         payload's acceleration comes from ``swing_limit``).
-    m_t, m_b, m_c, r, dd, g, rho, eta_t, eta_b
+    m_t, m_b, m_c, r, dd, g, rho, eta_t, eta_b, J
         The controller's model of the crane (see :class:`crane_ros.model.CraneParams`).
     tau_min
         Shortest acceleration ramp [s].
+    throw_share
+        Bound of the vertical acceleration of the load from a swing onset (the tangent point
+        of the drum moves with the swing), as a share of ``g`` [-].
     """
 
     swing_limit: float
@@ -60,7 +63,9 @@ class FlatLimits:
     rho: float
     eta_t: float
     eta_b: float
+    J: float = 180.0
     tau_min: float = 0.25
+    throw_share: float = 0.1
 
 
 def _jmul(a: tuple[float, float, float], b: tuple[float, float, float]
@@ -161,35 +166,57 @@ def flat_stretch(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
     return k * (n[0] - g), k * n[1], k * n[2]
 
 
-class _Component:
-    """One planned move: ``dist`` per axis times a normalised :class:`SmoothMove`."""
+def _stop_shape(u: float, dur: float) -> tuple[float, float, float, float, float]:
+    """Braking: ``s = 1 - 3 w^5 + 2 w^6``, ``w = 1 - u`` (dist = v0 dur / 3): rate 3/dur -> 0
+    with every derivative up to the snap 0 at the end, acceleration 0 at the start."""
+    w = 1.0 - u
+    return (1.0 - 3.0 * w ** 5 + 2.0 * w ** 6, (15.0 - 12.0 * w) * w ** 4 / dur,
+            (-60.0 + 60.0 * w) * w ** 3 / dur ** 2, (180.0 - 240.0 * w) * w * w / dur ** 3,
+            (-360.0 + 720.0 * w) * w / dur ** 4)
 
-    __slots__ = ('dist', 'move', 'stop')
+
+def _settle_shape(u: float, dur: float) -> tuple[float, float, float, float, float]:
+    """From rest with a given acceleration to rest: ``s'' = 14 q(u) / dur^2``,
+    ``q = (1 - u)^3 (1 + 3u - 24u^2) = 1 - 30u^2 + 80u^3 - 75u^4 + 24u^5`` (``q(0) = 1``,
+    ``q'(0) = 0``, ``q = q' = q'' = 0`` at the end, ``int q = 0``), ``s(1) = 1``."""
+    sig = u * u * (0.5 + u * u * (-2.5 + u * (4.0 + u * (-2.5 + u * 4.0 / 7.0))))
+    sig1 = u * (1.0 + u * u * (-10.0 + u * (20.0 + u * (-15.0 + 4.0 * u))))
+    q = 1.0 + u * u * (-30.0 + u * (80.0 + u * (-75.0 + 24.0 * u)))
+    q1 = u * (-60.0 + u * (240.0 + u * (-300.0 + 120.0 * u)))
+    q2 = -60.0 + u * (480.0 + u * (-900.0 + 480.0 * u))
+    return (14.0 * sig, 14.0 * sig1 / dur, 14.0 * q / dur ** 2, 14.0 * q1 / dur ** 3,
+            14.0 * q2 / dur ** 4)
+
+
+class _Component:
+    """One planned move: ``dist`` per axis times a normalised shape from 0 to 1.
+
+    ``move`` (a :class:`SmoothMove`), or a closed-form ``shape`` over ``(t0, duration)``:
+    ``'stop'`` (braking from a measured speed, restart) or ``'settle'`` (from rest with a
+    given acceleration back to rest: the start from a stretched cable).
+    """
+
+    __slots__ = ('dist', 'move', 'shape', 'window')
 
     def __init__(self, move: SmoothMove | None, dist: Sequence[float],
-                 stop: tuple[float, float, float] | None = None):
+                 window: tuple[float, float] | None = None, shape: str = 'stop'):
         self.move = move
         self.dist = tuple(float(d) for d in dist)
-        self.stop = stop    # (t0, v0, duration) of a braking component (restart)
+        self.window = window    # (t0, duration) of a closed-form shape
+        self.shape = shape
 
     @property
     def t_end(self) -> float:
-        if self.stop is not None:
-            return self.stop[0] + self.stop[2]
+        if self.window is not None:
+            return self.window[0] + self.window[1]
         assert self.move is not None
         return self.move.t_end
 
     def sample(self, t: float) -> tuple[float, float, float, float, float]:
-        if self.stop is not None:
-            t0, _, dur = self.stop
+        if self.window is not None:
+            t0, dur = self.window
             u = min(max((t - t0) / dur, 0.0), 1.0)
-            # s = 1 - 3 w^5 + 2 w^6, w = 1 - u (dist = v0 dur / 3): rate 3/dur -> 0 with every
-            # derivative up to the snap 0 at the end, acceleration 0 at the start
-            w = 1.0 - u
-            return (1.0 - 3.0 * w ** 5 + 2.0 * w ** 6, (15.0 - 12.0 * w) * w ** 4 / dur,
-                    (-60.0 + 60.0 * w) * w ** 3 / dur ** 2,
-                    (180.0 - 240.0 * w) * w * w / dur ** 3,
-                    (-360.0 + 720.0 * w) * w / dur ** 4)
+            return (_stop_shape if self.shape == 'stop' else _settle_shape)(u, dur)
         assert self.move is not None
         return self.move.sample(t)
 
@@ -211,6 +238,8 @@ class FlatReferenceGenerator:
     """
 
     mode = 'flat'
+    settle_fraction = 0.25
+    """Duration of the start from a stretched cable, in axial periods."""
 
     def __init__(self, limits: FlatLimits):
         self.flat = limits
@@ -225,11 +254,33 @@ class FlatReferenceGenerator:
         """Whether :meth:`reset` has set a starting position."""
         return self._base is not None
 
-    def reset(self, t: float, positions: Sequence[float]) -> None:
-        """Hold ``positions`` from ``t`` on."""
+    def reset(self, t: float, positions: Sequence[float], stretch: float = 0.0) -> None:
+        """Hold ``positions`` from ``t`` on, from a cable stretched ``stretch`` [m] beyond the
+        static stretch (the measured ``delta``).
+
+        A stretched cable pulls the load up with ``rho delta / m_c``: the reference starts
+        there (``delta_d(t) = delta q(u)``, a :func:`_settle_shape` of the cable plan) and the
+        drum pays out the stretch while it relaxes, so the cable plan starts at the measured
+        cable length (``psi_plan(t0) = psi + delta / r``) and the drum reference at the
+        measured drum angle. A reference that starts at ``delta_d = 0`` asks the law to take
+        the stretch out of the cable at a constant drum angle: the load rises by up to twice
+        the stretch (1.3 cm of a 12.4 cm start-up cable for the paper's chi0).
+        """
         self._base = [float(p) for p in positions]
         self._comps = [[], [], []]
         self._cache_t = None
+        f = self.flat
+        if stretch != 0.0 and math.isfinite(stretch):
+            # a quarter axial period, longer where the drum's acceleration at the start,
+            # 60 |delta| / (r dur^2), would ask more than effort_share u_max of the drum
+            j_eff = f.J + f.m_c * f.r * f.r
+            dur = max(self.settle_fraction * 2.0 * math.pi * math.sqrt(f.m_c / f.rho),
+                      math.sqrt(60.0 * abs(stretch) * j_eff / (f.r * f.effort_share
+                                                               * f.u_max[2])))
+            self._base[2] += stretch / f.r
+            # psi_plan''(t0) = -rho delta / (m_c r): flat_stretch gives delta_d(t0) = delta
+            dist = -f.rho * stretch * dur * dur / (14.0 * f.m_c * f.r)
+            self._comps[2].append(_Component(None, (0.0, 0.0, dist), (t, dur), 'settle'))
 
     @property
     def targets(self) -> tuple[float, ...]:
@@ -292,8 +343,15 @@ class FlatReferenceGenerator:
             # (load nearly at rest) it moves at about l thx' <= 0.8 v_max
             lin = max(lin, S5_PEAK_RATE * a_i / (f.g * 0.8 * f.v_max[i]))
 
+        # the model's load hangs from the drum's tangent point, r from the axis: a trailing
+        # swing lowers it by r sin(thx) at a constant cable length, so the swing onset throws
+        # the load vertically by about r thx'' = r a_x S5''/(g tau^2): that and the tension
+        # change it makes (m_c r thx'' / rho of stretch, which the drum must pay out) stay
+        # within throw_share g (the first ramp on a short start-up cable)
+        throw = math.sqrt(f.r * a_path * shares[0] * S5_PEAK_ACC / (f.throw_share * f.g * f.g))
+
         def tau(length: float) -> float:
-            return max(f.tau_min, math.sqrt(coef * length), lin * length)
+            return max(f.tau_min, throw, math.sqrt(coef * length), lin * length)
 
         # pass 1: every ramp for the longest cable; pass 2: each ramp for the longest cable
         # around its own window (the windows move by less than the padding)
@@ -348,7 +406,7 @@ class FlatReferenceGenerator:
                 dur = 3.0 * abs(v) / a_stop      # peak deceleration 2.1 |v| / dur
                 dist = [0.0, 0.0, 0.0]
                 dist[i] = v * dur / 3.0
-                self._comps[0 if i < 2 else 2].append(_Component(None, dist, (t, v, dur)))
+                self._comps[0 if i < 2 else 2].append(_Component(None, dist, (t, dur)))
         self._cache_t = None
         self.set_targets(t, dict(enumerate(targets)))
 

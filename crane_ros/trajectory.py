@@ -300,8 +300,8 @@ class ReferenceGenerator:
         """Whether :meth:`reset` has set a starting position."""
         return self._profiles is not None
 
-    def reset(self, t: float, positions: Sequence[float]) -> None:
-        """Hold ``positions`` from ``t`` on (the initial target)."""
+    def reset(self, t: float, positions: Sequence[float], stretch: float = 0.0) -> None:
+        """Hold ``positions`` from ``t`` on (the initial target); ``stretch`` is not used."""
         self._profiles = [hold(t, float(p)) for p in positions]
 
     def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float]

@@ -20,19 +20,6 @@ NOMINAL = {'settle': 8.0, 'max_swing': 6.0, 'overshoot': 1.0, 'residual_swing': 
            'max_delta': 0.02, 'psi_overshoot': 6.0}
 OFF_NOMINAL = {'settle': 9.5, 'max_swing': 7.0, 'overshoot': 2.0, 'residual_swing': 0.2,
                'max_delta': 0.03, 'psi_overshoot': 8.0}
-KNOWN_FAULT = {
-    # start-up cable 12.4 cm, 1 cm initial stretch: the axial bounce and the drum's lag on
-    # the reference swing compensation take the 2.4 cm to the 0.1 m floor at about 0.15 s
-    'm_c -30 %': 'cable_too_short at start-up (issue 13, known problem)',
-}
-
-
-def _case(name: str):
-    marks = [pytest.mark.xfail(strict=True, reason=KNOWN_FAULT[name])] \
-        if name in KNOWN_FAULT else []
-    return pytest.param(name, marks=marks, id=name)
-
-
 @pytest.fixture(scope='module')
 def runs() -> dict[str, dict[str, float]]:
     out = {}
@@ -44,7 +31,7 @@ def runs() -> dict[str, dict[str, float]]:
     return out
 
 
-@pytest.mark.parametrize('name', [_case(n) for n in ROBUSTNESS_CASES])
+@pytest.mark.parametrize('name', list(ROBUSTNESS_CASES))
 def test_51_default_controller_meets_the_targets(runs, name):
     fig = runs[name]
     bounds = NOMINAL if name == 'nominal' else OFF_NOMINAL
@@ -60,3 +47,20 @@ def test_the_flat_reference_is_what_makes_the_difference():
                    SCENARIO_51)
     fig = move_figures(res, TARGET, (0.0, 0.0, 0.0))
     assert fig['max_swing'] > 6.0 and fig['overshoot'] > 1.0
+
+
+@pytest.mark.parametrize('psi0', [0.0, 5.0, 15.0])
+@pytest.mark.parametrize('m_c', [3500.0, 4250.0, 5750.0, 6500.0])
+def test_51_move_from_other_cables_with_other_payloads(m_c, psi0):
+    """The family around 5.1: payload mass -30 %..+30 % in the plant (controller nominal),
+    from the shortest start-up cable (psi0 = 0: 12.4 cm with m_c -30 % and chi0's 1 cm
+    stretch, 8 mm above the floor at its lowest) and from 1.7 m and 4.8 m; off-nominal
+    targets (measured: settle 7.98-8.02 s, swing <= 5.71 deg, residual <= 0.051 deg)."""
+    x0 = paper_initial_state()
+    x0[2] = psi0
+    res = simulate(make_controller('bhsmc'), x0, 12.0, SCENARIO_51, crane=plant({'m_c': m_c}))
+    fig = move_figures(res, TARGET, (0.0, 0.0, psi0))
+    assert fig['fault'] == 0.0, res.fault
+    for key, bound in OFF_NOMINAL.items():
+        assert fig[key] <= bound, (key, fig)
+    assert fig['peak_u0'] <= 10e3 and fig['peak_u1'] <= 15e3 and fig['peak_u2'] <= 30e3

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros import bhsmc, law_terms, model
+from crane_ros import law_terms, model
 from crane_ros.bhsmc import (
     afbhsmc_gains,
     Bhsmc,
@@ -265,3 +265,22 @@ def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
     stable when the plant's payload is 30 % lighter than modelled (+3.6 1/s before)."""
     decay = _design_module().robust_decay(TUNED_GAINS, (psi,), normalised=False)
     assert decay > 0.5, decay
+
+
+@pytest.mark.parametrize('m_c', [3500.0, 6500.0])
+def test_observer_takes_the_holding_torque_mismatch_from_the_first_step(m_c):
+    """A plant payload of another mass at rest: the second command already carries the
+    plant's holding torque (the first residual counts fully, then the running mean)."""
+    plant = dataclasses.replace(P, m_c=m_c)
+    x = model.rest_state(0.0, 0.0, 10.0, plant)
+    law = Bhsmc(TUNED_GAINS, P, observer_time_constant=0.02)
+    law.reset(x, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0])
+    cmds = []
+    for _ in range(3):
+        out = law.step(x, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        cmds.append(out.u[2])
+        x = model.step(x, out.u, 1e-3, plant)
+    held = model.holding_torque(x[:6], plant)
+    assert abs(cmds[0] - held) > 0.2 * abs(held)          # the nominal model's torque
+    assert cmds[1] == pytest.approx(held, rel=0.05)
+    assert cmds[2] == pytest.approx(held, rel=0.05)

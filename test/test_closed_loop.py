@@ -59,9 +59,11 @@ def test_51_limits_respected(fixture, request):
 
 def test_51_bhsmc_reference_and_surfaces(bhsmc_51):
     res, m = bhsmc_51
-    # the reference is the S-curve: starts at the initial position and ends on the target
-    assert res.ref_pos[0].tolist() == [0.0, 0.0, 0.0]
-    assert res.ref_pos[-1].tolist() == list(TARGET)
+    # the (flat) reference starts at the initial position and ends on the target (the drum
+    # to round-off: the start from chi0's stretch adds delta / r to the cable plan and takes
+    # it off again as the stretch reference)
+    assert np.allclose(res.ref_pos[0], [0.0, 0.0, 0.0], rtol=0.0, atol=1e-12)
+    assert np.allclose(res.ref_pos[-1], TARGET, rtol=0.0, atol=1e-12)
     # the run starts on the sliding surface (xi = 0) and ends near it
     assert np.allclose(res.surfaces[0], 0.0, atol=1e-12)
     assert np.abs(res.surfaces[-1, 6:]).max() < 1e-3

@@ -113,9 +113,10 @@ def test_flat_outputs_are_a_solution_of_the_model():
         # swing rows exactly (relative to the gravity moment), axial row up to the stretch
         scale = CRANE.m_c * CRANE.g * (CRANE.dd + CRANE.r * p[2])
         worst = max(worst, abs(res[3]) / scale, abs(res[4]) / scale)
-    # a_z = r psiddot and the r terms of the geometry are approximated: 0.0075 rad here;
-    # a sign error in the swing would leave about 0.1
-    assert worst < 1e-2
+    # a_z = r psiddot and the r terms of the geometry are approximated: 0.0122 rad here
+    # (the hoist's start from chi0's stretch is not in this plan); a sign error in the swing
+    # would leave about 0.1
+    assert worst < 2e-2
 
 
 @settings(max_examples=25, deadline=None)
@@ -166,3 +167,35 @@ def test_restart_starts_at_the_measured_state_and_ends_on_the_targets(v_meas):
     assert [row[1] for row in ref.payload(1.0)] == pytest.approx(clipped, abs=1e-9)
     t_end = ref.moving_until(1.0) + 0.1
     assert ref.sample(t_end)[0] == pytest.approx([10.0, 4.0, 8.0], abs=1e-9)
+
+
+@pytest.mark.parametrize('stretch', [-0.01, 0.01, 0.03])
+def test_start_from_a_stretched_cable_is_a_solution_and_keeps_the_cable(stretch):
+    """reset with the measured stretch: drum reference at the measured angle, stretch
+    reference at the measured stretch, the cable plan at the measured cable length, the
+    axial row a solution of the model, and at rest again after the settling shape."""
+    from crane_ros import model
+    ref = generator()
+    ref.reset(0.0, [1.0, 2.0, 3.0], stretch=stretch)
+    p, v, a = ref.sample(0.0)
+    th, thd, _ = ref.swing(0.0)
+    assert p == pytest.approx([1.0, 2.0, 3.0], abs=1e-12) and th[2] == pytest.approx(stretch)
+    assert v == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) and thd[2] == pytest.approx(0.0)
+    worst = 0.0
+    for t in np.arange(0.0, 0.6, 0.01):
+        p, v, a = ref.sample(t)
+        th, thd, thdd = ref.swing(t)
+        q, qd, qdd = np.r_[p, th], np.r_[v, thd], np.r_[a, thdd]
+        n = (model.coriolis_matrix(q, qd, CRANE) + model.damping_matrix(CRANE)) @ qd \
+            + model.gravity_vector(q, CRANE)
+        worst = max(worst, abs((model.mass_matrix(q, CRANE) @ qdd + n)[5]))
+        # the cable (with its stretch) shorter than at the start only by the load's rise
+        # while the stretch relaxes (2 mm for 1 cm; a free bounce: up to 2 cm)
+        cable = th[2] + CRANE.r * (p[2] + th[0])
+        assert cable >= stretch + 3.0 * CRANE.r - 0.7 * abs(stretch) - 1e-12
+    # up to the damping of the stretch rate (eta_r delta'): 2-3 % of the stretch force
+    assert worst < 0.05 * CRANE.rho * abs(stretch)
+    assert not ref.moving(0.6)
+    p, v, _ = ref.sample(0.6)
+    assert ref.swing(0.6)[0][2] == pytest.approx(0.0, abs=1e-12)
+    assert v == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
