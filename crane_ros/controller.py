@@ -308,7 +308,7 @@ class Controller:
         previous one.
         """
         t = t_ns * 1e-9
-        self.reference.restart(t, x[:3], x[6:9])
+        self.reference.restart(t, x[:3], x[6:9], state=x)
         pos, vel, _ = self.reference.sample(t)
         self.law.reset(x, pos, vel, self._swing(t))
         if isinstance(self.law, Bhsmc):

@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import math
 
+import numpy as np
+
 from crane_ros.smooth_move import (
     plan_smooth,
     S5_AT_PEAK_ACC,
@@ -188,6 +190,93 @@ def _settle_shape(u: float, dur: float) -> tuple[float, float, float, float, flo
             14.0 * q2 / dur ** 4)
 
 
+def _brake_shape(coef: Sequence[float], u: float, dur: float
+                 ) -> tuple[float, float, float, float, float]:
+    """``P(u) = sum coef[k] u^(k+1)`` and its time derivatives up to the snap."""
+    out = [0.0] * 5
+    for k, c in enumerate(coef):
+        n = k + 1                     # power of u
+        fall = 1.0                    # n (n-1) ... (n-d+1)
+        for d in range(5):
+            if n - d < 0:
+                break
+            out[d] += c * fall * u ** (n - d) / dur ** d
+            fall *= n - d
+    return out[0], out[1], out[2], out[3], out[4]
+
+
+def _brake_coefficients(jet: Sequence[float], dur: float) -> list[float]:
+    """Coefficients of ``P(u)`` (degree 7, ``P(0) = 0``) that start with the measured
+    velocity, acceleration and jerk ``jet`` and end at rest (rate to snap 0) after ``dur``."""
+    v0, a0, j0 = jet
+    c1, c2, c3 = v0 * dur, 0.5 * a0 * dur * dur, j0 * dur ** 3 / 6.0
+    # P'(1) = P''(1) = P'''(1) = P''''(1) = 0 for c4..c7
+    mat = np.array([[4.0, 5.0, 6.0, 7.0], [12.0, 20.0, 30.0, 42.0],
+                    [24.0, 60.0, 120.0, 210.0], [24.0, 120.0, 360.0, 840.0]])
+    rhs = -np.array([c1 + 2.0 * c2 + 3.0 * c3, 2.0 * c2 + 6.0 * c3, 6.0 * c3, 0.0])
+    c47 = np.linalg.solve(mat, rhs)
+    return [c1, c2, c3] + [float(c) for c in c47]
+
+
+def _measured_load(x: Sequence[float], f: FlatLimits) -> list[list[float]]:
+    """Payload plan variables (value, rate, acceleration, jerk) of x and y from a state.
+
+    ``p_x = x_c - r`` (the trolley position the load hangs under at rest), ``p_y = y_c``;
+    the acceleration is the one the swing implies (cable along ``g e_z - a_c``, ``a_z`` 0),
+    the jerk its rate of change; the speed is clipped to ``v_max``.
+    """
+    q0, q1, q2, thx, thy, dl, v0, v1, v2, wx, wy, dld = x[:12]
+    r = f.r
+    ln = dl + f.dd + r * (thx + q2)
+    lnd = dld + r * (wx + v2)
+    sx, cx, sy, cy = math.sin(thx), math.cos(thx), math.sin(thy), math.cos(thy)
+    px = q0 + ln * sx + r * cx - r
+    py = q1 + ln * sy * cx
+    vx = v0 + lnd * sx + (ln * cx - r * sx) * wx
+    vy = v1 + lnd * sy * cx + ln * (cy * cx * wy - sy * sx * wx)
+    ay = -f.g * math.tan(thy)
+    h = math.hypot(ay, f.g)
+    ax = -math.tan(thx) * h
+    jy = -f.g * wy / (cy * cy)
+    jx = -(wx / (cx * cx) * h + math.tan(thx) * ay * jy / h)
+    vx = max(-f.v_max[0], min(f.v_max[0], vx))       # a bad reading: within the limits
+    vy = max(-f.v_max[1], min(f.v_max[1], vy))
+    return [[px, vx, ax, jx], [py, vy, ay, jy]]
+
+
+def _brake_ok(coefs: Sequence[Sequence[float]], dur: float, a_lim: float, f: FlatLimits,
+              cable: float) -> bool:
+    """Whether a braking plan keeps the spatial acceleration within ``a_lim`` and the
+    trolley/bridge efforts ``(m_c + m_act) p'' + m_act l p''''/g`` within the share."""
+    masses = (f.m_t, f.m_t + f.m_b)
+    for k in range(41):
+        shapes = [_brake_shape(c, k / 40.0, dur) for c in coefs]
+        if math.hypot(shapes[0][2], shapes[1][2]) > a_lim:
+            return False
+        for i, sh in enumerate(shapes):
+            force = (f.m_c + masses[i]) * abs(sh[2]) + masses[i] * cable * abs(sh[4]) / f.g
+            if force > f.effort_share * f.u_max[i]:
+                return False
+    return True
+
+
+def _brake_duration(load: Sequence[Sequence[float]], f: FlatLimits, cable: float) -> float:
+    """Shortest braking time (10 % steps) within the swing bound (spatial acceleration
+    ``g tan(swing_limit)``, or the measured one if larger) and the efforts (0: at rest)."""
+    speed = math.hypot(load[0][1], load[1][1])
+    acc0 = math.hypot(load[0][2], load[1][2])
+    if speed < 1e-9 and acc0 < 1e-9:
+        return 0.0
+    a_lim = max(f.g * math.tan(f.swing_limit), 1.02 * acc0)
+    dur = max(4.0 * f.tau_min, 1.5 * speed / a_lim)
+    for _ in range(60):
+        coefs = [_brake_coefficients(load[i][1:], dur) for i in range(2)]
+        if _brake_ok(coefs, dur, a_lim, f, cable):
+            break
+        dur *= 1.1
+    return dur
+
+
 class _Component:
     """One planned move: ``dist`` per axis times a normalised shape from 0 to 1.
 
@@ -196,14 +285,17 @@ class _Component:
     given acceleration back to rest: the start from a stretched cable).
     """
 
-    __slots__ = ('dist', 'move', 'shape', 'window')
+    __slots__ = ('coef', 'dist', 'end', 'move', 'shape', 'window')
 
     def __init__(self, move: SmoothMove | None, dist: Sequence[float],
-                 window: tuple[float, float] | None = None, shape: str = 'stop'):
+                 window: tuple[float, float] | None = None, shape: str = 'stop',
+                 coef: Sequence[float] = ()):
         self.move = move
         self.dist = tuple(float(d) for d in dist)
         self.window = window    # (t0, duration) of a closed-form shape
         self.shape = shape
+        self.coef = tuple(coef)   # 'brake': polynomial in u (metres), see _brake_shape
+        self.end = sum(self.coef) if shape == 'brake' and window is not None else 1.0
 
     @property
     def t_end(self) -> float:
@@ -216,6 +308,8 @@ class _Component:
         if self.window is not None:
             t0, dur = self.window
             u = min(max((t - t0) / dur, 0.0), 1.0)
+            if self.shape == 'brake':
+                return _brake_shape(self.coef, u, dur)
             return (_stop_shape if self.shape == 'stop' else _settle_shape)(u, dur)
         assert self.move is not None
         return self.move.sample(t)
@@ -290,7 +384,7 @@ class FlatReferenceGenerator:
         for comps in self._comps:
             for c in comps:
                 for i in range(3):
-                    out[i] += c.dist[i]
+                    out[i] += c.dist[i] * c.end
         return tuple(out)
 
     def _fold(self, t: float) -> None:
@@ -298,7 +392,7 @@ class FlatReferenceGenerator:
         for comps in self._comps:
             for c in [c for c in comps if c.t_end <= t]:
                 for i in range(3):
-                    self._base[i] += c.dist[i]
+                    self._base[i] += c.dist[i] * c.end
                 comps.remove(c)
 
     def _cable(self, t0: float, t1: float) -> float:
@@ -351,6 +445,7 @@ class FlatReferenceGenerator:
         throw = math.sqrt(f.r * a_path * shares[0] * S5_PEAK_ACC / (f.throw_share * f.g * f.g))
 
         def tau(length: float) -> float:
+            length = max(length, 0.0)    # a drum plan winding in past the end (restart)
             return max(f.tau_min, throw, math.sqrt(coef * length), lin * length)
 
         # pass 1: every ramp for the longest cable; pass 2: each ramp for the longest cable
@@ -390,25 +485,52 @@ class FlatReferenceGenerator:
             self._comps[0].append(comp)
         self._cache_t = None
 
-    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float]
-                ) -> None:
-        """Re-plan from the measured state (see :meth:`ReferenceGenerator.restart`): a smooth
-        stop from the measured velocity (clipped to ``v_max``) plus a move to the target."""
+    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float],
+                state: Sequence[float] | None = None) -> None:
+        """Re-plan from the measured state (see :meth:`ReferenceGenerator.restart`).
+
+        With the full ``state`` (12,): the payload plan starts at the measured *payload*
+        (position, velocity, and the acceleration and jerk its swing angle and rate imply:
+        ``thx_d = thx``, ``thx_d' = thx'`` at ``t``) and brakes to rest
+        (:func:`_brake_shape`, duration such that the deceleration stays within the swing
+        bound and the efforts within ``effort_share``); the drum plan starts at the measured
+        cable and stops from its rate; the moves to the targets follow once everything is
+        at rest. Without ``state``: as if the load hung still under the trolley.
+        """
         assert self._base is not None, 'reset() first'
         targets = self.targets
-        self._base = [float(p) for p in positions]
-        self._comps = [[], [], []]
         f = self.flat
-        for i in range(3):
-            v = max(-f.v_max[i], min(f.v_max[i], float(velocities[i])))
-            if abs(v) > 1e-9:
-                a_stop = f.a_max[2] if i == 2 else f.g * math.tan(f.swing_limit)
-                dur = 3.0 * abs(v) / a_stop      # peak deceleration 2.1 |v| / dur
-                dist = [0.0, 0.0, 0.0]
-                dist[i] = v * dur / 3.0
-                self._comps[0 if i < 2 else 2].append(_Component(None, dist, (t, dur)))
+        x = [float(v) for v in state] if state is not None else (
+            [float(v) for v in positions] + [0.0] * 3 + [float(v) for v in velocities]
+            + [0.0] * 3)
+        load = _measured_load(x, f)
+        self._base = [load[0][0], load[1][0], x[2] + x[3]]
+        self._comps = [[], [], []]
+        t_move = t
+        dur = _brake_duration(load, f, f.dd + f.r * self._base[2])
+        if dur > 0.0:
+            for i in range(2):
+                coef = _brake_coefficients(load[i][1:], dur)
+                if any(c != 0.0 for c in coef):
+                    dist = [0.0, 0.0, 0.0]
+                    dist[i] = 1.0
+                    self._comps[0].append(_Component(None, dist, (t, dur), 'brake', coef))
+            t_move = t + dur
+        v = max(-f.v_max[2], min(f.v_max[2], x[8] + x[9]))
+        if abs(v) > 1e-9:
+            dur_psi = 3.0 * abs(v) / f.a_max[2]      # peak deceleration 2.1 |v| / dur
+            self._comps[2].append(_Component(None, (0.0, 0.0, v * dur_psi / 3.0),
+                                             (t, dur_psi)))
+            t_move = max(t_move, t + dur_psi)
         self._cache_t = None
-        self.set_targets(t, dict(enumerate(targets)))
+        ends = self.targets
+        comp = self._plan_psi(t_move, targets[2] - ends[2])
+        if comp is not None:
+            self._comps[2].append(comp)
+        comp = self._plan_xy(t_move, targets[0] - ends[0], targets[1] - ends[1])
+        if comp is not None:
+            self._comps[0].append(comp)
+        self._cache_t = None
 
     def _raw(self, t: float) -> list[list[float]]:
         """Payload/drum plans per axis: 5 derivatives each."""

@@ -304,13 +304,14 @@ class ReferenceGenerator:
         """Hold ``positions`` from ``t`` on (the initial target); ``stretch`` is not used."""
         self._profiles = [hold(t, float(p)) for p in positions]
 
-    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float]
-                ) -> None:
+    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float],
+                state: Sequence[float] | None = None) -> None:
         """Re-plan every axis from the measured state towards its current target.
 
         Bumpless restart after an outage (the crane moved on its own while nothing was
         commanded): each profile starts again at ``t`` from ``(position, velocity, 0)``, the
-        velocity clipped to the axis's ``v_max``, with this generator's mode and limits.
+        velocity clipped to the axis's ``v_max``, with this generator's mode and limits
+        (``state``, the full measured state, is not used here).
         """
         assert self._profiles is not None, 'reset() first'
         for axis, (p, v) in enumerate(zip(positions, velocities)):

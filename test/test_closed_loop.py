@@ -135,11 +135,7 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
 
 @pytest.mark.parametrize('trajectory, outage', [
     ('scurve', (1.0, 2.0)), ('scurve', (2.6, 3.4)), ('scurve', (4.0, 4.8)),
-    ('flat', (1.0, 2.0)), ('flat', (2.6, 3.4)),
-    pytest.param('flat', (4.0, 4.8), marks=pytest.mark.xfail(strict=True, reason=(
-        'flat restart at 2.4 m/s: the re-plan starts the load plan at the trolley with zero '
-        'reference swing while the load swings; peak demand 53 kN (saturated), ends on '
-        'target (issue 13, known problem)')))])
+    ('flat', (1.0, 2.0)), ('flat', (2.6, 3.4)), ('flat', (4.0, 4.8)), ('flat', (6.0, 6.5))])
 def test_controller_outage_is_followed_by_a_bumpless_restart(trajectory, outage):
     """A 0.8-1 s controller outage mid-travel (seen in real time on a starved 2-core machine:
     the first command after it asked 3e5 N and ended the run as ``diverged``)."""
@@ -147,6 +143,11 @@ def test_controller_outage_is_followed_by_a_bumpless_restart(trajectory, outage)
     assert res['fault'] is None and res['resyncs'] == 1
     u_max = np.array([10e3, 15e3, 30e3])
     assert np.all(res['peak'] <= 1.5 * u_max), res['peak']
+    if trajectory == 'flat':
+        # re-planned from the measured load (its speed, the acceleration and jerk of its
+        # swing), braked within the swing bound and the effort share: no saturation
+        # (2.4 m/s at 4 s: peak 4.5 kN, 12.4 kN, 16.9 kN m; before: 53 kN)
+        assert np.all(res['peak'] <= u_max), res['peak']
     assert np.allclose(res['x'][:3], TARGET, atol=0.1), res['x'][:3]
     assert res['swing'] < 0.5
 

@@ -199,3 +199,28 @@ def test_start_from_a_stretched_cable_is_a_solution_and_keeps_the_cable(stretch)
     p, v, _ = ref.sample(0.6)
     assert ref.swing(0.6)[0][2] == pytest.approx(0.0, abs=1e-12)
     assert v == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+
+
+def test_restart_from_a_swinging_load_starts_on_its_swing():
+    """A restart while accelerating (swinging): the plan starts at the measured load, so the
+    references start at the measured trolley/bridge position and speed and at the measured
+    swing angle and rate (the law sees no jump), and brake within the swing bound."""
+    from crane_ros.acceptance import SCENARIO_51
+    from crane_ros.simulate import paper_initial_state, simulate
+    res = simulate(make_controller('bhsmc'), paper_initial_state(), 2.0, SCENARIO_51)
+    x = res.x[-1]
+    assert np.hypot(x[6], x[7]) > 1.0 and np.degrees(np.hypot(x[3], x[4])) > 3.0
+    ref = generator()
+    ref.reset(0.0, [0.0, 0.0, 0.0])
+    ref.set_targets(0.0, {0: 10.0, 1: 10.0, 2: 15.0})
+    ref.restart(2.0, x[:3], x[6:9], state=x)
+    p, v, _ = ref.sample(2.0)
+    th, thd, _ = ref.swing(2.0)
+    assert p[:2] == pytest.approx(x[:2], abs=2e-3) and v[:2] == pytest.approx(x[6:8], abs=0.02)
+    # the rate up to the drum stop's jerk (a_z' = r psi''' tilts the cable: 6e-3 rad/s)
+    assert th[:2] == pytest.approx(x[3:5], abs=1e-3) and thd[:2] == pytest.approx(x[9:11],
+                                                                                 abs=1e-2)
+    ts = np.arange(2.0, ref.moving_until(2.0), 0.01)
+    swing = [math.hypot(*ref.swing(t)[0][:2]) for t in ts]
+    assert max(swing) <= CFG.swing_limit * 1.05
+    assert ref.sample(ts[-1] + 0.1)[0] == pytest.approx([10.0, 10.0, 15.0], abs=1e-9)
