@@ -8,8 +8,10 @@ with :mod:`crane_ros.metrics`, and writes ``docs/study_afbhsmc.md`` (Markdown ta
 Variants:
 
 * ``bhsmc``: fixed gains (the shipped ``tuned`` set).
-* ``afbhsmc``: the paper's eq (46): the fuzzy lambda1 of Table 1 (``config/fuzzy_tuner.yaml``
-  sets) scales alpha1, alpha2 and lambda2 with it.
+* ``afbhsmc``: the paper's eq (46) (``afbhsmc_variant: paper``): the fuzzy lambda1 of
+  Table 1 (``config/fuzzy_tuner.yaml`` sets) scales alpha1, alpha2 and lambda2 with it.
+* ``afbhsmc-slope``: the controller's default tuner variant (``afbhsmc_variant: slope``):
+  the fuzzy factor scales the slope L2 of the actuated first-layer surfaces.
 * Beyond the paper (labelled ``X-``), script-local schedules (the controller is not changed;
   the script swaps ``crane_ros.bhsmc.scheduled_gains`` for the run):
 
@@ -85,6 +87,7 @@ class Variant:
     fuzzy: dict[str, Any] = dataclasses.field(default_factory=dict)
     schedule: Callable[[BhsmcGains, Sequence[float]], tuple] | None = None
     beyond_paper: bool = False
+    law_variant: str = 'paper'     # the controller's afbhsmc_variant
 
 
 def _ratio_schedule(power: float):
@@ -98,6 +101,9 @@ def _ratio_schedule(power: float):
 VARIANTS = {
     'bhsmc': Variant('bhsmc', 'BHSMC, fixed gains', adaptive=False),
     'afbhsmc': Variant('afbhsmc', 'AFBHSMC: Table 1 FLS, eq (46)', adaptive=True),
+    'afbhsmc-slope': Variant('afbhsmc-slope', 'AFBHSMC default (slope): the FLS factor '
+                             'scales the first-layer slope L2 of x, y, psi', adaptive=True,
+                             law_variant='slope'),
     'X-ratio': Variant('X-ratio', 'beyond paper: FLS factor scales alpha2 only',
                        adaptive=True, schedule=_ratio_schedule(1.0), beyond_paper=True),
     'X-ratio-inv': Variant('X-ratio-inv', 'beyond paper: alpha2 divided by the FLS factor',
@@ -159,8 +165,10 @@ def _gains(gain_set: str) -> BhsmcGains:
     return from_dict(BhsmcGains, {k: v for k, v in values.items() if k in names})
 
 
-_INPUTS = ('crane_ros/bhsmc.py', 'crane_ros/controller.py', 'crane_ros/simulate.py',
+_INPUTS = ('crane_ros/bhsmc.py', 'crane_ros/bhsmc_gains.py', 'crane_ros/law_terms.py',
+           'crane_ros/controller.py', 'crane_ros/simulate.py',
            'crane_ros/model.py', 'crane_ros/_model_generated.py', 'crane_ros/trajectory.py',
+           'crane_ros/flat_reference.py', 'crane_ros/smooth_move.py',
            'crane_ros/fuzzy.py', 'config/gains_tuned.yaml', 'config/fuzzy_tuner.yaml',
            'config/controller.yaml', 'config/scenarios')
 
@@ -197,8 +205,9 @@ def run_one(case: Case, variant: Variant, duration: float | None,
             gains: BhsmcGains | None = None) -> Run:
     sc = load_scenario(scenario_file(case.scenario))
     gains = gains if gains is not None else _gains(sc.controller.gain_set)
+    kw = {'afbhsmc_variant': variant.law_variant} if variant.adaptive else {}
     ctl = simulate.make_controller('afbhsmc' if variant.adaptive else 'bhsmc', gains=gains,
-                                   trajectory=sc.controller.trajectory)
+                                   trajectory=sc.controller.trajectory, **kw)
     x0 = np.zeros(12)
     x0[:6] = sc.initial_state
     x0[6:] = sc.initial_velocity
@@ -428,7 +437,8 @@ def main(argv: list[str] | None = None) -> int:
             '(`crane_ros.simulate`, 1 kHz, RK4, ZOH; lambda1 of step k-1 applies at step k), '
             'gain set `tuned`, fuzzy sets of `config/fuzzy_tuner.yaml`. `c` = lambda1 / '
             'nominal. Faulted runs stop at the fault; their metrics cover the run up to it. '
-            'Plots show the eq (46) variants only (`bhsmc`, `afbhsmc`, `X-wide`).'
+            'Plots show the variants that do not turn the surface (`bhsmc`, `afbhsmc`, '
+            '`afbhsmc-slope`, `X-wide`).'
             '\n\n' + provenance + '\n\nVariants:\n\n' + legend + '\n\n'
             + '\n'.join(sections))
     (args.out / 'study_afbhsmc.md').write_text(text)
