@@ -323,6 +323,72 @@ def evaluate(cases=None, robustness=True) -> list[str]:
     return rows
 
 
+def _law_run(label: str, dur: float, sps, case: str, dist=None):
+    """One pure closed-loop run of a table law (afbhsmc with the shipped tuner)."""
+    from crane_ros.acceptance import plant
+    from crane_ros.fuzzy import FuzzyTuner
+    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+    ctype, kw = TABLE_LAWS[label]
+    ctl = make_controller(ctype, **kw)
+    tuner = FuzzyTuner() if ctype == 'afbhsmc' else None
+    return simulate(ctl, paper_initial_state(), dur, setpoints=sps, crane=plant(case),
+                    disturbance=dist, tuner=tuner)
+
+
+TABLE_LAWS = {'bhsmc': ('bhsmc', {}),
+              'afbhsmc paper (eq 46)': ('afbhsmc', {'afbhsmc_variant': 'paper'}),
+              'afbhsmc slope (default)': ('afbhsmc', {'afbhsmc_variant': 'slope'}),
+              'lqr': ('lqr', {})}
+
+
+def _row(head: str, res, sps, dur: float) -> str:
+    from crane_ros.acceptance import segment_figures
+    from crane_ros.simulate import paper_initial_state
+    if res.fault and res.fault_time is not None and res.fault_time < 1.0:
+        return f'{head} fault at {res.fault_time:.3f} s | | | | | | |'
+    segs = segment_figures(res, sps, dur, paper_initial_state()[:3])
+    fault = f' (fault at {res.fault_time:.2f} s)' if res.fault else ''
+    settle = ', '.join(f"{m['settle']:.2f}" for m in segs)
+    resid = ', '.join(f"{m['residual_swing']:.3f}" for m in segs)
+    return (f'{head} {settle}{fault} | '
+            f'{max(m["overshoot"] for m in segs):.2f} | '
+            f'{max(m["max_swing"] for m in segs):.2f} | '
+            f'{resid} | '
+            f'{max(m["max_delta"] for m in segs) * 100:.2f} | '
+            f'{max(m["psi_overshoot"] for m in segs):.2f} | '
+            + ', '.join(f"{max(m['peak_u' + str(i)] for m in segs) / 1e3:.2f}"
+                        for i in range(3))
+            + ' |')
+
+
+def table() -> list[str]:
+    """The one results table of docs/controller.md: 5.1 on the robustness set, 5.2 and the
+    5.3 - 5.2 deviation on the nominal plant, for BHSMC, both AFBHSMC variants and the LQR
+    (pure closed loop, flat reference, defaults of config/controller.yaml)."""
+    from crane_ros.acceptance import ROBUSTNESS_CASES, SCENARIO_51, SCENARIO_52
+    from crane_ros.disturbance import effort_at, Pulse
+    from crane_ros.paths import scenario_file
+    from crane_ros.scenario import load_scenario
+    rows = []
+    for label in TABLE_LAWS:
+        for case in ROBUSTNESS_CASES:
+            res = _law_run(label, 14.0, SCENARIO_51, case)
+            rows.append(_row(f'| 5.1 | {label} | {case} |', res, SCENARIO_51, 14.0))
+    pulses = [Pulse(p.joint, p.start, p.width, p.amplitude) for p in
+              load_scenario(scenario_file('paper_5_3_disturbed')).disturbance.pulses]
+    for label in TABLE_LAWS:
+        r52 = _law_run(label, 80.0, SCENARIO_52, 'nominal')
+        rows.append(_row(f'| 5.2 | {label} | nominal |', r52, SCENARIO_52, 80.0))
+        r53 = _law_run(label, 80.0, SCENARIO_52, 'nominal', lambda t: effort_at(pulses, t))
+        n = min(len(r52.t), len(r53.t))
+        dev = np.abs(r53.x[:n] - r52.x[:n]).max(axis=0)
+        rows.append(f'| 5.3 - 5.2 | {label} | nominal | deviation x {dev[0] * 1e3:.2f} mm, '
+                    f'y {dev[1] * 1e3:.2f} mm, psi {dev[2] * 1e3:.1f} mrad, swing '
+                    f'{np.degrees(max(dev[3], dev[4])):.3f} deg, delta {dev[5] * 1e3:.2f} mm '
+                    '| | | | | | |')
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--check', action='store_true',
@@ -333,6 +399,9 @@ def main(argv=None) -> int:
     parser.add_argument('--evaluate', action='store_true',
                         help='run 5.1 / 5.2 on the robustness set and print the results table')
     parser.add_argument('--nominal', action='store_true', help='--evaluate: nominal plant only')
+    parser.add_argument('--table', action='store_true',
+                        help="docs/controller.md's table: bhsmc, afbhsmc paper / slope, lqr on "
+                             '5.1 (robustness set), 5.2, 5.3 - 5.2 (about 5 min)')
     args = parser.parse_args(argv)
     from crane_ros.bhsmc import TUNED_GAINS
     if args.check:
@@ -344,6 +413,14 @@ def main(argv=None) -> int:
         for psi in PSI_DESIGN:
             print(f'psi={psi}: worst decay over the robustness set '
                   f'{robust_decay(TUNED_GAINS, (psi,), normalised=False):.3f} 1/s')
+        return 0
+    if args.table:
+        print('| scenario | controller | plant | settling [s] per change | overshoot [%] | '
+              'max spatial swing [deg] | residual swing [deg] per change | max abs(delta) '
+              '[cm] | psi overshoot [%] | peak u [kN, kN, kN m] |')
+        print('|---|---|---|---|---:|---:|---|---:|---:|---|')
+        for row in table():
+            print(row, flush=True)
         return 0
     if args.evaluate:
         print('| scenario | reference | controller | plant | settling [s] per change | '
