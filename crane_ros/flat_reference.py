@@ -244,37 +244,43 @@ def _measured_load(x: Sequence[float], f: FlatLimits) -> list[list[float]]:
     return [[px, vx, ax, jx], [py, vy, ay, jy]]
 
 
-def _brake_ok(coefs: Sequence[Sequence[float]], dur: float, a_lim: float, f: FlatLimits,
-              cable: float) -> bool:
-    """Whether a braking plan keeps the spatial acceleration within ``a_lim`` and the
-    trolley/bridge efforts ``(m_c + m_act) p'' + m_act l p''''/g`` within the share."""
+def _brake_excess(coefs: Sequence[Sequence[float]], dur: float, a_lim: float, f: FlatLimits,
+                  cable: float) -> float:
+    """Largest ratio of a braking plan's spatial acceleration to ``a_lim`` and of the
+    trolley/bridge efforts ``(m_c + m_act) p'' + m_act l p''''/g`` to ``effort_share u_max``
+    (<= 1: within the bounds)."""
     masses = (f.m_t, f.m_t + f.m_b)
+    worst = 0.0
     for k in range(41):
         shapes = [_brake_shape(c, k / 40.0, dur) for c in coefs]
-        if math.hypot(shapes[0][2], shapes[1][2]) > a_lim:
-            return False
+        worst = max(worst, math.hypot(shapes[0][2], shapes[1][2]) / a_lim)
         for i, sh in enumerate(shapes):
             force = (f.m_c + masses[i]) * abs(sh[2]) + masses[i] * cable * abs(sh[4]) / f.g
-            if force > f.effort_share * f.u_max[i]:
-                return False
-    return True
+            worst = max(worst, force / (f.effort_share * f.u_max[i]))
+    return worst
 
 
 def _brake_duration(load: Sequence[Sequence[float]], f: FlatLimits, cable: float) -> float:
-    """Shortest braking time (10 % steps) within the swing bound (spatial acceleration
-    ``g tan(swing_limit)``, or the measured one if larger) and the efforts (0: at rest)."""
+    """Shortest braking time (10 % steps, at most 4x the first) within the swing bound
+    (spatial acceleration ``g tan(swing_limit)``, or the measured one if larger) and the
+    efforts; where none is, the one that exceeds them least (0: at rest). Bounded: the
+    measured jerk, kept at the start, grows a long brake's excursion."""
     speed = math.hypot(load[0][1], load[1][1])
     acc0 = math.hypot(load[0][2], load[1][2])
     if speed < 1e-9 and acc0 < 1e-9:
         return 0.0
     a_lim = max(f.g * math.tan(f.swing_limit), 1.02 * acc0)
     dur = max(4.0 * f.tau_min, 1.5 * speed / a_lim)
-    for _ in range(60):
+    best, best_excess = dur, math.inf
+    for _ in range(15):
         coefs = [_brake_coefficients(load[i][1:], dur) for i in range(2)]
-        if _brake_ok(coefs, dur, a_lim, f, cable):
-            break
+        excess = _brake_excess(coefs, dur, a_lim, f, cable)
+        if excess <= 1.0:
+            return dur
+        if excess < best_excess:
+            best, best_excess = dur, excess
         dur *= 1.1
-    return dur
+    return best
 
 
 class _Component:
@@ -518,7 +524,9 @@ class FlatReferenceGenerator:
             t_move = t + dur
         v = max(-f.v_max[2], min(f.v_max[2], x[8] + x[9]))
         if abs(v) > 1e-9:
-            dur_psi = 3.0 * abs(v) / f.a_max[2]      # peak deceleration 2.1 |v| / dur
+            # peak deceleration 2.1 |v| / dur; at least 4 tau_min: a slow drum stopped in
+            # a few ms would jerk the cable plan (psi''' = -20 v / dur^2 tilts the swing)
+            dur_psi = max(3.0 * abs(v) / f.a_max[2], 4.0 * f.tau_min)
             self._comps[2].append(_Component(None, (0.0, 0.0, v * dur_psi / 3.0),
                                              (t, dur_psi)))
             t_move = max(t_move, t + dur_psi)
