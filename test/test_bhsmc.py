@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros import bhsmc, model
+from crane_ros import law_terms, model
 from crane_ros.bhsmc import (
     afbhsmc_gains,
     Bhsmc,
@@ -59,7 +59,7 @@ def test_model_terms_match_model_reference_path():
     rng = np.random.default_rng(7)
     for _ in range(5):
         x, _ = random_case(rng)
-        m, n = bhsmc._model_terms(x, P)
+        m, n = law_terms.model_terms(x, P)
         q, qd = x[:6], x[6:]
         np.testing.assert_allclose(m, model.mass_matrix(q, P), atol=1e-9)
         n_ref = (model.coriolis_matrix(q, qd, P) @ qd + model.damping_matrix(P) @ qd
@@ -70,9 +70,9 @@ def test_model_terms_match_model_reference_path():
 def test_ldlt_solve():
     rng = np.random.default_rng(3)
     x, _ = random_case(rng)
-    m, _ = bhsmc._model_terms(x, P)
+    m, _ = law_terms.model_terms(x, P)
     b = [list(rng.normal(size=6)) for _ in range(3)]
-    sol = bhsmc._solve_spd(m, b)
+    sol = law_terms.solve_spd(m, b)
     np.testing.assert_allclose(np.array(m) @ np.array(sol).T, np.array(b).T, atol=1e-9)
 
 
@@ -265,3 +265,22 @@ def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
     stable when the plant's payload is 30 % lighter than modelled (+3.6 1/s before)."""
     decay = _design_module().robust_decay(TUNED_GAINS, (psi,), normalised=False)
     assert decay > 0.5, decay
+
+
+@pytest.mark.parametrize('m_c', [3500.0, 6500.0])
+def test_observer_takes_the_holding_torque_mismatch_from_the_first_step(m_c):
+    """A plant payload of another mass at rest: the second command already carries the
+    plant's holding torque (the first residual counts fully, then the running mean)."""
+    plant = dataclasses.replace(P, m_c=m_c)
+    x = model.rest_state(0.0, 0.0, 10.0, plant)
+    law = Bhsmc(TUNED_GAINS, P, observer_time_constant=0.02)
+    law.reset(x, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0])
+    cmds = []
+    for _ in range(3):
+        out = law.step(x, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        cmds.append(out.u[2])
+        x = model.step(x, out.u, 1e-3, plant)
+    held = model.holding_torque(x[:6], plant)
+    assert abs(cmds[0] - held) > 0.2 * abs(held)          # the nominal model's torque
+    assert cmds[1] == pytest.approx(held, rel=0.05)
+    assert cmds[2] == pytest.approx(held, rel=0.05)

@@ -19,18 +19,6 @@ MAX_FUNCTION_LINES = 80
 #: Generated, not written by hand.
 GENERATED = frozenset({'crane_ros/_model_generated.py'})
 
-#: TEMPORARY (issue 14 round of 2026-12-16): files other branches split at the same time
-#: (h4-control: trajectory.py, bhsmc.py; h3-realtime: bench/bench_graph.py, bench/run_all.py
-#: main; h1-config's scenario.py and cmd_setpoint are within the limits since its merge).
-#: The lead empties this after the merge; an entry that no longer exceeds its limit fails
-#: test_allow_list_is_needed.
-TEMPORARY_ALLOWED = frozenset({
-    'crane_ros/trajectory.py',                    # module (h4-control)
-    'crane_ros/bhsmc.py',                         # module (h4-control)
-    'crane_ros/bhsmc.py:step',                    # function (h4-control; qualified: Class.step)
-})
-
-
 def _sources() -> list[Path]:
     files = [p for root in ROOTS for p in sorted((REPO / root).rglob('*.py'))]
     return [p for p in files if p.relative_to(REPO).as_posix() not in GENERATED]
@@ -67,16 +55,9 @@ def test_the_walk_sees_the_code():
 
 
 def test_no_module_over_600_lines_and_no_function_over_80():
-    over = {k: v for k, v in oversized(_sources()).items() if k not in TEMPORARY_ALLOWED}
+    over = oversized(_sources())
     assert not over, ('over the size limits (module > 600 lines, function > 80 lines; '
                       f'split by concern): {over}')
-
-
-def test_allow_list_is_needed():
-    over = oversized(_sources())
-    stale = sorted(k for k in TEMPORARY_ALLOWED
-                   if k not in over and (REPO / k.split(':')[0]).is_file())
-    assert not stale, f'no longer over the limits: remove from TEMPORARY_ALLOWED: {stale}'
 
 
 @pytest.mark.parametrize('lines,body_lines,expect', [

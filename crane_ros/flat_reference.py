@@ -1,0 +1,591 @@
+"""Swing-aware reference (trajectory mode ``flat``, pure, no rclpy).
+
+The payload's motion is planned within the limits (swing bound, velocity, effort) with
+:class:`crane_ros.smooth_move.SmoothMove`; the trolley, bridge and drum references and the
+swing references follow by differential flatness of the pendulum with the hoist's
+time-varying cable length (:func:`flat_outputs`, :func:`flat_stretch`).
+:class:`FlatReferenceGenerator` has the interface of
+:class:`crane_ros.trajectory.ReferenceGenerator` plus :meth:`FlatReferenceGenerator.swing`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from crane_ros.smooth_move import (
+    plan_smooth,
+    S5_AT_PEAK_ACC,
+    S5_PEAK_ACC,
+    S5_PEAK_RATE,
+    SmoothMove,
+)
+
+__all__ = ['FlatLimits', 'FlatReferenceGenerator', 'flat_outputs', 'flat_stretch']
+
+
+@dataclass(frozen=True)
+class FlatLimits:
+    """What the swing-aware (``flat``) reference is computed from.
+
+    Attributes
+    ----------
+    swing_limit
+        Planned bound of the spatial swing ``hypot(thx, thy)`` [rad].
+    effort_share
+        Share of ``u_max`` the reference may use (the rest is left to the feedback) [-].
+    u_max
+        Actuator limits trolley [N], bridge [N], drum [N m].
+    v_max, a_max
+        Per-axis velocity / acceleration limits (the drum's ``a_max`` is used as is; the
+        payload's acceleration comes from ``swing_limit``).
+    m_t, m_b, m_c, r, dd, g, rho, eta_t, eta_b, J
+        The controller's model of the crane (see :class:`crane_ros.model.CraneParams`).
+    tau_min
+        Shortest acceleration ramp [s].
+    throw_share
+        Bound of the vertical acceleration of the load from a swing onset (the tangent point
+        of the drum moves with the swing), as a share of ``g`` [-].
+    """
+
+    swing_limit: float
+    effort_share: float
+    u_max: tuple[float, float, float]
+    v_max: tuple[float, float, float]
+    a_max: tuple[float, float, float]
+    m_t: float
+    m_b: float
+    m_c: float
+    r: float
+    dd: float
+    g: float
+    rho: float
+    eta_t: float
+    eta_b: float
+    J: float = 180.0
+    tau_min: float = 0.25
+    throw_share: float = 0.1
+
+
+def _jmul(a: tuple[float, float, float], b: tuple[float, float, float]
+          ) -> tuple[float, float, float]:
+    return (a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2.0 * a[1] * b[1] + a[0] * b[2])
+
+
+def _jatan2(y: tuple[float, float, float], x: tuple[float, float, float]
+            ) -> tuple[float, float, float]:
+    q = y[0] * y[0] + x[0] * x[0]
+    num = x[0] * y[1] - y[0] * x[1]
+    dq = 2.0 * (y[0] * y[1] + x[0] * x[1])
+    dnum = x[0] * y[2] - y[0] * x[2]
+    return math.atan2(y[0], x[0]), num / q, (dnum * q - num * dq) / (q * q)
+
+
+def _jsqrt(q: tuple[float, float, float]) -> tuple[float, float, float]:
+    v = math.sqrt(q[0])
+    d1 = q[1] / (2.0 * v)
+    return v, d1, (q[2] - 2.0 * d1 * d1) / (2.0 * v)
+
+
+def _jsincos(th: tuple[float, float, float]
+             ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    s, c = math.sin(th[0]), math.cos(th[0])
+    w1, w2 = th[1], th[2]
+    return ((s, c * w1, c * w2 - s * w1 * w1), (c, -s * w1, -s * w2 - c * w1 * w1))
+
+
+def flat_outputs(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
+                 r: float, dd: float, g: float
+                 ) -> tuple[tuple[float, float, float], tuple[float, float, float],
+                            tuple[float, float, float], tuple[float, float, float],
+                            tuple[float, float, float]]:
+    """Trolley, bridge, drum and swing references (value, rate, acceleration) from the plans.
+
+    Parameters
+    ----------
+    px, py
+        Payload plan per axis: ``(p, p', p'', p''', p'''')``, where ``p`` is the trolley
+        (bridge) position the payload hangs under at rest.
+    psi
+        Cable plan as a drum angle ``(psi, psi', psi'', psi''', psi'''')``: the cable length
+        is ``dd + r psi`` whatever the swing.
+    r, dd, g
+        Drum radius, static stretch, gravity of the controller's model.
+
+    Returns
+    -------
+    x, y, drum, thx, thy
+        Jets ``(value, first, second derivative)``.
+
+    Notes
+    -----
+    The payload (point mass) is pulled only along the cable, so the cable direction of
+    ``crane_ros.model`` (``sin thx``, ``sin thy cos thx``, ``cos thy cos thx``), Z down, is
+    parallel to ``g e_z - a_c``: ``thy = atan2(-a_y, g - a_z)``,
+    ``thx = atan2(-a_x, hypot(a_y, g - a_z))`` (a load accelerating in +x trails: thx < 0).
+    ``a_z`` is taken as the cable's ``r psi''``. The model's cable length is
+    ``l = delta + dd + r (thx + psi_drum)``: the drum reference ``psi_drum = psi - thx`` keeps
+    ``l = dd + r psi`` (delta = 0) while the load swings (a trailing load, thx < 0, would
+    otherwise shorten a 12 cm start-up cable by 3 cm). With the payload position of the
+    model, the trolley is at ``x = p_x + r - l sin thx - r cos thx`` and the bridge at
+    ``y = p_y - l sin thy cos thx``.
+    """
+    ax = (-px[2], -px[3], -px[4])
+    ay = (-py[2], -py[3], -py[4])
+    az = (g - r * psi[2], -r * psi[3], -r * psi[4])
+    thy = _jatan2(ay, az)
+    h = _jsqrt((ay[0] * ay[0] + az[0] * az[0], 2.0 * (ay[0] * ay[1] + az[0] * az[1]),
+                2.0 * (ay[1] * ay[1] + ay[0] * ay[2] + az[1] * az[1] + az[0] * az[2])))
+    thx = _jatan2(ax, h)
+    sx, cx = _jsincos(thx)
+    sy, _cy = _jsincos(thy)
+    ln = (dd + r * psi[0], r * psi[1], r * psi[2])
+    lsx = _jmul(ln, sx)
+    x = (px[0] + r - lsx[0] - r * cx[0], px[1] - lsx[1] - r * cx[1],
+         px[2] - lsx[2] - r * cx[2])
+    lsy = _jmul(_jmul(ln, sy), cx)
+    y = (py[0] - lsy[0], py[1] - lsy[1], py[2] - lsy[2])
+    drum = (psi[0] - thx[0], psi[1] - thx[1], psi[2] - thx[2])
+    return x, y, drum, thx, thy
+
+
+def flat_stretch(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
+                 r: float, g: float, m_c: float, rho: float) -> tuple[float, float, float]:
+    """Axial stretch reference ``delta = m_c (|g e_z - a_c| - g) / rho`` (value, rate,
+    acceleration): the cable tension that accelerates the load, quasi-static spring."""
+    fx = (-px[2], -px[3], -px[4])
+    fy = (-py[2], -py[3], -py[4])
+    fz = (g - r * psi[2], -r * psi[3], -r * psi[4])
+    q = (fx[0] * fx[0] + fy[0] * fy[0] + fz[0] * fz[0],
+         2.0 * (fx[0] * fx[1] + fy[0] * fy[1] + fz[0] * fz[1]),
+         2.0 * (fx[1] * fx[1] + fx[0] * fx[2] + fy[1] * fy[1] + fy[0] * fy[2]
+                + fz[1] * fz[1] + fz[0] * fz[2]))
+    n = _jsqrt(q)
+    k = m_c / rho
+    return k * (n[0] - g), k * n[1], k * n[2]
+
+
+def _stop_shape(u: float, dur: float) -> tuple[float, float, float, float, float]:
+    """Braking: ``s = 1 - 3 w^5 + 2 w^6``, ``w = 1 - u`` (dist = v0 dur / 3): rate 3/dur -> 0
+    with every derivative up to the snap 0 at the end, acceleration 0 at the start."""
+    w = 1.0 - u
+    return (1.0 - 3.0 * w ** 5 + 2.0 * w ** 6, (15.0 - 12.0 * w) * w ** 4 / dur,
+            (-60.0 + 60.0 * w) * w ** 3 / dur ** 2, (180.0 - 240.0 * w) * w * w / dur ** 3,
+            (-360.0 + 720.0 * w) * w / dur ** 4)
+
+
+def _settle_shape(u: float, dur: float) -> tuple[float, float, float, float, float]:
+    """From rest with a given acceleration to rest: ``s'' = 14 q(u) / dur^2``,
+    ``q = (1 - u)^3 (1 + 3u - 24u^2) = 1 - 30u^2 + 80u^3 - 75u^4 + 24u^5`` (``q(0) = 1``,
+    ``q'(0) = 0``, ``q = q' = q'' = 0`` at the end, ``int q = 0``), ``s(1) = 1``."""
+    sig = u * u * (0.5 + u * u * (-2.5 + u * (4.0 + u * (-2.5 + u * 4.0 / 7.0))))
+    sig1 = u * (1.0 + u * u * (-10.0 + u * (20.0 + u * (-15.0 + 4.0 * u))))
+    q = 1.0 + u * u * (-30.0 + u * (80.0 + u * (-75.0 + 24.0 * u)))
+    q1 = u * (-60.0 + u * (240.0 + u * (-300.0 + 120.0 * u)))
+    q2 = -60.0 + u * (480.0 + u * (-900.0 + 480.0 * u))
+    return (14.0 * sig, 14.0 * sig1 / dur, 14.0 * q / dur ** 2, 14.0 * q1 / dur ** 3,
+            14.0 * q2 / dur ** 4)
+
+
+def _brake_shape(coef: Sequence[float], u: float, dur: float
+                 ) -> tuple[float, float, float, float, float]:
+    """``P(u) = sum coef[k] u^(k+1)`` and its time derivatives up to the snap."""
+    out = [0.0] * 5
+    for k, c in enumerate(coef):
+        n = k + 1                     # power of u
+        fall = 1.0                    # n (n-1) ... (n-d+1)
+        for d in range(5):
+            if n - d < 0:
+                break
+            out[d] += c * fall * u ** (n - d) / dur ** d
+            fall *= n - d
+    return out[0], out[1], out[2], out[3], out[4]
+
+
+def _brake_coefficients(jet: Sequence[float], dur: float) -> list[float]:
+    """Coefficients of ``P(u)`` (degree 7, ``P(0) = 0``) that start with the measured
+    velocity, acceleration and jerk ``jet`` and end at rest (rate to snap 0) after ``dur``."""
+    v0, a0, j0 = jet
+    c1, c2, c3 = v0 * dur, 0.5 * a0 * dur * dur, j0 * dur ** 3 / 6.0
+    # P'(1) = P''(1) = P'''(1) = P''''(1) = 0 for c4..c7
+    mat = np.array([[4.0, 5.0, 6.0, 7.0], [12.0, 20.0, 30.0, 42.0],
+                    [24.0, 60.0, 120.0, 210.0], [24.0, 120.0, 360.0, 840.0]])
+    rhs = -np.array([c1 + 2.0 * c2 + 3.0 * c3, 2.0 * c2 + 6.0 * c3, 6.0 * c3, 0.0])
+    c47 = np.linalg.solve(mat, rhs)
+    return [c1, c2, c3] + [float(c) for c in c47]
+
+
+def _measured_load(x: Sequence[float], f: FlatLimits) -> list[list[float]]:
+    """Payload plan variables (value, rate, acceleration, jerk) of x and y from a state.
+
+    ``p_x = x_c - r`` (the trolley position the load hangs under at rest), ``p_y = y_c``;
+    the acceleration is the one the swing implies (cable along ``g e_z - a_c``, ``a_z`` 0),
+    the jerk its rate of change; the speed is clipped to ``v_max``.
+    """
+    q0, q1, q2, thx, thy, dl, v0, v1, v2, wx, wy, dld = x[:12]
+    r = f.r
+    ln = dl + f.dd + r * (thx + q2)
+    lnd = dld + r * (wx + v2)
+    sx, cx, sy, cy = math.sin(thx), math.cos(thx), math.sin(thy), math.cos(thy)
+    px = q0 + ln * sx + r * cx - r
+    py = q1 + ln * sy * cx
+    vx = v0 + lnd * sx + (ln * cx - r * sx) * wx
+    vy = v1 + lnd * sy * cx + ln * (cy * cx * wy - sy * sx * wx)
+    ay = -f.g * math.tan(thy)
+    h = math.hypot(ay, f.g)
+    ax = -math.tan(thx) * h
+    jy = -f.g * wy / (cy * cy)
+    jx = -(wx / (cx * cx) * h + math.tan(thx) * ay * jy / h)
+    vx = max(-f.v_max[0], min(f.v_max[0], vx))       # a bad reading: within the limits
+    vy = max(-f.v_max[1], min(f.v_max[1], vy))
+    return [[px, vx, ax, jx], [py, vy, ay, jy]]
+
+
+def _brake_excess(coefs: Sequence[Sequence[float]], dur: float, a_lim: float, f: FlatLimits,
+                  cable: float) -> float:
+    """Largest ratio of a braking plan's spatial acceleration to ``a_lim`` and of the
+    trolley/bridge efforts ``(m_c + m_act) p'' + m_act l p''''/g`` to ``effort_share u_max``
+    (<= 1: within the bounds)."""
+    masses = (f.m_t, f.m_t + f.m_b)
+    worst = 0.0
+    for k in range(41):
+        shapes = [_brake_shape(c, k / 40.0, dur) for c in coefs]
+        worst = max(worst, math.hypot(shapes[0][2], shapes[1][2]) / a_lim)
+        for i, sh in enumerate(shapes):
+            force = (f.m_c + masses[i]) * abs(sh[2]) + masses[i] * cable * abs(sh[4]) / f.g
+            worst = max(worst, force / (f.effort_share * f.u_max[i]))
+    return worst
+
+
+def _brake_duration(load: Sequence[Sequence[float]], f: FlatLimits, cable: float) -> float:
+    """Shortest braking time (10 % steps, at most 4x the first) within the swing bound
+    (spatial acceleration ``g tan(swing_limit)``, or the measured one if larger) and the
+    efforts; where none is, the one that exceeds them least (0: at rest). Bounded: the
+    measured jerk, kept at the start, grows a long brake's excursion."""
+    speed = math.hypot(load[0][1], load[1][1])
+    acc0 = math.hypot(load[0][2], load[1][2])
+    if speed < 1e-9 and acc0 < 1e-9:
+        return 0.0
+    a_lim = max(f.g * math.tan(f.swing_limit), 1.02 * acc0)
+    dur = max(4.0 * f.tau_min, 1.5 * speed / a_lim)
+    best, best_excess = dur, math.inf
+    for _ in range(15):
+        coefs = [_brake_coefficients(load[i][1:], dur) for i in range(2)]
+        excess = _brake_excess(coefs, dur, a_lim, f, cable)
+        if excess <= 1.0:
+            return dur
+        if excess < best_excess:
+            best, best_excess = dur, excess
+        dur *= 1.1
+    return best
+
+
+class _Component:
+    """One planned move: ``dist`` per axis times a normalised shape from 0 to 1.
+
+    ``move`` (a :class:`SmoothMove`), or a closed-form ``shape`` over ``(t0, duration)``:
+    ``'stop'`` (braking from a measured speed, restart) or ``'settle'`` (from rest with a
+    given acceleration back to rest: the start from a stretched cable).
+    """
+
+    __slots__ = ('coef', 'dist', 'end', 'move', 'shape', 'window')
+
+    def __init__(self, move: SmoothMove | None, dist: Sequence[float],
+                 window: tuple[float, float] | None = None, shape: str = 'stop',
+                 coef: Sequence[float] = ()):
+        self.move = move
+        self.dist = tuple(float(d) for d in dist)
+        self.window = window    # (t0, duration) of a closed-form shape
+        self.shape = shape
+        self.coef = tuple(coef)   # 'brake': polynomial in u (metres), see _brake_shape
+        self.end = sum(self.coef) if shape == 'brake' and window is not None else 1.0
+
+    @property
+    def t_end(self) -> float:
+        if self.window is not None:
+            return self.window[0] + self.window[1]
+        assert self.move is not None
+        return self.move.t_end
+
+    def sample(self, t: float) -> tuple[float, float, float, float, float]:
+        if self.window is not None:
+            t0, dur = self.window
+            u = min(max((t - t0) / dur, 0.0), 1.0)
+            if self.shape == 'brake':
+                return _brake_shape(self.coef, u, dur)
+            return (_stop_shape if self.shape == 'stop' else _settle_shape)(u, dur)
+        assert self.move is not None
+        return self.move.sample(t)
+
+
+class FlatReferenceGenerator:
+    """Swing-aware references (trajectory mode ``flat``), same interface as
+    :class:`ReferenceGenerator` plus :meth:`swing`.
+
+    A setpoint plans the *payload*: the moving horizontal axes together on a straight line
+    (so the spatial swing, not each axis's, is bounded), peak acceleration
+    ``(g - r a_psi) tan(swing_limit)``, ramp time from the effort share (trolley/bridge force
+    ``~ m_act l p''''/g + (m_c + m_act) p''`` within ``effort_share u_max``), the speed within
+    ``v_max`` per axis; the drum with its own ``a_max``, ``v_max`` and ramps of one axial
+    period. The trolley and bridge references follow from the payload plan and the drum plan
+    by :func:`flat_outputs` (time-varying cable length), and the swing references
+    (:meth:`swing`) go to the control law. A setpoint that arrives during a move adds a new
+    move from the previous end point (superposition: continuous in every derivative; while
+    two moves overlap their accelerations add).
+    """
+
+    mode = 'flat'
+    settle_fraction = 0.25
+    """Duration of the start from a stretched cable, in axial periods."""
+
+    def __init__(self, limits: FlatLimits):
+        self.flat = limits
+        self._base: list[float] | None = None
+        self._comps: list[list[_Component]] = [[], [], []]   # per group: xy -> [0], psi -> [2]
+        self._cache_t: float | None = None
+        self._cache: tuple[list[float], list[float], list[float], list[float], list[float],
+                           list[float]] | None = None
+
+    @property
+    def initialised(self) -> bool:
+        """Whether :meth:`reset` has set a starting position."""
+        return self._base is not None
+
+    def reset(self, t: float, positions: Sequence[float], stretch: float = 0.0) -> None:
+        """Hold ``positions`` from ``t`` on, from a cable stretched ``stretch`` [m] beyond the
+        static stretch (the measured ``delta``).
+
+        A stretched cable pulls the load up with ``rho delta / m_c``: the reference starts
+        there (``delta_d(t) = delta q(u)``, a :func:`_settle_shape` of the cable plan) and the
+        drum pays out the stretch while it relaxes, so the cable plan starts at the measured
+        cable length (``psi_plan(t0) = psi + delta / r``) and the drum reference at the
+        measured drum angle. A reference that starts at ``delta_d = 0`` asks the law to take
+        the stretch out of the cable at a constant drum angle: the load rises by up to twice
+        the stretch (1.3 cm of a 12.4 cm start-up cable for the paper's chi0).
+        """
+        self._base = [float(p) for p in positions]
+        self._comps = [[], [], []]
+        self._cache_t = None
+        f = self.flat
+        if stretch != 0.0 and math.isfinite(stretch):
+            # a quarter axial period, longer where the drum's acceleration at the start,
+            # 60 |delta| / (r dur^2), would ask more than effort_share u_max of the drum
+            j_eff = f.J + f.m_c * f.r * f.r
+            dur = max(self.settle_fraction * 2.0 * math.pi * math.sqrt(f.m_c / f.rho),
+                      math.sqrt(60.0 * abs(stretch) * j_eff / (f.r * f.effort_share
+                                                               * f.u_max[2])))
+            self._base[2] += stretch / f.r
+            # psi_plan''(t0) = -rho delta / (m_c r): flat_stretch gives delta_d(t0) = delta
+            dist = -f.rho * stretch * dur * dur / (14.0 * f.m_c * f.r)
+            self._comps[2].append(_Component(None, (0.0, 0.0, dist), (t, dur), 'settle'))
+
+    @property
+    def targets(self) -> tuple[float, ...]:
+        """Current final targets of the axes."""
+        assert self._base is not None, 'reset() first'
+        out = list(self._base)
+        for comps in self._comps:
+            for c in comps:
+                for i in range(3):
+                    out[i] += c.dist[i] * c.end
+        return tuple(out)
+
+    def _fold(self, t: float) -> None:
+        assert self._base is not None
+        for comps in self._comps:
+            for c in [c for c in comps if c.t_end <= t]:
+                for i in range(3):
+                    self._base[i] += c.dist[i] * c.end
+                comps.remove(c)
+
+    def _cable(self, t0: float, t1: float) -> float:
+        """Longest planned cable [m] over ``[t0, t1]`` (drum plan, delta = 0)."""
+        f = self.flat
+        n = max(2, int((t1 - t0) / 0.1) + 1)
+        psi = max(self._raw(t0 + (t1 - t0) * k / (n - 1))[2][0] for k in range(n))
+        return f.dd + f.r * psi
+
+    def _a_path(self, t0: float, t1: float) -> float:
+        """Payload acceleration [m/s^2] that keeps the swing within ``swing_limit`` while the
+        drum plan accelerates the load downwards by at most ``r psi''`` over ``[t0, t1]``."""
+        f = self.flat
+        n = max(2, int((t1 - t0) / 0.05) + 1)
+        a_z = max(0.0, max(f.r * self._raw(t0 + (t1 - t0) * k / (n - 1))[2][2]
+                           for k in range(n)))
+        return (f.g - min(a_z, 0.5 * f.g)) * math.tan(f.swing_limit)
+
+    def _plan_xy(self, t: float, dx: float, dy: float) -> _Component | None:
+        f = self.flat
+        dist = math.hypot(dx, dy)
+        if dist <= 1e-12:
+            return None
+        # the load hangs at atan(a / (g - a_z)): a_z = r psi'' of the drum plan (already
+        # planned) over the move's horizon, pass 1 with the drum's a_max
+        a_path = self._a_path(t, t + 30.0)
+        shares = (abs(dx) / dist, abs(dy) / dist)
+        v_path = min(f.v_max[i] / shares[i] for i in range(2) if shares[i] > 1e-12)
+        coef = 0.0    # squared ramp time per metre of cable (effort)
+        lin = 0.0     # ramp time per metre of cable (trolley / bridge speed)
+        for i, (m_act, eta) in enumerate(((f.m_t, f.eta_t), (f.m_t + f.m_b, f.eta_b))):
+            if shares[i] <= 1e-12:
+                continue
+            budget = f.effort_share * f.u_max[i] - eta * f.v_max[i]
+            a_i = a_path * shares[i]
+            if (f.m_c + m_act) * a_i > 0.9 * budget:      # the effort, not the swing, binds
+                a_path *= 0.9 * budget / ((f.m_c + m_act) * a_i)
+                a_i = a_path * shares[i]
+            room = budget - (f.m_c + m_act) * a_i * S5_AT_PEAK_ACC
+            coef = max(coef, m_act * S5_PEAK_ACC * a_i / (f.g * room))
+            # the trolley leads the load by l sin(thx): at the start and the end of a move
+            # (load nearly at rest) it moves at about l thx' <= 0.8 v_max
+            lin = max(lin, S5_PEAK_RATE * a_i / (f.g * 0.8 * f.v_max[i]))
+
+        # the model's load hangs from the drum's tangent point, r from the axis: a trailing
+        # swing lowers it by r sin(thx) at a constant cable length, so the swing onset throws
+        # the load vertically by about r thx'' = r a_x S5''/(g tau^2): that and the tension
+        # change it makes (m_c r thx'' / rho of stretch, which the drum must pay out) stay
+        # within throw_share g (the first ramp on a short start-up cable)
+        throw = math.sqrt(f.r * a_path * shares[0] * S5_PEAK_ACC / (f.throw_share * f.g * f.g))
+
+        def tau(length: float) -> float:
+            length = max(length, 0.0)    # a drum plan winding in past the end (restart)
+            return max(f.tau_min, throw, math.sqrt(coef * length), lin * length)
+
+        # pass 1: every ramp for the longest cable; pass 2: each ramp for the longest cable
+        # around its own window (the windows move by less than the padding)
+        horizon = self.moving_until(t) + 30.0
+        move = plan_smooth(t, dist, a_path, v_path, tau(self._cable(t, horizon)))
+        a_path = min(a_path, self._a_path(t, move.t_end + 0.5))
+        move = plan_smooth(t, dist, a_path, v_path, tau(self._cable(t, horizon)))
+        taus = [tau(self._cable(max(t, t0 - 0.5), t1 + 0.5)) for t0, t1 in move.ramp_windows()]
+        if len(taus) == 4:
+            move = plan_smooth(t, dist, a_path, v_path, taus)
+        return _Component(move, (dx, dy, 0.0))
+
+    def moving_until(self, t: float) -> float:
+        """End of the last planned move (``t`` if none)."""
+        return max([t] + [c.t_end for comps in self._comps for c in comps])
+
+    def _plan_psi(self, t: float, dpsi: float) -> _Component | None:
+        f = self.flat
+        if abs(dpsi) <= 1e-12:
+            return None
+        tau = max(f.tau_min, 2.0 * math.pi * math.sqrt(f.m_c / f.rho))
+        return _Component(plan_smooth(t, abs(dpsi), f.a_max[2], f.v_max[2], tau),
+                          (0.0, 0.0, dpsi))
+
+    def set_targets(self, t: float, targets: Mapping[int, float]) -> None:
+        """Plan moves from ``t`` to ``targets`` (axis index -> position)."""
+        assert self._base is not None, 'reset() first'
+        self._fold(t)
+        ends = self.targets
+        d = [float(targets[i]) - ends[i] if i in targets else 0.0 for i in range(3)]
+        comp = self._plan_psi(t, d[2])
+        if comp is not None:
+            self._comps[2].append(comp)
+        comp = self._plan_xy(t, d[0], d[1])
+        if comp is not None:
+            self._comps[0].append(comp)
+        self._cache_t = None
+
+    def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float],
+                state: Sequence[float] | None = None) -> None:
+        """Re-plan from the measured state (see :meth:`ReferenceGenerator.restart`).
+
+        With the full ``state`` (12,): the payload plan starts at the measured *payload*
+        (position, velocity, and the acceleration and jerk its swing angle and rate imply:
+        ``thx_d = thx``, ``thx_d' = thx'`` at ``t``) and brakes to rest
+        (:func:`_brake_shape`, duration such that the deceleration stays within the swing
+        bound and the efforts within ``effort_share``); the drum plan starts at the measured
+        cable and stops from its rate; the moves to the targets follow once everything is
+        at rest. Without ``state``: as if the load hung still under the trolley.
+        """
+        assert self._base is not None, 'reset() first'
+        targets = self.targets
+        f = self.flat
+        x = [float(v) for v in state] if state is not None else (
+            [float(v) for v in positions] + [0.0] * 3 + [float(v) for v in velocities]
+            + [0.0] * 3)
+        load = _measured_load(x, f)
+        self._base = [load[0][0], load[1][0], x[2] + x[3]]
+        self._comps = [[], [], []]
+        t_move = t
+        dur = _brake_duration(load, f, f.dd + f.r * self._base[2])
+        if dur > 0.0:
+            for i in range(2):
+                coef = _brake_coefficients(load[i][1:], dur)
+                if any(c != 0.0 for c in coef):
+                    dist = [0.0, 0.0, 0.0]
+                    dist[i] = 1.0
+                    self._comps[0].append(_Component(None, dist, (t, dur), 'brake', coef))
+            t_move = t + dur
+        v = max(-f.v_max[2], min(f.v_max[2], x[8] + x[9]))
+        if abs(v) > 1e-9:
+            # peak deceleration 2.1 |v| / dur; at least 4 tau_min: a slow drum stopped in
+            # a few ms would jerk the cable plan (psi''' = -20 v / dur^2 tilts the swing)
+            dur_psi = max(3.0 * abs(v) / f.a_max[2], 4.0 * f.tau_min)
+            self._comps[2].append(_Component(None, (0.0, 0.0, v * dur_psi / 3.0),
+                                             (t, dur_psi)))
+            t_move = max(t_move, t + dur_psi)
+        self._cache_t = None
+        ends = self.targets
+        comp = self._plan_psi(t_move, targets[2] - ends[2])
+        if comp is not None:
+            self._comps[2].append(comp)
+        comp = self._plan_xy(t_move, targets[0] - ends[0], targets[1] - ends[1])
+        if comp is not None:
+            self._comps[0].append(comp)
+        self._cache_t = None
+
+    def _raw(self, t: float) -> list[list[float]]:
+        """Payload/drum plans per axis: 5 derivatives each."""
+        assert self._base is not None
+        out = [[self._base[i], 0.0, 0.0, 0.0, 0.0] for i in range(3)]
+        for comps in self._comps:
+            for c in comps:
+                s = c.sample(t)
+                for i in range(3):
+                    di = c.dist[i]
+                    if di != 0.0:
+                        row = out[i]
+                        for k in range(5):
+                            row[k] += di * s[k]
+        return out
+
+    def _eval(self, t: float) -> tuple[list[float], list[float], list[float], list[float],
+                                       list[float], list[float]]:
+        if self._cache_t == t and self._cache is not None:
+            return self._cache
+        px, py, psi = self._raw(t)
+        f = self.flat
+        x, y, drum, thx, thy = flat_outputs(px, py, psi, f.r, f.dd, f.g)
+        dl = flat_stretch(px, py, psi, f.r, f.g, f.m_c, f.rho)
+        # the drum also takes up the stretch, so that the cable stays dd + r psi_plan
+        drum = (drum[0] - dl[0] / f.r, drum[1] - dl[1] / f.r, drum[2] - dl[2] / f.r)
+        res = ([x[0], y[0], drum[0]], [x[1], y[1], drum[1]], [x[2], y[2], drum[2]],
+               [thx[0], thy[0], dl[0]], [thx[1], thy[1], dl[1]], [thx[2], thy[2], dl[2]])
+        self._cache_t, self._cache = t, res
+        return res
+
+    def sample(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """Return ``(position, velocity, acceleration)`` lists (3 each) at ``t``."""
+        assert self._base is not None, 'reset() first'
+        pos, vel, acc, _, _, _ = self._eval(t)
+        return list(pos), list(vel), list(acc)
+
+    def swing(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """Reference ``(thx, thy, delta)``: values, rates, accelerations at ``t``."""
+        assert self._base is not None, 'reset() first'
+        _, _, _, th, thd, thdd = self._eval(t)
+        return list(th), list(thd), list(thdd)
+
+    def payload(self, t: float) -> list[list[float]]:
+        """The payload and drum plans (5 derivatives per axis) at ``t`` (for analysis)."""
+        return self._raw(t)
+
+    def moving(self, t: float) -> bool:
+        """Whether any planned move is still running at ``t``."""
+        return any(t < c.t_end for comps in self._comps for c in comps)
