@@ -174,9 +174,16 @@ def test_rejected_setpoints_are_logged_with_reasons(step_run):
                                                       'outside the workspace', 'positions'))):
         assert text.startswith('crane_controller: setpoint_rejected: ') and reason in text
         assert text.endswith(f'(stamp {1000 + i} ns)'), text
-    # the reference held the first state until the valid setpoint applied
+    # the reference held the first state until the valid setpoint applied: x, y exactly; the
+    # drum moves only by what the cable's stretch settling from the initial delta (1 cm) to
+    # the static m_c g / rho asks of it (at most |static - 1 cm| / r), not towards 15 rad
+    from crane_ros.model import CraneParams
+    p = CraneParams()
+    bound = abs(p.m_c * p.g / p.rho - 0.01) / p.r
     before = [m for m in step_run['refs'] if _stamp_ns(m) < step_run['t_sp']]
-    assert before and all(list(m.position) == [0.0, 0.0, 0.0] for m in before)
+    assert before and all(list(m.position[:2]) == [0.0, 0.0] for m in before)
+    assert all(abs(m.position[2]) <= bound for m in before), \
+        (max(abs(m.position[2]) for m in before), bound)
 
 
 def test_accepted_setpoints_are_answered_on_the_target_topic(step_run):
