@@ -276,14 +276,14 @@ def run_metrics(run: Run, case: Case) -> dict[str, float]:
     m['saturated steps [%]'] = 100.0 * float(np.mean(np.any(sat, axis=1)))
     norms = metrics.manhattan_norms(r.surfaces)
     c = run.lam / np.asarray(run.nominal)
-    m['||S||_1 mean'] = float(np.mean(norms['S']))
+    m['S 1-norm mean'] = float(np.mean(norms['S']))
     if run.variant.schedule is None:
         # Under (46) S = c S_nominal-surface: divide by c to compare with BHSMC.
-        m['||S / c||_1 mean (S on the nominal scale)'] = float(
+        m['S / c 1-norm mean (S on the nominal scale)'] = float(
             np.mean(np.sum(np.abs(r.surfaces[:, 6:9]) / c, axis=1)))
     else:
-        m['||S / c||_1 mean (S on the nominal scale)'] = math.nan
-    m['||s1||_1 mean'] = float(np.mean(norms['s1']))
+        m['S / c 1-norm mean (S on the nominal scale)'] = math.nan
+    m['s1 1-norm mean'] = float(np.mean(norms['s1']))
     m['lambda1/nominal max'] = float(np.max(c))
     m['lambda1/nominal min'] = float(np.min(c))
     active = np.any(c > 1.05, axis=1)

@@ -217,10 +217,14 @@ def test_run_metrics_on_synthetic_bag():
     assert '| trolley_x settling (2%) from the ramp end | s |' in table
     assert 'commands late' in table and 'recorder receive lag' not in table
     assert table.count('\n') == len(rm.rows()) + 1
-    # every row has the header's cells: a '|' in a name ('||s1||_1 max') is escaped
+    # every row has the header's cells: a '|' in a name ('peak |.|') is escaped
     cells = [len(re.split(r'(?<!\\)\|', ln)) for ln in table.splitlines()]
     assert set(cells) == {5}, table
-    assert r'| u bridge_y peak \|.\| | N |' in table and r'| \|\|S\|\|_1 max | - |' in table
+    assert r'| u bridge_y peak \|.\| | N |' in table and '| S 1-norm max | - |' in table
+    # the norm labels carry no '|' (the terminal shows the table unrendered)
+    assert all('|' not in k for k, _, _ in rm.rows() if '1-norm' in k)
+    assert {k for k, _, _ in rm.rows() if '1-norm' in k} == {
+        f'{s} 1-norm {q}' for s in rm.surfaces for q in ('max', 'mean', 'final')}
 
 
 def test_run_deviation():

@@ -246,7 +246,7 @@ def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_pa
     assert 'phase' not in [p.stem for p in paths] and 'norms' not in [p.stem for p in paths]
     from crane_ros.metrics import metric_table, run_metrics
     table = metric_table({'lqr': run_metrics(data)})
-    surface_rows = [ln for ln in table.splitlines() if r'\|\|s1\|\|_1' in ln]
+    surface_rows = [ln for ln in table.splitlines() if '| s1 1-norm ' in ln]
     assert surface_rows and all(ln.rstrip(' |').endswith('n/a') for ln in surface_rows)
 
 

@@ -83,8 +83,9 @@ class RunMetrics:
                     (f'u {j} RMS', force[j], self.input_rms[j]),
                     (f'u {j} total variation', force[j], self.input_tv[j])]
         for s, d in self.surfaces.items():
-            out += [(f'||{s}||_1 max', '-', d['max']), (f'||{s}||_1 mean', '-', d['mean']),
-                    (f'||{s}||_1 final', '-', d['final'])]
+            # '<surface> 1-norm <stat>': no '|' in a name (the table would escape it)
+            out += [(f'{s} 1-norm max', '-', d['max']), (f'{s} 1-norm mean', '-', d['mean']),
+                    (f'{s} 1-norm final', '-', d['final'])]
         if self.timing is not None and self.lockstep:
             # the plant waits for every command: nothing is late; the log times only show
             # how far behind the recorder received the command after its state
@@ -305,7 +306,7 @@ def metric_table(runs: Mapping[str, RunMetrics]) -> str:
 
 
 def _cell(text: str) -> str:
-    # a '|' inside a cell ('delta max |.|', '||s1||_1 max') would end it
+    # a '|' inside a cell ('delta max |.|') would end it
     return str(text).replace('|', '\\|')
 
 
