@@ -23,6 +23,7 @@ from crane_ros.bhsmc import (
 from crane_ros.choices import AFBHSMC_VARIANTS, CONTROLLER_TYPES, GAIN_SET_NAMES, TRAJECTORIES
 from crane_ros.lqr import Lqr, LqrParams
 from crane_ros.model import CraneParams
+from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import (
     ParameterError,
     require_in,
@@ -37,7 +38,7 @@ from crane_ros.trajectory import (
     ReferenceGenerator,
     SetpointQueue,
 )
-from crane_ros.validation import psi_range, Workspace
+from crane_ros.validation import check_target, psi_range, Rejected, Workspace
 
 __all__ = [
     'Controller',
@@ -194,6 +195,12 @@ class Controller:
         self.gains = gains
         self.crane = crane
         self.dt = dt
+        self.workspace = config.workspace(crane)
+        for i, value in enumerate(config.initial_target or ()):   # the one setpoint rule
+            try:
+                check_target(ACTUATED_JOINTS[i], value, self.workspace)
+            except Rejected as exc:
+                raise ParameterError(f"parameter 'initial_target[{i}]': {exc}") from None
         limits = [AxisLimits(v, a, j, r) for v, a, j, r in zip(
             config.v_max, config.a_max, config.j_max, config.ramp_speed)]
         self.reference: ReferenceGenerator | FlatReferenceGenerator

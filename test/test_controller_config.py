@@ -70,6 +70,16 @@ def test_initial_target_is_applied_at_the_first_state():
     assert ctl.reference.targets == (2.0, 3.0, 4.0)
 
 
+@pytest.mark.parametrize('target, axis', [
+    ((100.0, 3.0, 4.0), 0), ((2.0, -5.0, 4.0), 1), ((2.0, 3.0, 1e4), 2), ((2.0, 3.0, -1e4), 2)])
+def test_controller_refuses_an_initial_target_outside_the_workspace(target, axis):
+    # the node's rule applies to a controller built directly (a pure simulation)
+    cfg = ControllerConfig(initial_target=target)
+    match = rf"'initial_target\[{axis}\]'.*outside the workspace"
+    with pytest.raises(ParameterError, match=match):
+        Controller(cfg, TUNED_GAINS, CraneParams())
+
+
 def test_accepted_target_merges_setpoints_over_the_held_first_state():
     ctl = Controller(ControllerConfig(), TUNED_GAINS, CraneParams())
     assert all(math.isnan(v) for v in ctl.accepted_target())     # nothing known yet

@@ -62,8 +62,7 @@ from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.params import ParameterError
-from crane_ros.validation import check_target, joint_vector, Rejected, setpoint_targets
+from crane_ros.validation import joint_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
 
@@ -84,13 +83,9 @@ class ControllerNode(Node):
         self.cfg = declare_dataclass(self, ControllerConfig)
         self.gains = declare_dataclass(self, BhsmcGains, defaults=GAIN_SETS[self.cfg.gain_set])
         self.lqr = declare_dataclass(self, LqrParams)
-        self.workspace = self.cfg.workspace(self.crane)
-        for i, value in enumerate(self.cfg.initial_target or ()):   # the one setpoint rule
-            try:
-                check_target(names.ACTUATED_JOINTS[i], value, self.workspace)
-            except Rejected as exc:
-                raise ParameterError(f"parameter 'initial_target[{i}]': {exc}") from None
+        # refuses an initial_target outside the workspace (the one setpoint rule)
         self.ctl = Controller(self.cfg, self.gains, self.crane, self.lqr)
+        self.workspace = self.ctl.workspace
         self.lockstep = use_sim_time(self)
         self.exit_code: int | None = None
         self.bus = bus = local.current()
