@@ -6,6 +6,7 @@ integration tests run the real nodes through ``crane-sil``.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 from pathlib import Path
@@ -259,6 +260,20 @@ def test_build_params_writes_the_typed_configuration():
     params = graph.build_params(sc, min_subscribers=0)
     assert params == ros_parameters(sc.config, use_sim_time=True)
     assert 'import_module' not in Path(graph.__file__).read_text()   # no string imports
+
+
+@pytest.mark.parametrize('mode, stop_at_end, end', [
+    ('lockstep', True, 20.0), ('lockstep', False, 0.0), ('realtime', True, 0.0)])
+def test_build_params_sets_lockstep_end_on_the_typed_configuration(mode, stop_at_end, end):
+    # lock-step, not open-ended: the plant stops at the scenario's duration; the value is
+    # the typed PlantConfig's (serialised as every other), not patched into the file
+    from crane_ros.runconfig import ros_parameters
+    sc = load_scenario(paths.scenario_file('paper_5_1_step')).with_overrides(mode=mode)
+    params = graph.build_params(sc, min_subscribers=0, stop_at_end=stop_at_end)
+    assert params['crane_plant']['ros__parameters']['lockstep_end'] == end
+    plant = dataclasses.replace(sc.config.plant, lockstep_end=end)
+    assert params == ros_parameters(dataclasses.replace(sc.config, plant=plant),
+                                    use_sim_time=mode == 'lockstep')
 
 
 def test_build_params_for_the_paper_5_3_scenario(tmp_path):

@@ -215,17 +215,24 @@ def initial_setpoint(scenario: Scenario) -> list[float]:
 
 
 def build_params(scenario: Scenario, *, min_subscribers: int, bag_path: Path | None = None,
-                 run_info_file: Path | None = None) -> dict[str, dict[str, Any]]:
+                 run_info_file: Path | None = None, stop_at_end: bool = False
+                 ) -> dict[str, dict[str, Any]]:
     """The ROS parameter file of a run, as ``{node: {'ros__parameters': {...}}}``.
 
     The scenario's typed configuration, with what only the launcher knows (the number of
-    joint-state subscribers to wait for, the bag and run-info paths); nothing is validated
-    again (the configuration was, when the scenario was built).
+    joint-state subscribers to wait for, the bag and run-info paths, and with
+    ``stop_at_end`` in lock-step the plant's ``lockstep_end``: the scenario's duration, so
+    the plant takes no step after the run's last state: nothing is produced that the bag
+    could miss, and the writers stay alive to repair what the recorder lags; 0, never, for
+    an open-ended run); nothing is validated again (the configuration was, when the
+    scenario was built).
     """
     cfg = scenario.config
     rec = cfg.recorder
+    end = float(scenario.duration) if stop_at_end and scenario.mode == 'lockstep' else 0.0
     cfg = dataclasses.replace(
-        cfg, plant=dataclasses.replace(cfg.plant, min_subscribers=int(min_subscribers)),
+        cfg, plant=dataclasses.replace(cfg.plant, min_subscribers=int(min_subscribers),
+                                       lockstep_end=end),
         recorder=dataclasses.replace(
             rec, bag_path=str(bag_path) if bag_path is not None else rec.bag_path,
             run_info_file=str(run_info_file) if run_info_file is not None

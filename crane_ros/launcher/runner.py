@@ -228,11 +228,8 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
     # the 1 kHz topics)
     min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
     params = graph.build_params(sc, min_subscribers=min_subs, bag_path=bag,
-                                run_info_file=run_dir / 'run_info.yaml')
-    if sc.mode == 'lockstep' and not options.open_ended:
-        # the plant takes no step after the run's last state: nothing is produced that
-        # the bag could miss, and the writers stay alive to repair what the recorder lags
-        params['crane_plant']['ros__parameters']['lockstep_end'] = float(sc.duration)
+                                run_info_file=run_dir / 'run_info.yaml',
+                                stop_at_end=not options.open_ended)
     graph.prune_recorded_topics(params, wanted)
     params_file = graph.write_params(params, run_dir / 'params.yaml')
     specs = graph.process_specs(layout, params_file)

@@ -6,7 +6,9 @@ disturbance, seed) and the scenario's ``parameters:`` overrides, and builds each
 parameter dataclasses from them, exactly as the node will (``declare_dataclass``). A value
 a node would refuse is refused here, at the key it came from (:func:`origin`).
 :func:`ros_parameters` writes the result as a ROS parameter file (``ros__parameters``
-form); the launcher does nothing else with it.
+form); the launcher does nothing else with it but set, on the typed configuration, what
+only it knows (``min_subscribers``, ``lockstep_end`` from the duration of a run that is not
+open-ended, the bag and run-info paths: :func:`crane_ros.launcher.graph.build_params`).
 """
 
 from __future__ import annotations
