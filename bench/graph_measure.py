@@ -158,10 +158,10 @@ def bag_stats(bag: Path, *, skip_s: float = SKIP_S) -> dict[str, Any]:
     The first ``skip_s`` seconds of graph time are left out.
     """
     from crane_ros import names
-    from crane_ros.bag.reader import load_bag
+    from crane_ros.bag.reader import read_bag
     from crane_ros.metrics import command_timing
 
-    data = load_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])
+    data = read_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])
     js = data[names.TOPIC_JOINT_STATES]
     cmd = data[names.TOPIC_EFFORT_COMMAND]
     if len(js) < 10:

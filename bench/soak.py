@@ -36,10 +36,10 @@ __all__ = ['main', 'per_minute', 'rss_growth']
 def per_minute(bag: Path) -> list[dict[str, Any]]:
     """Rate, period p99, late and missed commands per minute of graph time."""
     from crane_ros import names
-    from crane_ros.bag.reader import load_bag
+    from crane_ros.bag.reader import read_bag
     from crane_ros.metrics import command_timing
 
-    data = load_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])
+    data = read_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])
     js, cmd = data[names.TOPIC_JOINT_STATES], data[names.TOPIC_EFFORT_COMMAND]
     st, lt = js.stamp.astype(np.int64), js.log_time.astype(np.int64)
     cs, cl = cmd.stamp.astype(np.int64), cmd.log_time.astype(np.int64)

@@ -19,7 +19,7 @@ import numpy as np
 
 from crane_ros import names
 from crane_ros.bag.arrays import BagData
-from crane_ros.bag.reader import bag_info, check_bag, load_bag
+from crane_ros.bag.reader import bag_info, check_bag, read_bag
 from crane_ros.metrics import metric_table, run_deviation, run_metrics
 from crane_ros.params import ParameterError
 
@@ -48,7 +48,7 @@ def _label(bag: Path) -> str:
 def _load(bag: Path, topics: Sequence[str] | None = ANALYSIS_TOPICS) -> BagData:
     info = bag_info(bag)
     wanted = [t for t in (topics or info.topics) if t in info.topics]
-    return load_bag(bag, wanted)
+    return read_bag(bag, wanted)
 
 
 def export_csv(data: BagData, csv_dir: Path) -> list[Path]:

@@ -14,7 +14,7 @@ import pytest
 from crane_ros import cdr, names
 from crane_ros.bag.arrays import _to_arrays, hold, join_on_stamp
 from crane_ros.bag.metadata import BagFormatError, QosSpec
-from crane_ros.bag.reader import bag_info, load_bag, read_messages, read_raw
+from crane_ros.bag.reader import bag_info, read_bag, read_messages, read_raw
 from crane_ros.bag.writer import BagWriter
 
 
@@ -25,8 +25,8 @@ def synth(tmp_path_factory):
     return bag
 
 
-def test_load_bag_arrays(synth):
-    data = load_bag(synth)
+def test_read_bag_arrays(synth):
+    data = read_bag(synth)
     s = signals(0.5)
     js = data[names.TOPIC_JOINT_STATES]
     assert js.names == names.ACTUATED_JOINTS
@@ -54,7 +54,7 @@ def test_load_bag_arrays(synth):
 
 
 def test_topic_subset_and_missing_topic(synth):
-    data = load_bag(synth, [names.TOPIC_LAMBDA1, '/not/recorded'])
+    data = read_bag(synth, [names.TOPIC_LAMBDA1, '/not/recorded'])
     assert set(data.topics) == {names.TOPIC_LAMBDA1, '/not/recorded'}
     assert len(data['/not/recorded']) == 0
     np.testing.assert_array_equal(data[names.TOPIC_LAMBDA1].fields['vector'][0], [1, 2, 3])
@@ -165,7 +165,7 @@ def _broken(tmp_path, synth, how):
 def test_broken_bags_raise_clear_errors(tmp_path, synth, how, match):
     bag = _broken(tmp_path, synth, how)
     with pytest.raises(BagFormatError, match=match):
-        load_bag(bag)
+        read_bag(bag)
     res = _run_cli('analyze', str(bag))
     assert res.returncode == 1
     assert res.stderr.startswith('error: ') and 'Traceback' not in res.stderr
@@ -187,10 +187,10 @@ def test_unknown_type_is_skipped_or_refused(tmp_path):
         w.add_topic(names.TOPIC_CLOCK, 'rosgraph_msgs/msg/Clock', QosSpec())
         w.write('/flag', b'\x00\x01\x00\x00\x01\x00\x00\x00', 1)
         w.write(names.TOPIC_CLOCK, cdr.clock(7), 2)
-    data = load_bag(tmp_path / 'u')
+    data = read_bag(tmp_path / 'u')
     assert set(data.topics) == {names.TOPIC_CLOCK}
     with pytest.raises(BagFormatError, match='unsupported message type'):
-        load_bag(tmp_path / 'u', strict_types=True)
+        read_bag(tmp_path / 'u', strict_types=True)
     assert [m.topic for m in read_raw(tmp_path / 'u')] == ['/flag', names.TOPIC_CLOCK]
 
 
@@ -202,3 +202,12 @@ def test_bag_info(synth):
     res = _run_cli('bag', 'info', str(synth))
     assert res.returncode == 0 and '/crane/joint_states' in res.stdout
     assert 'synthetic' in res.stdout
+
+
+def test_one_name_per_bag_loader():
+    # the per-topic reader is read_bag (-> BagData); load_bag is the joined run (-> RunArrays)
+    import crane_ros.bag as bag_api
+    from crane_ros.bag import reader
+    assert bag_api.read_bag is reader.read_bag and not hasattr(reader, 'load_bag')
+    assert bag_api.load_bag.__module__ == 'crane_ros.bag.dataset'
+    assert 'load_topics' not in bag_api.__all__

@@ -80,9 +80,9 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     assert launcher.returncode == 0, out
     import numpy as np
 
-    from crane_ros.bag.reader import load_bag
+    from crane_ros.bag.reader import read_bag
     run_dir = next(tmp_path.glob('*/bag')).parent
-    data = load_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
+    data = read_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
     assert js is not None and cmd is not None, f'the bag misses states or commands: {data}'
     order = np.argsort(cmd.log_time)

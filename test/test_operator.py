@@ -171,7 +171,7 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
     """Recorder on, afbhsmc (both subscribe /crane/setpoint): none lost, each answered."""
     if not _nodes_present():
         pytest.skip('nodes missing')
-    from crane_ros.bag.reader import load_bag
+    from crane_ros.bag.reader import read_bag
 
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log_path = tmp_path / 'up.log'
@@ -235,7 +235,7 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
     assert result['rejected_setpoints'] == 1
     rejection = [ln for ln in text.splitlines() if 'setpoint_rejected' in ln]
     assert rejection and all('recoverable' not in ln for ln in rejection), rejection
-    data = load_bag(run_dir / 'bag', [names.TOPIC_SETPOINT, names.TOPIC_TARGET,
+    data = read_bag(run_dir / 'bag', [names.TOPIC_SETPOINT, names.TOPIC_TARGET,
                                       names.TOPIC_FAULT])
     sps = data[names.TOPIC_SETPOINT]
     x_sp = [float(p[0]) for p in sps.fields['position']]
@@ -254,7 +254,7 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     """result.yaml, metadata.yaml, the metrics and the recorder agree; t = 0 target in the bag."""
     if not _nodes_present():
         pytest.skip('nodes missing')
-    from crane_ros.bag.reader import load_bag
+    from crane_ros.bag.reader import read_bag
     from crane_ros.metrics import run_metrics
 
     env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}
@@ -279,7 +279,7 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     for topic in (names.TOPIC_SWING_STATES, names.TOPIC_EFFORT_COMMAND, names.TOPIC_REFERENCE):
         assert counts[topic] == 3001, (topic, counts)   # no topic loses its tail
     assert result['states_lost'] == 0 and 'lost' not in proc.stderr
-    data = load_bag(run_dir / 'bag')
+    data = read_bag(run_dir / 'bag')
     js = data[names.TOPIC_JOINT_STATES]
     # the tail is there: consecutive stamps from 0 to the last state the launcher saw
     assert list(js.stamp) == [k * 1_000_000 for k in range(result['states'])]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from crane_ros import names
-from crane_ros.bag.reader import load_bag
+from crane_ros.bag.reader import read_bag
 from crane_ros.plots import decimate, FIGURES, plot_runs
 
 
@@ -19,7 +19,7 @@ def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp('plots')
     write_synthetic_bag(d / 'a', 1.0)
     write_synthetic_bag(d / 'b', 1.0, zeta=0.3, disturbance=0.2)
-    return {'a': load_bag(d / 'a'), 'b': load_bag(d / 'b')}
+    return {'a': read_bag(d / 'a'), 'b': read_bag(d / 'b')}
 
 
 def test_single_run_figures(runs, tmp_path):

@@ -147,7 +147,7 @@ def test_bad_parameter_is_refused(procs, rosenv, tmp_path):
 def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     import time
 
-    from crane_ros.bag.reader import load_bag, read_raw
+    from crane_ros.bag.reader import read_bag, read_raw
     from crane_ros.bag.reindex import reindex
 
     bag = tmp_path / 'killed'
@@ -179,7 +179,7 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
         assert have and have == [wire(d) for d in sent[topic][:len(have)]]
     last_log = max(r.log_time for r in raws)
     assert kill_ns - last_log <= 1_000_000_000
-    assert len(load_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
+    assert len(read_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
 
 
 def test_stalled_recorder_loses_nothing_with_deep_publisher_history(procs, rosenv, tmp_path):

@@ -210,8 +210,8 @@ def test_run_info_helpers(info, limits, target, ctrl):
 
 
 def test_disturbance_windows(bag):
-    from crane_ros.bag.reader import load_bag as load_topics
-    win = disturbance_windows(load_topics(bag))
+    from crane_ros.bag.reader import read_bag
+    win = disturbance_windows(read_bag(bag))
     assert win['trolley_x'] == [] and win['drum_psi'] == []
     (t_on, t_off), = win['bridge_y']
     assert t_on == pytest.approx(0.5) and t_off == pytest.approx(0.999)
@@ -234,9 +234,9 @@ def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
 # ----------------------------------------------------------------------------- plots
 
 def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_path):
-    from crane_ros.bag.reader import load_bag as load_topics
+    from crane_ros.bag.reader import read_bag
     from crane_ros.plots import FIGURES, plot_runs
-    data = load_topics(bag)
+    data = read_bag(bag)
     paths = plot_runs({'bag': data}, tmp_path / 'a')
     assert [p.stem for p in paths] == list(FIGURES)
     lqr = dict(RUN_INFO, parameters={'crane_controller': {'ros__parameters': {
@@ -251,9 +251,9 @@ def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_pa
 
 
 def test_plot_titles_and_legends(bag):
-    from crane_ros.bag.reader import load_bag as load_topics
+    from crane_ros.bag.reader import read_bag
     from crane_ros.plots import _run_label, _title
-    data = load_topics(bag)
+    data = read_bag(bag)
     assert _run_label('bag', data) == 'afbhsmc'
     assert _run_label('run2', data) == 'run2 (afbhsmc)'
     assert _title('states', {'bag': data}).endswith('synthetic_5_1 - afbhsmc')

@@ -3,14 +3,13 @@
 See ``../shared/DESIGN.md`` section 6 for the contract. For your own analysis scripts:
 :func:`load_bag` gives a run as arrays joined on the state stamps
 (:class:`~crane_ros.bag.dataset.RunArrays`, pandas frames optional); the per-topic form is
-:func:`crane_ros.bag.reader.load_bag` (:func:`load_topics`).
+:func:`read_bag` (:class:`~crane_ros.bag.arrays.BagData`).
 """
 
 from crane_ros.bag.arrays import BagData, TopicData
 from crane_ros.bag.dataset import load_bag, RunArrays
 from crane_ros.bag.metadata import BagFormatError, QosSpec
-from crane_ros.bag.reader import bag_info, BagInfo, RawMessage, read_messages, read_raw
-from crane_ros.bag.reader import load_bag as load_topics
+from crane_ros.bag.reader import bag_info, BagInfo, RawMessage, read_bag, read_messages, read_raw
 from crane_ros.bag.writer import BagExistsError, BagWriter
 
 __all__ = [
@@ -25,7 +24,7 @@ __all__ = [
     'TopicData',
     'bag_info',
     'load_bag',
-    'load_topics',
+    'read_bag',
     'read_messages',
     'read_raw',
 ]

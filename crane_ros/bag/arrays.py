@@ -4,7 +4,7 @@
 extraction when all messages of a topic share one layout, which is the case at 1 kHz, else one
 message at a time) and gives the topics without a header the stamp of the latest joint state;
 :func:`join_on_stamp` and :func:`hold` align topics on the header stamps. The reading itself is
-:func:`crane_ros.bag.reader.load_bag`.
+:func:`crane_ros.bag.reader.read_bag`.
 """
 
 from __future__ import annotations
@@ -228,7 +228,7 @@ ARRAY_TYPES = frozenset({
 def topics_to_arrays(path: Path, buckets: Buckets, run_info: dict[str, Any],
                      info: BagInfo | None = None, *, strict_types: bool = False) -> BagData:
     """Turn the payloads of each topic into a :class:`TopicData`; see
-    :func:`crane_ros.bag.reader.load_bag` for ``t0_ns`` and the stamps of unstamped topics.
+    :func:`crane_ros.bag.reader.read_bag` for ``t0_ns`` and the stamps of unstamped topics.
 
     Raises
     ------

@@ -1,6 +1,6 @@
 """A recorded run as arrays joined on the state stamps: the bag API for your own scripts.
 
-:func:`load_bag` reads a bag with :func:`crane_ros.bag.reader.load_bag` (the one reader) and
+:func:`load_bag` reads a bag with :func:`crane_ros.bag.reader.read_bag` (the one reader) and
 aligns every contract topic on the stamps of ``/crane/joint_states``: one row per recorded
 state, ``x`` the plant state (N, 12) as in :mod:`crane_ros.model`, commands and references
 matched on equal stamps (NaN where a state got none), setpoints, disturbance and lambda1 held
@@ -30,8 +30,7 @@ import numpy as np
 from crane_ros import names
 from crane_ros.bag.arrays import BagData, hold, join_on_stamp, TopicData
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.bag.reader import bag_info
-from crane_ros.bag.reader import load_bag as load_topics
+from crane_ros.bag.reader import bag_info, read_bag
 
 __all__ = [
     'STATE_COLUMNS',
@@ -427,7 +426,7 @@ def load_bag(bag: Path | str, *, topics: Sequence[str] | None = None) -> RunArra
     info = bag_info(bag)
     wanted = [t for t in (topics or info.topics) if t in info.topics
               and info.topics[t] != 'visualization_msgs/msg/MarkerArray']
-    data = load_topics(bag, wanted)
+    data = read_bag(bag, wanted)
     js = data.get(names.TOPIC_JOINT_STATES)
     if js is None:
         raise BagFormatError(f'{info.path}: no {names.TOPIC_JOINT_STATES} messages: the bag '

@@ -1,6 +1,6 @@
 """Read crane_ros / rosbag2 MCAP bags without rclpy: raw and typed generators, NumPy arrays.
 
-:func:`read_raw` and :func:`read_messages` are generators over one bag; :func:`load_bag` turns
+:func:`read_raw` and :func:`read_messages` are generators over one bag; :func:`read_bag` turns
 the contract topics into per-topic NumPy arrays (:mod:`crane_ros.bag.arrays`: vectorised CDR
 extraction, :func:`join_on_stamp`, :func:`hold`); :func:`bag_info` and :func:`check_bag` say
 what a bag's ``metadata.yaml`` and its file hold. The file is read with
@@ -31,7 +31,7 @@ __all__ = [
     'RawMessage',
     'bag_info',
     'check_bag',
-    'load_bag',
+    'read_bag',
     'read_messages',
     'read_raw',
     'resolve_bag',
@@ -318,7 +318,7 @@ def read_messages(bag: Path, topics: Iterable[str] | None = None
 
 
 
-def load_bag(bag: Path, topics: Iterable[str] | None = None, *,
+def read_bag(bag: Path, topics: Iterable[str] | None = None, *,
              strict_types: bool = False) -> BagData:
     """Load a bag into per-topic arrays.
 

@@ -313,7 +313,7 @@ def run_graph_case(sc: Scenario, out_dir: Path, *, timeout: float | None = None
         If the run fails without a usable bag (the message has the tail of its output).
     """
     from crane_ros.analysis import ANALYSIS_TOPICS
-    from crane_ros.bag.reader import bag_info, load_bag
+    from crane_ros.bag.reader import bag_info, read_bag
     from crane_ros.launcher.graph import dump_yaml, executable
 
     out_dir = Path(out_dir)
@@ -337,7 +337,7 @@ def run_graph_case(sc: Scenario, out_dir: Path, *, timeout: float | None = None
                            + ' | '.join(tail))
     bag = bags[-1]
     info = bag_info(bag)
-    data = load_bag(bag, [t for t in ANALYSIS_TOPICS if t in info.topics])
+    data = read_bag(bag, [t for t in ANALYSIS_TOPICS if t in info.topics])
     fault = data.get(names.TOPIC_FAULT)
     text = str(fault.fields['text'][0]) if fault is not None else ''
     if not text and proc.returncode != 0:
