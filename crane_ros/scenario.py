@@ -61,19 +61,17 @@ __all__ = [
     'scenario_to_dict',
 ]
 
-#: Node parameters the launcher sets itself; a scenario sets them through its own keys.
+#: Node parameters the launcher sets itself; a scenario sets them through its own keys
+#: (parameter -> what sets it, for the refusal of an override): every parameter of
+#: :data:`crane_ros.runconfig.typed.SCENARIO_KEYS` but the optional keys', and those below.
 LAUNCHER_OWNED: dict[str, str] = {
+    **{param: f"'{key}'" if '.' in key else f"the scenario's '{key}'"
+       for keys in typed.SCENARIO_KEYS.values() for param, key in keys.items()
+       if key not in typed.OPTIONAL_SCENARIO_KEYS},
     'use_sim_time': "the scenario's 'mode'",
-    'mode': "the scenario's 'mode'",
-    'initial_state': "the scenario's 'initial_state'",
-    'initial_velocity': "the scenario's 'initial_velocity'",
     'initial_target': "the first entry of 'setpoints'",
     'min_subscribers': 'the launcher (it counts the nodes it starts)',
     'lockstep_end': "the scenario's 'duration'",
-    'controller_type': "'controller.type'",
-    'gain_set': "'controller.gain_set'",
-    'trajectory': "'controller.trajectory'",
-    'seed': "the scenario's 'seed'",
     'bag_path': 'the launcher (the run directory)',
     'run_info_file': 'the launcher (the run directory)',
 }

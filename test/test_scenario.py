@@ -518,3 +518,41 @@ def test_a_scenario_without_a_trajectory_gets_the_shipped_controllers(tmp_path):
                     '  - {t: 0.0, trolley_x: 2.0, bridge_y: 2.0, drum_psi: 15.0}\n')
     sc = load_scenario(path)
     assert sc.controller.trajectory == shipped['crane_controller']['ros__parameters']['trajectory']
+
+
+#: The refusal texts of a launcher-owned override, as they were before the table was derived.
+_OWNED_TEXTS = {
+    'use_sim_time': "the scenario's 'mode'", 'mode': "the scenario's 'mode'",
+    'initial_state': "the scenario's 'initial_state'",
+    'initial_velocity': "the scenario's 'initial_velocity'",
+    'initial_target': "the first entry of 'setpoints'",
+    'min_subscribers': 'the launcher (it counts the nodes it starts)',
+    'lockstep_end': "the scenario's 'duration'", 'controller_type': "'controller.type'",
+    'gain_set': "'controller.gain_set'", 'trajectory': "'controller.trajectory'",
+    'seed': "the scenario's 'seed'", 'bag_path': 'the launcher (the run directory)',
+    'run_info_file': 'the launcher (the run directory)'}
+
+
+def test_launcher_owned_is_derived_from_the_scenario_keys():
+    from crane_ros.runconfig import typed
+    from crane_ros.scenario import LAUNCHER_OWNED
+    assert LAUNCHER_OWNED == _OWNED_TEXTS
+    for keys in typed.SCENARIO_KEYS.values():
+        for param, key in keys.items():
+            assert (param in LAUNCHER_OWNED) == (key not in typed.OPTIONAL_SCENARIO_KEYS)
+
+
+@pytest.mark.parametrize('node, param, value', [
+    ('crane_controller', 'controller_type', 'lqr'), ('crane_plant', 'mode', 'realtime'),
+    ('crane_disturbance', 'seed', 3), ('crane_plant', 'lockstep_end', 1.0)])
+def test_a_launcher_owned_override_is_refused(node, param, value):
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario({'name': 'o', 'duration': 5.0, 'parameters': {node: {param: value}}})
+    assert str(err.value).endswith(f'parameters.{node}.{param}: set by {_OWNED_TEXTS[param]}, '
+                                   'not as a parameter override')
+
+
+def test_an_optional_scenario_key_may_be_overridden():
+    sc = parse_scenario({'name': 'o', 'duration': 5.0,
+                         'parameters': {'crane_disturbance': {'lead_time': 0.5}}})
+    assert sc.config.disturbance.lead_time == 0.5

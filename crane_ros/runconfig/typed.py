@@ -36,9 +36,9 @@ from crane_ros.runconfig.errors import ScenarioError
 from crane_ros.scene import SceneParams
 from crane_ros.validation import Workspace
 
-__all__ = ['NODE_CLASSES', 'NODE_NAMES', 'SCENARIO_KEYS', 'RunConfig', 'build', 'load_param_files',
-           'origin', 'ros_parameters', 'shipped_param_files', 'shipped_parameters',
-           'workspace_from_parameters']
+__all__ = ['NODE_CLASSES', 'NODE_NAMES', 'OPTIONAL_SCENARIO_KEYS', 'SCENARIO_KEYS', 'RunConfig',
+           'build', 'load_param_files', 'origin', 'ros_parameters', 'shipped_param_files',
+           'shipped_parameters', 'workspace_from_parameters']
 
 Sections = dict[str, dict[str, Any]]
 
@@ -90,6 +90,10 @@ SCENARIO_KEYS: dict[str, dict[str, str]] = {
                          'trajectory': 'controller.trajectory'},
     'crane_disturbance': {'seed': 'seed', 'lead_time': 'disturbance.lead_time'},
 }
+#: Scenario keys a scenario may leave out; a ``parameters:`` override may then set the
+#: parameter. Every other parameter of :data:`SCENARIO_KEYS` is set only through its key
+#: (:data:`crane_ros.scenario.LAUNCHER_OWNED` is derived from both).
+OPTIONAL_SCENARIO_KEYS: frozenset[str] = frozenset({'disturbance.lead_time'})
 
 
 def fields_of(node: str) -> set[str]:
