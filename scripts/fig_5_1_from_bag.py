@@ -57,8 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         print(figure_5_1(args.bag, args.out))
-    except BagFormatError as exc:
-        print(f'error: {exc}', file=sys.stderr)
+    except BagFormatError as exc:        # refused input: exit 2, as crane-sil's
+        print(f'{ap.prog}: error: {exc}', file=sys.stderr)
         return 2
     return 0
 

@@ -90,7 +90,7 @@ def test_console_script_process(bags):
     assert res.returncode == 0 and 'messages:' in res.stdout
     res = subprocess.run([*cmd, 'replay', str(bags[0]), '--rate', '-1'], capture_output=True,
                          text=True, timeout=60)
-    assert res.returncode == 1 and res.stderr.startswith('error: --rate')
+    assert res.returncode == 2 and res.stderr.startswith('crane-sil: error: --rate')
 
 
 def test_bag_info_duration_is_graph_time_and_the_file_is_checked(bags, capsys):
@@ -143,11 +143,24 @@ def test_analyze_accepts_a_run_directory(bags, tmp_path, capsys):
     empty = tmp_path / 'norecord-bhsmc-20260101T000000Z'
     empty.mkdir()
     (empty / 'run_info.yaml').write_text('mode: realtime\n')
-    assert main(['analyze', str(empty)]) == 1
+    assert main(['analyze', str(empty)]) == 2
     assert '--no-record' in capsys.readouterr().err
 
 
 @pytest.mark.parametrize('domain', ['-1', '233'])
 def test_replay_domain_is_checked(bags, capsys, domain):
-    assert main(['replay', str(bags[0]), '--domain', domain]) == 1
+    assert main(['replay', str(bags[0]), '--domain', domain]) == 2
     assert 'ROS_DOMAIN_ID must be 0-232' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('argv', [
+    ['analyze', '{nope}'], ['compare', '{nope}', '{nope}'], ['replay', '{nope}'],
+    ['bag', 'info', '{nope}'], ['bag', 'reindex', '{nope}'],
+    ['animate', '{nope}', '--out', '{tmp}/a.gif']])
+def test_a_missing_bag_is_refused_input_in_every_sub_command(argv, tmp_path, capsys):
+    # README: exit 2 for refused input (as the launcher's), one 'crane-sil: error:' line
+    args = [a.format(nope=tmp_path / 'nope', tmp=tmp_path) for a in argv]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('crane-sil: error: ') and 'no such bag' in err, err
+    assert len(err.strip().splitlines()) == 1 and 'Traceback' not in err

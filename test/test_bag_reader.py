@@ -167,8 +167,8 @@ def test_broken_bags_raise_clear_errors(tmp_path, synth, how, match):
     with pytest.raises(BagFormatError, match=match):
         read_bag(bag)
     res = _run_cli('analyze', str(bag))
-    assert res.returncode == 1
-    assert res.stderr.startswith('error: ') and 'Traceback' not in res.stderr
+    assert res.returncode == 2
+    assert res.stderr.startswith('crane-sil: error: ') and 'Traceback' not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
 
 
@@ -177,7 +177,7 @@ def test_missing_bag_cli_message(tmp_path):
                  ['bag', 'reindex', str(tmp_path / 'nope')],
                  ['compare', str(tmp_path / 'a'), str(tmp_path / 'b')]):
         res = _run_cli(*args)
-        assert res.returncode == 1, args
+        assert res.returncode == 2, args
         assert 'no such bag' in res.stderr and 'Traceback' not in res.stderr
 
 

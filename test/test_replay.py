@@ -71,5 +71,5 @@ def test_replay_topic_filter_and_errors(procs, rosenv, tmp_path):
     assert 'published 50 messages' in play.output()
     bad = procs.start([sys.executable, '-m', 'crane_ros.cli.main', 'replay', str(src),
                        '--topics', '/nope'], rosenv, 'bad')
-    assert bad.wait(60) == 1
+    assert bad.wait(60) == 2                 # a bad option: refused input
     assert 'not in the bag' in bad.output() and 'Traceback' not in bad.output()

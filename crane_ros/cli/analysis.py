@@ -1,9 +1,11 @@
 """``crane-sil`` analysis sub-commands: analyze, compare, animate, replay, bag info/reindex.
 
 Thin wrappers over :mod:`crane_ros.analysis` (pure), :mod:`crane_ros.animate`,
-:mod:`crane_ros.bag` and :mod:`crane_ros.nodes.replay`. Problems with a bag are reported as
-one ``error: ...`` line (exit code 1), never a traceback. Only ``replay`` needs rclpy
-(imported when it runs).
+:mod:`crane_ros.bag` and :mod:`crane_ros.nodes.replay`. A problem is one
+``crane-sil: error: ...`` line, never a traceback; the exit code is 2 for refused input (a
+missing, non-bag or damaged bag path, a bag without states, a bad option: as the
+launcher's), 1 for a command that failed (``bag info`` found a problem, an I/O error). Only
+``replay`` needs rclpy (imported when it runs).
 """
 
 from __future__ import annotations
@@ -45,17 +47,27 @@ _LOG = logging.getLogger(__name__)
 # ---------------------------------------------------------------------------------------------
 # argparse wiring
 # ---------------------------------------------------------------------------------------------
+EXIT_FAILED, EXIT_USAGE = 1, 2     # as crane_ros.launcher.options (README: exit codes)
+#: Refused input (exit 2): a missing, non-bag or damaged bag, a bad option, an output that
+#: exists or is a directory.
+_REFUSED = (BagFormatError, ParameterError, FileNotFoundError, FileExistsError,
+            IsADirectoryError, NotADirectoryError)
+
+
+def _error(exc: BaseException) -> None:
+    print(f'crane-sil: error: {exc}', file=sys.stderr)
+
+
 def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         try:
             return fn(args)
-        except (BagFormatError, ParameterError, FileNotFoundError, FileExistsError,
-                PermissionError, IsADirectoryError) as exc:
-            print(f'error: {exc}', file=sys.stderr)
-            return 1
-        except OSError as exc:
-            print(f'error: {exc}', file=sys.stderr)
-            return 1
+        except _REFUSED as exc:
+            _error(exc)
+            return EXIT_USAGE
+        except OSError as exc:          # permissions, I/O: the command failed
+            _error(exc)
+            return EXIT_FAILED
     return run
 
 
@@ -106,7 +118,8 @@ def _first_line(fn: Callable[..., Any]) -> str:
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
-    """``animate``: refused input (path, bag without states, options) is exit code 2."""
+    """``animate``: refused input (path, bag without states, options) is exit code 2; the
+    rest goes through :func:`_guard` as every sub-command's."""
     from crane_ros.animate import animate, AnimationError
     from crane_ros.bag.dataset import load_bag as load_run
 
@@ -118,8 +131,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             names.TOPIC_SETPOINT, names.TOPIC_TARGET])
         res = animate(run, Path(args.out), speed=args.speed, fps=args.fps)
     except (AnimationError, BagFormatError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        return 2
+        _error(exc)
+        return EXIT_USAGE
     print(f'animation: {res.path} ({res.frames} frames, {res.fps} fps, x{res.speed:g}, '
           f'{res.duration:.1f} s of graph time, {res.size_bytes / 1e6:.2f} MB)')
     return 0
@@ -152,7 +165,7 @@ def register(subparsers: Any) -> None:
                    help='graph seconds per video second (default 1)')
     p.add_argument('--fps', type=int, default=10, metavar='N',
                    help='frames per second, 1-60 (default 10)')
-    p.set_defaults(func=_cmd_animate)
+    p.set_defaults(func=_guard(_cmd_animate))
 
     p = subparsers.add_parser('replay', help='republish a bag with its timing and QoS (for '
                                              'RViz, Foxglove, your own nodes)',
