@@ -86,25 +86,24 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
     assert js is not None and cmd is not None, f'the bag misses states or commands: {data}'
     order = np.argsort(cmd.log_time)
-    cl, cs = cmd.log_time[order], cmd.stamp[order]
-    gap = int(np.argmax(np.diff(cl)))
-    assert cl[gap + 1] - cl[gap] > 400_000_000, 'no command gap: the stall did not happen'
-    # The plant's steps while no command answered: states stamped between the last command
-    # before the stall and the first one after it (stamps, not receive times: a recorder
-    # lagging behind would shift the latter).
-    c0, c1 = int(cs[gap]), int(cs[gap + 1])
-    inside = (js.stamp > c0) & (js.stamp < c1)
-    stepped = int(inside.sum())
-    assert stepped >= 60, (f'the plant stepped {stepped} times in the '
-                           f'{(cl[gap + 1] - cl[gap]) * 1e-9:.2f} s command gap: it stood still '
-                           'while the controller was stopped, there was nothing to hold')
-    assert 'command_timeout' in out and 'recoverable' in out, (stepped, out)
+    cl = cmd.log_time[order]
+    assert np.max(np.diff(cl)) > 400_000_000, 'no command gap: the stall did not happen'
+    # The plant's steps while no command answered: the safe hold (zero trolley/bridge force)
+    # it applied, state by state, after the first command. A plant standing still while the
+    # controller was stopped makes no such states. (Command stamps cannot show it: a resumed
+    # controller answers the states queued for it, stamped inside the stall.)
+    after = js.stamp > int(cmd.stamp.min())
+    effort = js.fields['effort'][after]
+    held = (effort[:, 0] == 0.0) & (effort[:, 1] == 0.0)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], held.astype(int), [0]))))
+    starts, ends = edges[::2], edges[1::2]           # runs of held states [start, end)
+    k = int(np.argmax(ends - starts)) if starts.size else 0
+    longest = int(ends[k] - starts[k]) if starts.size else 0
+    assert longest >= 60, (f'the longest safe hold is {longest} states: the plant stood still '
+                           'while the controller was stopped (or never held)')
+    stamps = js.stamp[after][starts[k]:ends[k]]
+    assert np.all(np.diff(stamps) == 1_000_000), 'the held states skip steps: states lost'
+    assert 'command_timeout' in out and 'recoverable' in out, (longest, out)
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     assert result['recoverable_faults'] >= 1
-    # beyond the 50 ms watchdog (+ 20 steps for a command that arrived late) every state is
-    # held: zero trolley/bridge force
-    late = inside & (js.stamp > c0 + 70_000_000)
-    held = js.fields['effort'][late]
-    assert len(held) >= 5, (stepped, len(held))
-    assert np.all((held[:, 0] == 0.0) & (held[:, 1] == 0.0)), 'not held after the watchdog'
     assert 'commands are back' in (run_dir / 'logs' / 'plant.log').read_text()
