@@ -217,12 +217,14 @@ def test_run_metrics_on_synthetic_bag():
     assert '| trolley_x settling (2%) from the ramp end | s |' in table
     assert 'commands late' in table and 'recorder receive lag' not in table
     assert table.count('\n') == len(rm.rows()) + 1
-    # every row has the header's cells: a '|' in a name ('peak |.|') is escaped
-    cells = [len(re.split(r'(?<!\\)\|', ln)) for ln in table.splitlines()]
-    assert set(cells) == {5}, table
-    assert r'| u bridge_y peak \|.\| | N |' in table and '| S 1-norm max | - |' in table
-    # the norm labels carry no '|' (the terminal shows the table unrendered)
-    assert all('|' not in k for k, _, _ in rm.rows() if '1-norm' in k)
+    # no label carries a '|' (the terminal shows the table unrendered); one in a run's label
+    # is escaped: every row keeps the header's cells
+    assert all('|' not in k for k, _, _ in rm.rows())
+    assert '| u bridge_y peak abs | N |' in table and '| S 1-norm max | - |' in table
+    odd = M.metric_table({'a|b': rm})
+    cells = [len(re.split(r'(?<!\\)\|', ln)) for ln in odd.splitlines()]
+    assert set(cells) == {5}, odd
+    assert r'a\|b' in odd.splitlines()[0]
     assert {k for k, _, _ in rm.rows() if '1-norm' in k} == {
         f'{s} 1-norm {q}' for s in rm.surfaces for q in ('max', 'mean', 'final')}
 
@@ -395,7 +397,7 @@ def test_spatial_swing_row_beside_the_axes():
         np.max(M.spatial_swing(thx, thy)), rel=1e-9)
     assert rm.swing_max['swing (spatial)'] >= rm.swing_max['swing_x']
     keys = [k for k, _, _ in rm.rows()]
-    assert keys.index('swing (spatial) max |angle|') == keys.index('swing_y max |angle|') + 1
+    assert keys.index('swing (spatial) max abs angle') == keys.index('swing_y max abs angle') + 1
 
 
 @pytest.mark.parametrize('run_info, lockstep', [

@@ -72,14 +72,14 @@ class RunMetrics:
                          c.settling_after_ramp)]
             out.append((f'{j} steady-state error', units[j], m.steady_state_error))
         for j, v in self.swing_max.items():
-            out.append((f'{j} max |angle|', 'deg', math.degrees(v)))
+            out.append((f'{j} max abs angle', 'deg', math.degrees(v)))
         for j, v in self.swing_residual.items():
-            out.append((f'{j} residual |angle| (from 1 s after settling)', 'deg',
+            out.append((f'{j} residual abs angle (from 1 s after settling)', 'deg',
                         math.degrees(v)))
-        out += [('delta max |.|', 'mm', 1e3 * self.delta_max),
+        out += [('delta max abs', 'mm', 1e3 * self.delta_max),
                 ('delta RMS', 'mm', 1e3 * self.delta_rms)]
         for j in self.input_peak:
-            out += [(f'u {j} peak |.|', force[j], self.input_peak[j]),
+            out += [(f'u {j} peak abs', force[j], self.input_peak[j]),
                     (f'u {j} RMS', force[j], self.input_rms[j]),
                     (f'u {j} total variation', force[j], self.input_tv[j])]
         for s, d in self.surfaces.items():
@@ -306,7 +306,7 @@ def metric_table(runs: Mapping[str, RunMetrics]) -> str:
 
 
 def _cell(text: str) -> str:
-    # a '|' inside a cell ('delta max |.|') would end it
+    # a '|' inside a cell (a run label) would end it
     return str(text).replace('|', '\\|')
 
 
