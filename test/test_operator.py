@@ -78,8 +78,8 @@ def test_a_rejection_is_recoverable_and_names_its_stamp():
 @pytest.mark.parametrize('states, recorded, lost, warned', [
     (2065, 2065, 0, False), (20034, 19826, 208, True), (10, 12, 0, True), (5, None, None, False)])
 def test_tail_report_names_the_exact_loss(states, recorded, lost, warned):
+    from crane_ros.launcher.options import RunResult
     from crane_ros.launcher.report import tail_report as _tail_report
-    from crane_ros.launcher.runner import RunResult
     said: list[str] = []
     result = RunResult(0, states=states, states_recorded=recorded, last_stamp_ns=9_000_000,
                        recorder_stamp_ns=8_000_000)
@@ -99,7 +99,7 @@ def test_lockstep_end_refuses_bad_values(value):
 
 
 def test_run_directory_names_scenario_and_controller(tmp_path):
-    from crane_ros.launcher.runner import make_run_dir
+    from crane_ros.launcher.rundir import make_run_dir
     d = make_run_dir(tmp_path, 'paper_5_1_step-afbhsmc')
     assert re.fullmatch(r'paper_5_1_step-afbhsmc-\d{8}T\d{6}Z', d.name)
 

@@ -42,20 +42,9 @@ Buckets = Mapping[str, tuple[str, list[int], list[int], list[bytes]]]
 
 def decode_cdr_layout(msgtype: str, buf: bytes
                       ) -> tuple[dict[str, Any], dict[str, tuple[int, int]]]:
-    """Parse one message of a contract type (:func:`crane_ros.cdr.decode_layout`).
-
-    Returns
-    -------
-    tuple
-        ``(meta, floats)``: ``meta`` holds non-numeric content (``names``, ``labels``,
-        ``sizes``, ``text``, ``frame_id``, ``stamp``); ``floats`` maps a field name to
-        ``(byte offset, count)`` of its float64 values in ``buf``.
-
-    Raises
-    ------
-    BagFormatError
-        For an unsupported type or a malformed payload.
-    """
+    """:func:`crane_ros.cdr.decode_layout` for the bag reader: the same ``(meta, floats)``,
+    a :class:`BagFormatError` (not ``CdrError``) for an unsupported type or a malformed
+    payload."""
     try:
         return decode_layout(msgtype, buf)
     except (CdrError, struct.error) as exc:

@@ -16,7 +16,7 @@ from crane_ros import choices, names, paths
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
 
-    from crane_ros.launcher.runner import RunOptions
+    from crane_ros.launcher.options import RunOptions
     from crane_ros.scenario import Scenario
 
 __all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
@@ -150,7 +150,7 @@ def _err(text: str) -> int:
 def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, *,
              open_ended: bool) -> RunOptions:
     from crane_ros.launcher import graph
-    from crane_ros.launcher.runner import RunOptions
+    from crane_ros.launcher.options import RunOptions
 
     for option in ('startup_timeout', 'progress_interval'):
         value = getattr(args, option)

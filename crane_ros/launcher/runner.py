@@ -46,8 +46,6 @@ from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, Domain
 from crane_ros.launcher.options import (
     EXIT_FAILED,
     EXIT_OK,
-    EXIT_SIGINT,
-    EXIT_SIGTERM,
     EXIT_USAGE,
     LaunchError,
     RunOptions,
@@ -63,28 +61,13 @@ from crane_ros.launcher.report import (
 )
 from crane_ros.launcher.rundir import (
     make_run_dir,
-    read_state,
     remove_state,
-    state_file,
     write_state,
 )
 from crane_ros.launcher.supervise import Expectations, Signals, Supervisor
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
-__all__ = [
-    'EXIT_FAILED',
-    'EXIT_OK',
-    'EXIT_SIGINT',
-    'EXIT_SIGTERM',
-    'EXIT_USAGE',
-    'LaunchError',
-    'RunOptions',
-    'RunResult',
-    'make_run_dir',
-    'read_state',
-    'run',
-    'state_file',
-]
+__all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
 
 
 def _nodes_for(sc: Scenario, record: bool) -> set[str]:
