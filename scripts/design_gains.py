@@ -110,6 +110,43 @@ def robust_gains(p, base=None, stage=2):
                    xi2=(beta, beta, BETA), xi3=(beta, beta, BETA))
 
 
+def _rest(psi: float) -> np.ndarray:
+    """The closed-loop state (plant 12, int Z1 6, int xi 6) at rest with the drum at ``psi``."""
+    from crane_ros import model
+    z0 = np.zeros(24)
+    z0[:12] = model.rest_state(0.0, 0.0, psi)
+    return z0
+
+
+def _unsaturated_law(gains, crane, psi: float, z):
+    """One BHSMC step without saturation at closed-loop state ``z`` (reference at rest)."""
+    from crane_ros.bhsmc import Bhsmc
+    law = Bhsmc(gains, crane, u_max=(1e12,) * 3, divergence_factor=1e12, max_swing=10.0)
+    law.int_z = list(z[12:18])
+    law.int_xi = list(z[18:24])
+    return law.step(z[:12], [0.0, 0.0, psi], [0.0] * 3, [0.0] * 3)
+
+
+def _closed_loop_jacobian(gains, ctl, plant, psi: float, off, h: float) -> np.ndarray:
+    """Central-difference Jacobian at rest of plant ``plant`` driven by the law on model
+    ``ctl``, its demand shifted by ``off``."""
+    from crane_ros import model
+
+    def field(z):
+        out = _unsaturated_law(gains, ctl, psi, z)
+        z1 = z[:6] - np.r_[0.0, 0.0, psi, 0.0, 0.0, 0.0]
+        return np.r_[model.dynamics(0.0, z[:12], np.array(out.demand) + off, plant), z1,
+                     out.s1, out.s2]
+
+    z0 = _rest(psi)
+    jac = np.zeros((24, 24))
+    for i in range(24):
+        e = np.zeros(24)
+        e[i] = h
+        jac[:, i] = (field(z0 + e) - field(z0 - e)) / (2 * h)
+    return jac
+
+
 def mismatch_eigenvalues(gains, psi, plant, h=1e-6):
     """Eigenvalues of plant ``plant`` + the law with its nominal model, linearised at rest.
 
@@ -117,32 +154,12 @@ def mismatch_eigenvalues(gains, psi, plant, h=1e-6):
     eigenvalues (see :func:`closed_loop_eigenvalues`) are dropped.
     """
     from crane_ros import model
-    from crane_ros.bhsmc import Bhsmc
 
     ctl = model.CraneParams()
-    ref = [0.0, 0.0, psi]
-
-    def law(z):
-        b = Bhsmc(gains, ctl, u_max=(1e12,) * 3, divergence_factor=1e12, max_swing=10.0)
-        b.int_z = list(z[12:18])
-        b.int_xi = list(z[18:24])
-        return b.step(z[:12], ref, [0.0] * 3, [0.0] * 3)
-
-    z0 = np.zeros(24)
-    z0[:12] = model.rest_state(0.0, 0.0, psi)
-    off = np.array([0.0, 0.0, -plant.m_c * plant.g * plant.r]) - np.array(law(z0).demand)
-
-    def field(z):
-        out = law(z)
-        z1 = z[:6] - np.r_[ref, 0.0, 0.0, 0.0]
-        return np.r_[model.dynamics(0.0, z[:12], np.array(out.demand) + off, plant), z1,
-                     out.s1, out.s2]
-
-    jac = np.zeros((24, 24))
-    for i in range(24):
-        e = np.zeros(24)
-        e[i] = h
-        jac[:, i] = (field(z0 + e) - field(z0 - e)) / (2 * h)
+    z0 = _rest(psi)
+    off = (np.array([0.0, 0.0, -plant.m_c * plant.g * plant.r])
+           - np.array(_unsaturated_law(gains, ctl, psi, z0).demand))
+    jac = _closed_loop_jacobian(gains, ctl, plant, psi, off, h)
     ev = np.linalg.eigvals(jac)
     return ev[np.argsort(np.abs(ev))[6:]]
 
@@ -234,26 +251,9 @@ def closed_loop_eigenvalues(gains, psi: float, h: float = 1e-6) -> np.ndarray:
     their alpha-combination, and the rest equilibria form a 3-dimensional set).
     """
     from crane_ros import model
-    from crane_ros.bhsmc import Bhsmc
 
     crane = model.CraneParams()
-    ref = [0.0, 0.0, psi]
-
-    def field(z):
-        law = Bhsmc(gains, crane, u_max=(1e12,) * 3, divergence_factor=1e12, max_swing=10.0)
-        law.int_z = list(z[12:18])
-        law.int_xi = list(z[18:24])
-        out = law.step(z[:12], ref, [0.0] * 3, [0.0] * 3)
-        z1 = z[:6] - np.r_[ref, 0.0, 0.0, 0.0]
-        return np.r_[model.dynamics(0.0, z[:12], out.demand, crane), z1, out.s1, out.s2]
-
-    z0 = np.zeros(24)
-    z0[:12] = model.rest_state(0.0, 0.0, psi)
-    jac = np.zeros((24, 24))
-    for i in range(24):
-        e = np.zeros(24)
-        e[i] = h
-        jac[:, i] = (field(z0 + e) - field(z0 - e)) / (2 * h)
+    jac = _closed_loop_jacobian(gains, crane, crane, psi, np.zeros(3), h)
     return np.linalg.eigvals(jac)
 
 
