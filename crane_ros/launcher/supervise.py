@@ -239,9 +239,12 @@ class Supervisor:
         while self.pending and gt >= self.pending[0].t - self.sc.setpoint_lead:
             sp = self.pending.pop(0)
             self.own.add(mon.publish_setpoint(sp.t, sp.as_dict))
-            if gt > sp.t:
-                self.progress.message(f'warning: setpoint for t={sp.t:g} s sent late '
-                                      f'(t={gt:.3f} s): the run is not exactly reproducible')
+            self._warn_if_late(sp.t, gt)
+
+    def _warn_if_late(self, t: float, gt: float) -> None:
+        if gt > t:
+            self.progress.message(f'warning: setpoint for t={t:g} s sent late '
+                                  f'(t={gt:.3f} s): the run is not exactly reproducible')
 
     def _send_lockstep(self, mon: Any, gt: float) -> None:
         """Lock-step: the next setpoint once the previous one is answered and delivered."""
@@ -254,9 +257,7 @@ class Supervisor:
             self.last_sent = mon.publish_setpoint(sp.t, sp.as_dict)
             self.own.add(self.last_sent)
             self.ahead.append(sp.t)
-            if gt > sp.t:
-                self.progress.message(f'warning: setpoint for t={sp.t:g} s sent late '
-                                      f'(t={gt:.3f} s): the run is not exactly reproducible')
+            self._warn_if_late(sp.t, gt)
 
     def _stop(self, mon: Any) -> None:
         """Stop the graph first (within the budget), then take the monitor down. Frozen
