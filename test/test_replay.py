@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import sys
 
@@ -41,9 +42,13 @@ def test_replay_then_rerecord(procs, rosenv, tmp_path):
     for topic in want:
         assert len(got[topic]) == len(want[topic]), topic
         assert got[topic] == want[topic], topic
-    # recorded timing is kept (rate 1): the re-recorded span is close to the original
-    span = bag_info(out).duration_ns * 1e-9
-    assert span >= 0.9 * bag_info(src).duration_ns * 1e-9
+    # recorded timing is kept (rate 1): the replay's pass lasts the recorded span (load can
+    # only lengthen it). The re-recorded log times are the recorder's receive times, which a
+    # loaded recorder may bunch up, so they are checked loosely: not one burst.
+    took = re.search(r'pass took ([0-9.]+) s for ([0-9.]+) s recorded', play.output())
+    assert took, play.output()
+    assert float(took[1]) >= 0.99 * float(took[2]) and float(took[2]) >= 0.49
+    assert bag_info(out).duration_ns * 1e-9 >= 0.25 * bag_info(src).duration_ns * 1e-9
 
 
 def test_replay_uses_recorded_qos(tmp_path):

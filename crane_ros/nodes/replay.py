@@ -122,6 +122,9 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
                         time.sleep(delay)
                 pubs[topic].publish(data)
                 published += 1
+            if progress:
+                progress(f'pass took {time.monotonic() - t0:.3f} s for '
+                         f'{(msgs[-1][0] - first) * 1e-9:.3f} s recorded')
             if not loop:
                 break
         time.sleep(0.5)
