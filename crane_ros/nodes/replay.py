@@ -51,6 +51,23 @@ def _rclpy_qos(specs: list[QosSpec]) -> Any:
     return QoSProfile(**kw)
 
 
+def _publish_pass(msgs: Sequence[tuple[int, str, bytes]], pubs: dict[str, Any], rate: float,
+                  progress: Callable[[str], None] | None) -> int:
+    """Publish ``msgs`` once at their recorded pace (scaled by ``rate``; 0: at once)."""
+    first = msgs[0][0]
+    t0 = time.monotonic()
+    for log, topic, data in msgs:
+        if rate > 0:
+            delay = t0 + (log - first) * 1e-9 / rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        pubs[topic].publish(data)
+    if progress:
+        progress(f'pass took {time.monotonic() - t0:.3f} s for '
+                 f'{(msgs[-1][0] - first) * 1e-9:.3f} s recorded')
+    return len(msgs)
+
+
 def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
            loop: bool = False, wait_subscribers: float = 0.0,
            progress: Callable[[str], None] | None = None, domain_id: int | None = None) -> int:
@@ -110,21 +127,8 @@ def replay(bag: Path, *, rate: float = 1.0, topics: Sequence[str] | None = None,
             time.sleep(0.2)
         if progress:
             progress(f'replaying {len(msgs)} messages on {len(pubs)} topics')
-        while True:
-            if not msgs:
-                break
-            first = msgs[0][0]
-            t0 = time.monotonic()
-            for log, topic, data in msgs:
-                if rate > 0:
-                    delay = t0 + (log - first) * 1e-9 / rate - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                pubs[topic].publish(data)
-                published += 1
-            if progress:
-                progress(f'pass took {time.monotonic() - t0:.3f} s for '
-                         f'{(msgs[-1][0] - first) * 1e-9:.3f} s recorded')
+        while msgs:
+            published += _publish_pass(msgs, pubs, rate, progress)
             if not loop:
                 break
         time.sleep(0.5)
