@@ -52,13 +52,13 @@ def sweep_main(args: argparse.Namespace) -> int:
 
     say = sys.stderr
     if args.workers is not None and args.workers < 1:
-        say.write('error: --workers must be >= 1\n')
+        say.write('crane-sil sweep: error: --workers must be >= 1\n')
         return EXIT_USAGE
     try:
         spec = load_spec(args.spec)
         cases = expand(spec, args.engine)
     except SweepError as exc:
-        say.write(f'error: {args.spec}: {exc}\n')
+        say.write(f'crane-sil sweep: error: {args.spec}: {exc}\n')
         return EXIT_USAGE
     grid_keys = [k for k, _ in spec.grid]
     random_keys = [k for k, _, _ in spec.random]
@@ -73,7 +73,7 @@ def sweep_main(args: argparse.Namespace) -> int:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            say.write("error: --scheduler needs dask.distributed: pip install "
+            say.write("crane-sil sweep: error: --scheduler needs dask.distributed: pip install "
                       "'crane_ros[cluster]'\n")
             return EXIT_USAGE
     args.out.mkdir(parents=True, exist_ok=True)
@@ -85,7 +85,7 @@ def sweep_main(args: argparse.Namespace) -> int:
                         workers=args.workers, scheduler=args.scheduler, tty=tty,
                         timeout=args.timeout)
     except (ValueError, OSError) as exc:
-        say.write(f'error: {exc}\n')
+        say.write(f'crane-sil sweep: error: {exc}\n')
         return EXIT_USAGE
     paths = write_report(res.rows, args.out, grid_keys, random_keys, spec.name)
     bad = sum(1 for r in res.rows if r.get('status') != 'ok')

@@ -124,15 +124,15 @@ def run(options: RunOptions) -> RunResult:
         try:
             return _run(options, sigs, say, stream, out)
         except ScenarioError as exc:
-            say(f'error: {exc}')
+            say(f'crane-sil: error: {exc}')
             return RunResult(EXIT_USAGE, reason=str(exc))
         except LaunchError as exc:
-            say(f'error: {exc}')
+            say(f'crane-sil: error: {exc}')
             return RunResult(EXIT_FAILED, reason=str(exc))
         except Exception as exc:
             import traceback
             say(traceback.format_exc().rstrip())
-            say(f'error: the launcher failed: {exc!r} (the graph was stopped)')
+            say(f'crane-sil: error: the launcher failed: {exc!r} (the graph was stopped)')
             return RunResult(EXIT_FAILED, reason=repr(exc))
 
 
@@ -266,7 +266,7 @@ def _count_states(result: RunResult, logs: Path, bag: Path | None, say: Say) -> 
         if result.exit_code == EXIT_OK:
             result.exit_code = EXIT_FAILED
             result.reason = f'the recorder did not finalise {bag} (see {logs})'
-            say(f'error: {result.reason}')
+            say(f'crane-sil: error: {result.reason}')
         if any(bag.glob('*.mcap')):
             say(f'crane-sil: the bag was not finalised; recover it with: '
                 f'crane-sil bag reindex {bag}')

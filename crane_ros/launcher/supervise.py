@@ -114,7 +114,7 @@ class Supervisor:
     def _fail(self, reason: str) -> bool:
         self.result.exit_code = EXIT_FAILED
         self.result.reason = reason
-        self.progress.message(f'error: {reason}')
+        self.progress.message(f'crane-sil: error: {reason}')
         return True
 
     def _step(self, mon: Any) -> bool:
@@ -128,7 +128,7 @@ class Supervisor:
             self.result.exit_code = EXIT_FAILED
             self.result.reason = self.failures[0]
             for f in self.failures:
-                self.progress.message(f'error: {f}')
+                self.progress.message(f'crane-sil: error: {f}')
             return True
         now = time.monotonic()
         if self.gate_at is None:

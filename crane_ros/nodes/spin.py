@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 import gc
 import logging
 import os
+from pathlib import Path
 import signal
 import sys
 import threading
@@ -70,7 +71,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     except ParameterError as exc:
         _close(nodes)   # first: the reason is then the last line of the log (composed nodes)
         logging.getLogger('crane_ros').error('refused parameters: %s', exc)
-        print(f'error: {exc}', file=sys.stderr, flush=True)
+        print(f'{_program()}: error: {exc}', file=sys.stderr, flush=True)
         try_shutdown()
         return 2
     if setup is not None:
@@ -97,6 +98,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         _close(nodes)
         try_shutdown()
     return code
+
+
+def _program() -> str:
+    """The process's name for messages: its script or module (``crane_graph``, ...)."""
+    return Path(sys.argv[0]).stem if sys.argv and sys.argv[0] not in ('', '-c') else 'crane_ros'
 
 
 def _tune_process(nodes: Sequence[Node]) -> None:
