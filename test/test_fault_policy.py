@@ -69,7 +69,8 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
             return sum(f.stat().st_size for f in tmp_path.glob('*/bag/*.mcap'))
         # Well into the run: commands flow (the plant's watchdog is armed by the first
         # command; the start gate may open seconds after the nodes are up on a loaded machine)
-        assert wait_for(lambda: recorded() > 350_000, 60.0), 'the run did not start'
+        assert wait_for(lambda: recorded() > 350_000, 120.0), \
+            f'the run did not start: {recorded()} B recorded in 120 s'
         os.kill(pid, signal.SIGSTOP)
         time.sleep(0.5)
         os.kill(pid, signal.SIGCONT)

@@ -27,6 +27,8 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
+from crane_ros import names
+
 pytestmark = pytest.mark.integration
 
 MS = 1_000_000
@@ -209,10 +211,25 @@ def _start_graph(tmp_path: Path, rosenv: dict, procs, scenario: dict):
     rec = procs.start(_exe('crane_recorder', params), rosenv, 'recorder')
     ctl = procs.start(_exe('crane_controller', params), rosenv, 'controller')
     plant = procs.start(_exe('crane_plant', params), rosenv, 'plant')
+    # Until the bag holds commands too: the plant starts when its two state subscribers have
+    # matched, and on a loaded machine the recorder may match the controller's command
+    # publisher seconds later (a lock-step run under two busy loops recorded 2159 states and
+    # no command before the kill).
     running = wait_for(lambda: bag.exists() and any(bag.glob('*.mcap'))
-                       and _mcap(bag).stat().st_size > 150_000, 90.0, 0.1)
+                       and _mcap(bag).stat().st_size > 150_000
+                       and names.TOPIC_EFFORT_COMMAND in _recorded_topics(_mcap(bag)),
+                       90.0, 0.2)
     assert running, plant.output()[-2000:] + ctl.output()[-2000:] + rec.output()[-2000:]
     return bag, rec, ctl, plant
+
+
+def _recorded_topics(mcap: Path) -> set[str]:
+    """Topics with at least one message in the flushed part of a bag being written."""
+    from crane_ros.bag.scan import scan_mcap
+
+    scan = scan_mcap(mcap, tolerant=True)
+    ids = {m[0] for m in scan.messages()}
+    return {scan.channels[i].topic for i in ids if i in scan.channels}
 
 
 # ----------------------------------------------------------------------------- tests
