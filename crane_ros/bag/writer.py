@@ -98,6 +98,12 @@ class BagWriter:
         ``run_info.yaml`` attachment, with the package version added.
     clock
         Wall-clock function [ns] used for flush timing and default log times.
+    auto_flush
+        True: :meth:`write` closes a chunk when it is full or ``flush_interval`` has passed.
+        False: :meth:`write` only appends (it never compresses); the owner calls
+        :meth:`tick` (which then also closes a full chunk), e.g. from another thread than the
+        writes, under its own lock. The recorder does this so a chunk's compression never
+        runs on a real-time plant's step thread.
 
     Examples
     --------
@@ -109,7 +115,7 @@ class BagWriter:
     def __init__(self, bag_dir: Path, *, compression: str = 'zstd',
                  chunk_size: int = 1024 * 1024, flush_interval: float = 0.5,
                  run_info: Mapping[str, Any] | None = None,
-                 clock: Any = time.time_ns) -> None:
+                 clock: Any = time.time_ns, auto_flush: bool = True) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
                              f'got {compression!r}')
@@ -126,7 +132,12 @@ class BagWriter:
         self._flush_ns = int(flush_interval * 1e9)
         # Owned by the writer until close() (a context manager cannot span the recording).
         self._file = open(self.path, 'xb', buffering=io.DEFAULT_BUFFER_SIZE)  # noqa: SIM115
-        self._writer = Writer(self._file, chunk_size=int(chunk_size),
+        self._auto_flush = auto_flush
+        self._chunk_size = int(chunk_size)
+        self._chunk_bytes = 0          # message bytes since the last flush
+        # Deferred: the mcap writer's own size limit is only a cap far above chunk_size
+        # (tick() closes the chunk at chunk_size).
+        self._writer = Writer(self._file, chunk_size=int(chunk_size) * (1 if auto_flush else 64),
                               compression=COMPRESSIONS[compression])
         self._writer.start(profile='ros2', library=f'crane_ros {__version__} (mcap python)')
         self._topics: dict[str, _Topic] = {}
@@ -225,13 +236,20 @@ class BagWriter:
             self._start_ns = log_time_ns
         if log_time_ns > self._end_ns:
             self._end_ns = log_time_ns
-        if self._flush_ns and time.monotonic_ns() - self._last_flush >= self._flush_ns:
+        self._chunk_bytes += len(data)
+        if (self._auto_flush and self._flush_ns
+                and time.monotonic_ns() - self._last_flush >= self._flush_ns):
             self.flush()
 
     def tick(self) -> None:
-        """Flush if ``flush_interval`` has passed (call from a timer when traffic stops)."""
-        if (not self._closed and self._flush_ns
-                and time.monotonic_ns() - self._last_flush >= self._flush_ns):
+        """Flush if ``flush_interval`` has passed (or, ``auto_flush=False``, the chunk is full).
+
+        Call from a timer: when traffic stops, and always with ``auto_flush=False``.
+        """
+        if self._closed:
+            return
+        if ((self._flush_ns and time.monotonic_ns() - self._last_flush >= self._flush_ns)
+                or (not self._auto_flush and self._chunk_bytes >= self._chunk_size)):
             self.flush()
 
     def flush(self) -> None:
@@ -240,6 +258,7 @@ class BagWriter:
             return
         self._writer.flush()
         self._last_flush = time.monotonic_ns()
+        self._chunk_bytes = 0
 
     # -- finalisation ---------------------------------------------------------------------------
     def metadata(self) -> dict[str, Any]:

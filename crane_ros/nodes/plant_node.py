@@ -369,6 +369,9 @@ class PlantNode(Node):
                         bus.drain()   # the rest of a catch-up chain (one budget per hold)
                     else:
                         self._on_tick()
+                if bus is not None and self._started:
+                    for work in bus.between_steps:
+                        work()
         except Exception as exc:   # a crash of the step thread ends the process
             self.get_logger().error(f'step thread crashed: {exc!r}')
             self.exit_code = 1

@@ -29,6 +29,7 @@ from __future__ import annotations
 import bisect
 import importlib
 import logging
+import os
 from pathlib import Path
 import threading
 import time
@@ -65,6 +66,11 @@ _LOG = logging.getLogger(__name__)
 
 #: Messages received this recently wait for the next drain (log-time order of the file) [ns].
 _HOLD_BACK_NS = 2_000_000
+_FLUSH_CHECK_S = 0.02      # [s] how often the executor checks for a full or old chunk
+_DRIVEN_S = 0.1            # [s] the step thread drained this recently: the timer stands by
+#: ``0`` keeps the drain on the executor's timer when composed with a real-time plant
+#: (before/after comparisons, bench/bench_graph.py).
+DRAIN_ON_STEPS_ENV = 'CRANE_RECORDER_ON_STEP_THREAD'
 
 
 def msg_class(msgtype: str) -> type:
@@ -103,7 +109,7 @@ class RecorderNode(Node):
         try:
             self.writer = BagWriter(Path(bag_path), compression=p.compression,
                                     chunk_size=p.chunk_size, flush_interval=p.flush_interval,
-                                    run_info=run_info)
+                                    run_info=run_info, auto_flush=False)
         except BagExistsError as exc:
             raise ParameterError(f"parameter 'bag_path': {exc}") from None
         except OSError as exc:
@@ -116,6 +122,13 @@ class RecorderNode(Node):
         # drain and flush synchronise on this lock only, so a chunk compression never holds
         # the process's step lock (crane_ros.nodes.spin.guard_callbacks).
         self._held_lock = threading.Lock()
+        # Drain, flush and close write the bag, each under this lock. Drain: the executor's
+        # timer, or a real-time plant's step thread between steps (the timer then stands by;
+        # the step thread skips a drain while a flush holds the lock). Flush (chunk
+        # compression): always the executor's timer, never the step thread.
+        self._write_lock = threading.Lock()
+        self._between = 0                  # calls from the step thread
+        self._between_at = -1.0            # monotonic time of the last one
         self.exit_code: int | None = None
         self.progress = StateProgress()
         self._reported: int | None = None          # stamp of the last progress report
@@ -148,10 +161,16 @@ class RecorderNode(Node):
         self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
         # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._drain_timer = self.create_timer(p.poll_interval, self.drain, clock=steady)
-        period = p.flush_interval / 2 if p.flush_interval > 0 else 0.5
+        self._drain_timer = self.create_timer(p.poll_interval, self._on_drain_timer,
+                                              clock=steady)
+        # the writer closes a chunk only here (auto_flush off): check size and age often
+        period = min(p.flush_interval / 2 if p.flush_interval > 0 else 0.5, _FLUSH_CHECK_S)
         self._timer = self.create_timer(period, self._tick, clock=steady)
-        self.lock_free_callbacks = (self.drain, self._tick)   # they take _held_lock only
+        self._drain_every = max(1, round(p.poll_interval / 1e-3))   # in steps (1 ms)
+        if bus is not None and os.environ.get(DRAIN_ON_STEPS_ENV, '1') != '0':
+            bus.between_steps.append(self._between_steps)
+        # (they take _held_lock and _write_lock only)
+        self.lock_free_callbacks = (self._on_drain_timer, self._tick)
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
@@ -162,6 +181,24 @@ class RecorderNode(Node):
             self._seq += 1
             self._held.append((log_time_ns, self._seq, topic, data))
 
+    def _between_steps(self) -> None:
+        """A real-time plant's step thread, after each step: drain every poll_interval.
+
+        Skipped while a flush (a chunk's compression, on the executor thread) holds the
+        writer: the messages wait for the next one.
+        """
+        self._between += 1
+        self._between_at = time.monotonic()
+        if self._between % self._drain_every == 0 and self._write_lock.acquire(blocking=False):
+            try:
+                self._drain(False)
+            finally:
+                self._write_lock.release()
+
+    def _on_drain_timer(self) -> None:
+        if time.monotonic() - self._between_at > _DRIVEN_S:   # no step thread drains
+            self.drain()
+
     def drain(self, final: bool = False) -> int:
         """Write the messages that arrived since the last drain, in receive-time order.
 
@@ -169,6 +206,10 @@ class RecorderNode(Node):
         another topic received just before them may not be takeable yet), so the file stays
         in log-time order; ``final`` writes everything. Returns the number written.
         """
+        with self._write_lock:
+            return self._drain(final)
+
+    def _drain(self, final: bool) -> int:
         if self.writer.closed:
             return 0
         cutoff = time.time_ns() - _HOLD_BACK_NS
@@ -218,10 +259,13 @@ class RecorderNode(Node):
 
     def _tick(self) -> None:
         """Flush on the steady clock even when no message arrives."""
-        try:
-            self.writer.tick()
-        except OSError as exc:
-            self._fail(exc)
+        with self._write_lock:
+            if self.writer.closed:
+                return
+            try:
+                self.writer.tick()
+            except OSError as exc:
+                self._fail(exc)
 
     def close(self) -> None:
         """Take what has arrived, finalise the bag (summary + metadata.yaml); idempotent."""
@@ -237,7 +281,8 @@ class RecorderNode(Node):
             except Exception:
                 pass
             self._poll = None
-        path = self.writer.close()
+        with self._write_lock:
+            path = self.writer.close()
         counts = {t.name: t.message_count for t in self.writer.topics}
         _LOG.info('bag %s closed: %s', path, counts)
         print(f'crane_recorder: wrote {path} ({sum(counts.values())} messages)', flush=True)
