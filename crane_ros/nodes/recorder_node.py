@@ -18,7 +18,10 @@ Polled: the subscriptions belong to a second node (``crane_recorder_poll``) that
 spins; a ``poll_interval`` timer drains them with ``take_message`` (about 3 us a message,
 where an executor dispatch cost about 25 us, the recorder's largest cost at 8-10 k messages/s,
 ``bench/bench_recorder.py``). Log time is the middleware's receive time of each message; a
-batch is written in log-time order. ``close()`` drains once more, so what arrived before the
+batch is written in log-time order. Composed with a real-time plant, the drain runs on the
+plant's step thread between steps instead (no contention with a step for the interpreter
+lock; ``CRANE_RECORDER_ON_STEP_THREAD=0`` keeps the timer), and the chunk close and
+compression on the executor's 20 ms check. ``close()`` drains once more, so what arrived before the
 signal is in the bag. (An earlier take-drain lost up to 17 % of a lock-step graph's messages;
 that was before the 1 kHz publishers kept 1000 samples and the plant was paced on the
 recorder. Now a lock-step bag is complete: test_faults.py, test_recorder_node.py.)
