@@ -21,6 +21,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 import math
 import time
+from typing import TypeVar
 
 import numpy as np
 
@@ -35,6 +36,9 @@ Vec3 = tuple[float, float, float]
 #: ``log(level, key, text)``: level ``'info'`` | ``'warning'``; key names a throttle class.
 LogFn = Callable[[str, str, str], None]
 Sample = tuple[Vec3, Vec3]
+#: one half of a state: (positions, velocities) of the joint or the swing joints
+Half = tuple[list[float], list[float]]
+T = TypeVar('T')
 
 _MAX_PENDING = 32
 
@@ -84,6 +88,7 @@ class ControlKernel:
         self._pending: OrderedDict[int, list[tuple[list[float], list[float]] | None]] = \
             OrderedDict()
         self.last_stamp: int | None = None     # stamp of the last state computed
+        self.last_x: list[float] = []          # that state (12,)
         self.fault_code: str | None = None     # latched control-law fault
         self._lam_valid: tuple[int, Vec3] | None = None
         self._lam_seen = -1                    # stamp of the latest lambda1 (valid or not)
@@ -91,6 +96,7 @@ class ControlKernel:
         self._lam_stalled = False              # lock-step: the tuner missed lambda1_timeout
         self._nominal_since = False
         self.n_nominal_fallbacks = 0
+        self.n_skipped = 0                     # states seen, never answered (a newer one was)
 
     # ----------------------------------------------------------------- states
     def add_half(self, side: int, stamp: int, pos: list[float], vel: list[float]) -> None:
@@ -99,24 +105,99 @@ class ControlKernel:
         The state is computed once both halves are in; halves older than the last computed
         state are dropped (in real time with a warning).
         """
-        if self.last_stamp is not None and stamp <= self.last_stamp:
-            if stamp < self.last_stamp and not self.lockstep:
-                self.log('warning', 'old', f'state stamped {stamp} ns older than the last '
-                         f'computed one ({self.last_stamp} ns) ignored')
+        entry = self._join(side, stamp, pos, vel)
+        if entry is not None:
+            joint, swing = entry
+            assert joint is not None and swing is not None
+            del self._pending[stamp]
+            self._drop_older(stamp)
+            self.add_state(stamp, joint[0] + swing[0] + joint[1] + swing[1])
+
+    def add_halves(self, halves: Sequence[tuple[int, int, T]],
+                   decode: Callable[[int, T], Half | None]) -> None:
+        """Add a batch of halves ``(side, stamp, payload)`` queued at once (a backlog taken
+        from the middleware in one go): answer only the newest complete state.
+
+        The newest stamp whose joint and swing halves are both there (in the batch or pending
+        from before) is computed; every older state seen (pending or in the batch) is dropped
+        and counted in :attr:`n_skipped`: it could only be answered stale. Halves newer than
+        it stay pending (the partner may be on its way). A state is always the two halves of
+        one stamp. ``decode(side, payload)`` gives ``(pos, vel)`` or None (an invalid half,
+        left out); only the halves that are kept are decoded, so a long backlog costs little.
+        """
+        fresh = [h for h in halves if self._is_new(h[1])]
+        have: tuple[set[int], set[int]] = (set(), set())
+        for stamp, entry in self._pending.items():
+            for side in (0, 1):
+                if entry[side] is not None:
+                    have[side].add(stamp)
+        for side, stamp, _ in fresh:
+            have[side].add(stamp)
+        chosen: int | None = None
+        for cand in sorted(have[0] & have[1], reverse=True):
+            if all(self._decode_into(h, decode) for h in fresh if h[1] == cand):
+                chosen = cand
+                break
+        for h in fresh:
+            if chosen is None or h[1] > chosen:
+                self._decode_into(h, decode)
+        if chosen is None:
             return
+        entry = self._pending.pop(chosen) if chosen in self._pending else [None, None]
+        if entry[0] is None or entry[1] is None:   # evicted by a batch over _MAX_PENDING
+            return
+        self.n_skipped += len({h[1] for h in fresh if h[1] < chosen} - set(self._pending))
+        self._drop_older(chosen)
+        self.add_state(chosen, entry[0][0] + entry[1][0] + entry[0][1] + entry[1][1])
+
+    def _decode_into(self, half: tuple[int, int, T],
+                     decode: Callable[[int, T], Half | None]) -> bool:
+        """Decode a half of a batch into the join; False if it is invalid."""
+        side, stamp, payload = half
+        entry = self._pending.get(stamp)
+        if entry is not None and entry[side] is not None:
+            return True
+        value = decode(side, payload)
+        if value is None:
+            return False
+        self._join(side, stamp, value[0], value[1])
+        return True
+
+    def _is_new(self, stamp: int) -> bool:
+        """Whether a half stamped ``stamp`` can still be answered (newer than the last one
+        computed); an older one is dropped, in real time with a warning."""
+        if self.last_stamp is None or stamp > self.last_stamp:
+            return True
+        if stamp < self.last_stamp and not self.lockstep:
+            self.log('warning', 'old', f'state stamped {stamp} ns older than the last '
+                     f'computed one ({self.last_stamp} ns) ignored')
+        return False
+
+    def _join(self, side: int, stamp: int, pos: list[float], vel: list[float]
+              ) -> list[tuple[list[float], list[float]] | None] | None:
+        """Put a half into the join; the entry of ``stamp`` once both halves are in, else None.
+
+        Halves not newer than the last computed state are dropped (in real time with a
+        warning when older).
+        """
+        if not self._is_new(stamp):
+            return None
         entry = self._pending.get(stamp)
         if entry is None:
             entry = [None, None]
             self._pending[stamp] = entry
             while len(self._pending) > _MAX_PENDING:
                 self._pending.popitem(last=False)
+                self.n_skipped += 1
         entry[side] = (pos, vel)
-        joint, swing = entry
-        if joint is not None and swing is not None:
-            del self._pending[stamp]
-            for old in [s for s in self._pending if s < stamp]:
-                del self._pending[old]
-            self.add_state(stamp, joint[0] + swing[0] + joint[1] + swing[1])
+        return entry if entry[0] is not None and entry[1] is not None else None
+
+    def _drop_older(self, stamp: int) -> None:
+        """Forget the pending states older than ``stamp`` (counted as skipped)."""
+        old = [s for s in self._pending if s < stamp]
+        for s in old:
+            del self._pending[s]
+        self.n_skipped += len(old)
 
     def add_state(self, stamp: int, x: list[float]) -> None:
         """A complete state ``x`` (12,) stamped ``stamp``: compute now or wait for lambda1."""
@@ -143,6 +224,7 @@ class ControlKernel:
 
     def _compute(self, stamp: int, x: list[float], lam: Sequence[float] | None) -> None:
         self.last_stamp = stamp
+        self.last_x = x
         try:
             out = self.ctl.step(stamp, x, lam)
         except ControllerFault as exc:

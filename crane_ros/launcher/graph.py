@@ -22,7 +22,7 @@ from typing import Any
 import yaml
 
 from crane_ros.launcher.process import ProcessSpec
-from crane_ros.names import ACTUATED_JOINTS
+from crane_ros.names import ACTUATED_JOINTS, TOPIC_JOINT_STATES
 from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_files
 from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
@@ -48,6 +48,7 @@ __all__ = [
     'process_specs',
     'prune_recorded_topics',
     'shipped_param_files',
+    'state_subscriptions',
     'write_params',
 ]
 
@@ -59,6 +60,16 @@ JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'dis
                              'recorder': 1, 'scene': 1}
 
 Layout = tuple[tuple[str, ...], ...]
+
+
+def state_subscriptions(layout: Layout) -> int:
+    """Subscriptions of /crane/joint_states the plant can see (over DDS or on its own local
+    bus): one per node of ``layout`` that takes the states, less those that take them from a
+    composed controller instead (a tuner composed with the controller but not the plant)."""
+    from crane_ros.nodes.local import local_subscriptions as group_local
+    n = sum(JOINT_STATE_SUBSCRIPTIONS[k] for group in layout for k in group)
+    return n - sum(group_local(group).count(TOPIC_JOINT_STATES)
+                   for group in layout if 'plant' not in group)
 
 
 def local_subscriptions(layout: Layout, recorded: Iterable[str] = ()) -> list[str]:

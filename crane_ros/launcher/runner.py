@@ -209,7 +209,7 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
     and the run info."""
     # + the monitor's start gate (see monitor.py; the monitor reads /diagnostics, not
     # the 1 kHz topics)
-    min_subs = 1 + sum(graph.JOINT_STATE_SUBSCRIPTIONS[k] for k in wanted)
+    min_subs = 1 + graph.state_subscriptions(layout)
     params = graph.build_params(sc, min_subscribers=min_subs, bag_path=bag,
                                 run_info_file=run_dir / 'run_info.yaml',
                                 stop_at_end=not options.open_ended)

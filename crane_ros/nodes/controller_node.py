@@ -6,7 +6,14 @@ Thin node over :class:`crane_ros.controller.Controller`:
   once both halves of a state are in (the join and the lambda1 arbitration below are
   :class:`crane_ros.kernel.ControlKernel`, the code ``simulate`` runs too); composed with the
   plant (or the tuner) it takes the state (lambda1) from the local bus instead
-  (:mod:`crane_ros.nodes.local`);
+  (:mod:`crane_ros.nodes.local`); composed with the tuner but not the plant (the SIL layout)
+  it hands the tuner each state it answered;
+* real time over DDS: a controller that fell behind (CPU contention, a pause) answers the
+  newest complete state, not the queue: each state callback first takes every half still
+  queued on both subscriptions (the EventsExecutor then finds those events served: its take
+  returns nothing and it calls no callback) and computes only the newest stamp whose two
+  halves are in; the older states are counted (``skipped states`` on ``/diagnostics``). In
+  lock-step every state is answered (the plant waits for each command: no queue forms);
 * publishes ``/crane/effort_command`` (stamp = the state's stamp), ``/crane/reference``
   (position and velocity of the actuated joints, same stamp) and
   ``/crane/controller/surfaces`` (Float64MultiArray, dims ``surface`` (s1, s2, S) x ``axis``);
@@ -39,6 +46,7 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
@@ -49,6 +57,7 @@ from crane_ros.cdr import (
     decode_vector3_stamped,
     encode_float64_multi_array,
     JointStateEncoder,
+    stamp_from_cdr,
 )
 from crane_ros.controller import Controller, ControllerConfig, StepOutput
 from crane_ros.diagnostics import controller_status, Status
@@ -60,6 +69,7 @@ from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
+from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.validation import joint_vector, Rejected, setpoint_targets
@@ -90,6 +100,8 @@ class ControllerNode(Node):
         self.exit_code: int | None = None
         self.bus = bus = local.current()
         self._tuner_local = bus is not None and bus.has('fuzzy_tuner')
+        # a composed tuner without a composed plant takes the answered states from here
+        self._state_to_tuner = self._tuner_local and bus is not None and not bus.has('plant')
         self.kernel = ControlKernel(self.ctl, lockstep=self.lockstep, emit=self._publish,
                                     on_fault=self._fault, log=self._log,
                                     lambda1_publishers=self._lambda1_publishers)
@@ -113,13 +125,15 @@ class ControllerNode(Node):
         self._enc_ref = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 0)
         self._enc_cmd = JointStateEncoder(names.ACTUATED_JOINTS, 0, 0, 3)
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
+        self._state_subs: tuple[Subscription, Subscription] | None = None
         if bus is not None and bus.has('plant'):
             bus.subscribe(local.LOCAL_STATE, self._on_state_local)
         else:
-            self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
-                                     QOS_DEFAULT, raw=True)
-            self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
-                                     QOS_DEFAULT, raw=True)
+            self._state_subs = (
+                self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
+                                         QOS_DEFAULT, raw=True),
+                self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
+                                         QOS_DEFAULT, raw=True))
         self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
                                  QOS_SETPOINT)
         if self.ctl.adaptive:
@@ -133,6 +147,7 @@ class ControllerNode(Node):
         self._last_state_wall = time.monotonic()
         self._warned: dict[str, float] = {}
         self.n_commands = 0
+        self.n_drained = 0                     # state halves taken from a DDS backlog
         self.n_rejected_setpoints = 0
         self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
 
@@ -177,21 +192,57 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- states
     def _on_joint(self, data: bytes) -> None:
-        self._add_half(data, 0, names.ACTUATED_JOINTS)
+        self._on_half(0, data)
 
     def _on_swing(self, data: bytes) -> None:
-        self._add_half(data, 1, names.SWING_JOINTS)
+        self._on_half(1, data)
 
-    def _add_half(self, data: bytes, side: int, joints: tuple[str, ...]) -> None:
+    def _on_half(self, side: int, data: bytes) -> None:
+        """A state half from DDS. In real time, first take every half still queued on both
+        state subscriptions and answer only the newest complete state (issue 11): a
+        controller that fell behind (CPU contention, a pause) answers the present, not a
+        backlog of stale states one after the other. In lock-step there is no backlog (the
+        plant waits for each command): every state is answered."""
+        if self.lockstep or self._state_subs is None:
+            half = self._decode_half(side, data)
+            if half is not None:
+                self._state_seen()
+                self.kernel.add_half(side, half[0], half[1], half[2])
+            return
+        batch: list[tuple[int, int, bytes]] = []
+        for s, payload in [(side, data), *self._take_queued()]:
+            stamp = stamp_from_cdr(payload)
+            if stamp is None:
+                self._warn(f'state{s}', 'state ignored: malformed JointState')
+                continue
+            batch.append((s, stamp, payload))
+        if batch:
+            self._state_seen()
+            self.n_drained += len(batch) - 1
+            self.kernel.add_halves(batch, self._decode_pair)
+
+    def _take_queued(self) -> list[tuple[int, bytes]]:
+        """The state halves waiting on both subscriptions, taken now (the executor then finds
+        their events already served: a take that returns nothing calls no callback)."""
+        assert self._state_subs is not None
+        return [(s, data) for s, sub in enumerate(self._state_subs)
+                for data, _ in take_all(sub)]
+
+    def _decode_half(self, side: int, data: bytes) -> tuple[int, list[float], list[float]] | None:
+        """``(stamp, pos, vel)`` of a joint (side 0) or swing (1) half; None (warned) if bad."""
+        joints = names.ACTUATED_JOINTS if side == 0 else names.SWING_JOINTS
         try:
             msg = decode_joint_state(data)
             pos = joint_vector(msg.name, msg.position, joints, field='position')
             vel = joint_vector(msg.name, msg.velocity, joints, field='velocity')
         except (Rejected, ValueError) as exc:
             self._warn(f'state{side}', f'state ignored: {exc}')
-            return
-        self._state_seen()
-        self.kernel.add_half(side, msg.stamp_ns, pos.tolist(), vel.tolist())
+            return None
+        return msg.stamp_ns, pos.tolist(), vel.tolist()
+
+    def _decode_pair(self, side: int, data: bytes) -> tuple[list[float], list[float]] | None:
+        half = self._decode_half(side, data)
+        return None if half is None else (half[1], half[2])
 
     def _on_state_local(self, state: tuple[int, list[float]]) -> None:
         self._state_seen()
@@ -242,6 +293,8 @@ class ControllerNode(Node):
         self.n_commands += 1
         bus = self.bus
         if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
+            if self._state_to_tuner:
+                bus.publish(local.LOCAL_STATE, (stamp, self.kernel.last_x))
             bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
             bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
 
@@ -298,13 +351,15 @@ class ControllerNode(Node):
         return [controller_status(
             commands=self.n_commands, nominal_fallbacks=self.n_nominal_fallbacks,
             rejected_setpoints=self.n_rejected_setpoints, resyncs=self.ctl.resyncs,
-            fault=self.kernel.fault_code, adaptive=self.ctl.adaptive)]
+            fault=self.kernel.fault_code, adaptive=self.ctl.adaptive,
+            skipped=self.kernel.n_skipped)]
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
         print(f'[crane_controller] commands={self.n_commands} '
               f'rejected_setpoints={self.n_rejected_setpoints} '
               f'nominal_fallbacks={self.n_nominal_fallbacks} resyncs={self.ctl.resyncs} '
+              f'skipped_states={self.kernel.n_skipped} drained_halves={self.n_drained} '
               f'fault={self.kernel.fault_code}',
               file=sys.stderr, flush=True)
 

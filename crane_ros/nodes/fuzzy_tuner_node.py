@@ -6,7 +6,11 @@ positions and velocities of the actuated joints) with ``/crane/reference`` (thei
 published by the controller with the stamp of the state it answers) by ``header.stamp`` and
 publishes, once per joined state, ``/crane/lambda1`` (``geometry_msgs/Vector3Stamped``,
 ``x = a, y = b, z = c``) stamped with that state's stamp. In lock-step the controller applies
-the lambda1 stamped k-1 at step k, so the tuner is off the critical path.
+the lambda1 stamped k-1 at step k, so the tuner is off the critical path. Composed with the
+plant it takes the states from the local bus; composed with the controller but not the plant
+(the SIL layout) it takes the states the controller answered from the controller (no DDS
+subscription: it joins exactly the states a reference answers, and a controller that skips
+stale states skips them for the tuner too).
 
 Bad input (wrong names or lengths, NaN or infinity) is ignored with a throttled warning; no
 non-finite value is ever published. The nominal ``lambda1`` is the shared parameter set in
@@ -62,7 +66,9 @@ class FuzzyTunerNode(Node):
         # Hot path (issue 7): raw subscriptions parsed without rclpy message objects; lambda1
         # published as packed CDR bytes (Vector3Stamped has the layout of PointStamped).
         # Composed with the plant / the controller: their local bus instead.
-        if bus is not None and bus.has('plant'):
+        # Composed with the controller but not the plant (the SIL layout): the states the
+        # controller answered, from the controller (the only ones a reference answers).
+        if bus is not None and (bus.has('plant') or bus.has('controller')):
             bus.subscribe(local.LOCAL_STATE, self._on_state_local)
         else:
             self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,

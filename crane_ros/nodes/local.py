@@ -57,6 +57,8 @@ LOCAL_DELIVERY_ENV = 'CRANE_LOCAL_DELIVERY'
 
 #: Local edges (bus topics) and their payloads.
 LOCAL_STATE = 'state'               # (stamp [ns], x: list[float] (12,)) from the plant
+#                                     (or, without a plant here, each state the controller
+#                                     answered, for a composed tuner)
 LOCAL_CLOCK = 'clock'               # stamp [ns] (lock-step graph time) from the plant
 LOCAL_COMMAND = 'command'           # (stamp, (u_x, u_y, u_psi)) from the controller
 LOCAL_REFERENCE = 'reference'       # (stamp, ref_pos (3,), ref_vel (3,)) from the controller
@@ -84,6 +86,7 @@ LOCAL_EDGES: tuple[tuple[str, str, str], ...] = (
     (names.TOPIC_JOINT_STATES, 'controller', 'plant'),
     (names.TOPIC_SWING_STATES, 'controller', 'plant'),
     (names.TOPIC_JOINT_STATES, 'fuzzy_tuner', 'plant'),
+    (names.TOPIC_JOINT_STATES, 'fuzzy_tuner', 'controller'),   # the states it answered
     (names.TOPIC_JOINT_STATES, 'disturbance', 'plant'),
     (names.TOPIC_EFFORT_COMMAND, 'plant', 'controller'),
     (names.TOPIC_REFERENCE, 'fuzzy_tuner', 'controller'),
@@ -104,7 +107,9 @@ def local_subscriptions(group: Iterable[str], recorded: Iterable[str] = ()) -> l
     keys = set(group)
     if len(keys) < 2 or not local_enabled():
         return []
-    out = [topic for topic, sub, pub in LOCAL_EDGES if sub in keys and pub in keys]
+    edges = dict.fromkeys((topic, sub) for topic, sub, pub in LOCAL_EDGES
+                          if sub in keys and pub in keys)   # one per subscription
+    out = [topic for topic, _ in edges]
     if 'recorder' in keys:
         out += [t for t in recorded if PUBLISHED_BY.get(t) in keys]
     return out

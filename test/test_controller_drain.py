@@ -1,0 +1,219 @@
+"""A controller that fell behind answers the newest state (issue 11, the SIL layout).
+
+Unit tests of :meth:`crane_ros.kernel.ControlKernel.add_halves` (a batch of queued state
+halves: only the newest complete state is computed, the older ones are counted as skipped,
+the two halves of a state are always those of one stamp, only kept halves are decoded), then
+the integration claim: a controller in its own process, SIGSTOPped for about 1 s in a
+real-time run and resumed, answers the newest states again within a bounded number of
+commands instead of working through a backlog of stale ones.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from rosgraph import wait_for
+import yaml
+
+from crane_ros.kernel import ControlKernel
+from crane_ros.simulate import make_controller
+
+MS = 1_000_000
+
+
+def _kernel(lockstep: bool = False):
+    """A bhsmc kernel; returns it, the computed (stamp, x) list and the log list."""
+    computed: list[tuple[int, list[float]]] = []
+    logs: list[tuple[str, str, str]] = []
+    k = ControlKernel(make_controller('bhsmc'), lockstep=lockstep,
+                      emit=lambda s, o: None, log=lambda *a: logs.append(a))
+    step = k.ctl.step
+
+    def spy(t_ns, x, lam=None):
+        computed.append((t_ns, list(x)))
+        return step(t_ns, x, lam)
+    k.ctl.step = spy   # type: ignore[method-assign]
+    return k, computed, logs
+
+
+def _half(side: int, k: int) -> tuple[list[float], list[float]]:
+    """Distinct values per side and stamp index: (pos, vel) of half ``side`` of state k."""
+    base = 100.0 * side + k
+    if side == 0:   # trolley, bridge, drum (psi within the workspace)
+        return [base * 1e-3, base * 2e-3, 5.0 + base * 1e-3], [base * 1e-4] * 3
+    return [base * 1e-5, base * 2e-5, base * 1e-6], [base * 1e-6] * 3
+
+
+def _state(k: int) -> list[float]:
+    (jp, jv), (sp, sv) = _half(0, k), _half(1, k)
+    return jp + sp + jv + sv
+
+
+class _Decoder:
+    """``decode(side, payload)``: the payload is the stamp index; counts the calls."""
+
+    def __init__(self, bad: set[tuple[int, int]] = frozenset()):  # type: ignore[assignment]
+        self.calls: list[tuple[int, int]] = []
+        self.bad = bad
+
+    def __call__(self, side: int, k: int):
+        self.calls.append((side, k))
+        return None if (side, k) in self.bad else _half(side, k)
+
+
+def _batch(*halves: tuple[int, int]) -> list[tuple[int, int, int]]:
+    return [(side, k * MS, k) for side, k in halves]
+
+
+def test_a_backlog_is_answered_once_with_the_newest_complete_state():
+    k, computed, _ = _kernel()
+    dec = _Decoder()
+    k.add_halves(_batch(*[(s, i) for i in range(5) for s in (0, 1)]), dec)
+    assert computed == [(4 * MS, _state(4))]          # joint 4 + swing 4, nothing older
+    assert k.n_skipped == 4 and k.last_stamp == 4 * MS
+    assert sorted(dec.calls) == [(0, 4), (1, 4)]      # the stale halves are never decoded
+
+
+def test_halves_of_different_stamps_never_form_a_state():
+    k, computed, _ = _kernel()
+    k.add_halves(_batch((0, 3), (1, 2)), _Decoder())   # no stamp complete: nothing computed
+    assert computed == []
+    k.add_halves(_batch((1, 3)), _Decoder())           # swing 3 completes joint 3
+    assert computed == [(3 * MS, _state(3))]
+    assert k.n_skipped == 1                            # state 2 (a swing half only)
+
+
+def test_a_newer_half_waits_for_its_partner_and_pending_halves_count():
+    k, computed, _ = _kernel()
+    k.add_halves(_batch((0, 0), (1, 0), (0, 1)), _Decoder())
+    assert computed == [(0, _state(0))]                # joint 1 stays pending
+    k.add_halves(_batch((1, 1), (0, 2)), _Decoder())
+    assert computed[-1] == (MS, _state(1)) and k.n_skipped == 0
+    k.add_halves(_batch((0, 3), (1, 3), (1, 2)), _Decoder())   # out-of-order swing 2
+    assert computed[-1] == (3 * MS, _state(3)) and k.n_skipped == 1
+
+
+def test_an_invalid_newest_half_falls_back_to_the_newest_valid_state():
+    k, computed, _ = _kernel()
+    k.add_halves(_batch(*[(s, i) for i in range(4) for s in (0, 1)]), _Decoder(bad={(1, 3)}))
+    assert computed == [(2 * MS, _state(2))]
+    assert k.n_skipped == 2                            # states 0 and 1; 3 was invalid
+
+
+def test_halves_older_than_the_answered_state_are_dropped_with_a_warning():
+    k, computed, logs = _kernel()
+    k.add_halves(_batch((0, 5), (1, 5)), _Decoder())
+    k.add_halves(_batch((0, 4), (1, 4), (0, 5)), _Decoder())
+    assert computed == [(5 * MS, _state(5))]
+    assert any('older than the last computed one' in t for _, _, t in logs)
+
+
+def test_single_halves_still_join_as_before():
+    k, computed, _ = _kernel()
+    for i in range(3):
+        k.add_half(0, i * MS, *_half(0, i))
+        k.add_half(1, i * MS, *_half(1, i))
+    assert computed == [(i * MS, _state(i)) for i in range(3)] and k.n_skipped == 0
+
+
+# ----------------------------------------------------------------------------- integration
+
+SIL = 'plant,recorder;controller,fuzzy_tuner'
+#: "fresh": a command answering a state at most this far behind the newest published [ms]
+FRESH_MS = 3.0
+#: commands after the resume before a fresh one. A controller working through its queue
+#: answers the 10 queued states (KEEP_LAST 10) one by one, 1 ms fresher each (measured: the
+#: 12th is the first within 3 ms); one that drains it answers the newest complete state at
+#: once (measured: the 1st to 3rd; the first one may be the command computed just before
+#: the stop, the next from what the middleware had received so far)
+MAX_STALE_AFTER_RESUME = 8
+
+
+def _staleness(js, cmd) -> tuple[np.ndarray, np.ndarray]:
+    """Per command in log order: its log time and how far (graph time [ms]) the state it
+    answers is behind the newest state the plant had published when it arrived."""
+    so = np.argsort(js.log_time, kind='stable')
+    s_log, s_stamp = js.log_time[so], np.maximum.accumulate(js.stamp[so])
+    co = np.argsort(cmd.log_time, kind='stable')
+    c_log, c_stamp = cmd.log_time[co], cmd.stamp[co]
+    idx = np.searchsorted(s_log, c_log, side='right') - 1
+    newest = s_stamp[np.clip(idx, 0, len(s_stamp) - 1)]
+    return c_log, (newest - c_stamp) * 1e-6
+
+
+def _controller_pid(tmp_path: Path) -> int | None:
+    for params in tmp_path.glob('*/params.yaml'):
+        out = subprocess.run(['pgrep', '-f', f'crane_graph controller fuzzy_tuner --ros-args '
+                              f'--params-file {params}'], capture_output=True, text=True).stdout
+        if out.split():
+            return int(out.split()[0])
+    return None
+
+
+@pytest.mark.integration
+def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
+    """SIGSTOP the controller's process (the SIL layout, afbhsmc + tuner) for 1 s of a
+    real-time run, then SIGCONT: within MAX_STALE_AFTER_RESUME commands after the resume a
+    command answers a state at most FRESH_MS behind the newest one the plant had published
+    when the command arrived (a controller working through its queue answers the queued
+    states one after the other), over the next second the median staleness is under 30 ms
+    (generous: the SIL layout on a loaded 2-core machine is often several ms behind), and
+    the controller counts the states it skipped."""
+    from crane_ros.paths import scenario_file
+    scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
+    scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05,
+                                              'command_loss_timeout': 5.0}}
+    (tmp_path / 'stop.yaml').write_text(yaml.safe_dump(scenario))
+    env = dict(rosenv)
+    env.pop('ROS_DOMAIN_ID')
+    launcher = subprocess.Popen(
+        [sys.executable, '-m', 'crane_ros.cli.main', 'run', str(tmp_path / 'stop.yaml'),
+         '--mode', 'realtime', '--duration', '7', '--out', str(tmp_path), '--no-analysis',
+         '--layout', SIL, '--progress', 'plain', '--keep-going'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert wait_for(lambda: _controller_pid(tmp_path) is not None, 60.0)
+        pid = _controller_pid(tmp_path)
+        assert pid is not None
+
+        def recorded() -> int:
+            return sum(f.stat().st_size for f in tmp_path.glob('*/bag/*.mcap'))
+        assert wait_for(lambda: recorded() > 700_000, 60.0), 'the run did not start'
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGCONT)
+        out, _ = launcher.communicate(timeout=120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    run_dir = next(tmp_path.glob('*/bag')).parent
+    from crane_ros.bag.reader import read_bag
+    data = read_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
+    js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
+    assert js is not None and cmd is not None, f'the bag misses states or commands:\n{out}'
+    c_log, stale = _staleness(js, cmd)
+    gaps = np.diff(c_log)
+    resume = int(np.argmax(gaps)) + 1
+    assert gaps[resume - 1] > 700 * MS, f'no command gap of the stop: {gaps.max() * 1e-6} ms'
+    after = stale[resume:]
+    t_after = (c_log[resume:] - c_log[resume]) * 1e-9
+    assert after.size > 300, f'only {after.size} commands after the resume:\n{out}'
+    fresh = np.flatnonzero(after <= FRESH_MS)
+    first_fresh = int(fresh[0]) if fresh.size else -1
+    assert 0 <= first_fresh <= MAX_STALE_AFTER_RESUME, (
+        f'the resumed controller worked through stale states: the first command at most '
+        f'{FRESH_MS} ms behind the newest state is number {first_fresh} after the resume '
+        f'(allowed {MAX_STALE_AFTER_RESUME}); staleness of the first 20 [ms]: '
+        f'{np.round(after[:20], 1).tolist()}')
+    window = after[(t_after >= t_after[first_fresh]) & (t_after < t_after[first_fresh] + 1.0)]
+    assert np.median(window) <= 30.0, f'median staleness {np.median(window):.1f} ms'
+    log = next((run_dir / 'logs').glob('controller*.log')).read_text()
+    skipped = int(log.split('skipped_states=')[1].split()[0])
+    assert skipped >= 100, f'the controller skipped only {skipped} states across the stop'
