@@ -25,6 +25,8 @@ crane_controller:
     max_swing: 1.0                            # swing angle beyond this -> diverged fault [rad]
     max_pending_setpoints: 64                 # future setpoints kept in the queue [-]
     initial_target: ''                        # x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state
+    reference_decimation: 1                   # [commands] /crane/reference on every Nth command only; 1 = every one (integer >= 1; a composed tuner still gets every reference)
+    surfaces_decimation: 1                    # [commands] /crane/controller/surfaces on every Nth command only; 1 = every one (integer >= 1)
     # LQR baseline (controller_type: lqr)
     lqr_q: [100.0, 100.0, 10.0, 400.0, 400.0, 10000.0, 4.0, 4.0, 1.0, 100.0, 100.0, 100.0, 10.0, 10.0, 1.0]  # state weight diagonal: x y psi thx thy delta, their rates, int e_x int e_y int e_psi [1/unit^2]
     lqr_r: [1.0e-08, 1.0e-08, 1.0e-08]        # input weight diagonal [1/N^2, 1/(N m)^2]

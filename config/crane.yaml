@@ -32,3 +32,4 @@ crane_plant:
     recorder_window: 0.25                           # [s graph time] lock-step: run at most this far ahead of the recorder's progress; 0 = off
     recorder_wait_timeout: 10.0                     # [s wall] lock-step: stop waiting for a recorder whose progress stalls this long
     lockstep_end: 0.0                               # [s graph time] lock-step: no step after the state at this time (set by the launcher); 0 = never
+    payload_decimation: 1                           # [states] /crane/payload on every Nth state only; 1 = every state (integer >= 1)

@@ -26,6 +26,7 @@ from crane_ros.model import CraneParams
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import (
     ParameterError,
+    require_decimation,
     require_in,
     require_positive,
     require_range,
@@ -108,6 +109,11 @@ class ControllerConfig:
         'future setpoints kept in the queue [-]'))
     initial_target: tuple[float, ...] | None = field(default=None, metadata=_doc(
         "x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state"))
+    reference_decimation: int = field(default=1, metadata=_doc(
+        '/crane/reference on every Nth command only (1 = every one; a composed tuner still '
+        'gets every reference) [commands]'))
+    surfaces_decimation: int = field(default=1, metadata=_doc(
+        '/crane/controller/surfaces on every Nth command only (1 = every one) [commands]'))
 
     def __post_init__(self) -> None:
         require_in('controller_type', self.controller_type, CONTROLLER_TYPES)
@@ -142,6 +148,8 @@ class ControllerConfig:
         if self.max_pending_setpoints < 1:
             raise ParameterError("parameter 'max_pending_setpoints' must be >= 1, got "
                                  f'{self.max_pending_setpoints}')
+        for name in ('reference_decimation', 'surfaces_decimation'):
+            require_decimation(name, getattr(self, name))
 
     def workspace(self, crane: CraneParams) -> Workspace:
         """Setpoint workspace: x, y ranges and the psi range from the cable-length limits."""

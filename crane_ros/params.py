@@ -20,6 +20,7 @@ __all__ = [
     'ParameterError',
     'from_dict',
     'parameter_name',
+    'require_decimation',
     'require_finite',
     'require_in',
     'require_nonnegative',
@@ -195,6 +196,13 @@ def require_range(name: str, value: float, lo: float, hi: float) -> None:
     require_finite(name, value)
     if not lo <= value <= hi:
         raise ParameterError(f"parameter '{name}' must be in [{lo}, {hi}], got {value!r}")
+
+
+def require_decimation(name: str, value: Any) -> None:
+    """Refuse a decimation factor (publish every Nth message) that is not an integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ParameterError(f"parameter '{name}' must be an integer >= 1 (publish every Nth; "
+                             f'1 = every one), got {value!r}')
 
 
 def require_in(name: str, value: Any, allowed: typing.Iterable[Any]) -> None:

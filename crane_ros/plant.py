@@ -21,6 +21,7 @@ from crane_ros.choices import TIME_MODES
 from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import (
     ParameterError,
+    require_decimation,
     require_in,
     require_nonnegative,
     require_positive,
@@ -81,6 +82,8 @@ class PlantConfig:
                                    "so a run ends exactly there and the recorder's tail "
                                    'is complete (the launcher sets the duration); 0: '
                                    'never [s]'))
+    payload_decimation: int = field(default=1, metadata=_doc(
+        '/crane/payload on every Nth state only (1 = every one) [states]'))
 
     def __post_init__(self) -> None:
         require_in('mode', self.mode, TIME_MODES)
@@ -100,6 +103,7 @@ class PlantConfig:
                                  f'{self.recorder_window}')
         require_positive('recorder_wait_timeout', self.recorder_wait_timeout)
         require_nonnegative('lockstep_end', self.lockstep_end)
+        require_decimation('payload_decimation', self.payload_decimation)
 
 
 @dataclass

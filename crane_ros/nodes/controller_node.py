@@ -17,6 +17,10 @@ Thin node over :class:`crane_ros.controller.Controller`:
 * publishes ``/crane/effort_command`` (stamp = the state's stamp), ``/crane/reference``
   (position and velocity of the actuated joints, same stamp) and
   ``/crane/controller/surfaces`` (Float64MultiArray, dims ``surface`` (s1, s2, S) x ``axis``);
+  the two derived topics on every Nth command only with ``reference_decimation`` /
+  ``surfaces_decimation`` N > 1 (commands 0, N, 2N, ...; a composed tuner still gets every
+  reference; with afbhsmc and the tuner in another process ``reference_decimation`` must be
+  1, or the tuner would join only every Nth state);
 * ``/crane/setpoint`` (TRANSIENT_LOCAL): any subset of the actuated joints, validated
   (:func:`crane_ros.validation.setpoint_targets`), applied from its stamp on (stamp 0 or in the
   past: from the next state). Every setpoint is answered: the full accepted target on latched
@@ -72,6 +76,7 @@ from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
+from crane_ros.params import ParameterError
 from crane_ros.validation import joint_vector, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -100,6 +105,11 @@ class ControllerNode(Node):
         self.exit_code: int | None = None
         self.bus = bus = local.current()
         self._tuner_local = bus is not None and bus.has('fuzzy_tuner')
+        if self.ctl.adaptive and not self._tuner_local and self.cfg.reference_decimation > 1:
+            raise ParameterError(
+                "parameter 'reference_decimation' must be 1 with controller_type afbhsmc "
+                "unless the fuzzy tuner runs in the controller's process (a tuner elsewhere "
+                f'joins every state with /crane/reference), got {self.cfg.reference_decimation}')
         # a composed tuner without a composed plant takes the answered states from here
         self._state_to_tuner = self._tuner_local and bus is not None and not bus.has('plant')
         self.kernel = ControlKernel(self.ctl, lockstep=self.lockstep, emit=self._publish,
@@ -283,14 +293,15 @@ class ControllerNode(Node):
         # DDS (and a composed recorder) first, the local bus last: a local delivery may run
         # the next steps of the loop before it returns (plant -> state k+1 -> controller ...),
         # and their messages must not overtake this one on the topics.
-        if self.out_ref.wanted():
+        n, cfg = self.n_commands, self.cfg   # decimated derived topics: commands 0, N, 2N ...
+        if n % cfg.reference_decimation == 0 and self.out_ref.wanted():
             self.out_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
         if self.out_cmd.wanted():
             self.out_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
-        if self.out_surf.wanted():
+        if n % cfg.surfaces_decimation == 0 and self.out_surf.wanted():
             self.out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
                                                              (*out.s1, *out.s2, *out.S)))
-        self.n_commands += 1
+        self.n_commands = n + 1
         bus = self.bus
         if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
             if self._state_to_tuner:

@@ -214,7 +214,7 @@ class PlantNode(Node):
                                                           self._applied.tolist()))
         if self.out_swing.wanted():
             self.out_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
-        if self.out_payload.wanted():
+        if self.sim.k % self.cfg.payload_decimation == 0 and self.out_payload.wanted():
             px, py, pz = self.sim.payload().tolist()
             self.out_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
         self._n_published += 1
