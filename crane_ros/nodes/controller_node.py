@@ -292,12 +292,13 @@ class ControllerNode(Node):
                                    + _targets_text(targets))
         # DDS (and a composed recorder) first, the local bus last: a local delivery may run
         # the next steps of the loop before it returns (plant -> state k+1 -> controller ...),
-        # and their messages must not overtake this one on the topics.
+        # and their messages must not overtake this one on the topics. The command first:
+        # it is the critical path of a plant in another process (the SIL layout).
+        if self.out_cmd.wanted():
+            self.out_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
         n, cfg = self.n_commands, self.cfg   # decimated derived topics: commands 0, N, 2N ...
         if n % cfg.reference_decimation == 0 and self.out_ref.wanted():
             self.out_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
-        if self.out_cmd.wanted():
-            self.out_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
         if n % cfg.surfaces_decimation == 0 and self.out_surf.wanted():
             self.out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
                                                              (*out.s1, *out.s2, *out.S)))
