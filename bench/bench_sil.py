@@ -16,7 +16,7 @@ period p99; from ``/proc``: CPU per process; from the logs: the plant's late cou
 controller's skipped states, nominal-lambda1 fallbacks and control-law fault.
 
     python bench/bench_sil.py --base /tmp/base [--seconds 20] [--repeat 2]
-                              [--decimation 10] [--busy] [--json FILE]
+                              [--decimation 10] [--busy] [--json FILE] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -181,8 +181,12 @@ def main(argv: list[str] | None = None) -> int:
                     help='also run "after" with reference/surfaces decimation N')
     ap.add_argument('--busy', action='store_true', help="one 'while True' core busy beside")
     ap.add_argument('--json', type=Path)
+    ap.add_argument('--keep', type=Path, help='keep the run directories here (else a temp dir)')
     args = ap.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix='crane_bench_sil_') as d:
+    if args.keep:
+        args.keep.mkdir(parents=True, exist_ok=True)
+    with (contextlib.nullcontext(str(args.keep.resolve())) if args.keep
+          else tempfile.TemporaryDirectory(prefix='crane_bench_sil_')) as d:
         tmp = Path(d)
         scenarios = {'after': args.scenario}
         if args.base:

@@ -217,3 +217,65 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     log = next((run_dir / 'logs').glob('controller*.log')).read_text()
     skipped = int(log.split('skipped_states=')[1].split()[0])
     assert skipped >= 100, f'the controller skipped only {skipped} states across the stop'
+
+
+_EVENTS_SCRIPT = r"""
+import json, os, time
+import rclpy
+from rclpy.experimental.events_executor import EventsExecutor
+from sensor_msgs.msg import JointState
+from crane_ros.cdr import joint_state, stamp_from_cdr
+from crane_ros.nodes.polling import take_all
+from crane_ros.nodes.qos import QOS_DEFAULT
+
+rclpy.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
+node = rclpy.create_node('drain_probe')
+calls, seen = [], []
+holder = {}
+
+def on_msg(data):
+    calls.append(stamp_from_cdr(data))
+    seen.append(stamp_from_cdr(data))
+    seen.extend(stamp_from_cdr(d) for d, _ in take_all(holder['sub']))
+
+holder['sub'] = node.create_subscription(JointState, '/drain_probe', on_msg, QOS_DEFAULT,
+                                         raw=True)
+pub = node.create_publisher(JointState, '/drain_probe', QOS_DEFAULT)
+ex = EventsExecutor()
+ex.add_node(node)
+end = time.monotonic() + 20
+while pub.get_subscription_count() < 1 and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+for k in range(6):                      # six queued messages: six events
+    pub.publish(joint_state(k, ['a'], [0.0]))
+time.sleep(0.5)                         # all delivered before the executor runs
+end = time.monotonic() + 5
+while len(seen) < 6 and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+for _ in range(20):                     # the remaining five events find nothing to take
+    ex.spin_once(timeout_sec=0.01)
+first = list(calls)
+pub.publish(joint_state(6, ['a'], [0.0]))
+end = time.monotonic() + 5
+while len(seen) < 7 and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+print(json.dumps({'first_calls': first, 'calls': calls, 'seen': seen}))
+ex.shutdown()
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.integration
+def test_the_events_executor_calls_no_callback_for_a_message_already_taken(tmp_path, rosenv):
+    """What the drain relies on (rclpy's EventsExecutor takes one message per event and
+    calls the callback only when the take returns one): six queued messages, the first
+    callback takes the other five itself; no callback follows for their events, nothing is
+    seen twice, and a later message is dispatched as usual."""
+    import json
+    res = subprocess.run([sys.executable, '-c', _EVENTS_SCRIPT], env=rosenv,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out['seen'] == list(range(7)), out
+    assert out['first_calls'] == [0] and out['calls'] == [0, 6], out
