@@ -147,11 +147,13 @@ class Bhsmc:
         """Forget the previous state (after a gap); the estimate is kept."""
         self._prev = None
 
-    def _observe(self, s: list[float], m: list[list[float]], n: list[float]) -> None:
+    def _observe(self, s: list[float], m: list[list[float]], n: list[float],
+                 dt: float) -> None:
         """Update the disturbance estimate from the last step (trapezoidal model terms).
 
         The residual ``M chi'' + n - u`` of the drum row, with ``chi''`` from the change of
-        the measured velocities over ``dt`` and ``u`` the command applied over it, is the
+        the measured velocities over ``dt`` (the time since the previous step) and ``u`` the
+        command applied over it, is the
         drum torque the model misses (the holding torque of a payload heavier or lighter
         than modelled, a push); a first-order filter of time constant
         ``observer_time_constant`` smooths it, started as a running mean (the first
@@ -163,7 +165,6 @@ class Bhsmc:
         prev = self._prev
         if prev is not None:
             sp, mp, np_, up = prev
-            dt = self.dt
             acc = [(s[6 + k] - sp[6 + k]) / dt for k in range(6)]
             # start-up: the mean of the residuals so far (the first one counts fully) until
             # the filter weight takes over, so that the first steps do not apply the nominal
@@ -178,11 +179,15 @@ class Bhsmc:
 
     def step(self, x: Sequence[float], ref_pos: Sequence[float], ref_vel: Sequence[float],
              ref_acc: Sequence[float], lambda1: Sequence[float] | None = None,
-             swing_ref: Sequence[Sequence[float]] | None = None) -> LawOutput:
+             swing_ref: Sequence[Sequence[float]] | None = None, *,
+             elapsed: float | None = None) -> LawOutput:
         """Compute the command for state ``x`` (12,) and advance the integrals by ``dt``.
 
         ``swing_ref`` (optional): reference swing ``((thx, thy), rates, accelerations)`` of a
-        flat reference; ``chi_d`` then has these swing entries (delta_d = 0).
+        flat reference; ``chi_d`` then has these swing entries (delta_d = 0). ``elapsed``
+        (optional): time since the previous step [s] when it is not ``dt`` (states were
+        skipped: a controller that fell behind answers the newest one); the integrals and
+        the observer then advance over that time.
 
         Raises
         ------
@@ -198,15 +203,16 @@ class Bhsmc:
         xi = [z2[k] + l2[k] * z1[k] + l1[k] * iz[k] for k in range(6)]
         m, n = model_terms(s, self.params)
         observe = self.observer_time_constant > 0.0
+        dt = self.dt if elapsed is None else float(elapsed)
         if observe:
-            self._observe(s, m, n)
+            self._observe(s, m, n, dt)
         ss, u = self._solve_law(m, n, (al1, al2, lam1, lam2, l2), z1, z2, xi, ra)
         dh = self.disturbance if observe else (0.0, 0.0, 0.0)
         demand = (-u[0] - dh[0], -u[1] - dh[1], -u[2] - dh[2])
         out_u, satur = self._limit(demand)
         if observe:
             self._prev = (s, m, n, out_u)
-        self._integrate(satur, z1, xi)
+        self._integrate(satur, z1, xi, dt)
         return LawOutput(u=(out_u[0], out_u[1], out_u[2]), demand=demand,
                          saturated=(satur[0], satur[1], satur[2]),
                          s1=(xi[0], xi[1], xi[2]), s2=(xi[3], xi[4], xi[5]),
@@ -279,9 +285,10 @@ class Bhsmc:
                 satur.append(False)
         return out_u, satur
 
-    def _integrate(self, satur: list[bool], z1: list[float], xi: list[float]) -> None:
+    def _integrate(self, satur: list[bool], z1: list[float], xi: list[float],
+                   dt: float) -> None:
         """Advance ``int Z1`` and ``int xi`` by ``dt`` (frozen on a saturated axis pair)."""
-        dt, iz, ix = self.dt, self.int_z, self.int_xi
+        iz, ix = self.int_z, self.int_xi
         for i in range(3):
             if satur[i]:
                 continue          # anti-windup: no integration on a saturated axis pair

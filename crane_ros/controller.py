@@ -41,6 +41,9 @@ from crane_ros.trajectory import (
 )
 from crane_ros.validation import check_target, psi_range, Rejected, Workspace
 
+_STEP_NS = 1_000_000
+"""The plant's step [ns] (``plant.DT_NS``): the stamps of consecutive states differ by it."""
+
 __all__ = [
     'Controller',
     'ControllerConfig',
@@ -289,8 +292,12 @@ class Controller:
         t = t_ns * 1e-9
         gap = 0 if self._last_ns is None else t_ns - self._last_ns
         self._last_ns = t_ns
+        # the law integrates over the time since the state it answered last: one step (dt
+        # itself, bit for bit) when every state is answered, more when states were skipped
+        elapsed = self.law.dt * (gap / _STEP_NS) if gap > 0 else None
         if gap > self.config.resync_gap * 1e9:
             self.resync(t_ns, x)
+            elapsed = None
         else:
             gap = 0
         applied = self.queue.due(t_ns)
@@ -301,7 +308,8 @@ class Controller:
         if applied:
             self.law.reset(x, pos, vel, swing)
         out: LawOutput = self.law.step(x, pos, vel, acc,
-                                       lambda1 if self.adaptive else None, swing)
+                                       lambda1 if self.adaptive else None, swing,
+                                       elapsed=elapsed)
         return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
                           ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
                           applied_setpoints=applied, resync_gap_ns=gap)

@@ -120,8 +120,10 @@ class Lqr:
 
     def step(self, x: Sequence[float], ref_pos: Sequence[float], ref_vel: Sequence[float],
              ref_acc: Sequence[float], lambda1: Sequence[float] | None = None,
-             swing_ref: Sequence[Sequence[float]] | None = None) -> LawOutput:
-        """Command for state ``x``; advances the integrals (see :meth:`bhsmc.Bhsmc.step`).
+             swing_ref: Sequence[Sequence[float]] | None = None, *,
+             elapsed: float | None = None) -> LawOutput:
+        """Command for state ``x``; advances the integrals over ``elapsed`` (default ``dt``;
+        see :meth:`bhsmc.Bhsmc.step`).
 
         ``swing_ref``: reference swing of a flat reference (the swing error is then taken
         against it).
@@ -147,9 +149,10 @@ class Lqr:
             c = min(max(d, -lim), lim)
             out.append(c)
             satur.append(c != d)
+        dt = self.dt if elapsed is None else float(elapsed)
         for i in range(3):
             if not satur[i]:
-                self.integral[i] += self.dt * e[i]
+                self.integral[i] += dt * e[i]
         zero = (0.0, 0.0, 0.0)
         return LawOutput(u=(out[0], out[1], out[2]), demand=demand,  # type: ignore[arg-type]
                          saturated=(satur[0], satur[1], satur[2]), s1=zero, s2=zero, S=zero)

@@ -279,3 +279,38 @@ def test_the_events_executor_calls_no_callback_for_a_message_already_taken(tmp_p
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out['seen'] == list(range(7)), out
     assert out['first_calls'] == [0] and out['calls'] == [0, 6], out
+
+
+def test_the_law_integrates_over_the_time_since_the_state_it_answered_last(monkeypatch):
+    """Skipped states: the integrals and the drum observer advance over the real gap (the
+    stamps), not one step per answered state; one step is ``dt`` itself (bit for bit)."""
+    ctl = make_controller('bhsmc')
+    seen: list[float | None] = []
+    step = ctl.law.step
+
+    def spy(*args, **kw):
+        seen.append(kw.get('elapsed'))
+        return step(*args, **kw)
+    monkeypatch.setattr(ctl.law, 'step', spy)
+    x = _state(0)
+    for stamp in (0, MS, 2 * MS, 7 * MS, 8 * MS, 500 * MS):   # 500: past resync_gap
+        ctl.step(stamp, x)
+    assert seen[0] is None and seen[1] == ctl.law.dt and seen[2] == ctl.law.dt
+    assert seen[3] == pytest.approx(5 * ctl.law.dt) and seen[4] == ctl.law.dt
+    assert seen[5] is None                    # a bumpless restart: integrals re-initialised
+
+
+def test_an_elapsed_time_scales_the_integrals():
+    from crane_ros.bhsmc import Bhsmc, TUNED_GAINS
+    from crane_ros.model import CraneParams
+    x, ref = _state(3), ([0.5, 0.4, 5.2], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    laws = [Bhsmc(TUNED_GAINS, CraneParams()) for _ in range(2)]
+    for law in laws:
+        law.reset(x, ref[0], ref[1])
+    before = list(laws[0].int_z)
+    laws[0].step(x, *ref)
+    laws[1].step(x, *ref, elapsed=4 * laws[1].dt)
+    d0 = np.subtract(laws[0].int_z, before)
+    d1 = np.subtract(laws[1].int_z, before)
+    assert np.abs(d0).max() > 0
+    assert np.allclose(d1, 4 * d0, rtol=1e-9, atol=1e-15)
