@@ -103,8 +103,11 @@ class ControlKernel:
         """Add the joint (``side`` 0) or swing (1) half of the state stamped ``stamp``.
 
         The state is computed once both halves are in; halves older than the last computed
-        state are dropped (in real time with a warning).
+        state are dropped (in real time with a warning). After a control-law fault nothing is
+        joined (no state is answered any more).
         """
+        if self.fault_code is not None:
+            return
         entry = self._join(side, stamp, pos, vel)
         if entry is not None:
             joint, swing = entry
@@ -125,6 +128,8 @@ class ControlKernel:
         one stamp. ``decode(side, payload)`` gives ``(pos, vel)`` or None (an invalid half,
         left out); only the halves that are kept are decoded, so a long backlog costs little.
         """
+        if self.fault_code is not None:   # commanding stopped: nothing to answer or count
+            return
         fresh = [h for h in halves if self._is_new(h[1])]
         have: tuple[set[int], set[int]] = (set(), set())
         for stamp, entry in self._pending.items():

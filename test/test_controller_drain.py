@@ -314,3 +314,24 @@ def test_an_elapsed_time_scales_the_integrals():
     d1 = np.subtract(laws[1].int_z, before)
     assert np.abs(d0).max() > 0
     assert np.allclose(d1, 4 * d0, rtol=1e-9, atol=1e-15)
+
+
+def test_after_a_control_law_fault_nothing_is_joined_or_counted():
+    k, computed, _ = _kernel()
+    k.fault_code = 'diverged'
+    k.add_halves(_batch(*[(s, i) for i in range(5) for s in (0, 1)]), _Decoder())
+    k.add_half(0, 9 * MS, *_half(0, 9))
+    assert computed == [] and k.n_skipped == 0 and not k._pending
+
+
+@pytest.mark.parametrize('layout, subscriptions', [
+    ('plant,controller,fuzzy_tuner,disturbance,recorder,scene', 5),
+    ('plant;controller;fuzzy_tuner;recorder', 3),            # each over DDS
+    ('plant,recorder;controller,fuzzy_tuner', 2),            # the SIL layout: tuner via ctl
+    ('plant,disturbance,recorder,scene;controller,fuzzy_tuner', 4),
+])
+def test_the_start_gate_counts_a_tuner_fed_by_its_controller_out(layout, subscriptions):
+    """The plant starts once /crane/joint_states has these subscribers (DDS or its own bus):
+    a tuner composed with the controller but not the plant takes no state from the plant."""
+    from crane_ros.launcher import graph
+    assert graph.state_subscriptions(graph.parse_layout(layout)) == subscriptions
