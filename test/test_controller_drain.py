@@ -130,22 +130,37 @@ SIL = 'plant,recorder;controller,fuzzy_tuner'
 FRESH_MS = 3.0
 #: commands after the resume before a fresh one. A controller working through its queue
 #: answers the 10 queued states (KEEP_LAST 10) one by one, 1 ms fresher each (measured: the
-#: 12th is the first within 3 ms); one that drains it answers the newest complete state at
-#: once (measured: the 1st to 3rd; the first one may be the command computed just before
+#: 11th-12th is the first within 3 ms at load 1.3, the 31st-32nd at load 5); one that drains
+#: it answers the newest complete state at once (measured: the 1st-3rd, up to the 9th at
+#: load 5 or with two busy loops beside; the first may be the command computed just before
 #: the stop, the next from what the middleware had received so far)
-MAX_STALE_AFTER_RESUME = 8
+MAX_STALE_AFTER_RESUME = 20
+#: a run of this many commands answering consecutive stale states is a queue being worked
+#: through (measured before the drain: 9-16 after the resume; after it: 0-3, also at load 5
+#: and with two busy loops beside)
+MAX_WALK = 6
 
 
-def _staleness(js, cmd) -> tuple[np.ndarray, np.ndarray]:
-    """Per command in log order: its log time and how far (graph time [ms]) the state it
-    answers is behind the newest state the plant had published when it arrived."""
+def _longest_walk(stamps: np.ndarray, stale: np.ndarray) -> int:
+    """Longest run of commands answering consecutive states (stamps 1 ms apart) while each
+    is more than FRESH_MS behind the newest: a controller working through its queue."""
+    longest = run = 0
+    for k in range(1, len(stamps)):
+        run = run + 1 if stamps[k] - stamps[k - 1] == MS and stale[k] > FRESH_MS else 0
+        longest = max(longest, run)
+    return longest
+
+
+def _staleness(js, cmd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per command in log order: its log time, its stamp and how far (graph time [ms]) the
+    state it answers is behind the newest state the plant had published when it arrived."""
     so = np.argsort(js.log_time, kind='stable')
     s_log, s_stamp = js.log_time[so], np.maximum.accumulate(js.stamp[so])
     co = np.argsort(cmd.log_time, kind='stable')
     c_log, c_stamp = cmd.log_time[co], cmd.stamp[co]
     idx = np.searchsorted(s_log, c_log, side='right') - 1
     newest = s_stamp[np.clip(idx, 0, len(s_stamp) - 1)]
-    return c_log, (newest - c_stamp) * 1e-6
+    return c_log, c_stamp, (newest - c_stamp) * 1e-6
 
 
 def _controller_pid(tmp_path: Path) -> int | None:
@@ -162,8 +177,9 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     """SIGSTOP the controller's process (the SIL layout, afbhsmc + tuner) for 1 s of a
     real-time run, then SIGCONT: within MAX_STALE_AFTER_RESUME commands after the resume a
     command answers a state at most FRESH_MS behind the newest one the plant had published
-    when the command arrived (a controller working through its queue answers the queued
-    states one after the other), over the next second the median staleness is under 30 ms
+    when the command arrived, no run of MAX_WALK commands answers consecutive stale states
+    (a controller working through its queue answers the queued states one after the
+    other), over the next second the median staleness is under 30 ms
     (generous: the SIL layout on a loaded 2-core machine is often several ms behind), and
     the controller counts the states it skipped."""
     from crane_ros.paths import scenario_file
@@ -198,7 +214,7 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     data = read_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
     assert js is not None and cmd is not None, f'the bag misses states or commands:\n{out}'
-    c_log, stale = _staleness(js, cmd)
+    c_log, c_stamp, stale = _staleness(js, cmd)
     gaps = np.diff(c_log)
     resume = int(np.argmax(gaps)) + 1
     assert gaps[resume - 1] > 700 * MS, f'no command gap of the stop: {gaps.max() * 1e-6} ms'
@@ -212,6 +228,10 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
         f'{FRESH_MS} ms behind the newest state is number {first_fresh} after the resume '
         f'(allowed {MAX_STALE_AFTER_RESUME}); staleness of the first 20 [ms]: '
         f'{np.round(after[:20], 1).tolist()}')
+    walk = _longest_walk(c_stamp[resume:resume + 50], after[:50])
+    assert walk < MAX_WALK, (
+        f'the resumed controller answered {walk} queued states one after the other '
+        f'(consecutive stamps, each at least {FRESH_MS} ms behind the newest)')
     window = after[(t_after >= t_after[first_fresh]) & (t_after < t_after[first_fresh] + 1.0)]
     assert np.median(window) <= 30.0, f'median staleness {np.median(window):.1f} ms'
     log = next((run_dir / 'logs').glob('controller*.log')).read_text()
