@@ -125,7 +125,7 @@ def test_single_halves_still_join_as_before():
 
 # ----------------------------------------------------------------------------- integration
 
-SIL = 'plant,recorder;controller,fuzzy_tuner'
+SIL = 'plant,recorder;controller'
 #: "fresh": a command answering a state at most this far behind the newest published [ms]
 FRESH_MS = 3.0
 #: commands after the resume before a fresh one. A controller working through its queue
@@ -164,8 +164,9 @@ def _staleness(js, cmd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _controller_pid(tmp_path: Path) -> int | None:
+    """The controller's process (``crane_controller`` of the layout's process spec)."""
     for params in tmp_path.glob('*/params.yaml'):
-        out = subprocess.run(['pgrep', '-f', f'crane_graph controller fuzzy_tuner --ros-args '
+        out = subprocess.run(['pgrep', '-f', f'crane_controller --ros-args '
                               f'--params-file {params}'], capture_output=True, text=True).stdout
         if out.split():
             return int(out.split()[0])
@@ -174,7 +175,7 @@ def _controller_pid(tmp_path: Path) -> int | None:
 
 @pytest.mark.integration
 def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
-    """SIGSTOP the controller's process (the SIL layout, afbhsmc + tuner) for 1 s of a
+    """SIGSTOP the controller's process (the SIL layout, bhsmc) for 1 s of a
     real-time run, then SIGCONT: within MAX_STALE_AFTER_RESUME commands after the resume a
     command answers a state at most FRESH_MS behind the newest one the plant had published
     when the command arrived, no run of MAX_WALK commands answers consecutive stale states
@@ -186,6 +187,11 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
     scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05,
                                               'command_loss_timeout': 5.0}}
+    # s-curve reference: its bumpless restart after the stop costs about 2 ms; the flat
+    # plan's costs 60-90 ms here, and a controller starved by a loaded machine then misses
+    # resync_gap again and again (16 restarts in 7 s once): a run that tests the planner
+    scenario['controller']['trajectory'] = 'scurve'
+    scenario['controller']['type'] = 'bhsmc'   # no tuner: the least CPU a controller takes
     (tmp_path / 'stop.yaml').write_text(yaml.safe_dump(scenario))
     env = dict(rosenv)
     env.pop('ROS_DOMAIN_ID')
@@ -214,6 +220,8 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     data = read_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')
     assert js is not None and cmd is not None, f'the bag misses states or commands:\n{out}'
+    log = next((run_dir / 'logs').glob('controller*.log')).read_text()
+    assert 'fault=None' in log, f'the controller stopped commanding:\n{log[-1500:]}'
     c_log, c_stamp, stale = _staleness(js, cmd)
     gaps = np.diff(c_log)
     resume = int(np.argmax(gaps)) + 1
@@ -234,7 +242,6 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
         f'(consecutive stamps, each at least {FRESH_MS} ms behind the newest)')
     window = after[(t_after >= t_after[first_fresh]) & (t_after < t_after[first_fresh] + 1.0)]
     assert np.median(window) <= 30.0, f'median staleness {np.median(window):.1f} ms'
-    log = next((run_dir / 'logs').glob('controller*.log')).read_text()
     skipped = int(log.split('skipped_states=')[1].split()[0])
     assert skipped >= 100, f'the controller skipped only {skipped} states across the stop'
 
@@ -355,3 +362,38 @@ def test_the_start_gate_counts_a_tuner_fed_by_its_controller_out(layout, subscri
     a tuner composed with the controller but not the plant takes no state from the plant."""
     from crane_ros.launcher import graph
     assert graph.state_subscriptions(graph.parse_layout(layout)) == subscriptions
+
+
+def _every_nth(n: int, delay: int, elapsed: bool, seconds: float = 10.0) -> np.ndarray:
+    """Pure closed loop (5.1, bhsmc): the controller answers every nth state, its command
+    applies ``delay`` steps later (ZOH); ``elapsed=False``: the law integrates 1 ms per
+    answered state as before. Returns the final error of x, y, psi."""
+    from crane_ros.model import CraneParams
+    from crane_ros.plant import PlantConfig, PlantSim
+    from crane_ros.simulate import paper_initial_state
+    ctl = make_controller('bhsmc')
+    if not elapsed:
+        law_step = ctl.law.step
+        ctl.law.step = lambda *a, **kw: law_step(*a)   # type: ignore[method-assign]
+    x0 = paper_initial_state()
+    sim = PlantSim(CraneParams(), PlantConfig(mode='lockstep', initial_state=tuple(
+        x0[:6].tolist()), effort_limit=ctl.config.u_max))
+    ctl.push_setpoint(0, {0: 10.0, 1: 10.0, 2: 15.0})
+    queue: list[tuple[int, tuple[float, float, float]]] = []
+    for k in range(int(seconds * 1000)):
+        if k % n == 0:
+            queue.append((k + delay, ctl.step(sim.stamp_ns, sim.x.tolist()).u))
+        while queue and queue[0][0] <= k:
+            sim.set_command(sim.stamp_ns, np.array(queue.pop(0)[1]))
+        assert sim.advance(command_fresh=True).fault is None
+    return sim.x[:3] - np.array([10.0, 10.0, 15.0])
+
+
+def test_a_controller_answering_every_tenth_state_still_settles():
+    """What the elapsed time buys a controller that skips states: answering every 10th
+    state 5 ms late, it settles as if it answered every one (measured: errors under
+    1 cm / 0.01 rad); integrating 1 ms per answered state, the drum ends 2.7 rad off."""
+    err = _every_nth(10, 5, elapsed=True)
+    assert np.abs(err).max() < 0.03, err
+    old = _every_nth(10, 5, elapsed=False)
+    assert abs(old[2]) > 0.5, old          # the failure this guards against, reproduced
