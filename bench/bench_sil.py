@@ -11,7 +11,9 @@ Cases: ``before`` (the code at ``--base``, a checkout run with ``PYTHONPATH``; t
 start from a neutral working directory), ``after`` (this code), and with ``--decimation N``
 ``after, decimation N`` (this code with ``reference_decimation`` and ``surfaces_decimation`` N,
 through the scenario's ``parameters:``). Per run, from the bag (``graph_measure.bag_stats``:
-recorder log times): rate, late and missed commands, state -> command latency p50/p99,
+recorder log times): rate, late and missed commands and the share answered on time (a
+controller that skips stale states turns late answers into missed ones: compare the three
+together), state -> command latency p50/p99,
 period p99; from ``/proc``: CPU per process; from the logs: the plant's late counter, the
 controller's skipped states, nominal-lambda1 fallbacks and control-law fault.
 
@@ -47,7 +49,8 @@ from graph_tables import SIL_LAYOUT
 __all__ = ['main']
 
 _FIGURES = (('rate [Hz]', 'rate_hz', '.1f'), ('late commands [%]', 'late_pct', '.2f'),
-            ('missed commands [%]', 'missed_pct', '.2f'),
+            ('missed commands (states not answered) [%]', 'missed_pct', '.2f'),
+            ('on time (answered before the next state) [%]', 'on_time_pct', '.2f'),
             ('state -> command p50 [ms]', 'latency_p50_ms', '.3f'),
             ('state -> command p99 [ms]', 'latency_p99_ms', '.2f'),
             ('period p99 [ms]', 'period_p99_ms', '.2f'),
@@ -142,6 +145,8 @@ def _one(case: str, args: argparse.Namespace, tmp: Path, scenarios: dict[str, st
     env = {'PYTHONPATH': str(args.base)} if case == 'before' else {}
     st = _run(scenarios[case], args.seconds, tmp, env)
     st.update(_cpu(st['procs']))
+    # a controller that skips stale states leaves them unanswered (missed), not late
+    st['on_time_pct'] = 100.0 - st['late_pct'] - st['missed_pct']
     st.update(_log_counters(Path(st['run_dir'])))
     st['load'] = machine_load()[0]
     return st
