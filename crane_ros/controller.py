@@ -26,6 +26,7 @@ from crane_ros.model import CraneParams
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import (
     ParameterError,
+    require_decimation,
     require_in,
     require_positive,
     require_range,
@@ -39,6 +40,9 @@ from crane_ros.trajectory import (
     SetpointQueue,
 )
 from crane_ros.validation import check_target, psi_range, Rejected, Workspace
+
+_STEP_NS = 1_000_000
+"""The plant's step [ns] (``plant.DT_NS``): the stamps of consecutive states differ by it."""
 
 __all__ = [
     'Controller',
@@ -108,6 +112,11 @@ class ControllerConfig:
         'future setpoints kept in the queue [-]'))
     initial_target: tuple[float, ...] | None = field(default=None, metadata=_doc(
         "x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state"))
+    reference_decimation: int = field(default=1, metadata=_doc(
+        '/crane/reference on every Nth command only (1 = every one; a composed tuner still '
+        'gets every reference) [commands]'))
+    surfaces_decimation: int = field(default=1, metadata=_doc(
+        '/crane/controller/surfaces on every Nth command only (1 = every one) [commands]'))
 
     def __post_init__(self) -> None:
         require_in('controller_type', self.controller_type, CONTROLLER_TYPES)
@@ -142,6 +151,8 @@ class ControllerConfig:
         if self.max_pending_setpoints < 1:
             raise ParameterError("parameter 'max_pending_setpoints' must be >= 1, got "
                                  f'{self.max_pending_setpoints}')
+        for name in ('reference_decimation', 'surfaces_decimation'):
+            require_decimation(name, getattr(self, name))
 
     def workspace(self, crane: CraneParams) -> Workspace:
         """Setpoint workspace: x, y ranges and the psi range from the cable-length limits."""
@@ -281,8 +292,12 @@ class Controller:
         t = t_ns * 1e-9
         gap = 0 if self._last_ns is None else t_ns - self._last_ns
         self._last_ns = t_ns
+        # the law integrates over the time since the state it answered last: one step (dt
+        # itself, bit for bit) when every state is answered, more when states were skipped
+        elapsed = self.law.dt * (gap / _STEP_NS) if gap > 0 else None
         if gap > self.config.resync_gap * 1e9:
             self.resync(t_ns, x)
+            elapsed = None
         else:
             gap = 0
         applied = self.queue.due(t_ns)
@@ -293,7 +308,8 @@ class Controller:
         if applied:
             self.law.reset(x, pos, vel, swing)
         out: LawOutput = self.law.step(x, pos, vel, acc,
-                                       lambda1 if self.adaptive else None, swing)
+                                       lambda1 if self.adaptive else None, swing,
+                                       elapsed=elapsed)
         return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
                           ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
                           applied_setpoints=applied, resync_gap_ns=gap)
