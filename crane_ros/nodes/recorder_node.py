@@ -26,7 +26,6 @@ recorder. Now a lock-step bag is complete: test_faults.py, test_recorder_node.py
 
 from __future__ import annotations
 
-import bisect
 import importlib
 import logging
 from pathlib import Path
@@ -42,6 +41,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from crane_ros import names
+from crane_ros.bag.backlog import PackedMessages
 from crane_ros.bag.recording import (
     contract_qos,
     default_bag_path,
@@ -110,8 +110,11 @@ class RecorderNode(Node):
             raise ParameterError(f"parameter 'bag_path': cannot create {bag_path}: {exc}") \
                 from None
         self._subs: list[tuple[str, Any]] = []
-        self._held: list[tuple[int, int, str, bytes]] = []   # taken, not written yet
-        self._seq = 0
+        # Taken, not written yet: handed over by composed publishers (_backlog) and held back
+        # by the last drain (_carry), packed flat so that a backlog leaves no memory behind
+        # (crane_ros.bag.backlog; a 2 s one as tuples kept the process 4.5 MiB larger).
+        self._backlog = PackedMessages(p.topics)
+        self._carry = PackedMessages(p.topics)
         # A plant stepping in its own thread hands composed messages over here (issue 11):
         # drain and flush synchronise on this lock only, so a chunk compression never holds
         # the process's step lock (crane_ros.nodes.spin.guard_callbacks).
@@ -119,6 +122,7 @@ class RecorderNode(Node):
         self.exit_code: int | None = None
         self.progress = StateProgress()
         self._reported: int | None = None          # stamp of the last progress report
+        self._report: int | None = None            # a report due in the drain under way
         self._pub_progress = self.create_publisher(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
                                                    QOS_LATCHED)
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
@@ -159,8 +163,7 @@ class RecorderNode(Node):
     def _record_local(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """A message of a composed publisher: written by the next :meth:`drain`."""
         with self._held_lock:
-            self._seq += 1
-            self._held.append((log_time_ns, self._seq, topic, data))
+            self._backlog.add(topic, data, log_time_ns)
 
     def drain(self, final: bool = False) -> int:
         """Write the messages that arrived since the last drain, in receive-time order.
@@ -173,33 +176,22 @@ class RecorderNode(Node):
             return 0
         cutoff = time.time_ns() - _HOLD_BACK_NS
         with self._held_lock:
-            batch, self._held = self._held, []
+            batch = self._backlog.take()
+        batch.extend(self._carry)
         for topic, sub in self._subs:
             for data, recv in take_all(sub):
-                self._seq += 1
-                batch.append((recv, self._seq, topic, data))
-        if not batch:
+                batch.add(topic, data, recv)
+        if not len(batch):
             return 0
-        batch.sort()
-        n = len(batch) if final else bisect.bisect_right(batch, (cutoff, 1 << 62))
-        with self._held_lock:
-            self._held = batch[n:] + self._held   # sorted by the next drain
-        write = self.writer.write
-        observe = self.progress.observe
-        state_topic = names.TOPIC_JOINT_STATES
-        report = None
+        idx, self._carry = batch.split(None if final else cutoff)
+        self._report = None
         try:
-            for k in range(n):
-                recv, _, topic, data = batch[k]
-                write(topic, data, recv)
-                if topic == state_topic:
-                    stamp = stamp_from_cdr(data)
-                    if stamp is not None and observe(stamp):
-                        report = stamp
+            batch.write(idx, self._write)
         except OSError as exc:
             self._fail(exc)
-        last = self.progress.last_ns
-        if report is None and not self._held and last is not None and last != self._reported:
+        report, last = self._report, self.progress.last_ns
+        if (report is None and not len(self._carry) and not len(self._backlog)
+                and last is not None and last != self._reported):
             # caught up (nothing held back): report the latest state too, so the launcher's
             # stop sees when the last state of a run is in the bag (not only every 50 states)
             report = last
@@ -208,7 +200,15 @@ class RecorderNode(Node):
             self._pub_progress.publish(encode_clock(report))
             if self.bus is not None:
                 self.bus.publish(local.LOCAL_PROGRESS, report)
-        return n
+        return len(idx)
+
+    def _write(self, topic: str, data: bytes, recv: int) -> None:
+        """Write one message of a drain; account for the states (progress reports due)."""
+        self.writer.write(topic, data, recv)
+        if topic == names.TOPIC_JOINT_STATES:
+            stamp = stamp_from_cdr(data)
+            if stamp is not None and self.progress.observe(stamp):
+                self._report = stamp
 
     def _fail(self, exc: OSError) -> None:
         if self.exit_code is None:
