@@ -170,3 +170,44 @@ def test_flush_interval_triggers_flush(tmp_path):
     scan = McapScan(w.path, tolerant=True)
     assert [pt for _, _, _, pt, _ in scan.messages()] == [1]
     w.close()
+
+
+def _bag_of_chunks(path, n):
+    """A bag of ``n`` messages, each in a chunk of its own, clock fixed (the same bytes)."""
+    w = BagWriter(path, compression='none', chunk_size=1, flush_interval=0.0,
+                  clock=lambda: 7)
+    for topic in (names.TOPIC_CLOCK, names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND):
+        w.add_topic(topic, names.TOPIC_TYPES[topic], QosSpec())
+    _write_clocks(w, 0, n)
+    return w
+
+
+def _write_clocks(w, a, b):
+    for k in range(a, b):
+        w.write(names.TOPIC_CLOCK, cdr.clock(k), 10**18 + k)
+
+
+def test_chunk_indexes_are_kept_packed_and_the_file_is_unchanged(tmp_path, monkeypatch):
+    """The mcap Writer's in-memory chunk index (issue 11 soak: ~1.4 KB an object per chunk,
+    two chunks a second) is one buffer of serialized records; the bag is byte-identical."""
+    import gc
+    import sys
+
+    from crane_ros.bag import writer as writer_mod
+
+    w = _bag_of_chunks(tmp_path / 'packed' / 'bag', 100)
+    assert w.chunk_indexes_packed
+    gc.collect()
+    before = sys.getallocatedblocks()
+    _write_clocks(w, 100, 2100)
+    grown = sys.getallocatedblocks() - before
+    assert grown < 100, f'{grown} blocks for 2000 chunks (a ChunkIndex object is ~9 each)'
+    w.close()
+    monkeypatch.setattr(writer_mod, '_pack_chunk_indexes', lambda writer: False)
+    plain = _bag_of_chunks(tmp_path / 'plain' / 'bag', 2100)
+    assert not plain.chunk_indexes_packed
+    plain.close()
+    assert w.path.read_bytes() == plain.path.read_bytes()
+    _, summary, msgs, _, _ = _mcap_messages(w.path)
+    assert len(summary.chunk_indexes) == 2100
+    assert [m.publish_time for _, m, _ in msgs] == list(range(2100))
