@@ -139,11 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     worst = max((g['rss_growth_pct'] for g in growth), default=float('nan'))
     worst_anon = max((g['anon_growth_pct'] for g in growth), default=float('nan'))
     rows = [f"| {g['process']} | {g['rss_first']:.1f} | {g['rss_one_min']:.1f} | "
-            f"{g['rss_last']:.1f} | {g['rss_growth_pct']:+.2f} % | "
+            f"{g['rss_last']:.1f} | {g['rss_max']:.1f} | {g['rss_growth_pct']:+.2f} % | "
             f"{g['rss_growth_from_first_pct']:+.2f} % | {g['anon_first']:.1f} / "
             f"{g['anon_one_min']:.1f} / {g['anon_last']:.1f} | {g['anon_growth_pct']:+.2f} % |"
             for g in growth]
-    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end',
+    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end', 'max',
                  'RSS growth from 1 min (target < 5 %)', 'from start',
                  'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
     print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
