@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
+from crane_ros.bag import backlog
 from crane_ros.bag.backlog import PackedMessages, WRITE_SLICE
 
 TOPICS = ('/a', '/b', '/c')
@@ -31,18 +32,24 @@ def _messages(rest):
                 max_size=80),
        st.one_of(st.none(), st.integers(-1, 51)))
 def test_split_writes_in_log_time_order_and_holds_back_the_rest(msgs, cutoff):
-    batch = PackedMessages(TOPICS)
-    for t, topic, data in msgs:
-        batch.add(topic, data, t)
-    assert len(batch) == len(msgs)
-    assert batch.nbytes == sum(len(d) for _, _, d in msgs)
-    written, rest = _written(batch, cutoff)
     # reference: a stable sort by log time (ties keep the order of arrival)
     ref = sorted(((t, topic, data) for t, topic, data in msgs), key=lambda m: m[0])
     n = len(ref) if cutoff is None else sum(1 for m in ref if m[0] <= cutoff)
-    assert written == ref[:n]
-    assert all(isinstance(d, bytes) for _, _, d in written)
-    assert _messages(rest) == ref[n:]
+    for small in (backlog.SMALL, 0):        # the Python path of a drain, the numpy path
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(backlog, 'SMALL', small)
+            batch = PackedMessages(TOPICS)
+            for t, topic, data in msgs:
+                batch.add(topic, data, t)
+            assert len(batch) == len(msgs)
+            assert batch.nbytes == sum(len(d) for _, _, d in msgs)
+            written, rest = _written(batch, cutoff)
+            assert written == ref[:n]
+            assert all(isinstance(d, bytes) for _, _, d in written)
+            carried = PackedMessages(TOPICS)
+            carried.add('/c', b'old', -5)
+            carried.extend(rest)
+            assert _messages(carried) == [(-5, '/c', b'old'), *ref[n:]]
 
 
 def test_take_empties_the_backlog_and_extend_carries_the_held_back_messages():

@@ -22,10 +22,17 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-__all__ = ['WRITE_SLICE', 'PackedMessages', 'WriteFn']
+__all__ = ['SMALL', 'WRITE_SLICE', 'Indexes', 'PackedMessages', 'WriteFn']
 
 #: ``write(topic, cdr_bytes, log_time_ns)``
 WriteFn = Callable[[str, bytes, int], None]
+#: Message indexes: a list for a small batch, an integer array for a large one.
+Indexes = list[int] | np.ndarray
+
+SMALL = 512
+"""Batches up to this many messages are ordered in Python: a drain's usual batch (5 ms of a
+1 kHz graph, about 35 messages) costs 15 us less than with numpy; larger ones (a backlog) in
+numpy, without a Python int per message."""
 
 WRITE_SLICE = 1024
 """Indexes turned into Python ints at a time by :meth:`PackedMessages.write`."""
@@ -104,11 +111,14 @@ class PackedMessages:
         base = len(self._data)
         self._times.extend(other._times)
         self._topic.extend(other._topic)
-        ends = np.frombuffer(other._ends, np.uint64) + np.uint64(base)
-        self._ends.frombytes(ends.tobytes())
+        if len(other) <= SMALL:
+            self._ends.extend([e + base for e in other._ends])
+        else:
+            ends = np.frombuffer(other._ends, np.uint64) + np.uint64(base)
+            self._ends.frombytes(ends.tobytes())
         self._data += other._data
 
-    def split(self, cutoff_ns: int | None = None) -> tuple[np.ndarray, PackedMessages]:
+    def split(self, cutoff_ns: int | None = None) -> tuple[Indexes, PackedMessages]:
         """The messages up to ``cutoff_ns`` in log-time order, and the rest.
 
         Parameters
@@ -118,19 +128,29 @@ class PackedMessages:
 
         Returns
         -------
-        numpy.ndarray
+        list of int or numpy.ndarray
             Indexes of the messages logged at or before ``cutoff_ns``, in log-time order
             (ties keep the order of arrival), for :meth:`write`.
         PackedMessages
             A new batch of the messages held back (in log-time order).
         """
-        times = np.frombuffer(self._times, np.int64)
-        order = np.argsort(times, kind='stable')
-        n = len(order) if cutoff_ns is None else int(
-            np.searchsorted(times[order], cutoff_ns, side='right'))
+        times = self._times
+        m = len(times)
+        order: Indexes
+        if m <= SMALL:      # a drain's usual batch: Python is faster than numpy's set-up
+            order = sorted(range(m), key=times.__getitem__)
+            n = m
+            if cutoff_ns is not None:
+                while n and times[order[n - 1]] > cutoff_ns:
+                    n -= 1
+        else:
+            t = np.frombuffer(times, np.int64)
+            order = np.argsort(t, kind='stable')
+            n = m if cutoff_ns is None else int(
+                np.searchsorted(t[order], cutoff_ns, side='right'))
         return order[:n], self._subset(order[n:])
 
-    def write(self, idx: np.ndarray, write: WriteFn) -> None:
+    def write(self, idx: Indexes, write: WriteFn) -> None:
         """Call ``write(topic, data, log_time_ns)`` for the messages at ``idx``, in that order.
 
         Each call gets a ``bytes`` of its own; an exception from ``write`` propagates.
@@ -139,24 +159,33 @@ class PackedMessages:
         topics, topic, ends, times = self.topics, self._topic, self._ends, self._times
         try:
             for s in range(0, len(idx), WRITE_SLICE):
-                for k in idx[s:s + WRITE_SLICE].tolist():
+                part = idx[s:s + WRITE_SLICE]
+                for k in (part.tolist() if isinstance(part, np.ndarray) else part):
                     start = ends[k - 1] if k else 0
                     write(topics[topic[k]], view[start:ends[k]].tobytes(), times[k])
         finally:
             view.release()
 
-    def _subset(self, idx: np.ndarray) -> PackedMessages:
+    def _subset(self, idx: Indexes) -> PackedMessages:
         out = self._like()
         if len(idx) == 0:
             return out
-        ends = np.frombuffer(self._ends, np.uint64).astype(np.int64)
-        starts = np.concatenate(([0], ends[:-1]))[idx]
-        stops = ends[idx]
-        out._times.frombytes(np.frombuffer(self._times, np.int64)[idx].tobytes())
-        out._topic.frombytes(np.frombuffer(self._topic, np.uint16)[idx].tobytes())
-        out._ends.frombytes(np.cumsum(stops - starts).astype(np.uint64).tobytes())
         view = memoryview(self._data)
         try:
+            if len(idx) <= SMALL:
+                ends = self._ends
+                for k in (idx.tolist() if isinstance(idx, np.ndarray) else idx):
+                    out._times.append(self._times[k])
+                    out._topic.append(self._topic[k])
+                    out._data += view[ends[k - 1] if k else 0:ends[k]]
+                    out._ends.append(len(out._data))
+                return out
+            stops = np.frombuffer(self._ends, np.uint64).astype(np.int64)
+            starts = np.concatenate(([0], stops[:-1]))[idx]
+            stops = stops[idx]
+            out._times.frombytes(np.frombuffer(self._times, np.int64)[idx].tobytes())
+            out._topic.frombytes(np.frombuffer(self._topic, np.uint16)[idx].tobytes())
+            out._ends.frombytes(np.cumsum(stops - starts).astype(np.uint64).tobytes())
             out._data = bytearray().join(view[a:b] for a, b in zip(starts.tolist(),
                                                                    stops.tolist()))
         finally:
