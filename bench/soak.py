@@ -85,6 +85,23 @@ def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
     return rows
 
 
+def _print_rss(growth: list[dict[str, Any]]) -> None:
+    """The table of RSS growth per process (:func:`rss_growth`) and the verdict."""
+    worst = max((g['rss_growth_pct'] for g in growth), default=float('nan'))
+    worst_anon = max((g['anon_growth_pct'] for g in growth), default=float('nan'))
+    rows = [f"| {g['process']} | {g['rss_first']:.1f} | {g['rss_one_min']:.1f} | "
+            f"{g['rss_last']:.1f} | {g['rss_max']:.1f} | {g['rss_growth_pct']:+.2f} % | "
+            f"{g['rss_growth_from_first_pct']:+.2f} % | {g['anon_first']:.1f} / "
+            f"{g['anon_one_min']:.1f} / {g['anon_last']:.1f} | {g['anon_growth_pct']:+.2f} % |"
+            for g in growth]
+    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end', 'max',
+                 'RSS growth from 1 min (target < 5 %)', 'from start',
+                 'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
+    print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
+          f'({"met" if worst < 5 else "NOT met"}), RssAnon {worst_anon:+.2f} % (RSS includes '
+          "the middleware's shared-memory pages as they are touched)")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the soak and print the tables."""
     ap = argparse.ArgumentParser(description=__doc__,
@@ -118,7 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     runs = sorted(p for p in Path(out_dir).glob(f'{args.scenario}-*/') if p.is_dir())
     if not runs or not (runs[-1] / 'bag' / 'metadata.yaml').is_file():
         print(log_path.read_text(errors='replace')[-3000:], file=sys.stderr)
-        print(f'soak: the run failed (exit {code})', file=sys.stderr)
+        print(f'soak: the run failed (exit {code}); RSS from the /proc samples (from 5 s '
+              f'after the first; load average now {os.getloadavg()[0]:.2f}):\n')
+        first = next((t for t, s in sampler.samples if len(s) > 1), 0.0)
+        _print_rss(rss_growth(sampler, first + 5.0))
         return 1
     minutes = per_minute(runs[-1] / 'bag')
     t_start = minutes[0]['t0'] if minutes else 0.0
@@ -136,19 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table(['minute', 'rate [Hz]', 'period p99 [ms]', 'late commands', 'missed',
                  'RSS [MiB] per process'], by_minute))
     print()
-    worst = max((g['rss_growth_pct'] for g in growth), default=float('nan'))
-    worst_anon = max((g['anon_growth_pct'] for g in growth), default=float('nan'))
-    rows = [f"| {g['process']} | {g['rss_first']:.1f} | {g['rss_one_min']:.1f} | "
-            f"{g['rss_last']:.1f} | {g['rss_max']:.1f} | {g['rss_growth_pct']:+.2f} % | "
-            f"{g['rss_growth_from_first_pct']:+.2f} % | {g['anon_first']:.1f} / "
-            f"{g['anon_one_min']:.1f} / {g['anon_last']:.1f} | {g['anon_growth_pct']:+.2f} % |"
-            for g in growth]
-    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end', 'max',
-                 'RSS growth from 1 min (target < 5 %)', 'from start',
-                 'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
-    print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
-          f'({"met" if worst < 5 else "NOT met"}), RssAnon {worst_anon:+.2f} % (RSS includes '
-          "the middleware's shared-memory pages as they are touched)")
+    _print_rss(growth)
     if args.json:
         args.json.write_text(json.dumps({'minutes': minutes, 'rss': growth,
                                          'load': [load0, load1], 'exit_code': code},
