@@ -69,8 +69,12 @@ def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
     samples = [(t, s) for t, s in sampler.samples if t >= t_start]
     if not samples:
         return rows
-    pids = sorted(set(samples[0][1]) & set(samples[-1][1]))
+    # every process seen, each over its own samples: the graph's children exit before the
+    # launcher's last sample (an intersection with it dropped them from the table)
+    pids = sorted({pid for _, s in samples for pid in s})
     for pid in pids:
+        if sum(1 for _, s in samples if pid in s) < 2:
+            continue
         row: dict[str, Any] = {'process': f'{sampler.labels.get(pid, pid)} [{pid}]'}
         for key, idx in (('rss', 1), ('anon', 2)):
             series = [(t, s[pid][idx]) for t, s in samples if pid in s]
@@ -159,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     _print_rss(growth)
     if args.json:
         args.json.write_text(json.dumps({'minutes': minutes, 'rss': growth,
-                                         'load': [load0, load1], 'exit_code': code},
+                                         'load': [load0, load1], 'exit_code': code,
+                                         'labels': sampler.labels,
+                                         'samples': sampler.samples},
                                         indent=1, default=str))
     if args.keep is None:
         shutil.rmtree(tmp, ignore_errors=True)
