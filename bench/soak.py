@@ -63,10 +63,15 @@ def per_minute(bag: Path) -> list[dict[str, Any]]:
     return out
 
 
-def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
-    """Per process: RSS and RssAnon at the first sample after ``t_start``, +60 s, the end."""
+def rss_growth(sampler: ProcSampler, t_start: float,
+               t_end: float = float('inf')) -> list[dict[str, Any]]:
+    """Per process: RSS and RssAnon at the first sample after ``t_start``, +60 s, the end.
+
+    The end is the last sample up to ``t_end`` (the last recorded state: a sample taken while
+    the graph stops is not the run's, its nodes are being destroyed).
+    """
     rows = []
-    samples = [(t, s) for t, s in sampler.samples if t >= t_start]
+    samples = [(t, s) for t, s in sampler.samples if t_start <= t <= t_end]
     if not samples:
         return rows
     # every process seen, each over its own samples: the graph's children exit before the
@@ -146,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     minutes = per_minute(runs[-1] / 'bag')
     t_start = minutes[0]['t0'] if minutes else 0.0
-    growth = rss_growth(sampler, t_start)
+    growth = rss_growth(sampler, t_start, minutes[-1]['t1'] if minutes else float('inf'))
     by_minute = []
     for m in minutes:
         snap = min(sampler.samples, key=lambda s: abs(s[0] - m['t1']))[1]
