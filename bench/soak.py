@@ -63,14 +63,23 @@ def per_minute(bag: Path) -> list[dict[str, Any]]:
     return out
 
 
-def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
-    """Per process: RSS and RssAnon at the first sample after ``t_start``, +60 s, the end."""
+def rss_growth(sampler: ProcSampler, t_start: float,
+               t_end: float = float('inf')) -> list[dict[str, Any]]:
+    """Per process: RSS and RssAnon at the first sample after ``t_start``, +60 s, the end.
+
+    The end is the last sample up to ``t_end`` (the last recorded state: a sample taken while
+    the graph stops is not the run's, its nodes are being destroyed).
+    """
     rows = []
-    samples = [(t, s) for t, s in sampler.samples if t >= t_start]
+    samples = [(t, s) for t, s in sampler.samples if t_start <= t <= t_end]
     if not samples:
         return rows
-    pids = sorted(set(samples[0][1]) & set(samples[-1][1]))
+    # every process seen, each over its own samples: the graph's children exit before the
+    # launcher's last sample (an intersection with it dropped them from the table)
+    pids = sorted({pid for _, s in samples for pid in s})
     for pid in pids:
+        if sum(1 for _, s in samples if pid in s) < 2:
+            continue
         row: dict[str, Any] = {'process': f'{sampler.labels.get(pid, pid)} [{pid}]'}
         for key, idx in (('rss', 1), ('anon', 2)):
             series = [(t, s[pid][idx]) for t, s in samples if pid in s]
@@ -83,6 +92,23 @@ def rss_growth(sampler: ProcSampler, t_start: float) -> list[dict[str, Any]]:
                         f'{key}_growth_from_first_pct': 100.0 * (last - first) / first})
         rows.append(row)
     return rows
+
+
+def _print_rss(growth: list[dict[str, Any]]) -> None:
+    """The table of RSS growth per process (:func:`rss_growth`) and the verdict."""
+    worst = max((g['rss_growth_pct'] for g in growth), default=float('nan'))
+    worst_anon = max((g['anon_growth_pct'] for g in growth), default=float('nan'))
+    rows = [f"| {g['process']} | {g['rss_first']:.1f} | {g['rss_one_min']:.1f} | "
+            f"{g['rss_last']:.1f} | {g['rss_max']:.1f} | {g['rss_growth_pct']:+.2f} % | "
+            f"{g['rss_growth_from_first_pct']:+.2f} % | {g['anon_first']:.1f} / "
+            f"{g['anon_one_min']:.1f} / {g['anon_last']:.1f} | {g['anon_growth_pct']:+.2f} % |"
+            for g in growth]
+    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end', 'max',
+                 'RSS growth from 1 min (target < 5 %)', 'from start',
+                 'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
+    print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
+          f'({"met" if worst < 5 else "NOT met"}), RssAnon {worst_anon:+.2f} % (RSS includes '
+          "the middleware's shared-memory pages as they are touched)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,11 +144,14 @@ def main(argv: list[str] | None = None) -> int:
     runs = sorted(p for p in Path(out_dir).glob(f'{args.scenario}-*/') if p.is_dir())
     if not runs or not (runs[-1] / 'bag' / 'metadata.yaml').is_file():
         print(log_path.read_text(errors='replace')[-3000:], file=sys.stderr)
-        print(f'soak: the run failed (exit {code})', file=sys.stderr)
+        print(f'soak: the run failed (exit {code}); RSS from the /proc samples (from 5 s '
+              f'after the first; load average now {os.getloadavg()[0]:.2f}):\n')
+        first = next((t for t, s in sampler.samples if len(s) > 1), 0.0)
+        _print_rss(rss_growth(sampler, first + 5.0))
         return 1
     minutes = per_minute(runs[-1] / 'bag')
     t_start = minutes[0]['t0'] if minutes else 0.0
-    growth = rss_growth(sampler, t_start)
+    growth = rss_growth(sampler, t_start, minutes[-1]['t1'] if minutes else float('inf'))
     by_minute = []
     for m in minutes:
         snap = min(sampler.samples, key=lambda s: abs(s[0] - m['t1']))[1]
@@ -136,22 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     print(table(['minute', 'rate [Hz]', 'period p99 [ms]', 'late commands', 'missed',
                  'RSS [MiB] per process'], by_minute))
     print()
-    worst = max((g['rss_growth_pct'] for g in growth), default=float('nan'))
-    worst_anon = max((g['anon_growth_pct'] for g in growth), default=float('nan'))
-    rows = [f"| {g['process']} | {g['rss_first']:.1f} | {g['rss_one_min']:.1f} | "
-            f"{g['rss_last']:.1f} | {g['rss_growth_pct']:+.2f} % | "
-            f"{g['rss_growth_from_first_pct']:+.2f} % | {g['anon_first']:.1f} / "
-            f"{g['anon_one_min']:.1f} / {g['anon_last']:.1f} | {g['anon_growth_pct']:+.2f} % |"
-            for g in growth]
-    print(table(['process', 'RSS start [MiB]', 'after 1 min', 'end',
-                 'RSS growth from 1 min (target < 5 %)', 'from start',
-                 'RssAnon start / 1 min / end [MiB]', 'RssAnon growth from 1 min'], rows))
-    print(f'\nworst growth from the one-minute sample: RSS {worst:+.2f} % '
-          f'({"met" if worst < 5 else "NOT met"}), RssAnon {worst_anon:+.2f} % (RSS includes '
-          "the middleware's shared-memory pages as they are touched)")
+    _print_rss(growth)
     if args.json:
         args.json.write_text(json.dumps({'minutes': minutes, 'rss': growth,
-                                         'load': [load0, load1], 'exit_code': code},
+                                         'load': [load0, load1], 'exit_code': code,
+                                         'labels': sampler.labels,
+                                         'samples': sampler.samples},
                                         indent=1, default=str))
     if args.keep is None:
         shutil.rmtree(tmp, ignore_errors=True)
