@@ -48,7 +48,10 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
         [sys.executable, '-m', 'crane_ros.cli.main', 'run', str(tmp_path / 'stall.yaml'),
          '--mode',
          'realtime', '--duration', '6', '--out', str(tmp_path), '--no-analysis',
-         '--layout', 'plant;controller;recorder', '--progress', 'plain'],
+         '--layout', 'plant;controller;recorder', '--progress', 'plain',
+         # under two busy loops the start-up holds of a starved controller alone can pass
+         # the 20 tolerated ones (the run then ended at 0.6 s): they stay reported
+         '--keep-going'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         pid = None
@@ -69,8 +72,10 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
             return sum(f.stat().st_size for f in tmp_path.glob('*/bag/*.mcap'))
         # Well into the run: commands flow (the plant's watchdog is armed by the first
         # command; the start gate may open seconds after the nodes are up on a loaded machine)
-        assert wait_for(lambda: recorded() > 350_000, 120.0), \
-            f'the run did not start: {recorded()} B recorded in 120 s'
+        started = wait_for(lambda: recorded() > 350_000 or launcher.poll() is not None, 120.0)
+        assert started and launcher.poll() is None, \
+            (f'the run did not start or ended early: {recorded()} B recorded, launcher exit '
+             f'{launcher.poll()}: {launcher.communicate(timeout=30)[0] if started else ""}')
         os.kill(pid, signal.SIGSTOP)
         time.sleep(0.5)
         os.kill(pid, signal.SIGCONT)
