@@ -29,21 +29,15 @@ import json
 import os
 from pathlib import Path
 import re
-import signal
 import statistics
-import subprocess
-import sys
 import tempfile
 from typing import Any
 
 from graph_measure import (
-    bag_stats,
     busy_core,
-    launcher_children,
     machine_load,
-    plant_counters,
-    ProcSampler,
 )
+from graph_runs import run_graph
 from graph_tables import SIL_LAYOUT
 
 __all__ = ['main']
@@ -104,46 +98,11 @@ def _cpu(procs: dict[str, dict[str, float]]) -> dict[str, float]:
     return out
 
 
-def _run(scenario: str, seconds: float, tmp: Path, env_extra: dict[str, str]
-         ) -> dict[str, Any]:
-    """One ``crane-sil run`` of the SIL layout with /proc sampling; the bag's statistics.
-
-    As ``graph_runs.run_graph``, but the CPU window ends 1 s before the last recorded state:
-    the controller's process may stop first, and a process gone at the window's end has no
-    figure.
-    """
-    tmp.mkdir(parents=True, exist_ok=True)
-    out_dir = tmp / 'graph'
-    argv = [str(Path(sys.executable).parent / 'crane-sil'), 'run', scenario, '--mode',
-            'realtime', '--duration', str(seconds), '--no-analysis', '--out', str(out_dir),
-            '--progress', 'plain', '--keep-going', '--layout', SIL_LAYOUT]
-    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
-    env.update(env_extra)
-    with open(tmp / 'graph.log', 'wb') as log:
-        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
-        sampler = ProcSampler(lambda: [proc.pid, *launcher_children(proc.pid)]).start()
-        try:
-            code = proc.wait(timeout=seconds * 20 + 180)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGINT)
-            code = proc.wait(timeout=30)
-        finally:
-            sampler.stop()
-    runs = sorted(out_dir.glob('*/'))
-    if not runs or not (runs[-1] / 'bag' / 'metadata.yaml').is_file():
-        raise RuntimeError(f'crane-sil run failed ({code}): '
-                           + (tmp / 'graph.log').read_text(errors='replace')[-2000:])
-    st = bag_stats(runs[-1] / 'bag')
-    t0, t1 = st['window']
-    st.update(exit_code=code, procs=sampler.window(t0, t1 - 1.0), run_dir=str(runs[-1]),
-              plant=plant_counters(runs[-1]))
-    return st
-
-
 def _one(case: str, args: argparse.Namespace, tmp: Path, scenarios: dict[str, str]
          ) -> dict[str, Any]:
     env = {'PYTHONPATH': str(args.base)} if case == 'before' else {}
-    st = _run(scenarios[case], args.seconds, tmp, env)
+    st = run_graph('realtime', args.seconds, tmp, scenarios[case], layout=SIL_LAYOUT,
+                   extra=('--keep-going',), env_extra=env, cpu_tail_s=1.0)
     st.update(_cpu(st['procs']))
     # a controller that skips stale states leaves them unanswered (missed), not late
     st['on_time_pct'] = 100.0 - st['late_pct'] - st['missed_pct']

@@ -31,11 +31,14 @@ PLANT_THREAD_ENV = 'CRANE_PLANT_THREAD'   # = crane_ros.nodes.plant_node.PLANT_T
 
 def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_step',
               layout: str | None = None, extra: Sequence[str] = (),
-              priority: int = 0, env_extra: dict[str, str] | None = None) -> dict[str, Any]:
+              priority: int = 0, env_extra: dict[str, str] | None = None,
+              cpu_tail_s: float = 0.0) -> dict[str, Any]:
     """One ``crane-sil run`` (recording on, no analysis) with /proc sampling; bag statistics.
 
     ``env_extra`` is added to the launcher's environment (e.g. ``PYTHONPATH`` of another code
-    version, ``CRANE_LOCAL_DELIVERY=0``).
+    version, ``CRANE_LOCAL_DELIVERY=0``). The CPU window ends ``cpu_tail_s`` before the last
+    recorded state (a process that stops first, e.g. a controller of its own, then still has
+    a figure).
     """
     tmp.mkdir(parents=True, exist_ok=True)
     out_dir = tmp / f'graph_{mode}'
@@ -66,7 +69,8 @@ def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_s
                            + (tmp / f'graph_{mode}.log').read_text(errors='replace')[-2000:])
     stats = bag_stats(runs[-1] / 'bag')
     stats['exit_code'] = code
-    stats['procs'] = sampler.window(*stats['window'])
+    t0, t1 = stats['window']
+    stats['procs'] = sampler.window(t0, t1 - cpu_tail_s)
     stats['plant'] = plant_counters(runs[-1])
     stats['run_dir'] = str(runs[-1])
     stats['total_wall_s'] = time.time() - t_start
