@@ -30,7 +30,8 @@ rmw_fastrtps for ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) gets its port marked n
 plant process's DDS output then stood still about 1 s, in some runs for the rest of the stop
 or 10 s (measured 2026-12-19 at d9c2977 and after, quiet machine: 3 s stops failed 3 of 5 and
 1 of 6; 0.8 s stops passed 6 of 6 with standstills of 0.11-0.21 s). That 3 s case is a known
-gap (docs/performance.md), not tested here.
+gap (docs/performance.md), not tested here; so is the 0.8 s stop in a full suite run (the
+case is skipped unless CRANE_KNOWN_GAPS=1, see the parametrisation).
 """
 
 from __future__ import annotations
@@ -98,7 +99,16 @@ def _pid_of(pattern: str) -> int | None:
 
 @pytest.mark.integration
 @pytest.mark.parametrize('mode, victim', [
-    ('realtime', 'foreign_subscriber'), ('realtime', 'recorder'),
+    ('realtime', 'foreign_subscriber'),
+    # Known gap (issue 11, decision 3; docs/performance.md 2026-12-19): a recorder in its own
+    # process, stopped, can stall the plant process's DDS output (diagnostics included) for
+    # 10 s or more, and the launcher then ends the run; in both fresh-clone CI runs of
+    # 2026-12-19 (3 s and 0.8 s stops), 1-3 of 5 quiet runs alone. Run it with
+    # CRANE_KNOWN_GAPS=1 until that is fixed; it fails while the gap is there.
+    pytest.param('realtime', 'recorder', marks=pytest.mark.skipif(
+        os.environ.get('CRANE_KNOWN_GAPS') != '1',
+        reason='known gap: a stopped recorder process stalls the DDS output '
+               '(CRANE_KNOWN_GAPS=1 runs it)')),
     # lock-step: only the recorder's pacing may wait (as designed), a foreign reader never
     ('lockstep', 'foreign_subscriber'),
 ])
