@@ -32,6 +32,7 @@ from crane_ros.params import (
     require_range,
     require_vector,
 )
+from crane_ros.plant import DT_NS  # the stamps of consecutive states differ by it
 from crane_ros.trajectory import (
     AxisLimits,
     FlatLimits,
@@ -40,9 +41,6 @@ from crane_ros.trajectory import (
     SetpointQueue,
 )
 from crane_ros.validation import check_target, psi_range, Rejected, Workspace
-
-_STEP_NS = 1_000_000
-"""The plant's step [ns] (``plant.DT_NS``): the stamps of consecutive states differ by it."""
 
 __all__ = [
     'Controller',
@@ -294,7 +292,7 @@ class Controller:
         self._last_ns = t_ns
         # the law integrates over the time since the state it answered last: one step (dt
         # itself, bit for bit) when every state is answered, more when states were skipped
-        elapsed = self.law.dt * (gap / _STEP_NS) if gap > 0 else None
+        elapsed = self.law.dt * (gap / DT_NS) if gap > 0 else None
         if gap > self.config.resync_gap * 1e9:
             self.resync(t_ns, x)
             elapsed = None

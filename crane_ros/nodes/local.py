@@ -144,8 +144,9 @@ class LocalBus:
         self._record_fn: dict[str, RecordFn] = {}
         self.wake: Callable[[], None] | None = None   # schedules drain() from the executor
         #: Work a real-time step thread does after each step, outside the step lock, before it
-        #: sleeps to the next deadline (the composed recorder's drain and flush): it then never
-        #: competes with a step for the interpreter lock (issue 11).
+        #: sleeps to the next deadline (the composed recorder's drain; its chunk compression
+        #: stays on the executor): it then never competes with a step for the interpreter
+        #: lock (issue 11).
         self.between_steps: list[Callable[[], None]] = []
         self.delivered = 0
         self.yields = 0
