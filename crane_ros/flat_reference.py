@@ -405,7 +405,7 @@ class FlatReferenceGenerator:
         """Longest planned cable [m] over ``[t0, t1]`` (drum plan, delta = 0)."""
         f = self.flat
         n = max(2, int((t1 - t0) / 0.1) + 1)
-        psi = max(self._raw(t0 + (t1 - t0) * k / (n - 1))[2][0] for k in range(n))
+        psi = max(self._drum(t0 + (t1 - t0) * k / (n - 1))[0] for k in range(n))
         return f.dd + f.r * psi
 
     def _a_path(self, t0: float, t1: float) -> float:
@@ -413,7 +413,7 @@ class FlatReferenceGenerator:
         drum plan accelerates the load downwards by at most ``r psi''`` over ``[t0, t1]``."""
         f = self.flat
         n = max(2, int((t1 - t0) / 0.05) + 1)
-        a_z = max(0.0, max(f.r * self._raw(t0 + (t1 - t0) * k / (n - 1))[2][2]
+        a_z = max(0.0, max(f.r * self._drum(t0 + (t1 - t0) * k / (n - 1))[2]
                            for k in range(n)))
         return (f.g - min(a_z, 0.5 * f.g)) * math.tan(f.swing_limit)
 
@@ -539,6 +539,19 @@ class FlatReferenceGenerator:
         if comp is not None:
             self._comps[0].append(comp)
         self._cache_t = None
+
+    def _drum(self, t: float) -> list[float]:
+        """The drum plan's row of :meth:`_raw` (5 derivatives), from the drum's components
+        only: the planners sample it hundreds of times per plan (restart: 30 ms -> 3 ms)."""
+        assert self._base is not None
+        row = [self._base[2], 0.0, 0.0, 0.0, 0.0]
+        for c in self._comps[2]:
+            di = c.dist[2]
+            if di != 0.0:
+                s = c.sample(t)
+                for k in range(5):
+                    row[k] += di * s[k]
+        return row
 
     def _raw(self, t: float) -> list[list[float]]:
         """Payload/drum plans per axis: 5 derivatives each."""
