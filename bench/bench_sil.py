@@ -10,15 +10,17 @@ alternate, ``--repeat`` rounds, so a slow minute of a shared machine hits every 
 Cases: ``before`` (the code at ``--base``, a checkout run with ``PYTHONPATH``; the runs then
 start from a neutral working directory), ``after`` (this code), and with ``--decimation N``
 ``after, decimation N`` (this code with ``reference_decimation`` and ``surfaces_decimation`` N,
-through the scenario's ``parameters:``). Per run, from the bag (``graph_measure.bag_stats``:
-recorder log times): rate, late and missed commands and the share answered on time (a
-controller that skips stale states turns late answers into missed ones: compare the three
-together), state -> command latency p50/p99,
+through the scenario's ``parameters:``), and with ``--env-case LABEL:VAR=VALUE,...`` this code
+with those environment variables (e.g. ``shm:CRANE_DDS_TRANSPORT=shm``). Per run, from the
+bag (``graph_measure.bag_stats``: recorder log times): rate, late and missed commands and
+the share answered on time (a controller that skips stale states turns late answers into
+missed ones: compare the three together), state -> command latency p50/p99,
 period p99; from ``/proc``: CPU per process; from the logs: the plant's late counter, the
 controller's skipped states, nominal-lambda1 fallbacks and control-law fault.
 
     python bench/bench_sil.py --base /tmp/base [--seconds 20] [--repeat 2]
-                              [--decimation 10] [--busy] [--json FILE] [--keep DIR]
+                              [--decimation 10] [--env-case LABEL:VAR=VALUE,...]
+                              [--busy] [--json FILE] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -98,9 +100,18 @@ def _cpu(procs: dict[str, dict[str, float]]) -> dict[str, float]:
     return out
 
 
-def _one(case: str, args: argparse.Namespace, tmp: Path, scenarios: dict[str, str]
-         ) -> dict[str, Any]:
-    env = {'PYTHONPATH': str(args.base)} if case == 'before' else {}
+def _env_case(spec: str) -> tuple[str, dict[str, str]]:
+    """``LABEL:VAR=VALUE[,VAR=VALUE...]`` -> (label, environment additions)."""
+    label, sep, assignments = spec.partition(':')
+    env = dict(a.split('=', 1) for a in assignments.split(',') if '=' in a)
+    if not sep or not label or not env:
+        raise SystemExit(f'--env-case: expected LABEL:VAR=VALUE[,VAR=VALUE], got {spec!r}')
+    return label, env
+
+
+def _one(case: str, args: argparse.Namespace, tmp: Path, scenarios: dict[str, str],
+         env_cases: dict[str, dict[str, str]]) -> dict[str, Any]:
+    env = {'PYTHONPATH': str(args.base)} if case == 'before' else dict(env_cases.get(case, {}))
     st = run_graph('realtime', args.seconds, tmp, scenarios[case], layout=SIL_LAYOUT,
                    extra=('--keep-going',), env_extra=env, cpu_tail_s=1.0)
     st.update(_cpu(st['procs']))
@@ -143,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--scenario', default='paper_5_1_step')
     ap.add_argument('--decimation', type=int, default=0,
                     help='also run "after" with reference/surfaces decimation N')
+    ap.add_argument('--env-case', action='append', default=[], metavar='LABEL:VAR=VALUE,...',
+                    help='also run this code with these environment variables (repeatable), '
+                         'e.g. "shm:CRANE_DDS_TRANSPORT=shm"')
     ap.add_argument('--busy', action='store_true', help="one 'while True' core busy beside")
     ap.add_argument('--json', type=Path)
     ap.add_argument('--keep', type=Path, help='keep the run directories here (else a temp dir)')
@@ -159,12 +173,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.decimation > 1:
             scenarios[f'after, decimation {args.decimation}'] = _scenario_with(
                 tmp, args.scenario, args.decimation)
+        env_cases = dict(_env_case(spec) for spec in args.env_case)
+        scenarios.update(dict.fromkeys(env_cases, args.scenario))
         load0 = machine_load()[0]
         runs: dict[str, list[dict[str, Any]]] = {c: [] for c in scenarios}
         with busy_core(1) if args.busy else contextlib.nullcontext():
             for i in range(max(args.repeat, 1)):
                 for n, case in enumerate(scenarios):
-                    runs[case].append(_one(case, args, tmp / f'{i}_{n}', scenarios))
+                    runs[case].append(_one(case, args, tmp / f'{i}_{n}', scenarios,
+                                          env_cases))
     extra = 'one core busy' if args.busy else 'no extra load'
     print(f'SIL benchmark ({os.cpu_count()} cores; {extra}; load average before {load0:.2f}, '
           f'after {machine_load()[0]:.2f})\n')

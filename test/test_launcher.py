@@ -346,20 +346,39 @@ def test_child_env(tmp_path):
             'LD_LIBRARY_PATH': '/x', 'HOME': '/root'}
     env = graph.child_env(base, 17, tmp_path)
     assert env['ROS_DOMAIN_ID'] == '17'
-    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert env['ROS_LOG_DIR'] == str(tmp_path) and 'ROS_STATIC_PEERS' not in env
     assert env['_ROS_WHEELS_BOOTSTRAP_COMPLETE'] == '1'
+    # LOCALHOST: UDP on the loopback interface through the shipped profile (issue 11,
+    # decision 3); rmw_fastrtps keeps a profile's transports only outside LOCALHOST/SUBNET
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    profile = Path(env['FASTRTPS_DEFAULT_PROFILES_FILE'])
+    assert profile.name == 'fastdds_localhost_udp.xml' and profile.is_file()
     assert 'RMW_FASTRTPS_PUBLICATION_MODE' not in env   # lock-step: rmw's default
-    rt = graph.child_env(base, 1, tmp_path, asynchronous=True)   # real time (issue 11)
-    assert rt['RMW_FASTRTPS_PUBLICATION_MODE'] == 'ASYNCHRONOUS'
-    mine = graph.child_env({**base, 'RMW_FASTRTPS_PUBLICATION_MODE': 'SYNCHRONOUS'}, 1,
+    rt = graph.child_env(base, 1, tmp_path, asynchronous=True)   # real time over UDP
+    assert 'RMW_FASTRTPS_PUBLICATION_MODE' not in rt      # a UDP write never waits: sync
+    shm = graph.child_env({**base, 'CRANE_DDS_TRANSPORT': 'shm'}, 1, tmp_path,
+                          asynchronous=True)
+    assert shm['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in shm
+    assert shm['RMW_FASTRTPS_PUBLICATION_MODE'] == 'ASYNCHRONOUS'   # shared memory, real time
+    mine = graph.child_env({**base, 'CRANE_DDS_TRANSPORT': 'shm',
+                            'RMW_FASTRTPS_PUBLICATION_MODE': 'SYNCHRONOUS'}, 1,
                            tmp_path, asynchronous=True)
     assert mine['RMW_FASTRTPS_PUBLICATION_MODE'] == 'SYNCHRONOUS'   # the user's setting wins
+    own = graph.child_env({**base, 'FASTRTPS_DEFAULT_PROFILES_FILE': '/my.xml'}, 1, tmp_path)
+    assert own['FASTRTPS_DEFAULT_PROFILES_FILE'] == '/my.xml'        # the user's profile wins
+    assert own['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    with pytest.raises(ValueError, match='CRANE_DDS_TRANSPORT'):
+        graph.child_env({**base, 'CRANE_DDS_TRANSPORT': 'tcp'}, 1, tmp_path)
     other = graph.child_env(base, 3, tmp_path, same_venv=False, discovery_range='SUBNET',
                             static_peers='10.0.0.2')
     assert '_ROS_WHEELS_BOOTSTRAP_COMPLETE' not in other and 'LD_LIBRARY_PATH' not in other
     assert other['ROS_STATIC_PEERS'] == '10.0.0.2'
     assert other['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in other
+    peers = graph.child_env(base, 3, tmp_path, static_peers='10.0.0.2')   # LOCALHOST + peers
+    assert peers['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in peers
 
 
 def test_acquire_domain_gives_distinct_ids_while_held():

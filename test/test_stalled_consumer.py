@@ -16,22 +16,16 @@ figures (``pytest -s``).
 Real time since the plant steps from a thread of its own (issue 11): measured on this
 machine at load 5-6 with a foreign subscriber stopped, the longest gap between two states in
 the stop window was 7.6-15.9 ms against 10-14 ms outside it (the load's own noise), and the
-graph made 3295-3543 steps in the 3.5 s window. With two busy loops beside, the standstill
-was 0.21-0.64 s and the pace during the stop 0.44-1.0 of the 3 s before it (a stopped
-recorder in its own process still costs 50-200 ms steps: docs/performance.md). So the
-real-time bound is at least 0.3 of the pace before the stop and a standstill under 1.5 s:
-in full-suite runs a single standstill of 1.02 s appeared in 3 of 12 real-time cases (pace
-0.52-0.70, so the plant went on), which looks like a 1 s mechanism not yet found (issue 11,
-decision 3); the bound before the plant thread was 2 s.
+graph made 3295-3543 steps in the 3.5 s window. So the real-time bound is at least 0.3 of the
+pace before the stop and a standstill under 1.5 s.
 
-The recorder in its own process is stopped for 0.8 s in real time (3 s for the others): a
-listener frozen for more than Fast DDS's shared-memory health-check timeout (1 s, fixed by
-rmw_fastrtps for ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) gets its port marked not OK, and the
-plant process's DDS output then stood still about 1 s, in some runs for the rest of the stop
-or 10 s (measured 2026-12-19 at d9c2977 and after, quiet machine: 3 s stops failed 3 of 5 and
-1 of 6; 0.8 s stops passed 6 of 6 with standstills of 0.11-0.21 s). That 3 s case is a known
-gap (docs/performance.md), not tested here; so is the 0.8 s stop in a full suite run (the
-case is skipped unless CRANE_KNOWN_GAPS=1, see the parametrisation).
+The recorder in its own process: over Fast DDS's shared memory, a listener stopped while it
+held its port's lock blocked every writer to it, and the plant process's DDS output
+(diagnostics included) stood still 1-10 s (3 s stops failed 1-3 of 5 quiet runs). The graph
+now talks UDP on the loopback interface (config/fastdds_localhost_udp.xml, set by the
+launcher): 3 s stops of the recorder passed 8 of 8 with standstills of 0-0.31 s (2026-12-19
+late; with CRANE_DDS_TRANSPORT=shm 1 of 3 failed again). The recorder must also take up
+recording again after the stop.
 """
 
 from __future__ import annotations
@@ -50,7 +44,6 @@ from rosgraph import wait_for
 
 HERE = Path(__file__).parent
 STOP = 3.0
-STOP_RECORDER_RT = 0.8
 MAX_STANDSTILL_RT = 1.5   # s of wall time without graph time progress (real time)
 PACE_TOLERANCE = 0.3      # graph time during the stop >= this x the 3 s before it
 
@@ -100,15 +93,7 @@ def _pid_of(pattern: str) -> int | None:
 @pytest.mark.integration
 @pytest.mark.parametrize('mode, victim', [
     ('realtime', 'foreign_subscriber'),
-    # Known gap (issue 11, decision 3; docs/performance.md 2026-12-19): a recorder in its own
-    # process, stopped, can stall the plant process's DDS output (diagnostics included) for
-    # 10 s or more, and the launcher then ends the run; in both fresh-clone CI runs of
-    # 2026-12-19 (3 s and 0.8 s stops), 1-3 of 5 quiet runs alone. Run it with
-    # CRANE_KNOWN_GAPS=1 until that is fixed; it fails while the gap is there.
-    pytest.param('realtime', 'recorder', marks=pytest.mark.skipif(
-        os.environ.get('CRANE_KNOWN_GAPS') != '1',
-        reason='known gap: a stopped recorder process stalls the DDS output '
-               '(CRANE_KNOWN_GAPS=1 runs it)')),
+    ('realtime', 'recorder'),
     # lock-step: only the recorder's pacing may wait (as designed), a foreign reader never
     ('lockstep', 'foreign_subscriber'),
 ])
@@ -139,7 +124,7 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
             pid = _pid_of(f'crane_recorder --ros-args --params-file {tmp_path}')
             assert pid is not None, 'no recorder process found'
         t_stop = time.monotonic()
-        stop = STOP_RECORDER_RT if (victim, mode) == ('recorder', 'realtime') else STOP
+        stop = STOP
         os.kill(pid, signal.SIGSTOP)
         try:
             time.sleep(stop)
@@ -171,3 +156,13 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
     else:
         assert still < 2.0, report
         assert during >= 0.05, report
+    if victim == 'recorder':
+        # the recorder took up recording again: states of the last seconds after the resume
+        from crane_ros.bag import load_bag
+        bags = sorted(tmp_path.glob('*/bag'))
+        assert bags, f'no bag under {tmp_path}'
+        t = load_bag(bags[0], topics=['/crane/joint_states']).t
+        resumed = progress.graph(t_cont)
+        after = int(((t > resumed + 0.5) & (t <= resumed + 2.5)).sum())
+        assert after >= 1800, (f'the recorder kept {after} of the 2000 states 0.5-2.5 s after '
+                               f'the resume (graph time {resumed:.2f} s; {report})')

@@ -23,6 +23,7 @@ import yaml
 
 from crane_ros.launcher.process import ProcessSpec
 from crane_ros.names import ACTUATED_JOINTS, TOPIC_JOINT_STATES
+from crane_ros.paths import config_file
 from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_files
 from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
@@ -277,6 +278,15 @@ def write_params(params: Mapping[str, Any], path: Path) -> Path:
 PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
 """rmw_fastrtps's publication mode; real-time graph children default to ``ASYNCHRONOUS``."""
 
+PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+"""Fast DDS's default XML profile file (the name Fast DDS 2.14 of the Jazzy wheels reads)."""
+
+TRANSPORT_ENV = 'CRANE_DDS_TRANSPORT'
+"""``udp`` (default) or ``shm``: the graph's transport for the LOCALHOST discovery range."""
+
+UDP_PROFILE = 'fastdds_localhost_udp.xml'
+"""The shipped Fast DDS profile of the graph's processes: UDPv4 on 127.0.0.1 only."""
+
 
 def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
               discovery_range: str = 'LOCALHOST', static_peers: str | None = None,
@@ -284,9 +294,27 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
     """Environment of the graph's processes: own domain, discovery range, logs in the run.
 
     ``same_venv=False`` strips the rclpy-wheel bootstrap variables, which break a child
-    interpreter from another environment (PLATFORM.md). ``asynchronous`` (real time) sets
-    Fast DDS's asynchronous publication mode unless the environment sets one.
+    interpreter from another environment (PLATFORM.md).
+
+    With the ``LOCALHOST`` range and no static peers the processes talk UDPv4 over the
+    loopback interface only (the shipped :data:`UDP_PROFILE`, discovery range
+    ``SYSTEM_DEFAULT`` so that rmw_fastrtps keeps the profile's transports): a listener
+    process stopped inside its shared-memory port's lock would block every writer to that
+    port (issue 11, decision 3). Not when the environment names its own profile file or sets
+    ``CRANE_DDS_TRANSPORT=shm``; then ``asynchronous`` (real time) sets Fast DDS's
+    asynchronous publication mode unless the environment sets one, so that such a block
+    falls on Fast DDS's sender thread instead of the plant's step. Over UDP a write never
+    waits for a reader, and synchronous publication (rmw's default) is kept: in the SIL layout
+    it cut late commands from 13 % to 3 % (docs/performance.md, 2026-12-19 late).
+
+    Raises
+    ------
+    ValueError
+        If ``CRANE_DDS_TRANSPORT`` is neither ``udp`` nor ``shm``.
     """
+    transport = base.get(TRANSPORT_ENV, 'udp').strip().lower() or 'udp'
+    if transport not in ('udp', 'shm'):
+        raise ValueError(f"{TRANSPORT_ENV}: must be 'udp' or 'shm', got {transport!r}")
     env = dict(base)
     env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
@@ -294,15 +322,20 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
         env['ROS_STATIC_PEERS'] = static_peers
     else:
         env.pop('ROS_STATIC_PEERS', None)
+    udp = (discovery_range == 'LOCALHOST' and not static_peers and transport == 'udp'
+           and PROFILES_ENV not in base)
+    if udp:
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
+        env[PROFILES_ENV] = str(config_file(UDP_PROFILE))
     env['ROS_LOG_DIR'] = str(ros_log_dir)
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
-    if asynchronous:
-        # Issue 11, decision 3: writes are sent by Fast DDS's own thread, so a subscriber
-        # stopped inside its shared-memory port's lock (SIGSTOP, Ctrl-Z) blocks that thread,
-        # not the plant's step; not in lock-step, where it halves the speed of a graph over
-        # several processes (docs/performance.md). The user's own setting wins.
+    if asynchronous and not udp:
+        # Issue 11, decision 3 with shared memory: writes are sent by Fast DDS's own thread,
+        # so a subscriber stopped inside its port's lock blocks that thread, not the plant's
+        # step; not in lock-step, where it halves the speed of a graph over several processes
+        # (docs/performance.md). The user's own setting wins.
         env.setdefault(PUBLICATION_MODE_ENV, 'ASYNCHRONOUS')
     if not same_venv:
         env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)

@@ -243,7 +243,8 @@ def _environment(options: RunOptions, domain_id: int, logs: Path, *,
     env = graph.child_env(os.environ, domain_id, logs / 'ros',
                           discovery_range=options.discovery_range,
                           static_peers=options.static_peers, asynchronous=realtime)
-    for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS'):
+    for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS',
+                graph.PROFILES_ENV):
         if key in env:
             os.environ[key] = env[key]
         else:
