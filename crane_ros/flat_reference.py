@@ -530,7 +530,6 @@ class FlatReferenceGenerator:
             self._comps[2].append(_Component(None, (0.0, 0.0, v * dur_psi / 3.0),
                                              (t, dur_psi)))
             t_move = max(t_move, t + dur_psi)
-        self._cache_t = None
         ends = self.targets
         comp = self._plan_psi(t_move, targets[2] - ends[2])
         if comp is not None:
@@ -541,16 +540,13 @@ class FlatReferenceGenerator:
         self._cache_t = None
 
     def _drum(self, t: float) -> list[float]:
-        """The drum plan's row of :meth:`_raw` (5 derivatives), from the drum's components
-        only: the planners sample it hundreds of times per plan (restart: 30 ms -> 3 ms)."""
+        """:meth:`_raw`'s drum row from the drum's components only (restart 30 -> 9 ms)."""
         assert self._base is not None
         row = [self._base[2], 0.0, 0.0, 0.0, 0.0]
-        for c in self._comps[2]:
-            di = c.dist[2]
-            if di != 0.0:
-                s = c.sample(t)
-                for k in range(5):
-                    row[k] += di * s[k]
+        for c in (c for c in self._comps[2] if c.dist[2] != 0.0):
+            s = c.sample(t)
+            for k in range(5):
+                row[k] += c.dist[2] * s[k]
         return row
 
     def _raw(self, t: float) -> list[list[float]]:
