@@ -158,21 +158,26 @@ def _child_running(launcher_pid: int, argv: list[str]) -> int:
     return found[0]
 
 
-def _wait_recording(out: Path, size: int, timeout: float, proc) -> Path:
-    """Wait until the run's bag file has ``size`` bytes; return the run directory."""
+def _wait_recording(out: Path, size: int, timeout: float, proc, topic: str | None = None
+                    ) -> Path:
+    """Wait until the run's bag file has ``size`` bytes (and ``topic`` recorded); return the
+    run directory."""
     def grown():
         files = list(out.glob('*/bag/*.mcap')) if out.exists() else []
-        return bool(files) and files[0].stat().st_size >= size
-    assert wait_for(grown, timeout, 0.1), 'the run did not start recording'
+        return (bool(files) and files[0].stat().st_size >= size
+                and (topic is None or topic in _recorded_topics(files[0])))
+    assert wait_for(grown, timeout, 0.2), \
+        f'the run did not start recording{f" {topic}" if topic else ""}'
     assert proc.poll() is None
     return next(d for d in out.iterdir() if d.is_dir())
 
 
 def _run_and_kill(tmp_path: Path, rosenv: dict, scenario: dict, process: str, *args: str,
-                  size: int = 150_000, timeout: float = 60.0):
+                  size: int = 150_000, timeout: float = 60.0, topic: str | None = None):
     """``crane-sil run`` the scenario, SIGKILL its ``process`` once the bag has ``size``
-    bytes, wait up to ``timeout`` s for the launcher to end (SIGINT after that, so the run
-    directory is complete for the asserts).
+    bytes (and holds ``topic``: under two busy loops the recorder had not yet matched the
+    tuner's lambda1 publisher when the bag reached 150 kB), wait up to ``timeout`` s for the
+    launcher to end (SIGINT after that, so the run directory is complete for the asserts).
 
     Returns ``(exit code or None if it had to be interrupted, launcher output, run
     directory, wall time of the kill [ns])``.
@@ -187,7 +192,7 @@ def _run_and_kill(tmp_path: Path, rosenv: dict, scenario: dict, process: str, *a
             _cli('run', str(sc), *args, '--no-analysis', '--progress', 'plain', '--out',
                  str(out)), env=rosenv, stdout=log, stderr=subprocess.STDOUT)
         try:
-            run_dir = _wait_recording(out, size, 120.0, proc)
+            run_dir = _wait_recording(out, size, 120.0, proc, topic)
             info = yaml.safe_load((run_dir / 'run_info.yaml').read_text())
             os.kill(_child_running(proc.pid, info['processes'][process]), signal.SIGKILL)
             kill_ns = time.time_ns()
@@ -302,13 +307,14 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
 @pytest.mark.parametrize('mode', ['realtime', 'lockstep'])
 def test_tuner_sigkill_controller_falls_back_to_nominal_and_loop_keeps_running(
         tmp_path, rosenv, mode):
-    duration = 3.0
+    duration = 4.0
     code, text, run_dir, kill_ns = _run_and_kill(
         tmp_path, rosenv, _scenario(
             name='afb', mode=mode, duration=duration,
             controller={'type': 'afbhsmc', 'gain_set': 'tuned', 'trajectory': 'scurve'}),
         'fuzzy_tuner', '--layout', 'plant,controller;fuzzy_tuner;recorder', '--keep-going',
-        timeout=60)   # lock-step at RTF 0.2 on a loaded CI machine took over 20 s
+        # lock-step at RTF 0.2 on a loaded CI machine took over 20 s
+        timeout=60, topic=names.TOPIC_LAMBDA1)
     assert code == 1, text   # --keep-going: the run goes on, the exit code says what died
     assert 'node died, run goes on: crane_fuzzy_tuner' in text, text
     assert 'SIGKILL' in text
