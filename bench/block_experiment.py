@@ -9,7 +9,9 @@ period in each phase, and how many of the wanted ticks the publisher made during
 Run with and without a Fast DDS profile to compare::
 
     python bench/block_experiment.py
-    FASTDDS_DEFAULT_PROFILES_FILE=config/fastdds.xml python bench/block_experiment.py
+    ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT \
+    FASTRTPS_DEFAULT_PROFILES_FILE=config/fastdds_localhost_udp.xml \
+    python bench/block_experiment.py
 """
 
 from __future__ import annotations

@@ -370,6 +370,21 @@ def test_child_env(tmp_path):
     assert own['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     with pytest.raises(ValueError, match='CRANE_DDS_TRANSPORT'):
         graph.child_env({**base, 'CRANE_DDS_TRANSPORT': 'tcp'}, 1, tmp_path)
+    # the launcher's own environment after a run holds the shipped profile: still UDP; and
+    # an shm run after it drops it; an empty profile variable is no profile
+    again = graph.child_env({**base, **{k: env[k] for k in ('FASTRTPS_DEFAULT_PROFILES_FILE',
+                                                          'ROS_AUTOMATIC_DISCOVERY_RANGE')}},
+                            1, tmp_path, asynchronous=True)
+    assert again['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    assert 'RMW_FASTRTPS_PUBLICATION_MODE' not in again
+    left = graph.child_env({**base, 'CRANE_DDS_TRANSPORT': 'shm',
+                            'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)}, 1, tmp_path)
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in left
+    empty = graph.child_env({**base, 'FASTRTPS_DEFAULT_PROFILES_FILE': ''}, 1, tmp_path)
+    assert empty['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(profile)
+    # rcl lets ROS_LOCALHOST_ONLY override the discovery range (and so rmw's transports)
+    assert 'ROS_LOCALHOST_ONLY' not in graph.child_env({**base, 'ROS_LOCALHOST_ONLY': '1'}, 1,
+                                                       tmp_path)
     other = graph.child_env(base, 3, tmp_path, same_venv=False, discovery_range='SUBNET',
                             static_peers='10.0.0.2')
     assert '_ROS_WHEELS_BOOTSTRAP_COMPLETE' not in other and 'LD_LIBRARY_PATH' not in other

@@ -83,14 +83,25 @@ def _probe(ns: str, env: dict[str, str], mode: str, arg: float, timeout: float =
 
 
 @pytest.mark.parametrize('graph_discovery, expect_visible', [
-    ('LOCALHOST', False),   # the default of every crane_ros graph
+    ('LOCALHOST', False),   # a node of the graph started by hand
+    ('launcher', False),    # what crane-sil gives its processes: UDP on 127.0.0.1 (profile)
     ('SUBNET', True),       # control: the same set-up without the confinement is visible
 ])
 def test_outside_node_sees_graph_only_when_opted_in(two_hosts, rosenv, procs, graph_discovery,
-                                                    expect_visible):
-    _plant(two_hosts['a'], _env(rosenv, graph_discovery), procs, 'plant', 'mode:=realtime')
+                                                    expect_visible, tmp_path):
+    if graph_discovery == 'launcher':
+        from crane_ros.launcher import graph
+        env = graph.child_env(rosenv, int(rosenv['ROS_DOMAIN_ID']), tmp_path)
+        assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT', env
+    else:
+        env = _env(rosenv, graph_discovery)
+    _plant(two_hosts['a'], env, procs, 'plant', 'mode:=realtime')
     got = _probe(two_hosts['b'], _env(rosenv, 'SUBNET'), 'count', 6.0)
     assert (got['count'] > 100) is expect_visible, got
+    if graph_discovery == 'launcher':
+        # a ROS tool on the graph's own host (LOCALHOST, rmw's transports) sees it
+        local = _probe(two_hosts['a'], _env(rosenv, 'LOCALHOST'), 'count', 6.0)
+        assert local['count'] > 100, local
 
 
 @pytest.mark.parametrize('multicast', [True, False])

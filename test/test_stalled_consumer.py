@@ -5,13 +5,10 @@ design), the default layout, recording: once the run is well under way one consu
 SIGSTOPped for 3 s, a foreign plain ``rclpy`` subscriber to joint_states, swing_states and
 effort_command (``ros2 topic echo`` suspended with Ctrl-Z) or the recorder. The plant's graph
 time, read from its own ``/diagnostics`` through the launcher's progress lines, must go on
-through the stop: no standstill of 2 s and some graph time gained. A writer blocked on the
-stopped reader would stand it still for the whole 3 s (each write waiting up to the 100 ms
-max_blocking_time caps it near 1 % of real time). The pace is not compared with the pace
-before the stop: on this loaded 2-core machine (load 10-16 from parallel jobs) the graph runs
-at 0.2-1.0 of real time without any stop and the pace of one 3 s window varies by 10x, and
-the stop did slow it in some runs (docs/reliability.md, known gap). Each run prints its
-figures (``pytest -s``).
+through the stop. A writer blocked on the stopped reader would stand it still for the whole
+3 s (each write waiting up to the 100 ms max_blocking_time caps it near 1 % of real time).
+Lock-step: no standstill of 2 s and some graph time gained (the pace there is the recorder's
+and the load's). Each run prints its figures (``pytest -s``).
 
 Real time since the plant steps from a thread of its own (issue 11): measured on this
 machine at load 5-6 with a foreign subscriber stopped, the longest gap between two states in

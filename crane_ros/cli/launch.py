@@ -158,6 +158,7 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
             raise ValueError(f"--{option.replace('_', '-')}: must be a positive number of "
                              f'seconds, got {value:g}')
     layout = graph.parse_layout(args.layout) if args.layout else None
+    graph.udp_profile(os.environ, args.network.upper(), args.static_peers)   # refused here
     tty = {'auto': None, 'bar': True, 'plain': False}[args.progress]
     return RunOptions(
         scenario=sc, scenario_file=scenario_file, out_dir=args.out, record=not args.no_record,

@@ -50,6 +50,7 @@ __all__ = [
     'prune_recorded_topics',
     'shipped_param_files',
     'state_subscriptions',
+    'udp_profile',
     'write_params',
 ]
 
@@ -276,7 +277,8 @@ def write_params(params: Mapping[str, Any], path: Path) -> Path:
 # ----------------------------------------------------------------------------- environment
 
 PUBLICATION_MODE_ENV = 'RMW_FASTRTPS_PUBLICATION_MODE'
-"""rmw_fastrtps's publication mode; real-time graph children default to ``ASYNCHRONOUS``."""
+"""rmw_fastrtps's publication mode; ``ASYNCHRONOUS`` for real-time children over shared
+memory only (:func:`child_env`)."""
 
 PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 """Fast DDS's default XML profile file (the name Fast DDS 2.14 of the Jazzy wheels reads)."""
@@ -288,45 +290,74 @@ UDP_PROFILE = 'fastdds_localhost_udp.xml'
 """The shipped Fast DDS profile of the graph's processes: UDPv4 on 127.0.0.1 only."""
 
 
+def udp_profile(base: Mapping[str, str], discovery_range: str = 'LOCALHOST',
+                static_peers: str | None = None) -> Path | None:
+    """The Fast DDS profile the graph's processes get, or None for rmw's own transports.
+
+    The shipped :data:`UDP_PROFILE` (UDPv4 on 127.0.0.1 only) for the ``LOCALHOST`` range
+    without static peers, unless ``CRANE_DDS_TRANSPORT=shm`` or the environment names a
+    profile file of its own (a non-empty ``FASTRTPS_DEFAULT_PROFILES_FILE`` other than this
+    one, which the launcher itself puts into its own environment).
+
+    Raises
+    ------
+    ValueError
+        If ``CRANE_DDS_TRANSPORT`` is neither ``udp`` nor ``shm``, or the profile is missing
+        from the config directory.
+    """
+    transport = base.get(TRANSPORT_ENV, 'udp').strip().lower() or 'udp'
+    if transport not in ('udp', 'shm'):
+        raise ValueError(f"{TRANSPORT_ENV}: must be 'udp' or 'shm', got {transport!r}")
+    if transport == 'shm' or discovery_range != 'LOCALHOST' or static_peers:
+        return None
+    try:
+        path = config_file(UDP_PROFILE)
+    except FileNotFoundError as exc:
+        raise ValueError(f'{exc}; set {TRANSPORT_ENV}=shm to run without it') from None
+    own = base.get(PROFILES_ENV, '').strip()
+    return None if own and own != str(path) else path
+
+
 def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
               discovery_range: str = 'LOCALHOST', static_peers: str | None = None,
               same_venv: bool = True, asynchronous: bool = False) -> dict[str, str]:
     """Environment of the graph's processes: own domain, discovery range, logs in the run.
 
     ``same_venv=False`` strips the rclpy-wheel bootstrap variables, which break a child
-    interpreter from another environment (PLATFORM.md).
+    interpreter from another environment (PLATFORM.md). ``ROS_LOCALHOST_ONLY`` is removed
+    (rcl lets it override the discovery range).
 
-    With the ``LOCALHOST`` range and no static peers the processes talk UDPv4 over the
-    loopback interface only (the shipped :data:`UDP_PROFILE`, discovery range
-    ``SYSTEM_DEFAULT`` so that rmw_fastrtps keeps the profile's transports): a listener
-    process stopped inside its shared-memory port's lock would block every writer to that
-    port (issue 11, decision 3). Not when the environment names its own profile file or sets
-    ``CRANE_DDS_TRANSPORT=shm``; then ``asynchronous`` (real time) sets Fast DDS's
-    asynchronous publication mode unless the environment sets one, so that such a block
-    falls on Fast DDS's sender thread instead of the plant's step. Over UDP a write never
-    waits for a reader, and synchronous publication (rmw's default) is kept: in the SIL layout
-    it cut late commands from 13 % to 3 % (docs/performance.md, 2026-12-19 late).
+    With :func:`udp_profile` (the ``LOCALHOST`` range, no static peers) the processes talk
+    UDPv4 over the loopback interface only, with the discovery range ``SYSTEM_DEFAULT`` so
+    that rmw_fastrtps keeps the profile's transports (for ``LOCALHOST`` it sets shared memory
+    + UDP itself): a listener process stopped inside its shared-memory port's lock would
+    block every writer to that port (issue 11, decision 3). Over UDP a write never waits for
+    a reader, and synchronous publication (rmw's default) is kept: in the SIL layout it cut
+    late commands from 13 % to 3 % (docs/performance.md, 2026-12-19 late). Without the
+    profile (``CRANE_DDS_TRANSPORT=shm``, a profile of the user's own) ``asynchronous`` (real
+    time) sets Fast DDS's asynchronous publication mode unless the environment sets one, so
+    that such a block falls on Fast DDS's sender thread instead of the plant's step.
 
     Raises
     ------
     ValueError
-        If ``CRANE_DDS_TRANSPORT`` is neither ``udp`` nor ``shm``.
+        See :func:`udp_profile`.
     """
-    transport = base.get(TRANSPORT_ENV, 'udp').strip().lower() or 'udp'
-    if transport not in ('udp', 'shm'):
-        raise ValueError(f"{TRANSPORT_ENV}: must be 'udp' or 'shm', got {transport!r}")
+    profile = udp_profile(base, discovery_range, static_peers)
     env = dict(base)
+    env.pop('ROS_LOCALHOST_ONLY', None)
     env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range
     if static_peers:
         env['ROS_STATIC_PEERS'] = static_peers
     else:
         env.pop('ROS_STATIC_PEERS', None)
-    udp = (discovery_range == 'LOCALHOST' and not static_peers and transport == 'udp'
-           and PROFILES_ENV not in base)
-    if udp:
+    udp = profile is not None
+    if profile is not None:
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
-        env[PROFILES_ENV] = str(config_file(UDP_PROFILE))
+        env[PROFILES_ENV] = str(profile)
+    elif Path(env.get(PROFILES_ENV, '')).name == UDP_PROFILE:
+        del env[PROFILES_ENV]   # an earlier run's, left in the launcher's own environment
     env['ROS_LOG_DIR'] = str(ros_log_dir)
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)

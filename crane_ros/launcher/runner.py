@@ -153,10 +153,12 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
         ctl = sc.controller
         say(f'crane-sil: {sc.name} ({sc.mode}, {ctl.controller_type}/{ctl.gain_set}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
-        say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} '
-            f'ROS_AUTOMATIC_DISCOVERY_RANGE={options.discovery_range}; processes: '
-            + '; '.join(s.label for s in specs))
         env = _environment(options, lock.domain_id, logs, realtime=sc.mode == 'realtime')
+        transport = ('UDP on 127.0.0.1' if graph.PROFILES_ENV in env
+                     and env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+                     else f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
+        say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} network {options.discovery_range.lower()}'
+            f' ({transport}); processes: ' + '; '.join(s.label for s in specs))
         if options.write_state_file:
             state_path = write_state({
                 'domain_id': lock.domain_id, 'pid': os.getpid(), 'run_dir': str(run_dir),
@@ -238,13 +240,12 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
 def _environment(options: RunOptions, domain_id: int, logs: Path, *,
                  realtime: bool) -> dict[str, str]:
     """The children's environment; the monitor (this process) joins the same domain with the
-    same discovery settings. Real time: asynchronous publication (a stopped subscriber
-    process cannot block the plant's write, :func:`graph.child_env`)."""
+    same discovery settings and transports (:func:`graph.child_env`)."""
     env = graph.child_env(os.environ, domain_id, logs / 'ros',
                           discovery_range=options.discovery_range,
                           static_peers=options.static_peers, asynchronous=realtime)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS',
-                graph.PROFILES_ENV):
+                'ROS_LOCALHOST_ONLY', graph.PROFILES_ENV):
         if key in env:
             os.environ[key] = env[key]
         else:
