@@ -25,6 +25,7 @@ __all__ = [
     'SKIP_S',
     'ProcSampler',
     'bag_stats',
+    'bare_wake',
     'busy_core',
     'launcher_children',
     'machine_load',
@@ -147,6 +148,41 @@ class ProcSampler:
 def machine_load() -> tuple[float, float, float]:
     """The 1, 5 and 15 min load averages."""
     return os.getloadavg()
+
+
+def bare_wake(seconds: float = 5.0, work_s: float = 3e-4) -> dict[str, float]:
+    """Wake-up lateness of a bare Python thread sleeping to 1 ms absolute deadlines.
+
+    No ROS: the plant step thread's own sleep (``crane_ros.nodes.sched.sleep_until``, timer
+    slack 1 us) with ``work_s`` of busy work per period. Beside the graph's period it tells
+    the machine's timer tail (a VM's idle vCPU wakes late in some hours) from the graph's.
+
+    Returns
+    -------
+    dict
+        ``p50_ms``, ``p99_ms``, ``max_ms`` of (wake time - deadline).
+    """
+    from crane_ros.nodes.sched import set_timer_slack, sleep_until
+
+    late: list[float] = []
+
+    def run() -> None:
+        set_timer_slack(1000)
+        t0 = time.monotonic() + 0.01
+        for k in range(int(seconds * 1000)):
+            deadline = t0 + k * 1e-3
+            sleep_until(deadline)
+            late.append(time.monotonic() - deadline)
+            end = time.monotonic() + work_s
+            while time.monotonic() < end:
+                pass
+
+    thread = threading.Thread(target=run, name='bare_wake')
+    thread.start()
+    thread.join()
+    arr = np.asarray(late) * 1e3
+    return {'p50_ms': float(np.percentile(arr, 50)), 'p99_ms': float(np.percentile(arr, 99)),
+            'max_ms': float(arr.max())}
 
 
 # ----------------------------------------------------------------------------- bags

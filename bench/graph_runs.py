@@ -15,6 +15,7 @@ from typing import Any
 from echo_graph import DEFAULT_LAYOUT, run_echo
 from graph_measure import (
     bag_stats,
+    bare_wake,
     busy_core,
     launcher_children,
     machine_load,
@@ -136,6 +137,7 @@ def _condition(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     res['full'] = run_graph('lockstep', args.lockstep_seconds, tmp / 'ls', args.scenario)
     res['ratio'] = {'pct': 100.0 * res['full']['rate_hz'] / res['pure']['rate']}
     res['echo'] = run_echo(min(args.lockstep_seconds, 10.0), tmp / 'echo', DEFAULT_LAYOUT)
+    res['wake'] = bare_wake(5.0)    # the machine's timer tail, just before the real-time run
     res['rt'] = run_graph('realtime', args.realtime_seconds, tmp / 'rt', args.scenario)
     res['sil'] = run_graph('realtime', args.realtime_seconds, tmp / 'sil', args.scenario,
                            layout=SIL_LAYOUT)

@@ -242,6 +242,8 @@ _TARGETS: tuple[tuple[str, str, Callable[[dict[str, Any]], float], str, float | 
      '.0f', None, None, True),
     ('(beside) echo graph, no maths [steps/s]', 'echo', lambda s: s['rate_hz'], '.0f', None,
      None, True),
+    ('(beside) bare thread, 1 ms deadlines, no ROS: wake p99 [ms]', 'wake',
+     lambda s: s['p99_ms'], '.3f', None, None, False),
 )
 
 
@@ -249,7 +251,8 @@ def target_table(res: dict[str, dict[str, Any]], seconds: float) -> str:
     """The issue's target table: one row per figure, the quiet and the busy-core column.
 
     ``res[condition][key]`` holds the bag statistics of a run (``rt``, ``sil``, ``full``,
-    ``echo``), ``pure`` ({'rate': steps/s}) and ``ratio`` ({'pct': full / pure [%]});
+    ``echo``), ``pure`` ({'rate': steps/s}), ``ratio`` ({'pct': full / pure [%]}) and
+    ``wake`` (:func:`graph_measure.bare_wake`);
     conditions ``quiet`` and ``busy`` (one ``while True`` process beside the graph).
     """
     rows = []

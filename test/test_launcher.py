@@ -894,3 +894,37 @@ def test_shipped_scenarios_pass_the_pre_start_checks(name):
           else parse_scenario(UP_SCENARIO))
     params = graph.build_params(sc, min_subscribers=0)
     assert set(params) >= {'crane_plant', 'crane_controller', 'crane_disturbance'}
+
+
+@pytest.mark.integration
+@needs_nodes
+def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, freeenv):
+    """``CRANE_CPU_DMA_LATENCY=0``: the launcher holds the PM QoS request for the real-time
+    run (root) or says why not; the machine's value is back afterwards."""
+    import struct
+    dev = Path('/dev/cpu_dma_latency')
+
+    def current() -> int | None:
+        try:
+            return struct.unpack('i', dev.read_bytes()[:4])[0]
+        except OSError:
+            return None
+
+    before = current()
+    env = {**freeenv, 'CRANE_CPU_DMA_LATENCY': '0'}
+    out = subprocess.run(_cli('run', 'paper_5_1_step', '--mode', 'realtime', '--duration', '1',
+                              '--no-analysis', '--progress', 'plain', '--out',
+                              str(tmp_path / 'runs')),
+                         env=env, capture_output=True, text=True, timeout=120)
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text
+    writable = os.access(dev, os.W_OK)
+    assert ('CPU wake-up latency request of 0 us held' if writable else
+            'CRANE_CPU_DMA_LATENCY=0 not applied') in text, text
+    assert current() == before   # released with the run
+    lock = subprocess.run(_cli('run', 'paper_5_1_step', '--mode', 'lockstep', '--duration',
+                               '0.2', '--no-analysis', '--no-record', '--progress', 'plain',
+                               '--out', str(tmp_path / 'ls')),
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert lock.returncode == 0 and 'wake-up latency' not in lock.stdout + lock.stderr, \
+        lock.stdout + lock.stderr   # lock-step: not asked

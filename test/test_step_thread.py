@@ -75,3 +75,40 @@ def test_a_guarded_callback_waits_while_the_step_holds_the_lock():
     assert entered.wait(5.0)
     t.join(5.0)
     assert node.seen == [('sub0', True)]
+
+
+def test_cpu_latency_request_is_written_in_the_kernels_format_and_held_while_open(tmp_path):
+    """The PM QoS request: one native int [us] written once, the file open for the block."""
+    import os
+    import struct
+
+    from crane_ros.nodes.sched import hold_cpu_dma_latency
+    dev = tmp_path / 'cpu_dma_latency'
+    dev.write_bytes(b'')
+    before = len(os.listdir('/proc/self/fd'))
+    with hold_cpu_dma_latency('0', str(dev)) as held:
+        assert '0 us held' in held
+        assert len(os.listdir('/proc/self/fd')) == before + 1   # the request holds while open
+        assert dev.read_bytes() == struct.pack('i', 0)
+    assert len(os.listdir('/proc/self/fd')) == before          # released with the block
+    with hold_cpu_dma_latency(25, str(dev)) as held:
+        assert dev.read_bytes() == struct.pack('i', 25)
+
+
+@pytest.mark.parametrize('value, says', [
+    (None, ''), ('', ''), ('  ', ''),                       # not asked: nothing done
+    ('-1', 'ignored'), ('fast', 'ignored'), ('1.5', 'ignored'),
+])
+def test_cpu_latency_request_refuses_bad_values_without_raising(tmp_path, value, says):
+    dev = tmp_path / 'cpu_dma_latency'
+    dev.write_bytes(b'')
+    from crane_ros.nodes.sched import hold_cpu_dma_latency
+    with hold_cpu_dma_latency(value, str(dev)) as held:
+        assert (says in held) if says else held == ''
+    assert dev.read_bytes() == b''
+
+
+def test_cpu_latency_request_without_permission_is_reported_not_raised(tmp_path):
+    from crane_ros.nodes.sched import hold_cpu_dma_latency
+    with hold_cpu_dma_latency('0', str(tmp_path / 'missing' / 'cpu_dma_latency')) as held:
+        assert 'not applied' in held

@@ -65,6 +65,7 @@ from crane_ros.launcher.rundir import (
     write_state,
 )
 from crane_ros.launcher.supervise import Expectations, Signals, Supervisor
+from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
@@ -166,17 +167,24 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
                 'discovery_range': options.discovery_range,
                 'started_utc': info['started_utc']})
         manager = ProcessManager(env, logs, cwd=run_dir)
-        try:
-            # Start order: recorder first, so it is subscribed early; the plant waits anyway.
-            for spec in sorted(specs, key=lambda s: -s.stop_order):
-                manager.start(spec)
-            result.pids = manager.pids
-            expect = _expectations(wanted, params, layout)
-            Supervisor(options, sc, manager, sigs, result, stream, expect).run()
-        finally:
-            # No-op after a normal end (the supervisor stopped the graph); after an error: stop.
-            result.exits.extend(manager.stop(options.stop_timeout, freeze=options.freeze_time))
-            report_stop(result.exits, result, say)
+        latency = hold_cpu_dma_latency(os.environ.get(CPU_DMA_LATENCY_ENV)
+                                       if sc.mode == 'realtime' else None)
+        with latency as held:
+            if held:
+                say(f'crane-sil: {held}')
+            try:
+                # Start order: recorder first, so it is subscribed early; the plant waits.
+                for spec in sorted(specs, key=lambda s: -s.stop_order):
+                    manager.start(spec)
+                result.pids = manager.pids
+                expect = _expectations(wanted, params, layout)
+                Supervisor(options, sc, manager, sigs, result, stream, expect).run()
+            finally:
+                # No-op after a normal end (the supervisor stopped the graph); after an
+                # error: stop.
+                result.exits.extend(manager.stop(options.stop_timeout,
+                                                 freeze=options.freeze_time))
+                report_stop(result.exits, result, say)
         _count_states(result, logs, bag, say)
     finally:
         remove_state(state_path)

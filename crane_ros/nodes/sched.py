@@ -1,20 +1,72 @@
-"""Opt-in ``SCHED_FIFO`` for node processes (``CRANE_SCHED_PRIORITY``); absolute-deadline sleep."""
+"""Opt-in ``SCHED_FIFO`` for node processes (``CRANE_SCHED_PRIORITY``), opt-in CPU wake-up
+latency request (``CRANE_CPU_DMA_LATENCY``); absolute-deadline sleep."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+import contextlib
 import ctypes
 import ctypes.util
 import logging
 import math
 import os
+import struct
 import sys
 import time
 from typing import Any
 
-__all__ = ['SCHED_PRIORITY_ENV', 'apply_sched_priority', 'set_timer_slack', 'sleep_until']
+__all__ = ['CPU_DMA_LATENCY_ENV', 'SCHED_PRIORITY_ENV', 'apply_sched_priority',
+           'hold_cpu_dma_latency', 'set_timer_slack', 'sleep_until']
 
 SCHED_PRIORITY_ENV = 'CRANE_SCHED_PRIORITY'
 """Environment variable: SCHED_FIFO priority (1-99) of every crane_ros node process."""
+
+CPU_DMA_LATENCY_ENV = 'CRANE_CPU_DMA_LATENCY'
+"""Environment variable: CPU wake-up latency [us] the launcher requests during a real-time run
+(e.g. ``0``); unset or empty: none."""
+
+CPU_DMA_LATENCY_PATH = '/dev/cpu_dma_latency'
+"""The kernel's PM QoS file: a request holds while the file stays open."""
+
+
+@contextlib.contextmanager
+def hold_cpu_dma_latency(value: str | int | None, path: str = CPU_DMA_LATENCY_PATH
+                         ) -> Iterator[str]:
+    """Hold a PM QoS CPU wake-up latency request of ``value`` us while the block runs.
+
+    What ``cyclictest`` does by default: with a request of a few us the idle CPUs poll instead
+    of halting, so a timer wakes a sleeping thread at once. On this project's VM (cpuidle
+    ``haltpoll``, ``guest_halt_poll_ns`` 0) a bare thread sleeping to 1 ms deadlines woke p99
+    0.70-1.19 ms late without it and 0.09 ms with 0 us (docs/performance.md). The cost: idle
+    CPUs spin (power, a VM host's CPU). Needs write access to ``path`` (root).
+
+    Yields
+    ------
+    str
+        What was done, for the launcher's log: the request held, nothing asked, or why it
+        was refused (a bad value, no permission: never raised).
+    """
+    text = '' if value is None else str(value).strip()
+    if not text:
+        yield ''
+        return
+    try:
+        us = int(text)
+        if us < 0:
+            raise ValueError
+    except ValueError:
+        yield f'{CPU_DMA_LATENCY_ENV}={text!r} ignored: must be an integer >= 0 [us]'
+        return
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        yield f'{CPU_DMA_LATENCY_ENV}={us} not applied: {path}: {exc.strerror}'
+        return
+    try:
+        os.write(fd, struct.pack('i', us))
+        yield f'CPU wake-up latency request of {us} us held ({path}) for the run'
+    finally:
+        os.close(fd)
 
 
 def apply_sched_priority(value: str | int) -> int:
