@@ -550,19 +550,19 @@ class FlatReferenceGenerator:
         return row
 
     def _raw(self, t: float) -> list[list[float]]:
-        """Payload/drum plans per axis: 5 derivatives each."""
+        """Payload/drum plans per axis, 5 derivatives each (x, y; the drum's row: _drum)."""
         assert self._base is not None
-        out = [[self._base[i], 0.0, 0.0, 0.0, 0.0] for i in range(3)]
-        for comps in self._comps:
+        out = [[self._base[i], 0.0, 0.0, 0.0, 0.0] for i in range(2)]
+        for comps in self._comps[:2]:
             for c in comps:
                 s = c.sample(t)
-                for i in range(3):
+                for i in range(2):
                     di = c.dist[i]
                     if di != 0.0:
                         row = out[i]
                         for k in range(5):
                             row[k] += di * s[k]
-        return out
+        return [*out, self._drum(t)]
 
     def _eval(self, t: float) -> tuple[list[float], list[float], list[float], list[float],
                                        list[float], list[float]]:
