@@ -121,10 +121,9 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
             pid = _pid_of(f'crane_recorder --ros-args --params-file {tmp_path}')
             assert pid is not None, 'no recorder process found'
         t_stop = time.monotonic()
-        stop = STOP
         os.kill(pid, signal.SIGSTOP)
         try:
-            time.sleep(stop)
+            time.sleep(STOP)
         finally:
             os.kill(pid, signal.SIGCONT)
         t_cont = time.monotonic()
@@ -136,11 +135,11 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
                 p.wait(10)
     text = ''.join(progress.lines) + (out_rest or '')
     assert launcher.returncode == 0, text[-3000:]
-    before = progress.graph(t_stop) - progress.graph(t_stop - stop)
+    before = progress.graph(t_stop) - progress.graph(t_stop - STOP)
     during = progress.graph(t_cont) - progress.graph(t_stop)
     still = progress.longest_standstill(t_stop, t_cont)
-    report = (f'{mode}: {victim} stopped {stop:g} s: plant graph time {during:.2f} s during '
-              f'the stop, {before:.2f} s in the {stop:g} s before it, longest standstill '
+    report = (f'{mode}: {victim} stopped {STOP:g} s: plant graph time {during:.2f} s during '
+              f'the stop, {before:.2f} s in the {STOP:g} s before it, longest standstill '
               f'{still:.2f} s')
     print(report)
     assert before > 0.0, f'the graph did not run before the stop: {report}'

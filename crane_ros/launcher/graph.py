@@ -352,7 +352,6 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
         env['ROS_STATIC_PEERS'] = static_peers
     else:
         env.pop('ROS_STATIC_PEERS', None)
-    udp = profile is not None
     if profile is not None:
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SYSTEM_DEFAULT'
         env[PROFILES_ENV] = str(profile)
@@ -362,7 +361,7 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
-    if asynchronous and not udp:
+    if asynchronous and profile is None:
         # Issue 11, decision 3 with shared memory: writes are sent by Fast DDS's own thread,
         # so a subscriber stopped inside its port's lock blocks that thread, not the plant's
         # step; not in lock-step, where it halves the speed of a graph over several processes

@@ -63,7 +63,11 @@ def hold_cpu_dma_latency(value: str | int | None, path: str = CPU_DMA_LATENCY_PA
         yield f'{CPU_DMA_LATENCY_ENV}={us} not applied: {path}: {exc.strerror}'
         return
     try:
-        os.write(fd, struct.pack('i', us))
+        try:
+            os.write(fd, struct.pack('i', us))
+        except OSError as exc:   # e.g. a value the kernel refuses
+            yield f'{CPU_DMA_LATENCY_ENV}={us} not applied: {path}: {exc.strerror}'
+            return
         yield f'CPU wake-up latency request of {us} us held ({path}) for the run'
     finally:
         os.close(fd)
