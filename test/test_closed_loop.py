@@ -135,10 +135,15 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
 
 @pytest.mark.parametrize('trajectory, outage', [
     ('scurve', (1.0, 2.0)), ('scurve', (2.6, 3.4)), ('scurve', (4.0, 4.8)),
-    ('flat', (1.0, 2.0)), ('flat', (2.6, 3.4)), ('flat', (4.0, 4.8)), ('flat', (6.0, 6.5))])
+    ('flat', (1.0, 2.0)), ('flat', (2.6, 3.4)), ('flat', (4.0, 4.8)), ('flat', (6.0, 6.5)),
+    ('flat', (6.0, 7.0))])
 def test_controller_outage_is_followed_by_a_bumpless_restart(trajectory, outage):
     """A 0.8-1 s controller outage mid-travel (seen in real time on a starved 2-core machine:
-    the first command after it asked 3e5 N and ended the run as ``diverged``)."""
+    the first command after it asked 3e5 N and ended the run as ``diverged``). Not for the
+    s-curve at (6.0, 7.0): its restart plans the trolley from its own speed while the load
+    coasting through the hold swings, the swing grows beyond what the trolley's force holds
+    and the demand ends the run as ``diverged`` 1.09 s after the restart (docs/controller.md,
+    known limit; the flat plan starts on the measured swing)."""
     res = _run_with_outage(0.1, outage, trajectory=trajectory)
     assert res['fault'] is None and res['resyncs'] == 1
     u_max = np.array([10e3, 15e3, 30e3])
