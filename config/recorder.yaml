@@ -21,3 +21,5 @@ crane_recorder:
       - /crane/target
       - /crane/scene
     run_info_file: ''       # YAML with scenario, parameters, version to embed ('' = version only)
+    expected_publishers: [] # 'topic=N': take no state (no plant starts) before topic matched N publishers (crane-sil sets it)
+    match_timeout: 10.0     # [s wall] expected_publishers: then record anyway, naming what did not match

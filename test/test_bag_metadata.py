@@ -111,10 +111,25 @@ def test_recorder_yaml_equals_dataclass_defaults():
     ({'topics': ()}, 'topics'),
     ({'topics': ('/crane/nope',)}, 'topics'),
     ({'topics': ('/clock', '/clock')}, 'topics'),
+    ({'expected_publishers': ('/crane/lambda1',)}, 'expected_publishers'),
+    ({'expected_publishers': ('/crane/lambda1=0',)}, 'expected_publishers'),
+    ({'expected_publishers': ('/crane/lambda1=x',)}, 'expected_publishers'),
+    ({'expected_publishers': ('/crane/nope=1',)}, 'expected_publishers'),
+    ({'expected_publishers': ('/crane/joint_states=1',)}, 'expected_publishers'),
+    ({'expected_publishers': ('/crane/fault=1', '/crane/fault=2')}, 'expected_publishers'),
+    ({'topics': ('/crane/joint_states',), 'expected_publishers': ('/crane/lambda1=1',)},
+     'expected_publishers'),
+    ({'match_timeout': 0.0}, 'match_timeout'),
 ])
 def test_recorder_params_validation(kw, match):
     with pytest.raises(ParameterError, match=match):
         RecorderParams(**kw)
+
+
+def test_expected_publishers_are_counts_per_topic():
+    p = RecorderParams(expected_publishers=('/crane/fault=2', '/crane/lambda1=1'))
+    assert p.publisher_counts() == {'/crane/fault': 2, '/crane/lambda1': 1}
+    assert RecorderParams().publisher_counts() == {}
 
 
 def test_run_info_file(tmp_path):

@@ -394,3 +394,29 @@ def test_kernel_codec_and_bus_do_not_import_rclpy():
     code = ('import sys, crane_ros.kernel, crane_ros.cdr, crane_ros.simulate, '
             'crane_ros.nodes.local; sys.exit(1 if "rclpy" in sys.modules else 0)')
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
+
+
+@pytest.mark.parametrize('layout, mode, expected', [
+    # all composed: only the faults come over DDS (plant and controller in the same process)
+    ('plant,controller,fuzzy_tuner,disturbance,recorder,scene', 'realtime',
+     ['/crane/fault=2']),
+    # the SIL layout: the controller's topics come from the other process
+    ('plant,recorder;controller;scene', 'realtime',
+     ['/crane/effort_command=1', '/crane/reference=1', '/crane/controller/surfaces=1',
+      '/crane/fault=2', '/crane/scene=1']),
+    # every node alone, lock-step: /clock too; no scene, no disturbance node in the layout
+    ('plant;controller;fuzzy_tuner;recorder', 'lockstep',
+     ['/crane/swing_states=1', '/crane/payload=1', '/crane/effort_command=1',
+      '/crane/reference=1', '/crane/lambda1=1', '/crane/controller/surfaces=1',
+      '/crane/fault=2', '/clock=1']),
+    ('plant,controller', 'realtime', []),                     # nothing records
+])
+def test_the_recorder_expects_the_dds_publishers_of_its_layout(layout, mode, expected):
+    """The recorder's ``expected_publishers`` (it takes no state before they matched): the
+    recorded topics it takes over DDS, never the held-back states, the latched setpoint and
+    target, or what a composed publisher hands it locally."""
+    from crane_ros.launcher import graph
+    from crane_ros.names import ALL_TOPICS
+    params = {'crane_recorder': {'ros__parameters': {'topics': list(ALL_TOPICS)}},
+              'crane_plant': {'ros__parameters': {'mode': mode}}}
+    assert graph.recorder_publishers(graph.parse_layout(layout), params) == expected

@@ -209,3 +209,71 @@ def test_stalled_recorder_loses_nothing_with_deep_publisher_history(procs, rosen
         sent = pickle.load(f)
     for topic in topics:
         assert [m.data for m in read_raw(bag, [topic])] == [wire(d) for d in sent[topic]]
+
+
+_MATCH_PROBE = r"""
+import json, os, sys, time
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from crane_ros.cdr import vector3_stamped
+
+rclpy.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
+node = rclpy.create_node('match_probe')
+states, lam = '/crane/joint_states', '/crane/lambda1'
+publish = sys.argv[1] == 'publish'
+
+def until(pred, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return False
+
+out = {'lambda1_sub_seen': until(lambda: node.count_subscribers(lam) == 1, 30)}
+t0 = time.monotonic()
+# the state subscription stays back while nothing publishes lambda1 (1.5 s)
+out['states_early'] = until(lambda: node.count_subscribers(states) > 0, 1.5)
+if publish:
+    pub = node.create_publisher(Vector3Stamped, lam, 10)
+out['states_seen'] = until(lambda: node.count_subscribers(states) > 0, 30)
+out['after_s'] = time.monotonic() - t0
+if publish:
+    # at once: the recorder matched this publisher before it subscribed to the states
+    pub.publish(vector3_stamped(123_000_000, (1.0, 2.0, 3.0)))
+    time.sleep(1.0)
+print(json.dumps(out), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.parametrize('publish', [True, False])
+def test_the_state_subscription_waits_for_the_expected_publishers(procs, rosenv, tmp_path,
+                                                                  publish):
+    """``expected_publishers``: the recorder subscribes to the joint states (which lets a
+    plant start) only once its lambda1 subscription matched a publisher: a message that
+    publisher writes the moment the state subscription appears is in the bag. With no
+    publisher, it subscribes after ``match_timeout`` and names what did not match."""
+    import json
+    import subprocess
+    bag = tmp_path / 'bag'
+    rec = procs.start(recorder_cmd(
+        bag, "topics:=['/crane/joint_states','/crane/lambda1']",
+        "expected_publishers:=['/crane/lambda1=1']",
+        f'match_timeout:={30.0 if publish else 4.0}'), rosenv, 'recorder')
+    res = subprocess.run([sys.executable, '-c', _MATCH_PROBE,
+                          'publish' if publish else 'none'],
+                         env=rosenv, capture_output=True, text=True, timeout=90)
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out['lambda1_sub_seen'] and out['states_seen'], (out, rec.output())
+    rec.signal(signal.SIGINT)
+    assert rec.wait(30) == 0, rec.output()
+    if publish:
+        assert not out['states_early'], ('the state subscription did not wait', rec.output())
+        assert 'expected publishers of the other topics matched' in rec.output()
+        got = _by_topic_mcap(next(bag.glob('*.mcap'))).get('/crane/lambda1', [])
+        assert [m[3] for m in got] == [123_000_000], got
+    else:
+        assert '/crane/lambda1 (0 of 1)' in rec.output(), rec.output()

@@ -112,6 +112,14 @@ class RecorderParams:
         'doc': 'take the arrived messages this often [s wall]'})
     run_info_file: str = dataclasses.field(default='', metadata={
         'doc': "YAML file with scenario, parameters and version to embed ('' = version only)"})
+    expected_publishers: tuple[str, ...] = dataclasses.field(default=(), metadata={
+        'doc': "'topic=N' entries: take no state (and so let no plant start) before the "
+               "subscription of each topic matched N publishers (crane-sil sets them from "
+               'its layout; a volatile subscription that matches late misses what was '
+               'published before)'})
+    match_timeout: float = dataclasses.field(default=10.0, metadata={
+        'doc': 'expected_publishers: after this long, record anyway and name what did not '
+               'match [s wall]'})
 
     def __post_init__(self) -> None:
         require_in('compression', self.compression, sorted(COMPRESSIONS))
@@ -132,6 +140,33 @@ class RecorderParams:
                                  f'(known: {list(names.TOPIC_TYPES)})')
         if len(set(self.topics)) != len(self.topics):
             raise ParameterError("parameter 'topics' lists a topic twice")
+        self.publisher_counts()   # validates expected_publishers
+        require_positive('match_timeout', self.match_timeout)
+
+    def publisher_counts(self) -> dict[str, int]:
+        """``expected_publishers`` as ``{topic: N}``.
+
+        Raises
+        ------
+        ParameterError
+            For an entry that is not ``topic=N`` with a recorded topic other than the joint
+            states (their subscription is the one held back) and an integer N >= 1.
+        """
+        out: dict[str, int] = {}
+        for entry in self.expected_publishers:
+            topic, sep, count = str(entry).rpartition('=')
+            try:
+                n = int(count) if sep else 0
+            except ValueError:
+                n = 0
+            if n < 1 or topic not in self.topics or topic == names.TOPIC_JOINT_STATES \
+                    or topic in out:
+                raise ParameterError(
+                    "parameter 'expected_publishers': each entry must be 'topic=N' with a "
+                    f'recorded topic other than {names.TOPIC_JOINT_STATES}, once, and N >= 1;'
+                    f' got {entry!r}')
+            out[topic] = n
+        return out
 
 
 def default_bag_path(now: datetime.datetime | None = None) -> str:

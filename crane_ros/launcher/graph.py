@@ -173,6 +173,38 @@ def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[st
         rec['topics'] = [t for t in topics if t != TOPIC_SCENE]
 
 
+def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
+    """The recorder's ``expected_publishers`` for ``layout``: ``'topic=N'`` per recorded
+    topic it takes over DDS, N its publishers among the layout's nodes.
+
+    Left out: the joint states (the subscription held back until the others matched), the
+    latched topics (a late match still gets their last message), topics a composed
+    publisher hands the recorder locally, and ``/clock`` in real time (no publisher).
+    """
+    from crane_ros.names import ALL_TOPICS, LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_FAULT
+    from crane_ros.nodes.local import local_subscriptions as group_local
+    from crane_ros.nodes.local import PUBLISHED_BY
+
+    group = next((g for g in layout if 'recorder' in g), None)
+    if group is None:
+        return []
+    rec = params.get('crane_recorder', {}).get('ros__parameters', {})
+    topics = list(rec.get('topics') or ALL_TOPICS)
+    lockstep = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode') == 'lockstep'
+    local_here = set(group_local(group, topics))
+    nodes = [k for g in layout for k in g]
+    out = []
+    for topic in topics:
+        if (topic == TOPIC_JOINT_STATES or topic in LATCHED_TOPICS or topic in local_here
+                or (topic == TOPIC_CLOCK and not lockstep)):
+            continue
+        pubs = ('plant', 'controller') if topic == TOPIC_FAULT else (PUBLISHED_BY.get(topic),)
+        n = sum(1 for k in nodes if k in pubs)
+        if n:
+            out.append(f'{topic}={n}')
+    return out
+
+
 def executable(name: str) -> list[str]:
     """Command that runs the console script ``name`` of this installation.
 

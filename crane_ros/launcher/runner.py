@@ -224,6 +224,9 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
                                 run_info_file=run_dir / 'run_info.yaml',
                                 stop_at_end=not options.open_ended)
     graph.prune_recorded_topics(params, wanted)
+    if 'recorder' in wanted and 'crane_recorder' in params:
+        params['crane_recorder']['ros__parameters']['expected_publishers'] = \
+            graph.recorder_publishers(layout, params)
     params_file = graph.write_params(params, run_dir / 'params.yaml')
     specs = graph.process_specs(layout, params_file)
     info = {

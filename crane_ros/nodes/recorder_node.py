@@ -14,6 +14,14 @@ it, so nothing is lost there; also whenever it has caught up, so the launcher's 
 last state is in the bag), and on close it reports states missing from the bag (real
 time: lost when the recorder lagged by more than the publishers' history).
 
+Start: with ``expected_publishers`` (``'topic=N'``, set by crane-sil from its layout) the
+recorder subscribes to ``/crane/joint_states`` only once each listed subscription matched N
+publishers, or after ``match_timeout`` naming what did not match. The plant starts once every
+taker of its states subscribed, so in a layout of several processes nothing a publisher
+writes from the first state on is lost to a subscription that matched it late (a volatile
+reader gets nothing from before its match; seen with two busy loops: the first 0.1-0.9 s of
+commands and lambda1 missing from the bag).
+
 Polled: the subscriptions belong to a second node (``crane_recorder_poll``) that no executor
 spins; a ``poll_interval`` timer drains them with ``take_message`` (about 3 us a message,
 where an executor dispatch cost about 25 us, the recorder's largest cost at 8-10 k messages/s,
@@ -146,6 +154,11 @@ class RecorderNode(Node):
         _drop_clock_subscription(self._poll)   # never spun: it would only fill a queue
         self.bus = bus = local.current()
         self.local_topics: list[str] = []
+        # The plant starts once every taker of its states subscribed (min_subscribers): the
+        # state subscription waits until the other subscriptions matched their publishers.
+        self._expected = p.publisher_counts()
+        self._held_back: str | None = None
+        self._match_deadline = time.monotonic() + p.match_timeout
         for topic in p.topics:
             msgtype = names.TOPIC_TYPES[topic]
             try:
@@ -156,14 +169,10 @@ class RecorderNode(Node):
                     f'not recording {topic}: its message type {msgtype} is not installed')
                 continue
             self.writer.add_topic(topic, msgtype, contract_qos(topic))
-            publisher = local.PUBLISHED_BY.get(topic)
-            if bus is not None and publisher is not None and bus.has(publisher):
-                # composed publisher: its bytes come straight from its LocalPublisher
-                bus.set_recorder(topic, self._record_local)
-                self.local_topics.append(topic)
+            if topic == names.TOPIC_JOINT_STATES and self._expected:
+                self._held_back = topic      # subscribed once the others matched
                 continue
-            self._subs.append((topic, create_polled_subscription(
-                self._poll, msg_class(msgtype), topic, subscription_qos(topic))))
+            self._subscribe(topic)
         self.writer.flush()
         self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
         # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
@@ -181,6 +190,51 @@ class RecorderNode(Node):
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
+
+    def _subscribe(self, topic: str) -> None:
+        """Record ``topic``: from its composed publisher's bus, or a polled subscription."""
+        bus, publisher = self.bus, local.PUBLISHED_BY.get(topic)
+        if bus is not None and publisher is not None and bus.has(publisher):
+            # composed publisher: its bytes come straight from its LocalPublisher
+            bus.set_recorder(topic, self._record_local)
+            self.local_topics.append(topic)
+            return
+        assert self._poll is not None, 'subscribing after close()'
+        self._subs.append((topic, create_polled_subscription(
+            self._poll, msg_class(names.TOPIC_TYPES[topic]), topic, subscription_qos(topic))))
+
+    def unmatched(self) -> list[str]:
+        """``expected_publishers`` not matched yet, as ``'topic (k of N)'``."""
+        out = []
+        for topic, sub in self._subs:
+            n = self._expected.get(topic, 0)
+            k = sub.get_publisher_count() if n else 0
+            if k < n:
+                out.append(f'{topic} ({k} of {n})')
+        return out
+
+    def _release_states(self) -> None:
+        """Subscribe to the held-back states once the expected publishers matched (or at
+        ``match_timeout``, naming what did not): only then can the plant start."""
+        topic = self._held_back
+        if topic is None:
+            return
+        missing = self.unmatched()
+        late = time.monotonic() > self._match_deadline
+        if missing and not late:
+            return
+        if missing:
+            self.get_logger().warning(
+                f'recording {topic} although not every expected publisher matched within '
+                f'match_timeout {self.params.match_timeout} s: ' + ', '.join(missing)
+                + ' (their first messages may be missing from the bag)')
+        else:
+            waited = time.monotonic() - (self._match_deadline - self.params.match_timeout)
+            self.get_logger().info(
+                f'recording {topic}: the {sum(self._expected.values())} expected publishers '
+                f'of the other topics matched ({waited:.2f} s)')
+        self._held_back = None
+        self._subscribe(topic)
 
     def _record_local(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """A message of a composed publisher: written by the next :meth:`drain`."""
@@ -265,6 +319,7 @@ class RecorderNode(Node):
         with self._write_lock:
             if self.writer.closed:
                 return
+            self._release_states()
             try:
                 self.writer.tick()
             except OSError as exc:
