@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import logging
 import math
 
+import numpy as np
+
 from crane_ros.bhsmc import (
     Bhsmc,
     BhsmcGains,
@@ -22,7 +24,7 @@ from crane_ros.bhsmc import (
 )
 from crane_ros.choices import AFBHSMC_VARIANTS, CONTROLLER_TYPES, GAIN_SET_NAMES, TRAJECTORIES
 from crane_ros.lqr import Lqr, LqrParams
-from crane_ros.model import CraneParams
+from crane_ros.model import CraneParams, payload_jacobian
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import (
     ParameterError,
@@ -324,12 +326,29 @@ class Controller:
         previous one.
         """
         t = t_ns * 1e-9
-        self.reference.restart(t, x[:3], x[6:9], state=x)
+        self.reference.restart(t, x[:3], self._restart_speeds(x), state=x)
         pos, vel, _ = self.reference.sample(t)
         self.law.reset(x, pos, vel, self._swing(t))
         if isinstance(self.law, Bhsmc):
             self.law.restart_observer()
         self.resyncs += 1
+
+    def _restart_speeds(self, x: Sequence[float]) -> list[float]:
+        """Speeds a re-planned trolley/bridge/drum reference starts from after an outage.
+
+        The flat reference plans the load itself (it takes the full state). The others plan
+        the trolley and bridge from the *load's* horizontal speed, the drum from its own:
+        in the hold the light trolley (372 kg under 5000 kg) swings to and fro with the load
+        while the load keeps the momentum, so its own speed at the restart is a snapshot of
+        that oscillation. Measured (5.1, bhsmc, s-curve, 1 s outages at nine phases): from the
+        trolley's speed the outage at 6 s asked 2e5 N (``diverged``), from the load's
+        7.7 kN; the other phases unchanged (peaks 6.9-8.6 kN).
+        """
+        if isinstance(self.reference, FlatReferenceGenerator):
+            return [float(v) for v in x[6:9]]
+        q = np.asarray(x[:6], dtype=float)
+        v_load = payload_jacobian(q, self.crane) @ np.asarray(x[6:12], dtype=float)
+        return [float(v_load[0]), float(v_load[1]), float(x[8])]
 
     def _swing(self, t: float) -> tuple[list[float], list[float], list[float]] | None:
         """Reference swing of a flat reference (None for the other modes)."""

@@ -134,16 +134,16 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
 
 
 @pytest.mark.parametrize('trajectory, outage', [
-    ('scurve', (1.0, 2.0)), ('scurve', (2.6, 3.4)), ('scurve', (4.0, 4.8)),
+    ('scurve', (1.0, 2.0)), ('scurve', (2.6, 3.4)), ('scurve', (4.0, 4.8)), ('scurve', (6.0, 7.0)),
     ('flat', (1.0, 2.0)), ('flat', (2.6, 3.4)), ('flat', (4.0, 4.8)), ('flat', (6.0, 6.5)),
     ('flat', (6.0, 7.0))])
 def test_controller_outage_is_followed_by_a_bumpless_restart(trajectory, outage):
     """A 0.8-1 s controller outage mid-travel (seen in real time on a starved 2-core machine:
-    the first command after it asked 3e5 N and ended the run as ``diverged``). Not for the
-    s-curve at (6.0, 7.0): its restart plans the trolley from its own speed while the load
-    coasting through the hold swings, the swing grows beyond what the trolley's force holds
-    and the demand ends the run as ``diverged`` 1.09 s after the restart (docs/controller.md,
-    known limit; the flat plan starts on the measured swing)."""
+    the first command after it asked 3e5 N and ended the run as ``diverged``). The s-curve at
+    (6.0, 7.0): re-planned from the trolley's own speed (a snapshot of its swinging to and fro
+    under the load in the hold), the swing grew beyond what the trolley's force holds and the
+    demand ended the run as ``diverged`` 1.09 s after the restart (2e5 N); from the load's
+    speed it peaks at 7.7 kN."""
     res = _run_with_outage(0.1, outage, trajectory=trajectory)
     assert res['fault'] is None and res['resyncs'] == 1
     u_max = np.array([10e3, 15e3, 30e3])
@@ -162,3 +162,19 @@ def test_without_the_restart_an_outage_asks_for_an_order_of_magnitude_too_much()
     res = _run_with_outage(1e6, (1.0, 2.0))
     assert res['resyncs'] == 0
     assert res['fault'] == 'diverged' or res['peak'][:2].max() > 10 * 15e3, res['peak']
+
+
+def test_a_non_flat_restart_starts_from_the_load_speed():
+    """After an outage the s-curve (and trapezoid, step) reference of trolley and bridge
+    starts from the load's horizontal speed (trolley speed plus what the swing and the cable
+    add), the drum's from its own; the flat reference plans the load itself from the state."""
+    from crane_ros import model
+    x = np.zeros(12)
+    x[2], x[3], x[4] = 15.0, 0.1, -0.05                 # drum 15 rad, swung load
+    x[6], x[7], x[8], x[9], x[10] = 2.4, -0.3, 1.0, -0.6, 0.2
+    ctl = make_controller('bhsmc', trajectory='scurve')
+    v_load = model.payload_jacobian(x[:6], ctl.crane) @ x[6:]
+    got = ctl._restart_speeds(x)
+    assert got == pytest.approx([v_load[0], v_load[1], 1.0])
+    assert abs(got[0] - 2.4) > 0.5                     # not the trolley's own speed
+    assert make_controller('bhsmc')._restart_speeds(x) == pytest.approx([2.4, -0.3, 1.0])

@@ -187,11 +187,10 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
     scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05,
                                               'command_loss_timeout': 5.0}}
-    # the default (flat) reference: its bumpless restart re-plans the payload from the
-    # measured swing. An s-curve restart plans the trolley from its speed alone: the load
-    # coasting through the 1 s hold swings it up to 12 deg, beyond what the trolley's force
-    # can hold, and the growing demand ends the run as ``diverged`` (2 of 6 runs here; pure
-    # reproduction in test_restart_after_an_outage_settles)
+    # the default (flat) reference, the path a user takes: its bumpless restart costs 7-18
+    # ms now (60-90 ms before). (With the s-curve, restarted from the trolley's own speed
+    # then, 2 of 6 runs ended ``diverged`` 3.6 s after the restart: test_closed_loop.py,
+    # outage (6.0, 7.0).)
     scenario['controller']['type'] = 'bhsmc'   # no tuner: the least CPU a controller takes
     (tmp_path / 'stop.yaml').write_text(yaml.safe_dump(scenario))
     env = dict(rosenv)
