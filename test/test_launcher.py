@@ -928,3 +928,47 @@ def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, fr
                           env=env, capture_output=True, text=True, timeout=120)
     assert lock.returncode == 0 and 'wake-up latency' not in lock.stdout + lock.stderr, \
         lock.stdout + lock.stderr   # lock-step: not asked
+
+
+@pytest.mark.integration
+def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
+    """A real-time plant whose step costs more than 1 ms (20 RK4 sub-steps: 2-4 ms here)
+    cannot keep pace: it resynchronises and says so, while its executor keeps publishing
+    /diagnostics (the launcher's progress moves at least every 2 s) and the run ends
+    normally. Before: a command answering the latest state started the next catch-up step
+    at once, on whichever thread delivered it, without end; the executor's timers waited
+    for seconds (diagnostics gaps of 1-2 s in a layout whose DDS writes cost the plant 1 ms a
+    step, on a quiet machine) and the launcher ended the run: 'the graph stalled: no state
+    for 10 s'."""
+    import re
+
+    import yaml
+
+    from crane_ros.paths import scenario_file
+    scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
+    scenario['parameters'] = {'crane_plant': {'substeps': 20}}
+    (tmp_path / 'slow.yaml').write_text(yaml.safe_dump(scenario))
+    proc = subprocess.Popen(_cli('run', str(tmp_path / 'slow.yaml'), '--mode', 'realtime',
+                                 '--duration', '6', '--no-analysis', '--progress', 'plain',
+                                 '--progress-interval', '0.1', '--out', str(tmp_path / 'runs')),
+                            env=freeenv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    assert proc.stdout is not None
+    seen: list[tuple[float, float]] = []
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        m = re.search(r't=\s*([\d.]+)/', line)
+        if m:
+            seen.append((time.monotonic(), float(m.group(1))))
+    assert proc.wait(60) == 0, ''.join(lines[-30:])
+    longest, since, last = 0.0, 0.0, None
+    for wall, g in seen:
+        if g <= 0.0:
+            continue
+        if g != last:
+            since, last = wall, g
+        longest = max(longest, wall - since)
+    assert longest < 2.0, f'the progress stood still {longest:.2f} s:\n' + ''.join(lines[-30:])
+    log = '\n'.join(p.read_text() for p in _run_dir(tmp_path / 'runs').glob('logs/*.log'))
+    assert 'steps behind wall time; resynchronising' in log, 'the plant kept pace: no test'

@@ -429,8 +429,13 @@ class PlantNode(Node):
                 self._paced = True   # stepped by _on_recorder_progress (or _on_tick on stall)
         else:
             self.sim.set_command(stamp, effort)
-            if stamp == self._stamp() and self._behind() > 0:
-                self._step()   # catching up (see _on_tick), with the fresh command
+            # catching up (see _on_tick), with the fresh command; more than _MAX_CATCH_UP
+            # behind, the tick resynchronises instead: a graph whose step costs more than
+            # 1 ms would otherwise chain steps without end on whichever thread delivered the
+            # command, and the executor's timers (diagnostics: the launcher's stall check)
+            # and the tick's resynchronisation would wait for seconds
+            if stamp == self._stamp() and 0 < self._behind() <= _MAX_CATCH_UP:
+                self._step()
 
     def _recorder_stalled(self, now: float) -> bool:
         """True (once, with a warning) when the current wait for the recorder times out."""
