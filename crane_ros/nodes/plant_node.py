@@ -155,6 +155,7 @@ class PlantNode(Node):
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
         self._wall0 = 0.0                   # steady time of step 0 (real-time mode)
         self._started = False
+        self._chain: tuple[int, int] | None = None   # catch-up chain: (lag to beat, steps)
         self._waiting_since = 0.0           # lock-step: wall time the current state went out
         self._warn_last = 0.0
         self._n_published = 0
@@ -429,13 +430,33 @@ class PlantNode(Node):
                 self._paced = True   # stepped by _on_recorder_progress (or _on_tick on stall)
         else:
             self.sim.set_command(stamp, effort)
-            # catching up (see _on_tick), with the fresh command; more than _MAX_CATCH_UP
-            # behind, the tick resynchronises instead: a graph whose step costs more than
-            # 1 ms would otherwise chain steps without end on whichever thread delivered the
-            # command, and the executor's timers (diagnostics: the launcher's stall check)
-            # and the tick's resynchronisation would wait for seconds
-            if stamp == self._stamp() and 0 < self._behind() <= _MAX_CATCH_UP:
-                self._step()
+            if stamp == self._stamp() and self._may_catch_up(self._behind()):
+                self._step()   # catching up (see _on_tick), with the fresh command
+
+    def _may_catch_up(self, behind: int) -> bool:
+        """Real time: whether a fresh command may step the plant on at once (it is behind).
+
+        Within ``_MAX_CATCH_UP`` steps of wall time, yes. Further behind, only while the
+        catch-up chain gains on wall time (checked every ``_MAX_CATCH_UP`` chain steps): a
+        graph whose step costs more than 1 ms would otherwise chain steps without end on
+        whichever thread delivered the command, and the executor's timers (diagnostics, the
+        launcher's stall check) and the tick's resynchronisation would wait for seconds.
+        Once it does not gain, the chain stops and the tick resynchronises.
+        """
+        if behind <= 0:
+            return False
+        if behind <= _MAX_CATCH_UP:
+            self._chain = None
+            return True
+        ref, n = self._chain if self._chain is not None else (behind, 0)
+        n += 1
+        if n % _MAX_CATCH_UP == 0:
+            if behind >= ref:
+                self._chain = None
+                return False
+            ref = behind
+        self._chain = (ref, n)
+        return True
 
     def _recorder_stalled(self, now: float) -> bool:
         """True (once, with a warning) when the current wait for the recorder times out."""
