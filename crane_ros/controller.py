@@ -320,10 +320,10 @@ class Controller:
         After an outage (states starved, the plant in safe hold) the crane has coasted while the
         reference went on: the demand for the accumulated error (about 3e5 N on the bridge
         after 0.8 s under CPU starvation) would end the run as ``diverged``. Instead the
-        reference is re-planned from the measured positions and velocities towards the same
-        targets and the integrals are re-initialised (reaching phase, ``xi = 0``), as at a new
-        setpoint. :meth:`step` calls it when a state comes more than ``resync_gap`` after the
-        previous one.
+        reference is re-planned from the measured state towards the same targets (from the
+        load's speed: :meth:`_restart_speeds`) and the integrals are re-initialised (reaching
+        phase, ``xi = 0``), as at a new setpoint. :meth:`step` calls it when a state comes
+        more than ``resync_gap`` after the previous one.
         """
         t = t_ns * 1e-9
         self.reference.restart(t, x[:3], self._restart_speeds(x), state=x)

@@ -28,7 +28,7 @@ from crane_ros.params import (
     require_vector,
 )
 
-__all__ = ['DT', 'DT_NS', 'PlantConfig', 'PlantSim', 'RecorderPacer', 'StepResult']
+__all__ = ['DT', 'DT_NS', 'CatchUp', 'PlantConfig', 'PlantSim', 'RecorderPacer', 'StepResult']
 
 _log = logging.getLogger(__name__)
 
@@ -330,3 +330,57 @@ class RecorderPacer:
         self.stalled = True
         self._wait_since = None
         return True
+
+
+class CatchUp:
+    """Whether a real-time plant behind wall time may step on at once with a fresh command.
+
+    A command that answers the latest state lets a plant that is behind take its next step
+    at once (a catch-up chain: state, command, state, ...). Within ``window`` steps of wall
+    time it may. Further behind, only while the chain gains at least ``min_gain`` steps on
+    wall time every ``window`` chain steps and stays within ``cap`` steps: a graph whose step
+    costs about 1 ms or more would otherwise chain steps without end, on whichever thread
+    delivered the command, and the process's other work (timers: diagnostics, the stop) and
+    the tick's resynchronisation would wait for seconds. Refused, the plant resynchronises
+    at its next tick.
+
+    Parameters
+    ----------
+    window
+        Steps behind wall time a chain may always catch up, and the length of the windows
+        in which a longer chain must gain [steps].
+    min_gain
+        Steps a chain beyond ``window`` must gain on wall time per window [steps].
+    cap
+        Never chase a lag beyond this [steps].
+    """
+
+    def __init__(self, window: int = 20, min_gain: int = 5, cap: int = 1000):
+        if not 0 < min_gain <= window < cap:
+            raise ValueError(f'CatchUp needs 0 < min_gain <= window < cap, got {min_gain}, '
+                             f'{window}, {cap}')
+        self.window, self.min_gain, self.cap = int(window), int(min_gain), int(cap)
+        self._ref: int | None = None    # lag at the start of the current window
+        self._n = 0                     # chain steps beyond the window so far
+
+    def allow(self, behind: int) -> bool:
+        """Whether to step now, ``behind`` steps behind wall time (a fresh command)."""
+        if behind <= 0 or behind > self.cap:
+            self.reset()
+            return False
+        if behind <= self.window:
+            self.reset()
+            return True
+        if self._ref is None:
+            self._ref, self._n = behind, 0
+        self._n += 1
+        if self._n % self.window == 0:
+            if self._ref - behind < self.min_gain:
+                self.reset()
+                return False
+            self._ref = behind
+        return True
+
+    def reset(self) -> None:
+        """Forget the current chain (the plant resynchronised, or caught up)."""
+        self._ref, self._n = None, 0

@@ -74,6 +74,7 @@ LAUNCHER_OWNED: dict[str, str] = {
     'lockstep_end': "the scenario's 'duration'",
     'bag_path': 'the launcher (the run directory)',
     'run_info_file': 'the launcher (the run directory)',
+    'expected_publishers': 'the launcher (from the layout it starts)',
 }
 
 #: Longest run a scenario may ask for [s of graph time].

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -242,8 +243,9 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
         f'(consecutive stamps, each at least {FRESH_MS} ms behind the newest)')
     window = after[(t_after >= t_after[first_fresh]) & (t_after < t_after[first_fresh] + 1.0)]
     assert np.median(window) <= 30.0, f'median staleness {np.median(window):.1f} ms'
-    skipped = int(log.split('skipped_states=')[1].split()[0])
-    commands = int(log.split('commands=')[1].split()[0])
+    counts = re.search(r'\[crane_controller\] commands=(\d+) .*skipped_states=(\d+)', log)
+    assert counts is not None, f'no counters in the controller log:\n{log[-1500:]}'
+    commands, skipped = int(counts.group(1)), int(counts.group(2))
     # how many of the 1000 states published during the stop reach the resumed controller is
     # the transport's (over UDP what the socket buffer kept: 80-100 states here; over shared
     # memory 100+), and a loaded machine adds skips of its own: the count is checked for

@@ -41,6 +41,10 @@ def _setpoint(names_, positions, stamp_ns=0):
     return make_joint_state(stamp_ns, names_, position=positions)
 
 
+#: stamp of the refused setpoint that shows the fault edge is matched [ns]
+WARM_UP_STAMP = 999
+
+
 @pytest.fixture(scope='module')
 def step_run(tmp_path_factory):
     """One lock-step run of the 5.1 step (12 s graph time) with bad setpoints first."""
@@ -67,12 +71,21 @@ def step_run(tmp_path_factory):
         graph = Proc(_graph_cmd(['plant', 'controller']), env, tmp / 'graph.log')
         try:
             assert wait_for(lambda: sp.get_subscription_count() > 0, 30.0), graph.output()
+            # The fault edge (controller -> probe) matched on both sides first: a refused
+            # warm-up setpoint comes back on /crane/fault (a volatile reader that matches
+            # late gets nothing: with two busy loops the first refusal was lost once).
+            def warm_up() -> bool:
+                sp.publish(_setpoint(['swing_x'], [1.0], WARM_UP_STAMP))
+                return wait_for(lambda: any(f'(stamp {WARM_UP_STAMP} ns)' in m.data
+                                            for m in faults), 1.0)
+            assert any(warm_up() for _ in range(30)), graph.output()[-3000:]
+            base = graph.output().count('setpoint rejected')
             # invalid setpoints (one at a time: depth 1): each is rejected, nothing moves
             bad = [(['trolley_x'], [math.nan]), (['swing_x'], [1.0]), (['bridge_y'], [1e6]),
                    (['trolley_x', 'bridge_y'], [1.0])]
             for i, (n, v) in enumerate(bad):
                 sp.publish(_setpoint(n, v, 1000 + i))
-                assert wait_for(lambda i=i: graph.output().count('setpoint rejected') > i,
+                assert wait_for(lambda i=i: graph.output().count('setpoint rejected') > base + i,
                                 20.0), \
                     graph.output()[-3000:]
             # The valid setpoint applies from a future stamp, accepted before the plant takes
@@ -168,7 +181,8 @@ def test_rejected_setpoints_are_logged_with_reasons(step_run):
     for reason in ('non-finite', 'unknown joint names', 'outside the workspace', 'positions'):
         assert reason in log, reason
     # ... and answered on /crane/fault, each naming the stamp of the setpoint it refuses
-    rejected = [m.data for m in step_run['faults'] if 'setpoint_rejected' in m.data]
+    rejected = [m.data for m in step_run['faults'] if 'setpoint_rejected' in m.data
+                and f'(stamp {WARM_UP_STAMP} ns)' not in m.data]
     assert len(rejected) == 4, rejected
     for i, (text, reason) in enumerate(zip(rejected, ('non-finite', 'unknown joint names',
                                                       'outside the workspace', 'positions'))):

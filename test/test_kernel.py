@@ -411,11 +411,13 @@ def test_kernel_codec_and_bus_do_not_import_rclpy():
       '/crane/fault=2', '/clock=1']),
     ('plant,controller', 'realtime', []),                     # nothing records
 ])
-def test_the_recorder_expects_the_dds_publishers_of_its_layout(layout, mode, expected):
+def test_the_recorder_expects_the_dds_publishers_of_its_layout(layout, mode, expected,
+                                                               monkeypatch):
     """The recorder's ``expected_publishers`` (it takes no state before they matched): the
     recorded topics it takes over DDS, never the held-back states, the latched setpoint and
     target, or what a composed publisher hands it locally."""
     from crane_ros.launcher import graph
+    monkeypatch.delenv('CRANE_LOCAL_DELIVERY', raising=False)
     from crane_ros.names import ALL_TOPICS
     params = {'crane_recorder': {'ros__parameters': {'topics': list(ALL_TOPICS)}},
               'crane_plant': {'ros__parameters': {'mode': mode}}}

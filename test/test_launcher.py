@@ -932,7 +932,8 @@ def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, fr
 
 @pytest.mark.integration
 def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
-    """A real-time plant whose step costs more than 1 ms (20 RK4 sub-steps: 2-4 ms here)
+    """A real-time plant whose step costs more than 1 ms (100 RK4 sub-steps: 2.5 ms for the
+    integration alone here, 0.5 ms with 20)
     cannot keep pace: it resynchronises and says so, while its executor keeps publishing
     /diagnostics (the launcher's progress moves at least every 2 s) and the run ends
     normally. Before: a command answering the latest state started the next catch-up step
@@ -946,21 +947,27 @@ def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
 
     from crane_ros.paths import scenario_file
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
-    scenario['parameters'] = {'crane_plant': {'substeps': 20}}
+    scenario['parameters'] = {'crane_plant': {'substeps': 100}}
     (tmp_path / 'slow.yaml').write_text(yaml.safe_dump(scenario))
     proc = subprocess.Popen(_cli('run', str(tmp_path / 'slow.yaml'), '--mode', 'realtime',
-                                 '--duration', '6', '--no-analysis', '--progress', 'plain',
+                                 '--duration', '3', '--no-analysis', '--progress', 'plain',
                                  '--progress-interval', '0.1', '--out', str(tmp_path / 'runs')),
                             env=freeenv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     assert proc.stdout is not None
+    import threading
+    watchdog = threading.Timer(180.0, proc.kill)    # a hung run ends the read loop
+    watchdog.start()
     seen: list[tuple[float, float]] = []
     lines = []
-    for line in proc.stdout:
-        lines.append(line)
-        m = re.search(r't=\s*([\d.]+)/', line)
-        if m:
-            seen.append((time.monotonic(), float(m.group(1))))
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            m = re.search(r't=\s*([\d.]+)/', line)
+            if m:
+                seen.append((time.monotonic(), float(m.group(1))))
+    finally:
+        watchdog.cancel()
     assert proc.wait(60) == 0, ''.join(lines[-30:])
     longest, since, last = 0.0, 0.0, None
     for wall, g in seen:

@@ -127,3 +127,34 @@ def test_bad_plant_config_is_refused(kw, name):
 def test_invalid_initial_state_is_refused():
     with pytest.raises(ParameterError, match='initial_state'):
         _sim(initial_state=(0.0, 0.0, -5.0, 0.0, 0.0, 0.0))  # cable shorter than minimum
+
+
+@pytest.mark.parametrize('lags, expected', [
+    ([0, -3], [False, False]),                          # on time: nothing to catch up
+    ([1, 5, 20], [True, True, True]),                   # within the window: always
+    ([1001], [False]),                                  # beyond the cap: resynchronise
+    # beyond the window, gaining 1 step per chain step (cheap steps): goes on
+    (list(range(120, 40, -1)), [True] * 80),
+    # treading water 25 behind (a step costs 1 ms): stops at the end of the first window
+    ([25] * 25, [True] * 19 + [False] + [True] * 5),
+    # losing ground (a step costs more than 1 ms): stops at the end of the first window
+    (list(range(30, 60)), [True] * 19 + [False] + [True] * 10),
+])
+def test_catch_up_chains_go_on_only_while_they_gain(lags, expected):
+    """``CatchUp.allow``: within 20 steps of wall time a fresh command always steps on;
+    further behind only while the chain gains at least 5 steps per 20, within 1000 steps
+    (after a refusal the next chain starts afresh)."""
+    from crane_ros.plant import CatchUp
+    c = CatchUp(window=20, min_gain=5, cap=1000)
+    assert [c.allow(lag) for lag in lags] == expected
+
+
+def test_catch_up_forgets_a_chain_after_a_resynchronisation():
+    from crane_ros.plant import CatchUp
+    c = CatchUp(window=20, min_gain=5, cap=1000)
+    assert all(c.allow(30) for _ in range(19))      # 19 steps of a chain treading water
+    c.reset()                                       # the tick resynchronised
+    assert all(c.allow(30) for _ in range(19))      # a new chain gets a whole window
+    assert not c.allow(30)
+    with pytest.raises(ValueError):
+        CatchUp(window=20, min_gain=0)

@@ -530,7 +530,8 @@ _OWNED_TEXTS = {
     'lockstep_end': "the scenario's 'duration'", 'controller_type': "'controller.type'",
     'gain_set': "'controller.gain_set'", 'trajectory': "'controller.trajectory'",
     'seed': "the scenario's 'seed'", 'bag_path': 'the launcher (the run directory)',
-    'run_info_file': 'the launcher (the run directory)'}
+    'run_info_file': 'the launcher (the run directory)',
+    'expected_publishers': 'the launcher (from the layout it starts)'}
 
 
 def test_launcher_owned_is_derived_from_the_scenario_keys():
@@ -544,7 +545,8 @@ def test_launcher_owned_is_derived_from_the_scenario_keys():
 
 @pytest.mark.parametrize('node, param, value', [
     ('crane_controller', 'controller_type', 'lqr'), ('crane_plant', 'mode', 'realtime'),
-    ('crane_disturbance', 'seed', 3), ('crane_plant', 'lockstep_end', 1.0)])
+    ('crane_disturbance', 'seed', 3), ('crane_plant', 'lockstep_end', 1.0),
+    ('crane_recorder', 'expected_publishers', ['/crane/lambda1=1'])])
 def test_a_launcher_owned_override_is_refused(node, param, value):
     with pytest.raises(ScenarioError) as err:
         parse_scenario({'name': 'o', 'duration': 5.0, 'parameters': {node: {param: value}}})

@@ -28,6 +28,7 @@ from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_
 from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
 __all__ = [
+    'FAULT_PUBLISHERS',
     'JOINT_STATE_SUBSCRIPTIONS',
     'LOCKSTEP_LAMBDA1_WAIT',
     'NODE_KEYS',
@@ -48,6 +49,7 @@ __all__ = [
     'parse_layout',
     'process_specs',
     'prune_recorded_topics',
+    'recorder_publishers',
     'shipped_param_files',
     'state_subscriptions',
     'udp_profile',
@@ -55,6 +57,8 @@ __all__ = [
 ]
 
 NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
+#: Nodes that publish /crane/fault.
+FAULT_PUBLISHERS = ('plant', 'controller')
 #: Nodes a run can do without (a warning says what is lost).
 OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
@@ -198,7 +202,7 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
         if (topic == TOPIC_JOINT_STATES or topic in LATCHED_TOPICS or topic in local_here
                 or (topic == TOPIC_CLOCK and not lockstep)):
             continue
-        pubs = ('plant', 'controller') if topic == TOPIC_FAULT else (PUBLISHED_BY.get(topic),)
+        pubs = FAULT_PUBLISHERS if topic == TOPIC_FAULT else (PUBLISHED_BY.get(topic),)
         n = sum(1 for k in nodes if k in pubs)
         if n:
             out.append(f'{topic}={n}')

@@ -41,6 +41,7 @@ import sys
 from typing import Any, TextIO
 
 from crane_ros import __version__
+from crane_ros.bag.recording import RecorderParams
 from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, DomainLock
 from crane_ros.launcher.options import (
@@ -66,6 +67,7 @@ from crane_ros.launcher.rundir import (
 )
 from crane_ros.launcher.supervise import Expectations, Signals, Supervisor
 from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
+from crane_ros.params import from_dict, ParameterError
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
@@ -225,8 +227,12 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
                                 stop_at_end=not options.open_ended)
     graph.prune_recorded_topics(params, wanted)
     if 'recorder' in wanted and 'crane_recorder' in params:
-        params['crane_recorder']['ros__parameters']['expected_publishers'] = \
-            graph.recorder_publishers(layout, params)
+        rec = params['crane_recorder']['ros__parameters']
+        rec['expected_publishers'] = graph.recorder_publishers(layout, params)
+        try:   # refused here, not as the recorder's exit code 2
+            from_dict(RecorderParams, rec)
+        except ParameterError as exc:
+            raise LaunchError(f'crane_recorder: {exc}') from None
     params_file = graph.write_params(params, run_dir / 'params.yaml')
     specs = graph.process_specs(layout, params_file)
     info = {
@@ -304,7 +310,7 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
     need(n.TOPIC_TARGET, pubs=1, subs=1)              # controller -> monitor (its answers)
     # plant, controller -> monitor: a fault must not be published before its reader matched
-    need(n.TOPIC_FAULT, pubs=('plant' in wanted) + ('controller' in wanted), subs=1)
+    need(n.TOPIC_FAULT, pubs=sum(k in wanted for k in graph.FAULT_PUBLISHERS), subs=1)
     if 'fuzzy_tuner' in wanted:
         need(n.TOPIC_LAMBDA1, pubs=1, subs=1)         # tuner -> controller
     if 'disturbance' in wanted:

@@ -210,8 +210,7 @@ class LocalBus:
     def set_recorder(self, topic: str, record: RecordFn) -> None:
         """A composed consumer of CDR bytes (the recorder, the scene node) takes ``topic``
         from its local publisher (several may: each gets every message)."""
-        fns = self._recorders.setdefault(topic, [])
-        fns.append(record)
+        fns = [*self._recorders.get(topic, ()), record]
         if len(fns) == 1:
             self._record_fn[topic] = record
         else:
@@ -221,6 +220,10 @@ class LocalBus:
                 for fn in chain:
                     fn(t, data, log_time)
             self._record_fn[topic] = fan_out
+        # counted by taps() (the plant's start) only once the bytes reach the new consumer:
+        # a consumer added from another thread (the recorder's held-back state tap) gets
+        # the first state
+        self._recorders[topic] = fns
 
     def recorder(self, topic: str) -> RecordFn | None:
         """What takes the CDR bytes of ``topic`` locally (all its consumers), if anything."""

@@ -7,10 +7,12 @@ per 1 ms step and publishes ``/crane/joint_states``, ``/crane/swing_states`` and
 Time modes (DESIGN.md section 5):
 
 * real-time: step k is due at ``wall0 + k * 1 ms`` on the steady clock; missed steps are
-  caught up (up to 20 steps) so graph time tracks wall time; stamps are ``t0 + k * 1 ms`` in
-  ROS time. While commands flow, a catch-up step waits for the command answering the
-  previous state (it comes within the controller's compute time) instead of reusing a stale
-  one. The plant steps from a thread of its own that sleeps to each step's absolute deadline
+  caught up (up to 20 steps; further behind it resynchronises, with a warning) so graph time
+  tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time. While commands flow, a
+  catch-up step waits for the command answering the previous state (it comes within the
+  controller's compute time) instead of reusing a stale one; a longer catch-up chain goes on
+  only while it gains on wall time (:class:`crane_ros.plant.CatchUp`). The plant steps
+  from a thread of its own that sleeps to each step's absolute deadline
   (:func:`crane_ros.nodes.sched.sleep_until`; issue 11), with the composed controller,
   tuner, disturbance node and recorder served by local delivery on that thread; the
   executor keeps the low-rate work (parameters, setpoints, diagnostics, DDS subscriptions),
@@ -80,7 +82,7 @@ from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
-from crane_ros.plant import DT_NS, PlantConfig, PlantSim, RecorderPacer
+from crane_ros.plant import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
@@ -155,7 +157,7 @@ class PlantNode(Node):
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
         self._wall0 = 0.0                   # steady time of step 0 (real-time mode)
         self._started = False
-        self._chain: tuple[int, int] | None = None   # catch-up chain: (lag to beat, steps)
+        self._catch_up = CatchUp(window=_MAX_CATCH_UP)   # command-driven catch-up steps
         self._waiting_since = 0.0           # lock-step: wall time the current state went out
         self._warn_last = 0.0
         self._n_published = 0
@@ -322,6 +324,7 @@ class PlantNode(Node):
         if behind > _MAX_CATCH_UP:
             self._warn(f'plant fell {behind} steps behind wall time; resynchronising')
             self._wall0 += (behind - 1) * DT_NS * 1e-9
+            self._catch_up.reset()
             behind = 1
         # While commands flow, catch-up steps after the first wait for the command answering
         # the state just published (_on_command steps on at once): a step behind wall time
@@ -430,33 +433,8 @@ class PlantNode(Node):
                 self._paced = True   # stepped by _on_recorder_progress (or _on_tick on stall)
         else:
             self.sim.set_command(stamp, effort)
-            if stamp == self._stamp() and self._may_catch_up(self._behind()):
+            if stamp == self._stamp() and self._catch_up.allow(self._behind()):
                 self._step()   # catching up (see _on_tick), with the fresh command
-
-    def _may_catch_up(self, behind: int) -> bool:
-        """Real time: whether a fresh command may step the plant on at once (it is behind).
-
-        Within ``_MAX_CATCH_UP`` steps of wall time, yes. Further behind, only while the
-        catch-up chain gains on wall time (checked every ``_MAX_CATCH_UP`` chain steps): a
-        graph whose step costs more than 1 ms would otherwise chain steps without end on
-        whichever thread delivered the command, and the executor's timers (diagnostics, the
-        launcher's stall check) and the tick's resynchronisation would wait for seconds.
-        Once it does not gain, the chain stops and the tick resynchronises.
-        """
-        if behind <= 0:
-            return False
-        if behind <= _MAX_CATCH_UP:
-            self._chain = None
-            return True
-        ref, n = self._chain if self._chain is not None else (behind, 0)
-        n += 1
-        if n % _MAX_CATCH_UP == 0:
-            if behind >= ref:
-                self._chain = None
-                return False
-            ref = behind
-        self._chain = (ref, n)
-        return True
 
     def _recorder_stalled(self, now: float) -> bool:
         """True (once, with a warning) when the current wait for the recorder times out."""

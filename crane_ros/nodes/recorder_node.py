@@ -17,10 +17,11 @@ time: lost when the recorder lagged by more than the publishers' history).
 Start: with ``expected_publishers`` (``'topic=N'``, set by crane-sil from its layout) the
 recorder subscribes to ``/crane/joint_states`` only once each listed subscription matched N
 publishers, or after ``match_timeout`` naming what did not match. The plant starts once every
-taker of its states subscribed, so in a layout of several processes nothing a publisher
-writes from the first state on is lost to a subscription that matched it late (a volatile
-reader gets nothing from before its match; seen with two busy loops: the first 0.1-0.9 s of
-commands and lambda1 missing from the bag).
+taker of its states subscribed, so in a layout of several processes no subscription of the
+recorder matches its publisher after the first state (a volatile reader gets nothing from
+before its match; seen with two busy loops: the first 0.1-0.9 s of commands and lambda1
+missing from the bag). This is the recorder's side of each match; the publisher's side
+normally follows at once, and is not waited for.
 
 Polled: the subscriptions belong to a second node (``crane_recorder_poll``) that no executor
 spins; a ``poll_interval`` timer drains them with ``take_message`` (about 3 us a message,
@@ -159,20 +160,7 @@ class RecorderNode(Node):
         self._expected = p.publisher_counts()
         self._held_back: str | None = None
         self._match_deadline = time.monotonic() + p.match_timeout
-        for topic in p.topics:
-            msgtype = names.TOPIC_TYPES[topic]
-            try:
-                msg_class(msgtype)
-            except (ImportError, AttributeError):
-                # e.g. /crane/scene without visualization_msgs: record the rest
-                self.get_logger().warning(
-                    f'not recording {topic}: its message type {msgtype} is not installed')
-                continue
-            self.writer.add_topic(topic, msgtype, contract_qos(topic))
-            if topic == names.TOPIC_JOINT_STATES and self._expected:
-                self._held_back = topic      # subscribed once the others matched
-                continue
-            self._subscribe(topic)
+        self._add_topics(p.topics)
         self.writer.flush()
         self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
         # Steady clock: with use_sim_time a sim-time timer would stop when /clock stops.
@@ -191,6 +179,24 @@ class RecorderNode(Node):
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
 
+    def _add_topics(self, topics: tuple[str, ...]) -> None:
+        """Add each topic to the bag and subscribe to it (the joint states: held back while
+        ``expected_publishers`` are not matched)."""
+        for topic in topics:
+            msgtype = names.TOPIC_TYPES[topic]
+            try:
+                msg_class(msgtype)
+            except (ImportError, AttributeError):
+                # e.g. /crane/scene without visualization_msgs: record the rest
+                self.get_logger().warning(
+                    f'not recording {topic}: its message type {msgtype} is not installed')
+                continue
+            self.writer.add_topic(topic, msgtype, contract_qos(topic))
+            if topic == names.TOPIC_JOINT_STATES and self._expected:
+                self._held_back = topic      # subscribed once the others matched
+                continue
+            self._subscribe(topic)
+
     def _subscribe(self, topic: str) -> None:
         """Record ``topic``: from its composed publisher's bus, or a polled subscription."""
         bus, publisher = self.bus, local.PUBLISHED_BY.get(topic)
@@ -199,27 +205,32 @@ class RecorderNode(Node):
             bus.set_recorder(topic, self._record_local)
             self.local_topics.append(topic)
             return
-        assert self._poll is not None, 'subscribing after close()'
+        if self._poll is None:
+            raise RuntimeError(f'crane_recorder: subscribing to {topic} after close()')
         self._subs.append((topic, create_polled_subscription(
             self._poll, msg_class(names.TOPIC_TYPES[topic]), topic, subscription_qos(topic))))
 
-    def unmatched(self) -> list[str]:
-        """``expected_publishers`` not matched yet, as ``'topic (k of N)'``."""
-        out = []
+    def _unmatched(self) -> tuple[list[str], int]:
+        """``expected_publishers`` of the subscribed topics not matched yet, as ``'topic (k
+        of N)'``, and the number of publishers expected on them (call under _write_lock)."""
+        out, expected = [], 0
         for topic, sub in self._subs:
             n = self._expected.get(topic, 0)
-            k = sub.get_publisher_count() if n else 0
+            if not n:
+                continue
+            expected += n
+            k = sub.get_publisher_count()
             if k < n:
                 out.append(f'{topic} ({k} of {n})')
-        return out
+        return out, expected
 
     def _release_states(self) -> None:
         """Subscribe to the held-back states once the expected publishers matched (or at
         ``match_timeout``, naming what did not): only then can the plant start."""
         topic = self._held_back
-        if topic is None:
+        if topic is None or self._poll is None:
             return
-        missing = self.unmatched()
+        missing, expected = self._unmatched()
         late = time.monotonic() > self._match_deadline
         if missing and not late:
             return
@@ -231,7 +242,7 @@ class RecorderNode(Node):
         else:
             waited = time.monotonic() - (self._match_deadline - self.params.match_timeout)
             self.get_logger().info(
-                f'recording {topic}: the {sum(self._expected.values())} expected publishers '
+                f'recording {topic}: the {expected} expected publishers '
                 f'of the other topics matched ({waited:.2f} s)')
         self._held_back = None
         self._subscribe(topic)
