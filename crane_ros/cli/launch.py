@@ -24,10 +24,13 @@ __all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 're
 
 DEFAULT_SCENARIO = 'paper_5_1_step'
 
-#: The graph ``crane-sil up`` starts without a scenario: hanging load, real time, hold.
+#: The graph ``crane-sil up`` starts without a scenario: hanging load, real time, hold. The
+#: swing-aware flat reference, as in every shipped scenario: for a 3 m / 2 m move the s-curve
+#: it had swung the load 9.5 deg with 11 % overshoot (flat: 5.9 deg, 0.3-0.6 %); a setpoint
+#: costs both about the same (the flat planner's 3-4 ms since its fix).
 UP_SCENARIO: dict[str, Any] = {
     'name': 'up', 'description': 'interactive graph (crane-sil up)', 'mode': 'realtime',
-    'duration': 24 * 3600.0, 'controller': {'type': 'afbhsmc', 'trajectory': 'scurve'},
+    'duration': 24 * 3600.0, 'controller': {'type': 'afbhsmc', 'trajectory': 'flat'},
     'initial_state': [0.0, 0.0, 5.0, 0.0, 0.0, 0.0],
 }
 
