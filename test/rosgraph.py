@@ -7,9 +7,11 @@ from collections.abc import Sequence as _SequenceABC
 import itertools
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 _DOMAIN_COUNTER = itertools.count()
@@ -86,6 +88,48 @@ def wait_for(predicate, timeout: float, interval: float = 0.05) -> bool:
             return True
         time.sleep(interval)
     return bool(predicate())
+
+
+class ProgressReader:
+    """Reads the ``progress: t=...`` lines of a launcher (``--progress plain``) in a thread:
+    (wall time, graph time) samples, and every line."""
+
+    def __init__(self, proc: subprocess.Popen):
+        self.samples: list[tuple[float, float]] = []
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._t.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            self.lines.append(line)
+            m = re.search(r't= *([0-9.]+)', line)
+            if line.startswith('progress:') and m:
+                self.samples.append((time.monotonic(), float(m.group(1))))
+
+    def join(self, timeout: float) -> None:
+        """Wait until the launcher's output has been read to its end."""
+        self._t.join(timeout)
+
+    def graph(self, at: float) -> float:
+        """Graph time last reported at or before wall time ``at`` (0 before any)."""
+        out = 0.0
+        for w, g in list(self.samples):
+            if w > at:
+                break
+            out = g
+        return out
+
+    def longest_standstill(self, t0: float, t1: float) -> float:
+        """Longest wall time in [t0, t1] over which the reported graph time did not move."""
+        pts = [(w, g) for w, g in list(self.samples) if t0 <= w <= t1]
+        worst, since, last = 0.0, t0, None
+        for w, g in pts:
+            if last is None or g > last:
+                since, last = w, g
+            worst = max(worst, w - since)
+        return worst
 
 
 def iter_procs(procs: Sequence[Proc]) -> Iterator[Proc]:

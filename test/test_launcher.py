@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import math
 import os
 from pathlib import Path
 import re
@@ -941,9 +942,7 @@ def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
     for seconds (diagnostics gaps of 1-2 s in a layout whose DDS writes cost the plant 1 ms a
     step, on a quiet machine) and the launcher ended the run: 'the graph stalled: no state
     for 10 s'."""
-    import re
-
-    import yaml
+    from rosgraph import ProgressReader
 
     from crane_ros.paths import scenario_file
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
@@ -954,28 +953,18 @@ def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
                                  '--progress-interval', '0.1', '--out', str(tmp_path / 'runs')),
                             env=freeenv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
-    assert proc.stdout is not None
-    import threading
-    watchdog = threading.Timer(180.0, proc.kill)    # a hung run ends the read loop
-    watchdog.start()
-    seen: list[tuple[float, float]] = []
-    lines = []
+    progress = ProgressReader(proc)
     try:
-        for line in proc.stdout:
-            lines.append(line)
-            m = re.search(r't=\s*([\d.]+)/', line)
-            if m:
-                seen.append((time.monotonic(), float(m.group(1))))
+        code = proc.wait(180)
     finally:
-        watchdog.cancel()
-    assert proc.wait(60) == 0, ''.join(lines[-30:])
-    longest, since, last = 0.0, 0.0, None
-    for wall, g in seen:
-        if g <= 0.0:
-            continue
-        if g != last:
-            since, last = wall, g
-        longest = max(longest, wall - since)
-    assert longest < 2.0, f'the progress stood still {longest:.2f} s:\n' + ''.join(lines[-30:])
+        if proc.poll() is None:
+            proc.kill()
+    progress.join(10)
+    tail = ''.join(progress.lines[-30:])
+    assert code == 0, tail
+    moving = [w for w, g in progress.samples if g > 0.0]
+    assert moving, tail
+    longest = progress.longest_standstill(moving[0], math.inf)
+    assert longest < 2.0, f'the progress stood still {longest:.2f} s:\n' + tail
     log = '\n'.join(p.read_text() for p in _run_dir(tmp_path / 'runs').glob('logs/*.log'))
     assert 'steps behind wall time; resynchronising' in log, 'the plant kept pace: no test'

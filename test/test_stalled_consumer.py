@@ -29,57 +29,18 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
-from rosgraph import wait_for
+from rosgraph import ProgressReader, wait_for
 
 HERE = Path(__file__).parent
 STOP = 3.0
 MAX_STANDSTILL_RT = 1.5   # s of wall time without graph time progress (real time)
 PACE_TOLERANCE = 0.3      # graph time during the stop >= this x the 3 s before it
-
-
-class _Progress:
-    """Reads ``progress: t=...`` lines of a launcher: (wall time, graph time) samples."""
-
-    def __init__(self, proc: subprocess.Popen):
-        self.samples: list[tuple[float, float]] = []
-        self.lines: list[str] = []
-        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self._t.start()
-
-    def _read(self, proc: subprocess.Popen) -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            self.lines.append(line)
-            m = re.search(r't= *([0-9.]+)', line)
-            if line.startswith('progress:') and m:
-                self.samples.append((time.monotonic(), float(m.group(1))))
-
-    def graph(self, at: float) -> float:
-        """Graph time last reported at or before wall time ``at`` (0 before any)."""
-        out = 0.0
-        for w, g in list(self.samples):
-            if w > at:
-                break
-            out = g
-        return out
-
-    def longest_standstill(self, t0: float, t1: float) -> float:
-        """Longest wall time in [t0, t1] over which the reported graph time did not move."""
-        pts = [(w, g) for w, g in list(self.samples) if t0 <= w <= t1]
-        worst, since, last = 0.0, t0, None
-        for w, g in pts:
-            if last is None or g > last:
-                since, last = w, g
-            worst = max(worst, w - since)
-        return worst
 
 
 def _pid_of(pattern: str) -> int | None:
@@ -104,7 +65,7 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
          *(['--layout', 'plant,controller,fuzzy_tuner,disturbance,scene;recorder']
            if victim == 'recorder' else [])],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    progress = _Progress(launcher)
+    progress = ProgressReader(launcher)
     sub = None
     pid = None
     try:

@@ -47,8 +47,10 @@ __all__ = [
     'local_subscriptions',
     'node_name',
     'parse_layout',
+    'plant_mode',
     'process_specs',
     'prune_recorded_topics',
+    'recorded_topics',
     'recorder_publishers',
     'shipped_param_files',
     'state_subscriptions',
@@ -161,18 +163,32 @@ def available_nodes() -> set[str]:
     return out
 
 
+def recorded_topics(params: Mapping[str, Any]) -> list[str]:
+    """The recorder's topics in a run's parameters (unset: every contract topic)."""
+    from crane_ros.names import ALL_TOPICS
+
+    rec = params.get('crane_recorder', {}).get('ros__parameters', {})
+    return list(rec.get('topics') or ALL_TOPICS)
+
+
+def plant_mode(params: Mapping[str, Any]) -> str | None:
+    """The plant's ``mode`` (``realtime`` | ``lockstep``) in a run's parameters."""
+    mode = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode')
+    return None if mode is None else str(mode)
+
+
 def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[str]) -> None:
     """Drop ``/crane/scene`` from the recorder's topics when the graph has no scene node.
 
     Nothing would publish it, and without visualization_msgs the recorder could not even
     subscribe to it (the start gate would then wait for a subscription that never comes).
     """
-    from crane_ros.names import ALL_TOPICS, TOPIC_SCENE
+    from crane_ros.names import TOPIC_SCENE
 
     rec = params.get('crane_recorder', {}).get('ros__parameters')
     if rec is None or 'scene' in set(wanted):
         return
-    topics = list(rec.get('topics') or ALL_TOPICS)
+    topics = recorded_topics(params)
     if TOPIC_SCENE in topics:
         rec['topics'] = [t for t in topics if t != TOPIC_SCENE]
 
@@ -185,16 +201,15 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
     latched topics (a late match still gets their last message), topics a composed
     publisher hands the recorder locally, and ``/clock`` in real time (no publisher).
     """
-    from crane_ros.names import ALL_TOPICS, LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_FAULT
+    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_FAULT
     from crane_ros.nodes.local import local_subscriptions as group_local
     from crane_ros.nodes.local import PUBLISHED_BY
 
     group = next((g for g in layout if 'recorder' in g), None)
     if group is None:
         return []
-    rec = params.get('crane_recorder', {}).get('ros__parameters', {})
-    topics = list(rec.get('topics') or ALL_TOPICS)
-    lockstep = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode') == 'lockstep'
+    topics = recorded_topics(params)
+    lockstep = plant_mode(params) == 'lockstep'
     local_here = set(group_local(group, topics))
     nodes = [k for g in layout for k in g]
     out = []

@@ -315,18 +315,14 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
         need(n.TOPIC_LAMBDA1, pubs=1, subs=1)         # tuner -> controller
     if 'disturbance' in wanted:
         need(n.TOPIC_DISTURBANCE, pubs=1, subs=1)     # disturbance -> plant
+    recorded = graph.recorded_topics(params) if 'recorder' in wanted else []
     if 'recorder' in wanted:
-        topics = params.get('crane_recorder', {}).get('ros__parameters', {}).get(
-            'topics', list(n.ALL_TOPICS))
-        for topic in topics:
+        for topic in recorded:
             need(topic, subs=1)
-        if 'scene' in wanted and n.TOPIC_SCENE in topics:
+        if 'scene' in wanted and n.TOPIC_SCENE in recorded:
             need(n.TOPIC_SCENE, pubs=1)                # scene -> recorder, from the first state
-        mode = params.get('crane_plant', {}).get('ros__parameters', {}).get('mode')
-        if mode == 'lockstep' and n.TOPIC_JOINT_STATES in topics:
+        if graph.plant_mode(params) == 'lockstep' and n.TOPIC_JOINT_STATES in recorded:
             need(n.TOPIC_RECORDER_PROGRESS, pubs=1, subs=1)   # recorder -> plant (pacing)
-    recorded = params.get('crane_recorder', {}).get('ros__parameters', {}).get(
-        'topics', list(n.ALL_TOPICS)) if 'recorder' in wanted else ()
     for topic in graph.local_subscriptions(layout, recorded):
         if topic in exp:
             exp[topic] = (exp[topic][0], max(exp[topic][1] - 1, 0))

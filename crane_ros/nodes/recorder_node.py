@@ -159,7 +159,7 @@ class RecorderNode(Node):
         # state subscription waits until the other subscriptions matched their publishers.
         self._expected = p.publisher_counts()
         self._held_back: str | None = None
-        self._match_deadline = time.monotonic() + p.match_timeout
+        self._held_since = time.monotonic()
         self._add_topics(p.topics)
         self.writer.flush()
         self._pub_progress.publish(encode_clock(0))   # recording, nothing written yet
@@ -231,8 +231,8 @@ class RecorderNode(Node):
         if topic is None or self._poll is None:
             return
         missing, expected = self._unmatched()
-        late = time.monotonic() > self._match_deadline
-        if missing and not late:
+        waited = time.monotonic() - self._held_since
+        if missing and waited <= self.params.match_timeout:
             return
         if missing:
             self.get_logger().warning(
@@ -240,7 +240,6 @@ class RecorderNode(Node):
                 f'match_timeout {self.params.match_timeout} s: ' + ', '.join(missing)
                 + ' (their first messages may be missing from the bag)')
         else:
-            waited = time.monotonic() - (self._match_deadline - self.params.match_timeout)
             self.get_logger().info(
                 f'recording {topic}: the {expected} expected publishers '
                 f'of the other topics matched ({waited:.2f} s)')
