@@ -98,6 +98,10 @@ class ControllerConfig:
     resync_gap: float = field(default=0.1, metadata=_doc(
         'a state this far (graph time) after the previous one answered -> bumpless restart: '
         'reference re-planned from the measured state, integrals re-initialised [s]'))
+    hold_gap: float = field(default=0.02, metadata=_doc(
+        "the plant's command_timeout (crane-sil sets it from there): a state this far "
+        '(graph time) after the previous one answered -> the plant held in between: '
+        'integrals and observer re-initialised, the reference kept [s]'))
     state_timeout: float = field(default=0.5, metadata=_doc(
         'real time: no complete state for this long (wall) -> stale_state fault [s]'))
     lambda1_timeout: float = field(default=0.05, metadata=_doc(
@@ -141,7 +145,7 @@ class ControllerConfig:
         require_range('effort_share', self.effort_share, 0.05, 1.0)
         require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
         for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing',
-                     'resync_gap'):
+                     'resync_gap', 'hold_gap'):
             require_positive(name, getattr(self, name))
         if self.initial_target is not None and len(self.initial_target) not in (0, 3):
             raise ParameterError("parameter 'initial_target' must be empty or have 3 entries, "
@@ -238,6 +242,7 @@ class Controller:
                              variant=config.afbhsmc_variant)
         self.started = False
         self.resyncs = 0
+        self.reanchors = 0
         self._last_ns: int | None = None
         self._accepted: dict[int, float] = {}          # axis -> latest accepted target
         self._hold: tuple[float, float, float] | None = None   # first state's positions
@@ -295,10 +300,12 @@ class Controller:
         # the law integrates over the time since the state it answered last: one step (dt
         # itself, bit for bit) when every state is answered, more when states were skipped
         elapsed = self.law.dt * (gap / DT_NS) if gap > 0 else None
+        held = False
         if gap > self.config.resync_gap * 1e9:
             self.resync(t_ns, x)
             elapsed = None
         else:
+            held = gap > self.config.hold_gap * 1e9
             gap = 0
         applied = self.queue.due(t_ns)
         for _, targets in applied:
@@ -307,6 +314,9 @@ class Controller:
         swing = self._swing(t)
         if applied:
             self.law.reset(x, pos, vel, swing)
+        elif held:
+            self._reanchor(x, pos, vel, swing)
+            elapsed = None
         out: LawOutput = self.law.step(x, pos, vel, acc,
                                        lambda1 if self.adaptive else None, swing,
                                        elapsed=elapsed)
@@ -332,6 +342,25 @@ class Controller:
         if isinstance(self.law, Bhsmc):
             self.law.restart_observer()
         self.resyncs += 1
+
+    def _reanchor(self, x: Sequence[float], pos: list[float], vel: list[float],
+                  swing: tuple[list[float], list[float], list[float]] | None) -> None:
+        """Re-initialise the integrals and the observer, keep the reference (a gap longer
+        than ``hold_gap``, shorter than ``resync_gap``).
+
+        The plant held (zero trolley/bridge force, drum holding torque) for the part of the
+        gap beyond its ``command_timeout``, so the integrals carried on over the gap and the
+        observer's residual (the command it thinks was applied) are those of a crane that
+        was not there: measured (5.1, bhsmc, flat, 20 ms command timeout, six 80 ms gaps
+        mid-move) the first demand after such a gap reached 13.7 x u_max (74 kN on the
+        bridge; ``diverged`` at 20 x, seen in a slow real-time run); re-anchored it stays
+        within 1.0 x. Cheap (about 10 us): the reference is not re-planned (that costs
+        5-15 ms, which on a slow machine is itself such a gap).
+        """
+        self.law.reset(x, pos, vel, swing)
+        if isinstance(self.law, Bhsmc):
+            self.law.restart_observer()
+        self.reanchors += 1
 
     def _restart_speeds(self, x: Sequence[float]) -> list[float]:
         """Speeds a re-planned trolley/bridge/drum reference starts from after an outage.

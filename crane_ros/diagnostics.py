@@ -239,11 +239,12 @@ def plant_status(h: PlantHealth) -> Status:
 
 def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoints: int,
                       resyncs: int, fault: str | None, adaptive: bool,
-                      skipped: int = 0) -> Status:
+                      skipped: int = 0, reanchors: int = 0) -> Status:
     """The controller's status: ERROR after a control-law fault, WARN while the nominal
     lambda1 is in force on more than 1 % of the commands, else OK. ``skipped``: states
     never answered because a newer one was (a controller that fell behind answers the
-    newest state, issue 11)."""
+    newest state, issue 11); ``reanchors``: gaps the plant held through (the law's
+    integrals and observer re-initialised, the reference kept)."""
     share = nominal_fallbacks / commands if commands else 0.0
     if fault:
         level, message = ERROR, f'commanding stopped: {fault}'
@@ -256,6 +257,7 @@ def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoin
         ('nominal fallbacks', str(nominal_fallbacks)),
         ('rejected setpoints', str(rejected_setpoints)),
         ('restarts', str(resyncs)),
+        ('re-anchors', str(reanchors)),
         ('skipped states', str(skipped)),
         ('fault', fault or ''),
     )

@@ -75,6 +75,7 @@ LAUNCHER_OWNED: dict[str, str] = {
     'bag_path': 'the launcher (the run directory)',
     'run_info_file': 'the launcher (the run directory)',
     'expected_publishers': 'the launcher (from the layout it starts)',
+    'hold_gap': "crane_plant's 'command_timeout'",
 }
 
 #: Longest run a scenario may ask for [s of graph time].

@@ -102,35 +102,45 @@ def test_disturbance_is_applied():
 
 
 def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: float = 25.0,
-                     trajectory: str = 'scurve'):
-    """Paper 5.1 with the controller absent during ``outage`` [s] (the plant's safe hold:
-    zero trolley/bridge force, drum holding torque), as when CPU starvation stops it."""
+                     trajectory: str = 'scurve', *, outages: tuple[tuple[float, float], ...] = (),
+                     command_timeout: float = 0.0, hold_gap: float = 0.02):
+    """Paper 5.1 with the controller absent during ``outage`` (and ``outages``) [s], as when
+    CPU starvation stops it: the plant applies the last command for ``command_timeout``,
+    then its safe hold (zero trolley/bridge force, drum holding torque)."""
     from crane_ros import model
     from crane_ros.controller import ControllerFault
 
     crane = model.CraneParams()
-    ctl = make_controller('bhsmc', resync_gap=resync_gap, trajectory=trajectory)
+    ctl = make_controller('bhsmc', resync_gap=resync_gap, hold_gap=hold_gap,
+                          trajectory=trajectory)
     for t_sp, targets in STEP_51:
         ctl.push_setpoint(int(t_sp * 1e9), targets)
     x = np.asarray(paper_initial_state(), dtype=float)
     peak = np.zeros(3)
     late_swing = 0.0
+    u: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    answered = 0.0
+    gaps = (outage, *outages)
+
+    def result(fault: str | None) -> dict:
+        return dict(fault=fault, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs,
+                    reanchors=ctl.reanchors)
     for k in range(round(t_end * 1000)):
         t = k * 1e-3
-        if outage[0] <= t < outage[1]:
-            u = (0.0, 0.0, model.holding_torque(x[:6], crane))
-        else:
+        if not any(a <= t < b for a, b in gaps):
             try:
                 out = ctl.step(k * 1_000_000, x)
             except ControllerFault as exc:
-                return dict(fault=exc.code, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs)
-            u = out.u
+                return result(exc.code)
+            u, answered = out.u, t
             peak = np.maximum(peak, np.abs(out.demand))
+        elif t - answered >= command_timeout:
+            u = (0.0, 0.0, model.holding_torque(x[:6], crane))
         x = model.step(x, u, 1e-3, crane)
         model.check_state(x, crane)
         if t >= t_end - 2.0:
             late_swing = max(late_swing, float(np.degrees(np.abs(x[3:5])).max()))
-    return dict(fault=None, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs)
+    return result(None)
 
 
 @pytest.mark.parametrize('trajectory, outage', [
@@ -162,6 +172,42 @@ def test_without_the_restart_an_outage_asks_for_an_order_of_magnitude_too_much()
     res = _run_with_outage(1e6, (1.0, 2.0))
     assert res['resyncs'] == 0
     assert res['fault'] == 'diverged' or res['peak'][:2].max() > 10 * 15e3, res['peak']
+
+
+#: 95 ms without the controller every 0.5 s of the move (a slow real-time run's stalls)
+STALLS = tuple((a, a + 0.095) for a in np.arange(1.5, 7.01, 0.5))
+
+
+@pytest.mark.parametrize('trajectory', ['flat', 'scurve'])
+def test_gaps_the_plant_held_through_re_anchor_the_law(trajectory):
+    """Gaps longer than the plant's command timeout (20 ms: the plant held) and shorter
+    than ``resync_gap`` (the reference is not re-planned): re-anchored (integrals and
+    observer re-initialised), the demand stays within u_max (measured: 0.88 x flat, 0.82 x
+    s-curve) and the run ends on target. The contrast (never re-anchored) asks 7.8 x u_max
+    (flat) and ends the s-curve ``diverged`` (demand beyond 20 x u_max, 15.5 x before it):
+    the fault a slow CI machine's real-time run ended with (the flat reference there)."""
+    kw = dict(outages=STALLS, command_timeout=0.02, t_end=16.0, trajectory=trajectory)
+    res = _run_with_outage(0.1, STALLS[0], **kw)
+    assert res['fault'] is None and res['resyncs'] == 0
+    assert res['reanchors'] == len(STALLS)
+    assert np.all(res['peak'] <= np.array([10e3, 15e3, 30e3])), res['peak']
+    assert np.allclose(res['x'][:3], TARGET, atol=0.1), res['x'][:3]
+    off = _run_with_outage(0.1, STALLS[0], hold_gap=1e6, **kw)
+    assert off['reanchors'] == 0
+    assert off['fault'] == 'diverged' or off['peak'][:2].max() > 5 * 15e3, off['peak']
+
+
+def test_a_gap_within_the_command_timeout_is_integrated_not_re_anchored():
+    """The plant applied the last command through a gap up to ``hold_gap``: the law
+    integrates over it (``elapsed``), nothing is re-initialised; longer, it re-anchors;
+    beyond ``resync_gap`` the reference is re-planned instead."""
+    ctl = make_controller('bhsmc', hold_gap=0.02, resync_gap=0.1)
+    x = list(paper_initial_state())
+    for t_ms in (0, 1, 2, 22, 43, 44, 200):
+        ctl.step(t_ms * 1_000_000, x)
+        if t_ms == 22:   # a 20 ms gap: not beyond
+            assert (ctl.reanchors, ctl.resyncs) == (0, 0)
+    assert (ctl.reanchors, ctl.resyncs) == (1, 1)
 
 
 def test_a_non_flat_restart_starts_from_the_load_speed():

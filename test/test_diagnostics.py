@@ -78,11 +78,11 @@ def test_rate_window_measures_steps_per_second_over_the_window():
     ({'commands': 10, 'nominal_fallbacks': 0, 'fault': 'diverged'}, d.ERROR),
 ])
 def test_controller_status(kw, level):
-    args = dict(rejected_setpoints=2, resyncs=0, adaptive=True)
+    args = dict(rejected_setpoints=2, resyncs=0, adaptive=True, reanchors=4)
     args.update(kw)
     s = d.controller_status(**args)
     assert s.level == level and s.name.startswith('crane_controller: ')
-    assert s.as_dict()['rejected setpoints'] == '2'
+    assert s.as_dict()['rejected setpoints'] == '2' and s.as_dict()['re-anchors'] == '4'
 
 
 def test_tuner_status():

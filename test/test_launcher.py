@@ -277,6 +277,17 @@ def test_build_params_sets_lockstep_end_on_the_typed_configuration(mode, stop_at
                                     use_sim_time=mode == 'lockstep')
 
 
+@pytest.mark.parametrize('timeout', [0.05, 0.2])
+def test_the_controller_re_anchors_after_the_plants_command_timeout(timeout):
+    # the gap beyond which the plant held (its command_timeout) is the controller's
+    # hold_gap: one value, set by the launcher (a scenario may not set it on its own)
+    sc = parse_scenario({'name': 'h', 'duration': 5.0, 'parameters': {
+        'crane_plant': {'command_timeout': timeout}}})
+    params = graph.build_params(sc, min_subscribers=2)
+    assert params['crane_controller']['ros__parameters']['hold_gap'] == timeout
+    assert params['crane_plant']['ros__parameters']['command_timeout'] == timeout
+
+
 def test_build_params_for_the_paper_5_3_scenario(tmp_path):
     sc = load_scenario(paths.scenario_file('paper_5_3_disturbed'))
     params = graph.build_params(sc, min_subscribers=5,

@@ -531,7 +531,8 @@ _OWNED_TEXTS = {
     'gain_set': "'controller.gain_set'", 'trajectory': "'controller.trajectory'",
     'seed': "the scenario's 'seed'", 'bag_path': 'the launcher (the run directory)',
     'run_info_file': 'the launcher (the run directory)',
-    'expected_publishers': 'the launcher (from the layout it starts)'}
+    'expected_publishers': 'the launcher (from the layout it starts)',
+    'hold_gap': "crane_plant's 'command_timeout'"}
 
 
 def test_launcher_owned_is_derived_from_the_scenario_keys():
@@ -546,7 +547,8 @@ def test_launcher_owned_is_derived_from_the_scenario_keys():
 @pytest.mark.parametrize('node, param, value', [
     ('crane_controller', 'controller_type', 'lqr'), ('crane_plant', 'mode', 'realtime'),
     ('crane_disturbance', 'seed', 3), ('crane_plant', 'lockstep_end', 1.0),
-    ('crane_recorder', 'expected_publishers', ['/crane/lambda1=1'])])
+    ('crane_recorder', 'expected_publishers', ['/crane/lambda1=1']),
+    ('crane_controller', 'hold_gap', 0.05)])
 def test_a_launcher_owned_override_is_refused(node, param, value):
     with pytest.raises(ScenarioError) as err:
         parse_scenario({'name': 'o', 'duration': 5.0, 'parameters': {node: {param: value}}})

@@ -288,7 +288,8 @@ def build_params(scenario: Scenario, *, min_subscribers: int, bag_path: Path | N
     ``stop_at_end`` in lock-step the plant's ``lockstep_end``: the scenario's duration, so
     the plant takes no step after the run's last state: nothing is produced that the bag
     could miss, and the writers stay alive to repair what the recorder lags; 0, never, for
-    an open-ended run); nothing is validated again (the configuration was, when the
+    an open-ended run, and the controller's ``hold_gap``: the plant's ``command_timeout``,
+    beyond which the plant held); nothing is validated again (the configuration was, when the
     scenario was built).
     """
     cfg = scenario.config
@@ -297,6 +298,7 @@ def build_params(scenario: Scenario, *, min_subscribers: int, bag_path: Path | N
     cfg = dataclasses.replace(
         cfg, plant=dataclasses.replace(cfg.plant, min_subscribers=int(min_subscribers),
                                        lockstep_end=end),
+        controller=dataclasses.replace(cfg.controller, hold_gap=cfg.plant.command_timeout),
         recorder=dataclasses.replace(
             rec, bag_path=str(bag_path) if bag_path is not None else rec.bag_path,
             run_info_file=str(run_info_file) if run_info_file is not None

@@ -364,14 +364,15 @@ class ControllerNode(Node):
             commands=self.n_commands, nominal_fallbacks=self.n_nominal_fallbacks,
             rejected_setpoints=self.n_rejected_setpoints, resyncs=self.ctl.resyncs,
             fault=self.kernel.fault_code, adaptive=self.ctl.adaptive,
-            skipped=self.kernel.n_skipped)]
+            skipped=self.kernel.n_skipped, reanchors=self.ctl.reanchors)]
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
         print(f'[crane_controller] commands={self.n_commands} '
               f'rejected_setpoints={self.n_rejected_setpoints} '
               f'nominal_fallbacks={self.n_nominal_fallbacks} resyncs={self.ctl.resyncs} '
-              f'skipped_states={self.kernel.n_skipped} drained_halves={self.n_drained} '
+              f'reanchors={self.ctl.reanchors} skipped_states={self.kernel.n_skipped} '
+              f'drained_halves={self.n_drained} '
               f'fault={self.kernel.fault_code}',
               file=sys.stderr, flush=True)
 
