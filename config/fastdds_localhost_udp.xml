@@ -10,7 +10,12 @@
   cannot take, and reliable writers resend from their history). Discovery: unicast to the
   domain's participant ports on 127.0.0.1 (up to 32 participants), the same peers a
   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST participant uses, so ROS tools started with
-  LOCALHOST see the graph. CRANE_DDS_TRANSPORT=shm runs the graph with rmw_fastrtps's own
+  LOCALHOST see the graph. Announcements every 0.5 s (Fast DDS: 3 s): a participant that joins
+  a running graph (crane-sil setpoint and status, a ROS tool) learns a graph participant only
+  from that participant's next announcement; measured, `crane-sil setpoint` into `crane-sil
+  up` took 0.87-2.76 s (3.0 s back to back) with 3 s and 0.74-1.39 s with 0.5 s, the
+  graph's CPU unchanged within the noise (0.44-0.55 cores either way).
+  CRANE_DDS_TRANSPORT=shm runs the graph with rmw_fastrtps's own
   LOCALHOST transports (shared memory + UDP) instead.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -32,6 +37,9 @@
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
       <builtin>
+        <discovery_config>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+        </discovery_config>
         <metatrafficUnicastLocatorList>
           <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
         </metatrafficUnicastLocatorList>
