@@ -351,11 +351,11 @@ class Controller:
         The plant held (zero trolley/bridge force, drum holding torque) for the part of the
         gap beyond its ``command_timeout``, so the integrals carried on over the gap and the
         observer's residual (the command it thinks was applied) are those of a crane that
-        was not there: measured (5.1, bhsmc, flat, 20 ms command timeout, six 80 ms gaps
-        mid-move) the first demand after such a gap reached 13.7 x u_max (74 kN on the
-        bridge; ``diverged`` at 20 x, seen in a slow real-time run); re-anchored it stays
-        within 1.0 x. Cheap (about 10 us): the reference is not re-planned (that costs
-        5-15 ms, which on a slow machine is itself such a gap).
+        was not there: measured (5.1, bhsmc, 20 ms command timeout, 95 ms gaps every 0.5 s
+        of the move) the demand reached 7.8 x u_max (flat) and ended the s-curve
+        ``diverged`` (beyond ``divergence_factor`` x u_max); re-anchored it stays within
+        0.88 x (flat), 0.82 x (s-curve). Cheap (about 10 us): the reference is not
+        re-planned (that costs 5-15 ms, which on a slow machine is itself such a gap).
         """
         self.law.reset(x, pos, vel, swing)
         if isinstance(self.law, Bhsmc):
