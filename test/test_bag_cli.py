@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import inspect
+import os
 from pathlib import Path
 import subprocess
 import sys
@@ -91,6 +92,22 @@ def test_console_script_process(bags):
     res = subprocess.run([*cmd, 'replay', str(bags[0]), '--rate', '-1'], capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 2 and res.stderr.startswith('crane-sil: error: --rate')
+
+
+def test_a_reader_that_goes_ends_the_command_without_a_traceback(bags):
+    # `crane-sil bag info BAG | head -1`: the pipe's reader went before the output was
+    # written; the command ends as a pipe writer does (141), with no traceback
+    exe = Path(sys.executable).with_name('crane-sil')
+    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        res = subprocess.run([*cmd, 'bag', 'info', str(bags[0])], stdout=write,
+                             stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(write)
+    assert res.returncode == 141, res.stderr
+    assert 'Traceback' not in res.stderr and 'Exception ignored' not in res.stderr, res.stderr
 
 
 def test_bag_info_duration_is_graph_time_and_the_file_is_checked(bags, capsys):

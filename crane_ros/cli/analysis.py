@@ -65,6 +65,8 @@ def _guard(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namesp
         except _REFUSED as exc:
             _error(exc)
             return EXIT_USAGE
+        except BrokenPipeError:         # the output's reader went: crane_ros.cli.main
+            raise
         except OSError as exc:          # permissions, I/O: the command failed
             _error(exc)
             return EXIT_FAILED
