@@ -217,6 +217,11 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
         if launcher.poll() is None:
             launcher.kill()
     run_dir = next(tmp_path.glob('*/bag')).parent
+    # the summary's graph time is that of the last state it counts (the plant's own count;
+    # the monitor's last report, up to 0.2 s older, gave "2.184 s of graph time, 2310 states")
+    result = yaml.safe_load((run_dir / 'result.yaml').read_text())
+    assert result['graph_time'] == pytest.approx((result['states'] - 1) * 1e-3), result
+    assert f"done: {result['graph_time']:.3f} s of graph time, {result['states']} states" in out
     from crane_ros.bag.reader import read_bag
     data = read_bag(run_dir / 'bag', ['/crane/joint_states', '/crane/effort_command'])
     js, cmd = data.get('/crane/joint_states'), data.get('/crane/effort_command')

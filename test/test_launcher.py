@@ -254,6 +254,22 @@ def _shipped(gain_set='tuned'):
     return graph.load_param_files(graph.shipped_param_files(paths.config_dir(), gain_set))
 
 
+def test_the_summary_takes_states_and_graph_time_from_the_plants_own_count(tmp_path):
+    # the monitor's last /diagnostics report (5 Hz) lags the plant's end by up to 0.2 s:
+    # the run's summary took the states from the plant's log and the graph time from that
+    # report ("2.184 s of graph time, 2310 states"); both come from the plant's count now
+    from crane_ros.launcher.options import RunResult
+    from crane_ros.launcher.runner import _count_states
+    (tmp_path / 'plant.log').write_text(
+        '[crane_plant] steps=2309 published=2310 late_commands=0 rejected_commands=0\n')
+    result = RunResult(exit_code=0, graph_time=2.184, states=2185)
+    _count_states(result, tmp_path, None, lambda text: None)
+    assert result.states == 2310 and result.graph_time == pytest.approx(2.309)
+    stale = RunResult(exit_code=0, graph_time=2.184, states=2185)
+    _count_states(stale, tmp_path / 'no-logs', None, lambda text: None)
+    assert (stale.states, stale.graph_time) == (2185, 2.184)   # no count: the report's
+
+
 def test_build_params_writes_the_typed_configuration():
     """The parameter file is the scenario's RunConfig, nothing re-validated or re-merged."""
     from crane_ros.runconfig import ros_parameters

@@ -68,6 +68,7 @@ from crane_ros.launcher.rundir import (
 from crane_ros.launcher.supervise import Expectations, Signals, Supervisor
 from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
 from crane_ros.params import from_dict, ParameterError
+from crane_ros.plant import DT
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
@@ -277,8 +278,10 @@ def _count_states(result: RunResult, logs: Path, bag: Path | None, say: Say) -> 
     published = plant_published(logs)
     if published is not None:
         # the plant's own count, printed when it closed: exact, where the monitor's last
-        # /diagnostics report (5 Hz) may be up to 0.2 s old in real time
+        # /diagnostics report (5 Hz) may be up to 0.2 s old in real time; the graph time
+        # is that of the last state, so that the two agree ("2.184 s, 2310 states" before)
         result.states = published
+        result.graph_time = max(published - 1, 0) * DT
     if bag is not None and (bag / 'metadata.yaml').is_file():
         result.states_recorded = recorded_states(bag)
     if bag is not None and not (bag / 'metadata.yaml').is_file():
