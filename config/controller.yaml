@@ -18,7 +18,7 @@ crane_controller:
     cable_margin: 0.2                         # psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]
     u_max: [10000.0, 15000.0, 30000.0]        # actuator limits trolley [N], bridge [N], drum [N m]
     resync_gap: 0.1                           # [s graph time] state gap -> bumpless restart (reference re-planned, integrals reset)
-    hold_gap: 0.02                            # [s graph time] the plant's command_timeout (crane-sil sets it from there): state gap -> the plant held: integrals and observer re-initialised, reference kept
+    hold_gap: 0.02                            # [s graph time] the plant's command_timeout (crane-sil sets it from there, 0 in lock-step; this value is then not used): state gap > it + 1 ms -> the plant held: integrals and observer re-initialised, reference kept (re-planned once the held time adds up to resync_gap)
     state_timeout: 0.5                        # real time: no complete state for this long (wall) -> stale_state fault [s]
     lambda1_timeout: 0.05                     # afbhsmc: no valid lambda1 for this long -> nominal gains [s]
     lambda1_ratio_range: [0.05, 20.0]         # accepted lambda1 / nominal lambda1 range [-]

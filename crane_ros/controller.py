@@ -30,6 +30,7 @@ from crane_ros.params import (
     ParameterError,
     require_decimation,
     require_in,
+    require_nonnegative,
     require_positive,
     require_range,
     require_vector,
@@ -99,9 +100,11 @@ class ControllerConfig:
         'a state this far (graph time) after the previous one answered -> bumpless restart: '
         'reference re-planned from the measured state, integrals re-initialised [s]'))
     hold_gap: float = field(default=0.02, metadata=_doc(
-        "the plant's command_timeout (crane-sil sets it from there): a state this far "
-        '(graph time) after the previous one answered -> the plant held in between: '
-        'integrals and observer re-initialised, the reference kept [s]'))
+        "the plant's command_timeout, beyond which it holds (crane-sil sets it from there, "
+        'this value is then not used; 0 in lock-step, where a plant that steps without '
+        'the command holds at once): a state more than this + 1 ms (graph time) after the '
+        'previous one answered -> integrals and observer re-initialised, the reference kept '
+        '(re-planned once the held time adds up to resync_gap) [s]'))
     state_timeout: float = field(default=0.5, metadata=_doc(
         'real time: no complete state for this long (wall) -> stale_state fault [s]'))
     lambda1_timeout: float = field(default=0.05, metadata=_doc(
@@ -145,8 +148,9 @@ class ControllerConfig:
         require_range('effort_share', self.effort_share, 0.05, 1.0)
         require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
         for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing',
-                     'resync_gap', 'hold_gap'):
+                     'resync_gap'):
             require_positive(name, getattr(self, name))
+        require_nonnegative('hold_gap', self.hold_gap)
         if self.initial_target is not None and len(self.initial_target) not in (0, 3):
             raise ParameterError("parameter 'initial_target' must be empty or have 3 entries, "
                                  f'got {list(self.initial_target)}')
@@ -243,6 +247,7 @@ class Controller:
         self.started = False
         self.resyncs = 0
         self.reanchors = 0
+        self._held_ns = 0          # plant-held time of the re-anchored gaps since the last re-plan
         self._last_ns: int | None = None
         self._accepted: dict[int, float] = {}          # axis -> latest accepted target
         self._hold: tuple[float, float, float] | None = None   # first state's positions
@@ -305,18 +310,24 @@ class Controller:
             self.resync(t_ns, x)
             elapsed = None
         else:
-            held = gap > self.config.hold_gap * 1e9
-            gap = 0
+            held = self._held_through(gap)
+            if held and self._held_ns > (self.config.resync_gap - self.config.hold_gap) * 1e9:
+                # held through as long as one gap of resync_gap holds it, in several: the
+                # crane lags the reference that ran on, re-plan (bounds the lag)
+                self.resync(t_ns, x)
+                elapsed, held = None, False
+            else:
+                gap = 0
         applied = self.queue.due(t_ns)
         for _, targets in applied:
             self.reference.set_targets(t, targets)
         pos, vel, acc = self.reference.sample(t)
         swing = self._swing(t)
-        if applied:
-            self.law.reset(x, pos, vel, swing)
-        elif held:
+        if held:
             self._reanchor(x, pos, vel, swing)
             elapsed = None
+        elif applied:
+            self.law.reset(x, pos, vel, swing)
         out: LawOutput = self.law.step(x, pos, vel, acc,
                                        lambda1 if self.adaptive else None, swing,
                                        elapsed=elapsed)
@@ -342,20 +353,34 @@ class Controller:
         if isinstance(self.law, Bhsmc):
             self.law.restart_observer()
         self.resyncs += 1
+        self._held_ns = 0
+
+    def _held_through(self, gap: int) -> bool:
+        """Whether the plant held in a gap of ``gap`` ns between answered states (and add
+        the held part to ``_held_ns``).
+
+        The plant applies a command while it is at most its ``command_timeout`` old, counted
+        from the step it arrived in: with 20 ms a gap of 22 ms is the first it holds in.
+        """
+        held_ns = gap - round(self.config.hold_gap * 1e9) - DT_NS
+        if held_ns <= 0:
+            return False
+        self._held_ns += held_ns
+        return True
 
     def _reanchor(self, x: Sequence[float], pos: list[float], vel: list[float],
                   swing: tuple[list[float], list[float], list[float]] | None) -> None:
-        """Re-initialise the integrals and the observer, keep the reference (a gap longer
-        than ``hold_gap``, shorter than ``resync_gap``).
+        """Re-initialise the integrals and the observer, keep the reference (a gap the plant
+        held in, shorter than ``resync_gap``: :meth:`_held_through`).
 
-        The plant held (zero trolley/bridge force, drum holding torque) for the part of the
-        gap beyond its ``command_timeout``, so the integrals carried on over the gap and the
-        observer's residual (the command it thinks was applied) are those of a crane that
-        was not there: measured (5.1, bhsmc, 20 ms command timeout, 95 ms gaps every 0.5 s
-        of the move) the demand reached 7.8 x u_max (flat) and ended the s-curve
-        ``diverged`` (beyond ``divergence_factor`` x u_max); re-anchored it stays within
-        0.88 x (flat), 0.82 x (s-curve). Cheap (about 10 us): the reference is not
-        re-planned (that costs 5-15 ms, which on a slow machine is itself such a gap).
+        The plant held (zero trolley/bridge force, drum holding torque) for part of the gap,
+        so the integrals carried on over the gap and the observer's residual (the command it
+        thinks was applied) are those of a crane that was not there: measured (5.1, bhsmc,
+        20 ms command timeout, 95 ms gaps every 0.5 s of the move) the demand reached 7.7 x
+        u_max (flat) and ended the s-curve ``diverged``; re-anchored, and re-planned once
+        the held time adds up (:meth:`step`), at most 0.82 x (flat), 0.67 x (s-curve).
+        Cheap (about 10 us): the reference is not re-planned (that costs 5-15 ms, which on
+        a slow machine is itself such a gap).
         """
         self.law.reset(x, pos, vel, swing)
         if isinstance(self.law, Bhsmc):

@@ -110,6 +110,25 @@ def test_a_reader_that_goes_ends_the_command_without_a_traceback(bags):
     assert 'Traceback' not in res.stderr and 'Exception ignored' not in res.stderr, res.stderr
 
 
+def test_a_broken_pipe_elsewhere_is_not_taken_for_the_reader_going(monkeypatch):
+    # only stdout's reader going ends a command quietly: with stdout open (here pytest's
+    # capture) another BrokenPipeError (a child's pipe, a socket) is re-raised by main
+    from crane_ros.cli.main import stdout_gone
+    assert not stdout_gone()
+    read, write = os.pipe()
+    try:
+        with open(write, 'w', closefd=False) as out:
+            monkeypatch.setattr(sys, 'stdout', out)
+            assert not stdout_gone()      # a pipe whose reader is there
+            os.close(read)
+            read = -1
+            assert stdout_gone()          # ... and went
+    finally:
+        os.close(write)
+        if read >= 0:
+            os.close(read)
+
+
 def test_bag_info_duration_is_graph_time_and_the_file_is_checked(bags, capsys):
     assert main(['bag', 'info', str(bags[0])]) == 0
     out = capsys.readouterr().out

@@ -103,24 +103,28 @@ def test_disturbance_is_applied():
 
 def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: float = 25.0,
                      trajectory: str = 'scurve', *, outages: tuple[tuple[float, float], ...] = (),
-                     command_timeout: float = 0.0, hold_gap: float = 0.02):
+                     command_timeout: float = 0.0, hold_gap: float = 0.02,
+                     setpoints: tuple[tuple[float, dict[int, float]], ...] = ()):
     """Paper 5.1 with the controller absent during ``outage`` (and ``outages``) [s], as when
     CPU starvation stops it: the plant applies the last command for ``command_timeout``,
-    then its safe hold (zero trolley/bridge force, drum holding torque)."""
+    then its safe hold (zero trolley/bridge force, drum holding torque), as the plant does
+    (a command at most ``command_timeout`` old counts, in whole steps); ``setpoints``
+    follow the 5.1 one."""
     from crane_ros import model
     from crane_ros.controller import ControllerFault
 
     crane = model.CraneParams()
     ctl = make_controller('bhsmc', resync_gap=resync_gap, hold_gap=hold_gap,
                           trajectory=trajectory)
-    for t_sp, targets in STEP_51:
-        ctl.push_setpoint(int(t_sp * 1e9), targets)
+    for t_sp, targets in (*STEP_51, *setpoints):
+        ctl.push_setpoint(round(t_sp * 1e9), targets)
     x = np.asarray(paper_initial_state(), dtype=float)
     peak = np.zeros(3)
     late_swing = 0.0
     u: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    answered = 0.0
+    answered = 0
     gaps = (outage, *outages)
+    timeout_steps = round(command_timeout * 1000)
 
     def result(fault: str | None) -> dict:
         return dict(fault=fault, peak=peak, x=x, swing=late_swing, resyncs=ctl.resyncs,
@@ -132,9 +136,9 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
                 out = ctl.step(k * 1_000_000, x)
             except ControllerFault as exc:
                 return result(exc.code)
-            u, answered = out.u, t
+            u, answered = out.u, k
             peak = np.maximum(peak, np.abs(out.demand))
-        elif t - answered >= command_timeout:
+        elif k - answered > timeout_steps:
             u = (0.0, 0.0, model.holding_torque(x[:6], crane))
         x = model.step(x, u, 1e-3, crane)
         model.check_state(x, crane)
@@ -178,36 +182,70 @@ def test_without_the_restart_an_outage_asks_for_an_order_of_magnitude_too_much()
 STALLS = tuple((a, a + 0.095) for a in np.arange(1.5, 7.01, 0.5))
 
 
-@pytest.mark.parametrize('trajectory', ['flat', 'scurve'])
-def test_gaps_the_plant_held_through_re_anchor_the_law(trajectory):
+@pytest.mark.parametrize('trajectory, setpoints', [
+    ('flat', ()), ('scurve', ()),
+    ('scurve', ((3.2, {0: 14.0}),)), ('flat', ((4.2, {1: 6.0, 2: 10.0}),))])
+def test_gaps_the_plant_held_through_re_anchor_the_law(trajectory, setpoints):
     """Gaps longer than the plant's command timeout (20 ms: the plant held) and shorter
-    than ``resync_gap`` (the reference is not re-planned): re-anchored (integrals and
-    observer re-initialised), the demand stays within u_max (measured: 0.88 x flat, 0.82 x
-    s-curve) and the run ends on target. The contrast (never re-anchored) asks 7.8 x u_max
-    (flat) and ends the s-curve ``diverged`` (demand beyond 20 x u_max, 15.5 x before it):
-    the fault a slow CI machine's real-time run ended with (the flat reference there)."""
-    kw = dict(outages=STALLS, command_timeout=0.02, t_end=16.0, trajectory=trajectory)
+    than ``resync_gap``: re-anchored (integrals and observer re-initialised, the reference
+    kept), and re-planned once the held time adds up to what one ``resync_gap`` holds (the
+    crane lags a reference that ran on: a second setpoint mid-move ended the s-curve
+    ``diverged`` 4 s after the last gap with re-anchoring alone). Measured: 6 re-anchors
+    and 6 re-plans, the demand within u_max (0.82 x flat, 0.67 x s-curve; with a second
+    setpoint 0.83 x and 2.7 x), on target. The contrast (never re-anchored) asks 7.7 x u_max
+    (flat) and ends the s-curve ``diverged`` (15.3 x before it): the fault a slow CI
+    machine's real-time run ended with (the flat reference there); with a second
+    setpoint it ended 11 of 12 s-curve cases ``diverged`` and asked up to 19.5 x (flat)."""
+    kw = dict(outages=STALLS, command_timeout=0.02, t_end=18.0, trajectory=trajectory,
+              setpoints=setpoints)
     res = _run_with_outage(0.1, STALLS[0], **kw)
-    assert res['fault'] is None and res['resyncs'] == 0
-    assert res['reanchors'] == len(STALLS)
-    assert np.all(res['peak'] <= np.array([10e3, 15e3, 30e3])), res['peak']
-    assert np.allclose(res['x'][:3], TARGET, atol=0.1), res['x'][:3]
-    off = _run_with_outage(0.1, STALLS[0], hold_gap=1e6, **kw)
-    assert off['reanchors'] == 0
-    assert off['fault'] == 'diverged' or off['peak'][:2].max() > 5 * 15e3, off['peak']
+    assert res['fault'] is None
+    assert res['reanchors'] + res['resyncs'] == len(STALLS) and res['resyncs'] >= 1, res
+    u_max = np.array([10e3, 15e3, 30e3])
+    assert np.all(res['peak'] <= (3.0 if setpoints else 1.0) * u_max), res['peak']
+    target = dict(enumerate(TARGET)) | (setpoints[0][1] if setpoints else {})
+    assert np.allclose(res['x'][:3], [target[i] for i in range(3)], atol=0.1), res['x'][:3]
+    if not setpoints:
+        off = _run_with_outage(0.1, STALLS[0], hold_gap=1e6, **kw)
+        assert off['reanchors'] == 0
+        assert off['fault'] == 'diverged' or off['peak'][:2].max() > 5 * 15e3, off['peak']
 
 
-def test_a_gap_within_the_command_timeout_is_integrated_not_re_anchored():
-    """The plant applied the last command through a gap up to ``hold_gap``: the law
-    integrates over it (``elapsed``), nothing is re-initialised; longer, it re-anchors;
-    beyond ``resync_gap`` the reference is re-planned instead."""
+def test_a_gap_the_plant_applied_the_command_through_is_integrated_not_re_anchored():
+    """The plant applies a command while it is at most ``command_timeout`` (= ``hold_gap``)
+    old, from the step it arrived in: a gap of hold_gap + 1 ms between answered states is
+    integrated over (the law gets ``elapsed``), one more ms is the first it held in
+    (re-anchored: no ``elapsed``, the law reset); beyond ``resync_gap`` the reference is
+    re-planned instead."""
+    ctl = make_controller('bhsmc', hold_gap=0.02, resync_gap=0.1)
+    seen: list[tuple[int, float | None]] = []
+    step, reset = ctl.law.step, ctl.law.reset
+    resets: list[int] = []
+
+    def spy(*a, elapsed=None, **kw):
+        seen.append((t_ms, elapsed))
+        return step(*a, elapsed=elapsed, **kw)
+    ctl.law.step = spy   # type: ignore[method-assign]
+    ctl.law.reset = lambda *a, **kw: (resets.append(t_ms), reset(*a, **kw))[1]  # type: ignore
+    x = list(paper_initial_state())
+    for t_ms in (0, 1, 2, 23, 45, 200):
+        ctl.step(t_ms * 1_000_000, x)
+    elapsed = dict(seen)
+    assert elapsed[23] == pytest.approx(0.021)        # 21 ms: applied throughout
+    assert elapsed[45] is None and 45 in resets       # 22 ms: held 1 ms, re-anchored
+    assert (ctl.reanchors, ctl.resyncs) == (1, 1)     # 198 ms: re-planned
+
+
+def test_held_time_adds_up_to_a_re_plan():
+    """Re-anchored gaps whose held parts add up to more than ``resync_gap - hold_gap``
+    (what one gap of ``resync_gap`` holds) re-plan the reference; the count starts anew."""
     ctl = make_controller('bhsmc', hold_gap=0.02, resync_gap=0.1)
     x = list(paper_initial_state())
-    for t_ms in (0, 1, 2, 22, 43, 44, 200):
-        ctl.step(t_ms * 1_000_000, x)
-        if t_ms == 22:   # a 20 ms gap: not beyond
-            assert (ctl.reanchors, ctl.resyncs) == (0, 0)
-    assert (ctl.reanchors, ctl.resyncs) == (1, 1)
+    t = 0
+    for gap in (1, 50, 50, 50, 50):     # held 29 ms each: 29, 58, 87 -> re-plan, 29
+        t += gap
+        ctl.step(t * 1_000_000, x)
+    assert (ctl.reanchors, ctl.resyncs) == (3, 1)
 
 
 def test_a_non_flat_restart_starts_from_the_load_speed():

@@ -275,7 +275,10 @@ def test_build_params_writes_the_typed_configuration():
     from crane_ros.runconfig import ros_parameters
     sc = load_scenario(paths.scenario_file('paper_5_1_step'))
     params = graph.build_params(sc, min_subscribers=0)
-    assert params == ros_parameters(sc.config, use_sim_time=True)
+    # lock-step: the launcher sets hold_gap 0 (test_the_controller_re_anchors_after_...)
+    lockstep = dataclasses.replace(sc.config.controller, hold_gap=0.0)
+    assert params == ros_parameters(dataclasses.replace(sc.config, controller=lockstep),
+                                    use_sim_time=True)
     assert 'import_module' not in Path(graph.__file__).read_text()   # no string imports
 
 
@@ -289,18 +292,22 @@ def test_build_params_sets_lockstep_end_on_the_typed_configuration(mode, stop_at
     params = graph.build_params(sc, min_subscribers=0, stop_at_end=stop_at_end)
     assert params['crane_plant']['ros__parameters']['lockstep_end'] == end
     plant = dataclasses.replace(sc.config.plant, lockstep_end=end)
-    assert params == ros_parameters(dataclasses.replace(sc.config, plant=plant),
+    ctl = dataclasses.replace(sc.config.controller, hold_gap=0.0 if mode == 'lockstep'
+                              else sc.config.plant.command_timeout)
+    assert params == ros_parameters(dataclasses.replace(sc.config, plant=plant, controller=ctl),
                                     use_sim_time=mode == 'lockstep')
 
 
-@pytest.mark.parametrize('timeout', [0.05, 0.2])
-def test_the_controller_re_anchors_after_the_plants_command_timeout(timeout):
-    # the gap beyond which the plant held (its command_timeout) is the controller's
-    # hold_gap: one value, set by the launcher (a scenario may not set it on its own)
-    sc = parse_scenario({'name': 'h', 'duration': 5.0, 'parameters': {
+@pytest.mark.parametrize('mode, timeout, hold_gap', [
+    ('realtime', 0.05, 0.05), ('realtime', 0.2, 0.2), ('lockstep', 0.05, 0.0)])
+def test_the_controller_re_anchors_after_the_plants_command_timeout(mode, timeout, hold_gap):
+    # the gap beyond which the plant holds is the controller's hold_gap: in real time the
+    # plant's command_timeout, in lock-step 0 (a plant stepping without the command, on its
+    # wall time-out, holds at once); set by the launcher, a scenario may not set it
+    sc = parse_scenario({'name': 'h', 'duration': 5.0, 'mode': mode, 'parameters': {
         'crane_plant': {'command_timeout': timeout}}})
     params = graph.build_params(sc, min_subscribers=2)
-    assert params['crane_controller']['ros__parameters']['hold_gap'] == timeout
+    assert params['crane_controller']['ros__parameters']['hold_gap'] == hold_gap
     assert params['crane_plant']['ros__parameters']['command_timeout'] == timeout
 
 

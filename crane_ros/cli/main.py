@@ -9,9 +9,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import select
 import sys
 
-__all__ = ['build_parser', 'main']
+__all__ = ['build_parser', 'main', 'stdout_gone']
 
 #: Exit code when the output's reader went (128 + SIGPIPE, as a shell reports it).
 EXIT_BROKEN_PIPE = 141
@@ -77,11 +78,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
+        if not stdout_gone():
+            raise     # another pipe or socket of the command: a failure, not the reader
         # the reader of the output went (``crane-sil status | head``): end as a pipe writer
         # does, without a traceback (and without a second one when the interpreter flushes)
         devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        try:
+            os.dup2(devnull, sys.stdout.fileno())
+        finally:
+            os.close(devnull)
         return EXIT_BROKEN_PIPE
+
+
+def stdout_gone() -> bool:
+    """Whether the reader of stdout went (a pipe or socket whose other end is closed)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):   # replaced by a non-file (a test capture)
+        return False
+    poller = select.poll()
+    poller.register(fd, select.POLLOUT)
+    return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
 
 
 if __name__ == '__main__':

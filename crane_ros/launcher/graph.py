@@ -288,9 +288,9 @@ def build_params(scenario: Scenario, *, min_subscribers: int, bag_path: Path | N
     ``stop_at_end`` in lock-step the plant's ``lockstep_end``: the scenario's duration, so
     the plant takes no step after the run's last state: nothing is produced that the bag
     could miss, and the writers stay alive to repair what the recorder lags; 0, never, for
-    an open-ended run, and the controller's ``hold_gap``: the plant's ``command_timeout``,
-    beyond which the plant held); nothing is validated again (the configuration was, when the
-    scenario was built).
+    an open-ended run, and the controller's ``hold_gap``: in real time the plant's
+    ``command_timeout``, beyond which the plant holds, 0 in lock-step); nothing is validated
+    again (the configuration was, when the scenario was built).
     """
     cfg = scenario.config
     rec = cfg.recorder
@@ -298,7 +298,11 @@ def build_params(scenario: Scenario, *, min_subscribers: int, bag_path: Path | N
     cfg = dataclasses.replace(
         cfg, plant=dataclasses.replace(cfg.plant, min_subscribers=int(min_subscribers),
                                        lockstep_end=end),
-        controller=dataclasses.replace(cfg.controller, hold_gap=cfg.plant.command_timeout),
+        # in lock-step a plant stepping without the command (its wall time-out) holds at
+        # once; in real time once the command is command_timeout old
+        controller=dataclasses.replace(
+            cfg.controller,
+            hold_gap=0.0 if scenario.mode == 'lockstep' else cfg.plant.command_timeout),
         recorder=dataclasses.replace(
             rec, bag_path=str(bag_path) if bag_path is not None else rec.bag_path,
             run_info_file=str(run_info_file) if run_info_file is not None
