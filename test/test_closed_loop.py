@@ -227,12 +227,19 @@ def test_a_gap_the_plant_applied_the_command_through_is_integrated_not_re_anchor
         return step(*a, elapsed=elapsed, **kw)
     ctl.law.step = spy   # type: ignore[method-assign]
     ctl.law.reset = lambda *a, **kw: (resets.append(t_ms), reset(*a, **kw))[1]  # type: ignore
+    restarts: list[int] = []
+    restart = ctl.law.restart_observer
+    ctl.law.restart_observer = lambda: (restarts.append(t_ms), restart())[1]  # type: ignore
+    # a setpoint stamped inside the held gap is due at its end: still re-anchored (the
+    # observer restarted too), not only reset as at a setpoint
+    ctl.push_setpoint(30_000_000, {0: 1.0})
     x = list(paper_initial_state())
     for t_ms in (0, 1, 2, 23, 45, 200):
         ctl.step(t_ms * 1_000_000, x)
     elapsed = dict(seen)
     assert elapsed[23] == pytest.approx(0.021)        # 21 ms: applied throughout
     assert elapsed[45] is None and 45 in resets       # 22 ms: held 1 ms, re-anchored
+    assert 45 in restarts and 23 not in restarts
     assert (ctl.reanchors, ctl.resyncs) == (1, 1)     # 198 ms: re-planned
 
 
