@@ -83,9 +83,14 @@ def test_console_entry_points(bags, capsys, tmp_path):
     assert {'analyze', 'compare', 'replay', 'bag'} <= set(sub)
 
 
-def test_console_script_process(bags):
+def _console_script() -> list[str]:
+    """The installed ``crane-sil`` (the module where the venv has no script)."""
     exe = Path(sys.executable).with_name('crane-sil')
-    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
+    return [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
+
+
+def test_console_script_process(bags):
+    cmd = _console_script()
     res = subprocess.run([*cmd, 'bag', 'info', str(bags[0])], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 0 and 'messages:' in res.stdout
@@ -97,8 +102,7 @@ def test_console_script_process(bags):
 def test_a_reader_that_goes_ends_the_command_without_a_traceback(bags):
     # `crane-sil bag info BAG | head -1`: the pipe's reader went before the output was
     # written; the command ends as a pipe writer does (141), with no traceback
-    exe = Path(sys.executable).with_name('crane-sil')
-    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
+    cmd = _console_script()
     read, write = os.pipe()
     os.close(read)
     try:
