@@ -349,9 +349,7 @@ class Controller:
         t = t_ns * 1e-9
         self.reference.restart(t, x[:3], self._restart_speeds(x), state=x)
         pos, vel, _ = self.reference.sample(t)
-        self.law.reset(x, pos, vel, self._swing(t))
-        if isinstance(self.law, Bhsmc):
-            self.law.restart_observer()
+        self._restart_law(x, pos, vel, self._swing(t))
         self.resyncs += 1
         self._held_ns = 0
 
@@ -382,10 +380,16 @@ class Controller:
         Cheap (about 10 us): the reference is not re-planned (that costs 5-15 ms, which on
         a slow machine is itself such a gap).
         """
+        self._restart_law(x, pos, vel, swing)
+        self.reanchors += 1
+
+    def _restart_law(self, x: Sequence[float], pos: list[float], vel: list[float],
+                     swing: tuple[list[float], list[float], list[float]] | None) -> None:
+        """Integrals re-initialised (``xi = 0``) and the observer's previous state forgotten:
+        what a re-plan (:meth:`resync`) and a re-anchor (:meth:`_reanchor`) share."""
         self.law.reset(x, pos, vel, swing)
         if isinstance(self.law, Bhsmc):
             self.law.restart_observer()
-        self.reanchors += 1
 
     def _restart_speeds(self, x: Sequence[float]) -> list[float]:
         """Speeds a re-planned trolley/bridge/drum reference starts from after an outage.
