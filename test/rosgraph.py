@@ -147,6 +147,7 @@ class Collected(_SequenceABC):
         self._type = msg_type
         self.raw: list[bytes] = []
         self._decoded: list = []
+        self.subscription = None      # set by GraphProbe.collect
 
     def append(self, data: bytes) -> None:
         self.raw.append(data)
@@ -222,10 +223,21 @@ class GraphProbe:
         """Subscribe and return the sequence the received messages are appended to."""
         from rclpy.qos import QoSProfile
         out = Collected(msg_type)
-        self.node.create_subscription(msg_type, topic, out.append,
-                                      qos if qos is not None else QoSProfile(depth=1000),
-                                      raw=True)
+        out.subscription = self.node.create_subscription(
+            msg_type, topic, out.append, qos if qos is not None else QoSProfile(depth=1000),
+            raw=True)
         return out
+
+    def collect_states_once_matched(self, *wanted: Collected, timeout: float = 60.0):
+        """Subscribe to ``/crane/joint_states`` (a plant waiting for this subscriber then
+        starts) only once each of ``wanted`` matched a publisher: a volatile reader that
+        matches after the first message gets nothing from before (the recorder's start
+        match, done by the probe). Returns the states' collection, None on time-out."""
+        from sensor_msgs.msg import JointState
+        if not wait_for(lambda: all(c.subscription.get_publisher_count() > 0 for c in wanted),
+                        timeout):
+            return None
+        return self.collect(JointState, '/crane/joint_states')
 
     def wait_until(self, predicate, timeout: float) -> bool:
         return wait_for(predicate, timeout)

@@ -231,10 +231,10 @@ def test_paper_gains_fault_explicitly(rosenv, procs):
         sp = probe.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
         sp.publish(_setpoint(list(names.ACTUATED_JOINTS), [10.0, 10.0, 15.0]))
         faults = probe.collect(String, names.TOPIC_FAULT)
-        probe.collect(JointState, names.TOPIC_JOINT_STATES)
         graph = procs.start(_graph_cmd(['plant', 'controller'],
                                        'crane_controller:trajectory:=step', gain_set='paper'),
                             rosenv, 'graph')
+        assert probe.collect_states_once_matched(faults) is not None, graph.output()[-3000:]
         assert wait_for(lambda: any('crane_controller: diverged' in m.data for m in faults),
                         60.0), graph.output()[-3000:]
     assert 'nan' not in ' '.join(m.data for m in faults).lower().replace('non_finite', '')
@@ -254,10 +254,12 @@ def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
         cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
         lam = probe.collect(Vector3Stamped, names.TOPIC_LAMBDA1)
         faults = probe.collect(String, names.TOPIC_FAULT)
-        probe.collect(JointState, names.TOPIC_JOINT_STATES)
         graph = procs.start(_graph_cmd(['plant', 'controller', 'fuzzy_tuner'],
                                        'crane_controller:controller_type:=afbhsmc',
                                        subscribers=3), rosenv, 'graph')
+        # the plant starts on the probe's state subscription: made once its readers matched
+        assert probe.collect_states_once_matched(cmds, lam, faults) is not None, \
+            graph.output()[-3000:]
         assert wait_for(lambda: len(cmds) >= 2000 and len(lam) >= 1000, 120.0), \
             graph.output()[-3000:]
         graph.stop()
@@ -279,11 +281,13 @@ def test_afbhsmc_without_tuner_falls_back_to_nominal_and_says_so(rosenv, procs):
 
     with GraphProbe(rosenv) as probe:
         cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)
-        probe.collect(JointState, names.TOPIC_JOINT_STATES)
         graph = procs.start(_graph_cmd(['plant', 'controller'],
                                        'crane_controller:controller_type:=afbhsmc',
                                        'crane_controller:lambda1_timeout:=0.02'),
                             rosenv, 'graph')
+        # the first command (stamp 0) was lost once in CI: the command reader matched after
+        # it; the plant now starts only once it matched
+        assert probe.collect_states_once_matched(cmds) is not None, graph.output()[-3000:]
         assert wait_for(lambda: len(cmds) >= 30, 60.0), graph.output()[-3000:]
         graph.stop()
     out = graph.log_path.read_text(errors='replace')
