@@ -136,6 +136,13 @@ def iter_procs(procs: Sequence[Proc]) -> Iterator[Proc]:
     yield from procs
 
 
+#: The probe's reader queue [messages]: a lock-step graph in a fast hour makes 3600 states/s
+#: on each of five or six topics, more than this process's callbacks take at times; with
+#: 1000 (0.28 s of one topic) the reader overwrote samples and a probe window had gaps of
+#: 187-231 ms (test_step_converges_in_the_real_graph, twice in CI runs today).
+PROBE_DEPTH = 20_000
+
+
 class Collected(_SequenceABC):
     """Messages of one topic as received: raw CDR bytes, decoded on first access.
 
@@ -224,7 +231,7 @@ class GraphProbe:
         from rclpy.qos import QoSProfile
         out = Collected(msg_type)
         out.subscription = self.node.create_subscription(
-            msg_type, topic, out.append, qos if qos is not None else QoSProfile(depth=1000),
+            msg_type, topic, out.append, qos if qos is not None else QoSProfile(depth=PROBE_DEPTH),
             raw=True)
         return out
 
