@@ -203,7 +203,7 @@ def test_chunk_indexes_are_kept_packed_and_the_file_is_unchanged(tmp_path, monke
     grown = sys.getallocatedblocks() - before
     assert grown < 100, f'{grown} blocks for 2000 chunks (a ChunkIndex object is ~9 each)'
     w.close()
-    monkeypatch.setattr(writer_mod, '_pack_chunk_indexes', lambda writer: False)
+    monkeypatch.setattr(writer_mod.chunks, 'pack_chunk_indexes', lambda writer: False)
     plain = _bag_of_chunks(tmp_path / 'plain' / 'bag', 2100)
     assert not plain.chunk_indexes_packed
     plain.close()

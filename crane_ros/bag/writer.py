@@ -17,7 +17,7 @@ recovers the rest.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 import dataclasses
 import io
 import logging
@@ -25,11 +25,11 @@ from pathlib import Path
 import time
 from typing import Any
 
-from mcap.data_stream import RecordBuilder
 from mcap.writer import CompressionType, Writer
 import yaml
 
 from crane_ros import __version__
+from crane_ros.bag import chunks
 from crane_ros.bag import metadata as md
 from crane_ros.bag.msgdefs import message_definition, type_hash
 from crane_ros.cdr import stamp_from_cdr
@@ -60,50 +60,6 @@ STAMPED_TYPES = frozenset({
 
 RUN_INFO_METADATA = 'crane_ros'
 RUN_INFO_ATTACHMENT = 'run_info.yaml'
-
-
-class _PackedChunkIndexes:
-    """Stands in for the ``mcap`` Writer's list of chunk indexes: each is kept serialized.
-
-    The Writer keeps one ``ChunkIndex`` object per chunk until ``finish()`` writes them to the
-    summary: about 3 KB each (a dataclass, its dict of message index offsets, ints) at two
-    chunks a second, 3.4 MiB in 10 minutes of a 1 kHz graph (+3 % of the ``crane_graph``
-    process, issue 11) and 21 MiB an hour. Serialized at once, a record is 197 bytes with 12
-    channels, in one ``bytearray``; the summary is byte for byte the same.
-    """
-
-    def __init__(self) -> None:
-        self.records = bytearray()
-        self.count = 0
-
-    def append(self, index: Any) -> None:
-        builder = RecordBuilder()
-        index.write(builder)
-        self.records += builder.end()
-        self.count += 1
-
-    def __len__(self) -> int:
-        return self.count
-
-    def __iter__(self) -> Iterator[_PackedChunkIndexes]:
-        if self.count:
-            yield self      # one item whose write() emits every record
-
-    def write(self, stream: RecordBuilder) -> None:
-        stream.write(bytes(self.records))
-
-
-def _pack_chunk_indexes(writer: Writer) -> bool:
-    """Give ``writer`` a :class:`_PackedChunkIndexes`; False where its ``mcap`` version keeps
-    the list elsewhere (then the objects are kept, as the library does)."""
-    attr = '_Writer__chunk_indices'    # private to mcap.writer.Writer (mcap 1.2-1.6)
-    current = getattr(writer, attr, None)
-    if not isinstance(current, list) or current:
-        _LOG.debug('mcap Writer without an empty %s: chunk indexes kept as objects', attr)
-        return False
-    setattr(writer, attr, _PackedChunkIndexes())
-    return True
-
 
 
 class BagExistsError(FileExistsError):
@@ -183,7 +139,9 @@ class BagWriter:
         # (tick() closes the chunk at chunk_size).
         self._writer = Writer(self._file, chunk_size=int(chunk_size) * (1 if auto_flush else 64),
                               compression=COMPRESSIONS[compression])
-        self.chunk_indexes_packed = _pack_chunk_indexes(self._writer)
+        self.chunk_indexes_packed = chunks.pack_chunk_indexes(self._writer)
+        # one struct.pack per message, indexes as arrays; None: the Writer's own builder
+        self._chunks = chunks.install(self._writer)
         self._writer.start(profile='ros2', library=f'crane_ros {__version__} (mcap python)')
         self._topics: dict[str, _Topic] = {}
         self._schemas: dict[str, int] = {}
@@ -273,8 +231,14 @@ class BagWriter:
                 publish_time_ns = stamp_from_cdr(data[:4] + data[8:16])
             if publish_time_ns is None or publish_time_ns < 0:
                 publish_time_ns = log_time_ns
-        self._writer.add_message(channel_id=t.channel_id, log_time=log_time_ns, data=data,
-                                 publish_time=publish_time_ns, sequence=t.sequence)
+        if self._chunks is not None:
+            self._chunks.add(t.channel_id, t.sequence, log_time_ns, publish_time_ns, data)
+            if self._auto_flush and self._chunks.count > self._chunk_size:
+                self._writer.flush()   # the Writer's own size cap (add_message's check)
+        else:
+            self._writer.add_message(channel_id=t.channel_id, log_time=log_time_ns,
+                                     data=data, publish_time=publish_time_ns,
+                                     sequence=t.sequence)
         t.sequence += 1
         t.info.message_count += 1
         if self._start_ns is None or log_time_ns < self._start_ns:
