@@ -244,6 +244,8 @@ _TARGETS: tuple[tuple[str, str, Callable[[dict[str, Any]], float], str, float | 
      None, True),
     ('(beside) bare thread, 1 ms deadlines, no ROS: wake p99 [ms]', 'wake',
      lambda s: s['p99_ms'], '.3f', None, None, False),
+    ('(beside) SIL floor, echo plant + echo controller over DDS, no maths: late [%]',
+     'floor', lambda s: s['late_pct'], '.3f', None, None, False),
 )
 
 
@@ -252,7 +254,7 @@ def target_table(res: dict[str, dict[str, Any]], seconds: float) -> str:
 
     ``res[condition][key]`` holds the bag statistics of a run (``rt``, ``sil``, ``full``,
     ``echo``), ``pure`` ({'rate': steps/s}), ``ratio`` ({'pct': full / pure [%]}) and
-    ``wake`` (:func:`graph_measure.bare_wake`);
+    ``wake`` (:func:`graph_measure.bare_wake`), ``floor`` (:func:`sil_floor.run_floor`);
     conditions ``quiet`` and ``busy`` (one ``while True`` process beside the graph).
     """
     rows = []
