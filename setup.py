@@ -59,7 +59,7 @@ setup(
         'scipy>=1.10',
         'pyyaml>=6',
         'matplotlib>=3.7',
-        'mcap>=1.2',
+        'mcap>=1.5',   # Writer.flush() (1.5.0)
         'mcap-ros2-support>=0.5',
     ],
     extras_require={

@@ -150,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     la, lb = results['load_before'], results['load_after']
     sched = (f'{SCHED_ENV}={args.priority} (SCHED_FIFO)' if args.priority else
              'normal scheduling')
+    latency = os.environ.get('CRANE_CPU_DMA_LATENCY', '').strip()   # held by each real-time run
+    if latency:
+        sched += f'; CPU wake-up latency request CRANE_CPU_DMA_LATENCY={latency} us'
     print(f'Graph benchmark ({os.cpu_count()} cores; {sched}; load average before '
           f'{la[0]:.2f}, after {lb[0]:.2f})\n')
     print('\n\n'.join(texts))

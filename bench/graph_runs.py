@@ -23,6 +23,7 @@ from graph_measure import (
     ProcSampler,
 )
 from graph_tables import BEFORE_LAYOUT, compare_table, SIL_LAYOUT
+from sil_floor import MIN_SECONDS as FLOOR_MIN_SECONDS
 from sil_floor import run_floor
 
 __all__ = ['compare_runs', 'pure_loop', 'run_graph', 'target_runs', 'thread_runs']
@@ -143,7 +144,8 @@ def _condition(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     res['sil'] = run_graph('realtime', args.realtime_seconds, tmp / 'sil', args.scenario,
                            layout=SIL_LAYOUT)
     # the SIL case's floor: the same DDS round trip with echo nodes, no maths
-    res['floor'] = run_floor(min(args.realtime_seconds, 10.0))
+    if args.realtime_seconds >= FLOOR_MIN_SECONDS:
+        res['floor'] = run_floor(min(args.realtime_seconds, 10.0), tmp=tmp / 'floor')
     return res
 
 

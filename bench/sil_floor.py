@@ -17,6 +17,13 @@ and executor (``crane_ros.nodes.spin.run_nodes``):
   both halves of a stamp are in it publishes the command first, then the other outputs.
   No control law: everything it spends is the middleware's and rclpy's.
 
+A floor, not a model of the graph: the echo plant has no executor thread competing for the
+interpreter lock and no recorder, and ``CRANE_SCHED_PRIORITY`` reaches only the controller
+(through ``run_nodes``); ``CRANE_CPU_DMA_LATENCY`` is held for the run as crane-sil holds
+it. The transport is crane-sil's for a real-time run over UDP (with
+``CRANE_DDS_TRANSPORT=shm`` the launcher would also set asynchronous publication; this
+script does not).
+
 Late: the command for state k received after state k+1 was published (the bag's
 definition, ``crane_ros.metrics.command_timing``); missed: never received.
 
@@ -44,6 +51,9 @@ __all__ = ['main', 'run_floor']
 
 _HERE = Path(__file__).resolve()
 _SKIP_S = 1.0   # as graph_measure.SKIP_S: the first second left out
+MIN_SECONDS = 2.0
+"""The shortest run :func:`run_floor` takes (the first second is left out)."""
+MIN_STATES = 1000
 
 
 def _controller_node(outputs: int) -> Any:
@@ -68,10 +78,16 @@ def _controller_node(outputs: int) -> Any:
                 self._out += [pub(JointState, names.TOPIC_REFERENCE, QOS_PUBLISH_DEEP),
                               pub(Float64MultiArray, names.TOPIC_SURFACES, QOS_PUBLISH_DEEP),
                               pub(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP)]
-            for side, topic in enumerate((names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)):
-                self.create_subscription(JointState, topic,
-                                         lambda data, s=side: self._half(s, data),
-                                         QOS_DEFAULT, raw=True)
+            self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._joint,
+                                     QOS_DEFAULT, raw=True)
+            self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._swing,
+                                     QOS_DEFAULT, raw=True)
+
+        def _joint(self, data: bytes) -> None:
+            self._half(0, data)
+
+        def _swing(self, data: bytes) -> None:
+            self._half(1, data)
 
         def _half(self, side: int, data: bytes) -> None:
             stamp = cdr.stamp_from_cdr(data)
@@ -129,8 +145,15 @@ def _plant(seconds: float, outputs: int, out: Path) -> int:
     n = int(seconds * 1000)
     sent = np.zeros(n, np.int64)
     got: list[tuple[bytes, int]] = []
+    failed: list[BaseException] = []
 
     def steps() -> None:
+        try:
+            run()
+        except BaseException as exc:   # reported by the main thread: no figures from it
+            failed.append(exc)
+
+    def run() -> None:
         set_timer_slack(1000)
         t0 = time.monotonic() + 0.01
         for k in range(n):
@@ -147,6 +170,9 @@ def _plant(seconds: float, outputs: int, out: Path) -> int:
     thread = threading.Thread(target=steps, name='echo_plant_steps')
     thread.start()
     thread.join()
+    if failed:
+        print(f'sil_floor: the echo plant failed: {failed[0]!r}', file=sys.stderr)
+        return 1
     time.sleep(0.05)
     got.extend(take_all(subs[0]))
     recv = np.full(n, -1, np.int64)
@@ -163,6 +189,8 @@ def _plant(seconds: float, outputs: int, out: Path) -> int:
 
 def _figures(sent: np.ndarray, recv: np.ndarray) -> dict[str, float]:
     k0 = int(_SKIP_S * 1000)
+    if sent.size < k0 + MIN_STATES:
+        raise ValueError(f'{sent.size} states: at least {k0 + MIN_STATES} needed')
     s, r, nxt = sent[k0:-1], recv[k0:-1], sent[k0 + 1:]
     answered = r >= 0
     late = answered & (r > nxt)
@@ -175,33 +203,59 @@ def _figures(sent: np.ndarray, recv: np.ndarray) -> dict[str, float]:
             'period_p99_ms': float(np.percentile(period, 99))}
 
 
-def run_floor(seconds: float = 15.0, outputs: int = 4) -> dict[str, float]:
-    """One floor run: the two processes on a free domain; the figures of :func:`_figures`."""
+def run_floor(seconds: float = 15.0, outputs: int = 4, tmp: Path | None = None
+              ) -> dict[str, float]:
+    """One floor run: the two processes on a free domain; late/missed [%], latency p50/p99
+    and the state period p99 [ms].
+
+    Raises
+    ------
+    ValueError
+        If ``seconds`` is below :data:`MIN_SECONDS`.
+    RuntimeError
+        If a process failed (the echo controller died, the plant found no controller).
+    """
     from crane_ros.launcher.domain import acquire_domain
     from crane_ros.launcher.graph import child_env
+    from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
 
-    tmp = Path(tempfile.mkdtemp(prefix='crane_sil_floor_'))
-    domain = acquire_domain()
-    env = child_env(os.environ, domain.domain_id, tmp / 'log')
-    me = [sys.executable, str(_HERE)]
-    ctl = subprocess.Popen([*me, '--role', 'controller', '--outputs', str(outputs)], env=env)
-    try:
+    if seconds < MIN_SECONDS:
+        raise ValueError(f'seconds must be >= {MIN_SECONDS:g}, got {seconds:g}')
+    with contextlib.ExitStack() as stack:
+        if tmp is None:
+            tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix='crane_floor_')))
+        tmp.mkdir(parents=True, exist_ok=True)
+        domain = stack.enter_context(acquire_domain())
+        # the wake-up latency request crane-sil holds for a real-time run, if asked for
+        held = stack.enter_context(hold_cpu_dma_latency(os.environ.get(CPU_DMA_LATENCY_ENV)))
+        if held:
+            print(f'sil_floor: {held}', file=sys.stderr)
+        env = child_env(os.environ, domain.domain_id, tmp / 'log')
+        me = [sys.executable, str(_HERE)]
+        ctl = subprocess.Popen([*me, '--role', 'controller', '--outputs', str(outputs)],
+                               env=env)
+        stack.callback(_stop, ctl)
         out = tmp / 'times.npz'
         rc = subprocess.run([*me, '--role', 'plant', '--seconds', str(seconds),
                              '--outputs', str(outputs), '--out', str(out)], env=env,
                             timeout=seconds + 60).returncode
+        if ctl.poll() is not None:
+            raise RuntimeError(f'the echo controller exited with {ctl.returncode} during '
+                               'the run')
         if rc != 0:
-            raise RuntimeError(f'echo plant exited with {rc}')
+            raise RuntimeError(f'the echo plant exited with {rc}')
         times = np.load(out)
         return _figures(times['sent'], times['recv'])
-    finally:
-        ctl.send_signal(signal.SIGINT)
-        try:
-            ctl.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            ctl.kill()
-            ctl.wait()
-        domain.release()
+    raise AssertionError('unreachable')
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -214,6 +268,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--role', choices=('plant', 'controller'), help=argparse.SUPPRESS)
     ap.add_argument('--out', type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.role is None and args.seconds < MIN_SECONDS:
+        ap.error(f'--seconds must be >= {MIN_SECONDS:g}')
     if args.role == 'controller':
         from crane_ros.nodes.spin import run_nodes
         return run_nodes([_controller_node(args.outputs)], args=[])

@@ -23,11 +23,14 @@ _MESSAGE = st.tuples(st.integers(0, len(_TOPICS) - 1), st.integers(0, 10**9),
                      st.integers(0, 300), st.booleans())
 
 
-def _bag_bytes(tmp_path, name, messages, *, packed, compression='none', auto_flush=False):
+def _bag_bytes(tmp_path, name, messages, *, packed, compression='none', auto_flush=False,
+               chunk_size=40):
+    """The file of ``messages``; ``chunk_size`` 40 B: the Writer's size cap (40 B, or 64 x
+    with ``auto_flush=False``) closes chunks too."""
     import mcap._chunk_builder as plain_builder
 
     path = tmp_path / name / 'bag'
-    w = BagWriter(path, compression=compression, chunk_size=700, flush_interval=0.0,
+    w = BagWriter(path, compression=compression, chunk_size=chunk_size, flush_interval=0.0,
                   clock=lambda: 5, auto_flush=auto_flush)
     if packed:
         assert w._chunks is not None, 'the packed chunk builder was not installed'
@@ -54,14 +57,33 @@ def _bag_bytes(tmp_path, name, messages, *, packed, compression='none', auto_flu
        compression=st.sampled_from(['none', 'zstd', 'lz4']))
 def test_packed_chunks_are_byte_identical_to_the_writers_own(tmp_path_factory, messages,
                                                              auto_flush, compression):
-    """Any order of log times, chunk closes by flush and by size (auto_flush), a channel
-    registered mid-recording, empty chunks, every compression: the same file, byte for byte
-    (message records, message indexes, chunk indexes, statistics, summary offsets)."""
+    """Any order of log times, chunk closes by flush and by the Writer's size cap (both
+    modes), a channel registered mid-recording, empty chunks, every compression: the same
+    file, byte for byte (message records, message indexes, chunk indexes, statistics,
+    summary offsets)."""
     tmp = tmp_path_factory.mktemp('chunks')
     kw = {'compression': compression, 'auto_flush': auto_flush}
     packed = _bag_bytes(tmp, 'packed', messages, packed=True, **kw)
     plain = _bag_bytes(tmp, 'plain', messages, packed=False, **kw)
     assert packed == plain
+
+
+@pytest.mark.parametrize('auto_flush', [False, True])
+def test_the_size_cap_closes_chunks_without_a_tick(tmp_path, auto_flush):
+    """The recorder's writer (auto_flush off) closes chunks only on its tick, but a chunk
+    never grows past the Writer's cap (64 x chunk_size) when the tick stalls."""
+    from mcap.reader import make_reader as reader_of
+
+    messages = [(3, k, 0, False) for k in range(2000)]   # clock messages, no flush
+    packed = _bag_bytes(tmp_path, 'packed', messages, packed=True, auto_flush=auto_flush,
+                        chunk_size=100)
+    plain = _bag_bytes(tmp_path, 'plain', messages, packed=False, auto_flush=auto_flush,
+                       chunk_size=100)
+    assert packed == plain
+    summary = reader_of(io.BytesIO(packed)).get_summary()
+    assert summary is not None
+    assert len(summary.chunk_indexes) >= 2000 * 24 // (100 * (1 if auto_flush else 64))
+    assert max(c.uncompressed_size for c in summary.chunk_indexes) <= 100 * 64 + 100
 
 
 def test_the_writers_own_add_message_is_counted_once():
@@ -100,9 +122,22 @@ def test_install_leaves_an_unknown_writer_alone():
         pass
 
     assert chunks.install(Other()) is None   # type: ignore[arg-type]
-    out = io.BytesIO()
-    w = Writer(out, use_chunking=False)
-    assert chunks.install(w) is None
+    assert chunks.install(Writer(io.BytesIO(), use_chunking=False)) is None
+    started = Writer(io.BytesIO())
+    started.start(profile='ros2', library='test')
+    started.register_schema(name='s', encoding='ros2msg', data=b'')   # a record in the chunk
+    assert chunks.install(started) is None
+
+
+@pytest.mark.parametrize('version', ['1.4.0', '1.7.0', '2.0.0', 'unknown'])
+def test_install_keeps_the_writers_builder_for_unchecked_mcap_versions(monkeypatch, version):
+    """Outside the mcap versions read against (1.5-1.6) the Writer builds its own chunks."""
+    import mcap
+
+    monkeypatch.setattr(mcap, '__version__', version)
+    assert chunks.install(Writer(io.BytesIO())) is None
+    monkeypatch.setattr(mcap, '__version__', '1.6.0')
+    assert chunks.install(Writer(io.BytesIO())) is not None
 
 
 @pytest.mark.parametrize('n', [0, 1, 500])

@@ -23,8 +23,10 @@ from array import array
 from collections.abc import Iterator
 import logging
 import struct
+import sys
 from typing import Any
 
+import mcap
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.writer import Writer
@@ -39,9 +41,21 @@ _MESSAGE_FIXED = 22          # bytes of a message record's body before its data
 #: opcode, record length, channel id, length of the (log time, offset) pairs
 _INDEX = struct.Struct('<BQHI')
 
-_BUILDER_ATTR = '_Writer__chunk_builder'         # private to mcap.writer.Writer (mcap 1.2-1.6)
+_BUILDER_ATTR = '_Writer__chunk_builder'         # private to mcap.writer.Writer
 _STATISTICS_ATTR = '_Writer__statistics'
 _CHUNK_INDEXES_ATTR = '_Writer__chunk_indices'
+#: ``mcap`` versions whose Writer internals this module was read against (1.5.0 and 1.6.0: the
+#: same chunk builder, add_message and chunk close; the byte-for-byte
+#: tests run against the installed one); others keep the Writer's own builder
+TESTED_MCAP = ((1, 5), (1, 6))
+
+
+def _version(text: str) -> tuple[int, int]:
+    try:
+        major, minor = text.split('.')[:2]
+        return int(major), int(minor)
+    except ValueError:
+        return (0, 0)
 
 
 class _ChannelIndex:
@@ -55,7 +69,11 @@ class _ChannelIndex:
 
     def write(self, stream: RecordBuilder) -> None:
         """Write the ``MessageIndex`` record (what ``mcap.records.MessageIndex`` writes)."""
-        body = self.entries.tobytes()
+        entries = self.entries
+        if sys.byteorder == 'big':   # MCAP is little-endian
+            entries = array('Q', entries)
+            entries.byteswap()
+        body = entries.tobytes()
         stream.write(_INDEX.pack(Opcode.MESSAGE_INDEX, 6 + len(body), self.channel_id,
                                  len(body)) + body)
 
@@ -171,14 +189,21 @@ class PackedChunkBuilder:
 def install(writer: Writer) -> PackedChunkBuilder | None:
     """Give ``writer`` a :class:`PackedChunkBuilder` (before its first message).
 
-    Returns the builder, or None where this ``mcap`` version keeps its chunk builder or
-    statistics elsewhere (the Writer then builds its chunks itself, as it would anyway).
+    Returns the builder, or None (the Writer then builds its chunks itself, as it would
+    anyway) for an ``mcap`` version outside :data:`TESTED_MCAP`, a Writer without chunking,
+    or one whose open chunk holds records already.
     """
+    version = _version(getattr(mcap, '__version__', ''))
     current = getattr(writer, _BUILDER_ATTR, None)
     stats = getattr(writer, _STATISTICS_ATTR, None)
+    if not TESTED_MCAP[0] <= version <= TESTED_MCAP[1]:
+        _LOG.debug('mcap %s: not checked against this chunk builder; its own is kept',
+                   version)
+        return None
     if (current is None or getattr(current, 'num_messages', None) != 0
+            or getattr(current, 'count', None) != 0
             or not hasattr(stats, 'channel_message_counts')):
-        _LOG.debug('mcap Writer without the expected chunk builder: its own is kept')
+        _LOG.debug('mcap Writer without an empty chunk builder: its own is kept')
         return None
     builder = PackedChunkBuilder(stats)
     setattr(writer, _BUILDER_ATTR, builder)

@@ -137,7 +137,8 @@ class BagWriter:
         self._chunk_bytes = 0          # message bytes since the last flush
         # Deferred: the mcap writer's own size limit is only a cap far above chunk_size
         # (tick() closes the chunk at chunk_size).
-        self._writer = Writer(self._file, chunk_size=int(chunk_size) * (1 if auto_flush else 64),
+        self._chunk_cap = int(chunk_size) * (1 if auto_flush else 64)
+        self._writer = Writer(self._file, chunk_size=self._chunk_cap,
                               compression=COMPRESSIONS[compression])
         self.chunk_indexes_packed = chunks.pack_chunk_indexes(self._writer)
         # one struct.pack per message, indexes as arrays; None: the Writer's own builder
@@ -233,8 +234,10 @@ class BagWriter:
                 publish_time_ns = log_time_ns
         if self._chunks is not None:
             self._chunks.add(t.channel_id, t.sequence, log_time_ns, publish_time_ns, data)
-            if self._auto_flush and self._chunks.count > self._chunk_size:
-                self._writer.flush()   # the Writer's own size cap (add_message's check)
+            if self._chunks.count > self._chunk_cap:
+                # the Writer's size cap, as its add_message checks it (the chunk is the same;
+                # the file is also flushed to the OS here)
+                self._writer.flush()
         else:
             self._writer.add_message(channel_id=t.channel_id, log_time=log_time_ns,
                                      data=data, publish_time=publish_time_ns,
