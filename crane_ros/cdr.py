@@ -16,7 +16,7 @@ with a length that counts the NUL, zero padding. The tests check the encoders ag
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 import struct
 from typing import Any, NamedTuple
 
@@ -24,6 +24,7 @@ __all__ = [
     'CdrError',
     'Cursor',
     'JointStateData',
+    'JointStateDecoder',
     'JointStateEncoder',
     'clock',
     'decode_joint_state',
@@ -173,6 +174,53 @@ class JointStateEncoder:
         for (a, b), k in zip(self._runs, self._arrays):
             args[a:b] = values[k]
         return self._pack(*args)
+
+
+class JointStateDecoder:
+    """Fast path of :func:`decode_joint_state` for the layout a :class:`JointStateEncoder`
+    with the same arguments writes (little-endian; names in this order, these array lengths).
+
+    :meth:`decode` compares every byte but the stamp and the values with that layout and
+    unpacks the values with one precompiled ``struct`` per array; bytes of any other layout
+    (other names, order, lengths, frame, byte order) give None: parse them with
+    :func:`decode_joint_state`. The values are not checked (finiteness is the caller's).
+    """
+
+    def __init__(self, joint_names: Sequence[str], n_position: int, n_velocity: int,
+                 n_effort: int, frame_id: str = ''):
+        sizes = (int(n_position), int(n_velocity), int(n_effort))
+        ref = JointStateEncoder(joint_names, *sizes, frame_id).encode(
+            0, *([0.0] * n for n in sizes))
+        off = 12 + 4 + len(frame_id.encode('utf-8')) + 1          # header, stamp, frame_id
+        off += (-(off - 4)) % 4 + 4                               # name count
+        for name in joint_names:
+            off += (-(off - 4)) % 4 + 4 + len(name.encode('utf-8')) + 1
+        const: list[tuple[int, int, bytes]] = []
+        arrays: list[tuple[Callable[[bytes, int], tuple[float, ...]] | None, int]] = []
+        start = 12
+        for n in sizes:
+            off += (-(off - 4)) % 4 + 4                           # the array's length
+            if n:
+                off += (-(off - 4)) % 8
+                const.append((start, off, ref[start:off]))
+                arrays.append((struct.Struct(f'<{n}d').unpack_from, off))
+                start = off = off + 8 * n
+            else:
+                arrays.append((None, off))
+        const.append((start, len(ref), ref[start:]))
+        self._head, self._size = ref[:4], len(ref)
+        self._const, self._arrays = tuple(const), tuple(arrays)
+
+    def decode(self, data: bytes) -> tuple[int, tuple[tuple[float, ...], ...]] | None:
+        """``(stamp_ns, (position, velocity, effort))``, or None for another layout."""
+        if len(data) != self._size or data[:4] != self._head:
+            return None
+        for a, b, expect in self._const:
+            if data[a:b] != expect:
+                return None
+        sec, nsec = _STAMP_LE.unpack_from(data, 4)
+        return (sec * 1_000_000_000 + nsec,
+                tuple(() if unpack is None else unpack(data, at) for unpack, at in self._arrays))
 
 
 _JS_CACHE: dict[tuple[Any, ...], JointStateEncoder] = {}

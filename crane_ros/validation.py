@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from crane_ros.cdr import decode_joint_state, JointStateDecoder
 from crane_ros.model import cable_length, CraneParams
 from crane_ros.names import ACTUATED_JOINTS
 
@@ -24,6 +25,8 @@ __all__ = [
     'Rejected',
     'Workspace',
     'check_target',
+    'decode_effort',
+    'decode_state_half',
     'joint_vector',
     'lambda1_vector',
     'psi_range',
@@ -260,3 +263,54 @@ def stamp_ns(sec: int, nanosec: int) -> int:
     if sec < 0 or not 0 <= nanosec < 1_000_000_000:
         raise Rejected(f'invalid stamp {sec}.{nanosec:09d}')
     return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def decode_state_half(data: bytes, joints: Sequence[str],
+                      fast: JointStateDecoder | None = None
+                      ) -> tuple[int, list[float], list[float]]:
+    """``(stamp_ns, position, velocity)`` of a state half (joint or swing states), in
+    ``joints`` order, or raise.
+
+    ``fast``: the publisher's usual layout (:class:`crane_ros.cdr.JointStateDecoder`, the
+    plant's: names in this order); bytes of that layout with finite values are read without
+    the general decoder (about 1 us instead of 10). Everything else (another order, lengths,
+    non-finite values) goes through :func:`crane_ros.cdr.decode_joint_state` and
+    :func:`joint_vector`, whose refusal names the reason.
+
+    Raises
+    ------
+    Rejected
+        Wrong, missing or duplicate names, length mismatch, non-finite values.
+    ValueError
+        Malformed CDR bytes.
+    """
+    if fast is not None:
+        hit = fast.decode(data)
+        if hit is not None:
+            stamp, (pos, vel, _) = hit
+            if all(map(math.isfinite, pos)) and all(map(math.isfinite, vel)):
+                return stamp, list(pos), list(vel)
+    msg = decode_joint_state(data)
+    return (msg.stamp_ns,
+            joint_vector(msg.name, msg.position, joints, field='position').tolist(),
+            joint_vector(msg.name, msg.velocity, joints, field='velocity').tolist())
+
+
+def decode_effort(data: bytes, joints: Sequence[str], fast: JointStateDecoder | None = None
+                  ) -> tuple[int, np.ndarray]:
+    """``(stamp_ns, effort)`` of a command (``sensor_msgs/JointState``), in ``joints`` order,
+    or raise; ``fast`` as in :func:`decode_state_half` (the controller's layout).
+
+    Raises
+    ------
+    Rejected
+        Wrong, missing or duplicate names, length mismatch, non-finite efforts.
+    ValueError
+        Malformed CDR bytes.
+    """
+    if fast is not None:
+        hit = fast.decode(data)
+        if hit is not None and all(map(math.isfinite, hit[1][2])):
+            return hit[0], np.array(hit[1][2], dtype=float)
+    msg = decode_joint_state(data)
+    return msg.stamp_ns, joint_vector(msg.name, msg.effort, joints)

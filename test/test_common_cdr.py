@@ -24,6 +24,7 @@ from crane_ros.cdr import (
     encode_float64_multi_array,
     encode_joint_state,
     encode_point_stamped,
+    JointStateDecoder,
     JointStateEncoder,
 )
 from crane_ros.nodes.messages import make_joint_state, ns_to_stamp, stamp_to_ns
@@ -161,3 +162,81 @@ def test_encode_float64_multi_array(dims, data, offset):
     msg = deserialize_message(encode_float64_multi_array(dims, data, offset), Float64MultiArray)
     assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == dims
     assert msg.layout.data_offset == offset and _same(msg.data, data)
+
+
+sizes = st.tuples(*(st.integers(0, 4) for _ in range(3)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(stamps, joint_names, sizes, frames, st.data())
+def test_joint_state_decoder_reads_its_encoders_bytes(stamp, names_, n, frame, data):
+    """The fast path takes exactly the layout its encoder writes, values bit for bit."""
+    values = [data.draw(st.lists(floats, min_size=k, max_size=k)) for k in n]
+    raw = JointStateEncoder(names_, *n, frame_id=frame).encode(stamp, *values)
+    out = JointStateDecoder(names_, *n, frame_id=frame).decode(raw)
+    assert out is not None
+    assert out[0] == stamp
+    assert all(_same(got, want) for got, want in zip(out[1], values))
+
+
+_LAYOUTS = [(('a', 'bb', 'ccc'), (3, 3, 3), ''),
+            (('swing_x', 'swing_y', 'cable_delta'), (3, 3, 0), ''),
+            (('a',), (0, 0, 1), 'crane')]
+
+
+def _fast_agrees(layout, raw: bytes) -> None:
+    """The fast path gives None or exactly what the general decoder reads, with the
+    decoder's names and frame."""
+    names_, n, frame = layout
+    out = JointStateDecoder(names_, *n, frame_id=frame).decode(raw)
+    if out is None:
+        return
+    ref = decode_joint_state(raw)
+    assert (ref.name, ref.frame_id, ref.stamp_ns) == (list(names_), frame, out[0])
+    assert all(_same(got, want) for got, want in zip(out[1], (ref.position, ref.velocity,
+                                                              ref.effort)))
+
+
+def _layout_bytes(layout, stamp: int = 123) -> bytearray:
+    names_, n, frame = layout
+    return bytearray(JointStateEncoder(names_, *n, frame_id=frame).encode(
+        stamp, *([1.5] * k for k in n)))
+
+
+@pytest.mark.parametrize('layout', _LAYOUTS)
+def test_joint_state_decoder_with_any_one_byte_changed(layout):
+    """Every byte of the message changed in turn (header, names, lengths, padding,
+    values): the fast path never reads something the general decoder would not."""
+    raw = _layout_bytes(layout)
+    for i in range(len(raw)):
+        for delta in (1, 128):
+            changed = bytearray(raw)
+            changed[i] = (changed[i] + delta) % 256
+            _fast_agrees(layout, bytes(changed))
+
+
+@settings(max_examples=200, deadline=None)
+@given(stamps, st.sampled_from(_LAYOUTS),
+       st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(0, 255)),
+                max_size=4))
+def test_joint_state_decoder_never_disagrees_with_the_general_decoder(stamp, layout, flips):
+    """Several bytes changed anywhere: None or the general decoder's reading."""
+    raw = _layout_bytes(layout, stamp)
+    for at, byte in flips:
+        raw[int(at * len(raw))] = byte
+    _fast_agrees(layout, bytes(raw))
+
+
+@pytest.mark.parametrize('other', [
+    (('trolley_x', 'bridge_y'), (3, 3, 3), ''),            # other names
+    (('bridge_y', 'trolley_x', 'drum_psi'), (3, 3, 3), ''),  # other order
+    (('trolley_x', 'bridge_y', 'drum_psi'), (3, 3, 0), ''),  # other lengths
+    (('trolley_x', 'bridge_y', 'drum_psi'), (3, 3, 3), 'crane'),   # another frame
+])
+def test_joint_state_decoder_refuses_other_layouts(other):
+    """Bytes of any other layout are left to the general decoder (None)."""
+    names_, n, frame = other
+    raw = JointStateEncoder(names_, *n, frame_id=frame).encode(7, *([0.5] * k for k in n))
+    assert JointStateDecoder(('trolley_x', 'bridge_y', 'drum_psi'), 3, 3, 3).decode(raw) is None
+    big_endian = b'\x00\x00' + raw[2:]
+    assert JointStateDecoder(names_, *n, frame_id=frame).decode(big_endian) is None

@@ -8,8 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
+from crane_ros.cdr import JointStateDecoder, JointStateEncoder
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.validation import (
+    decode_effort,
+    decode_state_half,
     joint_vector,
     lambda1_vector,
     psi_range,
@@ -178,3 +181,65 @@ def test_the_node_and_a_scenario_share_the_pulse_rule():
     with pytest.raises(ParameterError, match=r"'pulse_amplitude\[0\]' \|2000000.0\| exceeds"):
         DisturbanceConfig(pulse_joint=('trolley_x',), pulse_start=(0.0,), pulse_width=(1.0,),
                           pulse_amplitude=(2e6,))
+
+
+# ----------------------------------------------------------------- state halves, commands
+_SWING = ('swing_x', 'swing_y', 'cable_delta')
+_FAST_JOINT = JointStateDecoder(ACTUATED_JOINTS, 3, 3, 3)
+_FAST_SWING = JointStateDecoder(_SWING, 3, 3, 0)
+_FAST_CMD = JointStateDecoder(ACTUATED_JOINTS, 0, 0, 3)
+any_value = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(any_value, min_size=9, max_size=9), st.integers(0, 10**12))
+def test_a_state_half_reads_the_same_on_both_paths(values, stamp):
+    """The plant's layout: the fast path and the general one accept the same halves and
+    read the same values; a non-finite position or velocity is refused with its reason."""
+    pos, vel, eff = values[0:3], values[3:6], values[6:9]
+    raw = JointStateEncoder(ACTUATED_JOINTS, 3, 3, 3).encode(stamp, pos, vel, eff)
+    outcomes = []
+    for fast in (_FAST_JOINT, None):
+        try:
+            outcomes.append(decode_state_half(raw, ACTUATED_JOINTS, fast))
+        except Rejected as exc:
+            outcomes.append(str(exc))
+    assert outcomes[0] == outcomes[1]
+    if all(math.isfinite(v) for v in pos + vel):
+        assert outcomes[0] == (stamp, pos, vel)   # the effort (applied input) is not checked
+    else:
+        assert 'non-finite' in outcomes[0]
+
+
+def test_a_state_half_of_another_layout_takes_the_general_path():
+    """Names in another order, no effort, a frame id: read in ``joints`` order all the same;
+    a half of the wrong joints is refused naming them."""
+    order = ('swing_y', 'cable_delta', 'swing_x')
+    raw = JointStateEncoder(order, 3, 3, 0, frame_id='crane').encode(5, (2.0, 3.0, 1.0),
+                                                                     (0.2, 0.3, 0.1))
+    assert _FAST_SWING.decode(raw) is None
+    assert decode_state_half(raw, _SWING, _FAST_SWING) == (5, [1.0, 2.0, 3.0], [0.1, 0.2, 0.3])
+    joint = JointStateEncoder(ACTUATED_JOINTS, 3, 3, 3).encode(5, (0,) * 3, (0,) * 3, (0,) * 3)
+    with pytest.raises(Rejected, match='swing_x'):
+        decode_state_half(joint, _SWING, _FAST_SWING)
+    with pytest.raises(ValueError):
+        decode_state_half(joint[:20], _SWING, _FAST_SWING)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(any_value, min_size=3, max_size=3), st.integers(0, 10**12))
+def test_a_command_reads_the_same_on_both_paths(effort, stamp):
+    """The controller's layout: both paths agree; a non-finite effort is refused."""
+    raw = JointStateEncoder(ACTUATED_JOINTS, 0, 0, 3).encode(stamp, (), (), effort)
+    outcomes = []
+    for fast in (_FAST_CMD, None):
+        try:
+            s, u = decode_effort(raw, ACTUATED_JOINTS, fast)
+            outcomes.append((s, u.tolist()))
+        except Rejected as exc:
+            outcomes.append(str(exc))
+    assert outcomes[0] == outcomes[1]
+    if all(math.isfinite(v) for v in effort):
+        assert outcomes[0] == (stamp, effort)
+    else:
+        assert 'non-finite effort' in outcomes[0]

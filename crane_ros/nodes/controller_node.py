@@ -57,9 +57,9 @@ from std_msgs.msg import Float64MultiArray, String
 from crane_ros import names
 from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.cdr import (
-    decode_joint_state,
     decode_vector3_stamped,
     encode_float64_multi_array,
+    JointStateDecoder,
     JointStateEncoder,
     stamp_from_cdr,
 )
@@ -77,7 +77,7 @@ from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
-from crane_ros.validation import joint_vector, Rejected, setpoint_targets
+from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
 
@@ -134,6 +134,9 @@ class ControllerNode(Node):
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 0)
         self._enc_cmd = JointStateEncoder(names.ACTUATED_JOINTS, 0, 0, 3)
+        # the plant's own layouts of the two halves, parsed without the general decoder
+        self._fast_halves = (JointStateDecoder(names.ACTUATED_JOINTS, 3, 3, 3),
+                             JointStateDecoder(names.SWING_JOINTS, 3, 3, 0))
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
         self._state_subs: tuple[Subscription, Subscription] | None = None
         if bus is not None and bus.has('plant'):
@@ -239,16 +242,15 @@ class ControllerNode(Node):
                 for data, _ in take_all(sub)]
 
     def _decode_half(self, side: int, data: bytes) -> tuple[int, list[float], list[float]] | None:
-        """``(stamp, pos, vel)`` of a joint (side 0) or swing (1) half; None (warned) if bad."""
+        """``(stamp, pos, vel)`` of a joint (side 0) or swing (1) half; None (warned) if bad
+        (:func:`crane_ros.validation.decode_state_half`; the plant's layout on its fast
+        path)."""
         joints = names.ACTUATED_JOINTS if side == 0 else names.SWING_JOINTS
         try:
-            msg = decode_joint_state(data)
-            pos = joint_vector(msg.name, msg.position, joints, field='position')
-            vel = joint_vector(msg.name, msg.velocity, joints, field='velocity')
+            return decode_state_half(data, joints, self._fast_halves[side])
         except (Rejected, ValueError) as exc:
             self._warn(f'state{side}', f'state ignored: {exc}')
             return None
-        return msg.stamp_ns, pos.tolist(), vel.tolist()
 
     def _decode_pair(self, side: int, data: bytes) -> tuple[list[float], list[float]] | None:
         half = self._decode_half(side, data)

@@ -66,9 +66,9 @@ from std_msgs.msg import String
 
 from crane_ros import names
 from crane_ros.cdr import (
-    decode_joint_state,
     encode_clock,
     encode_point_stamped,
+    JointStateDecoder,
     JointStateEncoder,
     stamp_from_cdr,
 )
@@ -83,7 +83,7 @@ from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
 from crane_ros.plant import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
-from crane_ros.validation import joint_vector, Rejected
+from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
 
@@ -129,6 +129,7 @@ class PlantNode(Node):
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
         self._enc_joint = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 3)
         self._enc_swing = JointStateEncoder(names.SWING_JOINTS, 3, 3, 0)
+        self._fast_cmd = JointStateDecoder(names.ACTUATED_JOINTS, 0, 0, 3)
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):
             bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
@@ -401,14 +402,13 @@ class PlantNode(Node):
         return int((time.monotonic() - self._wall0) * 1e9) // DT_NS - self.sim.k
 
     def _on_command(self, data: bytes) -> None:
-        try:
-            msg = decode_joint_state(data)
-            effort = joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
+        try:   # the controller's layout on the fast path
+            stamp, effort = decode_effort(data, names.ACTUATED_JOINTS, self._fast_cmd)
         except (Rejected, ValueError) as exc:
             self.sim.rejected_commands += 1
             self._warn(f'command rejected, previous command held: {exc}')
             return
-        self._command(msg.stamp_ns, effort)
+        self._command(stamp, effort)
 
     def _on_command_local(self, cmd: tuple[int, tuple[float, float, float]]) -> None:
         stamp, u = cmd
