@@ -4,9 +4,9 @@ The ``mcap`` package's Writer builds each message record from a ``Message`` data
 about a dozen ``struct.pack`` / ``BytesIO`` calls and keeps each chunk's message index as a
 list of tuples, written back two ``struct.pack`` calls per message when the chunk closes.
 In a recording graph that is the recorder's largest cost per message (about 4-6 us on the
-plant's step thread, where a composed recorder drains) and, at a chunk's close, 3-6 ms of
-Python on the executor thread that holds the interpreter lock against the step thread
-(docs/performance.md, 2026-12-20 evening). :class:`PackedChunkBuilder` stands in for the
+plant's step thread, where a composed recorder drains) and, at a chunk's close (3-4 ms, of
+which zstd's 1.3 ms release it), Python on the executor thread holding the interpreter lock
+against the step thread (docs/performance.md, 2026-12-20, third session). :class:`PackedChunkBuilder` stands in for the
 Writer's chunk builder: :meth:`PackedChunkBuilder.add` appends a message record with one
 ``struct.pack``, the message index of each channel is an ``array('Q')`` written as one block,
 and the file's statistics are updated once per chunk. The file is byte for byte what the
