@@ -184,6 +184,11 @@ class JointStateDecoder:
     unpacks the values with one precompiled ``struct`` per array; bytes of any other layout
     (other names, order, lengths, frame, byte order) give None: parse them with
     :func:`decode_joint_state`. The values are not checked (finiteness is the caller's).
+
+    Attributes
+    ----------
+    joint_names
+        The names of the layout, in order.
     """
 
     def __init__(self, joint_names: Sequence[str], n_position: int, n_velocity: int,
@@ -208,6 +213,7 @@ class JointStateDecoder:
             else:
                 arrays.append((None, off))
         const.append((start, len(ref), ref[start:]))
+        self.joint_names = tuple(joint_names)
         self._head, self._size = ref[:4], len(ref)
         self._const, self._arrays = tuple(const), tuple(arrays)
 

@@ -9,6 +9,9 @@ __all__ = [
     'DEEP_PUBLISHER_TOPICS',
     'JOINT_ALIASES',
     'LATCHED_TOPICS',
+    'LAYOUT_EFFORT_COMMAND',
+    'LAYOUT_JOINT_STATES',
+    'LAYOUT_SWING_STATES',
     'RECORDER_PROGRESS_TYPE',
     'SWING_JOINTS',
     'TOPIC_CLOCK',
@@ -31,6 +34,13 @@ __all__ = [
 
 ACTUATED_JOINTS: tuple[str, str, str] = ('trolley_x', 'bridge_y', 'drum_psi')
 SWING_JOINTS: tuple[str, str, str] = ('swing_x', 'swing_y', 'cable_delta')
+
+#: CDR layouts ``(joint names, n_position, n_velocity, n_effort)`` of the JointState topics
+#: as this package's nodes write them (``crane_ros.cdr.JointStateEncoder``); their readers
+#: parse this layout on a fast path (``crane_ros.cdr.JointStateDecoder``).
+LAYOUT_JOINT_STATES = (ACTUATED_JOINTS, 3, 3, 3)
+LAYOUT_SWING_STATES = (SWING_JOINTS, 3, 3, 0)
+LAYOUT_EFFORT_COMMAND = (ACTUATED_JOINTS, 0, 0, 3)
 
 #: Short names accepted on the command line for the actuated joints.
 JOINT_ALIASES: dict[str, str] = {

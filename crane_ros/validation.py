@@ -265,6 +265,11 @@ def stamp_ns(sec: int, nanosec: int) -> int:
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
+def _check_fast(fast: JointStateDecoder, joints: Sequence[str]) -> None:
+    if fast.joint_names != tuple(joints):   # it would read values in its own order
+        raise ValueError(f'fast decoder for {list(fast.joint_names)}, not {list(joints)}')
+
+
 def decode_state_half(data: bytes, joints: Sequence[str],
                       fast: JointStateDecoder | None = None
                       ) -> tuple[int, list[float], list[float]]:
@@ -282,9 +287,10 @@ def decode_state_half(data: bytes, joints: Sequence[str],
     Rejected
         Wrong, missing or duplicate names, length mismatch, non-finite values.
     ValueError
-        Malformed CDR bytes.
+        Malformed CDR bytes; ``fast`` for other joints than ``joints``.
     """
     if fast is not None:
+        _check_fast(fast, joints)
         hit = fast.decode(data)
         if hit is not None:
             stamp, (pos, vel, _) = hit
@@ -306,9 +312,10 @@ def decode_effort(data: bytes, joints: Sequence[str], fast: JointStateDecoder | 
     Rejected
         Wrong, missing or duplicate names, length mismatch, non-finite efforts.
     ValueError
-        Malformed CDR bytes.
+        Malformed CDR bytes; ``fast`` for other joints than ``joints``.
     """
     if fast is not None:
+        _check_fast(fast, joints)
         hit = fast.decode(data)
         if hit is not None and all(map(math.isfinite, hit[1][2])):
             return hit[0], np.array(hit[1][2], dtype=float)

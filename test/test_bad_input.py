@@ -56,23 +56,24 @@ def setpoint(n, v):
     return lambda tmp: setpoint_targets(n, v, names.ACTUATED_JOINTS, WORKSPACE)
 
 
-def command(n, v):
-    """The plant's command handler: raw CDR bytes -> decode -> joint_vector."""
-    from crane_ros.cdr import decode_joint_state, encode_joint_state
+def _plant_command(data: bytes):
+    """What the plant's command handler calls (its fast path for the controller's layout)."""
+    from crane_ros.cdr import JointStateDecoder
+    from crane_ros.validation import decode_effort
 
-    def call(tmp):
-        msg = decode_joint_state(encode_joint_state(7 * 10**6, n, effort=v))
-        return joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
-    return call
+    fast = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
+    return decode_effort(data, names.ACTUATED_JOINTS, fast)[1]
+
+
+def command(n, v):
+    """The plant's command handler: raw CDR bytes -> decode_effort (fast path or general)."""
+    from crane_ros.cdr import encode_joint_state
+
+    return lambda tmp: _plant_command(encode_joint_state(7 * 10**6, n, effort=v))
 
 
 def raw_command(data: bytes):
-    from crane_ros.cdr import decode_joint_state
-
-    def call(tmp):
-        msg = decode_joint_state(data)
-        return joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
-    return call
+    return lambda tmp: _plant_command(data)
 
 
 def lambda1(v):

@@ -11,9 +11,11 @@ Handlers and what they call (``crane_ros/nodes``):
 ========================================  ================================================
 handler                                   validation / conversion
 ========================================  ================================================
-plant ``_on_command`` (raw)               ``decode_joint_state`` -> ``joint_vector``
+plant ``_on_command`` (raw)               ``decode_effort`` (fast path, else
+                                          ``decode_joint_state`` -> ``joint_vector``)
 plant ``_on_disturbance``                 ``joint_vector`` -> ``stamp_to_ns``
-controller ``_on_joint`` / ``_on_swing``  ``joint_vector`` (position, velocity)
+controller ``_on_joint`` / ``_on_swing``  ``decode_state_half`` (fast path, else
+                                          ``joint_vector``: position, velocity)
 controller ``_on_setpoint``               ``setpoint_targets`` (the controller's workspace)
 controller ``_on_lambda1``                ``lambda1_vector`` (the controller's bounds)
 tuner ``_on_state`` / ``_on_reference``   ``joint_vector`` -> ``StampJoin`` -> ``FuzzyTuner``
@@ -219,12 +221,15 @@ def test_command_path_round_trip_and_mutations(cmd, data):
     for i, b in flips:
         if i < len(mutated):
             mutated[i] = b
-    try:
-        m2 = common.decode_joint_state(bytes(mutated))
-        effort = joint_vector(m2.name, m2.effort, ACT)
-    except (ValueError, Rejected):   # Rejected is a ValueError too
-        return
-    assert np.all(np.isfinite(effort))
+    from crane_ros.validation import decode_effort
+
+    fast = common.JointStateDecoder(ACT, len(pos or ()), len(vel or ()), len(eff or ()))
+    for decoder in (fast, None):   # the plant's handler: the fast path, and without it
+        try:
+            _, effort = decode_effort(bytes(mutated), ACT, decoder)
+        except (ValueError, Rejected):   # Rejected is a ValueError too
+            continue
+        assert np.all(np.isfinite(effort)) and effort.shape == (3,)
 
 
 @FUZZ

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
+from crane_ros import names
 from crane_ros.cdr import JointStateDecoder, JointStateEncoder
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.validation import (
@@ -184,10 +185,40 @@ def test_the_node_and_a_scenario_share_the_pulse_rule():
 
 
 # ----------------------------------------------------------------- state halves, commands
-_SWING = ('swing_x', 'swing_y', 'cable_delta')
-_FAST_JOINT = JointStateDecoder(ACTUATED_JOINTS, 3, 3, 3)
-_FAST_SWING = JointStateDecoder(_SWING, 3, 3, 0)
-_FAST_CMD = JointStateDecoder(ACTUATED_JOINTS, 0, 0, 3)
+_SWING = names.SWING_JOINTS
+_FAST_JOINT = JointStateDecoder(*names.LAYOUT_JOINT_STATES)
+_FAST_SWING = JointStateDecoder(*names.LAYOUT_SWING_STATES)
+_FAST_CMD = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
+
+
+@pytest.mark.parametrize('layout', ['LAYOUT_JOINT_STATES', 'LAYOUT_SWING_STATES',
+                                    'LAYOUT_EFFORT_COMMAND'])
+def test_the_nodes_own_messages_take_the_fast_path(layout):
+    """What the plant and controller write (their encoders use these layouts, as do the
+    readers' decoders) hits the fast path: a drift would only cost speed, caught here."""
+    import ast
+    from pathlib import Path
+
+    spec = getattr(names, layout)
+    raw = JointStateEncoder(*spec).encode(1, *([0.25] * n for n in spec[1:]))
+    assert JointStateDecoder(*spec).decode(raw) is not None
+    nodes = Path(__file__).resolve().parent.parent / 'crane_ros' / 'nodes'
+    uses = {kind: [p.name for p in nodes.glob('*.py')
+                   if any(isinstance(n, ast.Call) and getattr(n.func, 'id', '') == kind
+                          and ast.unparse(n).endswith(f'names.{layout})')
+                          for n in ast.walk(ast.parse(p.read_text())))]
+            for kind in ('JointStateEncoder', 'JointStateDecoder')}
+    assert uses['JointStateEncoder'] and uses['JointStateDecoder'], uses
+
+
+def test_a_fast_decoder_for_other_joints_is_refused():
+    """A decoder of another joint order would read values in its own order: refused."""
+    raw = JointStateEncoder(*names.LAYOUT_SWING_STATES).encode(1, (0,) * 3, (0,) * 3, ())
+    with pytest.raises(ValueError, match='fast decoder'):
+        decode_state_half(raw, tuple(reversed(_SWING)), _FAST_SWING)
+    cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND).encode(1, (), (), (0,) * 3)
+    with pytest.raises(ValueError, match='fast decoder'):
+        decode_effort(cmd, _SWING, _FAST_CMD)
 any_value = st.floats(allow_nan=True, allow_infinity=True)
 
 

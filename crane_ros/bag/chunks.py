@@ -6,12 +6,13 @@ list of tuples, written back two ``struct.pack`` calls per message when the chun
 In a recording graph that is the recorder's largest cost per message (about 4-6 us on the
 plant's step thread, where a composed recorder drains) and, at a chunk's close (3-4 ms, of
 which zstd's 1.3 ms release it), Python on the executor thread holding the interpreter lock
-against the step thread (docs/performance.md, 2026-12-20, third session). :class:`PackedChunkBuilder` stands in for the
-Writer's chunk builder: :meth:`PackedChunkBuilder.add` appends a message record with one
-``struct.pack``, the message index of each channel is an ``array('Q')`` written as one block,
-and the file's statistics are updated once per chunk. The file is byte for byte what the
-Writer writes itself (test/test_bag_chunks.py); :func:`install` falls back to the Writer's
-own builder where an ``mcap`` version keeps it elsewhere.
+against the step thread (docs/performance.md, 2026-12-20, third session).
+:class:`PackedChunkBuilder` stands in for the Writer's chunk builder:
+:meth:`PackedChunkBuilder.add` appends a message record with one ``struct.pack``, the
+message index of each channel is an ``array('Q')`` written as one block, and the file's
+statistics are updated once per chunk. The file is byte for byte what the Writer writes
+itself (test/test_bag_chunks.py); :func:`install` keeps the Writer's own builder for an
+``mcap`` version it was not read against.
 
 :class:`PackedChunkIndexes` does the same for the chunk indexes the Writer keeps until
 ``finish()`` (memory, not time: one ``bytearray`` instead of an object per chunk).

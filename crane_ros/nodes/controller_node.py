@@ -133,10 +133,10 @@ class ControllerNode(Node):
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 0)
-        self._enc_cmd = JointStateEncoder(names.ACTUATED_JOINTS, 0, 0, 3)
+        self._enc_cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND)
         # the plant's own layouts of the two halves, parsed without the general decoder
-        self._fast_halves = (JointStateDecoder(names.ACTUATED_JOINTS, 3, 3, 3),
-                             JointStateDecoder(names.SWING_JOINTS, 3, 3, 0))
+        self._fast_halves = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
+                             JointStateDecoder(*names.LAYOUT_SWING_STATES))
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
         self._state_subs: tuple[Subscription, Subscription] | None = None
         if bus is not None and bus.has('plant'):

@@ -127,9 +127,9 @@ class PlantNode(Node):
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
-        self._enc_joint = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 3)
-        self._enc_swing = JointStateEncoder(names.SWING_JOINTS, 3, 3, 0)
-        self._fast_cmd = JointStateDecoder(names.ACTUATED_JOINTS, 0, 0, 3)
+        self._enc_joint = JointStateEncoder(*names.LAYOUT_JOINT_STATES)
+        self._enc_swing = JointStateEncoder(*names.LAYOUT_SWING_STATES)
+        self._fast_cmd = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):
             bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
