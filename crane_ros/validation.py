@@ -265,9 +265,18 @@ def stamp_ns(sec: int, nanosec: int) -> int:
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
-def _check_fast(fast: JointStateDecoder, joints: Sequence[str]) -> None:
+def _fast_path(data: bytes, joints: Sequence[str], fast: JointStateDecoder | None,
+               fields: tuple[int, ...]) -> tuple[int, tuple[tuple[float, ...], ...]] | None:
+    """``fast.decode(data)`` if the bytes have its layout and ``fields`` (0 position, 1
+    velocity, 2 effort) are finite, else None (the general path decides)."""
+    if fast is None:
+        return None
     if fast.joint_names != tuple(joints):   # it would read values in its own order
         raise ValueError(f'fast decoder for {list(fast.joint_names)}, not {list(joints)}')
+    hit = fast.decode(data)
+    if hit is None or not all(all(map(math.isfinite, hit[1][f])) for f in fields):
+        return None
+    return hit
 
 
 def decode_state_half(data: bytes, joints: Sequence[str],
@@ -289,13 +298,9 @@ def decode_state_half(data: bytes, joints: Sequence[str],
     ValueError
         Malformed CDR bytes; ``fast`` for other joints than ``joints``.
     """
-    if fast is not None:
-        _check_fast(fast, joints)
-        hit = fast.decode(data)
-        if hit is not None:
-            stamp, (pos, vel, _) = hit
-            if all(map(math.isfinite, pos)) and all(map(math.isfinite, vel)):
-                return stamp, list(pos), list(vel)
+    hit = _fast_path(data, joints, fast, (0, 1))
+    if hit is not None:
+        return hit[0], list(hit[1][0]), list(hit[1][1])
     msg = decode_joint_state(data)
     return (msg.stamp_ns,
             joint_vector(msg.name, msg.position, joints, field='position').tolist(),
@@ -304,20 +309,11 @@ def decode_state_half(data: bytes, joints: Sequence[str],
 
 def decode_effort(data: bytes, joints: Sequence[str], fast: JointStateDecoder | None = None
                   ) -> tuple[int, np.ndarray]:
-    """``(stamp_ns, effort)`` of a command (``sensor_msgs/JointState``), in ``joints`` order,
-    or raise; ``fast`` as in :func:`decode_state_half` (the controller's layout).
-
-    Raises
-    ------
-    Rejected
-        Wrong, missing or duplicate names, length mismatch, non-finite efforts.
-    ValueError
-        Malformed CDR bytes; ``fast`` for other joints than ``joints``.
-    """
-    if fast is not None:
-        _check_fast(fast, joints)
-        hit = fast.decode(data)
-        if hit is not None and all(map(math.isfinite, hit[1][2])):
-            return hit[0], np.array(hit[1][2], dtype=float)
+    """``(stamp_ns, effort)`` of a command (``sensor_msgs/JointState``), in ``joints`` order;
+    ``fast`` (the controller's layout) and the refusals as in :func:`decode_state_half`, for
+    the efforts."""
+    hit = _fast_path(data, joints, fast, (2,))
+    if hit is not None:
+        return hit[0], np.array(hit[1][2], dtype=float)
     msg = decode_joint_state(data)
     return msg.stamp_ns, joint_vector(msg.name, msg.effort, joints)
