@@ -11,6 +11,7 @@ __all__ = [
     'LATCHED_TOPICS',
     'LAYOUT_EFFORT_COMMAND',
     'LAYOUT_JOINT_STATES',
+    'LAYOUT_REFERENCE',
     'LAYOUT_SWING_STATES',
     'RECORDER_PROGRESS_TYPE',
     'SWING_JOINTS',
@@ -41,6 +42,7 @@ SWING_JOINTS: tuple[str, str, str] = ('swing_x', 'swing_y', 'cable_delta')
 LAYOUT_JOINT_STATES = (ACTUATED_JOINTS, 3, 3, 3)
 LAYOUT_SWING_STATES = (SWING_JOINTS, 3, 3, 0)
 LAYOUT_EFFORT_COMMAND = (ACTUATED_JOINTS, 0, 0, 3)
+LAYOUT_REFERENCE = (ACTUATED_JOINTS, 3, 3, 0)
 
 #: Short names accepted on the command line for the actuated joints.
 JOINT_ALIASES: dict[str, str] = {

@@ -18,7 +18,7 @@ controller ``_on_joint`` / ``_on_swing``  ``decode_state_half`` (fast path, else
                                           ``joint_vector``: position, velocity)
 controller ``_on_setpoint``               ``setpoint_targets`` (the controller's workspace)
 controller ``_on_lambda1``                ``lambda1_vector`` (the controller's bounds)
-tuner ``_on_state`` / ``_on_reference``   ``joint_vector`` -> ``StampJoin`` -> ``FuzzyTuner``
+tuner ``_on_state`` / ``_on_reference``   ``decode_state_half`` -> ``StampJoin`` -> ``FuzzyTuner``
 launcher monitor                          ``stamp_from_cdr``, ``parse_fault``
 ========================================  ================================================
 """

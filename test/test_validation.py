@@ -192,7 +192,7 @@ _FAST_CMD = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
 
 
 @pytest.mark.parametrize('layout', ['LAYOUT_JOINT_STATES', 'LAYOUT_SWING_STATES',
-                                    'LAYOUT_EFFORT_COMMAND'])
+                                    'LAYOUT_EFFORT_COMMAND', 'LAYOUT_REFERENCE'])
 def test_the_nodes_own_messages_take_the_fast_path(layout):
     """What the plant and controller write (their encoders use these layouts, as do the
     readers' decoders) hits the fast path: a drift would only cost speed, caught here."""

@@ -45,9 +45,9 @@ _INDEX = struct.Struct('<BQHI')
 _BUILDER_ATTR = '_Writer__chunk_builder'         # private to mcap.writer.Writer
 _STATISTICS_ATTR = '_Writer__statistics'
 _CHUNK_INDEXES_ATTR = '_Writer__chunk_indices'
-#: ``mcap`` versions whose Writer internals this module was read against (1.5.0 and 1.6.0: the
-#: same chunk builder, add_message and chunk close; the byte-for-byte
-#: tests run against the installed one); others keep the Writer's own builder
+#: ``mcap`` versions whose Writer internals this module was read against (1.5.0 and 1.6.0 have
+#: the same chunk builder, add_message and chunk close; the byte-for-byte tests run against
+#: the installed one); others keep the Writer's own builder
 TESTED_MCAP = ((1, 5), (1, 6))
 
 

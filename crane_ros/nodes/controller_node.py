@@ -132,7 +132,7 @@ class ControllerNode(Node):
         # Hot path (issue 7, docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
-        self._enc_ref = JointStateEncoder(names.ACTUATED_JOINTS, 3, 3, 0)
+        self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
         self._enc_cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND)
         # the plant's own layouts of the two halves, parsed without the general decoder
         self._fast_halves = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
-from crane_ros.cdr import decode_joint_state, encode_point_stamped, JointStateData
+from crane_ros.cdr import encode_point_stamped, JointStateDecoder
 from crane_ros.diagnostics import Status, tuner_status
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
 from crane_ros.kernel import Sample, StampJoin, state_sample, TunerKernel
@@ -39,7 +39,7 @@ from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.validation import joint_vector, Rejected
+from crane_ros.validation import decode_state_half
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
 
@@ -58,6 +58,9 @@ class FuzzyTunerNode(Node):
         self.n_published = 0
         self.n_rejected = {'state': 0, 'reference': 0}
         self._warned: dict[str, float] = {}
+        # the plant's states and the controller's references, parsed on the fast path
+        self._fast = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
+                      JointStateDecoder(*names.LAYOUT_REFERENCE))
 
         self.bus = bus = local.current()
         self.out = LocalPublisher(
@@ -93,17 +96,6 @@ class FuzzyTunerNode(Node):
             self._warned[key] = now
             self.get_logger().warning(text)
 
-    def _sample(self, msg: JointStateData, kind: str) -> Sample | None:
-        try:
-            pos = joint_vector(msg.name, msg.position, names.ACTUATED_JOINTS, field='position')
-            vel = joint_vector(msg.name, msg.velocity, names.ACTUATED_JOINTS, field='velocity')
-        except Rejected as exc:
-            self.n_rejected[kind] += 1
-            self._warn(kind, f'{kind} ignored ({self.n_rejected[kind]} so far): {exc}')
-            return None
-        return ((float(pos[0]), float(pos[1]), float(pos[2])),
-                (float(vel[0]), float(vel[1]), float(vel[2])))
-
     def health(self) -> list[Status]:
         """The tuner's /diagnostics status."""
         return [tuner_status(published=self.n_published,
@@ -118,15 +110,13 @@ class FuzzyTunerNode(Node):
         self._handle(1, data, 'reference')
 
     def _handle(self, side: int, data: bytes, kind: str) -> None:
-        try:
-            msg = decode_joint_state(data)
-        except ValueError as exc:
+        try:   # the plant's states and the controller's references on the fast path
+            stamp, pos, vel = decode_state_half(data, names.ACTUATED_JOINTS, self._fast[side])
+        except ValueError as exc:   # malformed bytes; Rejected: names, lengths, values
             self.n_rejected[kind] += 1
             self._warn(kind, f'{kind} ignored ({self.n_rejected[kind]} so far): {exc}')
             return
-        sample = self._sample(msg, kind)
-        if sample is not None:
-            self._add(side, msg.stamp_ns, sample)
+        self._add(side, stamp, ((pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2])))
 
     def _on_state_local(self, state: tuple[int, list[float]]) -> None:
         self._add(0, state[0], state_sample(state[1]))
