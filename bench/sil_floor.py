@@ -175,29 +175,39 @@ def _plant(seconds: float, outputs: int, out: Path) -> int:
         return 1
     time.sleep(0.05)
     got.extend(take_all(subs[0]))
-    recv = np.full(n, -1, np.int64)
-    for data, t in got:
-        stamp = cdr.stamp_from_cdr(data)
-        if stamp is not None and 0 <= stamp // 1_000_000 < n:
-            recv[stamp // 1_000_000] = t
-    np.savez(out, sent=sent, recv=recv)
+    cmds = [(stamp, t) for stamp, t in ((cdr.stamp_from_cdr(d), t) for d, t in got)
+            if stamp is not None]
+    np.savez(out, sent=sent, cmd_stamp=np.array([c[0] for c in cmds], np.int64),
+             cmd_recv=np.array([c[1] for c in cmds], np.int64))
     node.destroy_node()
     poll.destroy_node()
     rclpy.try_shutdown()
     return 0
 
 
-def _figures(sent: np.ndarray, recv: np.ndarray) -> dict[str, float]:
+def _figures(sent: np.ndarray, cmd_stamp: np.ndarray, cmd_recv: np.ndarray
+             ) -> dict[str, float]:
+    """Late and missed by the bag's definition (:func:`crane_ros.metrics.command_timing`),
+    latency of each state's first command, the state period; the first second left out."""
+    from crane_ros.metrics import command_timing
+
     k0 = int(_SKIP_S * 1000)
     if sent.size < k0 + MIN_STATES:
         raise ValueError(f'{sent.size} states: at least {k0 + MIN_STATES} needed')
-    s, r, nxt = sent[k0:-1], recv[k0:-1], sent[k0 + 1:]
-    answered = r >= 0
-    late = answered & (r > nxt)
-    lat = (r[answered] - s[answered]) / 1e6
+    stamps = np.arange(sent.size, dtype=np.int64) * 1_000_000
+    keep = cmd_stamp >= k0 * 1_000_000
+    timing = command_timing(stamps[k0:], sent[k0:], cmd_stamp[keep], cmd_recv[keep])
+    first = np.full(sent.size, -1, np.int64)     # the first command answering each state
+    for stamp, t in sorted(zip(cmd_stamp[keep].tolist(), cmd_recv[keep].tolist()),
+                           reverse=True):
+        if stamp // 1_000_000 < sent.size:
+            first[stamp // 1_000_000] = t
+    answered = first[k0:-1] >= 0
+    lat = (first[k0:-1][answered] - sent[k0:-1][answered]) / 1e6
     period = np.diff(sent[k0:]) / 1e6
-    return {'late_pct': 100.0 * float(late.mean()),
-            'missed_pct': 100.0 * float((~answered).mean()),
+    judged = max(timing.states - 1, 1)
+    return {'late_pct': 100.0 * timing.late / judged,
+            'missed_pct': 100.0 * timing.missed / judged,
             'latency_p50_ms': float(np.percentile(lat, 50)) if lat.size else float('nan'),
             'latency_p99_ms': float(np.percentile(lat, 99)) if lat.size else float('nan'),
             'period_p99_ms': float(np.percentile(period, 99))}
@@ -245,7 +255,7 @@ def run_floor(seconds: float = 15.0, outputs: int = 4, tmp: Path | None = None
         if rc != 0:
             raise RuntimeError(f'the echo plant exited with {rc}')
         times = np.load(out)
-        return _figures(times['sent'], times['recv'])
+        return _figures(times['sent'], times['cmd_stamp'], times['cmd_recv'])
     raise AssertionError('unreachable')
 
 
@@ -272,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f'--seconds must be >= {MIN_SECONDS:g}')
     if args.role == 'controller':
         from crane_ros.nodes.spin import run_nodes
-        return run_nodes([_controller_node(args.outputs)], args=[])
+        return int(run_nodes([_controller_node(args.outputs)], args=[]))
     if args.role == 'plant':
         return _plant(args.seconds, args.outputs, args.out)
     sys.path.insert(0, str(_HERE.parent))
