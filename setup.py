@@ -33,6 +33,14 @@ NODES = {
     'crane-sil': 'crane_ros.cli.main:main',
 }
 
+# The built-in control laws, registered like any installed package's
+# (crane_ros.control.registry; a plugin package adds its own names to this group).
+CONTROLLERS = {
+    'bhsmc': 'crane_ros.control.builtin:BhsmcLaw',
+    'afbhsmc': 'crane_ros.control.builtin:AfbhsmcLaw',
+    'lqr': 'crane_ros.control.builtin:LqrLaw',
+}
+
 
 def _data_files():
     files = [
@@ -77,5 +85,6 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in NODES.items()],
+        'crane_ros.controllers': [f'{name} = {target}' for name, target in CONTROLLERS.items()],
     },
 )

@@ -11,19 +11,26 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 import logging
 import math
+from typing import Any
 
 import numpy as np
 
-from crane_ros.bhsmc import (
-    Bhsmc,
-    BhsmcGains,
+from crane_ros.bhsmc import BhsmcGains
+from crane_ros.choices import AFBHSMC_VARIANTS, GAIN_SET_NAMES, TRAJECTORIES
+from crane_ros.control import registry
+from crane_ros.control.interface import (
     ControllerFault,
-    LawOutput,
+    CraneModel,
+    Reference,
+    SwingReference,
 )
-from crane_ros.choices import AFBHSMC_VARIANTS, CONTROLLER_TYPES, GAIN_SET_NAMES, TRAJECTORIES
-from crane_ros.lqr import Lqr, LqrParams
+from crane_ros.control.registry import parse_law_params
+from crane_ros.control.runner import LawRunner
+from crane_ros.law_terms import LawOutput
+from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams, payload_jacobian
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import (
@@ -46,11 +53,17 @@ from crane_ros.trajectory import (
 from crane_ros.validation import check_target, psi_range, Rejected, Workspace
 
 __all__ = [
+    'PROVIDED',
     'Controller',
     'ControllerConfig',
     'ControllerFault',
     'StepOutput',
 ]
+
+#: The node parameters the pipeline offers a law by name (a law's constructor that names one
+#: gets the configured value; the built-in laws take theirs this way).
+PROVIDED = ('gains', 'lqr', 'observer_time_constant', 'variant', 'divergence_factor',
+            'max_swing')
 
 _log = logging.getLogger(__name__)
 
@@ -62,7 +75,12 @@ def _doc(text: str) -> dict[str, str]:
 class ControllerConfig:
     """Parameters of ``crane_controller`` besides gains and model (``config/controller.yaml``)."""
 
-    controller_type: str = field(default='bhsmc', metadata=_doc('bhsmc | afbhsmc | lqr'))
+    controller_type: str = field(default='bhsmc', metadata=_doc(
+        'the control law: a registered name (bhsmc | afbhsmc | lqr | an installed '
+        "plugin's), package.module:Class or path/file.py:Class; external = a controller "
+        'outside the graph (this node then generates references only)'))
+    controller_params: str = field(default='', metadata=_doc(
+        "the law's constructor parameters as a YAML/JSON mapping, e.g. '{kp: 2.0}'"))
     gain_set: str = field(default='tuned', metadata=_doc(
         'tuned | paper: defaults of the BHSMC gain parameters'))
     trajectory: str = field(default='flat', metadata=_doc(
@@ -126,7 +144,9 @@ class ControllerConfig:
         '/crane/controller/surfaces on every Nth command only (1 = every one) [commands]'))
 
     def __post_init__(self) -> None:
-        require_in('controller_type', self.controller_type, CONTROLLER_TYPES)
+        if self.controller_type != registry.EXTERNAL:
+            registry.resolve(self.controller_type)      # refused here, naming it
+        _ = self.law_params
         require_in('gain_set', self.gain_set, GAIN_SET_NAMES)
         require_in('trajectory', self.trajectory, TRAJECTORIES)
         for name in ('v_max', 'a_max', 'j_max', 'ramp_speed', 'u_max'):
@@ -169,6 +189,16 @@ class ControllerConfig:
                                        crane.dd, crane.r, self.cable_margin),
                          crane=crane, cable_margin=self.cable_margin)
 
+    @property
+    def external(self) -> bool:
+        """Whether the law runs outside the graph (``controller_type: external``)."""
+        return self.controller_type == registry.EXTERNAL
+
+    @cached_property
+    def law_params(self) -> dict[str, Any]:
+        """``controller_params`` parsed (a mapping; refused naming the parameter)."""
+        return parse_law_params(self.controller_params)
+
     def lambda1_bounds(self, nominal: Sequence[float]) -> tuple[list[float], list[float]]:
         """Absolute ``(lower, upper)`` bounds of an accepted lambda1."""
         lo, hi = self.lambda1_ratio_range
@@ -192,7 +222,7 @@ class StepOutput:
 
 
 class Controller:
-    """Reference generation + control law for one crane (any of :data:`CONTROLLER_TYPES`).
+    """Reference generation + control law for one crane (any law of the registry).
 
     Parameters
     ----------
@@ -232,18 +262,13 @@ class Controller:
         else:
             self.reference = ReferenceGenerator(config.trajectory, limits)
         self.queue = SetpointQueue(config.max_pending_setpoints)
-        self.law: Bhsmc | Lqr
-        if config.controller_type == 'lqr':
-            # a saturated linear law legitimately asks for far more than the limit on a
-            # large step: only the state checks (swing, non-finite) apply to the LQR
-            self.law = Lqr(lqr or LqrParams(), crane, config.u_max, dt=dt,
-                           divergence_factor=math.inf, max_swing=config.max_swing)
-        else:
-            self.law = Bhsmc(gains, crane, config.u_max, dt=dt,
-                             divergence_factor=config.divergence_factor,
-                             max_swing=config.max_swing,
-                             observer_time_constant=config.observer_time_constant,
-                             variant=config.afbhsmc_variant)
+        self.model = CraneModel.from_params(crane, u_max=config.u_max, x_range=config.x_range,
+                                            y_range=config.y_range,
+                                            psi_range=self.workspace.psi, dt=dt)
+        # None: the law runs outside the graph (external); this pipeline plans references
+        self.runner: LawRunner | None = None
+        if not config.external:
+            self.runner = _make_runner(config, self.model, gains, lqr)
         self.started = False
         self.resyncs = 0
         self.reanchors = 0
@@ -251,20 +276,22 @@ class Controller:
         self._last_ns: int | None = None
         self._accepted: dict[int, float] = {}          # axis -> latest accepted target
         self._hold: tuple[float, float, float] | None = None   # first state's positions
+        self._in_force = _ZERO3        # the target the reference heads for (from the start)
 
     @property
     def adaptive(self) -> bool:
-        """Whether lambda1 is scheduled from outside (afbhsmc)."""
-        return self.config.controller_type == 'afbhsmc'
+        """Whether the law takes the fuzzy tuner's lambda1 (afbhsmc)."""
+        return self.runner is not None and self.runner.adaptive
 
     def start(self, t_ns: int, x: Sequence[float]) -> None:
         """Hold the actuated positions of the first state; integrals so that ``xi = 0``."""
         t = t_ns * 1e-9
         self.reference.reset(t, [float(v) for v in x[:3]], stretch=float(x[5]))
-        pos, vel, _ = self.reference.sample(t)
-        self.law.reset(x, pos, vel, self._swing(t))
         self.started = True
         self._hold = (float(x[0]), float(x[1]), float(x[2]))
+        self._in_force = self._hold
+        if self.runner is not None:
+            self.runner.reset(np.asarray(x, dtype=float), self._sample(t, None))
         if self.config.initial_target:
             self.push_setpoint(0, dict(enumerate(self.config.initial_target)))
 
@@ -276,6 +303,8 @@ class Controller:
         if not self.queue.push(stamp_ns, targets):
             return False
         self._accepted.update(targets)
+        if self.runner is not None:
+            self.runner.on_target(self.accepted_target())
         return True
 
     def accepted_target(self) -> tuple[float, float, float]:
@@ -304,7 +333,7 @@ class Controller:
         self._last_ns = t_ns
         # the law integrates over the time since the state it answered last: one step (dt
         # itself, bit for bit) when every state is answered, more when states were skipped
-        elapsed = self.law.dt * (gap / DT_NS) if gap > 0 else None
+        elapsed = self.dt * (gap / DT_NS) if gap > 0 else None
         held = False
         if gap > self.config.resync_gap * 1e9:
             self.resync(t_ns, x)
@@ -321,19 +350,40 @@ class Controller:
         applied = self.queue.due(t_ns)
         for _, targets in applied:
             self.reference.set_targets(t, targets)
-        pos, vel, acc = self.reference.sample(t)
-        swing = self._swing(t)
+            self._in_force = _with_targets(self._in_force, targets)
         if held:
-            self._reanchor(x, pos, vel, swing)
             elapsed = None
+        ref = self._sample(t, elapsed)
+        out = self._evaluate(t, x, ref, lambda1, held=held, applied=bool(applied))
+        return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated,
+                          ref_pos=list(ref.pos), ref_vel=list(ref.vel), s1=out.s1, s2=out.s2,
+                          S=out.S, applied_setpoints=applied, resync_gap_ns=gap)
+
+    def _evaluate(self, t: float, x: Sequence[float], ref: Reference,
+                  lambda1: Sequence[float] | None, *, held: bool, applied: bool) -> LawOutput:
+        """The law's output for ``x`` (after a re-anchor or a new move's reset)."""
+        runner = self.runner
+        if runner is None:
+            return _NO_LAW
+        xa = np.asarray(x, dtype=float)
+        if held:
+            self._reanchor(xa, ref)
         elif applied:
-            self.law.reset(x, pos, vel, swing)
-        out: LawOutput = self.law.step(x, pos, vel, acc,
-                                       lambda1 if self.adaptive else None, swing,
-                                       elapsed=elapsed)
-        return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
-                          ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
-                          applied_setpoints=applied, resync_gap_ns=gap)
+            runner.reset(xa, ref)
+        runner.set_lambda1(lambda1)
+        return runner.step(t, xa, ref)
+
+    def _sample(self, t: float, elapsed: float | None) -> Reference:
+        """The reference at ``t`` as a law sees it (``elapsed``: None = one period)."""
+        pos, vel, acc = self.reference.sample(t)
+        swing = None
+        if isinstance(self.reference, FlatReferenceGenerator):
+            th, thd, thdd = self.reference.swing(t)
+            swing = SwingReference(pos=(th[0], th[1], th[2]), vel=(thd[0], thd[1], thd[2]),
+                                   acc=(thdd[0], thdd[1], thdd[2]))
+        return Reference(target=self._in_force, pos=(pos[0], pos[1], pos[2]),
+                         vel=(vel[0], vel[1], vel[2]), acc=(acc[0], acc[1], acc[2]),
+                         swing=swing, dt=self.dt if elapsed is None else elapsed)
 
     def resync(self, t_ns: int, x: Sequence[float]) -> None:
         """Bumpless restart from the measured state ``x`` (12,) at ``t_ns``.
@@ -348,8 +398,8 @@ class Controller:
         """
         t = t_ns * 1e-9
         self.reference.restart(t, x[:3], self._restart_speeds(x), state=x)
-        pos, vel, _ = self.reference.sample(t)
-        self._restart_law(x, pos, vel, self._swing(t))
+        if self.runner is not None:
+            self.runner.restart(np.asarray(x, dtype=float), self._sample(t, None))
         self.resyncs += 1
         self._held_ns = 0
 
@@ -366,8 +416,7 @@ class Controller:
         self._held_ns += held_ns
         return True
 
-    def _reanchor(self, x: Sequence[float], pos: list[float], vel: list[float],
-                  swing: tuple[list[float], list[float], list[float]] | None) -> None:
+    def _reanchor(self, x: np.ndarray, ref: Reference) -> None:
         """Re-initialise the integrals and the observer, keep the reference (a gap the plant
         held in, shorter than ``resync_gap``: :meth:`_held_through`).
 
@@ -380,16 +429,9 @@ class Controller:
         Cheap (about 10 us): the reference is not re-planned (that costs 5-15 ms, which on
         a slow machine is itself such a gap).
         """
-        self._restart_law(x, pos, vel, swing)
+        if self.runner is not None:
+            self.runner.restart(x, ref)
         self.reanchors += 1
-
-    def _restart_law(self, x: Sequence[float], pos: list[float], vel: list[float],
-                     swing: tuple[list[float], list[float], list[float]] | None) -> None:
-        """Integrals re-initialised (``xi = 0``) and the observer's previous state forgotten:
-        what a re-plan (:meth:`resync`) and a re-anchor (:meth:`_reanchor`) share."""
-        self.law.reset(x, pos, vel, swing)
-        if isinstance(self.law, Bhsmc):
-            self.law.restart_observer()
 
     def _restart_speeds(self, x: Sequence[float]) -> list[float]:
         """Speeds a re-planned trolley/bridge/drum reference starts from after an outage.
@@ -408,8 +450,31 @@ class Controller:
         v_load = payload_jacobian(q, self.crane) @ np.asarray(x[6:12], dtype=float)
         return [float(v_load[0]), float(v_load[1]), float(x[8])]
 
-    def _swing(self, t: float) -> tuple[list[float], list[float], list[float]] | None:
-        """Reference swing of a flat reference (None for the other modes)."""
-        if isinstance(self.reference, FlatReferenceGenerator):
-            return self.reference.swing(t)
-        return None
+
+_ZERO3 = (0.0, 0.0, 0.0)
+#: the output of a pipeline without a law (``external``): references only
+_NO_LAW = LawOutput(u=_ZERO3, demand=_ZERO3, saturated=(False, False, False), s1=_ZERO3,
+                    s2=_ZERO3, S=_ZERO3)
+
+
+def _with_targets(current: tuple[float, float, float],
+                  targets: Mapping[int, float]) -> tuple[float, float, float]:
+    values = [targets.get(i, current[i]) for i in range(3)]
+    return (values[0], values[1], values[2])
+
+
+def _make_runner(config: ControllerConfig, model: CraneModel, gains: BhsmcGains,
+                 lqr: LqrParams | None) -> LawRunner:
+    """The configured law, constructed with the parameters it names (:data:`PROVIDED`
+    from this node's configuration, then ``controller_params``, which win)."""
+    law_class = registry.resolve(config.controller_type)
+    offered: dict[str, Any] = {
+        'gains': gains, 'lqr': lqr or LqrParams(),
+        'observer_time_constant': config.observer_time_constant,
+        'variant': config.afbhsmc_variant, 'divergence_factor': config.divergence_factor,
+        'max_swing': config.max_swing}
+    accepted = law_class.parameters
+    params = {k: v for k, v in offered.items() if k in accepted}
+    params.update(config.law_params)
+    law = registry.create(law_class, model, params)
+    return LawRunner(law, law_class.name, config.u_max)

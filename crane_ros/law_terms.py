@@ -2,7 +2,8 @@
 
 ``M`` and ``n = C chi' + D chi' + G`` of the consistent model in scalar ``math`` code
 (:func:`model_terms`), an unrolled LDL^T solve (:func:`solve_spd`), Cramer's rule for the
-3x3 ``A`` of the BHSMC (:func:`solve3`), the law's fault type and state check.
+3x3 ``A`` of the BHSMC (:func:`solve3`), the state check (its fault type is
+:class:`crane_ros.control.ControllerFault`).
 """
 
 from __future__ import annotations
@@ -11,26 +12,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
+from crane_ros.control.interface import ControllerFault
 from crane_ros.model import CraneParams
 
 __all__ = ['ControllerFault', 'LawOutput', 'checked_state', 'model_terms', 'sat', 'solve3',
            'solve_spd']
-
-
-class ControllerFault(Exception):
-    """The control law cannot produce a valid command.
-
-    Attributes
-    ----------
-    code
-        ``'non_finite'`` (NaN/inf in state or command), ``'singular'`` (``A`` not invertible),
-        ``'diverged'`` (demand or swing beyond the divergence bounds).
-    """
-
-    def __init__(self, code: str, message: str) -> None:
-        super().__init__(f'{code}: {message}')
-        self.code = code
-        self.message = message
 
 
 def checked_state(x: Sequence[float], max_swing: float) -> list[float]:

@@ -215,21 +215,22 @@ def test_a_gap_the_plant_applied_the_command_through_is_integrated_not_re_anchor
     """The plant applies a command while it is at most ``command_timeout`` (= ``hold_gap``)
     old, from the step it arrived in: a gap of hold_gap + 1 ms between answered states is
     integrated over (the law gets ``elapsed``), one more ms is the first it held in
-    (re-anchored: no ``elapsed``, the law reset); beyond ``resync_gap`` the reference is
+    (re-anchored: one period, the law reset); beyond ``resync_gap`` the reference is
     re-planned instead."""
     ctl = make_controller('bhsmc', hold_gap=0.02, resync_gap=0.1)
-    seen: list[tuple[int, float | None]] = []
-    step, reset = ctl.law.step, ctl.law.reset
+    law = ctl.runner.law          # the built-in BhsmcLaw; its Bhsmc is law.law
+    seen: list[tuple[int, float]] = []
+    step, reset = law.step, law.reset
     resets: list[int] = []
 
-    def spy(*a, elapsed=None, **kw):
-        seen.append((t_ms, elapsed))
-        return step(*a, elapsed=elapsed, **kw)
-    ctl.law.step = spy   # type: ignore[method-assign]
-    ctl.law.reset = lambda *a, **kw: (resets.append(t_ms), reset(*a, **kw))[1]  # type: ignore
+    def spy(t, x, ref):
+        seen.append((t_ms, ref.dt))
+        return step(t, x, ref)
+    law.step = spy   # type: ignore[method-assign]
+    law.reset = lambda *a, **kw: (resets.append(t_ms), reset(*a, **kw))[1]  # type: ignore
     restarts: list[int] = []
-    restart = ctl.law.restart_observer
-    ctl.law.restart_observer = lambda: (restarts.append(t_ms), restart())[1]  # type: ignore
+    restart = law.law.restart_observer
+    law.law.restart_observer = lambda: (restarts.append(t_ms), restart())[1]  # type: ignore
     # a setpoint stamped inside the held gap is due at its end: still re-anchored (the
     # observer restarted too), not only reset as at a setpoint
     ctl.push_setpoint(30_000_000, {0: 1.0})
@@ -238,7 +239,7 @@ def test_a_gap_the_plant_applied_the_command_through_is_integrated_not_re_anchor
         ctl.step(t_ms * 1_000_000, x)
     elapsed = dict(seen)
     assert elapsed[23] == pytest.approx(0.021)        # 21 ms: applied throughout
-    assert elapsed[45] is None and 45 in resets       # 22 ms: held 1 ms, re-anchored
+    assert elapsed[45] == ctl.dt and 45 in resets     # 22 ms: held 1 ms, re-anchored
     assert 45 in restarts and 23 not in restarts
     assert (ctl.reanchors, ctl.resyncs) == (1, 1)     # 198 ms: re-planned
 

@@ -327,18 +327,20 @@ def test_the_law_integrates_over_the_time_since_the_state_it_answered_last(monke
     stamps), not one step per answered state; one step is ``dt`` itself (bit for bit)."""
     ctl = make_controller('bhsmc')
     seen: list[float | None] = []
-    step = ctl.law.step
+    bhsmc = ctl.runner.law.law          # the Bhsmc inside the built-in BhsmcLaw
+    step = bhsmc.step
 
     def spy(*args, **kw):
         seen.append(kw.get('elapsed'))
         return step(*args, **kw)
-    monkeypatch.setattr(ctl.law, 'step', spy)
+    monkeypatch.setattr(bhsmc, 'step', spy)
     x = _state(0)
     for stamp in (0, MS, 2 * MS, 7 * MS, 8 * MS, 500 * MS):   # 500: past resync_gap
         ctl.step(stamp, x)
-    assert seen[0] is None and seen[1] == ctl.law.dt and seen[2] == ctl.law.dt
-    assert seen[3] == pytest.approx(5 * ctl.law.dt) and seen[4] == ctl.law.dt
-    assert seen[5] is None                    # a bumpless restart: integrals re-initialised
+    dt = bhsmc.dt
+    assert seen[0] == dt and seen[1] == dt and seen[2] == dt
+    assert seen[3] == pytest.approx(5 * dt) and seen[4] == dt
+    assert seen[5] == dt                      # a bumpless restart: integrals re-initialised
 
 
 def test_an_elapsed_time_scales_the_integrals():
@@ -387,8 +389,9 @@ def _every_nth(n: int, delay: int, elapsed: bool, seconds: float = 10.0) -> np.n
     from crane_ros.simulate import paper_initial_state
     ctl = make_controller('bhsmc')
     if not elapsed:
-        law_step = ctl.law.step
-        ctl.law.step = lambda *a, **kw: law_step(*a)   # type: ignore[method-assign]
+        bhsmc = ctl.runner.law.law
+        law_step = bhsmc.step
+        bhsmc.step = lambda *a, **kw: law_step(*a)   # type: ignore[method-assign]
     x0 = paper_initial_state()
     sim = PlantSim(CraneParams(), PlantConfig(mode='lockstep', initial_state=tuple(
         x0[:6].tolist()), effort_limit=ctl.config.u_max))
