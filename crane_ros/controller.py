@@ -144,9 +144,12 @@ class ControllerConfig:
         '/crane/controller/surfaces on every Nth command only (1 = every one) [commands]'))
 
     def __post_init__(self) -> None:
-        if self.controller_type != registry.EXTERNAL:
-            registry.resolve(self.controller_type)      # refused here, naming it
-        _ = self.law_params
+        if self.controller_type != registry.EXTERNAL:    # refused here, naming the key
+            registry.check_params(registry.resolve(self.controller_type), self.law_params,
+                                  provided=PROVIDED)
+        elif self.law_params:
+            raise ParameterError("parameter 'controller_params': an external controller "
+                                 f'takes its parameters itself, got {self.controller_params!r}')
         require_in('gain_set', self.gain_set, GAIN_SET_NAMES)
         require_in('trajectory', self.trajectory, TRAJECTORIES)
         for name in ('v_max', 'a_max', 'j_max', 'ramp_speed', 'u_max'):

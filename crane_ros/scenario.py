@@ -38,6 +38,7 @@ from typing import Any
 import yaml
 
 from crane_ros import choices, paths
+from crane_ros.control import registry
 from crane_ros.controller import ControllerConfig
 from crane_ros.disturbance import DisturbanceConfig, Pulse
 from crane_ros.model import check_state, ModelFault
@@ -319,11 +320,14 @@ def _scalars(data: Any) -> dict[str, Any]:
     lead = E.num('setpoint_lead', data.get('setpoint_lead', 0.5))
     if lead <= 0.0:
         raise ScenarioError('setpoint_lead', f'must be > 0 s, got {lead}')
-    ctl = E.mapping('controller', data.get('controller') or {})
+    ctl = dict(E.mapping('controller', data.get('controller') or {}))
     E.check_keys('controller', ctl, tuple(_CONTROLLER_KEYS))
     # trajectory: absent -> the shipped controller's (config/controller.yaml), not a copy here
+    law_params = E.mapping('controller.params', ctl.pop('params', None) or {})
     controller = {'type': 'afbhsmc', 'gain_set': 'tuned',
                   **{k: E.string(f'controller.{k}', v) for k, v in ctl.items()}}
+    controller['type'] = registry.absolute_spec(controller['type'])
+    controller['params'] = registry.format_law_params(law_params)
     E.string('controller.gain_set', controller['gain_set'], choices.GAIN_SET_NAMES)
     kw.update(duration=duration, seed=seed, setpoint_lead=lead, controller=controller)
     for key in ('initial_state', 'initial_velocity'):
@@ -515,11 +519,15 @@ def load_scenario(path: str | Path) -> Scenario:
 def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     """Return the scenario as plain data in the file format (``parse_scenario`` inverts it)."""
     ctl = sc.controller
+    if ctl.law_params:
+        law = {'params': copy.deepcopy(ctl.law_params)}
+    else:
+        law = {}
     out: dict[str, Any] = {
         'name': sc.name, 'description': sc.description, 'mode': sc.mode,
         'duration': sc.duration, 'seed': sc.seed,
         'controller': {'type': ctl.controller_type, 'gain_set': ctl.gain_set,
-                       'trajectory': ctl.trajectory},
+                       'trajectory': ctl.trajectory, **law},
         'initial_state': list(sc.initial_state), 'initial_velocity': list(sc.initial_velocity),
         'setpoints': [{'t': s.t, **s.as_dict} for s in sc.setpoints],
         'setpoint_lead': sc.setpoint_lead,

@@ -12,6 +12,7 @@ import time
 from typing import Any, TYPE_CHECKING
 
 from crane_ros import choices, names, paths
+from crane_ros.cli import controller_args
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -44,13 +45,7 @@ _JOINT_OPTIONS = {
 def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> None:
     p.add_argument('--mode', choices=choices.TIME_MODES, default=mode_default,
                    help="time mode (default: the scenario's)")
-    p.add_argument('--controller', choices=choices.CONTROLLER_TYPES,
-                   help="controller (default: the scenario's)")
-    p.add_argument('--gain-set', choices=choices.GAIN_SET_NAMES,
-                   help="gain set (default: the scenario's)")
-    p.add_argument('--trajectory', choices=choices.TRAJECTORIES,
-                   help="reference shape (default: the scenario's; step = the paper's raw "
-                        'set-point)')
+    controller_args.add_options(p)
     p.add_argument('--out', type=Path, default=Path('runs'),
                    help='parent of the run directory (default: ./runs)')
     p.add_argument('--seed', type=int, help="random seed (default: the scenario's)")
@@ -187,6 +182,8 @@ def _overrides(args: argparse.Namespace, sc: Scenario, source: str | None) -> Sc
 
     try:
         return sc.with_overrides(mode=args.mode, controller_type=args.controller,
+                                 controller_params=controller_args.law_params(
+                                     args, sc.controller.law_params),
                                  seed=args.seed, duration=getattr(args, 'duration', None),
                                  gain_set=args.gain_set, trajectory=args.trajectory)
     except ScenarioError as exc:   # the options changed the scenario: say so (--duration 0)

@@ -21,7 +21,7 @@ of a controller outside the graph (no class: the graph runs the reference genera
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 import functools
 import importlib
@@ -37,11 +37,12 @@ from typing import Any
 
 import yaml
 
-from crane_ros.control.interface import ControlLaw, CraneModel
+from crane_ros.control.interface import Adaptive, ControlLaw, CraneModel
 from crane_ros.params import ParameterError
 
 __all__ = ['ENTRY_POINT_GROUP', 'EXTERNAL', 'LawClass', 'absolute_spec', 'check_params',
-           'create', 'format_law_params', 'parse_law_params', 'registered', 'resolve']
+           'create', 'format_law_params', 'is_adaptive', 'parse_law_params', 'registered',
+           'resolve', 'short_name']
 
 #: Entry-point group of registered controllers (name -> ``module:Class``).
 ENTRY_POINT_GROUP = 'crane_ros.controllers'
@@ -125,9 +126,22 @@ def resolve(spec: str) -> LawClass:
     return _checked(LawClass(spec, attr.split('.')[-1], obj))
 
 
-def check_params(law: LawClass, params: Mapping[str, Any]) -> dict[str, Any]:
+def is_adaptive(spec: str) -> bool:
+    """Whether the law of ``spec`` takes the fuzzy tuner's lambda1 (the graph starts the
+    tuner for it): its class implements :class:`crane_ros.control.Adaptive`."""
+    return spec != EXTERNAL and issubclass(resolve(spec).cls, Adaptive)
+
+
+def short_name(spec: str) -> str:
+    """A name for run directories and reports: the registered name, else the class name."""
+    return EXTERNAL if spec == EXTERNAL else resolve(spec).name
+
+
+def check_params(law: LawClass, params: Mapping[str, Any],
+                 provided: Collection[str] = ()) -> dict[str, Any]:
     """``params`` checked against ``law``'s constructor; values converted where safe
-    (an int for a float, a list for a tuple).
+    (an int for a float, a list for a tuple). ``provided``: names the caller supplies itself
+    (not missing when absent from ``params``).
 
     Raises
     ------
@@ -145,7 +159,8 @@ def check_params(law: LawClass, params: Mapping[str, Any]) -> dict[str, Any]:
             raise ParameterError(f"parameter 'controller_params.{key}': {law.name} takes no "
                                  f'parameter {key!r} (it takes: {known})')
         out[key] = _converted(law, key, value, accepted[key])
-    missing = [k for k, p in accepted.items() if p.default is p.empty and k not in out]
+    missing = [k for k, p in accepted.items()
+               if p.default is p.empty and k not in out and k not in provided]
     if missing:
         raise ParameterError(f"parameter 'controller_params.{missing[0]}': {law.name} needs "
                              f'it (required: {", ".join(missing)})')

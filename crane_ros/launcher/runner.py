@@ -42,6 +42,7 @@ from typing import Any, TextIO
 
 from crane_ros import __version__
 from crane_ros.bag.recording import RecorderParams
+from crane_ros.control import registry
 from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, DomainLock
 from crane_ros.launcher.options import (
@@ -77,7 +78,7 @@ __all__ = ['run']   # options, result, exit codes: launcher.options; run directo
 def _nodes_for(sc: Scenario, record: bool) -> set[str]:
     """The node keys a scenario needs."""
     wanted = {'plant', 'controller'}
-    if sc.controller.controller_type == 'afbhsmc':
+    if registry.is_adaptive(sc.controller.controller_type):
         wanted.add('fuzzy_tuner')
     if not sc.disturbance.empty:
         wanted.add('disturbance')
@@ -147,7 +148,8 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
     lock = _domain(options, say)
     state_path = None
     try:
-        run_dir = make_run_dir(options.out_dir, f'{sc.name}-{sc.controller.controller_type}')
+        run_dir = make_run_dir(options.out_dir,
+                               f'{sc.name}-{registry.short_name(sc.controller.controller_type)}')
         logs = run_dir / 'logs'
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None

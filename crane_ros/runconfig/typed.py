@@ -86,6 +86,7 @@ SCENARIO_KEYS: dict[str, dict[str, str]] = {
     'crane_plant': {'mode': 'mode', 'initial_state': 'initial_state',
                     'initial_velocity': 'initial_velocity'},
     'crane_controller': {'controller_type': 'controller.type',
+                         'controller_params': 'controller.params',
                          'gain_set': 'controller.gain_set',
                          'trajectory': 'controller.trajectory'},
     'crane_disturbance': {'seed': 'seed', 'lead_time': 'disturbance.lead_time'},
@@ -147,6 +148,8 @@ def origin(node: str, name: str, parameters: Mapping[str, Mapping[str, Any]]) ->
     """
     base, _, rest = name.partition('[')
     index = f'[{rest}' if rest else ''
+    base, dot, key = base.partition('.')      # controller_params.kp: one law parameter
+    index = f'.{key}{index}' if dot else index
     for section in (node, '/**'):
         if base in parameters.get(section, {}):
             return f'parameters.{section}.{name}'

@@ -1,0 +1,63 @@
+"""The command-line options that choose the controller (``run``, ``up``, ``evaluate``).
+
+``--controller SPEC`` names the law (a registered name, ``package.module:Class``,
+``path/file.py:Class``; :mod:`crane_ros.control.registry`), ``--controller-param KEY=VALUE``
+sets one of its constructor's parameters (VALUE parsed as YAML), ``--gain-set`` and
+``--trajectory`` choose the built-in gains and the reference shape. All are checked where
+the scenario is built, before anything starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping
+from typing import Any
+
+import yaml
+
+from crane_ros import choices
+
+__all__ = ['add_options', 'law_params']
+
+
+def add_options(p: argparse.ArgumentParser, *, default_help: str = "the scenario's") -> None:
+    """Add ``--controller``, ``--controller-param``, ``--gain-set`` and ``--trajectory``."""
+    p.add_argument('--controller', metavar='SPEC',
+                   help=f'control law (default: {default_help}): bhsmc | afbhsmc | lqr | an '
+                        "installed plugin's name | package.module:Class | path/file.py:Class "
+                        '| external (docs/controllers.md)')
+    p.add_argument('--controller-param', action='append', default=[], metavar='KEY=VALUE',
+                   help="a parameter of the law's constructor (repeatable; VALUE is YAML: "
+                        '2.5, [1, 2], true, text); with --controller it replaces the '
+                        "scenario's parameters, else adds to them")
+    p.add_argument('--gain-set', choices=choices.GAIN_SET_NAMES,
+                   help=f'gain set of bhsmc / afbhsmc (default: {default_help})')
+    p.add_argument('--trajectory', choices=choices.TRAJECTORIES,
+                   help=f"reference shape (default: {default_help}; step = the paper's raw "
+                        'set-point)')
+
+
+def law_params(args: argparse.Namespace, current: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The law's parameters the options ask for (None: ``current``, the scenario's, as is).
+
+    ``--controller`` starts from none (the scenario's belong to its own law), each
+    ``--controller-param KEY=VALUE`` adds one.
+
+    Raises
+    ------
+    ValueError
+        A malformed ``--controller-param`` (the command refuses it, exit code 2).
+    """
+    given: list[str] = getattr(args, 'controller_param', None) or []
+    if getattr(args, 'controller', None) is None and not given:
+        return None
+    params = {} if args.controller is not None else dict(current)
+    for item in given:
+        key, sep, text = item.partition('=')
+        if not sep or not key.strip():
+            raise ValueError(f'--controller-param: expected KEY=VALUE, got {item!r}')
+        try:
+            params[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ValueError(f'--controller-param {key}: {text!r} is not a YAML value') from None
+    return params
