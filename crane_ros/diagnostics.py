@@ -239,12 +239,15 @@ def plant_status(h: PlantHealth) -> Status:
 
 def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoints: int,
                       resyncs: int, fault: str | None, adaptive: bool,
-                      skipped: int = 0, reanchors: int = 0) -> Status:
+                      skipped: int = 0, reanchors: int = 0, law: str = '',
+                      law_figures: Mapping[str, float] | None = None) -> Status:
     """The controller's status: ERROR after a control-law fault, WARN while the nominal
     lambda1 is in force on more than 1 % of the commands, else OK. ``skipped``: states
     never answered because a newer one was (a controller that fell behind answers the
     newest state, issue 11); ``reanchors``: gaps the plant held through (the law's
-    integrals and observer re-initialised, the reference kept)."""
+    integrals and observer re-initialised, the reference kept); ``law``: the law's name,
+    ``law_figures``: its CPU time per step and its own ``diagnostics()``, appended as
+    further keys."""
     share = nominal_fallbacks / commands if commands else 0.0
     if fault:
         level, message = ERROR, f'commanding stopped: {fault}'
@@ -260,6 +263,8 @@ def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoin
         ('re-anchors', str(reanchors)),
         ('skipped states', str(skipped)),
         ('fault', fault or ''),
+        ('law', law),
+        *((key, f'{value:.6g}') for key, value in (law_figures or {}).items()),
     )
     return Status(level, 'crane_controller: control', message, HARDWARE_ID, values)
 

@@ -41,8 +41,8 @@ from crane_ros.control.interface import Adaptive, ControlLaw, CraneModel
 from crane_ros.params import ParameterError
 
 __all__ = ['ENTRY_POINT_GROUP', 'EXTERNAL', 'LawClass', 'absolute_spec', 'check_params',
-           'create', 'format_law_params', 'is_adaptive', 'parse_law_params', 'registered',
-           'resolve', 'short_name']
+           'create', 'describe', 'format_law_params', 'is_adaptive', 'parse_law_params',
+           'registered', 'resolve', 'short_name']
 
 #: Entry-point group of registered controllers (name -> ``module:Class``).
 ENTRY_POINT_GROUP = 'crane_ros.controllers'
@@ -135,6 +135,14 @@ def is_adaptive(spec: str) -> bool:
 def short_name(spec: str) -> str:
     """A name for run directories and reports: the registered name, else the class name."""
     return EXTERNAL if spec == EXTERNAL else resolve(spec).name
+
+
+def describe(spec: str, gain_set: str) -> str:
+    """The law for a start line: ``bhsmc/tuned`` (a law that takes the gain set), else the
+    spec itself (a plugin: the file or module it comes from)."""
+    if spec != EXTERNAL and 'gains' in resolve(spec).parameters:
+        return f'{spec}/{gain_set}'
+    return spec
 
 
 def check_params(law: LawClass, params: Mapping[str, Any],

@@ -156,8 +156,8 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
         result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
         params, specs, info = _prepare(options, sc, wanted, layout, lock.domain_id,
                                        run_dir, bag)
-        ctl = sc.controller
-        say(f'crane-sil: {sc.name} ({sc.mode}, {ctl.controller_type}/{ctl.gain_set}, '
+        law = registry.describe(sc.controller.controller_type, sc.controller.gain_set)
+        say(f'crane-sil: {sc.name} ({sc.mode}, {law}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
         env = _environment(options, lock.domain_id, logs, realtime=sc.mode == 'realtime')
         transport = ('UDP on 127.0.0.1' if graph.PROFILES_ENV in env

@@ -63,6 +63,7 @@ from crane_ros.cdr import (
     JointStateEncoder,
     stamp_from_cdr,
 )
+from crane_ros.control import registry
 from crane_ros.controller import Controller, ControllerConfig, StepOutput
 from crane_ros.diagnostics import controller_status, Status
 from crane_ros.kernel import ControlKernel
@@ -366,7 +367,9 @@ class ControllerNode(Node):
             commands=self.n_commands, nominal_fallbacks=self.n_nominal_fallbacks,
             rejected_setpoints=self.n_rejected_setpoints, resyncs=self.ctl.resyncs,
             fault=self.kernel.fault_code, adaptive=self.ctl.adaptive,
-            skipped=self.kernel.n_skipped, reanchors=self.ctl.reanchors)]
+            skipped=self.kernel.n_skipped, reanchors=self.ctl.reanchors,
+            law=self.ctl.runner.name if self.ctl.runner else registry.EXTERNAL,
+            law_figures=self.ctl.runner.diagnostics() if self.ctl.runner else None)]
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""
