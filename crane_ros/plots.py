@@ -325,11 +325,11 @@ def _path(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
 
 
 def _surfaces(data: Any) -> tuple[np.ndarray, np.ndarray] | None:
-    if controller_name(data.run_info) == 'lqr':
-        return None   # LQR has no sliding surfaces (it publishes zeros)
     s = data.get(names.TOPIC_SURFACES)
     if s is None or s.fields['data'].ndim != 2 or s.fields['data'].shape[1] != 9:
         return None
+    if not np.any(s.fields['data']):
+        return None   # a law without sliding surfaces (LQR, most users' laws): zeros
     return _t(data, s), s.fields['data']
 
 

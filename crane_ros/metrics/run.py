@@ -142,9 +142,7 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
         duration, source = _step_figures(data, js, config, step, steps)
     swing_max, swing_res, d_max, d_rms = _swing_figures(sw, step, data.t0_ns, config)
     peak, rms, tv = _input_figures(cmd if cmd is not None else js)
-    from crane_ros.bag.dataset import controller_name
-    lqr = controller_name(getattr(data, 'run_info', None) or {}) == 'lqr'
-    surfaces = _surface_figures(surf, data.t0_ns, lqr)
+    surfaces = _surface_figures(surf, data.t0_ns)
     timing = None
     if js is not None and cmd is not None:
         timing = command_timing(js.stamp, js.log_time, cmd.stamp, cmd.log_time)
@@ -274,16 +272,18 @@ def _input_figures(u_src: Any) -> tuple[dict[str, float], dict[str, float], dict
     return peak, rms, tv
 
 
-def _surface_figures(surf: Any, t0_ns: int, lqr: bool) -> dict[str, dict[str, float]]:
-    """Max, mean, final and integral of the Manhattan norm of each sliding surface."""
+def _surface_figures(surf: Any, t0_ns: int) -> dict[str, dict[str, float]]:
+    """Max, mean, final and integral of the Manhattan norm of each sliding surface (n/a for
+    a law without surfaces: the LQR, most users' laws, which publish zeros)."""
     surfaces: dict[str, dict[str, float]] = {}
     if surf is not None and surf.fields['data'].shape[1] == 9:
+        none = not np.any(surf.fields['data'])
         t_s = (surf.stamp - t0_ns) * 1e-9
         for s, v in manhattan_norms(surf.fields['data']).items():
             surfaces[s] = {'max': float(np.nanmax(v)), 'mean': float(np.nanmean(v)),
                            'final': float(v[-1]),
                            'integral': float(np.trapezoid(v, t_s)) if len(v) > 1 else 0.0}
-            if lqr:   # LQR has no sliding surfaces (it publishes zeros): n/a, not 0
+            if none:      # no sliding surfaces (all zeros): n/a, not 0
                 surfaces[s] = dict.fromkeys(surfaces[s], math.nan)
     return surfaces
 
