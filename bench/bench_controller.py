@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from crane_ros.bhsmc import Bhsmc, reference_law, TUNED_GAINS
-from crane_ros.controller import Controller, ControllerConfig
-from crane_ros.lqr import Lqr, LqrParams
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import Bhsmc, reference_law, TUNED_GAINS
+from crane_ros.control.lqr import Lqr, LqrParams
+from crane_ros.control.pipeline import Controller, ControllerConfig
+from crane_ros.plant.model import CraneParams
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 

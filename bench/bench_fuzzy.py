@@ -1,7 +1,7 @@
 """Cost of one fuzzy-tuner step (all three outputs a, b, c): p50/p99, as a Markdown table.
 
 Usage: ``python bench/bench_fuzzy.py [--n 20000]``. Compares the shipped scalar ``math``
-implementation (:meth:`crane_ros.fuzzy.FuzzyTuner.step`) with a straightforward NumPy
+implementation (:meth:`crane_ros.control.fuzzy.FuzzyTuner.step`) with a straightforward NumPy
 version of eq (47) and with the vectorised :meth:`FuzzySystem.evaluate_array` per call.
 Target: <= 30 us p50 (issue 4).
 """
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner, RULES
+from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner, RULES
 
 
 def numpy_step(p: FuzzyParams, table: np.ndarray, e: np.ndarray, de: np.ndarray

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from crane_ros import model
+from crane_ros.plant import model
 
 
 def measure(fn: Callable[[], object], n: int, warmup: int = 200) -> tuple[float, float]:

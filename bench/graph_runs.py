@@ -84,8 +84,9 @@ def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_s
 
 def pure_loop(seconds: float) -> dict[str, Any]:
     """The plant + AFBHSMC controller + fuzzy tuner loop without ROS (steps/s): the step kernel
-    (:class:`crane_ros.kernel.ClosedLoop`) that the nodes run, through ``simulate``."""
-    from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+    (:class:`crane_ros.control.closed_loop.ClosedLoop`) that the nodes run, through
+    ``simulate``."""
+    from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
     from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
     sp = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]

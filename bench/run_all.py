@@ -109,12 +109,12 @@ def busy_processes(seconds: float = 2.0, threshold: float = 5.0) -> list[tuple[s
 
 def step_costs(n: int = 3000) -> dict[str, np.ndarray]:
     """The step costs the issue's targets name, per call [us]."""
-    from crane_ros import model
-    from crane_ros.bhsmc import TUNED_GAINS
-    from crane_ros.controller import Controller, ControllerConfig
-    from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
-    from crane_ros.model import CraneParams
-    from crane_ros.plant import PlantConfig, PlantSim
+    from crane_ros.control.bhsmc import TUNED_GAINS
+    from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
+    from crane_ros.control.pipeline import Controller, ControllerConfig
+    from crane_ros.plant import model
+    from crane_ros.plant.model import CraneParams
+    from crane_ros.plant.simulator import PlantConfig, PlantSim
     from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
     p = CraneParams()

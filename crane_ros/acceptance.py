@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from crane_ros.model import CraneParams
+from crane_ros.plant.model import CraneParams
 from crane_ros.simulate import SimResult
 
 __all__ = [

@@ -122,7 +122,7 @@ def _frames(run: RunArrays, speed: float, fps: int,
     pay = pay_all[ok]
     sp = run.setpoint[ok]
     crane = crane_params(run.run_info)
-    from crane_ros.model import payload_position
+    from crane_ros.plant.model import payload_position
     sp_depth = np.array([payload_position([s[0], s[1], s[2], 0, 0, 0], crane)[2]
                          if np.isfinite(s).all() else np.nan for s in sp])
     idx = np.clip(np.searchsorted(t_all, times, side='right') - 1, 0, len(t_all) - 1)

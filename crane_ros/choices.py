@@ -14,7 +14,8 @@ __all__ = ['AFBHSMC_VARIANTS', 'CONTROLLER_TYPES', 'GAIN_SET_NAMES', 'TIME_MODES
 TIME_MODES: tuple[str, str] = ('realtime', 'lockstep')
 #: Control laws of ``crane_controller``.
 CONTROLLER_TYPES: tuple[str, str, str] = ('bhsmc', 'afbhsmc', 'lqr')
-#: Shipped BHSMC gain sets (``config/gains_<name>.yaml``, :data:`crane_ros.bhsmc.GAIN_SETS`).
+#: Shipped BHSMC gain sets (``config/gains_<name>.yaml``,
+#: :data:`crane_ros.control.bhsmc.GAIN_SETS`).
 GAIN_SET_NAMES: tuple[str, str] = ('tuned', 'paper')
 #: Reference shapes of the controller's trajectory generator (``step``: the paper's raw step).
 TRAJECTORIES: tuple[str, str, str, str] = ('flat', 'scurve', 'trapezoid', 'step')

@@ -255,7 +255,7 @@ def _lambda1(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
 
 
 def _path(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
-    from crane_ros.model import payload_position
+    from crane_ros.plant.model import payload_position
 
     top, side = ax[0, 0], ax[0, 1]
     any_data = False

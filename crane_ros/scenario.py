@@ -22,7 +22,7 @@ per-node parameter overrides. Example (``config/scenarios/paper_5_1_step.yaml``)
 :func:`load_scenario` builds the :class:`Scenario` once: its ``config`` holds every node's
 own parameter dataclasses (:class:`crane_ros.runconfig.RunConfig`, from ``config/*.yaml`` +
 the scenario's keys + its ``parameters``), its pulses are the disturbance node's
-:class:`crane_ros.disturbance.Pulse` and its setpoints pass the one setpoint rule
+:class:`crane_ros.plant.disturbance.Pulse` and its setpoints pass the one setpoint rule
 (:func:`crane_ros.validation.check_target`). A refusal is a :class:`ScenarioError` naming the
 file, the key and the reason: ``x.yaml: disturbance.pulses[0].width: must be > 0, got -1.0``.
 """
@@ -39,10 +39,10 @@ import yaml
 
 from crane_ros import choices, paths
 from crane_ros.control import registry
-from crane_ros.controller import ControllerConfig
-from crane_ros.disturbance import DisturbanceConfig, Pulse
-from crane_ros.model import check_state, ModelFault
+from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.names import ACTUATED_JOINTS, JOINT_ALIASES
+from crane_ros.plant.disturbance import DisturbanceConfig, Pulse
+from crane_ros.plant.model import check_state, ModelFault
 from crane_ros.runconfig import errors as E
 from crane_ros.runconfig import typed
 from crane_ros.runconfig.errors import ScenarioError

@@ -1,9 +1,10 @@
 """Pure closed-loop simulation (no ROS): crane model + controller pipeline at 1 kHz with ZOH.
 
 Used by the tests, the gain design, the benchmarks and the fuzzy study. It drives
-:class:`crane_ros.kernel.ClosedLoop`, the step kernel the nodes run: each step ``k`` the
+:class:`crane_ros.control.closed_loop.ClosedLoop`, the step kernel the nodes run: each step
+``k`` the
 controller sees the state at ``t_k = k dt`` (stamp ``k`` ms, like the plant's state message),
-the plant (:class:`crane_ros.plant.PlantSim`) holds its command over ``[t_k, t_k+1)`` and
+the plant (:class:`crane_ros.plant.simulator.PlantSim`) holds its command over ``[t_k, t_k+1)`` and
 advances the model with RK4. An optional disturbance ``f(t) -> (3,)`` (or stamped edges, as
 ``crane_disturbance`` publishes them) is added to the applied input, and the fuzzy tuner (or
 any ``lambda1(k, x, ref) -> (3,)``) plays ``crane_fuzzy_tuner``: its value from step ``k - 1``
@@ -21,13 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros.bhsmc import BhsmcGains, TUNED_GAINS
-from crane_ros.controller import Controller, ControllerConfig
-from crane_ros.fuzzy import FuzzyTuner
-from crane_ros.kernel import ClosedLoop, TunerKernel
-from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams
-from crane_ros.plant import PlantConfig, PlantSim
+from crane_ros.control.bhsmc import BhsmcGains, TUNED_GAINS
+from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
+from crane_ros.control.fuzzy import FuzzyTuner
+from crane_ros.control.lqr import LqrParams
+from crane_ros.control.pipeline import Controller, ControllerConfig
+from crane_ros.plant.model import CraneParams
+from crane_ros.plant.simulator import PlantConfig, PlantSim
 
 __all__ = ['SimResult', 'make_controller', 'metrics', 'paper_initial_state', 'simulate']
 
@@ -78,7 +79,7 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
              substeps: int = 1, *, tuner: FuzzyTuner | None = None,
              disturbance_edges: Sequence[tuple[int, Sequence[float]]] = (),
              plant: PlantConfig | None = None) -> SimResult:
-    """Run the closed loop from ``x0`` for ``t_end`` s (:class:`~crane_ros.kernel.ClosedLoop`).
+    """Run the closed loop (:class:`~crane_ros.control.closed_loop.ClosedLoop`) from ``x0``.
 
     Parameters
     ----------

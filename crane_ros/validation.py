@@ -18,8 +18,8 @@ import math
 import numpy as np
 
 from crane_ros.cdr import decode_joint_state, JointStateDecoder
-from crane_ros.model import cable_length, CraneParams
 from crane_ros.names import ACTUATED_JOINTS
+from crane_ros.plant.model import cable_length, CraneParams
 
 __all__ = [
     'Rejected',
@@ -109,7 +109,7 @@ class Workspace:
         reasons).
     crane, cable_margin
         With a model, a drum target is accepted when its rest cable length, computed as the
-        model computes it (:func:`crane_ros.model.cable_length`), lies in
+        model computes it (:func:`crane_ros.plant.model.cable_length`), lies in
         ``[min_cable_length + margin, max_cable_length - margin]``: a target the rule
         accepts never faults the model at rest (``test_validation``'s hypothesis test).
     """

@@ -9,12 +9,13 @@ Development tool (needs sympy, the package's ``test`` extra). It
 2. derives ``M = d^2 T / d qd^2``, the Euler-Lagrange bias ``h = C(q, qd) qd + G(q)`` (with
    ``C`` in Christoffel form) and ``G = dE/dq``, and checks them against the closed forms
    ``M = diag(m_t, m_t + m_b, J, 0, 0, 0) + m_c Jc^T Jc`` and ``C = m_c Jc^T dJc/dt``;
-3. writes ``crane_ros/_model_generated.py``: straight-line scalar ``math`` code (sympy ``cse``)
+3. writes ``crane_ros/plant/_model_generated.py``: straight-line scalar ``math`` code (sympy
+``cse``)
    for M, h and an unrolled LDL^T solve of ``M qdd = (u, 0, 0, 0) - D qd - h``.
 
 Usage::
 
-    python scripts/derive_model.py            # (re)write crane_ros/_model_generated.py
+    python scripts/derive_model.py            # (re)write crane_ros/plant/_model_generated.py
     python scripts/derive_model.py --check    # exit 1 if the file differs from a fresh run
 """
 
@@ -29,9 +30,9 @@ import sympy as sp
 
 __all__ = ['OUTPUT', 'derive', 'generate', 'main']
 
-OUTPUT = Path(__file__).resolve().parent.parent / 'crane_ros' / '_model_generated.py'
+OUTPUT = Path(__file__).resolve().parent.parent / 'crane_ros' / 'plant' / '_model_generated.py'
 
-# Parameter tuple layout shared with crane_ros.model.CraneParams._k
+# Parameter tuple layout shared with crane_ros.plant.model.CraneParams._k
 PARAM_NAMES = ('m_t', 'm_b', 'm_c', 'J', 'r', 'rho', 'dd', 'g',
                'eta_t', 'eta_b', 'eta_m', 'eta_r')
 
@@ -152,7 +153,7 @@ def _fmt(e) -> str:
 
 
 def generate(d: dict | None = None) -> str:
-    """Return the source text of ``crane_ros/_model_generated.py``."""
+    """Return the source text of ``crane_ros/plant/_model_generated.py``."""
     d = derive() if d is None else d
     M, h = d['M'], d['h']
     upper = [(i, j) for i in range(6) for j in range(i, 6)]

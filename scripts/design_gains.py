@@ -90,7 +90,7 @@ def robust_gains(p, base=None, stage=2):
     """Gains from the log-parameters ``p`` (stage 1: lambda1 free, stage 2: double pole)."""
     from dataclasses import replace
 
-    from crane_ros.bhsmc import TUNED_GAINS
+    from crane_ros.control.bhsmc import TUNED_GAINS
 
     g0 = TUNED_GAINS if base is None else base
     k = -float(np.exp(p[0]))
@@ -112,7 +112,7 @@ def robust_gains(p, base=None, stage=2):
 
 def _rest(psi: float) -> np.ndarray:
     """The closed-loop state (plant 12, int Z1 6, int xi 6) at rest with the drum at ``psi``."""
-    from crane_ros import model
+    from crane_ros.plant import model
     z0 = np.zeros(24)
     z0[:12] = model.rest_state(0.0, 0.0, psi)
     return z0
@@ -120,7 +120,7 @@ def _rest(psi: float) -> np.ndarray:
 
 def _unsaturated_law(gains, crane, psi: float, z):
     """One BHSMC step without saturation at closed-loop state ``z`` (reference at rest)."""
-    from crane_ros.bhsmc import Bhsmc
+    from crane_ros.control.bhsmc import Bhsmc
     law = Bhsmc(gains, crane, u_max=(1e12,) * 3, divergence_factor=1e12, max_swing=10.0)
     law.int_z = list(z[12:18])
     law.int_xi = list(z[18:24])
@@ -130,7 +130,7 @@ def _unsaturated_law(gains, crane, psi: float, z):
 def _closed_loop_jacobian(gains, ctl, plant, psi: float, off, h: float) -> np.ndarray:
     """Central-difference Jacobian at rest of plant ``plant`` driven by the law on model
     ``ctl``, its demand shifted by ``off``."""
-    from crane_ros import model
+    from crane_ros.plant import model
 
     def field(z):
         out = _unsaturated_law(gains, ctl, psi, z)
@@ -153,7 +153,7 @@ def mismatch_eigenvalues(gains, psi, plant, h=1e-6):
     The drum's holding torque is matched (the observer's job), and the six structural zero
     eigenvalues (see :func:`closed_loop_eigenvalues`) are dropped.
     """
-    from crane_ros import model
+    from crane_ros.plant import model
 
     ctl = model.CraneParams()
     z0 = _rest(psi)
@@ -250,7 +250,7 @@ def closed_loop_eigenvalues(gains, psi: float, h: float = 1e-6) -> np.ndarray:
     three pairs, two reaching poles per axis, and six zeros (int xi1/int xi2 enter only as
     their alpha-combination, and the rest equilibria form a 3-dimensional set).
     """
-    from crane_ros import model
+    from crane_ros.plant import model
 
     crane = model.CraneParams()
     jac = _closed_loop_jacobian(gains, crane, crane, psi, np.zeros(3), h)
@@ -259,7 +259,7 @@ def closed_loop_eigenvalues(gains, psi: float, h: float = 1e-6) -> np.ndarray:
 
 def predicted_eigenvalues(gains, psi: float) -> np.ndarray:
     """Zero-dynamics and reaching poles predicted by the per-pair analysis (18 values)."""
-    from crane_ros.model import CraneParams
+    from crane_ros.plant.model import CraneParams
 
     crane = CraneParams()
     length = crane.dd + crane.r * psi
@@ -289,7 +289,7 @@ def evaluate(cases=None, robustness=True) -> list[str]:
         SCENARIO_52,
         segment_figures,
     )
-    from crane_ros.bhsmc import PAPER_GAINS, TUNED_GAINS
+    from crane_ros.control.bhsmc import PAPER_GAINS, TUNED_GAINS
     from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
     rows = []
@@ -326,7 +326,7 @@ def evaluate(cases=None, robustness=True) -> list[str]:
 def _law_run(label: str, dur: float, sps, case: str, dist=None):
     """One pure closed-loop run of a table law (afbhsmc with the shipped tuner)."""
     from crane_ros.acceptance import plant
-    from crane_ros.fuzzy import FuzzyTuner
+    from crane_ros.control.fuzzy import FuzzyTuner
     from crane_ros.simulate import make_controller, paper_initial_state, simulate
     ctype, kw = TABLE_LAWS[label]
     ctl = make_controller(ctype, **kw)
@@ -366,8 +366,8 @@ def table() -> list[str]:
     5.3 - 5.2 deviation on the nominal plant, for BHSMC, both AFBHSMC variants and the LQR
     (pure closed loop, flat reference, defaults of config/controller.yaml)."""
     from crane_ros.acceptance import ROBUSTNESS_CASES, SCENARIO_51, SCENARIO_52
-    from crane_ros.disturbance import effort_at, Pulse
     from crane_ros.paths import scenario_file
+    from crane_ros.plant.disturbance import effort_at, Pulse
     from crane_ros.scenario import load_scenario
     rows = []
     for label in TABLE_LAWS:
@@ -403,7 +403,7 @@ def main(argv=None) -> int:
                         help="docs/controller.md's table: bhsmc, afbhsmc paper / slope, lqr on "
                              '5.1 (robustness set), 5.2, 5.3 - 5.2 (about 5 min)')
     args = parser.parse_args(argv)
-    from crane_ros.bhsmc import TUNED_GAINS
+    from crane_ros.control.bhsmc import TUNED_GAINS
     if args.check:
         for psi in (0.0, 5.0, 15.0):
             ev = np.sort_complex(closed_loop_eigenvalues(TUNED_GAINS, psi))

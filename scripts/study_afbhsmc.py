@@ -13,7 +13,7 @@ Variants:
 * ``afbhsmc-slope``: the controller's default tuner variant (``afbhsmc_variant: slope``):
   the fuzzy factor scales the slope L2 of the actuated first-layer surfaces.
 * Beyond the paper (labelled ``X-``), script-local schedules (the controller is not changed;
-  the script swaps ``crane_ros.bhsmc.scheduled_gains`` for the run):
+  the script swaps ``crane_ros.control.bhsmc.scheduled_gains`` for the run):
 
   * ``X-ratio``: the fuzzy factor scales alpha2 only, i.e. it turns the sliding surface
     ``S = alpha1 s1 + alpha2 s2`` (more weight on the swing surface when the error diverges).
@@ -43,13 +43,14 @@ from matplotlib.figure import Figure
 import numpy as np
 import yaml
 
-from crane_ros import bhsmc, metrics, simulate
-from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
-from crane_ros.disturbance import effort_at, Pulse
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+from crane_ros import metrics, simulate
+from crane_ros.control import bhsmc
+from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
+from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import from_dict
 from crane_ros.paths import config_file, scenario_file
+from crane_ros.plant.disturbance import effort_at, Pulse
 from crane_ros.plots import decimate
 from crane_ros.scenario import load_scenario
 
@@ -165,11 +166,13 @@ def _gains(gain_set: str) -> BhsmcGains:
     return from_dict(BhsmcGains, {k: v for k, v in values.items() if k in names})
 
 
-_INPUTS = ('crane_ros/bhsmc.py', 'crane_ros/bhsmc_gains.py', 'crane_ros/law_terms.py',
-           'crane_ros/controller.py', 'crane_ros/simulate.py',
-           'crane_ros/model.py', 'crane_ros/_model_generated.py', 'crane_ros/trajectory.py',
-           'crane_ros/flat_reference.py', 'crane_ros/smooth_move.py',
-           'crane_ros/fuzzy.py', 'config/gains_tuned.yaml', 'config/fuzzy_tuner.yaml',
+_INPUTS = ('crane_ros/control/bhsmc.py', 'crane_ros/control/bhsmc_gains.py',
+           'crane_ros/control/law_terms.py',
+           'crane_ros/control/pipeline.py', 'crane_ros/simulate.py',
+           'crane_ros/plant/model.py', 'crane_ros/plant/_model_generated.py',
+           'crane_ros/control/trajectory.py',
+           'crane_ros/control/flat_reference.py', 'crane_ros/control/smooth_move.py',
+           'crane_ros/control/fuzzy.py', 'config/gains_tuned.yaml', 'config/fuzzy_tuner.yaml',
            'config/controller.yaml', 'config/scenarios')
 
 

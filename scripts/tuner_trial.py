@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from crane_ros.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
-from crane_ros.bhsmc import TUNED_GAINS
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+from crane_ros.control.bhsmc import TUNED_GAINS
+from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 NOMINAL = TUNED_GAINS.lambda1

@@ -16,9 +16,10 @@ def main() -> int:
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
-    from crane_ros import model, names
+    from crane_ros import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
+    from crane_ros.plant import model
 
     mode, arg = sys.argv[1], float(sys.argv[2])
     rclpy.init()

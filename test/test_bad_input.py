@@ -26,9 +26,9 @@ import pytest
 from crane_ros import names
 from crane_ros.bag import BagFormatError, load_bag, read_raw
 from crane_ros.bag.reindex import reindex
-from crane_ros.bhsmc import GAIN_SETS
-from crane_ros.controller import ControllerConfig
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import GAIN_SETS
+from crane_ros.control.pipeline import ControllerConfig
+from crane_ros.plant.model import CraneParams
 from crane_ros.scenario import load_scenario, ScenarioError
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets, stamp_ns
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros import law_terms, model
-from crane_ros.bhsmc import (
+from crane_ros.control import law_terms
+from crane_ros.control.bhsmc import (
     afbhsmc_gains,
     Bhsmc,
     BhsmcGains,
@@ -26,8 +26,9 @@ from crane_ros.bhsmc import (
     scheduled_gains,
     TUNED_GAINS,
 )
-from crane_ros.model import CraneParams
 from crane_ros.params import from_dict, ParameterError
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams
 
 ROOT = Path(__file__).resolve().parent.parent
 P = CraneParams()
@@ -253,8 +254,9 @@ def test_design_script_reproduces_tuned_gains():
 
 def test_core_modules_do_not_import_rclpy():
     import subprocess
-    code = ('import sys; import crane_ros.bhsmc, crane_ros.lqr, crane_ros.trajectory, '
-            'crane_ros.validation, crane_ros.simulate, crane_ros.controller; '
+    code = ('import sys; import crane_ros.control.bhsmc, crane_ros.control.lqr, '
+            'crane_ros.control.trajectory, '
+            'crane_ros.validation, crane_ros.simulate, crane_ros.control.pipeline; '
             'assert "rclpy" not in sys.modules')
     subprocess.run([sys.executable, '-c', code], check=True)
 

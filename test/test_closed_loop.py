@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crane_ros.bhsmc import PAPER_GAINS
+from crane_ros.control.bhsmc import PAPER_GAINS
 from crane_ros.simulate import make_controller, metrics, paper_initial_state, simulate
 
 TARGET = (10.0, 10.0, 15.0)
@@ -110,8 +110,8 @@ def _run_with_outage(resync_gap: float, outage: tuple[float, float], t_end: floa
     then its safe hold (zero trolley/bridge force, drum holding torque), as the plant does
     (a command at most ``command_timeout`` old counts, in whole steps); ``setpoints``
     follow the 5.1 one."""
-    from crane_ros import model
-    from crane_ros.controller import ControllerFault
+    from crane_ros.control.pipeline import ControllerFault
+    from crane_ros.plant import model
 
     crane = model.CraneParams()
     ctl = make_controller('bhsmc', resync_gap=resync_gap, hold_gap=hold_gap,
@@ -260,7 +260,7 @@ def test_a_non_flat_restart_starts_from_the_load_speed():
     """After an outage the s-curve (and trapezoid, step) reference of trolley and bridge
     starts from the load's horizontal speed (trolley speed plus what the swing and the cable
     add), the drum's from its own; the flat reference plans the load itself from the state."""
-    from crane_ros import model
+    from crane_ros.plant import model
     x = np.zeros(12)
     x[2], x[3], x[4] = 15.0, 0.1, -0.05                 # drum 15 rad, swung load
     x[6], x[7], x[8], x[9], x[10] = 2.4, -0.3, 1.0, -0.6, 0.2

@@ -7,11 +7,11 @@ import dataclasses
 import pytest
 import yaml
 
-from crane_ros.disturbance import DisturbanceConfig
-from crane_ros.model import CraneParams
 from crane_ros.params import from_dict
 from crane_ros.paths import config_file
-from crane_ros.plant import PlantConfig
+from crane_ros.plant.disturbance import DisturbanceConfig
+from crane_ros.plant.model import CraneParams
+from crane_ros.plant.simulator import PlantConfig
 
 
 def _section(filename: str, node: str) -> dict:
@@ -36,7 +36,7 @@ def test_yaml_equals_dataclass_defaults(filename, node, cls):
 def test_the_shipped_files_build_the_default_run_configuration(gain_set):
     """config/*.yaml, built into every node's parameter classes, are the classes' defaults
     (the gains: the named gain set), and serialise back to the same values."""
-    from crane_ros.bhsmc import GAIN_SETS
+    from crane_ros.control.bhsmc import GAIN_SETS
     from crane_ros.paths import config_dir
     from crane_ros.runconfig import build, ros_parameters, RunConfig, shipped_parameters
 

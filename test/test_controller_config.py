@@ -9,11 +9,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from crane_ros.bhsmc import TUNED_GAINS
-from crane_ros.controller import Controller, ControllerConfig
-from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import TUNED_GAINS
+from crane_ros.control.lqr import LqrParams
+from crane_ros.control.pipeline import Controller, ControllerConfig
 from crane_ros.params import from_dict, ParameterError
+from crane_ros.plant.model import CraneParams
 
 ROOT = Path(__file__).resolve().parent.parent
 

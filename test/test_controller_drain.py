@@ -1,6 +1,7 @@
 """A controller that fell behind answers the newest state (issue 11, the SIL layout).
 
-Unit tests of :meth:`crane_ros.kernel.ControlKernel.add_halves` (a batch of queued state
+Unit tests of :meth:`crane_ros.control.closed_loop.ControlKernel.add_halves` (a batch of queued
+state
 halves: only the newest complete state is computed, the older ones are counted as skipped,
 the two halves of a state are always those of one stamp, only kept halves are decoded), then
 the integration claim: a controller in its own process, SIGSTOPped for about 1 s in a
@@ -23,7 +24,7 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
-from crane_ros.kernel import ControlKernel
+from crane_ros.control.closed_loop import ControlKernel
 from crane_ros.simulate import make_controller
 
 MS = 1_000_000
@@ -344,8 +345,8 @@ def test_the_law_integrates_over_the_time_since_the_state_it_answered_last(monke
 
 
 def test_an_elapsed_time_scales_the_integrals():
-    from crane_ros.bhsmc import Bhsmc, TUNED_GAINS
-    from crane_ros.model import CraneParams
+    from crane_ros.control.bhsmc import Bhsmc, TUNED_GAINS
+    from crane_ros.plant.model import CraneParams
     x, ref = _state(3), ([0.5, 0.4, 5.2], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     laws = [Bhsmc(TUNED_GAINS, CraneParams()) for _ in range(2)]
     for law in laws:
@@ -384,8 +385,8 @@ def _every_nth(n: int, delay: int, elapsed: bool, seconds: float = 10.0) -> np.n
     """Pure closed loop (5.1, bhsmc): the controller answers every nth state, its command
     applies ``delay`` steps later (ZOH); ``elapsed=False``: the law integrates 1 ms per
     answered state as before. Returns the final error of x, y, psi."""
-    from crane_ros.model import CraneParams
-    from crane_ros.plant import PlantConfig, PlantSim
+    from crane_ros.plant.model import CraneParams
+    from crane_ros.plant.simulator import PlantConfig, PlantSim
     from crane_ros.simulate import paper_initial_state
     ctl = make_controller('bhsmc')
     if not elapsed:

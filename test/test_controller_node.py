@@ -191,7 +191,7 @@ def test_rejected_setpoints_are_logged_with_reasons(step_run):
     # the reference held the first state until the valid setpoint applied: x, y exactly; the
     # drum moves only by what the cable's stretch settling from the initial delta (1 cm) to
     # the static m_c g / rho asks of it (at most |static - 1 cm| / r), not towards 15 rad
-    from crane_ros.model import CraneParams
+    from crane_ros.plant.model import CraneParams
     p = CraneParams()
     bound = abs(p.m_c * p.g / p.rho - 0.01) / p.r
     before = [m for m in step_run['refs'] if _stamp_ns(m) < step_run['t_sp']]

@@ -20,7 +20,7 @@ import yaml
 
 from crane_ros.control import ControllerFault, registry
 from crane_ros.control.builtin import AfbhsmcLaw, BhsmcLaw, LqrLaw
-from crane_ros.controller import ControllerConfig
+from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.params import ParameterError
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
@@ -240,7 +240,7 @@ def test_a_lockstep_graph_running_the_plugin_equals_the_pure_loop(tmp_path, plug
 
     from crane_ros import names
     from crane_ros.cdr import decode_joint_state
-    from crane_ros.controller import Controller
+    from crane_ros.control.pipeline import Controller
 
     env = {k: v for k, v in ros_env(tmp_path).items() if k != 'ROS_DOMAIN_ID'}
     out = tmp_path / 'runs'

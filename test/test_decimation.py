@@ -17,9 +17,9 @@ import pytest
 from test_scenario import _edit
 import yaml
 
-from crane_ros.controller import ControllerConfig
+from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.params import ParameterError
-from crane_ros.plant import PlantConfig
+from crane_ros.plant.simulator import PlantConfig
 from crane_ros.runconfig import RunConfig
 from crane_ros.scenario import parse_scenario, ScenarioError
 

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from crane_ros.disturbance import (
+from crane_ros.params import ParameterError
+from crane_ros.plant.disturbance import (
     DisturbanceConfig,
     Edge,
     edges,
@@ -17,7 +18,6 @@ from crane_ros.disturbance import (
     random_pulses,
     schedule,
 )
-from crane_ros.params import ParameterError
 
 
 def _cfg(**kw) -> DisturbanceConfig:

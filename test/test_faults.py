@@ -243,7 +243,7 @@ def _recorded_topics(mcap: Path) -> set[str]:
 def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
         tmp_path, rosenv, procs, mode):
     """Plant, controller and recorder as three real processes."""
-    from crane_ros import model
+    from crane_ros.plant import model
 
     bag, rec, ctl, plant = _start_graph(tmp_path, rosenv, procs, _scenario(mode=mode))
 
@@ -496,8 +496,8 @@ def test_a_hung_controller_does_not_pass_as_a_successful_run(tmp_path, rosenv):
 
 def test_a_setpoint_at_the_workspace_edge_does_not_fault_the_model(tmp_path, rosenv):
     """Every setpoint the launcher and the controller accept must be reachable."""
-    from crane_ros.controller import ControllerConfig
-    from crane_ros.model import CraneParams
+    from crane_ros.control.pipeline import ControllerConfig
+    from crane_ros.plant.model import CraneParams
 
     psi_min = ControllerConfig().workspace(CraneParams()).psi[0]
     sc = tmp_path / 'edge.yaml'

@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros.controller import ControllerConfig
-from crane_ros.model import CraneParams
+from crane_ros.control.pipeline import ControllerConfig
+from crane_ros.control.trajectory import flat_outputs, FlatReferenceGenerator, plan_smooth
+from crane_ros.plant.model import CraneParams
 from crane_ros.simulate import make_controller
-from crane_ros.trajectory import flat_outputs, FlatReferenceGenerator, plan_smooth
 
 DT = 1e-3
 CFG = ControllerConfig()
@@ -84,7 +84,7 @@ def test_flat_outputs_at_rest_and_signs():
 
 
 def test_stretch_reference_is_the_tension_that_accelerates_the_load():
-    from crane_ros.trajectory import flat_stretch
+    from crane_ros.control.trajectory import flat_stretch
     rest = (0.0, 0.0, 0.0, 0.0, 0.0)
     assert flat_stretch(rest, rest, rest, CRANE.r, CRANE.g, CRANE.m_c, CRANE.rho) == (0, 0, 0)
     # hoisting up at 1 rad/s^2 (psi'' < 0: cable shortening) stretches the cable
@@ -95,7 +95,7 @@ def test_stretch_reference_is_the_tension_that_accelerates_the_load():
 
 def test_flat_outputs_are_a_solution_of_the_model():
     """Trolley/bridge/drum references and swing from the plan satisfy the unactuated rows."""
-    from crane_ros import model
+    from crane_ros.plant import model
     ref = generator()
     ref.reset(0.0, [0.0, 0.0, 0.0])
     ref.set_targets(0.0, {0: 10.0, 1: 10.0, 2: 15.0})
@@ -174,7 +174,7 @@ def test_start_from_a_stretched_cable_is_a_solution_and_keeps_the_cable(stretch)
     """reset with the measured stretch: drum reference at the measured angle, stretch
     reference at the measured stretch, the cable plan at the measured cable length, the
     axial row a solution of the model, and at rest again after the settling shape."""
-    from crane_ros import model
+    from crane_ros.plant import model
     ref = generator()
     ref.reset(0.0, [1.0, 2.0, 3.0], stretch=stretch)
     p, v, a = ref.sample(0.0)

@@ -34,10 +34,10 @@ import numpy as np
 import pytest
 
 from crane_ros import names
-from crane_ros.bhsmc import GAIN_SETS
-from crane_ros.controller import ControllerConfig
-from crane_ros.fuzzy import FuzzyTuner
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import GAIN_SETS
+from crane_ros.control.fuzzy import FuzzyTuner
+from crane_ros.control.pipeline import ControllerConfig
+from crane_ros.plant.model import CraneParams
 from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets, stamp_ns
 
 FUZZ = settings(max_examples=200, deadline=None)

@@ -1,4 +1,4 @@
-"""Unit and property tests of crane_ros.fuzzy (paper Table 1, eq 47)."""
+"""Unit and property tests of crane_ros.control.fuzzy (paper Table 1, eq 47)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 from script_loader import load_script
 import yaml
 
-from crane_ros.fuzzy import (
+from crane_ros.control.fuzzy import (
     crossing_sigma,
     FuzzyParams,
     FuzzySystem,
@@ -36,7 +36,7 @@ OUTPUT_SETS = [(1.0, 1.5, 2.0), (0.2, 1.0, 5.0), (1.0, 1.0, 1.0), (0.5, 3.0, 3.0
 
 
 def test_import_does_not_load_rclpy():
-    code = 'import sys, crane_ros.fuzzy; sys.exit(1 if "rclpy" in sys.modules else 0)'
+    code = 'import sys, crane_ros.control.fuzzy; sys.exit(1 if "rclpy" in sys.modules else 0)'
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 

@@ -16,7 +16,7 @@ import yaml
 
 pytest.importorskip('rclpy')
 
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
+from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.nodes.fuzzy_tuner_node import StampJoin, TunerNodeParams
 from crane_ros.params import ParameterError, to_dict
 

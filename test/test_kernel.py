@@ -1,4 +1,4 @@
-"""The step kernel (crane_ros/kernel.py) and local delivery (crane_ros/nodes/local.py).
+"""The step kernel (crane_ros/control/closed_loop.py), local delivery (crane_ros/nodes/local.py).
 
 Unit tests of the state join and the lambda1 arbitration, then the two integration claims of
 issues 11 and 14: a lock-step graph gives the same bag (states and commands, bit for bit) with
@@ -20,9 +20,9 @@ import pytest
 from test_launcher import _scenario_file
 import yaml
 
-from crane_ros.bhsmc import TUNED_GAINS
-from crane_ros.controller import StepOutput
-from crane_ros.kernel import ControlKernel, StampJoin
+from crane_ros.control.bhsmc import TUNED_GAINS
+from crane_ros.control.closed_loop import ControlKernel, StampJoin
+from crane_ros.control.pipeline import StepOutput
 from crane_ros.nodes.local import local_subscriptions, LocalBus, LocalPublisher
 from crane_ros.simulate import make_controller
 
@@ -300,12 +300,12 @@ def test_local_delivery_on_and_off_give_the_same_bag(two_runs):
 
 
 def _params(run_dir: Path):
-    from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
-    from crane_ros.controller import ControllerConfig
-    from crane_ros.fuzzy import FuzzyParams
-    from crane_ros.model import CraneParams
+    from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
+    from crane_ros.control.fuzzy import FuzzyParams
+    from crane_ros.control.pipeline import ControllerConfig
     from crane_ros.params import from_dict
-    from crane_ros.plant import PlantConfig
+    from crane_ros.plant.model import CraneParams
+    from crane_ros.plant.simulator import PlantConfig
 
     p = yaml.safe_load((run_dir / 'params.yaml').read_text())
 
@@ -326,8 +326,8 @@ def _params(run_dir: Path):
 def test_simulate_gives_the_lockstep_graphs_states_bit_for_bit(two_runs):
     from crane_ros import names
     from crane_ros.cdr import decode_joint_state
-    from crane_ros.controller import Controller
-    from crane_ros.fuzzy import FuzzyTuner
+    from crane_ros.control.fuzzy import FuzzyTuner
+    from crane_ros.control.pipeline import Controller
     from crane_ros.simulate import simulate
 
     run_dir = two_runs[0]
@@ -391,7 +391,7 @@ def test_start_gate_expects_no_dds_subscription_on_local_edges():
 
 
 def test_kernel_codec_and_bus_do_not_import_rclpy():
-    code = ('import sys, crane_ros.kernel, crane_ros.cdr, crane_ros.simulate, '
+    code = ('import sys, crane_ros.control.closed_loop, crane_ros.cdr, crane_ros.simulate, '
             'crane_ros.nodes.local; sys.exit(1 if "rclpy" in sys.modules else 0)')
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from crane_ros import model
-from crane_ros.bhsmc import ControllerFault
-from crane_ros.lqr import design_gain, Lqr, LqrParams
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import ControllerFault
+from crane_ros.control.lqr import design_gain, Lqr, LqrParams
 from crane_ros.params import ParameterError
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams
 
 P = CraneParams()
 

@@ -375,7 +375,7 @@ def test_targets_from_the_setpoint_topic_merge_partial_setpoints():
 @pytest.mark.parametrize('thx, thy', [(0.0, 0.0), (0.1, 0.0), (0.0, -0.2), (0.1, 0.1),
                                       (0.3, -0.2)])
 def test_spatial_swing_is_the_cable_angle_from_the_vertical(thx, thy):
-    from crane_ros.model import CraneParams, payload_position
+    from crane_ros.plant.model import CraneParams, payload_position
     p = CraneParams()
     q = [0.0, 0.0, 10.0, thx, thy, 0.0]
     # cable direction from the trolley end: the payload position for two cable lengths

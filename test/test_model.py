@@ -1,4 +1,4 @@
-"""Tests of the 6-DOF crane model (crane_ros.model): physics, fast vs reference path, paper."""
+"""The 6-DOF crane model (crane_ros.plant.model): physics, fast vs reference path, paper."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros import model
-from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import from_dict, ParameterError
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams, ModelFault
 
 ROOT = Path(__file__).resolve().parent.parent
 P = CraneParams()
@@ -44,7 +44,7 @@ def valid_states(draw, max_angle: float = 0.6, max_speed: float = 2.0) -> np.nda
 
 
 def test_import_does_not_load_rclpy():
-    code = ('import sys, crane_ros.model, crane_ros._model_generated; '
+    code = ('import sys, crane_ros.plant.model, crane_ros.plant._model_generated; '
             "sys.exit(1 if 'rclpy' in sys.modules else 0)")
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
@@ -389,7 +389,7 @@ def derivation():
 def test_generated_code_matches_fresh_sympy(derivation):
     import sympy as sp
 
-    from crane_ros import _model_generated as gen
+    from crane_ros.plant import _model_generated as gen
 
     _, d = derivation
     par = [d['params'][n] for n in gen.PARAM_NAMES]

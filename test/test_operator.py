@@ -93,7 +93,7 @@ def test_tail_report_names_the_exact_loss(states, recorded, lost, warned):
 @pytest.mark.parametrize('value', [-1.0, float('nan')])
 def test_lockstep_end_refuses_bad_values(value):
     from crane_ros.params import ParameterError
-    from crane_ros.plant import PlantConfig
+    from crane_ros.plant.simulator import PlantConfig
     with pytest.raises(ParameterError, match='lockstep_end'):
         PlantConfig(lockstep_end=value)
 

@@ -8,9 +8,9 @@ import re
 import numpy as np
 import pytest
 
-from crane_ros import model
 from crane_ros.params import ParameterError
-from crane_ros.plant import DT_NS, PlantConfig, PlantSim
+from crane_ros.plant import model
+from crane_ros.plant.simulator import DT_NS, PlantConfig, PlantSim
 
 P = model.CraneParams()
 PSI0 = 10.0
@@ -144,13 +144,13 @@ def test_catch_up_chains_go_on_only_while_they_gain(lags, expected):
     """``CatchUp.allow``: within 20 steps of wall time a fresh command always steps on;
     further behind only while the chain gains at least 5 steps per 20, within 1000 steps
     (after a refusal the next chain starts afresh)."""
-    from crane_ros.plant import CatchUp
+    from crane_ros.plant.simulator import CatchUp
     c = CatchUp(window=20, min_gain=5, cap=1000)
     assert [c.allow(lag) for lag in lags] == expected
 
 
 def test_catch_up_forgets_a_chain_after_a_resynchronisation():
-    from crane_ros.plant import CatchUp
+    from crane_ros.plant.simulator import CatchUp
     c = CatchUp(window=20, min_gain=5, cap=1000)
     assert all(c.allow(30) for _ in range(19))      # 19 steps of a chain treading water
     c.reset()                                       # the tick resynchronised

@@ -27,9 +27,10 @@ def _run_lockstep(rosenv, procs, steps, *, nan_steps=(), disturbance=None):
     """Answer every state with the holding torque; return the received joint/swing states."""
     from sensor_msgs.msg import JointState
 
-    from crane_ros import model, names
+    from crane_ros import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
+    from crane_ros.plant import model
 
     p = model.CraneParams()
     u_hold = model.holding_torque([0, 0, PSI0, 0, 0, 0], p)

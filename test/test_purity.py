@@ -19,7 +19,8 @@ def _pure_modules() -> list[str]:
 
 def test_the_core_imports_no_rclpy():
     pure = _pure_modules()
-    assert 'crane_ros.analysis' in pure and 'crane_ros.kernel' in pure   # the walk works
+    # the walk works
+    assert 'crane_ros.analysis' in pure and 'crane_ros.control.closed_loop' in pure
     code = ('import importlib, sys\n'
             f'for m in {pure!r}:\n'
             '    importlib.import_module(m)\n'

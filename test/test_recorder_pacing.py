@@ -9,7 +9,7 @@ import pytest
 
 from crane_ros.bag.recording import StateProgress
 from crane_ros.params import ParameterError
-from crane_ros.plant import DT_NS, PlantConfig, RecorderPacer
+from crane_ros.plant.simulator import DT_NS, PlantConfig, RecorderPacer
 
 MS = 1_000_000
 WINDOW = 250 * MS

@@ -407,8 +407,8 @@ def test_the_good_yaml_is_good(tmp_path):
 
 
 def test_a_scenario_holds_the_node_parameter_classes():
-    from crane_ros.disturbance import DisturbanceConfig, Pulse
-    from crane_ros.plant import PlantConfig
+    from crane_ros.plant.disturbance import DisturbanceConfig, Pulse
+    from crane_ros.plant.simulator import PlantConfig
 
     sc = parse_scenario(BASE)
     assert isinstance(sc.config.plant, PlantConfig) and sc.config.plant.mode == 'lockstep'

@@ -1,7 +1,7 @@
 """Size limits of the code (issue 14): no module over 600 lines, no function over 80 lines.
 
 Walks ``crane_ros/``, ``bench/`` and ``scripts/`` with :mod:`ast`. Generated code is exempt
-(``crane_ros/_model_generated.py``: sympy output of ``scripts/derive_model.py``).
+(``crane_ros/plant/_model_generated.py``: sympy output of ``scripts/derive_model.py``).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 
 #: Generated, not written by hand.
-GENERATED = frozenset({'crane_ros/_model_generated.py'})
+GENERATED = frozenset({'crane_ros/plant/_model_generated.py'})
 
 def _sources() -> list[Path]:
     files = [p for root in ROOTS for p in sorted((REPO / root).rglob('*.py'))]

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros.trajectory import (
+from crane_ros.control.trajectory import (
     AxisLimits,
     brake,
     make_profile,

@@ -111,8 +111,8 @@ def test_stamp():
 
 # ----------------------------------------------------------------------------- the one rule
 def _default_workspace():
-    from crane_ros.controller import ControllerConfig
-    from crane_ros.model import CraneParams
+    from crane_ros.control.pipeline import ControllerConfig
+    from crane_ros.plant.model import CraneParams
     return ControllerConfig().workspace(CraneParams())
 
 
@@ -132,7 +132,7 @@ def test_check_target_names_the_joint_the_value_and_the_limit(joint, value, text
 
 
 def _crane(m_c, rho, r, lmin, span, stretch):
-    from crane_ros.model import CraneParams
+    from crane_ros.plant.model import CraneParams
     return CraneParams(m_c=m_c, rho=rho, r=r, static_stretch=stretch, min_cable_length=lmin,
                        max_cable_length=lmin + span)
 
@@ -149,8 +149,8 @@ _cranes = st.builds(_crane, m_c=st.floats(100.0, 2e4), rho=st.floats(1e4, 1e7),
 def test_a_target_the_rule_accepts_never_faults_the_model_at_rest(crane, margin, psi):
     """The setpoint rule and the plant's own workspace check (model.check_state) agree: an
     accepted drum target is a valid rest state; with no margin they are the same test."""
-    from crane_ros.controller import ControllerConfig
-    from crane_ros.model import check_state, ModelFault, rest_state
+    from crane_ros.control.pipeline import ControllerConfig
+    from crane_ros.plant.model import check_state, ModelFault, rest_state
     from crane_ros.validation import check_target
 
     ws = ControllerConfig(cable_margin=margin).workspace(crane)
@@ -171,8 +171,8 @@ def test_a_target_the_rule_accepts_never_faults_the_model_at_rest(crane, margin,
 
 
 def test_the_node_and_a_scenario_share_the_pulse_rule():
-    from crane_ros.disturbance import DisturbanceConfig, Pulse
     from crane_ros.params import ParameterError
+    from crane_ros.plant.disturbance import DisturbanceConfig, Pulse
 
     with pytest.raises(ParameterError, match=r"'width' must be > 0, got -1.0"):
         Pulse('trolley_x', 0.0, -1.0, 5.0)

@@ -2,7 +2,7 @@
 
 :func:`load_bag` reads a bag with :func:`crane_ros.bag.reader.read_bag` (the one reader) and
 aligns every contract topic on the stamps of ``/crane/joint_states``: one row per recorded
-state, ``x`` the plant state (N, 12) as in :mod:`crane_ros.model`, commands and references
+state, ``x`` the plant state (N, 12) as in :mod:`crane_ros.plant.model`, commands and references
 matched on equal stamps (NaN where a state got none), setpoints, disturbance and lambda1 held
 (zero-order hold) from their stamps on. With pandas installed, :meth:`RunArrays.frames` gives
 one ``DataFrame`` per topic and :meth:`RunArrays.dataframe` the joined table.
@@ -48,7 +48,7 @@ __all__ = [
     'setpoint_steps',
 ]
 
-#: Columns of :attr:`RunArrays.x`: positions then velocities (``crane_ros.model`` order).
+#: Columns of :attr:`RunArrays.x`: positions then velocities (``crane_ros.plant.model`` order).
 STATE_COLUMNS: tuple[str, ...] = tuple(
     list(names.ACTUATED_JOINTS) + list(names.SWING_JOINTS)
     + [f'{j}_dot' for j in names.ACTUATED_JOINTS + names.SWING_JOINTS])
@@ -141,13 +141,13 @@ def controller_name(run_info: Mapping[str, Any]) -> str:
 
 
 def crane_params(run_info: Mapping[str, Any]) -> Any:
-    """The plant's :class:`crane_ros.model.CraneParams` of the run (defaults where the run
+    """The plant's :class:`crane_ros.plant.model.CraneParams` of the run (defaults where the run
     info has none or refuses them)."""
     import dataclasses as dc
     import typing
 
-    from crane_ros.model import CraneParams
     from crane_ros.params import from_dict, ParameterError, unset_to_none
+    from crane_ros.plant.model import CraneParams
 
     hints = typing.get_type_hints(CraneParams)
     values = {}
@@ -164,7 +164,7 @@ def crane_params(run_info: Mapping[str, Any]) -> Any:
 def payload_path(run: RunArrays) -> np.ndarray:
     """(N, 3) payload position [m] (z down): ``/crane/payload`` where recorded, else from the
     state by the model's kinematics (eqs (2)-(4))."""
-    from crane_ros.model import payload_position
+    from crane_ros.plant.model import payload_position
 
     out = np.array(run.payload, dtype=float, copy=True)
     missing = ~np.isfinite(out).all(axis=1) & np.isfinite(run.x[:, :6]).all(axis=1)

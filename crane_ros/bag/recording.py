@@ -47,7 +47,7 @@ class StateProgress:
     jump between two written states counts the states the bag is missing (lost before the
     recorder took them). On the first state and every ``report_every`` states after it
     :meth:`observe` says a progress report is due (``/crane/recorder/progress``, the
-    lock-step back-pressure of :class:`crane_ros.plant.RecorderPacer`).
+    lock-step back-pressure of :class:`crane_ros.plant.simulator.RecorderPacer`).
 
     Parameters
     ----------

@@ -15,9 +15,21 @@ What lives here (no rclpy, no ROS messages):
   the same interface;
 * :mod:`crane_ros.control.runner`: :class:`LawRunner`, which calls any law the same way
   (hooks, output checks, saturation, faults naming the law, CPU time per step).
+* the built-in laws' mathematics: :mod:`~crane_ros.control.bhsmc` (BHSMC / AFBHSMC),
+  :mod:`~crane_ros.control.bhsmc_gains`, :mod:`~crane_ros.control.law_terms` (scalar model
+  terms and solves), :mod:`~crane_ros.control.lqr`, :mod:`~crane_ros.control.fuzzy` (the
+  fuzzy tuner's system);
+* the references: :mod:`~crane_ros.control.trajectory` (profiles, setpoint queue),
+  :mod:`~crane_ros.control.flat_reference` (the swing-aware payload plan) and its
+  :mod:`~crane_ros.control.smooth_move`;
+* :mod:`crane_ros.control.pipeline`: :class:`~crane_ros.control.pipeline.Controller`,
+  setpoints -> reference -> law -> limits, once per state;
+* :mod:`crane_ros.control.closed_loop`: the closed loop's step (state join, lambda1
+  arbitration, the tuner's join, :class:`~crane_ros.control.closed_loop.ClosedLoop`).
 
-It may import the pure core (model, laws, parameters); the nodes, the launcher and the
-analysis import it, never the reverse. ``docs/controllers.md`` is the user's guide.
+It imports :mod:`crane_ros.plant` and the leaf modules (parameters, names, choices); the
+nodes, the launcher, the sweep and the analysis import it, never the reverse.
+``docs/controllers.md`` is the user's guide.
 """
 
 from __future__ import annotations

@@ -1,15 +1,15 @@
 """The built-in control laws behind the controller interface (registered as entry points).
 
 * ``bhsmc``: :class:`BhsmcLaw`, backstepping hierarchical sliding mode control
-  (:class:`crane_ros.bhsmc.Bhsmc`) with its input-disturbance observer;
+  (:class:`crane_ros.control.bhsmc.Bhsmc`) with its input-disturbance observer;
 * ``afbhsmc``: :class:`AfbhsmcLaw`, the same law scheduled by the fuzzy tuner's ``lambda1``
   (:class:`crane_ros.control.Adaptive`: the graph starts the tuner for it);
-* ``lqr``: :class:`LqrLaw`, a gain-scheduled LQR baseline (:class:`crane_ros.lqr.Lqr`).
+* ``lqr``: :class:`LqrLaw`, a gain-scheduled LQR baseline (:class:`crane_ros.control.lqr.Lqr`).
 
 They are constructed and called like any user's law (``Class(model, **params)``,
 ``step(t, x, ref)``); their parameters are ``crane_controller``'s own (the gain set, the LQR
 weights, ``observer_time_constant``, ``afbhsmc_variant``, ``divergence_factor``,
-``max_swing``), which the pipeline offers by name (:data:`crane_ros.controller.PROVIDED`).
+``max_swing``), which the pipeline offers by name (:data:`crane_ros.control.pipeline.PROVIDED`).
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
-from crane_ros.bhsmc import Bhsmc, BhsmcGains, TUNED_GAINS
+from crane_ros.control.bhsmc import Bhsmc, BhsmcGains, TUNED_GAINS
 from crane_ros.control.interface import CraneModel, Reference, SwingReference, Vec3
-from crane_ros.law_terms import LawOutput
-from crane_ros.lqr import Lqr, LqrParams
+from crane_ros.control.law_terms import LawOutput
+from crane_ros.control.lqr import Lqr, LqrParams
 
 __all__ = ['AfbhsmcLaw', 'BhsmcLaw', 'LqrLaw']
 

@@ -22,7 +22,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from crane_ros.model import cable_length, CraneParams
+from crane_ros.plant.model import cable_length, CraneParams
 
 __all__ = [
     'Adaptive',
@@ -92,8 +92,8 @@ class CraneModel:
     dt
         Control period [s] (one state per ``dt`` when none is skipped).
     params
-        The full :class:`crane_ros.model.CraneParams` (for laws that use the model's own
-        functions, e.g. :func:`crane_ros.model.mass_matrix`).
+        The full :class:`crane_ros.plant.model.CraneParams` (for laws that use the model's own
+        functions, e.g. :func:`crane_ros.plant.model.mass_matrix`).
     """
 
     m_t: float

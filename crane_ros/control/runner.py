@@ -1,7 +1,7 @@
 """Call any control law the same way: hooks, output checks, saturation, faults, CPU time.
 
 :class:`LawRunner` is the one place the SIL calls a law (built-in or a user's): the
-controller pipeline (:mod:`crane_ros.controller`) holds one, in the node, the pure closed
+controller pipeline (:mod:`crane_ros.control.pipeline`) holds one, in the node, the pure closed
 loop, the sweep and the scorecard alike.
 """
 
@@ -27,7 +27,7 @@ from crane_ros.control.interface import (
     TargetAware,
     Vec3,
 )
-from crane_ros.law_terms import LawOutput
+from crane_ros.control.law_terms import LawOutput
 
 __all__ = ['CPU_WINDOW', 'LawRunner']
 

@@ -69,7 +69,7 @@ from crane_ros.launcher.rundir import (
 from crane_ros.launcher.supervise import Expectations, Signals, Supervisor
 from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
 from crane_ros.params import from_dict, ParameterError
-from crane_ros.plant import DT
+from crane_ros.plant.simulator import DT
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir

@@ -60,7 +60,7 @@ def spatial_swing(thx: np.ndarray, thy: np.ndarray) -> np.ndarray:
     """Angle of the cable from the vertical [rad]: ``arccos(cos thx cos thy)``.
 
     The cable direction of the model is ``(sin thx, sin thy cos thx, cos thy cos thx)``
-    (:mod:`crane_ros.model`); to second order this is ``hypot(thx, thy)`` (0.25 % apart at
+    (:mod:`crane_ros.plant.model`); to second order this is ``hypot(thx, thy)`` (0.25 % apart at
     10 deg on both axes).
     """
     c = np.cos(np.asarray(thx, dtype=float)) * np.cos(np.asarray(thy, dtype=float))

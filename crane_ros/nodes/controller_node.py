@@ -1,10 +1,11 @@
 """``crane_controller``: reference generation + BHSMC / AFBHSMC / LQR, one command per state.
 
-Thin node over :class:`crane_ros.controller.Controller`:
+Thin node over :class:`crane_ros.control.pipeline.Controller`:
 
 * joins ``/crane/joint_states`` and ``/crane/swing_states`` by ``header.stamp`` and computes
   once both halves of a state are in (the join and the lambda1 arbitration below are
-  :class:`crane_ros.kernel.ControlKernel`, the code ``simulate`` runs too); composed with the
+  :class:`crane_ros.control.closed_loop.ControlKernel`, the code ``simulate`` runs too);
+  composed with the
   plant (or the tuner) it takes the state (lambda1) from the local bus instead
   (:mod:`crane_ros.nodes.local`); composed with the tuner but not the plant (the SIL layout)
   it hands the tuner each state it answered;
@@ -55,7 +56,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from crane_ros import names
-from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.cdr import (
     decode_vector3_stamped,
     encode_float64_multi_array,
@@ -64,11 +64,11 @@ from crane_ros.cdr import (
     stamp_from_cdr,
 )
 from crane_ros.control import registry
-from crane_ros.controller import Controller, ControllerConfig, StepOutput
+from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
+from crane_ros.control.closed_loop import ControlKernel
+from crane_ros.control.lqr import LqrParams
+from crane_ros.control.pipeline import Controller, ControllerConfig, StepOutput
 from crane_ros.diagnostics import controller_status, Status
-from crane_ros.kernel import ControlKernel
-from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
@@ -78,6 +78,7 @@ from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
+from crane_ros.plant.model import CraneParams
 from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']

@@ -1,6 +1,6 @@
 """``crane_disturbance``: publishes square force/torque pulses on ``/crane/disturbance``.
 
-One message per edge of the schedule (:func:`crane_ros.disturbance.edges`), stamped with the
+One message per edge of the schedule (:func:`crane_ros.plant.disturbance.edges`), stamped with the
 edge time and published ``lead_time`` ahead of it, so the plant applies it exactly at its
 stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message. Composed with
 the plant (:mod:`crane_ros.nodes.local`), it hands the plant every edge at the first state.
@@ -16,13 +16,13 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import encode_joint_state
-from crane_ros.disturbance import DisturbanceConfig, edges, schedule
 from crane_ros.nodes import local
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT
 from crane_ros.nodes.spin import run_nodes
+from crane_ros.plant.disturbance import DisturbanceConfig, edges, schedule
 
 __all__ = ['DisturbanceNode', 'main']
 

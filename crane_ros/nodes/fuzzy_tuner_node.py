@@ -1,6 +1,7 @@
 """``crane_fuzzy_tuner``: the fuzzy system of the paper's Table 1, publishing lambda1.
 
-Thin node over :class:`crane_ros.kernel.TunerKernel` (:class:`crane_ros.fuzzy.FuzzyTuner`
+Thin node over :class:`crane_ros.control.closed_loop.TunerKernel`
+(:class:`crane_ros.control.fuzzy.FuzzyTuner`
 behind a stamp join). It joins ``/crane/joint_states`` (actual
 positions and velocities of the actuated joints) with ``/crane/reference`` (their references,
 published by the controller with the stamp of the state it answers) by ``header.stamp`` and
@@ -30,9 +31,9 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import encode_point_stamped, JointStateDecoder
+from crane_ros.control.closed_loop import Sample, StampJoin, state_sample, TunerKernel
+from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
 from crane_ros.diagnostics import Status, tuner_status
-from crane_ros.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
-from crane_ros.kernel import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher

@@ -1,6 +1,7 @@
 """``crane_plant``: integrates the 6-DOF crane model and publishes its state at 1 kHz.
 
-Thin node over :class:`crane_ros.plant.PlantSim`: converts messages, calls ``advance`` once
+Thin node over :class:`crane_ros.plant.simulator.PlantSim`: converts messages, calls
+``advance`` once
 per 1 ms step and publishes ``/crane/joint_states``, ``/crane/swing_states`` and
 ``/crane/payload`` with the same stamp (plus ``/clock`` in lock-step).
 
@@ -11,7 +12,7 @@ Time modes (DESIGN.md section 5):
   tracks wall time; stamps are ``t0 + k * 1 ms`` in ROS time. While commands flow, a
   catch-up step waits for the command answering the previous state (it comes within the
   controller's compute time) instead of reusing a stale one; a longer catch-up chain goes on
-  only while it gains on wall time (:class:`crane_ros.plant.CatchUp`). The plant steps
+  only while it gains on wall time (:class:`crane_ros.plant.simulator.CatchUp`). The plant steps
   from a thread of its own that sleeps to each step's absolute deadline
   (:func:`crane_ros.nodes.sched.sleep_until`; issue 11), with the composed controller,
   tuner, disturbance node and recorder served by local delivery on that thread; the
@@ -25,7 +26,8 @@ Time modes (DESIGN.md section 5):
   turns its own ``use_sim_time`` off, so it does not receive its ``/clock`` back each step.
   Back-pressure: once a recorder reports its progress on ``/crane/recorder/progress``, the
   plant never computes a state more than ``recorder_window`` ahead of the latest state the
-  recorder has written (:class:`crane_ros.plant.RecorderPacer`), so a recorder slowed by CPU
+  recorder has written (:class:`crane_ros.plant.simulator.RecorderPacer`), so a recorder slowed
+  by CPU
   contention slows the run instead of losing states; a stalled recorder is waited for at most
   ``recorder_wait_timeout``.
 
@@ -73,7 +75,6 @@ from crane_ros.cdr import (
     stamp_from_cdr,
 )
 from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
-from crane_ros.model import CraneParams
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
@@ -82,7 +83,8 @@ from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
-from crane_ros.plant import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
+from crane_ros.plant.model import CraneParams
+from crane_ros.plant.simulator import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
@@ -185,7 +187,7 @@ class PlantNode(Node):
 
     # ----------------------------------------------------------------- helpers
     def _cable_length(self) -> float:
-        from crane_ros.model import cable_length
+        from crane_ros.plant.model import cable_length
         return float(cable_length(cast(Sequence[float], self.sim.x[:6]), self.params))
 
     def _stamp(self) -> int:

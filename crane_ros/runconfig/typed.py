@@ -24,14 +24,14 @@ from typing import Any
 import yaml
 
 from crane_ros.bag.recording import RecorderParams
-from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
-from crane_ros.controller import ControllerConfig
-from crane_ros.disturbance import DisturbanceConfig
-from crane_ros.fuzzy import FuzzyParams, TunerNodeParams
-from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
+from crane_ros.control.fuzzy import FuzzyParams, TunerNodeParams
+from crane_ros.control.lqr import LqrParams
+from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.params import from_dict, parameter_name, ParameterError, unset_to_none
-from crane_ros.plant import PlantConfig
+from crane_ros.plant.disturbance import DisturbanceConfig
+from crane_ros.plant.model import CraneParams
+from crane_ros.plant.simulator import PlantConfig
 from crane_ros.runconfig.errors import ScenarioError
 from crane_ros.scene import SceneParams
 from crane_ros.validation import Workspace

@@ -117,23 +117,23 @@ class SimSetup:
     """Everything a pure run of a scenario needs, built from the merged node parameters."""
 
     scenario: Scenario
-    controller: Any                 # crane_ros.controller.Controller (fresh)
-    plant: Any                      # crane_ros.model.CraneParams of the plant
+    controller: Any                 # crane_ros.control.pipeline.Controller (fresh)
+    plant: Any                      # crane_ros.plant.model.CraneParams of the plant
     x0: np.ndarray
     setpoints: list[tuple[float, dict[int, float]]]
     disturbance: Callable[[float], Sequence[float]] | None
     pulses: list[Any]
-    tuner: Any | None               # crane_ros.fuzzy.FuzzyTuner (afbhsmc) or None
+    tuner: Any | None               # crane_ros.control.fuzzy.FuzzyTuner (afbhsmc) or None
     substeps: int = 1
-    plant_config: Any = None        # crane_ros.plant.PlantConfig (effort limit, ...)
+    plant_config: Any = None        # crane_ros.plant.simulator.PlantConfig (effort limit, ...)
 
 
 def sim_setup(sc: Scenario) -> SimSetup:
     """Build the controller, plant model, tuner and pulses of ``sc`` from its run
     configuration (``sc.config``: the parameter classes the nodes are given)."""
-    from crane_ros.controller import Controller
-    from crane_ros.disturbance import effort_at, schedule
-    from crane_ros.fuzzy import FuzzyTuner
+    from crane_ros.control.fuzzy import FuzzyTuner
+    from crane_ros.control.pipeline import Controller
+    from crane_ros.plant.disturbance import effort_at, schedule
     from crane_ros.simulate import DT
 
     cfg = sc.config

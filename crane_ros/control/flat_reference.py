@@ -1,11 +1,11 @@
 """Swing-aware reference (trajectory mode ``flat``, pure, no rclpy).
 
 The payload's motion is planned within the limits (swing bound, velocity, effort) with
-:class:`crane_ros.smooth_move.SmoothMove`; the trolley, bridge and drum references and the
+:class:`crane_ros.control.smooth_move.SmoothMove`; the trolley, bridge and drum references and the
 swing references follow by differential flatness of the pendulum with the hoist's
 time-varying cable length (:func:`flat_outputs`, :func:`flat_stretch`).
 :class:`FlatReferenceGenerator` has the interface of
-:class:`crane_ros.trajectory.ReferenceGenerator` plus :meth:`FlatReferenceGenerator.swing`.
+:class:`crane_ros.control.trajectory.ReferenceGenerator` plus :meth:`FlatReferenceGenerator.swing`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from crane_ros.smooth_move import (
+from crane_ros.control.smooth_move import (
     plan_smooth,
     S5_AT_PEAK_ACC,
     S5_PEAK_ACC,
@@ -43,7 +43,7 @@ class FlatLimits:
         Per-axis velocity / acceleration limits (the drum's ``a_max`` is used as is; the
         payload's acceleration comes from ``swing_limit``).
     m_t, m_b, m_c, r, dd, g, rho, eta_t, eta_b, J
-        The controller's model of the crane (see :class:`crane_ros.model.CraneParams`).
+        The controller's model of the crane (see :class:`crane_ros.plant.model.CraneParams`).
     tau_min
         Shortest acceleration ramp [s].
     throw_share
@@ -123,7 +123,7 @@ def flat_outputs(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
     Notes
     -----
     The payload (point mass) is pulled only along the cable, so the cable direction of
-    ``crane_ros.model`` (``sin thx``, ``sin thy cos thx``, ``cos thy cos thx``), Z down, is
+    ``crane_ros.plant.model`` (``sin thx``, ``sin thy cos thx``, ``cos thy cos thx``), Z down, is
     parallel to ``g e_z - a_c``: ``thy = atan2(-a_y, g - a_z)``,
     ``thx = atan2(-a_x, hypot(a_y, g - a_z))`` (a load accelerating in +x trails: thx < 0).
     ``a_z`` is taken as the cable's ``r psi''``. The model's cable length is

@@ -20,7 +20,8 @@ profile holds the target exactly (no round-off drift).
 
 :class:`SetpointQueue` keeps setpoints that apply from a future stamp, and
 :class:`ReferenceGenerator` runs one profile per axis. The swing-aware mode ``flat`` is
-:class:`crane_ros.flat_reference.FlatReferenceGenerator` (re-exported here with its helpers).
+:class:`crane_ros.control.flat_reference.FlatReferenceGenerator` (re-exported here with its
+helpers).
 """
 
 from __future__ import annotations
@@ -33,13 +34,13 @@ import itertools
 import math
 
 from crane_ros.choices import TRAJECTORIES
-from crane_ros.flat_reference import (
+from crane_ros.control.flat_reference import (
     flat_outputs,
     flat_stretch,
     FlatLimits,
     FlatReferenceGenerator,
 )
-from crane_ros.smooth_move import plan_smooth, SmoothMove
+from crane_ros.control.smooth_move import plan_smooth, SmoothMove
 
 __all__ = [
     'AxisLimits',

@@ -1,12 +1,13 @@
 """The closed loop's step kernel, free of rclpy: what the nodes run and what a study runs.
 
-One step of the loop is: the plant steps (:class:`crane_ros.plant.PlantSim`: ZOH command,
+One step of the loop is: the plant steps (:class:`crane_ros.plant.simulator.PlantSim`: ZOH command,
 stamped disturbance edges, watchdog, faults) and emits the state in two halves (joint and
 swing states); :class:`ControlKernel` joins the halves by stamp, arbitrates lambda1 (the value
 stamped k-1 for state k; in lock-step it waits for it, with a wall-time timeout and the
 nominal gains as fallback; values outside the accepted bounds are ignored) and runs
-:class:`crane_ros.controller.Controller`; :class:`TunerKernel` joins a state with the
-reference that answered it and computes the next lambda1 (:class:`crane_ros.fuzzy.FuzzyTuner`).
+:class:`crane_ros.control.pipeline.Controller`; :class:`TunerKernel` joins a state with the
+reference that answered it and computes the next lambda1
+(:class:`crane_ros.control.fuzzy.FuzzyTuner`).
 
 The nodes (``crane_plant``, ``crane_controller``, ``crane_fuzzy_tuner``) only convert messages
 and call these classes; :class:`ClosedLoop` wires the same classes together without any
@@ -25,9 +26,9 @@ from typing import TypeVar
 
 import numpy as np
 
-from crane_ros.controller import Controller, ControllerFault, StepOutput
-from crane_ros.fuzzy import FuzzyTuner
-from crane_ros.plant import DT_NS, PlantSim, StepResult
+from crane_ros.control.fuzzy import FuzzyTuner
+from crane_ros.control.pipeline import Controller, ControllerFault, StepOutput
+from crane_ros.plant.simulator import DT_NS, PlantSim, StepResult
 from crane_ros.validation import lambda1_vector, Rejected
 
 __all__ = ['ClosedLoop', 'ControlKernel', 'LoopStep', 'StampJoin', 'TunerKernel']

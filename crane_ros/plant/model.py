@@ -22,7 +22,8 @@ the Christoffel-form Coriolis matrix is ``C = m_c Jc^T dJc/dt`` (``Jc = d p_c / 
 ``dM/dt - 2 C`` is skew-symmetric. These closed forms are the NumPy *reference path*
 (:func:`mass_matrix`, :func:`coriolis_matrix`, :func:`gravity_vector`, :func:`accelerations_ref`);
 the *fast path* (:func:`accelerations`, :func:`step`) uses scalar code generated with sympy from
-the Lagrangian by ``scripts/derive_model.py`` (``crane_ros/_model_generated.py``), including an
+the Lagrangian by ``scripts/derive_model.py`` (``crane_ros/plant/_model_generated.py``),
+including an
 unrolled LDL^T solve of the 6x6 system.
 """
 
@@ -282,10 +283,10 @@ _AccelFn: TypeAlias = Callable[..., tuple[float, float, float, float, float, flo
 
 _gen_accel: _AccelFn | None
 try:
-    from crane_ros._model_generated import accel as _gen_accel
+    from crane_ros.plant._model_generated import accel as _gen_accel
 except ImportError:  # pragma: no cover - only while the generated module is absent
     _gen_accel = None
-    _log.warning('crane_ros._model_generated missing: using the slow reference path; '
+    _log.warning('crane_ros.plant._model_generated missing: using the slow reference path; '
                  'run scripts/derive_model.py')
 
 _K_TO_PARAMS: dict[tuple[float, ...], CraneParams] = {}

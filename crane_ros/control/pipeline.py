@@ -2,9 +2,9 @@
 
 :class:`Controller` is what ``crane_controller`` runs once per state and what the pure
 closed-loop simulation (:mod:`crane_ros.simulate`) runs at 1 kHz, so both behave identically.
-Parameters are :class:`ControllerConfig` (node-level), :class:`crane_ros.bhsmc.BhsmcGains`
-and :class:`crane_ros.lqr.LqrParams`; the model parameters are the shared
-:class:`crane_ros.model.CraneParams`.
+Parameters are :class:`ControllerConfig` (node-level), :class:`crane_ros.control.bhsmc.BhsmcGains`
+and :class:`crane_ros.control.lqr.LqrParams`; the model parameters are the shared
+:class:`crane_ros.plant.model.CraneParams`.
 """
 
 from __future__ import annotations
@@ -18,20 +18,26 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros.bhsmc import BhsmcGains
 from crane_ros.choices import AFBHSMC_VARIANTS, GAIN_SET_NAMES, TRAJECTORIES
 from crane_ros.control import registry
+from crane_ros.control.bhsmc import BhsmcGains
 from crane_ros.control.interface import (
     ControllerFault,
     CraneModel,
     Reference,
     SwingReference,
 )
+from crane_ros.control.law_terms import LawOutput
+from crane_ros.control.lqr import LqrParams
 from crane_ros.control.registry import parse_law_params
 from crane_ros.control.runner import LawRunner
-from crane_ros.law_terms import LawOutput
-from crane_ros.lqr import LqrParams
-from crane_ros.model import CraneParams, payload_jacobian
+from crane_ros.control.trajectory import (
+    AxisLimits,
+    FlatLimits,
+    FlatReferenceGenerator,
+    ReferenceGenerator,
+    SetpointQueue,
+)
 from crane_ros.names import ACTUATED_JOINTS
 from crane_ros.params import (
     ParameterError,
@@ -42,14 +48,8 @@ from crane_ros.params import (
     require_range,
     require_vector,
 )
-from crane_ros.plant import DT_NS  # the stamps of consecutive states differ by it
-from crane_ros.trajectory import (
-    AxisLimits,
-    FlatLimits,
-    FlatReferenceGenerator,
-    ReferenceGenerator,
-    SetpointQueue,
-)
+from crane_ros.plant.model import CraneParams, payload_jacobian
+from crane_ros.plant.simulator import DT_NS  # the stamps of consecutive states differ by it
 from crane_ros.validation import check_target, psi_range, Rejected, Workspace
 
 __all__ = [

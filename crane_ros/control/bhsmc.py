@@ -27,8 +27,9 @@ Derivation (``docs/controller.md`` has the details and the paper's typos):
   ``A2, A3, A4`` fixed so that the nominal ``lambda1`` gives the fixed gains exactly.
 
 The law is evaluated with scalar ``math`` code (M, C chi', G of the consistent model, an
-unrolled LDL^T solve, :mod:`crane_ros.law_terms`); :func:`reference_law` is a NumPy reference
-used by the tests. The gain sets are in :mod:`crane_ros.bhsmc_gains` (re-exported here).
+unrolled LDL^T solve, :mod:`crane_ros.control.law_terms`); :func:`reference_law` is a NumPy
+reference
+used by the tests. The gain sets are in :mod:`crane_ros.control.bhsmc_gains` (re-exported here).
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ import math
 
 import numpy as np
 
-from crane_ros import model
-from crane_ros.bhsmc_gains import (
+from crane_ros.choices import AFBHSMC_VARIANTS
+from crane_ros.control.bhsmc_gains import (
     afbhsmc_gains,
     BhsmcGains,
     GAIN_SETS,
@@ -50,8 +51,7 @@ from crane_ros.bhsmc_gains import (
     Vec3,
     Vec6,
 )
-from crane_ros.choices import AFBHSMC_VARIANTS
-from crane_ros.law_terms import (
+from crane_ros.control.law_terms import (
     checked_state,
     ControllerFault,
     LawOutput,
@@ -60,8 +60,9 @@ from crane_ros.law_terms import (
     solve3,
     solve_spd,
 )
-from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams
 
 __all__ = [
     'GAIN_SETS',

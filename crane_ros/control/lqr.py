@@ -1,6 +1,6 @@
 """LQR baseline (pure): LQR with integral action, gain-scheduled on the drum angle psi.
 
-The model is linearised (:func:`crane_ros.model.linearize`) about the rest state with the
+The model is linearised (:func:`crane_ros.plant.model.linearize`) about the rest state with the
 holding torque at a grid of cable lengths (the linearisation depends on psi only, not on x or
 y); the 15-state design adds the integrals of the actuated position errors. At run time the
 gain is interpolated linearly in psi between the grid points. The command is
@@ -24,10 +24,10 @@ import math
 import numpy as np
 import scipy.linalg
 
-from crane_ros import model
-from crane_ros.bhsmc import checked_state, ControllerFault, LawOutput
-from crane_ros.model import CraneParams
+from crane_ros.control.bhsmc import checked_state, ControllerFault, LawOutput
 from crane_ros.params import ParameterError, require_vector
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams
 
 __all__ = ['Lqr', 'LqrParams', 'design_gain']
 

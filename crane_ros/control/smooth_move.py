@@ -3,7 +3,7 @@
 :class:`SmoothMove` is a unit move whose acceleration is a trapezoid with quintic-smoothstep
 ramps (position to snap continuous, which a flat reference needs); :func:`plan_smooth` sizes
 the shortest one within a velocity and an acceleration limit. Used by
-:mod:`crane_ros.flat_reference`.
+:mod:`crane_ros.control.flat_reference`.
 """
 
 from __future__ import annotations

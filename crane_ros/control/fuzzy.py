@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from crane_ros.bhsmc import TUNED_GAINS
+from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.params import ParameterError, require_positive, require_range, require_vector
 
 __all__ = [

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import math
 
 from crane_ros.control.interface import ControllerFault
-from crane_ros.model import CraneParams
+from crane_ros.plant.model import CraneParams
 
 __all__ = ['ControllerFault', 'LawOutput', 'checked_state', 'model_terms', 'sat', 'solve3',
            'solve_spd']

@@ -16,9 +16,7 @@ from typing import cast
 
 import numpy as np
 
-from crane_ros import model
 from crane_ros.choices import TIME_MODES
-from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import (
     ParameterError,
     require_decimation,
@@ -27,6 +25,8 @@ from crane_ros.params import (
     require_positive,
     require_vector,
 )
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams, ModelFault
 
 __all__ = ['DT', 'DT_NS', 'CatchUp', 'PlantConfig', 'PlantSim', 'RecorderPacer', 'StepResult']
 
