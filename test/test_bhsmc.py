@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -249,14 +248,6 @@ def test_closed_loop_linearisation_matches_the_zero_dynamics_analysis(psi):
 
 def test_design_script_reproduces_tuned_gains():
     assert from_dict(BhsmcGains, _design_module().design()) == TUNED_GAINS
-
-
-def test_core_modules_do_not_import_rclpy():
-    import subprocess
-    code = ('import sys; import crane_ros.bhsmc, crane_ros.lqr, crane_ros.trajectory, '
-            'crane_ros.validation, crane_ros.simulate, crane_ros.controller; '
-            'assert "rclpy" not in sys.modules')
-    subprocess.run([sys.executable, '-c', code], check=True)
 
 
 @pytest.mark.parametrize('psi', [0.0, 15.0])

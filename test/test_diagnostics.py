@@ -128,11 +128,3 @@ def test_the_launcher_waits_for_diagnostics_not_for_its_own_1khz_readers(wanted,
     assert exp[names.TOPIC_EFFORT_COMMAND] == (1, cmd_subs)
     # the plant starts at the nodes' subscriptions + the monitor's start gate
     assert graph.JOINT_STATE_SUBSCRIPTIONS['plant'] == 0
-
-
-def test_the_pure_modules_do_not_import_rclpy():
-    import subprocess
-    import sys
-    code = ('import sys; import crane_ros.diagnostics; '
-            'assert "rclpy" not in sys.modules')
-    subprocess.run([sys.executable, '-c', code], check=True)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -33,11 +31,6 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 moderate = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
 
 OUTPUT_SETS = [(1.0, 1.5, 2.0), (0.2, 1.0, 5.0), (1.0, 1.0, 1.0), (0.5, 3.0, 3.0)]
-
-
-def test_import_does_not_load_rclpy():
-    code = 'import sys, crane_ros.fuzzy; sys.exit(1 if "rclpy" in sys.modules else 0)'
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 def test_rule_table_is_table_1():

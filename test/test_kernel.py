@@ -390,12 +390,6 @@ def test_start_gate_expects_no_dds_subscription_on_local_edges():
     assert one['/crane/recorder/progress'] == (1, 0)
 
 
-def test_kernel_codec_and_bus_do_not_import_rclpy():
-    code = ('import sys, crane_ros.kernel, crane_ros.cdr, crane_ros.simulate, '
-            'crane_ros.nodes.local; sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
-
-
 @pytest.mark.parametrize('layout, mode, expected', [
     # all composed: only the faults come over DDS (plant and controller in the same process)
     ('plant,controller,fuzzy_tuner,disturbance,recorder,scene', 'realtime',

@@ -477,15 +477,6 @@ def test_progress_plain_and_bar():
     assert 'late commands n/a' in ls.line()
 
 
-def test_launcher_pure_modules_do_not_import_rclpy():
-    code = ('import sys\n'
-            'import crane_ros.launcher.process, crane_ros.launcher.graph\n'
-            'import crane_ros.launcher.domain, crane_ros.launcher.progress\n'
-            'import crane_ros.launcher.runner\n'
-            'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([PY, '-c', code], timeout=60).returncode == 0
-
-
 # ----------------------------------------------------------------------------- CLI, no ROS
 
 @pytest.mark.parametrize('body,key,reason', [

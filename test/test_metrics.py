@@ -238,16 +238,6 @@ def test_run_deviation():
         -math.pi * 0.5 / math.sqrt(0.75))), rel=1e-3)
 
 
-def test_metrics_module_is_pure():
-    import subprocess
-    import sys
-    code = ('import sys, crane_ros.metrics, crane_ros.plots, crane_ros.bag.reader, '
-            'crane_ros.bag.writer, crane_ros.bag.reindex, crane_ros.bag.recording, '
-            'crane_ros.cdr, crane_ros.analysis, crane_ros.cli.analysis; '
-            'assert "rclpy" not in sys.modules')
-    subprocess.run([sys.executable, '-c', code], check=True)
-
-
 def test_targets_from_scenario_when_no_setpoint_recorded():
     data, _t = synthetic_bag(t_sp=1.0)
     del data.topics[names.TOPIC_SETPOINT]

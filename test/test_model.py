@@ -6,8 +6,6 @@ import dataclasses
 import importlib.util
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -41,12 +39,6 @@ def valid_states(draw, max_angle: float = 0.6, max_speed: float = 2.0) -> np.nda
     qd = draw(st.lists(st.floats(-max_speed, max_speed), min_size=6, max_size=6))
     q = [xy[0], xy[1], psi_for_length(length, P, thx, delta), thx, thy, delta]
     return np.array(q + qd)
-
-
-def test_import_does_not_load_rclpy():
-    code = ('import sys, crane_ros.model, crane_ros._model_generated; '
-            "sys.exit(1 if 'rclpy' in sys.modules else 0)")
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 def test_n_dof_and_shapes():

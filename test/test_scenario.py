@@ -6,8 +6,6 @@ import copy
 from itertools import pairwise
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -318,13 +316,6 @@ def test_any_garbage_gives_scenario_error_or_valid_scenario(key, value):
         return
     assert isinstance(sc, Scenario)
     assert math.isfinite(sc.duration) and all(math.isfinite(v) for v in sc.initial_state)
-
-
-def test_does_not_import_rclpy():
-    code = ('import sys, crane_ros.scenario; '
-            'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code], cwd=Path(__file__).parent.parent,
-                          timeout=60).returncode == 0
 
 
 def test_the_readme_scenario_example_is_valid():

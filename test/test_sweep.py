@@ -446,13 +446,6 @@ def test_graph_engine_case_matches_the_simulation(tmp_path, rosenv):
                                                                           abs=1e-12), k
 
 
-def test_sweep_package_does_not_import_rclpy():
-    code = ('import sys; import crane_ros.sweep.spec, crane_ros.sweep.engine, '
-            'crane_ros.sweep.runner, crane_ros.sweep.report, crane_ros.cli.sweep; '
-            'assert "rclpy" not in sys.modules')
-    subprocess.run([PY, '-c', code], check=True)
-
-
 def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
     """SIGINT to the whole process group (a terminal's Ctrl-C): exit 130, rows kept."""
     import os

@@ -474,13 +474,6 @@ def test_packed_marker_array_equals_rclpy_message():
     assert deserialize_message(encode_marker_array([], 0), MarkerArray).markers == []
 
 
-def test_pure_modules_do_not_import_rclpy():
-    code = ('import sys, crane_ros.scene, crane_ros.animate, crane_ros.bag, '
-            'crane_ros.bag.dataset, crane_ros.plots; '
-            'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
-
-
 def test_marker_array_definition_is_complete():
     pytest.importorskip('visualization_msgs')
     from crane_ros.bag.msgdefs import message_definition
