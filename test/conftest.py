@@ -11,13 +11,12 @@ from rosgraph import Proc, ros_env
 HAVE_RCLPY = importlib.util.find_spec('rclpy') is not None
 
 
-def pytest_collection_modifyitems(config, items):
-    if HAVE_RCLPY:
-        return
-    skip = pytest.mark.skip(reason='rclpy not installed (pip install -e ".[ros]")')
-    for item in items:
-        if 'integration' in item.keywords:
-            item.add_marker(skip)
+def pytest_runtest_setup(item):
+    """rclpy is a dependency of the tested package (the ``ros`` extra): without it each
+    integration test fails with the reason instead of being skipped."""
+    if not HAVE_RCLPY and 'integration' in item.keywords:
+        pytest.fail('rclpy is not installed: install the ros extra '
+                    '(pip install -e ".[ros,test]")', pytrace=False)
 
 
 @pytest.fixture(autouse=True, scope='session')

@@ -92,7 +92,6 @@ def test_tuner_status():
 
 
 def test_monitor_counts_come_from_the_plant_report_and_never_go_back():
-    pytest.importorskip('rclpy')
     from crane_ros.launcher.monitor import Monitor
     mon = Monitor.__new__(Monitor)    # the report logic only, no ROS node
     mon.plant, mon.t0_ns, mon.first_state_wall, mon.last_state_wall = None, None, None, None

@@ -31,7 +31,6 @@ import struct
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
-import pytest
 
 from crane_ros import names
 from crane_ros.bhsmc import GAIN_SETS
@@ -175,7 +174,6 @@ def test_stamp_join_bounded_and_pairs_equal_stamps(events, max_pending):
 
 # ----------------------------------------------------------------------------- CDR helpers
 
-ros = pytest.importorskip  # the CDR helpers (crane_ros.cdr)
 
 
 @FUZZ
@@ -184,7 +182,7 @@ ros = pytest.importorskip  # the CDR helpers (crane_ros.cdr)
 @example(b'\x00\x01\x00\x00')
 @example(b'\x00\x01\x00\x00' + b'\xff' * 40)
 def test_decode_joint_state_of_any_bytes_is_data_or_value_error(data):
-    common = ros('crane_ros.cdr')
+    from crane_ros import cdr as common
     try:
         msg = common.decode_joint_state(data)
     except ValueError:
@@ -207,7 +205,7 @@ def encoded_commands(draw):
 def test_command_path_round_trip_and_mutations(cmd, data):
     """encode -> decode is exact; a mutated or cut message is data or ValueError, and the
     plant's joint_vector then accepts finite efforts only."""
-    common = ros('crane_ros.cdr')
+    from crane_ros import cdr as common
     stamp, n, (pos, vel, eff) = cmd
     raw = common.encode_joint_state(stamp, n, pos, vel, eff)
     msg = common.decode_joint_state(raw)
@@ -235,7 +233,7 @@ def test_command_path_round_trip_and_mutations(cmd, data):
 @FUZZ
 @given(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1), st.binary(max_size=40))
 def test_monitor_stamp_from_cdr_reads_the_header(sec, nsec, tail):
-    monitor = ros('crane_ros.launcher.monitor')
+    from crane_ros.launcher import monitor
     for encap, fmt in ((b'\x00\x01\x00\x00', '<iI'), (b'\x00\x00\x00\x00', '>iI')):
         data = encap + struct.pack(fmt, sec, nsec) + tail
         assert monitor.stamp_from_cdr(data) == sec * 10**9 + nsec
@@ -251,7 +249,7 @@ fault_texts = st.one_of(st.text(max_size=120), st.lists(st.text(max_size=30), mi
 @example(':::')
 @example('')
 def test_parse_fault_never_raises(raw):
-    monitor = ros('crane_ros.launcher.monitor')
+    from crane_ros.launcher import monitor
     fault = monitor.parse_fault(raw, 1.5)
     assert fault.raw == raw and fault.node and isinstance(str(fault), str)
     parts = [p.strip() for p in raw.split(':', 2)]

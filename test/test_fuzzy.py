@@ -246,8 +246,7 @@ def test_shipped_yaml_equals_defaults():
 
 def test_shipped_gains_lambda1_valid():
     files = sorted(CONFIG.glob('gains_*.yaml'))
-    if not files:
-        pytest.skip('no config/gains_*.yaml yet')
+    assert files, 'no config/gains_*.yaml shipped'
     for path in files:
         doc = yaml.safe_load(path.read_text()) or {}
         shared = (doc.get('/**') or {}).get('ros__parameters', {})

@@ -14,8 +14,6 @@ import pytest
 from rosgraph import GraphProbe, wait_for
 import yaml
 
-pytest.importorskip('rclpy')
-
 from crane_ros.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.nodes.fuzzy_tuner_node import StampJoin, TunerNodeParams
 from crane_ros.params import ParameterError, to_dict

@@ -537,10 +537,6 @@ def test_cli_refuses_bad_options(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- integration
 
-NODES_PRESENT = {'plant', 'controller'} <= graph.available_nodes()
-needs_nodes = pytest.mark.skipif(not NODES_PRESENT, reason='plant/controller nodes missing')
-
-
 def _cli(*args: str) -> list[str]:
     return [PY, '-m', 'crane_ros.cli.main', *args]
 
@@ -592,7 +588,6 @@ def _scenario_file(tmp_path: Path, **extra) -> Path:
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
@@ -638,7 +633,6 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
     """Same scenario and seed, concurrently, on free domains picked by the launcher.
 
@@ -728,7 +722,6 @@ def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
     proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
@@ -750,7 +743,6 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     """SIGKILL the controller (its own process here): exit 1, the message names it."""
     proc, _log = _start_and_wait(tmp_path, freeenv, [
@@ -774,7 +766,6 @@ def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_refused_node_parameters_stop_the_run_before_any_process_starts(tmp_path, freeenv):
     """A value the node would refuse (the tuner's ``warn_period``): the typed run
     configuration holds every node's parameter class, so the launcher refuses it before any
@@ -792,7 +783,6 @@ def test_refused_node_parameters_stop_the_run_before_any_process_starts(tmp_path
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
     """The paper's printed gains diverge on the consistent model: an explicit fault."""
     proc = subprocess.run(_cli('run', 'paper_5_1_step', '--gain-set', 'paper', '--controller',
@@ -808,7 +798,6 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
@@ -923,7 +912,6 @@ def test_shipped_scenarios_pass_the_pre_start_checks(name):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, freeenv):
     """``CRANE_CPU_DMA_LATENCY=0``: the launcher holds the PM QoS request for the real-time
     run (root) or says why not; the machine's value is back afterwards."""

@@ -95,8 +95,6 @@ def test_params_fields_documented():
 
 def test_shared_yaml_section_equals_defaults():
     path = ROOT / 'config' / 'crane.yaml'
-    if not path.exists():
-        pytest.skip('config/crane.yaml not shipped yet')
     section = yaml.safe_load(path.read_text())['/**']['ros__parameters']
     names = {f.name for f in dataclasses.fields(CraneParams)}
     values = {k: (None if v in ('', 'auto') else v) for k, v in section.items() if k in names}
@@ -364,7 +362,6 @@ def test_substeps_converge():
 
 
 def _load_derivation():
-    pytest.importorskip('sympy')
     spec = importlib.util.spec_from_file_location('derive_model',
                                                   ROOT / 'scripts' / 'derive_model.py')
     mod = importlib.util.module_from_spec(spec)

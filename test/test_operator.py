@@ -161,16 +161,9 @@ def _run_dir(out: Path) -> Path:
     return dirs[0]
 
 
-def _nodes_present() -> bool:
-    from crane_ros.launcher import graph
-    return {'plant', 'controller', 'recorder'} <= graph.available_nodes()
-
-
 @pytest.mark.integration
 def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosenv):
     """Recorder on, afbhsmc (both subscribe /crane/setpoint): none lost, each answered."""
-    if not _nodes_present():
-        pytest.skip('nodes missing')
     from crane_ros.bag.reader import read_bag
 
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
@@ -252,8 +245,6 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
 @pytest.mark.integration
 def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     """result.yaml, metadata.yaml, the metrics and the recorder agree; t = 0 target in the bag."""
-    if not _nodes_present():
-        pytest.skip('nodes missing')
     from crane_ros.bag.reader import read_bag
     from crane_ros.metrics import run_metrics
 

@@ -321,8 +321,7 @@ def test_any_garbage_gives_scenario_error_or_valid_scenario(key, value):
 def test_the_readme_scenario_example_is_valid():
     readme = (Path(__file__).parent.parent / 'README.md').read_text()
     marker = 'name: my_move'
-    if marker not in readme:
-        pytest.skip('README has no scenario example')
+    assert marker in readme, 'the README lost its scenario example'
     start = readme.index(marker)
     block = readme[start:readme.index('```', start)]
     sc = parse_scenario(yaml.safe_load(block), 'README.md')

@@ -296,7 +296,7 @@ def test_local_sweep_rows(local_rows):
 
 @pytest.mark.filterwarnings('ignore::DeprecationWarning')
 def test_dask_local_cluster_gives_the_same_figures(local_rows, tmp_path):
-    distributed = pytest.importorskip('distributed')
+    import distributed
     _, local = local_rows
     spec = _spec()
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,

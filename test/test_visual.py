@@ -168,7 +168,7 @@ def test_load_bag_missing_command_is_nan(tmp_path):
 
 
 def test_pandas_frames(bag):
-    pd = pytest.importorskip('pandas')
+    import pandas as pd
     run = load_bag(bag)
     frames = run.frames()
     js = frames[names.TOPIC_JOINT_STATES]
@@ -420,7 +420,6 @@ def test_scene_node_draws_the_published_states_at_its_rate(rosenv, procs, tmp_pa
 
 
 def test_scene_in_a_bag_reads_with_independent_readers(tmp_path):
-    pytest.importorskip('visualization_msgs')
     from bag_publisher import expected
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -457,7 +456,6 @@ def test_crane_graph_knows_the_scene_node():
 
 
 def test_packed_marker_array_equals_rclpy_message():
-    pytest.importorskip('visualization_msgs')
     from rclpy.serialization import deserialize_message, serialize_message
     from visualization_msgs.msg import MarkerArray
 
@@ -475,7 +473,6 @@ def test_packed_marker_array_equals_rclpy_message():
 
 
 def test_marker_array_definition_is_complete():
-    pytest.importorskip('visualization_msgs')
     from crane_ros.bag.msgdefs import message_definition
     text = message_definition(names.TOPIC_TYPES[names.TOPIC_SCENE])
     for dep in ('visualization_msgs/Marker', 'visualization_msgs/MeshFile',
