@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 import sys
 
-__all__ = ['config_dir', 'config_file', 'scenario_file']
+__all__ = ['config_dir', 'config_file', 'scenario_file', 'shipped_scenarios']
 
 _PACKAGE = 'crane_ros'
 
@@ -54,6 +54,14 @@ def config_file(name: str) -> Path:
     return path
 
 
+def shipped_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``config/scenarios`` (empty if none are found)."""
+    try:
+        return sorted(p.stem for p in (config_dir() / 'scenarios').glob('*.yaml'))
+    except FileNotFoundError:
+        return []
+
+
 def scenario_file(name: str) -> Path:
     """Resolve a scenario given as a path or as a shipped name (``paper_5_1_step[.yaml]``)."""
     p = Path(name)
@@ -63,5 +71,5 @@ def scenario_file(name: str) -> Path:
     shipped = config_dir() / 'scenarios' / stem
     if shipped.is_file():
         return shipped
-    raise FileNotFoundError(f'scenario {name!r} is neither a file nor a shipped scenario '
-                            f'(looked in {config_dir() / "scenarios"})')
+    raise FileNotFoundError(f'scenario {name!r} is neither a file nor a shipped scenario; '
+                            f"shipped: {', '.join(shipped_scenarios()) or 'none found'}")

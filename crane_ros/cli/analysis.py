@@ -172,7 +172,7 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser('replay', help='republish a bag with its timing and QoS (for '
                                              'RViz, Foxglove, your own nodes)',
                               description=_first_line(replay))
-    p.add_argument('bag')
+    p.add_argument('bag', help='bag directory (or its .mcap), or a run directory (uses its bag/)')
     p.add_argument('--rate', type=float, default=1.0, help='time scale (0: as fast as possible)')
     p.add_argument('--topics', nargs='+', help='only these topics')
     p.add_argument('--loop', action='store_true', help='repeat until Ctrl-C')
@@ -184,17 +184,23 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_guard(_cmd_replay))
 
     p = subparsers.add_parser('bag', help='bag tools: info (with a file check), reindex (repair '
-                                          'a killed recording)')
+                                          'a killed recording)',
+                              description='Bag tools: "info" prints what a bag holds and checks '
+                                          'its file, "reindex" repairs a killed recording.')
     sub = p.add_subparsers(dest='bag_command', metavar='{info,reindex}')
     q = sub.add_parser('info', help='graph duration, counts per topic, run info, file check',
                        description='Print what a bag holds: its graph-time duration (header '
                                    'stamps), message counts per topic, the run it comes from, '
                                    'and a check of the file against metadata.yaml (exit 1 '
                                    'when the file is truncated or its counts differ).')
-    q.add_argument('bag')
+    q.add_argument('bag', help='bag directory (or its .mcap), or a run directory (uses its bag/)')
     q.set_defaults(func=_guard(_cmd_info))
-    q = sub.add_parser('reindex', help='rebuild index and metadata.yaml of a killed recording')
-    q.add_argument('bag')
-    q.add_argument('--compression', choices=['none', 'lz4', 'zstd'], default='zstd')
+    q = sub.add_parser('reindex', help='rebuild index and metadata.yaml of a killed recording',
+                       description='Repair a recording that was killed before it closed its '
+                                   'file: keep every complete message, rewrite the file with '
+                                   'its index and write metadata.yaml.')
+    q.add_argument('bag', help='bag directory (or its .mcap) of the killed recording')
+    q.add_argument('--compression', choices=['none', 'lz4', 'zstd'], default='zstd',
+                   help='chunk compression of the rewritten file (default: zstd)')
     q.set_defaults(func=_guard(_cmd_reindex))
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

@@ -85,7 +85,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                     'and write the plots next to the bag.')
     p.add_argument('scenario', nargs='?', default=DEFAULT_SCENARIO,
                    help=f'scenario file or shipped name (default: {DEFAULT_SCENARIO}); '
-                        'shipped: ' + ', '.join(_shipped()))
+                        'shipped: ' + ', '.join(paths.shipped_scenarios()))
     _graph_options(p, mode_default=None)
     p.add_argument('--duration', type=float, metavar='S', help='graph seconds to run')
     p.add_argument('--no-analysis', action='store_true', help='skip metrics and plots')
@@ -136,13 +136,6 @@ def _target_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--domain', type=int, metavar='ID', help='ROS_DOMAIN_ID of the graph')
     p.add_argument('--run', type=Path, metavar='DIR',
                    help="the graph's run directory (its run_info.yaml names the domain)")
-
-
-def _shipped() -> list[str]:
-    try:
-        return sorted(p.stem for p in (paths.config_dir() / 'scenarios').glob('*.yaml'))
-    except FileNotFoundError:
-        return []
 
 
 def _err(text: str) -> int:

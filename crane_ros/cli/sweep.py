@@ -18,12 +18,21 @@ __all__ = ['register', 'sweep_main']
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT = 0, 1, 2, 130
 
+#: ``crane-sil sweep --help``: what the command does, for its users (the module docstring is
+#: for readers of the code).
+DESCRIPTION = (
+    'Run a parameter sweep or Monte Carlo study of a scenario. The spec (YAML, examples in '
+    'config/sweeps/) is expanded into cases and checked before anything runs: a case that '
+    'would be refused stops the sweep with exit code 2, naming the key. The cases run on a '
+    'local process pool, or on an existing Dask cluster with --scheduler. Each finished case '
+    'appends a row to DIR/results.csv; a rerun with the same --out skips the finished cases. '
+    'At the end DIR/summary.md and plots are written.')
+
 
 def register(sub: Any) -> None:
     """Add the ``sweep`` sub-command to ``crane-sil``."""
     p = sub.add_parser('sweep', help='parameter sweep / Monte Carlo study of a scenario',
-                       description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=DESCRIPTION)
     p.add_argument('spec', type=Path, help='sweep spec (YAML; see config/sweeps/)')
     p.add_argument('--out', type=Path, required=True, metavar='DIR',
                    help='results directory (rerun with the same DIR to resume)')
