@@ -1,16 +1,20 @@
 #!/usr/bin/env python3
-"""Run every benchmark of issue 7 and write the Markdown report ``docs/performance.md``.
+"""Run the benchmarks and fill their tables into ``docs/performance.md``.
 
-One entry point: the component benchmarks (``bench_model``, ``bench_plant``,
-``bench_controller``, ``bench_fuzzy``, ``bench_recorder``, ``bench_analysis``) run as child
-processes and their tables are copied; the step costs the targets name are measured here in
-process; the graph benchmark (``bench_graph``) runs last. The report starts with the machine
-(cores, CPU model, kernel, Python), the date, the load average before and after and the other
-processes that were busy while it ran (the numbers are only comparable under the same load),
-then a targets table and the individual tables.
+One entry point: the step costs are measured here in process; the component benchmarks
+(``bench_model``, ``bench_plant``, ``bench_controller``, ``bench_fuzzy``, ``bench_recorder``,
+``bench_analysis``) and the graph benchmarks (``bench_graph``, and ``bench_graph --targets``
+for the target table quiet and with one core busy) run as child processes and their tables
+are copied.
+
+The page is prose with named blocks: each table goes between ``<!-- BEGIN table:NAME -->``
+and ``<!-- END table:NAME -->`` (names: ``machine``, ``targets``, ``steps``, the component
+names, ``graph``, ``graph-priority``, ``sil-targets``). Only the blocks of the benchmarks that
+ran are replaced; everything outside the markers is left as it is. Each block ends with the
+time and load of its measurement (the numbers are only comparable under the same load).
 
     python bench/run_all.py [--quick] [--out docs/performance.md | --no-write]
-                            [--only graph,model,...] [--repeat 3]
+                            [--only steps,model,...,graph,sil-targets] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -108,7 +112,7 @@ def busy_processes(seconds: float = 2.0, threshold: float = 5.0) -> list[tuple[s
 
 
 def step_costs(n: int = 3000) -> dict[str, np.ndarray]:
-    """The step costs the issue's targets name, per call [us]."""
+    """The step costs the targets table names, per call [us]."""
     from crane_ros import model
     from crane_ros.bhsmc import TUNED_GAINS
     from crane_ros.controller import Controller, ControllerConfig
@@ -213,7 +217,7 @@ def _targets(costs: dict[str, np.ndarray], graph: dict[str, Any] | None) -> str:
                      f'{ok(ratio >= 0.75)} |']
     rows.append('| RSS growth over 10 min (bench/soak.py, not run here) | see the soak '
                 'section | < 5 % | - |')
-    return table(['target (issue 7)', 'measured', 'target', 'met'], rows)
+    return table(['target', 'measured', 'target', 'met'], rows)
 
 
 def _parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -223,7 +227,8 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument('--out', type=Path, default=ROOT / 'docs' / 'performance.md')
     ap.add_argument('--no-write', action='store_true', help='print only')
     ap.add_argument('--only', default='',
-                    help='comma-separated subset of: steps,' + ','.join(COMPONENTS) + ',graph')
+                    help='comma-separated subset of: steps,' + ','.join(COMPONENTS)
+                         + ',graph,sil-targets')
     ap.add_argument('--repeat', type=int, default=3, help='lock-step graph repeats')
     ap.add_argument('--realtime-seconds', type=float, default=None)
     ap.add_argument('--lockstep-seconds', type=float, default=None)
@@ -240,13 +245,11 @@ def _component_sections(args: argparse.Namespace, wanted: Callable[[str], bool],
         costs.update(step_costs(2000 if args.quick else 5000))
         rows = [f'| {k} | {np.percentile(v, 50):.1f} | {np.percentile(v, 99):.1f} | '
                 f'{v.max():.0f} |' for k, v in costs.items()]
-        sections.append(('Step costs (in process)',
-                         table(['step', 'p50 [us]', 'p99 [us]', 'max [us]'], rows)))
+        sections.append(('steps', table(['step', 'p50 [us]', 'p99 [us]', 'max [us]'], rows)))
     for name, (script, full, quick) in COMPONENTS.items():
         if wanted(name):
             print(f'running {script} ...', file=sys.stderr, flush=True)
-            sections.append((f'{name} ({script})',
-                             _run_script(script, quick if args.quick else full, 900)))
+            sections.append((name, _run_script(script, quick if args.quick else full, 900)))
     return sections
 
 
@@ -266,74 +269,115 @@ def _graph_sections(args: argparse.Namespace) -> tuple[list[tuple[str, str]], An
                 '--priority', str(prio)], 1800)
             if js.is_file() and prio == 0:
                 graph = json.loads(js.read_text())
-        title = ('Node graph (bench_graph.py), normal scheduling' if not prio else
-                 f'Node graph (bench_graph.py --priority {prio}: SCHED_FIFO)')
-        sections.append((title, text))
+        sections.append(('graph-priority' if prio else 'graph', text))
     return sections, graph
 
 
-def _header(args: argparse.Namespace, facts: dict[str, Any], started: _dt.datetime,
-            seconds: float, others: list[str]) -> list[str]:
+def _sil_targets(args: argparse.Namespace) -> str:
+    """``bench_graph.py --targets``: the target table quiet and with one core busy."""
+    print('running bench_graph.py --targets ...', file=sys.stderr, flush=True)
+    rt_s, ls_s = ('8', '5') if args.quick else ('15', '8')
+    return _run_script('bench_graph.py', ['--targets', '--realtime-seconds', rt_s,
+                                          '--lockstep-seconds', ls_s], 1800)
+
+
+BEGIN, END = '<!-- BEGIN table:{} -->', '<!-- END table:{} -->'
+
+
+def fill_blocks(page: str, blocks: dict[str, str]) -> str:
+    """``page`` with the text between each named block's markers replaced by ``blocks[name]``.
+
+    Raises
+    ------
+    ValueError
+        If a block's markers are missing, repeated or out of order (nothing is written then).
+    """
+    for name, text in blocks.items():
+        begin, end = BEGIN.format(name), END.format(name)
+        if page.count(begin) != 1 or page.count(end) != 1:
+            raise ValueError(f'table:{name}: the page needs exactly one {begin!r} and one '
+                             f'{end!r}')
+        i, j = page.index(begin) + len(begin), page.index(end)
+        if j < i:
+            raise ValueError(f'table:{name}: {end!r} comes before {begin!r}')
+        page = page[:i] + '\n' + text.strip('\n') + '\n' + page[j:]
+    return page
+
+
+def _machine(args: argparse.Namespace, facts: dict[str, Any], started: _dt.datetime,
+             seconds: float, others: list[str], names: list[str]) -> str:
     la, lb = facts['load'], os.getloadavg()
     lines = [
-        '# crane_ros performance (issue 7)', '',
-        f'Generated by `python bench/run_all.py{" --quick" if args.quick else ""}` on '
-        f'{started:%Y-%m-%d %H:%M} UTC in {seconds:.0f} s.', '',
+        f'Last run: `python bench/run_all.py{" --quick" if args.quick else ""}'
+        f'{" --only " + args.only if args.only else ""}` on {started:%Y-%m-%d %H:%M} UTC in '
+        f'{seconds:.0f} s, for the tables {", ".join(names)}.', '',
         f"Machine: {facts['nproc']} cores, {facts['cpu']}, {facts['memory']} RAM, Linux "
         f"{facts['kernel']}, Python {facts['python']}, rclpy (Jazzy wheels) with "
-        'rmw_fastrtps_cpp.', '',
-        f'Load average (1 min) before {la[0]:.2f}, after {lb[0]:.2f}.',
+        'rmw_fastrtps_cpp. Load average (1 min) before {:.2f}, after {:.2f}.'.format(la[0], lb[0]),
     ]
     if others:
         lines += ['', '**Other processes were running** (> 5 % of a core before or after the '
                   'benchmarks: ' + ', '.join(f'`{n}`' for n in others) + '); the numbers '
-                  'below include their interference and are only comparable with runs under '
-                  'the same load.']
+                  'include their interference.']
     else:
         lines += ['', 'No other busy processes were seen before or after the benchmarks.']
-    return lines
+    return '\n'.join(lines)
 
 
-def _write(report: str, out: Path) -> None:
-    """Write the report, keeping what follows the notes marker of the old file."""
-    keep = ''
-    if out.is_file():
-        old = out.read_text(encoding='utf-8')
-        marker = '\n<!-- notes: kept by run_all.py -->'
-        if marker in old:
-            keep = old[old.index(marker):]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(report + keep, encoding='utf-8')
-    print(f'written to {out}', file=sys.stderr)
+def _stamped(text: str) -> str:
+    """A block's table with the time and load of its measurement."""
+    return (f'{text.rstrip()}\n\n*(measured {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M}'
+            f' UTC, load average {os.getloadavg()[0]:.1f})*')
+
+
+def _write(blocks: dict[str, str], out: Path) -> None:
+    """Fill the blocks into the page ``out``; the prose around them is kept."""
+    page = fill_blocks(out.read_text(encoding='utf-8'), blocks)
+    out.write_text(page, encoding='utf-8')
+    print(f'written to {out}: ' + ', '.join(f'table:{n}' for n in blocks), file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the benchmarks, print the report, write it (unless ``--no-write``)."""
+    """Run the benchmarks, print their tables, fill them into the page (unless
+    ``--no-write``); exit 2 when the page lacks a block's markers."""
     args = _parse_args(argv)
     only = {s.strip() for s in args.only.split(',') if s.strip()}
 
     def wanted(name: str) -> bool:
         return not only or name in only
 
+    if not args.no_write:   # refuse before measuring for minutes
+        try:
+            fill_blocks(args.out.read_text(encoding='utf-8'), {})
+        except OSError as exc:
+            print(f'run_all: error: {exc}', file=sys.stderr)
+            return 2
     facts = machine_facts()
     started = _dt.datetime.now(_dt.timezone.utc)
     busy_before = busy_processes()
     t0 = time.monotonic()
     costs: dict[str, np.ndarray] = {}
-    sections = _component_sections(args, wanted, costs)
+    blocks = {name: _stamped(text)
+              for name, text in _component_sections(args, wanted, costs)}
     graph = None
     if wanted('graph'):
         more, graph = _graph_sections(args)
-        sections += more
+        blocks.update((name, _stamped(text)) for name, text in more)
+    if wanted('sil-targets'):
+        blocks['sil-targets'] = _stamped(_sil_targets(args))
+    if costs and graph:
+        blocks['targets'] = _stamped(_targets(costs, graph))
     others = sorted({n for n, _ in busy_before + busy_processes()})
-    lines = _header(args, facts, started, time.monotonic() - t0, others)
-    lines += ['', '## Targets (normal scheduling)', '', _targets(costs, graph)]
-    for title, text in sections:
-        lines += ['', f'## {title}', '', text]
-    report = '\n'.join(lines) + '\n'
-    print(report)
+    blocks = {'machine': _machine(args, facts, started, time.monotonic() - t0, others,
+                                  sorted(blocks)), **blocks}
+    for name, text in blocks.items():
+        print(f'\n{BEGIN.format(name)}\n{text}\n{END.format(name)}')
     if not args.no_write:
-        _write(report, args.out)
+        try:
+            _write(blocks, args.out)
+        except ValueError as exc:
+            print(f'run_all: error: {exc}', file=sys.stderr)
+            return 2
     return 0
 
 
