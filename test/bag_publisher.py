@@ -93,6 +93,7 @@ def expected(topic: str, k: int) -> bytes:
 
 def main() -> int:
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.node import Node
     from rclpy.qos import QoSProfile
 
@@ -104,7 +105,8 @@ def main() -> int:
     ap.add_argument('--rate', type=float, default=0.0, help='messages per topic per s (0: max)')
     ap.add_argument('--topics', nargs='*', default=list(names.ALL_TOPICS))
     ap.add_argument('--wait', type=float, default=15.0, help='max wait for subscribers [s]')
-    ap.add_argument('--linger', type=float, default=1.0)
+    ap.add_argument('--linger', type=float, default=1.0,
+                    help='wait up to S seconds for the subscribers to acknowledge everything')
     ap.add_argument('--dump', default='', help='pickle {topic: [bytes published]} here')
     ap.add_argument('--depth', type=int, default=10, help='history depth of volatile topics')
     args = ap.parse_args()
@@ -141,7 +143,8 @@ def main() -> int:
         with open(args.dump, 'wb') as f:
             pickle.dump(sent, f)
     print('DONE', flush=True)
-    time.sleep(args.linger)
+    for _, p in pubs:
+        p.wait_for_all_acked(Duration(nanoseconds=int(args.linger * 1e9)))
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

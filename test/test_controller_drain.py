@@ -263,6 +263,7 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
 _EVENTS_SCRIPT = r"""
 import json, os, time
 import rclpy
+from rclpy.duration import Duration
 from rclpy.experimental.events_executor import EventsExecutor
 from sensor_msgs.msg import JointState
 from crane_ros.cdr import joint_state, stamp_from_cdr
@@ -289,7 +290,7 @@ while pub.get_subscription_count() < 1 and time.monotonic() < end:
     ex.spin_once(timeout_sec=0.05)
 for k in range(6):                      # six queued messages: six events
     pub.publish(joint_state(k, ['a'], [0.0]))
-time.sleep(0.5)                         # all delivered before the executor runs
+assert pub.wait_for_all_acked(Duration(seconds=10))  # all delivered before the executor runs
 end = time.monotonic() + 5
 while len(seen) < 6 and time.monotonic() < end:
     ex.spin_once(timeout_sec=0.05)

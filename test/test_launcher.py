@@ -18,6 +18,7 @@ import sys
 import time
 
 import pytest
+from rosgraph import wait_for
 import yaml
 
 from crane_ros import paths
@@ -699,6 +700,15 @@ def _all_dead(pids: list[int], timeout: float) -> float:
     return timeout
 
 
+def _stopped(pid: int) -> bool:
+    """Whether ``pid`` is stopped by a signal (state T in /proc/<pid>/stat)."""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return False
+    return stat.rsplit(')', 1)[1].split()[0] == 'T'
+
+
 def _children(pid: int) -> list[int]:
     out = subprocess.run(['ps', '-o', 'pid=', '--ppid', str(pid)], capture_output=True,
                          text=True).stdout
@@ -889,7 +899,7 @@ def test_freeze_stops_producers_before_the_recorder_is_stopped(tmp_path):
     t0 = time.monotonic()
     stopper = threading.Thread(target=lambda: result.update(exits=pm.stop(5.0, freeze=0.8)))
     stopper.start()
-    time.sleep(0.2)
+    assert wait_for(lambda: _stopped(prod.pid), 5.0), 'the producer was not frozen'
     n1 = (tmp_path / 'n').read_text()
     time.sleep(0.3)
     n2 = (tmp_path / 'n').read_text()

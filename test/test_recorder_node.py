@@ -27,6 +27,18 @@ def publisher_cmd(*args: str) -> list[str]:
     return [sys.executable, str(HERE / 'bag_publisher.py'), *args]
 
 
+def _flushed_messages(bag: Path) -> int:
+    """Messages in the flushed chunks of the recording being written in ``bag``."""
+    from crane_ros.bag.scan import McapScan
+    files = list(bag.glob('*.mcap'))
+    if not files:
+        return 0
+    try:
+        return sum(1 for _ in McapScan(files[0], tolerant=True).messages())
+    except Exception:   # not even the header written yet
+        return 0
+
+
 def _wait_output(proc, text: str, timeout: float) -> bool:
     return wait_for(lambda: text in proc.output() or proc.popen.poll() is not None, timeout) \
         and text in proc.output()
@@ -161,7 +173,10 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
                                     '--dump', str(dump), '--linger', '0'),
                       rosenv, 'publisher')
     assert _wait_output(pub, 'START', 30), pub.output()
-    time.sleep(2.0)
+    # kill mid-publication, once flushed chunks hold a second of both topics
+    assert wait_for(lambda: _flushed_messages(bag) >= 2000 or pub.popen.poll() is not None,
+                    60), pub.output()
+    assert pub.popen.poll() is None, 'the publisher finished before the kill'
     kill_ns = time.time_ns()
     rec.signal(signal.SIGKILL)
     rec.wait(10)
@@ -215,6 +230,7 @@ _MATCH_PROBE = r"""
 import json, os, sys, time
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
+from rclpy.duration import Duration
 from crane_ros.cdr import vector3_stamped
 
 rclpy.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
@@ -241,7 +257,7 @@ out['after_s'] = time.monotonic() - t0
 if publish:
     # at once: the recorder matched this publisher before it subscribed to the states
     pub.publish(vector3_stamped(123_000_000, (1.0, 2.0, 3.0)))
-    time.sleep(1.0)
+    out['acked'] = pub.wait_for_all_acked(Duration(seconds=30))  # the recorder has it
 print(json.dumps(out), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
@@ -272,6 +288,7 @@ def test_the_state_subscription_waits_for_the_expected_publishers(procs, rosenv,
     assert rec.wait(30) == 0, rec.output()
     if publish:
         assert not out['states_early'], ('the state subscription did not wait', rec.output())
+        assert out['acked'], ('the recorder did not acknowledge lambda1', rec.output())
         assert 'expected publishers of the other topics matched' in rec.output()
         got = _by_topic_mcap(next(bag.glob('*.mcap'))).get('/crane/lambda1', [])
         assert [m[3] for m in got] == [123_000_000], got
