@@ -239,17 +239,19 @@ def _parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def _component_sections(args: argparse.Namespace, wanted: Callable[[str], bool],
                         costs: dict[str, np.ndarray]) -> list[tuple[str, str]]:
-    """Step costs (into ``costs``) and the component benchmarks' tables."""
+    """Step costs (into ``costs``) and the component benchmarks' tables, each stamped."""
     sections: list[tuple[str, str]] = []
     if wanted('steps'):
         costs.update(step_costs(2000 if args.quick else 5000))
         rows = [f'| {k} | {np.percentile(v, 50):.1f} | {np.percentile(v, 99):.1f} | '
                 f'{v.max():.0f} |' for k, v in costs.items()]
-        sections.append(('steps', table(['step', 'p50 [us]', 'p99 [us]', 'max [us]'], rows)))
+        sections.append(('steps', _stamped(table(['step', 'p50 [us]', 'p99 [us]', 'max [us]'],
+                                                 rows))))
     for name, (script, full, quick) in COMPONENTS.items():
         if wanted(name):
             print(f'running {script} ...', file=sys.stderr, flush=True)
-            sections.append((name, _run_script(script, quick if args.quick else full, 900)))
+            text = _run_script(script, quick if args.quick else full, 900)
+            sections.append((name, _stamped(text)))
     return sections
 
 
@@ -269,7 +271,7 @@ def _graph_sections(args: argparse.Namespace) -> tuple[list[tuple[str, str]], An
                 '--priority', str(prio)], 1800)
             if js.is_file() and prio == 0:
                 graph = json.loads(js.read_text())
-        sections.append(('graph-priority' if prio else 'graph', text))
+        sections.append(('graph-priority' if prio else 'graph', _stamped(text)))
     return sections, graph
 
 
@@ -346,10 +348,14 @@ def main(argv: list[str] | None = None) -> int:
     def wanted(name: str) -> bool:
         return not only or name in only
 
-    if not args.no_write:   # refuse before measuring for minutes
+    if not args.no_write:   # refuse a page without the blocks before measuring for minutes
+        names = ['machine'] + [n for n in ['steps', *COMPONENTS, 'graph', 'sil-targets']
+                               if wanted(n)]
+        names += ['graph-priority'] if args.priority and wanted('graph') else []
+        names += ['targets'] if wanted('steps') and wanted('graph') else []
         try:
-            fill_blocks(args.out.read_text(encoding='utf-8'), {})
-        except OSError as exc:
+            fill_blocks(args.out.read_text(encoding='utf-8'), dict.fromkeys(names, ''))
+        except (OSError, ValueError) as exc:
             print(f'run_all: error: {exc}', file=sys.stderr)
             return 2
     facts = machine_facts()
@@ -357,12 +363,11 @@ def main(argv: list[str] | None = None) -> int:
     busy_before = busy_processes()
     t0 = time.monotonic()
     costs: dict[str, np.ndarray] = {}
-    blocks = {name: _stamped(text)
-              for name, text in _component_sections(args, wanted, costs)}
+    blocks = dict(_component_sections(args, wanted, costs))
     graph = None
     if wanted('graph'):
         more, graph = _graph_sections(args)
-        blocks.update((name, _stamped(text)) for name, text in more)
+        blocks.update(more)
     if wanted('sil-targets'):
         blocks['sil-targets'] = _stamped(_sil_targets(args))
     if costs and graph:
