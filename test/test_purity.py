@@ -1,7 +1,7 @@
 """Pure core, thin nodes: only the node layer (and the launcher's monitor node) loads rclpy.
 
 The one place this rule is tested: every module of the package outside the node layer is
-imported on its own, in a fresh child of one interpreter, and must leave ``rclpy`` unloaded.
+imported after only modules already found pure, and must leave ``rclpy`` unloaded.
 """
 
 from __future__ import annotations
@@ -20,30 +20,20 @@ ROS_LAYER = ('crane_ros.nodes', 'crane_ros.launcher.monitor')
 #: Modules inside the node layer that are pure all the same (the in-process message bus).
 PURE_IN_ROS_LAYER = ('crane_ros.nodes.local',)
 
-#: Run in one interpreter: third-party modules the core uses are loaded once, then each module
-#: is imported in a forked child of its own, so a module is judged by its own imports only.
+#: Imports the modules one after the other in one interpreter and says, for each, whether
+#: importing it brought rclpy in; it stops at the first that does (the ones after it cannot be
+#: judged in this interpreter any more).
 _CHECK = """
-import importlib, json, os, sys
-import numpy, yaml, mcap.reader, mcap.writer  # shared by most modules; none loads rclpy
-assert "rclpy" not in sys.modules, "a third-party module loaded rclpy"
-verdicts = {}
+import importlib, json, sys
 for name in json.loads(sys.argv[1]):
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        os.close(r)
-        try:
-            importlib.import_module(name)
-            msg = "loads rclpy" if "rclpy" in sys.modules else "pure"
-        except BaseException as exc:
-            msg = f"import failed: {exc!r}"
-        os.write(w, msg.encode())
-        os._exit(0)
-    os.close(w)
-    with os.fdopen(r) as f:
-        verdicts[name] = f.read()
-    os.waitpid(pid, 0)
-print(json.dumps(verdicts))
+    try:
+        importlib.import_module(name)
+        verdict = "loads rclpy" if "rclpy" in sys.modules else "pure"
+    except BaseException as exc:
+        verdict = f"import failed: {exc!r}"
+    print(json.dumps([name, verdict]), flush=True)
+    if verdict == "loads rclpy":
+        break
 """
 
 
@@ -61,10 +51,17 @@ PURE = _pure_modules()
 
 @pytest.fixture(scope='module')
 def verdicts() -> dict[str, str]:
-    out = subprocess.run([sys.executable, '-c', _CHECK, json.dumps(PURE)],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    return json.loads(out.stdout)
+    """Each module's verdict; a module is judged with only the pure modules before it loaded
+    (a fresh interpreter goes on after one that loads rclpy)."""
+    out: dict[str, str] = {}
+    while len(out) < len(PURE):
+        rest = [m for m in PURE if m not in out]
+        run = subprocess.run([sys.executable, '-c', _CHECK, json.dumps(rest)],
+                             capture_output=True, text=True, timeout=300)
+        lines = [json.loads(line) for line in run.stdout.splitlines() if line.startswith('[')]
+        assert lines, f'the check judged nothing: {run.stderr[-2000:]}'
+        out.update(lines)
+    return out
 
 
 def test_the_walk_finds_the_core():
