@@ -15,6 +15,8 @@ import pytest
 from crane_ros.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
+pytestmark = pytest.mark.slow
+
 TARGET = (10.0, 10.0, 15.0)
 NOMINAL = {'settle': 8.0, 'max_swing': 6.0, 'overshoot': 1.0, 'residual_swing': 0.1,
            'max_delta': 0.02, 'psi_overshoot': 6.0}

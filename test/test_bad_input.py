@@ -255,7 +255,8 @@ KNOWN_BUGS: dict[str, str] = {}
 
 
 def _marks(key: str) -> list:
-    marks = [pytest.mark.integration] if key in _NODE_CASES else []
+    # the node cases start a real executable each: integration, and slow
+    marks = [pytest.mark.integration, pytest.mark.slow] if key in _NODE_CASES else []
     if key in KNOWN_BUGS:
         marks.append(pytest.mark.xfail(strict=True, reason=KNOWN_BUGS[key]))
     return marks

@@ -52,6 +52,7 @@ def _bag_bytes(tmp_path, name, messages, *, packed, compression='none', auto_flu
     return w.path.read_bytes()
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(messages=st.lists(_MESSAGE, min_size=0, max_size=60), auto_flush=st.booleans(),
        compression=st.sampled_from(['none', 'zstd', 'lz4']))

@@ -34,6 +34,7 @@ def test_analyze_bag_contract_signature():
     assert sig.parameters['csv_dir'].default is None
 
 
+@pytest.mark.slow
 def test_analyze_bag_table_plots_csv(bags, tmp_path):
     table, plots = analyze_bag(bags[0], tmp_path / 'plots', tmp_path / 'csv')
     assert table.startswith('## nominal')
@@ -61,6 +62,7 @@ def test_a_run_directorys_bag_is_labelled_by_the_run(tmp_path):
         assert table.startswith(f'## {run.name}\n'), (path, table[:80])
 
 
+@pytest.mark.slow
 def test_compare_with_deviation(bags, tmp_path):
     text, plots = compare_bags(list(bags), tmp_path)
     assert '| metric | unit | nominal | disturbed |' in text
@@ -72,6 +74,7 @@ def test_compare_with_deviation(bags, tmp_path):
         compare_bags(list(bags), labels=['one'])
 
 
+@pytest.mark.slow
 def test_console_entry_points(bags, capsys, tmp_path):
     assert main(['analyze', str(bags[0])]) == 0
     assert '| duration | s | 1.999 |' in capsys.readouterr().out
@@ -89,6 +92,7 @@ def _console_script() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, '-m', 'crane_ros.cli.main']
 
 
+@pytest.mark.slow
 def test_console_script_process(bags):
     cmd = _console_script()
     res = subprocess.run([*cmd, 'bag', 'info', str(bags[0])], capture_output=True, text=True,
@@ -99,6 +103,7 @@ def test_console_script_process(bags):
     assert res.returncode == 2 and res.stderr.startswith('crane-sil: error: --rate')
 
 
+@pytest.mark.slow
 def test_a_reader_that_goes_ends_the_command_without_a_traceback(bags):
     # `crane-sil bag info BAG | head -1`: the pipe's reader went before the output was
     # written; the command ends as a pipe writer does (141), with no traceback

@@ -25,6 +25,7 @@ qos_specs = st.builds(
     avoid_ros_namespace_conventions=st.booleans())
 
 
+@pytest.mark.slow
 @settings(deadline=None)  # YAML emission can exceed 200 ms on a loaded 2-core machine
 @given(st.lists(qos_specs, max_size=3))
 def test_qos_text_round_trip(profiles):

@@ -153,6 +153,7 @@ def _broken(tmp_path, synth, how):
     return bag
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('how,match', [
     ('truncated', 'truncated'),
     ('corrupted', 'corrupted|truncated'),
@@ -172,6 +173,7 @@ def test_broken_bags_raise_clear_errors(tmp_path, synth, how, match):
     assert len(res.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_missing_bag_cli_message(tmp_path):
     for args in (['analyze', str(tmp_path / 'nope')], ['bag', 'info', str(tmp_path / 'nope')],
                  ['bag', 'reindex', str(tmp_path / 'nope')],
@@ -194,6 +196,7 @@ def test_unknown_type_is_skipped_or_refused(tmp_path):
     assert [m.topic for m in read_raw(tmp_path / 'u')] == ['/flag', names.TOPIC_CLOCK]
 
 
+@pytest.mark.slow
 def test_bag_info(synth):
     info = bag_info(synth)
     assert info.counts[names.TOPIC_JOINT_STATES] == 500

@@ -95,6 +95,7 @@ def test_reindex_refuses_non_mcap(tmp_path, content):
     assert (bag / 'bad_0.mcap').read_bytes() == content
 
 
+@pytest.mark.slow
 def test_reindex_cli(tmp_path):
     import subprocess
     import sys

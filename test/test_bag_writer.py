@@ -34,6 +34,7 @@ def _mcap_messages(path):
     return header, summary, msgs, metas, atts
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('compression', ['none', 'lz4', 'zstd'])
 def test_synthetic_bag_with_independent_readers(tmp_path, compression):
     bag = tmp_path / 'syn'

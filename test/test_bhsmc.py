@@ -232,6 +232,7 @@ def _design_module():
     return load_script('design_gains')
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('psi', [0.0, 15.0])
 def test_closed_loop_linearisation_matches_the_zero_dynamics_analysis(psi):
     design = _design_module()
@@ -246,6 +247,7 @@ def test_closed_loop_linearisation_matches_the_zero_dynamics_analysis(psi):
     assert nonzero.real.max() < -0.2
 
 
+@pytest.mark.slow
 def test_design_script_reproduces_tuned_gains():
     assert from_dict(BhsmcGains, _design_module().design()) == TUNED_GAINS
 

@@ -11,6 +11,8 @@ import pytest
 from crane_ros.bhsmc import PAPER_GAINS
 from crane_ros.simulate import make_controller, metrics, paper_initial_state, simulate
 
+pytestmark = pytest.mark.slow
+
 TARGET = (10.0, 10.0, 15.0)
 STEP_51 = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]
 # the first two reference changes of config/scenarios/paper_5_2_trapezoid.yaml (shorter moves)

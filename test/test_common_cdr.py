@@ -42,6 +42,7 @@ def _same(a, b) -> bool:
                                     for x, y in zip(a, b))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(stamps, joint_names, arrays, arrays, arrays, frames)
 def test_encode_joint_state_deserialises_to_the_message(stamp, names_, pos, vel, eff, frame):
@@ -54,6 +55,7 @@ def test_encode_joint_state_deserialises_to_the_message(stamp, names_, pos, vel,
         assert _same(got, want or [])
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(stamps, joint_names, arrays, arrays, arrays, frames)
 def test_decode_joint_state_reads_rclpy_bytes(stamp, names_, pos, vel, eff, frame):
@@ -167,6 +169,7 @@ def test_encode_float64_multi_array(dims, data, offset):
 sizes = st.tuples(*(st.integers(0, 4) for _ in range(3)))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(stamps, joint_names, sizes, frames, st.data())
 def test_joint_state_decoder_reads_its_encoders_bytes(stamp, names_, n, frame, data):
@@ -215,6 +218,7 @@ def test_joint_state_decoder_with_any_one_byte_changed(layout):
             _fast_agrees(layout, bytes(changed))
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(stamps, st.sampled_from(_LAYOUTS),
        st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(0, 255)),

@@ -174,6 +174,7 @@ def _controller_pid(tmp_path: Path) -> int | None:
     return None
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     """SIGSTOP the controller's process (the SIL layout, bhsmc) for 1 s of a
@@ -308,6 +309,7 @@ rclpy.try_shutdown()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_the_events_executor_calls_no_callback_for_a_message_already_taken(tmp_path, rosenv):
     """What the drain relies on (rclpy's EventsExecutor takes one message per event and
@@ -404,6 +406,7 @@ def _every_nth(n: int, delay: int, elapsed: bool, seconds: float = 10.0) -> np.n
     return sim.x[:3] - np.array([10.0, 10.0, 15.0])
 
 
+@pytest.mark.slow
 def test_a_controller_answering_every_tenth_state_still_settles():
     """What the elapsed time buys a controller that skips states: answering every 10th
     state 5 ms late, it settles as if it answered every one (measured: errors under

@@ -8,7 +8,7 @@ import sys
 import pytest
 from rosgraph import GraphProbe, wait_for
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 MS = 1_000_000
 

@@ -84,6 +84,7 @@ def _run(tmp_path, rosenv, params: dict, layout: str | None = None, analysis: bo
     return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_run_with_decimated_topics_is_recorded_and_analysed(tmp_path, rosenv):
     res = _run(tmp_path, rosenv, {
@@ -125,6 +126,7 @@ def test_a_run_with_decimated_topics_is_recorded_and_analysed(tmp_path, rosenv):
     assert 'reference' in res.stdout or 'surface' in res.stdout, res.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_afbhsmc_with_a_remote_tuner_refuses_a_decimated_reference(tmp_path, rosenv):
     res = _run(tmp_path, rosenv, {'crane_controller': {'reference_decimation': 10}},

@@ -70,6 +70,7 @@ def test_random_pulses_respect_ranges(seed):
         assert cfg.random_amplitude_min[i] <= abs(p.amplitude) <= cfg.random_amplitude_max[i]
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(st.lists(st.tuples(st.sampled_from(['trolley_x', 'bridge_y', 'drum_psi']),
                           st.floats(0, 10), st.floats(0.01, 3), st.floats(-1e4, 1e4)),

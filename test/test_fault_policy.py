@@ -14,6 +14,8 @@ import yaml
 
 from crane_ros.launcher.monitor import parse_fault
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.parametrize('raw, recoverable', [
     ('crane_plant: command_timeout: no command, safe hold', True),

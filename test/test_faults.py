@@ -29,7 +29,7 @@ import yaml
 
 from crane_ros import names
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 MS = 1_000_000
 PY = sys.executable

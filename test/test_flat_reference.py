@@ -203,6 +203,7 @@ def test_start_from_a_stretched_cable_is_a_solution_and_keeps_the_cable(stretch)
 
 # swing bound of the plan: at 3 m/s per axis (4.5 s) the brake that keeps the measured jerk
 # finds no duration within the bound in its bounded search and plans 8.1 deg (known limit)
+@pytest.mark.slow
 @pytest.mark.parametrize('t_restart, bound', [(2.0, 1.05), (4.5, 1.5), (7.0, 1.05)])
 def test_restart_from_a_swinging_load_starts_on_its_swing(t_restart, bound):
     """A restart while accelerating, cruising at 3 m/s per axis, decelerating: the plan

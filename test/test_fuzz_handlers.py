@@ -31,6 +31,7 @@ import struct
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
+import pytest
 
 from crane_ros import names
 from crane_ros.bhsmc import GAIN_SETS
@@ -124,6 +125,7 @@ def test_lambda1_inside_bounds_or_rejected(values):
         assert math.isfinite(v) and v > 0 and lo <= v <= hi
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
 def test_stamp_ns_non_negative_or_rejected(sec, nsec):
@@ -159,6 +161,7 @@ def _tuner() -> FuzzyTuner:
     return _TUNER[0]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.lists(st.tuples(st.sampled_from([0, 1]), st.integers(0, 200)), max_size=200),
        st.integers(1, 8))
@@ -200,6 +203,7 @@ def encoded_commands(draw):
     return stamp, n, arrays
 
 
+@pytest.mark.slow
 @FUZZ
 @given(encoded_commands(), st.data())
 def test_command_path_round_trip_and_mutations(cmd, data):

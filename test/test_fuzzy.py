@@ -88,6 +88,7 @@ def test_output_inside_z_b(centres, e, de):
     assert centres[0] * (1 - 1e-12) <= y <= centres[2] * (1 + 1e-12)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(e=st.lists(st.floats(allow_nan=False), min_size=3, max_size=3),
        de=st.lists(st.floats(allow_nan=False), min_size=3, max_size=3))

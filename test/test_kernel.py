@@ -281,6 +281,7 @@ def two_runs(tmp_path_factory):
 TOPICS = ('/crane/joint_states', '/crane/swing_states', '/crane/effort_command')
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_local_delivery_on_and_off_give_the_same_bag(two_runs):
     on, off = (r / 'bag' for r in two_runs)
@@ -322,6 +323,7 @@ def _params(run_dir: Path):
             build(CraneParams, 'crane_controller'), build(FuzzyParams, 'crane_fuzzy_tuner'))
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_simulate_gives_the_lockstep_graphs_states_bit_for_bit(two_runs):
     from crane_ros import names

@@ -588,6 +588,7 @@ def _scenario_file(tmp_path: Path, **extra) -> Path:
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     from rclpy.serialization import deserialize_message
@@ -633,6 +634,7 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
         assert '|' in proc.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
     """Same scenario and seed, concurrently, on free domains picked by the launcher.
@@ -731,6 +733,7 @@ def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
     return proc, log
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
     proc, _log = _start_and_wait(tmp_path, freeenv, [
@@ -752,6 +755,7 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
     assert 'SIGINT' in text
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     """SIGKILL the controller (its own process here): exit 1, the message names it."""
@@ -792,6 +796,7 @@ def test_refused_node_parameters_stop_the_run_before_any_process_starts(tmp_path
         'a run directory was made for a refused scenario'
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
     """The paper's printed gains diverge on the consistent model: an explicit fault."""
@@ -807,6 +812,7 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
     assert yaml.safe_load((run_dir / 'result.yaml').read_text())['exit_code'] == 1
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
@@ -921,6 +927,7 @@ def test_shipped_scenarios_pass_the_pre_start_checks(name):
     assert set(params) >= {'crane_plant', 'crane_controller', 'crane_disturbance'}
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, freeenv):
     """``CRANE_CPU_DMA_LATENCY=0``: the launcher holds the PM QoS request for the real-time
@@ -954,6 +961,7 @@ def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, fr
         lock.stdout + lock.stderr   # lock-step: not asked
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
     """A real-time plant whose step costs more than 1 ms (100 RK4 sub-steps: 2.5 ms for the

@@ -49,6 +49,7 @@ def test_memory_stays_bounded():
     assert lc.late_commands == 0 and lc.commands == 10_000
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 3000), st.booleans()), min_size=2, max_size=150),
        st.lists(st.integers(1, 20_000), min_size=1, max_size=30))

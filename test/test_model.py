@@ -217,6 +217,7 @@ def test_appendix_a_mass_entries(q, ij):
 # Structure: M, C, G
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(valid_states())
 def test_mass_matrix_symmetric_positive_definite(x):
@@ -286,6 +287,7 @@ def test_damping_matrix():
 # Fast path vs reference path vs sympy
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(valid_states(), st.lists(st.floats(-2e4, 2e4), min_size=3, max_size=3))
 def test_fast_accelerations_match_reference(x, u):
@@ -375,6 +377,7 @@ def derivation():
     return mod, mod.derive()
 
 
+@pytest.mark.slow
 def test_generated_code_matches_fresh_sympy(derivation):
     import sympy as sp
 
@@ -410,6 +413,7 @@ def test_generated_code_matches_fresh_sympy(derivation):
                                        rtol=1e-11, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_generated_file_is_up_to_date(derivation):
     mod, d = derivation
     assert (ROOT / 'crane_ros' / '_model_generated.py').read_text() == mod.generate(d), \
@@ -437,6 +441,7 @@ def _hamiltonian(x, u, p):
     return model.energy(x, p) - float(np.dot(u, x[:3]))
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_damping():
     x = model.rest_state(psi=psi_for_length(5.0))
     x[3], x[4], x[5] = 0.1, -0.05, 0.01

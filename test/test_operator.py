@@ -161,6 +161,7 @@ def _run_dir(out: Path) -> Path:
     return dirs[0]
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosenv):
     """Recorder on, afbhsmc (both subscribe /crane/setpoint): none lost, each answered."""
@@ -242,6 +243,7 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
                for t in data[names.TOPIC_FAULT].fields['text'])
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     """result.yaml, metadata.yaml, the metrics and the recorder agree; t = 0 target in the bag."""
@@ -294,6 +296,7 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     assert 0.5 < ramp < 2.0, rm.steps['trolley_x']
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_setpoint_without_a_graph_times_out_with_exit_1(rosenv):
     res = subprocess.run(_cli('setpoint', '--trolley', '1', '--domain', rosenv['ROS_DOMAIN_ID'],

@@ -100,6 +100,7 @@ def test_realtime_publishes_contract_topics_with_joint_stamps(rosenv, procs):
     assert payload[-1].point.z > 0.1
 
 
+@pytest.mark.slow
 def test_lockstep_holding_torque_keeps_crane_at_rest(rosenv, procs):
     joints, swings, _ = _run_lockstep(rosenv, procs, 800)
     assert [_stamp_ns(m) for m in joints] == [k * 1_000_000 for k in range(801)]
@@ -109,6 +110,7 @@ def test_lockstep_holding_torque_keeps_crane_at_rest(rosenv, procs):
     assert max(abs(v) for v in last_s.position) < 1e-7
 
 
+@pytest.mark.slow
 def test_nan_and_bad_commands_change_nothing(rosenv, procs):
     joints, swings, plant = _run_lockstep(rosenv, procs, 400, nan_steps=set(range(50, 60)))
     efforts = [tuple(m.effort) for m in joints[1:]]
@@ -119,6 +121,7 @@ def test_nan_and_bad_commands_change_nothing(rosenv, procs):
     assert wait_for(lambda: 'command rejected' in plant.output(), 5.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('amplitude', [3000.0, -3000.0])
 def test_trolley_pulse_moves_trolley_in_its_direction(rosenv, procs, amplitude):
     joints, _swings, _ = _run_lockstep(

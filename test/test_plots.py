@@ -22,6 +22,7 @@ def runs(tmp_path_factory):
     return {'a': read_bag(d / 'a'), 'b': read_bag(d / 'b')}
 
 
+@pytest.mark.slow
 def test_single_run_figures(runs, tmp_path):
     paths = plot_runs({'a': runs['a']}, tmp_path / 'p')
     # run a has no disturbance messages: that figure is skipped
@@ -32,11 +33,13 @@ def test_single_run_figures(runs, tmp_path):
         assert img[..., :3].std() > 0.01  # not blank
 
 
+@pytest.mark.slow
 def test_overlay_figures(runs, tmp_path):
     paths = plot_runs(runs, tmp_path, prefix='cmp_')
     assert [p.name for p in paths] == [f'cmp_{f}.png' for f in FIGURES]
 
 
+@pytest.mark.slow
 def test_figure_subset_and_missing_topics(runs, tmp_path):
     data = runs['a']
     only_states = type(data)(data.path, {names.TOPIC_JOINT_STATES:

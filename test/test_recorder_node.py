@@ -75,6 +75,7 @@ def _by_topic_mcap(mcap: Path) -> dict[str, list[tuple[bytes, object, int, int]]
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('compression,sim_time', [('zstd', False), ('none', True)])
 def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
     bag = tmp_path / 'bag'
@@ -156,6 +157,7 @@ def test_bad_parameter_is_refused(procs, rosenv, tmp_path):
     assert not (tmp_path / 'b').exists()
 
 
+@pytest.mark.slow
 def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     import time
 
@@ -197,6 +199,7 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     assert len(read_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
 
 
+@pytest.mark.slow
 def test_stalled_recorder_loses_nothing_with_deep_publisher_history(procs, rosenv, tmp_path):
     """A 0.3 s stall (SIGSTOP) of the recorder at 1 kHz: nothing lost when the publishers keep
     ``QOS_PUBLISH_DEEP`` (depth 1000); with the contract's depth 10 samples are lost."""
@@ -264,6 +267,7 @@ rclpy.try_shutdown()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('publish', [True, False])
 def test_the_state_subscription_waits_for_the_expected_publishers(procs, rosenv, tmp_path,
                                                                   publish):

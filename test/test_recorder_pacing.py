@@ -80,6 +80,7 @@ def test_reports_going_backwards_are_ignored():
     assert pacer.may_step(750 * MS, 0.0)
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.integers(min_value=1, max_value=400), min_size=1, max_size=60))
 def test_paced_plant_never_leads_the_recorder_by_more_than_the_window(recorder_lags):

@@ -13,7 +13,7 @@ from rosgraph import wait_for
 from crane_ros import names
 from crane_ros.bag.reader import bag_info, read_raw
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def test_replay_then_rerecord(procs, rosenv, tmp_path):

@@ -282,6 +282,7 @@ def test_scenario_is_frozen():
 _finite = st.floats(min_value=-1.0, max_value=30.0, allow_nan=False)   # the default x_range
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(times=st.lists(st.floats(0, 20, allow_nan=False), min_size=1, max_size=8),
        xs=st.lists(_finite, min_size=8, max_size=8),
@@ -302,6 +303,7 @@ _json = st.recursive(
     max_leaves=12)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(key=st.sampled_from(['name', 'duration', 'seed', 'mode', 'controller', 'initial_state',
                             'setpoints', 'disturbance', 'parameters', 'setpoint_lead',
@@ -419,6 +421,7 @@ def test_the_random_window_follows_the_duration():
     assert sc.with_overrides(duration=8.0).disturbance.random_window_end == 8.0
 
 
+@pytest.mark.slow
 def test_no_module_redefines_the_choices():
     """Every enum tuple lives in crane_ros.choices (argparse choices included)."""
     import ast
@@ -457,6 +460,7 @@ def test_shared_overrides_beat_the_shipped_node_sections(parameters, attr, expec
     assert getattr(getattr(sc.config, obj), name) == expected
 
 
+@pytest.mark.slow
 def test_one_module_says_which_words_mean_unset():
     """'' / 'auto' -> None is crane_ros.params.unset_to_none's rule; no module keeps a copy."""
     import ast

@@ -37,6 +37,8 @@ import time
 import pytest
 from rosgraph import ProgressReader, wait_for
 
+pytestmark = pytest.mark.slow
+
 HERE = Path(__file__).parent
 STOP = 3.0
 MAX_STANDSTILL_RT = 1.5   # s of wall time without graph time progress (real time)

@@ -136,6 +136,7 @@ def test_draws_stay_in_their_bounds(lo, width, n, seed):
     assert sp.draw(seed, 'k', 'uniform', (lo, lo + width), n) == vals
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(masses=st.lists(st.floats(1000.0, 9000.0), min_size=1, max_size=4, unique=True),
        targets=st.lists(st.floats(2.0, 25.0), min_size=1, max_size=3, unique=True))
@@ -277,6 +278,7 @@ def local_rows(tmp_path_factory):
     return out, res
 
 
+@pytest.mark.slow
 def test_local_sweep_rows(local_rows):
     out, _res = local_rows
     header, rows = runner.read_results(out / 'results.csv')
@@ -294,6 +296,7 @@ def test_local_sweep_rows(local_rows):
         assert '/' in r['worker'] and float(r['wall_s']) > 0 and r['seed'] == '1'
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings('ignore::DeprecationWarning')
 def test_dask_local_cluster_gives_the_same_figures(local_rows, tmp_path):
     import distributed
@@ -310,6 +313,7 @@ def test_dask_local_cluster_gives_the_same_figures(local_rows, tmp_path):
     assert {r['worker'] for r in res.rows} <= addresses
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption(local_rows, tmp_path):
     _, full = local_rows
     spec = _spec()
@@ -337,6 +341,7 @@ def test_resume_after_an_interruption(local_rows, tmp_path):
     assert third.ran == 0 and third.skipped == 4
 
 
+@pytest.mark.slow
 def test_results_of_another_sweep_are_not_mixed(local_rows):
     out, _ = local_rows
     spec = _spec(vary={'controller.type': ['bhsmc']})
@@ -344,6 +349,7 @@ def test_results_of_another_sweep_are_not_mixed(local_rows):
         runner.run_cases(sp.expand(spec), spec.varied, out, stream=io.StringIO())
 
 
+@pytest.mark.slow
 def test_report_tables_and_plots(local_rows, tmp_path):
     _, res = local_rows
     paths = report.write_report(res.rows, tmp_path, ['controller.type',
@@ -358,6 +364,7 @@ def test_report_tables_and_plots(local_rows, tmp_path):
             assert p.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 
 
+@pytest.mark.slow
 def test_heatmap_for_two_numeric_grid_keys(tmp_path):
     rows = [{'controller.type': c, 'a': str(a), 'b': str(b), 'status': 'ok',
              'swing_max_deg': str(a * b), 'settling_x_s': '1.0', 'overshoot_x_pct': '1.0'}
@@ -388,6 +395,7 @@ def _cli(*args, **kw):
                           capture_output=True, text=True, timeout=300, **kw)
 
 
+@pytest.mark.slow
 def test_cli_refuses_a_bad_spec_with_exit_2_naming_the_key(tmp_path):
     spec = tmp_path / 's.yaml'
     spec.write_text(yaml.safe_dump({'base': 'paper_5_1_step',
@@ -398,6 +406,7 @@ def test_cli_refuses_a_bad_spec_with_exit_2_naming_the_key(tmp_path):
     assert not (tmp_path / 'o' / 'results.csv').exists()
 
 
+@pytest.mark.slow
 def test_cli_dry_run_and_shipped_robustness_spec(tmp_path):
     proc = _cli(str(Path(scenario_file('paper_5_1_step')).parent.parent / 'sweeps'
                     / 'robustness.yaml'), '--out', str(tmp_path), '--dry-run')
@@ -407,6 +416,7 @@ def test_cli_dry_run_and_shipped_robustness_spec(tmp_path):
     assert "controller.type='lqr'" in lines[-1] and 'seed=' in lines[-1]
 
 
+@pytest.mark.slow
 def test_cli_sweep_writes_results_summary_and_resumes(tmp_path):
     spec = tmp_path / 's.yaml'
     spec.write_text(yaml.safe_dump({'base': 'paper_5_1_step', 'duration': 0.5,
@@ -425,6 +435,7 @@ def test_cli_sweep_writes_results_summary_and_resumes(tmp_path):
 
 # ----------------------------------------------------------------------------- graph engine
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_graph_engine_case_matches_the_simulation(tmp_path, rosenv):
     """One lock-step graph case with recording: its bag gives the simulation's figures."""
@@ -446,6 +457,7 @@ def test_graph_engine_case_matches_the_simulation(tmp_path, rosenv):
                                                                           abs=1e-12), k
 
 
+@pytest.mark.slow
 def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
     """SIGINT to the whole process group (a terminal's Ctrl-C): exit 130, rows kept."""
     import os
@@ -482,6 +494,7 @@ def test_cli_ctrl_c_keeps_finished_rows_and_a_rerun_finishes(tmp_path):
     assert sorted(int(r['seed']) for r in rows) == list(range(1, 11))
 
 
+@pytest.mark.slow
 def test_parquet_when_pyarrow_is_present(local_rows):
     pq = pytest.importorskip('pyarrow.parquet')
     out, res = local_rows
@@ -492,6 +505,7 @@ def test_parquet_when_pyarrow_is_present(local_rows):
         (float(r['swing_max_deg']) for r in res.rows), key=str)
 
 
+@pytest.mark.slow
 @settings(max_examples=15, deadline=None)
 @given(good=st.floats(2000.0, 9000.0), bad=st.one_of(st.floats(-1e4, 0.0),
                                                      st.sampled_from(['heavy', True])),

@@ -58,6 +58,7 @@ def test_scurve_minimum_time_known_case():
     assert prof.duration == pytest.approx(2.0 * (vp / 1.0 + 0.5))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(v0=st.floats(-3.0, 3.0), a0=st.floats(-1.0, 1.0), target=st.floats(-20.0, 20.0))
 def test_scurve_from_motion_is_continuous_and_within_limits(v0, a0, target):

@@ -143,6 +143,7 @@ _cranes = st.builds(_crane, m_c=st.floats(100.0, 2e4), rho=st.floats(1e4, 1e7),
                     stretch=st.none() | st.floats(0.0, 0.5))
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(crane=_cranes, margin=st.just(0.0) | st.floats(0.0, 1.0),
        psi=st.floats(-500.0, 500.0) | st.floats(-1e6, 1e6))
@@ -257,6 +258,7 @@ def test_a_state_half_of_another_layout_takes_the_general_path():
         decode_state_half(joint[:20], _SWING, _FAST_SWING)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(st.lists(any_value, min_size=3, max_size=3), st.integers(0, 10**12))
 def test_a_command_reads_the_same_on_both_paths(effort, stamp):

@@ -167,6 +167,7 @@ def test_load_bag_missing_command_is_nan(tmp_path):
     assert np.isnan(run.u[[3, 7]]).all() and np.isfinite(run.u[[0, 4, 8]]).all()
 
 
+@pytest.mark.slow
 def test_pandas_frames(bag):
     import pandas as pd
     run = load_bag(bag)
@@ -217,6 +218,7 @@ def test_disturbance_windows(bag):
     assert t_on == pytest.approx(0.5) and t_off == pytest.approx(0.999)
 
 
+@pytest.mark.slow
 def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
     out = tmp_path / 'fig.png'
     r = subprocess.run([sys.executable, str(REPO / 'scripts' / 'fig_5_1_from_bag.py'),
@@ -233,6 +235,7 @@ def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
 
 # ----------------------------------------------------------------------------- plots
 
+@pytest.mark.slow
 def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_path):
     from crane_ros.bag.reader import read_bag
     from crane_ros.plots import FIGURES, plot_runs
@@ -261,6 +264,7 @@ def test_plot_titles_and_legends(bag):
 
 # ----------------------------------------------------------------------------- animate
 
+@pytest.mark.slow
 def test_animate_gif(bag, tmp_path):
     from PIL import Image
 
@@ -295,6 +299,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_animate_cli(bag, tmp_path):
     out = tmp_path / 'cli.gif'
     r = _cli('animate', str(bag), '--out', str(out), '--speed', '1', '--fps', '4')
@@ -302,6 +307,7 @@ def test_animate_cli(bag, tmp_path):
     assert out.is_file() and 'animation:' in r.stdout and '5 frames' in r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('case', ['missing', 'plain file', 'no states', 'speed 0',
                                   'speed nan', 'speed text', 'bad suffix'])
 def test_animate_cli_bad_input_exit_2(case, bag, tmp_path):
