@@ -252,6 +252,7 @@ def test_design_script_reproduces_tuned_gains():
     assert from_dict(BhsmcGains, _design_module().design()) == TUNED_GAINS
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('psi', [0.0, 15.0])
 def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
     """The robust design (issue 13): no slow -0.29 1/s pole, and the short cable stays

@@ -67,6 +67,7 @@ def joint_msgs(draw, expected=ACT):
 
 # ----------------------------------------------------------------------------- validation
 
+@pytest.mark.slow
 @FUZZ
 @given(joint_msgs(), st.sampled_from(['effort', 'position', 'velocity']),
        st.one_of(st.none(), st.floats(0.0, 1e6)))
@@ -85,6 +86,7 @@ def test_joint_vector_returns_finite_in_order_or_rejects(msg, field, limit):
     assert out.tolist() == [float(values[n.index(j)]) for j in ACT]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(joint_msgs(SWING))
 def test_controller_state_halves_finite_or_rejected(msg):
@@ -96,6 +98,7 @@ def test_controller_state_halves_finite_or_rejected(msg):
     assert np.all(np.isfinite(out)) and out.shape == (3,)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.lists(a_name, max_size=4), st.lists(any_float, max_size=4))
 @example(['drum_psi'], [1e308])

@@ -79,6 +79,7 @@ def test_tuner_rules_in_physical_units(i, j, consequent):
         assert abs(out[axis] - p.output_centres[k] * gain) < 0.15 * spread * gain
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('centres', OUTPUT_SETS)
 @settings(max_examples=300, deadline=None)
 @given(e=finite, de=finite)

@@ -192,6 +192,7 @@ def test_node_joins_by_stamp_and_publishes_lambda1(rosenv, procs, tmp_path):
     assert 'state ignored' in log and 'reference ignored' in log
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_node_refuses_bad_parameters(rosenv, procs, tmp_path):
     proc = procs.start(_tuner_cmd(tmp_path, 'output_centres:=[0.0,1.0,2.0]'), rosenv, 'bad')

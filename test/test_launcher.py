@@ -122,6 +122,7 @@ def test_duplicate_names_are_refused(tmp_path):
             pm.start(_spec('a', 'pass'))
 
 
+@pytest.mark.slow
 def test_children_run_in_their_own_process_group(tmp_path):
     with ProcessManager(os.environ, tmp_path) as pm:
         child = pm.start(_spec('a', SLEEPER))
@@ -144,6 +145,7 @@ def test_stop_is_ordered_and_graceful(tmp_path):
     assert not _alive(graph_proc.pid) and not _alive(rec.pid)
 
 
+@pytest.mark.slow
 def test_stop_kills_a_stubborn_child_within_the_budget(tmp_path):
     pm = ProcessManager(os.environ, tmp_path)
     stubborn = pm.start(ProcessSpec('stubborn', (PY, '-c', STUBBORN), stop_order=0))
@@ -157,6 +159,7 @@ def test_stop_kills_a_stubborn_child_within_the_budget(tmp_path):
     assert not _alive(stubborn.pid) and not _alive(last.pid)
 
 
+@pytest.mark.slow
 def test_no_orphans_grandchildren_die_with_the_group(tmp_path):
     pm = ProcessManager(os.environ, tmp_path)
     child = pm.start(_spec('forker', FORKER))

@@ -227,6 +227,7 @@ def test_mass_matrix_symmetric_positive_definite(x):
     np.linalg.cholesky(m)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(valid_states())
 def test_mdot_minus_2c_is_skew(x):
