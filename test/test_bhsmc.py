@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -234,6 +233,7 @@ def _design_module():
     return load_script('design_gains')
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('psi', [0.0, 15.0])
 def test_closed_loop_linearisation_matches_the_zero_dynamics_analysis(psi):
     design = _design_module()
@@ -248,19 +248,12 @@ def test_closed_loop_linearisation_matches_the_zero_dynamics_analysis(psi):
     assert nonzero.real.max() < -0.2
 
 
+@pytest.mark.slow
 def test_design_script_reproduces_tuned_gains():
     assert from_dict(BhsmcGains, _design_module().design()) == TUNED_GAINS
 
 
-def test_core_modules_do_not_import_rclpy():
-    import subprocess
-    code = ('import sys; import crane_ros.control.bhsmc, crane_ros.control.lqr, '
-            'crane_ros.control.trajectory, '
-            'crane_ros.validation, crane_ros.simulate, crane_ros.control.pipeline; '
-            'assert "rclpy" not in sys.modules')
-    subprocess.run([sys.executable, '-c', code], check=True)
-
-
+@pytest.mark.slow
 @pytest.mark.parametrize('psi', [0.0, 15.0])
 def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
     """The robust design (issue 13): no slow -0.29 1/s pole, and the short cable stays

@@ -175,6 +175,7 @@ def _controller_pid(tmp_path: Path) -> int | None:
     return None
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     """SIGSTOP the controller's process (the SIL layout, bhsmc) for 1 s of a
@@ -264,6 +265,7 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
 _EVENTS_SCRIPT = r"""
 import json, os, time
 import rclpy
+from rclpy.duration import Duration
 from rclpy.experimental.events_executor import EventsExecutor
 from sensor_msgs.msg import JointState
 from crane_ros.cdr import joint_state, stamp_from_cdr
@@ -290,7 +292,7 @@ while pub.get_subscription_count() < 1 and time.monotonic() < end:
     ex.spin_once(timeout_sec=0.05)
 for k in range(6):                      # six queued messages: six events
     pub.publish(joint_state(k, ['a'], [0.0]))
-time.sleep(0.5)                         # all delivered before the executor runs
+assert pub.wait_for_all_acked(Duration(seconds=10))  # all delivered before the executor runs
 end = time.monotonic() + 5
 while len(seen) < 6 and time.monotonic() < end:
     ex.spin_once(timeout_sec=0.05)
@@ -308,6 +310,7 @@ rclpy.try_shutdown()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_the_events_executor_calls_no_callback_for_a_message_already_taken(tmp_path, rosenv):
     """What the drain relies on (rclpy's EventsExecutor takes one message per event and
@@ -407,6 +410,7 @@ def _every_nth(n: int, delay: int, elapsed: bool, seconds: float = 10.0) -> np.n
     return sim.x[:3] - np.array([10.0, 10.0, 15.0])
 
 
+@pytest.mark.slow
 def test_a_controller_answering_every_tenth_state_still_settles():
     """What the elapsed time buys a controller that skips states: answering every 10th
     state 5 ms late, it settles as if it answered every one (measured: errors under

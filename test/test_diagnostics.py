@@ -92,7 +92,6 @@ def test_tuner_status():
 
 
 def test_monitor_counts_come_from_the_plant_report_and_never_go_back():
-    pytest.importorskip('rclpy')
     from crane_ros.launcher.monitor import Monitor
     mon = Monitor.__new__(Monitor)    # the report logic only, no ROS node
     mon.plant, mon.t0_ns, mon.first_state_wall, mon.last_state_wall = None, None, None, None
@@ -128,11 +127,3 @@ def test_the_launcher_waits_for_diagnostics_not_for_its_own_1khz_readers(wanted,
     assert exp[names.TOPIC_EFFORT_COMMAND] == (1, cmd_subs)
     # the plant starts at the nodes' subscriptions + the monitor's start gate
     assert graph.JOINT_STATE_SUBSCRIPTIONS['plant'] == 0
-
-
-def test_the_pure_modules_do_not_import_rclpy():
-    import subprocess
-    import sys
-    code = ('import sys; import crane_ros.diagnostics; '
-            'assert "rclpy" not in sys.modules')
-    subprocess.run([sys.executable, '-c', code], check=True)

@@ -67,6 +67,7 @@ def joint_msgs(draw, expected=ACT):
 
 # ----------------------------------------------------------------------------- validation
 
+@pytest.mark.slow
 @FUZZ
 @given(joint_msgs(), st.sampled_from(['effort', 'position', 'velocity']),
        st.one_of(st.none(), st.floats(0.0, 1e6)))
@@ -85,6 +86,7 @@ def test_joint_vector_returns_finite_in_order_or_rejects(msg, field, limit):
     assert out.tolist() == [float(values[n.index(j)]) for j in ACT]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(joint_msgs(SWING))
 def test_controller_state_halves_finite_or_rejected(msg):
@@ -96,6 +98,7 @@ def test_controller_state_halves_finite_or_rejected(msg):
     assert np.all(np.isfinite(out)) and out.shape == (3,)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.lists(a_name, max_size=4), st.lists(any_float, max_size=4))
 @example(['drum_psi'], [1e308])
@@ -125,6 +128,7 @@ def test_lambda1_inside_bounds_or_rejected(values):
         assert math.isfinite(v) and v > 0 and lo <= v <= hi
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1))
 def test_stamp_ns_non_negative_or_rejected(sec, nsec):
@@ -160,6 +164,7 @@ def _tuner() -> FuzzyTuner:
     return _TUNER[0]
 
 
+@pytest.mark.slow
 @FUZZ
 @given(st.lists(st.tuples(st.sampled_from([0, 1]), st.integers(0, 200)), max_size=200),
        st.integers(1, 8))
@@ -175,7 +180,6 @@ def test_stamp_join_bounded_and_pairs_equal_stamps(events, max_pending):
 
 # ----------------------------------------------------------------------------- CDR helpers
 
-ros = pytest.importorskip  # the CDR helpers (crane_ros.cdr)
 
 
 @FUZZ
@@ -184,7 +188,7 @@ ros = pytest.importorskip  # the CDR helpers (crane_ros.cdr)
 @example(b'\x00\x01\x00\x00')
 @example(b'\x00\x01\x00\x00' + b'\xff' * 40)
 def test_decode_joint_state_of_any_bytes_is_data_or_value_error(data):
-    common = ros('crane_ros.cdr')
+    from crane_ros import cdr as common
     try:
         msg = common.decode_joint_state(data)
     except ValueError:
@@ -202,12 +206,13 @@ def encoded_commands(draw):
     return stamp, n, arrays
 
 
+@pytest.mark.slow
 @FUZZ
 @given(encoded_commands(), st.data())
 def test_command_path_round_trip_and_mutations(cmd, data):
     """encode -> decode is exact; a mutated or cut message is data or ValueError, and the
     plant's joint_vector then accepts finite efforts only."""
-    common = ros('crane_ros.cdr')
+    from crane_ros import cdr as common
     stamp, n, (pos, vel, eff) = cmd
     raw = common.encode_joint_state(stamp, n, pos, vel, eff)
     msg = common.decode_joint_state(raw)
@@ -235,7 +240,7 @@ def test_command_path_round_trip_and_mutations(cmd, data):
 @FUZZ
 @given(st.integers(-2**31, 2**31 - 1), st.integers(0, 2**32 - 1), st.binary(max_size=40))
 def test_monitor_stamp_from_cdr_reads_the_header(sec, nsec, tail):
-    monitor = ros('crane_ros.launcher.monitor')
+    from crane_ros.launcher import monitor
     for encap, fmt in ((b'\x00\x01\x00\x00', '<iI'), (b'\x00\x00\x00\x00', '>iI')):
         data = encap + struct.pack(fmt, sec, nsec) + tail
         assert monitor.stamp_from_cdr(data) == sec * 10**9 + nsec
@@ -251,7 +256,7 @@ fault_texts = st.one_of(st.text(max_size=120), st.lists(st.text(max_size=30), mi
 @example(':::')
 @example('')
 def test_parse_fault_never_raises(raw):
-    monitor = ros('crane_ros.launcher.monitor')
+    from crane_ros.launcher import monitor
     fault = monitor.parse_fault(raw, 1.5)
     assert fault.raw == raw and fault.node and isinstance(str(fault), str)
     parts = [p.strip() for p in raw.split(':', 2)]

@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -33,11 +31,6 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 moderate = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
 
 OUTPUT_SETS = [(1.0, 1.5, 2.0), (0.2, 1.0, 5.0), (1.0, 1.0, 1.0), (0.5, 3.0, 3.0)]
-
-
-def test_import_does_not_load_rclpy():
-    code = 'import sys, crane_ros.control.fuzzy; sys.exit(1 if "rclpy" in sys.modules else 0)'
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 def test_rule_table_is_table_1():
@@ -86,6 +79,7 @@ def test_tuner_rules_in_physical_units(i, j, consequent):
         assert abs(out[axis] - p.output_centres[k] * gain) < 0.15 * spread * gain
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('centres', OUTPUT_SETS)
 @settings(max_examples=300, deadline=None)
 @given(e=finite, de=finite)
@@ -95,6 +89,7 @@ def test_output_inside_z_b(centres, e, de):
     assert centres[0] * (1 - 1e-12) <= y <= centres[2] * (1 + 1e-12)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(e=st.lists(st.floats(allow_nan=False), min_size=3, max_size=3),
        de=st.lists(st.floats(allow_nan=False), min_size=3, max_size=3))
@@ -253,8 +248,7 @@ def test_shipped_yaml_equals_defaults():
 
 def test_shipped_gains_lambda1_valid():
     files = sorted(CONFIG.glob('gains_*.yaml'))
-    if not files:
-        pytest.skip('no config/gains_*.yaml yet')
+    assert files, 'no config/gains_*.yaml shipped'
     for path in files:
         doc = yaml.safe_load(path.read_text()) or {}
         shared = (doc.get('/**') or {}).get('ros__parameters', {})

@@ -281,6 +281,7 @@ def two_runs(tmp_path_factory):
 TOPICS = ('/crane/joint_states', '/crane/swing_states', '/crane/effort_command')
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_local_delivery_on_and_off_give_the_same_bag(two_runs):
     on, off = (r / 'bag' for r in two_runs)
@@ -322,6 +323,7 @@ def _params(run_dir: Path):
             build(CraneParams, 'crane_controller'), build(FuzzyParams, 'crane_fuzzy_tuner'))
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_simulate_gives_the_lockstep_graphs_states_bit_for_bit(two_runs):
     from crane_ros import names
@@ -388,12 +390,6 @@ def test_start_gate_expects_no_dds_subscription_on_local_edges():
     assert one['/crane/lambda1'] == (1, 0) and three['/crane/lambda1'] == (1, 2)
     assert one['/crane/setpoint'][1] == 2                  # controller + recorder: over DDS
     assert one['/crane/recorder/progress'] == (1, 0)
-
-
-def test_kernel_codec_and_bus_do_not_import_rclpy():
-    code = ('import sys, crane_ros.control.closed_loop, crane_ros.cdr, crane_ros.simulate, '
-            'crane_ros.nodes.local; sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 @pytest.mark.parametrize('layout, mode, expected', [

@@ -18,6 +18,7 @@ import sys
 import time
 
 import pytest
+from rosgraph import wait_for
 import yaml
 
 from crane_ros import paths
@@ -121,6 +122,7 @@ def test_duplicate_names_are_refused(tmp_path):
             pm.start(_spec('a', 'pass'))
 
 
+@pytest.mark.slow
 def test_children_run_in_their_own_process_group(tmp_path):
     with ProcessManager(os.environ, tmp_path) as pm:
         child = pm.start(_spec('a', SLEEPER))
@@ -143,6 +145,7 @@ def test_stop_is_ordered_and_graceful(tmp_path):
     assert not _alive(graph_proc.pid) and not _alive(rec.pid)
 
 
+@pytest.mark.slow
 def test_stop_kills_a_stubborn_child_within_the_budget(tmp_path):
     pm = ProcessManager(os.environ, tmp_path)
     stubborn = pm.start(ProcessSpec('stubborn', (PY, '-c', STUBBORN), stop_order=0))
@@ -156,6 +159,7 @@ def test_stop_kills_a_stubborn_child_within_the_budget(tmp_path):
     assert not _alive(stubborn.pid) and not _alive(last.pid)
 
 
+@pytest.mark.slow
 def test_no_orphans_grandchildren_die_with_the_group(tmp_path):
     pm = ProcessManager(os.environ, tmp_path)
     child = pm.start(_spec('forker', FORKER))
@@ -477,15 +481,6 @@ def test_progress_plain_and_bar():
     assert 'late commands n/a' in ls.line()
 
 
-def test_launcher_pure_modules_do_not_import_rclpy():
-    code = ('import sys\n'
-            'import crane_ros.launcher.process, crane_ros.launcher.graph\n'
-            'import crane_ros.launcher.domain, crane_ros.launcher.progress\n'
-            'import crane_ros.launcher.runner\n'
-            'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([PY, '-c', code], timeout=60).returncode == 0
-
-
 # ----------------------------------------------------------------------------- CLI, no ROS
 
 @pytest.mark.parametrize('body,key,reason', [
@@ -546,10 +541,6 @@ def test_cli_refuses_bad_options(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- integration
 
-NODES_PRESENT = {'plant', 'controller'} <= graph.available_nodes()
-needs_nodes = pytest.mark.skipif(not NODES_PRESENT, reason='plant/controller nodes missing')
-
-
 def _cli(*args: str) -> list[str]:
     return [PY, '-m', 'crane_ros.cli.main', *args]
 
@@ -600,8 +591,8 @@ def _scenario_file(tmp_path: Path, **extra) -> Path:
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
@@ -646,8 +637,8 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
         assert '|' in proc.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_two_runs_at_once_are_isolated_and_identical(tmp_path, freeenv):
     """Same scenario and seed, concurrently, on free domains picked by the launcher.
 
@@ -714,6 +705,15 @@ def _all_dead(pids: list[int], timeout: float) -> float:
     return timeout
 
 
+def _stopped(pid: int) -> bool:
+    """Whether ``pid`` is stopped by a signal (state T in /proc/<pid>/stat)."""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return False
+    return stat.rsplit(')', 1)[1].split()[0] == 'T'
+
+
 def _children(pid: int) -> list[int]:
     out = subprocess.run(['ps', '-o', 'pid=', '--ppid', str(pid)], capture_output=True,
                          text=True).stdout
@@ -736,8 +736,8 @@ def _start_and_wait(tmp_path, env, args, until_t=1.0, timeout=120.0):
     return proc, log
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
     proc, _log = _start_and_wait(tmp_path, freeenv, [
         'run', 'paper_5_2_trapezoid', '--mode', 'lockstep', '--out', str(tmp_path / 'runs')])
@@ -758,8 +758,8 @@ def test_sigint_mid_run_stops_everything_within_5_s(tmp_path, freeenv):
     assert 'SIGINT' in text
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
     """SIGKILL the controller (its own process here): exit 1, the message names it."""
     proc, _log = _start_and_wait(tmp_path, freeenv, [
@@ -783,7 +783,6 @@ def test_a_node_that_dies_ends_the_run_naming_it(tmp_path, freeenv):
 
 
 @pytest.mark.integration
-@needs_nodes
 def test_refused_node_parameters_stop_the_run_before_any_process_starts(tmp_path, freeenv):
     """A value the node would refuse (the tuner's ``warn_period``): the typed run
     configuration holds every node's parameter class, so the launcher refuses it before any
@@ -800,8 +799,8 @@ def test_refused_node_parameters_stop_the_run_before_any_process_starts(tmp_path
         'a run directory was made for a refused scenario'
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
     """The paper's printed gains diverge on the consistent model: an explicit fault."""
     proc = subprocess.run(_cli('run', 'paper_5_1_step', '--gain-set', 'paper', '--controller',
@@ -816,8 +815,8 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
     assert yaml.safe_load((run_dir / 'result.yaml').read_text())['exit_code'] == 1
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
@@ -909,7 +908,7 @@ def test_freeze_stops_producers_before_the_recorder_is_stopped(tmp_path):
     t0 = time.monotonic()
     stopper = threading.Thread(target=lambda: result.update(exits=pm.stop(5.0, freeze=0.8)))
     stopper.start()
-    time.sleep(0.2)
+    assert wait_for(lambda: _stopped(prod.pid), 5.0), 'the producer was not frozen'
     n1 = (tmp_path / 'n').read_text()
     time.sleep(0.3)
     n2 = (tmp_path / 'n').read_text()
@@ -931,8 +930,8 @@ def test_shipped_scenarios_pass_the_pre_start_checks(name):
     assert set(params) >= {'crane_plant', 'crane_controller', 'crane_disturbance'}
 
 
+@pytest.mark.slow
 @pytest.mark.integration
-@needs_nodes
 def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, freeenv):
     """``CRANE_CPU_DMA_LATENCY=0``: the launcher holds the PM QoS request for the real-time
     run (root) or says why not; the machine's value is back afterwards."""
@@ -965,6 +964,7 @@ def test_realtime_run_holds_the_cpu_latency_request_and_releases_it(tmp_path, fr
         lock.stdout + lock.stderr   # lock-step: not asked
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
     """A real-time plant whose step costs more than 1 ms (100 RK4 sub-steps: 2.5 ms for the

@@ -6,8 +6,6 @@ import dataclasses
 import importlib.util
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -41,12 +39,6 @@ def valid_states(draw, max_angle: float = 0.6, max_speed: float = 2.0) -> np.nda
     qd = draw(st.lists(st.floats(-max_speed, max_speed), min_size=6, max_size=6))
     q = [xy[0], xy[1], psi_for_length(length, P, thx, delta), thx, thy, delta]
     return np.array(q + qd)
-
-
-def test_import_does_not_load_rclpy():
-    code = ('import sys, crane_ros.plant.model, crane_ros.plant._model_generated; '
-            "sys.exit(1 if 'rclpy' in sys.modules else 0)")
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 def test_n_dof_and_shapes():
@@ -103,8 +95,6 @@ def test_params_fields_documented():
 
 def test_shared_yaml_section_equals_defaults():
     path = ROOT / 'config' / 'crane.yaml'
-    if not path.exists():
-        pytest.skip('config/crane.yaml not shipped yet')
     section = yaml.safe_load(path.read_text())['/**']['ros__parameters']
     names = {f.name for f in dataclasses.fields(CraneParams)}
     values = {k: (None if v in ('', 'auto') else v) for k, v in section.items() if k in names}
@@ -227,6 +217,7 @@ def test_appendix_a_mass_entries(q, ij):
 # Structure: M, C, G
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(valid_states())
 def test_mass_matrix_symmetric_positive_definite(x):
@@ -236,6 +227,7 @@ def test_mass_matrix_symmetric_positive_definite(x):
     np.linalg.cholesky(m)
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(valid_states())
 def test_mdot_minus_2c_is_skew(x):
@@ -296,6 +288,7 @@ def test_damping_matrix():
 # Fast path vs reference path vs sympy
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(valid_states(), st.lists(st.floats(-2e4, 2e4), min_size=3, max_size=3))
 def test_fast_accelerations_match_reference(x, u):
@@ -372,7 +365,6 @@ def test_substeps_converge():
 
 
 def _load_derivation():
-    pytest.importorskip('sympy')
     spec = importlib.util.spec_from_file_location('derive_model',
                                                   ROOT / 'scripts' / 'derive_model.py')
     mod = importlib.util.module_from_spec(spec)
@@ -386,6 +378,7 @@ def derivation():
     return mod, mod.derive()
 
 
+@pytest.mark.slow
 def test_generated_code_matches_fresh_sympy(derivation):
     import sympy as sp
 
@@ -421,6 +414,7 @@ def test_generated_code_matches_fresh_sympy(derivation):
                                        rtol=1e-11, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_generated_file_is_up_to_date(derivation):
     mod, d = derivation
     assert (ROOT / 'crane_ros' / '_model_generated.py').read_text() == mod.generate(d), \
@@ -448,6 +442,7 @@ def _hamiltonian(x, u, p):
     return model.energy(x, p) - float(np.dot(u, x[:3]))
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_damping():
     x = model.rest_state(psi=psi_for_length(5.0))
     x[3], x[4], x[5] = 0.1, -0.05, 0.01

@@ -161,16 +161,10 @@ def _run_dir(out: Path) -> Path:
     return dirs[0]
 
 
-def _nodes_present() -> bool:
-    from crane_ros.launcher import graph
-    return {'plant', 'controller', 'recorder'} <= graph.available_nodes()
-
-
+@pytest.mark.slow
 @pytest.mark.integration
 def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosenv):
     """Recorder on, afbhsmc (both subscribe /crane/setpoint): none lost, each answered."""
-    if not _nodes_present():
-        pytest.skip('nodes missing')
     from crane_ros.bag.reader import read_bag
 
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
@@ -249,11 +243,10 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
                for t in data[names.TOPIC_FAULT].fields['text'])
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     """result.yaml, metadata.yaml, the metrics and the recorder agree; t = 0 target in the bag."""
-    if not _nodes_present():
-        pytest.skip('nodes missing')
     from crane_ros.bag.reader import read_bag
     from crane_ros.metrics import run_metrics
 
@@ -303,6 +296,7 @@ def test_lockstep_run_counts_agree_and_targets_are_in_the_bag(tmp_path, rosenv):
     assert 0.5 < ramp < 2.0, rm.steps['trolley_x']
 
 
+@pytest.mark.slow
 @pytest.mark.integration
 def test_setpoint_without_a_graph_times_out_with_exit_1(rosenv):
     res = subprocess.run(_cli('setpoint', '--trolley', '1', '--domain', rosenv['ROS_DOMAIN_ID'],

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from crane_ros.params import ParameterError
-from crane_ros.plant import model
-from crane_ros.plant.simulator import DT_NS, PlantConfig, PlantSim
+from crane_ros.plant.simulator import DT_NS, model, PlantConfig, PlantSim
 
 P = model.CraneParams()
 PSI0 = 10.0

@@ -27,6 +27,18 @@ def publisher_cmd(*args: str) -> list[str]:
     return [sys.executable, str(HERE / 'bag_publisher.py'), *args]
 
 
+def _flushed_messages(bag: Path) -> int:
+    """Messages in the flushed chunks of the recording being written in ``bag``."""
+    from crane_ros.bag.scan import McapScan
+    files = list(bag.glob('*.mcap'))
+    if not files:
+        return 0
+    try:
+        return sum(1 for _ in McapScan(files[0], tolerant=True).messages())
+    except Exception:   # not even the header written yet
+        return 0
+
+
 def _wait_output(proc, text: str, timeout: float) -> bool:
     return wait_for(lambda: text in proc.output() or proc.popen.poll() is not None, timeout) \
         and text in proc.output()
@@ -63,6 +75,7 @@ def _by_topic_mcap(mcap: Path) -> dict[str, list[tuple[bytes, object, int, int]]
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('compression,sim_time', [('zstd', False), ('none', True)])
 def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
     bag = tmp_path / 'bag'
@@ -144,6 +157,7 @@ def test_bad_parameter_is_refused(procs, rosenv, tmp_path):
     assert not (tmp_path / 'b').exists()
 
 
+@pytest.mark.slow
 def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     import time
 
@@ -161,7 +175,10 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
                                     '--dump', str(dump), '--linger', '0'),
                       rosenv, 'publisher')
     assert _wait_output(pub, 'START', 30), pub.output()
-    time.sleep(2.0)
+    # kill mid-publication, once flushed chunks hold a second of both topics
+    assert wait_for(lambda: _flushed_messages(bag) >= 2000 or pub.popen.poll() is not None,
+                    60), pub.output()
+    assert pub.popen.poll() is None, 'the publisher finished before the kill'
     kill_ns = time.time_ns()
     rec.signal(signal.SIGKILL)
     rec.wait(10)
@@ -182,6 +199,7 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     assert len(read_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
 
 
+@pytest.mark.slow
 def test_stalled_recorder_loses_nothing_with_deep_publisher_history(procs, rosenv, tmp_path):
     """A 0.3 s stall (SIGSTOP) of the recorder at 1 kHz: nothing lost when the publishers keep
     ``QOS_PUBLISH_DEEP`` (depth 1000); with the contract's depth 10 samples are lost."""
@@ -215,6 +233,7 @@ _MATCH_PROBE = r"""
 import json, os, sys, time
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
+from rclpy.duration import Duration
 from crane_ros.cdr import vector3_stamped
 
 rclpy.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
@@ -241,13 +260,14 @@ out['after_s'] = time.monotonic() - t0
 if publish:
     # at once: the recorder matched this publisher before it subscribed to the states
     pub.publish(vector3_stamped(123_000_000, (1.0, 2.0, 3.0)))
-    time.sleep(1.0)
+    out['acked'] = pub.wait_for_all_acked(Duration(seconds=30))  # the recorder has it
 print(json.dumps(out), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('publish', [True, False])
 def test_the_state_subscription_waits_for_the_expected_publishers(procs, rosenv, tmp_path,
                                                                   publish):
@@ -272,6 +292,7 @@ def test_the_state_subscription_waits_for_the_expected_publishers(procs, rosenv,
     assert rec.wait(30) == 0, rec.output()
     if publish:
         assert not out['states_early'], ('the state subscription did not wait', rec.output())
+        assert out['acked'], ('the recorder did not acknowledge lambda1', rec.output())
         assert 'expected publishers of the other topics matched' in rec.output()
         got = _by_topic_mcap(next(bag.glob('*.mcap'))).get('/crane/lambda1', [])
         assert [m[3] for m in got] == [123_000_000], got

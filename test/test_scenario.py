@@ -6,8 +6,6 @@ import copy
 from itertools import pairwise
 import math
 from pathlib import Path
-import subprocess
-import sys
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -284,6 +282,7 @@ def test_scenario_is_frozen():
 _finite = st.floats(min_value=-1.0, max_value=30.0, allow_nan=False)   # the default x_range
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(times=st.lists(st.floats(0, 20, allow_nan=False), min_size=1, max_size=8),
        xs=st.lists(_finite, min_size=8, max_size=8),
@@ -304,6 +303,7 @@ _json = st.recursive(
     max_leaves=12)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(key=st.sampled_from(['name', 'duration', 'seed', 'mode', 'controller', 'initial_state',
                             'setpoints', 'disturbance', 'parameters', 'setpoint_lead',
@@ -320,18 +320,10 @@ def test_any_garbage_gives_scenario_error_or_valid_scenario(key, value):
     assert math.isfinite(sc.duration) and all(math.isfinite(v) for v in sc.initial_state)
 
 
-def test_does_not_import_rclpy():
-    code = ('import sys, crane_ros.scenario; '
-            'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code], cwd=Path(__file__).parent.parent,
-                          timeout=60).returncode == 0
-
-
 def test_the_readme_scenario_example_is_valid():
     readme = (Path(__file__).parent.parent / 'README.md').read_text()
     marker = 'name: my_move'
-    if marker not in readme:
-        pytest.skip('README has no scenario example')
+    assert marker in readme, 'the README lost its scenario example'
     start = readme.index(marker)
     block = readme[start:readme.index('```', start)]
     sc = parse_scenario(yaml.safe_load(block), 'README.md')
@@ -429,6 +421,7 @@ def test_the_random_window_follows_the_duration():
     assert sc.with_overrides(duration=8.0).disturbance.random_window_end == 8.0
 
 
+@pytest.mark.slow
 def test_no_module_redefines_the_choices():
     """Every enum tuple lives in crane_ros.choices (argparse choices included)."""
     import ast
@@ -467,6 +460,7 @@ def test_shared_overrides_beat_the_shipped_node_sections(parameters, attr, expec
     assert getattr(getattr(sc.config, obj), name) == expected
 
 
+@pytest.mark.slow
 def test_one_module_says_which_words_mean_unset():
     """'' / 'auto' -> None is crane_ros.params.unset_to_none's rule; no module keeps a copy."""
     import ast

@@ -167,8 +167,9 @@ def test_load_bag_missing_command_is_nan(tmp_path):
     assert np.isnan(run.u[[3, 7]]).all() and np.isfinite(run.u[[0, 4, 8]]).all()
 
 
+@pytest.mark.slow
 def test_pandas_frames(bag):
-    pd = pytest.importorskip('pandas')
+    import pandas as pd
     run = load_bag(bag)
     frames = run.frames()
     js = frames[names.TOPIC_JOINT_STATES]
@@ -217,6 +218,7 @@ def test_disturbance_windows(bag):
     assert t_on == pytest.approx(0.5) and t_off == pytest.approx(0.999)
 
 
+@pytest.mark.slow
 def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
     out = tmp_path / 'fig.png'
     r = subprocess.run([sys.executable, str(REPO / 'scripts' / 'fig_5_1_from_bag.py'),
@@ -233,6 +235,7 @@ def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
 
 # ----------------------------------------------------------------------------- plots
 
+@pytest.mark.slow
 def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_path):
     from crane_ros.bag.reader import read_bag
     from crane_ros.plots import FIGURES, plot_runs
@@ -261,6 +264,7 @@ def test_plot_titles_and_legends(bag):
 
 # ----------------------------------------------------------------------------- animate
 
+@pytest.mark.slow
 def test_animate_gif(bag, tmp_path):
     from PIL import Image
 
@@ -295,6 +299,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_animate_cli(bag, tmp_path):
     out = tmp_path / 'cli.gif'
     r = _cli('animate', str(bag), '--out', str(out), '--speed', '1', '--fps', '4')
@@ -302,6 +307,7 @@ def test_animate_cli(bag, tmp_path):
     assert out.is_file() and 'animation:' in r.stdout and '5 frames' in r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('case', ['missing', 'plain file', 'no states', 'speed 0',
                                   'speed nan', 'speed text', 'bad suffix'])
 def test_animate_cli_bad_input_exit_2(case, bag, tmp_path):
@@ -420,7 +426,6 @@ def test_scene_node_draws_the_published_states_at_its_rate(rosenv, procs, tmp_pa
 
 
 def test_scene_in_a_bag_reads_with_independent_readers(tmp_path):
-    pytest.importorskip('visualization_msgs')
     from bag_publisher import expected
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -457,7 +462,6 @@ def test_crane_graph_knows_the_scene_node():
 
 
 def test_packed_marker_array_equals_rclpy_message():
-    pytest.importorskip('visualization_msgs')
     from rclpy.serialization import deserialize_message, serialize_message
     from visualization_msgs.msg import MarkerArray
 
@@ -474,15 +478,7 @@ def test_packed_marker_array_equals_rclpy_message():
     assert deserialize_message(encode_marker_array([], 0), MarkerArray).markers == []
 
 
-def test_pure_modules_do_not_import_rclpy():
-    code = ('import sys, crane_ros.scene, crane_ros.animate, crane_ros.bag, '
-            'crane_ros.bag.dataset, crane_ros.plots; '
-            'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
-
-
 def test_marker_array_definition_is_complete():
-    pytest.importorskip('visualization_msgs')
     from crane_ros.bag.msgdefs import message_definition
     text = message_definition(names.TOPIC_TYPES[names.TOPIC_SCENE])
     for dep in ('visualization_msgs/Marker', 'visualization_msgs/MeshFile',

@@ -1,4 +1,4 @@
-# A crane operator's working cycle with jerk-limited (S-curve) references:
+# A crane operator's working cycle with the swing-aware (flat) references:
 # travel to the pick point, lower the hook, lift the load, travel, lower it, lift the empty
 # hook and return. psi grows when the cable pays out (lowering), DESIGN.md section 1.
 name: operator_cycle
@@ -11,7 +11,7 @@ seed: 4
 controller:
   type: afbhsmc               # bhsmc | afbhsmc | lqr
   gain_set: tuned             # tuned | paper
-  trajectory: scurve          # scurve | trapezoid | step
+  trajectory: flat            # flat | scurve | trapezoid | step (flat: swing-aware)
 initial_state: [0.0, 0.0, 5.0, 0.0, 0.0, 0.0]    # x [m], y [m], psi [rad], thx, thy [rad], delta [m]
 setpoints:                    # t [s]; trolley_x, bridge_y [m]; drum_psi [rad]
   - {t: 0.0, trolley_x: 4.0, bridge_y: 3.0}       # travel to the pick point

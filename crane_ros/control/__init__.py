@@ -27,7 +27,7 @@ What lives here (no rclpy, no ROS messages):
 * :mod:`crane_ros.control.closed_loop`: the closed loop's step (state join, lambda1
   arbitration, the tuner's join, :class:`~crane_ros.control.closed_loop.ClosedLoop`).
 
-It imports :mod:`crane_ros.plant` and the leaf modules (parameters, names, choices); the
+It imports :mod:`crane_ros.plant.simulator` and the leaf modules (parameters, names, choices); the
 nodes, the launcher, the sweep and the analysis import it, never the reverse.
 ``docs/controllers.md`` is the user's guide.
 """
