@@ -127,6 +127,11 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
         parts += ['', 'faults:'] + [f'- {f}' for f in rm.faults[:20]]
         if len(rm.faults) > 20:
             parts.append(f'- ... ({len(rm.faults) - 20} more)')
+    if rm.refusals:
+        parts += ['', 'setpoints refused (answers, not faults; the previous target was kept):']
+        parts += [f'- {f}' for f in rm.refusals[:20]]
+        if len(rm.refusals) > 20:
+            parts.append(f'- ... ({len(rm.refusals) - 20} more)')
     if data.get(names.TOPIC_JOINT_STATES) is None:
         parts += ['', f'note: no {names.TOPIC_JOINT_STATES} messages: no step or timing metrics']
     empty = [t for t in ANALYSIS_TOPICS if t in data.topics and not len(data.topics[t])]

@@ -40,6 +40,7 @@ import yaml
 from crane_ros import choices, paths
 from crane_ros.controller import ControllerConfig
 from crane_ros.disturbance import DisturbanceConfig, Pulse
+from crane_ros.input_files import InputTooLarge, read_input_text
 from crane_ros.model import check_state, ModelFault
 from crane_ros.names import ACTUATED_JOINTS, JOINT_ALIASES
 from crane_ros.runconfig import errors as E
@@ -495,11 +496,15 @@ def load_scenario(path: str | Path) -> Scenario:
     Raises
     ------
     ScenarioError
-        If the file cannot be read, is not valid YAML, or is refused (file, key, reason).
+        If the file cannot be read, is larger than
+        :data:`crane_ros.input_files.MAX_INPUT_BYTES` (refused before parsing), is not valid
+        YAML, or is refused (file, key, reason).
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding='utf-8')
+        text = read_input_text(path)
+    except InputTooLarge as exc:
+        raise ScenarioError('', f'refused: {exc}', str(path)) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError('', f'cannot read the file: {exc}', str(path)) from None
     try:

@@ -466,7 +466,7 @@ def test_progress_plain_and_bar():
     assert snap.late_percent == pytest.approx(0.1)
     lines = out.getvalue().splitlines()
     assert len(lines) == 3 and all(ln.startswith('progress: t=') for ln in lines)
-    assert 'RTF  2.00' in lines[-1] and 'late commands 4' in lines[-1]
+    assert 'RTF  2.00' in lines[-1] and 'stale steps 4' in lines[-1]
     bar = io.StringIO()
     q = Progress(10.0, stream=bar, tty=True)
     q.update(5.0, 10, 10, 0, now=0.0)
@@ -474,7 +474,7 @@ def test_progress_plain_and_bar():
     assert '\r' in bar.getvalue() and format_bar(0.5) in bar.getvalue()
     assert format_bar(2.0, 4) == '[####]' and format_bar(-1, 4) == '[----]'
     ls = Progress(10.0, stream=io.StringIO(), tty=False, lockstep=True)
-    assert 'late commands n/a' in ls.line()
+    assert 'stale steps n/a' in ls.line()
 
 
 def test_launcher_pure_modules_do_not_import_rclpy():
@@ -837,8 +837,11 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
             time.sleep(0.5)
         assert status is not None and status.returncode == 0, (tmp_path / 'up.log').read_text()
         assert 'trolley_x' in status.stdout and 'cable_delta' in status.stdout
-        info = yaml.safe_load(state.read_text())
-        assert info['domain_id'] == int(rosenv['ROS_DOMAIN_ID']) and info['pid'] == up.pid
+        runs = yaml.safe_load(state.read_text())['runs']    # one entry per live run
+        assert list(runs) == [int(rosenv['ROS_DOMAIN_ID'])]
+        assert runs[int(rosenv['ROS_DOMAIN_ID'])]['pid'] == up.pid
+        assert re.search(r'^graph time: \d+\.\d{3} s \(state stamp \d+ ns\)$', status.stdout,
+                         re.MULTILINE), status.stdout   # graph time, as the progress shows
         sp = subprocess.run(_cli('setpoint', '--trolley', '0.5', '-y', '0.2'), env=env,
                             capture_output=True, text=True, timeout=60)
         assert sp.returncode == 0, sp.stdout + sp.stderr

@@ -207,8 +207,8 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
             assert 'not sent' in local.stderr
             # a graph whose controller parameters the CLI cannot read (its run info without
             # them): sent, and the controller refuses it
-            info = yaml.safe_load((Path(yaml.safe_load(state.read_text())['run_dir'])
-                                   / 'run_info.yaml').read_text())
+            entry = yaml.safe_load(state.read_text())['runs'][int(rosenv['ROS_DOMAIN_ID'])]
+            info = yaml.safe_load((Path(entry['run_dir']) / 'run_info.yaml').read_text())
             del info['parameters']['crane_controller']
             blind = tmp_path / 'blind'
             blind.mkdir()
@@ -226,14 +226,16 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
                 up.kill()
                 up.wait()
     text = log_path.read_text()
-    assert 'setpoint_rejected' in text      # reported by the launcher as a warning
+    # reported by the launcher as a refusal, not as a fault
+    assert 'crane-sil: setpoint refused by crane_controller at t=' in text
+    assert 'warning: fault' not in text
     run_dir = _run_dir(tmp_path / 'runs')
     assert run_dir.name.startswith('up-afbhsmc-')
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     # the rejection is counted as such, not as a recoverable fault of the graph (a loaded
     # machine may add command time-outs there)
     assert result['rejected_setpoints'] == 1
-    rejection = [ln for ln in text.splitlines() if 'setpoint_rejected' in ln]
+    rejection = [ln for ln in text.splitlines() if 'setpoint refused' in ln]
     assert rejection and all('recoverable' not in ln for ln in rejection), rejection
     data = read_bag(run_dir / 'bag', [names.TOPIC_SETPOINT, names.TOPIC_TARGET,
                                       names.TOPIC_FAULT])

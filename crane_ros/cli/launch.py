@@ -12,9 +12,15 @@ import time
 from typing import Any, TYPE_CHECKING
 
 from crane_ros import choices, names, paths
+from crane_ros.cli.graph_client import (
+    Client,
+    cmd_status,
+    graph_stamp,
+    run_info_of,
+    target_graph,
+)
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Sequence
 
     from crane_ros.launcher.options import RunOptions
     from crane_ros.scenario import Scenario
@@ -59,7 +65,11 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help="process layout, e.g. 'plant,controller;fuzzy_tuner,disturbance;"
                         "recorder' (';' separates processes)")
     p.add_argument('--domain', type=int, metavar='ID',
-                   help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one)')
+                   help='ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID, else a free one); a '
+                        'domain another graph is on is refused (exit 2)')
+    p.add_argument('--join-domain', action='store_true',
+                   help='run on the given domain although another graph is already on it '
+                        '(the graphs see each other; for a deliberate mixed graph)')
     p.add_argument('--network', choices=('localhost', 'subnet'), default='localhost',
                    help='discovery range (default: localhost; subnet opens the graph to the '
                         'local network, see docs/)')
@@ -165,7 +175,8 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
     tty = {'auto': None, 'bar': True, 'plain': False}[args.progress]
     return RunOptions(
         scenario=sc, scenario_file=scenario_file, out_dir=args.out, record=not args.no_record,
-        layout=layout, domain_id=args.domain, discovery_range=args.network.upper(),
+        layout=layout, domain_id=args.domain, join_domain=args.join_domain,
+        discovery_range=args.network.upper(),
         static_peers=args.static_peers, open_ended=open_ended, keep_going=args.keep_going,
         startup_timeout=args.startup_timeout, tty=tty,
         progress_interval=args.progress_interval,
@@ -232,30 +243,6 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- clients
 
-def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
-    """Domain id of the graph to talk to, and what is known about it."""
-    import yaml
-
-    from crane_ros.launcher.rundir import read_state, state_file
-
-    if args.domain is not None:
-        return args.domain, {}
-    if args.run is not None:
-        info_file = Path(args.run) / 'run_info.yaml'
-        try:
-            info = yaml.safe_load(info_file.read_text(encoding='utf-8'))
-            return int(info['ros_domain_id']), {
-                'run_dir': str(args.run), 'discovery_range': info.get('discovery_range')}
-        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
-            raise LookupError(f'cannot read the domain from {info_file}: {exc}') from None
-    state = read_state()
-    if state is None:
-        raise LookupError(f'no running graph found: {state_file()} names none (it names the '
-                          'latest "crane-sil up" or "run" while that runs); start one with '
-                          '"crane-sil up", or give --domain ID / --run DIR')
-    return int(state['domain_id']), state
-
-
 def setpoint_readers(run_info: dict[str, Any]) -> int:
     """Subscriptions of ``/crane/setpoint`` a graph has, from its run info (at least 1).
 
@@ -271,52 +258,6 @@ def setpoint_readers(run_info: dict[str, Any]) -> int:
     rec = params.get('crane_recorder', {}) if isinstance(params, dict) else {}
     topics = rec.get('ros__parameters', {}).get('topics') if isinstance(rec, dict) else None
     return 2 if not isinstance(topics, list) or names.TOPIC_SETPOINT in topics else 1
-
-
-def _run_info(run_dir: str | None) -> dict[str, Any]:
-    import yaml
-    if not run_dir:
-        return {}
-    try:
-        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError):
-        return {}
-    return info if isinstance(info, dict) else {}
-
-
-class _Client:
-    """A short-lived rclpy node on the graph's domain."""
-
-    def __init__(self, domain_id: int, info: dict[str, Any], name: str):
-        self.domain_id = domain_id
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = str(
-            info.get('discovery_range') or 'LOCALHOST')
-        self.name = name
-
-    def __enter__(self) -> _Client:
-        import rclpy
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.node = rclpy.create_node(self.name, context=self.context)
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        return self
-
-    def spin_until(self, predicate: Callable[[], object], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return bool(predicate())
-
-    def __exit__(self, *exc: object) -> None:
-        try:
-            self.node.destroy_node()
-        finally:
-            self.rclpy.try_shutdown(context=self.context)
 
 
 def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen: int | None,
@@ -335,7 +276,7 @@ def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen
     -------
     ``(True, target text)`` accepted, ``(False, reason)`` rejected, None: not an answer to it.
     """
-    from crane_ros.launcher.monitor import parse_fault
+    from crane_ros.faults import parse_fault
 
     if kind == 'target':
         if stamp_seen != stamp:
@@ -351,29 +292,6 @@ def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen
     if fault.rejection and fault.setpoint_stamp == stamp:
         return False, fault.text
     return None
-
-
-def _graph_stamp(c: _Client, timeout: float) -> int | None:
-    """Stamp of the latest ``/crane/joint_states`` (graph time), None if none came in time."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-
-    from crane_ros.cdr import stamp_from_cdr
-
-    seen: list[int] = []
-
-    def take(data: bytes) -> None:
-        stamp = stamp_from_cdr(data)
-        if stamp is not None:
-            seen.append(stamp)
-
-    # best effort, depth 1: this short-lived reader can never hold the plant back
-    sub = c.node.create_subscription(
-        JointState, names.TOPIC_JOINT_STATES, take,
-        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
-    c.spin_until(lambda: bool(seen), timeout)
-    c.node.destroy_subscription(sub)
-    return max(seen) if seen else None
 
 
 def _local_refusal(targets: dict[str, float], info: dict[str, Any]) -> tuple[int, str] | None:
@@ -394,7 +312,7 @@ def _local_refusal(targets: dict[str, float], info: dict[str, Any]) -> tuple[int
             return 2, f'{_JOINT_OPTIONS[joint][0]}: {exc}'
     run_dir = info.get('run_dir')
     try:
-        ws = workspace_from_parameters(_run_info(run_dir).get('parameters') or {})
+        ws = workspace_from_parameters(run_info_of(run_dir).get('parameters') or {})
     except (ValueError, KeyError, TypeError, AttributeError):
         return None      # no readable parameter file: the controller's answer decides
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
@@ -425,7 +343,7 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     refused = _local_refusal(targets, {})     # a bad value is refused without a graph
     if refused is None:
         try:
-            domain_id, info = _target_domain(args)
+            domain_id, info = target_graph(args)
         except LookupError as exc:
             return _err(str(exc))
         refused = _local_refusal(targets, info)
@@ -433,9 +351,9 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
         code, text = refused
         return _err(text) if code == 2 else _fail(text)
     where = f'ROS_DOMAIN_ID {domain_id}'
-    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
+    with Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
         answer = _SetpointExchange(c, args.timeout, setpoint_readers(
-            _run_info(info.get('run_dir')))).send(targets)
+            run_info_of(info.get('run_dir')))).send(targets)
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
     if answer is None:
         return _fail(f'no controller answering {names.TOPIC_SETPOINT} on {where} within '
@@ -459,7 +377,7 @@ def _fail(text: str) -> int:
 class _SetpointExchange:
     """One setpoint sent to the controller and its answer, within ``timeout`` seconds."""
 
-    def __init__(self, c: _Client, timeout: float, readers: int):
+    def __init__(self, c: Client, timeout: float, readers: int):
         from rclpy.qos import DurabilityPolicy, QoSProfile
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
@@ -504,7 +422,7 @@ class _SetpointExchange:
         at the next state, off the millisecond grid the launcher's own setpoints use, with
         the pid telling two operators apart; never the stamp of an older answer."""
         offset = 1 + os.getpid() % 999_998
-        latest = _graph_stamp(self.c, min(self.left(), 2.0))
+        latest = graph_stamp(self.c, min(self.left(), 2.0))
         # no state yet (the graph waits at its start gate): a stamp in the first millisecond,
         # in the past once the graph runs
         stamp = offset if latest is None else latest + offset
@@ -538,63 +456,3 @@ class _SetpointExchange:
         # the other readers (the recorder) have it too before the publisher goes
         self.pub.wait_for_all_acked(Duration(seconds=max(self.left(), 0.5)))
         return stamp, result
-
-
-def cmd_status(args: argparse.Namespace) -> int:
-    """``crane-sil status``: print the latest state of a running graph."""
-    try:
-        domain_id, info = _target_domain(args)
-    except LookupError as exc:
-        return _err(str(exc))
-    from rclpy.qos import DurabilityPolicy, QoSProfile
-    from sensor_msgs.msg import JointState
-
-    from crane_ros.nodes.messages import stamp_to_ns
-
-    latest: dict[str, JointState] = {}
-    with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
-        def keep(topic: str) -> Callable[[Any], None]:
-            return lambda m: latest.__setitem__(topic, m)
-
-        for topic in (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES):
-            c.node.create_subscription(JointState, topic, keep(topic), QoSProfile(depth=1))
-        # the controller's latched answer: the target it tracks
-        c.node.create_subscription(JointState, names.TOPIC_TARGET, keep(names.TOPIC_TARGET),
-                                   QoSProfile(depth=1,
-                                              durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        states = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
-        ok = c.spin_until(lambda: all(t in latest for t in states), args.timeout)
-        if ok:
-            c.spin_until(lambda: names.TOPIC_TARGET in latest, 0.5)
-    where = f'ROS_DOMAIN_ID {domain_id}'
-    if info.get('run_dir'):
-        where += f", run {info['run_dir']}"
-    if info.get('scenario'):
-        where += f", scenario {info['scenario']} ({info.get('mode', '?')})"
-    if not ok:
-        print(f'crane-sil: error: no state from {where} within {args.timeout:g} s',
-              file=sys.stderr)
-        return 1
-    js = latest[names.TOPIC_JOINT_STATES]
-    print(f'graph: {where}')
-    print(f'state stamp: {stamp_to_ns(js.header.stamp) * 1e-9:.3f} s')
-    print(f'| {"joint":<12} | {"position":>12} | {"velocity":>12} | {"effort":>12} |')
-    print(f'|{"-" * 14}|{"-" * 14}|{"-" * 14}|{"-" * 14}|')
-    for msg in (js, latest[names.TOPIC_SWING_STATES]):
-        for i, name in enumerate(msg.name):
-            vals = [_at(msg.position, i), _at(msg.velocity, i), _at(msg.effort, i)]
-            cells = ' | '.join(f'{v:>12.5g}' if v is not None else f'{"":>12}' for v in vals)
-            print(f'| {name:<12} | {cells} |')
-    target = latest.get(names.TOPIC_TARGET)
-    if target is not None:
-        print('target: ' + ', '.join(f'{j}={v:g}' for j, v in zip(target.name, target.position))
-              + f' (answering the setpoint stamped {stamp_to_ns(target.header.stamp)} ns)')
-    return 0
-
-
-def _at(seq: Sequence[float], i: int) -> float | None:
-    try:
-        v = float(seq[i])
-    except (IndexError, TypeError):
-        return None
-    return v if math.isfinite(v) else None

@@ -52,6 +52,11 @@ class DomainLock:
         self.domain_id = domain_id
         self._handle = handle
 
+    @property
+    def held(self) -> bool:
+        """True if this run holds the domain's lock (no other crane-sil run has it)."""
+        return self._handle is not None
+
     def release(self) -> None:
         """Give the domain back."""
         if self._handle is not None:
@@ -86,7 +91,8 @@ def _try_lock(domain_id: int) -> IO[str] | None:
 
 def acquire_domain(requested: int | None = None, rng: random.Random | None = None
                    ) -> DomainLock:
-    """Hold ``requested`` (locked if possible, never refused) or a free domain id.
+    """Hold ``requested`` (locked if possible, never refused: :attr:`DomainLock.held` says
+    whether another crane-sil run has it) or a free domain id.
 
     Raises
     ------

@@ -23,8 +23,6 @@ is the launcher's only subscription of ``/crane/joint_states``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-import re
 import threading
 import time
 
@@ -40,6 +38,13 @@ from std_msgs.msg import String
 from crane_ros import names
 from crane_ros.cdr import stamp_from_cdr
 from crane_ros.diagnostics import parse_plant, PLANT_STATUS_NAME, PlantReport
+from crane_ros.faults import (
+    Fault,
+    parse_fault,
+    RECOVERABLE,
+    rejected_stamp,
+    SETPOINT_REJECTED,
+)
 from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.qos import QOS_LATCHED, QOS_SETPOINT, QOS_TARGET
 
@@ -53,71 +58,6 @@ __all__ = [
     'rejected_stamp',
     'stamp_from_cdr',
 ]
-
-_REJECTED_STAMP = re.compile(r'\(stamp (-?\d+) ns\)\s*$')
-
-
-def rejected_stamp(text: str) -> int | None:
-    """The stamp a ``setpoint_rejected`` fault names (``'... (stamp N ns)'``), or None."""
-    m = _REJECTED_STAMP.search(text)
-    return int(m.group(1)) if m else None
-
-
-
-@dataclass(frozen=True)
-class Fault:
-    """A message from ``/crane/fault``: ``"<node>: <code>: <text>"``."""
-
-    node: str
-    code: str
-    text: str
-    raw: str
-    graph_time: float
-
-    def __str__(self) -> str:
-        return f'{self.node} reported {self.code}: {self.text}' if self.code else self.raw
-
-    @property
-    def recoverable(self) -> bool:
-        """True for faults the graph recovers from by itself (see :data:`RECOVERABLE`)."""
-        return (self.node, self.code) in RECOVERABLE
-
-    @property
-    def rejection(self) -> bool:
-        """True for a refused setpoint (:data:`SETPOINT_REJECTED`): an answer, not a failure."""
-        return (self.node, self.code) == SETPOINT_REJECTED
-
-    @property
-    def setpoint_stamp(self) -> int | None:
-        """The stamp of the setpoint a rejection answers (None for other faults)."""
-        return rejected_stamp(self.text) if self.rejection else None
-
-
-#: The controller refused a setpoint (bad names or values, out of the workspace, queue full)
-#: and kept its previous target; the text ends with ``(stamp N ns)`` of that setpoint.
-SETPOINT_REJECTED = ('crane_controller', 'setpoint_rejected')
-
-#: Faults after which the node returns to normal operation by itself: the plant's command
-#: watchdog (safe hold until commands return), the controller's stale-state time-out (cleared
-#: when states return) and a rejected setpoint (the previous target is kept; the launcher
-#: does not count these against ``max_recoverable``: they answer an operator, they say
-#: nothing about the graph's health). Every other fault code, and any unknown one, is fatal.
-RECOVERABLE: frozenset[tuple[str, str]] = frozenset({
-    ('crane_plant', 'command_timeout'),
-    ('crane_controller', 'stale_state'),
-    SETPOINT_REJECTED,
-})
-
-
-def parse_fault(raw: str, graph_time: float = 0.0) -> Fault:
-    """Split a fault string; malformed ones keep the whole text with node ``'unknown'``."""
-    parts = [p.strip() for p in raw.split(':', 2)]
-    if len(parts) == 3 and parts[0] and parts[1]:
-        return Fault(parts[0], parts[1], parts[2], raw, graph_time)
-    if len(parts) == 2 and parts[0]:
-        return Fault(parts[0], '', parts[1], raw, graph_time)
-    return Fault('unknown', '', raw, raw, graph_time)
-
 
 class Monitor(Node):
     """Counters, latest state and faults of a running graph; setpoint publisher."""

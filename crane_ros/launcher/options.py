@@ -20,6 +20,7 @@ __all__ = [
     'EXIT_SIGTERM',
     'EXIT_USAGE',
     'LaunchError',
+    'RefusedInput',
     'RunOptions',
     'RunResult',
     'Say',
@@ -36,6 +37,10 @@ class LaunchError(RuntimeError):
     """The graph cannot be started (e.g. a required node is not installed)."""
 
 
+class RefusedInput(LaunchError):
+    """The run is refused before it starts (exit 2): an unusable ``--out``, a domain in use."""
+
+
 @dataclass
 class RunOptions:
     """What to run and how (the CLI fills it in)."""
@@ -46,6 +51,7 @@ class RunOptions:
     record: bool = True
     layout: graph.Layout | None = None
     domain_id: int | None = None
+    join_domain: bool = False         # run on a domain another graph already uses, on purpose
     discovery_range: str = 'LOCALHOST'
     static_peers: str | None = None
     open_ended: bool = False          # crane-sil up: run until Ctrl-C
@@ -76,10 +82,16 @@ class RunResult:
     run_dir: Path | None = None
     bag: Path | None = None
     domain_id: int | None = None
+    join_domain: bool = False         # run on a domain another graph already uses, on purpose
     reason: str = ''
+    fault: str = ''                   # the first fatal fault, node death, stall or failed start
+    duration_reached: bool = False    # graph time reached the duration while the run was watched
+    cause: str = ''                   # an operating-system cause of a failure (outcome.py)
     graph_time: float = 0.0
     states: int = 0
-    late_commands: int = 0
+    stale_steps: int = 0              # the plant's counter: steps without a fresh command
+    late_commands: int | None = None  # from the bag (metrics.run.bag_command_timing)
+    missed_commands: int | None = None
     recoverable_faults: int = 0
     rejected_setpoints: int = 0       # setpoint_rejected answers (not counted as faults)
     last_stamp_ns: int | None = None  # the latest state the launcher saw

@@ -171,8 +171,10 @@ class Progress:
         """The text of one progress line (without bar)."""
         s = snap or self.last
         end = f'/{self.duration:.1f}' if self.duration else ''
-        late = ('late commands n/a (lock-step)' if self.lockstep
-                else f'late commands {s.late} ({s.late_percent:.2f}%)')
+        # the plant's counter (steps taken without the command answering the previous
+        # state); late and missed commands by the bag's definition are in result.yaml
+        late = ('stale steps n/a (lock-step)' if self.lockstep
+                else f'stale steps {s.late} ({s.late_percent:.2f}%)')
         return f't={s.graph_time:7.2f}{end} s  RTF {s.rtf:5.2f}  loop {s.rate:5.0f} Hz  {late}'
 
     def draw(self) -> None:

@@ -7,17 +7,26 @@ import datetime as _dt
 from pathlib import Path
 import re
 import signal
-from typing import TextIO
-
-import yaml
+from typing import Any, TextIO
 
 from crane_ros import names
-from crane_ros.launcher.options import EXIT_OK, RunOptions, RunResult, Say
+from crane_ros.launcher.options import EXIT_FAILED, EXIT_OK, RunOptions, RunResult, Say
+from crane_ros.launcher.outcome import (
+    failure_cause,
+    judge,
+    Outcome,
+    partial_bag,
+    write_result,
+)
 from crane_ros.launcher.process import ChildExit
 
-__all__ = ['describe', 'finish', 'plant_published', 'recorded_states', 'report_stop',
-           'tail_report']
+__all__ = ['bag_timing', 'describe', 'final_line', 'finish', 'plant_published',
+           'recorded_states', 'report_stop', 'summary', 'tail_report']
 
+
+#: Above this many states (33 min at 1 kHz) ``result.yaml`` leaves the late and missed
+#: commands to ``crane-sil analyze`` (null): reading them back would hold the end of the run.
+MAX_TIMED_STATES = 2_000_000
 
 _PLANT_COUNTERS = re.compile(r'^\[crane_plant\] steps=\d+ published=(\d+)', re.MULTILINE)
 
@@ -83,49 +92,111 @@ def tail_report(result: RunResult, say: Say) -> int | None:
     return lost
 
 
+def bag_timing(result: RunResult, lockstep: bool) -> None:
+    """Late and missed commands of a finalised bag into ``result`` (the definition of
+    :func:`crane_ros.metrics.run.bag_command_timing`, as ``crane-sil analyze`` shows them;
+    lock-step: none late by construction)."""
+    bag = result.bag
+    if bag is None or not (bag / 'metadata.yaml').is_file() \
+            or (result.states_recorded or 0) > MAX_TIMED_STATES:
+        return
+    from crane_ros.bag.metadata import BagFormatError
+    from crane_ros.bag.reader import read_bag
+    from crane_ros.metrics.run import bag_command_timing
+    try:
+        timing = bag_command_timing(read_bag(bag, [names.TOPIC_JOINT_STATES,
+                                                   names.TOPIC_EFFORT_COMMAND]))
+    except (BagFormatError, OSError, ValueError):
+        return
+    if timing is not None:
+        result.late_commands = 0 if lockstep else timing.late
+        result.missed_commands = timing.missed
+
+
+def summary(result: RunResult, outcome: Outcome, lost: int | None) -> dict[str, Any]:
+    """The content of ``result.yaml``."""
+    return {'exit_code': result.exit_code, 'reason': result.reason,
+            'outcome': outcome.as_dict(), 'cause': result.cause or None,
+            'graph_time': result.graph_time, 'states': result.states,
+            'states_recorded': result.states_recorded, 'states_lost': lost,
+            'late_commands': result.late_commands,
+            'missed_commands': result.missed_commands,
+            'stale_command_steps': result.stale_steps,
+            'recoverable_faults': result.recoverable_faults,
+            'rejected_setpoints': result.rejected_setpoints,
+            'finished_utc': _dt.datetime.now(_dt.timezone.utc).isoformat()}
+
+
+def final_line(result: RunResult) -> str:
+    """The launcher's last line: done, or FAILED with the reason, the cause and the bag."""
+    if result.exit_code == EXIT_OK:
+        return (f'crane-sil: done: {result.graph_time:.3f} s of graph time, {result.states} '
+                'states' + (f' ({result.reason})' if result.reason else ''))
+    text = f'crane-sil: FAILED ({result.exit_code}): {result.reason}'
+    if result.cause and result.cause not in text:
+        text += f'; cause: {result.cause}'
+    partial = partial_bag(result)
+    if partial is not None:
+        text += (f'; partial bag: {partial} (recover it with: crane-sil bag reindex '
+                 f'{partial})')
+    elif result.bag is not None and (result.bag / 'metadata.yaml').is_file():
+        text += f'; bag: {result.bag}'
+    return text
+
+
+def _write(run_dir: Path, result: RunResult, outcome: Outcome, lost: int | None,
+           say: Say) -> None:
+    try:
+        write_result(run_dir, summary(result, outcome, lost))
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        say(f'crane-sil: error: cannot write {run_dir / "result.yaml"}: {why}')
+        result.cause = result.cause or why
+        if result.exit_code == EXIT_OK:
+            result.exit_code = EXIT_FAILED
+            result.reason = f'cannot write {run_dir / "result.yaml"}'
+
+
 def finish(options: RunOptions, result: RunResult, say: Say, out: TextIO) -> None:
+    """Judge the run, write ``result.yaml``, analyse a successful run, print the end."""
     run_dir = result.run_dir
     if run_dir is None:
         return
     lost = tail_report(result, say)
-    summary = {'exit_code': result.exit_code, 'reason': result.reason,
-               'graph_time': result.graph_time, 'states': result.states,
-               'states_recorded': result.states_recorded, 'states_lost': lost,
-               'late_commands': result.late_commands,
-               'recoverable_faults': result.recoverable_faults,
-               'rejected_setpoints': result.rejected_setpoints,
-               'finished_utc': _dt.datetime.now(_dt.timezone.utc).isoformat()}
-    try:
-        (run_dir / 'result.yaml').write_text(yaml.safe_dump(summary, sort_keys=False),
-                                             encoding='utf-8')
-    except OSError:
-        pass
+    bag_timing(result, options.scenario.mode == 'lockstep')
+    outcome = judge(options, result)
+    if result.exit_code != EXIT_OK:
+        result.cause = result.cause or failure_cause(result)
+    _write(run_dir, result, outcome, lost, say)
     finalised = result.bag is not None and (result.bag / 'metadata.yaml').is_file()
     if finalised and (result.exit_code != EXIT_OK or options.open_ended):
         say(f'crane-sil: analyse the bag with: crane-sil analyze {result.bag}')
     if finalised and options.analyze and result.exit_code == EXIT_OK \
             and not options.open_ended:
-        try:
-            from crane_ros.analysis import analyze_bag
-        except ImportError as exc:
-            say(f'warning: analysis not available ({exc}); bag: {result.bag}')
-        else:
-            try:
-                table, plots = analyze_bag(Path(result.bag or ''), plots_dir=run_dir / 'plots')
-            except Exception as exc:
-                say(f'warning: analysis of {result.bag} failed: {exc}')
-            else:
-                result.metrics, result.plots = table, list(plots)
-                (run_dir / 'metrics.md').write_text(table + '\n', encoding='utf-8')
-                out.write(table.rstrip() + '\n\n')
-                for p in plots:
-                    out.write(f'plot: {p}\n')
-    if result.bag is not None and (result.bag / 'metadata.yaml').is_file():
+        _analyze(result, run_dir, say, out)
+    if finalised:
         out.write(f'bag: {result.bag}\n')
     out.write(f'run directory: {run_dir}\n')
     out.flush()
-    if result.exit_code == EXIT_OK:
-        say(f'crane-sil: done: {result.graph_time:.3f} s of graph time, {result.states} states'
-            + (f' ({result.reason})' if result.reason else ''))
-    else:
-        say(f'crane-sil: FAILED ({result.exit_code}): {result.reason}')
+    say(final_line(result))
+
+
+def _analyze(result: RunResult, run_dir: Path, say: Say, out: TextIO) -> None:
+    try:
+        from crane_ros.analysis import analyze_bag
+    except ImportError as exc:
+        say(f'warning: analysis not available ({exc}); bag: {result.bag}')
+        return
+    try:
+        table, plots = analyze_bag(Path(result.bag or ''), plots_dir=run_dir / 'plots')
+    except Exception as exc:
+        say(f'warning: analysis of {result.bag} failed: {exc}')
+        return
+    result.metrics, result.plots = table, list(plots)
+    try:
+        (run_dir / 'metrics.md').write_text(table + '\n', encoding='utf-8')
+    except OSError as exc:
+        say(f'warning: cannot write {run_dir / "metrics.md"}: {exc.strerror or exc}')
+    out.write(table.rstrip() + '\n\n')
+    for p in plots:
+        out.write(f'plot: {p}\n')

@@ -49,6 +49,7 @@ from crane_ros.launcher.options import (
     EXIT_OK,
     EXIT_USAGE,
     LaunchError,
+    RefusedInput,
     RunOptions,
     RunResult,
     Say,
@@ -127,7 +128,7 @@ def run(options: RunOptions) -> RunResult:
     with Signals() as sigs:
         try:
             return _run(options, sigs, say, stream, out)
-        except ScenarioError as exc:
+        except (ScenarioError, RefusedInput) as exc:
             say(f'crane-sil: error: {exc}')
             return RunResult(EXIT_USAGE, reason=str(exc))
         except LaunchError as exc:
@@ -147,13 +148,21 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
     lock = _domain(options, say)
     state_path = None
     try:
-        run_dir = make_run_dir(options.out_dir, f'{sc.name}-{sc.controller.controller_type}')
+        try:
+            run_dir = make_run_dir(options.out_dir, f'{sc.name}-{sc.controller.controller_type}')
+        except (OSError, RuntimeError) as exc:   # a symlink loop, a file, no permission
+            raise RefusedInput(f'--out {options.out_dir}: cannot create a run directory '
+                               f'there: {_os_reason(exc)}') from None
         logs = run_dir / 'logs'
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None
         result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
-        params, specs, info = _prepare(options, sc, wanted, layout, lock.domain_id,
-                                       run_dir, bag)
+        try:
+            params, specs, info = _prepare(options, sc, wanted, layout, lock.domain_id,
+                                           run_dir, bag)
+        except OSError as exc:   # a full disk, a directory made read-only
+            raise LaunchError(f'cannot write the run directory {run_dir}: '
+                              f'{_os_reason(exc)}') from None
         ctl = sc.controller
         say(f'crane-sil: {sc.name} ({sc.mode}, {ctl.controller_type}/{ctl.gain_set}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
@@ -190,14 +199,22 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
                 report_stop(result.exits, result, say)
         _count_states(result, logs, bag, say)
     finally:
-        remove_state(state_path)
+        remove_state(state_path, lock.domain_id)
         lock.release()
     finish(options, result, say, out)
     return result
 
 
+def _os_reason(exc: BaseException) -> str:
+    """``'Too many levels of symbolic links'`` rather than the exception's repr."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror + (f': {exc.filename}' if exc.filename else '')
+    return str(exc)
+
+
 def _domain(options: RunOptions, say: Say) -> DomainLock:
-    """The run's ``ROS_DOMAIN_ID``: the user's (warned about if in use) or a free one."""
+    """The run's ``ROS_DOMAIN_ID``: the user's (refused if another graph is on it, unless
+    ``join_domain``) or a free one."""
     requested = options.domain_id
     if requested is None and os.environ.get('ROS_DOMAIN_ID', '').strip():
         try:
@@ -209,9 +226,21 @@ def _domain(options: RunOptions, say: Say) -> DomainLock:
         lock = acquire_domain(requested)
     except (ValueError, RuntimeError) as exc:
         raise LaunchError(str(exc)) from None
-    if requested is not None and domain_port_in_use(requested):
-        say(f'warning: ROS_DOMAIN_ID {requested} already has DDS participants on this host: '
-            'another graph there would mix with this run (unset ROS_DOMAIN_ID for a free one)')
+    if requested is None:
+        return lock            # a free one: no lock held elsewhere, no participant on it
+    taken = ([] if lock.held else ['another crane-sil run holds it']) + (
+        ['DDS participants are already on it on this host']
+        if domain_port_in_use(requested) else [])
+    if taken and not options.join_domain:
+        lock.release()
+        source = '--domain' if options.domain_id is not None else '$ROS_DOMAIN_ID'
+        raise RefusedInput(
+            f'ROS_DOMAIN_ID {requested} ({source}) is in use: {" and ".join(taken)}; a second '
+            'graph there would mix with it. Pick another with --domain ID (or unset '
+            'ROS_DOMAIN_ID for a free one), or join it on purpose with --join-domain')
+    if taken:
+        say(f'warning: joining ROS_DOMAIN_ID {requested} on purpose (--join-domain): '
+            f'{" and ".join(taken)}; its graph and this run see each other')
     return lock
 
 

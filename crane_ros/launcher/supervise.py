@@ -114,6 +114,7 @@ class Supervisor:
     def _fail(self, reason: str) -> bool:
         self.result.exit_code = EXIT_FAILED
         self.result.reason = reason
+        self.result.fault = self.result.fault or reason
         self.progress.message(f'crane-sil: error: {reason}')
         return True
 
@@ -127,6 +128,7 @@ class Supervisor:
         if self.failures:
             self.result.exit_code = EXIT_FAILED
             self.result.reason = self.failures[0]
+            self.result.fault = self.result.fault or self.failures[0]
             for f in self.failures:
                 self.progress.message(f'crane-sil: error: {f}')
             return True
@@ -152,6 +154,7 @@ class Supervisor:
         if not self.options.open_ended and gt >= self.sc.duration:
             # One more pass of the loop for a fault already on its way (the monitor
             # thread may have taken it just after this loop looked).
+            self.result.duration_reached = True
             if self.end_at is None:
                 self.end_at = now + _FAULT_GRACE
             elif now >= self.end_at:
@@ -182,6 +185,7 @@ class Supervisor:
             else:
                 self.progress.message(f'warning: node died, run goes on: {msg}')
                 self.result.reason = self.result.reason or f'node died: {msg}'
+                self.result.fault = self.result.fault or f'node died: {msg}'
 
     def _take_faults(self, mon: Any) -> None:
         result, options = self.result, self.options
@@ -191,10 +195,12 @@ class Supervisor:
                 # an answer to a setpoint, not a failure of the graph: the previous target
                 # is kept; only the scenario's own setpoints must be accepted
                 result.rejected_setpoints += 1
+                refusal = (f'setpoint refused by {fault.node} at t={fault.graph_time:.3f} s: '
+                           f'{fault.text}')
                 if fault.setpoint_stamp in self.own:
-                    self.failures.append(f"{text} (the scenario's setpoint)")
+                    self.failures.append(f"{refusal} (the scenario's setpoint)")
                 else:
-                    self.progress.message(f'warning: {text}')
+                    self.progress.message(f'crane-sil: {refusal} (previous target kept)')
                 continue
             if fault.recoverable:
                 result.recoverable_faults += 1
@@ -204,6 +210,8 @@ class Supervisor:
             elif options.keep_going:
                 self.progress.message(f'warning: {text}')
                 result.reason = result.reason or text
+                if not fault.recoverable:     # past the cap: warned, never fatal to `up`
+                    result.fault = result.fault or text
             elif fault.recoverable:
                 self.failures.append(f'{text} (more than {options.max_recoverable} '
                                      'recoverable faults)')
@@ -286,5 +294,5 @@ class Supervisor:
             self.progress.finish()
         result.graph_time = mon.graph_time
         result.states = mon.states
-        result.late_commands = mon.late_commands
+        result.stale_steps = mon.late_commands
         # Faults raised while stopping are expected (e.g. command time-outs): ignored.

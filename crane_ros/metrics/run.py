@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from crane_ros import names
+from crane_ros.faults import is_refusal
 from crane_ros.metrics.signals import (
     abs_stats,
     deviation,
@@ -22,7 +23,7 @@ from crane_ros.metrics.step import MetricsConfig, steady_state_error, step_metri
 from crane_ros.metrics.targets import axis_changes, ramp_end, target_changes
 from crane_ros.metrics.timing import command_timing, CommandTiming, missing_samples
 
-__all__ = ['RunMetrics', 'metric_table', 'run_deviation', 'run_metrics']
+__all__ = ['RunMetrics', 'bag_command_timing', 'metric_table', 'run_deviation', 'run_metrics']
 
 
 @dataclasses.dataclass
@@ -47,6 +48,7 @@ class RunMetrics:
     steps: dict[str, list[StepMetrics]] = dataclasses.field(default_factory=dict)
     lockstep: bool = False           # no late commands by construction: receive lag only
     target_source: str = ''          # topic the targets came from (see target_changes)
+    refusals: list[str] = dataclasses.field(default_factory=list)   # refused setpoints
 
     def rows(self) -> list[tuple[str, str, float | int | str]]:
         """Flat ``(metric, unit, value)`` rows, in table order."""
@@ -100,6 +102,7 @@ class RunMetrics:
                     ('command latency p99', 'ms', self.timing.p99_latency_ms)]
         out.append(('states missing (gaps)', '-', self.states_missing))
         out.append(('faults', '-', len(self.faults)))
+        out.append(('setpoints refused', '-', len(self.refusals)))
         return out
 
 
@@ -145,17 +148,30 @@ def run_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> RunMetric
     from crane_ros.bag.dataset import controller_name
     lqr = controller_name(getattr(data, 'run_info', None) or {}) == 'lqr'
     surfaces = _surface_figures(surf, data.t0_ns, lqr)
-    timing = None
-    if js is not None and cmd is not None:
-        timing = command_timing(js.stamp, js.log_time, cmd.stamp, cmd.log_time)
-    elif js is not None:
-        timing = command_timing(js.stamp, js.log_time, np.zeros(0, np.int64),
-                                np.zeros(0, np.int64))
-    faults = list(fault.fields['text']) if fault is not None else []
+    timing = bag_command_timing(data)
+    texts = [str(t) for t in fault.fields['text']] if fault is not None else []
+    faults = [t for t in texts if not is_refusal(t)]
     missing = missing_samples(js.stamp)[0] if js is not None else 0
     return RunMetrics(duration, step, swing_max, swing_res, d_max, d_rms, peak, rms, tv,
                       surfaces, timing, faults, counts, config.band, missing, steps=steps,
-                      lockstep=_is_lockstep(data), target_source=source)
+                      lockstep=_is_lockstep(data), target_source=source,
+                      refusals=[t for t in texts if is_refusal(t)])
+
+
+def bag_command_timing(data: Any) -> CommandTiming | None:
+    """Late and missed commands of a loaded bag by :func:`command_timing` (None: no states).
+
+    The one count of late and missed commands every report gives (``crane-sil analyze``,
+    ``result.yaml``), from the bag's receive times.
+    """
+    js = data.get(names.TOPIC_JOINT_STATES)
+    cmd = data.get(names.TOPIC_EFFORT_COMMAND)
+    if js is None:
+        return None
+    if cmd is None:
+        return command_timing(js.stamp, js.log_time, np.zeros(0, np.int64),
+                              np.zeros(0, np.int64))
+    return command_timing(js.stamp, js.log_time, cmd.stamp, cmd.log_time)
 
 
 def _step_figures(data: Any, js: Any, config: MetricsConfig, step: dict[str, StepMetrics],

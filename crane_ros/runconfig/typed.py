@@ -28,6 +28,7 @@ from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.controller import ControllerConfig
 from crane_ros.disturbance import DisturbanceConfig
 from crane_ros.fuzzy import FuzzyParams, TunerNodeParams
+from crane_ros.input_files import InputTooLarge, read_input_text
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.params import from_dict, parameter_name, ParameterError, unset_to_none
@@ -116,7 +117,11 @@ def load_param_files(files: Sequence[Path]) -> Sections:
     """Merge ROS parameter files into ``{node: {param: value}}`` (later files win)."""
     merged: Sections = {}
     for path in files:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
+        try:
+            text = read_input_text(path)
+        except InputTooLarge as exc:
+            raise ValueError(f'{path}: refused: {exc}') from None
+        data = yaml.safe_load(text) or {}
         if not isinstance(data, dict):
             raise ValueError(f'{path}: a parameter file must be a mapping')
         for node, section in data.items():

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from crane_ros import metrics, names
+from crane_ros.faults import is_refusal
 from crane_ros.scenario import parse_scenario, Scenario, scenario_to_dict
 
 __all__ = [
@@ -251,7 +252,7 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
         out['faults'] = 0.0
         fault = data.get(names.TOPIC_FAULT)
         if fault is not None:
-            out['faults'] = float(len(fault.fields['text']))
+            out['faults'] = float(sum(not is_refusal(str(t)) for t in fault.fields['text']))
         return out
     rm = metrics.run_metrics(data)
     for a, j in zip(_AX, names.ACTUATED_JOINTS):

@@ -46,6 +46,7 @@ import zlib
 import numpy as np
 import yaml
 
+from crane_ros.input_files import InputTooLarge, read_input_text
 from crane_ros.scenario import parse_scenario, Scenario, ScenarioError
 
 __all__ = [
@@ -244,8 +245,8 @@ def _load_base(base: Any, spec_dir: Path | None) -> tuple[dict[str, Any], str]:
         except FileNotFoundError as exc:
             raise SweepError('base', str(exc)) from None
     try:
-        doc = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        doc = yaml.safe_load(read_input_text(path))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, InputTooLarge) as exc:
         raise SweepError('base', f'cannot read {path}: {exc}') from None
     if not isinstance(doc, dict):
         raise SweepError('base', f'{path} is not a scenario document (a mapping)')
@@ -381,7 +382,9 @@ def load_spec(path: str | Path) -> SweepSpec:
     """Load and validate a sweep spec file (:func:`parse_spec`)."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        data = yaml.safe_load(read_input_text(path))
+    except InputTooLarge as exc:
+        raise SweepError('', f'{path}: refused: {exc}') from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepError('', f'cannot read {path}: {exc}') from None
     except yaml.YAMLError as exc:
