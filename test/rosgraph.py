@@ -22,8 +22,13 @@ def ros_env(tmp_path: Path, domain_id: int | None = None) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items()
            if k not in ('ROS_DOMAIN_ID', 'ROS_STATIC_PEERS')}
     if domain_id is None:
-        # Spread over 1..232 by PID and a counter so parallel sessions rarely collide.
-        domain_id = 1 + (os.getpid() * 7 + next(_DOMAIN_COUNTER) * 13) % 232
+        # Spread over 1..232 by PID and a counter so parallel sessions rarely collide; a
+        # domain with a participant on this host is skipped (crane-sil refuses it).
+        from crane_ros.launcher.domain import domain_port_in_use
+        for _ in range(232):
+            domain_id = 1 + (os.getpid() * 7 + next(_DOMAIN_COUNTER) * 13) % 232
+            if not domain_port_in_use(domain_id):
+                break
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     log_dir = tmp_path / 'ros_log'

@@ -881,6 +881,13 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
      'crashed (exit code 1): RuntimeError: boom'),
     (-9, '[ERROR] something earlier', 'killed by SIGKILL'),
     (1, '[INFO] error_scale=[1.0]', 'crashed (exit code 1)'),
+    # a full disk: the OS error, not the closing counters (whose 'fault=None' looked like a
+    # hint and was shown instead)
+    (1, '[ERROR] [1.5] [crane_recorder]: cannot write the bag: [Errno 28] No space left on '
+        'device\nerror closing crane_recorder: [Errno 28] No space left on device\n'
+        '[crane_plant] steps=6569 published=6570 late_commands=0 fault=None',
+     'crashed (exit code 1): error closing crane_recorder: [Errno 28] No space left on device'),
+    (1, '[crane_plant] steps=1 published=2 fault=None', 'crashed (exit code 1)'),
 ])
 def test_exit_messages_name_node_process_and_reason(code, log, expected):
     from crane_ros.launcher.process import ChildExit

@@ -36,13 +36,13 @@ from crane_ros.launcher.options import (
     RunResult,
 )
 
-__all__ = ['Outcome', 'failure_cause', 'judge', 'partial_bag', 'write_result']
+__all__ = ['OS_ERRORS', 'Outcome', 'failure_cause', 'judge', 'partial_bag', 'write_result']
 
 #: Graph time within half a step of the duration counts as reached [s].
 _HALF_STEP = 0.5e-3
 
 #: Operating-system errors worth naming when a child crashed (strerror texts, any errno).
-_OS_ERRORS = re.compile(
+OS_ERRORS = re.compile(
     r'No space left on device|Disk quota exceeded|Permission denied|Read-only file system|'
     r'File too large|Too many open files|Input/output error|Cannot allocate memory|'
     r'Operation not permitted')
@@ -124,7 +124,7 @@ def failure_cause(result: RunResult) -> str:
             except OSError:
                 continue
     for text in texts:
-        found = [m.group(0) for m in _OS_ERRORS.finditer(text)]
+        found = [m.group(0) for m in OS_ERRORS.finditer(text)]
         if found:
             return found[-1]
     if result.run_dir is not None:

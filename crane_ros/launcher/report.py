@@ -14,6 +14,7 @@ from crane_ros.launcher.options import EXIT_FAILED, EXIT_OK, RunOptions, RunResu
 from crane_ros.launcher.outcome import (
     failure_cause,
     judge,
+    OS_ERRORS,
     Outcome,
     partial_bag,
     write_result,
@@ -58,16 +59,31 @@ def recorded_states(bag: Path) -> int | None:
 
 
 _HINT = re.compile(r'\[(ERROR|FATAL)\]|^error:|Error:|Exception|refused|fault', re.IGNORECASE)
+_ERROR = re.compile(r'\[(ERROR|FATAL)\]')
+#: The counters a node prints when it closes (``[crane_plant] steps=... fault=None``): no hint.
+_COUNTERS = re.compile(r'^\[crane_\w+\] \w+=')
+
+
+def _hint(log_tail: str) -> str:
+    """The line of a log that best says why its process ended ('' if none): the last line
+    naming an operating-system error, else the last ``[ERROR]``/``[FATAL]`` line, else the
+    last line that looks like an error (never the closing counters)."""
+    lines = [ln.strip() for ln in log_tail.splitlines()
+             if ln.strip() and not ln.startswith('[INFO]') and not _COUNTERS.match(ln)]
+    for pattern in (OS_ERRORS, _ERROR, _HINT):
+        found = [ln for ln in lines if pattern.search(ln)]
+        if found:
+            return found[-1]
+    return ''
 
 
 def describe(ex: ChildExit) -> str:
-    """``'<nodes> (process <name>), pid N, <how it ended>[: <last error line of its log>]'``."""
+    """``'<nodes> (process <name>), pid N, <how it ended>[: <the log line that says why>]'``."""
     text = f'{ex.spec.label}, pid {ex.pid}, {ex.description}'
     if ex.returncode > 0:
-        hints = [ln.strip() for ln in ex.log_tail.splitlines()
-                 if ln.strip() and _HINT.search(ln) and not ln.startswith('[INFO]')]
-        if hints:
-            text += ': ' + hints[-1]
+        hint = _hint(ex.log_tail)
+        if hint:
+            text += ': ' + hint
     return text
 
 

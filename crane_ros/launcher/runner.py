@@ -6,8 +6,8 @@
    merged parameter file for every process), ``run_info.yaml``, ``logs/`` (one log per
    process, ROS logs in ``logs/ros``), the bag ``bag/``, and after the run ``metrics.md``
    and ``plots/``;
-2. an isolated domain (a free ``ROS_DOMAIN_ID`` unless the user set one) with localhost
-   discovery;
+2. an isolated domain (a free ``ROS_DOMAIN_ID`` unless the user set one; one the user set
+   that another graph is on is refused unless ``join_domain``) with localhost discovery;
 3. the processes of the layout, each in its own process group, and the launcher's monitor node;
 4. the start gate: once the launcher sees the whole graph it publishes the scenario's t = 0
    setpoint on ``/crane/setpoint`` and lets the plant start when the controller answered it on
@@ -20,15 +20,19 @@
 6. ordered shutdown: producers frozen until the recorder reports the last state the launcher
    saw (at most ``tail_timeout``), then within 5 s SIGINT, then SIGKILL, the recorder last;
    ``result.yaml`` gets the states seen and recorded (and the loss, if any);
-7. the metrics table and the plot paths of the bag.
+7. the outcome (:mod:`crane_ros.launcher.outcome`: exit 0 only when states were recorded,
+   the duration reached and no fatal fault happened), ``result.yaml`` written atomically,
+   the metrics table and the plot paths of the bag, and a last line naming what happened
+   (with an operating-system cause and the partial bag of a failed run).
 
 Steps 4 to 6 are :class:`crane_ros.launcher.supervise.Supervisor`, step 7
 :func:`crane_ros.launcher.report.finish`; the run directory and the state file of the running
 graph are :mod:`crane_ros.launcher.rundir`, options and result
 :mod:`crane_ros.launcher.options`.
 
-Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall),
-2 refused input (scenario, options), 130 / 143 interrupted by SIGINT / SIGTERM.
+Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall, no state
+recorded, the duration not reached), 2 refused input (scenario, options, an unusable
+``--out``, a domain in use), 130 / 143 interrupted by SIGINT / SIGTERM.
 """
 
 from __future__ import annotations
