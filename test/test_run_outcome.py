@@ -25,6 +25,7 @@ from crane_ros import cdr, names
 from crane_ros.input_files import MAX_INPUT_BYTES
 from crane_ros.launcher.options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, RunOptions, RunResult
 from crane_ros.launcher.outcome import failure_cause, judge, partial_bag, write_result
+from crane_ros.launcher.process import ChildExit, ProcessSpec
 from crane_ros.launcher.report import bag_timing, final_line
 from crane_ros.scenario import parse_scenario
 
@@ -121,6 +122,9 @@ def test_the_last_line_names_the_cause_and_the_partial_bag(tmp_path):
         'device\n[crane_plant] steps=1 published=2 fault=None\n')
     result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=run_dir / 'bag',
                        reason='node died: crane_recorder, crashed (exit code 1)')
+    assert failure_cause(result) == '', 'only the log of a crashed child names a cause'
+    spec = ProcessSpec('plant', ('x',), ('crane_plant', 'crane_recorder'))
+    result.exits.append(ChildExit(spec, 42, 1, False, '[crane_plant] steps=1 fault=None'))
     result.cause = failure_cause(result)
     assert result.cause == 'No space left on device'
     assert partial_bag(result) == run_dir / 'bag'

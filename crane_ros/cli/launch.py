@@ -107,8 +107,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                     'command it with "crane-sil setpoint", watch it with "crane-sil status". '
                     'It records a bag unless --no-record. Recoverable faults (a command '
                     'time-out, a stale state) and refused setpoints are reported as warnings '
-                    'and the graph goes on; it exits 0 after Ctrl-C, 1 if a node died or a '
-                    'fatal fault ended it.')
+                    'and the graph goes on; it exits 0 after Ctrl-C when states were '
+                    'recorded and no fatal fault happened, else 1.')
     p.add_argument('scenario', nargs='?', help='optional scenario (initial state, controller, '
                                                'setpoints over time); default: hold position')
     _graph_options(p, mode_default=None)
@@ -118,7 +118,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         'setpoint', help='send targets (trolley, bridge, drum) to a running graph; waits for '
                          'the controller to accept or refuse them',
         description='Publish a setpoint to the graph started by "crane-sil up" or "run" '
-                    '(found through its state file unless --domain or --run is given) and '
+                    '(--domain or --run, else the live run on $ROS_DOMAIN_ID, else the only '
+                    'live run of the state file; several: refused, naming them) and '
                     'wait for the controller\'s answer: prints "accepted: ..." and exits 0, '
                     'or prints the reason and exits 1 (rejected, e.g. out of the workspace, '
                     'or no answer within --timeout). Targets apply on arrival; joints not '
@@ -135,7 +136,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
     p = subparsers.add_parser(
         'status', help='print the latest joint and swing states of a running graph',
-        description='Print the latest joint and swing states of a running graph.')
+        description='Print the graph time and the latest joint and swing states of a '
+                    'running graph (found as for "crane-sil setpoint").')
     _target_options(p)
     p.add_argument('--timeout', type=float, default=5.0, metavar='S',
                    help='seconds to wait for a state (default 5)')

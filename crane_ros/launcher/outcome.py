@@ -111,15 +111,17 @@ def _free_bytes(path: Path) -> int | None:
 def failure_cause(result: RunResult) -> str:
     """The operating-system cause of a failed run, or ``''`` when none is known.
 
-    First an OS error in the log of a child that did not end cleanly (its log tail, then
-    its whole log file under ``<run>/logs/``, where the node may have written it after the
-    tail was taken), else a full filesystem under the run directory (a child that could
-    not even write its log).
+    First an OS error in the log of a child that crashed (its log tail, then the end of its
+    log file under ``<run>/logs/``, where the node may have written it after the tail was
+    taken; the logs of the others are not read: a warning there is no cause), else a full
+    filesystem under the run directory (a child that could not even write its log).
     """
-    texts = [ex.log_tail for ex in result.exits if ex.returncode > 0]
+    crashed = [ex for ex in result.exits if ex.returncode > 0]
+    texts = [ex.log_tail for ex in crashed]
     if result.run_dir is not None:
-        for log in sorted((result.run_dir / 'logs').glob('*.log')):
+        for ex in crashed:
             try:
+                log = result.run_dir / 'logs' / f'{ex.spec.name}.log'
                 texts.append(log.read_text(encoding='utf-8', errors='replace')[-65536:])
             except OSError:
                 continue

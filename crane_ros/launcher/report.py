@@ -181,7 +181,7 @@ def finish(options: RunOptions, result: RunResult, say: Say, out: TextIO) -> Non
     lost = tail_report(result, say)
     bag_timing(result, options.scenario.mode == 'lockstep')
     outcome = judge(options, result)
-    if result.exit_code != EXIT_OK:
+    if result.exit_code == EXIT_FAILED:
         result.cause = result.cause or failure_cause(result)
     _write(run_dir, result, outcome, lost, say)
     finalised = result.bag is not None and (result.bag / 'metadata.yaml').is_file()
