@@ -234,8 +234,8 @@ def _bound_domain():
         if domain_port_in_use(domain):
             continue
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            sock.bind(('0.0.0.0', 7400 + 250 * domain + 10))
+        try:   # the third participant's port: the first two have left
+            sock.bind(('0.0.0.0', 7400 + 250 * domain + 10 + 2 * 2))
         except OSError:
             sock.close()
             continue

@@ -1,9 +1,9 @@
 """Pick a free ROS_DOMAIN_ID for an isolated graph (no rclpy).
 
 A domain counts as free when no other crane-sil run holds its lock file and no DDS
-participant on this host has bound the domain's first unicast discovery port (Fast DDS
-default ports: ``7400 + 250 * domain + 10``). The lock is an ``flock`` held for the run's
-lifetime, so it disappears with the launcher, however it ends.
+participant on this host has bound one of the domain's first unicast discovery ports (Fast
+DDS default ports: ``7400 + 250 * domain + 10 + 2 * participant``). The lock is an ``flock``
+held for the run's lifetime, so it disappears with the launcher, however it ends.
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import socket
 import tempfile
 from typing import IO
 
-__all__ = ['MAX_DOMAIN_ID', 'DomainLock', 'acquire_domain', 'domain_port_in_use', 'lock_dir']
+__all__ = ['MAX_DOMAIN_ID', 'PROBED_PARTICIPANTS', 'DomainLock', 'acquire_domain',
+           'domain_port_in_use', 'lock_dir']
 
 #: 0-232 are valid on Linux (PLATFORM.md); 1-101 avoid the ephemeral port range.
 MAX_DOMAIN_ID = 232
@@ -32,9 +33,22 @@ def lock_dir() -> Path:
     return path
 
 
+#: Participants whose unicast discovery port is probed (the first ones of a domain).
+PROBED_PARTICIPANTS = 8
+
+
 def domain_port_in_use(domain_id: int) -> bool:
-    """True if the first participant's unicast discovery port of ``domain_id`` is bound."""
-    port = 7400 + 250 * int(domain_id) + 10
+    """True if a participant's unicast discovery port of ``domain_id`` is bound on this host.
+
+    Fast DDS gives participant ``i`` the port ``7400 + 250 * domain + 10 + 2 * i``; the first
+    :data:`PROBED_PARTICIPANTS` are probed, so a graph whose first participant has gone is
+    still seen.
+    """
+    base = 7400 + 250 * int(domain_id) + 10
+    return any(_bound(base + 2 * i) for i in range(PROBED_PARTICIPANTS))
+
+
+def _bound(port: int) -> bool:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind(('0.0.0.0', port))
