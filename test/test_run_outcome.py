@@ -226,6 +226,23 @@ def test_an_unusable_out_is_a_one_line_refusal(tmp_path, capsys, make, reason):
                                'directory there: ') and reason in lines[0], lines[0]
 
 
+def test_an_out_on_a_read_only_filesystem_is_a_one_line_refusal(tmp_path, capsys):
+    from crane_ros.cli.main import main
+    ro = tmp_path / 'ro'
+    ro.mkdir()
+    done = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'ro,size=1m', 'tmpfs', str(ro)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {done.stderr.strip()}')
+    try:
+        assert main(['run', 'paper_5_1_step', '--no-record', '--out', str(ro / 'runs')]) == 2
+    finally:
+        subprocess.run(['umount', '-l', str(ro)], check=False)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].endswith(
+        f'cannot create a run directory there: Read-only file system: {ro / "runs"}'), lines
+
+
 # ----------------------------------------------------------------------------- domain
 def _bound_domain():
     """A domain whose first discovery port this test binds (as a participant would)."""
