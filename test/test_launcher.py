@@ -261,10 +261,11 @@ def test_the_summary_takes_states_and_graph_time_from_the_plants_own_count(tmp_p
     from crane_ros.launcher.options import RunResult
     from crane_ros.launcher.runner import _count_states
     (tmp_path / 'plant.log').write_text(
-        '[crane_plant] steps=2309 published=2310 late_commands=0 rejected_commands=0\n')
+        '[crane_plant] steps=2309 published=2310 late_commands=7 rejected_commands=0\n')
     result = RunResult(exit_code=0, graph_time=2.184, states=2185)
     _count_states(result, tmp_path, None, lambda text: None)
     assert result.states == 2310 and result.graph_time == pytest.approx(2.309)
+    assert result.stale_steps == 7     # the plant's final counter, not its last report's
     stale = RunResult(exit_code=0, graph_time=2.184, states=2185)
     _count_states(stale, tmp_path / 'no-logs', None, lambda text: None)
     assert (stale.states, stale.graph_time) == (2185, 2.184)   # no count: the report's

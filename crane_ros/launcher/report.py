@@ -21,7 +21,7 @@ from crane_ros.launcher.outcome import (
 )
 from crane_ros.launcher.process import ChildExit
 
-__all__ = ['bag_timing', 'describe', 'final_line', 'finish', 'plant_published',
+__all__ = ['bag_timing', 'describe', 'final_line', 'finish', 'plant_counters', 'plant_published',
            'recorded_states', 'report_stop', 'summary', 'tail_report']
 
 
@@ -29,11 +29,13 @@ __all__ = ['bag_timing', 'describe', 'final_line', 'finish', 'plant_published',
 #: commands to ``crane-sil analyze`` (null): reading them back would hold the end of the run.
 MAX_TIMED_STATES = 2_000_000
 
-_PLANT_COUNTERS = re.compile(r'^\[crane_plant\] steps=\d+ published=(\d+)', re.MULTILINE)
+_PLANT_COUNTERS = re.compile(
+    r'^\[crane_plant\] steps=\d+ published=(\d+)(?: late_commands=(\d+))?', re.MULTILINE)
 
 
-def plant_published(log_dir: Path) -> int | None:
-    """States the plant published, from the counters it logs on close (None: not found)."""
+def plant_counters(log_dir: Path) -> tuple[int, int | None] | None:
+    """States the plant published and its stale-command steps (``late_commands``), from the
+    counters it logs on close (None: not found)."""
     found = None
     for log in sorted(log_dir.glob('*.log')):
         try:
@@ -41,8 +43,14 @@ def plant_published(log_dir: Path) -> int | None:
         except OSError:
             continue
         for m in _PLANT_COUNTERS.finditer(text):
-            found = int(m.group(1))
+            found = int(m.group(1)), (int(m.group(2)) if m.group(2) else None)
     return found
+
+
+def plant_published(log_dir: Path) -> int | None:
+    """States the plant published, from the counters it logs on close (None: not found)."""
+    found = plant_counters(log_dir)
+    return found[0] if found else None
 
 
 def recorded_states(bag: Path) -> int | None:

@@ -61,7 +61,7 @@ from crane_ros.launcher.options import (
 from crane_ros.launcher.process import ProcessManager, ProcessSpec
 from crane_ros.launcher.report import (
     finish,
-    plant_published,
+    plant_counters,
     recorded_states,
     report_stop,
 )
@@ -308,13 +308,16 @@ def _environment(options: RunOptions, domain_id: int, logs: Path, *,
 def _count_states(result: RunResult, logs: Path, bag: Path | None, say: Say) -> None:
     """States published (the plant's log) and recorded (the bag); a bag left unfinalised
     fails the run."""
-    published = plant_published(logs)
-    if published is not None:
-        # the plant's own count, printed when it closed: exact, where the monitor's last
+    counters = plant_counters(logs)
+    if counters is not None:
+        # the plant's own counts, printed when it closed: exact, where the monitor's last
         # /diagnostics report (5 Hz) may be up to 0.2 s old in real time; the graph time
         # is that of the last state, so that the two agree ("2.184 s, 2310 states" before)
+        published, stale = counters
         result.states = published
         result.graph_time = max(published - 1, 0) * DT
+        if stale is not None:
+            result.stale_steps = stale
     if bag is not None and (bag / 'metadata.yaml').is_file():
         result.states_recorded = recorded_states(bag)
     if bag is not None and not (bag / 'metadata.yaml').is_file():
