@@ -249,6 +249,16 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
     assert int(sps.stamp[10]) not in answered
     assert any('setpoint_rejected' in t and f'(stamp {int(sps.stamp[10])} ns)' in t
                for t in data[names.TOPIC_FAULT].fields['text'])
+    # one definition of each count: result.yaml's late and missed commands are analyze's,
+    # and the refusal is counted as one, not as a fault
+    from crane_ros.metrics import run_metrics
+    rm = run_metrics(read_bag(run_dir / 'bag', [names.TOPIC_JOINT_STATES,
+                                                names.TOPIC_EFFORT_COMMAND, names.TOPIC_FAULT]))
+    rows = {k: v for k, _, v in rm.rows()}
+    assert (result['late_commands'], result['missed_commands']) == (
+        rows['commands late'], rows['commands missed'])
+    assert rows['setpoints refused'] == 1
+    assert not [f for f in rm.faults if 'setpoint_rejected' in f]
 
 
 @pytest.mark.integration
