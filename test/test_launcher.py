@@ -265,10 +265,11 @@ def test_the_summary_takes_states_and_graph_time_from_the_plants_own_count(tmp_p
     from crane_ros.launcher.options import RunResult
     from crane_ros.launcher.runner import _count_states
     (tmp_path / 'plant.log').write_text(
-        '[crane_plant] steps=2309 published=2310 late_commands=0 rejected_commands=0\n')
+        '[crane_plant] steps=2309 published=2310 late_commands=7 rejected_commands=0\n')
     result = RunResult(exit_code=0, graph_time=2.184, states=2185)
     _count_states(result, tmp_path, None, lambda text: None)
     assert result.states == 2310 and result.graph_time == pytest.approx(2.309)
+    assert result.stale_steps == 7     # the plant's final counter, not its last report's
     stale = RunResult(exit_code=0, graph_time=2.184, states=2185)
     _count_states(stale, tmp_path / 'no-logs', None, lambda text: None)
     assert (stale.states, stale.graph_time) == (2185, 2.184)   # no count: the report's
@@ -470,7 +471,7 @@ def test_progress_plain_and_bar():
     assert snap.late_percent == pytest.approx(0.1)
     lines = out.getvalue().splitlines()
     assert len(lines) == 3 and all(ln.startswith('progress: t=') for ln in lines)
-    assert 'RTF  2.00' in lines[-1] and 'late commands 4' in lines[-1]
+    assert 'RTF  2.00' in lines[-1] and 'stale steps 4' in lines[-1]
     bar = io.StringIO()
     q = Progress(10.0, stream=bar, tty=True)
     q.update(5.0, 10, 10, 0, now=0.0)
@@ -478,7 +479,7 @@ def test_progress_plain_and_bar():
     assert '\r' in bar.getvalue() and format_bar(0.5) in bar.getvalue()
     assert format_bar(2.0, 4) == '[####]' and format_bar(-1, 4) == '[----]'
     ls = Progress(10.0, stream=io.StringIO(), tty=False, lockstep=True)
-    assert 'late commands n/a' in ls.line()
+    assert 'stale steps n/a' in ls.line()
 
 
 # ----------------------------------------------------------------------------- CLI, no ROS
@@ -836,8 +837,11 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
             time.sleep(0.5)
         assert status is not None and status.returncode == 0, (tmp_path / 'up.log').read_text()
         assert 'trolley_x' in status.stdout and 'cable_delta' in status.stdout
-        info = yaml.safe_load(state.read_text())
-        assert info['domain_id'] == int(rosenv['ROS_DOMAIN_ID']) and info['pid'] == up.pid
+        runs = yaml.safe_load(state.read_text())['runs']    # one entry per live run
+        assert list(runs) == [int(rosenv['ROS_DOMAIN_ID'])]
+        assert runs[int(rosenv['ROS_DOMAIN_ID'])]['pid'] == up.pid
+        assert re.search(r'^graph time: \d+\.\d{3} s \(state stamp \d+ ns\)$', status.stdout,
+                         re.MULTILINE), status.stdout   # graph time, as the progress shows
         sp = subprocess.run(_cli('setpoint', '--trolley', '0.5', '-y', '0.2'), env=env,
                             capture_output=True, text=True, timeout=60)
         assert sp.returncode == 0, sp.stdout + sp.stderr
@@ -877,6 +881,13 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
      'crashed (exit code 1): RuntimeError: boom'),
     (-9, '[ERROR] something earlier', 'killed by SIGKILL'),
     (1, '[INFO] error_scale=[1.0]', 'crashed (exit code 1)'),
+    # a full disk: the OS error, not the closing counters (whose 'fault=None' looked like a
+    # hint and was shown instead)
+    (1, '[ERROR] [1.5] [crane_recorder]: cannot write the bag: [Errno 28] No space left on '
+        'device\nerror closing crane_recorder: [Errno 28] No space left on device\n'
+        '[crane_plant] steps=6569 published=6570 late_commands=0 fault=None',
+     'crashed (exit code 1): error closing crane_recorder: [Errno 28] No space left on device'),
+    (1, '[crane_plant] steps=1 published=2 fault=None', 'crashed (exit code 1)'),
 ])
 def test_exit_messages_name_node_process_and_reason(code, log, expected):
     from crane_ros.launcher.process import ChildExit

@@ -201,8 +201,8 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
             assert 'not sent' in local.stderr
             # a graph whose controller parameters the CLI cannot read (its run info without
             # them): sent, and the controller refuses it
-            info = yaml.safe_load((Path(yaml.safe_load(state.read_text())['run_dir'])
-                                   / 'run_info.yaml').read_text())
+            entry = yaml.safe_load(state.read_text())['runs'][int(rosenv['ROS_DOMAIN_ID'])]
+            info = yaml.safe_load((Path(entry['run_dir']) / 'run_info.yaml').read_text())
             del info['parameters']['crane_controller']
             blind = tmp_path / 'blind'
             blind.mkdir()
@@ -220,14 +220,16 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
                 up.kill()
                 up.wait()
     text = log_path.read_text()
-    assert 'setpoint_rejected' in text      # reported by the launcher as a warning
+    # reported by the launcher as a refusal, not as a fault
+    assert 'crane-sil: setpoint refused by crane_controller at t=' in text
+    assert 'warning: fault' not in text
     run_dir = _run_dir(tmp_path / 'runs')
     assert run_dir.name.startswith('up-afbhsmc-')
     result = yaml.safe_load((run_dir / 'result.yaml').read_text())
     # the rejection is counted as such, not as a recoverable fault of the graph (a loaded
     # machine may add command time-outs there)
     assert result['rejected_setpoints'] == 1
-    rejection = [ln for ln in text.splitlines() if 'setpoint_rejected' in ln]
+    rejection = [ln for ln in text.splitlines() if 'setpoint refused' in ln]
     assert rejection and all('recoverable' not in ln for ln in rejection), rejection
     data = read_bag(run_dir / 'bag', [names.TOPIC_SETPOINT, names.TOPIC_TARGET,
                                       names.TOPIC_FAULT])
@@ -241,6 +243,16 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
     assert int(sps.stamp[10]) not in answered
     assert any('setpoint_rejected' in t and f'(stamp {int(sps.stamp[10])} ns)' in t
                for t in data[names.TOPIC_FAULT].fields['text'])
+    # one definition of each count: result.yaml's late and missed commands are analyze's,
+    # and the refusal is counted as one, not as a fault
+    from crane_ros.metrics import run_metrics
+    rm = run_metrics(read_bag(run_dir / 'bag', [names.TOPIC_JOINT_STATES,
+                                                names.TOPIC_EFFORT_COMMAND, names.TOPIC_FAULT]))
+    rows = {k: v for k, _, v in rm.rows()}
+    assert (result['late_commands'], result['missed_commands']) == (
+        rows['commands late'], rows['commands missed'])
+    assert rows['setpoints refused'] == 1
+    assert not [f for f in rm.faults if 'setpoint_rejected' in f]
 
 
 @pytest.mark.slow

@@ -6,8 +6,8 @@
    merged parameter file for every process), ``run_info.yaml``, ``logs/`` (one log per
    process, ROS logs in ``logs/ros``), the bag ``bag/``, and after the run ``metrics.md``
    and ``plots/``;
-2. an isolated domain (a free ``ROS_DOMAIN_ID`` unless the user set one) with localhost
-   discovery;
+2. an isolated domain (a free ``ROS_DOMAIN_ID`` unless the user set one; one the user set
+   that another graph is on is refused unless ``join_domain``) with localhost discovery;
 3. the processes of the layout, each in its own process group, and the launcher's monitor node;
 4. the start gate: once the launcher sees the whole graph it publishes the scenario's t = 0
    setpoint on ``/crane/setpoint`` and lets the plant start when the controller answered it on
@@ -20,15 +20,19 @@
 6. ordered shutdown: producers frozen until the recorder reports the last state the launcher
    saw (at most ``tail_timeout``), then within 5 s SIGINT, then SIGKILL, the recorder last;
    ``result.yaml`` gets the states seen and recorded (and the loss, if any);
-7. the metrics table and the plot paths of the bag.
+7. the outcome (:mod:`crane_ros.launcher.outcome`: exit 0 only when states were recorded,
+   the duration reached and no fatal fault happened), ``result.yaml`` written atomically,
+   the metrics table and the plot paths of the bag, and a last line naming what happened
+   (with an operating-system cause and the partial bag of a failed run).
 
 Steps 4 to 6 are :class:`crane_ros.launcher.supervise.Supervisor`, step 7
 :func:`crane_ros.launcher.report.finish`; the run directory and the state file of the running
 graph are :mod:`crane_ros.launcher.rundir`, options and result
 :mod:`crane_ros.launcher.options`.
 
-Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall),
-2 refused input (scenario, options), 130 / 143 interrupted by SIGINT / SIGTERM.
+Exit codes: 0 success, 1 the run failed (a node died, a fault, no start, a stall, no state
+recorded, the duration not reached), 2 refused input (scenario, options, an unusable
+``--out``, a domain in use), 130 / 143 interrupted by SIGINT / SIGTERM.
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ from crane_ros.launcher.options import (
     EXIT_OK,
     EXIT_USAGE,
     LaunchError,
+    RefusedInput,
     RunOptions,
     RunResult,
     Say,
@@ -57,7 +62,7 @@ from crane_ros.launcher.options import (
 from crane_ros.launcher.process import ProcessManager, ProcessSpec
 from crane_ros.launcher.report import (
     finish,
-    plant_published,
+    plant_counters,
     recorded_states,
     report_stop,
 )
@@ -128,7 +133,7 @@ def run(options: RunOptions) -> RunResult:
     with Signals() as sigs:
         try:
             return _run(options, sigs, say, stream, out)
-        except ScenarioError as exc:
+        except (ScenarioError, RefusedInput) as exc:
             say(f'crane-sil: error: {exc}')
             return RunResult(EXIT_USAGE, reason=str(exc))
         except LaunchError as exc:
@@ -148,14 +153,22 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
     lock = _domain(options, say)
     state_path = None
     try:
-        run_dir = make_run_dir(options.out_dir,
-                               f'{sc.name}-{registry.short_name(sc.controller.controller_type)}')
+        try:
+            run_dir = make_run_dir(options.out_dir,
+                                   f'{sc.name}-{registry.short_name(sc.controller.controller_type)}')
+        except (OSError, RuntimeError) as exc:   # a symlink loop, a file, no permission
+            raise RefusedInput(f'--out {options.out_dir}: cannot create a run directory '
+                               f'there: {_os_reason(exc)}') from None
         logs = run_dir / 'logs'
         (logs / 'ros').mkdir(parents=True)
         bag = run_dir / 'bag' if 'recorder' in wanted else None
         result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
-        params, specs, info = _prepare(options, sc, wanted, layout, lock.domain_id,
-                                       run_dir, bag)
+        try:
+            params, specs, info = _prepare(options, sc, wanted, layout, lock.domain_id,
+                                           run_dir, bag)
+        except OSError as exc:   # a full disk, a directory made read-only
+            raise LaunchError(f'cannot write the run directory {run_dir}: '
+                              f'{_os_reason(exc)}') from None
         law = registry.describe(sc.controller.controller_type, sc.controller.gain_set)
         say(f'crane-sil: {sc.name} ({sc.mode}, {law}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
@@ -192,14 +205,22 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
                 report_stop(result.exits, result, say)
         _count_states(result, logs, bag, say)
     finally:
-        remove_state(state_path)
+        remove_state(state_path, lock.domain_id)
         lock.release()
     finish(options, result, say, out)
     return result
 
 
+def _os_reason(exc: BaseException) -> str:
+    """``'Too many levels of symbolic links'`` rather than the exception's repr."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror + (f': {exc.filename}' if exc.filename else '')
+    return str(exc)
+
+
 def _domain(options: RunOptions, say: Say) -> DomainLock:
-    """The run's ``ROS_DOMAIN_ID``: the user's (warned about if in use) or a free one."""
+    """The run's ``ROS_DOMAIN_ID``: the user's (refused if another graph is on it, unless
+    ``join_domain``) or a free one."""
     requested = options.domain_id
     if requested is None and os.environ.get('ROS_DOMAIN_ID', '').strip():
         try:
@@ -211,9 +232,21 @@ def _domain(options: RunOptions, say: Say) -> DomainLock:
         lock = acquire_domain(requested)
     except (ValueError, RuntimeError) as exc:
         raise LaunchError(str(exc)) from None
-    if requested is not None and domain_port_in_use(requested):
-        say(f'warning: ROS_DOMAIN_ID {requested} already has DDS participants on this host: '
-            'another graph there would mix with this run (unset ROS_DOMAIN_ID for a free one)')
+    if requested is None:
+        return lock            # a free one: no lock held elsewhere, no participant on it
+    taken = ([] if lock.held else ['another crane-sil run holds it']) + (
+        ['DDS participants are already on it on this host']
+        if domain_port_in_use(requested) else [])
+    if taken and not options.join_domain:
+        lock.release()
+        source = '--domain' if options.domain_id is not None else '$ROS_DOMAIN_ID'
+        raise RefusedInput(
+            f'ROS_DOMAIN_ID {requested} ({source}) is in use: {" and ".join(taken)}; a second '
+            'graph there would mix with it. Pick another with --domain ID (or unset '
+            'ROS_DOMAIN_ID for a free one), or join it on purpose with --join-domain')
+    if taken:
+        say(f'warning: joining ROS_DOMAIN_ID {requested} on purpose (--join-domain): '
+            f'{" and ".join(taken)}; its graph and this run see each other')
     return lock
 
 
@@ -277,13 +310,16 @@ def _environment(options: RunOptions, domain_id: int, logs: Path, *,
 def _count_states(result: RunResult, logs: Path, bag: Path | None, say: Say) -> None:
     """States published (the plant's log) and recorded (the bag); a bag left unfinalised
     fails the run."""
-    published = plant_published(logs)
-    if published is not None:
-        # the plant's own count, printed when it closed: exact, where the monitor's last
+    counters = plant_counters(logs)
+    if counters is not None:
+        # the plant's own counts, printed when it closed: exact, where the monitor's last
         # /diagnostics report (5 Hz) may be up to 0.2 s old in real time; the graph time
         # is that of the last state, so that the two agree ("2.184 s, 2310 states" before)
+        published, stale = counters
         result.states = published
         result.graph_time = max(published - 1, 0) * DT
+        if stale is not None:
+            result.stale_steps = stale
     if bag is not None and (bag / 'metadata.yaml').is_file():
         result.states_recorded = recorded_states(bag)
     if bag is not None and not (bag / 'metadata.yaml').is_file():
