@@ -20,6 +20,7 @@ crane_recorder:
       - /clock
       - /crane/target
       - /crane/scene
+      - /diagnostics
     run_info_file: ''       # YAML with scenario, parameters, version to embed ('' = version only)
     expected_publishers: [] # 'topic=N': take no state (no plant starts) before topic matched N publishers (crane-sil sets it)
     match_timeout: 10.0     # [s wall] expected_publishers: then record anyway, naming what did not match

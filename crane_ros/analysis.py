@@ -23,7 +23,8 @@ from crane_ros.bag.reader import bag_info, check_bag, read_bag
 from crane_ros.metrics import metric_table, run_deviation, run_metrics
 from crane_ros.params import ParameterError
 
-__all__ = ['ANALYSIS_TOPICS', 'analyze_bag', 'compare_bags', 'export_csv', 'info_text']
+__all__ = ['ANALYSIS_TOPICS', 'analyze_bag', 'compare_bags', 'export_csv', 'health_text',
+           'info_text']
 
 _LOG = logging.getLogger(__name__)
 
@@ -132,6 +133,9 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
     empty = [t for t in ANALYSIS_TOPICS if t in data.topics and not len(data.topics[t])]
     if empty:
         parts += ['', 'empty topics: ' + ', '.join(empty)]
+    health = health_text(bag)
+    if health:
+        parts += ['', health]
     plots: list[Path] = []
     if plots_dir is not None:
         from crane_ros.plots import plot_runs
@@ -139,6 +143,31 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
     if csv_dir is not None:
         export_csv(data, Path(csv_dir))
     return '\n'.join(parts) + '\n', plots
+
+
+def health_text(bag: Path) -> str:
+    """Node health over the run: per ``/diagnostics`` status, the worst level seen with its
+    message and time ('' when the bag has no ``/diagnostics``)."""
+    from crane_ros.bag.reader import read_raw
+    from crane_ros.diagnostics import format_health, worst_statuses
+
+    if names.TOPIC_DIAGNOSTICS not in bag_info(bag).topics:
+        return ''
+    t0: list[int] = []
+
+    def diagnostics() -> Any:
+        for m in read_raw(bag, [names.TOPIC_DIAGNOSTICS, names.TOPIC_JOINT_STATES]):
+            if not t0:
+                t0.append(m.log_time)
+            if m.topic == names.TOPIC_DIAGNOSTICS:
+                yield m.log_time, m.data
+
+    statuses, bad = worst_statuses(diagnostics(), None)
+    if not statuses and not bad:
+        return f'node health: no {names.TOPIC_DIAGNOSTICS} messages'
+    return ('node health (/diagnostics: the worst level of each status, first at, in s of '
+            "receive time after the bag's first state or report):\n\n"
+            + format_health(statuses, bad))
 
 
 def compare_bags(bags: Sequence[Path], plots_dir: Path | None = None,

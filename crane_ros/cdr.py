@@ -374,6 +374,12 @@ class Cursor:
         if self.o + n > len(self.buf):
             raise CdrError('CDR payload too short')
 
+    def u8(self) -> int:
+        self._need(1)
+        v = self.buf[self.o]
+        self.o += 1
+        return int(v)
+
     def u32(self) -> int:
         self.align(4)
         self._need(4)

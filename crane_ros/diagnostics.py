@@ -13,7 +13,7 @@ module builds those statuses from plain numbers (:func:`plant_status`,
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 import math
 
@@ -29,10 +29,14 @@ __all__ = [
     'PlantReport',
     'RateWindow',
     'Status',
+    'WorstStatus',
     'controller_status',
+    'decode_diagnostic_array',
+    'format_health',
     'parse_plant',
     'plant_status',
     'tuner_status',
+    'worst_statuses',
 ]
 
 #: ``diagnostic_msgs/DiagnosticStatus`` levels (the message's byte constants).
@@ -306,3 +310,113 @@ def parse_plant(level: int, message: str, values: Mapping[str, str]) -> PlantRep
         holds=_int(values, K_HOLDS),
         fault=values.get(K_FAULT) or None,
         t0_ns=_int(values, K_T0))
+
+
+# ----------------------------------------------------------------------------- recorded health
+
+#: Names of the levels, as the summary prints them.
+LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
+
+
+def decode_diagnostic_array(data: bytes) -> tuple[int, list[Status]]:
+    """``(header stamp [ns], statuses)`` of a ``diagnostic_msgs/DiagnosticArray`` in CDR.
+
+    Raises
+    ------
+    crane_ros.cdr.CdrError
+        For a payload that is not one.
+    """
+    from crane_ros.cdr import CdrError, Cursor
+
+    c = Cursor(data)
+    stamp = c.stamp()
+    c.string()                     # frame_id
+    n = c.u32()
+    if n > len(data):
+        raise CdrError('DiagnosticArray: status count overruns the payload')
+    out = []
+    for _ in range(n):
+        level = c.u8()
+        name, message, hardware_id = c.string(), c.string(), c.string()
+        k = c.u32()
+        if k > len(data):
+            raise CdrError('DiagnosticStatus: value count overruns the payload')
+        values = tuple((c.string(), c.string()) for _ in range(k))
+        out.append(Status(level, name, message, hardware_id, values))
+    return stamp, out
+
+
+@dataclass(frozen=True)
+class WorstStatus:
+    """The worst level one status name reached in a recording, and when first.
+
+    Attributes
+    ----------
+    name
+        The status's ``name`` (``'crane_plant: simulation'``).
+    level
+        The worst level seen (:data:`OK` ... :data:`STALE`; STALE ranks above ERROR).
+    message
+        The message of the first status at that level.
+    t
+        When that status was received, in seconds after the recording's first message.
+    count
+        Statuses of this name in the recording.
+    """
+
+    name: str
+    level: int
+    message: str
+    t: float
+    count: int
+
+
+def worst_statuses(messages: Iterable[tuple[int, bytes]], t0_ns: int | None = None
+                   ) -> tuple[list[WorstStatus], int]:
+    """Per status name, the worst level seen with its first message and time.
+
+    Parameters
+    ----------
+    messages
+        ``(log time [ns], CDR bytes)`` of ``/diagnostics`` messages in log-time order.
+    t0_ns
+        Time origin of ``WorstStatus.t`` (default: the first message's log time).
+
+    Returns
+    -------
+    ``(statuses sorted by name, messages that could not be decoded)``.
+    """
+    from crane_ros.cdr import CdrError
+
+    worst: dict[str, WorstStatus] = {}
+    bad = 0
+    for log_time, data in messages:
+        if t0_ns is None:
+            t0_ns = log_time
+        try:
+            _, statuses = decode_diagnostic_array(data)
+        except CdrError:
+            bad += 1
+            continue
+        for st in statuses:
+            prev = worst.get(st.name)
+            count = 1 if prev is None else prev.count + 1
+            if prev is None or st.level > prev.level:
+                worst[st.name] = WorstStatus(st.name, st.level, st.message,
+                                             (log_time - t0_ns) * 1e-9, count)
+            else:
+                worst[st.name] = WorstStatus(prev.name, prev.level, prev.message, prev.t, count)
+    return sorted(worst.values(), key=lambda w: w.name), bad
+
+
+def format_health(statuses: Iterable[WorstStatus], bad: int = 0) -> str:
+    """The Markdown table of :func:`worst_statuses` (``crane-sil analyze``)."""
+    rows = ['| status | worst level | first at [s] | message | reports |',
+            '|---|---|---:|---|---:|']
+    for w in statuses:
+        message = w.message.replace('|', '/') or '-'
+        rows.append(f'| {w.name} | {LEVEL_NAMES.get(w.level, str(w.level))} | {w.t:.2f} | '
+                    f'{message} | {w.count} |')
+    if bad:
+        rows.append(f'\n{bad} /diagnostics message(s) could not be decoded')
+    return '\n'.join(rows)

@@ -64,8 +64,8 @@ TOPIC_CLOCK = '/clock'
 #: The target the controller accepted (full x, y, psi; stamp = the setpoint it answers),
 #: TRANSIENT_LOCAL depth 1; rejections go to :data:`TOPIC_FAULT` as ``setpoint_rejected``.
 TOPIC_TARGET = '/crane/target'
-#: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics). Not
-#: recorded by default (it is not in :data:`ALL_TOPICS`).
+#: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics), published
+#: by the plant, the controller and the tuner; recorded like the ``/crane`` topics.
 TOPIC_DIAGNOSTICS = '/diagnostics'
 #: 3D scene (rails, bridge, trolley, cable, payload), 30-50 Hz, from ``crane_scene``.
 TOPIC_SCENE = '/crane/scene'
@@ -95,6 +95,7 @@ TOPIC_TYPES: dict[str, str] = {
     TOPIC_CLOCK: 'rosgraph_msgs/msg/Clock',
     TOPIC_TARGET: 'sensor_msgs/msg/JointState',
     TOPIC_SCENE: 'visualization_msgs/msg/MarkerArray',
+    TOPIC_DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
 ALL_TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)

@@ -86,6 +86,11 @@ def expected(topic: str, k: int) -> bytes:
         from crane_ros.nodes.scene_node import marker_array
         from crane_ros.scene import scene_markers
         m = marker_array(scene_markers(x, 2 * x, (x, 2 * x, 10.0 + x)), k * 1_000_000)
+    elif topic == names.TOPIC_DIAGNOSTICS:
+        from crane_ros.diagnostics import HARDWARE_ID, Status
+        from crane_ros.nodes.diag import to_message
+        m = to_message([Status(k % 3, 'test_pub: health', f'report {k}', HARDWARE_ID,
+                               (('k', str(k)),))], k * 1_000_000)
     else:
         raise KeyError(topic)
     return bytes(serialize_message(m))

@@ -123,7 +123,8 @@ def test_the_launcher_waits_for_diagnostics_not_for_its_own_1khz_readers(wanted,
     params = {'crane_recorder': {'ros__parameters': {'topics': list(names.ALL_TOPICS)}},
               'crane_plant': {'ros__parameters': {'mode': 'realtime'}}}
     exp, _ = _expectations(wanted, params)
-    assert exp[names.TOPIC_DIAGNOSTICS] == (1, 1)            # plant -> monitor
+    # plant -> monitor (and the recorder, which records it)
+    assert exp[names.TOPIC_DIAGNOSTICS] == (1, 1 + ('recorder' in wanted))
     assert exp[names.TOPIC_JOINT_STATES] == (1, js_subs)     # no monitor reader
     assert exp[names.TOPIC_EFFORT_COMMAND] == (1, cmd_subs)
     # the plant starts at the nodes' subscriptions + the monitor's start gate

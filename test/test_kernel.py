@@ -397,18 +397,19 @@ def test_kernel_codec_and_bus_do_not_import_rclpy():
 
 
 @pytest.mark.parametrize('layout, mode, expected', [
-    # all composed: only the faults come over DDS (plant and controller in the same process)
+    # all composed: only the faults and the health come over DDS (plant and controller in the
+    # same process; /diagnostics from plant, controller and tuner)
     ('plant,controller,fuzzy_tuner,disturbance,recorder,scene', 'realtime',
-     ['/crane/fault=2']),
+     ['/crane/fault=2', '/diagnostics=3']),
     # the SIL layout: the controller's topics come from the other process
     ('plant,recorder;controller;scene', 'realtime',
      ['/crane/effort_command=1', '/crane/reference=1', '/crane/controller/surfaces=1',
-      '/crane/fault=2', '/crane/scene=1']),
+      '/crane/fault=2', '/crane/scene=1', '/diagnostics=2']),
     # every node alone, lock-step: /clock too; no scene, no disturbance node in the layout
     ('plant;controller;fuzzy_tuner;recorder', 'lockstep',
      ['/crane/swing_states=1', '/crane/payload=1', '/crane/effort_command=1',
       '/crane/reference=1', '/crane/lambda1=1', '/crane/controller/surfaces=1',
-      '/crane/fault=2', '/clock=1']),
+      '/crane/fault=2', '/clock=1', '/diagnostics=3']),
     ('plant,controller', 'realtime', []),                     # nothing records
 ])
 def test_the_recorder_expects_the_dds_publishers_of_its_layout(layout, mode, expected,

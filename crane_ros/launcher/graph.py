@@ -28,6 +28,7 @@ from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_
 from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
 __all__ = [
+    'DIAGNOSTICS_PUBLISHERS',
     'FAULT_PUBLISHERS',
     'JOINT_STATE_SUBSCRIPTIONS',
     'LOCKSTEP_LAMBDA1_WAIT',
@@ -61,6 +62,8 @@ __all__ = [
 NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Nodes that publish /crane/fault.
 FAULT_PUBLISHERS = ('plant', 'controller')
+#: Nodes that publish /diagnostics (their health, 5 Hz).
+DIAGNOSTICS_PUBLISHERS = ('plant', 'controller', 'fuzzy_tuner')
 #: Nodes a run can do without (a warning says what is lost).
 OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
 #: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
@@ -201,7 +204,7 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
     latched topics (a late match still gets their last message), topics a composed
     publisher hands the recorder locally, and ``/clock`` in real time (no publisher).
     """
-    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_FAULT
+    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FAULT
     from crane_ros.nodes.local import local_subscriptions as group_local
     from crane_ros.nodes.local import PUBLISHED_BY
 
@@ -217,7 +220,8 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
         if (topic == TOPIC_JOINT_STATES or topic in LATCHED_TOPICS or topic in local_here
                 or (topic == TOPIC_CLOCK and not lockstep)):
             continue
-        pubs = FAULT_PUBLISHERS if topic == TOPIC_FAULT else (PUBLISHED_BY.get(topic),)
+        pubs = {TOPIC_FAULT: FAULT_PUBLISHERS, TOPIC_DIAGNOSTICS: DIAGNOSTICS_PUBLISHERS}.get(
+            topic, (PUBLISHED_BY.get(topic),))
         n = sum(1 for k in nodes if k in pubs)
         if n:
             out.append(f'{topic}={n}')
