@@ -20,6 +20,7 @@ ROS_WHEELS = [
     'ros-jazzy-rosgraph-msgs',
     'ros-jazzy-diagnostic-msgs',
     'ros-jazzy-visualization-msgs',
+    'foxglove-sdk>=0.30',   # crane_live: the live view's WebSocket server
 ]
 
 NODES = {
@@ -29,6 +30,7 @@ NODES = {
     'crane_disturbance': 'crane_ros.nodes.disturbance_node:main',
     'crane_recorder': 'crane_ros.nodes.recorder_node:main',
     'crane_scene': 'crane_ros.nodes.scene_node:main',
+    'crane_live': 'crane_ros.nodes.live_node:main',
     'crane_graph': 'crane_ros.nodes.container:main',
     'crane-sil': 'crane_ros.cli.main:main',
 }
@@ -66,6 +68,7 @@ setup(
         'ros': ROS_WHEELS,
         # ruff, mypy and the stubs pinned: a new release must not fail CI on its own.
         'test': ['pytest>=7', 'hypothesis>=6', 'sympy>=1.12', 'rosbags>=0.10', 'pandas>=1.5',
+                 'websockets>=12',   # the live view's tests speak the Foxglove protocol
                  'dask[distributed]>=2023.1',
                  'ruff==0.17.7', 'mypy==2.4.1', 'types-PyYAML==6.0.12.20261206'],
         'cluster': ['dask[distributed]>=2023.1'],   # crane-sil sweep --scheduler

@@ -213,7 +213,8 @@ def test_children_die_when_the_launcher_is_killed(tmp_path):
 
 def test_default_layout_and_parse_round_trip():
     layout = graph.default_layout()
-    assert layout == (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene'),)
+    assert layout == (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene',
+                       'live'),)
     assert graph.parse_layout(graph.format_layout(layout)) == layout
 
 

@@ -12,6 +12,8 @@ import time
 from typing import Any, TYPE_CHECKING
 
 from crane_ros import choices, names, paths
+from crane_ros.cli.live import add_live_options, live_params
+from crane_ros.launcher.rundir import read_run_info as _run_info
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -74,6 +76,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help='seconds between plain progress lines (default 5)')
     p.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
                    help='seconds to wait for the first state (default 60)')
+    add_live_options(p)   # --live / --no-live, --live-host, --live-port, --live-rate
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -169,7 +172,8 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
         static_peers=args.static_peers, open_ended=open_ended, keep_going=args.keep_going,
         startup_timeout=args.startup_timeout, tty=tty,
         progress_interval=args.progress_interval,
-        analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
+        analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]],
+        live=live_params(args, default=open_ended))   # on by default for up
 
 
 def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
@@ -271,17 +275,6 @@ def setpoint_readers(run_info: dict[str, Any]) -> int:
     rec = params.get('crane_recorder', {}) if isinstance(params, dict) else {}
     topics = rec.get('ros__parameters', {}).get('topics') if isinstance(rec, dict) else None
     return 2 if not isinstance(topics, list) or names.TOPIC_SETPOINT in topics else 1
-
-
-def _run_info(run_dir: str | None) -> dict[str, Any]:
-    import yaml
-    if not run_dir:
-        return {}
-    try:
-        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError):
-        return {}
-    return info if isinstance(info, dict) else {}
 
 
 class _Client:

@@ -59,16 +59,16 @@ __all__ = [
     'write_params',
 ]
 
-NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
+NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene', 'live')
 #: Nodes that publish /crane/fault.
 FAULT_PUBLISHERS = ('plant', 'controller')
 #: Nodes that publish /diagnostics (their health, 5 Hz).
 DIAGNOSTICS_PUBLISHERS = ('plant', 'controller', 'fuzzy_tuner')
 #: Nodes a run can do without (a warning says what is lost).
-OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
+OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene', 'live')
 #: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
 JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'disturbance': 1,
-                             'recorder': 1, 'scene': 1}
+                             'recorder': 1, 'scene': 1, 'live': 1}
 
 Layout = tuple[tuple[str, ...], ...]
 
@@ -105,7 +105,7 @@ def default_layout() -> Layout:
     recording) joins them: it takes the plant's bytes locally, where a process of its own
     made the plant write two 1 kHz topics to DDS for it.
     """
-    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene'),)
+    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene', 'live'),)
 
 
 def parse_layout(text: str) -> Layout:
@@ -148,7 +148,8 @@ def filter_layout(layout: Layout, wanted: Iterable[str]) -> Layout:
 
 
 #: Message packages a node needs beyond the contract's (a node without them is not available).
-NODE_MESSAGE_PACKAGES: dict[str, tuple[str, ...]] = {'scene': ('visualization_msgs',)}
+NODE_MESSAGE_PACKAGES: dict[str, tuple[str, ...]] = {'scene': ('visualization_msgs',),
+                                                     'live': ('foxglove',)}
 
 
 def available_nodes() -> set[str]:

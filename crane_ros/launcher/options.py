@@ -66,6 +66,7 @@ class RunOptions:
     write_state_file: bool = True
     stream: TextIO | None = None      # progress + messages (default stderr)
     out: TextIO | None = None         # results (default stdout)
+    live: object | None = None        # crane_ros.live.config.LiveParams: the live view, or off
 
 
 @dataclass

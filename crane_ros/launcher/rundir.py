@@ -11,7 +11,8 @@ from typing import Any
 
 import yaml
 
-__all__ = ['make_run_dir', 'read_state', 'remove_state', 'state_file', 'write_state']
+__all__ = ['make_run_dir', 'read_run_info', 'read_state', 'remove_state', 'state_file',
+           'write_state']
 
 _LOG = logging.getLogger('crane_ros.launcher')
 
@@ -33,6 +34,17 @@ def make_run_dir(out_dir: Path, name: str) -> Path:
         except FileExistsError:
             continue
     raise RuntimeError(f'cannot create a run directory under {out_dir}')
+
+
+def read_run_info(run_dir: str | Path | None) -> dict[str, Any]:
+    """The ``run_info.yaml`` of a run directory as a mapping (``{}``: none, or unreadable)."""
+    if not run_dir:
+        return {}
+    try:
+        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError):
+        return {}
+    return info if isinstance(info, dict) else {}
 
 
 def state_file() -> Path:

@@ -74,8 +74,8 @@ from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
 
 
-def _nodes_for(sc: Scenario, record: bool) -> set[str]:
-    """The node keys a scenario needs."""
+def _nodes_for(sc: Scenario, record: bool, live: bool = False) -> set[str]:
+    """The node keys a scenario needs (``live``: the live view, with the scene it shows)."""
     wanted = {'plant', 'controller'}
     if sc.controller.controller_type == 'afbhsmc':
         wanted.add('fuzzy_tuner')
@@ -83,11 +83,14 @@ def _nodes_for(sc: Scenario, record: bool) -> set[str]:
         wanted.add('disturbance')
     if record:
         wanted.update(('recorder', 'scene'))   # the scene is for the bag (Foxglove's 3D panel)
+    if live:
+        wanted.update(('live', 'scene'))
     return wanted
 
 
-def _plan_nodes(sc: Scenario, record: bool, say: Say) -> tuple[set[str], Scenario]:
-    wanted = _nodes_for(sc, record)
+def _plan_nodes(sc: Scenario, record: bool, say: Say, live: bool = False
+                ) -> tuple[set[str], Scenario]:
+    wanted = _nodes_for(sc, record, live)
     have = graph.available_nodes()
     missing_required = sorted({'plant', 'controller'} - have)
     if missing_required:
@@ -102,6 +105,9 @@ def _plan_nodes(sc: Scenario, record: bool, say: Say) -> tuple[set[str], Scenari
             say('warning: crane_disturbance is not installed: the run has no disturbance')
         elif key == 'scene':
             say('warning: crane_scene is not installed: the bag has no 3D scene')
+        elif key == 'live':
+            say('warning: the live view needs the foxglove-sdk package (pip install -e '
+                '".[ros]"): running without it')
         else:
             say('warning: crane_recorder is not installed: nothing is recorded')
     return wanted, sc
@@ -111,6 +117,9 @@ def _layout(options: RunOptions, wanted: set[str]) -> graph.Layout:
     base = options.layout or graph.default_layout()
     layout = graph.filter_layout(base, wanted)
     placed = {k for g in layout for k in g}
+    if 'live' in wanted and 'live' not in placed:   # with the plant: its local tap
+        layout = tuple((*g, 'live') if 'plant' in g else g for g in layout)
+        placed.add('live')
     extra = tuple((k,) for k in graph.NODE_KEYS if k in wanted and k not in placed)
     return layout + extra
 
@@ -142,7 +151,7 @@ def run(options: RunOptions) -> RunResult:
 
 def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: TextIO) -> RunResult:
     sc = options.scenario    # checked when it was built (its typed run configuration)
-    wanted, sc = _plan_nodes(sc, options.record, say)
+    wanted, sc = _plan_nodes(sc, options.record, say, live=options.live is not None)
     layout = _layout(options, wanted)
     lock = _domain(options, say)
     state_path = None
@@ -163,6 +172,8 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
                      else f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
         say(f'crane-sil: ROS_DOMAIN_ID={lock.domain_id} network {options.discovery_range.lower()}'
             f' ({transport}); processes: ' + '; '.join(s.label for s in specs))
+        if 'live' in wanted:
+            _say_live(options, say)
         if options.write_state_file:
             state_path = write_state({
                 'domain_id': lock.domain_id, 'pid': os.getpid(), 'run_dir': str(run_dir),
@@ -196,6 +207,17 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
     return result
 
 
+def _say_live(options: RunOptions, say: Say) -> None:
+    """The address of the live view (and a warning when it is open to a network)."""
+    from crane_ros.live.config import is_loopback, LiveParams
+    live = options.live if isinstance(options.live, LiveParams) else LiveParams()
+    say(f'crane-sil: live view: {live.url} (Foxglove: Open connection > Foxglove WebSocket; '
+        'the layout: crane-sil layout)')
+    if not is_loopback(live.host):
+        say(f'warning: the live view listens on {live.host}: anyone on that network can watch '
+            'and command the crane')
+
+
 def _domain(options: RunOptions, say: Say) -> DomainLock:
     """The run's ``ROS_DOMAIN_ID``: the user's (warned about if in use) or a free one."""
     requested = options.domain_id
@@ -227,6 +249,9 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
                                 run_info_file=run_dir / 'run_info.yaml',
                                 stop_at_end=not options.open_ended)
     graph.prune_recorded_topics(params, wanted)
+    if 'live' in wanted and options.live is not None:
+        params.setdefault('crane_live', {'ros__parameters': {}})['ros__parameters'].update(
+            {k: getattr(options.live, k) for k in ('host', 'port', 'rate')})
     if 'recorder' in wanted and 'crane_recorder' in params:
         rec = params['crane_recorder']['ros__parameters']
         rec['expected_publishers'] = graph.recorder_publishers(layout, params)

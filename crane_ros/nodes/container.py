@@ -33,6 +33,7 @@ NODES: dict[str, tuple[str, str]] = {
     'disturbance': ('crane_ros.nodes.disturbance_node', 'DisturbanceNode'),
     'recorder': ('crane_ros.nodes.recorder_node', 'RecorderNode'),
     'scene': ('crane_ros.nodes.scene_node', 'SceneNode'),
+    'live': ('crane_ros.nodes.live_node', 'LiveNode'),
 }
 
 

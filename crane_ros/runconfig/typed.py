@@ -28,6 +28,7 @@ from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.controller import ControllerConfig
 from crane_ros.disturbance import DisturbanceConfig
 from crane_ros.fuzzy import FuzzyParams, TunerNodeParams
+from crane_ros.live.config import LiveParams
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
 from crane_ros.params import from_dict, parameter_name, ParameterError, unset_to_none
@@ -62,6 +63,7 @@ class RunConfig:
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     recorder: RecorderParams = field(default_factory=RecorderParams)
     scene: SceneParams = field(default_factory=SceneParams)
+    live: LiveParams = field(default_factory=LiveParams)
 
     @property
     def workspace(self) -> Workspace:
@@ -78,6 +80,7 @@ NODE_CLASSES: dict[str, tuple[tuple[str, type[Any]], ...]] = {
     'crane_disturbance': (('disturbance', DisturbanceConfig),),
     'crane_recorder': (('recorder', RecorderParams),),
     'crane_scene': (('scene', SceneParams),),
+    'crane_live': (('live', LiveParams),),
 }
 #: Sections a scenario's ``parameters:`` may name (``/**``: every node).
 NODE_NAMES: tuple[str, ...] = ('/**', *NODE_CLASSES)
@@ -108,7 +111,7 @@ def fields_of(node: str) -> set[str]:
 def shipped_param_files(config_dir: Path, gain_set: str) -> list[Path]:
     """The shipped parameter files of a run, in merge order (missing ones are skipped)."""
     names = ['crane.yaml', 'controller.yaml', f'gains_{gain_set}.yaml', 'fuzzy_tuner.yaml',
-             'disturbance.yaml', 'recorder.yaml', 'scene.yaml']
+             'disturbance.yaml', 'recorder.yaml', 'scene.yaml', 'live.yaml']
     return [Path(config_dir) / n for n in names if (Path(config_dir) / n).is_file()]
 
 
