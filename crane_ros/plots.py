@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 import math
 from pathlib import Path
+import textwrap
 from typing import Any
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -81,9 +82,11 @@ def _figure(nrows: int, ncols: int, title: str, size: tuple[float, float]) -> tu
     axes = fig.subplots(nrows, ncols, squeeze=False)
     # margins in inches, so that titles and labels fit whatever the figure height
     h, w = size[1], size[0]
-    fig.subplots_adjust(left=1.0 / w, right=1 - 0.15 / w, bottom=0.55 / h, top=1 - 0.6 / h,
-                        wspace=0.28, hspace=0.35)
-    fig.suptitle(title)
+    # a title wider than the figure is wrapped (about 9 characters an inch at its size)
+    lines = textwrap.wrap(title, width=max(40, int(w * 9))) or ['']
+    fig.subplots_adjust(left=1.0 / w, right=1 - 0.15 / w, bottom=0.55 / h,
+                        top=1 - (0.4 + 0.22 * len(lines)) / h, wspace=0.28, hspace=0.35)
+    fig.suptitle('\n'.join(lines))
     return fig, axes
 
 
@@ -247,7 +250,8 @@ def _lambda1(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
         for i in range(3):
             _line(ax[i, 0], _t(data, lam), v[:, i], color=c, label=_run_label(label, data))
     for i, name in enumerate(('a (trolley)', 'b (bridge)', 'c (drum)')):
-        ax[i, 0].set_ylabel(f'lambda1 {name}', fontsize=9)
+        ax[i, 0].set_ylabel(f'lambda1 {name} [1/s]', fontsize=9)
+        ax[i, 0].ticklabel_format(axis='y', useOffset=False, style='plain')
         ax[i, 0].grid(True, alpha=0.3)
     ax[-1, 0].set_xlabel('t [s]')
     _legend(ax[0, 0])
@@ -270,6 +274,7 @@ def _path(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
             continue
         any_data = True
         lab = _run_label(label, data)
+        crane = crane_params(data.run_info)
         xt, yt = js.column('position', 'trolley_x')[ia], js.column('position', 'bridge_y')[ia]
         pc = pl.fields['point'][ib]
         step = max(1, len(ia) // _MAX_POINTS)
@@ -286,8 +291,8 @@ def _path(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
         else:
             picks = np.linspace(0, len(ia) - 1, 8).astype(int)
         last_x = -np.inf
-        for k, n in enumerate(picks):
-            side.plot([xt[n], pc[n, 0]], [0.0, pc[n, 2]], color=c, linewidth=0.8,
+        for k, n in enumerate(picks):   # the cable leaves the drum at its rim, r past x
+            side.plot([xt[n] + crane.r, pc[n, 0]], [0.0, pc[n, 2]], color=c, linewidth=0.8,
                       alpha=0.25 + 0.75 * k / 7)
             side.plot([xt[n]], [0.0], 's', color=c, markersize=3, alpha=0.25 + 0.75 * k / 7)
             if len(runs) == 1 and abs(xt[n] - last_x) > 0.04 * (abs(xt).max() + 1.0):
@@ -296,9 +301,12 @@ def _path(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
                               (xt[n], 0.0), xytext=(0, 4 + 7 * (k % 2)),
                               textcoords='offset points', fontsize=6, ha='center',
                               color='0.35')
+        if len(runs) == 1:   # the offset at rest, said in the legend
+            top.plot([], [], ' ', label=f'at rest the payload hangs r = {crane.r:g} m in +x of '
+                                        'the trolley:\nthe cable leaves the hoisting drum '
+                                        'at its rim (drum radius r)')
         tg = _targets(data)
         if tg is not None:
-            crane = crane_params(data.run_info)
             rows = tg[1].copy()
             for r in range(len(rows)):   # a NaN entry keeps the previous target
                 prev = rows[r - 1] if r else np.array([xt[0], yt[0], np.nan])
@@ -314,7 +322,8 @@ def _path(ax: Any, runs: Mapping[str, Any], colors: Sequence[str]) -> bool:
                       label=None if labelled else 'setpoint')
     top.set(xlabel='x [m]', ylabel='y [m]', title='from above')
     top.set_aspect('equal', adjustable='datalim')
-    side.set(xlabel='x [m]', ylabel='z [m] (down)', title='from the side (cable at 8 instants)')
+    side.set(xlabel='x [m]', ylabel='z [m] (down)',
+             title='from the side (cable at 8 instants, from the drum rim at x + r)')
     if any_data:
         lo, hi = side.get_ylim()
         side.set_ylim(max(lo, hi) + 0.3, min(lo, hi, 0.0) - 0.5)   # z down: 0 at the top
