@@ -106,4 +106,11 @@ class FoxgloveClient:
             self._run(self.ws.close(), 5.0)
         except Exception:
             pass
+        tasks = asyncio.all_tasks(self.loop)     # the connection's keepalive
+        for task in tasks:
+            task.cancel()
+
+        async def cancelled() -> None:
+            await asyncio.gather(*tasks, return_exceptions=True)
+        self.loop.run_until_complete(cancelled())
         self.loop.close()

@@ -383,3 +383,46 @@ def test_live_is_on_for_up_and_off_for_run():
     assert live_params(p.parse_args([]), default=False) is None
     assert live_params(p.parse_args(['--no-live']), default=True) is None
     assert live_params(p.parse_args(['--live', *port]), default=False) is not None
+
+
+def test_a_client_that_stops_reading_never_blocks_the_sender():
+    """A subscribed client that reads nothing (its socket buffers fill, as a SIGSTOPped app's
+    would): 20 000 messages of 10 kB still go through ``send`` (the SDK drops the stalled
+    client's oldest), and a second client is still served."""
+    import threading
+
+    from crane_ros.live.server import LiveServer
+
+    params = LiveParams(port=_free_port(), client_backlog=16)
+    server = LiveServer(params, [names.TOPIC_SCENE, JS], ClientInput(
+        lambda t, c: None, lambda text: None))
+    stalled = FoxgloveClient(params.url)
+    try:
+        assert stalled.pump(lambda: names.TOPIC_SCENE in stalled.channels)
+        stalled.subscribe([names.TOPIC_SCENE, JS])
+        big = bytes(10_000)
+        done = threading.Event()
+
+        def flood() -> None:
+            for _ in range(20_000):
+                server.send(names.TOPIC_SCENE, big, 1)
+            done.set()
+        sender = threading.Thread(target=flood, daemon=True)
+        sender.start()
+        sender.join(timeout=120)
+        assert done.is_set(), 'send blocked on a client that does not read'
+        fresh = FoxgloveClient(params.url)
+        try:
+            assert fresh.pump(lambda: JS in fresh.channels)
+            fresh.subscribe([JS])
+            data = cdr.joint_state(1, names.ACTUATED_JOINTS, [1.0, 2.0, 3.0])
+
+            def received() -> bool:
+                server.send(JS, data, 2)
+                return any(m[2] == data for m in fresh.messages)
+            assert fresh.pump(received)
+        finally:
+            fresh.close()
+    finally:
+        stalled.close()
+        server.stop()
