@@ -823,7 +823,7 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
     up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
-                               str(tmp_path / 'runs'), '--progress', 'plain'),
+                               str(tmp_path / 'runs'), '--progress', 'plain', '--no-live'),
                           env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     try:
         state = tmp_path / 'cache' / 'crane_ros' / 'current.yaml'

@@ -176,8 +176,10 @@ def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosen
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log_path = tmp_path / 'up.log'
     with open(log_path, 'w+') as log:
+        # the default graph, its live view on a free port (8765 may be taken on this host)
         up = subprocess.Popen(_cli('up', '--out', str(tmp_path / 'runs'), '--progress',
-                                   'plain'), env=env, stdout=log, stderr=subprocess.STDOUT)
+                                   'plain', '--live-port', str(_free_port())),
+                              env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
             state = tmp_path / 'cache' / 'crane_ros' / 'current.yaml'
             deadline = time.monotonic() + 90
@@ -311,3 +313,10 @@ def test_setpoint_without_a_graph_times_out_with_exit_1(rosenv):
     assert res.returncode == 1, res.stdout + res.stderr
     assert 'no controller answering /crane/setpoint' in res.stderr
     assert f"ROS_DOMAIN_ID {rosenv['ROS_DOMAIN_ID']}" in res.stderr
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])

@@ -201,8 +201,9 @@ class LiveNode(Node):
                 poll.destroy_node()
             except Exception:
                 pass
-        print(f'crane_live: sent {self.feed.sent} messages ({self.feed.dropped} dropped '
-              f'while queued); client setpoints: {self.input.accepted} passed on, '
+        print(f'crane_live: {self.feed.sent} messages handed to the server '
+              f'({self.feed.dropped} dropped while queued); client setpoints: '
+              f'{self.input.accepted} passed on, '
               f'{self.input.refused} refused', flush=True)
 
 
