@@ -98,7 +98,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         'up', help='start a crane that you command (setpoint, status) until Ctrl-C',
         description='Start the node graph (real time by default) and run until Ctrl-C; '
                     'command it with "crane-sil setpoint", watch it with "crane-sil status". '
-                    'It records a bag unless --no-record. Recoverable faults (a command '
+                    'It records a bag unless --no-record, and serves the graph live to '
+                    'Foxglove (ws://127.0.0.1:8765, "crane-sil layout") unless --no-live. '
+                    'Recoverable faults (a command '
                     'time-out, a stale state) and refused setpoints are reported as warnings '
                     'and the graph goes on; it exits 0 after Ctrl-C, 1 if a node died or a '
                     'fatal fault ended it.')

@@ -30,6 +30,8 @@ Start here:
 
 Drive a crane yourself: "crane-sil up" in one terminal, then "crane-sil setpoint --trolley 5"
 (it prints "accepted: ..." or why the controller refused it) and "crane-sil status" in another.
+Watch it in Foxglove: open ws://127.0.0.1:8765 (the live view of "up") and import the layout
+that "crane-sil layout" prints.
 """
 
 EPILOG = """\
