@@ -362,6 +362,8 @@ class WorstStatus:
         When that status was received, in seconds after the recording's first message.
     count
         Statuses of this name in the recording.
+    last
+        The message of the last one (how the node ended).
     """
 
     name: str
@@ -369,6 +371,7 @@ class WorstStatus:
     message: str
     t: float
     count: int
+    last: str = ''
 
 
 def worst_statuses(messages: Iterable[tuple[int, bytes]], t0_ns: int | None = None
@@ -403,20 +406,22 @@ def worst_statuses(messages: Iterable[tuple[int, bytes]], t0_ns: int | None = No
             count = 1 if prev is None else prev.count + 1
             if prev is None or st.level > prev.level:
                 worst[st.name] = WorstStatus(st.name, st.level, st.message,
-                                             (log_time - t0_ns) * 1e-9, count)
+                                             (log_time - t0_ns) * 1e-9, count, st.message)
             else:
-                worst[st.name] = WorstStatus(prev.name, prev.level, prev.message, prev.t, count)
+                worst[st.name] = WorstStatus(prev.name, prev.level, prev.message, prev.t, count,
+                                             st.message)
     return sorted(worst.values(), key=lambda w: w.name), bad
 
 
 def format_health(statuses: Iterable[WorstStatus], bad: int = 0) -> str:
     """The Markdown table of :func:`worst_statuses` (``crane-sil analyze``)."""
-    rows = ['| status | worst level | first at [s] | message | reports |',
-            '|---|---|---:|---|---:|']
+    rows = ['| status | worst level | first at [s] | its message | reports | last message |',
+            '|---|---|---:|---|---:|---|']
     for w in statuses:
         message = w.message.replace('|', '/') or '-'
+        last = w.last.replace('|', '/') or '-'
         rows.append(f'| {w.name} | {LEVEL_NAMES.get(w.level, str(w.level))} | {w.t:.2f} | '
-                    f'{message} | {w.count} |')
+                    f'{message} | {w.count} | {last} |')
     if bad:
         rows.append(f'\n{bad} /diagnostics message(s) could not be decoded')
     return '\n'.join(rows)

@@ -56,10 +56,10 @@ def test_worst_statuses_keep_the_first_report_at_the_worst_level():
             (2_500_000_000, _cdr([_status(dg.OK, message='b')]))]
     worst, bad = dg.worst_statuses(msgs, 500_000_000)
     assert bad == 1
-    assert worst == [dg.WorstStatus('crane_controller: control', dg.OK, 'c', 1.0, 1),
-                     dg.WorstStatus('crane_plant: simulation', dg.WARN, 'hold 1', 1.0, 4)]
+    assert worst == [dg.WorstStatus('crane_controller: control', dg.OK, 'c', 1.0, 1, 'c'),
+                     dg.WorstStatus('crane_plant: simulation', dg.WARN, 'hold 1', 1.0, 4, 'b')]
     table = dg.format_health(worst, bad)
-    assert '| crane_plant: simulation | WARN | 1.00 | hold 1 | 4 |' in table
+    assert '| crane_plant: simulation | WARN | 1.00 | hold 1 | 4 | b |' in table
     assert '1 /diagnostics message(s) could not be decoded' in table
 
 
