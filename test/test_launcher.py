@@ -217,7 +217,8 @@ def test_children_die_when_the_launcher_is_killed(tmp_path):
 
 def test_default_layout_and_parse_round_trip():
     layout = graph.default_layout()
-    assert layout == (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene'),)
+    assert layout == (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene',
+                       'live'),)
     assert graph.parse_layout(graph.format_layout(layout)) == layout
 
 
@@ -822,7 +823,7 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
     up = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
-                               str(tmp_path / 'runs'), '--progress', 'plain'),
+                               str(tmp_path / 'runs'), '--progress', 'plain', '--no-live'),
                           env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
     try:
         state = tmp_path / 'cache' / 'crane_ros' / 'current.yaml'

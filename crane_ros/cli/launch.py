@@ -20,6 +20,7 @@ from crane_ros.cli.graph_client import (
     run_info_of,
     target_graph,
 )
+from crane_ros.cli.live import add_live_options, live_params
 
 if TYPE_CHECKING:
 
@@ -79,6 +80,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                    help='seconds between plain progress lines (default 5)')
     p.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
                    help='seconds to wait for the first state (default 60)')
+    add_live_options(p)   # --live / --no-live, --live-host, --live-port, --live-rate
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -100,7 +102,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         'up', help='start a crane that you command (setpoint, status) until Ctrl-C',
         description='Start the node graph (real time by default) and run until Ctrl-C; '
                     'command it with "crane-sil setpoint", watch it with "crane-sil status". '
-                    'It records a bag unless --no-record. Recoverable faults (a command '
+                    'It records a bag unless --no-record, and serves the graph live to '
+                    'Foxglove (ws://127.0.0.1:8765, "crane-sil layout") unless --no-live. '
+                    'Recoverable faults (a command '
                     'time-out, a stale state) and refused setpoints are reported as warnings '
                     'and the graph goes on; it exits 0 after Ctrl-C when states were '
                     'recorded and no fatal fault happened, else 1.')
@@ -170,7 +174,8 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
         static_peers=args.static_peers, open_ended=open_ended, keep_going=args.keep_going,
         startup_timeout=args.startup_timeout, tty=tty,
         progress_interval=args.progress_interval,
-        analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
+        analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]],
+        live=live_params(args, default=open_ended))   # on by default for up
 
 
 def _load(args: argparse.Namespace, default: dict[str, Any] | None = None

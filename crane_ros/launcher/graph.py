@@ -28,6 +28,7 @@ from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_
 from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
 __all__ = [
+    'DIAGNOSTICS_PUBLISHERS',
     'FAULT_PUBLISHERS',
     'JOINT_STATE_SUBSCRIPTIONS',
     'LOCKSTEP_LAMBDA1_WAIT',
@@ -58,14 +59,16 @@ __all__ = [
     'write_params',
 ]
 
-NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene')
+NODE_KEYS = ('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene', 'live')
 #: Nodes that publish /crane/fault.
 FAULT_PUBLISHERS = ('plant', 'controller')
+#: Nodes that publish /diagnostics (their health, 5 Hz).
+DIAGNOSTICS_PUBLISHERS = ('plant', 'controller', 'fuzzy_tuner')
 #: Nodes a run can do without (a warning says what is lost).
-OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene')
+OPTIONAL_NODES = ('fuzzy_tuner', 'disturbance', 'recorder', 'scene', 'live')
 #: Subscriptions to /crane/joint_states each node creates (for the plant's min_subscribers).
 JOINT_STATE_SUBSCRIPTIONS = {'plant': 0, 'controller': 1, 'fuzzy_tuner': 1, 'disturbance': 1,
-                             'recorder': 1, 'scene': 1}
+                             'recorder': 1, 'scene': 1, 'live': 1}
 
 Layout = tuple[tuple[str, ...], ...]
 
@@ -102,7 +105,7 @@ def default_layout() -> Layout:
     recording) joins them: it takes the plant's bytes locally, where a process of its own
     made the plant write two 1 kHz topics to DDS for it.
     """
-    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene'),)
+    return (('plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene', 'live'),)
 
 
 def parse_layout(text: str) -> Layout:
@@ -145,7 +148,8 @@ def filter_layout(layout: Layout, wanted: Iterable[str]) -> Layout:
 
 
 #: Message packages a node needs beyond the contract's (a node without them is not available).
-NODE_MESSAGE_PACKAGES: dict[str, tuple[str, ...]] = {'scene': ('visualization_msgs',)}
+NODE_MESSAGE_PACKAGES: dict[str, tuple[str, ...]] = {'scene': ('visualization_msgs',),
+                                                     'live': ('foxglove',)}
 
 
 def available_nodes() -> set[str]:
@@ -201,7 +205,7 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
     latched topics (a late match still gets their last message), topics a composed
     publisher hands the recorder locally, and ``/clock`` in real time (no publisher).
     """
-    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_FAULT
+    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_DIAGNOSTICS, TOPIC_FAULT
     from crane_ros.nodes.local import local_subscriptions as group_local
     from crane_ros.nodes.local import PUBLISHED_BY
 
@@ -217,7 +221,8 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
         if (topic == TOPIC_JOINT_STATES or topic in LATCHED_TOPICS or topic in local_here
                 or (topic == TOPIC_CLOCK and not lockstep)):
             continue
-        pubs = FAULT_PUBLISHERS if topic == TOPIC_FAULT else (PUBLISHED_BY.get(topic),)
+        pubs = {TOPIC_FAULT: FAULT_PUBLISHERS, TOPIC_DIAGNOSTICS: DIAGNOSTICS_PUBLISHERS}.get(
+            topic, (PUBLISHED_BY.get(topic),))
         n = sum(1 for k in nodes if k in pubs)
         if n:
             out.append(f'{topic}={n}')

@@ -29,6 +29,7 @@ from crane_ros.control.fuzzy import FuzzyParams, TunerNodeParams
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.input_files import InputTooLarge, read_input_text
+from crane_ros.live.config import LiveParams
 from crane_ros.params import from_dict, parameter_name, ParameterError, unset_to_none
 from crane_ros.plant.disturbance import DisturbanceConfig
 from crane_ros.plant.model import CraneParams
@@ -63,6 +64,7 @@ class RunConfig:
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     recorder: RecorderParams = field(default_factory=RecorderParams)
     scene: SceneParams = field(default_factory=SceneParams)
+    live: LiveParams = field(default_factory=LiveParams)
 
     @property
     def workspace(self) -> Workspace:
@@ -79,6 +81,7 @@ NODE_CLASSES: dict[str, tuple[tuple[str, type[Any]], ...]] = {
     'crane_disturbance': (('disturbance', DisturbanceConfig),),
     'crane_recorder': (('recorder', RecorderParams),),
     'crane_scene': (('scene', SceneParams),),
+    'crane_live': (('live', LiveParams),),
 }
 #: Sections a scenario's ``parameters:`` may name (``/**``: every node).
 NODE_NAMES: tuple[str, ...] = ('/**', *NODE_CLASSES)
@@ -110,7 +113,7 @@ def fields_of(node: str) -> set[str]:
 def shipped_param_files(config_dir: Path, gain_set: str) -> list[Path]:
     """The shipped parameter files of a run, in merge order (missing ones are skipped)."""
     names = ['crane.yaml', 'controller.yaml', f'gains_{gain_set}.yaml', 'fuzzy_tuner.yaml',
-             'disturbance.yaml', 'recorder.yaml', 'scene.yaml']
+             'disturbance.yaml', 'recorder.yaml', 'scene.yaml', 'live.yaml']
     return [Path(config_dir) / n for n in names if (Path(config_dir) / n).is_file()]
 
 
