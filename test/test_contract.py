@@ -34,7 +34,7 @@ CENSUS = Path(__file__).with_name('contract_census.py')
 
 #: Conditions of the endpoint table's ``when`` column (docs/contract.md section 5).
 CONDITIONS = frozenset({'lockstep', 'realtime', 'afbhsmc', 'pulses', 'recording', 'launcher',
-                        'startup', 'internal'})
+                        'live', 'startup', 'internal'})
 #: Endpoints every ROS node has; not part of the contract.
 INFRASTRUCTURE = frozenset({'/rosout', '/parameter_events'})
 PROBE = 'contract_probe'
@@ -179,8 +179,9 @@ def test_a_changed_entry_is_a_mismatch():
 # ----------------------------------------------------------------------------- the graph
 
 ONE_PER_PROCESS = 'plant;controller;fuzzy_tuner;disturbance;recorder;scene'
-#: What the run of the graph test is: afbhsmc with pulses, recording, started by crane-sil.
-RUN_CONDITIONS = {'afbhsmc', 'pulses', 'recording', 'launcher', 'internal'}
+#: What the run of the graph test is: afbhsmc with pulses, recording, started by crane-sil,
+#: with its live view.
+RUN_CONDITIONS = {'afbhsmc', 'pulses', 'recording', 'launcher', 'internal', 'live'}
 
 
 def _graph_endpoints(node) -> set:
@@ -225,7 +226,7 @@ def _census(params: Path, tmp_path: Path, mode: str) -> list[dict[str, str]]:
     env['PYTHONPATH'] = str(ROOT)
     out = subprocess.run(
         [sys.executable, str(CENSUS), str(census_params),
-         'plant,controller,fuzzy_tuner,disturbance,recorder,scene', '--launcher', mode],
+         'plant,controller,fuzzy_tuner,disturbance,recorder,scene,live', '--launcher', mode],
         env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
     return [json.loads(line) for line in out.stdout.splitlines() if line.startswith('{')]
