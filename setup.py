@@ -61,6 +61,8 @@ setup(
         'matplotlib>=3.7',
         'mcap>=1.5',   # Writer.flush() (1.5.0)
         'mcap-ros2-support>=0.5',
+        # the compiled step kernels (crane_ros.jit); without it: the reference path
+        'numba>=0.60',
     ],
     extras_require={
         'ros': ROS_WHEELS,

@@ -3,6 +3,11 @@
 :class:`PlantSim` owns the state and the step counter. The node feeds it commands and
 disturbance edges (with their stamps) and calls :meth:`PlantSim.advance` once per 1 ms step;
 everything that decides *what* is integrated lives here so it is testable without ROS.
+
+The step itself (input limits, disturbance, RK4, validity checks) runs in the compiled plant
+kernel (``crane_ros/_model_kernel_generated.py``, generated from the model's derivation and
+compiled by :mod:`crane_ros.jit`); with compiled kernels off or unavailable it runs the
+scalar reference path :func:`crane_ros.model.step`, with the same results.
 """
 
 from __future__ import annotations
@@ -12,11 +17,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 import logging
 import math
+from types import ModuleType
 from typing import cast
 
 import numpy as np
 
-from crane_ros import model
+from crane_ros import jit, model
 from crane_ros.choices import TIME_MODES
 from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import (
@@ -35,6 +41,27 @@ _log = logging.getLogger(__name__)
 DT_NS = 1_000_000
 """Fixed integration step of the contract [ns] (1 ms)."""
 DT = DT_NS * 1e-9
+
+
+KERNEL_MODULE = 'crane_ros._model_kernel_generated'
+
+
+def _probe(mod: ModuleType) -> None:
+    """First call of the plant kernel: compiles it (or loads it from the disk cache)."""
+    p = CraneParams()
+    out = np.empty(model.N_STATE)
+    mod.plant_step(model.rest_state(psi=10.0, p=p), np.zeros(3), np.zeros(3), np.ones(3),
+                   kernel_params(p), DT, 1, out, np.empty(3))
+
+
+def compiled_kernel() -> ModuleType | None:
+    """The compiled plant kernel module, or None (reference path; see :mod:`crane_ros.jit`)."""
+    return jit.load(KERNEL_MODULE, _probe)
+
+
+def kernel_params(p: CraneParams) -> np.ndarray:
+    """The plant kernel's parameter array: the model's tuple and the cable length limits."""
+    return np.array([*p._k, p.min_cable_length, p.max_cable_length], dtype=np.float64)
 
 
 def _seq(x: np.ndarray) -> Sequence[float]:
@@ -160,8 +187,15 @@ class PlantSim:
         self.missed_commands = 0
         self.rejected_commands = 0
         self.late_disturbances = 0
+        self._kernel = compiled_kernel()
+        self._kp = kernel_params(params)
 
     # ------------------------------------------------------------------ inputs
+    @property
+    def compiled(self) -> bool:
+        """Whether the steps run in the compiled plant kernel (else the reference path)."""
+        return self._kernel is not None
+
     @property
     def stamp_ns(self) -> int:
         """Stamp of the current state (graph time relative to the start, ns)."""
@@ -174,7 +208,7 @@ class PlantSim:
 
     def set_command(self, stamp_ns: int, effort: np.ndarray) -> None:
         """Hold ``effort`` (validated by the caller) from now on (zero-order hold)."""
-        self._command = np.asarray(effort, float)
+        self._command = np.array(effort, dtype=np.float64)    # own contiguous copy
         self._command_stamp_ns = int(stamp_ns)
         self._command_step = self.k
 
@@ -193,7 +227,7 @@ class PlantSim:
             stamp_ns = self.stamp_ns
         i = bisect.bisect_right(self._dist_times, stamp_ns)
         self._dist_times.insert(i, stamp_ns)
-        self._dist_values.insert(i, np.asarray(effort, float))
+        self._dist_values.insert(i, np.array(effort, dtype=np.float64))
         return late
 
     # ------------------------------------------------------------------ stepping
@@ -235,17 +269,16 @@ class PlantSim:
                 == round(self.cfg.command_loss_timeout * 1e9 / DT_NS) * DT_NS):
             result.command_lost = True
         u = self._safe_hold_input() if self.holding else self._command
-        u = np.clip(u, -self.limit, self.limit)
-        result.applied = u
         # Disturbance edges whose stamp has come.
         t_now = self.stamp_ns
         while self._dist_times and self._dist_times[0] <= t_now:
             self._dist_times.pop(0)
             self.disturbance = self._dist_values.pop(0)
         try:
-            x_next = model.step(_seq(self.x), _seq(u), DT, self.params,
-                                substeps=self.cfg.substeps, f_ext=_seq(self.disturbance))
-            model.check_state(_seq(x_next), self.params)
+            if self._kernel is not None:
+                x_next = self._step_compiled(u, result)
+            else:
+                x_next = self._step_reference(u, result)
         except ModelFault as exc:
             self.faulted = str(exc)      # '<code>: <message>'
             result.fault = self.faulted
@@ -259,6 +292,28 @@ class PlantSim:
         self.x = x_next
         self.k += 1
         return result
+
+    def _step_compiled(self, u: np.ndarray, result: StepResult) -> np.ndarray:
+        """The compiled kernel: limits, RK4, checks; a fault code raises check_state's fault."""
+        assert self._kernel is not None
+        x_next = np.empty(model.N_STATE)
+        applied = np.empty(3)
+        code = self._kernel.plant_step(self.x, u, self.disturbance, self.limit, self._kp, DT,
+                                       self.cfg.substeps, x_next, applied)
+        result.applied = applied
+        if code:
+            model.check_state(_seq(x_next), self.params)     # raises with the message
+            raise ModelFault(self._kernel.FAULT_CODES[code], 'compiled kernel check')
+        return x_next
+
+    def _step_reference(self, u: np.ndarray, result: StepResult) -> np.ndarray:
+        """The reference path (scalar model code), the same maths as the compiled kernel."""
+        u = np.clip(u, -self.limit, self.limit)
+        result.applied = u
+        x_next = model.step(_seq(self.x), _seq(u), DT, self.params,
+                            substeps=self.cfg.substeps, f_ext=_seq(self.disturbance))
+        model.check_state(_seq(x_next), self.params)
+        return x_next
 
     def payload(self) -> np.ndarray:
         """Payload position (x_c, y_c, z_c) of the current state [m]."""

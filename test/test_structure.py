@@ -17,7 +17,7 @@ MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 
 #: Generated, not written by hand.
-GENERATED = frozenset({'crane_ros/_model_generated.py'})
+GENERATED = frozenset({'crane_ros/_model_generated.py', 'crane_ros/_model_kernel_generated.py'})
 
 def _sources() -> list[Path]:
     files = [p for root in ROOTS for p in sorted((REPO / root).rglob('*.py'))]
