@@ -83,7 +83,7 @@ def load(module: str, probe: Callable[[ModuleType], object]) -> ModuleType | Non
         except Exception as exc:  # any failure means: use the reference path
             mod = None
             _log.warning('compiled kernels unavailable (%s: %s): using the NumPy reference '
-                         'path, about 10x slower per step; %s=0 selects it without this '
+                         'path (the same results, slower); %s=0 selects it without this '
                          'warning', type(exc).__name__, exc, ENV)
     _loaded[module] = mod
     return mod
