@@ -1,0 +1,197 @@
+#!/usr/bin/env python3
+"""Compiled step kernels vs the reference path, side by side in one run (Markdown tables).
+
+1. One plant step (1 ms RK4): the NumPy oracle ``model.step_ref``, the scalar Python path
+   ``model.step`` (the reference path at run time), the compiled kernel called bare, and
+   ``PlantSim.advance`` (watchdog, limits, disturbance, checks) on either path; timed in
+   alternating rounds so both see the same machine load.
+2. The pure closed loop (``crane_ros.simulate``, BHSMC, the paper's 5.1 step) in steps/s with
+   the compiled plant and on the reference path (``CRANE_JIT=0``), alternated.
+3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
+   command, plant) with the law replaced by a constant answer.
+4. Compile cost: the first call in a fresh process with an empty cache, and with a warm cache.
+5. The install size of numba + llvmlite.
+
+Usage: ``python bench/bench_kernels.py [--rounds 5] [--seconds 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+import importlib.metadata
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from _util import table
+import numpy as np
+
+from crane_ros import jit, model
+from crane_ros.bhsmc import TUNED_GAINS
+from crane_ros.controller import StepOutput
+from crane_ros.kernel import ClosedLoop
+from crane_ros.plant import compiled_kernel, kernel_params, PlantConfig, PlantSim
+from crane_ros.simulate import make_controller, paper_initial_state, simulate
+
+DT = 1e-3
+
+
+def _set_jit(on: bool) -> None:
+    os.environ[jit.ENV] = '1' if on else '0'
+    jit.reset()
+
+
+def _per_call_us(fn: Callable[[], object], n: int) -> float:
+    for _ in range(min(200, n)):
+        fn()
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n * 1e6
+
+
+def _state() -> tuple[model.CraneParams, np.ndarray, np.ndarray]:
+    p = model.CraneParams()
+    x = model.rest_state(psi=15.0, p=p)
+    x[3:6] = (0.1, -0.05, 0.01)
+    x[6:] = (0.5, 0.3, 0.2, 0.1, -0.1, 0.05)
+    return p, x, np.array([100.0, -50.0, model.holding_torque(x[:6], p)])
+
+
+def _advance_fn(on: bool) -> Callable[[], object]:
+    _set_jit(on)
+    p, x, u = _state()
+    sim = PlantSim(p, PlantConfig(initial_state=tuple(x[:6])))
+    assert sim.compiled == on
+
+    def step() -> None:
+        sim.set_command(sim.stamp_ns, u)
+        sim.advance(command_fresh=True)
+        if sim.faulted or sim.k > 20000:      # stay near the measured state
+            sim.x, sim.k, sim.faulted = x.copy(), 0, None
+    return step
+
+
+def step_costs(rounds: int) -> list[str]:
+    p, x, u = _state()
+    fe = np.array([1.0, 2.0, 3.0])
+    lim = np.array([10e3, 15e3, 30e3])
+    kern = compiled_kernel()
+    assert kern is not None, 'compiled kernel unavailable'
+    kp, out, app = kernel_params(p), np.empty(12), np.empty(3)
+    rows: dict[str, tuple[Callable[[], object], int]] = {
+        'model.step_ref (NumPy oracle)': (lambda: model.step_ref(x, u, DT, p, f_ext=fe), 500),
+        'model.step (scalar Python, reference path)':
+            (lambda: model.step(x, u, DT, p, f_ext=fe), 2000),
+        'compiled plant_step (bare call)':
+            (lambda: kern.plant_step(x, u, fe, lim, kp, DT, 1, out, app), 50000),
+        'PlantSim.advance, reference path': (_advance_fn(False), 2000),
+        'PlantSim.advance, compiled': (_advance_fn(True), 20000),
+    }
+    got: dict[str, list[float]] = {name: [] for name in rows}
+    for _ in range(rounds):
+        for name, (fn, n) in rows.items():
+            got[name].append(_per_call_us(fn, n))
+    med = {name: float(np.median(v)) for name, v in got.items()}
+    base = med['model.step (scalar Python, reference path)']
+    adv = med['PlantSim.advance, reference path']
+    out_rows = []
+    for name, us in med.items():
+        ref = adv if name.startswith('PlantSim') else base
+        out_rows.append(f'| {name} | {us:.2f} | {ref / us:.1f}x |')
+    return out_rows
+
+
+def _loop_rate(on: bool, seconds: float) -> float:
+    _set_jit(on)
+    ctl = make_controller('bhsmc', TUNED_GAINS)
+    t = time.perf_counter()
+    res = simulate(ctl, paper_initial_state(), seconds,
+                   setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0})])
+    return len(res.t) / (time.perf_counter() - t)
+
+
+class _ConstantLaw:
+    """A user's law at zero cost: the controller answers every state with one command."""
+
+    def __init__(self, ctl: object, u: tuple[float, float, float]) -> None:
+        self._ctl = ctl
+        self._out = StepOutput(u=u, demand=u, saturated=(False, False, False),
+                               ref_pos=[0.0, 0.0, 15.0], ref_vel=[0.0, 0.0, 0.0],
+                               s1=(0.0,) * 3, s2=(0.0,) * 3, S=(0.0,) * 3,
+                               applied_setpoints=[])
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._ctl, name)
+
+    def step(self, t_ns: int, x: object, lambda1: object = None) -> StepOutput:
+        return self._out
+
+
+def _sil_share_us(on: bool, n: int) -> float:
+    _set_jit(on)
+    p = model.CraneParams()
+    x0 = model.rest_state(psi=15.0, p=p)
+    ctl = _ConstantLaw(make_controller('bhsmc', TUNED_GAINS),
+                       (0.0, 0.0, model.holding_torque(x0[:6], p)))
+    sim = PlantSim(p, PlantConfig(mode='lockstep', initial_state=tuple(x0[:6])))
+    loop = ClosedLoop(sim, ctl)  # type: ignore[arg-type]
+    return _per_call_us(loop.step, n)
+
+
+def loop_rows(rounds: int, seconds: float) -> list[str]:
+    rates: dict[bool, list[float]] = {False: [], True: []}
+    share: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(rounds):
+        for on in (False, True):
+            rates[on].append(_loop_rate(on, seconds))
+            share[on].append(_sil_share_us(on, 3000 if on else 1000))
+    r = {on: float(np.median(v)) for on, v in rates.items()}
+    s = {on: float(np.median(v)) for on, v in share.items()}
+    return [
+        f'| pure closed loop, BHSMC (steps/s) | {r[False]:.0f} | {r[True]:.0f} | '
+        f'{r[True] / r[False]:.2f}x |',
+        f'| SIL share per step with a Python law (us: join + command + plant) | '
+        f'{s[False]:.1f} | {s[True]:.1f} | {s[False] / s[True]:.1f}x |',
+    ]
+
+
+def compile_rows() -> list[str]:
+    code = ('import time; t = time.perf_counter(); '
+            'from crane_ros.plant import compiled_kernel; '
+            'assert compiled_kernel() is not None; '
+            'print(time.perf_counter() - t)')
+    env = dict(os.environ, NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix='crane_numba_'))
+    env.pop(jit.ENV, None)
+    # numba looks in NUMBA_CACHE_DIR first: an empty one gives a cold compile
+    cold = float(subprocess.check_output([sys.executable, '-c', code], env=env, text=True))
+    warm = float(subprocess.check_output([sys.executable, '-c', code], env=env, text=True))
+    mb = 0.0
+    for dist in ('numba', 'llvmlite'):
+        files = importlib.metadata.files(dist) or []
+        mb += sum((f.size or 0) for f in files if f.size) / 1e6
+    return [f'| first call, empty cache (import numba + compile) | {cold:.2f} s |',
+            f'| first call, warm disk cache (import numba + load) | {warm:.2f} s |',
+            f'| numba + llvmlite installed size | {mb:.0f} MB |']
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument('--rounds', type=int, default=5, help='alternating rounds per figure')
+    ap.add_argument('--seconds', type=float, default=3.0, help='simulated s per loop run')
+    args = ap.parse_args()
+    stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
+    print(f'machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {stamp}; '
+          f'numba {importlib.metadata.version("numba")}\n')
+    print(table(['plant step (1 ms RK4)', 'us per step', 'speed-up'],
+                step_costs(args.rounds)), '\n')
+    print(table(['closed loop', 'reference path', 'compiled plant', 'ratio'],
+                loop_rows(args.rounds, args.seconds)), '\n')
+    print(table(['compile cost', 'value'], compile_rows()))
+
+
+if __name__ == '__main__':
+    main()
