@@ -33,7 +33,9 @@ from crane_ros import jit, model
 from crane_ros.bhsmc import TUNED_GAINS
 from crane_ros.controller import StepOutput
 from crane_ros.kernel import ClosedLoop
-from crane_ros.plant import compiled_kernel, kernel_params, PlantConfig, PlantSim
+from crane_ros.model_kernel import kernel as compiled_kernel
+from crane_ros.model_kernel import kernel_params
+from crane_ros.plant import PlantConfig, PlantSim
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 DT = 1e-3

@@ -7,6 +7,8 @@ plant_step(x, u, fext, lim, k, dt, substeps, out, applied) -> fault code clips u
 +-lim into applied, takes substeps RK4 steps of dt / substeps with u + fext into out
 (all NaN if any entry is not finite) and returns 0 or a FAULT_* code of the result
 (the tests of crane_ros.model.check_state).
+law_terms(s, k, out) -> 0 | 1: M (6x6), n = C v + D v + G, M^-1 n and the first three
+columns of M^-1 into out (66,) for the control laws; 1 if M is not positive definite.
 """
 # flake8: noqa
 
@@ -14,7 +16,7 @@ from math import cos, isfinite, nan, sin
 
 from crane_ros.jit import jit
 
-__all__ = ['FAULT_CODES', 'PARAM_NAMES', 'accel', 'plant_step']
+__all__ = ['FAULT_CODES', 'PARAM_NAMES', 'accel', 'law_terms', 'plant_step']
 
 PARAM_NAMES = ('m_t', 'm_b', 'm_c', 'J', 'r', 'rho', 'dd', 'g', 'eta_t', 'eta_b', 'eta_m', 'eta_r')
 FAULT_NON_FINITE = 1
@@ -264,4 +266,325 @@ def plant_step(x, u, fext, lim, k, dt, substeps, out, applied):
         return FAULT_CABLE_TOO_SHORT
     if lc > k[13]:
         return FAULT_CABLE_TOO_LONG
+    return 0
+
+
+@jit
+def law_terms(s, k, out):
+    m_t = k[0]
+    m_b = k[1]
+    m_c = k[2]
+    J = k[3]
+    r = k[4]
+    rho = k[5]
+    dd = k[6]
+    g = k[7]
+    eta_t = k[8]
+    eta_b = k[9]
+    eta_m = k[10]
+    eta_r = k[11]
+    q0 = s[0]
+    q1 = s[1]
+    q2 = s[2]
+    q3 = s[3]
+    q4 = s[4]
+    q5 = s[5]
+    v0 = s[6]
+    v1 = s[7]
+    v2 = s[8]
+    v3 = s[9]
+    v4 = s[10]
+    v5 = s[11]
+    sx = sin(q3)
+    cx = cos(q3)
+    sy = sin(q4)
+    cy = cos(q4)
+    st = q5 + dd
+    l = st + r * (q3 + q2)
+    t0 = m_c + m_t
+    t1 = m_c*sx
+    t2 = cx*m_c
+    t3 = l*t2
+    t4 = cx*r
+    t5 = m_c*sy
+    t6 = l*sx
+    t7 = r**2
+    t8 = m_c*t7
+    t9 = cx**2
+    t10 = cy**2
+    t11 = t9*(t10 - 1)
+    t12 = cx*sy
+    t13 = m_c*r
+    t14 = l**2
+    t15 = t7*t9
+    t16 = t10*t15
+    t17 = 2*t4
+    t18 = t17*t6
+    t19 = t10*t18 - t18
+    t20 = 2*t9
+    t21 = cy*sy
+    t22 = t10*t7
+    t23 = 2*v5
+    t24 = cx*t23
+    t25 = t4*v3
+    t26 = t17*v2
+    t27 = t6*v3
+    t28 = cy*v4
+    t29 = t23*v3
+    t30 = sx*sy
+    t31 = v3**2
+    t32 = l*t31
+    t33 = v4**2
+    t34 = l*t33
+    t35 = 2*t28
+    t36 = r*t30
+    t37 = 2*v2
+    t38 = t37*v3
+    t39 = sx*t31
+    t40 = 2*t39
+    t41 = cy*g
+    t42 = t39*t4
+    t43 = t34*t9
+    t44 = t20*v4
+    t45 = r*v3
+    t46 = t21*t45
+    t47 = sx*t33
+    t48 = t10*t4
+    t49 = cx*t41 - t10*t42 + t32 + t42 + t43 - t44*t46 - t47*t48
+    t50 = l*t45
+    t51 = r*t32
+    t52 = sx*t23
+    t53 = t25*t52
+    t54 = cx*t14
+    t55 = cx*t7
+    t56 = sx*t55
+    t57 = t10*t51
+    t58 = r*t10
+    t59 = t34*t58
+    t60 = r*t21
+    t61 = 4*v4
+    t62 = cx*t22
+    t63 = sx*t62
+    t64 = t15*t21
+    t65 = t37*v4
+    t66 = 2*v4
+    t67 = t66*v3
+    t68 = t52*v4
+    t69 = l*t44
+    t70 = t21*t7
+    t71 = l*t58
+    t72 = t18*t21
+    m00 = t0
+    m02 = r*t1
+    m03 = t3
+    m05 = t1
+    m11 = m_b + t0
+    m12 = t4*t5
+    m13 = t5*(t4 - t6)
+    m14 = cy*t3
+    m15 = sy*t2
+    m22 = J + t8
+    m23 = -t11*t8
+    m24 = cy*t1*t12*t7
+    m25 = t13
+    m33 = m_c*(t14 + t15 - t16 + t19)
+    m34 = l*t13*t21*(t20 - 1)
+    m35 = -t11*t13
+    m44 = m_c*(t14*t9 - t15 + t16 + t19 - t22 + t7)
+    m45 = t1*t21*t4
+    m55 = m_c
+    h0 = m_c*v3*(t24 + t25 + t26 - t27)
+    h1 = -m_c*(r*sy*t40 + t12*t32 + t12*t34 - t24*t28 - t25*t35 - t26*t28 + t27*t35 + t29*t30 + t36*t38)
+    h2 = -t13*t49
+    h3 = m_c*(l*t29 - r*t43 + t10*t53 - t20*t51 + t20*t57 + t20*t59 - t21*t25*t6*t61 + t37*t50 - t38*t56 + t38*t63 - t40*t55 + t40*t62 + t41*t6 + t44*t60*v5 + t47*t54 + 2*t51 - t53 - t57 - t59 + t64*t65 + t64*t67)
+    h4 = -m_c*(-g*l*t12 + g*t36 - r*t69*v2 + sx*t54*t67 - t20*t46*v5 + t29*t60 - t31*t64 + t31*t70 + t31*t72 + t33*t64 - t33*t70 + t33*t72 - t38*t64 + t38*t70 + t4*t68 + t44*t50 - t48*t68 - t50*t66 + t56*t65 - t61*t71*t9*v3 - t63*t65 + t67*t71 - t69*v5)
+    h5 = -m_c*t49 + rho*st
+    n0 = h0 + eta_t * v0
+    n1 = h1 + eta_b * v1
+    n2 = h2 + eta_m * v2
+    n3 = h3
+    n4 = h4
+    n5 = h5 + eta_r * v5
+    d0 = m00
+    if not d0 > 0.0:
+        return 1
+    id0 = 1.0 / d0
+    w20 = m02
+    L20 = w20 * id0
+    w30 = m03
+    L30 = w30 * id0
+    w50 = m05
+    L50 = w50 * id0
+    d1 = m11
+    if not d1 > 0.0:
+        return 1
+    id1 = 1.0 / d1
+    w21 = m12
+    L21 = w21 * id1
+    w31 = m13
+    L31 = w31 * id1
+    w41 = m14
+    L41 = w41 * id1
+    w51 = m15
+    L51 = w51 * id1
+    d2 = m22 - L20 * w20 - L21 * w21
+    if not d2 > 0.0:
+        return 1
+    id2 = 1.0 / d2
+    w32 = m23 - L30 * w20 - L31 * w21
+    L32 = w32 * id2
+    w42 = m24 - L41 * w21
+    L42 = w42 * id2
+    w52 = m25 - L50 * w20 - L51 * w21
+    L52 = w52 * id2
+    d3 = m33 - L30 * w30 - L31 * w31 - L32 * w32
+    if not d3 > 0.0:
+        return 1
+    id3 = 1.0 / d3
+    w43 = m34 - L41 * w31 - L42 * w32
+    L43 = w43 * id3
+    w53 = m35 - L50 * w30 - L51 * w31 - L52 * w32
+    L53 = w53 * id3
+    d4 = m44 - L41 * w41 - L42 * w42 - L43 * w43
+    if not d4 > 0.0:
+        return 1
+    id4 = 1.0 / d4
+    w54 = m45 - L51 * w41 - L52 * w42 - L53 * w43
+    L54 = w54 * id4
+    d5 = m55 - L50 * w50 - L51 * w51 - L52 * w52 - L53 * w53 - L54 * w54
+    if not d5 > 0.0:
+        return 1
+    id5 = 1.0 / d5
+    y00 = n0
+    y01 = n1
+    y02 = n2 - L20 * y00 - L21 * y01
+    y03 = n3 - L30 * y00 - L31 * y01 - L32 * y02
+    y04 = n4 - L41 * y01 - L42 * y02 - L43 * y03
+    y05 = n5 - L50 * y00 - L51 * y01 - L52 * y02 - L53 * y03 - L54 * y04
+    x05 = y05 * id5
+    x04 = y04 * id4 - L54 * x05
+    x03 = y03 * id3 - L43 * x04 - L53 * x05
+    x02 = y02 * id2 - L32 * x03 - L42 * x04 - L52 * x05
+    x01 = y01 * id1 - L21 * x02 - L31 * x03 - L41 * x04 - L51 * x05
+    x00 = y00 * id0 - L20 * x02 - L30 * x03 - L50 * x05
+    e00 = 1.0
+    e01 = 0.0
+    e02 = 0.0
+    e03 = 0.0
+    e04 = 0.0
+    e05 = 0.0
+    y10 = e00
+    y11 = e01
+    y12 = e02 - L20 * y10 - L21 * y11
+    y13 = e03 - L30 * y10 - L31 * y11 - L32 * y12
+    y14 = e04 - L41 * y11 - L42 * y12 - L43 * y13
+    y15 = e05 - L50 * y10 - L51 * y11 - L52 * y12 - L53 * y13 - L54 * y14
+    x15 = y15 * id5
+    x14 = y14 * id4 - L54 * x15
+    x13 = y13 * id3 - L43 * x14 - L53 * x15
+    x12 = y12 * id2 - L32 * x13 - L42 * x14 - L52 * x15
+    x11 = y11 * id1 - L21 * x12 - L31 * x13 - L41 * x14 - L51 * x15
+    x10 = y10 * id0 - L20 * x12 - L30 * x13 - L50 * x15
+    e10 = 0.0
+    e11 = 1.0
+    e12 = 0.0
+    e13 = 0.0
+    e14 = 0.0
+    e15 = 0.0
+    y20 = e10
+    y21 = e11
+    y22 = e12 - L20 * y20 - L21 * y21
+    y23 = e13 - L30 * y20 - L31 * y21 - L32 * y22
+    y24 = e14 - L41 * y21 - L42 * y22 - L43 * y23
+    y25 = e15 - L50 * y20 - L51 * y21 - L52 * y22 - L53 * y23 - L54 * y24
+    x25 = y25 * id5
+    x24 = y24 * id4 - L54 * x25
+    x23 = y23 * id3 - L43 * x24 - L53 * x25
+    x22 = y22 * id2 - L32 * x23 - L42 * x24 - L52 * x25
+    x21 = y21 * id1 - L21 * x22 - L31 * x23 - L41 * x24 - L51 * x25
+    x20 = y20 * id0 - L20 * x22 - L30 * x23 - L50 * x25
+    e20 = 0.0
+    e21 = 0.0
+    e22 = 1.0
+    e23 = 0.0
+    e24 = 0.0
+    e25 = 0.0
+    y30 = e20
+    y31 = e21
+    y32 = e22 - L20 * y30 - L21 * y31
+    y33 = e23 - L30 * y30 - L31 * y31 - L32 * y32
+    y34 = e24 - L41 * y31 - L42 * y32 - L43 * y33
+    y35 = e25 - L50 * y30 - L51 * y31 - L52 * y32 - L53 * y33 - L54 * y34
+    x35 = y35 * id5
+    x34 = y34 * id4 - L54 * x35
+    x33 = y33 * id3 - L43 * x34 - L53 * x35
+    x32 = y32 * id2 - L32 * x33 - L42 * x34 - L52 * x35
+    x31 = y31 * id1 - L21 * x32 - L31 * x33 - L41 * x34 - L51 * x35
+    x30 = y30 * id0 - L20 * x32 - L30 * x33 - L50 * x35
+    out[0] = m00
+    out[1] = 0.0
+    out[2] = m02
+    out[3] = m03
+    out[4] = 0.0
+    out[5] = m05
+    out[6] = 0.0
+    out[7] = m11
+    out[8] = m12
+    out[9] = m13
+    out[10] = m14
+    out[11] = m15
+    out[12] = m02
+    out[13] = m12
+    out[14] = m22
+    out[15] = m23
+    out[16] = m24
+    out[17] = m25
+    out[18] = m03
+    out[19] = m13
+    out[20] = m23
+    out[21] = m33
+    out[22] = m34
+    out[23] = m35
+    out[24] = 0.0
+    out[25] = m14
+    out[26] = m24
+    out[27] = m34
+    out[28] = m44
+    out[29] = m45
+    out[30] = m05
+    out[31] = m15
+    out[32] = m25
+    out[33] = m35
+    out[34] = m45
+    out[35] = m55
+    out[36] = n0
+    out[37] = n1
+    out[38] = n2
+    out[39] = n3
+    out[40] = n4
+    out[41] = n5
+    out[42] = x00
+    out[43] = x01
+    out[44] = x02
+    out[45] = x03
+    out[46] = x04
+    out[47] = x05
+    out[48] = x10
+    out[49] = x11
+    out[50] = x12
+    out[51] = x13
+    out[52] = x14
+    out[53] = x15
+    out[54] = x20
+    out[55] = x21
+    out[56] = x22
+    out[57] = x23
+    out[58] = x24
+    out[59] = x25
+    out[60] = x30
+    out[61] = x31
+    out[62] = x32
+    out[63] = x33
+    out[64] = x34
+    out[65] = x35
     return 0

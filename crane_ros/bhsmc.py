@@ -55,10 +55,9 @@ from crane_ros.law_terms import (
     checked_state,
     ControllerFault,
     LawOutput,
-    model_terms,
     sat,
     solve3,
-    solve_spd,
+    terms_and_solves,
 )
 from crane_ros.model import CraneParams
 from crane_ros.params import ParameterError
@@ -201,12 +200,12 @@ class Bhsmc:
         z1 = [s[k] - rp[k] for k in range(6)]
         z2 = [s[6 + k] - rv[k] for k in range(6)]
         xi = [z2[k] + l2[k] * z1[k] + l1[k] * iz[k] for k in range(6)]
-        m, n = model_terms(s, self.params)
+        m, n, solved = terms_and_solves(s, self.params)
         observe = self.observer_time_constant > 0.0
         dt = self.dt if elapsed is None else float(elapsed)
         if observe:
             self._observe(s, m, n, dt)
-        ss, u = self._solve_law(m, n, (al1, al2, lam1, lam2, l2), z1, z2, xi, ra)
+        ss, u = self._solve_law(solved, (al1, al2, lam1, lam2, l2), z1, z2, xi, ra)
         dh = self.disturbance if observe else (0.0, 0.0, 0.0)
         demand = (-u[0] - dh[0], -u[1] - dh[1], -u[2] - dh[2])
         out_u, satur = self._limit(demand)
@@ -237,15 +236,17 @@ class Bhsmc:
         return (g.alpha1, g.alpha2, g.lambda1, g.lambda2,
                 (l2s[0], l2s[1], l2s[2], l2s[3], l2s[4], l2s[5]))
 
-    def _solve_law(self, m: list[list[float]], n: list[float],
+    def _solve_law(self, solved: list[list[float]],
                    sched: tuple[Vec3, Vec3, Vec3, Vec3, Vec6], z1: list[float],
                    z2: list[float], xi: list[float], ra: list[float]
                    ) -> tuple[list[float], list[float]]:
-        """``(S, A^-1 rhs)``: the second-layer surfaces and the law before its sign/observer."""
+        """``(S, A^-1 rhs)``: the second-layer surfaces and the law before its sign/observer.
+
+        ``solved``: ``M^-1 n`` and ``M^-1 e0..e2`` (:func:`terms_and_solves`).
+        """
         al1, al2, lam1, lam2, l2 = sched
         l1, b1, b2, phi, ix = self._l1, self._b1, self._b2, self.gains.phi, self.int_xi
-        kn, ke0, ke1, ke2 = solve_spd(m, [n, [1.0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0],
-                                          [0, 0, 1.0, 0, 0, 0]])
+        kn, ke0, ke1, ke2 = solved
         ss, rhs, amat = [0.0] * 3, [0.0] * 3, []
         scale = 1.0
         for i in range(3):

@@ -3,6 +3,11 @@
 ``M`` and ``n = C chi' + D chi' + G`` of the consistent model in scalar ``math`` code
 (:func:`model_terms`), an unrolled LDL^T solve (:func:`solve_spd`), Cramer's rule for the
 3x3 ``A`` of the BHSMC (:func:`solve3`), the law's fault type and state check.
+
+:func:`terms_and_solves` gives the terms and the solves the BHSMC needs in one call of the
+compiled kernel (``law_terms`` of ``crane_ros/_model_kernel_generated.py``, generated from the
+model's derivation); with compiled kernels off or unavailable it runs :func:`model_terms` and
+:func:`solve_spd`, the reference it is tested against.
 """
 
 from __future__ import annotations
@@ -11,10 +16,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
+import numpy as np
+
 from crane_ros.model import CraneParams
+from crane_ros.model_kernel import kernel, kernel_params
 
 __all__ = ['ControllerFault', 'LawOutput', 'checked_state', 'model_terms', 'sat', 'solve3',
-           'solve_spd']
+           'solve_spd', 'terms_and_solves']
 
 
 class ControllerFault(Exception):
@@ -164,3 +172,46 @@ def solve3(a: list[list[float]], b: list[float], scale: float) -> list[float]:
     x1 = (b0 * c01 + b1 * (a00 * a22 - a02 * a20) + b2 * (a02 * a10 - a00 * a12)) / det
     x2 = (b0 * c02 + b1 * (a01 * a20 - a00 * a21) + b2 * (a00 * a11 - a01 * a10)) / det
     return [x0, x1, x2]
+
+
+_UNIT = ([1.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
+         [0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+
+
+_PARAMS: dict[int, tuple[CraneParams, np.ndarray]] = {}
+
+
+def _params(p: CraneParams) -> np.ndarray:
+    """The kernel's parameter array of ``p``, kept per instance (hashing p costs more)."""
+    entry = _PARAMS.get(id(p))
+    if entry is None or entry[0] is not p:
+        if len(_PARAMS) > 64:
+            _PARAMS.clear()
+        entry = _PARAMS[id(p)] = (p, kernel_params(p))
+    return entry[1]
+
+
+def terms_and_solves(s: Sequence[float], p: CraneParams
+                     ) -> tuple[list[list[float]], list[float], list[list[float]]]:
+    """``(M, n, [M^-1 n, M^-1 e0, M^-1 e1, M^-1 e2])`` for the state ``s`` (12,).
+
+    The compiled kernel when it is available, else :func:`model_terms` and
+    :func:`solve_spd` (which agree with it to rounding).
+
+    Raises
+    ------
+    ControllerFault
+        ``singular`` if ``M`` is not positive definite.
+    """
+    kern = kernel()
+    if kern is None:
+        m, n = model_terms(s, p)
+        return m, n, solve_spd(m, [n, *_UNIT])
+    out = np.empty(66)
+    if kern.law_terms(np.array(s, dtype=np.float64), _params(p), out):
+        m, n = model_terms(s, p)
+        solve_spd(m, [n, *_UNIT])       # raises with the pivot
+        raise ControllerFault('singular', 'mass matrix not positive definite')
+    v = out.tolist()
+    return ([v[0:6], v[6:12], v[12:18], v[18:24], v[24:30], v[30:36]], v[36:42],
+            [v[42:48], v[48:54], v[54:60], v[60:66]])

@@ -5,9 +5,9 @@ disturbance edges (with their stamps) and calls :meth:`PlantSim.advance` once pe
 everything that decides *what* is integrated lives here so it is testable without ROS.
 
 The step itself (input limits, disturbance, RK4, validity checks) runs in the compiled plant
-kernel (``crane_ros/_model_kernel_generated.py``, generated from the model's derivation and
-compiled by :mod:`crane_ros.jit`); with compiled kernels off or unavailable it runs the
-scalar reference path :func:`crane_ros.model.step`, with the same results.
+kernel (``crane_ros/_model_kernel_generated.py``, generated from the model's derivation,
+loaded by :mod:`crane_ros.model_kernel`); with compiled kernels off or unavailable it runs
+the scalar reference path :func:`crane_ros.model.step`, with the same results.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 import logging
 import math
-from types import ModuleType
 from typing import cast
 
 import numpy as np
 
-from crane_ros import jit, model
+from crane_ros import model
 from crane_ros.choices import TIME_MODES
 from crane_ros.model import CraneParams, ModelFault
+from crane_ros.model_kernel import kernel, kernel_params
 from crane_ros.params import (
     ParameterError,
     require_decimation,
@@ -41,27 +41,6 @@ _log = logging.getLogger(__name__)
 DT_NS = 1_000_000
 """Fixed integration step of the contract [ns] (1 ms)."""
 DT = DT_NS * 1e-9
-
-
-KERNEL_MODULE = 'crane_ros._model_kernel_generated'
-
-
-def _probe(mod: ModuleType) -> None:
-    """First call of the plant kernel: compiles it (or loads it from the disk cache)."""
-    p = CraneParams()
-    out = np.empty(model.N_STATE)
-    mod.plant_step(model.rest_state(psi=10.0, p=p), np.zeros(3), np.zeros(3), np.ones(3),
-                   kernel_params(p), DT, 1, out, np.empty(3))
-
-
-def compiled_kernel() -> ModuleType | None:
-    """The compiled plant kernel module, or None (reference path; see :mod:`crane_ros.jit`)."""
-    return jit.load(KERNEL_MODULE, _probe)
-
-
-def kernel_params(p: CraneParams) -> np.ndarray:
-    """The plant kernel's parameter array: the model's tuple and the cable length limits."""
-    return np.array([*p._k, p.min_cable_length, p.max_cable_length], dtype=np.float64)
 
 
 def _seq(x: np.ndarray) -> Sequence[float]:
@@ -187,7 +166,7 @@ class PlantSim:
         self.missed_commands = 0
         self.rejected_commands = 0
         self.late_disturbances = 0
-        self._kernel = compiled_kernel()
+        self._kernel = kernel()
         self._kp = kernel_params(params)
 
     # ------------------------------------------------------------------ inputs

@@ -327,6 +327,8 @@ def generate_kernel(d: dict | None = None) -> str:
         '+-lim into applied, takes substeps RK4 steps of dt / substeps with u + fext into out',
         '(all NaN if any entry is not finite) and returns 0 or a FAULT_* code of the result',
         '(the tests of crane_ros.model.check_state).',
+        'law_terms(s, k, out) -> 0 | 1: M (6x6), n = C v + D v + G, M^-1 n and the first three',
+        'columns of M^-1 into out (66,) for the control laws; 1 if M is not positive definite.',
         '"""',
         '# flake8: noqa',
         '',
@@ -334,7 +336,7 @@ def generate_kernel(d: dict | None = None) -> str:
         '',
         'from crane_ros.jit import jit',
         '',
-        "__all__ = ['FAULT_CODES', 'PARAM_NAMES', 'accel', 'plant_step']",
+        "__all__ = ['FAULT_CODES', 'PARAM_NAMES', 'accel', 'law_terms', 'plant_step']",
         '',
         f'PARAM_NAMES = {PARAM_NAMES!r}',
         'FAULT_NON_FINITE = 1',
@@ -348,7 +350,9 @@ def generate_kernel(d: dict | None = None) -> str:
         '@jit',
         'def accel(q0, q1, q2, q3, q4, q5, v0, v1, v2, v3, v4, v5, f0, f1, f2, k):',
         *pre, *a['body'], *a['m_lines'], *a['h_lines'], *a['rhs'], *a['solve'],
-        *_PLANT_STEP.split('\n'),
+        *_PLANT_STEP.split('\n')[:-1],
+        *_law_terms_lines(a),
+        '',
     ]
     return '\n'.join(src)
 
@@ -357,6 +361,17 @@ def _ldl_lines(mname: dict) -> list[str]:
     """Unrolled LDL^T solve of the symmetric system with entries ``mname`` (upper, row-major).
 
     Structural zeros (absent from ``mname``) and their fill-in are tracked and skipped.
+    """
+    lines, lnz = _ldl_factor_lines(mname)
+    lines += _ldl_subst_lines(lnz, 'b', 'z', 'a')
+    lines.append('    return a0, a1, a2, a3, a4, a5')
+    return lines
+
+
+def _ldl_factor_lines(mname: dict, pivot_check: str | None = None) -> tuple[list[str], dict]:
+    """The factorisation part of :func:`_ldl_lines` and its structural nonzeros of L.
+
+    ``pivot_check``: a statement run (``if not d_j > 0.0``) for a pivot that is not positive.
     """
     n = 6
     a = {}
@@ -369,6 +384,8 @@ def _ldl_lines(mname: dict) -> list[str]:
         # d_j = a_jj - sum_k L_jk^2 d_k
         terms = [f'L{j}{k} * w{j}{k}' for k in range(j) if (j, k) in lnz]
         lines.append(f'    d{j} = {a[(j, j)]}' + ''.join(f' - {t}' for t in terms))
+        if pivot_check is not None:
+            lines += [f'    if not d{j} > 0.0:', f'        {pivot_check}']
         lines.append(f'    id{j} = 1.0 / d{j}')
         for i in range(j + 1, n):
             # w_ij = L_ij d_j (unscaled); L_ij = (a_ij - sum_k L_ik L_jk d_k) / d_j
@@ -383,16 +400,53 @@ def _ldl_lines(mname: dict) -> list[str]:
             lines.append(f'    w{i}{j} = {expr}')
             lines.append(f'    L{i}{j} = w{i}{j} * id{j}')
             lnz[(i, j)] = True
+    return lines, lnz
+
+
+def _ldl_subst_lines(lnz: dict, b: str, z: str, out: str) -> list[str]:
+    """Forward and backward substitution of one right-hand side ``b0..b5`` into ``out0..5``."""
+    n = 6
+    lines = []
     # forward: L z = b
     for i in range(n):
-        terms = [f'L{i}{k} * z{k}' for k in range(i) if (i, k) in lnz]
-        lines.append(f'    z{i} = b{i}' + ''.join(f' - {t}' for t in terms))
+        terms = [f'L{i}{k} * {z}{k}' for k in range(i) if (i, k) in lnz]
+        lines.append(f'    {z}{i} = {b}{i}' + ''.join(f' - {t}' for t in terms))
     # diagonal and backward: L^T a = D^-1 z
     for i in reversed(range(n)):
-        terms = [f'L{k}{i} * a{k}' for k in range(i + 1, n) if (k, i) in lnz]
-        lines.append(f'    a{i} = z{i} * id{i}' + ''.join(f' - {t}' for t in terms))
-    lines.append('    return a0, a1, a2, a3, a4, a5')
+        terms = [f'L{k}{i} * {out}{k}' for k in range(i + 1, n) if (k, i) in lnz]
+        lines.append(f'    {out}{i} = {z}{i} * id{i}' + ''.join(f' - {t}' for t in terms))
     return lines
+
+
+def _law_terms_lines(a: dict) -> list[str]:
+    """``law_terms(s, k, out) -> 0 | 1``: the control laws' model terms and solves.
+
+    ``out`` (66,): M (6x6 row-major), ``n = C v + D v + G`` (6), then ``M^-1 n`` and the
+    first three columns of ``M^-1`` (6 each); 1 (nothing written) if a pivot of the LDL^T
+    factorisation is not positive.
+    """
+    damp = {0: 'eta_t', 1: 'eta_b', 2: 'eta_m', 5: 'eta_r'}
+    n_lines = [f'    n{k} = h{k} + {damp[k]} * v{k}' if k in damp else f'    n{k} = h{k}'
+               for k in range(6)]
+    factor, lnz = _ldl_factor_lines(a['mname'], pivot_check='return 1')
+    solves = []
+    for col, b in enumerate(('n', 'e0', 'e1', 'e2')):
+        if col:
+            solves += [f'    {b}{i} = {1.0 if i == col - 1 else 0.0}' for i in range(6)]
+        solves += _ldl_subst_lines(lnz, b, f'y{col}', f'x{col}')
+    mname = a['mname']
+    writes = []
+    for i in range(6):
+        for j in range(6):
+            ij = (min(i, j), max(i, j))
+            writes.append(f'    out[{6 * i + j}] = {mname.get(ij, "0.0")}')
+    writes += [f'    out[{36 + k}] = n{k}' for k in range(6)]
+    writes += [f'    out[{42 + 6 * col + k}] = x{col}{k}' for col in range(4) for k in range(6)]
+    pre = ([f'    {name} = k[{i}]' for i, name in enumerate(PARAM_NAMES)]
+           + [f'    q{i} = s[{i}]' for i in range(6)]
+           + [f'    v{i} = s[{6 + i}]' for i in range(6)] + a['trig'])
+    return ['', '', '@jit', 'def law_terms(s, k, out):', *pre, *a['body'], *a['m_lines'],
+            *a['h_lines'], *n_lines, *factor, *solves, *writes, '    return 0']
 
 
 def _terms_fn(pre, body, m_lines, h_lines, mname) -> list[str]:

@@ -1,8 +1,10 @@
-"""The compiled plant kernel against its NumPy oracle, its fallback and its generator.
+"""The compiled model kernels against their reference, their fallback and their generator.
 
-The oracle is :func:`crane_ros.model.step_ref` (closed-form M, C, G and ``np.linalg.solve``);
-the scalar path :func:`crane_ros.model.step` is the runtime fallback. Compilation happens once
-per checkout (numba's disk cache), so these tests load the kernel in well under a second.
+The plant step's oracle is :func:`crane_ros.model.step_ref` (closed-form M, C, G and
+``np.linalg.solve``), the scalar path :func:`crane_ros.model.step` its runtime fallback; the
+control laws' terms and solves are checked against :func:`crane_ros.law_terms.model_terms`
+and :func:`crane_ros.law_terms.solve_spd`. Compilation happens once per checkout (numba's
+disk cache), so these tests load the kernels in about a second.
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import jit, model
+from crane_ros import jit, law_terms, model
 from crane_ros.bhsmc import TUNED_GAINS
 from crane_ros.model import CraneParams
-from crane_ros.plant import compiled_kernel, kernel_params, PlantConfig, PlantSim
+from crane_ros.model_kernel import kernel as compiled_kernel
+from crane_ros.model_kernel import kernel_params
+from crane_ros.plant import PlantConfig, PlantSim
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -92,6 +96,32 @@ def test_compiled_step_matches_the_numpy_oracle(kernel, c):
     assert code == want
 
 
+@settings(max_examples=150, deadline=None)
+@given(case())
+def test_compiled_law_terms_match_the_reference(kernel, c):
+    p, x = c[0], c[1]
+    out = np.empty(66)
+    assert kernel.law_terms(x, kernel_params(p), out) == 0
+    m, n = law_terms.model_terms(x.tolist(), p)
+    solved = law_terms.solve_spd(m, [n, [1.0, 0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0],
+                                     [0, 0, 1.0, 0, 0, 0]])
+    for got, want in ((out[:36], np.ravel(m)), (out[36:42], n), (out[42:], np.ravel(solved))):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    got_m, got_n, got_solved = law_terms.terms_and_solves(x.tolist(), p)
+    np.testing.assert_array_equal(got_n, out[36:42])
+    np.testing.assert_array_equal(np.ravel(got_m), out[:36])
+    np.testing.assert_array_equal(np.ravel(got_solved), out[42:])
+
+
+def test_law_terms_pivot_failure_is_the_singular_fault(kernel, monkeypatch):
+    bad = kernel_params(CraneParams())
+    bad[0] = -1e6                         # m_t < 0: the first pivot is negative
+    monkeypatch.setattr(law_terms, '_params', lambda p: bad)
+    with pytest.raises(law_terms.ControllerFault) as exc:
+        law_terms.terms_and_solves(model.rest_state(psi=15.0).tolist(), CraneParams())
+    assert exc.value.code == 'singular'
+
+
 def _sims(x0, monkeypatch):
     """The same plant, compiled and on the reference path."""
     cfg = PlantConfig(initial_state=tuple(x0[:6]), initial_velocity=tuple(x0[6:]))
@@ -149,8 +179,8 @@ def test_disturbance_and_limits_as_on_the_reference_path(fresh_jit):
 
 @pytest.mark.slow
 def test_fifteen_second_closed_loop_matches_the_numpy_oracle(fresh_jit):
-    """The paper's 5.1 step, 15 s of BHSMC with disturbance pulses: compiled plant vs the
-    NumPy oracle (model.step_ref behind the reference path), within 1e-9."""
+    """The paper's 5.1 step, 15 s of BHSMC with disturbance pulses: compiled plant and law
+    terms vs the reference (model.step_ref behind the plant, the Python law), within 1e-9."""
     edges = [(2_000_000_000, (800.0, -500.0, 300.0)), (2_500_000_000, (0.0, 0.0, 0.0))]
 
     def run():
@@ -168,6 +198,7 @@ def test_fifteen_second_closed_loop_matches_the_numpy_oracle(fresh_jit):
     assert fast.x.shape == oracle.x.shape == (15001, 12)
     np.testing.assert_allclose(fast.x, oracle.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.u, oracle.u, rtol=1e-9, atol=1e-6)
+    assert not np.array_equal(fast.u, oracle.u)    # two paths, not one
 
 
 def test_crane_jit_0_selects_the_reference_path_silently(fresh_jit, caplog):
