@@ -6,7 +6,8 @@
    ``PlantSim.advance`` (watchdog, limits, disturbance, checks) on either path; timed in
    alternating rounds so both see the same machine load.
 2. The pure closed loop (``crane_ros.simulate``, BHSMC, the paper's 5.1 step) in steps/s with
-   the compiled plant and on the reference path (``CRANE_JIT=0``), alternated.
+   the compiled kernels (plant step, the law's model terms and solves) and on the reference
+   path (``CRANE_JIT=0``), alternated.
 3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
    command, plant) with the law replaced by a constant answer.
 4. Compile cost: the first call in a fresh process with an empty cache, and with a warm cache.
@@ -163,8 +164,8 @@ def loop_rows(rounds: int, seconds: float) -> list[str]:
 
 def compile_rows() -> list[str]:
     code = ('import time; t = time.perf_counter(); '
-            'from crane_ros.plant import compiled_kernel; '
-            'assert compiled_kernel() is not None; '
+            'from crane_ros.model_kernel import kernel; '
+            'assert kernel() is not None; '
             'print(time.perf_counter() - t)')
     env = dict(os.environ, NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix='crane_numba_'))
     env.pop(jit.ENV, None)
@@ -190,7 +191,7 @@ def main() -> None:
           f'numba {importlib.metadata.version("numba")}\n')
     print(table(['plant step (1 ms RK4)', 'us per step', 'speed-up'],
                 step_costs(args.rounds)), '\n')
-    print(table(['closed loop', 'reference path', 'compiled plant', 'ratio'],
+    print(table(['closed loop', 'reference path', 'compiled kernels', 'ratio'],
                 loop_rows(args.rounds, args.seconds)), '\n')
     print(table(['compile cost', 'value'], compile_rows()))
 
