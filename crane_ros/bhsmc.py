@@ -60,6 +60,7 @@ from crane_ros.law_terms import (
     terms_and_solves,
 )
 from crane_ros.model import CraneParams
+from crane_ros.model_kernel import kernel
 from crane_ros.params import ParameterError
 
 __all__ = [
@@ -126,6 +127,7 @@ class Bhsmc:
         self.disturbance = [0.0, 0.0, 0.0]   # observer estimate d of M chi'' + n = u + d
         self._prev: tuple[list[float], list[list[float]], list[float], list[float]] | None = None
         self._observations = 0
+        kernel()    # compile / load the law's kernel now, not at the first (timed) step
 
     def reset(self, x: Sequence[float], ref_pos: Sequence[float],
               ref_vel: Sequence[float], swing_ref: Sequence[Sequence[float]] | None = None
