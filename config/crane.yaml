@@ -20,7 +20,7 @@
 
 crane_plant:
   ros__parameters:
-    mode: realtime                                  # realtime | lockstep (DESIGN.md section 5)
+    mode: realtime                                  # realtime | lockstep (docs/contract.md section 7)
     substeps: 1                                     # RK4 sub-steps per 1 ms step
     initial_state: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # chi0: x [m], y [m], psi [rad], thx [rad], thy [rad], delta [m]
     initial_velocity: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # d(chi0)/dt [m/s, rad/s]

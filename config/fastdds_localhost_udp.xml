@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS participant profile of the graph's processes (issue 11, decision 3): UDPv4 on the
+  Fast DDS participant profile of the graph's processes: UDPv4 on the
   loopback interface only, no shared memory, no multicast. crane-sil sets it for its children
   (FASTRTPS_DEFAULT_PROFILES_FILE, with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that
   rmw_fastrtps keeps the profile's transports) whenever the run's discovery range is LOCALHOST.

@@ -1,4 +1,4 @@
-"""Acceptance figures of the issue-13 targets and the robustness set (pure, no rclpy).
+"""Acceptance figures of the controller targets and the robustness set (pure, no rclpy).
 
 Used by ``scripts/design_gains.py`` (cost and evaluation), the acceptance tests and
 ``docs/controller.md``. The robustness set is the plant family of

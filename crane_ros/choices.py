@@ -10,7 +10,8 @@ from __future__ import annotations
 __all__ = ['AFBHSMC_VARIANTS', 'CONTROLLER_TYPES', 'GAIN_SET_NAMES', 'TIME_MODES',
            'TRAJECTORIES']
 
-#: Time modes of a run (DESIGN.md section 5): wall-clock 1 kHz, or stepped by the controller.
+#: Time modes of a run (docs/contract.md section 7): wall-clock 1 kHz, or stepped by the
+#: controller.
 TIME_MODES: tuple[str, str] = ('realtime', 'lockstep')
 #: Control laws of ``crane_controller``.
 CONTROLLER_TYPES: tuple[str, str, str] = ('bhsmc', 'afbhsmc', 'lqr')

@@ -6,8 +6,8 @@ expect it (``rqt_robot_monitor``, Foxglove's diagnostics panel, ``ros2 topic ech
 ``'crane_ros'``, a level (OK, WARN, ERROR), a one-line message and string key/values. This
 module builds those statuses from plain numbers (:func:`plant_status`,
 :func:`controller_status`, :func:`tuner_status`) and reads the plant's back
-(:func:`parse_plant`), so the launcher's monitor takes no 1 kHz topic
-(issue 11, decision 2); the nodes only copy a :class:`Status` into the message.
+(:func:`parse_plant`), so the launcher's monitor takes no 1 kHz topic; the nodes only copy
+a :class:`Status` into the message.
 """
 
 from __future__ import annotations
@@ -248,10 +248,10 @@ def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoin
     """The controller's status: ERROR after a control-law fault, WARN while the nominal
     lambda1 is in force on more than 1 % of the commands, else OK. ``skipped``: states
     never answered because a newer one was (a controller that fell behind answers the
-    newest state, issue 11); ``reanchors``: gaps the plant held through (the law's
-    integrals and observer re-initialised, the reference kept); ``law``: the law's name,
-    ``law_figures``: its CPU time per step and its own ``diagnostics()``, appended as
-    further keys."""
+    newest state, docs/contract.md section 8); ``reanchors``: gaps the plant held through
+    (the law's integrals and observer re-initialised, the reference kept); ``law``: the
+    law's name, ``law_figures``: its CPU time per step and its own ``diagnostics()``,
+    appended as further keys."""
     share = nominal_fallbacks / commands if commands else 0.0
     if fault:
         level, message = ERROR, f'commanding stopped: {fault}'

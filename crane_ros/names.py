@@ -1,4 +1,4 @@
-"""Names of the node-graph contract (../shared/DESIGN.md sections 3-4), free of rclpy."""
+"""Names of the node-graph contract (docs/contract.md sections 3-4), free of rclpy."""
 
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ TOPIC_DIAGNOSTICS = '/diagnostics'
 #: 3D scene (rails, bridge, trolley, cable, payload), 30-50 Hz, from ``crane_scene``.
 TOPIC_SCENE = '/crane/scene'
 
-#: Beyond DESIGN.md section 4 (lock-step back-pressure, docs/architecture.md): the recorder
+#: Lock-step back-pressure (docs/contract.md sections 4 and 8, docs/architecture.md): the recorder
 #: publishes the stamp of the latest ``/crane/joint_states`` it has written (TRANSIENT_LOCAL
 #: depth 1); the plant in lock-step never runs more than ``recorder_window`` ahead of it.
 #: Not recorded (it is not in :data:`ALL_TOPICS`).

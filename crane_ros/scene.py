@@ -1,7 +1,7 @@
 """3D scene of the crane as marker specs (no rclpy): rails, bridge, trolley, cable, payload.
 
 Pure geometry for the ``crane_scene`` node (``/crane/scene``, visualization_msgs/MarkerArray)
-and for ``crane-sil animate``. Coordinates are the contract's (DESIGN.md section 1): x along
+and for ``crane-sil animate``. Coordinates are the contract's (docs/contract.md section 1): x along
 the bridge (trolley travel), y along the rails (bridge travel), z down, the cable's suspension
 point at the trolley, z = 0.
 

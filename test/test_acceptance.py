@@ -1,7 +1,7 @@
-"""Issue-13 acceptance on the pure closed loop: paper 5.1 with the default controller on the
+"""Acceptance on the pure closed loop: paper 5.1 with the default controller on the
 robustness set (plant payload mass and cable stiffness +-30 %, controller nominal).
 
-Targets (issue 13): nominal x, y settle (2 %) <= 8.0 s, spatial swing <= 6 deg, overshoot
+Targets: nominal x, y settle (2 %) <= 8.0 s, spatial swing <= 6 deg, overshoot
 <= 1 %, residual swing from 1 s after settling <= 0.1 deg, abs(delta) <= 2 cm, psi overshoot
 <= 6 %; off-nominal plants <= 9.5 s without fault, <= 7 deg, <= 2 %, <= 0.2 deg, <= 3 cm,
 <= 8 %; efforts within 10 kN / 15 kN / 30 kN m. The asserted bounds are the targets; the

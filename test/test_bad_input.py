@@ -1,14 +1,14 @@
 """Bad input of every kind, one table: each case gets a clear error or a logged rejection.
 
-Issue 8, section 2. Every row calls the real code a node or the CLI calls on that input: the
-message validators of :mod:`crane_ros.validation` with the bounds the nodes use, the raw CDR
-decoder of the plant's command subscription, the scenario loader with the launcher's checks
-before start-up (``crane-sil run``), the bag reader and
-reindexer, and for node parameters the real executables (exit code 2, parameter named, no
-traceback). A row passes only if the input is refused with the documented exception and a
-reason that names the offending field; a validator that accepted bad input, or any other
-exception, fails it. ``test/test_validation.py``, ``test_scenario.py`` and
-``test_bag_reader.py`` hold further cases of the same validators.
+docs/reliability.md section 2 (bad input). Every row calls the real code a node or the CLI
+calls on that input: the message validators of :mod:`crane_ros.validation` with the bounds the
+nodes use, the raw CDR decoder of the plant's command subscription, the scenario loader with
+the launcher's checks before start-up (``crane-sil run``), the bag reader and reindexer, and
+for node parameters the real executables (exit code 2, parameter named, no traceback). A row
+passes only if the input is refused with the documented exception and a reason that names the
+offending field; a validator that accepted bad input, or any other exception, fails it.
+``test/test_validation.py``, ``test_scenario.py`` and ``test_bag_reader.py`` hold further cases
+of the same validators.
 """
 
 from __future__ import annotations

@@ -256,7 +256,7 @@ def test_design_script_reproduces_tuned_gains():
 @pytest.mark.slow
 @pytest.mark.parametrize('psi', [0.0, 15.0])
 def test_tuned_gains_decay_fast_on_every_plant_of_the_robustness_set(psi):
-    """The robust design (issue 13): no slow -0.29 1/s pole, and the short cable stays
+    """The robust design: no slow -0.29 1/s pole, and the short cable stays
     stable when the plant's payload is 30 % lighter than modelled (+3.6 1/s before)."""
     decay = _design_module().robust_decay(TUNED_GAINS, (psi,), normalised=False)
     assert decay > 0.5, decay

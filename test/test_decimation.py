@@ -1,4 +1,4 @@
-"""Decimated derived topics (issue 11, decision 4): every Nth reference, surfaces, payload.
+"""Decimated derived topics: every Nth reference, surfaces, payload.
 
 ``reference_decimation`` and ``surfaces_decimation`` (crane_controller) and
 ``payload_decimation`` (crane_plant): integers >= 1, default 1 (full rate), refused at the

@@ -35,8 +35,8 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     """SIGSTOP the controller for 0.5 s: the plant holds safely and reports command_timeout,
     control resumes, and the run still ends with exit 0 and the fault counted.
 
-    Always checked: the plant steps through the stall (it takes no stopped process's pace,
-    issue 11) and holds. The watchdog is 50 ms here (20 ms shipped): a controller starved by
+    Always checked: the plant steps through the stall (it takes no stopped process's pace)
+    and holds. The watchdog is 50 ms here (20 ms shipped): a controller starved by
     the machine's load for 20 ms is common here, and more than 20 such holds end a run. The
     0.5 s stop is more than the watchdog at a real-time factor of 0.15, and less than the 1 s
     (graph time) command_loss_timeout at any factor."""

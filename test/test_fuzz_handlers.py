@@ -1,10 +1,11 @@
 """Hypothesis fuzz of every message handler's validation and the nodes' conversion helpers.
 
-Issue 8, section 2. For arbitrary message contents (names drawn from the contract and from
-junk, any float including NaN and infinities, any bytes on a raw subscription) each function
-a handler calls either returns a finite value inside its documented range, or raises its
-documented rejection (:class:`crane_ros.validation.Rejected`, ``ValueError`` for the CDR
-decoder); anything else is a bug that a message from the wire could trigger.
+docs/reliability.md section 2 (bad input). For arbitrary message contents (names drawn from the
+contract and from junk, any float including NaN and infinities, any bytes on a raw
+subscription) each function a handler calls either returns a finite value inside its documented
+range, or raises its documented rejection (:class:`crane_ros.validation.Rejected`,
+``ValueError`` for the CDR decoder); anything else is a bug that a message from the wire could
+trigger.
 
 Handlers and what they call (``crane_ros/nodes``):
 

@@ -1,9 +1,9 @@
 """The step kernel (crane_ros/control/closed_loop.py), local delivery (crane_ros/nodes/local.py).
 
 Unit tests of the state join and the lambda1 arbitration, then the two integration claims of
-issues 11 and 14: a lock-step graph gives the same bag (states and commands, bit for bit) with
-local delivery on (one process) and off (main's three-process layout over DDS), and
-``simulate`` gives the same states as that graph, state by state.
+local delivery and the merged kernel: a lock-step graph gives the same bag (states and
+commands, bit for bit) with local delivery on (one process) and off (main's three-process
+layout over DDS), and ``simulate`` gives the same states as that graph, state by state.
 """
 
 from __future__ import annotations
@@ -342,7 +342,8 @@ def test_simulate_gives_the_lockstep_graphs_states_bit_for_bit(two_runs):
                                          for n, v in zip(msg.name, msg.position)}))
     edges = [(s, decode_joint_state(d).effort)
              for s, d in sorted(_by_stamp(bag, names.TOPIC_DISTURBANCE).items())]
-    # the scenario's t = 0 target goes over /crane/setpoint too (issue 12): three setpoints
+    # the scenario's t = 0 target goes over /crane/setpoint too (docs/contract.md section 9),
+    # so three setpoints
     assert len(setpoints) == 3 and setpoints[0][0] == 0.0 and len(edges) == 2
     x0 = [*plant.initial_state, *plant.initial_velocity]
     res = simulate(Controller(cfg, gains, ctl_crane), x0, 3.0, setpoints=setpoints,
@@ -386,7 +387,7 @@ def test_start_gate_expects_no_dds_subscription_on_local_edges():
                              graph.parse_layout('plant,controller;fuzzy_tuner;recorder'))
     assert one['/crane/effort_command'] == (1, 0)          # plant, recorder: local
     assert three['/crane/effort_command'] == (1, 1)        # the recorder (the monitor reads
-    #                                                        /diagnostics, issue 11)
+    #                                                        /diagnostics)
     assert one['/crane/lambda1'] == (1, 0) and three['/crane/lambda1'] == (1, 2)
     assert one['/crane/setpoint'][1] == 2                  # controller + recorder: over DDS
     assert one['/crane/recorder/progress'] == (1, 0)

@@ -204,7 +204,7 @@ def test_paper_5_2_and_5_3_change_references_at_20_40_60_s():
     for name in ('paper_5_2_trapezoid', 'paper_5_3_disturbed'):
         sc = load_scenario(paths.scenario_file(name))
         assert [s.t for s in sc.setpoints] == [0.0, 20.0, 40.0, 60.0]
-        assert sc.controller.trajectory == 'flat'      # the paper: trapezoid (issue 13)
+        assert sc.controller.trajectory == 'flat'      # the paper: trapezoid
     sc2 = load_scenario(paths.scenario_file('paper_5_2_trapezoid'))
     sc3 = load_scenario(paths.scenario_file('paper_5_3_disturbed'))
     assert sc2.setpoints == sc3.setpoints

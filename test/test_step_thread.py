@@ -1,4 +1,4 @@
-"""The real-time plant's step thread (issue 11): absolute-deadline sleep, the step lock."""
+"""The real-time plant's step thread: absolute-deadline sleep, the step lock."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Size limits of the code (issue 14): no module over 600 lines, no function over 80 lines.
+"""Size limits of the code: no module over 600 lines, no function over 80 lines.
 
 Walks ``crane_ros/``, ``bench/`` and ``scripts/`` with :mod:`ast`. Generated code is exempt
 (``crane_ros/plant/_model_generated.py``: sympy output of ``scripts/derive_model.py``).

@@ -1,6 +1,6 @@
 # A crane operator's working cycle with the swing-aware (flat) references:
 # travel to the pick point, lower the hook, lift the load, travel, lower it, lift the empty
-# hook and return. psi grows when the cable pays out (lowering), DESIGN.md section 1.
+# hook and return. psi grows when the cable pays out (lowering), docs/contract.md section 1.
 name: operator_cycle
 description: >-
   Operator cycle: travel to the pick point, lower, lift, travel with the load, lower at the

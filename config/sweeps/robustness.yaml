@@ -1,4 +1,4 @@
-# Robustness study (issue 15): the set the controller work designs against.
+# Robustness study: the set the controller work designs against.
 #
 # `crane-sil sweep config/sweeps/robustness.yaml --out runs/robustness`
 #

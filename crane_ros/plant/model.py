@@ -5,7 +5,7 @@ drum angle psi [rad] (positive pays cable out), swing angles thx, thy [rad], axi
 oscillation delta [m]. The state is ``x = concat(q, qd)`` with shape (12,); the input is
 ``u = (u_t [N], u_b [N], u_d [N m])``.
 
-The model follows ``DESIGN.md`` section 2: kinematics (2)-(4) of the paper,
+The model follows ``docs/contract.md`` section 2: kinematics (2)-(4) of the paper,
 
     x_c = x + l sin(thx) + r cos(thx)
     y_c = y + l sin(thy) cos(thx)
