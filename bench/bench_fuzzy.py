@@ -3,7 +3,7 @@
 Usage: ``python bench/bench_fuzzy.py [--n 20000]``. Compares the shipped scalar ``math``
 implementation (:meth:`crane_ros.control.fuzzy.FuzzyTuner.step`) with a straightforward NumPy
 version of eq (47) and with the vectorised :meth:`FuzzySystem.evaluate_array` per call.
-Target: <= 30 us p50 (issue 4).
+Target: <= 30 us p50 (docs/performance.md, Targets).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark of the whole node graph (issues 7 and 11): real time and lock-step, recording on.
+"""Benchmark of the whole node graph: real time and lock-step, recording on.
 
 Real time: ``crane-sil run SCENARIO --mode realtime`` for ``--realtime-seconds`` of graph time;
 from the bag (log time = receive time in the recorder, stamps = plant step times): achieved
@@ -17,9 +17,9 @@ come from the bags (states over the log-time span, the first second left out).
 Modes (Markdown tables on stdout):
 
 * default: the real-time table and the lock-step comparison;
-* ``--targets``: the issue 11 target table, quiet and with one busy core (this script starts
-  a ``while True`` loop process at normal priority for the second column), with the pure
-  loop's and the echo graph's speed beside;
+* ``--targets``: the target table of docs/performance.md, quiet and with one busy core (this
+  script starts a ``while True`` loop process at normal priority for the second column), with
+  the pure loop's and the echo graph's speed beside;
 * ``--compare-thread``: the real-time plant stepping from its own thread vs the 1 ms
   executor timer (``CRANE_PLANT_THREAD=0``), alternating, default and SIL layout;
 * ``--compare``: before/after local delivery (lock-step and real time).
@@ -78,7 +78,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                     help=f'{SCHED_ENV} for every node process (SCHED_FIFO; 0 = normal)')
     ap.add_argument('--json', type=Path, help='also write the raw numbers here')
     ap.add_argument('--targets', action='store_true',
-                    help='the issue 11 target table: quiet and one busy core, in one run')
+                    help='the target table: quiet and one busy core, in one run')
     ap.add_argument('--compare-thread', action='store_true',
                     help='real time: plant step thread vs executor timer, alternating')
     ap.add_argument('--compare', action='store_true',

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The SIL layout in real time, before/after (issue 11): A/B runs alternating in one invocation.
+"""The SIL layout in real time, before/after: A/B runs alternating in one invocation.
 
 The controller under test (with its tuner) in a process of its own, over DDS:
 ``plant,disturbance,recorder,scene;controller,fuzzy_tuner``. Each case is a ``crane-sil run

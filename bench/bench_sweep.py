@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark of ``crane-sil sweep`` (issue 15): cases/s in one process, on the local process
+"""Benchmark of ``crane-sil sweep``: cases/s in one process, on the local process
 pool and on a Dask ``LocalCluster``, and the cost per case.
 
 The same ``--cases`` cases (the paper's 5.1 move cut to ``--duration`` s, BHSMC / AFBHSMC /

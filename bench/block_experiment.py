@@ -1,4 +1,4 @@
-"""Does a SIGSTOPped subscriber block a 1 kHz reliable publisher? (issue 11, decision 3)
+"""Does a SIGSTOPped subscriber block a 1 kHz reliable publisher?
 
 Starts a publisher (this process: 1 kHz, KEEP_LAST 1000, RELIABLE, pre-serialised
 JointState bytes) and a subscriber process (plain rclpy, default QoS), waits until they match,

@@ -230,7 +230,7 @@ def _tuner_class() -> type:
 
 
 def _monitor_class() -> type:
-    """Like the launcher's monitor before issue 11: raw 1 kHz subscriptions."""
+    """Like the launcher's monitor before it read /diagnostics: raw 1 kHz subscriptions."""
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 

@@ -2,7 +2,7 @@
 
 ``ProcSampler`` samples CPU time and RSS of the launcher and its children; ``bag_stats``
 reads the recorder's log times (receive times) and the plant's stamps; ``busy_core`` runs a
-``while True`` loop process at normal priority (the issue's "one core busy" column).
+``while True`` loop process at normal priority (the target table's "one core busy" column).
 """
 
 from __future__ import annotations

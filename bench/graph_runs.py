@@ -151,7 +151,7 @@ def _condition(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
 
 
 def target_runs(args: argparse.Namespace, tmp: Path) -> dict[str, dict[str, Any]]:
-    """The issue's two columns in one invocation: quiet, then one busy core beside."""
+    """The target table's two columns in one invocation: quiet, then one busy core beside."""
     out = {'quiet': _condition(args, tmp / 'quiet')}
     with busy_core(1):
         out['busy'] = _condition(args, tmp / 'busy')

@@ -1,4 +1,4 @@
-"""Markdown tables of bench_graph.py: real time, lock-step, before/after, the issue's targets."""
+"""Markdown tables of bench_graph.py: real time, lock-step, before/after, the target table."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ __all__ = [
     'thread_table',
 ]
 
-#: main's layout before local delivery (issue 7): three processes, every edge over DDS.
+#: main's layout before local delivery: three processes, every edge over DDS.
 BEFORE_LAYOUT = 'plant,controller;fuzzy_tuner,disturbance;recorder'
 #: the SIL case: the controller (and its tuner) in a process of its own, over DDS.
 SIL_LAYOUT = 'plant,disturbance,recorder,scene;controller,fuzzy_tuner'
@@ -129,7 +129,7 @@ def lockstep_table(reps: Sequence[dict[str, Any]], seconds: float, layout: str) 
     return text
 
 
-#: main's layout before local delivery (issue 7): three processes, every edge over DDS.
+#: main's layout before local delivery: three processes, every edge over DDS.
 
 def _cpu_us(st: dict[str, Any]) -> float:
     """CPU per step of all processes (launcher included) [us]."""
@@ -250,7 +250,7 @@ _TARGETS: tuple[tuple[str, str, Callable[[dict[str, Any]], float], str, float | 
 
 
 def target_table(res: dict[str, dict[str, Any]], seconds: float) -> str:
-    """The issue's target table: one row per figure, the quiet and the busy-core column.
+    """The target table: one row per figure, the quiet and the busy-core column.
 
     ``res[condition][key]`` holds the bag statistics of a run (``rt``, ``sil``, ``full``,
     ``echo``), ``pure`` ({'rate': steps/s}), ``ratio`` ({'pct': full / pure [%]}) and
@@ -269,7 +269,7 @@ def target_table(res: dict[str, dict[str, Any]], seconds: float) -> str:
     rows.append('| RSS growth over 10 min, every process | bench/soak.py | < 5 % | - '
                 '| - | - | - |')
     loads = ', '.join(f"{c} {res[c].get('load', (math.nan,))[0]:.2f}" for c in res)
-    return table([f'issue 11 targets ({seconds:g} s real time; load average at the start: '
+    return table([f'targets ({seconds:g} s real time; load average at the start: '
                   f'{loads})', 'quiet', 'target', 'met', 'one core busy', 'target', 'met'],
                  rows)
 

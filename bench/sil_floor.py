@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The floor of the SIL case: an echo plant and an echo controller over DDS, no maths.
 
-What the SIL target (issue 11: a controller in its own process over DDS, <= 1 % late
+What the SIL target (a controller in its own process over DDS, <= 1 % late
 commands) asks of rclpy and Fast DDS alone on this machine. Two processes, the graph's own
 transport (crane-sil's environment: UDP on 127.0.0.1, ``crane_ros.launcher.graph.child_env``)
 and executor (``crane_ros.nodes.spin.run_nodes``):

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Real-time soak of the full graph with recording (issue 7; not run in CI).
+"""Real-time soak of the full graph with recording (not run in CI).
 
 Runs ``crane-sil run SCENARIO --mode realtime --duration MINUTES*60 --no-analysis`` (default:
 the operator cycle, 10 minutes), samples CPU and RSS of the launcher and every graph process

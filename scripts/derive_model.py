@@ -3,7 +3,7 @@
 
 Development tool (needs sympy, the package's ``test`` extra). It
 
-1. builds the Lagrangian of ``DESIGN.md`` section 2: kinematics (2)-(4), kinetic energy (6),
+1. builds the Lagrangian of ``docs/contract.md`` section 2: kinematics (2)-(4), kinetic energy (6),
    dissipation (7) and the corrected potential ``E = -m_c g z_c + 1/2 rho (delta + dd)^2``
    with ``l = delta + dd + r (thx + psi)``;
 2. derives ``M = d^2 T / d qd^2``, the Euler-Lagrange bias ``h = C(q, qd) qd + G(q)`` (with

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Issue 13 item 4: tuners that change the behaviour, against fixed-gain BHSMC (pure loop).
+"""Tuners that change the behaviour, against fixed-gain BHSMC (pure loop).
 
 Paper 5.1 (flat reference, defaults) on the robustness set of ``crane_ros.acceptance``
 (plant m_c, rho each +-30 %, controller nominal); per variant the mean and the worst over the
