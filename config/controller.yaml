@@ -25,6 +25,7 @@ crane_controller:
     divergence_factor: 20.0                   # bhsmc/afbhsmc: demand beyond this factor times u_max -> diverged fault [-]
     max_swing: 1.0                            # swing angle beyond this -> diverged fault [rad]
     max_pending_setpoints: 64                 # future setpoints kept in the queue [-]
+    max_replan_rate: 10.0                     # at most this many re-plans for setpoints per second (graph time); setpoints due in between are coalesced, per axis the latest wins [1/s]
     initial_target: ''                        # x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state
     reference_decimation: 1                   # [commands] /crane/reference on every Nth command only; 1 = every one (integer >= 1; a composed tuner still gets every reference)
     surfaces_decimation: 1                    # [commands] /crane/controller/surfaces on every Nth command only; 1 = every one (integer >= 1)

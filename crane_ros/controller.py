@@ -117,6 +117,9 @@ class ControllerConfig:
         'swing angle beyond this -> diverged fault [rad]'))
     max_pending_setpoints: int = field(default=64, metadata=_doc(
         'future setpoints kept in the queue [-]'))
+    max_replan_rate: float = field(default=10.0, metadata=_doc(
+        'at most this many re-plans for setpoints per second of graph time; setpoints due in '
+        'between are coalesced (per axis the latest wins) into the next one [1/s]'))
     initial_target: tuple[float, ...] | None = field(default=None, metadata=_doc(
         "x [m], y [m], psi [rad] to move to from the start; '' / [] = hold the first state"))
     reference_decimation: int = field(default=1, metadata=_doc(
@@ -148,7 +151,7 @@ class ControllerConfig:
         require_range('effort_share', self.effort_share, 0.05, 1.0)
         require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
         for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing',
-                     'resync_gap'):
+                     'resync_gap', 'max_replan_rate'):
             require_positive(name, getattr(self, name))
         require_nonnegative('hold_gap', self.hold_gap)
         if self.initial_target is not None and len(self.initial_target) not in (0, 3):
@@ -250,6 +253,8 @@ class Controller:
         self._held_ns = 0          # plant-held time of the re-anchored gaps since the last re-plan
         self._last_ns: int | None = None
         self._accepted: dict[int, float] = {}          # axis -> latest accepted target
+        self._due: list[tuple[int, dict[int, float]]] = []   # due, waiting for a re-plan slot
+        self._next_replan_ns = -1                  # no re-plan for setpoints before this
         self._hold: tuple[float, float, float] | None = None   # first state's positions
 
     @property
@@ -318,9 +323,12 @@ class Controller:
                 elapsed, held = None, False
             else:
                 gap = 0
-        applied = self.queue.due(t_ns)
-        for _, targets in applied:
-            self.reference.set_targets(t, targets)
+        applied = self._due_setpoints(t_ns)
+        if applied:
+            merged: dict[int, float] = {}
+            for _, targets in applied:       # coalesced: per axis the latest wins
+                merged.update(targets)
+            self.reference.set_targets(t, merged)
         pos, vel, acc = self.reference.sample(t)
         swing = self._swing(t)
         if held:
@@ -334,6 +342,21 @@ class Controller:
         return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated, ref_pos=pos,
                           ref_vel=vel, s1=out.s1, s2=out.s2, S=out.S,
                           applied_setpoints=applied, resync_gap_ns=gap)
+
+    def _due_setpoints(self, t_ns: int) -> list[tuple[int, dict[int, float]]]:
+        """The setpoints a re-plan applies at ``t_ns``, in order (empty: none now).
+
+        At most ``max_replan_rate`` re-plans per second of graph time: setpoints that fall
+        due before the next slot wait and are coalesced into it (a flood of valid setpoints
+        costs one re-plan and one law reset per slot, not one each: each re-plans the
+        reference, 5-15 ms with ``flat``, and re-initialises the integrals).
+        """
+        self._due.extend(self.queue.due(t_ns))
+        if not self._due or t_ns < self._next_replan_ns:
+            return []
+        due, self._due = self._due, []
+        self._next_replan_ns = t_ns + round(1e9 / self.config.max_replan_rate)
+        return due
 
     def resync(self, t_ns: int, x: Sequence[float]) -> None:
         """Bumpless restart from the measured state ``x`` (12,) at ``t_ns``.

@@ -283,6 +283,23 @@ def _brake_duration(load: Sequence[Sequence[float]], f: FlatLimits, cable: float
     return best
 
 
+def _drum_brake_duration(jet: Sequence[float], f: FlatLimits) -> float:
+    """Shortest brake of the drum plan from ``jet`` (rate, acceleration, jerk) to rest
+    whose acceleration stays within ``a_max`` (or the present one if larger), in 10 % steps
+    from ``3 |rate| / a_max`` (at least 4 ``tau_min``); 0 at rest."""
+    v0, a0, _ = jet
+    if abs(v0) < 1e-9 and abs(a0) < 1e-9:
+        return 0.0
+    a_lim = max(f.a_max[2], 1.02 * abs(a0))
+    dur = max(3.0 * abs(v0) / f.a_max[2], 4.0 * f.tau_min)
+    for _ in range(30):
+        coef = _brake_coefficients(jet, dur)
+        if max(abs(_brake_shape(coef, k / 40.0, dur)[2]) for k in range(41)) <= a_lim:
+            break
+        dur *= 1.1
+    return dur
+
+
 class _Component:
     """One planned move: ``dist`` per axis times a normalised shape from 0 to 1.
 
@@ -478,18 +495,62 @@ class FlatReferenceGenerator:
                           (0.0, 0.0, dpsi))
 
     def set_targets(self, t: float, targets: Mapping[int, float]) -> None:
-        """Plan moves from ``t`` to ``targets`` (axis index -> position)."""
+        """Plan moves from ``t`` to ``targets`` (axis index -> position).
+
+        A move superposes on the running ones while fewer than :attr:`max_overlap` run in
+        its group (x-y or drum); otherwise the group's plan brakes from where it is at ``t``
+        (value, rate, acceleration, jerk kept: :meth:`_brake_group`) and the move starts
+        once it is at rest. Unbounded superposition let a burst of setpoints add their
+        accelerations: 64 random setpoints 2 ms apart asked 3.1e5 N of the bridge
+        (``diverged``), a staircase of 40 threw the load into ``cable_too_short``.
+        """
         assert self._base is not None, 'reset() first'
         self._fold(t)
         ends = self.targets
         d = [float(targets[i]) - ends[i] if i in targets else 0.0 for i in range(3)]
-        comp = self._plan_psi(t, d[2])
+        t_psi = self._brake_group(t, 2) if abs(d[2]) > 1e-12 and self._crowded(t, 2) else t
+        t_xy = (self._brake_group(t, 0) if math.hypot(d[0], d[1]) > 1e-12
+                and self._crowded(t, 0) else t)
+        ends = self.targets
+        comp = self._plan_psi(t_psi, float(targets[2]) - ends[2] if 2 in targets else 0.0)
         if comp is not None:
             self._comps[2].append(comp)
-        comp = self._plan_xy(t, d[0], d[1])
+        comp = self._plan_xy(t_xy, *(float(targets[i]) - ends[i] if i in targets else 0.0
+                                     for i in range(2)))
         if comp is not None:
             self._comps[0].append(comp)
         self._cache_t = None
+
+    max_overlap = 2
+    """Moves that may run at once in a group before a new one brakes the plan first."""
+
+    def _crowded(self, t: float, group: int) -> bool:
+        running = [c for c in self._comps[group] if c.move is not None and c.t_end > t]
+        return len(running) >= self.max_overlap
+
+    def _brake_group(self, t: float, group: int) -> float:
+        """Replace the plan of ``group`` (0: x-y payload, 2: drum) by a brake to rest from
+        its value, rate, acceleration and jerk at ``t``; returns when it is at rest."""
+        assert self._base is not None
+        f = self.flat
+        rows = self._raw(t)
+        axes = (0, 1) if group == 0 else (2,)
+        for i in axes:
+            self._base[i] = rows[i][0]
+        self._comps[group] = []
+        if group == 0:
+            dur = _brake_duration([rows[0][:4], rows[1][:4]], f, f.dd + f.r * rows[2][0])
+        else:
+            dur = _drum_brake_duration(rows[2][1:4], f)
+        if dur <= 0.0:
+            return t
+        for i in axes:
+            coef = _brake_coefficients(rows[i][1:4], dur)
+            if any(c != 0.0 for c in coef):
+                dist = [0.0, 0.0, 0.0]
+                dist[i] = 1.0
+                self._comps[group].append(_Component(None, dist, (t, dur), 'brake', coef))
+        return t + dur
 
     def restart(self, t: float, positions: Sequence[float], velocities: Sequence[float],
                 state: Sequence[float] | None = None) -> None:
