@@ -60,6 +60,7 @@ K_RTF = 'real-time factor'
 K_COMMANDS = 'commands'
 K_LATE = 'late commands'
 K_REJECTED = 'rejected commands'
+K_FOREIGN = 'foreign commands'
 K_HOLDS = 'safe holds'
 K_HOLDING = 'holding'
 K_FAULT = 'fault'
@@ -118,6 +119,9 @@ class PlantHealth:
         Real time: steps taken with a command that did not answer the previous state.
     rejected_commands
         Commands refused (NaN, wrong names, malformed).
+    foreign_commands
+        Commands over DDS from another source than the bound one, never applied
+        (:class:`crane_ros.sources.SourceBinding`).
     holds
         Safe holds entered (command watchdog).
     holding
@@ -151,6 +155,7 @@ class PlantHealth:
     period_max_ms: float
     waiting_for: str = ''
     t0_ns: int = 0
+    foreign_commands: int = 0
 
 
 @dataclass(frozen=True)
@@ -226,6 +231,7 @@ def plant_status(h: PlantHealth) -> Status:
         (K_COMMANDS, str(h.commands)),
         (K_LATE, str(h.late_commands)),
         (K_REJECTED, str(h.rejected_commands)),
+        (K_FOREIGN, str(h.foreign_commands)),
         (K_HOLDS, str(h.holds)),
         (K_HOLDING, str(h.holding).lower()),
         (K_FAULT, h.fault or ''),

@@ -26,6 +26,7 @@ from crane_ros.names import ACTUATED_JOINTS, TOPIC_JOINT_STATES
 from crane_ros.paths import config_file
 from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_files
 from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
+from crane_ros.sources import RUN_TOKEN_ENV
 
 __all__ = [
     'FAULT_PUBLISHERS',
@@ -377,9 +378,13 @@ def udp_profile(base: Mapping[str, str], discovery_range: str = 'LOCALHOST',
 
 def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
               discovery_range: str = 'LOCALHOST', static_peers: str | None = None,
-              same_venv: bool = True, asynchronous: bool = False) -> dict[str, str]:
+              same_venv: bool = True, asynchronous: bool = False,
+              run_token: str | None = None) -> dict[str, str]:
     """Environment of the graph's processes: own domain, discovery range, logs in the run.
 
+    ``run_token`` goes to ``CRANE_RUN_TOKEN`` (:mod:`crane_ros.sources`: the controller
+    stamps its commands with it, the plant believes no others); None (a controller outside
+    the graph) removes it, and the plant binds to the first command source.
     ``same_venv=False`` strips the rclpy-wheel bootstrap variables, which break a child
     interpreter from another environment (PLATFORM.md). ``ROS_LOCALHOST_ONLY`` is removed
     (rcl lets it override the discovery range).
@@ -415,6 +420,10 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
     elif Path(env.get(PROFILES_ENV, '')).name == UDP_PROFILE:
         del env[PROFILES_ENV]   # an earlier run's, left in the launcher's own environment
     env['ROS_LOG_DIR'] = str(ros_log_dir)
+    if run_token:
+        env[RUN_TOKEN_ENV] = run_token
+    else:
+        env.pop(RUN_TOKEN_ENV, None)
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')

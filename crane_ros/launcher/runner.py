@@ -70,6 +70,7 @@ from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
 from crane_ros.params import from_dict, ParameterError
 from crane_ros.plant import DT
 from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
+from crane_ros.sources import new_run_token
 
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
 
@@ -157,7 +158,8 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
         ctl = sc.controller
         say(f'crane-sil: {sc.name} ({sc.mode}, {ctl.controller_type}/{ctl.gain_set}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
-        env = _environment(options, lock.domain_id, logs, realtime=sc.mode == 'realtime')
+        env = _environment(options, lock.domain_id, logs, realtime=sc.mode == 'realtime',
+                           run_token=new_run_token(graph.dump_yaml(scenario_to_dict(sc))))
         transport = ('UDP on 127.0.0.1' if graph.PROFILES_ENV in env
                      and env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
                      else f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
@@ -256,12 +258,15 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
 
 
 def _environment(options: RunOptions, domain_id: int, logs: Path, *,
-                 realtime: bool) -> dict[str, str]:
+                 realtime: bool, run_token: str | None) -> dict[str, str]:
     """The children's environment; the monitor (this process) joins the same domain with the
-    same discovery settings and transports (:func:`graph.child_env`)."""
+    same discovery settings and transports (:func:`graph.child_env`); ``run_token``: the
+    identity the plant believes in commands (:mod:`crane_ros.sources`; from the scenario, so
+    identical runs record identical bytes)."""
     env = graph.child_env(os.environ, domain_id, logs / 'ros',
                           discovery_range=options.discovery_range,
-                          static_peers=options.static_peers, asynchronous=realtime)
+                          static_peers=options.static_peers, asynchronous=realtime,
+                          run_token=run_token)
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR', 'ROS_STATIC_PEERS',
                 'ROS_LOCALHOST_ONLY', graph.PROFILES_ENV):
         if key in env:

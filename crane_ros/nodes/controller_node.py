@@ -43,6 +43,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import os
 import sys
 import time
 
@@ -77,6 +78,7 @@ from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
+from crane_ros.sources import run_token
 from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -133,7 +135,9 @@ class ControllerNode(Node):
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
-        self._enc_cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND)
+        # commands carry the run token (crane-sil's CRANE_RUN_TOKEN): the plant believes it
+        self._enc_cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND,
+                                          frame_id=run_token(os.environ) or '')
         # the plant's own layouts of the two halves, parsed without the general decoder
         self._fast_halves = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
                              JointStateDecoder(*names.LAYOUT_SWING_STATES))

@@ -83,6 +83,7 @@ from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
 from crane_ros.plant import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
+from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding
 from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
@@ -129,7 +130,10 @@ class PlantNode(Node):
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
         self._enc_joint = JointStateEncoder(*names.LAYOUT_JOINT_STATES)
         self._enc_swing = JointStateEncoder(*names.LAYOUT_SWING_STATES)
-        self._fast_cmd = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
+        # believed commands: the run token's (crane-sil), else the first source's
+        self._cmd_source = SourceBinding(run_token(os.environ))
+        self._fast_cmd = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND,
+                                           frame_id=self._cmd_source.bound or '')
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):
             bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
@@ -265,7 +269,8 @@ class PlantNode(Node):
             holds=self._holds, holding=s.holding, fault=s.faulted,
             recorder_waits=self.pacer.waits if self.pacer else 0,
             late_disturbances=s.late_disturbances, period_max_ms=self._period_max_ns * 1e-6,
-            waiting_for=waiting, t0_ns=self._t0_ns or 0))]
+            waiting_for=waiting, t0_ns=self._t0_ns or 0,
+            foreign_commands=self._cmd_source.foreign))]
 
     def _step(self, command_fresh: bool | None = None) -> None:
         if self._end_ns and self._stamp() >= self._end_ns:
@@ -402,6 +407,11 @@ class PlantNode(Node):
         return int((time.monotonic() - self._wall0) * 1e9) // DT_NS - self.sim.k
 
     def _on_command(self, data: bytes) -> None:
+        if not self._cmd_source.admit(frame_id_from_cdr(data)):
+            self._warn(f'foreign command ignored ({self._cmd_source.foreign} so far, first '
+                       f'from frame_id {self._cmd_source.first_foreign}; believed: '
+                       f'{self._cmd_source.bound!r})')
+            return
         try:   # the controller's layout on the fast path
             stamp, effort = decode_effort(data, names.ACTUATED_JOINTS, self._fast_cmd)
         except (Rejected, ValueError) as exc:
@@ -491,6 +501,7 @@ class PlantNode(Node):
             pass
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
+              f'foreign_commands={self._cmd_source.foreign} '
               f'late_disturbances={s.late_disturbances} fault={s.faulted} '
               f'recorder_waits={self.pacer.waits} '
               f'period_p50_us={p50:.0f} period_p99_us={p99:.0f} period_max_us={pmax:.0f}',
