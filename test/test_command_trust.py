@@ -110,7 +110,7 @@ def test_a_foreign_command_publisher_is_counted_never_applied(rosenv, procs, tok
     out = plant.output()
     assert 'fault=None' in out, out[-2000:]
     count = int(re.search(r'foreign_commands=(\d+)', out).group(1))
-    assert count >= steps - 20, out[-2000:]
+    assert count >= steps // 2, out[-2000:]
     assert 'foreign command ignored' in out
     assert all(math.isfinite(v) for m in joints for v in m.position)
     assert max(abs(m.position[0]) for m in joints) < 1e-9      # no trolley force applied

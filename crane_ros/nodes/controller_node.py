@@ -91,6 +91,12 @@ def _targets_text(targets: dict[int, float]) -> str:
     return ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))
 
 
+def _command_encoder() -> JointStateEncoder:
+    """The command encoder; ``header.frame_id`` = the run token (``CRANE_RUN_TOKEN``), the
+    identity the plant believes (:mod:`crane_ros.sources`)."""
+    return JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=run_token(os.environ) or '')
+
+
 class ControllerNode(Node):
     """The controller node (name ``crane_controller``)."""
 
@@ -135,9 +141,7 @@ class ControllerNode(Node):
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
-        # commands carry the run token (crane-sil's CRANE_RUN_TOKEN): the plant believes it
-        self._enc_cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND,
-                                          frame_id=run_token(os.environ) or '')
+        self._enc_cmd = _command_encoder()
         # the plant's own layouts of the two halves, parsed without the general decoder
         self._fast_halves = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
                              JointStateDecoder(*names.LAYOUT_SWING_STATES))

@@ -96,6 +96,13 @@ _HIST_BIN_NS = 10_000
 _HIST_BINS = 10_000
 
 
+def _command_source() -> tuple[SourceBinding, JointStateDecoder]:
+    """The commands the plant believes over DDS (the run token's, ``CRANE_RUN_TOKEN``, else
+    the first source's: :mod:`crane_ros.sources`) and the fast decoder of their layout."""
+    binding = SourceBinding(run_token(os.environ))
+    return binding, JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=binding.bound or '')
+
+
 class PlantNode(Node):
     """The plant-simulator node (name ``crane_plant``)."""
 
@@ -130,10 +137,7 @@ class PlantNode(Node):
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
         self._enc_joint = JointStateEncoder(*names.LAYOUT_JOINT_STATES)
         self._enc_swing = JointStateEncoder(*names.LAYOUT_SWING_STATES)
-        # believed commands: the run token's (crane-sil), else the first source's
-        self._cmd_source = SourceBinding(run_token(os.environ))
-        self._fast_cmd = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND,
-                                           frame_id=self._cmd_source.bound or '')
+        self._cmd_source, self._fast_cmd = _command_source()
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):
             bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
