@@ -25,6 +25,7 @@ __all__ = [
     'TOPIC_PAYLOAD',
     'TOPIC_RECORDER_PROGRESS',
     'TOPIC_REFERENCE',
+    'TOPIC_RESET',
     'TOPIC_SCENE',
     'TOPIC_SETPOINT',
     'TOPIC_SURFACES',
@@ -67,6 +68,10 @@ TOPIC_TARGET = '/crane/target'
 #: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics). Not
 #: recorded by default (it is not in :data:`ALL_TOPICS`).
 TOPIC_DIAGNOSTICS = '/diagnostics'
+#: ``std_msgs/String`` (who asks, free text): clear latched faults where the state allows
+#: (:mod:`crane_ros.fault_reset`); answered on :data:`TOPIC_FAULT` as ``<node>: reset: ..``
+#: or ``<node>: reset_refused: ..``. Not recorded (not in :data:`ALL_TOPICS`).
+TOPIC_RESET = '/crane/reset'
 #: 3D scene (rails, bridge, trolley, cable, payload), 30-50 Hz, from ``crane_scene``.
 TOPIC_SCENE = '/crane/scene'
 

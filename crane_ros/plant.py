@@ -18,6 +18,7 @@ import numpy as np
 
 from crane_ros import model
 from crane_ros.choices import TIME_MODES
+from crane_ros.fault_reset import at_rest
 from crane_ros.model import CraneParams, ModelFault
 from crane_ros.params import (
     ParameterError,
@@ -263,6 +264,12 @@ class PlantSim:
     def payload(self) -> np.ndarray:
         """Payload position (x_c, y_c, z_c) of the current state [m]."""
         return model.payload_position(_seq(self.x[:6]), self.params)
+
+    def clear_fault(self) -> None:
+        """Resume after a latched model fault from the held positions at rest (the caller
+        checked that the state allows it: :func:`crane_ros.fault_reset.reset_blocker`)."""
+        self.x = np.asarray(at_rest(_seq(self.x)), dtype=float)
+        self.faulted = None
 
     def is_finite(self) -> bool:
         """True if every state entry is finite (always, by construction)."""

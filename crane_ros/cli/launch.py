@@ -12,6 +12,8 @@ import time
 from typing import Any, TYPE_CHECKING
 
 from crane_ros import choices, names, paths
+from crane_ros.cli.client import Client, run_info, target_domain
+from crane_ros.cli.faults import latched_lines, watch_faults
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -232,30 +234,6 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- clients
 
-def _target_domain(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
-    """Domain id of the graph to talk to, and what is known about it."""
-    import yaml
-
-    from crane_ros.launcher.rundir import read_state, state_file
-
-    if args.domain is not None:
-        return args.domain, {}
-    if args.run is not None:
-        info_file = Path(args.run) / 'run_info.yaml'
-        try:
-            info = yaml.safe_load(info_file.read_text(encoding='utf-8'))
-            return int(info['ros_domain_id']), {
-                'run_dir': str(args.run), 'discovery_range': info.get('discovery_range')}
-        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
-            raise LookupError(f'cannot read the domain from {info_file}: {exc}') from None
-    state = read_state()
-    if state is None:
-        raise LookupError(f'no running graph found: {state_file()} names none (it names the '
-                          'latest "crane-sil up" or "run" while that runs); start one with '
-                          '"crane-sil up", or give --domain ID / --run DIR')
-    return int(state['domain_id']), state
-
-
 def setpoint_readers(run_info: dict[str, Any]) -> int:
     """Subscriptions of ``/crane/setpoint`` a graph has, from its run info (at least 1).
 
@@ -271,52 +249,6 @@ def setpoint_readers(run_info: dict[str, Any]) -> int:
     rec = params.get('crane_recorder', {}) if isinstance(params, dict) else {}
     topics = rec.get('ros__parameters', {}).get('topics') if isinstance(rec, dict) else None
     return 2 if not isinstance(topics, list) or names.TOPIC_SETPOINT in topics else 1
-
-
-def _run_info(run_dir: str | None) -> dict[str, Any]:
-    import yaml
-    if not run_dir:
-        return {}
-    try:
-        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError):
-        return {}
-    return info if isinstance(info, dict) else {}
-
-
-class _Client:
-    """A short-lived rclpy node on the graph's domain."""
-
-    def __init__(self, domain_id: int, info: dict[str, Any], name: str):
-        self.domain_id = domain_id
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = str(
-            info.get('discovery_range') or 'LOCALHOST')
-        self.name = name
-
-    def __enter__(self) -> _Client:
-        import rclpy
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.node = rclpy.create_node(self.name, context=self.context)
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        return self
-
-    def spin_until(self, predicate: Callable[[], object], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return bool(predicate())
-
-    def __exit__(self, *exc: object) -> None:
-        try:
-            self.node.destroy_node()
-        finally:
-            self.rclpy.try_shutdown(context=self.context)
 
 
 def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen: int | None,
@@ -353,7 +285,7 @@ def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen
     return None
 
 
-def _graph_stamp(c: _Client, timeout: float) -> int | None:
+def _graph_stamp(c: Client, timeout: float) -> int | None:
     """Stamp of the latest ``/crane/joint_states`` (graph time), None if none came in time."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
@@ -394,7 +326,7 @@ def _local_refusal(targets: dict[str, float], info: dict[str, Any]) -> tuple[int
             return 2, f'{_JOINT_OPTIONS[joint][0]}: {exc}'
     run_dir = info.get('run_dir')
     try:
-        ws = workspace_from_parameters(_run_info(run_dir).get('parameters') or {})
+        ws = workspace_from_parameters(run_info(run_dir).get('parameters') or {})
     except (ValueError, KeyError, TypeError, AttributeError):
         return None      # no readable parameter file: the controller's answer decides
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
@@ -425,7 +357,7 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
     refused = _local_refusal(targets, {})     # a bad value is refused without a graph
     if refused is None:
         try:
-            domain_id, info = _target_domain(args)
+            domain_id, info = target_domain(args)
         except LookupError as exc:
             return _err(str(exc))
         refused = _local_refusal(targets, info)
@@ -433,9 +365,9 @@ def cmd_setpoint(args: argparse.Namespace) -> int:
         code, text = refused
         return _err(text) if code == 2 else _fail(text)
     where = f'ROS_DOMAIN_ID {domain_id}'
-    with _Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
+    with Client(domain_id, info, f'crane_sil_setpoint_{os.getpid()}') as c:
         answer = _SetpointExchange(c, args.timeout, setpoint_readers(
-            _run_info(info.get('run_dir')))).send(targets)
+            run_info(info.get('run_dir')))).send(targets)
     text = ', '.join(f'{j}={v:g}' for j, v in targets.items())
     if answer is None:
         return _fail(f'no controller answering {names.TOPIC_SETPOINT} on {where} within '
@@ -459,7 +391,7 @@ def _fail(text: str) -> int:
 class _SetpointExchange:
     """One setpoint sent to the controller and its answer, within ``timeout`` seconds."""
 
-    def __init__(self, c: _Client, timeout: float, readers: int):
+    def __init__(self, c: Client, timeout: float, readers: int):
         from rclpy.qos import DurabilityPolicy, QoSProfile
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
@@ -543,7 +475,7 @@ class _SetpointExchange:
 def cmd_status(args: argparse.Namespace) -> int:
     """``crane-sil status``: print the latest state of a running graph."""
     try:
-        domain_id, info = _target_domain(args)
+        domain_id, info = target_domain(args)
     except LookupError as exc:
         return _err(str(exc))
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -552,7 +484,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     from crane_ros.nodes.messages import stamp_to_ns
 
     latest: dict[str, JointState] = {}
-    with _Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
+    with Client(domain_id, info, f'crane_sil_status_{os.getpid()}') as c:
         def keep(topic: str) -> Callable[[Any], None]:
             return lambda m: latest.__setitem__(topic, m)
 
@@ -562,10 +494,11 @@ def cmd_status(args: argparse.Namespace) -> int:
         c.node.create_subscription(JointState, names.TOPIC_TARGET, keep(names.TOPIC_TARGET),
                                    QoSProfile(depth=1,
                                               durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        faults = watch_faults(c.node)        # latched faults, from /diagnostics (5 Hz)
         states = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
         ok = c.spin_until(lambda: all(t in latest for t in states), args.timeout)
         if ok:
-            c.spin_until(lambda: names.TOPIC_TARGET in latest, 0.5)
+            c.spin_until(lambda: names.TOPIC_TARGET in latest and len(faults) >= 2, 0.5)
     where = f'ROS_DOMAIN_ID {domain_id}'
     if info.get('run_dir'):
         where += f", run {info['run_dir']}"
@@ -577,6 +510,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         return 1
     js = latest[names.TOPIC_JOINT_STATES]
     print(f'graph: {where}')
+    for line in latched_lines(faults):
+        print(line)
     print(f'state stamp: {stamp_to_ns(js.header.stamp) * 1e-9:.3f} s')
     print(f'| {"joint":<12} | {"position":>12} | {"velocity":>12} | {"effort":>12} |')
     print(f'|{"-" * 14}|{"-" * 14}|{"-" * 14}|{"-" * 14}|')

@@ -40,6 +40,7 @@ Exit codes: 0 success, 1 the run or command failed (the reason is printed), 2 re
 #: Modules that contribute sub-commands, in help order.
 COMMAND_MODULES = (
     'crane_ros.cli.launch',     # run, up, setpoint, status
+    'crane_ros.cli.faults',     # reset
     'crane_ros.cli.analysis',   # analyze, compare, replay, bag info / reindex
     'crane_ros.cli.sweep',      # sweep
 )

@@ -106,6 +106,9 @@ RECOVERABLE: frozenset[tuple[str, str]] = frozenset({
     ('crane_plant', 'command_timeout'),
     ('crane_controller', 'stale_state'),
     SETPOINT_REJECTED,
+    # answers to /crane/reset (crane-sil reset), not faults of the graph
+    ('crane_plant', 'reset'), ('crane_plant', 'reset_refused'),
+    ('crane_controller', 'reset'), ('crane_controller', 'reset_refused'),
 })
 
 

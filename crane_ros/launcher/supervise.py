@@ -202,7 +202,10 @@ class Supervisor:
                 # The node recovers by itself (safe hold / stale state): report, go on.
                 self.progress.message(f'warning: {text} (recoverable; the run goes on)')
             elif options.keep_going:
-                self.progress.message(f'warning: {text}')
+                self.progress.message(
+                    f'LATCHED FAULT: {text}: nothing commands the crane any more; setpoints '
+                    'are refused until "crane-sil reset" clears it (where the state allows)'
+                    if not fault.recoverable else f'warning: {text}')
                 result.reason = result.reason or text
             elif fault.recoverable:
                 self.failures.append(f'{text} (more than {options.max_recoverable} '

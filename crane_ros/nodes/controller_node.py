@@ -66,6 +66,7 @@ from crane_ros.cdr import (
 )
 from crane_ros.controller import Controller, ControllerConfig, StepOutput
 from crane_ros.diagnostics import controller_status, Status
+from crane_ros.fault_reset import at_rest, latched_plant_fault, reset_blocker
 from crane_ros.kernel import ControlKernel
 from crane_ros.lqr import LqrParams
 from crane_ros.model import CraneParams
@@ -121,7 +122,7 @@ class ControllerNode(Node):
         # a composed tuner without a composed plant takes the answered states from here
         self._state_to_tuner = self._tuner_local and bus is not None and not bus.has('plant')
         self.kernel = ControlKernel(self.ctl, lockstep=self.lockstep, emit=self._publish,
-                                    on_fault=self._fault, log=self._log,
+                                    on_fault=self._law_fault, log=self._log,
                                     lambda1_publishers=self._lambda1_publishers)
 
         def out(msg_type: type, topic: str) -> LocalPublisher:
@@ -155,8 +156,7 @@ class ControllerNode(Node):
                                          QOS_DEFAULT, raw=True),
                 self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
                                          QOS_DEFAULT, raw=True))
-        self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
-                                 QOS_SETPOINT)
+        self._intake()
         if self.ctl.adaptive:
             if bus is not None and self._tuner_local:
                 bus.subscribe(local.LOCAL_LAMBDA1, self._on_lambda1_local)
@@ -340,8 +340,50 @@ class ControllerNode(Node):
         self.get_logger().warning(f'setpoint rejected: {text}')
         self._fault('setpoint_rejected', text, log=False)
 
+    def _intake(self) -> None:
+        """Setpoints, resets, and the plant's faults (a latched one refuses setpoints)."""
+        self._latched: str | None = None        # this node's law fault: commanding stopped
+        self._plant_fault: str | None = None    # the plant's latched model fault
+        self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
+                                 QOS_SETPOINT)
+        self.create_subscription(String, names.TOPIC_RESET, self._on_reset, QOS_DEFAULT)
+        self.create_subscription(String, names.TOPIC_FAULT, self._on_fault_seen, QOS_DEFAULT)
+
+    def _law_fault(self, code: str, text: str) -> None:
+        self._latched = f'crane_controller: {code}: {text}'
+        self._fault(code, text)
+
+    def _on_fault_seen(self, msg: String) -> None:
+        if latched_plant_fault(msg.data):
+            self._plant_fault = msg.data
+        elif msg.data.startswith('crane_plant: reset:'):
+            self._plant_fault = None
+
+    def _on_reset(self, msg: String) -> None:
+        """``/crane/reset``: clear the latched law fault where the last state allows
+        (:func:`crane_ros.fault_reset.reset_blocker`) and restart bumplessly from the held
+        positions at rest, as the plant resumes; answered on ``/crane/fault``."""
+        last, x = self.kernel.last_stamp, self.kernel.last_x
+        why = reset_blocker(x if last is not None else None, self.crane, self.cfg.max_swing)
+        if why is not None:
+            self._fault('reset_refused', f'{why}; fault kept: {self._latched or "none"}')
+            return
+        assert last is not None
+        self.kernel.fault_code = None
+        self.ctl.resync(last, at_rest(x))
+        cleared, self._latched = self._latched, None
+        self._fault('reset', f'cleared {cleared or "no fault"}; restarted from the state at '
+                             f'{last * 1e-9:.3f} s (requested by {msg.data or "?"})', log=False)
+        self.get_logger().info(f'reset: cleared {cleared or "no fault"}')
+
     def _on_setpoint(self, msg: JointState) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
+        blocked = self._latched or self._plant_fault
+        if blocked is not None:
+            self._reject(stamp, f'the graph is faulted ({blocked}), nothing commands the '
+                                'crane; crane-sil reset clears the fault where the state '
+                                'allows')
+            return
         try:
             targets = setpoint_targets(msg.name, msg.position, names.ACTUATED_JOINTS,
                                        self.workspace)

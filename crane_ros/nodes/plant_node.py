@@ -73,6 +73,7 @@ from crane_ros.cdr import (
     stamp_from_cdr,
 )
 from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
+from crane_ros.fault_reset import reset_blocker
 from crane_ros.model import CraneParams
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
@@ -173,11 +174,11 @@ class PlantNode(Node):
         self._last_pub_ns = 0
         self._period_hist = [0] * _HIST_BINS   # wall time between published states
         self._period_max_ns = 0             # the histogram's last bin holds all >= 100 ms
-        # Health on /diagnostics at 5 Hz (issue 11): the launcher takes no 1 kHz topic.
+        self.create_subscription(String, names.TOPIC_RESET, self._on_reset, QOS_DEFAULT)
         self._holds = 0
         self._n_commands = 0
         self._rate = RateWindow()
-        self.diagnostics = DiagnosticsPublisher(self, self.health)
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # 5 Hz, for the launcher
         # Real time: a thread of its own (start_stepping); lock-step: the 1 ms executor timer.
         self.step_lock: StepLock | None = None
         self._thread: threading.Thread | None = None
@@ -475,6 +476,22 @@ class PlantNode(Node):
             self.get_logger().info('recorder progress moves again: pacing on it')
         if self._paced and self.pacer.may_step(self._stamp() + DT_NS, time.monotonic()):
             self._paced_step()
+
+    def _on_reset(self, msg: String) -> None:
+        """``/crane/reset``: clear a latched model fault where the held state allows it
+        (:func:`crane_ros.fault_reset.reset_blocker`); answered on ``/crane/fault``."""
+        fault = self.sim.faulted
+        why = reset_blocker(list(self.sim.x), self.params)
+        if fault is not None and why is not None:
+            self._fault(f'reset_refused: {why}; fault kept: {fault}')
+            return
+        if fault is not None:
+            self.sim.clear_fault()
+        out = String()
+        out.data = (f'crane_plant: reset: cleared {fault or "no fault"}; resumed from the held '
+                    f'positions at rest (requested by {msg.data or "?"})')
+        self.pub_fault.publish(out)
+        self.get_logger().info(out.data)
 
     def _on_disturbance(self, msg: JointState) -> None:
         try:
