@@ -91,3 +91,53 @@ def test_a_staircase_burst_neither_diverges_nor_throws_the_load(rate, fault):
     res = simulate(ctl, paper_initial_state(), 2.0, setpoints=burst)
     assert res.fault is fault
     assert abs(res.demand[:, 0]).max() < 2.0 * ctl.config.u_max[0]
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_setpoint_flood_against_the_graph_never_faults_the_law(tmp_path, rosenv):
+    """``plant;controller;recorder`` in lock-step, paper 5.1 for 3 s, while a foreign node
+    publishes setpoints every 1 ms of wall time (as fast as its timer runs), valid random
+    targets and NaN alternating: the run ends normally (exit 0, no ``diverged``), the NaN
+    ones refused, the valid ones coalesced."""
+    import random
+    import re
+    import subprocess
+    import sys
+
+    from rosgraph import GraphProbe
+    from sensor_msgs.msg import JointState
+
+    from crane_ros import names
+    from crane_ros.nodes.messages import make_joint_state
+    from crane_ros.nodes.qos import QOS_SETPOINT
+
+    rng = random.Random(7)
+    out = tmp_path / 'runs'
+    with GraphProbe(rosenv) as probe:
+        pub = probe.node.create_publisher(JointState, names.TOPIC_SETPOINT, QOS_SETPOINT)
+        sent = [0]
+
+        def flood() -> None:
+            if sent[0] % 2:
+                pos = [float('nan'), 5.0, 12.0]
+            else:
+                pos = [rng.uniform(0.0, 25.0), rng.uniform(0.0, 40.0), rng.uniform(5.0, 30.0)]
+            # stamped 1 ns + a count (in the past once the graph runs: applied at the next
+            # state), never 0: the launcher knows its own t = 0 setpoint by that stamp
+            pub.publish(make_joint_state(1 + sent[0], names.ACTUATED_JOINTS, position=pos))
+            sent[0] += 1
+        probe.node.create_timer(0.001, flood)
+        proc = subprocess.run(
+            [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step',
+             '--controller', 'bhsmc', '--mode', 'lockstep', '--duration', '3',
+             '--layout', 'plant;controller;recorder', '--out', str(out), '--no-analysis'],
+            env=rosenv, capture_output=True, text=True, timeout=400)
+    text = proc.stdout + proc.stderr
+    assert sent[0] > 500
+    assert 'diverged' not in text and 'LATCHED' not in text, text[-3000:]
+    assert proc.returncode == 0, text[-3000:]
+    run_dir = next(d for d in out.iterdir() if d.is_dir())
+    log = (run_dir / 'logs' / 'controller.log').read_text(errors='replace')
+    counts = re.search(r'rejected_setpoints=(\d+).*fault=(\S+)', log)
+    assert counts and int(counts.group(1)) > 100 and counts.group(2) == 'None', log[-2000:]
