@@ -5,7 +5,8 @@ info holds ``source_timestamp``, ``received_timestamp``, ``publication_sequence_
 ``reception_sequence_number`` only. The identity a message carries is therefore a token in
 its ``header.frame_id``: ``crane-sil`` draws one per run (:func:`new_run_token`) and gives it
 to the graph's processes as ``CRANE_RUN_TOKEN``, derived from the scenario (so that identical
-runs record identical bytes); the controller stamps its commands with it.
+runs record identical bytes); the controller stamps its commands with it, the plant its joint
+and swing states.
 A :class:`SourceBinding` with a token believes only messages that carry it; without one (a
 node started by hand, an external controller) it binds to the ``frame_id`` of the first
 message and believes only that one from then on. Everything else is counted (``foreign``),
@@ -19,7 +20,11 @@ import hashlib
 import secrets
 import struct
 
-__all__ = ['RUN_TOKEN_ENV', 'SourceBinding', 'frame_id_from_cdr', 'new_run_token', 'run_token']
+from crane_ros import names
+from crane_ros.cdr import JointStateDecoder, JointStateEncoder
+
+__all__ = ['RUN_TOKEN_ENV', 'SourceBinding', 'frame_id_from_cdr', 'new_run_token', 'run_token',
+           'state_decoders', 'state_encoders']
 
 #: environment variable that carries the run token to the graph's processes
 RUN_TOKEN_ENV = 'CRANE_RUN_TOKEN'
@@ -41,6 +46,19 @@ def new_run_token(identity: str | None = None) -> str:
 def run_token(env: Mapping[str, str]) -> str | None:
     """The run token of this process (None: none given)."""
     return env.get(RUN_TOKEN_ENV) or None
+
+
+def state_encoders(token: str | None) -> tuple[JointStateEncoder, JointStateEncoder]:
+    """The plant's joint- and swing-state encoders, ``header.frame_id`` = ``token``."""
+    return (JointStateEncoder(*names.LAYOUT_JOINT_STATES, frame_id=token or ''),
+            JointStateEncoder(*names.LAYOUT_SWING_STATES, frame_id=token or ''))
+
+
+def state_decoders(token: str | None) -> tuple[JointStateDecoder, JointStateDecoder]:
+    """Fast decoders of the plant's joint and swing states as :func:`state_encoders` writes
+    them (a state with another ``frame_id`` takes the general decoder)."""
+    return (JointStateDecoder(*names.LAYOUT_JOINT_STATES, frame_id=token or ''),
+            JointStateDecoder(*names.LAYOUT_SWING_STATES, frame_id=token or ''))
 
 
 def frame_id_from_cdr(data: bytes) -> str | None:

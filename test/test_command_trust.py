@@ -120,10 +120,11 @@ def test_a_foreign_command_publisher_is_counted_never_applied(rosenv, procs, tok
 @pytest.mark.integration
 @pytest.mark.slow
 def test_a_split_layout_run_ignores_a_foreign_controller(tmp_path, rosenv):
-    """``plant;controller;recorder`` (commands over DDS), lock-step, 1.5 s of paper 5.1 while
-    a foreign node floods /crane/effort_command with 1e12 (every 2 ms): the run ends as if it
-    were not there (exit 0, no fault, the trolley never beyond its target), the plant counts
-    it, and the bag read back with ``mcap`` holds states the plant computed."""
+    """``plant;controller;recorder`` (every edge over DDS), lock-step, 1.5 s of paper 5.1
+    while a foreign node publishes a 1e12 command and a fake joint state (x = 20 m) every
+    2 ms: the run ends as if it were not there (exit 0, no fault, the trolley never beyond
+    its target), the plant counts the commands, the controller ignores the states, and the
+    bag read back with ``mcap`` holds only the states the plant computed."""
     import subprocess
     import sys
 
@@ -138,11 +139,15 @@ def test_a_split_layout_run_ignores_a_foreign_controller(tmp_path, rosenv):
     out = tmp_path / 'runs'
     with GraphProbe(rosenv) as probe:
         pub = probe.node.create_publisher(JointState, names.TOPIC_EFFORT_COMMAND, QOS_DEFAULT)
+        fake = probe.node.create_publisher(JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT)
         sent = [0]
 
         def flood() -> None:
-            pub.publish(make_joint_state(sent[0] * 1_000_000, names.ACTUATED_JOINTS,
+            stamp = sent[0] * 1_000_000
+            pub.publish(make_joint_state(stamp, names.ACTUATED_JOINTS,
                                          effort=[1e12, 1e12, -1e12]))
+            fake.publish(make_joint_state(stamp + 500_000, names.ACTUATED_JOINTS,
+                                          [20.0, 0.0, 0.0], [0.0] * 3, [0.0] * 3))
             sent[0] += 1
         probe.node.create_timer(0.002, flood)
         proc = subprocess.run(
@@ -164,8 +169,11 @@ def test_a_split_layout_run_ignores_a_foreign_controller(tmp_path, rosenv):
         for _schema, _channel, message in make_reader(fh).iter_messages(
                 topics=[names.TOPIC_JOINT_STATES]):
             xs.append(decode_joint_state(message.data).position[0])
-    assert len(xs) >= 1400
-    assert all(math.isfinite(x) for x in xs) and max(xs) < 10.5
+    assert 1400 <= len(xs) <= 1501       # the plant's states only: 1.5 s at 1 kHz
+    assert all(math.isfinite(x) for x in xs) and max(xs) < 10.5     # never the fake 20 m
+    rec_log = (run_dir / 'logs' / 'recorder.log').read_text(errors='replace')
+    assert re.search(r'\d+ messages on /crane/joint_states from another source', rec_log), \
+        rec_log[-2000:]
 
 
 @pytest.mark.integration

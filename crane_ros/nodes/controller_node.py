@@ -60,7 +60,6 @@ from crane_ros.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.cdr import (
     decode_vector3_stamped,
     encode_float64_multi_array,
-    JointStateDecoder,
     JointStateEncoder,
     stamp_from_cdr,
 )
@@ -79,7 +78,7 @@ from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
-from crane_ros.sources import run_token
+from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_decoders
 from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -144,8 +143,7 @@ class ControllerNode(Node):
         self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
         self._enc_cmd = _command_encoder()
         # the plant's own layouts of the two halves, parsed without the general decoder
-        self._fast_halves = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
-                             JointStateDecoder(*names.LAYOUT_SWING_STATES))
+        self._fast_halves = state_decoders(run_token(os.environ))
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
         self._state_subs: tuple[Subscription, Subscription] | None = None
         if bus is not None and bus.has('plant'):
@@ -254,6 +252,10 @@ class ControllerNode(Node):
         (:func:`crane_ros.validation.decode_state_half`; the plant's layout on its fast
         path)."""
         joints = names.ACTUATED_JOINTS if side == 0 else names.SWING_JOINTS
+        if not self._state_source.admit(frame_id_from_cdr(data)):
+            self._warn('foreign', f'state ignored: not from the plant of this run '
+                                  f'({self._state_source.foreign} so far)')
+            return None
         try:
             return decode_state_half(data, joints, self._fast_halves[side])
         except (Rejected, ValueError) as exc:
@@ -341,7 +343,9 @@ class ControllerNode(Node):
         self._fault('setpoint_rejected', text, log=False)
 
     def _intake(self) -> None:
-        """Setpoints, resets, and the plant's faults (a latched one refuses setpoints)."""
+        """Setpoints, resets, and the plant's faults (a latched one refuses setpoints); the
+        source of the states over DDS (the plant's run token, else the first source)."""
+        self._state_source = SourceBinding(run_token(os.environ))
         self._latched: str | None = None        # this node's law fault: commanding stopped
         self._plant_fault: str | None = None    # the plant's latched model fault
         self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import os
 import sys
 import time
 
@@ -39,6 +40,7 @@ from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
+from crane_ros.sources import run_token, state_decoders
 from crane_ros.validation import decode_state_half
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
@@ -59,7 +61,7 @@ class FuzzyTunerNode(Node):
         self.n_rejected = {'state': 0, 'reference': 0}
         self._warned: dict[str, float] = {}
         # the plant's states and the controller's references, parsed on the fast path
-        self._fast = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
+        self._fast = (state_decoders(run_token(os.environ))[0],   # the plant's states
                       JointStateDecoder(*names.LAYOUT_REFERENCE))
 
         self.bus = bus = local.current()

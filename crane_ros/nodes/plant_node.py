@@ -69,7 +69,6 @@ from crane_ros.cdr import (
     encode_clock,
     encode_point_stamped,
     JointStateDecoder,
-    JointStateEncoder,
     stamp_from_cdr,
 )
 from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
@@ -84,7 +83,7 @@ from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
 from crane_ros.plant import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding
+from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_encoders
 from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
@@ -136,8 +135,7 @@ class PlantNode(Node):
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
-        self._enc_joint = JointStateEncoder(*names.LAYOUT_JOINT_STATES)
-        self._enc_swing = JointStateEncoder(*names.LAYOUT_SWING_STATES)
+        self._enc_joint, self._enc_swing = state_encoders(run_token(os.environ))
         self._cmd_source, self._fast_cmd = _command_source()
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):

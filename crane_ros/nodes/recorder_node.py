@@ -71,6 +71,7 @@ from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_LATCHED
 from crane_ros.nodes.spin import node_main
 from crane_ros.params import ParameterError, to_dict
+from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
 
@@ -83,6 +84,10 @@ _DRIVEN_S = 0.1            # [s] the step thread drained this recently: the time
 #: ``0`` keeps the drain on the executor's timer when composed with a real-time plant
 #: (before/after comparisons, bench/bench_graph.py).
 DRAIN_ON_STEPS_ENV = 'CRANE_RECORDER_ON_STEP_THREAD'
+
+
+#: topics recorded only from the plant of the run (:mod:`crane_ros.sources`)
+_PLANT_STATES = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
 
 
 def msg_class(msgtype: str) -> type:
@@ -146,6 +151,8 @@ class RecorderNode(Node):
         self._between_at = -1.0            # monotonic time of the last one
         self.exit_code: int | None = None
         self.progress = StateProgress()
+        # the plant's states over DDS: only its run token's (else the first source's)
+        self._sources = {t: SourceBinding(run_token(os.environ)) for t in _PLANT_STATES}
         self._reported: int | None = None          # stamp of the last progress report
         self._report: int | None = None            # a report due in the drain under way
         self._pub_progress = self.create_publisher(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
@@ -287,8 +294,10 @@ class RecorderNode(Node):
             batch = self._backlog.take()
         batch.extend(self._carry)
         for topic, sub in self._subs:
+            source = self._sources.get(topic)
             for data, recv in take_all(sub):
-                batch.add(topic, data, recv)
+                if source is None or source.admit(frame_id_from_cdr(data)):
+                    batch.add(topic, data, recv)
         if not len(batch):
             return 0
         idx, self._carry = batch.split(None if final else cutoff)
@@ -354,6 +363,11 @@ class RecorderNode(Node):
         counts = {t.name: t.message_count for t in self.writer.topics}
         _LOG.info('bag %s closed: %s', path, counts)
         print(f'crane_recorder: wrote {path} ({sum(counts.values())} messages)', flush=True)
+        for topic, source in self._sources.items():
+            if source.foreign:
+                print(f'crane_recorder: warning: {source.foreign} messages on {topic} from '
+                      f'another source than the plant (first frame_id {source.first_foreign}, '
+                      f'believed {source.bound!r}) were not recorded', flush=True)
         if self.progress.missing:
             print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '
                   f'of {names.TOPIC_JOINT_STATES} in {self.progress.gaps} gap(s) (lost before '
