@@ -26,7 +26,13 @@ Thin node over :class:`crane_ros.controller.Controller`:
   past: from the next state). Every setpoint is answered: the full accepted target on latched
   ``/crane/target`` (stamp = the setpoint's), or ``setpoint_rejected`` with the reason and the
   setpoint's stamp on ``/crane/fault`` (the previous target stays); an ``initial_target``
-  parameter outside the workspace is refused at start (exit code 2);
+  parameter outside the workspace is refused at start (exit code 2). Bursts are coalesced
+  (``max_replan_rate``, :class:`crane_ros.controller.Controller`); while a fault latches (its
+  own law fault, or a plant model fault seen on ``/crane/fault``) every setpoint is refused
+  naming it; ``/crane/reset`` clears the law fault where the last state allows
+  (:mod:`crane_ros.fault_reset`) and restarts from there;
+* believed sources over DDS (:mod:`crane_ros.sources`): the states of the run's plant (the
+  run token in ``header.frame_id``); its commands carry the same token;
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
   ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
