@@ -40,8 +40,14 @@ and the recorder's progress come from the local bus (no DDS subscription for the
 simulated time of the other nodes is set locally, and the DDS topics are written only while
 another process listens (a composed recorder gets the bytes directly).
 Health on ``/diagnostics`` (``crane_plant: simulation``, 5 Hz, :mod:`crane_ros.diagnostics`):
-steps, graph time, rate, commands, late commands, holds, faults, recorder waits; the
-launcher's monitor reads only that.
+steps, graph time, rate, commands, late commands, foreign commands, holds, faults,
+recorder waits; the launcher's monitor reads only that.
+
+Trust (:mod:`crane_ros.sources`): commands over DDS are applied only from the run token in
+``header.frame_id`` (``CRANE_RUN_TOKEN``; without one, the first source's), the others counted;
+the joint and swing states carry the same token. ``/crane/reset`` clears a latched model
+fault where the held state allows (:mod:`crane_ros.fault_reset`): the plant resumes from
+the held positions at rest; answered on ``/crane/fault`` (``reset`` / ``reset_refused``).
 """
 
 from __future__ import annotations
