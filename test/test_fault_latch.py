@@ -77,7 +77,7 @@ def _graph_cmd() -> list[str]:
 def test_after_a_latched_fault_setpoints_are_refused_until_a_reset(rosenv, procs):
     """The paper gains on a raw step diverge (a latched law fault). Then ``crane-sil
     setpoint`` refuses (exit 1) naming it, ``status`` shows it, ``reset`` clears it (the
-    held crane is at rest, well inside the model) and both nodes answer."""
+    held crane is inside the model) and both nodes answer."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
@@ -108,6 +108,8 @@ def test_after_a_latched_fault_setpoints_are_refused_until_a_reset(rosenv, procs
         text = reset.stdout + reset.stderr
         assert reset.returncode == 0, text
         assert 'crane_controller: cleared crane_controller: diverged' in text
-        assert 'crane_plant: cleared no fault' in text
+        # the plant answers too: nothing to clear, or its own latched model fault (the
+        # paper gains' divergence can take the short start-up cable below its minimum first)
+        assert 'crane_plant: cleared ' in text
         assert wait_for(lambda: any(m.data.startswith('crane_controller: reset:')
                                     for m in faults), 5.0)
