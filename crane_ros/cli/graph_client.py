@@ -165,6 +165,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     from rclpy.qos import DurabilityPolicy, QoSProfile
     from sensor_msgs.msg import JointState
 
+    from crane_ros.cli.faults import latched_lines, watch_faults
     from crane_ros.nodes.messages import stamp_to_ns
 
     latest: dict[str, JointState] = {}
@@ -181,10 +182,12 @@ def cmd_status(args: argparse.Namespace) -> int:
         t0: list[int] = []      # the plant's state 0 (its status on /diagnostics, 5 Hz)
         c.node.create_subscription(DiagnosticArray, names.TOPIC_DIAGNOSTICS,
                                    lambda m: t0.extend(_plant_t0(m)), QoSProfile(depth=10))
+        faults = watch_faults(c.node)        # latched faults, from /diagnostics (5 Hz)
         states = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
         ok = c.spin_until(lambda: all(t in latest for t in states), args.timeout)
         if ok:
-            c.spin_until(lambda: names.TOPIC_TARGET in latest and bool(t0), 1.0)
+            c.spin_until(lambda: names.TOPIC_TARGET in latest and bool(t0)
+                         and len(faults) >= 2, 1.0)
     where = f'ROS_DOMAIN_ID {domain_id}'
     if info.get('run_dir'):
         where += f", run {info['run_dir']}"
@@ -196,6 +199,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         return 1
     js = latest[names.TOPIC_JOINT_STATES]
     print(f'graph: {where}')
+    for line in latched_lines(faults):      # first: nothing commands the crane meanwhile
+        print(line)
     print(graph_time_line(stamp_to_ns(js.header.stamp), t0[-1] if t0 else None))
     print(f'| {"joint":<12} | {"position":>12} | {"velocity":>12} | {"effort":>12} |')
     print(f'|{"-" * 14}|{"-" * 14}|{"-" * 14}|{"-" * 14}|')

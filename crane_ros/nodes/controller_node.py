@@ -27,7 +27,13 @@ Thin node over :class:`crane_ros.control.pipeline.Controller`:
   past: from the next state). Every setpoint is answered: the full accepted target on latched
   ``/crane/target`` (stamp = the setpoint's), or ``setpoint_rejected`` with the reason and the
   setpoint's stamp on ``/crane/fault`` (the previous target stays); an ``initial_target``
-  parameter outside the workspace is refused at start (exit code 2);
+  parameter outside the workspace is refused at start (exit code 2). Bursts are coalesced
+  (``max_replan_rate``, :class:`crane_ros.control.pipeline.Controller`); while a fault latches (its
+  own law fault, or a plant model fault seen on ``/crane/fault``) every setpoint is refused
+  naming it; ``/crane/reset`` clears the law fault where the last state allows
+  (:mod:`crane_ros.fault_reset`) and restarts from there;
+* believed sources over DDS (:mod:`crane_ros.sources`): the states of the run's plant (the
+  run token in ``header.frame_id``); its commands carry the same token;
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
   ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
@@ -44,6 +50,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import os
 import sys
 import time
 
@@ -59,7 +66,6 @@ from crane_ros import names
 from crane_ros.cdr import (
     decode_vector3_stamped,
     encode_float64_multi_array,
-    JointStateDecoder,
     JointStateEncoder,
     stamp_from_cdr,
 )
@@ -69,6 +75,7 @@ from crane_ros.control.closed_loop import ControlKernel
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig, StepOutput
 from crane_ros.diagnostics import controller_status, Status
+from crane_ros.fault_reset import at_rest, latched_plant_fault, reset_blocker
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
@@ -79,6 +86,7 @@ from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
 from crane_ros.plant.model import CraneParams
+from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_decoders
 from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -89,6 +97,12 @@ _SURFACE_DIMS = (('surface', 3, 9), ('axis', 3, 3))
 
 def _targets_text(targets: dict[int, float]) -> str:
     return ', '.join(f'{names.ACTUATED_JOINTS[a]}={v:.4g}' for a, v in sorted(targets.items()))
+
+
+def _command_encoder() -> JointStateEncoder:
+    """The command encoder; ``header.frame_id`` = the run token (``CRANE_RUN_TOKEN``), the
+    identity the plant believes (:mod:`crane_ros.sources`)."""
+    return JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=run_token(os.environ) or '')
 
 
 class ControllerNode(Node):
@@ -115,7 +129,7 @@ class ControllerNode(Node):
         # a composed tuner without a composed plant takes the answered states from here
         self._state_to_tuner = self._tuner_local and bus is not None and not bus.has('plant')
         self.kernel = ControlKernel(self.ctl, lockstep=self.lockstep, emit=self._publish,
-                                    on_fault=self._fault, log=self._log,
+                                    on_fault=self._law_fault, log=self._log,
                                     lambda1_publishers=self._lambda1_publishers)
 
         def out(msg_type: type, topic: str) -> LocalPublisher:
@@ -135,10 +149,9 @@ class ControllerNode(Node):
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
-        self._enc_cmd = JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND)
+        self._enc_cmd = _command_encoder()
         # the plant's own layouts of the two halves, parsed without the general decoder
-        self._fast_halves = (JointStateDecoder(*names.LAYOUT_JOINT_STATES),
-                             JointStateDecoder(*names.LAYOUT_SWING_STATES))
+        self._fast_halves = state_decoders(run_token(os.environ))
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
         self._state_subs: tuple[Subscription, Subscription] | None = None
         if bus is not None and bus.has('plant'):
@@ -149,8 +162,7 @@ class ControllerNode(Node):
                                          QOS_DEFAULT, raw=True),
                 self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
                                          QOS_DEFAULT, raw=True))
-        self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
-                                 QOS_SETPOINT)
+        self._intake()
         if self.ctl.adaptive:
             if bus is not None and self._tuner_local:
                 bus.subscribe(local.LOCAL_LAMBDA1, self._on_lambda1_local)
@@ -248,6 +260,10 @@ class ControllerNode(Node):
         (:func:`crane_ros.validation.decode_state_half`; the plant's layout on its fast
         path)."""
         joints = names.ACTUATED_JOINTS if side == 0 else names.SWING_JOINTS
+        if not self._state_source.admit(frame_id_from_cdr(data)):
+            self._warn('foreign', f'state ignored: not from the plant of this run '
+                                  f'({self._state_source.foreign} so far)')
+            return None
         try:
             return decode_state_half(data, joints, self._fast_halves[side])
         except (Rejected, ValueError) as exc:
@@ -334,8 +350,52 @@ class ControllerNode(Node):
         self.get_logger().warning(f'setpoint rejected: {text}')
         self._fault('setpoint_rejected', text, log=False)
 
+    def _intake(self) -> None:
+        """Setpoints, resets, and the plant's faults (a latched one refuses setpoints); the
+        source of the states over DDS (the plant's run token, else the first source)."""
+        self._state_source = SourceBinding(run_token(os.environ))
+        self._latched: str | None = None        # this node's law fault: commanding stopped
+        self._plant_fault: str | None = None    # the plant's latched model fault
+        self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
+                                 QOS_SETPOINT)
+        self.create_subscription(String, names.TOPIC_RESET, self._on_reset, QOS_DEFAULT)
+        self.create_subscription(String, names.TOPIC_FAULT, self._on_fault_seen, QOS_DEFAULT)
+
+    def _law_fault(self, code: str, text: str) -> None:
+        self._latched = f'crane_controller: {code}: {text}'
+        self._fault(code, text)
+
+    def _on_fault_seen(self, msg: String) -> None:
+        if latched_plant_fault(msg.data):
+            self._plant_fault = msg.data
+        elif msg.data.startswith('crane_plant: reset:'):
+            self._plant_fault = None
+
+    def _on_reset(self, msg: String) -> None:
+        """``/crane/reset``: clear the latched law fault where the last state allows
+        (:func:`crane_ros.fault_reset.reset_blocker`) and restart bumplessly from the held
+        positions at rest, as the plant resumes; answered on ``/crane/fault``."""
+        last, x = self.kernel.last_stamp, self.kernel.last_x
+        why = reset_blocker(x if last is not None else None, self.crane, self.cfg.max_swing)
+        if why is not None:
+            self._fault('reset_refused', f'{why}; fault kept: {self._latched or "none"}')
+            return
+        assert last is not None
+        self.kernel.fault_code = None
+        self.ctl.resync(last, at_rest(x))
+        cleared, self._latched = self._latched, None
+        self._fault('reset', f'cleared {cleared or "no fault"}; restarted from the state at '
+                             f'{last * 1e-9:.3f} s (requested by {msg.data or "?"})', log=False)
+        self.get_logger().info(f'reset: cleared {cleared or "no fault"}')
+
     def _on_setpoint(self, msg: JointState) -> None:
         stamp = stamp_to_ns(msg.header.stamp)
+        blocked = self._latched or self._plant_fault
+        if blocked is not None:
+            self._reject(stamp, f'the graph is faulted ({blocked}), nothing commands the '
+                                'crane; crane-sil reset clears the fault where the state '
+                                'allows')
+            return
         try:
             targets = setpoint_targets(msg.name, msg.position, names.ACTUATED_JOINTS,
                                        self.workspace)

@@ -42,8 +42,14 @@ and the recorder's progress come from the local bus (no DDS subscription for the
 simulated time of the other nodes is set locally, and the DDS topics are written only while
 another process listens (a composed recorder gets the bytes directly).
 Health on ``/diagnostics`` (``crane_plant: simulation``, 5 Hz, :mod:`crane_ros.diagnostics`):
-steps, graph time, rate, commands, late commands, holds, faults, recorder waits; the
-launcher's monitor reads only that.
+steps, graph time, rate, commands, late commands, foreign commands, holds, faults,
+recorder waits; the launcher's monitor reads only that.
+
+Trust (:mod:`crane_ros.sources`): commands over DDS are applied only from the run token in
+``header.frame_id`` (``CRANE_RUN_TOKEN``; without one, the first source's), the others counted;
+the joint and swing states carry the same token. ``/crane/reset`` clears a latched model
+fault where the held state allows (:mod:`crane_ros.fault_reset`): the plant resumes from
+the held positions at rest; answered on ``/crane/fault`` (``reset`` / ``reset_refused``).
 """
 
 from __future__ import annotations
@@ -71,10 +77,10 @@ from crane_ros.cdr import (
     encode_clock,
     encode_point_stamped,
     JointStateDecoder,
-    JointStateEncoder,
     stamp_from_cdr,
 )
 from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
+from crane_ros.fault_reset import reset_blocker
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
@@ -85,6 +91,7 @@ from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.simulator import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
+from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_encoders
 from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
@@ -95,6 +102,13 @@ PLANT_THREAD_ENV = 'CRANE_PLANT_THREAD'
 _SWITCH_INTERVAL_S = 2e-4   # GIL hand-over to the woken step thread (CPython default 5 ms)
 _HIST_BIN_NS = 10_000
 _HIST_BINS = 10_000
+
+
+def _command_source() -> tuple[SourceBinding, JointStateDecoder]:
+    """The commands the plant believes over DDS (the run token's, ``CRANE_RUN_TOKEN``, else
+    the first source's: :mod:`crane_ros.sources`) and the fast decoder of their layout."""
+    binding = SourceBinding(run_token(os.environ))
+    return binding, JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=binding.bound or '')
 
 
 class PlantNode(Node):
@@ -129,9 +143,8 @@ class PlantNode(Node):
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
-        self._enc_joint = JointStateEncoder(*names.LAYOUT_JOINT_STATES)
-        self._enc_swing = JointStateEncoder(*names.LAYOUT_SWING_STATES)
-        self._fast_cmd = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
+        self._enc_joint, self._enc_swing = state_encoders(run_token(os.environ))
+        self._cmd_source, self._fast_cmd = _command_source()
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):
             bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
@@ -167,11 +180,11 @@ class PlantNode(Node):
         self._last_pub_ns = 0
         self._period_hist = [0] * _HIST_BINS   # wall time between published states
         self._period_max_ns = 0             # the histogram's last bin holds all >= 100 ms
-        # Health on /diagnostics at 5 Hz (issue 11): the launcher takes no 1 kHz topic.
+        self.create_subscription(String, names.TOPIC_RESET, self._on_reset, QOS_DEFAULT)
         self._holds = 0
         self._n_commands = 0
         self._rate = RateWindow()
-        self.diagnostics = DiagnosticsPublisher(self, self.health)
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # 5 Hz, for the launcher
         # Real time: a thread of its own (start_stepping); lock-step: the 1 ms executor timer.
         self.step_lock: StepLock | None = None
         self._thread: threading.Thread | None = None
@@ -267,7 +280,8 @@ class PlantNode(Node):
             holds=self._holds, holding=s.holding, fault=s.faulted,
             recorder_waits=self.pacer.waits if self.pacer else 0,
             late_disturbances=s.late_disturbances, period_max_ms=self._period_max_ns * 1e-6,
-            waiting_for=waiting, t0_ns=self._t0_ns or 0))]
+            waiting_for=waiting, t0_ns=self._t0_ns or 0,
+            foreign_commands=self._cmd_source.foreign))]
 
     def _step(self, command_fresh: bool | None = None) -> None:
         if self._end_ns and self._stamp() >= self._end_ns:
@@ -404,6 +418,11 @@ class PlantNode(Node):
         return int((time.monotonic() - self._wall0) * 1e9) // DT_NS - self.sim.k
 
     def _on_command(self, data: bytes) -> None:
+        if not self._cmd_source.admit(frame_id_from_cdr(data)):
+            self._warn(f'foreign command ignored ({self._cmd_source.foreign} so far, first '
+                       f'from frame_id {self._cmd_source.first_foreign}; believed: '
+                       f'{self._cmd_source.bound!r})')
+            return
         try:   # the controller's layout on the fast path
             stamp, effort = decode_effort(data, names.ACTUATED_JOINTS, self._fast_cmd)
         except (Rejected, ValueError) as exc:
@@ -464,6 +483,22 @@ class PlantNode(Node):
         if self._paced and self.pacer.may_step(self._stamp() + DT_NS, time.monotonic()):
             self._paced_step()
 
+    def _on_reset(self, msg: String) -> None:
+        """``/crane/reset``: clear a latched model fault where the held state allows it
+        (:func:`crane_ros.fault_reset.reset_blocker`); answered on ``/crane/fault``."""
+        fault = self.sim.faulted
+        why = reset_blocker(list(self.sim.x), self.params)
+        if fault is not None and why is not None:
+            self._fault(f'reset_refused: {why}; fault kept: {fault}')
+            return
+        if fault is not None:
+            self.sim.clear_fault()
+        out = String()
+        out.data = (f'crane_plant: reset: cleared {fault or "no fault"}; resumed from the held '
+                    f'positions at rest (requested by {msg.data or "?"})')
+        self.pub_fault.publish(out)
+        self.get_logger().info(out.data)
+
     def _on_disturbance(self, msg: JointState) -> None:
         try:
             effort = joint_vector(msg.name, msg.effort, names.ACTUATED_JOINTS)
@@ -493,6 +528,7 @@ class PlantNode(Node):
             pass
         print(f'[crane_plant] steps={s.k} published={self._n_published} '
               f'late_commands={s.late_commands} rejected_commands={s.rejected_commands} '
+              f'foreign_commands={self._cmd_source.foreign} '
               f'late_disturbances={s.late_disturbances} fault={s.faulted} '
               f'recorder_waits={self.pacer.waits} '
               f'period_p50_us={p50:.0f} period_p99_us={p99:.0f} period_max_us={pmax:.0f}',
