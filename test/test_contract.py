@@ -127,6 +127,7 @@ def test_topics_and_types_are_those_of_names():
     known = dict(names.TOPIC_TYPES)
     known[names.TOPIC_DIAGNOSTICS] = 'diagnostic_msgs/msg/DiagnosticArray'
     known[names.TOPIC_RECORDER_PROGRESS] = names.RECORDER_PROGRESS_TYPE
+    known[names.TOPIC_RESET] = 'std_msgs/msg/String'      # not recorded: a request
     documented = {r.key[0]: r.key[1] for r in endpoint_rows()}
     for r in endpoint_rows():
         assert documented[r.key[0]] == r.key[1], f'{r.key[0]}: two types in the table'
