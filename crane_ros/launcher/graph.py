@@ -40,6 +40,7 @@ __all__ = [
     'default_layout',
     'dump_yaml',
     'executable',
+    'external_layout',
     'filter_layout',
     'format_layout',
     'initial_setpoint',
@@ -132,6 +133,20 @@ def parse_layout(text: str) -> Layout:
     return tuple(groups)
 
 
+def external_layout(layout: Layout) -> Layout:
+    """``layout`` for a foreign controller (``--controller external``): ``crane_controller``,
+    a reference generator only, in a process of its own after the others.
+
+    Composed nodes take a topic of ``crane_controller`` from the local bus (the plant its
+    commands, a recorder the commands it would record), and nothing arrives there in this
+    mode: in a process of its own, every node takes the foreign node's
+    ``/crane/effort_command`` over DDS. Deciding it here, where the graph is assembled,
+    keeps the nodes free of a branch on the controller type.
+    """
+    out = filter_layout(layout, [k for g in layout for k in g if k != 'controller'])
+    return (*out, ('controller',))
+
+
 def format_layout(layout: Layout) -> str:
     """Inverse of :func:`parse_layout`."""
     return ';'.join(','.join(g) for g in layout)
@@ -177,31 +192,38 @@ def plant_mode(params: Mapping[str, Any]) -> str | None:
     return None if mode is None else str(mode)
 
 
-def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[str]) -> None:
-    """Drop ``/crane/scene`` from the recorder's topics when the graph has no scene node.
+def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[str], *,
+                          external: bool = False) -> None:
+    """Drop ``/crane/scene`` from the recorder's topics when the graph has no scene node,
+    and ``/crane/controller/surfaces`` with an ``external`` controller.
 
-    Nothing would publish it, and without visualization_msgs the recorder could not even
-    subscribe to it (the start gate would then wait for a subscription that never comes).
+    Nothing would publish them, and without visualization_msgs the recorder could not even
+    subscribe to the scene (the start gate would then wait for a subscription that never
+    comes).
     """
-    from crane_ros.names import TOPIC_SCENE
+    from crane_ros.names import TOPIC_SCENE, TOPIC_SURFACES
 
     rec = params.get('crane_recorder', {}).get('ros__parameters')
-    if rec is None or 'scene' in set(wanted):
+    if rec is None:
         return
+    drop = ({TOPIC_SCENE} if 'scene' not in set(wanted) else set()) | (
+        {TOPIC_SURFACES} if external else set())
     topics = recorded_topics(params)
-    if TOPIC_SCENE in topics:
-        rec['topics'] = [t for t in topics if t != TOPIC_SCENE]
+    if drop & set(topics):
+        rec['topics'] = [t for t in topics if t not in drop]
 
 
-def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
+def recorder_publishers(layout: Layout, params: Mapping[str, Any], *,
+                        external: bool = False) -> list[str]:
     """The recorder's ``expected_publishers`` for ``layout``: ``'topic=N'`` per recorded
-    topic it takes over DDS, N its publishers among the layout's nodes.
+    topic it takes over DDS, N its publishers among the layout's nodes (with an ``external``
+    controller: the foreign node's ``/crane/effort_command`` instead of the controller's).
 
     Left out: the joint states (the subscription held back until the others matched), the
     latched topics (a late match still gets their last message), topics a composed
     publisher hands the recorder locally, and ``/clock`` in real time (no publisher).
     """
-    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_FAULT
+    from crane_ros.names import LATCHED_TOPICS, TOPIC_CLOCK, TOPIC_EFFORT_COMMAND, TOPIC_FAULT
     from crane_ros.nodes.local import local_subscriptions as group_local
     from crane_ros.nodes.local import PUBLISHED_BY
 
@@ -219,6 +241,8 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any]) -> list[str]:
             continue
         pubs = FAULT_PUBLISHERS if topic == TOPIC_FAULT else (PUBLISHED_BY.get(topic),)
         n = sum(1 for k in nodes if k in pubs)
+        if external and topic == TOPIC_EFFORT_COMMAND:
+            n = 1   # the foreign controller's (crane_controller publishes no command)
         if n:
             out.append(f'{topic}={n}')
     return out

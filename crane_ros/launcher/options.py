@@ -45,6 +45,7 @@ class RunOptions:
     out_dir: Path = Path('runs')
     record: bool = True
     layout: graph.Layout | None = None
+    controller_command: str | None = None   # --controller-command: the foreign controller
     domain_id: int | None = None
     discovery_range: str = 'LOCALHOST'
     static_peers: str | None = None

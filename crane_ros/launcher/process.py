@@ -210,12 +210,14 @@ class ProcessManager:
         self.children: list[Child] = []
         self._reported: set[int] = set()
 
-    def start(self, spec: ProcessSpec, env: Mapping[str, str] | None = None) -> Child:
-        """Start one child; ``env`` overrides the manager's environment for it."""
+    def start(self, spec: ProcessSpec, env: Mapping[str, str] | None = None,
+              cwd: Path | None = None) -> Child:
+        """Start one child; ``env`` and ``cwd`` override the manager's for it."""
         if any(c.spec.name == spec.name for c in self.children):
             raise ValueError(f'a process named {spec.name!r} was already started')
         child_env = dict(self.env if env is None else env)
-        child = Child(spec, child_env, self.log_dir / f'{spec.name}.log', self.cwd)
+        child = Child(spec, child_env, self.log_dir / f'{spec.name}.log',
+                      self.cwd if cwd is None else cwd)
         self.children.append(child)
         _LOG.info('started %s: pid %d: %s', spec.label, child.pid, ' '.join(spec.argv))
         return child

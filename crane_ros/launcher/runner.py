@@ -43,7 +43,7 @@ from typing import Any, TextIO
 from crane_ros import __version__
 from crane_ros.bag.recording import RecorderParams
 from crane_ros.control import registry
-from crane_ros.launcher import graph
+from crane_ros.launcher import external, graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, DomainLock
 from crane_ros.launcher.options import (
     EXIT_FAILED,
@@ -113,7 +113,14 @@ def _layout(options: RunOptions, wanted: set[str]) -> graph.Layout:
     layout = graph.filter_layout(base, wanted)
     placed = {k for g in layout for k in g}
     extra = tuple((k,) for k in graph.NODE_KEYS if k in wanted and k not in placed)
+    if _external(options.scenario):
+        return graph.external_layout(layout + extra)
     return layout + extra
+
+
+def _external(sc: Scenario) -> bool:
+    """Whether a foreign node computes the commands (``--controller external``)."""
+    return sc.controller.controller_type == registry.EXTERNAL
 
 
 def run(options: RunOptions) -> RunResult:
@@ -156,6 +163,8 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
         result = RunResult(EXIT_FAILED, run_dir=run_dir, bag=bag, domain_id=lock.domain_id)
         params, specs, info = _prepare(options, sc, wanted, layout, lock.domain_id,
                                        run_dir, bag)
+        if options.controller_command:
+            specs.append(external.command_spec(options.controller_command))
         law = registry.describe(sc.controller.controller_type, sc.controller.gain_set)
         say(f'crane-sil: {sc.name} ({sc.mode}, {law}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
@@ -180,9 +189,18 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
             try:
                 # Start order: recorder first, so it is subscribed early; the plant waits.
                 for spec in sorted(specs, key=lambda s: -s.stop_order):
-                    manager.start(spec)
+                    if spec.name == external.COMMAND_PROCESS:   # the user's, last
+                        manager.start(spec, cwd=Path.cwd(), env=external.command_env(
+                            env, lockstep=sc.mode == 'lockstep',
+                            params_file=run_dir / 'params.yaml', run_dir=run_dir))
+                    else:
+                        manager.start(spec)
                 result.pids = manager.pids
                 expect = _expectations(wanted, params, layout)
+                if _external(sc) and not options.controller_command:
+                    say(f'crane-sil: --controller external: start your controller node now '
+                        f'(ROS_DOMAIN_ID={lock.domain_id}, environment in {run_dir}/'
+                        f'run_info.yaml); the plant waits for {external.WAITING_FOR}')
                 Supervisor(options, sc, manager, sigs, result, stream, expect).run()
             finally:
                 # No-op after a normal end (the supervisor stopped the graph); after an
@@ -224,14 +242,19 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
     and the run info."""
     # + the monitor's start gate (see monitor.py; the monitor reads /diagnostics, not
     # the 1 kHz topics)
-    min_subs = 1 + graph.state_subscriptions(layout)
+    # + the foreign controller's, with --controller external
+    min_subs = 1 + graph.state_subscriptions(layout) + int(_external(sc))
     params = graph.build_params(sc, min_subscribers=min_subs, bag_path=bag,
                                 run_info_file=run_dir / 'run_info.yaml',
                                 stop_at_end=not options.open_ended)
-    graph.prune_recorded_topics(params, wanted)
+    graph.prune_recorded_topics(params, wanted, external=_external(sc))
     if 'recorder' in wanted and 'crane_recorder' in params:
         rec = params['crane_recorder']['ros__parameters']
-        rec['expected_publishers'] = graph.recorder_publishers(layout, params)
+        rec['expected_publishers'] = graph.recorder_publishers(layout, params,
+                                                               external=_external(sc))
+        if _external(sc):   # the foreign node may come as late as the start allows
+            rec['match_timeout'] = max(float(rec.get('match_timeout', 0.0)),
+                                       options.startup_timeout)
         try:   # refused here, not as the recorder's exit code 2
             from_dict(RecorderParams, rec)
         except ParameterError as exc:
@@ -300,7 +323,9 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
                   ) -> Expectations:
     """Endpoints the monitor must see before it lets the plant start, and the node names.
 
-    Edges delivered locally inside a process of ``layout`` have no DDS subscription.
+    Edges delivered locally inside a process of ``layout`` have no DDS subscription. With
+    ``--controller external`` the command publisher is the foreign node's (and the plant's
+    ``min_subscribers`` counts its subscription of the states).
     """
     from crane_ros import names as n
     exp: dict[str, tuple[int, int]] = {}
@@ -311,7 +336,7 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
 
     need(n.TOPIC_JOINT_STATES, pubs=1)                # plant -> nodes (gate: open_gate)
     need(n.TOPIC_DIAGNOSTICS, pubs=1, subs=1)         # plant -> monitor (its counters)
-    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=1)      # controller -> plant
+    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=1)      # controller (ours or foreign) -> plant
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
     need(n.TOPIC_TARGET, pubs=1, subs=1)              # controller -> monitor (its answers)
     # plant, controller -> monitor: a fault must not be published before its reader matched

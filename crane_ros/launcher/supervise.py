@@ -12,7 +12,9 @@ import time
 from typing import Any, TextIO
 
 from crane_ros import names
+from crane_ros.control import registry
 from crane_ros.launcher import graph
+from crane_ros.launcher.external import WAITING_FOR
 from crane_ros.launcher.options import (
     EXIT_FAILED,
     EXIT_OK,
@@ -101,6 +103,8 @@ class Supervisor:
         self.gate_at: float | None = None
         self.end_at: float | None = None
         self.failures: list[str] = []
+        #: a foreign node computes the commands (--controller external)
+        self.external = sc.controller.controller_type == registry.EXTERNAL
 
     def run(self) -> None:
         """Supervise until the run ends (or fails, or is interrupted); stop the graph."""
@@ -137,6 +141,11 @@ class Supervisor:
             mon.open_gate()
         if not mon.started:
             if now - self.t_start > self.options.startup_timeout:
+                if self.external and not self._foreign_seen(mon):
+                    return self._fail(
+                        f'no external controller within --startup-timeout '
+                        f'{self.options.startup_timeout:g} s: the plant waits for '
+                        f'{WAITING_FOR} (see {self.manager.log_dir})')
                 return self._fail(f'no state on /crane/joint_states within '
                                   f'{self.options.startup_timeout:g} s (see '
                                   f'{self.manager.log_dir})')
@@ -227,10 +236,17 @@ class Supervisor:
                 missing.append('the answers to the scenario setpoints sent ahead')
         if not missing:
             self.gate_at = now + self.options.settle_time
+        elif timed_out and self.external and not self._foreign_seen(mon):
+            pass   # the foreign controller is waited for up to --startup-timeout (_step)
         elif timed_out:
             self.progress.message('warning: starting although the launcher does not see: '
                                   + ', '.join(missing))
             self.gate_at = now
+
+    @staticmethod
+    def _foreign_seen(mon: Any) -> bool:
+        """Whether the foreign controller's command publisher is discovered."""
+        return int(mon.count_publishers(names.TOPIC_EFFORT_COMMAND)) > 0
 
     def _send_setpoints(self, mon: Any, gt: float) -> None:
         if self.sc.mode == 'lockstep':

@@ -117,12 +117,24 @@ class ControllerNode(Node):
                                     on_fault=self._fault, log=self._log,
                                     lambda1_publishers=self._lambda1_publishers)
 
+        if self.cfg.external and bus is not None and bus.has('plant'):
+            # the plant takes its commands from the local bus when composed with this node,
+            # and this node sends none: the launcher runs it in a process of its own
+            raise ParameterError(
+                "parameter 'controller_type': external needs crane_controller in a process "
+                "apart from crane_plant (the plant then takes the foreign node's "
+                f'{names.TOPIC_EFFORT_COMMAND} over DDS)')
+
         def out(msg_type: type, topic: str) -> LocalPublisher:
             return LocalPublisher(self.create_publisher(msg_type, topic, QOS_PUBLISH_DEEP),
                                   bus, topic)
-        self.out_cmd = out(JointState, names.TOPIC_EFFORT_COMMAND)
+        # external: a reference generator only, without the command and surface publishers
+        # (a foreign node publishes the commands; docs/contract.md, section 13)
+        self.out_cmd = None if self.cfg.external else out(JointState,
+                                                          names.TOPIC_EFFORT_COMMAND)
         self.out_ref = out(JointState, names.TOPIC_REFERENCE)
-        self.out_surf = out(Float64MultiArray, names.TOPIC_SURFACES)
+        self.out_surf = None if self.cfg.external else out(Float64MultiArray,
+                                                           names.TOPIC_SURFACES)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         # Setpoint feedback (DESIGN.md section 4): the accepted target, latched; stamp = the
         # setpoint it answers. Rejections go to /crane/fault as setpoint_rejected.
@@ -297,21 +309,23 @@ class ControllerNode(Node):
         # the next steps of the loop before it returns (plant -> state k+1 -> controller ...),
         # and their messages must not overtake this one on the topics. The command first:
         # it is the critical path of a plant in another process (the SIL layout).
-        if self.out_cmd.wanted():
-            self.out_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
+        out_cmd, out_surf = self.out_cmd, self.out_surf
+        if out_cmd is not None and out_cmd.wanted():
+            out_cmd.publish(self._enc_cmd.encode(stamp, (), (), out.u))
         n, cfg = self.n_commands, self.cfg   # decimated derived topics: commands 0, N, 2N ...
         if n % cfg.reference_decimation == 0 and self.out_ref.wanted():
             self.out_ref.publish(self._enc_ref.encode(stamp, out.ref_pos, out.ref_vel))
-        if n % cfg.surfaces_decimation == 0 and self.out_surf.wanted():
-            self.out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
-                                                             (*out.s1, *out.s2, *out.S)))
+        if out_surf is not None and n % cfg.surfaces_decimation == 0 and out_surf.wanted():
+            out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
+                                                        (*out.s1, *out.s2, *out.S)))
         self.n_commands = n + 1
         bus = self.bus
         if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
             if self._state_to_tuner:
                 bus.publish(local.LOCAL_STATE, (stamp, self.kernel.last_x))
             bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
-            bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
+            if out_cmd is not None:
+                bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
 
     # ----------------------------------------------------------------- lambda1
     def _on_lambda1(self, data: bytes) -> None:
