@@ -1,7 +1,15 @@
-"""Declare a parameter dataclass as ROS parameters and build it (``declare_dataclass``)."""
+"""Declare a parameter dataclass as ROS parameters and build it (``declare_dataclass``).
+
+A ``-p name:=value`` (or ``-p node:name:=value``) on the command line wins over every
+``--params-file`` entry, the node-specific ones included, as the user means it to (rclpy
+applies the ``/**`` section, where it files ``-p``, before the node's own section, so a
+node-specific entry of the run's parameter file would otherwise beat ``-p mode:=lockstep``).
+:func:`set_command_line` (called by :func:`crane_ros.nodes.spin.run_nodes`) records them.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 import dataclasses
 import typing
 from typing import Any, TypeVar
@@ -10,10 +18,12 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+import yaml
 
 from crane_ros.params import from_dict, ParameterError, unset_to_none
 
-__all__ = ['declare_dataclass', 'set_sim_time', 'use_sim_time']
+__all__ = ['command_line_parameters', 'declare_dataclass', 'set_command_line', 'set_sim_time',
+           'use_sim_time']
 
 if typing.TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -35,6 +45,51 @@ def _array_type(hint: Any) -> Parameter.Type:
     return {float: Parameter.Type.DOUBLE_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
             str: Parameter.Type.STRING_ARRAY, bool: Parameter.Type.BOOL_ARRAY}.get(
                 item, Parameter.Type.DOUBLE_ARRAY)
+
+
+#: ``{node name or '': {parameter: value}}`` of the process's ``-p`` arguments.
+_COMMAND_LINE: dict[str, dict[str, Any]] = {}
+
+
+def command_line_parameters(args: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """The ``-p``/``--param`` rules in the ``--ros-args`` sections of ``args``:
+    ``{node name ('' for every node): {name: value}}``, values parsed as YAML (as rcl
+    does); later rules win."""
+    out: dict[str, dict[str, Any]] = {}
+    in_ros = False
+    items = list(args)
+    for i, arg in enumerate(items):
+        if arg == '--ros-args':
+            in_ros = True
+        elif arg == '--':
+            in_ros = False
+        elif in_ros and arg in ('-p', '--param') and i + 1 < len(items):
+            rule = items[i + 1]
+            name, sep, text = rule.partition(':=')
+            if not sep:
+                continue
+            node, _, pname = name.rpartition(':')
+            try:
+                value = yaml.safe_load(text)
+            except yaml.YAMLError:
+                value = text
+            out.setdefault(node.lstrip('/'), {})[pname] = value
+    return out
+
+
+def set_command_line(args: Sequence[str]) -> None:
+    """Record the process's command line (its ``-p`` rules, :func:`command_line_parameters`)."""
+    _COMMAND_LINE.clear()
+    _COMMAND_LINE.update(command_line_parameters(args))
+
+
+def _command_line_value(node: Node, pname: str) -> tuple[bool, Any]:
+    found, value = False, None
+    for key in ('', node.get_name()):   # a rule naming the node wins over a general one
+        rules = _COMMAND_LINE.get(key, {})
+        if pname in rules:
+            found, value = True, rules[pname]
+    return found, value
 
 
 def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
@@ -75,6 +130,12 @@ def declare_dataclass(node: Node, cls: type[T], prefix: str = '',
                 value = () if value is None else value
             else:
                 node.declare_parameter(pname, default, desc)
+                value = node.get_parameter(pname).value
+            given, cli_value = _command_line_value(node, pname)
+            if given and cli_value != value:
+                # the command line wins (module docstring); the node then serves that value
+                node.set_parameters([Parameter(pname, value=_ros_default(
+                    tuple(cli_value) if isinstance(cli_value, list) else cli_value))])
                 value = node.get_parameter(pname).value
         except Exception as exc:  # rclpy raises several types for a bad override
             raise ParameterError(f"parameter '{pname}': {exc}") from None

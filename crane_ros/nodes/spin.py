@@ -18,6 +18,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import ok, try_shutdown
 
+from crane_ros.nodes.parameters import set_command_line
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.params import ParameterError
 
@@ -63,6 +64,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     # while the context is alive, and a second signal ends the process at once.
     stop = _StopFlag()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    set_command_line(sys.argv if args is None else args)   # -p wins over --params-file
     stop.install()
     nodes: list[Node] = []
     try:
