@@ -55,3 +55,92 @@ def test_a_p_on_the_command_line_beats_the_nodes_entry_in_the_file(tmp_path, pro
     out = _wait_for(tmp_path / 'plant.log', 'waiting for')
     assert f'{expected},' in out, out
     plant.stop()
+
+
+def _bag_run_info(bag: Path) -> dict:
+    """The run info attached to the bag (mcap reader only)."""
+    from mcap.reader import make_reader
+    with open(next(bag.glob('*.mcap')), 'rb') as fh:
+        for att in make_reader(fh).iter_attachments():
+            if att.name == 'run_info.yaml':
+                return yaml.safe_load(att.data)
+    return {}
+
+
+@pytest.mark.integration
+def test_a_recorder_started_with_a_runs_file_writes_its_own_run_info(tmp_path, procs, rosenv):
+    """The run's params.yaml as crane-sil writes it: the run info goes to the run's own
+    recorder on its command line, so a recorder started by hand with the file describes
+    itself, not that run."""
+    from crane_ros import paths
+    from crane_ros.launcher import runner
+    from crane_ros.scenario import load_scenario
+
+    sc = load_scenario(paths.scenario_file('paper_5_1_step'))
+    layout = (('plant', 'controller', 'recorder'),)
+    run_dir = tmp_path / 'run'
+    (run_dir / 'logs').mkdir(parents=True)
+    options = runner.RunOptions(scenario=sc)
+    _, specs, _ = runner._prepare(options, sc, {'plant', 'controller', 'recorder'}, layout,
+                                  7, run_dir, run_dir / 'bag')
+    argv = specs[0].argv
+    assert f'crane_recorder:run_info_file:={run_dir / "run_info.yaml"}' in argv
+    params = yaml.safe_load((run_dir / 'params.yaml').read_text())
+    assert 'run_info_file' not in params['crane_recorder']['ros__parameters']
+    bag = tmp_path / 'mybag'
+    rec = procs.start([*graph.executable('crane_recorder'), '--ros-args', '--params-file',
+                       str(run_dir / 'params.yaml'), '-p', f'bag_path:={bag}'], rosenv,
+                      name='recorder')
+    out = _wait_for(tmp_path / 'recorder.log', 'recording')
+    assert 'recording' in out, out
+    assert rec.stop() == 0, (tmp_path / 'recorder.log').read_text()
+    info = _bag_run_info(bag)
+    assert 'scenario' not in info, info
+    assert any('crane_recorder' in a for a in info['command_line'])
+    assert info['ros_domain_id'] == int(rosenv['ROS_DOMAIN_ID'])
+    assert info['recorder']['bag_path'] == str(bag)
+
+
+def _commands_only_bag(tmp_path: Path, keep_setpoints: bool, run_info: dict) -> Path:
+    """A synthetic run as a foreign controller records it: states, commands (and the
+    setpoints), no /crane/target, no /crane/reference."""
+    from bag_synth import write_synthetic_bag
+    from mcap.reader import make_reader
+
+    from crane_ros import names
+    from crane_ros.bag.recording import contract_qos
+    from crane_ros.bag.writer import BagWriter
+
+    src = tmp_path / 'full'
+    write_synthetic_bag(src, 6.0)
+    keep = [names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_EFFORT_COMMAND]
+    if keep_setpoints:
+        keep.append(names.TOPIC_SETPOINT)
+    dst = tmp_path / 'commands_only'
+    w = BagWriter(dst, run_info=run_info)
+    for t in keep:
+        w.add_topic(t, names.TOPIC_TYPES[t], contract_qos(t))
+    with open(next(src.glob('*.mcap')), 'rb') as fh:
+        for _, ch, m in make_reader(fh).iter_messages(topics=keep):
+            w.write(ch.topic, m.data, m.log_time)
+    w.close()
+    return dst
+
+
+@pytest.mark.parametrize('keep_setpoints,run_info,source', [
+    (True, {}, '/crane/setpoint'),
+    (False, {'scenario': {'setpoints': [{'t': 0.5, 'trolley_x': 2.0, 'bridge_y': 1.5,
+                                         'drum_psi': 0.8}]}}, 'run_info'),
+])
+def test_analyze_gives_step_metrics_without_crane_target(tmp_path, keep_setpoints, run_info,
+                                                         source):
+    from crane_ros.analysis import analyze_bag
+
+    bag = _commands_only_bag(tmp_path, keep_setpoints, run_info)
+    text, _ = analyze_bag(bag, plots_dir=None)
+    rows = {ln.split('|')[1].strip(): ln.split('|')[3].strip()
+            for ln in text.splitlines() if ln.startswith('| ')}
+    for axis in ('trolley_x', 'bridge_y', 'drum_psi'):
+        assert rows[f'{axis} rise time 10-90%'] not in ('n/a', ''), rows
+        assert rows[f'{axis} settling (2%) from the change'] != 'n/a', rows
+    assert f'targets from {source}' in text, text

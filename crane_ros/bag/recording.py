@@ -6,9 +6,11 @@ The node ``crane_recorder`` (:mod:`crane_ros.nodes.recorder_node`) is a thin she
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 import dataclasses
 import datetime
 from pathlib import Path
+import socket
 from typing import Any
 
 import yaml
@@ -27,6 +29,7 @@ __all__ = [
     'contract_qos',
     'default_bag_path',
     'load_run_info',
+    'own_run_info',
 ]
 
 #: Offered QoS of the contract (DESIGN.md section 4): RELIABLE, VOLATILE, KEEP_LAST 10.
@@ -173,6 +176,18 @@ def default_bag_path(now: datetime.datetime | None = None) -> str:
     """rosbag2's default name: ``rosbag2_YYYY_MM_DD-HH_MM_SS`` (UTC)."""
     now = now or datetime.datetime.now(datetime.timezone.utc)
     return now.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+def own_run_info(env: Mapping[str, str], argv: Sequence[str]) -> dict[str, Any]:
+    """The run info of a recorder started without ``run_info_file`` (by hand): its command
+    line, start time, host and domain, under the keys of the launcher's run info."""
+    domain = env.get('ROS_DOMAIN_ID', '').strip()
+    return {
+        'command_line': list(argv),
+        'started_utc': datetime.datetime.now(datetime.timezone.utc).isoformat(),
+        'host': socket.gethostname(),
+        'ros_domain_id': int(domain) if domain.isdigit() else 0,
+    }
 
 
 def load_run_info(path: str, params: RecorderParams | None = None) -> dict[str, Any]:

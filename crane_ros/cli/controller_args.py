@@ -17,7 +17,7 @@ import yaml
 
 from crane_ros import choices
 
-__all__ = ['add_options', 'law_params']
+__all__ = ['add_command_option', 'add_options', 'controller_command', 'law_params']
 
 
 def add_options(p: argparse.ArgumentParser, *, default_help: str = "the scenario's") -> None:
@@ -61,3 +61,33 @@ def law_params(args: argparse.Namespace, current: Mapping[str, Any]) -> dict[str
         except yaml.YAMLError:
             raise ValueError(f'--controller-param {key}: {text!r} is not a YAML value') from None
     return params
+
+
+def add_command_option(p: argparse.ArgumentParser) -> None:
+    """Add ``--controller-command`` (``run``, ``up``)."""
+    p.add_argument('--controller-command', metavar='"CMD ARGS"',
+                   help='with --controller external: start this process (any executable; '
+                        "split like a shell would) as the controller, in the graph's "
+                        "environment, its output in the run's logs/, its early death a "
+                        'failure (README, "Your own controller node")')
+
+
+def controller_command(args: argparse.Namespace, controller_type: str) -> str | None:
+    """``--controller-command``, checked (None: not given).
+
+    Raises
+    ------
+    ValueError
+        Without ``--controller external``, or an executable that is not found (exit 2).
+    """
+    from crane_ros.control.registry import EXTERNAL
+    from crane_ros.launcher.external import command_argv
+
+    command: str | None = getattr(args, 'controller_command', None)
+    if command is None:
+        return None
+    if controller_type != EXTERNAL:
+        raise ValueError('--controller-command: needs --controller external (the scenario '
+                         f'runs {controller_type!r})')
+    command_argv(command)   # refused here, naming the executable
+    return command

@@ -70,11 +70,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
     p.add_argument('--startup-timeout', type=float, default=60.0, metavar='S',
                    help='seconds to wait for the first state (default 60; with --controller '
                         'external: for the foreign controller node too)')
-    p.add_argument('--controller-command', metavar='"CMD ARGS"',
-                   help='with --controller external: start this process (any executable; '
-                        "split like a shell would) as the controller, in the graph's "
-                        "environment, its output in the run's logs/, its early death a "
-                        'failure (README, "Your own controller node")')
+    controller_args.add_command_option(p)
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -162,24 +158,15 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
             raise ValueError(f"--{option.replace('_', '-')}: must be a positive number of "
                              f'seconds, got {value:g}')
     layout = graph.parse_layout(args.layout) if args.layout else None
-    command = getattr(args, 'controller_command', None)
-    if command is not None:
-        from crane_ros.control.registry import EXTERNAL
-        from crane_ros.launcher.external import command_argv
-
-        if sc.controller.controller_type != EXTERNAL:
-            raise ValueError('--controller-command: needs --controller external (the '
-                             f'scenario runs {sc.controller.controller_type!r})')
-        command_argv(command)   # refused here, naming the executable
+    command = controller_args.controller_command(args, sc.controller.controller_type)
     graph.udp_profile(os.environ, args.network.upper(), args.static_peers)   # refused here
     tty = {'auto': None, 'bar': True, 'plain': False}[args.progress]
     return RunOptions(
         scenario=sc, scenario_file=scenario_file, out_dir=args.out, record=not args.no_record,
         layout=layout, controller_command=command, domain_id=args.domain,
-        discovery_range=args.network.upper(),
-        static_peers=args.static_peers, open_ended=open_ended, keep_going=args.keep_going,
-        startup_timeout=args.startup_timeout, tty=tty,
-        progress_interval=args.progress_interval,
+        discovery_range=args.network.upper(), static_peers=args.static_peers,
+        open_ended=open_ended, keep_going=args.keep_going,
+        startup_timeout=args.startup_timeout, tty=tty, progress_interval=args.progress_interval,
         analyze=not getattr(args, 'no_analysis', False), argv=['crane-sil', *sys.argv[1:]])
 
 

@@ -267,8 +267,10 @@ def executable(name: str) -> list[str]:
             f'import sys; from crane_ros.nodes.{module} import main; sys.exit(main())']
 
 
-def process_specs(layout: Layout, params_file: Path) -> list[ProcessSpec]:
-    """One :class:`ProcessSpec` per group of ``layout``, all reading ``params_file``.
+def process_specs(layout: Layout, params_file: Path,
+                  recorder_args: Iterable[str] = ()) -> list[ProcessSpec]:
+    """One :class:`ProcessSpec` per group of ``layout``, all reading ``params_file``;
+    the recorder's process also gets ``recorder_args`` (ROS arguments after the file).
 
     Groups with the recorder are stopped last; groups without plant, controller or recorder
     are not critical.
@@ -280,6 +282,8 @@ def process_specs(layout: Layout, params_file: Path) -> list[ProcessSpec]:
         else:
             argv = [*executable('crane_graph'), *group]
         argv += ['--ros-args', '--params-file', str(params_file)]
+        if 'recorder' in group:
+            argv += list(recorder_args)
         name = '_'.join(group)
         critical = bool({'plant', 'controller', 'recorder'} & set(group))
         specs.append(ProcessSpec(name=name, argv=tuple(argv),

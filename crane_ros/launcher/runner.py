@@ -259,8 +259,14 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
             from_dict(RecorderParams, rec)
         except ParameterError as exc:
             raise LaunchError(f'crane_recorder: {exc}') from None
+    # The run info goes to this run's recorder on its command line, not in the file: a
+    # recorder started by hand with the run's params.yaml then writes its own run info
+    recorder_args: list[str] = []
+    rec_params = params.get('crane_recorder', {}).get('ros__parameters', {})
+    if rec_params.get('run_info_file'):
+        recorder_args = ['-p', f"crane_recorder:run_info_file:={rec_params.pop('run_info_file')}"]
     params_file = graph.write_params(params, run_dir / 'params.yaml')
-    specs = graph.process_specs(layout, params_file)
+    specs = graph.process_specs(layout, params_file, recorder_args)
     info = {
         'scenario': scenario_to_dict(sc),
         'scenario_file': options.scenario_file,

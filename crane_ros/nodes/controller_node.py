@@ -117,24 +117,7 @@ class ControllerNode(Node):
                                     on_fault=self._fault, log=self._log,
                                     lambda1_publishers=self._lambda1_publishers)
 
-        if self.cfg.external and bus is not None and bus.has('plant'):
-            # the plant takes its commands from the local bus when composed with this node,
-            # and this node sends none: the launcher runs it in a process of its own
-            raise ParameterError(
-                "parameter 'controller_type': external needs crane_controller in a process "
-                "apart from crane_plant (the plant then takes the foreign node's "
-                f'{names.TOPIC_EFFORT_COMMAND} over DDS)')
-
-        def out(msg_type: type, topic: str) -> LocalPublisher:
-            return LocalPublisher(self.create_publisher(msg_type, topic, QOS_PUBLISH_DEEP),
-                                  bus, topic)
-        # external: a reference generator only, without the command and surface publishers
-        # (a foreign node publishes the commands; docs/contract.md, section 13)
-        self.out_cmd = None if self.cfg.external else out(JointState,
-                                                          names.TOPIC_EFFORT_COMMAND)
-        self.out_ref = out(JointState, names.TOPIC_REFERENCE)
-        self.out_surf = None if self.cfg.external else out(Float64MultiArray,
-                                                           names.TOPIC_SURFACES)
+        self.out_cmd, self.out_ref, self.out_surf = self._outputs(bus)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         # Setpoint feedback (DESIGN.md section 4): the accepted target, latched; stamp = the
         # setpoint it answers. Rejections go to /crane/fault as setpoint_rejected.
@@ -185,6 +168,27 @@ class ControllerNode(Node):
             f'u_max={list(self.cfg.u_max)}, workspace x={list(self.workspace.x)} '
             f'y={list(self.workspace.y)} psi=[{self.workspace.psi[0]:.4g}, '
             f'{self.workspace.psi[1]:.4g}], time={"lock-step" if self.lockstep else "real"}')
+
+    def _outputs(self, bus: local.LocalBus | None
+                 ) -> tuple[LocalPublisher | None, LocalPublisher, LocalPublisher | None]:
+        """The command, reference and surface publishers; with ``controller_type: external``
+        a reference generator only, without command and surfaces (a foreign node publishes
+        the commands; docs/contract.md, section 13)."""
+        if self.cfg.external and bus is not None and bus.has('plant'):
+            # the plant takes its commands from the local bus when composed with this node,
+            # and this node sends none: the launcher runs it in a process of its own
+            raise ParameterError(
+                "parameter 'controller_type': external needs crane_controller in a process "
+                "apart from crane_plant (the plant then takes the foreign node's "
+                f'{names.TOPIC_EFFORT_COMMAND} over DDS)')
+
+        def out(msg_type: type, topic: str) -> LocalPublisher:
+            return LocalPublisher(self.create_publisher(msg_type, topic, QOS_PUBLISH_DEEP),
+                                  bus, topic)
+        if self.cfg.external:
+            return None, out(JointState, names.TOPIC_REFERENCE), None
+        return (out(JointState, names.TOPIC_EFFORT_COMMAND), out(JointState,
+                names.TOPIC_REFERENCE), out(Float64MultiArray, names.TOPIC_SURFACES))
 
     @property
     def n_nominal_fallbacks(self) -> int:

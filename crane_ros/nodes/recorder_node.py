@@ -42,6 +42,7 @@ import importlib
 import logging
 import os
 from pathlib import Path
+import sys
 import threading
 import time
 from typing import Any
@@ -59,6 +60,7 @@ from crane_ros.bag.recording import (
     contract_qos,
     default_bag_path,
     load_run_info,
+    own_run_info,
     RecorderParams,
     StateProgress,
     SUBSCRIPTION_DEPTH,
@@ -117,6 +119,8 @@ class RecorderNode(Node):
         p = self.params
         bag_path = p.bag_path or default_bag_path()
         run_info = load_run_info(p.run_info_file, p)
+        if not p.run_info_file:   # started by hand: its own facts, not a launcher's run's
+            run_info.update(own_run_info(os.environ, sys.argv))
         run_info['recorder'] = dict(to_dict(p), bag_path=bag_path)
         try:
             self.writer = BagWriter(Path(bag_path), compression=p.compression,
