@@ -256,3 +256,12 @@ def test_up_external_with_a_node_started_by_hand_takes_setpoints(tmp_path, rosen
                     p.wait()
         up_log.close()
         node_log.close()
+
+
+@pytest.mark.parametrize('code,text', [(2, 'exited with code 2'), (0, 'exited with code 0'),
+                                       (-9, 'killed by SIGKILL')])
+def test_the_users_exit_codes_are_not_read_as_ours(code, text):
+    from crane_ros.launcher.process import ChildExit
+
+    spec = external.command_spec(f'{PY} -c pass')
+    assert ChildExit(spec, 1, code, expected=False).description == text

@@ -90,7 +90,7 @@ def command_spec(command: str) -> ProcessSpec:
     argv = command_argv(command)
     return ProcessSpec(name=COMMAND_PROCESS, argv=argv,
                        nodes=(f'the external controller {shlex.join(argv)!r}',),
-                       stop_order=0, critical=True)
+                       stop_order=0, critical=True, ours=False)
 
 
 def command_env(env: Mapping[str, str], *, lockstep: bool, params_file: Path,

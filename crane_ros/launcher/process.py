@@ -59,6 +59,9 @@ class ProcessSpec:
         Children with a lower order are stopped first; the recorder has the highest.
     critical
         If false, its death is reported but need not end the run (the caller decides).
+    ours
+        One of crane_ros's node processes (their exit codes mean what :func:`describe_exit`
+        says); False for a user's process, whose codes are its own.
     """
 
     name: str
@@ -66,6 +69,7 @@ class ProcessSpec:
     nodes: tuple[str, ...] = ()
     stop_order: int = 0
     critical: bool = True
+    ours: bool = True
 
     @property
     def label(self) -> str:
@@ -87,6 +91,8 @@ class ChildExit:
     @property
     def description(self) -> str:
         """Human-readable cause, e.g. ``'killed by SIGKILL'``."""
+        if not self.spec.ours and self.returncode >= 0:
+            return f'exited with code {self.returncode}'
         return describe_exit(self.returncode)
 
 
