@@ -265,3 +265,11 @@ def test_the_users_exit_codes_are_not_read_as_ours(code, text):
 
     spec = external.command_spec(f'{PY} -c pass')
     assert ChildExit(spec, 1, code, expected=False).description == text
+
+
+def test_the_hand_start_message_names_the_environment_and_the_wait():
+    env = graph.child_env({}, 42, Path('/tmp/logs'))
+    text = external.hand_start_message(env)
+    assert 'export ROS_DOMAIN_ID=42 ROS_AUTOMATIC_DISCOVERY_RANGE=' in text
+    assert 'start your controller node now' in text
+    assert f'{names.TOPIC_EFFORT_COMMAND} (sensor_msgs/msg/JointState, RELIABLE, VOLATILE' in text

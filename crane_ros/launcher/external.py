@@ -39,6 +39,7 @@ __all__ = [
     'command_argv',
     'command_env',
     'command_spec',
+    'hand_start_message',
 ]
 
 #: The name of the user's process (its log: ``logs/external_controller.log``).
@@ -103,3 +104,16 @@ def command_env(env: Mapping[str, str], *, lockstep: bool, params_file: Path,
     out[PARAMS_FILE_ENV] = str(params_file)
     out[RUN_DIR_ENV] = str(run_dir)
     return out
+
+
+#: The variables a node needs to join the graph (docs/contract.md, section 14).
+_JOIN_VARIABLES = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS',
+                   'FASTRTPS_DEFAULT_PROFILES_FILE')
+
+
+def hand_start_message(env: Mapping[str, str]) -> str:
+    """What ``--controller external`` without ``--controller-command`` tells the user: the
+    environment to start the node in (a shell line) and what the plant waits for."""
+    exports = ' '.join(f'{k}={shlex.quote(env[k])}' for k in _JOIN_VARIABLES if env.get(k))
+    return ('crane-sil: --controller external: start your controller node now, in this '
+            f'environment:\n  export {exports}\ncrane-sil: the plant waits for {WAITING_FOR}')

@@ -198,9 +198,7 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
                 result.pids = manager.pids
                 expect = _expectations(wanted, params, layout)
                 if _external(sc) and not options.controller_command:
-                    say(f'crane-sil: --controller external: start your controller node now '
-                        f'(ROS_DOMAIN_ID={lock.domain_id}, environment in {run_dir}/'
-                        f'run_info.yaml); the plant waits for {external.WAITING_FOR}')
+                    say(external.hand_start_message(env))
                 Supervisor(options, sc, manager, sigs, result, stream, expect).run()
             finally:
                 # No-op after a normal end (the supervisor stopped the graph); after an
