@@ -273,3 +273,31 @@ def test_the_hand_start_message_names_the_environment_and_the_wait():
     assert 'export ROS_DOMAIN_ID=42 ROS_AUTOMATIC_DISCOVERY_RANGE=' in text
     assert 'start your controller node now' in text
     assert f'{names.TOPIC_EFFORT_COMMAND} (sensor_msgs/msg/JointState, RELIABLE, VOLATILE' in text
+
+
+@pytest.mark.integration
+def test_the_reference_generator_publishes_no_command(tmp_path, procs, rosenv):
+    """``controller_type: external``: crane_controller keeps target and reference, creates
+    no command or surface publisher (docs/contract.md, sections 5 and 13)."""
+    from rosgraph import GraphProbe, wait_for
+
+    procs.start([*graph.executable('crane_controller'), '--ros-args', '-p',
+                 'controller_type:=external'], rosenv, name='controller')
+    with GraphProbe(rosenv) as probe:
+        node = probe.node
+        assert wait_for(lambda: node.count_publishers(names.TOPIC_REFERENCE) == 1
+                        and node.count_publishers(names.TOPIC_TARGET) == 1, 60.0), \
+            (tmp_path / 'controller.log').read_text()
+        assert node.count_publishers(names.TOPIC_EFFORT_COMMAND) == 0
+        assert node.count_publishers(names.TOPIC_SURFACES) == 0
+        assert node.count_subscribers(names.TOPIC_JOINT_STATES) == 1
+
+
+@pytest.mark.integration
+def test_the_reference_generator_refuses_to_share_the_plants_process(tmp_path, rosenv):
+    proc = subprocess.run([*graph.executable('crane_graph'), 'plant', 'controller',
+                           '--ros-args', '-p', 'controller_type:=external'],
+                          env=rosenv, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert 'external needs crane_controller in a process apart from crane_plant' in \
+        proc.stdout + proc.stderr
