@@ -38,19 +38,24 @@ def _wait_for(path: Path, text: str, timeout: float = 60.0) -> str:
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize('rule,expected', [
-    ('mode:=lockstep', 'mode=lockstep'),
-    ('crane_plant:mode:=lockstep', 'mode=lockstep'),
-    (None, 'mode=realtime'),            # without -p the file's node entry holds
+@pytest.mark.parametrize('rule,before,expected', [
+    ('mode:=lockstep', False, 'mode=lockstep'),
+    ('mode:=lockstep', True, 'mode=lockstep'),     # -p before --params-file
+    ('crane_plant:mode:=lockstep', False, 'mode=lockstep'),
+    (None, False, 'mode=realtime'),                # without -p the file's node entry holds
 ])
 def test_a_p_on_the_command_line_beats_the_nodes_entry_in_the_file(tmp_path, procs, rosenv,
-                                                                   rule, expected):
+                                                                   rule, before, expected):
+    """A file like the run's (a ``/**`` section and the node's own): measured with rclpy
+    alone, its node entry beat ``-p`` given after the file, and any ``-p`` given before."""
     params = tmp_path / 'params.yaml'
-    params.write_text(yaml.safe_dump({'crane_plant': {'ros__parameters': {
-        'mode': 'realtime', 'min_subscribers': 5}}}))
-    cmd = [*graph.executable('crane_plant'), '--ros-args', '--params-file', str(params)]
-    if rule is not None:
-        cmd += ['-p', rule]
+    params.write_text(yaml.safe_dump({
+        '/**': {'ros__parameters': {'use_sim_time': False}},
+        'crane_plant': {'ros__parameters': {'mode': 'realtime', 'min_subscribers': 5}}}))
+    rules = [] if rule is None else ['-p', rule]
+    file_args = ['--params-file', str(params)]
+    cmd = [*graph.executable('crane_plant'), '--ros-args',
+           *(rules + file_args if before else file_args + rules)]
     plant = procs.start(cmd, rosenv, name='plant')
     out = _wait_for(tmp_path / 'plant.log', 'waiting for')
     assert f'{expected},' in out, out

@@ -1,9 +1,10 @@
 """Declare a parameter dataclass as ROS parameters and build it (``declare_dataclass``).
 
 A ``-p name:=value`` (or ``-p node:name:=value``) on the command line wins over every
-``--params-file`` entry, the node-specific ones included, as the user means it to (rclpy
-applies the ``/**`` section, where it files ``-p``, before the node's own section, so a
-node-specific entry of the run's parameter file would otherwise beat ``-p mode:=lockstep``).
+``--params-file`` entry, the node-specific ones included, wherever it stands, as the user
+means it to. With rclpy alone (measured with the Jazzy wheels) the node's entry in a file
+that also has a ``/**`` section, as the run's ``params.yaml`` has, beat ``-p mode:=lockstep``
+given after the file, and a file given after a ``-p`` beat it too.
 :func:`set_command_line` (called by :func:`crane_ros.nodes.spin.run_nodes`) records them.
 """
 
