@@ -50,6 +50,7 @@ class RunOptions:
     out_dir: Path = Path('runs')
     record: bool = True
     layout: graph.Layout | None = None
+    controller_command: str | None = None   # --controller-command: the foreign controller
     domain_id: int | None = None
     join_domain: bool = False         # run on a domain another graph already uses, on purpose
     discovery_range: str = 'LOCALHOST'

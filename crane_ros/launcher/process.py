@@ -59,6 +59,9 @@ class ProcessSpec:
         Children with a lower order are stopped first; the recorder has the highest.
     critical
         If false, its death is reported but need not end the run (the caller decides).
+    ours
+        One of crane_ros's node processes (their exit codes mean what :func:`describe_exit`
+        says); False for a user's process, whose codes are its own.
     """
 
     name: str
@@ -66,6 +69,7 @@ class ProcessSpec:
     nodes: tuple[str, ...] = ()
     stop_order: int = 0
     critical: bool = True
+    ours: bool = True
 
     @property
     def label(self) -> str:
@@ -87,6 +91,8 @@ class ChildExit:
     @property
     def description(self) -> str:
         """Human-readable cause, e.g. ``'killed by SIGKILL'``."""
+        if not self.spec.ours and self.returncode >= 0:
+            return f'exited with code {self.returncode}'
         return describe_exit(self.returncode)
 
 
@@ -210,12 +216,14 @@ class ProcessManager:
         self.children: list[Child] = []
         self._reported: set[int] = set()
 
-    def start(self, spec: ProcessSpec, env: Mapping[str, str] | None = None) -> Child:
-        """Start one child; ``env`` overrides the manager's environment for it."""
+    def start(self, spec: ProcessSpec, env: Mapping[str, str] | None = None,
+              cwd: Path | None = None) -> Child:
+        """Start one child; ``env`` and ``cwd`` override the manager's for it."""
         if any(c.spec.name == spec.name for c in self.children):
             raise ValueError(f'a process named {spec.name!r} was already started')
         child_env = dict(self.env if env is None else env)
-        child = Child(spec, child_env, self.log_dir / f'{spec.name}.log', self.cwd)
+        child = Child(spec, child_env, self.log_dir / f'{spec.name}.log',
+                      self.cwd if cwd is None else cwd)
         self.children.append(child)
         _LOG.info('started %s: pid %d: %s', spec.label, child.pid, ' '.join(spec.argv))
         return child

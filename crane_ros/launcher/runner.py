@@ -47,7 +47,7 @@ from typing import Any, TextIO
 from crane_ros import __version__
 from crane_ros.bag.recording import RecorderParams
 from crane_ros.control import registry
-from crane_ros.launcher import graph
+from crane_ros.launcher import external, graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, DomainLock
 from crane_ros.launcher.options import (
     EXIT_FAILED,
@@ -128,7 +128,14 @@ def _layout(options: RunOptions, wanted: set[str]) -> graph.Layout:
         layout = tuple((*g, 'live') if 'plant' in g else g for g in layout)
         placed.add('live')
     extra = tuple((k,) for k in graph.NODE_KEYS if k in wanted and k not in placed)
+    if _external(options.scenario):
+        return graph.external_layout(layout + extra)
     return layout + extra
+
+
+def _external(sc: Scenario) -> bool:
+    """Whether a foreign node computes the commands (``--controller external``)."""
+    return sc.controller.controller_type == registry.EXTERNAL
 
 
 def run(options: RunOptions) -> RunResult:
@@ -179,11 +186,16 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
         except OSError as exc:   # a full disk, a directory made read-only
             raise LaunchError(f'cannot write the run directory {run_dir}: '
                               f'{_os_reason(exc)}') from None
+        if options.controller_command:
+            specs.append(external.command_spec(options.controller_command))
         law = registry.describe(sc.controller.controller_type, sc.controller.gain_set)
         say(f'crane-sil: {sc.name} ({sc.mode}, {law}, '
             f'{"until Ctrl-C" if options.open_ended else f"{sc.duration:g} s"}) in {run_dir}')
+        # a foreign controller carries no token: without one the plant binds to the first
+        # command source it hears (and the recorder to the first state source)
+        token = None if _external(sc) else new_run_token(graph.dump_yaml(scenario_to_dict(sc)))
         env = _environment(options, lock.domain_id, logs, realtime=sc.mode == 'realtime',
-                           run_token=new_run_token(graph.dump_yaml(scenario_to_dict(sc))))
+                           run_token=token)
         transport = ('UDP on 127.0.0.1' if graph.PROFILES_ENV in env
                      and env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
                      else f"ROS_AUTOMATIC_DISCOVERY_RANGE={env['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
@@ -206,9 +218,16 @@ def _run(options: RunOptions, sigs: Signals, say: Say, stream: TextIO, out: Text
             try:
                 # Start order: recorder first, so it is subscribed early; the plant waits.
                 for spec in sorted(specs, key=lambda s: -s.stop_order):
-                    manager.start(spec)
+                    if spec.name == external.COMMAND_PROCESS:   # the user's, last
+                        manager.start(spec, cwd=Path.cwd(), env=external.command_env(
+                            env, lockstep=sc.mode == 'lockstep',
+                            params_file=run_dir / 'params.yaml', run_dir=run_dir))
+                    else:
+                        manager.start(spec)
                 result.pids = manager.pids
                 expect = _expectations(wanted, params, layout)
+                if _external(sc) and not options.controller_command:
+                    say(external.hand_start_message(env))
                 Supervisor(options, sc, manager, sigs, result, stream, expect).run()
             finally:
                 # No-op after a normal end (the supervisor stopped the graph); after an
@@ -281,23 +300,34 @@ def _prepare(options: RunOptions, sc: Scenario, wanted: set[str], layout: graph.
     and the run info."""
     # + the monitor's start gate (see monitor.py; the monitor reads /diagnostics, not
     # the 1 kHz topics)
-    min_subs = 1 + graph.state_subscriptions(layout)
+    # + the foreign controller's, with --controller external
+    min_subs = 1 + graph.state_subscriptions(layout) + int(_external(sc))
     params = graph.build_params(sc, min_subscribers=min_subs, bag_path=bag,
                                 run_info_file=run_dir / 'run_info.yaml',
                                 stop_at_end=not options.open_ended)
-    graph.prune_recorded_topics(params, wanted)
+    graph.prune_recorded_topics(params, wanted, external=_external(sc))
     if 'live' in wanted and options.live is not None:
         params.setdefault('crane_live', {'ros__parameters': {}})['ros__parameters'].update(
             {k: getattr(options.live, k) for k in ('host', 'port', 'rate')})
     if 'recorder' in wanted and 'crane_recorder' in params:
         rec = params['crane_recorder']['ros__parameters']
-        rec['expected_publishers'] = graph.recorder_publishers(layout, params)
+        rec['expected_publishers'] = graph.recorder_publishers(layout, params,
+                                                               external=_external(sc))
+        if _external(sc):   # the foreign node may come as late as the start allows
+            rec['match_timeout'] = max(float(rec.get('match_timeout', 0.0)),
+                                       options.startup_timeout)
         try:   # refused here, not as the recorder's exit code 2
             from_dict(RecorderParams, rec)
         except ParameterError as exc:
             raise LaunchError(f'crane_recorder: {exc}') from None
+    # The run info goes to this run's recorder on its command line, not in the file: a
+    # recorder started by hand with the run's params.yaml then writes its own run info
+    recorder_args: list[str] = []
+    rec_params = params.get('crane_recorder', {}).get('ros__parameters', {})
+    if rec_params.get('run_info_file'):
+        recorder_args = ['-p', f"crane_recorder:run_info_file:={rec_params.pop('run_info_file')}"]
     params_file = graph.write_params(params, run_dir / 'params.yaml')
-    specs = graph.process_specs(layout, params_file)
+    specs = graph.process_specs(layout, params_file, recorder_args)
     info = {
         'scenario': scenario_to_dict(sc),
         'scenario_file': options.scenario_file,
@@ -366,7 +396,9 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
                   ) -> Expectations:
     """Endpoints the monitor must see before it lets the plant start, and the node names.
 
-    Edges delivered locally inside a process of ``layout`` have no DDS subscription.
+    Edges delivered locally inside a process of ``layout`` have no DDS subscription. With
+    ``--controller external`` the command publisher is the foreign node's (and the plant's
+    ``min_subscribers`` counts its subscription of the states).
     """
     from crane_ros import names as n
     exp: dict[str, tuple[int, int]] = {}
@@ -377,7 +409,7 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
 
     need(n.TOPIC_JOINT_STATES, pubs=1)                # plant -> nodes (gate: open_gate)
     need(n.TOPIC_DIAGNOSTICS, pubs=1, subs=1)         # plant -> monitor (its counters)
-    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=1)      # controller -> plant
+    need(n.TOPIC_EFFORT_COMMAND, pubs=1, subs=1)      # controller (ours or foreign) -> plant
     need(n.TOPIC_SETPOINT, pubs=1, subs=1)            # monitor -> controller
     need(n.TOPIC_TARGET, pubs=1, subs=1)              # controller -> monitor (its answers)
     # plant, controller -> monitor: a fault must not be published before its reader matched
