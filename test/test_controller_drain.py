@@ -1,4 +1,4 @@
-"""A controller that fell behind answers the newest state (issue 11, the SIL layout).
+"""A controller that fell behind answers the newest state (the SIL layout).
 
 Unit tests of :meth:`crane_ros.control.closed_loop.ControlKernel.add_halves` (a batch of queued
 state

@@ -1,6 +1,7 @@
 """Faults survived by the real graph: processes killed by PID, concurrent isolated graphs.
 
-Issue 8, sections 3 and 4 (the cases the launcher, recorder and plant tests do not cover):
+The kills and concurrent graphs of docs/reliability.md that the launcher, recorder and plant
+tests do not cover:
 
 * SIGKILL the controller mid-run: the plant keeps stepping in safe hold (zero trolley and
   bridge force, drum holding torque), says so on ``/crane/fault``, and the bag stays valid
@@ -384,7 +385,7 @@ def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
         # every state is this graph's: the trolley never leaves its own start
         assert max(abs(s.position[0] - x0) for s in states) < 0.5, f'graph {i}: cross-talk'
         sps = [_js(d) for _, d in msgs[names.TOPIC_SETPOINT]]
-        # both setpoints, this graph's own: the t = 0 one goes over the topic too (issue 12),
+        # both setpoints, this graph's own: the t = 0 one goes over the topic too,
         # as the full target (the axes it does not name hold the initial state)
         assert list(sps[0].name) == list(names.ACTUATED_JOINTS) and sps[0].position[0] == x0
         assert [(list(s.name), list(s.position)) for s in sps[1:]] == [(['bridge_y'], [1.0 + i])]

@@ -389,8 +389,8 @@ def test_child_env(tmp_path):
     assert env['ROS_DOMAIN_ID'] == '17'
     assert env['ROS_LOG_DIR'] == str(tmp_path) and 'ROS_STATIC_PEERS' not in env
     assert env['_ROS_WHEELS_BOOTSTRAP_COMPLETE'] == '1'
-    # LOCALHOST: UDP on the loopback interface through the shipped profile (issue 11,
-    # decision 3); rmw_fastrtps keeps a profile's transports only outside LOCALHOST/SUBNET
+    # LOCALHOST: UDP on the loopback interface through the shipped profile; rmw_fastrtps
+    # keeps a profile's transports only outside LOCALHOST/SUBNET
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
     profile = Path(env['FASTRTPS_DEFAULT_PROFILES_FILE'])
     assert profile.name == 'fastdds_localhost_udp.xml' and profile.is_file()

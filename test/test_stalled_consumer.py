@@ -1,4 +1,4 @@
-"""A stopped consumer in another process never stalls the plant (issue 11, decision 3).
+"""A stopped consumer in another process never stalls the plant.
 
 Real time (and lock-step with the foreign subscriber: the recorder is waited for there by
 design), the default layout, recording: once the run is well under way one consumer is
@@ -10,7 +10,7 @@ through the stop. A writer blocked on the stopped reader would stand it still fo
 Lock-step: no standstill of 2 s and some graph time gained (the pace there is the recorder's
 and the load's). Each run prints its figures (``pytest -s``).
 
-Real time since the plant steps from a thread of its own (issue 11): measured on this
+Real time since the plant steps from a thread of its own: measured on this
 machine at load 5-6 with a foreign subscriber stopped, the longest gap between two states in
 the stop window was 7.6-15.9 ms against 10-14 ms outside it (the load's own noise), and the
 graph made 3295-3543 steps in the 3.5 s window. So the real-time bound is at least 0.3 of the
@@ -107,7 +107,7 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
     print(report)
     assert before > 0.0, f'the graph did not run before the stop: {report}'
     if mode == 'realtime':
-        # The plant steps from its own thread (issue 11): the stop costs it at most a few
+        # The plant steps from its own thread: the stop costs it at most a few
         # progress intervals (0.1 s each) of standstill, and graph time keeps pace within
         # the tolerance of a loaded machine (the same 3 s before the stop as reference).
         assert still < MAX_STANDSTILL_RT, report

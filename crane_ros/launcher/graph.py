@@ -432,7 +432,7 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
     UDPv4 over the loopback interface only, with the discovery range ``SYSTEM_DEFAULT`` so
     that rmw_fastrtps keeps the profile's transports (for ``LOCALHOST`` it sets shared memory
     + UDP itself): a listener process stopped inside its shared-memory port's lock would
-    block every writer to that port (issue 11, decision 3). Over UDP a write never waits for
+    block every writer to that port. Over UDP a write never waits for
     a reader, and synchronous publication (rmw's default) is kept: in the SIL layout it cut
     late commands from 13 % to 3 % (docs/performance.md, 2026-12-19 late). Without the
     profile (``CRANE_DDS_TRANSPORT=shm``, a profile of the user's own) ``asynchronous`` (real
@@ -467,7 +467,7 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     if asynchronous and profile is None:
-        # Issue 11, decision 3 with shared memory: writes are sent by Fast DDS's own thread,
+        # With shared memory: writes are sent by Fast DDS's own thread,
         # so a subscriber stopped inside its port's lock blocks that thread, not the plant's
         # step; not in lock-step, where it halves the speed of a graph over several processes
         # (docs/performance.md). The user's own setting wins.

@@ -1,6 +1,6 @@
 """The launcher's own ROS node: watches the graph and publishes the scenario's setpoints.
 
-It takes no 1 kHz topic (issue 11): the plant's own health status on ``/diagnostics``
+It takes no 1 kHz topic: the plant's own health status on ``/diagnostics``
 (5 Hz, :mod:`crane_ros.diagnostics`) gives steps, graph time, commands and late commands
 (the plant's counters: a command is late when the plant stepped before it arrived), so a
 launcher starved of CPU neither loses counts nor holds the plant's writers back. It also

@@ -15,7 +15,7 @@ from typing import TextIO
 
 __all__ = ['STEP', 'LoopCounter', 'Progress', 'ProgressSnapshot', 'format_bar']
 
-#: Plant step [s of graph time] (DESIGN.md section 2).
+#: Plant step [s of graph time] (docs/contract.md section 2).
 STEP = 1e-3
 
 

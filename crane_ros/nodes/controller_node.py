@@ -134,13 +134,13 @@ class ControllerNode(Node):
 
         self.out_cmd, self.out_ref, self.out_surf = self._outputs(bus)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
-        # Setpoint feedback (DESIGN.md section 4): the accepted target, latched; stamp = the
+        # Setpoint feedback (docs/contract.md section 9): the accepted target, latched; stamp = the
         # setpoint it answers. Rejections go to /crane/fault as setpoint_rejected.
         self.pub_target = self.create_publisher(JointState, names.TOPIC_TARGET, QOS_TARGET)
         self._answered: int | None = None      # stamp of the latest accepted setpoint
         self._first_answered = False           # the first state's target has been published
         self._target_had_gaps = False          # the answered target named held axes (NaN)
-        # Hot path (issue 7, docs/performance.md): states and lambda1 arrive on raw
+        # Hot path (docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
@@ -242,7 +242,7 @@ class ControllerNode(Node):
 
     def _on_half(self, side: int, data: bytes) -> None:
         """A state half from DDS. In real time, first take every half still queued on both
-        state subscriptions and answer only the newest complete state (issue 11): a
+        state subscriptions and answer only the newest complete state: a
         controller that fell behind (CPU contention, a pause) answers the present, not a
         backlog of stale states one after the other. In lock-step there is no backlog (the
         plant waits for each command): every state is answered."""

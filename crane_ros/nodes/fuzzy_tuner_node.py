@@ -69,7 +69,7 @@ class FuzzyTunerNode(Node):
         self.out = LocalPublisher(
             self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP), bus,
             names.TOPIC_LAMBDA1)
-        # Hot path (issue 7): raw subscriptions parsed without rclpy message objects; lambda1
+        # Hot path: raw subscriptions parsed without rclpy message objects; lambda1
         # published as packed CDR bytes (Vector3Stamped has the layout of PointStamped).
         # Composed with the plant / the controller: their local bus instead.
         # Composed with the controller but not the plant (the SIL layout): the states the

@@ -1,4 +1,4 @@
-"""Local delivery between nodes composed in one ``crane_graph`` process (issue 11, decision 1).
+"""Local delivery between nodes composed in one ``crane_graph`` process.
 
 What rclcpp's intra-process communication and rosbag2's composable recorder do, for rclpy:
 nodes that share a process pass state, command, reference, lambda1, disturbance and recorder
@@ -146,7 +146,7 @@ class LocalBus:
         #: Work a real-time step thread does after each step, outside the step lock, before it
         #: sleeps to the next deadline (the composed recorder's drain; its chunk compression
         #: stays on the executor): it then never competes with a step for the interpreter
-        #: lock (issue 11).
+        #: lock.
         self.between_steps: list[Callable[[], None]] = []
         self.delivered = 0
         self.yields = 0

@@ -5,7 +5,7 @@ Thin node over :class:`crane_ros.plant.simulator.PlantSim`: converts messages, c
 per 1 ms step and publishes ``/crane/joint_states``, ``/crane/swing_states`` and
 ``/crane/payload`` with the same stamp (plus ``/clock`` in lock-step).
 
-Time modes (DESIGN.md section 5):
+Time modes (docs/contract.md section 7):
 
 * real-time: step k is due at ``wall0 + k * 1 ms`` on the steady clock; missed steps are
   caught up (up to 20 steps; further behind it resynchronises, with a warning) so graph time
@@ -14,7 +14,7 @@ Time modes (DESIGN.md section 5):
   controller's compute time) instead of reusing a stale one; a longer catch-up chain goes on
   only while it gains on wall time (:class:`crane_ros.plant.simulator.CatchUp`). The plant steps
   from a thread of its own that sleeps to each step's absolute deadline
-  (:func:`crane_ros.nodes.sched.sleep_until`; issue 11), with the composed controller,
+  (:func:`crane_ros.nodes.sched.sleep_until`), with the composed controller,
   tuner, disturbance node and recorder served by local delivery on that thread; the
   executor keeps the low-rate work (parameters, setpoints, diagnostics, DDS subscriptions),
   and every executor callback of the process runs under :attr:`PlantNode.step_lock`
@@ -31,7 +31,7 @@ Time modes (DESIGN.md section 5):
   contention slows the run instead of losing states; a stalled recorder is waited for at most
   ``recorder_wait_timeout``.
 
-Hot path (issue 7): the state messages are packed as CDR bytes and published raw, commands
+Hot path: the state messages are packed as CDR bytes and published raw, commands
 arrive on a raw subscription and are parsed without rclpy message objects
 (:mod:`crane_ros.cdr`); 1 kHz publishers keep a deep history
 (``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.

@@ -1,4 +1,4 @@
-"""QoS profiles of the contract (DESIGN.md section 4) and the deep publisher history."""
+"""QoS profiles of the contract (docs/contract.md section 5) and the deep publisher history."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 TRANSIENT_LOCAL depth 1, so a late-joining controller (or CLI, or recorder) gets the last one."""
 
 QOS_TARGET = QOS_SETPOINT
-"""`/crane/target`: the setpoint's profile (DESIGN.md section 4)."""
+"""`/crane/target`: the setpoint's profile (docs/contract.md section 5)."""
 
 QOS_LATCHED = QOS_SETPOINT
 """Latest-value topics (``/crane/recorder/progress``): the setpoint's profile, a late

@@ -142,7 +142,7 @@ class RecorderNode(Node):
         # (crane_ros.bag.backlog; a 2 s one as tuples kept the process 4.5 MiB larger).
         self._backlog = PackedMessages(p.topics)
         self._carry = PackedMessages(p.topics)
-        # A plant stepping in its own thread hands composed messages over here (issue 11):
+        # A plant stepping in its own thread hands composed messages over here:
         # drain and flush synchronise on this lock only, so a chunk compression never holds
         # the process's step lock (crane_ros.nodes.spin.guard_callbacks).
         self._held_lock = threading.Lock()

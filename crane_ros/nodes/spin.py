@@ -34,7 +34,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     ``close()``; it is called before the node is destroyed (the recorder finalises its bag
     there).
 
-    Hot-path settings (issue 7): once the nodes exist, the objects allocated so far are moved
+    Hot-path settings: once the nodes exist, the objects allocated so far are moved
     out of the cyclic garbage collector's reach (``gc.freeze()``: a full collection of a node
     process costs about 15 ms, a missed step at 1 kHz; afterwards well under 1 ms). With the
     environment variable ``CRANE_SCHED_PRIORITY=N`` (1-99) every thread of the process runs
@@ -45,7 +45,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     ``setup(nodes)``, if given, runs once the nodes exist (``crane_graph`` wires local
     delivery there).
 
-    A node that steps from a thread of its own (the real-time plant, issue 11) has a
+    A node that steps from a thread of its own (the real-time plant) has a
     ``step_lock`` and a ``start_stepping()`` method: every executor callback of the process
     then runs under that lock (:func:`guard_callbacks`), and ``start_stepping()`` is called
     once the executor exists.
@@ -140,7 +140,7 @@ def _spin(executor: Any, nodes: Sequence[Node], stop: _StopFlag) -> int:
 
 
 class StepLock:
-    """The hand-over lock between a stepping thread and the executor thread (issue 11).
+    """The hand-over lock between a stepping thread and the executor thread.
 
     A re-entrant lock; executor callbacks take it as a context manager (counted as waiting
     while they wait), the stepping thread takes :attr:`step` and calls
