@@ -42,6 +42,7 @@ COMMAND_MODULES = (
     'crane_ros.cli.launch',     # run, up, setpoint, status
     'crane_ros.cli.analysis',   # analyze, compare, replay, bag info / reindex
     'crane_ros.cli.sweep',      # sweep
+    'crane_ros.cli.evaluate',   # evaluate
 )
 
 

@@ -12,15 +12,20 @@ come from the bag (``/crane/target``, else ``/crane/setpoint``).
 One module per concern: :mod:`~crane_ros.metrics.step` (step response),
 :mod:`~crane_ros.metrics.signals` (peak, RMS, total variation, surface norms, swing angle,
 deviation), :mod:`~crane_ros.metrics.timing` (late / missed commands, lost states),
-:mod:`~crane_ros.metrics.targets` (targets from the bag), :mod:`~crane_ros.metrics.run`
+:mod:`~crane_ros.metrics.targets` (targets from the bag), :mod:`~crane_ros.metrics.moves`
+(moves: the targets accepted at one stamp, settling and overshoot of each from its
+acceptance; the fault's time), :mod:`~crane_ros.metrics.run`
 (:func:`run_metrics`, :func:`metric_table`); this package exports their public names.
 """
 
 from crane_ros.metrics.run import metric_table, run_deviation, run_metrics, RunMetrics
+from crane_ros.metrics.moves import fault_time, move_metrics, MoveMetrics, moves
 from crane_ros.metrics.signals import (
     abs_stats,
+    actuator_energy,
     deviation,
     manhattan_norms,
+    saturation_time,
     spatial_swing,
     SURFACES,
     surfaces_array,
@@ -42,18 +47,24 @@ __all__ = [
     'SURFACES',
     'CommandTiming',
     'MetricsConfig',
+    'MoveMetrics',
     'RunMetrics',
     'StepMetrics',
     'abs_stats',
+    'actuator_energy',
     'command_timing',
     'deviation',
+    'fault_time',
     'manhattan_norms',
     'metric_table',
     'missing_samples',
+    'move_metrics',
+    'moves',
     'overshoot',
     'rise_time',
     'run_deviation',
     'run_metrics',
+    'saturation_time',
     'settling_time',
     'spatial_swing',
     'steady_state_error',

@@ -11,8 +11,10 @@ import numpy as np
 __all__ = [
     'SURFACES',
     'abs_stats',
+    'actuator_energy',
     'deviation',
     'manhattan_norms',
+    'saturation_time',
     'spatial_swing',
     'surfaces_array',
     'total_variation',
@@ -66,6 +68,46 @@ def spatial_swing(thx: np.ndarray, thy: np.ndarray) -> np.ndarray:
     c = np.cos(np.asarray(thx, dtype=float)) * np.cos(np.asarray(thy, dtype=float))
     out: np.ndarray = np.arccos(np.clip(c, -1.0, 1.0))
     return out
+
+
+def _hold_dt(t: np.ndarray) -> np.ndarray:
+    """How long each sample holds: the time to the next one (the last holds the median step)."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        return np.zeros(t.size)
+    dt = np.diff(t)
+    return np.append(dt, float(np.median(dt)))
+
+
+def saturation_time(t: np.ndarray, u: np.ndarray, limit: np.ndarray,
+                    rtol: float = 1e-6) -> float:
+    """Time [s] during which at least one axis's applied effort sits at its limit.
+
+    ``u`` (n, k) is the applied effort, ``limit`` (k,) the saturation limit (the tighter of
+    the plant's ``effort_limit`` and the controller's ``u_max``); a sample counts when
+    ``|u_i| >= (1 - rtol) limit_i`` on any axis and holds until the next sample (zero-order
+    hold, as the plant applies it).
+    """
+    u = np.abs(np.asarray(u, dtype=float))
+    if u.shape[0] == 0:
+        return 0.0
+    lim = np.asarray(limit, dtype=float).reshape(1, -1)
+    at = np.any(u >= (1.0 - rtol) * lim, axis=1)
+    return float(np.sum(_hold_dt(t)[at]))
+
+
+def actuator_energy(t: np.ndarray, u: np.ndarray, qd: np.ndarray) -> float:
+    """Energy the actuators deliver [J]: ``sum_i integral max(0, u_i qd_i) dt``.
+
+    Positive (motoring) mechanical power only: braking, and gravity lowering the load, give
+    nothing back (no regeneration). ``u`` (n, k) applied efforts [N, N m], ``qd`` (n, k)
+    the rates of the actuated joints [m/s, rad/s]; zero-order hold over each sample.
+    """
+    p = np.asarray(u, dtype=float) * np.asarray(qd, dtype=float)
+    if p.shape[0] == 0:
+        return 0.0
+    power = np.nansum(np.maximum(p, 0.0), axis=1)
+    return float(np.sum(power * _hold_dt(t)))
 
 
 def deviation(stamp_a: np.ndarray, x_a: np.ndarray, stamp_b: np.ndarray,

@@ -40,10 +40,12 @@ from crane_ros.scenario import parse_scenario, Scenario, scenario_to_dict
 __all__ = [
     'ENGINES',
     'METRIC_COLUMNS',
+    'CallTimer',
     'CaseResult',
     'SimSetup',
     'case_metrics',
     'fault_code',
+    'law_timer',
     'node_params',
     'run_case',
     'run_graph_case',
@@ -67,7 +69,7 @@ METRIC_COLUMNS: tuple[str, ...] = (
     'delta_max_mm', 'delta_rms_mm',
     *(f'u_peak_{a}' for a in _AX),
     *(f'u_tv_{a}' for a in _AX),
-    'graph_time_s', 'faults',
+    'graph_time_s', 'faults', 'fault_time_s',
 )
 
 
@@ -238,14 +240,16 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
     scenario's duration.
 
     Step figures, swing, delta and efforts come from :func:`crane_ros.metrics.run_metrics`;
-    ``swing_max_deg`` is the spatial swing ``max hypot(theta_x, theta_y)`` [deg] and
+    ``swing_max_deg`` is the spatial swing, the cable's angle from the vertical
+    ``max arccos(cos theta_x cos theta_y)`` [deg] (:func:`crane_ros.metrics.spatial_swing`),
     ``swing_residual_deg`` the larger residual of the two axes from 1 s after the last axis
-    settled.
+    settled; ``fault_time_s`` the time of the first fault (NaN: none).
     Settling times are NaN for an axis that never settles (or does not move).
     """
     out = dict.fromkeys(METRIC_COLUMNS, math.nan)
     if t_end is not None:
         data = trim_bag(data, t_end)
+    out['fault_time_s'] = metrics.fault_time(data)
     js = data.get(names.TOPIC_JOINT_STATES)
     if js is None or len(js) < 2:
         out['faults'] = 0.0
@@ -269,7 +273,7 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
     out['swing_residual_deg'] = math.degrees(max(res)) if res else math.nan
     sw = data.get(names.TOPIC_SWING_STATES)
     if sw is not None and sx in sw.names and sy in sw.names:
-        spatial = np.hypot(sw.column('position', sx), sw.column('position', sy))
+        spatial = metrics.spatial_swing(sw.column('position', sx), sw.column('position', sy))
         out['swing_max_deg'] = math.degrees(float(np.nanmax(spatial)))
     out['delta_max_mm'] = 1e3 * rm.delta_max
     out['delta_rms_mm'] = 1e3 * rm.delta_rms
@@ -280,8 +284,52 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
 
 # ----------------------------------------------------------------------------- engines
 
+class CallTimer:
+    """Thread CPU time of each call of one method of an object, measured around the call.
+
+    Installed as an attribute of the instance (the class, and so ``isinstance`` checks and
+    every other method, stay as they are); :meth:`remove` puts the method back. ``ns`` holds
+    one entry per call [ns of ``time.thread_time_ns``: the CPU the call used, not the time
+    another process held the core].
+    """
+
+    def __init__(self, obj: Any, name: str = 'step') -> None:
+        self.obj, self.name = obj, name
+        self.ns: list[int] = []
+        inner = getattr(obj, name)
+        clock, append = time.thread_time_ns, self.ns.append
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = clock()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                append(clock() - t0)
+        setattr(obj, name, timed)
+
+    def remove(self) -> None:
+        """Stop timing (the instance's method is the class's again)."""
+        try:
+            delattr(self.obj, self.name)
+        except AttributeError:
+            pass
+
+
+def law_timer(controller: Any) -> CallTimer:
+    """Time the control law's call inside ``controller`` (its ``law.step``; the whole
+    ``step`` of a controller without a ``law``)."""
+    law = getattr(controller, 'law', None)
+    if law is not None and callable(getattr(law, 'step', None)):
+        return CallTimer(law, 'step')
+    return CallTimer(controller, 'step')
+
+
 def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
-    """Run ``sc`` in the pure closed loop; returns ``(SimResult, BagData)``."""
+    """Run ``sc`` in the pure closed loop; returns ``(SimResult, BagData)``.
+
+    ``SimResult.extra['law_cpu_ns']`` holds the thread CPU time of every call of the control
+    law [ns] (:func:`law_timer`).
+    """
     from crane_ros import simulate
 
     setup = sim_setup(sc)
@@ -293,10 +341,15 @@ def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
             # deterministic generator); the controller applies it at step k + 1 (lock-step)
             _, ref_vel, _ = ctl.reference.sample(k * simulate.DT)
             return tuner.step_from_states(x[:3], x[6:9], ref_pos, ref_vel)  # type: ignore
-    res = simulate.simulate(ctl, setup.x0.tolist(), sc.duration, setpoints=setup.setpoints,
-                            crane=setup.plant, disturbance=setup.disturbance,
-                            lambda1=lam_fn, substeps=setup.substeps,
-                            plant=setup.plant_config)
+    timer = law_timer(ctl)
+    try:
+        res = simulate.simulate(ctl, setup.x0.tolist(), sc.duration,
+                                setpoints=setup.setpoints, crane=setup.plant,
+                                disturbance=setup.disturbance, lambda1=lam_fn,
+                                substeps=setup.substeps, plant=setup.plant_config)
+    finally:
+        timer.remove()
+    res.extra['law_cpu_ns'] = np.asarray(timer.ns, dtype=np.int64)
     return res, sim_bag(res, sc)
 
 

@@ -42,9 +42,10 @@ BASE_COLUMNS = ('case', 'hash', 'status')
 TAIL_COLUMNS = ('fault', 'worker', 'wall_s', 'seed', 'bag')
 
 
-def columns(varied: Sequence[str]) -> list[str]:
-    """CSV header of a sweep varying ``varied``."""
-    return [*BASE_COLUMNS, *varied, *METRIC_COLUMNS, *TAIL_COLUMNS]
+def columns(varied: Sequence[str], metric_columns: Sequence[str] = METRIC_COLUMNS
+            ) -> list[str]:
+    """CSV header of a sweep varying ``varied`` (with the case function's figures)."""
+    return [*BASE_COLUMNS, *varied, *metric_columns, *TAIL_COLUMNS]
 
 
 def _cell(value: Any) -> str:
@@ -91,8 +92,9 @@ class Progress:
     """Cases done / total, rate and ETA: a bar on a tty, plain lines otherwise."""
 
     def __init__(self, total: int, done: int = 0, stream: TextIO | None = None,
-                 tty: bool | None = None, interval: float = 5.0):
+                 tty: bool | None = None, interval: float = 5.0, label: str = 'sweep'):
         self.total, self.done, self.skipped = total, done, done
+        self.label = label
         self.faults = 0
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
@@ -126,7 +128,7 @@ class Progress:
             if self.done >= self.total:
                 self.stream.write('\n')
         elif force or self.done >= self.total or now - self._last >= self.interval:
-            self.stream.write(f'sweep: {self.text()}\n')
+            self.stream.write(f'{self.label}: {self.text()}\n')
             self._last = now
         self.stream.flush()
 
@@ -198,7 +200,10 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
               engine: str = 'simulate', workers: int | None = None,
               scheduler: str | Any | None = None, stream: TextIO | None = None,
               tty: bool | None = None, timeout: float | None = None,
-              on_row: Callable[[dict[str, Any]], None] | None = None) -> SweepResult:
+              on_row: Callable[[dict[str, Any]], None] | None = None,
+              case_fn: Callable[..., CaseResult] = run_case,
+              metric_columns: Sequence[str] = METRIC_COLUMNS,
+              label: str = 'sweep') -> SweepResult:
     """Run ``cases`` (skipping those already in ``out_dir/results.csv``), appending rows.
 
     Parameters
@@ -217,6 +222,13 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
         ``tcp://host:port`` of a Dask scheduler, or a ``distributed.Client``; None: local.
     on_row
         Called with each row after it is written (tests interrupt a sweep with it).
+    case_fn
+        ``fn(doc, engine, out_dir, timeout, *case.extra) -> CaseResult`` (a module-level
+        function: the pool and Dask pickle it by name); default :func:`run_case`.
+    metric_columns
+        The figures ``case_fn`` returns (the CSV columns between varied values and tail).
+    label
+        Name in the progress lines.
 
     Raises
     ------
@@ -226,18 +238,18 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / 'results.csv'
-    header = columns(varied)
+    header = columns(varied, metric_columns)
     old_header, old_rows, todo = _resume(path, header, cases)
     skipped = len(cases) - len(todo)
-    prog = Progress(len(cases), skipped, stream, tty)
+    prog = Progress(len(cases), skipped, stream, tty, label=label)
     if skipped:
-        prog.stream.write(f'sweep: {skipped} of {len(cases)} cases already in {path}: '
+        prog.stream.write(f'{label}: {skipped} of {len(cases)} cases already in {path}: '
                           'skipped\n')
     if old_rows and path.read_bytes()[-1:] != b'\n':
         with open(path, 'a', encoding='utf-8') as f:   # a torn line: end it
             f.write('\n')
     t0 = time.monotonic()
-    sink = _Sink(varied, prog, list(old_rows), on_row)
+    sink = _Sink(varied, prog, list(old_rows), on_row, metric_columns)
     interrupted = False
     jobs = _jobs(todo, engine, out_dir, timeout)
     new_file = not old_header
@@ -250,11 +262,11 @@ def run_cases(cases: Sequence[Case], varied: Sequence[str], out_dir: Path, *,
             prog.update('', force=True)
         own_client = None
         try:
-            it, own_client = _executor(jobs, engine, workers, scheduler)
+            it, own_client = _executor(jobs, engine, workers, scheduler, case_fn)
             sink.take(it, writer, f)
         except KeyboardInterrupt:
             interrupted = True
-            prog.stream.write(f'\nsweep: interrupted: {sink.ran} cases done in this run, '
+            prog.stream.write(f'\n{label}: interrupted: {sink.ran} cases done in this run, '
                               f'{len(sink.rows)} rows kept in {path}\n')
         finally:
             if own_client is not None:
@@ -281,37 +293,40 @@ def _resume(path: Path, header: list[str], cases: Sequence[Case]
     return old_header, old_rows, todo
 
 
-def _executor(jobs: _Jobs, engine: str, workers: int | None, scheduler: str | Any | None
-              ) -> tuple[_Done, Any]:
+def _executor(jobs: _Jobs, engine: str, workers: int | None, scheduler: str | Any | None,
+              fn: Callable[..., CaseResult] = run_case) -> tuple[_Done, Any]:
     """The cases as they finish, and the Dask client this sweep opened (None: none to close)."""
     if jobs and scheduler is not None:
         if isinstance(scheduler, str):
             from distributed import Client
             client = Client(scheduler)  # type: ignore[no-untyped-call]
-            return _dask_futures(run_case, jobs, client), client
-        return _dask_futures(run_case, jobs, scheduler), None
+            return _dask_futures(fn, jobs, client), client
+        return _dask_futures(fn, jobs, scheduler), None
     if jobs:
         n = workers or (1 if engine == 'graph' else (os.cpu_count() or 1))
-        return _local_futures(run_case, jobs, max(1, min(n, len(jobs))),
+        return _local_futures(fn, jobs, max(1, min(n, len(jobs))),
                               threads=engine == 'graph'), None
     return iter(()), None
 
 
 def _jobs(todo: Sequence[Case], engine: str, out_dir: Path, timeout: float | None
           ) -> list[tuple[Case, tuple[Any, ...]]]:
-    """The arguments of :func:`run_case` per case (a graph case gets its own directory)."""
+    """The arguments of the case function per case (a graph case gets its own directory)."""
     if engine == 'graph':
-        return [(c, (c.doc, engine, str((out_dir / 'cases' / c.case_id).resolve()), timeout))
-                for c in todo]
-    return [(c, (c.doc, engine)) for c in todo]
+        return [(c, (c.doc, engine, str((out_dir / 'cases' / c.case_id).resolve()), timeout,
+                     *c.extra)) for c in todo]
+    return [(c, (c.doc, engine, None, None, *c.extra) if c.extra else (c.doc, engine))
+            for c in todo]
 
 
 class _Sink:
     """Writes each finished case as a row (flushed), counts them, reports progress."""
 
     def __init__(self, varied: Sequence[str], prog: Progress, rows: list[dict[str, str]],
-                 on_row: Callable[[dict[str, Any]], None] | None) -> None:
+                 on_row: Callable[[dict[str, Any]], None] | None,
+                 metric_columns: Sequence[str] = METRIC_COLUMNS) -> None:
         self.varied, self.prog, self.rows, self.on_row = varied, prog, rows, on_row
+        self.metric_columns = metric_columns
         self.ran = 0
         self.broken = False
 
@@ -323,11 +338,11 @@ class _Sink:
                 # a pool process died (killed, out of memory, Ctrl-C in it): the cases
                 # still pending never ran, so none of them gets a row; a rerun resumes
                 self.broken = True
-                self.prog.stream.write('\nsweep: a worker process died; the cases not yet '
-                                       'done have no row (rerun to resume)\n')
+                self.prog.stream.write(f'\n{self.prog.label}: a worker process died; the '
+                                       'cases not yet done have no row (rerun to resume)\n')
                 break
             except Exception as exc:  # a case that fails on its worker is a row too
-                res = CaseResult('error', dict.fromkeys(METRIC_COLUMNS, math.nan),
+                res = CaseResult('error', dict.fromkeys(self.metric_columns, math.nan),
                                  f'{type(exc).__name__}: {exc}')
             row = _row(case, self.varied, res)
             writer.writerow({k: _cell(v) for k, v in row.items()})

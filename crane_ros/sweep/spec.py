@@ -55,10 +55,13 @@ __all__ = [
     'SweepError',
     'SweepSpec',
     'case_hash',
+    'cut_duration',
     'draw',
     'expand',
     'get_path',
+    'load_base',
     'load_spec',
+    'parse_set',
     'parse_spec',
     'set_path',
     'split_path',
@@ -102,12 +105,17 @@ class SweepSpec:
 
 @dataclasses.dataclass(frozen=True)
 class Case:
-    """One expanded case: its index, hash, varied values and full scenario document."""
+    """One expanded case: its index, hash, varied values and full scenario document.
+
+    ``extra``: further arguments of the case function after ``(doc, engine, out_dir,
+    timeout)`` (none for a sweep; ``crane-sil evaluate`` passes the case's yardstick bound).
+    """
 
     index: int
     hash: str
     values: dict[str, Any] = dataclasses.field(hash=False)
     doc: dict[str, Any] = dataclasses.field(hash=False)
+    extra: tuple[Any, ...] = ()
 
     @property
     def case_id(self) -> str:
@@ -229,11 +237,14 @@ def _parse_distribution(key: str, raw: Any) -> tuple[str, tuple[Any, ...]]:
     return kind, (a, b)
 
 
-def _load_base(base: Any, spec_dir: Path | None) -> tuple[dict[str, Any], str]:
+def load_base(base: Any, spec_dir: Path | None, key: str = 'base'
+              ) -> tuple[dict[str, Any], str]:
+    """The scenario document named by ``base`` (a file, first relative to ``spec_dir``, or a
+    shipped name) and its path; refused (naming ``key``) unless the scenario loads."""
     from crane_ros.paths import scenario_file
 
     if not isinstance(base, str) or not base:
-        raise SweepError('base', f'must name a scenario (a shipped name or a file), got {base!r}')
+        raise SweepError(key, f'must name a scenario (a shipped name or a file), got {base!r}')
     cands = [Path(base)]
     if spec_dir is not None and not Path(base).is_absolute():
         cands.insert(0, spec_dir / base)
@@ -242,25 +253,25 @@ def _load_base(base: Any, spec_dir: Path | None) -> tuple[dict[str, Any], str]:
         try:
             path = scenario_file(base)
         except FileNotFoundError as exc:
-            raise SweepError('base', str(exc)) from None
+            raise SweepError(key, str(exc)) from None
     try:
         doc = yaml.safe_load(path.read_text(encoding='utf-8'))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise SweepError('base', f'cannot read {path}: {exc}') from None
+        raise SweepError(key, f'cannot read {path}: {exc}') from None
     if not isinstance(doc, dict):
-        raise SweepError('base', f'{path} is not a scenario document (a mapping)')
+        raise SweepError(key, f'{path} is not a scenario document (a mapping)')
     try:
         parse_scenario(doc, str(path))
     except ScenarioError as exc:
-        raise SweepError('base', f'the base scenario is refused: {exc}') from None
+        raise SweepError(key, f'the base scenario is refused: {exc}') from None
     return doc, str(path)
 
 
-def _parse_set(raw_set: Any) -> list[tuple[str, Any]]:
-    """``set``: fixed values by dotted path."""
+def parse_set(raw_set: Any, key: str = 'set') -> list[tuple[str, Any]]:
+    """``set``: fixed values by dotted path (refusals name ``key``)."""
     fixed = []
     if not isinstance(raw_set, Mapping):
-        raise SweepError('set', f'must be a mapping of dotted paths to values, got {raw_set!r}')
+        raise SweepError(key, f'must be a mapping of dotted paths to values, got {raw_set!r}')
     for key, value in raw_set.items():
         split_path(str(key))
         fixed.append((str(key), _plain(str(key), value)))
@@ -353,7 +364,7 @@ def parse_spec(data: Any, *, spec_dir: Path | None = None, name: str = 'sweep') 
         raise SweepError(unknown[0], f'unknown key (allowed: {", ".join(SPEC_KEYS)})')
     if 'base' not in data:
         raise SweepError('base', 'missing required key (the scenario to vary)')
-    base_doc, source = _load_base(data['base'], spec_dir)
+    base_doc, source = load_base(data['base'], spec_dir)
     spec_name = data.get('name', name)
     if not isinstance(spec_name, str) or not spec_name or '/' in spec_name:
         raise SweepError('name', f'must be a plain non-empty name, got {spec_name!r}')
@@ -362,7 +373,7 @@ def parse_spec(data: Any, *, spec_dir: Path | None = None, name: str = 'sweep') 
         duration = _number('duration', data['duration'])
         if duration <= 0:
             raise SweepError('duration', f'must be > 0 s, got {duration}')
-    fixed = _parse_set(data.get('set') or {})
+    fixed = parse_set(data.get('set') or {})
     grid = _parse_vary(data.get('vary'))
     n_random, seed, rand = _parse_random(data.get('random'), grid)
     if not grid and not rand:
@@ -412,7 +423,7 @@ def case_hash(doc: Mapping[str, Any], engine: str = 'simulate') -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _cut(doc: dict[str, Any], end: float) -> None:
+def cut_duration(doc: dict[str, Any], end: float) -> None:
     """Drop setpoints after and pulses from ``end`` (as ``--duration`` cuts a run)."""
     doc['duration'] = end
     sps = doc.get('setpoints')
@@ -492,7 +503,7 @@ def expand(spec: SweepSpec, engine: str = 'simulate') -> list[Case]:
         except ScenarioError as exc:
             raise _refusal(exc, {}, [], fixed_keys) from None
     if spec.duration is not None:
-        _cut(base, spec.duration)
+        cut_duration(base, spec.duration)
     draws = {key: draw(spec.random_seed, key, kind, args, spec.n_random)
              for key, kind, args in spec.random}
     grid_keys = [k for k, _ in spec.grid]
