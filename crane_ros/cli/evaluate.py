@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ['parse_controller_params', 'register', 'evaluate_main']
+__all__ = ['evaluate_main', 'parse_controller_params', 'register']
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT = 0, 1, 2, 130
 
@@ -32,8 +32,8 @@ def register(sub: Any) -> None:
                        description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--controller', required=True, metavar='X',
-                   help="the controller to evaluate: a name (bhsmc, afbhsmc, lqr) or a "
-                        "plugin spec, put into each case as controller.type")
+                   help='the controller to evaluate: a name (bhsmc, afbhsmc, lqr) or a '
+                        'plugin spec, put into each case as controller.type')
     p.add_argument('--controller-param', action='append', default=[], metavar='KEY=VALUE',
                    help='a parameter of the evaluated controller (controller.params; the '
                         'value is read as YAML: 2.5, true, [1, 2]); repeat for several')
@@ -131,7 +131,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, battery: Any, controllers: list[str], cases: list[Any],
          out: Path) -> int:
-    from crane_ros.evaluate.figures import SCORE_COLUMNS, score_case
+    from crane_ros.evaluate.figures import score_case, SCORE_COLUMNS
     from crane_ros.evaluate.scorecard import summary, write_scorecard
     from crane_ros.sweep.runner import run_cases
 

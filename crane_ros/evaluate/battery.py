@@ -55,6 +55,7 @@ __all__ = [
     'expand_battery',
     'load_battery',
     'parse_battery',
+    'with_controller',
 ]
 
 BATTERY_KEYS = ('name', 'description', 'criteria', 'cases')
@@ -227,6 +228,20 @@ def load_battery(name: str | Path) -> Battery:
     return dataclasses.replace(b, source=str(path))
 
 
+def with_controller(doc: Mapping[str, Any], controller: str,
+                    params: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """A copy of a case document run by ``controller`` (``controller.type``), with
+    ``params`` as ``controller.params`` when given; the rest of the document (seed, pulses,
+    setpoints, gain set, trajectory) is left as it is."""
+    out = copy.deepcopy(dict(doc))
+    section = dict(out.get('controller') or {})
+    section['type'] = controller
+    if params:
+        section['params'] = copy.deepcopy(dict(params))
+    out['controller'] = section
+    return out
+
+
 def expand_battery(battery: Battery, controllers: Sequence[str],
                    params: Mapping[str, Any] | None = None, engine: str = 'simulate'
                    ) -> list[Case]:
@@ -245,12 +260,7 @@ def expand_battery(battery: Battery, controllers: Sequence[str],
     out: list[Case] = []
     for bc in battery.cases:
         for k, ctl in enumerate(controllers):
-            doc = copy.deepcopy(bc.doc)
-            controller = dict(doc.get('controller') or {})
-            controller['type'] = ctl
-            if k == 0 and params:
-                controller['params'] = copy.deepcopy(dict(params))
-            doc['controller'] = controller
+            doc = with_controller(bc.doc, ctl, params if k == 0 else None)
             try:
                 parse_scenario(doc, None)
             except ScenarioError as exc:

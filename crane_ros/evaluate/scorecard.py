@@ -211,19 +211,23 @@ def scorecard_plot(judged: Sequence[Judged], battery: Battery, controllers: Sequ
     x = np.arange(len(cases))
     for ax, (col, label, crit) in zip(np.atleast_1d(axs), _PANELS):
         for k, ctl in enumerate(controllers):
-            vals, bad = [], []
+            vals, bad, never = [], [], []
             for c in cases:
                 j = by.get((c, ctl))
                 v = j.f(col) if j is not None else math.nan
                 vals.append(v if math.isfinite(v) else math.nan)
                 bad.append(j is not None and j.status != 'ok')
+                never.append(math.isinf(v))
             pos = x - 0.4 + width * (k + 0.5)
             ax.bar(pos, np.nan_to_num(vals, nan=0.0), width, color=colors[k % len(colors)],
                    alpha=1.0 if k == 0 else 0.55, label=ctl,
                    edgecolor='k' if k == 0 else 'none', linewidth=0.6)
-            for p, v, b in zip(pos, vals, bad):
+            for p, v, b, inf in zip(pos, vals, bad, never):
                 if b:
                     ax.plot([p], [0], 'kx', ms=7, mew=2)
+                elif inf:
+                    ax.text(p, 0, 'never', ha='center', va='bottom', fontsize=6,
+                            rotation=90)
                 elif math.isnan(v):
                     ax.text(p, 0, '-', ha='center', va='bottom', fontsize=7)
         limit = battery.criteria.get(crit) if crit else None

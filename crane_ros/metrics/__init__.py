@@ -18,8 +18,8 @@ acceptance; the fault's time), :mod:`~crane_ros.metrics.run`
 (:func:`run_metrics`, :func:`metric_table`); this package exports their public names.
 """
 
-from crane_ros.metrics.run import metric_table, run_deviation, run_metrics, RunMetrics
 from crane_ros.metrics.moves import fault_time, move_metrics, MoveMetrics, moves
+from crane_ros.metrics.run import metric_table, run_deviation, run_metrics, RunMetrics
 from crane_ros.metrics.signals import (
     abs_stats,
     actuator_energy,
