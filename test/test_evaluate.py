@@ -168,6 +168,17 @@ def test_a_new_target_mid_move_is_measured_against_the_distance_left():
     assert mv[0].t_end == pytest.approx(2.0) and math.isnan(mv[0].settling_time)
 
 
+def test_an_axis_whose_target_a_move_keeps_is_not_part_of_it():
+    """y sits 0.1 mm off its target when only x gets a new one: the second move is x's."""
+    t = np.arange(0, 10.0, 0.01)
+    x = np.where(t < 5.0, 1.0, np.minimum(1.0 + (t - 5.0), 3.0))
+    q = np.column_stack([x, np.full_like(t, 2.0 - 1e-4), np.full_like(t, 5.0)])
+    mv = metrics.move_metrics(_bag(t, q, [(0.0, (1.0, 2.0, 5.0)), (5.0, (3.0, 2.0, 5.0))]))
+    assert [m.axes for m in mv] == [(1,), (0,)]
+    assert mv[1].settling_time == pytest.approx(1.96, abs=0.011)
+    assert mv[1].overshoot_pct == 0.0
+
+
 def test_saturation_time_and_energy():
     t = np.arange(5) * 0.1
     u = np.array([[10.0, 0], [10.0, 0], [5.0, 0], [-10.0, 0], [0.0, 0]])

@@ -27,7 +27,8 @@ __all__ = ['MoveMetrics', 'fault_time', 'move_metrics', 'moves']
 class MoveMetrics:
     """One move (times in s from the first state; per-axis tuples in x, y, psi order).
 
-    ``axes`` are the axes that move (target changed by at least ``min_step``);
+    ``axes`` are the axes that move: their target changed at this stamp and lies at least
+    ``min_step`` from where they were;
     ``settling_time`` (from ``t_start``) is when the last of them entered its band of
     ``band * size`` for good, NaN if one never did before ``t_end``; ``overshoot_pct`` the
     largest overshoot of a moving axis beyond its target in % of its size.
@@ -50,14 +51,18 @@ class MoveMetrics:
         return tuple(abs(a - b) for a, b in zip(self.target, self.start))  # type: ignore
 
 
-def moves(stamps: np.ndarray, targets: np.ndarray) -> list[tuple[int, np.ndarray]]:
-    """``(stamp, full target (3,))`` per stamp at which some axis's target changed.
+def moves(stamps: np.ndarray, targets: np.ndarray
+          ) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """``(stamp, full target (3,), changed (3,) bool)`` per stamp at which some axis's
+    target changed.
 
     Rows at one stamp merge (the later wins); a NaN entry keeps the axis's previous target
-    (NaN until an axis is first named).
+    (NaN until an axis is first named); ``changed`` marks the axes whose target this move
+    changed (the others only keep theirs).
     """
-    out: list[tuple[int, np.ndarray]] = []
+    out: list[tuple[int, np.ndarray, np.ndarray]] = []
     cur = np.full(3, math.nan)
+    before = cur.copy()                 # the targets before the move at out[-1]'s stamp
     for k in range(len(stamps)):
         row = np.asarray(targets[k], dtype=float)
         new = cur.copy()
@@ -66,11 +71,16 @@ def moves(stamps: np.ndarray, targets: np.ndarray) -> list[tuple[int, np.ndarray
         if np.array_equal(new, cur, equal_nan=True):
             continue
         if out and out[-1][0] == int(stamps[k]):
-            out[-1] = (int(stamps[k]), new)
+            out[-1] = (int(stamps[k]), new, ~_same(new, before))
         else:
-            out.append((int(stamps[k]), new))
+            before = cur
+            out.append((int(stamps[k]), new, ~_same(new, cur)))
         cur = new
     return out
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a == b) | (np.isnan(a) & np.isnan(b))
 
 
 def move_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> list[MoveMetrics]:
@@ -87,22 +97,24 @@ def move_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> list[Mov
     stamps, targets, _ = target_changes(data)
     found = moves(stamps, targets)
     out = []
-    for m, (stamp, target) in enumerate(found):
+    for m, (stamp, target, changed) in enumerate(found):
         t_k = max(float((stamp - int(data.t0_ns)) * 1e-9), float(t[0]))
         t_end = (float((found[m + 1][0] - int(data.t0_ns)) * 1e-9) if m + 1 < len(found)
                  else math.inf)
-        out.append(_one_move(t, q, qd, t_k, t_end, target, config))
+        out.append(_one_move(t, q, qd, t_k, t_end, target, changed, config))
     return out
 
 
 def _one_move(t: np.ndarray, q: np.ndarray, qd: np.ndarray, t_k: float, t_end: float,
-              target: np.ndarray, config: MetricsConfig) -> MoveMetrics:
+              target: np.ndarray, changed: np.ndarray, config: MetricsConfig) -> MoveMetrics:
+    """A move's figures: the axes whose target it changed and that have a way to go."""
     sel = (t >= t_k) & (t < t_end)
     i0 = int(np.flatnonzero(t >= t_k)[0]) if np.any(t >= t_k) else len(t) - 1
     start = q[i0]
     axes, settle, over = [], [math.nan] * 3, [math.nan] * 3
     for i in range(3):
-        if not math.isfinite(target[i]) or abs(target[i] - start[i]) < config.min_step:
+        if not changed[i] or not math.isfinite(target[i]) \
+                or abs(target[i] - start[i]) < config.min_step:
             continue
         axes.append(i)
         ts, ys = t[sel] - t_k, q[sel, i]
