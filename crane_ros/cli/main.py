@@ -27,6 +27,8 @@ Start here:
                                     runs/<scenario>-<controller>-<UTC time>/, prints the metrics
                                     table and writes the plots next to it
   crane-sil analyze runs/<run dir>  metrics and plots of a recorded run (or of its bag)
+  crane-sil evaluate --controller X a scorecard of controller X on the standard battery of
+                                    cases, beside the bhsmc and lqr baselines
 
 Drive a crane yourself: "crane-sil up" in one terminal, then "crane-sil setpoint --trolley 5"
 (it prints "accepted: ..." or why the controller refused it) and "crane-sil status" in another.
