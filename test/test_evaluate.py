@@ -32,7 +32,7 @@ G6 = 9.81 * math.tan(math.radians(6.0))
 #: Two 1.5 s cases: a diagonal move and a target replaced mid-move.
 TINY = {
     'name': 'tiny',
-    'criteria': {'no_fault': True, 'swing_max_deg': 6.0, 'yardstick_ratio': 5.0},
+    'criteria': {'no_fault': True, 'swing_max_deg': 6.0, 'final_error_mm': 1000.0},
     'cases': [
         {'name': 'move', 'base': 'paper_5_1_step', 'duration': 1.5,
          'set': {'initial_state': [0.0, 0.0, 5.0, 0.0, 0.0, 0.0],

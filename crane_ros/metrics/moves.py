@@ -80,7 +80,8 @@ def moves(stamps: np.ndarray, targets: np.ndarray
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return (a == b) | (np.isnan(a) & np.isnan(b))
+    out: np.ndarray = (a == b) | (np.isnan(a) & np.isnan(b))
+    return out
 
 
 def move_metrics(data: Any, config: MetricsConfig = MetricsConfig()) -> list[MoveMetrics]:
