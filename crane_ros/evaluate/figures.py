@@ -72,12 +72,21 @@ def _moves(data: Any, sc: Scenario, swing_bound_deg: float, out: dict[str, float
 
 
 def _effort(data: Any, sc: Scenario, out: dict[str, float]) -> None:
-    """Peak effort, time in saturation, energy (applied efforts of the joint states)."""
+    """Peak effort, time in saturation, energy: each command with the state it answers
+    (held over the step after it; without commands, the joint states' applied effort)."""
     js = data.get(names.TOPIC_JOINT_STATES)
+    cmd = data.get(names.TOPIC_EFFORT_COMMAND)
     cols = names.ACTUATED_JOINTS
-    u = np.column_stack([js.column('effort', j) for j in cols])
-    qd = np.column_stack([js.column('velocity', j) for j in cols])
-    t = (np.asarray(js.stamp) - int(data.t0_ns)) * 1e-9
+    qd_all = np.column_stack([js.column('velocity', j) for j in cols])
+    if cmd is not None and len(cmd) and all(j in cmd.names for j in cols):
+        _, ic, ij = np.intersect1d(np.asarray(cmd.stamp), np.asarray(js.stamp),
+                                   return_indices=True)
+        u = np.column_stack([cmd.column('effort', j) for j in cols])[ic]
+        qd, stamp = qd_all[ij], np.asarray(js.stamp)[ij]
+    else:
+        u = np.column_stack([js.column('effort', j) for j in cols])
+        qd, stamp = qd_all, np.asarray(js.stamp)
+    t = (stamp - int(data.t0_ns)) * 1e-9
     limit = np.minimum(np.asarray(sc.config.plant.effort_limit, float),
                        np.asarray(sc.controller.u_max, float))
     peak, _ = metrics.abs_stats(u)

@@ -168,7 +168,9 @@ def sim_bag(res: Any, sc: Scenario) -> Any:
 
     Holds what a lock-step bag of the run would hold for the metrics: joint and swing states
     (stamp ``k`` ms), the applied efforts, the reference, the surfaces, the scenario's
-    setpoints (stamped at their time) and the fault text; log time = stamp (no latency).
+    setpoints (stamped at their time) and the controller's answers to them on
+    ``/crane/target`` (the full target: an axis no setpoint named yet holds its first
+    position), and the fault text; log time = stamp (no latency).
     """
     from crane_ros.bag.arrays import BagData
 
@@ -195,12 +197,23 @@ def sim_bag(res: Any, sc: Scenario) -> Any:
             names.TOPIC_SURFACES, 'std_msgs/msg/Float64MultiArray', stamp,
             data=np.asarray(res.surfaces).reshape(n, 9)),
     }
-    if sc.setpoints:
+    if sc.setpoints and n:
         pos = np.array([[s.as_dict.get(j, math.nan) for j in act] for s in sc.setpoints])
         sp_stamp = np.array([round(s.t * 1e9) for s in sc.setpoints], dtype=np.int64)
         topics[names.TOPIC_SETPOINT] = _topic(
             names.TOPIC_SETPOINT, 'sensor_msgs/msg/JointState', sp_stamp, act,
             position=pos, velocity=np.full(pos.shape, math.nan),
+            effort=np.full(pos.shape, math.nan))
+        # the controller's answer: the full target, an axis not named yet holding its
+        # position of the first state (Controller.accepted_target)
+        full = np.where(np.isnan(pos), math.nan, pos)
+        held = x[0, 0:3].copy()
+        for k in range(len(full)):
+            held = np.where(np.isnan(full[k]), held, full[k])
+            full[k] = held
+        topics[names.TOPIC_TARGET] = _topic(
+            names.TOPIC_TARGET, 'sensor_msgs/msg/JointState', sp_stamp, act,
+            position=full, velocity=np.full(pos.shape, math.nan),
             effort=np.full(pos.shape, math.nan))
     if res.fault:
         t_f = round(float(res.fault_time or 0.0) * 1e9)
