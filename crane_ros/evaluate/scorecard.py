@@ -195,15 +195,15 @@ _PANELS = (
 def scorecard_plot(judged: Sequence[Judged], battery: Battery, controllers: Sequence[str],
                    path: Path) -> Path:
     """``scorecard.png``: per figure a panel of grouped bars, per case the controllers side
-    by side (the one evaluated first, drawn solid); a faulted case is marked with an x, the
-    battery's default criterion is a dashed line."""
+    by side (the one evaluated first, drawn solid); a faulted case has an x instead of a bar,
+    the battery's default criterion is a dashed line."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     cases = [c.name for c in battery.cases]
     by = {(j.case, j.controller): j for j in judged}
-    fig = Figure(figsize=(max(9.0, 0.55 * len(cases) * max(1, len(controllers)) + 3),
-                          2.3 * len(_PANELS) + 1.2))
+    fig = Figure(figsize=(min(20.0, max(9.0, 0.3 * len(cases) * max(1, len(controllers))
+                                        + 3)), 2.0 * len(_PANELS) + 1.2))
     FigureCanvasAgg(fig)
     axs = fig.subplots(len(_PANELS), 1, sharex=True)
     width = 0.8 / max(1, len(controllers))
@@ -215,9 +215,11 @@ def scorecard_plot(judged: Sequence[Judged], battery: Battery, controllers: Sequ
             for c in cases:
                 j = by.get((c, ctl))
                 v = j.f(col) if j is not None else math.nan
-                vals.append(v if math.isfinite(v) else math.nan)
-                bad.append(j is not None and j.status != 'ok')
-                never.append(math.isinf(v))
+                faulted = j is not None and j.status != 'ok'
+                # a faulted case's figures stop at the fault: no bar, an x
+                vals.append(v if math.isfinite(v) and not faulted else math.nan)
+                bad.append(faulted)
+                never.append(math.isinf(v) and not faulted)
             pos = x - 0.4 + width * (k + 0.5)
             ax.bar(pos, np.nan_to_num(vals, nan=0.0), width, color=colors[k % len(colors)],
                    alpha=1.0 if k == 0 else 0.55, label=ctl,
