@@ -281,14 +281,16 @@ def test_bad_controller_params_are_refused(items, words):
 def test_verdicts_against_the_criteria():
     b = bt.parse_battery(copy.deepcopy(TINY))
     rows = [{'battery_case': 'move', 'controller': 'a', 'status': 'ok',
-             'swing_max_deg': '5.0', 'yardstick_ratio': '1.2'},
+             'swing_max_deg': '5.0', 'yardstick_ratio': '1.2', 'final_error_mm': '3.0'},
             {'battery_case': 'move', 'controller': 'b', 'status': 'cable_too_short',
-             'swing_max_deg': '7.0', 'yardstick_ratio': 'inf'},
+             'swing_max_deg': '7.0', 'yardstick_ratio': 'inf', 'final_error_mm': 'inf'},
             {'battery_case': 'retarget', 'controller': 'a', 'status': 'ok',
-             'swing_max_deg': '5.0', 'yardstick_ratio': ''}]
-    j = scm.judge(rows, b, ['a', 'b'])
-    assert [x.failed for x in j] == [(), ('no_fault', 'swing_max_deg', 'yardstick_ratio'),
-                                     ('swing_max_deg', 'yardstick_ratio')]
+             'swing_max_deg': '5.0', 'yardstick_ratio': '', 'final_error_mm': ''}]
+    j = scm.judge(rows[::-1], b, ['a', 'b'])      # battery order, then controller order
+    assert [(x.case, x.controller) for x in j] == [('move', 'a'), ('move', 'b'),
+                                                   ('retarget', 'a')]
+    assert [x.failed for x in j] == [(), ('no_fault', 'swing_max_deg', 'final_error_mm'),
+                                     ('swing_max_deg', 'final_error_mm')]
     s = {x['controller']: x for x in scm.summary(j, ['a', 'b'])}
     assert s['a']['passed'] == 1 and s['a']['cases'] == 2 and s['b']['faults'] == 1
     assert s['a']['median_ratio'] == 1.2 and s['b']['worst_swing_case'] == 'move'
@@ -296,6 +298,7 @@ def test_verdicts_against_the_criteria():
 
 # ----------------------------------------------------------------------------- the CLI
 
+@pytest.mark.slow
 def test_cli_refusals_exit_2(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text(yaml.safe_dump({'cases': [{'name': 'x', 'base': 'paper_5_1_step',
