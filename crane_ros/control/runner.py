@@ -100,6 +100,11 @@ class LawRunner:
         if self._lambda1:
             cast(Adaptive, self.law).set_lambda1(lambda1)
 
+    def keep_all_cpu_times(self) -> None:
+        """Keep the CPU time of every step from now on, not only the latest
+        :data:`CPU_WINDOW` (a study of bounded length: the sweep, the scorecard)."""
+        self.cpu_ns = deque(self.cpu_ns)
+
     def diagnostics(self) -> dict[str, float]:
         """The law's own figures (``diagnostics`` hook) and its CPU time per step."""
         out: dict[str, float] = {}

@@ -68,7 +68,7 @@ METRIC_COLUMNS: tuple[str, ...] = (
     'delta_max_mm', 'delta_rms_mm',
     *(f'u_peak_{a}' for a in _AX),
     *(f'u_tv_{a}' for a in _AX),
-    'graph_time_s', 'faults',
+    'graph_time_s', 'faults', 'fault_time_s',
 )
 
 
@@ -167,7 +167,9 @@ def sim_bag(res: Any, sc: Scenario) -> Any:
 
     Holds what a lock-step bag of the run would hold for the metrics: joint and swing states
     (stamp ``k`` ms), the applied efforts, the reference, the surfaces, the scenario's
-    setpoints (stamped at their time) and the fault text; log time = stamp (no latency).
+    setpoints (stamped at their time) and the controller's answers to them on
+    ``/crane/target`` (the full target: an axis no setpoint named yet holds its first
+    position), and the fault text; log time = stamp (no latency).
     """
     from crane_ros.bag.arrays import BagData
 
@@ -194,12 +196,23 @@ def sim_bag(res: Any, sc: Scenario) -> Any:
             names.TOPIC_SURFACES, 'std_msgs/msg/Float64MultiArray', stamp,
             data=np.asarray(res.surfaces).reshape(n, 9)),
     }
-    if sc.setpoints:
+    if sc.setpoints and n:
         pos = np.array([[s.as_dict.get(j, math.nan) for j in act] for s in sc.setpoints])
         sp_stamp = np.array([round(s.t * 1e9) for s in sc.setpoints], dtype=np.int64)
         topics[names.TOPIC_SETPOINT] = _topic(
             names.TOPIC_SETPOINT, 'sensor_msgs/msg/JointState', sp_stamp, act,
             position=pos, velocity=np.full(pos.shape, math.nan),
+            effort=np.full(pos.shape, math.nan))
+        # the controller's answer: the full target, an axis not named yet holding its
+        # position of the first state (Controller.accepted_target)
+        full = np.where(np.isnan(pos), math.nan, pos)
+        held = x[0, 0:3].copy()
+        for k in range(len(full)):
+            held = np.where(np.isnan(full[k]), held, full[k])
+            full[k] = held
+        topics[names.TOPIC_TARGET] = _topic(
+            names.TOPIC_TARGET, 'sensor_msgs/msg/JointState', sp_stamp, act,
+            position=full, velocity=np.full(pos.shape, math.nan),
             effort=np.full(pos.shape, math.nan))
     if res.fault:
         t_f = round(float(res.fault_time or 0.0) * 1e9)
@@ -239,14 +252,16 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
     scenario's duration.
 
     Step figures, swing, delta and efforts come from :func:`crane_ros.metrics.run_metrics`;
-    ``swing_max_deg`` is the spatial swing ``max hypot(theta_x, theta_y)`` [deg] and
+    ``swing_max_deg`` is the spatial swing, the cable's angle from the vertical
+    ``max arccos(cos theta_x cos theta_y)`` [deg] (:func:`crane_ros.metrics.spatial_swing`),
     ``swing_residual_deg`` the larger residual of the two axes from 1 s after the last axis
-    settled.
+    settled; ``fault_time_s`` the time of the first fault (NaN: none).
     Settling times are NaN for an axis that never settles (or does not move).
     """
     out = dict.fromkeys(METRIC_COLUMNS, math.nan)
     if t_end is not None:
         data = trim_bag(data, t_end)
+    out['fault_time_s'] = metrics.fault_time(data)
     js = data.get(names.TOPIC_JOINT_STATES)
     if js is None or len(js) < 2:
         out['faults'] = 0.0
@@ -270,7 +285,7 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
     out['swing_residual_deg'] = math.degrees(max(res)) if res else math.nan
     sw = data.get(names.TOPIC_SWING_STATES)
     if sw is not None and sx in sw.names and sy in sw.names:
-        spatial = np.hypot(sw.column('position', sx), sw.column('position', sy))
+        spatial = metrics.spatial_swing(sw.column('position', sx), sw.column('position', sy))
         out['swing_max_deg'] = math.degrees(float(np.nanmax(spatial)))
     out['delta_max_mm'] = 1e3 * rm.delta_max
     out['delta_rms_mm'] = 1e3 * rm.delta_rms
@@ -282,7 +297,11 @@ def case_metrics(data: Any, t_end: float | None = None) -> dict[str, float]:
 # ----------------------------------------------------------------------------- engines
 
 def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
-    """Run ``sc`` in the pure closed loop; returns ``(SimResult, BagData)``."""
+    """Run ``sc`` in the pure closed loop; returns ``(SimResult, BagData)``.
+
+    ``SimResult.extra['law_cpu_ns']`` holds the thread CPU time of every call of the control
+    law [ns], as :class:`crane_ros.control.runner.LawRunner` measures it around every law.
+    """
     from crane_ros import simulate
 
     setup = sim_setup(sc)
@@ -294,10 +313,14 @@ def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
             # deterministic generator); the controller applies it at step k + 1 (lock-step)
             _, ref_vel, _ = ctl.reference.sample(k * simulate.DT)
             return tuner.step_from_states(x[:3], x[6:9], ref_pos, ref_vel)  # type: ignore
-    res = simulate.simulate(ctl, setup.x0.tolist(), sc.duration, setpoints=setup.setpoints,
-                            crane=setup.plant, disturbance=setup.disturbance,
-                            lambda1=lam_fn, substeps=setup.substeps,
-                            plant=setup.plant_config)
+    if ctl.runner is not None:
+        ctl.runner.keep_all_cpu_times()
+    res = simulate.simulate(ctl, setup.x0.tolist(), sc.duration,
+                            setpoints=setup.setpoints, crane=setup.plant,
+                            disturbance=setup.disturbance, lambda1=lam_fn,
+                            substeps=setup.substeps, plant=setup.plant_config)
+    cpu = list(ctl.runner.cpu_ns) if ctl.runner is not None else []
+    res.extra['law_cpu_ns'] = np.asarray(cpu, dtype=np.int64)
     return res, sim_bag(res, sc)
 
 
