@@ -87,14 +87,8 @@ def target_graph(args: argparse.Namespace) -> tuple[int, dict[str, Any]]:
 
 def run_info_of(run_dir: str | None) -> dict[str, Any]:
     """The run info (``run_info.yaml``) of a run directory, ``{}`` if unreadable."""
-    import yaml
-    if not run_dir:
-        return {}
-    try:
-        info = yaml.safe_load((Path(run_dir) / 'run_info.yaml').read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError):
-        return {}
-    return info if isinstance(info, dict) else {}
+    from crane_ros.launcher.rundir import read_run_info
+    return read_run_info(run_dir)
 
 
 class Client:
