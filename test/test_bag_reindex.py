@@ -1,7 +1,12 @@
-"""Recovering the bag of a killed recorder (simulated: the file as left on disk)."""
+"""Recovering the bag of a killed recorder (simulated: the file as left on disk).
+
+The damaged-file cases (corrupt chunks, flipped bytes, truncations, fuzzed) are in
+``test_bag_reindex_fuzz.py``.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import shutil
 
 from bag_synth import write_synthetic_bag
@@ -39,50 +44,70 @@ def _killed_bag(tmp_path, n_flushed=400, n_lost=25, chunk_size=4096):
     return killed, sent
 
 
+def _tree(bag):
+    """``{name: sha256}`` of every file in a bag directory."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(bag.iterdir())}
+
+
 def test_reindex_recovers_everything_flushed(tmp_path):
     bag, sent = _killed_bag(tmp_path)
+    before = _tree(bag)
     assert not (bag / 'metadata.yaml').exists()
     with pytest.raises(BagFormatError, match='reindex'):
         list(read_raw(bag))
     report = reindex(bag)
-    assert not report.was_complete and 'truncated' in report.dropped
-    got = [m.data for m in read_raw(bag, [names.TOPIC_JOINT_STATES])]
+    assert _tree(bag) == before                         # the input is only read
+    out = tmp_path / 'killed.reindexed'
+    assert report.out == out and report.full and report.exit_code == 0
+    assert not report.was_complete and report.tail is not None and not report.skipped
+    assert 'truncated' in report.tail.reason and not report.claimed
+    got = [m.data for m in read_raw(out, [names.TOPIC_JOINT_STATES])]
     assert 400 <= len(got) <= 425 and got == sent[:len(got)]
     assert report.counts[names.TOPIC_JOINT_STATES] == len(got)
-    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    meta = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['message_count'] == report.message_count
-    assert not (bag / 'killed_0.mcap.orig').exists()
+    assert meta['relative_file_paths'] == ['killed_0.mcap']
+    assert sorted(p.name for p in out.iterdir()) == ['killed_0.mcap', 'metadata.yaml']
+    assert not any(p.name.endswith('.partial') for p in tmp_path.iterdir())
     # independent readers agree, run info survived
     from rosbags.highlevel import AnyReader
-    with AnyReader([bag]) as reader:
+    with AnyReader([out]) as reader:
         n = sum(1 for con, _, raw in reader.messages()
                 if reader.deserialize(raw, con.msgtype) is not None)
     assert n == report.message_count
     from crane_ros.bag import bag_info
-    assert bag_info(bag).run_info['scenario'] == {'name': 'killed'}
-    scan = McapScan(bag / 'killed_0.mcap')
+    assert bag_info(out).run_info['scenario'] == {'name': 'killed'}
+    scan = McapScan(out / 'killed_0.mcap')
     assert sum(1 for _ in scan.messages()) == report.message_count and scan.complete
+    text = report.summary()
+    assert f'repaired bag: {out} (the original is unchanged)' in text
+    assert f'mv {bag} {bag}.damaged && mv {out} {bag}' in text and 'full recovery' in text
 
 
 def test_torn_chunk_is_dropped(tmp_path):
     bag, sent = _killed_bag(tmp_path, n_flushed=300, n_lost=0)
     mcap = bag / 'killed_0.mcap'
-    mcap.write_bytes(mcap.read_bytes()[:-50])  # tear the last record
-    report = reindex(bag, keep_original=True)
-    got = [m.data for m in read_raw(bag, [names.TOPIC_JOINT_STATES])]
+    torn = mcap.read_bytes()[:-50]              # tear the last record
+    mcap.write_bytes(torn)
+    report = reindex(bag)
+    assert mcap.read_bytes() == torn
+    got = [m.data for m in read_raw(report.out, [names.TOPIC_JOINT_STATES])]
     assert 0 < len(got) < 300 and got == sent[:len(got)]
-    assert (bag / 'killed_0.mcap.orig').exists()
     assert report.message_count == len(got) + report.counts[names.TOPIC_FAULT]
+    assert report.tail is not None and report.tail.end == len(torn)
+    assert f'bytes {report.tail.start}-{len(torn)}' in report.summary()
 
 
 def test_reindex_complete_bag_keeps_messages(tmp_path):
     bag = tmp_path / 'ok'
     write_synthetic_bag(bag, 0.05, compression='lz4')
     before = [(m.topic, m.data, m.log_time, m.publish_time) for m in read_raw(bag)]
-    report = reindex(bag, compression='none')
-    assert report.was_complete
-    after = [(m.topic, m.data, m.log_time, m.publish_time) for m in read_raw(bag)]
+    report = reindex(bag, compression='none', out=tmp_path / 'copy')
+    assert report.was_complete and report.full and report.tail is None
+    assert report.claimed == report.counts      # metadata.yaml, summary, rosbag2 record
+    after = [(m.topic, m.data, m.log_time, m.publish_time) for m in read_raw(tmp_path / 'copy')]
     assert after == before
+    assert [(m.topic, m.data) for m in read_raw(bag)] == [(t, d) for t, d, _, _ in before]
 
 
 @pytest.mark.parametrize('content', [b'', b'garbage' * 20])
@@ -93,6 +118,23 @@ def test_reindex_refuses_non_mcap(tmp_path, content):
     with pytest.raises(BagFormatError):
         reindex(bag)
     assert (bag / 'bad_0.mcap').read_bytes() == content
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['bad']
+
+
+def test_reindex_refuses_an_existing_output_or_one_inside_the_bag(tmp_path):
+    bag, _ = _killed_bag(tmp_path)
+    before = _tree(bag)
+    (tmp_path / 'taken').mkdir()
+    with pytest.raises(FileExistsError, match='taken exists'):
+        reindex(bag, out=tmp_path / 'taken')
+    with pytest.raises(BagFormatError, match='inside the bag'):
+        reindex(bag, out=bag / 'fixed')
+    reindex(bag)
+    with pytest.raises(FileExistsError, match=r'killed\.reindexed exists'):
+        reindex(bag)                             # a second run never overwrites the first
+    assert _tree(bag) == before and not (bag / 'fixed').exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['killed', 'killed.reindexed',
+                                                           'live', 'taken']
 
 
 def test_reindex_cli(tmp_path):
@@ -100,10 +142,17 @@ def test_reindex_cli(tmp_path):
     import sys
 
     bag, _ = _killed_bag(tmp_path)
+    before = _tree(bag)
     res = subprocess.run([sys.executable, '-m', 'crane_ros.cli.main', 'bag', 'reindex',
-                          str(bag)], capture_output=True, text=True, timeout=60)
+                          str(bag), '--out', str(tmp_path / 'fixed')],
+                         capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
-    assert 'was truncated' in res.stdout and (bag / 'metadata.yaml').exists()
+    assert 'not closed' in res.stdout and 'full recovery' in res.stdout
+    assert (tmp_path / 'fixed' / 'metadata.yaml').exists() and _tree(bag) == before
+    res = subprocess.run([sys.executable, '-m', 'crane_ros.cli.main', 'bag', 'reindex',
+                          str(bag), '--out', str(tmp_path / 'fixed')],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and res.stderr.startswith('crane-sil: error: '), res.stderr
 
 
 # ------------------------------------------- why crane_ros.bag.scan keeps its own framing

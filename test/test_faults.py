@@ -458,12 +458,16 @@ def test_recorder_sigkill_in_a_run_then_reindex_recovers_the_bag(tmp_path, rosen
     bag = run_dir / 'bag'
     assert f'crane-sil bag reindex {bag}' in text, text
     assert not (bag / 'metadata.yaml').exists()
+    killed = _mcap(bag).read_bytes()
     res = subprocess.run(_cli('bag', 'reindex', str(bag)), env=rosenv, capture_output=True,
                          text=True, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
-    counts = _check_bag_valid(bag)
+    fixed = run_dir / 'bag.reindexed'
+    assert f'repaired bag: {fixed} (the original is unchanged)' in res.stdout, res.stdout
+    assert _mcap(bag).read_bytes() == killed and not (bag / 'metadata.yaml').exists()
+    counts = _check_bag_valid(fixed)
     assert counts['/crane/joint_states'] > 100
-    last_log = max(lt for msgs in _read_bag(bag).values() for lt, _ in msgs)
+    last_log = max(lt for msgs in _read_bag(fixed).values() for lt, _ in msgs)
     assert kill_ns - last_log <= 1_000_000_000, (kill_ns - last_log) * 1e-9
 
 

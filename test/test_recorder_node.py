@@ -168,18 +168,24 @@ def test_sigkill_then_reindex(procs, rosenv, tmp_path):
     assert not (bag / 'metadata.yaml').exists()
     with pytest.raises(Exception, match='reindex'):
         list(read_raw(bag))
+    mcap = next(bag.glob('*.mcap'))
+    killed = mcap.read_bytes()
     report = reindex(bag)
-    assert report.message_count > 0 and not report.was_complete
+    assert report.message_count > 0 and not report.was_complete and report.full
+    assert mcap.read_bytes() == killed and not (bag / 'metadata.yaml').exists()
     assert pub.wait(30) == 0
     with open(dump, 'rb') as f:
         sent = pickle.load(f)
-    raws = list(read_raw(bag))
+    fixed = report.out
+    assert fixed == tmp_path / 'killed.reindexed'
+    raws = list(read_raw(fixed))
     for topic in topics:
         have = [r.data for r in raws if r.topic == topic]
         assert have and have == [wire(d) for d in sent[topic][:len(have)]]
     last_log = max(r.log_time for r in raws)
     assert kill_ns - last_log <= 1_000_000_000
-    assert len(read_bag(bag)[names.TOPIC_JOINT_STATES]) == report.counts[names.TOPIC_JOINT_STATES]
+    assert (len(read_bag(fixed)[names.TOPIC_JOINT_STATES])
+            == report.counts[names.TOPIC_JOINT_STATES])
 
 
 def test_stalled_recorder_loses_nothing_with_deep_publisher_history(procs, rosenv, tmp_path):

@@ -21,6 +21,13 @@ only, no data end, summary or footer, the last chunk torn):
   ``test_bag_reindex.py::test_the_mcap_library_cannot_read_a_killed_writers_file`` and
   ``::test_a_zeroed_record_header_is_corruption_not_a_record_to_skip`` pin the library's
   behaviour above (they fail once a later mcap reads such a file: then drop this framing).
+* **Reading on past damage** (``resync=True``, ``crane-sil bag reindex``): the library's
+  readers stop at the first bad record. Here a corrupt record ends only the stretch it is
+  in: the scan resumes at the next CRC-checked chunk after the last one it trusted
+  (:func:`crane_ros.bag.salvage.next_anchor`), records the range it could not read
+  (``skipped``, byte offsets and reason) and reads a chunk by its own fields, so that a
+  flipped length field does not carry it past intact records. Covered by
+  ``test_bag_reindex_fuzz.py`` (fuzzed flips, zeroed ranges and cuts, and a table).
 * **The message records inside a chunk** (the 1 kHz bulk of every bag) are walked with two
   precompiled ``struct`` unpacks instead of one :class:`mcap.records.Message` dataclass per
   record through a ``BytesIO`` stream: measured on the 5.1 run's bag (160811 messages), the
@@ -31,7 +38,7 @@ only, no data end, summary or footer, the last chunk torn):
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 import io
 import logging
 import mmap
@@ -46,6 +53,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 
 from crane_ros.bag.metadata import BagFormatError
+from crane_ros.bag.salvage import chunk_length, Damage, next_anchor
 
 __all__ = ['MCAP_MAGIC', 'McapScan', 'ScannedMessage', 'scan_mcap']
 
@@ -67,6 +75,15 @@ def _record(cls: Any, data: bytes) -> Any:
     return cls.read(ReadDataStream(io.BytesIO(data)))
 
 
+class _Damaged(Exception):
+    """A record that cannot be read at ``offset`` (the text says why)."""
+
+    def __init__(self, offset: int, text: str):
+        super().__init__(text)
+        self.offset = offset
+        self.text = text
+
+
 class McapScan:
     """A linear scan of an MCAP file's data section (summary not needed).
 
@@ -76,7 +93,11 @@ class McapScan:
         The ``.mcap`` file.
     tolerant
         If True, a truncated or corrupted record ends the scan (``self.error`` says why)
-        instead of raising; used to recover the file of a killed recorder.
+        instead of raising; used to read the file of a killed recorder.
+    resync
+        If True (implies ``tolerant``), a corrupted record does not end the scan: it resumes
+        at the next intact chunk (:func:`crane_ros.bag.salvage.next_anchor`) and the range it
+        could not read goes to ``skipped``; used by ``crane-sil bag reindex``.
 
     Attributes
     ----------
@@ -94,11 +115,20 @@ class McapScan:
         Why a tolerant scan stopped early ('' if it did not).
     valid_end
         Byte offset after the last complete record.
+    skipped
+        With ``resync``: the damaged ranges read past (:class:`~crane_ros.bag.salvage.Damage`;
+        reading resumed at each one's ``end``).
+    tail
+        With ``resync``: the unreadable end of the file (a torn last record, a damaged
+        summary or footer), None if the data section ended cleanly.
+    notes
+        With ``resync``: damage read around without loss (a chunk's wrong length field).
     """
 
-    def __init__(self, path: Path, *, tolerant: bool = False) -> None:
+    def __init__(self, path: Path, *, tolerant: bool = False, resync: bool = False) -> None:
         self.path = Path(path)
-        self.tolerant = tolerant
+        self.tolerant = tolerant or resync
+        self.resync = resync
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.metadata: list[tuple[str, dict[str, str]]] = []
@@ -108,6 +138,11 @@ class McapScan:
         self.complete = False
         self.error = ''
         self.valid_end = 0
+        self.skipped: list[Damage] = []
+        self.tail: Damage | None = None
+        self.notes: list[str] = []
+        self._in_chunk = False
+        self._trusted = 8
 
     def _fail(self, text: str) -> None:
         msg = f'{self.path}: {text}'
@@ -137,41 +172,101 @@ class McapScan:
         size = len(buf)
         if size < 8 or buf[:8] != MCAP_MAGIC:
             raise BagFormatError(f'{self.path}: not an MCAP file (bad magic)')
-        off = 8
-        self.valid_end = off
+        off: int | None = 8
+        self.valid_end = self._trusted = 8
+        while off is not None:
+            try:
+                yield from self._records(buf, off)
+                off = None              # the data end: done
+            except _Damaged as bad:
+                off = self._damaged(buf, bad, self._trusted)
+                if off is not None:
+                    self._trusted = off
+
+    def _damaged(self, buf: Any, bad: _Damaged, trusted: int) -> int | None:
+        """Where a resynchronising scan goes on after ``bad`` (None: it ends)."""
+        if not self.resync:
+            self._fail(bad.text)
+            return None
+        # from the end of the last CRC-checked record, not from the bad one: a flipped length
+        # field may have moved the framing past intact chunks before the damage showed
+        resume = next_anchor(buf, trusted)
+        if resume == bad.offset:       # an anchor that fails when read: look further
+            resume = next_anchor(buf, bad.offset + 1)
+        if resume is None:
+            self.tail = Damage(bad.offset, len(buf), bad.text)
+            self.error = f'{self.path}: {bad.text}'
+            return None
+        if resume > bad.offset:
+            damage = Damage(bad.offset, resume, bad.text)
+        else:                          # the framing broke between ``trusted`` and ``resume``
+            damage = Damage(trusted, resume, f'record framing broken (found at byte '
+                                             f'{bad.offset}: {bad.text})')
+        self.skipped.append(damage)
+        _LOG.debug('%s: %s', self.path, damage.describe())
+        return resume
+
+    def _records(self, buf: Any, off: int) -> Generator[ScannedMessage, None, None]:
+        """Read records from ``off`` until the data end or damage (raises :class:`_Damaged`).
+
+        ``self._trusted`` follows the end of the last CRC-checked chunk: where a resumed
+        read looks for the next anchor."""
+        size = len(buf)
         while True:
             if off + 9 > size:
-                self._fail(f'truncated at byte {off} of {size} (no data end record; the '
-                           f'recorder was probably killed: run "crane-sil bag reindex")')
-                return
+                raise _Damaged(off, f'truncated at byte {off} of {size} (no data end record; '
+                                    f'the recorder was probably killed: run "crane-sil bag '
+                                    f'reindex")')
             op, n = _OP_LEN.unpack_from(buf, off)
             end = off + 9 + n
+            if op == Opcode.CHUNK and self.resync:
+                end = self._chunk_end(buf, off, n)
             if end > size:
-                self._fail(f'truncated record (opcode 0x{op:02x}) at byte {off} of {size}: '
-                           f'run "crane-sil bag reindex"')
-                return
+                raise _Damaged(off, f'truncated record (opcode 0x{op:02x}) at byte {off} of '
+                                    f'{size}: run "crane-sil bag reindex"')
             if op == Opcode.DATA_END:
                 self.valid_end = end
                 self.complete = buf[size - 8:size] == MCAP_MAGIC
                 if not self.complete:
-                    self._fail('data section ends but the file has no closing magic')
+                    self._end_damaged(end, size)
                 return
             if op == 0x00 or op > Opcode.DATA_END:
-                self._fail(f'corrupted: unknown record opcode 0x{op:02x} at byte {off}')
-                return
+                raise _Damaged(off, f'corrupted: unknown record opcode 0x{op:02x} at byte '
+                                    f'{off}')
             try:
                 if op == Opcode.CHUNK:
                     yield from self._chunk(_record(Chunk, buf[off + 9:end]), off)
+                    self._trusted = end
                 elif op == Opcode.MESSAGE:
                     m = Message.read(ReadDataStream(io.BytesIO(buf[off + 9:end])), n)
+                    if self.resync and m.channel_id not in self.channels:
+                        raise _Damaged(off, f'corrupted: a message record at byte {off} on '
+                                            f'unknown channel {m.channel_id}')
                     yield m.channel_id, m.sequence, m.log_time, m.publish_time, m.data
                 else:
                     self._other(op, buf[off + 9:end])
             except (struct.error, UnicodeDecodeError, IndexError, McapError) as exc:
-                self._fail(f'corrupted record (opcode 0x{op:02x}) at byte {off}: {exc}')
-                return
+                raise _Damaged(off, f'corrupted record (opcode 0x{op:02x}) at byte {off}: '
+                                    f'{exc}') from None
             off = end
             self.valid_end = end
+
+    def _chunk_end(self, buf: Any, off: int, n: int) -> int:
+        """Where a chunk at ``off`` with record length ``n`` ends by its own fields."""
+        length = chunk_length(buf, off)
+        if length < 0:
+            raise _Damaged(off, f'corrupted chunk header at byte {off}')
+        if length != n:
+            self.notes.append(f'the chunk at byte {off} has record length {n} but its fields '
+                              f'fill {length} B (a damaged length field): read by its fields')
+        return off + 9 + length
+
+    def _end_damaged(self, end: int, size: int) -> None:
+        text = 'data section ends but the file has no closing magic'
+        if self.resync:
+            self.tail = Damage(end, size, text + ' (summary or footer cut short or damaged)')
+        else:
+            self._fail(text)
 
     def _other(self, op: int, body: bytes) -> None:
         """Keep what a non-message record of the data section says."""
@@ -188,48 +283,53 @@ class McapScan:
             self.attachments.append((a.name, a.media_type, a.data))
 
     def _schema_or_channel(self, op: int, body: bytes) -> None:
+        # outside a chunk (no CRC) a resynchronising scan never replaces a known one
+        keep = self.resync and not self._in_chunk
         if op == Opcode.SCHEMA:
             s = _record(Schema, body)
-            self.schemas[s.id] = s
+            if not (keep and s.id in self.schemas):
+                self.schemas[s.id] = s
         else:
             c = _record(Channel, body)
-            self.channels[c.id] = c
+            if not (keep and c.id in self.channels):
+                self.channels[c.id] = c
 
     def _chunk(self, chunk: Chunk, at: int) -> Iterator[ScannedMessage]:
-        """The messages of one chunk, all or none (a bad chunk yields nothing)."""
+        """The messages of one chunk, all or none (a bad chunk raises :class:`_Damaged`)."""
         if chunk.compression not in _COMPRESSIONS:
-            self._fail(f'unsupported chunk compression {chunk.compression!r}')
-            return
+            raise _Damaged(at, f'unsupported chunk compression {chunk.compression!r}')
         try:
             stream, length = get_chunk_data_stream(chunk, validate_crc=True)
             raw = stream.read(length)
         except CRCValidationError:
             length = -1
         except Exception as exc:
-            self._fail(f'corrupted {chunk.compression} chunk at byte {at}: {exc}')
-            return
+            raise _Damaged(at, f'corrupted {chunk.compression} chunk at byte {at}: '
+                               f'{exc}') from None
         if length != chunk.uncompressed_size:
-            self._fail(f'corrupted chunk at byte {at} (size or CRC mismatch)')
-            return
+            raise _Damaged(at, f'corrupted chunk at byte {at} (size or CRC mismatch)')
         out = []
         p, n_raw = 0, len(raw)
         unpack_hdr = _MSG_HDR.unpack_from
         unpack_op = _OP_LEN.unpack_from
-        while p < n_raw:
-            op, n = unpack_op(raw, p)
-            b = p + 9
-            p = b + n
-            if p > n_raw:
-                self._fail(f'corrupted chunk at byte {at} (record overruns)')
-                return
-            if op == Opcode.MESSAGE:
-                cid, seq, lt, pt = unpack_hdr(raw, b)
-                out.append((cid, seq, lt, pt, raw[b + 22:p]))
-            elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-                self._schema_or_channel(op, raw[b:p])
+        self._in_chunk = True
+        try:
+            while p < n_raw:
+                op, n = unpack_op(raw, p)
+                b = p + 9
+                p = b + n
+                if p > n_raw:
+                    raise _Damaged(at, f'corrupted chunk at byte {at} (record overruns)')
+                if op == Opcode.MESSAGE:
+                    cid, seq, lt, pt = unpack_hdr(raw, b)
+                    out.append((cid, seq, lt, pt, raw[b + 22:p]))
+                elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
+                    self._schema_or_channel(op, raw[b:p])
+        finally:
+            self._in_chunk = False
         yield from out
 
 
-def scan_mcap(path: Path, *, tolerant: bool = False) -> McapScan:
+def scan_mcap(path: Path, *, tolerant: bool = False, resync: bool = False) -> McapScan:
     """Return a :class:`McapScan` of ``path`` (call ``.messages()`` to run it)."""
-    return McapScan(path, tolerant=tolerant)
+    return McapScan(path, tolerant=tolerant, resync=resync)

@@ -108,11 +108,13 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_reindex(args: argparse.Namespace) -> int:
+    """``bag reindex``: 0 for a full recovery, 1 for a partial one (the report says what
+    is missing), 2 for refused input; the input bag is never written to."""
     from crane_ros.bag.reindex import reindex
     resolve_bag(Path(args.bag))
-    report = reindex(Path(args.bag), compression=args.compression)
+    report = reindex(Path(args.bag), out=args.out, compression=args.compression)
     print(report.summary())
-    return 0
+    return report.exit_code
 
 
 def _first_line(fn: Callable[..., Any]) -> str:
@@ -183,8 +185,8 @@ def register(subparsers: Any) -> None:
                         'it apart from a running graph, or its nodes get both streams')
     p.set_defaults(func=_guard(_cmd_replay))
 
-    p = subparsers.add_parser('bag', help='bag tools: info (with a file check), reindex (repair '
-                                          'a killed recording)')
+    p = subparsers.add_parser('bag', help='bag tools: info (with a file check), reindex (a '
+                                          'repaired copy of a killed or damaged recording)')
     sub = p.add_subparsers(dest='bag_command', metavar='{info,reindex}')
     q = sub.add_parser('info', help='graph duration, counts per topic, run info, file check',
                        description='Print what a bag holds: its graph-time duration (header '
@@ -193,8 +195,19 @@ def register(subparsers: Any) -> None:
                                    'when the file is truncated or its counts differ).')
     q.add_argument('bag')
     q.set_defaults(func=_guard(_cmd_info))
-    q = sub.add_parser('reindex', help='rebuild index and metadata.yaml of a killed recording')
-    q.add_argument('bag')
-    q.add_argument('--compression', choices=['none', 'lz4', 'zstd'], default='zstd')
+    q = sub.add_parser(
+        'reindex', help='write a repaired copy of a killed or damaged recording beside it',
+        description='Read a bag that a killed recorder or a damaged disk left behind and write '
+                    'everything readable as a complete bag (index, summary, metadata.yaml) '
+                    'into a new directory, by default <bag>.reindexed next to it. The input '
+                    'is only read, never changed. A corrupt chunk is skipped up to the next '
+                    'intact one and its byte range reported. Exit code 0: full recovery; 1: '
+                    'partial (bytes skipped, or fewer messages than the input claims); 2: '
+                    'refused input.')
+    q.add_argument('bag', help='bag directory (or its .mcap, or a run directory); only read')
+    q.add_argument('--out', type=Path, metavar='DIR',
+                   help='the new bag directory (must not exist; default: <bag>.reindexed)')
+    q.add_argument('--compression', choices=['none', 'lz4', 'zstd'], default='zstd',
+                   help='chunk compression of the repaired file (default zstd)')
     q.set_defaults(func=_guard(_cmd_reindex))
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])

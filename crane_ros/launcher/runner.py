@@ -42,6 +42,7 @@ from typing import Any, TextIO
 
 from crane_ros import __version__
 from crane_ros.bag.recording import RecorderParams
+from crane_ros.bag.reindex import REINDEXED_SUFFIX
 from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, DomainLock
 from crane_ros.launcher.options import (
@@ -291,7 +292,8 @@ def _count_states(result: RunResult, logs: Path, bag: Path | None, say: Say) -> 
             say(f'crane-sil: error: {result.reason}')
         if any(bag.glob('*.mcap')):
             say(f'crane-sil: the bag was not finalised; recover it with: '
-                f'crane-sil bag reindex {bag}')
+                f'crane-sil bag reindex {bag} (writes a repaired copy to '
+                f'{bag}{REINDEXED_SUFFIX}, the original stays as it is)')
 
 
 def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout = ()
