@@ -59,8 +59,10 @@ setup(
         'scipy>=1.10',
         'pyyaml>=6',
         'matplotlib>=3.7',
-        'mcap>=1.5',   # Writer.flush() (1.5.0)
+        'mcap>=1.5',   # its public records, RecordBuilder, StreamReader (checked: 1.5, 1.6)
         'mcap-ros2-support>=0.5',
+        'zstandard',   # chunk compression (crane_ros.bag.mcap_file), as mcap's own Writer
+        'lz4',
     ],
     extras_require={
         'ros': ROS_WHEELS,

@@ -187,27 +187,20 @@ def _write_clocks(w, a, b):
         w.write(names.TOPIC_CLOCK, cdr.clock(k), 10**18 + k)
 
 
-def test_chunk_indexes_are_kept_packed_and_the_file_is_unchanged(tmp_path, monkeypatch):
-    """The mcap Writer's in-memory chunk index (issue 11 soak: ~1.4 KB an object per chunk,
-    two chunks a second) is one buffer of serialized records; the bag is byte-identical."""
+def test_chunk_indexes_are_kept_packed(tmp_path):
+    """The chunk index of every chunk waits for the summary as serialized bytes in one
+    buffer, not as an object per chunk (the mcap Writer's: ~1.4 KB each, two chunks a
+    second); byte identity with the mcap Writer: test_bag_chunks.py."""
     import gc
     import sys
 
-    from crane_ros.bag import writer as writer_mod
-
     w = _bag_of_chunks(tmp_path / 'packed' / 'bag', 100)
-    assert w.chunk_indexes_packed
     gc.collect()
     before = sys.getallocatedblocks()
     _write_clocks(w, 100, 2100)
     grown = sys.getallocatedblocks() - before
     assert grown < 100, f'{grown} blocks for 2000 chunks (a ChunkIndex object is ~9 each)'
     w.close()
-    monkeypatch.setattr(writer_mod.chunks, 'pack_chunk_indexes', lambda writer: False)
-    plain = _bag_of_chunks(tmp_path / 'plain' / 'bag', 2100)
-    assert not plain.chunk_indexes_packed
-    plain.close()
-    assert w.path.read_bytes() == plain.path.read_bytes()
     _, summary, msgs, _, _ = _mcap_messages(w.path)
     assert len(summary.chunk_indexes) == 2100
     assert [m.publish_time for _, m, _ in msgs] == list(range(2100))

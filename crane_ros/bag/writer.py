@@ -1,4 +1,4 @@
-"""rosbag2-compatible MCAP bag writer on the ``mcap`` package (no rclpy).
+"""rosbag2-compatible MCAP bag writer on the ``mcap`` package's public records (no rclpy).
 
 A bag is a directory ``<name>/`` with ``<name>_0.mcap`` and ``metadata.yaml``. The MCAP file has
 profile ``ros2``, message encoding ``cdr``, ``ros2msg`` schemas with the full definition
@@ -8,6 +8,9 @@ the CDR bytes; the receive time for types without a header). A ``crane_ros`` met
 and a ``run_info.yaml`` attachment (scenario, parameters, version) are written at the start,
 so they survive a killed recorder; the ``rosbag2`` metadata record (``serialized_metadata``)
 is written by :meth:`BagWriter.close`.
+
+The file is written by :class:`crane_ros.bag.mcap_file.ChunkedMcapWriter` (what the ``mcap``
+Writer writes, with one ``struct.pack`` per message).
 
 Loss bound: a chunk is closed when it exceeds ``chunk_size`` bytes and the file is flushed at
 least every ``flush_interval`` seconds (:meth:`BagWriter.write` and :meth:`BagWriter.tick`),
@@ -25,12 +28,12 @@ from pathlib import Path
 import time
 from typing import Any
 
-from mcap.writer import CompressionType, Writer
 import yaml
 
 from crane_ros import __version__
-from crane_ros.bag import chunks
 from crane_ros.bag import metadata as md
+from crane_ros.bag.mcap_file import ChunkedMcapWriter
+from crane_ros.bag.mcap_file import COMPRESSIONS as _MCAP_COMPRESSIONS
 from crane_ros.bag.msgdefs import message_definition, type_hash
 from crane_ros.cdr import stamp_from_cdr
 
@@ -47,8 +50,8 @@ __all__ = [
 
 _LOG = logging.getLogger(__name__)
 
-COMPRESSIONS = {'none': CompressionType.NONE, 'lz4': CompressionType.LZ4,
-                'zstd': CompressionType.ZSTD}
+#: the writer's compression options (and their names in the file)
+COMPRESSIONS = dict(_MCAP_COMPRESSIONS)
 
 #: Types whose CDR payload starts with a ``builtin_interfaces/Time`` (header.stamp or clock).
 STAMPED_TYPES = frozenset({
@@ -135,14 +138,11 @@ class BagWriter:
         self._auto_flush = auto_flush
         self._chunk_size = int(chunk_size)
         self._chunk_bytes = 0          # message bytes since the last flush
-        # Deferred: the mcap writer's own size limit is only a cap far above chunk_size
+        # Deferred: the file writer's own size limit is only a cap far above chunk_size
         # (tick() closes the chunk at chunk_size).
         self._chunk_cap = int(chunk_size) * (1 if auto_flush else 64)
-        self._writer = Writer(self._file, chunk_size=self._chunk_cap,
-                              compression=COMPRESSIONS[compression])
-        self.chunk_indexes_packed = chunks.pack_chunk_indexes(self._writer)
-        # one struct.pack per message, indexes as arrays; None: the Writer's own builder
-        self._chunks = chunks.install(self._writer)
+        self._writer = ChunkedMcapWriter(self._file, chunk_size=self._chunk_cap,
+                                         compression=compression)
         self._writer.start(profile='ros2', library=f'crane_ros {__version__} (mcap python)')
         self._topics: dict[str, _Topic] = {}
         self._schemas: dict[str, int] = {}
@@ -232,16 +232,8 @@ class BagWriter:
                 publish_time_ns = stamp_from_cdr(data[:4] + data[8:16])
             if publish_time_ns is None or publish_time_ns < 0:
                 publish_time_ns = log_time_ns
-        if self._chunks is not None:
-            self._chunks.add(t.channel_id, t.sequence, log_time_ns, publish_time_ns, data)
-            if self._chunks.count > self._chunk_cap:
-                # the Writer's size cap, as its add_message checks it (the chunk is the same;
-                # the file is also flushed to the OS here)
-                self._writer.flush()
-        else:
-            self._writer.add_message(channel_id=t.channel_id, log_time=log_time_ns,
-                                     data=data, publish_time=publish_time_ns,
-                                     sequence=t.sequence)
+        # closes the chunk beyond the size cap, as the mcap Writer's add_message does
+        self._writer.add(t.channel_id, t.sequence, log_time_ns, publish_time_ns, data)
         t.sequence += 1
         t.info.message_count += 1
         if self._start_ns is None or log_time_ns < self._start_ns:
