@@ -80,17 +80,6 @@ def _compress(kind: str, data: bytes) -> bytes:
     return data
 
 
-class _OpenChunk:
-    """The records of the chunk being built and its message indexes."""
-
-    def __init__(self) -> None:
-        self.buf = bytearray()
-        self.indexes: dict[int, array[int]] = {}
-        self.start_time = 0
-        self.end_time = 0
-        self.messages = 0
-
-
 class ChunkedMcapWriter:
     """Write one chunked MCAP file to ``stream`` (the ``mcap`` Writer's defaults).
 
@@ -104,6 +93,10 @@ class ChunkedMcapWriter:
         ``'none'``, ``'lz4'`` or ``'zstd'``.
     """
 
+    __slots__ = ('_attachment_indexes', '_buf', '_channels', '_chunk_indexes', '_chunk_size',
+                 '_compression', '_end', '_indexes', '_metadata_indexes', '_n', '_pos',
+                 '_schemas', '_start', '_stats', '_stream')
+
     def __init__(self, stream: BinaryIO, *, chunk_size: int = 1024 * 1024,
                  compression: str = 'zstd') -> None:
         if compression not in COMPRESSIONS:
@@ -113,7 +106,10 @@ class ChunkedMcapWriter:
         self._pos = 0
         self._chunk_size = chunk_size
         self._compression = COMPRESSIONS[compression]
-        self._chunk = _OpenChunk()
+        # the open chunk: its records, message indexes, time range and message count
+        self._buf = bytearray()
+        self._indexes: dict[int, array[int]] = {}
+        self._start = self._end = self._n = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes = bytearray()
@@ -131,7 +127,7 @@ class ChunkedMcapWriter:
     @property
     def chunk_bytes(self) -> int:
         """Bytes of records in the open chunk."""
-        return len(self._chunk.buf)
+        return len(self._buf)
 
     # -- the Writer's interface ----------------------------------------------------------------
     def start(self, profile: str = '', library: str = '') -> None:
@@ -144,7 +140,7 @@ class ChunkedMcapWriter:
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
         self._stats.schema_count += 1
-        self._chunk.buf += _record(schema)
+        self._buf += _record(schema)
         self._maybe_close_chunk()
         return schema.id
 
@@ -156,31 +152,30 @@ class ChunkedMcapWriter:
                           metadata=dict(metadata or {}))
         self._channels.append(channel)
         self._stats.channel_count += 1
-        self._chunk.buf += _record(channel)
+        self._buf += _record(channel)
         self._maybe_close_chunk()
         return channel.id
 
     def add(self, channel_id: int, sequence: int, log_time: int, publish_time: int,
             data: bytes) -> None:
         """Append one message record and its index entry (the Writer's ``add_message``)."""
-        c = self._chunk
-        if c.messages:
-            if log_time < c.start_time:
-                c.start_time = log_time
-            elif log_time > c.end_time:
-                c.end_time = log_time
+        if self._n:
+            if log_time < self._start:
+                self._start = log_time
+            elif log_time > self._end:
+                self._end = log_time
         else:
-            c.start_time = c.end_time = log_time
-        index = c.indexes.get(channel_id)
+            self._start = self._end = log_time
+        index = self._indexes.get(channel_id)
         if index is None:
-            index = c.indexes[channel_id] = array('Q')
-        buf = c.buf
+            index = self._indexes[channel_id] = array('Q')
+        buf = self._buf
         index.append(log_time)
         index.append(len(buf))
         buf += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
                              sequence, log_time, publish_time)
         buf += data
-        c.messages += 1
+        self._n += 1
         if len(buf) > self._chunk_size:
             self._close_chunk()
 
@@ -240,26 +235,24 @@ class ChunkedMcapWriter:
 
     # -- chunks --------------------------------------------------------------------------------
     def _maybe_close_chunk(self) -> None:
-        if len(self._chunk.buf) > self._chunk_size:
+        if len(self._buf) > self._chunk_size:
             self._close_chunk()
 
     def _close_chunk(self) -> None:
         """Write the open chunk, its message indexes; count it into the statistics."""
-        c = self._chunk
-        if c.messages == 0:
+        if self._n == 0:
             return
-        raw = bytes(c.buf)
+        raw = bytes(self._buf)
         packed = _compress(self._compression, raw)
         chunk_start = self._pos
-        record = _record(Chunk(message_start_time=c.start_time, message_end_time=c.end_time,
+        record = _record(Chunk(message_start_time=self._start, message_end_time=self._end,
                                uncompressed_size=len(raw), uncompressed_crc=zlib.crc32(raw),
                                compression=self._compression, data=packed))
         self._write(record)
-        index_start = self._pos
+        index_start = at = self._pos
         index_offsets: dict[int, int] = {}
         blocks = []
-        at = index_start
-        for channel_id, entries in c.indexes.items():
+        for channel_id, entries in self._indexes.items():
             if sys.byteorder == 'big':   # MCAP is little-endian
                 entries = array('Q', entries)
                 entries.byteswap()
@@ -271,24 +264,26 @@ class ChunkedMcapWriter:
             blocks.append(block)
         self._write(b''.join(blocks))
         self._chunk_indexes += _record(ChunkIndex(
-            message_start_time=c.start_time, message_end_time=c.end_time,
+            message_start_time=self._start, message_end_time=self._end,
             chunk_start_offset=chunk_start, chunk_length=len(record),
             message_index_offsets=index_offsets, message_index_length=at - index_start,
             compression=self._compression, compressed_size=len(packed),
             uncompressed_size=len(raw)))
-        self._count(c)
-        self._chunk = _OpenChunk()
+        self._count_chunk()
+        self._buf = bytearray()
+        self._indexes = {}
+        self._start = self._end = self._n = 0
 
-    def _count(self, c: _OpenChunk) -> None:
-        """Add a written chunk's messages to the statistics."""
+    def _count_chunk(self) -> None:
+        """Add the open chunk's messages to the statistics."""
         stats = self._stats
         if stats.message_count == 0:
-            stats.message_start_time = c.start_time
+            stats.message_start_time = self._start
         else:
-            stats.message_start_time = min(stats.message_start_time, c.start_time)
-        stats.message_end_time = max(stats.message_end_time, c.end_time)
+            stats.message_start_time = min(stats.message_start_time, self._start)
+        stats.message_end_time = max(stats.message_end_time, self._end)
         counts = stats.channel_message_counts
-        for channel_id, entries in c.indexes.items():
+        for channel_id, entries in self._indexes.items():
             counts[channel_id] = counts.get(channel_id, 0) + len(entries) // 2
-        stats.message_count += c.messages
+        stats.message_count += self._n
         stats.chunk_count += 1
