@@ -253,6 +253,7 @@ def _offsets(p: Pristine) -> dict[str, Damage]:
         'cut-in-summary': Damage(cut=p.summary_start + 10),
         'cut-footer': Damage(cut=size - 4),
         'flip-magic': Damage(flips=((3, 0),)),
+        'flip-header-profile': Damage(flips=((21, 0),)),    # 'ros2' -> 'sos2'
     }
 
 
@@ -274,6 +275,7 @@ TABLE = {
     'cut-in-summary': (0, True),
     'cut-footer': (0, True),
     'flip-magic': None,
+    'flip-header-profile': (0, True),           # every channel cdr: a ros2 bag, noted
 }
 
 

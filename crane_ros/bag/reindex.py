@@ -171,7 +171,8 @@ class _Rewrite:
 
     def ensure_started(self) -> None:
         if not self.started:
-            self.writer.start(profile=self.scan.profile or 'ros2',
+            # any other profile is refused at the end (_check_profile)
+            self.writer.start(profile='ros2',
                               library=self.scan.library or f'crane_ros {__version__} reindex')
             self.started = True
 
@@ -324,6 +325,18 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _check_profile(scan: McapScan, summary: TrustedSummary) -> None:
+    """Refuse a bag of another profile; a header (no CRC) whose profile is damaged but whose
+    channels are all ROS 2 (cdr) is a ros2 bag, with a note."""
+    if not scan.profile or scan.profile == 'ros2':
+        return
+    channels = [*scan.channels.values(), *summary.channels.values()]
+    if any(c.message_encoding != 'cdr' for c in channels):
+        raise md.BagFormatError(f'{scan.path}: profile {scan.profile!r} is not ros2')
+    scan.notes.append(f'the header names profile {scan.profile!r} but every channel is ROS 2 '
+                      f'(cdr): a damaged header, written as ros2')
+
+
 def _write(scan: McapScan, summary: TrustedSummary, dest: Path, *, compression: str,
            chunk_size: int) -> tuple[_Rewrite, dict[str, Any]]:
     """Scan the input and write the repaired MCAP file ``dest`` (fsynced)."""
@@ -332,8 +345,7 @@ def _write(scan: McapScan, summary: TrustedSummary, dest: Path, *, compression: 
                                             compression=_COMP[compression]))
         for cid, seq, lt, pt, data in scan.messages():
             rw.message(cid, seq, lt, pt, data)
-        if scan.profile and scan.profile != 'ros2':
-            raise md.BagFormatError(f'{scan.path}: profile {scan.profile!r} is not ros2')
+        _check_profile(scan, summary)
         meta = rw.finish(scan.path)
         f.flush()
         os.fsync(f.fileno())

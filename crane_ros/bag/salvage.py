@@ -88,8 +88,10 @@ def chunk_length(buf: Any, p: int) -> int:
     limit = size
     if buf[p] != Opcode.CHUNK or body + _CHUNK_HEAD.size > limit:
         return -1
-    start, end, usize, _, clen = _CHUNK_HEAD.unpack_from(buf, body)
-    if clen > 4 or start > end or usize > _MAX_CHUNK:
+    # the message time range is not checked: the library reads a chunk whose times are
+    # damaged (its CRC covers the records only)
+    _, _, usize, _, clen = _CHUNK_HEAD.unpack_from(buf, body)
+    if clen > 4 or usize > _MAX_CHUNK:
         return -1
     at = body + _CHUNK_HEAD.size
     if at + clen + 8 > limit or bytes(buf[at:at + clen]) not in _COMPRESSIONS:
@@ -111,9 +113,9 @@ def valid_chunk_at(buf: Any, p: int) -> bytes | None:
         raw: bytes = stream.read(length)
     except Exception:   # a decompressor's or the CRC's complaint: not intact
         return None
-    if len(raw) != chunk.uncompressed_size:
-        return None
-    return raw
+    if chunk.uncompressed_crc == 0 and len(raw) != chunk.uncompressed_size:
+        return None     # no CRC: the stored size is the only check (with a CRC, as the
+    return raw          # library does, a damaged size field does not matter)
 
 
 def _footer(buf: Any) -> tuple[int, Footer] | None:

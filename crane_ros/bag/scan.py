@@ -21,6 +21,10 @@ only, no data end, summary or footer, the last chunk torn):
   ``test_bag_reindex.py::test_the_mcap_library_cannot_read_a_killed_writers_file`` and
   ``::test_a_zeroed_record_header_is_corruption_not_a_record_to_skip`` pin the library's
   behaviour above (they fail once a later mcap reads such a file: then drop this framing).
+* **Record offsets.** :class:`mcap.stream_reader.StreamReader` yields records without their
+  byte offsets (only its private stream knows them), and a report of what was lost, or a
+  resumed read, needs them. Where offsets do not matter the library reads for itself: the
+  summary section of a damaged file (:func:`crane_ros.bag.salvage.trusted_summary`).
 * **Reading on past damage** (``resync=True``, ``crane-sil bag reindex``): the library's
   readers stop at the first bad record. Here a corrupt record ends only the stretch it is
   in: the scan resumes at the next CRC-checked chunk after the last one it trusted
@@ -306,7 +310,8 @@ class McapScan:
         except Exception as exc:
             raise _Damaged(at, f'corrupted {chunk.compression} chunk at byte {at}: '
                                f'{exc}') from None
-        if length != chunk.uncompressed_size:
+        # as the library: with a CRC (checked above) the stored size does not matter
+        if length < 0 or (chunk.uncompressed_crc == 0 and length != chunk.uncompressed_size):
             raise _Damaged(at, f'corrupted chunk at byte {at} (size or CRC mismatch)')
         out = []
         p, n_raw = 0, len(raw)
