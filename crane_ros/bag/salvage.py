@@ -33,8 +33,8 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Schema, Statistics
 from mcap.stream_reader import get_chunk_data_stream, StreamReader
 
-__all__ = ['Damage', 'TrustedSummary', 'chunk_length', 'next_anchor', 'trusted_summary',
-           'valid_chunk_at']
+__all__ = ['Damage', 'TrustedSummary', 'chunk_body_length', 'chunk_length', 'next_anchor',
+           'trusted_summary', 'valid_chunk_at']
 
 _OP_LEN = struct.Struct('<BQ')
 #: message start and end time, uncompressed size, CRC, length of the compression name
@@ -101,21 +101,56 @@ def chunk_length(buf: Any, p: int) -> int:
     return length if body + length <= limit else -1
 
 
-def valid_chunk_at(buf: Any, p: int) -> bytes | None:
-    """The decompressed records of an intact chunk record at ``p`` (size and CRC checked),
-    else None."""
-    n = chunk_length(buf, p)
-    if n < 0:
-        return None
+def _intact(buf: Any, p: int, length: int) -> bool:
+    """The chunk record at ``p`` read as ``length`` body bytes decompresses and matches its
+    CRC (without a CRC: its stored size)."""
     try:
-        chunk = Chunk.read(ReadDataStream(io.BytesIO(buf[p + 9:p + 9 + n])))
-        stream, length = get_chunk_data_stream(chunk, validate_crc=True)
-        raw: bytes = stream.read(length)
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(buf[p + 9:p + 9 + length])))
+        stream, n = get_chunk_data_stream(chunk, validate_crc=True)
+        raw: bytes = stream.read(n)
     except Exception:   # a decompressor's or the CRC's complaint: not intact
-        return None
-    if chunk.uncompressed_crc == 0 and len(raw) != chunk.uncompressed_size:
-        return None     # no CRC: the stored size is the only check (with a CRC, as the
-    return raw          # library does, a damaged size field does not matter)
+        return False
+    # with a CRC, as the library does, a damaged size field does not matter
+    return bool(chunk.uncompressed_crc != 0 or len(raw) == chunk.uncompressed_size)
+
+
+def _record_starts_at(buf: Any, p: int) -> bool:
+    """A record header with a known opcode and a length within the file at ``p``."""
+    if p + 9 > len(buf):
+        return False
+    op, n = _OP_LEN.unpack_from(buf, p)
+    return bool(0 < op <= Opcode.DATA_END and p + 9 + n <= len(buf))
+
+
+def chunk_body_length(buf: Any, p: int) -> int:
+    """How many body bytes the intact chunk record at ``p`` spans, else -1.
+
+    Its record length field and its own fields (see :func:`chunk_length`) may each be
+    damaged; each that stays within the file and gives an intact chunk is a candidate (a
+    zstd frame decompresses with trailing bytes after it, so a too long reading can pass).
+    Of two, the one after which a record starts wins, the record length first (the
+    library's reading).
+    """
+    size = len(buf)
+    if p + 9 > size or buf[p] != Opcode.CHUNK:
+        return -1
+    (n,) = _U64.unpack_from(buf, p + 1)
+    candidates: list[int] = []
+    for length in (int(n), chunk_length(buf, p)):
+        if (length >= 0 and p + 9 + length <= size and length not in candidates
+                and _intact(buf, p, length)):
+            candidates.append(length)
+    if len(candidates) < 2:
+        return candidates[0] if candidates else -1
+    for length in candidates:
+        if _record_starts_at(buf, p + 9 + length):
+            return length
+    return candidates[-1]
+
+
+def valid_chunk_at(buf: Any, p: int) -> bool:
+    """An intact chunk record at ``p`` (see :func:`chunk_body_length`)."""
+    return chunk_body_length(buf, p) >= 0
 
 
 def _footer(buf: Any) -> tuple[int, Footer] | None:
@@ -154,7 +189,7 @@ def next_anchor(buf: Any, start: int) -> int | None:
     for m in _CANDIDATE.finditer(buf, start):
         p = m.start()
         if buf[p] == Opcode.CHUNK:
-            if valid_chunk_at(buf, p) is not None:
+            if valid_chunk_at(buf, p):
                 return p
         elif _data_end_at(buf, p):
             return p

@@ -29,8 +29,9 @@ only, no data end, summary or footer, the last chunk torn):
   readers stop at the first bad record. Here a corrupt record ends only the stretch it is
   in: the scan resumes at the next CRC-checked chunk after the last one it trusted
   (:func:`crane_ros.bag.salvage.next_anchor`), records the range it could not read
-  (``skipped``, byte offsets and reason) and reads a chunk by its own fields, so that a
-  flipped length field does not carry it past intact records. Covered by
+  (``skipped``, byte offsets and reason) and reads a chunk by whichever of its record
+  length and its own fields its CRC confirms, so that a flipped length field neither loses
+  the chunk nor carries the scan past intact records. Covered by
   ``test_bag_reindex_fuzz.py`` (fuzzed flips, zeroed ranges and cuts, and a table).
 * **The message records inside a chunk** (the 1 kHz bulk of every bag) are walked with two
   precompiled ``struct`` unpacks instead of one :class:`mcap.records.Message` dataclass per
@@ -57,7 +58,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.bag.salvage import chunk_length, Damage, next_anchor
+from crane_ros.bag.salvage import chunk_body_length, Damage, next_anchor
 
 __all__ = ['MCAP_MAGIC', 'McapScan', 'ScannedMessage', 'scan_mcap']
 
@@ -249,20 +250,22 @@ class McapScan:
                     yield m.channel_id, m.sequence, m.log_time, m.publish_time, m.data
                 else:
                     self._other(op, buf[off + 9:end])
-            except (struct.error, UnicodeDecodeError, IndexError, McapError) as exc:
+            except (struct.error, UnicodeDecodeError, IndexError, OverflowError, ValueError,
+                    MemoryError, McapError) as exc:
                 raise _Damaged(off, f'corrupted record (opcode 0x{op:02x}) at byte {off}: '
                                     f'{exc}') from None
             off = end
             self.valid_end = end
 
     def _chunk_end(self, buf: Any, off: int, n: int) -> int:
-        """Where a chunk at ``off`` with record length ``n`` ends by its own fields."""
-        length = chunk_length(buf, off)
+        """Where the chunk at ``off`` with record length ``n`` ends (its record length or its
+        own fields may be damaged: :func:`crane_ros.bag.salvage.chunk_body_length`)."""
+        length = chunk_body_length(buf, off)
         if length < 0:
-            raise _Damaged(off, f'corrupted chunk header at byte {off}')
+            raise _Damaged(off, f'corrupted chunk at byte {off} (no intact reading)')
         if length != n:
-            self.notes.append(f'the chunk at byte {off} has record length {n} but its fields '
-                              f'fill {length} B (a damaged length field): read by its fields')
+            self.notes.append(f'the chunk at byte {off} has record length {n} but spans '
+                              f'{length} B (a damaged length field): read as {length} B')
         return off + 9 + length
 
     def _end_damaged(self, end: int, size: int) -> None:
