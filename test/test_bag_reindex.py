@@ -68,6 +68,7 @@ def test_reindex_recovers_everything_flushed(tmp_path):
     assert meta['message_count'] == report.message_count
     assert meta['relative_file_paths'] == ['killed_0.mcap']
     assert sorted(p.name for p in out.iterdir()) == ['killed_0.mcap', 'metadata.yaml']
+    assert out.stat().st_mode & 0o777 == bag.stat().st_mode & 0o777
     assert not any(p.name.endswith('.partial') for p in tmp_path.iterdir())
     # independent readers agree, run info survived
     from rosbags.highlevel import AnyReader

@@ -381,6 +381,7 @@ def reindex(bag: Path, *, out: Path | None = None, compression: str = 'zstd',
     summary = _read_summary(mcap)
     scan = McapScan(mcap, resync=True)
     tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.', suffix='.partial', dir=out.parent))
+    os.chmod(tmp, bag_dir.stat().st_mode & 0o777)   # as the input bag's (mkdtemp: 0700)
     try:
         rw, meta = _write(scan, summary, tmp / mcap.name, compression=compression,
                           chunk_size=chunk_size)
