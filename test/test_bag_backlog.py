@@ -77,7 +77,7 @@ def test_unknown_topics_and_mixed_batches_are_refused():
 
 
 def test_a_large_backlog_creates_no_object_per_message():
-    """The issue 11 soak step: a backlog kept as tuples left CPython's arenas behind.
+    """The soak's step: a backlog kept as tuples left CPython's arenas behind.
 
     20000 messages (a 3 s stall of the composed graph) must not add Python objects per
     message: only the few flat buffers grow.

@@ -1,6 +1,6 @@
 """rosbag2-compatible MCAP bags: writing, reading, metadata, reindexing (no rclpy).
 
-See ``../shared/DESIGN.md`` section 6 for the contract. For your own analysis scripts:
+See ``docs/contract.md`` section 15 for the contract. For your own analysis scripts:
 :func:`load_bag` gives a run as arrays joined on the state stamps
 (:class:`~crane_ros.bag.dataset.RunArrays`, pandas frames optional); the per-topic form is
 :func:`read_bag` (:class:`~crane_ros.bag.arrays.BagData`).

@@ -6,7 +6,7 @@ them is starved (a loaded machine, a long chunk compression). Kept as one Python
 ints and a ``bytes`` per message, as before, a 2 s backlog (13.7k messages) left the
 ``crane_graph`` process 4.5 MiB larger for the rest of the run: CPython's small-object
 allocator returns an arena to the OS only when every object in it is gone, and the long-lived
-objects allocated beside the backlog keep the arenas alive (issue 11, the soak's +6.9 % step).
+objects allocated beside the backlog keep the arenas alive (the soak's +6.9 % step).
 
 :class:`PackedMessages` holds the backlog in a few flat buffers instead (``array`` columns of
 log time and topic, one ``bytearray`` of the CDR bytes): adding a message creates no object

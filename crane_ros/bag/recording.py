@@ -32,7 +32,7 @@ __all__ = [
     'own_run_info',
 ]
 
-#: Offered QoS of the contract (DESIGN.md section 4): RELIABLE, VOLATILE, KEEP_LAST 10.
+#: Offered QoS of the contract (docs/contract.md section 5): RELIABLE, VOLATILE, KEEP_LAST 10.
 QOS_CONTRACT_DEFAULT = QosSpec(history='keep_last', depth=10, reliability='reliable',
                                durability='volatile')
 #: ``/crane/setpoint`` and ``/crane/target``: TRANSIENT_LOCAL, KEEP_LAST 1.

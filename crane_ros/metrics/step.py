@@ -40,8 +40,8 @@ class MetricsConfig:
         Steps smaller than this [m or rad] get no step metrics (NaN).
     residual_delay
         Residual swing: the largest swing from this long after the slowest axis settled on
-        [s] (issue 13's definition: a swing-planned move reaches the band while the load
-        still decelerates, for a moment, at its planned swing angle).
+        [s] (the controller targets' definition: a swing-planned move reaches the band while
+        the load still decelerates, for a moment, at its planned swing angle).
     """
 
     band: float = 0.02
