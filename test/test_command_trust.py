@@ -154,7 +154,8 @@ def test_a_split_layout_run_ignores_a_foreign_controller(tmp_path, rosenv):
         proc = subprocess.run(
             [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step',
              '--controller', 'bhsmc', '--mode', 'lockstep', '--duration', '1.5',
-             '--layout', 'plant;controller;recorder', '--out', str(out), '--no-analysis'],
+             '--layout', 'plant;controller;recorder', '--out', str(out), '--no-analysis',
+             '--join-domain'],      # the foreign publisher is on the domain on purpose
             env=rosenv, capture_output=True, text=True, timeout=300)
     text = proc.stdout + proc.stderr
     assert proc.returncode == 0, text[-3000:]

@@ -313,7 +313,9 @@ def _params(run_dir: Path):
     def build(cls, node, base=None):
         vals = p[node]['ros__parameters']
         names = {f.name for f in dataclasses.fields(cls)}
-        vals = {k: (None if v in ('', 'auto') else v) for k, v in vals.items() if k in names}
+        # '' / auto = unset (None), except the law's parameters: '' = none, a string
+        vals = {k: (None if v in ('', 'auto') and k != 'controller_params' else v)
+                for k, v in vals.items() if k in names}
         if base is not None:
             return from_dict(cls, {**dataclasses.asdict(base), **vals})
         return from_dict(cls, vals)

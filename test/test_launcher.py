@@ -997,8 +997,9 @@ def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
     proc = subprocess.Popen(_cli('run', str(tmp_path / 'slow.yaml'), '--mode', 'realtime',
                                  '--duration', '3', '--no-analysis', '--progress', 'plain',
                                  '--progress-interval', '0.1', '--out', str(tmp_path / 'runs')),
-                            env=freeenv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                            # the reference step: the compiled one keeps pace with 100 substeps
+                            env=dict(freeenv, CRANE_JIT='0'), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
     progress = ProgressReader(proc)
     try:
         code = proc.wait(180)

@@ -417,7 +417,7 @@ def test_generated_code_matches_fresh_sympy(derivation):
 @pytest.mark.slow
 def test_generated_file_is_up_to_date(derivation):
     mod, d = derivation
-    assert (ROOT / 'crane_ros' / '_model_generated.py').read_text() == mod.generate(d), \
+    assert (ROOT / 'crane_ros' / 'plant' / '_model_generated.py').read_text() == mod.generate(d), \
         'run scripts/derive_model.py'
 
 

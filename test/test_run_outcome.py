@@ -362,7 +362,8 @@ def _wait(predicate, timeout: float) -> bool:
 def _up(tmp_path: Path, env: dict[str, str], name: str) -> tuple[subprocess.Popen, Path]:
     log = tmp_path / f'{name}.log'
     with open(log, 'w') as fh:
-        proc = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--out',
+        proc = subprocess.Popen(_cli('up', '--controller', 'bhsmc', '--no-record', '--no-live',
+                                     '--out',
                                      str(tmp_path / name), '--progress', 'plain'),
                                 env=env, stdout=fh, stderr=subprocess.STDOUT)
     return proc, log

@@ -131,7 +131,8 @@ def test_a_setpoint_flood_against_the_graph_never_faults_the_law(tmp_path, rosen
         proc = subprocess.run(
             [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step',
              '--controller', 'bhsmc', '--mode', 'lockstep', '--duration', '3',
-             '--layout', 'plant;controller;recorder', '--out', str(out), '--no-analysis'],
+             '--layout', 'plant;controller;recorder', '--out', str(out), '--no-analysis',
+             '--join-domain'],      # the flooding probe is on the domain on purpose
             env=rosenv, capture_output=True, text=True, timeout=400)
     text = proc.stdout + proc.stderr
     assert sent[0] > 500

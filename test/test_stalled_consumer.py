@@ -63,6 +63,7 @@ def test_a_stopped_consumer_does_not_stall_the_plant(tmp_path, rosenv, mode, vic
         [sys.executable, '-m', 'crane_ros.cli.main', 'run', 'paper_5_1_step', '--mode',
          mode, '--duration', '14' if mode == 'realtime' else '9', '--out', str(tmp_path),
          '--no-analysis', '--progress', 'plain', '--progress-interval', '0.1',
+         '--join-domain',    # a foreign subscriber victim may be on the domain first
          # the default layout composes the recorder with the plant: stop it in its own process
          *(['--layout', 'plant,controller,fuzzy_tuner,disturbance,scene;recorder']
            if victim == 'recorder' else [])],

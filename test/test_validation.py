@@ -203,11 +203,15 @@ def test_the_nodes_own_messages_take_the_fast_path(layout):
     spec = getattr(names, layout)
     raw = JointStateEncoder(*spec).encode(1, *([0.25] * n for n in spec[1:]))
     assert JointStateDecoder(*spec).decode(raw) is not None
-    nodes = Path(__file__).resolve().parent.parent / 'crane_ros' / 'nodes'
-    uses = {kind: [p.name for p in nodes.glob('*.py')
-                   if any(isinstance(n, ast.Call) and getattr(n.func, 'id', '') == kind
-                          and ast.unparse(n).endswith(f'names.{layout})')
-                          for n in ast.walk(ast.parse(p.read_text())))]
+    pkg = Path(__file__).resolve().parent.parent / 'crane_ros'
+    files = [*(pkg / 'nodes').glob('*.py'), pkg / 'sources.py']   # sources: the run token's
+
+    def built_with_layout(n: ast.AST, kind: str) -> bool:
+        return (isinstance(n, ast.Call) and getattr(n.func, 'id', '') == kind
+                and any(isinstance(a, ast.Starred) and ast.unparse(a.value) == f'names.{layout}'
+                        for a in n.args))
+    uses = {kind: [p.name for p in files
+                   if any(built_with_layout(n, kind) for n in ast.walk(ast.parse(p.read_text())))]
             for kind in ('JointStateEncoder', 'JointStateDecoder')}
     assert uses['JointStateEncoder'] and uses['JointStateDecoder'], uses
 

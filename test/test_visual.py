@@ -237,14 +237,15 @@ def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
 
 @pytest.mark.slow
 def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_path):
+    """A law without sliding surfaces (the LQR, most users' laws) publishes zeros there: no
+    phase or norm plots, n/a in the table, whatever the controller's name."""
+    from crane_ros import names
     from crane_ros.bag.reader import read_bag
     from crane_ros.plots import FIGURES, plot_runs
     data = read_bag(bag)
     paths = plot_runs({'bag': data}, tmp_path / 'a')
     assert [p.stem for p in paths] == list(FIGURES)
-    lqr = dict(RUN_INFO, parameters={'crane_controller': {'ros__parameters': {
-        'controller_type': 'lqr'}}})
-    data.run_info = lqr
+    data.get(names.TOPIC_SURFACES).fields['data'][:] = 0.0
     paths = plot_runs({'bag': data}, tmp_path / 'b')
     assert 'phase' not in [p.stem for p in paths] and 'norms' not in [p.stem for p in paths]
     from crane_ros.metrics import metric_table, run_metrics

@@ -186,7 +186,10 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_guard(_cmd_replay))
 
     p = subparsers.add_parser('bag', help='bag tools: info (with a file check), reindex (a '
-                                          'repaired copy of a killed or damaged recording)')
+                                          'repaired copy of a killed or damaged recording)',
+                              description='Bag tools: "info" prints what a bag holds and checks '
+                                          'its file, "reindex" writes a repaired copy of a '
+                                          'killed or damaged recording beside it.')
     sub = p.add_subparsers(dest='bag_command', metavar='{info,reindex}')
     q = sub.add_parser('info', help='graph duration, counts per topic, run info, file check',
                        description='Print what a bag holds: its graph-time duration (header '
