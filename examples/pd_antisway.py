@@ -20,9 +20,10 @@ class PdAntiSway:
 
     Each axis is a mass ``m`` driven to its reference with a critically damped PD loop of
     bandwidth ``omega`` (stiffness ``m omega^2``, damping ``2 m omega``) plus the reference's
-    acceleration as feed-forward. The payload swings like a pendulum of length ``l`` (the
-    cable); pushing the trolley against the swing rate, ``-sway_gain m_c l thx'``, damps it
-    (against the rate beyond the planned one, with the swing-aware ``flat`` reference).
+    acceleration as feed-forward; the payload, a pendulum of length ``l`` (the cable), also
+    gets the acceleration of the swing the ``flat`` reference plans (``m_c l thx''``).
+    Pushing the trolley against the swing rate beyond the planned one,
+    ``-sway_gain m_c l (thx' - thx'_planned)``, damps what the plan did not ask for.
     The drum holds the payload's weight, ``-m_c g r cos(thx) cos(thy)``.
 
     Parameters
@@ -58,10 +59,17 @@ class PdAntiSway:
             omega = self.omega_drum if axis == 2 else self.omega
             error = ref.pos[axis] - x[axis]
             rate_error = ref.vel[axis] - x[6 + axis]
-            u = mass * (ref.acc[axis] + omega ** 2 * error + 2.0 * omega * rate_error)
+            u = mass * (omega ** 2 * error + 2.0 * omega * rate_error)
             if axis < 2:            # swing x follows the trolley, swing y the bridge
-                planned = ref.swing.vel[axis] if ref.swing is not None else 0.0
-                u -= self.sway_gain * m.m_c * cable * (x[9 + axis] - planned)
+                planned_rate, planned_acc = 0.0, 0.0
+                if ref.swing is not None:
+                    planned_rate, planned_acc = ref.swing.vel[axis], ref.swing.acc[axis]
+                # feed-forward: the carriage's mass follows the reference, the payload
+                # follows it plus its planned swing (x_c = x + l sin(thx))
+                u += mass * ref.acc[axis] + m.m_c * cable * planned_acc
+                u -= self.sway_gain * m.m_c * cable * (x[9 + axis] - planned_rate)
+            else:
+                u += mass * ref.acc[axis]
             efforts.append(u)
         efforts[2] += -m.m_c * m.g * m.r * math.cos(x[3]) * math.cos(x[4])
         return efforts
