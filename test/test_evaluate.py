@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from crane_ros import metrics, names
-from crane_ros.cli.evaluate import parse_controller_params
+from crane_ros.cli.controller_args import parse_controller_params
 from crane_ros.evaluate import battery as bt
 from crane_ros.evaluate import scorecard as scm
 from crane_ros.evaluate import yardstick as ys

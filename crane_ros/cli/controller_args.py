@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping
+import re
 from typing import Any
 
 import yaml
 
 from crane_ros import choices
 
-__all__ = ['add_command_option', 'add_options', 'controller_command', 'law_params']
+__all__ = ['add_command_option', 'add_options', 'controller_command', 'law_params',
+           'parse_controller_params']
 
 
 def add_options(p: argparse.ArgumentParser, *, default_help: str = "the scenario's") -> None:
@@ -37,11 +39,36 @@ def add_options(p: argparse.ArgumentParser, *, default_help: str = "the scenario
                         'set-point)')
 
 
+def parse_controller_params(items: list[str]) -> dict[str, Any]:
+    """``['gain=2.5', 'name=x']`` -> ``{'gain': 2.5, 'name': 'x'}`` (values as YAML).
+
+    Raises
+    ------
+    ValueError
+        For an item without ``=``, an empty or repeated key, or a value YAML cannot read.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition('=')
+        key = key.strip()
+        if not sep or not re.fullmatch(r'[A-Za-z_][A-Za-z0-9_]*', key):
+            raise ValueError(f'--controller-param {item!r}: expected KEY=VALUE with KEY a '
+                             'Python identifier')
+        if key in out:
+            raise ValueError(f'--controller-param {key}: given twice')
+        try:
+            out[key] = yaml.safe_load(text) if text.strip() else ''
+        except yaml.YAMLError as exc:
+            raise ValueError(f'--controller-param {key}: cannot read the value: {exc}'
+                             ) from None
+    return out
+
+
 def law_params(args: argparse.Namespace, current: Mapping[str, Any]) -> dict[str, Any] | None:
     """The law's parameters the options ask for (None: ``current``, the scenario's, as is).
 
     ``--controller`` starts from none (the scenario's belong to its own law), each
-    ``--controller-param KEY=VALUE`` adds one.
+    ``--controller-param KEY=VALUE`` adds one (:func:`parse_controller_params`).
 
     Raises
     ------
@@ -52,14 +79,7 @@ def law_params(args: argparse.Namespace, current: Mapping[str, Any]) -> dict[str
     if getattr(args, 'controller', None) is None and not given:
         return None
     params = {} if args.controller is not None else dict(current)
-    for item in given:
-        key, sep, text = item.partition('=')
-        if not sep or not key.strip():
-            raise ValueError(f'--controller-param: expected KEY=VALUE, got {item!r}')
-        try:
-            params[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ValueError(f'--controller-param {key}: {text!r} is not a YAML value') from None
+    params.update(parse_controller_params(given))
     return params
 
 

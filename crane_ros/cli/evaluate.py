@@ -18,9 +18,10 @@ import re
 import sys
 from typing import Any
 
-import yaml
+from crane_ros.cli.controller_args import parse_controller_params
+from crane_ros.cli.sweep import add_runner_options
 
-__all__ = ['evaluate_main', 'parse_controller_params', 'register']
+__all__ = ['evaluate_main', 'register']
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT = 0, 1, 2, 130
 
@@ -48,41 +49,8 @@ def register(sub: Any) -> None:
     p.add_argument('--engine', choices=('simulate', 'graph'), default='simulate',
                    help='simulate: pure closed loop (default); graph: every case as a '
                         'lock-step SIL graph with its bag kept')
-    p.add_argument('--workers', type=int, metavar='N',
-                   help='local parallel cases (default: CPU count; graph: 1)')
-    p.add_argument('--scheduler', metavar='ADDRESS',
-                   help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (needs "
-                        "the 'cluster' extra)")
-    p.add_argument('--timeout', type=float, metavar='S',
-                   help='graph engine: wall-clock limit per case [s]')
-    p.add_argument('--progress', choices=('auto', 'bar', 'plain'), default='auto',
-                   help='progress display (auto: a bar on a terminal)')
+    add_runner_options(p)
     p.set_defaults(func=evaluate_main)
-
-
-def parse_controller_params(items: list[str]) -> dict[str, Any]:
-    """``['gain=2.5', 'name=x']`` -> ``{'gain': 2.5, 'name': 'x'}`` (values as YAML).
-
-    Raises
-    ------
-    ValueError
-        For an item without ``=``, an empty or repeated key, or a value YAML cannot read.
-    """
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition('=')
-        key = key.strip()
-        if not sep or not re.fullmatch(r'[A-Za-z_][A-Za-z0-9_]*', key):
-            raise ValueError(f'--controller-param {item!r}: expected KEY=VALUE with KEY a '
-                             'Python identifier')
-        if key in out:
-            raise ValueError(f'--controller-param {key}: given twice')
-        try:
-            out[key] = yaml.safe_load(text) if text.strip() else ''
-        except yaml.YAMLError as exc:
-            raise ValueError(f'--controller-param {key}: cannot read the value: {exc}'
-                             ) from None
-    return out
 
 
 def _controllers(args: argparse.Namespace) -> list[str]:

@@ -14,7 +14,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-__all__ = ['register', 'sweep_main']
+__all__ = ['add_runner_options', 'register', 'sweep_main']
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT = 0, 1, 2, 130
 
@@ -39,15 +39,7 @@ def register(sub: Any) -> None:
     p.add_argument('--engine', choices=('simulate', 'graph'), default='simulate',
                    help='simulate: pure closed loop (default); graph: lock-step SIL graphs '
                         'with recording, bags kept per case')
-    p.add_argument('--workers', type=int, metavar='N',
-                   help='local parallel cases (default: CPU count; graph: 1)')
-    p.add_argument('--scheduler', metavar='ADDRESS',
-                   help='run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 '
-                        "(needs the 'cluster' extra)")
-    p.add_argument('--timeout', type=float, metavar='S',
-                   help='graph engine: wall-clock limit per case [s]')
-    p.add_argument('--progress', choices=('auto', 'bar', 'plain'), default='auto',
-                   help='progress display (auto: a bar on a terminal)')
+    add_runner_options(p)
     p.add_argument('--dry-run', action='store_true',
                    help='expand and check the cases, list them, run nothing')
     p.set_defaults(func=sweep_main)
@@ -106,3 +98,17 @@ def sweep_main(args: argparse.Namespace) -> int:
                   f'{res.total - len(res.rows)} remaining cases\n')
         return EXIT_SIGINT
     return EXIT_FAILED if res.broken else EXIT_OK
+
+
+def add_runner_options(p: argparse.ArgumentParser) -> None:
+    """The options of the case runner that ``sweep`` and ``evaluate`` share: local workers or
+    a Dask cluster, the graph engine's time limit, the progress display."""
+    p.add_argument('--workers', type=int, metavar='N',
+                   help='local parallel cases (default: CPU count; graph: 1)')
+    p.add_argument('--scheduler', metavar='ADDRESS',
+                   help='run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 '
+                        "(needs the 'cluster' extra)")
+    p.add_argument('--timeout', type=float, metavar='S',
+                   help='graph engine: wall-clock limit per case [s]')
+    p.add_argument('--progress', choices=('auto', 'bar', 'plain'), default='auto',
+                   help='progress display (auto: a bar on a terminal)')
