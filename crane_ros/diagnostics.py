@@ -17,6 +17,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 import math
 
+from crane_ros import names
+
 __all__ = [
     'DIAGNOSTICS_PERIOD',
     'ERROR',
@@ -32,9 +34,14 @@ __all__ = [
     'WorstStatus',
     'controller_status',
     'decode_diagnostic_array',
+    'disturbance_status',
+    'foreign_key',
     'format_health',
+    'live_status',
     'parse_plant',
     'plant_status',
+    'recorder_status',
+    'scene_status',
     'tuner_status',
     'worst_statuses',
 ]
@@ -72,6 +79,33 @@ K_RECORDER_WAITS = 'recorder waits'
 K_LATE_DIST = 'late disturbances'
 K_PERIOD_MAX = 'publish period max [ms]'
 K_T0 = 'stamp of state 0 [ns]'
+
+
+#: The token topics each node takes over DDS (its ``foreign <topic>`` keys, in this order).
+CONTROLLER_SOURCES = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_LAMBDA1)
+TUNER_SOURCES = (names.TOPIC_JOINT_STATES, names.TOPIC_REFERENCE)
+DISTURBANCE_SOURCES = (names.TOPIC_JOINT_STATES,)
+SCENE_SOURCES = (names.TOPIC_JOINT_STATES, names.TOPIC_PAYLOAD)
+RECORDER_SOURCES = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_PAYLOAD,
+                    names.TOPIC_EFFORT_COMMAND, names.TOPIC_REFERENCE, names.TOPIC_LAMBDA1)
+LIVE_SOURCES = RECORDER_SOURCES
+
+
+def foreign_key(topic: str) -> str:
+    """The ``/diagnostics`` key of a node's count of messages on ``topic`` from another
+    source than the run's (another run token in ``header.frame_id``): ``foreign <topic>``."""
+    return f'foreign {topic}'
+
+
+def _foreign_values(topics: tuple[str, ...], foreign: Mapping[str, int] | None
+                    ) -> tuple[tuple[str, str], ...]:
+    counts = foreign or {}
+    return tuple((foreign_key(t), str(counts.get(t, 0))) for t in topics)
+
+
+def _foreign_note(foreign: Mapping[str, int] | None) -> str:
+    n = sum((foreign or {}).values())
+    return f'; {n} foreign messages refused' if n else ''
 
 
 @dataclass(frozen=True)
@@ -250,14 +284,16 @@ def plant_status(h: PlantHealth) -> Status:
 def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoints: int,
                       resyncs: int, fault: str | None, adaptive: bool,
                       skipped: int = 0, reanchors: int = 0, law: str = '',
-                      law_figures: Mapping[str, float] | None = None) -> Status:
+                      law_figures: Mapping[str, float] | None = None,
+                      foreign: Mapping[str, int] | None = None) -> Status:
     """The controller's status: ERROR after a control-law fault, WARN while the nominal
     lambda1 is in force on more than 1 % of the commands, else OK. ``skipped``: states
     never answered because a newer one was (a controller that fell behind answers the
     newest state, docs/contract.md section 8); ``reanchors``: gaps the plant held through
     (the law's integrals and observer re-initialised, the reference kept); ``law``: the
     law's name, ``law_figures``: its CPU time per step and its own ``diagnostics()``,
-    appended as further keys."""
+    appended as further keys; ``foreign``: messages refused per topic of
+    :data:`CONTROLLER_SOURCES` (not from the run's plant or tuner)."""
     share = nominal_fallbacks / commands if commands else 0.0
     if fault:
         level, message = ERROR, f'commanding stopped: {fault}'
@@ -265,6 +301,7 @@ def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoin
         level, message = WARN, f'nominal lambda1 on {100 * share:.1f} % of the commands'
     else:
         level, message = OK, f'{commands} commands'
+    message += _foreign_note(foreign)
     values = (
         ('commands', str(commands)),
         ('nominal fallbacks', str(nominal_fallbacks)),
@@ -273,23 +310,72 @@ def controller_status(*, commands: int, nominal_fallbacks: int, rejected_setpoin
         ('re-anchors', str(reanchors)),
         ('skipped states', str(skipped)),
         ('fault', fault or ''),
+        *_foreign_values(CONTROLLER_SOURCES, foreign),
         ('law', law),
         *((key, f'{value:.6g}') for key, value in (law_figures or {}).items()),
     )
     return Status(level, 'crane_controller: control', message, HARDWARE_ID, values)
 
 
-def tuner_status(*, published: int, rejected: int, unmatched: int) -> Status:
-    """The fuzzy tuner's status: WARN once inputs were rejected, else OK."""
+def tuner_status(*, published: int, rejected: int, unmatched: int,
+                 foreign: Mapping[str, int] | None = None) -> Status:
+    """The fuzzy tuner's status: WARN once inputs were rejected, else OK; ``foreign``:
+    messages refused per topic of :data:`TUNER_SOURCES`."""
     level = WARN if rejected else OK
     message = (f'{published} lambda1 published' if not rejected
-               else f'{rejected} inputs rejected')
+               else f'{rejected} inputs rejected') + _foreign_note(foreign)
     values = (
         ('published', str(published)),
         ('rejected inputs', str(rejected)),
         ('unmatched', str(unmatched)),
+        *_foreign_values(TUNER_SOURCES, foreign),
     )
     return Status(level, 'crane_fuzzy_tuner: lambda1', message, HARDWARE_ID, values)
+
+
+def recorder_status(*, written: int, failed: bool,
+                    foreign: Mapping[str, int] | None = None) -> Status:
+    """The recorder's status: ERROR once the bag could not be written, WARN once foreign
+    messages (not the run's, :data:`RECORDER_SOURCES`) were refused, else OK."""
+    refused = sum((foreign or {}).values())
+    if failed:
+        level, message = ERROR, 'cannot write the bag'
+    elif refused:
+        level, message = WARN, f'{refused} foreign messages not recorded'
+    else:
+        level, message = OK, f'{written} messages recorded'
+    values = (('messages', str(written)), *_foreign_values(RECORDER_SOURCES, foreign))
+    return Status(level, 'crane_recorder: bag', message, HARDWARE_ID, values)
+
+
+def scene_status(*, published: int, skipped: int,
+                 foreign: Mapping[str, int] | None = None) -> Status:
+    """The scene node's status: WARN once foreign states or payloads were refused."""
+    refused = sum((foreign or {}).values())
+    level = WARN if refused else OK
+    values = (('published', str(published)), ('skipped', str(skipped)),
+              *_foreign_values(SCENE_SOURCES, foreign))
+    return Status(level, 'crane_scene: scene', f'{published} scenes' + _foreign_note(foreign),
+                  HARDWARE_ID, values)
+
+
+def live_status(*, served: int, foreign: Mapping[str, int] | None = None) -> Status:
+    """The live view's status: WARN once foreign messages were kept from its clients."""
+    refused = sum((foreign or {}).values())
+    values = (('topics served', str(served)), *_foreign_values(LIVE_SOURCES, foreign))
+    return Status(WARN if refused else OK, 'crane_live: view',
+                  f'{served} topics served' + _foreign_note(foreign), HARDWARE_ID, values)
+
+
+def disturbance_status(*, published: int, total: int,
+                       foreign: Mapping[str, int] | None = None) -> Status:
+    """The disturbance node's status: WARN once foreign states were refused."""
+    refused = sum((foreign or {}).values())
+    level = WARN if refused else OK
+    values = (('edges published', str(published)), ('edges', str(total)),
+              *_foreign_values(DISTURBANCE_SOURCES, foreign))
+    return Status(level, 'crane_disturbance: pulses',
+                  f'{published} of {total} edges' + _foreign_note(foreign), HARDWARE_ID, values)
 
 
 def _int(values: Mapping[str, str], key: str) -> int:

@@ -5,12 +5,15 @@ info holds ``source_timestamp``, ``received_timestamp``, ``publication_sequence_
 ``reception_sequence_number`` only. The identity a message carries is therefore a token in
 its ``header.frame_id``: ``crane-sil`` draws one per run (:func:`new_run_token`) and gives it
 to the graph's processes as ``CRANE_RUN_TOKEN``, derived from the scenario (so that identical
-runs record identical bytes); the controller stamps its commands with it, the plant its joint
-and swing states.
+runs record identical bytes); every publisher of the graph stamps it on the topics of
+:data:`TOKEN_TOPICS`: the controller its commands and references, the plant its joint states,
+swing states and payload, the tuner its lambda1.
 A :class:`SourceBinding` with a token believes only messages that carry it; without one (a
 node started by hand, an external controller) it binds to the ``frame_id`` of the first
 message and believes only that one from then on. Everything else is counted (``foreign``),
-never applied. ``docs/security.md`` has the trust model and its limits.
+never applied. :class:`TopicSources` is the one check every consumer makes ("is this ours",
+per topic); its counts go on each node's ``/diagnostics`` as ``foreign <topic>``.
+``docs/security.md`` has the trust model and its limits.
 """
 
 from __future__ import annotations
@@ -23,11 +26,17 @@ import struct
 from crane_ros import names
 from crane_ros.cdr import JointStateDecoder, JointStateEncoder
 
-__all__ = ['RUN_TOKEN_ENV', 'SourceBinding', 'frame_id_from_cdr', 'new_run_token', 'run_token',
-           'state_decoders', 'state_encoders']
+__all__ = ['RUN_TOKEN_ENV', 'TOKEN_TOPICS', 'SourceBinding', 'TopicSources', 'frame_id_from_cdr',
+           'new_run_token', 'payload_frame_id', 'run_token', 'state_decoders', 'state_encoders']
 
 #: environment variable that carries the run token to the graph's processes
 RUN_TOKEN_ENV = 'CRANE_RUN_TOKEN'
+
+#: the topics whose ``header.frame_id`` is the run token (their consumers believe only it)
+TOKEN_TOPICS = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES, names.TOPIC_PAYLOAD,
+                names.TOPIC_EFFORT_COMMAND, names.TOPIC_REFERENCE, names.TOPIC_LAMBDA1)
+#: ``header.frame_id`` of ``/crane/payload`` without a token (a plant started by hand)
+PAYLOAD_FRAME = 'crane'
 
 _U32 = (struct.Struct('>I'), struct.Struct('<I'))
 
@@ -59,6 +68,11 @@ def state_decoders(token: str | None) -> tuple[JointStateDecoder, JointStateDeco
     them (a state with another ``frame_id`` takes the general decoder)."""
     return (JointStateDecoder(*names.LAYOUT_JOINT_STATES, frame_id=token or ''),
             JointStateDecoder(*names.LAYOUT_SWING_STATES, frame_id=token or ''))
+
+
+def payload_frame_id(token: str | None) -> str:
+    """``header.frame_id`` of the plant's ``/crane/payload``: the run token, else ``crane``."""
+    return token or PAYLOAD_FRAME
 
 
 def frame_id_from_cdr(data: bytes) -> str | None:
@@ -93,3 +107,31 @@ class SourceBinding:
         if self.first_foreign is None:
             self.first_foreign = repr(frame_id)
         return False
+
+
+class TopicSources:
+    """The "is this ours" check of a node that takes several of :data:`TOKEN_TOPICS` over
+    DDS: one :class:`SourceBinding` per topic (the run token, or each topic's first source),
+    and the foreign counts per topic for ``/diagnostics``."""
+
+    def __init__(self, token: str | None, topics: tuple[str, ...]):
+        self.bindings = {t: SourceBinding(token) for t in topics}
+
+    def admit(self, topic: str, data: bytes) -> bool:
+        """Whether the CDR bytes ``data`` received on ``topic`` are this run's (a topic
+        without a binding is always admitted)."""
+        binding = self.bindings.get(topic)
+        return binding is None or binding.admit(frame_id_from_cdr(data))
+
+    def admit_frame(self, topic: str, frame_id: str) -> bool:
+        """:meth:`admit` for a deserialised message's ``header.frame_id``."""
+        binding = self.bindings.get(topic)
+        return binding is None or binding.admit(frame_id)
+
+    def foreign(self) -> dict[str, int]:
+        """Messages refused so far, per topic (every bound topic, zeros included)."""
+        return {t: b.foreign for t, b in self.bindings.items()}
+
+    def total(self) -> int:
+        """Messages refused so far on all topics."""
+        return sum(b.foreign for b in self.bindings.values())

@@ -158,7 +158,11 @@ def test_diagnostics_keys_match_the_status_builders():
     built = [diagnostics.plant_status(health),
              diagnostics.controller_status(commands=1, nominal_fallbacks=0, rejected_setpoints=0,
                                            resyncs=0, fault=None, adaptive=True),
-             diagnostics.tuner_status(published=1, rejected=0, unmatched=0)]
+             diagnostics.tuner_status(published=1, rejected=0, unmatched=0),
+             diagnostics.recorder_status(written=1, failed=False),
+             diagnostics.scene_status(published=1, skipped=0),
+             diagnostics.disturbance_status(published=1, total=2),
+             diagnostics.live_status(served=1)]
     documented = [(r['status'], r['key']) for r in table(['status', 'key', 'value'])]
     assert documented == [(s.name, k) for s in built for k, _ in s.values]
 

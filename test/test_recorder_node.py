@@ -75,6 +75,11 @@ def _by_topic_mcap(mcap: Path) -> dict[str, list[tuple[bytes, object, int, int]]
     return out
 
 
+def _is_recorder_status(data: bytes) -> bool:
+    from crane_ros.diagnostics import decode_diagnostic_array
+    return any(s.name == 'crane_recorder: bag' for s in decode_diagnostic_array(data)[1])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('compression,sim_time', [('zstd', False), ('none', True)])
 def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
@@ -95,6 +100,10 @@ def test_round_trip_all_topics(procs, rosenv, tmp_path, compression, sim_time):
     for topic in names.ALL_TOPICS:
         want = [wire(d) for d in sent[topic]]
         have = [d for d, _, _, _ in got.get(topic, [])]
+        if topic == names.TOPIC_DIAGNOSTICS:    # the recorder's own status is recorded too
+            own = [d for d in have if _is_recorder_status(d)]
+            assert own, 'the recorder publishes its status on /diagnostics'
+            have = [d for d in have if d not in own]
         if topic in names.LATCHED_TOPICS:
             # TRANSIENT_LOCAL depth 1 may coalesce on late join; the last one is always there.
             assert have and have[-1] == want[-1] and all(h in want for h in have)

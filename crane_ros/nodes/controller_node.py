@@ -32,8 +32,9 @@ Thin node over :class:`crane_ros.control.pipeline.Controller`:
   own law fault, or a plant model fault seen on ``/crane/fault``) every setpoint is refused
   naming it; ``/crane/reset`` clears the law fault where the last state allows
   (:mod:`crane_ros.fault_reset`) and restarts from there;
-* believed sources over DDS (:mod:`crane_ros.sources`): the states of the run's plant (the
-  run token in ``header.frame_id``); its commands carry the same token;
+* believed sources over DDS (:mod:`crane_ros.sources`): the states of the run's plant and
+  the lambda1 of its tuner (the run token in ``header.frame_id``; the rest counted as
+  ``foreign <topic>`` on ``/diagnostics``); its commands and references carry the same token;
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
   ``lambda1_timeout`` (wall time; after a time-out it stops waiting until lambda1 returns),
@@ -74,7 +75,7 @@ from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.control.closed_loop import ControlKernel
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig, StepOutput
-from crane_ros.diagnostics import controller_status, Status
+from crane_ros.diagnostics import CONTROLLER_SOURCES, controller_status, Status
 from crane_ros.fault_reset import at_rest, latched_plant_fault, reset_blocker
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
@@ -86,7 +87,7 @@ from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
 from crane_ros.plant.model import CraneParams
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_decoders
+from crane_ros.sources import run_token, state_decoders, TopicSources
 from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
@@ -143,7 +144,8 @@ class ControllerNode(Node):
         # Hot path (docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
         # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
-        self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
+        self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE,
+                                          frame_id=run_token(os.environ) or '')
         self._enc_cmd = _command_encoder()
         # the plant's own layouts of the two halves, parsed without the general decoder
         self._fast_halves = state_decoders(run_token(os.environ))
@@ -276,9 +278,10 @@ class ControllerNode(Node):
         (:func:`crane_ros.validation.decode_state_half`; the plant's layout on its fast
         path)."""
         joints = names.ACTUATED_JOINTS if side == 0 else names.SWING_JOINTS
-        if not self._state_source.admit(frame_id_from_cdr(data)):
+        topic = names.TOPIC_JOINT_STATES if side == 0 else names.TOPIC_SWING_STATES
+        if not self._sources.admit(topic, data):
             self._warn('foreign', f'state ignored: not from the plant of this run '
-                                  f'({self._state_source.foreign} so far)')
+                                  f'({self._sources.total()} foreign messages so far)')
             return None
         try:
             return decode_state_half(data, joints, self._fast_halves[side])
@@ -350,6 +353,10 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- lambda1
     def _on_lambda1(self, data: bytes) -> None:
+        if not self._sources.admit(names.TOPIC_LAMBDA1, data):
+            self._warn('foreign', f'lambda1 ignored: not from the tuner of this run '
+                                  f'({self._sources.total()} foreign messages so far)')
+            return
         try:
             stamp, lx, ly, lz = decode_vector3_stamped(data)
         except ValueError as exc:
@@ -370,8 +377,8 @@ class ControllerNode(Node):
 
     def _intake(self) -> None:
         """Setpoints, resets, and the plant's faults (a latched one refuses setpoints); the
-        source of the states over DDS (the plant's run token, else the first source)."""
-        self._state_source = SourceBinding(run_token(os.environ))
+        sources of the states and lambda1 over DDS (the run token, else the first source)."""
+        self._sources = TopicSources(run_token(os.environ), CONTROLLER_SOURCES)
         self._latched: str | None = None        # this node's law fault: commanding stopped
         self._plant_fault: str | None = None    # the plant's latched model fault
         self.create_subscription(JointState, names.TOPIC_SETPOINT, self._on_setpoint,
@@ -448,7 +455,8 @@ class ControllerNode(Node):
             fault=self.kernel.fault_code, adaptive=self.ctl.adaptive,
             skipped=self.kernel.n_skipped, reanchors=self.ctl.reanchors,
             law=self.ctl.runner.name if self.ctl.runner else registry.EXTERNAL,
-            law_figures=self.ctl.runner.diagnostics() if self.ctl.runner else None)]
+            law_figures=self.ctl.runner.diagnostics() if self.ctl.runner else None,
+            foreign=self._sources.foreign())]
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""

@@ -2,13 +2,16 @@
 
 One message per edge of the schedule (:func:`crane_ros.plant.disturbance.edges`), stamped with the
 edge time and published ``lead_time`` ahead of it, so the plant applies it exactly at its
-stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message. Composed with
+stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message of the run's
+plant (the run token in ``header.frame_id``, :mod:`crane_ros.sources`; another source's are
+counted as ``foreign /crane/joint_states`` on ``/diagnostics``). Composed with
 the plant (:mod:`crane_ros.nodes.local`), it hands the plant every edge at the first state.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import sys
 
 from rclpy.node import Node
@@ -16,13 +19,16 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import encode_joint_state
+from crane_ros.diagnostics import DISTURBANCE_SOURCES, disturbance_status, Status
 from crane_ros.nodes import local
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.plant.disturbance import DisturbanceConfig, edges, schedule
+from crane_ros.sources import run_token, TopicSources
 
 __all__ = ['DisturbanceNode', 'main']
 
@@ -47,13 +53,22 @@ class DisturbanceNode(Node):
         else:
             self._sub = self.create_subscription(JointState, names.TOPIC_JOINT_STATES,
                                                  self._on_first_state, QOS_DEFAULT)
+        self._sources = TopicSources(run_token(os.environ), DISTURBANCE_SOURCES)
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         self._timer = self.create_timer(0.01, self._on_timer)
         for p in self.pulses:
             self.get_logger().info(f'pulse {p.joint}: {p.amplitude:+.1f} from {p.start:.3f} s '
                                    f'for {p.width:.3f} s')
         self.get_logger().info(f'{len(self.pulses)} pulses, {len(self.edges)} edges')
 
+    def health(self) -> list[Status]:
+        """The disturbance node's /diagnostics status."""
+        return [disturbance_status(published=self._next, total=len(self.edges),
+                                   foreign=self._sources.foreign())]
+
     def _on_first_state(self, msg: JointState) -> None:
+        if not self._sources.admit_frame(names.TOPIC_JOINT_STATES, msg.header.frame_id):
+            return      # not the run's plant: counted, its stamp is not graph time 0
         if self._t0_ns is None and self._sub is not None:
             self._t0_ns = stamp_to_ns(msg.header.stamp)
             self.destroy_subscription(self._sub)

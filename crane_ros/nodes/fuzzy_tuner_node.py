@@ -13,6 +13,10 @@ plant it takes the states from the local bus; composed with the controller but n
 subscription: it joins exactly the states a reference answers, and a controller that skips
 stale states skips them for the tuner too).
 
+Only this run's states and references are believed (:mod:`crane_ros.sources`: the run token
+in ``header.frame_id``, else each topic's first source); the rest is counted as
+``foreign <topic>`` on ``/diagnostics``; lambda1 carries the run token too.
+
 Bad input (wrong names or lengths, NaN or infinity) is ignored with a throttled warning; no
 non-finite value is ever published. The nominal ``lambda1`` is the shared parameter set in
 the ``/**:`` section of ``config/gains_*.yaml``.
@@ -34,14 +38,14 @@ from crane_ros import names
 from crane_ros.cdr import encode_point_stamped, JointStateDecoder
 from crane_ros.control.closed_loop import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
-from crane_ros.diagnostics import Status, tuner_status
+from crane_ros.diagnostics import Status, TUNER_SOURCES, tuner_status
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.sources import run_token, state_decoders
+from crane_ros.sources import run_token, state_decoders, TopicSources
 from crane_ros.validation import decode_state_half
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
@@ -62,8 +66,11 @@ class FuzzyTunerNode(Node):
         self.n_rejected = {'state': 0, 'reference': 0}
         self._warned: dict[str, float] = {}
         # the plant's states and the controller's references, parsed on the fast path
-        self._fast = (state_decoders(run_token(os.environ))[0],   # the plant's states
-                      JointStateDecoder(*names.LAYOUT_REFERENCE))
+        token = run_token(os.environ)
+        self._fast = (state_decoders(token)[0],   # the plant's states
+                      JointStateDecoder(*names.LAYOUT_REFERENCE, frame_id=token or ''))
+        self._sources = TopicSources(token, TUNER_SOURCES)   # believed: this run's only
+        self._lambda1_frame = token or ''
 
         self.bus = bus = local.current()
         self.out = LocalPublisher(
@@ -103,7 +110,7 @@ class FuzzyTunerNode(Node):
         """The tuner's /diagnostics status."""
         return [tuner_status(published=self.n_published,
                              rejected=sum(self.n_rejected.values()),
-                             unmatched=self.join.unmatched)]
+                             unmatched=self.join.unmatched, foreign=self._sources.foreign())]
 
     # ----------------------------------------------------------------- callbacks
     def _on_state(self, data: bytes) -> None:
@@ -113,6 +120,10 @@ class FuzzyTunerNode(Node):
         self._handle(1, data, 'reference')
 
     def _handle(self, side: int, data: bytes, kind: str) -> None:
+        if not self._sources.admit(TUNER_SOURCES[side], data):
+            self._warn('foreign', f'{kind} ignored: not from this run '
+                                  f'({self._sources.total()} foreign messages so far)')
+            return
         try:   # the plant's states and the controller's references on the fast path
             stamp, pos, vel = decode_state_half(data, names.ACTUATED_JOINTS, self._fast[side])
         except ValueError as exc:   # malformed bytes; Rejected: names, lengths, values
@@ -133,7 +144,7 @@ class FuzzyTunerNode(Node):
         if lam is None:
             return
         if self.out.wanted():   # DDS first: the local delivery may run the next steps
-            self.out.publish(encode_point_stamped(stamp, *lam))
+            self.out.publish(encode_point_stamped(stamp, *lam, self._lambda1_frame))
         self.n_published += 1
         if self.bus is not None:
             self.bus.publish(local.LOCAL_LAMBDA1, (stamp, lam))

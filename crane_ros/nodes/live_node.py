@@ -14,7 +14,9 @@ hands them to the server, whose per-client queues are bounded (a stalled client 
 oldest messages and holds nothing else back). Everything else (targets, setpoints, faults,
 ``/diagnostics``, and the 1 kHz topics of a publisher in another process) from polled DDS
 subscriptions taken every :data:`POLL_S` (best effort, depth 1 for the 1 kHz ones: a reader
-that can never hold a writer back).
+that can never hold a writer back). Of the token topics (:mod:`crane_ros.sources`) only the
+run's own messages reach the clients (and stamp their setpoints); the rest is counted as
+``foreign <topic>`` in ``crane_live: view`` on ``/diagnostics``.
 
 Client publish: a setpoint a client sends on ``/crane/setpoint``
 (:class:`~crane_ros.live.client_input.ClientInput`: checked by the controller's rule) is
@@ -27,6 +29,7 @@ input is logged with the reason and publishes nothing.
 from __future__ import annotations
 
 from collections import deque
+import os
 import sys
 from typing import Any
 
@@ -39,10 +42,12 @@ from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import CdrError, Cursor, decode_joint_state, stamp_from_cdr
+from crane_ros.diagnostics import LIVE_SOURCES, live_status, Status
 from crane_ros.live.client_input import ClientInput
 from crane_ros.live.config import DECIMATED_TOPICS, is_loopback, LiveParams, served_topics
 from crane_ros.live.feed import LiveFeed
 from crane_ros.nodes import local
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.messages import make_joint_state
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.polling import create_polled_subscription, take_all
@@ -50,6 +55,7 @@ from crane_ros.nodes.qos import QOS_SETPOINT
 from crane_ros.nodes.recorder_node import msg_class
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.params import ParameterError
+from crane_ros.sources import run_token, TopicSources
 
 __all__ = ['POLL_S', 'LiveNode', 'main']
 
@@ -111,6 +117,8 @@ class LiveNode(Node):
                     self._poll, msg_class(names.TOPIC_TYPES[topic]), topic, _dds_qos(topic))))
         self.pub_setpoint = self.create_publisher(JointState, names.TOPIC_SETPOINT,
                                                   QOS_SETPOINT)
+        self._sources = TopicSources(run_token(os.environ), LIVE_SOURCES)   # the run's only
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.create_timer(POLL_S, self.tick, clock=steady)
         self.feed.start()
@@ -129,8 +137,11 @@ class LiveNode(Node):
 
     def tick(self) -> None:
         """Take the DDS subscriptions; publish accepted setpoints; log the answers."""
+        ours = self._sources.admit
         for topic, sub in self._subs:
             for data, recv in take_all(sub):
+                if not ours(topic, data):
+                    continue            # not the run's: counted, never shown or used
                 if topic == names.TOPIC_JOINT_STATES:
                     self._latest_state = data
                 elif self._pending and topic in (names.TOPIC_TARGET, names.TOPIC_FAULT):
@@ -139,6 +150,10 @@ class LiveNode(Node):
         while self._accepted:
             targets, client = self._accepted.popleft()
             self._publish_setpoint(targets, client)
+
+    def health(self) -> list[Status]:
+        """The live view's /diagnostics status."""
+        return [live_status(served=len(self.server.channels), foreign=self._sources.foreign())]
 
     # ----------------------------------------------------------------- clients -> graph
     def _accept(self, targets: dict[str, float], client: int) -> None:

@@ -47,9 +47,10 @@ recorder waits; the launcher's monitor reads only that.
 
 Trust (:mod:`crane_ros.sources`): commands over DDS are applied only from the run token in
 ``header.frame_id`` (``CRANE_RUN_TOKEN``; without one, the first source's), the others counted;
-the joint and swing states carry the same token. ``/crane/reset`` clears a latched model
-fault where the held state allows (:mod:`crane_ros.fault_reset`): the plant resumes from
-the held positions at rest; answered on ``/crane/fault`` (``reset`` / ``reset_refused``).
+the joint states, swing states and payload carry the same token. ``/crane/reset`` clears a
+latched model fault where the held state allows (:mod:`crane_ros.fault_reset`): the plant
+resumes from the held positions at rest; answered on ``/crane/fault`` (``reset`` /
+``reset_refused``).
 """
 
 from __future__ import annotations
@@ -91,7 +92,13 @@ from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.simulator import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_encoders
+from crane_ros.sources import (
+    frame_id_from_cdr,
+    payload_frame_id,
+    run_token,
+    SourceBinding,
+    state_encoders,
+)
 from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
@@ -144,6 +151,7 @@ class PlantNode(Node):
         self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
                                          bus, names.TOPIC_CLOCK) if self.lockstep else None)
         self._enc_joint, self._enc_swing = state_encoders(run_token(os.environ))
+        self._payload_frame = payload_frame_id(run_token(os.environ))
         self._cmd_source, self._fast_cmd = _command_source()
         # Local edges (composed peers) are taken from the bus and have no DDS subscription.
         if bus is not None and bus.has('controller'):
@@ -235,7 +243,8 @@ class PlantNode(Node):
             self.out_swing.publish(self._enc_swing.encode(stamp, x[3:6], x[9:12]))
         if self.sim.k % self.cfg.payload_decimation == 0 and self.out_payload.wanted():
             px, py, pz = self.sim.payload().tolist()
-            self.out_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
+            self.out_payload.publish(encode_point_stamped(stamp, px, py, pz,
+                                                           self._payload_frame))
         self._n_published += 1
         if bus is not None:
             bus.publish(local.LOCAL_STATE, (stamp, x))

@@ -34,6 +34,12 @@ compression on the executor's 20 ms check. ``close()`` drains once more, so what
 signal is in the bag. (An earlier take-drain lost up to 17 % of a lock-step graph's messages;
 that was before the 1 kHz publishers kept 1000 samples and the plant was paced on the
 recorder. Now a lock-step bag is complete: test_faults.py, test_recorder_node.py.)
+
+Trust (:mod:`crane_ros.sources`): over DDS the token topics (states, payload, commands,
+references, lambda1) are recorded only from the run's own publishers (the run token in
+``header.frame_id``, else each topic's first source); the rest is not written, counted per
+topic (``foreign <topic>`` in ``crane_recorder: bag`` on ``/diagnostics``, 5 Hz) and named
+in the closing lines.
 """
 
 from __future__ import annotations
@@ -67,13 +73,15 @@ from crane_ros.bag.recording import (
 )
 from crane_ros.bag.writer import BagExistsError, BagWriter
 from crane_ros.cdr import encode_clock, stamp_from_cdr
+from crane_ros.diagnostics import RECORDER_SOURCES, recorder_status, Status
 from crane_ros.nodes import local
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_LATCHED
 from crane_ros.nodes.spin import node_main
 from crane_ros.params import ParameterError, to_dict
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding
+from crane_ros.sources import run_token, TopicSources
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
 
@@ -88,8 +96,6 @@ _DRIVEN_S = 0.1            # [s] the step thread drained this recently: the time
 DRAIN_ON_STEPS_ENV = 'CRANE_RECORDER_ON_STEP_THREAD'
 
 
-#: topics recorded only from the plant of the run (:mod:`crane_ros.sources`)
-_PLANT_STATES = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
 
 
 def msg_class(msgtype: str) -> type:
@@ -155,8 +161,9 @@ class RecorderNode(Node):
         self._between_at = -1.0            # monotonic time of the last one
         self.exit_code: int | None = None
         self.progress = StateProgress()
-        # the plant's states over DDS: only its run token's (else the first source's)
-        self._sources = {t: SourceBinding(run_token(os.environ)) for t in _PLANT_STATES}
+        # the token topics over DDS: only the run token's (else each one's first source's)
+        self._sources = TopicSources(run_token(os.environ), RECORDER_SOURCES)
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         self._reported: int | None = None          # stamp of the last progress report
         self._report: int | None = None            # a report due in the drain under way
         self._pub_progress = self.create_publisher(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
@@ -297,10 +304,10 @@ class RecorderNode(Node):
         with self._held_lock:
             batch = self._backlog.take()
         batch.extend(self._carry)
+        ours = self._sources.admit
         for topic, sub in self._subs:
-            source = self._sources.get(topic)
             for data, recv in take_all(sub):
-                if source is None or source.admit(frame_id_from_cdr(data)):
+                if ours(topic, data):
                     batch.add(topic, data, recv)
         if not len(batch):
             return 0
@@ -337,6 +344,12 @@ class RecorderNode(Node):
                 f'cannot write the bag: {exc}')
         self.exit_code = 1
 
+    def health(self) -> list[Status]:
+        """The recorder's /diagnostics status (the foreign counts per topic)."""
+        return [recorder_status(written=self.writer.message_count,
+                                failed=self.exit_code is not None,
+                                foreign=self._sources.foreign())]
+
     def _tick(self) -> None:
         """Flush on the steady clock even when no message arrives."""
         with self._write_lock:
@@ -367,10 +380,10 @@ class RecorderNode(Node):
         counts = {t.name: t.message_count for t in self.writer.topics}
         _LOG.info('bag %s closed: %s', path, counts)
         print(f'crane_recorder: wrote {path} ({sum(counts.values())} messages)', flush=True)
-        for topic, source in self._sources.items():
+        for topic, source in self._sources.bindings.items():
             if source.foreign:
                 print(f'crane_recorder: warning: {source.foreign} messages on {topic} from '
-                      f'another source than the plant (first frame_id {source.first_foreign}, '
+                      f"another source than the run's (first frame_id {source.first_foreign}, "
                       f'believed {source.bound!r}) were not recorded', flush=True)
         if self.progress.missing:
             print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '

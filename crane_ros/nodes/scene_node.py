@@ -13,10 +13,13 @@ of a core at 40 Hz; rclpy's Marker messages cost 3-7 times that). Its subscripti
 the plant. Composed with the plant in a ``crane_graph`` process (the default layout), it
 takes the plant's CDR bytes of both topics from the local bus instead (no DDS subscription,
 so the plant writes nothing to DDS for it), and a composed recorder takes the scene locally.
+Over DDS it draws only the run's plant (the run token in ``header.frame_id``,
+:mod:`crane_ros.sources`); the rest is counted as ``foreign <topic>`` on ``/diagnostics``.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
@@ -31,7 +34,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from crane_ros import names
 from crane_ros.cdr import stamp_from_cdr
+from crane_ros.diagnostics import SCENE_SOURCES, scene_status, Status
 from crane_ros.nodes import local
+from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import ns_to_stamp
 from crane_ros.nodes.parameters import declare_dataclass
@@ -48,6 +53,7 @@ from crane_ros.scene import (
     SceneParams,
     SceneSampler,
 )
+from crane_ros.sources import run_token, TopicSources
 
 __all__ = ['SceneNode', 'main', 'marker_array']
 
@@ -106,6 +112,8 @@ class SceneNode(Node):
                                                          names.TOPIC_JOINT_STATES, qos)
             self._payload_sub = create_polled_subscription(self._poll, PointStamped,
                                                            names.TOPIC_PAYLOAD, qos)
+        self._sources = TopicSources(run_token(os.environ), SCENE_SOURCES)   # the run's only
+        self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.create_timer(1.0 / p.rate, self.tick, clock=steady)
         self._log = self.get_logger()
@@ -125,15 +133,16 @@ class SceneNode(Node):
     def tick(self) -> int:
         """Take what arrived, publish the scenes that are due; returns how many."""
         add_state, add_payload = self.sampler.add_state, self.sampler.add_payload
+        ours = self._sources.admit
         if self._state_sub is not None:
             for data, _ in take_all(self._state_sub):
                 stamp = stamp_from_cdr(data)
-                if stamp is not None:
+                if stamp is not None and ours(names.TOPIC_JOINT_STATES, data):
                     add_state(stamp, data)
         if self._payload_sub is not None:
             for data, _ in take_all(self._payload_sub):
                 stamp = stamp_from_cdr(data)
-                if stamp is not None:
+                if stamp is not None and ours(names.TOPIC_PAYLOAD, data):
                     add_payload(stamp, data)
         n = 0
         for stamp, js, pl in self.sampler.due():
@@ -151,6 +160,11 @@ class SceneNode(Node):
             n += 1
         self.published += n
         return n
+
+    def health(self) -> list[Status]:
+        """The scene node's /diagnostics status."""
+        return [scene_status(published=self.published, skipped=self.skipped,
+                             foreign=self._sources.foreign())]
 
     def close(self) -> None:
         """Destroy the polling node (called by run_nodes at shutdown); idempotent."""
