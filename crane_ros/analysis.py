@@ -249,5 +249,7 @@ def info_text(bag: Path) -> tuple[str, bool]:
         if not check.complete:
             lines.append(f'  recover what is readable with: crane-sil bag reindex {info.path}')
     else:
-        lines.append('check:     ok (the file is complete; its counts match metadata.yaml)')
+        sha = ' and SHA-256' if check.sha256_checked else ''
+        lines.append(f'check:     ok (the file is complete; its counts{sha} match '
+                     'metadata.yaml)')
     return '\n'.join(lines) + '\n', not check.problems

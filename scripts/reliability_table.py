@@ -3,10 +3,11 @@
 
 A test pins a row with ``@pytest.mark.reliability(case=..., behaviour=..., loss=...)``
 (registered in ``setup.cfg``): the fault or bad input, what the system does, what the user
-loses. Several tests may pin one case: the first (by file name, then line) gives its
-``behaviour`` and ``loss``, the others give ``case`` alone (or the same text) and add
-themselves to the row's "pinned by". The tests are read by their syntax tree (``ast``),
-never imported or run, so this is fast and needs no ROS.
+loses. Several tests may pin one case: one of them gives its ``behaviour`` and ``loss``,
+the others give ``case`` alone (or the same texts) and add themselves to the row's "pinned
+by". Rows are in the order of their first test (by file name, then line). The tests are
+read by their syntax tree (``ast``), never imported or run, so this is fast and needs no
+ROS.
 
 Usage: ``python scripts/reliability_table.py`` rewrites the table between the markers
 ``<!-- reliability-table:begin -->`` and ``<!-- reliability-table:end -->``;
@@ -40,9 +41,10 @@ class Row:
     """One case of the table and the tests that pin it."""
 
     case: str
-    behaviour: str
-    loss: str
+    behaviour: str | None
+    loss: str | None
     tests: list[str] = field(default_factory=list)
+    where: str = ''
 
 
 def _mark_name(node: ast.expr) -> str | None:
@@ -87,37 +89,39 @@ def collect(tests_dir: Path = TESTS) -> list[Row]:
                 where = f'{path.name}:{mark.lineno}'
                 if mark.args:
                     raise TableError(f'{where}: give case, behaviour and loss by keyword')
-                given = {k.arg: _text(k.value, where) for k in mark.keywords}
+                given = {k.arg or '**': _text(k.value, where) for k in mark.keywords}
                 unknown = set(given) - set(FIELDS)
                 if unknown or 'case' not in given:
                     raise TableError(f'{where}: reliability(case=..., behaviour=..., loss=...)'
                                      f' expected, got {sorted(given)}')
                 test = ('*int* ' if integration else '') + f'`{path.name}::{name}`'
-                row = rows.get(given['case'])
-                if row is None:
-                    if 'behaviour' not in given or 'loss' not in given:
-                        raise TableError(f'{where}: the first test of case {given["case"]!r} '
-                                         'must give behaviour and loss')
-                    rows[given['case']] = Row(given['case'], given['behaviour'], given['loss'],
-                                              [test])
-                    continue
+                row = rows.setdefault(given['case'], Row(given['case'], None, None,
+                                                         where=where))
                 for key in ('behaviour', 'loss'):
-                    if key in given and given[key] != getattr(row, key):
+                    if key not in given:
+                        continue
+                    if getattr(row, key) not in (None, given[key]):
                         raise TableError(f'{where}: {key} of case {row.case!r} differs from '
-                                         f'the one given by {row.tests[0]}')
+                                         f'the one given before')
+                    setattr(row, key, given[key])
                 row.tests.append(test)
+    for row in rows.values():
+        if row.behaviour is None or row.loss is None:
+            raise TableError(f'{row.where}: no test of case {row.case!r} gives behaviour and '
+                             'loss')
     return list(rows.values())
 
 
 def _cell(text: str) -> str:
-    return text.replace('|', '\\|')
+    """A table cell: ``|`` escaped, and ``<`` (``<bag>`` would be an HTML tag)."""
+    return text.replace('|', '\\|').replace('<', '\\<')
 
 
 def render(rows: list[Row]) -> str:
     """The markdown table of ``rows`` (header included, no trailing newline)."""
     lines = [HEADER]
     for r in rows:
-        lines.append(f'| {_cell(r.case)} | {_cell(r.behaviour)} | {_cell(r.loss)} | '
+        lines.append(f'| {_cell(r.case)} | {_cell(r.behaviour or "")} | {_cell(r.loss or "")} | '
                      f'{", ".join(r.tests)} |')
     return '\n'.join(lines)
 

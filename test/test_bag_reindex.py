@@ -49,6 +49,14 @@ def _tree(bag):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(bag.iterdir())}
 
 
+@pytest.mark.reliability(
+    case='reindex of a killed recording (cut short: no data end, summary, footer or '
+         'metadata.yaml)',
+    behaviour='everything up to the last flush is written to <bag>.reindexed/, the input left '
+              'byte for byte; the torn last chunk is named with its byte range; exit 0: the '
+              'file claims nothing more (no summary, chunk index or metadata.yaml), every chunk '
+              'it completed is read',
+    loss='the torn last chunk: at most flush_interval (1 s) of messages before the kill')
 def test_reindex_recovers_everything_flushed(tmp_path):
     bag, sent = _killed_bag(tmp_path)
     before = _tree(bag)
@@ -85,6 +93,9 @@ def test_reindex_recovers_everything_flushed(tmp_path):
     assert f'mv {bag} {bag}.damaged && mv {out} {bag}' in text and 'full recovery' in text
 
 
+@pytest.mark.reliability(
+    case='reindex of a killed recording (cut short: no data end, summary, footer or '
+         'metadata.yaml)')
 def test_torn_chunk_is_dropped(tmp_path):
     bag, sent = _killed_bag(tmp_path, n_flushed=300, n_lost=0)
     mcap = bag / 'killed_0.mcap'
@@ -211,3 +222,64 @@ def test_a_zeroed_record_header_is_corruption_not_a_record_to_skip(tmp_path):
     assert f'unknown record opcode 0x00 at byte {end}' in scan.error
     with pytest.raises(BagFormatError, match='corrupted'):
         list(read_raw(bag, require_metadata=False))
+
+
+# ------------------------------------------------------ what the repaired bag lets a user check
+@pytest.mark.reliability(
+    case='a repaired bag changed after bag reindex wrote it',
+    behaviour="the repaired metadata.yaml holds every topic's message count and the data "
+              "file's SHA-256 (custom_data data_file_sha256); crane-sil bag info checks both "
+              'and says check: FAILED naming the SHA-256 (exit 1)',
+    loss='nothing (the change is named)')
+def test_a_repaired_bags_metadata_lets_bag_info_check_it(tmp_path):
+    from crane_ros.analysis import info_text
+    from crane_ros.bag.metadata import file_sha256, SHA256_KEY
+
+    bag, _ = _killed_bag(tmp_path)
+    report = reindex(bag)
+    assert report.out is not None
+    meta = yaml.safe_load((report.out / 'metadata.yaml').read_text())
+    info = meta['rosbag2_bagfile_information']
+    mcap = report.out / 'killed_0.mcap'
+    assert info['custom_data'][SHA256_KEY] == file_sha256(mcap)
+    assert {t['topic_metadata']['name']: t['message_count']
+            for t in info['topics_with_message_count']} == report.counts
+    text, ok = info_text(report.out)
+    assert ok and 'counts and SHA-256 match' in text, text
+    data = bytearray(mcap.read_bytes())
+    data[len(data) // 2] ^= 0x01            # one flipped bit inside the file
+    mcap.write_bytes(bytes(data))
+    text, ok = info_text(report.out)
+    assert not ok and 'SHA-256' in text and 'check:     FAILED' in text, text
+
+
+@pytest.mark.reliability(
+    case='reindex of a bag whose magic or header bytes are damaged',
+    behaviour='the damaged magic (bytes 0-8) and a damaged header are skipped like any '
+              'damaged range: every intact chunk after them is read, the report names each '
+              'skipped byte range, exit 1; a file with no intact chunk at all is refused '
+              '(not MCAP, exit 2, nothing written)',
+    loss='nothing but the header record (its profile and library: written as ros2)')
+def test_a_damaged_magic_is_skipped_and_named(tmp_path):
+    bag = tmp_path / 'ok'
+    write_synthetic_bag(bag, 0.05, compression='zstd')
+    before = [(m.topic, m.data) for m in read_raw(bag)]
+    mcap = next(bag.glob('*.mcap'))
+    data = bytearray(mcap.read_bytes())
+    data[3] ^= 0x10                          # 'MCAP' -> 'MSAP'
+    mcap.write_bytes(bytes(data))
+    report = reindex(bag, out=tmp_path / 'copy')
+    assert mcap.read_bytes() == bytes(data)
+    assert [(d.start, d.end) for d in report.skipped] == [(0, 8)]
+    assert report.exit_code == 1 and 'bytes 0-8 (8 B): damaged magic' in report.summary()
+    assert [(m.topic, m.data) for m in read_raw(tmp_path / 'copy')] == before
+
+
+def test_a_chunk_the_summary_indexes_but_that_was_not_read_is_a_loss(tmp_path):
+    from crane_ros.bag.reindex import ReindexReport
+
+    report = ReindexReport(tmp_path, tmp_path / 'x.mcap', tmp_path, {'/a': 1}, {'/a': 1},
+                           ['summary'], [], None, True, [], unread_chunks=[(120, 4000)])
+    assert not report.full and report.exit_code == 1
+    assert 'the chunk at byte 120 (4000 B) that the summary indexes: not recovered' in \
+        report.summary()

@@ -223,6 +223,18 @@ def _damages(size: int) -> st.SearchStrategy[Damage]:
 @settings(max_examples=60, deadline=None, suppress_health_check=[
     HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(data=st.data())
+@pytest.mark.reliability(
+    case='reindex of a bag with flipped bits, a zeroed range, a corrupt chunk or cut short (a '
+         'closed bag)',
+    behaviour='the input is only read (its hash unchanged); the copy beside it holds every '
+              'message of every intact chunk (a corrupt chunk is skipped up to the next '
+              'CRC-valid one; a chunk whose record length or own size fields are damaged is '
+              'read the way its CRC confirms), never a message twice or one that was not '
+              'written, at least what a plain read returns; the report names each skipped byte '
+              'range and each topic short of its claims; exit 1 for any loss or skip, 0 only '
+              'for a full recovery',
+    loss='the messages of the damaged chunks, and messages whose channel was defined only in a '
+         'damaged chunk when the summary is damaged too')
 def test_fuzzed_damage_never_loses_what_is_readable(pristine, compression, data):
     p = pristine[compression]
     damage = data.draw(_damages(len(p.data)), label='damage')
@@ -253,6 +265,8 @@ def _offsets(p: Pristine) -> dict[str, Damage]:
         'cut-in-summary': Damage(cut=p.summary_start + 10),
         'cut-footer': Damage(cut=size - 4),
         'flip-magic': Damage(flips=((3, 0),)),
+        'zero-magic-and-header': Damage(zeros=((0, c0[0]),)),
+        'zero-magic-and-first-chunk': Damage(zeros=((0, c0[0] + c0[1]),)),
         'flip-header-profile': Damage(flips=((21, 0),)),    # 'ros2' -> 'sos2'
     }
 
@@ -274,13 +288,18 @@ TABLE = {
     'cut-at-chunk-boundary': (1, False),
     'cut-in-summary': (0, True),
     'cut-footer': (0, True),
-    'flip-magic': None,
+    'flip-magic': (1, True),                    # the magic skipped, every chunk read
+    'zero-magic-and-header': (1, True),         # channels from the summary
+    'zero-magic-and-first-chunk': (1, False),
     'flip-header-profile': (0, True),           # every channel cdr: a ros2 bag, noted
 }
 
 
 @pytest.mark.parametrize('compression', ['zstd', 'none'])
 @pytest.mark.parametrize('case', sorted(TABLE))
+@pytest.mark.reliability(
+    case='reindex of a bag with flipped bits, a zeroed range, a corrupt chunk or cut short (a '
+         'closed bag)')
 def test_damage_table(pristine, tmp_path, compression, case):
     p = pristine[compression]
     code, got = _check(p, _offsets(p)[case], tmp_path)
@@ -292,6 +311,9 @@ def test_damage_table(pristine, tmp_path, compression, case):
     assert (set(got) == set(p.order)) is want[1], (len(got), len(p.order))
 
 
+@pytest.mark.reliability(
+    case='reindex of a bag with flipped bits, a zeroed range, a corrupt chunk or cut short (a '
+         'closed bag)')
 def test_a_corrupt_chunk_is_skipped_and_named(pristine, tmp_path):
     """The report names the skipped range by byte offsets; three readers read the copy."""
     from mcap_ros2.decoder import DecoderFactory
@@ -322,6 +344,9 @@ def test_a_corrupt_chunk_is_skipped_and_named(pristine, tmp_path):
     assert n_lib == n_rosbags == report.message_count
 
 
+@pytest.mark.reliability(
+    case='reindex of a bag with flipped bits, a zeroed range, a corrupt chunk or cut short (a '
+         'closed bag)')
 def test_the_console_script_repairs_a_damaged_bag_beside_it(pristine, tmp_path):
     """The installed ``crane-sil`` on a bit-flipped bag: exit 1, input unchanged, copy
     beside it."""

@@ -55,6 +55,13 @@ def _plant_cmd() -> list[str]:
 
 @pytest.mark.integration
 @pytest.mark.parametrize('token', ['crane-00000000deadbeef', None])
+@pytest.mark.reliability(
+    case='a foreign /crane/effort_command publisher (1e12 N, stamped like the real commands) in '
+         'a split layout',
+    behaviour='not applied: the plant believes only the run token in header.frame_id (without '
+              'one, the first source), counts the rest (foreign commands on /diagnostics, '
+              'foreign_commands= in its exit line); the run ends as if it were not there',
+    loss='nothing of the run')
 def test_a_foreign_command_publisher_is_counted_never_applied(rosenv, procs, token):
     """A foreign node publishes 1e12 N commands, stamped like the real ones, at every state:
     the plant applies only its own controller's (the run token's, or without one the first
@@ -120,6 +127,9 @@ def test_a_foreign_command_publisher_is_counted_never_applied(rosenv, procs, tok
 
 @pytest.mark.integration
 @pytest.mark.slow
+@pytest.mark.reliability(
+    case='a foreign /crane/effort_command publisher (1e12 N, stamped like the real commands) in '
+         'a split layout')
 def test_a_split_layout_run_ignores_a_foreign_controller(tmp_path, rosenv):
     """``plant;controller;recorder`` (every edge over DDS), lock-step, 1.5 s of paper 5.1
     while a foreign node publishes a 1e12 command and a fake joint state (x = 20 m) every

@@ -448,6 +448,9 @@ def test_model_invalid_fault_ends_the_run_cleanly_with_a_valid_bag(tmp_path, ros
             assert all(math.isfinite(v) for v in (*s.position, *s.velocity, *s.effort))
 
 
+@pytest.mark.reliability(
+    case='reindex of a killed recording (cut short: no data end, summary, footer or '
+         'metadata.yaml)')
 def test_recorder_sigkill_in_a_run_then_reindex_recovers_the_bag(tmp_path, rosenv):
     """The launcher names the dead recorder and says how to recover; reindex does."""
     code, text, run_dir, kill_ns = _run_and_kill(

@@ -819,6 +819,11 @@ def test_a_fault_ends_the_run_naming_node_and_reason(tmp_path, freeenv):
 
 @pytest.mark.slow
 @pytest.mark.integration
+@pytest.mark.reliability(
+    case='crane-sil status on a real-time graph',
+    behaviour="shows graph time (stamp minus the plant's state 0), as the progress does, not "
+              'the wall-clock stamp',
+    loss='nothing')
 def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     log = open(tmp_path / 'up.log', 'w+')  # noqa: SIM115 (closed in finally)
@@ -890,6 +895,15 @@ def test_up_setpoint_status_and_ctrl_c(tmp_path, rosenv):
      'crashed (exit code 1): error closing crane_recorder: [Errno 28] No space left on device'),
     (1, '[crane_plant] steps=1 published=2 fault=None', 'crashed (exit code 1)'),
 ])
+@pytest.mark.reliability(
+    case='full filesystem under the run directory (a 2 MB tmpfs, lock-step run of 60 s)',
+    behaviour='the recorder fails ("cannot write the bag: [Errno 28] No space left on device"), '
+              'its process exits 1; the last line: crane-sil: FAILED (1): node died: ... No '
+              'space left on device; partial bag: <bag> (recover it with: crane-sil bag reindex '
+              "<bag>); the cause comes from the node's log, else from a filesystem with no "
+              'space left',
+    loss='the states after the disk filled; result.yaml when there is no room for it (said on '
+         'the console)')
 def test_exit_messages_name_node_process_and_reason(code, log, expected):
     from crane_ros.launcher.process import ChildExit
     from crane_ros.launcher.report import describe as _describe

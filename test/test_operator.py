@@ -163,6 +163,12 @@ def _run_dir(out: Path) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.integration
+@pytest.mark.reliability(
+    case='a refused setpoint',
+    behaviour='printed "setpoint refused by crane_controller at t=...: <reason> (previous '
+              'target kept)", counted as rejected_setpoints / setpoints refused, never as a '
+              'fault',
+    loss='the refused target (the previous one is kept)')
 def test_default_up_takes_ten_setpoints_in_a_row_and_refuses_one(tmp_path, rosenv):
     """Recorder on, afbhsmc (both subscribe /crane/setpoint): none lost, each answered."""
     from crane_ros.bag.reader import read_bag

@@ -60,6 +60,11 @@ def _finalised_bag(tmp_path: Path, states: int = 5) -> Path:
     ('unfinalised', EXIT_OK, EXIT_FAILED, {'bag_finalised': False}),
     ('interrupted', EXIT_SIGINT, EXIT_SIGINT, {'duration_reached': False}),
 ])
+@pytest.mark.reliability(
+    case='a run that recorded no state, ended before its duration, had a fatal fault or an '
+         'unfinalised bag',
+    behaviour='exit 1 (never 0), outcome: in result.yaml names the condition that did not hold',
+    loss='nothing more than the fault itself cost')
 def test_a_run_exits_0_only_when_it_did_what_was_asked(tmp_path, case, exit_in, want_exit,
                                                        held):
     bag = tmp_path / 'bag'
@@ -86,6 +91,9 @@ def test_a_run_exits_0_only_when_it_did_what_was_asked(tmp_path, case, exit_in, 
         assert outcome.reason and result.reason
 
 
+@pytest.mark.reliability(
+    case='a run that recorded no state, ended before its duration, had a fatal fault or an '
+         'unfinalised bag')
 def test_up_asks_for_no_duration_but_for_states(tmp_path):
     bag = _finalised_bag(tmp_path)
     ok = RunResult(EXIT_OK, bag=bag, states=10, states_recorded=10)
@@ -98,6 +106,11 @@ def test_up_asks_for_no_duration_but_for_states(tmp_path):
     assert judge(_options(), unrecorded).reason.startswith('the plant published no state')
 
 
+@pytest.mark.reliability(
+    case='result.yaml interrupted while written (full disk, rename fails)',
+    behaviour='written to a temporary file in the run directory, fsynced, renamed: complete or '
+              'absent, never empty; the old file kept, no temporary file left',
+    loss='the new summary (on the console)')
 def test_result_yaml_is_written_atomically_and_never_empty(tmp_path, monkeypatch):
     path = write_result(tmp_path, {'exit_code': 0, 'outcome': {'ok': True}})
     assert yaml.safe_load(path.read_text()) == {'exit_code': 0, 'outcome': {'ok': True}}
@@ -112,6 +125,8 @@ def test_result_yaml_is_written_atomically_and_never_empty(tmp_path, monkeypatch
     assert sorted(p.name for p in tmp_path.iterdir()) == ['result.yaml']
 
 
+@pytest.mark.reliability(
+    case='full filesystem under the run directory (a 2 MB tmpfs, lock-step run of 60 s)')
 def test_the_last_line_names_the_cause_and_the_partial_bag(tmp_path):
     run_dir = tmp_path / 'run'
     (run_dir / 'logs').mkdir(parents=True)
@@ -135,6 +150,13 @@ def test_the_last_line_names_the_cause_and_the_partial_bag(tmp_path):
 
 
 # ----------------------------------------------------------------------------- one count
+@pytest.mark.reliability(
+    case='late commands counted twice, differently (2 in result.yaml, 1 in analyze)',
+    behaviour="result.yaml's late_commands / missed_commands and analyze use one function "
+              "(metrics.run.bag_command_timing); the plant's counter is stale_command_steps "
+              '("stale steps" in the progress)',
+    loss='nothing')
+@pytest.mark.reliability(case='a refused setpoint')
 def test_result_yaml_and_analyze_count_late_and_missed_commands_alike(tmp_path):
     from crane_ros.bag.reader import read_bag
     from crane_ros.metrics import run_metrics
@@ -157,6 +179,7 @@ def test_result_yaml_and_analyze_count_late_and_missed_commands_alike(tmp_path):
     assert rm.faults == ['crane_plant: test: synthetic fault']
 
 
+@pytest.mark.reliability(case='crane-sil status on a real-time graph')
 def test_status_shows_graph_time_as_the_progress_does():
     from crane_ros.cli.graph_client import graph_time_line
     t0 = 1_798_000_000_000_000_000                       # a real-time stamp: wall clock
@@ -166,6 +189,12 @@ def test_status_shows_graph_time_as_the_progress_does():
 
 
 # ----------------------------------------------------------------------------- input limits
+@pytest.mark.reliability(
+    case='scenario, parameter file or sweep spec above 1 MB (input_files.MAX_INPUT_BYTES)',
+    behaviour='refused before it is parsed, exit 2 ("refused: the file has N bytes, more than '
+              'the limit of 1000000 bytes (1 MB) for an input file"); a 50 MB scenario took 87 '
+              's to load before and was copied into run_info.yaml and the bag',
+    loss='nothing')
 def test_a_scenario_above_the_limit_is_refused_before_parsing(tmp_path, capsys, monkeypatch):
     from crane_ros.cli.main import main
     import crane_ros.scenario as scenario_module
@@ -184,6 +213,8 @@ def test_a_scenario_above_the_limit_is_refused_before_parsing(tmp_path, capsys, 
     assert not (tmp_path / 'runs').exists()
 
 
+@pytest.mark.reliability(
+    case='scenario, parameter file or sweep spec above 1 MB (input_files.MAX_INPUT_BYTES)')
 def test_a_file_at_the_limit_is_read(tmp_path):
     from crane_ros.scenario import load_scenario
     path = tmp_path / 'edge.yaml'
@@ -194,6 +225,8 @@ def test_a_file_at_the_limit_is_read(tmp_path):
 
 
 @pytest.mark.parametrize('kind', ['parameter', 'sweep'])
+@pytest.mark.reliability(
+    case='scenario, parameter file or sweep spec above 1 MB (input_files.MAX_INPUT_BYTES)')
 def test_parameter_files_and_sweep_specs_above_the_limit_are_refused(tmp_path, kind):
     from crane_ros.runconfig import load_param_files
     from crane_ros.sweep.spec import load_spec, SweepError
@@ -213,6 +246,12 @@ def test_parameter_files_and_sweep_specs_above_the_limit_are_refused(tmp_path, k
     (lambda p: p.write_text('x'), 'File exists'),
     (lambda p: (p.parent / 'file').write_text('x') or None, 'Not a directory'),
 ])
+@pytest.mark.reliability(
+    case='--out a symlink loop, a file, a path below a file, on a read-only filesystem',
+    behaviour='one line crane-sil: error: --out DIR: cannot create a run directory there: '
+              '<reason> (e.g. Symlink loop from ..., Read-only file system: ...), exit 2, no '
+              'traceback',
+    loss='nothing')
 def test_an_unusable_out_is_a_one_line_refusal(tmp_path, capsys, make, reason):
     from crane_ros.cli.main import main
     out = tmp_path / 'out'
@@ -226,6 +265,8 @@ def test_an_unusable_out_is_a_one_line_refusal(tmp_path, capsys, make, reason):
                                'directory there: ') and reason in lines[0], lines[0]
 
 
+@pytest.mark.reliability(
+    case='--out a symlink loop, a file, a path below a file, on a read-only filesystem')
 def test_an_out_on_a_read_only_filesystem_is_a_one_line_refusal(tmp_path, capsys):
     from crane_ros.cli.main import main
     ro = tmp_path / 'ro'
@@ -260,6 +301,15 @@ def _bound_domain():
     raise AssertionError('no free domain')
 
 
+@pytest.mark.reliability(
+    case='a second graph on a domain ($ROS_DOMAIN_ID / --domain with DDS participants on this '
+         "host: one of the first 8 participants' unicast discovery ports bound, or held by "
+         'another crane-sil run)',
+    behaviour='refused before anything starts, exit 2: "ROS_DOMAIN_ID N (...) is in use: ...; '
+              'Pick another with --domain ID (or unset ROS_DOMAIN_ID ...), or join it on '
+              'purpose with --join-domain"; --join-domain runs there with a warning. Before: a '
+              "warning, the first graph's clock in the progress, '0 states', exit 0",
+    loss='nothing (no run directory)')
 def test_a_domain_in_use_is_refused_unless_joined_on_purpose(tmp_path, monkeypatch):
     from crane_ros.launcher.options import RefusedInput
     from crane_ros.launcher.runner import _domain
@@ -294,6 +344,13 @@ def _sleeper() -> subprocess.Popen:
     return subprocess.Popen([PY, '-c', 'import time; time.sleep(60)'])
 
 
+@pytest.mark.reliability(
+    case='several live up/run of one user',
+    behaviour='the state file has one entry per live run (by domain, pruned by pid); '
+              "setpoint/status take --domain/--run, else the run of this terminal's "
+              '$ROS_DOMAIN_ID, else the only live run, else refuse (exit 2) naming every live '
+              'run',
+    loss='nothing')
 def test_the_state_file_keeps_one_entry_per_live_run(tmp_path, monkeypatch):
     from crane_ros.cli.graph_client import choose_run
     from crane_ros.launcher import rundir
@@ -329,6 +386,7 @@ def test_the_state_file_keeps_one_entry_per_live_run(tmp_path, monkeypatch):
             p.wait()
 
 
+@pytest.mark.reliability(case='several live up/run of one user')
 def test_status_and_setpoint_refuse_to_guess_between_live_runs(tmp_path, monkeypatch, capsys):
     from crane_ros.cli.main import main
     from crane_ros.launcher import rundir
@@ -371,6 +429,11 @@ def _up(tmp_path: Path, env: dict[str, str], name: str) -> tuple[subprocess.Pope
 
 @pytest.mark.integration
 @pytest.mark.slow
+@pytest.mark.reliability(
+    case='a second graph on a domain ($ROS_DOMAIN_ID / --domain with DDS participants on this '
+         "host: one of the first 8 participants' unicast discovery ports bound, or held by "
+         'another crane-sil run)')
+@pytest.mark.reliability(case='several live up/run of one user')
 def test_a_second_graph_on_a_domain_is_refused_and_clients_pick_their_run(tmp_path, rosenv):
     env = dict(rosenv, XDG_CACHE_HOME=str(tmp_path / 'cache'))
     free = {k: v for k, v in env.items() if k != 'ROS_DOMAIN_ID'}
@@ -432,6 +495,8 @@ def small_tmpfs(tmp_path):
 
 @pytest.mark.integration
 @pytest.mark.slow
+@pytest.mark.reliability(
+    case='full filesystem under the run directory (a 2 MB tmpfs, lock-step run of 60 s)')
 def test_a_full_filesystem_is_named_in_the_last_line_with_the_partial_bag(small_tmpfs,
                                                                            rosenv):
     env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}

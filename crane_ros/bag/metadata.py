@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 import dataclasses
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -20,10 +21,12 @@ __all__ = [
     'METADATA_FILE',
     'METADATA_VERSION',
     'ROS_DISTRO',
+    'SHA256_KEY',
     'BagFormatError',
     'QosSpec',
     'TopicInfo',
     'build_metadata',
+    'file_sha256',
     'metadata_to_yaml',
     'qos_from_yaml',
     'qos_to_yaml',
@@ -182,6 +185,20 @@ class TopicInfo:
     type_description_hash: str = ''
     message_count: int = 0
     serialization_format: str = 'cdr'
+
+
+#: ``custom_data`` key of a repaired bag's ``metadata.yaml``: the SHA-256 (hex) of its data file
+#: (``crane-sil bag reindex`` writes it, ``crane-sil bag info`` checks it)
+SHA256_KEY = 'data_file_sha256'
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, hex (read in 1 MiB blocks)."""
+    h = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for block in iter(lambda: f.read(1 << 20), b''):
+            h.update(block)
+    return h.hexdigest()
 
 
 def build_metadata(relative_file: str, topics: Sequence[TopicInfo], start_ns: int,

@@ -22,7 +22,13 @@ from typing import Any
 import yaml
 
 from crane_ros.bag.arrays import BagData, topics_to_arrays
-from crane_ros.bag.metadata import BagFormatError, METADATA_FILE, read_metadata
+from crane_ros.bag.metadata import (
+    BagFormatError,
+    file_sha256,
+    METADATA_FILE,
+    read_metadata,
+    SHA256_KEY,
+)
 from crane_ros.bag.scan import MCAP_MAGIC, McapScan
 
 __all__ = [
@@ -171,6 +177,8 @@ class BagCheck:
         Why the scan stopped early ('' if it did not: a truncated or corrupted file).
     problems
         Human-readable mismatches against ``metadata.yaml`` (empty: consistent).
+    sha256_checked
+        ``metadata.yaml`` holds the data file's SHA-256 (a repaired bag) and it was compared.
     """
 
     counts: dict[str, int]
@@ -179,6 +187,7 @@ class BagCheck:
     complete: bool
     error: str
     problems: list[str]
+    sha256_checked: bool = False
 
     def graph_duration_ns(self, topic: str | None = None) -> int | None:
         """Graph time between the first and the last stamp of ``topic`` (default: the joint
@@ -232,8 +241,13 @@ def check_bag(bag: Path, info: BagInfo | None = None) -> BagCheck:
         elif want != have:
             problems.append(f'{topic}: {METADATA_FILE} says {want} messages, the file has '
                             f'{have}')
+    custom = info.metadata.get('custom_data') or {}
+    want_sha = custom.get(SHA256_KEY) if isinstance(custom, dict) else None
+    if want_sha and file_sha256(info.mcap) != want_sha:
+        problems.append(f'{info.mcap.name}: its SHA-256 is not the {SHA256_KEY} of '
+                        f'{METADATA_FILE} (the file changed after it was written)')
     return BagCheck(counts, first, last, scan.complete and not scan.error, scan.error,
-                    problems)
+                    problems, bool(want_sha))
 
 
 def read_raw(bag: Path, topics: Iterable[str] | None = None, *,

@@ -12,11 +12,16 @@ input, with the input's file name and a ``metadata.yaml`` from the exact counts.
 directory appears complete or not at all (written under a temporary name, then renamed).
 
 The report compares what was recovered with what the input claims: its ``metadata.yaml``,
-the summary statistics (only if the summary's CRC matches) and the ``rosbag2`` metadata
-record of a closed file. A recovery is *full* (CLI exit 0) when nothing was skipped and no
-topic has fewer messages than claimed; otherwise it is partial (exit 1), and the report
-says which bytes were skipped and what is missing. A killed recorder's file claims nothing
-and loses only its torn tail: full.
+the summary statistics and chunk indexes (only if the summary's CRC matches) and the
+``rosbag2`` metadata record of a closed file. A recovery is *full* (CLI exit 0) when
+nothing was skipped, no topic has fewer messages than claimed and every indexed chunk was
+read; otherwise it is partial (exit 1), and the report says which bytes were skipped and
+what is missing. A killed recorder's file claims nothing and loses only its torn tail (the
+chunk being written when it died: at most ``flush_interval``): full, exit 0, the tail named.
+A damaged magic (the first 8 bytes) is skipped like any damaged range when an intact chunk
+follows; a file with none is refused as not MCAP. The new ``metadata.yaml`` holds the exact
+count per topic and the SHA-256 of the new data file (``custom_data``
+:data:`~crane_ros.bag.metadata.SHA256_KEY`), which ``crane-sil bag info`` checks.
 """
 
 from __future__ import annotations
@@ -82,6 +87,9 @@ class ReindexReport:
         Other findings (a summary not believed, ...).
     unlabelled
         Messages on channels whose definition was in a damaged range (not recoverable).
+    unread_chunks
+        ``(offset, length)`` of the chunks a trusted summary's chunk indexes list but that
+        were not read whole (a claim not met).
     """
 
     bag: Path
@@ -95,6 +103,7 @@ class ReindexReport:
     was_complete: bool
     notes: list[str]
     unlabelled: int = 0
+    unread_chunks: list[tuple[int, int]] = dataclasses.field(default_factory=list)
 
     @property
     def message_count(self) -> int:
@@ -110,7 +119,8 @@ class ReindexReport:
     @property
     def full(self) -> bool:
         """Nothing skipped, nothing lost against the claims."""
-        return not self.skipped and not self.shortfall and not self.unlabelled
+        return (not self.skipped and not self.shortfall and not self.unlabelled
+                and not self.unread_chunks)
 
     @property
     def exit_code(self) -> int:
@@ -132,6 +142,8 @@ class ReindexReport:
         lines.append(f'recovered {self.message_count} messages{claim} on '
                      f'{len(self.counts)} topics')
         lines += [f'  {t}: {have} of {want}' for t, (have, want) in self.shortfall.items()]
+        lines += [f'  the chunk at byte {at} ({n} B) that the summary indexes: not recovered'
+                  for at, n in self.unread_chunks]
         if self.unlabelled:
             lines.append(f'  {self.unlabelled} messages on channels whose definition was '
                          f'in a damaged range: lost')
@@ -385,12 +397,18 @@ def reindex(bag: Path, *, out: Path | None = None, compression: str = 'zstd',
     try:
         rw, meta = _write(scan, summary, tmp / mcap.name, compression=compression,
                           chunk_size=chunk_size)
+        # the counts per topic are there already; the checksum lets `bag info` check the file
+        meta['rosbag2_bagfile_information']['custom_data'][md.SHA256_KEY] = md.file_sha256(
+            tmp / mcap.name)
         md.write_metadata(tmp, meta)
         claimed, sources = _claims(bag_dir, scan, summary)
         notes = [summary.error] if summary.error and scan.complete else []
         notes += scan.notes
         report = ReindexReport(bag_dir, mcap, out, rw.topics(), claimed, sources,
-                               scan.skipped, scan.tail, scan.complete, notes, rw.unlabelled)
+                               scan.skipped, scan.tail, scan.complete, notes, rw.unlabelled,
+                               [c for c in summary.chunks if c[0] not in scan.chunks_read])
+        if summary.chunks:
+            sources.append('chunk indexes')
         if report.message_count == 0 and not report.full:
             report.out = None
             shutil.rmtree(tmp)

@@ -30,7 +30,7 @@ import zlib
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Schema, Statistics
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, Schema, Statistics
 from mcap.stream_reader import get_chunk_data_stream, StreamReader
 
 __all__ = ['Damage', 'TrustedSummary', 'chunk_body_length', 'chunk_length', 'next_anchor',
@@ -201,11 +201,13 @@ class TrustedSummary:
     """The summary section of a file whose footer CRC matches (see :func:`trusted_summary`).
 
     ``start`` is its byte offset; ``error`` says why a summary was not trusted (then the
-    other fields are empty).
+    other fields are empty); ``chunks``: ``(offset, length)`` of every chunk its chunk
+    indexes list (a claim: each of them is in the file).
     """
 
     start: int = 0
     statistics: Statistics | None = None
+    chunks: list[tuple[int, int]] = dataclasses.field(default_factory=list)
     schemas: dict[int, Schema] = dataclasses.field(default_factory=dict)
     channels: dict[int, Channel] = dataclasses.field(default_factory=dict)
     error: str = ''
@@ -235,6 +237,8 @@ def trusted_summary(buf: Any) -> TrustedSummary:
                 out.schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 out.channels[rec.id] = rec
+            elif isinstance(rec, ChunkIndex):
+                out.chunks.append((rec.chunk_start_offset, rec.chunk_length))
     except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
         return TrustedSummary(error=f'the summary at byte {footer.summary_start} cannot be '
                                     f'read ({exc!r}): not believed')

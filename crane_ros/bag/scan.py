@@ -146,6 +146,7 @@ class McapScan:
         self.skipped: list[Damage] = []
         self.tail: Damage | None = None
         self.notes: list[str] = []
+        self.chunks_read: set[int] = set()      # byte offsets of the chunks read whole
         self._in_chunk = False
         self._trusted = 8
 
@@ -176,7 +177,7 @@ class McapScan:
     def _scan(self, buf: Any) -> Iterator[ScannedMessage]:
         size = len(buf)
         if size < 8 or buf[:8] != MCAP_MAGIC:
-            raise BagFormatError(f'{self.path}: not an MCAP file (bad magic)')
+            self._bad_magic(buf)
         off: int | None = 8
         self.valid_end = self._trusted = 8
         while off is not None:
@@ -187,6 +188,16 @@ class McapScan:
                 off = self._damaged(buf, bad, self._trusted)
                 if off is not None:
                     self._trusted = off
+
+    def _bad_magic(self, buf: Any) -> None:
+        """A file whose first 8 bytes are not the MCAP magic: refused, except by a
+        resynchronising scan of a file with an intact (CRC-checked) chunk after them, which
+        skips the magic and reads on from byte 8 (a damaged header is then skipped too)."""
+        if not self.resync or len(buf) < 8 or next_anchor(buf, 8) is None:
+            raise BagFormatError(f'{self.path}: not an MCAP file (bad magic)')
+        damage = Damage(0, 8, 'damaged magic (the file has intact chunks after it)')
+        self.skipped.append(damage)
+        _LOG.debug('%s: %s', self.path, damage.describe())
 
     def _damaged(self, buf: Any, bad: _Damaged, trusted: int) -> int | None:
         """Where a resynchronising scan goes on after ``bad`` (None: it ends)."""
@@ -335,6 +346,7 @@ class McapScan:
                     self._schema_or_channel(op, raw[b:p])
         finally:
             self._in_chunk = False
+        self.chunks_read.add(at)
         yield from out
 
 
