@@ -259,7 +259,8 @@ def test_a_repaired_bags_metadata_lets_bag_info_check_it(tmp_path):
               'damaged range: every intact chunk after them is read, the report names each '
               'skipped byte range, exit 1; a file with no intact chunk at all is refused '
               '(not MCAP, exit 2, nothing written)',
-    loss='nothing but the header record (its profile and library: written as ros2)')
+    loss='no message of an intact chunk; a damaged header record (profile, library: the '
+         'copy is written as ros2)')
 def test_a_damaged_magic_is_skipped_and_named(tmp_path):
     bag = tmp_path / 'ok'
     write_synthetic_bag(bag, 0.05, compression='zstd')
@@ -268,6 +269,9 @@ def test_a_damaged_magic_is_skipped_and_named(tmp_path):
     data = bytearray(mcap.read_bytes())
     data[3] ^= 0x10                          # 'MCAP' -> 'MSAP'
     mcap.write_bytes(bytes(data))
+    from crane_ros.bag import bag_info
+    with pytest.raises(BagFormatError, match=r'bad magic.*bag reindex'):
+        bag_info(bag)                        # a reader refuses it and names the way out
     report = reindex(bag, out=tmp_path / 'copy')
     assert mcap.read_bytes() == bytes(data)
     assert [(d.start, d.end) for d in report.skipped] == [(0, 8)]

@@ -153,9 +153,13 @@ def bag_info(bag: Path) -> BagInfo:
         tm = t['topic_metadata']
         topics[tm['name']] = tm['type']
         counts[tm['name']] = int(t['message_count'])
+    with open(mcap, 'rb') as f:
+        magic = f.read(8)
+    if magic != MCAP_MAGIC:
+        raise BagFormatError(f'{mcap}: not an MCAP file (bad magic; a bag whose first bytes '
+                             f'are damaged: crane-sil bag reindex {bag_dir} salvages its '
+                             'intact chunks)')
     scan = _head_records(mcap)
-    if mcap.stat().st_size < 8 or mcap.read_bytes()[:8] != MCAP_MAGIC:
-        raise BagFormatError(f'{mcap}: not an MCAP file (bad magic)')
     return BagInfo(bag_dir, mcap, topics, counts, int(info['starting_time'][
         'nanoseconds_since_epoch']), int(info['duration']['nanoseconds']),
         int(info['message_count']), _run_info_from(scan), info)
