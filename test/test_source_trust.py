@@ -109,6 +109,13 @@ def _diagnostics_maxima(probe) -> dict[tuple[str, str], int]:
     return seen
 
 
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])
+
+
 def _bag_frames(bag_dir) -> dict[str, list[tuple[str, bytes]]]:
     from mcap.reader import make_reader
 
@@ -136,7 +143,7 @@ def test_foreign_publishers_on_every_token_topic_are_counted_never_believed(tmp_
     edge over DDS) while a foreign node publishes fake states (x = 20 m), swing states,
     payloads, references and lambda1 = 99 every 2 ms: the run ends cleanly, the bag holds
     only the run's messages on those topics (one frame_id, never a fake value), and every
-    consumer reports its foreign counts on /diagnostics."""
+    consumer (the live view too) reports its foreign counts on /diagnostics."""
     from crane_ros.cdr import decode_joint_state
 
     out = tmp_path / 'runs'
@@ -152,7 +159,8 @@ def test_foreign_publishers_on_every_token_topic_are_counted_never_believed(tmp_
         proc = subprocess.run(
             [sys.executable, '-m', 'crane_ros.cli.main', 'run', str(tmp_path / 'short.yaml'),
              '--mode', 'lockstep', '--no-analysis', '--join-domain',
-             '--layout', 'plant;controller;fuzzy_tuner;disturbance;recorder;scene',
+             '--live', '--live-port', str(_free_port()),
+             '--layout', 'plant;controller;fuzzy_tuner;disturbance;recorder;scene;live',
              '--out', str(out)],
             env=rosenv, capture_output=True, text=True, timeout=300)
     text = proc.stdout + proc.stderr
@@ -175,7 +183,8 @@ def test_foreign_publishers_on_every_token_topic_are_counted_never_believed(tmp_
             ('crane_recorder: bag', token_topics[:5]),
             ('crane_controller: control', diagnostics.CONTROLLER_SOURCES),
             ('crane_fuzzy_tuner: lambda1', diagnostics.TUNER_SOURCES),
-            ('crane_scene: scene', diagnostics.SCENE_SOURCES)):
+            ('crane_scene: scene', diagnostics.SCENE_SOURCES),
+            ('crane_live: view', token_topics[:5])):
         for topic in topics:
             assert seen.get((status, f'foreign {topic}'), 0) > 0, (status, topic, seen)
     assert ('crane_disturbance: pulses', 'foreign /crane/joint_states') in seen, seen
