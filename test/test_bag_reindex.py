@@ -255,10 +255,11 @@ def test_a_repaired_bags_metadata_lets_bag_info_check_it(tmp_path):
 
 @pytest.mark.reliability(
     case='reindex of a bag whose magic or header bytes are damaged',
-    behaviour='the damaged magic (bytes 0-8) and a damaged header are skipped like any '
-              'damaged range: every intact chunk after them is read, the report names each '
-              'skipped byte range, exit 1; a file with no intact chunk at all is refused '
-              '(not MCAP, exit 2, nothing written)',
+    behaviour='the damaged magic (bytes 0-8) is skipped, and a damaged header record alone '
+              'where its length field leads to the next record (run info, schemas and '
+              'channels after it kept), else up to the next intact chunk; every intact '
+              'chunk is read, the report names each skipped byte range, exit 1; a file '
+              'with no intact chunk at all is refused (not MCAP, exit 2, nothing written)',
     loss='no message of an intact chunk; a damaged header record (profile, library: the '
          'copy is written as ros2)')
 def test_a_damaged_magic_is_skipped_and_named(tmp_path):
@@ -277,6 +278,32 @@ def test_a_damaged_magic_is_skipped_and_named(tmp_path):
     assert [(d.start, d.end) for d in report.skipped] == [(0, 8)]
     assert report.exit_code == 1 and 'bytes 0-8 (8 B): damaged magic' in report.summary()
     assert [(m.topic, m.data) for m in read_raw(tmp_path / 'copy')] == before
+
+
+@pytest.mark.parametrize('offset, bit, skipped', [
+    (3, 4, (0, 8)),             # the magic
+    (21, 7, (8, None)),         # the header's profile: not UTF-8
+    (8, 7, (8, None)),          # the header's opcode: unknown
+])
+@pytest.mark.reliability(case='reindex of a bag whose magic or header bytes are damaged')
+def test_a_damaged_header_record_is_skipped_alone_and_the_run_info_kept(tmp_path, offset, bit,
+                                                                        skipped):
+    from crane_ros.bag import bag_info
+
+    _, sent = _killed_bag(tmp_path, n_lost=0)
+    w_bag = tmp_path / 'live'                  # _killed_bag closed the writer's own bag
+    mcap = next(w_bag.glob('*.mcap'))
+    data = bytearray(mcap.read_bytes())
+    data[offset] ^= 1 << bit
+    mcap.write_bytes(bytes(data))
+    report = reindex(w_bag, out=tmp_path / 'copy')
+    assert report.exit_code == 1 and len(report.skipped) == 1
+    start, end = skipped
+    header_end = 8 + 9 + int.from_bytes(data[9:17], 'little')   # by its own length field
+    assert (report.skipped[0].start, report.skipped[0].end) == (start, end or header_end)
+    assert bag_info(tmp_path / 'copy').run_info['scenario'] == {'name': 'killed'}
+    got = [m.data for m in read_raw(tmp_path / 'copy', [names.TOPIC_JOINT_STATES])]
+    assert got == sent
 
 
 def test_a_chunk_the_summary_indexes_but_that_was_not_read_is_a_loss(tmp_path):

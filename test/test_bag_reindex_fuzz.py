@@ -268,6 +268,8 @@ def _offsets(p: Pristine) -> dict[str, Damage]:
         'zero-magic-and-header': Damage(zeros=((0, c0[0]),)),
         'zero-magic-and-first-chunk': Damage(zeros=((0, c0[0] + c0[1]),)),
         'flip-header-profile': Damage(flips=((21, 0),)),    # 'ros2' -> 'sos2'
+        'flip-header-utf8': Damage(flips=((21, 7),)),       # 'r' -> 0xf2: not UTF-8
+        'flip-header-opcode': Damage(flips=((8, 7),)),      # 0x01 -> 0x81: unknown
     }
 
 
@@ -292,6 +294,8 @@ TABLE = {
     'zero-magic-and-header': (1, True),         # channels from the summary
     'zero-magic-and-first-chunk': (1, False),
     'flip-header-profile': (0, True),           # every channel cdr: a ros2 bag, noted
+    'flip-header-utf8': (1, True),              # the header record alone skipped
+    'flip-header-opcode': (1, True),
 }
 
 

@@ -19,7 +19,9 @@ read; otherwise it is partial (exit 1), and the report says which bytes were ski
 what is missing. A killed recorder's file claims nothing and loses only its torn tail (the
 chunk being written when it died: at most ``flush_interval``): full, exit 0, the tail named.
 A damaged magic (the first 8 bytes) is skipped like any damaged range when an intact chunk
-follows; a file with none is refused as not MCAP. The new ``metadata.yaml`` holds the exact
+follows (a file with none is refused as not MCAP), and a damaged header record alone when
+its length field leads to the next record (:func:`~crane_ros.bag.salvage.header_end`: the
+run info, schemas and channels after it are kept). The new ``metadata.yaml`` holds the exact
 count per topic and the SHA-256 of the new data file (``custom_data``
 :data:`~crane_ros.bag.metadata.SHA256_KEY`), which ``crane-sil bag info`` checks.
 """

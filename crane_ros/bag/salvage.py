@@ -33,8 +33,8 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, Footer, Schema, Statistics
 from mcap.stream_reader import get_chunk_data_stream, StreamReader
 
-__all__ = ['Damage', 'TrustedSummary', 'chunk_body_length', 'chunk_length', 'next_anchor',
-           'trusted_summary', 'valid_chunk_at']
+__all__ = ['Damage', 'TrustedSummary', 'chunk_body_length', 'chunk_length', 'header_end',
+           'next_anchor', 'trusted_summary', 'valid_chunk_at']
 
 _OP_LEN = struct.Struct('<BQ')
 #: message start and end time, uncompressed size, CRC, length of the compression name
@@ -120,6 +120,19 @@ def _record_starts_at(buf: Any, p: int) -> bool:
         return False
     op, n = _OP_LEN.unpack_from(buf, p)
     return bool(0 < op <= Opcode.DATA_END and p + 9 + n <= len(buf))
+
+
+def header_end(buf: Any) -> int | None:
+    """Where the record after a damaged header record (at byte 8) starts, if its length field
+    leads to a record a reader can take (a known opcode, a length within the file), else
+    None. The records between the header and the first chunk (run info, schemas, channels)
+    are then kept; a damaged length field gives None (or a record that fails when read,
+    after which the scan resumes at the next intact chunk as for any damage)."""
+    if len(buf) < 17:
+        return None
+    (n,) = _U64.unpack_from(buf, 9)
+    end = 17 + int(n)
+    return end if _record_starts_at(buf, end) else None
 
 
 def chunk_body_length(buf: Any, p: int) -> int:

@@ -31,7 +31,9 @@ only, no data end, summary or footer, the last chunk torn):
   (:func:`crane_ros.bag.salvage.next_anchor`), records the range it could not read
   (``skipped``, byte offsets and reason) and reads a chunk by whichever of its record
   length and its own fields its CRC confirms, so that a flipped length field neither loses
-  the chunk nor carries the scan past intact records. Covered by
+  the chunk nor carries the scan past intact records. A damaged magic is skipped when an
+  intact chunk follows, a damaged header record alone when its length field leads to the
+  next record (:func:`crane_ros.bag.salvage.header_end`). Covered by
   ``test_bag_reindex_fuzz.py`` (fuzzed flips, zeroed ranges and cuts, and a table).
 * **The message records inside a chunk** (the 1 kHz bulk of every bag) are walked with two
   precompiled ``struct`` unpacks instead of one :class:`mcap.records.Message` dataclass per
@@ -58,7 +60,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.bag.salvage import chunk_body_length, Damage, next_anchor
+from crane_ros.bag.salvage import chunk_body_length, Damage, header_end, next_anchor
 
 __all__ = ['MCAP_MAGIC', 'McapScan', 'ScannedMessage', 'scan_mcap']
 
@@ -204,6 +206,10 @@ class McapScan:
         if not self.resync:
             self._fail(bad.text)
             return None
+        after = header_end(buf) if bad.offset == 8 == trusted else None
+        if after is not None:           # the header record alone: keep what follows it
+            self.skipped.append(Damage(8, after, f'{bad.text} (the header record)'))
+            return after
         # from the end of the last CRC-checked record, not from the bad one: a flipped length
         # field may have moved the framing past intact chunks before the damage showed
         resume = next_anchor(buf, trusted)

@@ -201,20 +201,20 @@ def register(subparsers: Any) -> None:
     q = sub.add_parser(
         'reindex', help='write a repaired copy of a killed or damaged recording beside it',
         description='Read a bag that a killed recorder or a damaged disk left behind and write '
-                    'everything readable as a complete bag (index, summary, metadata.yaml) '
-                    'into a new directory, by default <bag>.reindexed next to it. The input '
-                    'is only read, never changed. A corrupt chunk (or a damaged magic and '
-                    'header) is skipped up to the next intact chunk and its byte range '
-                    'reported. The repaired metadata.yaml holds the message count of every '
-                    'topic and the SHA-256 of the data file ("crane-sil bag info" checks '
-                    'both). Exit code 0: full recovery: nothing skipped, and every message '
-                    'and chunk that the input claims (its metadata.yaml, a CRC-valid summary '
-                    'and its chunk indexes, the rosbag2 record) recovered; a killed '
-                    'recording (cut short, no summary or footer) exits 0 when every chunk '
-                    'it completed was read: its torn last chunk, which no record claims, is '
-                    'named but not counted as a loss. 1: partial (bytes skipped, or fewer '
-                    'messages or chunks than the input claims). 2: refused input (not MCAP: '
-                    'no intact chunk anywhere; an existing --out).')
+                    'everything readable as a complete bag (index, summary, metadata.yaml) into a'
+                    ' new directory, by default <bag>.reindexed next to it. The input is only '
+                    'read, never changed. A corrupt chunk is skipped up to the next intact one, a'
+                    ' damaged magic or header record alone where the framing allows; each skipped'
+                    ' byte range is reported. The repaired metadata.yaml holds the message count '
+                    'of every topic and the SHA-256 of the data file ("crane-sil bag info" checks'
+                    ' both). Exit code 0: full recovery: nothing skipped, and every message and '
+                    'chunk that the input claims (its metadata.yaml, a CRC-valid summary and its '
+                    'chunk indexes, the rosbag2 record) recovered; a killed recording (cut short,'
+                    ' no summary or footer) exits 0 when every chunk it completed was read: its '
+                    'torn last chunk, which no record claims, is named but not counted as a loss.'
+                    ' 1: partial (bytes skipped, or fewer messages or chunks than the input '
+                    'claims). 2: refused input (not MCAP: no intact chunk anywhere; an existing '
+                    '--out).')
     q.add_argument('bag', help='bag directory (or its .mcap, or a run directory); only read')
     q.add_argument('--out', type=Path, metavar='DIR',
                    help='the new bag directory (must not exist; default: <bag>.reindexed)')
