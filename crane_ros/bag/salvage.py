@@ -30,11 +30,11 @@ import zlib
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Schema, Statistics
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, Schema, Statistics
 from mcap.stream_reader import get_chunk_data_stream, StreamReader
 
-__all__ = ['Damage', 'TrustedSummary', 'chunk_body_length', 'chunk_length', 'next_anchor',
-           'trusted_summary', 'valid_chunk_at']
+__all__ = ['Damage', 'TrustedSummary', 'chunk_body_length', 'chunk_length', 'header_end',
+           'next_anchor', 'trusted_summary', 'valid_chunk_at']
 
 _OP_LEN = struct.Struct('<BQ')
 #: message start and end time, uncompressed size, CRC, length of the compression name
@@ -122,6 +122,19 @@ def _record_starts_at(buf: Any, p: int) -> bool:
     return bool(0 < op <= Opcode.DATA_END and p + 9 + n <= len(buf))
 
 
+def header_end(buf: Any) -> int | None:
+    """Where the record after a damaged header record (at byte 8) starts, if its length field
+    leads to a record a reader can take (a known opcode, a length within the file), else
+    None. The records between the header and the first chunk (run info, schemas, channels)
+    are then kept; a damaged length field gives None (or a record that fails when read,
+    after which the scan resumes at the next intact chunk as for any damage)."""
+    if len(buf) < 17:
+        return None
+    (n,) = _U64.unpack_from(buf, 9)
+    end = 17 + int(n)
+    return end if _record_starts_at(buf, end) else None
+
+
 def chunk_body_length(buf: Any, p: int) -> int:
     """How many body bytes the intact chunk record at ``p`` spans, else -1.
 
@@ -201,11 +214,13 @@ class TrustedSummary:
     """The summary section of a file whose footer CRC matches (see :func:`trusted_summary`).
 
     ``start`` is its byte offset; ``error`` says why a summary was not trusted (then the
-    other fields are empty).
+    other fields are empty); ``chunks``: ``(offset, length)`` of every chunk its chunk
+    indexes list (a claim: each of them is in the file).
     """
 
     start: int = 0
     statistics: Statistics | None = None
+    chunks: list[tuple[int, int]] = dataclasses.field(default_factory=list)
     schemas: dict[int, Schema] = dataclasses.field(default_factory=dict)
     channels: dict[int, Channel] = dataclasses.field(default_factory=dict)
     error: str = ''
@@ -235,6 +250,8 @@ def trusted_summary(buf: Any) -> TrustedSummary:
                 out.schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 out.channels[rec.id] = rec
+            elif isinstance(rec, ChunkIndex):
+                out.chunks.append((rec.chunk_start_offset, rec.chunk_length))
     except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
         return TrustedSummary(error=f'the summary at byte {footer.summary_start} cannot be '
                                     f'read ({exc!r}): not believed')

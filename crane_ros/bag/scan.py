@@ -31,7 +31,9 @@ only, no data end, summary or footer, the last chunk torn):
   (:func:`crane_ros.bag.salvage.next_anchor`), records the range it could not read
   (``skipped``, byte offsets and reason) and reads a chunk by whichever of its record
   length and its own fields its CRC confirms, so that a flipped length field neither loses
-  the chunk nor carries the scan past intact records. Covered by
+  the chunk nor carries the scan past intact records. A damaged magic is skipped when an
+  intact chunk follows, a damaged header record alone when its length field leads to the
+  next record (:func:`crane_ros.bag.salvage.header_end`). Covered by
   ``test_bag_reindex_fuzz.py`` (fuzzed flips, zeroed ranges and cuts, and a table).
 * **The message records inside a chunk** (the 1 kHz bulk of every bag) are walked with two
   precompiled ``struct`` unpacks instead of one :class:`mcap.records.Message` dataclass per
@@ -58,7 +60,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.bag.salvage import chunk_body_length, Damage, next_anchor
+from crane_ros.bag.salvage import chunk_body_length, Damage, header_end, next_anchor
 
 __all__ = ['MCAP_MAGIC', 'McapScan', 'ScannedMessage', 'scan_mcap']
 
@@ -146,6 +148,7 @@ class McapScan:
         self.skipped: list[Damage] = []
         self.tail: Damage | None = None
         self.notes: list[str] = []
+        self.chunks_read: set[int] = set()      # byte offsets of the chunks read whole
         self._in_chunk = False
         self._trusted = 8
 
@@ -176,7 +179,7 @@ class McapScan:
     def _scan(self, buf: Any) -> Iterator[ScannedMessage]:
         size = len(buf)
         if size < 8 or buf[:8] != MCAP_MAGIC:
-            raise BagFormatError(f'{self.path}: not an MCAP file (bad magic)')
+            self._bad_magic(buf)
         off: int | None = 8
         self.valid_end = self._trusted = 8
         while off is not None:
@@ -188,11 +191,25 @@ class McapScan:
                 if off is not None:
                     self._trusted = off
 
+    def _bad_magic(self, buf: Any) -> None:
+        """A file whose first 8 bytes are not the MCAP magic: refused, except by a
+        resynchronising scan of a file with an intact (CRC-checked) chunk after them, which
+        skips the magic and reads on from byte 8 (a damaged header is then skipped too)."""
+        if not self.resync or len(buf) < 8 or next_anchor(buf, 8) is None:
+            raise BagFormatError(f'{self.path}: not an MCAP file (bad magic)')
+        damage = Damage(0, 8, 'damaged magic (the file has intact chunks after it)')
+        self.skipped.append(damage)
+        _LOG.debug('%s: %s', self.path, damage.describe())
+
     def _damaged(self, buf: Any, bad: _Damaged, trusted: int) -> int | None:
         """Where a resynchronising scan goes on after ``bad`` (None: it ends)."""
         if not self.resync:
             self._fail(bad.text)
             return None
+        after = header_end(buf) if bad.offset == 8 == trusted else None
+        if after is not None:           # the header record alone: keep what follows it
+            self.skipped.append(Damage(8, after, f'{bad.text} (the header record)'))
+            return after
         # from the end of the last CRC-checked record, not from the bad one: a flipped length
         # field may have moved the framing past intact chunks before the damage showed
         resume = next_anchor(buf, trusted)
@@ -335,6 +352,7 @@ class McapScan:
                     self._schema_or_channel(op, raw[b:p])
         finally:
             self._in_chunk = False
+        self.chunks_read.add(at)
         yield from out
 
 
