@@ -24,6 +24,7 @@ import numpy as np
 
 from crane_ros.control.bhsmc import BhsmcGains, TUNED_GAINS
 from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
+from crane_ros.control.compiled_loop import CompiledLoop, SegmentRows
 from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig
@@ -130,7 +131,17 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
     xs, us, ds = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3))
     rp, rv, sf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
     fault, fault_time, k = None, None, n
-    for i in range(n):
+    fast = CompiledLoop.create(loop)
+    rows = SegmentRows(xs, us, ds, rp, rv, sf)
+    i = 0
+    while i < n:
+        if fast is not None and fast.ready():
+            end = min(n, fast.next_event())
+            if end > i:
+                done = fast.run(i, end, rows, disturbance)
+                i += done
+                if i == end:     # up to the next event (or the end): it runs in Python
+                    continue
         if disturbance is not None:
             sim.add_disturbance(sim.stamp_ns, np.asarray(disturbance(ts[i]), dtype=float))
         step = loop.step()
@@ -143,6 +154,7 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
         if step.fault is not None:
             fault, fault_time, k = step.fault, ts[i] + DT, i + 1
             break
+        i += 1
     return SimResult(t=ts[:k], x=xs[:k], u=us[:k], demand=ds[:k], ref_pos=rp[:k],
                      ref_vel=rv[:k], surfaces=sf[:k], fault=fault, fault_time=fault_time,
                      u_max=controller.config.u_max)

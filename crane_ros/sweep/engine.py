@@ -305,19 +305,14 @@ def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
     from crane_ros import simulate
 
     setup = sim_setup(sc)
-    ctl, tuner = setup.controller, setup.tuner
-    lam_fn = None
-    if tuner is not None:
-        def lam_fn(k: int, x: np.ndarray, ref_pos: list[float]) -> Sequence[float]:
-            # the tuner joins state k with reference k (its velocity resampled from the
-            # deterministic generator); the controller applies it at step k + 1 (lock-step)
-            _, ref_vel, _ = ctl.reference.sample(k * simulate.DT)
-            return tuner.step_from_states(x[:3], x[6:9], ref_pos, ref_vel)  # type: ignore
+    ctl = setup.controller
     if ctl.runner is not None:
         ctl.runner.keep_all_cpu_times()
+    # the tuner runs as crane_fuzzy_tuner runs it: it joins state k with reference k and
+    # the controller applies its lambda1 at step k + 1 (lock-step)
     res = simulate.simulate(ctl, setup.x0.tolist(), sc.duration,
                             setpoints=setup.setpoints, crane=setup.plant,
-                            disturbance=setup.disturbance, lambda1=lam_fn,
+                            disturbance=setup.disturbance, tuner=setup.tuner,
                             substeps=setup.substeps, plant=setup.plant_config)
     cpu = list(ctl.runner.cpu_ns) if ctl.runner is not None else []
     res.extra['law_cpu_ns'] = np.asarray(cpu, dtype=np.int64)

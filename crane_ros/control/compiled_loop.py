@@ -1,0 +1,321 @@
+"""Run the segments between events of a :class:`ClosedLoop` in the compiled loop kernel.
+
+:func:`crane_ros.simulate.simulate` asks :meth:`CompiledLoop.create` for a compiled runner of
+its loop. There is one when the loop runs a built-in law (``bhsmc``, ``afbhsmc`` with the
+fuzzy tuner, ``lqr``) without Python hooks and compiled kernels are available; anything else
+(a user's law, a ``lambda1`` callable, ``CRANE_JIT=0``, a failed compile) gets None and
+today's Python path, the reference the compiled loop is tested against.
+
+The steps at events run through the Python objects (:meth:`ClosedLoop.step`): the first
+step, a setpoint falling due or waiting for its re-plan slot, a disturbance edge, and any
+step the kernel did not commit (a fault, a rejected ``lambda1``). Between them
+:meth:`CompiledLoop.run` samples the reference of every step from the reference generator's
+public ``sample`` / ``swing`` (and the disturbance callable, if any) into arrays, moves the
+law's, tuner's and plant's state into arrays, runs
+:func:`crane_ros.control.loop_kernel.run_steps` and moves the state back, so the next Python
+step continues as if every step had been a Python one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import time
+from types import ModuleType
+
+import numpy as np
+
+from crane_ros import jit
+from crane_ros.control import loop_kernel as lk_layout
+from crane_ros.control.bhsmc import Bhsmc
+from crane_ros.control.builtin import AfbhsmcLaw, BhsmcLaw, LqrLaw
+from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
+from crane_ros.control.flat_reference import FlatReferenceGenerator
+from crane_ros.control.fuzzy import FuzzyTuner
+from crane_ros.control.law_terms import LawOutput
+from crane_ros.control.lqr import Lqr
+from crane_ros.plant.model_kernel import kernel_params
+from crane_ros.plant.simulator import DT_NS
+
+__all__ = ['MODULE', 'CompiledLoop', 'SegmentRows', 'fuzzy_array', 'law_arrays', 'loop_kernel']
+
+MODULE = 'crane_ros.control.loop_kernel'
+DT = DT_NS * 1e-9
+
+_BUILTIN = (BhsmcLaw, AfbhsmcLaw, LqrLaw)
+_ZERO9 = [0.0] * 9
+_HOOKS = ('step', 'reset', 'restart', 'set_lambda1', 'surfaces')
+
+
+def _probe(mod: ModuleType) -> None:
+    """Compile :func:`run_steps` (or load it from the disk cache) with a zero-step call."""
+    z = np.zeros
+    mod.run_steps(0, z(12), z(14), z(3), 1, 1e-3, z((0, 3)), z((0, 18)), z(lk_layout.N_G),
+                  z(14), z(lk_layout.N_STATE_ARRAY), z(2), z((2, 3, 15)), z(102),
+                  z((0, 12)), z((0, 3)), z((0, 3)), z((0, 9)))
+
+
+def loop_kernel() -> ModuleType | None:
+    """The compiled loop kernel module, or None (compiled kernels off or unavailable)."""
+    return jit.load(MODULE, _probe)
+
+
+def fuzzy_array(tuner: FuzzyTuner) -> np.ndarray:
+    """The tuner's three fuzzy systems and output gains in the kernel's ``fz`` layout."""
+    out: list[float] = []
+    for system in tuner.systems:
+        out += [system._k, system._inv_e, system._inv_r, *system.input_centres]
+        for row in system.table:
+            out += list(row)
+    out += list(tuner._gain)
+    return np.array(out, dtype=np.float64)
+
+
+def law_arrays(law: Bhsmc | Lqr, adaptive: bool, bounds: tuple[Sequence[float],
+               Sequence[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(g, grid, gains)`` of the kernel for ``law``: its gains and limits, LQR's schedule."""
+    L = lk_layout
+    g = np.zeros(L.N_G)
+    g[L.G_UMAX:L.G_UMAX + 3] = law.u_max
+    g[L.G_DIV], g[L.G_MAX_SWING], g[L.G_DT] = law.divergence_factor, law.max_swing, law.dt
+    g[L.G_ADAPTIVE] = 1.0 if adaptive else 0.0
+    g[L.G_LAM_LO:L.G_LAM_LO + 3], g[L.G_LAM_HI:L.G_LAM_HI + 3] = bounds
+    if isinstance(law, Lqr):
+        c = law.crane
+        g[L.G_KIND] = L.KIND_LQR
+        g[L.G_MX], g[L.G_MY], g[L.G_JPSI] = law.m_x, law.m_y, law.j_psi
+        g[L.G_MC], g[L.G_G], g[L.G_R] = c.m_c, c.g, c.r
+        return g, np.array(law.psi_grid), np.array(law.gains)
+    gs = law.gains
+    g[L.G_KIND] = L.KIND_BHSMC
+    g[L.G_L1:L.G_L1 + 6], g[L.G_L2:L.G_L2 + 6] = law._l1, law._l2
+    g[L.G_B1:L.G_B1 + 3], g[L.G_B2:L.G_B2 + 3] = law._b1, law._b2
+    g[L.G_AL1:L.G_AL1 + 3], g[L.G_AL2:L.G_AL2 + 3] = gs.alpha1, gs.alpha2
+    g[L.G_LAM1:L.G_LAM1 + 3], g[L.G_LAM2:L.G_LAM2 + 3] = gs.lambda1, gs.lambda2
+    g[L.G_PHI:L.G_PHI + 3] = gs.phi
+    g[L.G_OBS_TC] = law.observer_time_constant
+    g[L.G_VARIANT] = L.VARIANT_PAPER if law.variant == 'paper' else L.VARIANT_SLOPE
+    return g, np.zeros(2), np.zeros((2, 3, 15))
+
+
+class SegmentRows:
+    """The result rows :meth:`CompiledLoop.run` fills: state, command, demand, reference
+    position and velocity, surfaces (the arrays of :class:`crane_ros.simulate.SimResult`)."""
+
+    def __init__(self, xs: np.ndarray, us: np.ndarray, ds: np.ndarray, rp: np.ndarray,
+                 rv: np.ndarray, sf: np.ndarray) -> None:
+        self.xs, self.us, self.ds, self.rp, self.rv, self.sf = xs, us, ds, rp, rv, sf
+
+
+class CompiledLoop:
+    """The compiled runner of one :class:`ClosedLoop` (built by :meth:`create`)."""
+
+    def __init__(self, loop: ClosedLoop, mod: ModuleType, law: Bhsmc | Lqr,
+                 tuner: TunerKernel | None) -> None:
+        self.loop = loop
+        self.mod = mod
+        self.law = law
+        self.tuner = tuner
+        ctl = loop.kernel.ctl
+        self.ctl = ctl
+        bounds = (loop.kernel.lam_lo, loop.kernel.lam_hi)
+        self.g, self.grid, self.gains = law_arrays(law, tuner is not None, bounds)
+        self.fz = fuzzy_array(tuner.tuner) if tuner is not None else np.zeros(102)
+        self.steps = 0                      # steps run in the kernel
+
+    @classmethod
+    def create(cls, loop: ClosedLoop) -> CompiledLoop | None:
+        """The compiled runner of ``loop``, or None (the loop takes the Python path)."""
+        ctl = loop.kernel.ctl
+        runner = ctl.runner
+        if runner is None or type(runner.law) not in _BUILTIN:
+            return None
+        outer = runner.law
+        if any(name in vars(outer) for name in _HOOKS):
+            return None      # a hook replaced on the instance: only Python runs it
+        law = outer.law      # type: ignore[attr-defined]
+        if type(law) not in (Bhsmc, Lqr) or tuple(law.u_max) != runner.u_max:
+            return None
+        tuner = loop.tuner
+        if runner.adaptive:
+            if not isinstance(tuner, TunerKernel) or type(tuner.tuner) is not FuzzyTuner:
+                return None
+        elif tuner is not None:
+            return None
+        cfg = ctl.config
+        if (cfg.resync_gap * 1e9 <= DT_NS or cfg.lambda1_timeout * 1e9 < DT_NS
+                or ctl.dt != DT or law.dt != DT or not loop.plant.compiled):
+            return None
+        mod = loop_kernel()
+        if mod is None:
+            return None
+        return cls(loop, mod, law, tuner if runner.adaptive else None)
+
+    # ----------------------------------------------------------------- events
+    def next_event(self) -> int:
+        """Index of the next step that must run in Python (a setpoint, a re-plan slot, a
+        disturbance edge); a large number if none is known."""
+        ctl, sim = self.ctl, self.loop.plant
+        stamps = [ctl.queue._heap[0][0]] if len(ctl.queue) else []
+        if ctl._due:
+            stamps.append(ctl._next_replan_ns)
+        if sim._dist_times:
+            stamps.append(sim._dist_times[0])
+        if not stamps:
+            return 1 << 62
+        return max(0, -(-min(stamps) // DT_NS))
+
+    def ready(self) -> bool:
+        """Whether the loop is in the plain state the kernel continues from."""
+        loop, kern, sim = self.loop, self.loop.kernel, self.loop.plant
+        last = sim.stamp_ns - DT_NS
+        if (loop.fault is not None or kern.fault_code is not None or kern.waiting is not None
+                or sim.faulted is not None or sim.holding or kern.last_stamp != last
+                or self.ctl._last_ns != last or kern._pending):
+            return False
+        if self.tuner is not None:
+            lam = kern._lam_valid
+            join = self.tuner.join
+            if (lam is None or lam[0] != last or kern._lam_seen != last
+                    or join.pending[0] or join.pending[1]):
+                return False
+        return True
+
+    # ----------------------------------------------------------------- running
+    def _references(self, k0: int, n: int) -> np.ndarray:
+        """The reference rows of steps ``k0 .. k0 + n - 1`` (the reference's public API).
+
+        Once no planned move runs (``moving(t)`` False, which stays so until the next
+        re-plan, an event) the reference is at rest: that row is sampled once and repeated.
+        """
+        gen = self.ctl.reference
+        times = [(k0 + k) * DT_NS * 1e-9 for k in range(n)]
+        lo, hi = 0, n                 # first step at rest: binary search on moving(t)
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if gen.moving(times[mid]):
+                lo = mid + 1
+            else:
+                hi = mid
+        rows: list[list[float]] = []
+        flat = isinstance(gen, FlatReferenceGenerator)
+        for t in times[:min(lo + 1, n)]:
+            pos, vel, acc = gen.sample(t)
+            if flat:
+                assert isinstance(gen, FlatReferenceGenerator)
+                th, thd, thdd = gen.swing(t)
+                rows.append(pos + vel + acc + th + thd + thdd)
+            else:
+                rows.append(pos + vel + acc + _ZERO9)
+        ref = np.empty((n, 18))
+        ref[:len(rows)] = rows
+        if len(rows) < n:
+            ref[len(rows):] = ref[len(rows) - 1]
+        return ref
+
+    def run(self, k0: int, k1: int, rows: SegmentRows,
+            disturbance: Callable[[float], Sequence[float]] | None = None) -> int:
+        """Run steps ``k0 .. k1 - 1`` (the plant at ``k0``); the number committed.
+
+        Fewer than ``k1 - k0``: the next step must run in Python (it faults or is unusual).
+        """
+        n = k1 - k0
+        ref = self._references(k0, n)
+        sim = self.loop.plant
+        if disturbance is not None:
+            dist = np.array([disturbance(k * DT) for k in range(k0, k1)], dtype=np.float64)
+        else:
+            dist = np.tile(sim.disturbance, (n, 1))
+        st = self._state_in()
+        x = sim.x.copy()
+        xs, us, ds, sf = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
+        lk = kernel_params(self.law.params if isinstance(self.law, Bhsmc) else self.law.crane)
+        cpu0 = time.thread_time_ns()
+        done, _stop = self.mod.run_steps(
+            n, x, sim._kp, sim.limit, sim.cfg.substeps, DT, dist, ref, self.g, lk, st,
+            self.grid, self.gains, self.fz, xs, us, ds, sf)
+        cpu = time.thread_time_ns() - cpu0
+        if done == 0:
+            return 0
+        sl = slice(k0, k0 + done)
+        rows.xs[sl], rows.us[sl], rows.ds[sl], rows.sf[sl] = xs[:done], us[:done], ds[:done], \
+            sf[:done]
+        rows.rp[sl], rows.rv[sl] = ref[:done, 0:3], ref[:done, 3:6]
+        self._state_out(k0 + done - 1, x, xs[done - 1], st, dist[done - 1], us[:done],
+                        ds[:done], sf[done - 1], cpu)
+        self.steps += done
+        return int(done)
+
+    def _state_in(self) -> np.ndarray:
+        """The law's (and tuner's) state in the kernel's ``st`` layout."""
+        L = lk_layout
+        st = np.zeros(L.N_STATE_ARRAY)
+        law = self.law
+        if isinstance(law, Lqr):
+            st[L.S_LQR_INT:L.S_LQR_INT + 3] = law.integral
+            return st
+        st[L.S_INT_Z:L.S_INT_Z + 6], st[L.S_INT_XI:L.S_INT_XI + 6] = law.int_z, law.int_xi
+        st[L.S_DIST:L.S_DIST + 3] = law.disturbance
+        st[L.S_OBS_COUNT] = law._observations
+        if law._prev is not None:
+            s, m, nn, u = law._prev
+            st[L.S_PREV_VALID] = 1.0
+            st[L.S_PREV_S:L.S_PREV_S + 12] = s
+            st[L.S_PREV_M:L.S_PREV_M + 36] = np.ravel(m)
+            st[L.S_PREV_N:L.S_PREV_N + 6], st[L.S_PREV_U:L.S_PREV_U + 3] = nn, u
+        lam = self.loop.kernel._lam_valid
+        if self.tuner is not None and lam is not None:
+            st[L.S_LAM:L.S_LAM + 3] = lam[1]
+            st[L.S_LAM_VALID] = 1.0
+        return st
+
+    def _state_out(self, k_last: int, x: np.ndarray, x_last: np.ndarray, st: np.ndarray,
+                   dist: np.ndarray, us: np.ndarray, ds: np.ndarray, surf: np.ndarray,
+                   cpu_ns: int) -> None:
+        """Put the state after step ``k_last`` back into the objects."""
+        L = lk_layout
+        kern, sim, ctl = self.loop.kernel, self.loop.plant, self.ctl
+        stamp = k_last * DT_NS
+        sim.x = x
+        sim.k = k_last
+        sim.set_command(stamp, us[-1].copy())
+        sim.k = k_last + 1
+        sim.disturbance = np.array(dist, dtype=np.float64)
+        ctl._last_ns = stamp
+        kern.last_stamp = stamp
+        kern.last_x = x_last.tolist()
+        runner = ctl.runner
+        assert runner is not None
+        n = len(us)
+        runner.steps += n
+        for i in range(3):
+            runner.saturated_steps[i] += int(np.count_nonzero(us[:, i] != ds[:, i]))
+        runner.cpu_ns.extend([cpu_ns // n] * n)
+        law = self.law
+        if isinstance(law, Lqr):
+            law.integral = st[L.S_LQR_INT:L.S_LQR_INT + 3].tolist()
+            return
+        law.int_z = st[L.S_INT_Z:L.S_INT_Z + 6].tolist()
+        law.int_xi = st[L.S_INT_XI:L.S_INT_XI + 6].tolist()
+        law.disturbance = st[L.S_DIST:L.S_DIST + 3].tolist()
+        law._observations = int(st[L.S_OBS_COUNT])
+        if st[L.S_PREV_VALID]:
+            m = st[L.S_PREV_M:L.S_PREV_M + 36].reshape(6, 6).tolist()
+            law._prev = (st[L.S_PREV_S:L.S_PREV_S + 12].tolist(), m,
+                         st[L.S_PREV_N:L.S_PREV_N + 6].tolist(),
+                         st[L.S_PREV_U:L.S_PREV_U + 3].tolist())
+        outer = runner.law
+        if isinstance(outer, BhsmcLaw):
+            d, u = ds[-1], us[-1]
+            outer._out = LawOutput(
+                u=(float(u[0]), float(u[1]), float(u[2])),
+                demand=(float(d[0]), float(d[1]), float(d[2])),
+                saturated=(bool(u[0] != d[0]), bool(u[1] != d[1]), bool(u[2] != d[2])),
+                s1=(float(surf[0]), float(surf[1]), float(surf[2])),
+                s2=(float(surf[3]), float(surf[4]), float(surf[5])),
+                S=(float(surf[6]), float(surf[7]), float(surf[8])))
+        if self.tuner is not None:
+            lam = st[L.S_LAM:L.S_LAM + 3].tolist()
+            kern._lam_valid = (stamp, (lam[0], lam[1], lam[2]))
+            kern._lam_seen = stamp
+            self.tuner.join.last = [stamp, stamp]
+

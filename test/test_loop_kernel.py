@@ -1,0 +1,263 @@
+"""The compiled closed loop (``crane_ros/control/loop_kernel.py``) against the Python objects.
+
+Per step: the kernel's law (BHSMC in both AFBHSMC schedules, LQR), fuzzy system and plant
+step against ``Bhsmc.step``, ``Lqr.step``, ``FuzzyTuner.step`` and the NumPy plant oracle
+``model.step_ref``, within 1e-12 on random states, parameters and inputs. Over 15 s: the
+compiled ``simulate`` against the reference path (``CRANE_JIT=0``, ``model.step_ref`` behind
+the plant) within 1e-9, with setpoints, a re-plan and disturbance pulses inside the run.
+What the kernel does not run takes the Python path; a failed compile falls back with one
+warning.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from crane_ros import jit
+from crane_ros.control import compiled_loop
+from crane_ros.control import loop_kernel as L
+from crane_ros.control.bhsmc import Bhsmc, ControllerFault, TUNED_GAINS
+from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
+from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
+from crane_ros.control.lqr import Lqr, LqrParams
+from crane_ros.plant import model
+from crane_ros.plant.model import CraneParams
+from crane_ros.plant.model_kernel import kernel_params
+from crane_ros.plant.simulator import PlantConfig, PlantSim
+from crane_ros.simulate import make_controller, paper_initial_state, simulate
+
+DT = 1e-3
+U_MAX = (10e3, 15e3, 30e3)
+
+
+@pytest.fixture(scope='module')
+def mod():
+    kern = compiled_loop.loop_kernel()
+    assert kern is not None, 'the compiled loop kernel did not load (see the warning)'
+    return kern
+
+
+@pytest.fixture
+def fresh_jit(monkeypatch):
+    jit.reset()
+    yield monkeypatch
+    jit.reset()
+
+
+def _close(a, b, tol=1e-12):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert np.all(np.abs(a - b) <= tol * np.maximum(1.0, np.abs(b))), (a, b)
+
+
+@st.composite
+def crane_params(draw):
+    return CraneParams(
+        m_c=draw(st.floats(500.0, 8000.0)), m_t=draw(st.floats(100.0, 1000.0)),
+        J=draw(st.floats(20.0, 400.0)), rho=draw(st.floats(1e5, 1e6)),
+        eta_t=draw(st.floats(0.0, 800.0)), eta_b=draw(st.floats(0.0, 800.0)))
+
+
+@st.composite
+def states(draw):
+    q = [draw(st.floats(-5.0, 25.0)), draw(st.floats(-5.0, 25.0)), draw(st.floats(5.0, 35.0)),
+         draw(st.floats(-0.3, 0.3)), draw(st.floats(-0.3, 0.3)), draw(st.floats(-0.02, 0.05))]
+    v = [draw(st.floats(-2.0, 2.0)) for _ in range(3)] + \
+        [draw(st.floats(-0.5, 0.5)) for _ in range(2)] + [draw(st.floats(-0.05, 0.05))]
+    return np.array(q + v)
+
+
+refs = st.lists(st.floats(-1.0, 1.0), min_size=18, max_size=18)
+
+
+def _one_step(mod, law, x, ref, p, plant_p, dist, st_in, fz=None, grid=None, gains=None):
+    """One kernel step; ``(committed, x_next, demand, st_out)``."""
+    g, gr, gn = compiled_loop.law_arrays(law, fz is not None, ([0.05] * 3, [1e3] * 3))
+    x = x.copy()
+    out = [np.empty((1, 12)), np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 9))]
+    done, _ = mod.run_steps(1, x, kernel_params(plant_p), np.array(U_MAX), 1, DT,
+                            np.array([dist]), np.array([ref]), g, kernel_params(p), st_in, gr,
+                            gn, fz if fz is not None else np.zeros(102), *out)
+    return done, x, out[2][0], st_in
+
+
+@settings(max_examples=60, deadline=None)
+@given(p=crane_params(), x=states(), r=refs, variant=st.sampled_from(['slope', 'paper']),
+       lam=st.lists(st.floats(0.5, 3.0), min_size=3, max_size=3),
+       dist=st.lists(st.floats(-500.0, 500.0), min_size=3, max_size=3),
+       observer=st.sampled_from([0.0, 0.02]))
+def test_bhsmc_step_matches_the_law_and_the_numpy_plant(mod, p, x, r, variant, lam, dist,
+                                                        observer):
+    law = Bhsmc(TUNED_GAINS, p, U_MAX, observer_time_constant=observer, variant=variant)
+    ref = np.array(r) * np.array([5, 5, 5, 1, 1, 1, .5, .5, .5, .1, .1, .01, .1, .1, .01,
+                                  .1, .1, .01])
+    ref[0:3] += x[0:3]
+    lam1 = [lam[i] * TUNED_GAINS.lambda1[i] for i in range(3)]
+    law._prev = (list(x * 0.999), [[0.1] * 6] * 6, [1.0] * 6, [0.0, 0.0, -1e4])
+    st_in = np.zeros(L.N_STATE_ARRAY)
+    s, m, n, u = law._prev
+    st_in[L.S_PREV_VALID] = 1.0
+    st_in[L.S_PREV_S:L.S_PREV_S + 12], st_in[L.S_PREV_M:L.S_PREV_M + 36] = s, np.ravel(m)
+    st_in[L.S_PREV_N:L.S_PREV_N + 6], st_in[L.S_PREV_U:L.S_PREV_U + 3] = n, u
+    st_in[L.S_LAM:L.S_LAM + 3], st_in[L.S_LAM_VALID] = lam1, 1.0
+    fz = compiled_loop.fuzzy_array(FuzzyTuner())
+    try:
+        out = law.step(x.tolist(), ref[0:3], ref[3:6], ref[6:9], lam1,
+                       (ref[9:12], ref[12:15], ref[15:18]))
+    except ControllerFault:
+        out = None
+    done, x_next, demand, st_out = _one_step(mod, law, x, ref, p, p, dist, st_in, fz=fz)
+    if out is None:
+        assert done == 0
+        return
+    if done == 0:       # the tuner's value for the next step was out of range or the plant
+        return          # faulted: the step runs in Python (checked by the closed-loop tests)
+    _close(demand, out.demand)
+    _close(st_out[L.S_INT_Z:L.S_INT_Z + 6], law.int_z)
+    _close(st_out[L.S_INT_XI:L.S_INT_XI + 6], law.int_xi)
+    _close(st_out[L.S_DIST:L.S_DIST + 3], law.disturbance)
+    u = np.clip(out.demand, -np.array(U_MAX), np.array(U_MAX))
+    _close(x_next, model.step_ref(x, u, DT, p, f_ext=np.array(dist)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(e=st.lists(st.floats(-20.0, 20.0), min_size=3, max_size=3),
+       r=st.lists(st.floats(-10.0, 10.0), min_size=3, max_size=3),
+       sigma=st.floats(0.1, 0.6), scale=st.floats(0.2, 5.0))
+def test_fuzzy_output_matches_the_tuner(mod, e, r, sigma, scale):
+    tuner = FuzzyTuner(FuzzyParams(input_sigma=sigma, error_scale=(scale, 1.0, 3.0)))
+    fz = compiled_loop.fuzzy_array(tuner)
+    want = tuner.step(e, r)
+    got = [fz[3 * L.FZ_SIZE + i] * L.fuzzy_output(fz, i, e[i], r[i]) for i in range(3)]
+    _close(got, want)
+
+
+@pytest.fixture(scope='module')
+def lqr_law():
+    return Lqr(LqrParams(), CraneParams(), U_MAX, divergence_factor=np.inf)
+
+
+@settings(max_examples=60, deadline=None)
+@given(x=states(), r=refs, integral=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))
+def test_lqr_step_matches_the_law(mod, lqr_law, x, r, integral):
+    ref = np.array(r)
+    ref[0:3] += x[0:3]
+    lqr_law.integral = list(integral)
+    st_in = np.zeros(L.N_STATE_ARRAY)
+    st_in[L.S_LQR_INT:L.S_LQR_INT + 3] = integral
+    out = lqr_law.step(x.tolist(), ref[0:3], ref[3:6], ref[6:9], None,
+                       (ref[9:12], ref[12:15], ref[15:18]))
+    done, _, demand, st_out = _one_step(mod, lqr_law, x, ref, CraneParams(), CraneParams(),
+                                        [0.0] * 3, st_in)
+    if done:
+        _close(demand, out.demand)
+        _close(st_out[L.S_LQR_INT:L.S_LQR_INT + 3], lqr_law.integral)
+
+
+def _run(kind, t_end=15.0, **config):
+    ctl = make_controller(kind, TUNED_GAINS, **config)
+    tuner = FuzzyTuner() if ctl.adaptive else None
+    x0 = paper_initial_state()
+    return simulate(ctl, x0, t_end, setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0}),
+                                               (6.3004, {0: 6.0}), (6.35, {1: 12.0})],
+                    tuner=tuner, disturbance_edges=[(2_000_000_000, (800.0, -500.0, 300.0)),
+                                                    (2_500_000_000, (0.0, 0.0, 0.0))])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('kind, config', [
+    ('bhsmc', {}), ('afbhsmc', {}), ('afbhsmc', {'afbhsmc_variant': 'paper'}),
+    ('lqr', {}), ('bhsmc', {'trajectory': 'scurve'})])
+def test_fifteen_seconds_compiled_match_the_reference_path(fresh_jit, kind, config):
+    calls = []
+    real = compiled_loop.CompiledLoop.run
+    fresh_jit.setattr(compiled_loop.CompiledLoop, 'run',
+                      lambda self, *a, **k: calls.append(real(self, *a, **k)) or calls[-1])
+    fast = _run(kind, **config)
+    assert sum(calls) > 14_000               # the kernel ran almost every step
+    fresh_jit.setenv(jit.ENV, '0')
+    fresh_jit.setattr(model, 'step', model.step_ref)
+    jit.reset()
+    oracle = _run(kind, **config)
+    assert fast.fault is None and oracle.fault is None
+    assert fast.x.shape == oracle.x.shape == (15001, 12)
+    np.testing.assert_allclose(fast.x, oracle.x, rtol=0, atol=1e-9)
+    for a, b in ((fast.u, oracle.u), (fast.demand, oracle.demand),
+                 (fast.surfaces, oracle.surfaces), (fast.ref_pos, oracle.ref_pos)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-6)
+
+
+def test_a_fault_inside_a_segment_is_the_python_fault(fresh_jit):
+    """A swing beyond ``max_swing`` in the middle of a move: the kernel stops before the
+    faulting step, Python runs it and reports the same fault at the same time."""
+
+    def run():
+        ctl = make_controller('bhsmc', TUNED_GAINS, max_swing=0.01)
+        return simulate(ctl, paper_initial_state(), 8.0,
+                        setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0})])
+
+    fast = run()
+    fresh_jit.setenv(jit.ENV, '0')
+    jit.reset()
+    ref = run()
+    assert fast.fault is not None and fast.fault.startswith('crane_controller: diverged')
+    assert fast.fault == ref.fault
+    assert len(fast.t) > 50                # it faulted inside a compiled segment
+    assert fast.fault_time == ref.fault_time
+    np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9)
+
+
+class _Plugin:
+    """A user's law: only Python runs it."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def step(self, t, x, ref):
+        return (0.0, 0.0, -5000.0 * 9.81 * 0.31)
+
+
+def test_what_the_kernel_does_not_run_takes_the_python_path():
+    plant = PlantSim(CraneParams(), PlantConfig(mode='lockstep',
+                                                initial_state=(0, 0, 15.0, 0, 0, 0)))
+    ctl = make_controller('bhsmc')
+    assert compiled_loop.CompiledLoop.create(ClosedLoop(plant, ctl)) is not None
+    ctl = make_controller('bhsmc')
+    ctl.runner.law.step = lambda t, x, ref: (0.0, 0.0, 0.0)    # a hook replaced in Python
+    assert compiled_loop.CompiledLoop.create(ClosedLoop(plant, ctl)) is None
+    ctl = make_controller('afbhsmc')
+    assert compiled_loop.CompiledLoop.create(
+        ClosedLoop(plant, ctl, lambda k, x, r: None)) is None
+    assert compiled_loop.CompiledLoop.create(
+        ClosedLoop(plant, make_controller('afbhsmc'), TunerKernel(FuzzyTuner()))) is not None
+
+
+def test_a_users_plugin_runs_in_python(tmp_path):
+    path = tmp_path / 'law.py'
+    path.write_text('class Hold:\n    def __init__(self, model):\n        pass\n'
+                    '    def step(self, t, x, ref):\n        return (0.0, 0.0, -15205.05)\n')
+    ctl = make_controller(f'{path}:Hold')
+    plant = PlantSim(CraneParams(), PlantConfig(mode='lockstep',
+                                                initial_state=(0, 0, 15.0, 0, 0, 0)))
+    assert compiled_loop.CompiledLoop.create(ClosedLoop(plant, ctl)) is None
+    res = simulate(ctl, [0, 0, 15.0, 0, 0, 0, 0, 0, 0, 0, 0, 0], 0.2)
+    assert res.fault is None and len(res.t) == 201
+
+
+def test_compile_failure_falls_back_with_one_warning(fresh_jit, caplog):
+    def bad_probe(kern):
+        kern.run_steps(*['not an array'] * 18)     # a typing error inside numba
+
+    fresh_jit.setattr(compiled_loop, '_probe', bad_probe)
+    with caplog.at_level(logging.WARNING):
+        fast_off = [_run('bhsmc', t_end=0.3) for _ in range(2)]
+    warnings = [r for r in caplog.records if 'compiled kernels unavailable' in r.getMessage()]
+    assert len(warnings) == 1 and 'TypingError' in warnings[0].getMessage()
+    jit.reset()
+    fresh_jit.undo()
+    fast = _run('bhsmc', t_end=0.3)
+    np.testing.assert_allclose(fast_off[0].x, fast.x, rtol=0, atol=1e-12)
