@@ -5,15 +5,20 @@
    ``model.step`` (the reference path at run time), the compiled kernel called bare, and
    ``PlantSim.advance`` (watchdog, limits, disturbance, checks) on either path; timed in
    alternating rounds so both see the same machine load.
-2. The pure closed loop (``crane_ros.simulate``, BHSMC, the paper's 5.1 step) in steps/s with
-   the compiled kernels (plant step, the law's model terms and solves) and on the reference
-   path (``CRANE_JIT=0``), alternated.
+2. The pure closed loop (``crane_ros.simulate``, the paper's 5.1 step) per controller
+   (bhsmc, afbhsmc with the fuzzy tuner, lqr) in us per step, alternated: the reference path
+   (``CRANE_JIT=0``), the per-step kernels alone (plant step, the law's model terms; the loop
+   kernel switched off in this process) and the compiled loop
+   (``crane_ros/control/loop_kernel.py``, many steps per call).
 3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
    command, plant) with the law replaced by a constant answer.
-4. Compile cost: the first call in a fresh process with an empty cache, and with a warm cache.
-5. The install size of numba + llvmlite.
+4. With ``--battery``: the wall time of ``crane-sil evaluate --controller afbhsmc`` on the
+   standard battery (51 runs, ``--workers 2``), the per-step kernels alone and the compiled
+   loop, each in a child process.
+5. Compile cost: the first call in a fresh process with an empty cache, and with a warm cache.
+6. The install size of numba + llvmlite.
 
-Usage: ``python bench/bench_kernels.py [--rounds 5] [--seconds 3]``
+Usage: ``python bench/bench_kernels.py [--rounds 3] [--seconds 15] [--battery]``
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ import numpy as np
 from crane_ros import jit
 from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.control.closed_loop import ClosedLoop
+from crane_ros.control.compiled_loop import CompiledLoop
+from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.pipeline import StepOutput
 from crane_ros.plant import model
 from crane_ros.plant.model_kernel import kernel as compiled_kernel
@@ -41,6 +48,7 @@ from crane_ros.plant.simulator import PlantConfig, PlantSim
 from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 DT = 1e-3
+_CREATE = CompiledLoop.__dict__['create']
 
 
 def _set_jit(on: bool) -> None:
@@ -109,13 +117,48 @@ def step_costs(rounds: int) -> list[str]:
     return out_rows
 
 
-def _loop_rate(on: bool, seconds: float) -> float:
-    _set_jit(on)
-    ctl = make_controller('bhsmc', TUNED_GAINS)
+LOOP_MODES = ('reference path', 'per-step kernels', 'compiled loop')
+
+
+def _set_mode(mode: str) -> None:
+    """``CRANE_JIT`` and the loop kernel for one of :data:`LOOP_MODES`."""
+    _set_jit(mode != 'reference path')
+    if mode == 'per-step kernels':
+        CompiledLoop.create = classmethod(lambda cls, loop: None)  # type: ignore[assignment]
+    else:
+        CompiledLoop.create = _CREATE      # type: ignore[method-assign]
+
+
+def _loop_us(kind: str, mode: str, seconds: float) -> float:
+    """us per step of ``seconds`` of the 5.1 step with ``kind`` in ``mode``."""
+    _set_mode(mode)
+    ctl = make_controller(kind, TUNED_GAINS)
+    tuner = FuzzyTuner() if ctl.adaptive else None
     t = time.perf_counter()
-    res = simulate(ctl, paper_initial_state(), seconds,
+    res = simulate(ctl, paper_initial_state().tolist(), seconds, tuner=tuner,
                    setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0})])
-    return len(res.t) / (time.perf_counter() - t)
+    assert res.fault is None, res.fault
+    return (time.perf_counter() - t) / len(res.t) * 1e6
+
+
+def pure_loop_rows(rounds: int, seconds: float) -> list[str]:
+    """us per step of the pure loop per controller and mode, alternated round by round."""
+    kinds = ('bhsmc', 'afbhsmc', 'lqr')
+    got: dict[tuple[str, str], list[float]] = {(k, m): [] for k in kinds for m in LOOP_MODES}
+    for kind in kinds:
+        for mode in LOOP_MODES:
+            _loop_us(kind, mode, 0.05)          # compile / load outside the timing
+    for _ in range(rounds):
+        for kind in kinds:
+            for mode in LOOP_MODES:
+                got[kind, mode].append(_loop_us(kind, mode, seconds))
+    _set_mode('compiled loop')
+    rows = []
+    for kind in kinds:
+        ref, per, comp = (float(np.median(got[kind, m])) for m in LOOP_MODES)
+        rows.append(f'| {kind} | {ref:.1f} | {per:.1f} | {comp:.1f} | {ref / per:.1f}x | '
+                    f'{ref / comp:.1f}x |')
+    return rows
 
 
 class _ConstantLaw:
@@ -146,27 +189,47 @@ def _sil_share_us(on: bool, n: int) -> float:
     return _per_call_us(loop.step, n)
 
 
-def loop_rows(rounds: int, seconds: float) -> list[str]:
-    rates: dict[bool, list[float]] = {False: [], True: []}
+def share_rows(rounds: int) -> list[str]:
     share: dict[bool, list[float]] = {False: [], True: []}
     for _ in range(rounds):
         for on in (False, True):
-            rates[on].append(_loop_rate(on, seconds))
             share[on].append(_sil_share_us(on, 3000 if on else 1000))
-    r = {on: float(np.median(v)) for on, v in rates.items()}
     s = {on: float(np.median(v)) for on, v in share.items()}
-    return [
-        f'| pure closed loop, BHSMC (steps/s) | {r[False]:.0f} | {r[True]:.0f} | '
-        f'{r[True] / r[False]:.2f}x |',
-        f'| SIL share per step with a Python law (us: join + command + plant) | '
-        f'{s[False]:.1f} | {s[True]:.1f} | {s[False] / s[True]:.1f}x |',
-    ]
+    return [f'| SIL share per step with a Python law (us: join + command + plant) | '
+            f'{s[False]:.1f} | {s[True]:.1f} | {s[False] / s[True]:.1f}x |']
+
+
+_BATTERY = (
+    'import sys, time\n'
+    'from crane_ros.control import compiled_loop\n'
+    'if sys.argv[1] == "off":\n'
+    '    compiled_loop.CompiledLoop.create = classmethod(lambda cls, loop: None)\n'
+    'from crane_ros.cli.main import main\n'
+    't = time.perf_counter()\n'
+    'code = main(["evaluate", "--controller", "afbhsmc", "--workers", "2", "--out", sys.argv[2],'
+    ' "--progress", "plain"])\n'
+    'print("WALL", time.perf_counter() - t)\n'
+    'sys.exit(code)\n')
+
+
+def battery_rows() -> list[str]:
+    """Wall time of the standard battery, per-step kernels alone and the compiled loop."""
+    walls = {}
+    for mode in ('off', 'on'):
+        out = tempfile.mkdtemp(prefix='crane_battery_')
+        text = subprocess.run([sys.executable, '-c', _BATTERY, mode, out], check=True,
+                              capture_output=True, text=True).stdout
+        walls[mode] = float(text.rsplit('WALL', 1)[1])
+    return [f'| standard battery, 51 runs, 2 workers (s) | {walls["off"]:.1f} | '
+            f'{walls["on"]:.1f} | {walls["off"] / walls["on"]:.1f}x |']
 
 
 def compile_rows() -> list[str]:
     code = ('import time; t = time.perf_counter(); '
             'from crane_ros.plant.model_kernel import kernel; '
             'assert kernel() is not None; '
+            'from crane_ros.control.compiled_loop import loop_kernel; '
+            'assert loop_kernel() is not None; '
             'print(time.perf_counter() - t)')
     env = dict(os.environ, NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix='crane_numba_'))
     env.pop(jit.ENV, None)
@@ -177,23 +240,30 @@ def compile_rows() -> list[str]:
     for dist in ('numba', 'llvmlite'):
         files = importlib.metadata.files(dist) or []
         mb += sum((f.size or 0) for f in files if f.size) / 1e6
-    return [f'| first call, empty cache (import numba + compile) | {cold:.2f} s |',
+    return [f'| first call, empty cache (import numba + compile the kernels) | {cold:.2f} s |',
             f'| first call, warm disk cache (import numba + load) | {warm:.2f} s |',
             f'| numba + llvmlite installed size | {mb:.0f} MB |']
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument('--rounds', type=int, default=5, help='alternating rounds per figure')
-    ap.add_argument('--seconds', type=float, default=3.0, help='simulated s per loop run')
+    ap.add_argument('--rounds', type=int, default=3, help='alternating rounds per figure')
+    ap.add_argument('--seconds', type=float, default=15.0, help='simulated s per loop run')
+    ap.add_argument('--battery', action='store_true',
+                    help='also time the standard battery (about 4 minutes)')
     args = ap.parse_args()
     stamp = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
     print(f'machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; {stamp}; '
           f'numba {importlib.metadata.version("numba")}\n')
     print(table(['plant step (1 ms RK4)', 'us per step', 'speed-up'],
                 step_costs(args.rounds)), '\n')
+    print(table(['pure loop, us per step', *LOOP_MODES, 'per-step kernels speed-up',
+                 'compiled loop speed-up'], pure_loop_rows(args.rounds, args.seconds)), '\n')
     print(table(['closed loop', 'reference path', 'compiled kernels', 'ratio'],
-                loop_rows(args.rounds, args.seconds)), '\n')
+                share_rows(args.rounds)), '\n')
+    if args.battery:
+        print(table(['battery wall time', 'per-step kernels', 'compiled loop', 'ratio'],
+                    battery_rows()), '\n')
     print(table(['compile cost', 'value'], compile_rows()))
 
 

@@ -9,6 +9,10 @@ advances the model with RK4. An optional disturbance ``f(t) -> (3,)`` (or stampe
 ``crane_disturbance`` publishes them) is added to the applied input, and the fuzzy tuner (or
 any ``lambda1(k, x, ref) -> (3,)``) plays ``crane_fuzzy_tuner``: its value from step ``k - 1``
 applies at step ``k``, as in lock-step.
+
+With a built-in law (and the fuzzy tuner, not a ``lambda1`` callable) the steps between
+events run in the compiled loop (:mod:`crane_ros.control.compiled_loop`), with the same
+results as the Python objects (within 1e-9 over 15 s; ``test/test_loop_kernel.py``).
 """
 
 from __future__ import annotations
@@ -130,16 +134,30 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
     ts = np.arange(n) * DT
     xs, us, ds = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3))
     rp, rv, sf = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
-    fault, fault_time, k = None, None, n
-    fast = CompiledLoop.create(loop)
     rows = SegmentRows(xs, us, ds, rp, rv, sf)
+    fault, fault_time, k = _run(loop, ts, rows, disturbance)
+    return SimResult(t=ts[:k], x=xs[:k], u=us[:k], demand=ds[:k], ref_pos=rp[:k],
+                     ref_vel=rv[:k], surfaces=sf[:k], fault=fault, fault_time=fault_time,
+                     u_max=controller.config.u_max)
+
+
+def _run(loop: ClosedLoop, ts: np.ndarray, rows: SegmentRows,
+         disturbance: Callable[[float], Sequence[float]] | None
+         ) -> tuple[str | None, float | None, int]:
+    """Fill ``rows`` step by step: ``(fault, fault time, rows filled)``.
+
+    The segments between events run in the compiled loop when it takes this loop
+    (:class:`~crane_ros.control.compiled_loop.CompiledLoop`); the events, and every step
+    without it, run through :meth:`ClosedLoop.step`.
+    """
+    n, sim = len(ts), loop.plant
+    fast = CompiledLoop.create(loop)
     i = 0
     while i < n:
         if fast is not None and fast.ready():
             end = min(n, fast.next_event())
             if end > i:
-                done = fast.run(i, end, rows, disturbance)
-                i += done
+                i += fast.run(i, end, rows, disturbance)
                 if i == end:     # up to the next event (or the end): it runs in Python
                     continue
         if disturbance is not None:
@@ -147,17 +165,13 @@ def simulate(controller: Controller, x0: Sequence[float], t_end: float,
         step = loop.step()
         out = step.out
         if out is None:
-            fault, fault_time, k = step.fault, ts[i], i
-            break
-        xs[i], us[i], ds[i] = step.x, out.u, out.demand
-        rp[i], rv[i], sf[i] = out.ref_pos, out.ref_vel, out.s1 + out.s2 + out.S
+            return step.fault, float(ts[i]), i
+        rows.xs[i], rows.us[i], rows.ds[i] = step.x, out.u, out.demand
+        rows.rp[i], rows.rv[i], rows.sf[i] = out.ref_pos, out.ref_vel, out.s1 + out.s2 + out.S
         if step.fault is not None:
-            fault, fault_time, k = step.fault, ts[i] + DT, i + 1
-            break
+            return step.fault, float(ts[i]) + DT, i + 1
         i += 1
-    return SimResult(t=ts[:k], x=xs[:k], u=us[:k], demand=ds[:k], ref_pos=rp[:k],
-                     ref_vel=rv[:k], surfaces=sf[:k], fault=fault, fault_time=fault_time,
-                     u_max=controller.config.u_max)
+    return None, None, n
 
 
 def metrics(res: SimResult, target: Sequence[float], start: Sequence[float] | None = None,

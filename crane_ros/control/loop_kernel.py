@@ -131,6 +131,34 @@ def _solve3(a: np.ndarray, b: np.ndarray, scale: float, out: np.ndarray) -> bool
 
 
 @jit
+def _schedule(g: np.ndarray, lam: np.ndarray, al1: np.ndarray, al2: np.ndarray,
+              lam1: np.ndarray, lam2: np.ndarray, l2: np.ndarray) -> None:
+    """``Bhsmc._scheduled`` for the tuner's ``lam`` (the gains are changed in place)."""
+    if int(g[G_VARIANT]) == VARIANT_PAPER:
+        for i in range(3):
+            c = lam[i] / g[G_LAM1 + i]
+            al1[i] = g[G_AL1 + i] * c
+            al2[i] = g[G_AL2 + i] * c
+            lam2[i] = g[G_LAM2 + i] * c
+            lam1[i] = lam[i]
+    else:
+        for i in range(3):
+            l2[i] *= lam[i] / g[G_LAM1 + i]
+
+
+@jit
+def _observe(s: np.ndarray, terms: np.ndarray, tc: float, dt: float, st: np.ndarray) -> None:
+    """``Bhsmc._observe``: the drum's disturbance estimate from the previous step."""
+    st[S_OBS_COUNT] += 1.0
+    w = min(max(dt / tc, 1.0 / st[S_OBS_COUNT]), 1.0)
+    res = 0.5 * (terms[38] + st[S_PREV_N + 2]) - st[S_PREV_U + 2]
+    for k in range(6):
+        acc = (s[6 + k] - st[S_PREV_S + 6 + k]) / dt
+        res += 0.5 * (terms[12 + k] + st[S_PREV_M + 12 + k]) * acc
+    st[S_DIST + 2] += w * (res - st[S_DIST + 2])
+
+
+@jit
 def _bhsmc(s: np.ndarray, r: np.ndarray, g: np.ndarray, lk: np.ndarray, st: np.ndarray,
            lam: np.ndarray, lam_given: bool, demand: np.ndarray, surf: np.ndarray) -> bool:
     """``Bhsmc.step`` (demand and surfaces; ``st`` advanced); False: it would raise."""
@@ -139,18 +167,8 @@ def _bhsmc(s: np.ndarray, r: np.ndarray, g: np.ndarray, lk: np.ndarray, st: np.n
     lam1 = g[G_LAM1:G_LAM1 + 3].copy()
     lam2 = g[G_LAM2:G_LAM2 + 3].copy()
     l2 = g[G_L2:G_L2 + 6].copy()
-    variant = int(g[G_VARIANT])
     if lam_given:
-        if variant == VARIANT_PAPER:
-            for i in range(3):
-                c = lam[i] / g[G_LAM1 + i]
-                al1[i] = g[G_AL1 + i] * c
-                al2[i] = g[G_AL2 + i] * c
-                lam2[i] = g[G_LAM2 + i] * c
-                lam1[i] = lam[i]
-        else:
-            for i in range(3):
-                l2[i] *= lam[i] / g[G_LAM1 + i]
+        _schedule(g, lam, al1, al2, lam1, lam2, l2)
     z1 = np.empty(6)
     z2 = np.empty(6)
     xi = np.empty(6)
@@ -162,16 +180,9 @@ def _bhsmc(s: np.ndarray, r: np.ndarray, g: np.ndarray, lk: np.ndarray, st: np.n
     if law_terms(s, lk, terms):  # type: ignore[no-untyped-call]
         return False
     dt = g[G_DT]
-    tc = g[G_OBS_TC]
-    observe = tc > 0.0
+    observe = g[G_OBS_TC] > 0.0
     if observe and st[S_PREV_VALID] != 0.0:
-        st[S_OBS_COUNT] += 1.0
-        w = min(max(dt / tc, 1.0 / st[S_OBS_COUNT]), 1.0)
-        res = 0.5 * (terms[38] + st[S_PREV_N + 2]) - st[S_PREV_U + 2]
-        for k in range(6):
-            acc = (s[6 + k] - st[S_PREV_S + 6 + k]) / dt
-            res += 0.5 * (terms[12 + k] + st[S_PREV_M + 12 + k]) * acc
-        st[S_DIST + 2] += w * (res - st[S_DIST + 2])
+        _observe(s, terms, g[G_OBS_TC], dt, st)
     amat = np.empty(9)
     rhs = np.empty(3)
     scale = 1.0
