@@ -6,7 +6,8 @@
    ``PlantSim.advance`` (watchdog, limits, disturbance, checks) on either path; timed in
    alternating rounds so both see the same machine load.
 2. The pure closed loop (``crane_ros.simulate``, the paper's 5.1 step) per controller
-   (bhsmc, afbhsmc with the fuzzy tuner, lqr) in us per step, alternated: the reference path
+   (bhsmc, afbhsmc with the fuzzy tuner, lqr) in us per step, alternated: the NumPy oracle
+   (``CRANE_JIT=0`` with ``model.step_ref`` behind the plant), the reference path
    (``CRANE_JIT=0``), the per-step kernels alone (plant step, the law's model terms; the loop
    kernel switched off in this process) and the compiled loop
    (``crane_ros/control/loop_kernel.py``, many steps per call).
@@ -18,7 +19,7 @@
 5. Compile cost: the first call in a fresh process with an empty cache, and with a warm cache.
 6. The install size of numba + llvmlite.
 
-Usage: ``python bench/bench_kernels.py [--rounds 3] [--seconds 15] [--battery]``
+Usage: ``python bench/bench_kernels.py [--rounds 3] [--seconds 10] [--battery]``
 """
 
 from __future__ import annotations
@@ -117,12 +118,15 @@ def step_costs(rounds: int) -> list[str]:
     return out_rows
 
 
-LOOP_MODES = ('reference path', 'per-step kernels', 'compiled loop')
+LOOP_MODES = ('NumPy oracle', 'reference path', 'per-step kernels', 'compiled loop')
+_STEP = model.step
 
 
 def _set_mode(mode: str) -> None:
-    """``CRANE_JIT`` and the loop kernel for one of :data:`LOOP_MODES`."""
-    _set_jit(mode != 'reference path')
+    """``CRANE_JIT``, the plant's step and the loop kernel for one of :data:`LOOP_MODES`
+    (the NumPy oracle: ``model.step_ref`` behind the plant, the Python law)."""
+    _set_jit(mode not in ('NumPy oracle', 'reference path'))
+    model.step = model.step_ref if mode == 'NumPy oracle' else _STEP
     if mode == 'per-step kernels':
         CompiledLoop.create = classmethod(lambda cls, loop: None)  # type: ignore[assignment]
     else:
@@ -155,9 +159,9 @@ def pure_loop_rows(rounds: int, seconds: float) -> list[str]:
     _set_mode('compiled loop')
     rows = []
     for kind in kinds:
-        ref, per, comp = (float(np.median(got[kind, m])) for m in LOOP_MODES)
-        rows.append(f'| {kind} | {ref:.1f} | {per:.1f} | {comp:.1f} | {ref / per:.1f}x | '
-                    f'{ref / comp:.1f}x |')
+        oracle, ref, per, comp = (float(np.median(got[kind, m])) for m in LOOP_MODES)
+        rows.append(f'| {kind} | {oracle:.1f} | {ref:.1f} | {per:.1f} | {comp:.1f} | '
+                    f'{oracle / comp:.1f}x | {ref / per:.1f}x | {ref / comp:.1f}x |')
     return rows
 
 
@@ -248,7 +252,7 @@ def compile_rows() -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument('--rounds', type=int, default=3, help='alternating rounds per figure')
-    ap.add_argument('--seconds', type=float, default=15.0, help='simulated s per loop run')
+    ap.add_argument('--seconds', type=float, default=10.0, help='simulated s per loop run')
     ap.add_argument('--battery', action='store_true',
                     help='also time the standard battery (about 4 minutes)')
     args = ap.parse_args()
@@ -257,8 +261,9 @@ def main() -> None:
           f'numba {importlib.metadata.version("numba")}\n')
     print(table(['plant step (1 ms RK4)', 'us per step', 'speed-up'],
                 step_costs(args.rounds)), '\n')
-    print(table(['pure loop, us per step', *LOOP_MODES, 'per-step kernels speed-up',
-                 'compiled loop speed-up'], pure_loop_rows(args.rounds, args.seconds)), '\n')
+    print(table(['pure loop, us per step', *LOOP_MODES, 'compiled loop vs NumPy oracle',
+                 'per-step kernels vs reference path', 'compiled loop vs reference path'],
+                pure_loop_rows(args.rounds, args.seconds)), '\n')
     print(table(['closed loop', 'reference path', 'compiled kernels', 'ratio'],
                 share_rows(args.rounds)), '\n')
     if args.battery:
