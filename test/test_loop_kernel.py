@@ -261,3 +261,24 @@ def test_compile_failure_falls_back_with_one_warning(fresh_jit, caplog):
     fresh_jit.undo()
     fast = _run('bhsmc', t_end=0.3)
     np.testing.assert_allclose(fast_off[0].x, fast.x, rtol=0, atol=1e-12)
+
+
+def test_a_disturbance_callable_is_sampled_per_step_like_the_python_path(monkeypatch):
+    def pulse(t):
+        return (600.0, 0.0, -200.0) if 0.5 <= t < 0.9 else (0.0, 0.0, 0.0)
+
+    def run():
+        ctl = make_controller('afbhsmc', TUNED_GAINS)
+        return simulate(ctl, paper_initial_state(), 2.0, tuner=FuzzyTuner(),
+                        setpoints=[(0.0, {0: 3.0, 1: 2.0, 2: 15.0})], disturbance=pulse)
+
+    calls = []
+    real = compiled_loop.CompiledLoop.run
+    monkeypatch.setattr(compiled_loop.CompiledLoop, 'run',
+                        lambda self, *a, **k: calls.append(real(self, *a, **k)) or calls[-1])
+    fast = run()
+    assert sum(calls) > 1900
+    monkeypatch.setattr(compiled_loop.CompiledLoop, 'create', classmethod(lambda c, loop: None))
+    python = run()
+    np.testing.assert_allclose(fast.x, python.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.u, python.u, rtol=1e-12, atol=1e-9)
