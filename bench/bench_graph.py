@@ -20,12 +20,10 @@ Modes (Markdown tables on stdout):
 * ``--targets``: the target table of docs/performance.md, quiet and with one busy core (this
   script starts a ``while True`` loop process at normal priority for the second column), with
   the pure loop's and the echo graph's speed beside;
-* ``--compare-thread``: the real-time plant stepping from its own thread vs the 1 ms
-  executor timer (``CRANE_PLANT_THREAD=0``), alternating, default and SIL layout;
 * ``--compare``: before/after local delivery (lock-step and real time).
 
     python bench/bench_graph.py [--realtime-seconds 60] [--lockstep-seconds 20]
-                                [--targets | --compare-thread | --compare] [--repeat N]
+                                [--targets | --compare] [--repeat N]
                                 [--skip-realtime] [--skip-lockstep] [--json FILE]
 
 Modules: ``graph_measure`` (/proc, bags, busy core), ``echo_graph``, ``graph_runs``,
@@ -45,13 +43,12 @@ from typing import Any
 
 from echo_graph import DEFAULT_LAYOUT, run_echo
 from graph_measure import machine_load
-from graph_runs import compare_runs, pure_loop, run_graph, SCHED_ENV, target_runs, thread_runs
+from graph_runs import compare_runs, pure_loop, run_graph, SCHED_ENV, target_runs
 from graph_tables import (
     full_only_table,
     lockstep_table,
     realtime_table,
     target_table,
-    thread_table,
 )
 
 __all__ = ['main', 'parse_args']
@@ -64,7 +61,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--realtime-seconds', type=float, default=60.0)
     ap.add_argument('--lockstep-seconds', type=float, default=20.0)
     ap.add_argument('--repeat', type=int, default=1,
-                    help='repeats (lock-step: full, echo, pure in turn; --compare-thread: '
+                    help='repeats (lock-step: full, echo, pure in turn; --compare: '
                     'alternating runs); medians are reported')
     ap.add_argument('--layout', default=None,
                     help="process layout of both graphs (default: the launcher's for the full "
@@ -79,8 +76,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     ap.add_argument('--json', type=Path, help='also write the raw numbers here')
     ap.add_argument('--targets', action='store_true',
                     help='the target table: quiet and one busy core, in one run')
-    ap.add_argument('--compare-thread', action='store_true',
-                    help='real time: plant step thread vs executor timer, alternating')
     ap.add_argument('--compare', action='store_true',
                     help='before/after local delivery in one run (lock-step and real time)')
     ap.add_argument('--base', type=Path,
@@ -113,9 +108,6 @@ def _run(args: argparse.Namespace, tmp: Path, results: dict[str, Any]) -> list[s
     if args.targets:
         results['targets'] = target_runs(args, tmp)
         return [target_table(results['targets'], args.realtime_seconds)]
-    if args.compare_thread:
-        results['thread'] = thread_runs(args, tmp)
-        return [thread_table(results['thread'], args.realtime_seconds)]
     texts = []
     if args.compare:
         results['compare'], text = compare_runs(args, tmp)

@@ -54,19 +54,18 @@ def _state_messages(stamp: int) -> tuple[Any, Any, Any, Any]:
 def _plant_class(steps: int) -> type:
     """The echo plant: publishes state k when the command for k-1 arrives (lock-step)."""
     from geometry_msgs.msg import PointStamped
-    from rclpy.node import Node
     from rosgraph_msgs.msg import Clock as ClockMsg
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
+    from crane_ros.nodes.edges import CraneNode, Edges
     from crane_ros.nodes.messages import stamp_to_ns
     from crane_ros.nodes.qos import QOS_DEFAULT
 
-    class EchoPlant(Node):
-        sched_boost = 1   # like the real plant
-
-        def __init__(self) -> None:
+    class EchoPlant(CraneNode):
+        def __init__(self, edges: Edges) -> None:
             super().__init__('echo_plant')
+            edges.sched_boost(1)   # like the real plant
             self.k = 0
             self.exit_code: int | None = None
             self.pubs = [self.create_publisher(t, topic, QOS_DEFAULT) for t, topic in (
@@ -134,16 +133,16 @@ def _answer_messages(stamp: int) -> tuple[Any, Any, Any]:
 def _controller_class() -> type:
     """The echo controller: answers a complete state once lambda1 of the previous one came."""
     from geometry_msgs.msg import Vector3Stamped
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from crane_ros import names
+    from crane_ros.nodes.edges import CraneNode, Edges
     from crane_ros.nodes.messages import stamp_to_ns
     from crane_ros.nodes.qos import QOS_DEFAULT
 
-    class EchoController(Node):
-        def __init__(self) -> None:
+    class EchoController(CraneNode):
+        def __init__(self, edges: Edges) -> None:
             super().__init__('echo_controller')
             self.exit_code = None
             self.pubs = [self.create_publisher(t, topic, QOS_DEFAULT) for t, topic in (
@@ -197,15 +196,15 @@ def _controller_class() -> type:
 def _tuner_class() -> type:
     """The echo tuner: lambda1 once the state and the reference of a stamp are in."""
     from geometry_msgs.msg import Vector3Stamped
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
+    from crane_ros.nodes.edges import CraneNode, Edges
     from crane_ros.nodes.messages import stamp_to_ns
     from crane_ros.nodes.qos import QOS_DEFAULT
 
-    class EchoTuner(Node):
-        def __init__(self) -> None:
+    class EchoTuner(CraneNode):
+        def __init__(self, edges: Edges) -> None:
             super().__init__('echo_tuner')
             self.exit_code = None
             self.pub = self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_DEFAULT)
@@ -231,15 +230,15 @@ def _tuner_class() -> type:
 
 def _monitor_class() -> type:
     """Like the launcher's monitor before it read /diagnostics: raw 1 kHz subscriptions."""
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
     from crane_ros import names
     from crane_ros.launcher.monitor import stamp_from_cdr
+    from crane_ros.nodes.edges import CraneNode, Edges
     from crane_ros.nodes.qos import QOS_DEFAULT
 
-    class EchoMonitor(Node):
-        def __init__(self) -> None:
+    class EchoMonitor(CraneNode):
+        def __init__(self, edges: Edges) -> None:
             super().__init__('echo_monitor')
             self.exit_code = None
             self.n = 0
@@ -252,9 +251,9 @@ def _monitor_class() -> type:
     return EchoMonitor
 
 
-def _recorder() -> Any:
+def _recorder(edges: Any) -> Any:
     from crane_ros.nodes.recorder_node import RecorderNode
-    return RecorderNode()
+    return RecorderNode(edges)
 
 
 def echo_nodes(keys: Sequence[str], steps: int) -> list[Callable[[], Any]]:

@@ -26,10 +26,9 @@ from graph_tables import BEFORE_LAYOUT, compare_table, SIL_LAYOUT
 from sil_floor import MIN_SECONDS as FLOOR_MIN_SECONDS
 from sil_floor import run_floor
 
-__all__ = ['compare_runs', 'pure_loop', 'run_graph', 'target_runs', 'thread_runs']
+__all__ = ['compare_runs', 'pure_loop', 'run_graph', 'target_runs']
 
 SCHED_ENV = 'CRANE_SCHED_PRIORITY'   # = crane_ros.nodes.sched.SCHED_PRIORITY_ENV
-PLANT_THREAD_ENV = 'CRANE_PLANT_THREAD'   # = crane_ros.nodes.plant_node.PLANT_THREAD_ENV
 
 
 def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_step',
@@ -80,8 +79,6 @@ def run_graph(mode: str, seconds: float, tmp: Path, scenario: str = 'paper_5_1_s
     return stats
 
 
-
-
 def pure_loop(seconds: float) -> dict[str, Any]:
     """The plant + AFBHSMC controller + fuzzy tuner loop without ROS (steps/s): the step kernel
     (:class:`crane_ros.control.closed_loop.ClosedLoop`) that the nodes run, through
@@ -99,8 +96,6 @@ def pure_loop(seconds: float) -> dict[str, Any]:
         dt = time.perf_counter() - t0
         out[name] = len(res.t) / dt
     return out
-
-
 
 
 def compare_runs(args: argparse.Namespace, tmp: Path) -> tuple[dict[str, Any], str]:
@@ -126,7 +121,6 @@ def compare_runs(args: argparse.Namespace, tmp: Path) -> tuple[dict[str, Any], s
         rt['after'] = run_graph('realtime', args.realtime_seconds, tmp / 'rta', args.scenario,
                                 layout=after)
     return {'lockstep': reps, 'realtime': rt}, compare_table(reps, rt, args)
-
 
 
 def _pure_rate(seconds: float) -> dict[str, float]:
@@ -156,20 +150,3 @@ def target_runs(args: argparse.Namespace, tmp: Path) -> dict[str, dict[str, Any]
     with busy_core(1):
         out['busy'] = _condition(args, tmp / 'busy')
     return out
-
-
-def thread_runs(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, Any]]]:
-    """Real time, plant step thread (after) vs 1 ms executor timer (before), alternating,
-    on the default layout and the SIL layout; ``args.repeat`` runs of each."""
-    runs: dict[str, list[dict[str, Any]]] = {}
-    cases = (('1 default, timer (before)', None, '0'),
-             ('2 default, thread (after)', None, '1'),
-             ('3 SIL, timer (before)', SIL_LAYOUT, '0'),
-             ('4 SIL, thread (after)', SIL_LAYOUT, '1'))
-    for i in range(max(args.repeat, 1)):
-        for name, layout, thread in cases:
-            st = run_graph('realtime', args.realtime_seconds, tmp / f'{i}_{name[0]}',
-                           args.scenario, layout=layout, env_extra={PLANT_THREAD_ENV: thread})
-            st['load'] = machine_load()
-            runs.setdefault(name, []).append(st)
-    return runs

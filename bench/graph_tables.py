@@ -19,7 +19,6 @@ __all__ = [
     'lockstep_table',
     'realtime_table',
     'target_table',
-    'thread_table',
 ]
 
 #: main's layout before local delivery: three processes, every edge over DDS.
@@ -271,25 +270,4 @@ def target_table(res: dict[str, dict[str, Any]], seconds: float) -> str:
     loads = ', '.join(f"{c} {res[c].get('load', (math.nan,))[0]:.2f}" for c in res)
     return table([f'targets ({seconds:g} s real time; load average at the start: '
                   f'{loads})', 'quiet', 'target', 'met', 'one core busy', 'target', 'met'],
-                 rows)
-
-
-def thread_table(runs: dict[str, list[dict[str, Any]]], seconds: float) -> str:
-    """Plant step thread vs the 1 ms executor timer, per layout (medians, range)."""
-    rows = []
-    for label, fn, fmt in (
-            ('rate [Hz]', lambda s: s['rate_hz'], '.1f'),
-            ('period p99 [ms]', lambda s: s['period_p99_ms'], '.3f'),
-            ('period max [ms]', lambda s: s['period_max_ms'], '.1f'),
-            ('late commands [%]', lambda s: s['late_pct'], '.3f'),
-            ('state -> command p99 [ms]', lambda s: s['latency_p99_ms'], '.3f'),
-            ('CPU, graph + launcher [cores]', _cores, '.2f')):
-        cells = []
-        for key in sorted(runs):
-            vals = [fn(s) for s in runs[key]]
-            spread = f' ({min(vals):{fmt}}-{max(vals):{fmt}})' if len(vals) > 1 else ''
-            cells.append(f'{_median(vals):{fmt}}{spread}')
-        rows.append(f"| {label} | {' | '.join(cells)} |")
-    n = max(len(v) for v in runs.values())
-    return table([f'real time, {seconds:g} s, {n} alternating run(s) each', *sorted(runs)],
                  rows)

@@ -59,15 +59,15 @@ MIN_STATES = 1000
 def _controller_node(outputs: int) -> Any:
     """The echo controller (a Node class for ``run_nodes``)."""
     from geometry_msgs.msg import Vector3Stamped
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from crane_ros import cdr, names
+    from crane_ros.nodes.edges import CraneNode, Edges
     from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 
-    class EchoController(Node):
-        def __init__(self) -> None:
+    class EchoController(CraneNode):
+        def __init__(self, edges: Edges) -> None:
             super().__init__('crane_echo_controller')
             self._halves: dict[int, int] = {}
             self._cmd = cdr.JointStateEncoder(names.ACTUATED_JOINTS, 0, 0, 3)

@@ -53,3 +53,12 @@ def test_the_shipped_files_build_the_default_run_configuration(gain_set):
     params = ros_parameters(cfg, use_sim_time=False)
     again = build({n: v['ros__parameters'] for n, v in params.items()}, lambda n, k: k)
     assert again == cfg
+
+
+def test_crane_ros_config_names_the_config_directory(tmp_path, monkeypatch):
+    from crane_ros.paths import config_dir
+    (tmp_path / 'crane.yaml').write_text('{}\n')
+    monkeypatch.setenv('CRANE_ROS_CONFIG', str(tmp_path))
+    assert config_dir() == tmp_path
+    monkeypatch.setenv('CRANE_ROS_CONFIG', str(tmp_path / 'missing'))   # falls back
+    assert config_dir() != tmp_path and (config_dir() / 'crane.yaml').is_file()

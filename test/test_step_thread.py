@@ -56,8 +56,8 @@ def test_guarded_callbacks_run_under_the_lock_and_keep_their_arguments():
 def test_lock_free_callbacks_are_left_alone_and_nothing_is_wrapped_twice():
     lock = threading.RLock()
     node = _FakeNode(lock, free=True)
-    assert guard_callbacks([node], lock) == 3
-    assert guard_callbacks([node], lock) == 0   # already guarded
+    assert guard_callbacks([node], lock, node.lock_free_callbacks) == 3
+    assert guard_callbacks([node], lock, node.lock_free_callbacks) == 0   # already guarded
     node.call_all()
     assert dict(node.seen) == {'sub0': True, 'sub1': True, 'timer0': False, 'srv0': True}
 

@@ -7,7 +7,7 @@ Thin node over :class:`crane_ros.control.pipeline.Controller`:
   :class:`crane_ros.control.closed_loop.ControlKernel`, the code ``simulate`` runs too);
   composed with the
   plant (or the tuner) it takes the state (lambda1) from the local bus instead
-  (:mod:`crane_ros.nodes.local`); composed with the tuner but not the plant (the SIL layout)
+  (:mod:`crane_ros.nodes.edges`); composed with the tuner but not the plant (the SIL layout)
   it hands the tuner each state it answered;
 * real time over DDS: a controller that fell behind (CPU contention, a pause) answers the
   newest complete state, not the queue: each state callback first takes every half still
@@ -57,7 +57,6 @@ import time
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
-from rclpy.node import Node
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -76,8 +75,8 @@ from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig, StepOutput
 from crane_ros.diagnostics import controller_status, Status
 from crane_ros.fault_reset import at_rest, latched_plant_fault, reset_blocker
-from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import make_joint_state, stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
@@ -105,10 +104,10 @@ def _command_encoder() -> JointStateEncoder:
     return JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=run_token(os.environ) or '')
 
 
-class ControllerNode(Node):
+class ControllerNode(CraneNode):
     """The controller node (name ``crane_controller``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_controller')
         self.crane = declare_dataclass(self, CraneParams)
         self.cfg = declare_dataclass(self, ControllerConfig)
@@ -118,21 +117,22 @@ class ControllerNode(Node):
         self.ctl = Controller(self.cfg, self.gains, self.crane, self.lqr)
         self.workspace = self.ctl.workspace
         self.lockstep = use_sim_time(self)
-        self.exit_code: int | None = None
-        self.bus = bus = local.current()
-        self._tuner_local = bus is not None and bus.has('fuzzy_tuner')
+        # a composed tuner: its lambda1 and the references over the local edges
+        self._tuner_local = edges.takes_locally(names.TOPIC_LAMBDA1)
         if self.ctl.adaptive and not self._tuner_local and self.cfg.reference_decimation > 1:
             raise ParameterError(
                 "parameter 'reference_decimation' must be 1 with controller_type afbhsmc "
                 "unless the fuzzy tuner runs in the controller's process (a tuner elsewhere "
                 f'joins every state with /crane/reference), got {self.cfg.reference_decimation}')
-        # a composed tuner without a composed plant takes the answered states from here
-        self._state_to_tuner = self._tuner_local and bus is not None and not bus.has('plant')
         self.kernel = ControlKernel(self.ctl, lockstep=self.lockstep, emit=self._publish,
                                     on_fault=self._law_fault, log=self._log,
                                     lambda1_publishers=self._lambda1_publishers)
 
-        self.out_cmd, self.out_ref, self.out_surf = self._outputs(bus)
+        self.out_cmd, self.out_ref, self.out_surf = self._outputs(edges)
+        # a composed tuner without a composed plant takes the answered states from here
+        self._send_state = edges.sender(names.TOPIC_JOINT_STATES)
+        self._send_ref = edges.sender(names.TOPIC_REFERENCE)
+        self._send_cmd = edges.sender(names.TOPIC_EFFORT_COMMAND)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
         # Setpoint feedback (docs/contract.md section 9): the accepted target, latched; stamp = the
         # setpoint it answers. Rejections go to /crane/fault as setpoint_rejected.
@@ -148,22 +148,17 @@ class ControllerNode(Node):
         # the plant's own layouts of the two halves, parsed without the general decoder
         self._fast_halves = state_decoders(run_token(os.environ))
         self._lam_publishers = (0, -1.0)        # (count, monotonic time of the count)
-        self._state_subs: tuple[Subscription, Subscription] | None = None
-        if bus is not None and bus.has('plant'):
-            bus.subscribe(local.LOCAL_STATE, self._on_state_local)
-        else:
-            self._state_subs = (
-                self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_joint,
-                                         QOS_DEFAULT, raw=True),
-                self.create_subscription(JointState, names.TOPIC_SWING_STATES, self._on_swing,
-                                         QOS_DEFAULT, raw=True))
+        # the two halves of a state; composed with the plant one object on the joint edge
+        joint = edges.subscribe(self, JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT,
+                                self._on_joint, local_callback=self._on_state_local, raw=True)
+        swing = edges.subscribe(self, JointState, names.TOPIC_SWING_STATES, QOS_DEFAULT,
+                                self._on_swing, raw=True)
+        self._state_subs: tuple[Subscription, Subscription] | None = (
+            None if joint.sub is None or swing.sub is None else (joint.sub, swing.sub))
         self._intake()
         if self.ctl.adaptive:
-            if bus is not None and self._tuner_local:
-                bus.subscribe(local.LOCAL_LAMBDA1, self._on_lambda1_local)
-            else:
-                self.create_subscription(Vector3Stamped, names.TOPIC_LAMBDA1,
-                                         self._on_lambda1, QOS_DEFAULT, raw=True)
+            edges.subscribe(self, Vector3Stamped, names.TOPIC_LAMBDA1, QOS_DEFAULT,
+                            self._on_lambda1, local_callback=self._on_lambda1_local, raw=True)
 
         self._stale = False
         self._last_state_wall = time.monotonic()
@@ -182,12 +177,12 @@ class ControllerNode(Node):
             f'y={list(self.workspace.y)} psi=[{self.workspace.psi[0]:.4g}, '
             f'{self.workspace.psi[1]:.4g}], time={"lock-step" if self.lockstep else "real"}')
 
-    def _outputs(self, bus: local.LocalBus | None
+    def _outputs(self, edges: Edges
                  ) -> tuple[LocalPublisher | None, LocalPublisher, LocalPublisher | None]:
         """The command, reference and surface publishers; with ``controller_type: external``
         a reference generator only, without command and surfaces (a foreign node publishes
         the commands; docs/contract.md, section 13)."""
-        if self.cfg.external and bus is not None and bus.has('plant'):
+        if self.cfg.external and edges.feeds(names.TOPIC_EFFORT_COMMAND):
             # the plant takes its commands from the local bus when composed with this node,
             # and this node sends none: the launcher runs it in a process of its own
             raise ParameterError(
@@ -196,8 +191,7 @@ class ControllerNode(Node):
                 f'{names.TOPIC_EFFORT_COMMAND} over DDS)')
 
         def out(msg_type: type, topic: str) -> LocalPublisher:
-            return LocalPublisher(self.create_publisher(msg_type, topic, QOS_PUBLISH_DEEP),
-                                  bus, topic)
+            return edges.publisher(self, msg_type, topic, QOS_PUBLISH_DEEP)
         if self.cfg.external:
             return None, out(JointState, names.TOPIC_REFERENCE), None
         return (out(JointState, names.TOPIC_EFFORT_COMMAND), out(JointState,
@@ -340,13 +334,11 @@ class ControllerNode(Node):
             out_surf.publish(encode_float64_multi_array(_SURFACE_DIMS,
                                                         (*out.s1, *out.s2, *out.S)))
         self.n_commands = n + 1
-        bus = self.bus
-        if bus is not None:   # the reference first: the tuner's lambda1 k before state k+1
-            if self._state_to_tuner:
-                bus.publish(local.LOCAL_STATE, (stamp, self.kernel.last_x))
-            bus.publish(local.LOCAL_REFERENCE, (stamp, out.ref_pos, out.ref_vel))
-            if out_cmd is not None:
-                bus.publish(local.LOCAL_COMMAND, (stamp, out.u))
+        # the reference first: the tuner's lambda1 k before state k+1
+        self._send_state((stamp, self.kernel.last_x))
+        self._send_ref((stamp, out.ref_pos, out.ref_vel))
+        if out_cmd is not None:
+            self._send_cmd((stamp, out.u))
 
     # ----------------------------------------------------------------- lambda1
     def _on_lambda1(self, data: bytes) -> None:

@@ -3,7 +3,7 @@
 One message per edge of the schedule (:func:`crane_ros.plant.disturbance.edges`), stamped with the
 edge time and published ``lead_time`` ahead of it, so the plant applies it exactly at its
 stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message. Composed with
-the plant (:mod:`crane_ros.nodes.local`), it hands the plant every edge at the first state.
+the plant (:mod:`crane_ros.nodes.edges`), it hands the plant every edge at the first state.
 """
 
 from __future__ import annotations
@@ -11,42 +11,36 @@ from __future__ import annotations
 import math
 import sys
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import encode_joint_state
-from crane_ros.nodes import local
-from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.plant.disturbance import DisturbanceConfig, edges, schedule
+from crane_ros.plant import disturbance
 
 __all__ = ['DisturbanceNode', 'main']
 
 
-class DisturbanceNode(Node):
+class DisturbanceNode(CraneNode):
     """The disturbance node (name ``crane_disturbance``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_disturbance')
-        self.cfg = declare_dataclass(self, DisturbanceConfig)
-        self.pulses = schedule(self.cfg)
-        self.edges = edges(self.pulses)
+        self.cfg = declare_dataclass(self, disturbance.DisturbanceConfig)
+        self.pulses = disturbance.schedule(self.cfg)
+        self.edges = disturbance.edges(self.pulses)
         self._next = 0
         self._t0_ns: int | None = None
-        self.bus = bus = local.current()
-        self.out = LocalPublisher(
-            self.create_publisher(JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT), bus,
-            names.TOPIC_DISTURBANCE)
-        self._sub = None
-        if bus is not None and bus.has('plant'):
-            bus.subscribe(local.LOCAL_STATE, self._on_first_state_local)
-        else:
-            self._sub = self.create_subscription(JointState, names.TOPIC_JOINT_STATES,
-                                                 self._on_first_state, QOS_DEFAULT)
+        self.out = edges.publisher(self, JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT)
+        self._send = edges.sender(names.TOPIC_DISTURBANCE)
+        # graph time 0: the first state (then the input is closed)
+        self._first = edges.subscribe(self, JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT,
+                                      self._on_first_state,
+                                      local_callback=self._on_first_state_local)
         self._timer = self.create_timer(0.01, self._on_timer)
         for p in self.pulses:
             self.get_logger().info(f'pulse {p.joint}: {p.amplitude:+.1f} from {p.start:.3f} s '
@@ -54,16 +48,16 @@ class DisturbanceNode(Node):
         self.get_logger().info(f'{len(self.pulses)} pulses, {len(self.edges)} edges')
 
     def _on_first_state(self, msg: JointState) -> None:
-        if self._t0_ns is None and self._sub is not None:
+        if self._t0_ns is None and self._first.sub is not None:
             self._t0_ns = stamp_to_ns(msg.header.stamp)
-            self.destroy_subscription(self._sub)
+            self._first.close()
 
     def _on_first_state_local(self, state: tuple[int, list[float]]) -> None:
         """Composed with the plant: every edge at once (the plant queues them by stamp), so
         no edge depends on when this node's timer runs."""
-        if self._t0_ns is None and self.bus is not None:
+        if self._t0_ns is None and self._first.local:
             self._t0_ns = state[0]
-            self.bus.unsubscribe(local.LOCAL_STATE, self._on_first_state_local)
+            self._first.close()
             self._publish_due(math.inf)
 
     def _on_timer(self) -> None:
@@ -82,8 +76,7 @@ class DisturbanceNode(Node):
                 break
             stamp = self._t0_ns + t_ns
             effort = tuple(float(v) for v in edge.effort)
-            if self.bus is not None:
-                self.bus.publish(local.LOCAL_DISTURBANCE, (stamp, effort))
+            self._send((stamp, effort))
             if self.out.wanted():
                 self.out.publish(encode_joint_state(stamp, names.ACTUATED_JOINTS,
                                                     effort=effort))

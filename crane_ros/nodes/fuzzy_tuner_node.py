@@ -27,7 +27,6 @@ import sys
 import time
 
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
@@ -35,9 +34,8 @@ from crane_ros.cdr import encode_point_stamped, JointStateDecoder
 from crane_ros.control.closed_loop import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
 from crane_ros.diagnostics import Status, tuner_status
-from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
-from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
@@ -46,10 +44,10 @@ from crane_ros.validation import decode_state_half
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
 
-class FuzzyTunerNode(Node):
+class FuzzyTunerNode(CraneNode):
     """The fuzzy tuner node (name ``crane_fuzzy_tuner``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_fuzzy_tuner')
         self.fuzzy = declare_dataclass(self, FuzzyParams)
         self.cfg = declare_dataclass(self, TunerNodeParams)
@@ -57,7 +55,6 @@ class FuzzyTunerNode(Node):
         self.kernel = TunerKernel(self.tuner, self.cfg.max_pending,
                                   log=lambda level, key, text: self._warn(key, text))
         self.join: StampJoin = self.kernel.join
-        self.exit_code: int | None = None
         self.n_published = 0
         self.n_rejected = {'state': 0, 'reference': 0}
         self._warned: dict[str, float] = {}
@@ -65,25 +62,17 @@ class FuzzyTunerNode(Node):
         self._fast = (state_decoders(run_token(os.environ))[0],   # the plant's states
                       JointStateDecoder(*names.LAYOUT_REFERENCE))
 
-        self.bus = bus = local.current()
-        self.out = LocalPublisher(
-            self.create_publisher(Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP), bus,
-            names.TOPIC_LAMBDA1)
+        self.out = edges.publisher(self, Vector3Stamped, names.TOPIC_LAMBDA1, QOS_PUBLISH_DEEP)
+        self._send = edges.sender(names.TOPIC_LAMBDA1)
         # Hot path: raw subscriptions parsed without rclpy message objects; lambda1
         # published as packed CDR bytes (Vector3Stamped has the layout of PointStamped).
         # Composed with the plant / the controller: their local bus instead.
         # Composed with the controller but not the plant (the SIL layout): the states the
         # controller answered, from the controller (the only ones a reference answers).
-        if bus is not None and (bus.has('plant') or bus.has('controller')):
-            bus.subscribe(local.LOCAL_STATE, self._on_state_local)
-        else:
-            self.create_subscription(JointState, names.TOPIC_JOINT_STATES, self._on_state,
-                                     QOS_DEFAULT, raw=True)
-        if bus is not None and bus.has('controller'):
-            bus.subscribe(local.LOCAL_REFERENCE, self._on_reference_local)
-        else:
-            self.create_subscription(JointState, names.TOPIC_REFERENCE, self._on_reference,
-                                     QOS_DEFAULT, raw=True)
+        edges.subscribe(self, JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT,
+                        self._on_state, local_callback=self._on_state_local, raw=True)
+        edges.subscribe(self, JointState, names.TOPIC_REFERENCE, QOS_DEFAULT,
+                        self._on_reference, local_callback=self._on_reference_local, raw=True)
         self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         lo, hi = self.tuner.bounds
         self.get_logger().info(
@@ -135,8 +124,7 @@ class FuzzyTunerNode(Node):
         if self.out.wanted():   # DDS first: the local delivery may run the next steps
             self.out.publish(encode_point_stamped(stamp, *lam))
         self.n_published += 1
-        if self.bus is not None:
-            self.bus.publish(local.LOCAL_LAMBDA1, (stamp, lam))
+        self._send((stamp, lam))
 
     def close(self) -> None:
         """Log the run's counters (called by run_nodes on shutdown)."""

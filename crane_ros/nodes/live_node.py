@@ -42,7 +42,7 @@ from crane_ros.cdr import CdrError, Cursor, decode_joint_state, stamp_from_cdr
 from crane_ros.live.client_input import ClientInput
 from crane_ros.live.config import DECIMATED_TOPICS, is_loopback, LiveParams, served_topics
 from crane_ros.live.feed import LiveFeed
-from crane_ros.nodes import local
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.messages import make_joint_state
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.polling import create_polled_subscription, take_all
@@ -72,10 +72,10 @@ def _dds_qos(topic: str) -> QoSProfile:
                       else DurabilityPolicy.VOLATILE)
 
 
-class LiveNode(Node):
+class LiveNode(CraneNode):
     """``crane_live``: the WebSocket server, its feed, and the clients' setpoints."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_live')
         self.params: LiveParams = declare_dataclass(self, LiveParams)
         p = self.params
@@ -98,13 +98,10 @@ class LiveNode(Node):
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
                                                     context=self.context)
         self._subs: list[tuple[str, Any]] = []
-        bus = local.current()
         self.local_topics: list[str] = []
         for topic in self.server.channels:
-            publisher = local.PUBLISHED_BY.get(topic)
-            if bus is not None and publisher is not None and bus.has(publisher):
-                bus.set_recorder(topic, self._tap_state if topic == names.TOPIC_JOINT_STATES
-                                 else self.feed.tap)
+            if edges.tap(topic, self._tap_state if topic == names.TOPIC_JOINT_STATES
+                         else self.feed.tap):
                 self.local_topics.append(topic)
             else:
                 self._subs.append((topic, create_polled_subscription(

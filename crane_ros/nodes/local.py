@@ -6,12 +6,12 @@ progress as Python objects through a :class:`LocalBus` (no serialisation, no mid
 executor dispatch on that edge), and a composed recorder takes the CDR bytes the publishers
 build anyway, with the publish time as log time (:meth:`LocalBus.record`).
 
-Which edges are local is decided once, when the process is composed: a node asks
-:func:`current` for the bus and :meth:`LocalBus.has` whether the peer node is in this process;
-for a local edge it subscribes to the bus and creates no DDS subscription, so no message is
-handled twice. Every message is still published on its DDS topic for other processes
-(:class:`LocalPublisher` skips the DDS write while the topic has no subscriber elsewhere; the
-count is cached for :data:`COUNT_CACHE_S`).
+Which edges are local is decided once, when the process is composed
+(:class:`crane_ros.nodes.edges.Wiring`, from :data:`LOCAL_EDGES`): a node declares its inputs
+through its :class:`~crane_ros.nodes.edges.Edges`, which subscribes a local edge to the bus and
+creates no DDS subscription for it, so no message is handled twice. Every message is still
+published on its DDS topic for other processes (:class:`LocalPublisher` skips the DDS write
+while the topic has no subscriber elsewhere; the count is cached for :data:`COUNT_CACHE_S`).
 
 Delivery is breadth-first from a queue, drained by the first publisher outside a drain:
 a callback that publishes (the plant stepping on a command) only enqueues, so a lock-step
@@ -40,14 +40,13 @@ __all__ = [
     'LOCAL_DISTURBANCE',
     'LOCAL_EDGES',
     'LOCAL_LAMBDA1',
+    'LOCAL_OF',
     'LOCAL_PROGRESS',
     'LOCAL_REFERENCE',
     'LOCAL_STATE',
     'PUBLISHED_BY',
     'LocalBus',
     'LocalPublisher',
-    'compose',
-    'current',
     'local_enabled',
     'local_subscriptions',
 ]
@@ -66,6 +65,18 @@ LOCAL_LAMBDA1 = 'lambda1'           # (stamp, (a, b, c)) from the tuner
 LOCAL_DISTURBANCE = 'disturbance'   # (stamp, (f_x, f_y, tau_psi)) from crane_disturbance
 LOCAL_PROGRESS = 'progress'         # stamp of the latest recorded state, from the recorder
 
+#: The local edge (bus topic) that carries each DDS topic between composed nodes.
+LOCAL_OF: dict[str, str] = {
+    names.TOPIC_JOINT_STATES: LOCAL_STATE,    # with the swing states: one object
+    names.TOPIC_SWING_STATES: LOCAL_STATE,
+    names.TOPIC_CLOCK: LOCAL_CLOCK,
+    names.TOPIC_EFFORT_COMMAND: LOCAL_COMMAND,
+    names.TOPIC_REFERENCE: LOCAL_REFERENCE,
+    names.TOPIC_LAMBDA1: LOCAL_LAMBDA1,
+    names.TOPIC_DISTURBANCE: LOCAL_DISTURBANCE,
+    names.TOPIC_RECORDER_PROGRESS: LOCAL_PROGRESS,
+}
+
 #: DDS topics whose only publisher is the given node: a composed recorder takes them locally.
 PUBLISHED_BY: dict[str, str] = {
     names.TOPIC_JOINT_STATES: 'plant',
@@ -81,7 +92,8 @@ PUBLISHED_BY: dict[str, str] = {
 }
 
 #: (DDS topic, subscribing node, publishing node) of the edges a composed process delivers
-#: locally; the subscriber then creates no DDS subscription of the topic.
+#: locally; the subscriber then creates no DDS subscription of the topic. Where two
+#: publishers of a topic are composed with a subscriber, the first listed one feeds it.
 LOCAL_EDGES: tuple[tuple[str, str, str], ...] = (
     (names.TOPIC_JOINT_STATES, 'controller', 'plant'),
     (names.TOPIC_SWING_STATES, 'controller', 'plant'),
@@ -143,11 +155,6 @@ class LocalBus:
         self._recorders: dict[str, list[RecordFn]] = {}
         self._record_fn: dict[str, RecordFn] = {}
         self.wake: Callable[[], None] | None = None   # schedules drain() from the executor
-        #: Work a real-time step thread does after each step, outside the step lock, before it
-        #: sleeps to the next deadline (the composed recorder's drain; its chunk compression
-        #: stays on the executor): it then never competes with a step for the interpreter
-        #: lock.
-        self.between_steps: list[Callable[[], None]] = []
         self.delivered = 0
         self.yields = 0
 
@@ -283,22 +290,7 @@ class LocalPublisher:
             self.skipped += 1
 
 
-_CURRENT: LocalBus | None = None
-
-
 def local_enabled() -> bool:
     """False when ``CRANE_LOCAL_DELIVERY=0`` (or ``off``/``false``/``no``)."""
     return os.environ.get(LOCAL_DELIVERY_ENV, '1').strip().lower() not in (
         '0', 'off', 'false', 'no')
-
-
-def compose(keys: Iterable[str] | None) -> LocalBus | None:
-    """Set (or clear, with None) the bus of the nodes created next in this process."""
-    global _CURRENT
-    _CURRENT = None if keys is None or not local_enabled() else LocalBus(keys)
-    return _CURRENT
-
-
-def current() -> LocalBus | None:
-    """The bus of this process, or None (one node per process, or local delivery off)."""
-    return _CURRENT

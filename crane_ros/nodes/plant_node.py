@@ -17,9 +17,11 @@ Time modes (docs/contract.md section 7):
   (:func:`crane_ros.nodes.sched.sleep_until`), with the composed controller,
   tuner, disturbance node and recorder served by local delivery on that thread; the
   executor keeps the low-rate work (parameters, setpoints, diagnostics, DDS subscriptions),
-  and every executor callback of the process runs under :attr:`PlantNode.step_lock`
-  (:func:`crane_ros.nodes.spin.guard_callbacks`), so a step never runs beside one.
-  ``CRANE_PLANT_THREAD=0`` steps on a 1 ms executor timer instead (the design before).
+  and every executor callback of the process runs under the step lock
+  (:func:`crane_ros.nodes.spin.guard_callbacks`), so a step never runs beside one. The
+  thread belongs to the process's wiring (:class:`crane_ros.nodes.edges.StepThread`); the
+  plant declares its period and deadlines (:meth:`PlantNode.on_tick`,
+  :meth:`PlantNode.next_deadline`).
 * lock-step: publish ``/clock`` and state k (stamp ``k * 1 ms``), wait for the command stamped
   k, then step. If no command comes for ``lockstep_wall_timeout`` the plant switches to safe
   hold and steps on the 1 ms timer until commands return. The plant is the clock source: it
@@ -36,7 +38,7 @@ arrive on a raw subscription and are parsed without rclpy message objects
 (:mod:`crane_ros.cdr`); 1 kHz publishers keep a deep history
 (``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.
 
-Composed in a ``crane_graph`` process (:mod:`crane_ros.nodes.local`), the state goes to the
+Composed in a ``crane_graph`` process (:mod:`crane_ros.nodes.edges`), the state goes to the
 composed controller, tuner and disturbance node as one object, commands, disturbance edges
 and the recorder's progress come from the local bus (no DDS subscription for them), the
 simulated time of the other nodes is set locally, and the DDS topics are written only while
@@ -54,19 +56,15 @@ the held positions at rest; answered on ``/crane/fault`` (``reset`` / ``reset_re
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import math
 import os
 import sys
-import threading
 import time
 from typing import cast
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.clock import Clock
-from rclpy.clock_type import ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -81,25 +79,21 @@ from crane_ros.cdr import (
 )
 from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
 from crane_ros.fault_reset import reset_blocker
-from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
-from crane_ros.nodes.sched import set_timer_slack, sleep_until
-from crane_ros.nodes.spin import run_nodes, StepLock
+from crane_ros.nodes.spin import run_nodes
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.simulator import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
 from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_encoders
 from crane_ros.validation import decode_effort, joint_vector, Rejected
 
-__all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
+__all__ = ['PlantNode', 'main']
 
 _MAX_CATCH_UP = 20
-PLANT_THREAD_ENV = 'CRANE_PLANT_THREAD'
-"""Environment variable: ``0`` steps the real-time plant on an executor timer (no thread)."""
-_SWITCH_INTERVAL_S = 2e-4   # GIL hand-over to the woken step thread (CPython default 5 ms)
 _HIST_BIN_NS = 10_000
 _HIST_BINS = 10_000
 
@@ -111,65 +105,45 @@ def _command_source() -> tuple[SourceBinding, JointStateDecoder]:
     return binding, JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=binding.bound or '')
 
 
-class PlantNode(Node):
+class PlantNode(CraneNode):
     """The plant-simulator node (name ``crane_plant``)."""
 
-    #: With CRANE_SCHED_PRIORITY set, the plant's process runs one priority level above the
-    #: other node processes (see :func:`crane_ros.nodes.spin.run_nodes`).
-    sched_boost = 1
-
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_plant')
+        self.edges = edges
         self.params = declare_dataclass(self, CraneParams)
         self.cfg = declare_dataclass(self, PlantConfig)
         self.sim = PlantSim(self.params, self.cfg)
         self.lockstep = self.cfg.mode == 'lockstep'
-        self.exit_code: int | None = None
 
         if self.lockstep and use_sim_time(self):
             # The plant is the clock source: receiving its own /clock back costs a message
             # and a callback per step and tells it nothing.
             self.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, False)])
-        self.bus = bus = local.current()
         deep = QOS_PUBLISH_DEEP
-        self.pub_joint = self.create_publisher(JointState, names.TOPIC_JOINT_STATES, deep)
-        self.out_joint = LocalPublisher(self.pub_joint, bus, names.TOPIC_JOINT_STATES)
-        self.out_swing = LocalPublisher(
-            self.create_publisher(JointState, names.TOPIC_SWING_STATES, deep), bus,
-            names.TOPIC_SWING_STATES)
-        self.out_payload = LocalPublisher(
-            self.create_publisher(PointStamped, names.TOPIC_PAYLOAD, deep), bus,
-            names.TOPIC_PAYLOAD)
+        self.out_joint = edges.publisher(self, JointState, names.TOPIC_JOINT_STATES, deep)
+        self.pub_joint = self.out_joint.pub
+        self.out_swing = edges.publisher(self, JointState, names.TOPIC_SWING_STATES, deep)
+        self.out_payload = edges.publisher(self, PointStamped, names.TOPIC_PAYLOAD, deep)
         self.pub_fault = self.create_publisher(String, names.TOPIC_FAULT, QOS_DEFAULT)
-        self.out_clock = (LocalPublisher(self.create_publisher(ClockMsg, names.TOPIC_CLOCK, deep),
-                                         bus, names.TOPIC_CLOCK) if self.lockstep else None)
+        self._send_state = edges.sender(names.TOPIC_JOINT_STATES)
         self._enc_joint, self._enc_swing = state_encoders(run_token(os.environ))
         self._cmd_source, self._fast_cmd = _command_source()
-        # Local edges (composed peers) are taken from the bus and have no DDS subscription.
-        if bus is not None and bus.has('controller'):
-            bus.subscribe(local.LOCAL_COMMAND, self._on_command_local)
-        else:
-            self.create_subscription(JointState, names.TOPIC_EFFORT_COMMAND, self._on_command,
-                                     QOS_DEFAULT, raw=True)
-        if bus is not None and bus.has('disturbance'):
-            bus.subscribe(local.LOCAL_DISTURBANCE, self._on_disturbance_local)
-        else:
-            self.create_subscription(JointState, names.TOPIC_DISTURBANCE, self._on_disturbance,
-                                     QOS_DEFAULT)
-        # lock-step back-pressure on the recorder (unused in real time)
+        edges.subscribe(self, JointState, names.TOPIC_EFFORT_COMMAND, QOS_DEFAULT,
+                        self._on_command, local_callback=self._on_command_local, raw=True)
+        edges.subscribe(self, JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT,
+                        self._on_disturbance, local_callback=self._on_disturbance_local)
+        # lock-step: the plant is the clock source, paced on the recorder's progress
         self.pacer = RecorderPacer(round(self.cfg.recorder_window * 1e9),
                                    self.cfg.recorder_wait_timeout)
         self._paced = False                 # lock-step: a command waits for the recorder
         self._end_ns = round(self.cfg.lockstep_end * 1e9) if self.lockstep else 0
         self._ended = False
+        self.out_clock: LocalPublisher | None = None
+        self._send_clock: Callable[[int], None] | None = None
         if self.lockstep:
-            if bus is not None and bus.has('recorder'):
-                bus.subscribe(local.LOCAL_PROGRESS, self._on_progress)
-            else:
-                self.create_subscription(ClockMsg, names.TOPIC_RECORDER_PROGRESS,
-                                         self._on_recorder_progress, QOS_LATCHED, raw=True)
+            self.out_clock, self._send_clock = self._lockstep_edges(edges)
 
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._t0_ns: int | None = None      # ROS-time origin of the stamps (real-time mode)
         self._wall0 = 0.0                   # steady time of step 0 (real-time mode)
         self._started = False
@@ -185,18 +159,22 @@ class PlantNode(Node):
         self._n_commands = 0
         self._rate = RateWindow()
         self.diagnostics = DiagnosticsPublisher(self, self.health)   # 5 Hz, for the launcher
-        # Real time: a thread of its own (start_stepping); lock-step: the 1 ms executor timer.
-        self.step_lock: StepLock | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        if self.lockstep or os.environ.get(PLANT_THREAD_ENV, '1').strip() in ('0', 'off'):
-            self._timer = self.create_timer(DT_NS * 1e-9, self._on_tick, clock=self._steady)
-        else:
-            self.step_lock = StepLock()
+        # Real time: against wall-clock deadlines (a thread of its own); lock-step: the
+        # commands step it, a 1 ms timer watches for missing ones. With CRANE_SCHED_PRIORITY
+        # set, the plant's process runs one priority level above the other node processes.
+        edges.step(self, DT_NS * 1e-9, wall_clock=not self.lockstep)
+        edges.sched_boost(1)
         self.get_logger().info(
             f'mode={self.cfg.mode}, chi0={list(self.cfg.initial_state)}, '
             f'cable length {self._cable_length():.3f} m, waiting for '
             f'{self.cfg.min_subscribers} subscriber(s) of {names.TOPIC_JOINT_STATES}')
+
+    def _lockstep_edges(self, edges: Edges) -> tuple[LocalPublisher, Callable[[int], None]]:
+        """Lock-step only: the ``/clock`` output and the recorder's progress input."""
+        edges.subscribe(self, ClockMsg, names.TOPIC_RECORDER_PROGRESS, QOS_LATCHED,
+                        self._on_recorder_progress, local_callback=self._on_progress, raw=True)
+        return (edges.publisher(self, ClockMsg, names.TOPIC_CLOCK, QOS_PUBLISH_DEEP),
+                edges.sender(names.TOPIC_CLOCK))
 
     # ----------------------------------------------------------------- helpers
     def _cable_length(self) -> float:
@@ -221,10 +199,9 @@ class PlantNode(Node):
 
     def _publish_state(self) -> None:
         stamp = self._stamp()
-        bus = self.bus
         if self.out_clock is not None:
-            if bus is not None:
-                bus.publish(local.LOCAL_CLOCK, stamp)
+            if self._send_clock is not None:
+                self._send_clock(stamp)
             if self.out_clock.wanted():
                 self.out_clock.publish(encode_clock(stamp))
         x = self.sim.x.tolist()
@@ -237,8 +214,7 @@ class PlantNode(Node):
             px, py, pz = self.sim.payload().tolist()
             self.out_payload.publish(encode_point_stamped(stamp, px, py, pz, 'crane'))
         self._n_published += 1
-        if bus is not None:
-            bus.publish(local.LOCAL_STATE, (stamp, x))
+        self._send_state((stamp, x))
         now = time.monotonic_ns()
         if self._last_pub_ns:
             period = now - self._last_pub_ns
@@ -318,7 +294,8 @@ class PlantNode(Node):
         self._waiting_since = time.monotonic()
         self._publish_state()
 
-    def _on_tick(self) -> None:
+    def on_tick(self) -> None:
+        """Every 1 ms (the step thread or the lock-step timer): the start check, a step."""
         if not self._started:
             if self._state_subscribers() >= self.cfg.min_subscribers:
                 self._start()
@@ -353,65 +330,17 @@ class PlantNode(Node):
                 self.sim.late_commands += 1
             self._step()
 
-    # ----------------------------------------------------------------- step thread
-    def start_stepping(self) -> None:
-        """Start the real-time step thread (called by run_nodes once the executor exists)."""
-        if self.step_lock is None or self._thread is not None:
-            return
-        sys.setswitchinterval(_SWITCH_INTERVAL_S)
-        self._thread = threading.Thread(target=self._run_steps, name='crane_plant_steps',
-                                        daemon=True)
-        self._thread.start()
-
-    def _run_steps(self) -> None:
-        """Real time: sleep to the next step's absolute deadline, step under the lock.
-
-        Before the start the subscribers are checked every 1 ms (as the timer did). A
-        deadline already past (the plant is behind) returns at once: the catch-up policy of
-        :meth:`_on_tick` is unchanged. Local delivery left queued by a drain that spent its
-        budget (a catch-up chain) goes on here, one budget per hold of the lock, so waiting
-        executor callbacks get in between (:meth:`StepLock.yield_to_waiters`).
-        """
-        assert self.step_lock is not None
-        lock, handover = self.step_lock.step, self.step_lock
-        set_timer_slack(1000)
-        bus = self.bus
-        try:
-            while not self._stop.is_set():
-                pending = bus is not None and bus.pending > 0
-                if not pending:
-                    sleep_until(self._wall0 + (self.sim.k + 1) * DT_NS * 1e-9 if self._started
-                                else time.monotonic() + DT_NS * 1e-9)
-                handover.yield_to_waiters()   # a plant behind wall time does not sleep
-                with lock:
-                    if self._stop.is_set():
-                        break
-                    if pending and bus is not None:
-                        bus.drain()   # the rest of a catch-up chain (one budget per hold)
-                    else:
-                        self._on_tick()
-                if bus is not None and self._started:
-                    for work in bus.between_steps:
-                        work()
-        except Exception as exc:   # a crash of the step thread ends the process
-            self.get_logger().error(f'step thread crashed: {exc!r}')
-            self.exit_code = 1
-
-    def stop_stepping(self) -> None:
-        """Stop the step thread and wait for it (idempotent)."""
-        self._stop.set()
-        thread = self._thread
-        if thread is not None and thread is not threading.current_thread():
-            thread.join(timeout=2.0)
+    def next_deadline(self) -> float | None:
+        """Real time: steady time step k+1 is due (None before the start: ticks every 1 ms).
+        A deadline already past (the plant is behind) is stepped at once: the catch-up
+        policy of :meth:`on_tick`."""
+        return self._wall0 + (self.sim.k + 1) * DT_NS * 1e-9 if self._started else None
 
     def _state_subscribers(self) -> int:
         """Subscribers of the joint states: over DDS, plus the composed nodes taking them."""
-        n = self.pub_joint.get_subscription_count()
-        bus = self.bus
-        if bus is not None:
-            n += bus.subscribers(local.LOCAL_STATE)
-            n += bus.taps(names.TOPIC_JOINT_STATES)   # a composed recorder, scene node
-        return n
+        # composed: the controller, tuner, disturbance node; a recorder, scene node (taps)
+        dds: int = self.pub_joint.get_subscription_count()
+        return dds + self.edges.local_takers(names.TOPIC_JOINT_STATES)
 
     def _behind(self) -> int:
         """Real time: steps the plant is behind wall time (0: on time)."""
@@ -451,11 +380,11 @@ class PlantNode(Node):
                 self._step(command_fresh=True)
                 self._waiting_since = time.monotonic()
             else:
-                self._paced = True   # stepped by _on_recorder_progress (or _on_tick on stall)
+                self._paced = True   # stepped by _on_recorder_progress (or on_tick on stall)
         else:
             self.sim.set_command(stamp, effort)
             if stamp == self._stamp() and self._catch_up.allow(self._behind()):
-                self._step()   # catching up (see _on_tick), with the fresh command
+                self._step()   # catching up (see on_tick), with the fresh command
 
     def _recorder_stalled(self, now: float) -> bool:
         """True (once, with a warning) when the current wait for the recorder times out."""
@@ -518,8 +447,7 @@ class PlantNode(Node):
                        'on arrival')
 
     def close(self) -> None:
-        """Log the run's counters (called by run_nodes on shutdown)."""
-        self.stop_stepping()
+        """Log the run's counters (called by run_nodes on shutdown, the stepping stopped)."""
         s = self.sim
         p50, p99, pmax, _ = self.period_stats()
         try:

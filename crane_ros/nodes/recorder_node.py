@@ -29,7 +29,7 @@ where an executor dispatch cost about 25 us, the recorder's largest cost at 8-10
 ``bench/bench_recorder.py``). Log time is the middleware's receive time of each message; a
 batch is written in log-time order. Composed with a real-time plant, the drain runs on the
 plant's step thread between steps instead (no contention with a step for the interpreter
-lock; ``CRANE_RECORDER_ON_STEP_THREAD=0`` keeps the timer), and the chunk close and
+lock; :meth:`crane_ros.nodes.edges.Edges.between_steps`), and the chunk close and
 compression on the executor's 20 ms check. ``close()`` drains once more, so what arrived before the
 signal is in the bag. (An earlier take-drain lost up to 17 % of a lock-step graph's messages;
 that was before the 1 kHz publishers kept 1000 samples and the plant was paced on the
@@ -67,7 +67,7 @@ from crane_ros.bag.recording import (
 )
 from crane_ros.bag.writer import BagExistsError, BagWriter
 from crane_ros.cdr import encode_clock, stamp_from_cdr
-from crane_ros.nodes import local
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_LATCHED
@@ -83,9 +83,6 @@ _LOG = logging.getLogger(__name__)
 _HOLD_BACK_NS = 2_000_000
 _FLUSH_CHECK_S = 0.02      # [s] how often the executor checks for a full or old chunk
 _DRIVEN_S = 0.1            # [s] the step thread drained this recently: the timer stands by
-#: ``0`` keeps the drain on the executor's timer when composed with a real-time plant
-#: (before/after comparisons, bench/bench_graph.py).
-DRAIN_ON_STEPS_ENV = 'CRANE_RECORDER_ON_STEP_THREAD'
 
 
 #: topics recorded only from the plant of the run (:mod:`crane_ros.sources`)
@@ -115,11 +112,12 @@ def subscription_qos(topic: str) -> QoSProfile:
         durability=DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
 
 
-class RecorderNode(Node):
+class RecorderNode(CraneNode):
     """``crane_recorder``: one raw subscription per recorded topic, one bag."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_recorder')
+        self.edges = edges
         self.params: RecorderParams = declare_dataclass(self, RecorderParams)
         p = self.params
         bag_path = p.bag_path or default_bag_path()
@@ -153,7 +151,6 @@ class RecorderNode(Node):
         self._write_lock = threading.Lock()
         self._between = 0                  # calls from the step thread
         self._between_at = -1.0            # monotonic time of the last one
-        self.exit_code: int | None = None
         self.progress = StateProgress()
         # the plant's states over DDS: only its run token's (else the first source's)
         self._sources = {t: SourceBinding(run_token(os.environ)) for t in _PLANT_STATES}
@@ -164,7 +161,7 @@ class RecorderNode(Node):
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
                                                     context=self.context)
         _drop_clock_subscription(self._poll)   # never spun: it would only fill a queue
-        self.bus = bus = local.current()
+        self._send_progress = edges.sender(names.TOPIC_RECORDER_PROGRESS)
         self.local_topics: list[str] = []
         # The plant starts once every taker of its states subscribed (min_subscribers): the
         # state subscription waits until the other subscriptions matched their publishers.
@@ -182,10 +179,8 @@ class RecorderNode(Node):
         period = min(p.flush_interval / 2 if p.flush_interval > 0 else 0.5, _FLUSH_CHECK_S)
         self._timer = self.create_timer(period, self._tick, clock=steady)
         self._drain_every = max(1, round(p.poll_interval / 1e-3))   # in steps (1 ms)
-        if bus is not None and os.environ.get(DRAIN_ON_STEPS_ENV, '1') != '0':
-            bus.between_steps.append(self._between_steps)
-        # (they take _held_lock and _write_lock only)
-        self.lock_free_callbacks = (self._on_drain_timer, self._tick)
+        edges.between_steps(self._between_steps)
+        edges.lock_free(self._on_drain_timer, self._tick)   # _held_lock, _write_lock only
         self.get_logger().info(
             f'recording {len(p.topics)} topics into {self.writer.bag_dir} '
             f'({p.compression}, chunk {p.chunk_size} B, flush {p.flush_interval} s)')
@@ -210,10 +205,8 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str) -> None:
         """Record ``topic``: from its composed publisher's bus, or a polled subscription."""
-        bus, publisher = self.bus, local.PUBLISHED_BY.get(topic)
-        if bus is not None and publisher is not None and bus.has(publisher):
+        if self.edges.tap(topic, self._record_local):
             # composed publisher: its bytes come straight from its LocalPublisher
-            bus.set_recorder(topic, self._record_local)
             self.local_topics.append(topic)
             return
         if self._poll is None:
@@ -319,8 +312,7 @@ class RecorderNode(Node):
         if report is not None:
             self._reported = report
             self._pub_progress.publish(encode_clock(report))
-            if self.bus is not None:
-                self.bus.publish(local.LOCAL_PROGRESS, report)
+            self._send_progress(report)
         return len(idx)
 
     def _write(self, topic: str, data: bytes, recv: int) -> None:

@@ -31,8 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from crane_ros import names
 from crane_ros.cdr import stamp_from_cdr
-from crane_ros.nodes import local
-from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.messages import ns_to_stamp
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.polling import create_polled_subscription, take_all
@@ -76,28 +75,23 @@ def marker_array(specs: list[MarkerSpec], stamp_ns: int) -> MarkerArray:
     return out
 
 
-class SceneNode(Node):
+class SceneNode(CraneNode):
     """``crane_scene``: polls state and payload, publishes the scene at ``rate`` Hz."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_scene')
         self.params: SceneParams = declare_dataclass(self, SceneParams)
         p = self.params
         self.sampler = SceneSampler(round(1e9 / p.rate))
         self.published = 0
         self.skipped = 0
-        bus = local.current()
-        self.out = LocalPublisher(
-            self.create_publisher(MarkerArray, names.TOPIC_SCENE, QOS_DEFAULT), bus,
-            names.TOPIC_SCENE)
+        self.out = edges.publisher(self, MarkerArray, names.TOPIC_SCENE, QOS_DEFAULT)
         self._poll: Node | None = None
         self._state_sub: Any = None
         self._payload_sub: Any = None
-        if bus is not None and bus.has('plant'):
-            # the plant's CDR bytes, handed over in this process (1 kHz, ~1 us each)
-            bus.set_recorder(names.TOPIC_JOINT_STATES, self._tap_state)
-            bus.set_recorder(names.TOPIC_PAYLOAD, self._tap_payload)
-        else:
+        # composed with the plant: its CDR bytes, handed over here (1 kHz, ~1 us each)
+        if not (edges.tap(names.TOPIC_JOINT_STATES, self._tap_state)
+                and edges.tap(names.TOPIC_PAYLOAD, self._tap_payload)):
             qos = QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=p.queue_depth,
                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

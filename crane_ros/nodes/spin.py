@@ -9,8 +9,6 @@ import os
 from pathlib import Path
 import signal
 import sys
-import threading
-import time
 from typing import Any
 
 import rclpy
@@ -18,37 +16,39 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import ok, try_shutdown
 
+from crane_ros.nodes.edges import CraneNode, NodeFactory, StepLock, Wiring
 from crane_ros.nodes.parameters import set_command_line
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
 from crane_ros.params import ParameterError
 
-__all__ = ['StepLock', 'guard_callbacks', 'node_main', 'run_nodes']
+__all__ = ['StepLock', 'guard_callbacks', 'node_main', 'process_priority', 'run_nodes']
 
 
-def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
-              setup: Callable[[list[Node]], None] | None = None) -> int:
+def run_nodes(factories: Sequence[NodeFactory], args: list[str] | None = None,
+              wiring: Wiring | None = None) -> int:
     """Create the nodes, spin them in one EventsExecutor until shutdown, clean up.
 
-    ``EventsExecutor.spin()`` does not return on SIGINT/SIGTERM in the pip wheels, so the
-    executor is driven by a ``spin_once`` loop that checks :func:`rclpy.ok`. Nodes may define
-    ``close()``; it is called before the node is destroyed (the recorder finalises its bag
-    there).
+    Each factory gets the node's :class:`~crane_ros.nodes.edges.Edges` from ``wiring`` (the
+    composition of this process: node keys in the order of ``factories``, local delivery;
+    default: one node alone, every edge over DDS). ``EventsExecutor.spin()`` does not return
+    on SIGINT/SIGTERM in the pip wheels, so the executor is driven by a ``spin_once`` loop
+    that checks :func:`rclpy.ok`. Each node's ``close()`` is called before it is destroyed
+    (the recorder finalises its bag there); a node's ``exit_code`` (or a crashed step thread)
+    ends the loop.
 
     Hot-path settings: once the nodes exist, the objects allocated so far are moved
     out of the cyclic garbage collector's reach (``gc.freeze()``: a full collection of a node
     process costs about 15 ms, a missed step at 1 kHz; afterwards well under 1 ms). With the
     environment variable ``CRANE_SCHED_PRIORITY=N`` (1-99) every thread of the process runs
     under ``SCHED_FIFO`` priority N (see :func:`apply_sched_priority`), plus the largest
-    ``sched_boost`` attribute of its nodes (the plant has 1: a FIFO thread is never preempted
-    by one of equal priority, so a recorder's chunk flush must not hold the 1 kHz loop).
+    boost a node asked for (:meth:`~crane_ros.nodes.edges.Edges.sched_boost`; the plant has
+    1: a FIFO thread is never preempted by one of equal priority, so a recorder's chunk flush
+    must not hold the 1 kHz loop).
 
-    ``setup(nodes)``, if given, runs once the nodes exist (``crane_graph`` wires local
-    delivery there).
-
-    A node that steps from a thread of its own (the real-time plant) has a
-    ``step_lock`` and a ``start_stepping()`` method: every executor callback of the process
-    then runs under that lock (:func:`guard_callbacks`), and ``start_stepping()`` is called
-    once the executor exists.
+    A node stepping from a thread of its own (the real-time plant,
+    :meth:`~crane_ros.nodes.edges.Edges.step`): every executor callback of the process then
+    runs under the wiring's step lock (:func:`guard_callbacks`), and the thread starts once
+    the executor exists.
 
     Returns
     -------
@@ -58,6 +58,8 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     from rclpy.experimental.events_executor import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    wiring = wiring if wiring is not None else Wiring()
+    keys = wiring.keys or [''] * len(factories)
     # Our own SIGINT/SIGTERM handlers only set a flag: rclpy's would shut the context down
     # (or raise KeyboardInterrupt) in the middle of a callback, which then fails publishing
     # into a dead context. The spin loop below sees the flag within 0.1 s, the nodes close
@@ -66,33 +68,26 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     set_command_line(sys.argv if args is None else args)   # -p wins over --params-file
     stop.install()
-    nodes: list[Node] = []
+    nodes: list[CraneNode] = []
     try:
-        for factory in factories:
-            nodes.append(factory())
+        for key, factory in zip(keys, factories):
+            nodes.append(factory(wiring.edges(key)))
     except ParameterError as exc:
         _close(nodes)   # first: the reason is then the last line of the log (composed nodes)
         logging.getLogger('crane_ros').error('refused parameters: %s', exc)
         print(f'{_program()}: error: {exc}', file=sys.stderr, flush=True)
         try_shutdown()
         return 2
-    if setup is not None:
-        setup(nodes)
-    _tune_process(nodes)
+    wiring.assemble(nodes)
+    _tune_process(nodes, wiring)
     executor = EventsExecutor()   # its threads inherit the main thread's scheduling
     for node in nodes:
         executor.add_node(node)
-    for node in nodes:
-        starter = getattr(node, 'start_stepping', None)
-        if callable(starter):
-            starter()
+    wiring.start()
     try:
-        code = _spin(executor, nodes, stop)
+        code = _spin(executor, nodes, wiring, stop)
     finally:
-        for node in nodes:   # no step after the loop: the recorder closes on the last one
-            stopper = getattr(node, 'stop_stepping', None)
-            if callable(stopper):
-                stopper()
+        wiring.stop()   # no step after the loop: the recorder closes on the last one
         try:
             executor.shutdown(timeout_sec=1.0)
         except Exception:
@@ -107,29 +102,34 @@ def _program() -> str:
     return Path(sys.argv[0]).stem if sys.argv and sys.argv[0] not in ('', '-c') else 'crane_ros'
 
 
-def _tune_process(nodes: Sequence[Node]) -> None:
+def _tune_process(nodes: Sequence[Node], wiring: Wiring) -> None:
     """Scheduling, garbage collector and step lock of a process whose nodes exist."""
-    prio = os.environ.get(SCHED_PRIORITY_ENV, '').strip()
-    boost = max((int(getattr(n, 'sched_boost', 0)) for n in nodes), default=0)
-    if boost and prio.isdigit() and int(prio) > 0:
-        prio = str(min(int(prio) + boost, 99))
-    apply_sched_priority(prio)
+    apply_sched_priority(process_priority(os.environ.get(SCHED_PRIORITY_ENV, ''), wiring.boost))
     gc.collect()
     gc.freeze()
-    locks = [getattr(n, 'step_lock', None) for n in nodes]
-    lock = next((x for x in locks if x is not None), None)
-    if lock is not None:
-        guard_callbacks(nodes, lock)
+    if wiring.step_lock is not None:
+        guard_callbacks(nodes, wiring.step_lock, wiring.lock_free)
 
 
-def _spin(executor: Any, nodes: Sequence[Node], stop: _StopFlag) -> int:
+def process_priority(value: str, boost: int) -> str:
+    """The ``SCHED_FIFO`` priority of a process: ``CRANE_SCHED_PRIORITY`` (``value``) plus the
+    largest boost its nodes asked for, at most 99; anything but a positive number unchanged
+    (:func:`apply_sched_priority` refuses or ignores it)."""
+    prio = value.strip()
+    if boost and prio.isdigit() and int(prio) > 0:
+        return str(min(int(prio) + boost, 99))
+    return prio
+
+
+def _spin(executor: Any, nodes: Sequence[CraneNode], wiring: Wiring, stop: _StopFlag) -> int:
     """The ``spin_once`` loop until shutdown, a stop signal or a node's exit code."""
     code = 0
     try:
         while ok() and not stop.requested:
             executor.spin_once(timeout_sec=0.1)
-            if any(getattr(n, 'exit_code', None) is not None for n in nodes):
-                return max(int(getattr(n, 'exit_code', 0) or 0) for n in nodes)
+            codes = [n.exit_code for n in nodes] + [wiring.exit_code]
+            if any(c is not None for c in codes):
+                return max(c or 0 for c in codes)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
@@ -139,56 +139,16 @@ def _spin(executor: Any, nodes: Sequence[Node], stop: _StopFlag) -> int:
     return code
 
 
-class StepLock:
-    """The hand-over lock between a stepping thread and the executor thread.
-
-    A re-entrant lock; executor callbacks take it as a context manager (counted as waiting
-    while they wait), the stepping thread takes :attr:`step` and calls
-    :meth:`yield_to_waiters` between two steps. Python's locks are not fair: a plant that
-    is behind wall time steps back to back and would re-take the lock before a woken
-    executor thread gets it, so diagnostics, setpoints and the stop request would starve.
-    """
-
-    def __init__(self) -> None:
-        self.step = threading.RLock()
-        self._count = threading.Lock()
-        self._waiting = 0
-
-    def __enter__(self) -> StepLock:
-        with self._count:
-            self._waiting += 1
-        try:
-            self.step.acquire()
-        finally:
-            with self._count:
-                self._waiting -= 1
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.step.release()
-
-    @property
-    def waiting(self) -> int:
-        """Callbacks waiting for the lock now."""
-        return self._waiting
-
-    def yield_to_waiters(self, timeout: float = 2e-3) -> None:
-        """Called without the lock held: let waiting callbacks take it (at most ``timeout``)."""
-        if not self._waiting:
-            return
-        end = time.monotonic() + timeout
-        while self._waiting and time.monotonic() < end:
-            time.sleep(2e-5)
-
-
-def guard_callbacks(nodes: Sequence[Node], lock: Any) -> int:
+def guard_callbacks(nodes: Sequence[Node], lock: Any,
+                    free: Sequence[Callable[..., Any]] = ()) -> int:
     """Run every subscription, timer and service callback of ``nodes`` under ``lock``.
 
     The hand-over to a node stepping in its own thread: executor callbacks (setpoints,
     parameter changes, disturbance edges, DDS commands, diagnostics) and the step never run
-    at the same time. A callback listed in a node's ``lock_free_callbacks`` (one that
-    synchronises itself, like the recorder's drain and flush, which may take a chunk
-    compression's time) is left alone. Call before the nodes are added to the executor.
+    at the same time. A callback in ``free`` (one that synchronises itself, like the
+    recorder's drain and flush, which may take a chunk compression's time:
+    :meth:`~crane_ros.nodes.edges.Edges.lock_free`) is left alone. Call before the nodes are
+    added to the executor.
 
     Returns
     -------
@@ -197,7 +157,6 @@ def guard_callbacks(nodes: Sequence[Node], lock: Any) -> int:
     """
     n = 0
     for node in nodes:
-        free = tuple(getattr(node, 'lock_free_callbacks', ()))
         entities: list[Any] = [*node.subscriptions, *node.timers, *node.services]
         for entity in entities:
             callback = getattr(entity, 'callback', None)
@@ -233,12 +192,10 @@ class _StopFlag:
         self.requested = True
 
 
-def _close(nodes: Sequence[Node]) -> None:
+def _close(nodes: Sequence[CraneNode]) -> None:
     for node in reversed(nodes):
-        closer = getattr(node, 'close', None)
         try:
-            if callable(closer):
-                closer()
+            node.close()
         except Exception as exc:
             print(f'error closing {node.get_name()}: {exc}', file=sys.stderr, flush=True)
         try:
@@ -247,7 +204,7 @@ def _close(nodes: Sequence[Node]) -> None:
             pass
 
 
-def node_main(factory: Callable[[], Node]) -> Callable[[list[str] | None], int]:
+def node_main(factory: NodeFactory) -> Callable[[list[str] | None], int]:
     """Return a console-script ``main(args=None)`` that runs one node."""
     def main(args: list[str] | None = None) -> int:
         code = run_nodes([factory], args=args if args is not None else sys.argv)
