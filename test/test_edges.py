@@ -92,7 +92,7 @@ def test_a_dds_input_is_a_subscription_and_its_sender_a_no_op():
                                             lambda data: None, local_callback=print, raw=True)
     assert not inlet.local and node.subscribed == [(names.TOPIC_EFFORT_COMMAND, True)]
     inlet.close()
-    assert node.destroyed == [('sub', names.TOPIC_EFFORT_COMMAND)]
+    assert node.destroyed == [('sub', names.TOPIC_EFFORT_COMMAND)] and not inlet.local
     send = wiring.edges('controller').sender(names.TOPIC_EFFORT_COMMAND)
     send((1, (0.0, 0.0, 0.0)))   # nobody composed takes it: nothing happens
     assert wiring.bus is not None and wiring.bus.delivered == 0

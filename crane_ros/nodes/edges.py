@@ -27,6 +27,7 @@ With one node per process (or ``CRANE_LOCAL_DELIVERY=0``) there is no bus: every
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
+from functools import partial
 import sys
 import threading
 import time
@@ -95,12 +96,9 @@ class Inlet:
     def __init__(self, sub: Subscription | None, node: Node, bus: LocalBus | None,
                  local_edge: str | None, callback: Callable[[Any], None] | None):
         self.sub = sub
+        #: Whether the input comes from a composed peer.
+        self.local = sub is None
         self._node, self._bus, self._edge, self._callback = node, bus, local_edge, callback
-
-    @property
-    def local(self) -> bool:
-        """Whether the input comes from a composed peer."""
-        return self.sub is None
 
     def close(self) -> None:
         """Stop taking the input (destroy the subscription or leave the local edge)."""
@@ -172,9 +170,8 @@ class Edges:
         take it locally (a no-op where none does)."""
         if not self.feeds(topic):
             return _ignore
-        bus, edge = self._bus, local.LOCAL_OF[topic]
-        assert bus is not None
-        return lambda obj: bus.publish(edge, obj)
+        assert self._bus is not None
+        return partial(self._bus.publish, local.LOCAL_OF[topic])
 
     def subscribe(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
                   callback: Callable[[Any], None], *,
