@@ -46,7 +46,9 @@ def main(argv: list[str]) -> int:
     Node.__init__ = recording_init  # type: ignore[method-assign]
     rclpy.init(args=['contract_census', '--ros-args', '--params-file', params_file])
     from crane_ros.nodes.container import factories
-    nodes = [factory() for factory in factories(keys)]
+    from crane_ros.nodes.edges import Wiring
+    wiring = Wiring(keys, local_delivery=False)   # every edge an endpoint
+    nodes = [factory(wiring.edges(key)) for key, factory in zip(keys, factories(keys))]
     if launcher is not None:
         from crane_ros.launcher.monitor import Monitor
         # the launcher's own process: no parameter file (its node has no use_sim_time)
