@@ -2,9 +2,10 @@
 
 A node declares what it publishes and subscribes to (topic, type, QoS, callback) through the
 :class:`Edges` handed to its constructor; it never asks how it is deployed. Where each edge
-goes is decided once, by the :class:`Wiring` of the process (built by
-:func:`crane_ros.nodes.spin.run_nodes` from the node keys that ``crane_graph`` composes, the
-layout the launcher writes):
+goes is decided once, by the :class:`Wiring` of the process: ``crane_graph KEY...``
+(:mod:`crane_ros.nodes.container`, the layout the launcher writes) builds it from the
+composed node keys, a node's own executable gets one without a bus, and
+:func:`crane_ros.nodes.spin.run_nodes` hands each node its :class:`Edges`:
 
 * an input whose publisher is composed in this process (:data:`~crane_ros.nodes.local.LOCAL_EDGES`)
   is a **local** edge: its local callback gets the peer's Python object from the
