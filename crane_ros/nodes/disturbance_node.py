@@ -5,7 +5,7 @@ edge time and published ``lead_time`` ahead of it, so the plant applies it exact
 stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message of the run's
 plant (the run token in ``header.frame_id``, :mod:`crane_ros.sources`; another source's are
 counted as ``foreign /crane/joint_states`` on ``/diagnostics``). Composed with
-the plant (:mod:`crane_ros.nodes.local`), it hands the plant every edge at the first state.
+the plant (:mod:`crane_ros.nodes.edges`), it hands the plant every edge at the first state.
 """
 
 from __future__ import annotations
@@ -14,46 +14,40 @@ import math
 import os
 import sys
 
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from crane_ros import names
 from crane_ros.cdr import encode_joint_state
 from crane_ros.diagnostics import DISTURBANCE_SOURCES, disturbance_status, Status
-from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
-from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.messages import stamp_to_ns
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.plant.disturbance import DisturbanceConfig, edges, schedule
+from crane_ros.plant import disturbance
 from crane_ros.sources import run_token, TopicSources
 
 __all__ = ['DisturbanceNode', 'main']
 
 
-class DisturbanceNode(Node):
+class DisturbanceNode(CraneNode):
     """The disturbance node (name ``crane_disturbance``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, edges: Edges) -> None:
         super().__init__('crane_disturbance')
-        self.cfg = declare_dataclass(self, DisturbanceConfig)
-        self.pulses = schedule(self.cfg)
-        self.edges = edges(self.pulses)
+        self.cfg = declare_dataclass(self, disturbance.DisturbanceConfig)
+        self.pulses = disturbance.schedule(self.cfg)
+        self.edges = disturbance.edges(self.pulses)
         self._next = 0
         self._t0_ns: int | None = None
-        self.bus = bus = local.current()
-        self.out = LocalPublisher(
-            self.create_publisher(JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT), bus,
-            names.TOPIC_DISTURBANCE)
-        self._sub = None
-        if bus is not None and bus.has('plant'):
-            bus.subscribe(local.LOCAL_STATE, self._on_first_state_local)
-        else:
-            self._sub = self.create_subscription(JointState, names.TOPIC_JOINT_STATES,
-                                                 self._on_first_state, QOS_DEFAULT)
         self._sources = TopicSources(run_token(os.environ), DISTURBANCE_SOURCES)
+        self.out = edges.publisher(self, JointState, names.TOPIC_DISTURBANCE, QOS_DEFAULT)
+        self._send = edges.sender(names.TOPIC_DISTURBANCE)
+        # graph time 0: the first state (then the input is closed)
+        self._first = edges.subscribe(self, JointState, names.TOPIC_JOINT_STATES, QOS_DEFAULT,
+                                      self._on_first_state,
+                                      local_callback=self._on_first_state_local)
         self.diagnostics = DiagnosticsPublisher(self, self.health)   # /diagnostics, 5 Hz
         self._timer = self.create_timer(0.01, self._on_timer)
         for p in self.pulses:
@@ -69,16 +63,16 @@ class DisturbanceNode(Node):
     def _on_first_state(self, msg: JointState) -> None:
         if not self._sources.admit_frame(names.TOPIC_JOINT_STATES, msg.header.frame_id):
             return      # not the run's plant: counted, its stamp is not graph time 0
-        if self._t0_ns is None and self._sub is not None:
+        if self._t0_ns is None and self._first.sub is not None:
             self._t0_ns = stamp_to_ns(msg.header.stamp)
-            self.destroy_subscription(self._sub)
+            self._first.close()
 
     def _on_first_state_local(self, state: tuple[int, list[float]]) -> None:
         """Composed with the plant: every edge at once (the plant queues them by stamp), so
         no edge depends on when this node's timer runs."""
-        if self._t0_ns is None and self.bus is not None:
+        if self._t0_ns is None and self._first.local:
             self._t0_ns = state[0]
-            self.bus.unsubscribe(local.LOCAL_STATE, self._on_first_state_local)
+            self._first.close()
             self._publish_due(math.inf)
 
     def _on_timer(self) -> None:
@@ -97,8 +91,7 @@ class DisturbanceNode(Node):
                 break
             stamp = self._t0_ns + t_ns
             effort = tuple(float(v) for v in edge.effort)
-            if self.bus is not None:
-                self.bus.publish(local.LOCAL_DISTURBANCE, (stamp, effort))
+            self._send((stamp, effort))
             if self.out.wanted():
                 self.out.publish(encode_joint_state(stamp, names.ACTUATED_JOINTS,
                                                     effort=effort))
