@@ -34,16 +34,18 @@ import threading
 import time
 from typing import Any, Protocol
 
-from rclpy.clock import Clock
+from rclpy.clock import Clock, ROSClock
 from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
 from rclpy.time import Time
+from rclpy.time_source import TimeSource
 
 from crane_ros import names
 from crane_ros.nodes import local
 from crane_ros.nodes.local import LocalBus, LocalPublisher, RecordFn
+from crane_ros.nodes.parameters import set_sim_time, use_sim_time
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 
 __all__ = [
@@ -397,15 +399,20 @@ class Wiring:
         bus.wake = timer.reset
         if not bus.has('plant'):
             return
-        clocks = []
+        # Each composed node's clock follows the plant's local clock edge: its own time
+        # source is switched off (``use_sim_time`` false drops its /clock subscription) and
+        # a time source without a node (so without a subscription) drives its clock.
+        plant_time = TimeSource()
+        plant_time.ros_time_is_active = True
+        clocks: list[ROSClock] = []
         for node in nodes:
-            source = getattr(node, '_time_source', None)
-            sub = getattr(source, '_clock_sub', None)
-            if node.get_name() == 'crane_plant' or source is None or sub is None:
+            if node.get_name() == 'crane_plant' or not use_sim_time(node):
                 continue
-            node.destroy_subscription(sub)
-            source._clock_sub = None
-            clocks.extend(source._associated_clocks)
+            set_sim_time(node, False)
+            clock = node.get_clock()
+            if isinstance(clock, ROSClock):
+                plant_time.attach_clock(clock)
+                clocks.append(clock)
         if clocks:
             def on_clock(stamp: int) -> None:
                 now = Time(nanoseconds=stamp, clock_type=ClockType.ROS_TIME)

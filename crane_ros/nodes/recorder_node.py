@@ -76,7 +76,7 @@ from crane_ros.cdr import encode_clock, stamp_from_cdr
 from crane_ros.diagnostics import RECORDER_SOURCES, recorder_status, Status
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.edges import CraneNode, Edges
-from crane_ros.nodes.parameters import declare_dataclass
+from crane_ros.nodes.parameters import declare_dataclass, set_sim_time
 from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_LATCHED
 from crane_ros.nodes.spin import node_main
@@ -167,7 +167,7 @@ class RecorderNode(CraneNode):
                                                    QOS_LATCHED)
         self._poll: Node | None = rclpy.create_node(f'{self.get_name()}_poll',
                                                     context=self.context)
-        _drop_clock_subscription(self._poll)   # never spun: it would only fill a queue
+        set_sim_time(self._poll, False)   # never spun: a /clock subscription would fill a queue
         self._send_progress = edges.sender(names.TOPIC_RECORDER_PROGRESS)
         self.local_topics: list[str] = []
         # The plant starts once every taker of its states subscribed (min_subscribers): the
@@ -381,15 +381,6 @@ class RecorderNode(CraneNode):
             print(f'crane_recorder: warning: the bag misses {self.progress.missing} states '
                   f'of {names.TOPIC_JOINT_STATES} in {self.progress.gaps} gap(s) (lost before '
                   'the recorder took them: it fell behind)', flush=True)
-
-
-def _drop_clock_subscription(node: Node) -> None:
-    """Remove the ``/clock`` subscription ``use_sim_time`` gave a node that needs no time."""
-    source = getattr(node, '_time_source', None)
-    sub = getattr(source, '_clock_sub', None)
-    if source is not None and sub is not None:
-        node.destroy_subscription(sub)
-        source._clock_sub = None
 
 
 def main(args: Any = None) -> int:
