@@ -9,6 +9,9 @@ crane_controller:
     effort_share: 0.9                         # flat: share of u_max the reference may use, the rest is left to the feedback [-]
     afbhsmc_variant: slope                    # afbhsmc: what the tuner's lambda1 changes: slope (first-layer slopes of x, y, psi) | paper (eq 46: the surface S = 0 never turns)
     observer_time_constant: 0.02              # bhsmc/afbhsmc: drum input-disturbance observer filter (holding-torque mismatch), 0 = off [s]
+    payload_estimation: true                  # estimate the payload mass online (drum torque balance) for the law's model and the flat reference's later plans
+    payload_estimator_time_constant: 0.5      # payload estimation: forgetting time constant of the least-squares sums [s]
+    payload_mass_range: [0.5, 2.0]            # payload estimation: bounds of the estimate, shares of the nominal m_c [-]
     v_max: [3.0, 3.0, 4.0]                    # reference velocity limit x [m/s], y [m/s], psi [rad/s]
     a_max: [1.0, 1.0, 2.0]                    # reference acceleration limit x [m/s^2], y [m/s^2], psi [rad/s^2]
     j_max: [2.0, 2.0, 4.0]                    # reference jerk limit x [m/s^3], y [m/s^3], psi [rad/s^3]

@@ -34,6 +34,8 @@ def test_shipped_controller_yaml_equals_defaults():
     ('x_range', (5.0, 1.0)), ('u_max', (1.0, 1.0)), ('lambda1_timeout', 0.0),
     ('lambda1_ratio_range', (0.0, 2.0)), ('gain_set', 'fast'),
     ('initial_target', (1.0, 2.0)), ('initial_target', (1.0, 2.0, float('nan'))),
+    ('payload_estimator_time_constant', 0.0), ('payload_mass_range', (1.1, 2.0)),
+    ('payload_mass_range', (0.5,)), ('payload_estimation', 'yes'),
 ])
 def test_config_validation(field, value):
     with pytest.raises(ParameterError, match=field):
@@ -67,6 +69,11 @@ def test_initial_target_is_applied_at_the_first_state():
     ctl = Controller(cfg, TUNED_GAINS, CraneParams())
     out = ctl.step(0, [0.0] * 12)
     assert out.applied_setpoints == [(0, {0: 2.0, 1: 3.0, 2: 4.0})]
+    # a start below the workspace's shortest cable: the trolley and bridge wait for the
+    # payload estimate's first sample (cable_floor), the drum moves at once
+    assert ctl.reference.targets == (0.0, 0.0, 4.0)
+    for k in (1, 2):
+        ctl.step(k * 1_000_000, [0.0] * 12)
     assert ctl.reference.targets == (2.0, 3.0, 4.0)
 
 

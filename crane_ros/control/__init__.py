@@ -5,8 +5,8 @@ What lives here (no rclpy, no ROS messages):
 * :mod:`crane_ros.control.interface`: what a controller may know and get each step
   (:class:`CraneModel`, :class:`Reference`) and what it implements (:class:`ControlLaw`, with
   the optional hooks :class:`Resettable`, :class:`Restartable`, :class:`TargetAware`,
-  :class:`ReportsDiagnostics`, and for the built-in laws :class:`Adaptive` and
-  :class:`SlidingSurfaces`);
+  :class:`ReportsDiagnostics`, :class:`ModelAware`, and for the built-in laws
+  :class:`Adaptive` and :class:`SlidingSurfaces`);
 * :mod:`crane_ros.control.registry`: a controller spec (a registered name, ``package.module:Class``
   or ``path/file.py:Class``) resolved to its class, its parameters checked against the class's
   signature; installed packages register names in the entry-point group
@@ -39,6 +39,7 @@ from crane_ros.control.interface import (
     ControlLaw,
     ControllerFault,
     CraneModel,
+    ModelAware,
     Reference,
     ReportsDiagnostics,
     Resettable,
@@ -53,6 +54,7 @@ __all__ = [
     'ControlLaw',
     'ControllerFault',
     'CraneModel',
+    'ModelAware',
     'Reference',
     'ReportsDiagnostics',
     'Resettable',

@@ -83,6 +83,10 @@ class BhsmcLaw:
                                   _swing(ref), elapsed=ref.dt)
         return self._out.demand
 
+    def set_model(self, model: CraneModel) -> None:
+        """The payload estimate: the law's model terms (holding torque, inertia) follow it."""
+        self.law.params = model.params
+
     def surfaces(self) -> tuple[Vec3, Vec3, Vec3]:
         """``(s1, s2, S)`` of the latest step."""
         out = self._out
@@ -126,6 +130,11 @@ class LqrLaw:
                  max_swing: float = 1.0) -> None:
         self.law = Lqr(lqr or LqrParams(), model.params, model.u_max, dt=model.dt,
                        divergence_factor=math.inf, max_swing=max_swing)
+
+    def set_model(self, model: CraneModel) -> None:
+        """The payload estimate: holding torque and feedforward masses follow it (the gain
+        schedule stays the nominal one)."""
+        self.law.set_payload(model.params)
 
     def reset(self, x0: np.ndarray, ref: Reference) -> None:
         """Zero the integrals (start, every new move, after a gap)."""

@@ -29,6 +29,7 @@ __all__ = [
     'ControlLaw',
     'ControllerFault',
     'CraneModel',
+    'ModelAware',
     'Reference',
     'ReportsDiagnostics',
     'Resettable',
@@ -228,6 +229,19 @@ class Adaptive(Protocol):
 
     def set_lambda1(self, lambda1: Sequence[float] | None) -> None:
         """``lambda1`` for the next :meth:`ControlLaw.step` (None: nominal gains)."""
+
+
+@runtime_checkable
+class ModelAware(Protocol):
+    """Takes the SIL's updated model: the payload-mass estimate (``payload_estimation``).
+
+    Called before a :meth:`ControlLaw.step` whenever the estimate has moved by more than
+    the pipeline's tolerance; ``model`` is the nominal one with the estimated ``m_c`` (and
+    its static stretch ``m_c g / rho``).
+    """
+
+    def set_model(self, model: CraneModel) -> None:
+        """Use ``model`` from the next step on."""
 
 
 @runtime_checkable

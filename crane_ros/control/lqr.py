@@ -100,6 +100,13 @@ class Lqr:
         self.j_psi = crane.J + crane.m_c * crane.r ** 2
         self.integral = [0.0, 0.0, 0.0]
 
+    def set_payload(self, crane: CraneParams) -> None:
+        """Holding torque and feedforward masses of ``crane``'s payload (gains kept)."""
+        self.crane = crane
+        self.m_x = crane.m_t + crane.m_c
+        self.m_y = crane.m_t + crane.m_b + crane.m_c
+        self.j_psi = crane.J + crane.m_c * crane.r ** 2
+
     def reset(self, x: Sequence[float], ref_pos: Sequence[float],
               ref_vel: Sequence[float], swing_ref: Sequence[Sequence[float]] | None = None
               ) -> None:

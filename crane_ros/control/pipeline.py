@@ -10,6 +10,7 @@ and :class:`crane_ros.control.lqr.LqrParams`; the model parameters are the share
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 import logging
@@ -21,6 +22,7 @@ import numpy as np
 from crane_ros.choices import AFBHSMC_VARIANTS, GAIN_SET_NAMES, TRAJECTORIES
 from crane_ros.control import registry
 from crane_ros.control.bhsmc import BhsmcGains
+from crane_ros.control.cable_floor import CableFloor
 from crane_ros.control.interface import (
     ControllerFault,
     CraneModel,
@@ -29,6 +31,7 @@ from crane_ros.control.interface import (
 )
 from crane_ros.control.law_terms import LawOutput
 from crane_ros.control.lqr import LqrParams
+from crane_ros.control.payload_estimator import PayloadEstimator
 from crane_ros.control.registry import parse_law_params
 from crane_ros.control.runner import LawRunner
 from crane_ros.control.trajectory import (
@@ -96,6 +99,14 @@ class ControllerConfig:
     observer_time_constant: float = field(default=0.02, metadata=_doc(
         'bhsmc/afbhsmc: input-disturbance observer filter (holding-torque and force '
         'mismatch), 0 = off [s]'))
+    payload_estimation: bool = field(default=True, metadata=_doc(
+        "estimate the payload mass online from the drum's torque balance and give it to "
+        "the law's model (a law with set_model: the built-in ones) and the flat reference's "
+        'later plans'))
+    payload_estimator_time_constant: float = field(default=0.5, metadata=_doc(
+        'payload estimation: forgetting time constant of the least-squares sums [s]'))
+    payload_mass_range: tuple[float, float] = field(default=(0.5, 2.0), metadata=_doc(
+        'payload estimation: bounds of the estimate, shares of the nominal m_c [-]'))
     v_max: tuple[float, float, float] = field(default=(3.0, 3.0, 4.0), metadata=_doc(
         'reference velocity limit x [m/s], y [m/s], psi [rad/s]'))
     a_max: tuple[float, float, float] = field(default=(1.0, 1.0, 2.0), metadata=_doc(
@@ -173,6 +184,15 @@ class ControllerConfig:
         require_range('swing_limit', self.swing_limit, 1e-3, 0.5)
         require_range('effort_share', self.effort_share, 0.05, 1.0)
         require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
+        require_range('payload_estimator_time_constant', self.payload_estimator_time_constant,
+                      1e-3, 100.0)
+        require_vector('payload_mass_range', self.payload_mass_range, 2, positive=True)
+        if not self.payload_mass_range[0] < 1.0 < self.payload_mass_range[1]:
+            raise ParameterError("parameter 'payload_mass_range' must be [low, high] with "
+                                 f'low < 1 < high, got {list(self.payload_mass_range)}')
+        if not isinstance(self.payload_estimation, bool):
+            raise ParameterError("parameter 'payload_estimation' must be true or false, got "
+                                 f'{self.payload_estimation!r}')
         for name in ('state_timeout', 'lambda1_timeout', 'divergence_factor', 'max_swing',
                      'resync_gap', 'max_replan_rate'):
             require_positive(name, getattr(self, name))
@@ -268,6 +288,12 @@ class Controller:
         else:
             self.reference = ReferenceGenerator(config.trajectory, limits)
         self.queue = SetpointQueue(config.max_pending_setpoints)
+        self.cable_floor = CableFloor(crane, config.swing_limit, config.cable_margin)
+        self.payload: PayloadEstimator | None = None
+        if config.payload_estimation and not config.external:
+            self.payload = PayloadEstimator(crane, config.payload_estimator_time_constant,
+                                            config.payload_mass_range)
+        self._u_psi = math.nan      # the drum torque answering the previous state
         self.model = CraneModel.from_params(crane, u_max=config.u_max, x_range=config.x_range,
                                             y_range=config.y_range,
                                             psi_range=self.workspace.psi, dt=dt)
@@ -296,6 +322,7 @@ class Controller:
         t = t_ns * 1e-9
         self.reference.reset(t, [float(v) for v in x[:3]], stretch=float(x[5]))
         self.started = True
+        self.cable_floor.start(x, self.model.params)
         self._hold = (float(x[0]), float(x[1]), float(x[2]))
         self._in_force = self._hold
         if self.runner is not None:
@@ -356,19 +383,32 @@ class Controller:
             else:
                 gap = 0
         applied = self._due_setpoints(t_ns)
+        released = self._released_by_floor(x)
         if applied:
             merged: dict[int, float] = {}
             for _, targets in applied:       # coalesced: per axis the latest wins
                 merged.update(targets)
-            self.reference.set_targets(t, merged)
             self._in_force = _with_targets(self._in_force, merged)
+            released.update(merged)
+        if released:      # trolley and bridge wait while the cable floor holds them
+            now = self.cable_floor.split(released)
+            if 2 in now and math.isnan(now[2]):
+                now[2] = self.cable_floor.payout_target(float(x[2]))
+            self.reference.set_targets(t, now)
         if held:
             elapsed = None
         ref = self._sample(t, elapsed)
-        out = self._evaluate(t, x, ref, lambda1, held=held, applied=bool(applied))
+        out = self._evaluate(t, x, ref, lambda1, held=held, applied=bool(released))
         return StepOutput(u=out.u, demand=out.demand, saturated=out.saturated,
                           ref_pos=list(ref.pos), ref_vel=list(ref.vel), s1=out.s1, s2=out.s2,
                           S=out.S, applied_setpoints=applied, resync_gap_ns=gap)
+
+    def _released_by_floor(self, x: Sequence[float]) -> dict[int, float]:
+        """The trolley and bridge targets the cable floor releases now (once the payload
+        estimate has its first sample, when it is on)."""
+        if self.payload is not None and self.payload.samples == 0:
+            return {}
+        return self.cable_floor.released(x, self.model.params)
 
     def _evaluate(self, t: float, x: Sequence[float], ref: Reference,
                   lambda1: Sequence[float] | None, *, held: bool, applied: bool) -> LawOutput:
@@ -382,7 +422,29 @@ class Controller:
         elif applied:
             runner.reset(xa, ref)
         runner.set_lambda1(lambda1)
-        return runner.step(t, xa, ref)
+        if self.payload is not None:
+            self._estimate_payload(x, ref.dt)
+        out = runner.step(t, xa, ref)
+        self._u_psi = out.u[2]
+        return out
+
+    #: Relative change of the payload estimate that updates the model [-].
+    model_update_tolerance = 0.005
+
+    def _estimate_payload(self, x: Sequence[float], dt: float) -> None:
+        """Update the payload estimate; past the tolerance, the law's model and the flat
+        reference's limits (its later plans) take it."""
+        assert self.payload is not None and self.runner is not None
+        mass = self.payload.update(x, self._u_psi, dt)
+        if abs(mass - self.model.m_c) <= self.model_update_tolerance * self.crane.m_c:
+            return
+        params = self.payload.params()
+        self.model = dataclasses.replace(
+            self.model, m_c=params.m_c, static_stretch=params.dd, params=params)
+        self.runner.set_model(self.model)
+        if isinstance(self.reference, FlatReferenceGenerator):
+            self.reference.flat = dataclasses.replace(self.reference.flat, m_c=params.m_c,
+                                                      dd=params.dd)
 
     def _sample(self, t: float, elapsed: float | None) -> Reference:
         """The reference at ``t`` as a law sees it (``elapsed``: None = one period)."""
@@ -426,6 +488,8 @@ class Controller:
         self.reference.restart(t, x[:3], self._restart_speeds(x), state=x)
         if self.runner is not None:
             self.runner.restart(np.asarray(x, dtype=float), self._sample(t, None))
+        if self.payload is not None:
+            self.payload.restart()
         self.resyncs += 1
         self._held_ns = 0
 
@@ -457,6 +521,8 @@ class Controller:
         """
         if self.runner is not None:
             self.runner.restart(x, ref)
+        if self.payload is not None:
+            self.payload.restart()
         self.reanchors += 1
 
     def _restart_speeds(self, x: Sequence[float]) -> list[float]:

@@ -19,6 +19,8 @@ from crane_ros.control.interface import (
     Adaptive,
     ControlLaw,
     ControllerFault,
+    CraneModel,
+    ModelAware,
     Reference,
     ReportsDiagnostics,
     Resettable,
@@ -60,6 +62,7 @@ class LawRunner:
         self._target = isinstance(law, TargetAware)
         self._diag = isinstance(law, ReportsDiagnostics)
         self._lambda1 = isinstance(law, Adaptive)
+        self._model = isinstance(law, ModelAware)
         self._surfaces = isinstance(law, SlidingSurfaces)
         self.cpu_ns: deque[int] = deque(maxlen=CPU_WINDOW)
         self.steps = 0
@@ -99,6 +102,12 @@ class LawRunner:
         """The tuner's ``lambda1`` for the next step (adaptive laws only)."""
         if self._lambda1:
             cast(Adaptive, self.law).set_lambda1(lambda1)
+
+    def set_model(self, model: CraneModel) -> None:
+        """The payload estimate changed the model: the law's ``set_model`` hook."""
+        if self._model:
+            law = cast(ModelAware, self.law)
+            self._hook('set_model', lambda: law.set_model(model))
 
     def keep_all_cpu_times(self) -> None:
         """Keep the CPU time of every step from now on, not only the latest
