@@ -19,6 +19,7 @@ crane_controller:
     x_range: [-1.0, 30.0]                     # trolley workspace [m]
     y_range: [-1.0, 60.0]                     # bridge workspace [m]
     cable_margin: 0.2                         # psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]
+    cable_stiffness_margin: 0.3               # a start below the workspace holds trolley and bridge until the cable has room for the swing on a cable this share stiffer than modelled; 0 = trust the model [-]
     u_max: [10000.0, 15000.0, 30000.0]        # actuator limits trolley [N], bridge [N], drum [N m]
     resync_gap: 0.1                           # [s graph time] state gap -> bumpless restart (reference re-planned, integrals reset)
     hold_gap: 0.02                            # [s graph time] the plant's command_timeout (crane-sil sets it from there, 0 in lock-step; this value is then not used): state gap > it + 1 ms -> the plant held: integrals and observer re-initialised, reference kept (re-planned once the held time adds up to resync_gap)

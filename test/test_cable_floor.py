@@ -116,3 +116,18 @@ def test_paper_start_is_released_at_once():
     assert res.fault is None
     assert not ctl.cable_floor.active
     assert ctl.reference.targets[:2] == (10.0, 10.0)
+
+
+def test_a_stretched_start_with_a_light_payload_is_released_early():
+    """5.1 with payload -30 %: by the mass alone the room is short of the clearance on a
+    possibly stiffer cable; the stretch's ringing gives the stiffness, and the move starts
+    within 50 ms instead of after the drum has paid out the clearance."""
+    plant = CraneParams(m_c=3500.0)
+    ctl = make_controller('bhsmc')
+    x0 = np.zeros(12)
+    x0[5] = 0.01
+    res = simulate(ctl, x0, 0.05, setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0})],
+                   crane=plant)
+    assert res.fault is None
+    assert not ctl.cable_floor.active
+    assert ctl.reference.targets[:2] == (10.0, 10.0)

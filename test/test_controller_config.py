@@ -36,6 +36,7 @@ def test_shipped_controller_yaml_equals_defaults():
     ('initial_target', (1.0, 2.0)), ('initial_target', (1.0, 2.0, float('nan'))),
     ('payload_estimator_time_constant', 0.0), ('payload_mass_range', (1.1, 2.0)),
     ('payload_mass_range', (0.5,)), ('payload_estimation', 'yes'),
+    ('cable_stiffness_margin', -0.1),
 ])
 def test_config_validation(field, value):
     with pytest.raises(ParameterError, match=field):

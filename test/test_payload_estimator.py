@@ -90,3 +90,23 @@ def test_estimate_is_clamped_to_its_range():
 def test_bad_parameters_are_refused_by_name(tau, bounds, name):
     with pytest.raises(ParameterError, match=name):
         PayloadEstimator(NOMINAL, tau, bounds)
+
+
+@pytest.mark.parametrize('mass_ratio, stiffness_ratio', [(0.7, 1.0), (1.0, 1.3), (1.3, 0.7)])
+def test_stiffness_estimate_from_a_stretched_start(mass_ratio, stiffness_ratio):
+    """The paper's start (cable stretched 1 cm) rings the stretch: the stiffness estimate
+    has the plant's within 3 % after 0.1 s."""
+    plant = CraneParams(m_c=NOMINAL.m_c * mass_ratio, rho=NOMINAL.rho * stiffness_ratio)
+    ctl = make_controller('bhsmc')
+    x0 = np.zeros(12)
+    x0[5] = 0.01
+    res = simulate(ctl, x0, 0.1, crane=plant)
+    assert res.fault is None
+    assert ctl.payload is not None and ctl.payload.stiffness is not None
+    assert ctl.payload.stiffness == pytest.approx(plant.rho, rel=0.03)
+
+
+def test_no_stiffness_estimate_from_rest():
+    ctl = make_controller('bhsmc')
+    simulate(ctl, _start(), 0.05, crane=CraneParams(m_c=3500.0))
+    assert ctl.payload is not None and ctl.payload.stiffness is None

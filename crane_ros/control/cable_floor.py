@@ -19,7 +19,10 @@ workspace's shortest cable (which every drum target passes); the drum moves firs
 or by twice the clearance when the move names no drum target). The clearance is measured
 from the start's own cable length (changes of ``delta``, ``thx``, ``psi`` are measured
 exactly), so it holds whatever the plant's real static stretch (payload mass and stiffness
-unknown to the controller).
+unknown to the controller). The room counts the payload estimate and, once the stretch
+has moved (a start with a stretched cable, such as the paper's), the stiffness estimate
+(:class:`crane_ros.control.payload_estimator.PayloadEstimator`), then with a margin of
+:data:`ESTIMATED_STIFFNESS_MARGIN` only.
 """
 
 from __future__ import annotations
@@ -29,13 +32,15 @@ import math
 
 from crane_ros.plant.model import CraneParams
 
-__all__ = ['CLEARANCE_SHARE', 'STIFFNESS_MARGIN', 'CableFloor']
+__all__ = ['CLEARANCE_SHARE', 'ESTIMATED_STIFFNESS_MARGIN', 'STIFFNESS_MARGIN', 'CableFloor']
 
 #: Share of the swing's take-up ``r sin(swing_limit)`` the cable's room must have before
 #: the trolley and bridge start [-].
 CLEARANCE_SHARE = 0.25
 #: Default share by which the plant's cable may be stiffer than modelled [-].
 STIFFNESS_MARGIN = 0.3
+#: The same share once the stiffness has been estimated from the stretch's dynamics [-].
+ESTIMATED_STIFFNESS_MARGIN = 0.02
 
 
 def _cable(x: Sequence[float], crane: CraneParams) -> float:
@@ -70,10 +75,13 @@ class CableFloor:
         self._r = crane.r
         self.active = False
 
-    def room(self, x: Sequence[float], crane: CraneParams) -> float:
+    def room(self, x: Sequence[float], crane: CraneParams,
+             stiffness_margin: float | None = None) -> float:
         """The cable of ``x`` above the minimum [m] by ``crane`` (the controller's current
-        model), less the static stretch a stiffer cable would not have."""
-        short = crane.dd * self.stiffness_margin / (1.0 + self.stiffness_margin)
+        model), less the static stretch a cable ``stiffness_margin`` (default: the
+        configured one) stiffer would not have."""
+        margin = self.stiffness_margin if stiffness_margin is None else stiffness_margin
+        short = crane.dd * margin / (1.0 + margin)
         return _cable(x, crane) - short - crane.min_cable_length
 
     def start(self, x: Sequence[float], crane: CraneParams) -> None:
@@ -100,10 +108,12 @@ class CableFloor:
         """The drum target of a held move that names none, from the drum angle ``psi``."""
         return psi + 2.0 * self.clearance / self._r
 
-    def released(self, x: Sequence[float], crane: CraneParams) -> dict[int, float]:
+    def released(self, x: Sequence[float], crane: CraneParams,
+                 stiffness_margin: float | None = None) -> dict[int, float]:
         """The waiting targets once the room exceeds the clearance (else {}); ``crane``:
-        the controller's current model (with the payload estimate)."""
-        if not self.active or self.room(x, crane) < self.clearance:
+        the controller's current model (with the payload estimate, and the stiffness
+        estimate with its own ``stiffness_margin`` once there is one)."""
+        if not self.active or self.room(x, crane, stiffness_margin) < self.clearance:
             return {}
         self.active = False
         out, self._deferred = self._deferred, {}

@@ -67,7 +67,33 @@ class PayloadEstimator:
         self.samples = 0
         self._sxx = 0.0
         self._sxy = 0.0
-        self._prev: tuple[list[float], list[float], float] | None = None
+        self._prev: tuple[list[list[float]], list[float], list[float]] | None = None
+        self._sdd = 0.0        # stiffness regression: sum delta^2, sum delta z, max |delta|
+        self._sdz = 0.0
+        self._excited = 0.0
+
+    #: Axial stretch [m] the stiffness estimate needs to have seen before it counts.
+    stiffness_excitation = 1e-3
+    #: Pairs the stiffness estimate needs before it counts (the mass estimate settles first).
+    stiffness_samples = 20
+
+    @property
+    def stiffness(self) -> float | None:
+        """The cable's axial stiffness [N/m] from the stretch's dynamics, once the stretch
+        has moved by :attr:`stiffness_excitation` and :attr:`stiffness_samples` pairs were
+        taken (None before; a start at rest gives none until the drum moves).
+
+        The stretch row of the model, with the estimated mass: ``rho delta = -(m_c (M_delta
+        chi'' + n_delta) + m_c g + eta_r delta')`` (unit-payload terms), a least-squares
+        ratio over every step so far.
+        """
+        if (self._excited < self.stiffness_excitation or self._sdd <= 0.0
+                or self.samples < self.stiffness_samples):
+            return None
+        rho = self._sdz / self._sdd
+        if not math.isfinite(rho):
+            return None
+        return min(max(rho, 0.2 * self.nominal.rho), 5.0 * self.nominal.rho)
 
     def restart(self) -> None:
         """Forget the previous state (after a gap in the states); the estimate is kept."""
@@ -80,18 +106,19 @@ class PayloadEstimator:
         The first state (or the first after :meth:`restart`) only starts the pair.
         """
         s = [float(v) for v in x]
-        m_row, n2 = self._row(s)
-        prev, self._prev = self._prev, (m_row, s, n2)
+        rows, ns = self._rows(s)
+        prev, self._prev = self._prev, (rows, s, ns)
         if prev is None or not (dt > 0.0 and math.isfinite(u_psi)):
             return self.mass
         mp, sp, npv = prev
         p = self.nominal
         acc = [(s[6 + k] - sp[6 + k]) / dt for k in range(6)]
         drum = p.J * acc[2] + p.eta_m * 0.5 * (s[8] + sp[8])   # the drum's own terms
-        phi = 0.5 * (n2 + npv) - drum
+        phi = 0.5 * (ns[0] + npv[0]) - drum
         for k in range(6):
-            phi += 0.5 * (m_row[k] + mp[k]) * acc[k]
+            phi += 0.5 * (rows[0][k] + mp[0][k]) * acc[k]
         y = u_psi - drum
+        self._stretch(rows[1], mp[1], ns[1], npv[1], acc, s, sp)
         self.samples += 1
         w = min(max(dt / self.time_constant, 1.0 / self.samples), 1.0)
         self._sxx += w * (phi * phi - self._sxx)
@@ -101,11 +128,28 @@ class PayloadEstimator:
             self.mass = min(max(m, self.bounds[0]), self.bounds[1])
         return self.mass
 
-    def _row(self, s: list[float]) -> tuple[list[float], float]:
-        """The drum row of ``M`` and ``n`` of the unit-payload model at ``s`` (the law's
-        compiled model terms when available)."""
+    def _stretch(self, row: list[float], row_prev: list[float], n5: float, n5_prev: float,
+                 acc: list[float], s: list[float], sp: list[float]) -> None:
+        """One pair of the stiffness regression (the stretch row at the mass estimate)."""
+        p = self.nominal
+        delta = 0.5 * (s[5] + sp[5])
+        rate = 0.5 * (s[11] + sp[11])
+        inertial = 0.5 * (n5 + n5_prev)
+        for k in range(6):
+            inertial += 0.5 * (row[k] + row_prev[k]) * acc[k]
+        z = -(self.mass * (inertial + p.g) + p.eta_r * rate)
+        self._sdd += delta * delta
+        self._sdz += delta * z
+        self._excited = max(self._excited, abs(s[5]))
+
+    def _rows(self, s: list[float]) -> tuple[list[list[float]], list[float]]:
+        """The drum and stretch rows of ``M`` and ``n`` of the unit-payload model at ``s``
+        (the law's compiled model terms when available), ``n``'s stretch entry without its
+        damping and spring."""
         m, n, _ = terms_and_solves(s, self._unit)
-        return m[2], n[2]
+        u = self._unit
+        n5 = n[5] - u.eta_r * s[11] - u.rho * (s[5] + u.dd)
+        return [m[2], m[5]], [n[2], n5]
 
     def params(self) -> CraneParams:
         """The nominal model with the estimated payload (its static stretch ``m_c g /

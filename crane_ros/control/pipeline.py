@@ -22,7 +22,7 @@ import numpy as np
 from crane_ros.choices import AFBHSMC_VARIANTS, GAIN_SET_NAMES, TRAJECTORIES
 from crane_ros.control import registry
 from crane_ros.control.bhsmc import BhsmcGains
-from crane_ros.control.cable_floor import CableFloor
+from crane_ros.control.cable_floor import CableFloor, ESTIMATED_STIFFNESS_MARGIN
 from crane_ros.control.interface import (
     ControllerFault,
     CraneModel,
@@ -123,6 +123,10 @@ class ControllerConfig:
         'psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]; the '
         'hoist approach undershoots its target by several cm, so 0 would admit targets that '
         'fault the model'))
+    cable_stiffness_margin: float = field(default=0.3, metadata=_doc(
+        'a start below the workspace holds its trolley and bridge targets until the cable '
+        'has room for the swing even on a cable this share stiffer than modelled (its '
+        'static stretch shorter); 0 = trust the modelled stiffness [-]'))
     u_max: tuple[float, float, float] = field(default=(10e3, 15e3, 30e3), metadata=_doc(
         'actuator limits trolley [N], bridge [N], drum [N m]'))
     resync_gap: float = field(default=0.1, metadata=_doc(
@@ -184,6 +188,7 @@ class ControllerConfig:
         require_range('swing_limit', self.swing_limit, 1e-3, 0.5)
         require_range('effort_share', self.effort_share, 0.05, 1.0)
         require_range('observer_time_constant', self.observer_time_constant, 0.0, 10.0)
+        require_range('cable_stiffness_margin', self.cable_stiffness_margin, 0.0, 10.0)
         require_range('payload_estimator_time_constant', self.payload_estimator_time_constant,
                       1e-3, 100.0)
         require_vector('payload_mass_range', self.payload_mass_range, 2, positive=True)
@@ -288,7 +293,8 @@ class Controller:
         else:
             self.reference = ReferenceGenerator(config.trajectory, limits)
         self.queue = SetpointQueue(config.max_pending_setpoints)
-        self.cable_floor = CableFloor(crane, config.swing_limit, config.cable_margin)
+        self.cable_floor = CableFloor(crane, config.swing_limit, config.cable_margin,
+                                      config.cable_stiffness_margin)
         self.payload: PayloadEstimator | None = None
         if config.payload_estimation and not config.external:
             self.payload = PayloadEstimator(crane, config.payload_estimator_time_constant,
@@ -406,9 +412,15 @@ class Controller:
     def _released_by_floor(self, x: Sequence[float]) -> dict[int, float]:
         """The trolley and bridge targets the cable floor releases now (once the payload
         estimate has its first sample, when it is on)."""
-        if self.payload is not None and self.payload.samples == 0:
+        if self.payload is None:
+            return self.cable_floor.released(x, self.model.params)
+        if self.payload.samples == 0:
             return {}
-        return self.cable_floor.released(x, self.model.params)
+        rho = self.payload.stiffness
+        if rho is None:
+            return self.cable_floor.released(x, self.model.params)
+        crane = dataclasses.replace(self.model.params, rho=rho, static_stretch=None)
+        return self.cable_floor.released(x, crane, ESTIMATED_STIFFNESS_MARGIN)
 
     def _evaluate(self, t: float, x: Sequence[float], ref: Reference,
                   lambda1: Sequence[float] | None, *, held: bool, applied: bool) -> LawOutput:
