@@ -21,6 +21,9 @@ modelling error of the finite difference. Over the estimate's first ``time_const
 is the mean of the pairs; after it, an input disturbance ``d`` on the drum biases it by
 about ``d / (g r)`` (1 kN m: 330 kg) for as long as it lasts, filtered by
 ``time_constant`` (``test/test_payload_estimator.py`` pins both).
+
+The stretch row gives the cable's stiffness the same way once the stretch has moved
+(:attr:`PayloadEstimator.stiffness`; the cable floor uses it, the law's model does not).
 """
 
 from __future__ import annotations
