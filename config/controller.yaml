@@ -9,6 +9,9 @@ crane_controller:
     effort_share: 0.9                         # flat: share of u_max the reference may use, the rest is left to the feedback [-]
     afbhsmc_variant: slope                    # afbhsmc: what the tuner's lambda1 changes: slope (first-layer slopes of x, y, psi) | paper (eq 46: the surface S = 0 never turns)
     observer_time_constant: 0.02              # bhsmc/afbhsmc: drum input-disturbance observer filter (holding-torque mismatch), 0 = off [s]
+    payload_estimation: true                  # estimate the payload mass online (drum torque balance) for the law's model and the flat reference's later plans
+    payload_estimator_time_constant: 0.5      # payload estimation: forgetting time constant of the least-squares sums [s]
+    payload_mass_range: [0.5, 2.0]            # payload estimation: bounds of the estimate, shares of the nominal m_c [-]
     v_max: [3.0, 3.0, 4.0]                    # reference velocity limit x [m/s], y [m/s], psi [rad/s]
     a_max: [1.0, 1.0, 2.0]                    # reference acceleration limit x [m/s^2], y [m/s^2], psi [rad/s^2]
     j_max: [2.0, 2.0, 4.0]                    # reference jerk limit x [m/s^3], y [m/s^3], psi [rad/s^3]
@@ -16,6 +19,7 @@ crane_controller:
     x_range: [-1.0, 30.0]                     # trolley workspace [m]
     y_range: [-1.0, 60.0]                     # bridge workspace [m]
     cable_margin: 0.2                         # psi workspace = rest cable length within [min, max]_cable_length -+ margin [m]
+    cable_stiffness_margin: 0.3               # a start below the workspace holds trolley and bridge until the cable has room for the swing on a cable this share stiffer than modelled; 0 = trust the model [-]
     u_max: [10000.0, 15000.0, 30000.0]        # actuator limits trolley [N], bridge [N], drum [N m]
     resync_gap: 0.1                           # [s graph time] state gap -> bumpless restart (reference re-planned, integrals reset)
     hold_gap: 0.02                            # [s graph time] the plant's command_timeout (crane-sil sets it from there, 0 in lock-step; this value is then not used): state gap > it + 1 ms -> the plant held: integrals and observer re-initialised, reference kept (re-planned once the held time adds up to resync_gap)
