@@ -21,6 +21,7 @@ from crane_ros.control.flat_brake import drum_brake_duration as _drum_brake_dura
 from crane_ros.control.flat_brake import measured_load as _measured_load
 from crane_ros.control.flat_brake import settle_shape as _settle_shape
 from crane_ros.control.flat_brake import stop_shape as _stop_shape
+from crane_ros.control.flat_replan import effort_cap, plan_axis, plan_pair, PolyMove, ramp_time
 from crane_ros.control.smooth_move import (
     plan_smooth,
     S5_AT_PEAK_ACC,
@@ -176,14 +177,15 @@ def flat_stretch(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
 class _Component:
     """One planned move: ``dist`` per axis times a normalised shape from 0 to 1.
 
-    ``move`` (a :class:`SmoothMove`), or a closed-form ``shape`` over ``(t0, duration)``:
+    ``move`` (a normalised :class:`SmoothMove`, or a :class:`PolyMove` in absolute units:
+    a re-plan from a moving state), or a closed-form ``shape`` over ``(t0, duration)``:
     ``'stop'`` (braking from a measured speed, restart) or ``'settle'`` (from rest with a
     given acceleration back to rest: the start from a stretched cable).
     """
 
     __slots__ = ('coef', 'dist', 'end', 'move', 'shape', 'window')
 
-    def __init__(self, move: SmoothMove | None, dist: Sequence[float],
+    def __init__(self, move: SmoothMove | PolyMove | None, dist: Sequence[float],
                  window: tuple[float, float] | None = None, shape: str = 'stop',
                  coef: Sequence[float] = ()):
         self.move = move
@@ -191,7 +193,8 @@ class _Component:
         self.window = window    # (t0, duration) of a closed-form shape
         self.shape = shape
         self.coef = tuple(coef)   # 'brake': polynomial in u (metres), see _brake_shape
-        self.end = sum(self.coef) if shape == 'brake' and window is not None else 1.0
+        self.end = sum(self.coef) if shape == 'brake' and window is not None else (
+            move.end if move is not None else 1.0)
 
     @property
     def t_end(self) -> float:
@@ -222,9 +225,9 @@ class FlatReferenceGenerator:
     ``v_max`` per axis; the drum with its own ``a_max``, ``v_max`` and ramps of one axial
     period. The trolley and bridge references follow from the payload plan and the drum plan
     by :func:`flat_outputs` (time-varying cable length), and the swing references
-    (:meth:`swing`) go to the control law. A setpoint that arrives during a move adds a new
-    move from the previous end point (superposition: continuous in every derivative; while
-    two moves overlap their accelerations add).
+    (:meth:`swing`) go to the control law. A setpoint that arrives during a move of its group
+    re-plans the group from its present state (:meth:`_replan_xy`, :meth:`_replan_drum`;
+    :attr:`replan_moving`).
     """
 
     mode = 'flat'
@@ -370,29 +373,78 @@ class FlatReferenceGenerator:
     def set_targets(self, t: float, targets: Mapping[int, float]) -> None:
         """Plan moves from ``t`` to ``targets`` (axis index -> position).
 
-        A move superposes on the running ones while fewer than :attr:`max_overlap` run in
-        its group (x-y or drum); otherwise the group's plan brakes from where it is at ``t``
-        (value, rate, acceleration, jerk kept: :meth:`_brake_group`) and the move starts
-        once it is at rest. Unbounded superposition let a burst of setpoints add their
-        accelerations: 64 random setpoints 2 ms apart asked 3.1e5 N of the bridge
-        (``diverged``), a staircase of 40 threw the load into ``cable_too_short``.
+        A group (x-y or drum) that is moving at ``t`` is re-planned from its present value,
+        rate, acceleration, jerk and snap to the new targets (:attr:`replan_moving`); a group
+        at rest starts a move from its end point. Without re-planning, a move superposes on
+        the running ones while fewer than :attr:`max_overlap` run in its group; otherwise the
+        group's plan brakes from where it is at ``t`` (:meth:`_brake_group`) and the move
+        starts once it is at rest. Superposition adds the accelerations: a target replaced
+        3 s into a 15 m x 10 m move swung the load by 10.4 deg and overshot by 57 %.
         """
         assert self._base is not None, 'reset() first'
         self._fold(t)
         ends = self.targets
         d = [float(targets[i]) - ends[i] if i in targets else 0.0 for i in range(3)]
-        t_psi = self._brake_group(t, 2) if abs(d[2]) > 1e-12 and self._crowded(t, 2) else t
-        t_xy = (self._brake_group(t, 0) if math.hypot(d[0], d[1]) > 1e-12
-                and self._crowded(t, 0) else t)
-        ends = self.targets
-        comp = self._plan_psi(t_psi, float(targets[2]) - ends[2] if 2 in targets else 0.0)
-        if comp is not None:
-            self._comps[2].append(comp)
-        comp = self._plan_xy(t_xy, *(float(targets[i]) - ends[i] if i in targets else 0.0
-                                     for i in range(2)))
-        if comp is not None:
-            self._comps[0].append(comp)
+        goals = [ends[i] + d[i] for i in range(3)]
+        replan_psi = abs(d[2]) > 1e-12 and self._running(t, 2)
+        replan_xy = math.hypot(d[0], d[1]) > 1e-12 and self._running(t, 0)
+        if replan_psi:
+            self._replan_drum(t, goals[2])
+        elif abs(d[2]) > 1e-12:
+            t_psi = self._brake_group(t, 2) if self._crowded(t, 2) else t
+            comp = self._plan_psi(t_psi, goals[2] - self.targets[2])
+            if comp is not None:
+                self._comps[2].append(comp)
+        if replan_xy:
+            self._replan_xy(t, goals)
+        elif math.hypot(d[0], d[1]) > 1e-12:
+            t_xy = self._brake_group(t, 0) if self._crowded(t, 0) else t
+            ends = self.targets
+            comp = self._plan_xy(t_xy, goals[0] - ends[0], goals[1] - ends[1])
+            if comp is not None:
+                self._comps[0].append(comp)
         self._cache_t = None
+
+    replan_moving = True
+    """Whether a target for a moving group re-plans it from its present state (False: the
+    move superposes, :attr:`max_overlap`)."""
+
+    def _running(self, t: float, group: int) -> bool:
+        """Whether ``group`` re-plans at ``t``: a move or a brake of it runs (the settling of
+        a stretched cable at the start is left to run: its drum moves superpose)."""
+        return self.replan_moving and any(c.t_end > t and c.shape != 'settle'
+                                          for c in self._comps[group])
+
+    def _replan_drum(self, t: float, goal: float) -> None:
+        """Replace the drum plan by one from its present state to ``goal`` at rest."""
+        assert self._base is not None
+        f = self.flat
+        row = self._drum(t)
+        self._base[2] = row[0]
+        tau = max(f.tau_min, 2.0 * math.pi * math.sqrt(f.m_c / f.rho))
+        move = plan_axis(t, row[1:5], goal - row[0], f.a_max[2], f.v_max[2], tau)
+        self._comps[2] = [_Component(move, (0.0, 0.0, 1.0))]
+
+    def _replan_xy(self, t: float, goals: Sequence[float]) -> None:
+        """Replace the payload plan by one from its present state (value to snap) to
+        ``goals`` at rest: x and y share the swing bound's acceleration (``plan_pair``), the
+        ramps as the straight-line plan sizes them on the longest planned cable."""
+        assert self._base is not None
+        f = self.flat
+        rows = self._raw(t)
+        self._base[0], self._base[1] = rows[0][0], rows[1][0]
+        self._comps[0] = []
+        a_lim = self._a_path(t, t + 30.0)
+        cable = self._cable(t, self.moving_until(t) + 30.0)
+        moves = plan_pair(t, [rows[0][1:5], rows[1][1:5]],
+                          [goals[0] - rows[0][0], goals[1] - rows[1][0]], a_lim, f.v_max[:2],
+                          lambda i, a_i: ramp_time(f, i, a_i, cable),
+                          (effort_cap(f, 0), effort_cap(f, 1)))
+        for i, move in enumerate(moves):
+            if move is not None:
+                dist = [0.0, 0.0, 0.0]
+                dist[i] = 1.0
+                self._comps[0].append(_Component(move, dist))
 
     max_overlap = 2
     """Moves that may run at once in a group before a new one brakes the plan first."""
