@@ -416,14 +416,20 @@ class FlatReferenceGenerator:
                                           for c in self._comps[group])
 
     def _replan_drum(self, t: float, goal: float) -> None:
-        """Replace the drum plan by one from its present state to ``goal`` at rest."""
+        """Replace the drum plan by one from its present state to ``goal`` at rest (a
+        settling start that still runs goes on beside it)."""
         assert self._base is not None
         f = self.flat
         row = self._drum(t)
+        settle = [c for c in self._comps[2] if c.shape == 'settle' and c.t_end > t]
+        for c in settle:      # the new move takes the drum plan without them
+            s = c.sample(t)
+            row = [row[k] - c.dist[2] * s[k] for k in range(5)]
         self._base[2] = row[0]
+        end = row[0] + sum(c.dist[2] * c.end for c in settle)
         tau = max(f.tau_min, 2.0 * math.pi * math.sqrt(f.m_c / f.rho))
-        move = plan_axis(t, row[1:5], goal - row[0], f.a_max[2], f.v_max[2], tau)
-        self._comps[2] = [_Component(move, (0.0, 0.0, 1.0))]
+        move = plan_axis(t, row[1:5], goal - end, f.a_max[2], f.v_max[2], tau)
+        self._comps[2] = [*settle, _Component(move, (0.0, 0.0, 1.0))]
 
     def _replan_xy(self, t: float, goals: Sequence[float]) -> None:
         """Replace the payload plan by one from its present state (value to snap) to

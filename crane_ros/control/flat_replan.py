@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 __all__ = ['PolyMove', 'blend_coefficients', 'effort_cap', 'plan_axis', 'plan_pair', 'ramp_time']
 
 Segment = tuple[float, list[float]]          # (duration [s], acceleration polynomial)
-_SPLIT_STEPS = 16
+_SPLIT_STEPS = 11
 
 
 def blend_coefficients(a0: float, j0: float, s0: float, a1: float, dur: float) -> list[float]:
@@ -174,6 +174,16 @@ def _root(fun: Callable[[float], float], lo: float, hi: float, f_lo: float, f_hi
     return 0.5 * (lo + hi)
 
 
+def _peak(seg: Segment) -> float:
+    """Largest ``|acceleration|`` of a segment (sampled at 16 points)."""
+    dur, coef = seg
+    worst = 0.0
+    for k in range(17):
+        x = dur * k / 16.0
+        worst = max(worst, abs(sum(c * x ** n for n, c in enumerate(coef))))
+    return worst
+
+
 def _displacement(v0: float, segs: Sequence[Segment]) -> float:
     p, v = 0.0, v0
     for dur, coef in segs:
@@ -183,24 +193,41 @@ def _displacement(v0: float, segs: Sequence[Segment]) -> float:
 
 
 def plan_axis(t0: float, jet: Sequence[float], dist: float, a_lim: float, v_lim: float,
-              tau: float) -> PolyMove:
+              tau: float, tol: float = 1e-10) -> PolyMove:
     """Near-minimum-time motion of one axis from ``jet = (v0, a0, j0, s0)`` at ``t0`` over
     ``dist`` to rest, within ``|s''| <= a_lim`` (the blend from the present acceleration
     aside) and ``|s'| <= v_lim``, ramps of ``tau`` (the first one longer in proportion to
-    the square root of the acceleration change, which keeps the peak snap of a ramp).
+    the square root of the acceleration change, which keeps the peak snap of a ramp, and
+    shorter where the present jerk would carry the acceleration past the bound).
 
     The cruise speed ``vc`` is found by a bracketing root search (the displacement without a
-    cruise grows with it); a target beyond the reach at ``+-v_lim`` cruises at that speed.
+    cruise grows with it) to ``tol`` times the distance (at least 1 m); a target beyond the
+    reach at ``+-v_lim`` cruises at that speed.
     """
     v0 = max(-v_lim, min(v_lim, float(jet[0])))
     j = (v0, float(jet[1]), float(jet[2]), float(jet[3]))
     a_lim = max(a_lim, 1e-9)
+    bound = max(a_lim, abs(j[1])) * (1.0 + 1e-3)
+
+    # the longest first ramp towards +-a_lim that the present jerk and snap do not carry
+    # past the bound
+    caps = {1.0: math.inf, -1.0: math.inf}
+    if j[2] != 0.0 or j[3] != 0.0:
+        for sign in caps:
+            a1 = sign * a_lim
+            dur = tau * math.sqrt(max(1.0, abs(a1 - j[1]) / a_lim))
+            for _ in range(8):
+                if _peak((dur, blend_coefficients(j[1], j[2], j[3], a1, dur))) <= bound:
+                    break
+                dur *= 0.8
+            caps[sign] = dur
 
     def segments(vc: float) -> list[Segment]:
         tau0 = tau
         for _ in range(2):      # the first ramp for the acceleration change it makes
-            tau0 = tau * math.sqrt(max(1.0, abs(_first_level(j, vc, a_lim, tau, tau0) - j[1])
-                                       / a_lim))
+            a1 = _first_level(j, vc, a_lim, tau, tau0)
+            tau0 = min(tau * math.sqrt(max(1.0, abs(a1 - j[1]) / a_lim)),
+                       caps[1.0 if a1 >= 0.0 else -1.0])
         return _profile(j, vc, a_lim, tau, tau0)
 
     def miss(vc: float) -> float:
@@ -214,7 +241,7 @@ def plan_axis(t0: float, jet: Sequence[float], dist: float, a_lim: float, v_lim:
         segs = segments(-v_lim)
         out = [*segs[:3], (f_lo / v_lim, [0.0]), *segs[3:]]
     else:
-        out = segments(_root(miss, -v_lim, v_lim, f_lo, f_hi, 1e-10 * max(1.0, abs(dist))))
+        out = segments(_root(miss, -v_lim, v_lim, f_lo, f_hi, tol * max(1.0, abs(dist))))
     return PolyMove(t0, v0, out)
 
 
@@ -226,19 +253,52 @@ def plan_pair(t0: float, jets: Sequence[Sequence[float]], dists: Sequence[float]
     ends both soonest (golden-section search: the slower axis's time falls as its share grows).
 
     ``tau_of(axis, a_axis)`` gives an axis's ramp time for its acceleration bound, ``a_caps``
-    caps each axis's share (the efforts). An axis at rest at its target gets None.
+    caps each axis's share (the efforts). Where one axis's blend from its present
+    acceleration overlaps the other's first ramp and the sum exceeds the bound (or the
+    present spatial acceleration, if larger), the bound shrinks until it does not. An axis at
+    rest at its target gets None.
     """
     idle = [abs(dists[i]) < 1e-9 and all(abs(v) < 1e-9 for v in jets[i]) for i in range(2)]
+    bound = max(a_lim, math.hypot(jets[0][1], jets[1][1])) * (1.0 + 1e-3)
+    scale = 1.0
+    for _ in range(4):     # the one axis's blend from its present acceleration and the
+        #                    other's ramp overlap: smaller shares until the sum is within
+        moves = _split(t0, jets, dists, a_lim * scale, v_lims, tau_of, a_caps, idle)
+        peak = _spatial_peak(moves)
+        if peak <= bound:
+            break
+        scale *= 0.99 * bound / peak
+    return moves
 
-    def plan(i: int, share: float) -> PolyMove:
+
+def _spatial_peak(moves: Sequence[PolyMove | None]) -> float:
+    """Largest ``hypot(x'', y'')`` of two moves (sampled, 240 points)."""
+    live = [m for m in moves if m is not None]
+    if not live:
+        return 0.0
+    t0, t1 = min(m.t0 for m in live), max(m.t_end for m in live)
+    worst = 0.0
+    for k in range(241):
+        t = t0 + (t1 - t0) * k / 240.0
+        worst = max(worst, math.hypot(*(m.sample(t)[2] if m is not None else 0.0
+                                        for m in moves)))
+    return worst
+
+
+def _split(t0: float, jets: Sequence[Sequence[float]], dists: Sequence[float], a_lim: float,
+           v_lims: Sequence[float], tau_of: Callable[[int, float], float],
+           a_caps: Sequence[float], idle: Sequence[bool]) -> list[PolyMove | None]:
+    """:func:`plan_pair`'s plans for one spatial bound ``a_lim``."""
+
+    def plan(i: int, share: float, tol: float = 1e-10) -> PolyMove:
         a_i = min(a_lim * share, a_caps[i])
-        return plan_axis(t0, jets[i], dists[i], a_i, v_lims[i], tau_of(i, a_i))
+        return plan_axis(t0, jets[i], dists[i], a_i, v_lims[i], tau_of(i, a_i), tol)
 
     if idle[0] or idle[1]:
         return [None if idle[i] else plan(i, 1.0) for i in range(2)]
 
-    def worst(phi: float) -> float:
-        return max(plan(0, math.cos(phi)).t_end, plan(1, math.sin(phi)).t_end)
+    def worst(phi: float) -> float:       # the search needs the end times only roughly
+        return max(plan(0, math.cos(phi), 1e-5).t_end, plan(1, math.sin(phi), 1e-5).t_end)
 
     lo, hi = 0.02, 0.5 * math.pi - 0.02
     g = 0.5 * (math.sqrt(5.0) - 1.0)

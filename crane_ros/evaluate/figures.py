@@ -53,7 +53,8 @@ def _moves(data: Any, sc: Scenario, swing_bound_deg: float, out: dict[str, float
     for m in found:
         if not m.axes:
             continue
-        ys = move_yardstick(m.start, m.velocity, m.target, m.axes, lim)
+        acc = _acceleration(data, m.t_start)
+        ys = move_yardstick(m.start, m.velocity, m.target, m.axes, lim, acceleration=acc)
         if m.t_end - m.t_start < ys:     # interrupted before even the optimum settles
             continue
         scored += 1
@@ -61,7 +62,7 @@ def _moves(data: Any, sc: Scenario, swing_bound_deg: float, out: dict[str, float
         ratio = st / ys if ys > 0 else math.nan
         if worst is None or ratio > worst[0] or math.isnan(worst[0]):
             worst = (ratio, st, ys)
-        floor = overshoot_floor(m.start, m.velocity, m.target, m.axes, lim)
+        floor = overshoot_floor(m.start, m.velocity, m.target, m.axes, lim, acc)
         over.append(m.overshoot_pct)
         excess.append(max(0.0, m.overshoot_pct - floor))
     out['moves_scored'] = float(scored)
@@ -69,6 +70,21 @@ def _moves(data: Any, sc: Scenario, swing_bound_deg: float, out: dict[str, float
         out['yardstick_ratio'], out['settling_s'], out['yardstick_s'] = worst
     if over:
         out['overshoot_pct'], out['overshoot_excess_pct'] = max(over), max(excess)
+
+
+def _acceleration(data: Any, t: float, window: float = 0.05) -> tuple[float, ...]:
+    """The actuated axes' accelerations at ``t`` [s from the first state]: the joint rates'
+    mean slope over the ``window`` before it (0 where that is under 1e-3 or unknown)."""
+    js = data.get(names.TOPIC_JOINT_STATES)
+    ts = (np.asarray(js.stamp) - int(data.t0_ns)) * 1e-9
+    if t - window < ts[0]:
+        return (0.0, 0.0, 0.0)
+    out = []
+    for j in names.ACTUATED_JOINTS:
+        qd = np.asarray(js.column('velocity', j), float)
+        a = float(np.interp(t, ts, qd) - np.interp(t - window, ts, qd)) / window
+        out.append(a if math.isfinite(a) and abs(a) >= 1e-3 else 0.0)
+    return tuple(out)
 
 
 def _effort(data: Any, sc: Scenario, out: dict[str, float]) -> None:

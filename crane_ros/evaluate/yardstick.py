@@ -44,11 +44,13 @@ _EPS = 1e-12
 
 @dataclasses.dataclass(frozen=True)
 class YardstickLimits:
-    """Per-axis velocity and acceleration bounds (x, y, psi) and the horizontal bound."""
+    """Per-axis velocity and acceleration bounds (x, y, psi), the horizontal bound, and the
+    jerk bounds that take an acceleration at acceptance to the first bang (inf: at once)."""
 
     v: tuple[float, float, float]
     a: tuple[float, float, float]
     horizontal: float                # g tan(theta_max) [m/s^2]
+    j: tuple[float, float, float] = (math.inf, math.inf, math.inf)
 
 
 def limits_of(sc: Any, swing_bound_rad: float) -> YardstickLimits:
@@ -61,7 +63,8 @@ def limits_of(sc: Any, swing_bound_rad: float) -> YardstickLimits:
               max(0.0, (u[2] - p.m_c * p.g * p.r) / (p.J + p.m_c * p.r * p.r)))
     a = tuple(min(float(x), float(y)) for x, y in zip(ctl.a_max, effort))
     v = tuple(float(x) for x in ctl.v_max)
-    return YardstickLimits(v, a, p.g * math.tan(swing_bound_rad))  # type: ignore[arg-type]
+    j = tuple(float(x) for x in ctl.j_max)
+    return YardstickLimits(v, a, p.g * math.tan(swing_bound_rad), j)  # type: ignore[arg-type]
 
 
 def axis_profile(d: float, v0: float, v_max: float, a_max: float) -> list[Phase] | None:
@@ -123,17 +126,37 @@ def _roots(a: float, b: float, c: float) -> list[float]:
     return [(-b - s) / (2 * a), (-b + s) / (2 * a)]
 
 
-def _axis_time(d: float, v0: float, v_max: float, a_max: float, band: float) -> float:
-    prof = axis_profile(d, v0, v_max, a_max)
-    if prof is None:
-        return math.inf
-    return band_entry(prof, d, v0, band)
+def _ramp(v0: float, a0: float, a1: float, jerk: float) -> tuple[float, float, float]:
+    """Duration, end position and end rate of the ramp of the acceleration from ``a0`` to
+    ``a1`` at ``jerk`` (from position 0 at rate ``v0``)."""
+    dur = abs(a1 - a0) / jerk
+    return (dur, v0 * dur + 0.5 * a0 * dur * dur + (a1 - a0) * dur * dur / 6.0,
+            v0 + 0.5 * (a0 + a1) * dur)
+
+
+def _axis_time(d: float, v0: float, v_max: float, a_max: float, band: float,
+               a0: float = 0.0, jerk: float = math.inf) -> float:
+    if a0 == 0.0 or not math.isfinite(jerk) or jerk <= 0:
+        prof = axis_profile(d, v0, v_max, a_max)
+        return math.inf if prof is None else band_entry(prof, d, v0, band)
+    best = math.inf
+    for a1 in (a_max, -a_max):      # first bang either way: the faster one
+        dur, x_r, v_r = _ramp(v0, a0, a1, jerk)
+        prof = axis_profile(d - x_r, v_r, v_max, a_max)
+        if prof is not None:
+            # the ramp as two constant-acceleration halves with its end position and rate
+            h = 0.5 * dur
+            a_p = (x_r - 2.0 * v0 * h) / (h * h) - 0.5 * (a0 + a1) if h > 0 else 0.0
+            ramp = [(h, a_p), (h, a0 + a1 - a_p)]
+            best = min(best, band_entry([*ramp, *prof], d, v0, band))
+    return best
 
 
 def move_yardstick(start: Sequence[float], velocity: Sequence[float],
                    target: Sequence[float], axes: Sequence[int], limits: YardstickLimits,
-                   band: float = 0.02) -> float:
-    """Yardstick [s] of the move of ``axes`` from ``start`` (at ``velocity``) to ``target``.
+                   band: float = 0.02, acceleration: Sequence[float] | None = None) -> float:
+    """Yardstick [s] of the move of ``axes`` from ``start`` (at ``velocity`` and
+    ``acceleration``, None: 0) to ``target``.
 
     Each axis's band is ``band * |target - start|``; x and y share the horizontal bound by
     the fastest split (ternary search over its angle; the slower axis's time falls as its
@@ -141,8 +164,9 @@ def move_yardstick(start: Sequence[float], velocity: Sequence[float],
     """
     def one(i: int, a_share: float) -> float:
         d = float(target[i]) - float(start[i])
+        a0 = float(acceleration[i]) if acceleration is not None else 0.0
         return _axis_time(d, float(velocity[i]), limits.v[i], min(limits.a[i], a_share),
-                          band * abs(d))
+                          band * abs(d), a0, limits.j[i])
 
     times = [one(2, math.inf)] if 2 in axes else []
     horizontal = [i for i in (0, 1) if i in axes]
@@ -165,16 +189,33 @@ def move_yardstick(start: Sequence[float], velocity: Sequence[float],
 
 def overshoot_floor(start: Sequence[float], velocity: Sequence[float],
                     target: Sequence[float], axes: Sequence[int],
-                    limits: YardstickLimits) -> float:
+                    limits: YardstickLimits, acceleration: Sequence[float] | None = None
+                    ) -> float:
     """The overshoot no controller avoids [% of the axis's move size], largest over ``axes``:
     the distance past the target that braking at the axis's full bound (the whole horizontal
-    bound for x or y) still travels."""
+    bound for x or y) still travels, its acceleration at acceptance (None: 0) taken to the
+    braking one at the axis's jerk bound first."""
     worst = 0.0
     for i in axes:
         d = float(target[i]) - float(start[i])
-        v = float(velocity[i]) * (1.0 if d >= 0 else -1.0)
+        sign = 1.0 if d >= 0 else -1.0
+        v = float(velocity[i]) * sign
+        a0 = float(acceleration[i]) * sign if acceleration is not None else 0.0
         a = limits.a[i] if i == 2 else min(limits.a[i], limits.horizontal)
         if abs(d) < _EPS or v <= 0 or a <= 0:
             continue
-        worst = max(worst, 100.0 * max(0.0, v * v / (2 * a) - abs(d)) / abs(d))
+        worst = max(worst, 100.0 * max(0.0, _stop(v, a0, a, limits.j[i]) - abs(d)) / abs(d))
     return worst
+
+
+def _stop(v: float, a0: float, a: float, jerk: float) -> float:
+    """Distance to rest from rate ``v`` > 0 at acceleration ``a0``, braking at ``-a`` reached
+    at ``jerk`` (inf: at once)."""
+    if not math.isfinite(jerk) or jerk <= 0 or a0 <= -a:
+        return v * v / (2 * a)
+    _, x_r, v_r = _ramp(v, a0, -a, jerk)
+    if v_r > 0:
+        return x_r + v_r * v_r / (2 * a)
+    # at rest during the ramp: v + a0 t - jerk t^2 / 2 = 0
+    t = (a0 + math.sqrt(a0 * a0 + 2 * jerk * v)) / jerk
+    return v * t + 0.5 * a0 * t * t - jerk * t ** 3 / 6.0
