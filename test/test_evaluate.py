@@ -407,3 +407,29 @@ def test_graph_engine_gives_the_simulation_figures(tmp_path, rosenv):
         g, s = float(row[k]), sim.metrics[k]
         assert (math.isnan(g) and math.isnan(s)) or g == pytest.approx(s, rel=1e-9,
                                                                           abs=1e-12), k
+
+
+JERK_LIM = ys.YardstickLimits((3.0, 3.0, 4.0), (1.0, 1.0, 2.0), 1.0, (2.0, 2.0, 4.0))
+
+
+def test_the_yardstick_from_rest_ignores_the_jerk_bound():
+    free = ys.YardstickLimits((3.0, 3.0, 4.0), (1.0, 1.0, 2.0), 1.0)
+    args = ((0, 0, 0), (0, 0, 0), (10.0, 10.0, 15.0), (0, 1, 2))
+    assert ys.move_yardstick(*args, JERK_LIM) == ys.move_yardstick(*args, free)
+    assert ys.move_yardstick(*args, JERK_LIM, acceleration=(0, 0, 0)) == \
+        ys.move_yardstick(*args, free)
+
+
+@pytest.mark.parametrize('a0', [0.8, 0.3, -0.5, -1.0])
+def test_the_unavoidable_overshoot_counts_the_acceleration_at_acceptance(a0):
+    """Braking from 2 m/s over 2 m at 1 m/s^2 stops at the target; accelerating on at
+    acceptance, or still ramping its deceleration up, it cannot."""
+    args = ((0, 0, 0), (2.0, 0, 0), (2.0, 0, 0), (0,), JERK_LIM)
+    floor = ys.overshoot_floor(*args, acceleration=(a0, 0, 0))
+    # the same stop integrated: jerk 2 down to -1 m/s^2, then -1 m/s^2
+    x, v, a, dt = 0.0, 2.0, a0, 1e-5
+    while v > 0:
+        a = max(-1.0, a - 2.0 * dt)
+        x, v = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+    assert floor == pytest.approx(100.0 * max(0.0, x - 2.0) / 2.0, abs=0.05)
+    assert (floor > 0) == (a0 > -1.0)
