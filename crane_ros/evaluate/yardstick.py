@@ -210,8 +210,8 @@ def overshoot_floor(start: Sequence[float], velocity: Sequence[float],
 
 def _stop(v: float, a0: float, a: float, jerk: float) -> float:
     """Distance to rest from rate ``v`` > 0 at acceleration ``a0``, braking at ``-a`` reached
-    at ``jerk`` (inf: at once)."""
-    if not math.isfinite(jerk) or jerk <= 0 or a0 <= -a:
+    at ``jerk`` (inf, or ``a0`` 0: at once, as the yardstick takes it)."""
+    if a0 == 0.0 or not math.isfinite(jerk) or jerk <= 0 or a0 <= -a:
         return v * v / (2 * a)
     _, x_r, v_r = _ramp(v, a0, -a, jerk)
     if v_r > 0:
