@@ -15,7 +15,7 @@ time-optimal yardstick splits it.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 import math
 from typing import TYPE_CHECKING
 
@@ -120,14 +120,14 @@ class PolyMove:
         return worst
 
 
-def _profile(jet: Sequence[float], vc: float, a_lim: float, tau: float, tau0: float
-             ) -> list[Segment]:
-    """Acceleration segments from ``jet = (v0, a0, j0, s0)`` to the speed ``vc``, then
-    from ``vc`` to rest (no cruise)."""
+def _profile(jet: Sequence[float], vc: float, a_lim: float, tau: float, tau0: float,
+             levels: Mapping[float, float]) -> list[Segment]:
+    """Acceleration segments from ``jet = (v0, a0, j0, s0)`` to the speed ``vc`` (first
+    level at most ``levels[+-1]``), then from ``vc`` to rest (no cruise)."""
     v0, a0, j0, s0 = jet
     # blend (a0 -> a1, tau0), hold a1, ramp a1 -> 0 (tau): the rate changes by
     # c + a1 (tau0 + tau) / 2 + a1 t1
-    a1 = _first_level(jet, vc, a_lim, tau, tau0)
+    a1 = _first_level(jet, vc, levels, tau, tau0)
     c = tau0 * (0.5 * a0 + j0 * tau0 / 10.0 + s0 * tau0 * tau0 / 120.0)
     t1 = max(0.0, (vc - v0 - c) / a1 - 0.5 * (tau0 + tau)) if a1 != 0.0 else 0.0
     # from vc to rest: ramp 0 -> -ad, hold t2, ramp -ad -> 0 (the rate changes by -ad (tau + t2))
@@ -141,14 +141,16 @@ def _profile(jet: Sequence[float], vc: float, a_lim: float, tau: float, tau0: fl
             (tau, blend_coefficients(-ad, 0.0, 0.0, 0.0, tau))]
 
 
-def _first_level(jet: Sequence[float], vc: float, a_lim: float, tau: float, tau0: float
-                 ) -> float:
-    """The acceleration level ``a1`` of :func:`_profile`'s first phase."""
+def _first_level(jet: Sequence[float], vc: float, levels: Mapping[float, float], tau: float,
+                 tau0: float) -> float:
+    """The acceleration level ``a1`` of :func:`_profile`'s first phase (at most
+    ``levels[+1]`` up, ``levels[-1]`` down)."""
     v0, a0, j0, s0 = jet
     c = tau0 * (0.5 * a0 + j0 * tau0 / 10.0 + s0 * tau0 * tau0 / 120.0)
     half = 0.5 * (tau0 + tau)
     rem = vc - v0 - c
-    return rem / half if abs(rem) <= a_lim * half else math.copysign(a_lim, rem)
+    cap = levels[1.0 if rem >= 0.0 else -1.0]
+    return rem / half if abs(rem) <= cap * half else math.copysign(cap, rem)
 
 
 def _root(fun: Callable[[float], float], lo: float, hi: float, f_lo: float, f_hi: float,
@@ -197,8 +199,8 @@ def plan_axis(t0: float, jet: Sequence[float], dist: float, a_lim: float, v_lim:
     """Near-minimum-time motion of one axis from ``jet = (v0, a0, j0, s0)`` at ``t0`` over
     ``dist`` to rest, within ``|s''| <= a_lim`` (the blend from the present acceleration
     aside) and ``|s'| <= v_lim``, ramps of ``tau`` (the first one longer in proportion to
-    the square root of the acceleration change, which keeps the peak snap of a ramp, and
-    shorter where the present jerk would carry the acceleration past the bound).
+    the square root of the acceleration change, which keeps the peak snap of a ramp; its level
+    lower where the present jerk would carry the acceleration past the bound).
 
     The cruise speed ``vc`` is found by a bracketing root search (the displacement without a
     cruise grows with it) to ``tol`` times the distance (at least 1 m); a target beyond the
@@ -209,26 +211,23 @@ def plan_axis(t0: float, jet: Sequence[float], dist: float, a_lim: float, v_lim:
     a_lim = max(a_lim, 1e-9)
     bound = max(a_lim, abs(j[1])) * (1.0 + 1e-3)
 
-    # the longest first ramp towards +-a_lim that the present jerk and snap do not carry
-    # past the bound
-    caps = {1.0: math.inf, -1.0: math.inf}
+    # the first level towards +-a_lim lowered by what the present jerk and snap carry the
+    # blend past the bound (its ramp is never shortened: that raised the snap, and with it
+    # the trolley's and the bridge's reference accelerations, l snap / g, to 30 m/s^2)
+    levels = {1.0: a_lim, -1.0: a_lim}
     if j[2] != 0.0 or j[3] != 0.0:
-        for sign in caps:
+        for sign in levels:
             a1 = sign * a_lim
             dur = tau * math.sqrt(max(1.0, abs(a1 - j[1]) / a_lim))
-            for _ in range(8):
-                if _peak((dur, blend_coefficients(j[1], j[2], j[3], a1, dur))) <= bound:
-                    break
-                dur *= 0.8
-            caps[sign] = dur
+            over = _peak((dur, blend_coefficients(j[1], j[2], j[3], a1, dur))) - bound
+            levels[sign] = max(a_lim - max(over, 0.0), 0.5 * a_lim)
 
     def segments(vc: float) -> list[Segment]:
         tau0 = tau
         for _ in range(2):      # the first ramp for the acceleration change it makes
-            a1 = _first_level(j, vc, a_lim, tau, tau0)
-            tau0 = min(tau * math.sqrt(max(1.0, abs(a1 - j[1]) / a_lim)),
-                       caps[1.0 if a1 >= 0.0 else -1.0])
-        return _profile(j, vc, a_lim, tau, tau0)
+            a1 = _first_level(j, vc, levels, tau, tau0)
+            tau0 = tau * math.sqrt(max(1.0, abs(a1 - j[1]) / a_lim))
+        return _profile(j, vc, a_lim, tau, tau0, levels)
 
     def miss(vc: float) -> float:
         return _displacement(v0, segments(vc)) - dist
