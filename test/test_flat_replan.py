@@ -126,3 +126,26 @@ def test_superposition_stays_available():
     ts = np.arange(0.0, ref.moving_until(3.0), 0.02)
     th = np.array([ref.swing(t)[0][:2] for t in ts])
     assert math.degrees(np.hypot(th[:, 0], th[:, 1]).max()) > 6.0     # what it replaced
+
+
+@pytest.mark.slow
+def test_a_target_every_tenth_of_a_second_keeps_the_efforts_within_their_limits():
+    """Paper 5.1 with a random valid target every 0.1 s for 3 s (the re-plan rate limit):
+    every one re-plans from a moving state. First ramps shortened to keep the bound raised
+    the bridge reference's ``l snap / g`` to 30 m/s^2 and ended ``diverged`` (3e5 N)."""
+    import random
+
+    from crane_ros.plant.model import CraneParams
+    from crane_ros.simulate import paper_initial_state, simulate
+
+    rng = random.Random(0)
+    setpoints = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})] + [
+        (round(0.1 * k + rng.uniform(0.0, 0.09), 3),
+         {0: rng.uniform(0.0, 25.0), 1: rng.uniform(0.0, 40.0), 2: rng.uniform(5.0, 30.0)})
+        for k in range(1, 30)]
+    ctl = make_controller('bhsmc')
+    res = simulate(ctl, list(paper_initial_state()), 3.0, setpoints=setpoints,
+                   crane=CraneParams())
+    assert res.fault is None
+    peak = np.abs(np.asarray(res.u)).max(axis=0)
+    assert peak[0] <= 0.8 * CFG.u_max[0] and peak[1] <= 0.8 * CFG.u_max[1]
