@@ -48,8 +48,10 @@ def test_axis_plan_starts_on_the_jet_and_ends_at_rest_on_the_target(v0, a0, j0, 
             assert a == pytest.approx(b, abs=1e-5 * 10 ** k), k
     ts = np.linspace(2.0, move.t_end, 600)
     rows = np.array([move.sample(t) for t in ts])
-    # within the speed bound, but for what the present acceleration adds before it turns
-    assert np.abs(rows[:, 1]).max() <= max(3.0, abs(v0) + 1.5 * abs(a0) * tau) + 1e-6
+    # within the speed bound, but for what the present acceleration, jerk and snap add
+    # before the blend turns them
+    carry = 1.5 * abs(a0) * tau + abs(j0) * tau ** 2 + abs(s0) * tau ** 3
+    assert np.abs(rows[:, 1]).max() <= max(3.0, abs(v0) + carry) + 1e-6
     # within the bound once the blend from the present acceleration is over
     after = ts >= 2.0 + 2.0 * tau
     assert np.abs(rows[after, 2]).max() <= 1.0 + 1e-6
