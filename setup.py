@@ -60,7 +60,7 @@ setup(
     name=PACKAGE,
     version=VERSION,
     packages=find_packages(exclude=['test', 'test.*']),
-    # The YAML files are data_files (share/crane_ros/config), found by crane_ros.paths.
+    # The YAML files are data_files (share/crane_ros/config), found by crane_ros.runconfig.paths.
     package_data={PACKAGE: ['py.typed']},
     data_files=_data_files(),
     python_requires='>=3.10',
@@ -72,7 +72,7 @@ setup(
         'matplotlib>=3.7',
         'mcap>=1.5',   # its public records, RecordBuilder, StreamReader (checked: 1.5, 1.6)
         'mcap-ros2-support>=0.5',
-        # the compiled step kernels (crane_ros.jit); without it: the reference path
+        # the compiled step kernels (crane_ros.plant.jit); without it: the reference path
         'numba>=0.60',
         'zstandard',   # chunk compression (crane_ros.bag.mcap_file), as mcap's own Writer
         'lz4',

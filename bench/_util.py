@@ -15,14 +15,14 @@ from types import ModuleType
 
 import numpy as np
 
-from crane_ros._scripts import load_file
+from crane_ros.devtools.loader import load_file
 
 TEST_DIR = Path(__file__).resolve().parent.parent / 'test'
 
 
 def load_test_helper(name: str) -> ModuleType:
     """Import the test helper ``test/<name>.py`` (e.g. ``bag_synth``) by its path
-    (:func:`crane_ros._scripts.load_file`: ``test/`` stays off ``sys.path``)."""
+    (:func:`crane_ros.devtools.loader.load_file`: ``test/`` stays off ``sys.path``)."""
     return load_file(TEST_DIR / f'{name}.py', name)
 
 

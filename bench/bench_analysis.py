@@ -17,10 +17,10 @@ import time
 
 from _util import load_test_helper
 
-from crane_ros.analysis import _load, analyze_bag
+from crane_ros.analysis.plots import plot_runs
+from crane_ros.analysis.report import _load, analyze_bag
 from crane_ros.bag.reader import bag_info
 from crane_ros.metrics import run_metrics
-from crane_ros.plots import plot_runs
 
 write_synthetic_bag = load_test_helper('bag_synth').write_synthetic_bag
 

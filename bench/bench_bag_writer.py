@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _mix(n: int) -> list[tuple[str, bytes]]:
     """``n`` messages of the contract topics in the order a 1 kHz graph sends them."""
-    from crane_ros import cdr, names
+    from crane_ros.contract import cdr, names
     act, sw = names.ACTUATED_JOINTS, names.SWING_JOINTS
     one = [
         (names.TOPIC_CLOCK, cdr.clock(1_000_000)),
@@ -58,9 +58,9 @@ def _child(variant: str, n: int, compression: str) -> dict[str, object]:
     from mcap.writer import CompressionType, Writer
 
     import crane_ros
-    from crane_ros import names
     from crane_ros.bag.recording import contract_qos
     from crane_ros.bag.writer import BagWriter
+    from crane_ros.contract import names
     if variant == 'file-writer':   # not in an old tree: imported only where measured
         from crane_ros.bag.mcap_file import ChunkedMcapWriter
     msgs = _mix(n)

@@ -18,8 +18,8 @@ import numpy as np
 from crane_ros.control.bhsmc import Bhsmc, reference_law, TUNED_GAINS
 from crane_ros.control.lqr import Lqr, LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
 from crane_ros.plant.model import CraneParams
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 
 def _timeit(fn, n: int) -> tuple[float, float]:

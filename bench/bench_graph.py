@@ -11,7 +11,7 @@ launcher and its children, over the window of recorded states.
 Lock-step, in the same invocation and one after the other (the same load): the full graph
 with recording; (a) a bare rclpy echo graph with the same layout, topics, types and QoS and
 the real recorder, no maths (``echo_graph.py``); (b) the plant + controller (+ tuner) loop
-in pure Python without ROS (:func:`crane_ros.simulate.simulate`). Steps/s of both graphs
+in pure Python without ROS (:func:`crane_ros.control.simulate.simulate`). Steps/s of both graphs
 come from the bags (states over the log-time span, the first second left out).
 
 Modes (Markdown tables on stdout):

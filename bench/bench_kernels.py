@@ -5,7 +5,8 @@
    ``model.step`` (the reference path at run time), the compiled kernel called bare, and
    ``PlantSim.advance`` (watchdog, limits, disturbance, checks) on either path; timed in
    alternating rounds so both see the same machine load.
-2. The pure closed loop (``crane_ros.simulate``, BHSMC, the paper's 5.1 step) in steps/s with
+2. The pure closed loop (``crane_ros.control.simulate``, BHSMC, the paper's 5.1 step) in steps/s
+with
    the compiled kernels (plant step, the law's model terms and solves) and on the reference
    path (``CRANE_JIT=0``), alternated.
 3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
@@ -30,15 +31,14 @@ import time
 from _util import table
 import numpy as np
 
-from crane_ros import jit
 from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.control.closed_loop import ClosedLoop
 from crane_ros.control.pipeline import StepOutput
-from crane_ros.plant import model
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.plant import jit, model
 from crane_ros.plant.model_kernel import kernel as compiled_kernel
 from crane_ros.plant.model_kernel import kernel_params
 from crane_ros.plant.simulator import PlantConfig, PlantSim
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 DT = 1e-3
 

@@ -23,8 +23,8 @@ import time
 
 from _util import load_test_helper
 
-from crane_ros import names
 from crane_ros.bag.reader import read_raw
+from crane_ros.contract import names
 
 ROOT = Path(__file__).resolve().parent.parent
 _rosgraph = load_test_helper('rosgraph')

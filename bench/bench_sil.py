@@ -62,7 +62,7 @@ def _scenario_with(tmp: Path, scenario: str, decimation: int) -> str:
     """A copy of the shipped scenario with both controller decimations set."""
     import yaml
 
-    from crane_ros.paths import config_dir
+    from crane_ros.runconfig.paths import config_dir
     src = config_dir() / 'scenarios' / f'{scenario}.yaml'
     data = yaml.safe_load(src.read_text())
     params = data.setdefault('parameters', {})

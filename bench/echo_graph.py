@@ -37,7 +37,7 @@ def _state_messages(stamp: int) -> tuple[Any, Any, Any, Any]:
     from geometry_msgs.msg import PointStamped
     from rosgraph_msgs.msg import Clock as ClockMsg
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state, ns_to_stamp
     c = ClockMsg()
     c.clock = ns_to_stamp(stamp)
@@ -58,7 +58,7 @@ def _plant_class(steps: int) -> type:
     from rosgraph_msgs.msg import Clock as ClockMsg
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import stamp_to_ns
     from crane_ros.nodes.qos import QOS_DEFAULT
 
@@ -120,7 +120,7 @@ def _answer_messages(stamp: int) -> tuple[Any, Any, Any]:
     """Reference, command and sliding surfaces of the echo controller."""
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     ref = make_joint_state(stamp, names.ACTUATED_JOINTS, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0))
     cmd = make_joint_state(stamp, names.ACTUATED_JOINTS, effort=(1.0, 2.0, 3.0))
@@ -138,7 +138,7 @@ def _controller_class() -> type:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import stamp_to_ns
     from crane_ros.nodes.qos import QOS_DEFAULT
 
@@ -200,7 +200,7 @@ def _tuner_class() -> type:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import stamp_to_ns
     from crane_ros.nodes.qos import QOS_DEFAULT
 
@@ -234,7 +234,7 @@ def _monitor_class() -> type:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.launcher.monitor import stamp_from_cdr
     from crane_ros.nodes.qos import QOS_DEFAULT
 

@@ -193,8 +193,8 @@ def bag_stats(bag: Path, *, skip_s: float = SKIP_S) -> dict[str, Any]:
     All times are the recorder's receive times (log time), stamps the plant's step times.
     The first ``skip_s`` seconds of graph time are left out.
     """
-    from crane_ros import names
     from crane_ros.bag.reader import read_bag
+    from crane_ros.contract import names
     from crane_ros.metrics import command_timing
 
     data = read_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])

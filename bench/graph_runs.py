@@ -87,7 +87,7 @@ def pure_loop(seconds: float) -> dict[str, Any]:
     (:class:`crane_ros.control.closed_loop.ClosedLoop`) that the nodes run, through
     ``simulate``."""
     from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
-    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+    from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
 
     sp = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})]
     out = {}

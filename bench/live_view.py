@@ -58,8 +58,8 @@ def run_client(url: str) -> int:
 
 def window_stats(bag: Path, windows: dict[str, tuple[int, int]]) -> list[dict[str, Any]]:
     """Rate, period p99 and late commands of each ``(start, end)`` wall-time window [ns]."""
-    from crane_ros import names
     from crane_ros.bag.reader import read_bag
+    from crane_ros.contract import names
     from crane_ros.metrics import command_timing
 
     data = read_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])

@@ -116,10 +116,10 @@ def step_costs(n: int = 3000) -> dict[str, np.ndarray]:
     from crane_ros.control.bhsmc import TUNED_GAINS
     from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
     from crane_ros.control.pipeline import Controller, ControllerConfig
+    from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
     from crane_ros.plant import model
     from crane_ros.plant.model import CraneParams
     from crane_ros.plant.simulator import PlantConfig, PlantSim
-    from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
     p = CraneParams()
     run = simulate(make_controller('afbhsmc'), paper_initial_state(), 2.0,

@@ -63,7 +63,7 @@ def _controller_node(outputs: int) -> Any:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from crane_ros import cdr, names
+    from crane_ros.contract import cdr, names
     from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 
     class EchoController(Node):
@@ -116,7 +116,7 @@ def _plant(seconds: float, outputs: int, out: Path) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from crane_ros import cdr, names
+    from crane_ros.contract import cdr, names
     from crane_ros.nodes.polling import create_polled_subscription, take_all
     from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
     from crane_ros.nodes.sched import set_timer_slack, sleep_until

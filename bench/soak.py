@@ -35,8 +35,8 @@ __all__ = ['main', 'per_minute', 'rss_growth']
 
 def per_minute(bag: Path) -> list[dict[str, Any]]:
     """Rate, period p99, late and missed commands per minute of graph time."""
-    from crane_ros import names
     from crane_ros.bag.reader import read_bag
+    from crane_ros.contract import names
     from crane_ros.metrics import command_timing
 
     data = read_bag(bag, [names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND])

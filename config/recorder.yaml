@@ -6,7 +6,7 @@ crane_recorder:
     chunk_size: 1048576     # [B] close a chunk above this size
     flush_interval: 0.5     # [s] close the chunk + flush at least this often (loss bound on SIGKILL)
     poll_interval: 0.005    # [s wall] take the arrived messages this often (<= 0.1)
-    topics:                 # contract topics (crane_ros.names.TOPIC_TYPES)
+    topics:                 # contract topics (crane_ros.contract.names.TOPIC_TYPES)
       - /crane/joint_states
       - /crane/swing_states
       - /crane/payload

@@ -1,5 +1,5 @@
 # crane_scene: the crane as a 3D scene (visualization_msgs/MarkerArray on /crane/scene).
-# Frame 'crane', drawn z up; marker points are contract coordinates (z down), see crane_ros/scene.py.
+# Frame 'crane', drawn z up; marker points are contract coordinates (z down), see crane_ros/analysis/scene.py.
 crane_scene:
   ros__parameters:
     rate: 40.0              # [Hz] scenes per second of graph time (contract: 30-50 Hz)

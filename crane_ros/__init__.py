@@ -1,7 +1,11 @@
 """crane_ros: software-in-the-loop simulator and controllers for a 6-DOF overhead crane.
 
 The pure core (model, controllers, fuzzy system, disturbances, trajectories, bags, metrics)
-never imports rclpy; the ROS 2 nodes live in :mod:`crane_ros.nodes`.
+never imports rclpy; the ROS 2 nodes live in :mod:`crane_ros.nodes`. Every module lives in a
+package by concept, each package's ``__init__`` says what it holds and what it may import,
+and imports go downward only (``docs/architecture.md``, bottom to top): ``contract``,
+``parameters``; ``plant``; ``control``, ``bag``, ``metrics``; ``live``, ``analysis``;
+``runconfig``; ``nodes``; ``launcher``; ``sweep``; ``evaluate``; ``cli``.
 """
 
 from importlib.metadata import PackageNotFoundError, version

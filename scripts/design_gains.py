@@ -20,7 +20,8 @@ The swing-pair gains ``(k, L1e, L2e, L1t, L2t)`` and the x/y reaching dynamics (
 at ``-rho_s``: ``lambda1 = 2 rho_s - lambda2/phi``, ``beta = rho_s^2``) are designed with
 ``scipy.optimize`` (Nelder-Mead, two stages of MAXFEV evaluations each, deterministic) on the
 *robustness set*: the full closed loop (plant + law, 24 states) linearised at rest for the
-plants of ``crane_ros.acceptance.ROBUSTNESS_CASES`` (payload mass and cable stiffness +-30 %
+plants of ``crane_ros.analysis.acceptance.ROBUSTNESS_CASES`` (payload mass and cable stiffness +-30
+%
 in the plant, controller nominal) and the drum angles ``PSI_DESIGN`` (cable 0.11 .. 7.9 m).
 Cost: the worst decay rate over that set, each divided by ``min(1, 0.5 sqrt(g / L))`` (a
 long pendulum cannot decay fast), plus a mild penalty on gains far from 5. The slow real
@@ -166,7 +167,7 @@ def mismatch_eigenvalues(gains, psi, plant, h=1e-6):
 
 def robust_decay(gains, psis=PSI_DESIGN, normalised=True):
     """Worst decay rate [1/s] over the robustness plants and drum angles ``psis``."""
-    from crane_ros.acceptance import plant, ROBUSTNESS_CASES
+    from crane_ros.analysis.acceptance import plant, ROBUSTNESS_CASES
 
     worst = np.inf
     for case in ROBUSTNESS_CASES:
@@ -279,10 +280,11 @@ def predicted_eigenvalues(gains, psi: float) -> np.ndarray:
 def evaluate(cases=None, robustness=True) -> list[str]:
     """Run 5.1 and 5.2 in the pure closed loop (plants of the robustness set); Markdown rows.
 
-    Figures of :func:`crane_ros.acceptance.move_figures` per set-point change (5.2: settling
+    Figures of :func:`crane_ros.analysis.acceptance.move_figures` per set-point change (5.2:
+    settling
     from the change, residual swing up to the next change).
     """
-    from crane_ros.acceptance import (
+    from crane_ros.analysis.acceptance import (
         plant,
         ROBUSTNESS_CASES,
         SCENARIO_51,
@@ -290,7 +292,7 @@ def evaluate(cases=None, robustness=True) -> list[str]:
         segment_figures,
     )
     from crane_ros.control.bhsmc import PAPER_GAINS, TUNED_GAINS
-    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+    from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
 
     rows = []
     cases = cases or [('5.1', 'flat', 14.0, SCENARIO_51), ('5.1', 'scurve', 20.0, SCENARIO_51),
@@ -325,9 +327,9 @@ def evaluate(cases=None, robustness=True) -> list[str]:
 
 def _law_run(label: str, dur: float, sps, case: str, dist=None):
     """One pure closed-loop run of a table law (afbhsmc with the shipped tuner)."""
-    from crane_ros.acceptance import plant
+    from crane_ros.analysis.acceptance import plant
     from crane_ros.control.fuzzy import FuzzyTuner
-    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+    from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
     ctype, kw = TABLE_LAWS[label]
     ctl = make_controller(ctype, **kw)
     tuner = FuzzyTuner() if ctype == 'afbhsmc' else None
@@ -342,8 +344,8 @@ TABLE_LAWS = {'bhsmc': ('bhsmc', {}),
 
 
 def _row(head: str, res, sps, dur: float) -> str:
-    from crane_ros.acceptance import segment_figures
-    from crane_ros.simulate import paper_initial_state
+    from crane_ros.analysis.acceptance import segment_figures
+    from crane_ros.control.simulate import paper_initial_state
     if res.fault and res.fault_time is not None and res.fault_time < 1.0:
         return f'{head} fault at {res.fault_time:.3f} s | | | | | | |'
     segs = segment_figures(res, sps, dur, paper_initial_state()[:3])
@@ -365,10 +367,10 @@ def table() -> list[str]:
     """The one results table of docs/controller.md: 5.1 on the robustness set, 5.2 and the
     5.3 - 5.2 deviation on the nominal plant, for BHSMC, both AFBHSMC variants and the LQR
     (pure closed loop, flat reference, defaults of config/controller.yaml)."""
-    from crane_ros.acceptance import ROBUSTNESS_CASES, SCENARIO_51, SCENARIO_52
-    from crane_ros.paths import scenario_file
+    from crane_ros.analysis.acceptance import ROBUSTNESS_CASES, SCENARIO_51, SCENARIO_52
     from crane_ros.plant.disturbance import effort_at, Pulse
-    from crane_ros.scenario import load_scenario
+    from crane_ros.runconfig.paths import scenario_file
+    from crane_ros.runconfig.scenario import load_scenario
     rows = []
     for label in TABLE_LAWS:
         for case in ROBUSTNESS_CASES:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Tuners that change the behaviour, against fixed-gain BHSMC (pure loop).
 
-Paper 5.1 (flat reference, defaults) on the robustness set of ``crane_ros.acceptance``
+Paper 5.1 (flat reference, defaults) on the robustness set of ``crane_ros.analysis.acceptance``
 (plant m_c, rho each +-30 %, controller nominal); per variant the mean and the worst over the
 five plants of settling [s], overshoot [%], max spatial swing [deg], residual swing [deg],
 max abs(delta) [cm], psi overshoot [%]. Variants: the shipped fuzzy tuner with the ``slope``
@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
+from crane_ros.analysis.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
 from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
 
 NOMINAL = TUNED_GAINS.lambda1
 KEYS = ('settle', 'overshoot', 'max_swing', 'residual_swing', 'max_delta', 'psi_overshoot')

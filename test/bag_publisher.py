@@ -17,8 +17,8 @@ import pickle
 import sys
 import time
 
-from crane_ros import names
-from crane_ros.cdr import Cursor
+from crane_ros.contract import names
+from crane_ros.contract.cdr import Cursor
 
 N_JOINTS = 3
 
@@ -83,11 +83,11 @@ def expected(topic: str, k: int) -> bytes:
     elif topic == names.TOPIC_CLOCK:
         m = Clock(clock=stamp)
     elif topic == names.TOPIC_SCENE:
+        from crane_ros.analysis.scene import scene_markers
         from crane_ros.nodes.scene_node import marker_array
-        from crane_ros.scene import scene_markers
         m = marker_array(scene_markers(x, 2 * x, (x, 2 * x, 10.0 + x)), k * 1_000_000)
     elif topic == names.TOPIC_DIAGNOSTICS:
-        from crane_ros.diagnostics import HARDWARE_ID, Status
+        from crane_ros.contract.diagnostics import HARDWARE_ID, Status
         from crane_ros.nodes.diag import to_message
         m = to_message([Status(k % 3, 'test_pub: health', f'report {k}', HARDWARE_ID,
                                (('k', str(k)),))], k * 1_000_000)

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from crane_ros import cdr, names
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.writer import BagWriter
+from crane_ros.contract import cdr, names
 
 T0_NS = 1_700_000_000 * 10**9  # wall-clock epoch of the synthetic log times
 SETPOINT = (2.0, 1.5, 0.8)

@@ -16,7 +16,7 @@ def main() -> int:
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
     from crane_ros.plant import model

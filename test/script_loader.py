@@ -1,4 +1,4 @@
-"""Import a file of ``scripts/`` by its path (:func:`crane_ros._scripts.load_file`): the
+"""Import a file of ``scripts/`` by its path (:func:`crane_ros.devtools.loader.load_file`): the
 scripts are not installed, and loading the one file keeps ``scripts/`` off ``sys.path``."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from types import ModuleType
 
-from crane_ros._scripts import load_file
+from crane_ros.devtools.loader import load_file
 
 SCRIPTS = Path(__file__).resolve().parent.parent / 'scripts'
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import pytest
 
-from crane_ros.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.analysis.acceptance import move_figures, plant, ROBUSTNESS_CASES, SCENARIO_51
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
 
 pytestmark = pytest.mark.slow
 

@@ -1,7 +1,7 @@
 """Bad input of every kind, one table: each case gets a clear error or a logged rejection.
 
 docs/reliability.md section 2 (bad input). Every row calls the real code a node or the CLI
-calls on that input: the message validators of :mod:`crane_ros.validation` with the bounds the
+calls on that input: the message validators of :mod:`crane_ros.contract.decode` with the bounds the
 nodes use, the raw CDR decoder of the plant's command subscription, the scenario loader with
 the launcher's checks before start-up (``crane-sil run``), the bag reader and reindexer, and
 for node parameters the real executables (exit code 2, parameter named, no traceback). A row
@@ -23,14 +23,15 @@ from typing import Any, NamedTuple
 
 import pytest
 
-from crane_ros import names
 from crane_ros.bag import BagFormatError, load_bag, read_raw
 from crane_ros.bag.reindex import reindex
+from crane_ros.contract import names
+from crane_ros.contract.decode import joint_vector, lambda1_vector, Rejected, stamp_ns
 from crane_ros.control.bhsmc import GAIN_SETS
 from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.plant.model import CraneParams
-from crane_ros.scenario import load_scenario, ScenarioError
-from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets, stamp_ns
+from crane_ros.plant.workspace import setpoint_targets
+from crane_ros.runconfig.scenario import load_scenario, ScenarioError
 
 NAN, INF = math.nan, math.inf
 ACT = list(names.ACTUATED_JOINTS)
@@ -58,8 +59,8 @@ def setpoint(n, v):
 
 def _plant_command(data: bytes):
     """What the plant's command handler calls (its fast path for the controller's layout)."""
-    from crane_ros.cdr import JointStateDecoder
-    from crane_ros.validation import decode_effort
+    from crane_ros.contract.cdr import JointStateDecoder
+    from crane_ros.contract.decode import decode_effort
 
     fast = JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND)
     return decode_effort(data, names.ACTUATED_JOINTS, fast)[1]
@@ -67,7 +68,7 @@ def _plant_command(data: bytes):
 
 def command(n, v):
     """The plant's command handler: raw CDR bytes -> decode_effort (fast path or general)."""
-    from crane_ros.cdr import encode_joint_state
+    from crane_ros.contract.cdr import encode_joint_state
 
     return lambda tmp: _plant_command(encode_joint_state(7 * 10**6, n, effort=v))
 

@@ -10,10 +10,10 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 import pytest
 
-from crane_ros import cdr, names
 from crane_ros.bag.mcap_file import ChunkedMcapWriter
 from crane_ros.bag.metadata import QosSpec
 from crane_ros.bag.writer import BagWriter
+from crane_ros.contract import cdr, names
 
 _KINDS = {'none': CompressionType.NONE, 'lz4': CompressionType.LZ4,
           'zstd': CompressionType.ZSTD}

@@ -12,9 +12,9 @@ import sys
 from bag_synth import write_synthetic_bag
 import pytest
 
-from crane_ros import names
-from crane_ros.analysis import analyze_bag, compare_bags
+from crane_ros.analysis.report import analyze_bag, compare_bags
 from crane_ros.cli.main import build_parser, main
+from crane_ros.contract import names
 
 
 @pytest.fixture(scope='module')
@@ -69,7 +69,7 @@ def test_compare_with_deviation(bags, tmp_path):
     assert 'deviation from nominal' in text
     line = next(ln for ln in text.splitlines() if ln.startswith('| bridge_y | m |'))
     assert float(line.split('|')[3]) == pytest.approx(0.1, rel=1e-2)
-    assert len(plots) == 7   # every figure of crane_ros.plots.FIGURES
+    assert len(plots) == 7   # every figure of crane_ros.analysis.plots.FIGURES
     with pytest.raises(Exception, match='labels'):
         compare_bags(list(bags), labels=['one'])
 

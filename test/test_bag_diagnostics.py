@@ -9,8 +9,8 @@ import sys
 
 import pytest
 
-from crane_ros import diagnostics as dg
-from crane_ros.cdr import CdrError
+from crane_ros.contract import diagnostics as dg
+from crane_ros.contract.cdr import CdrError
 
 PY = sys.executable
 

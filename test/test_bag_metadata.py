@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from crane_ros import names
 from crane_ros.bag import metadata as md
 from crane_ros.bag.recording import contract_qos, load_run_info, RecorderParams
-from crane_ros.params import from_dict, ParameterError
-from crane_ros.paths import config_dir
+from crane_ros.contract import names
+from crane_ros.parameters.fields import from_dict, ParameterError
+from crane_ros.runconfig.paths import config_dir
 
 durations = st.one_of(st.none(), st.integers(0, 10**15))
 qos_specs = st.builds(

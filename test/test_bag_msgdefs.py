@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from crane_ros import names
 from crane_ros.bag import msgdefs
 from crane_ros.bag.msgdefs import DELIMITER, MessageDefinitionError
+from crane_ros.contract import names
 
 
 @pytest.mark.parametrize('msgtype', sorted(set(names.TOPIC_TYPES.values())))

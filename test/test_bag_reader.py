@@ -11,11 +11,11 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import cdr, names
 from crane_ros.bag.arrays import _to_arrays, hold, join_on_stamp
 from crane_ros.bag.metadata import BagFormatError, QosSpec
 from crane_ros.bag.reader import bag_info, read_bag, read_messages, read_raw
 from crane_ros.bag.writer import BagWriter
+from crane_ros.contract import cdr, names
 
 
 @pytest.fixture(scope='module')

@@ -13,13 +13,13 @@ from bag_synth import write_synthetic_bag
 import pytest
 import yaml
 
-from crane_ros import cdr, names
 from crane_ros.bag.metadata import BagFormatError
 from crane_ros.bag.reader import read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.reindex import reindex
 from crane_ros.bag.scan import McapScan
 from crane_ros.bag.writer import BagWriter
+from crane_ros.contract import cdr, names
 
 
 def _killed_bag(tmp_path, n_flushed=400, n_lost=25, chunk_size=4096):

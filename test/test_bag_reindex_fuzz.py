@@ -31,13 +31,13 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 import pytest
 
-from crane_ros import cdr, names
 from crane_ros.bag.metadata import BagFormatError
 from crane_ros.bag.reader import read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.reindex import reindex
 from crane_ros.bag.scan import McapScan
 from crane_ros.bag.writer import BagWriter
+from crane_ros.contract import cdr, names
 
 #: a message by what identifies it in these bags: (log time, bytes)
 Key = tuple[int, bytes]

@@ -12,12 +12,12 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from crane_ros import cdr, names
 from crane_ros.bag.metadata import QosSpec
 from crane_ros.bag.reader import read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.scan import McapScan
 from crane_ros.bag.writer import BagExistsError, BagWriter, stamp_from_cdr
+from crane_ros.contract import cdr, names
 
 
 def _mcap_messages(path):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from crane_ros._scripts import load_file
+from crane_ros.devtools.loader import load_file
 
 BENCH = Path(__file__).resolve().parent.parent / 'bench'
 PAGE = BENCH.parent / 'docs' / 'performance.md'

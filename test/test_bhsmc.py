@@ -25,7 +25,7 @@ from crane_ros.control.bhsmc import (
     scheduled_gains,
     TUNED_GAINS,
 )
-from crane_ros.params import from_dict, ParameterError
+from crane_ros.parameters.fields import from_dict, ParameterError
 from crane_ros.plant import model
 from crane_ros.plant.model import CraneParams
 

@@ -7,8 +7,8 @@ import re
 
 import pytest
 
-from crane_ros import paths
 from crane_ros.cli.main import main
+from crane_ros.runconfig import paths
 
 COMMANDS = [('run',), ('up',), ('setpoint',), ('status',), ('analyze',), ('compare',),
             ('animate',), ('replay',), ('bag',), ('bag', 'info'), ('bag', 'reindex'),

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from crane_ros.control.bhsmc import PAPER_GAINS
-from crane_ros.simulate import make_controller, metrics, paper_initial_state, simulate
+from crane_ros.control.simulate import make_controller, metrics, paper_initial_state, simulate
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,5 @@
-"""Only the graph's own command source is believed: :mod:`crane_ros.sources` and the plant."""
+"""Only the graph's own command source is believed: :mod:`crane_ros.contract.sources` and the
+plant."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import re
 import pytest
 from rosgraph import GraphProbe, wait_for
 
-from crane_ros.cdr import encode_joint_state
-from crane_ros.sources import frame_id_from_cdr, new_run_token, run_token, SourceBinding
+from crane_ros.contract.cdr import encode_joint_state
+from crane_ros.contract.sources import frame_id_from_cdr, new_run_token, run_token, SourceBinding
 
 PSI0 = 10.0
 
@@ -62,7 +63,7 @@ def test_a_foreign_command_publisher_is_counted_never_applied(rosenv, procs, tok
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
     from crane_ros.plant import model
@@ -132,8 +133,8 @@ def test_a_split_layout_run_ignores_a_foreign_controller(tmp_path, rosenv):
     from mcap.reader import make_reader
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
-    from crane_ros.cdr import decode_joint_state
+    from crane_ros.contract import names
+    from crane_ros.contract.cdr import decode_joint_state
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
 

@@ -1,4 +1,4 @@
-"""Raw CDR helpers of crane_ros/cdr.py against rclpy's own (de)serialisation.
+"""Raw CDR helpers of crane_ros/contract/cdr.py against rclpy's own (de)serialisation.
 
 rmw_fastrtps leaves padding bytes uninitialised and may append bytes, so equality is checked
 through deserialisation in both directions, not byte by byte.
@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from crane_ros.cdr import (
+from crane_ros.contract.cdr import (
     decode_joint_state,
     decode_vector3_stamped,
     encode_clock,

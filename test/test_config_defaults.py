@@ -7,11 +7,11 @@ import dataclasses
 import pytest
 import yaml
 
-from crane_ros.params import from_dict
-from crane_ros.paths import config_file
+from crane_ros.parameters.fields import from_dict
 from crane_ros.plant.disturbance import DisturbanceConfig
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.simulator import PlantConfig
+from crane_ros.runconfig.paths import config_file
 
 
 def _section(filename: str, node: str) -> dict:
@@ -37,8 +37,8 @@ def test_the_shipped_files_build_the_default_run_configuration(gain_set):
     """config/*.yaml, built into every node's parameter classes, are the classes' defaults
     (the gains: the named gain set), and serialise back to the same values."""
     from crane_ros.control.bhsmc import GAIN_SETS
-    from crane_ros.paths import config_dir
     from crane_ros.runconfig import build, ros_parameters, RunConfig, shipped_parameters
+    from crane_ros.runconfig.paths import config_dir
 
     shipped = shipped_parameters(config_dir(), gain_set)
     sections = {node: {**shipped.get('/**', {}), **shipped.get(node, {})}

@@ -7,9 +7,9 @@
   reports no history depth for discovered endpoints, so a census process builds the same
   nodes from the run's own parameter file and reads the depths from the endpoints
   themselves (``contract_census.py``); that list must equal the table too.
-* The JointState layouts (section 4) against ``crane_ros.names`` and the messages the
+* The JointState layouts (section 4) against ``crane_ros.contract.names`` and the messages the
   running graph publishes; the ``/diagnostics`` keys (section 11) against
-  ``crane_ros.diagnostics``; the topic summary against the endpoint table.
+  ``crane_ros.contract.diagnostics``; the topic summary against the endpoint table.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import pytest
 from rosgraph import GraphProbe, ros_env, wait_for
 import yaml
 
-from crane_ros import diagnostics, names
+from crane_ros.contract import diagnostics, names
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / 'docs' / 'contract.md'

@@ -12,7 +12,7 @@ import yaml
 from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig
-from crane_ros.params import from_dict, ParameterError
+from crane_ros.parameters.fields import from_dict, ParameterError
 from crane_ros.plant.model import CraneParams
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -25,7 +25,7 @@ from rosgraph import wait_for
 import yaml
 
 from crane_ros.control.closed_loop import ControlKernel
-from crane_ros.simulate import make_controller
+from crane_ros.control.simulate import make_controller
 
 MS = 1_000_000
 
@@ -186,7 +186,7 @@ def test_a_resumed_sil_controller_answers_the_newest_states(tmp_path, rosenv):
     other), over the next second the median staleness is under 30 ms
     (generous: the SIL layout on a loaded 2-core machine is often several ms behind), and
     the controller counts the states it skipped."""
-    from crane_ros.paths import scenario_file
+    from crane_ros.runconfig.paths import scenario_file
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
     scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05,
                                               'command_loss_timeout': 5.0}}
@@ -268,7 +268,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.experimental.events_executor import EventsExecutor
 from sensor_msgs.msg import JointState
-from crane_ros.cdr import joint_state, stamp_from_cdr
+from crane_ros.contract.cdr import joint_state, stamp_from_cdr
 from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT
 
@@ -388,9 +388,9 @@ def _every_nth(n: int, delay: int, elapsed: bool, seconds: float = 10.0) -> np.n
     """Pure closed loop (5.1, bhsmc): the controller answers every nth state, its command
     applies ``delay`` steps later (ZOH); ``elapsed=False``: the law integrates 1 ms per
     answered state as before. Returns the final error of x, y, psi."""
+    from crane_ros.control.simulate import paper_initial_state
     from crane_ros.plant.model import CraneParams
     from crane_ros.plant.simulator import PlantConfig, PlantSim
-    from crane_ros.simulate import paper_initial_state
     ctl = make_controller('bhsmc')
     if not elapsed:
         bhsmc = ctl.runner.law.law

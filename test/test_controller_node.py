@@ -20,7 +20,7 @@ def _stamp_ns(msg) -> int:
 def _graph_cmd(nodes, *params: str, gain_set: str = 'tuned', subscribers: int = 2) -> list[str]:
     """``crane_graph`` in lock-step; the plant starts once ``subscribers`` (the controller, the
     tuner, the probe) subscribe to the joint states, so the probe sees every step."""
-    from crane_ros.paths import config_file
+    from crane_ros.runconfig.paths import config_file
     files = [config_file('crane.yaml'), config_file('controller.yaml'),
              config_file(f'gains_{gain_set}.yaml')]
     if 'fuzzy_tuner' in nodes:
@@ -53,7 +53,7 @@ def step_run(tmp_path_factory):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, String
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.qos import QOS_SETPOINT
 
     tmp = tmp_path_factory.mktemp('ctl')
@@ -141,7 +141,7 @@ def test_real_graph_reproduces_the_pure_closed_loop(step_run):
     """Lock-step with a future-stamped setpoint is deterministic: same states as simulate()."""
     import numpy as np
 
-    from crane_ros.simulate import make_controller, paper_initial_state, simulate
+    from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
 
     t_sp = step_run['t_sp']
     t_end = (t_sp + 12_000 * MS) * 1e-9
@@ -201,7 +201,7 @@ def test_rejected_setpoints_are_logged_with_reasons(step_run):
 
 
 def test_accepted_setpoints_are_answered_on_the_target_topic(step_run):
-    from crane_ros import names
+    from crane_ros.contract import names
     targets = step_run['targets']
     assert targets, step_run['log'][-2000:]
     assert all(list(m.name) == list(names.ACTUATED_JOINTS) for m in targets)
@@ -224,7 +224,7 @@ def test_paper_gains_fault_explicitly(rosenv, procs):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.qos import QOS_SETPOINT
 
     with GraphProbe(rosenv) as probe:
@@ -245,7 +245,7 @@ def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.qos import QOS_SETPOINT
 
     with GraphProbe(rosenv) as probe:
@@ -277,7 +277,7 @@ def test_afbhsmc_runs_with_the_tuner(rosenv, procs):
 def test_afbhsmc_without_tuner_falls_back_to_nominal_and_says_so(rosenv, procs):
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
 
     with GraphProbe(rosenv) as probe:
         cmds = probe.collect(JointState, names.TOPIC_EFFORT_COMMAND)

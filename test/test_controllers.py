@@ -21,8 +21,8 @@ import yaml
 from crane_ros.control import ControllerFault, registry
 from crane_ros.control.builtin import AfbhsmcLaw, BhsmcLaw, LqrLaw
 from crane_ros.control.pipeline import ControllerConfig
-from crane_ros.params import ParameterError
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.parameters.fields import ParameterError
 
 MS = 1_000_000
 EXAMPLE = Path(__file__).resolve().parents[1] / 'examples' / 'pd_antisway.py'
@@ -238,8 +238,8 @@ def test_a_lockstep_graph_running_the_plugin_equals_the_pure_loop(tmp_path, plug
     from rosgraph import ros_env
     from test_kernel import _by_stamp, _params
 
-    from crane_ros import names
-    from crane_ros.cdr import decode_joint_state
+    from crane_ros.contract import names
+    from crane_ros.contract.cdr import decode_joint_state
     from crane_ros.control.pipeline import Controller
 
     env = {k: v for k, v in ros_env(tmp_path).items() if k != 'ROS_DOMAIN_ID'}

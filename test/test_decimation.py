@@ -18,10 +18,10 @@ from test_scenario import _edit
 import yaml
 
 from crane_ros.control.pipeline import ControllerConfig
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant.simulator import PlantConfig
 from crane_ros.runconfig import RunConfig
-from crane_ros.scenario import parse_scenario, ScenarioError
+from crane_ros.runconfig.scenario import parse_scenario, ScenarioError
 
 MS = 1_000_000
 PARAMS = (('crane_controller', 'reference_decimation'), ('crane_controller',
@@ -70,7 +70,7 @@ def test_the_dataclasses_refuse_a_decimation_below_one(cls, name):
 
 def _run(tmp_path, rosenv, params: dict, layout: str | None = None, analysis: bool = True
          ) -> subprocess.CompletedProcess:
-    from crane_ros.paths import scenario_file
+    from crane_ros.runconfig.paths import scenario_file
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
     scenario['parameters'] = params
     (tmp_path / 'dec.yaml').write_text(yaml.safe_dump(scenario))

@@ -1,4 +1,5 @@
-"""The pure /diagnostics builders (crane_ros.diagnostics) and the monitor's reading of them."""
+"""The pure /diagnostics builders (crane_ros.contract.diagnostics) and the monitor's reading of
+them."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 import pytest
 
-from crane_ros import diagnostics as d
+from crane_ros.contract import diagnostics as d
 
 
 def _health(**kw) -> d.PlantHealth:
@@ -116,7 +117,7 @@ def test_monitor_counts_come_from_the_plant_report_and_never_go_back():
 ])
 def test_the_launcher_waits_for_diagnostics_not_for_its_own_1khz_readers(wanted, js_subs,
                                                                         cmd_subs):
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.launcher import graph
     from crane_ros.launcher.runner import _expectations
     params = {'crane_recorder': {'ros__parameters': {'topics': list(names.ALL_TOPICS)}},

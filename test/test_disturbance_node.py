@@ -13,7 +13,7 @@ pytestmark = pytest.mark.integration
 def test_edges_published_with_stamps_relative_to_first_state(rosenv, procs):
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
 

@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros import metrics, names
+from crane_ros import metrics
 from crane_ros.cli.controller_args import parse_controller_params
+from crane_ros.contract import names
 from crane_ros.evaluate import battery as bt
 from crane_ros.evaluate import scorecard as scm
 from crane_ros.evaluate import yardstick as ys
 from crane_ros.evaluate.figures import score_case, SCORE_COLUMNS
-from crane_ros.paths import config_dir
+from crane_ros.runconfig.paths import config_dir
 from crane_ros.sweep import engine, runner
 
 PY = sys.executable
@@ -121,7 +122,7 @@ def test_the_paper_5_1_yardstick():
 
 
 def test_limits_follow_the_plant_and_the_effort_limits():
-    from crane_ros.scenario import parse_scenario
+    from crane_ros.runconfig.scenario import parse_scenario
 
     doc = yaml.safe_load((config_dir() / 'scenarios' / 'paper_5_1_step.yaml').read_text())
     doc['parameters'] = {'crane_plant': {'effort_limit': [1000.0, 15000.0, 30000.0]}}

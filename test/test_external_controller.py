@@ -17,9 +17,9 @@ import time
 import pytest
 import yaml
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.launcher import external, graph
-from crane_ros.scenario import parse_scenario
+from crane_ros.runconfig.scenario import parse_scenario
 
 PY = sys.executable
 EXAMPLE = Path(__file__).resolve().parents[1] / 'examples' / 'external_pd_controller.py'

@@ -1,5 +1,5 @@
 """Latched faults: setpoints refused with the fault's reason, ``status`` shows it,
-``crane-sil reset`` clears it where the state allows (:mod:`crane_ros.fault_reset`)."""
+``crane-sil reset`` clears it where the state allows (:mod:`crane_ros.plant.fault_reset`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 import pytest
 from rosgraph import GraphProbe, wait_for
 
-from crane_ros.fault_reset import at_rest, latched_plant_fault, reset_blocker
+from crane_ros.plant.fault_reset import at_rest, latched_plant_fault, reset_blocker
 from crane_ros.plant.model import CraneParams
 
 CRANE = CraneParams()
@@ -60,7 +60,7 @@ def _cli(env, *args: str) -> subprocess.CompletedProcess[str]:
 
 
 def _graph_cmd() -> list[str]:
-    from crane_ros.paths import config_file
+    from crane_ros.runconfig.paths import config_file
     args = [sys.executable, '-m', 'crane_ros.nodes.container', 'plant', 'controller',
             '--ros-args']
     for f in ('crane.yaml', 'controller.yaml', 'gains_paper.yaml'):
@@ -81,7 +81,7 @@ def test_after_a_latched_fault_setpoints_are_refused_until_a_reset(rosenv, procs
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_SETPOINT
 

@@ -12,7 +12,7 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
-from crane_ros.launcher.monitor import parse_fault
+from crane_ros.contract.faults import parse_fault
 
 pytestmark = pytest.mark.slow
 
@@ -40,7 +40,7 @@ def test_realtime_run_survives_a_stalled_controller(tmp_path, rosenv):
     the machine's load for 20 ms is common here, and more than 20 such holds end a run. The
     0.5 s stop is more than the watchdog at a real-time factor of 0.15, and less than the 1 s
     (graph time) command_loss_timeout at any factor."""
-    from crane_ros.paths import scenario_file
+    from crane_ros.runconfig.paths import scenario_file
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
     scenario['parameters'] = {'crane_plant': {'command_timeout': 0.05}}
     (tmp_path / 'stall.yaml').write_text(yaml.safe_dump(scenario))

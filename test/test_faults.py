@@ -28,7 +28,7 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
-from crane_ros import names
+from crane_ros.contract import names
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -99,7 +99,7 @@ def _check_bag_valid(bag: Path) -> dict[str, int]:
 
 
 def _js(data: bytes):
-    from crane_ros.cdr import decode_joint_state
+    from crane_ros.contract.cdr import decode_joint_state
     return decode_joint_state(data)
 
 
@@ -122,7 +122,7 @@ def _params_file(tmp_path: Path, scenario: dict, *, min_subscribers: int,
                  bag: Path | None) -> Path:
     """The launcher's merged parameter file for ``scenario`` (shipped config + scenario)."""
     from crane_ros.launcher import graph
-    from crane_ros.scenario import parse_scenario
+    from crane_ros.runconfig.scenario import parse_scenario
 
     sc = parse_scenario(scenario, 'test')
     params = graph.build_params(sc, min_subscribers=min_subscribers, bag_path=bag)
@@ -342,7 +342,7 @@ def test_tuner_sigkill_controller_falls_back_to_nominal_and_loop_keeps_running(
 
 def test_three_graphs_at_once_have_no_cross_talk(tmp_path, rosenv):
     """Distinct initial states and setpoints; each bag holds only its own run."""
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.launcher.monitor import stamp_from_cdr
 
     env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from crane_ros.control.pipeline import ControllerConfig
+from crane_ros.control.simulate import make_controller
 from crane_ros.control.trajectory import flat_outputs, FlatReferenceGenerator, plan_smooth
 from crane_ros.plant.model import CraneParams
-from crane_ros.simulate import make_controller
 
 DT = 1e-3
 CFG = ControllerConfig()
@@ -211,8 +211,8 @@ def test_restart_from_a_swinging_load_starts_on_its_swing(t_restart, bound):
     position and speed and at the measured swing angle and rate (the law sees no jump),
     brake within the swing bound (a bounded brake: the measured jerk kept over a long brake
     once grew it to 2000 s) and end on the targets."""
-    from crane_ros.acceptance import SCENARIO_51
-    from crane_ros.simulate import paper_initial_state, simulate
+    from crane_ros.analysis.acceptance import SCENARIO_51
+    from crane_ros.control.simulate import paper_initial_state, simulate
     res = simulate(make_controller('bhsmc'), paper_initial_state(), t_restart, SCENARIO_51)
     x = res.x[-1]
     assert np.hypot(x[6], x[7]) > 0.9

@@ -3,7 +3,7 @@
 docs/reliability.md section 2 (bad input). For arbitrary message contents (names drawn from the
 contract and from junk, any float including NaN and infinities, any bytes on a raw
 subscription) each function a handler calls either returns a finite value inside its documented
-range, or raises its documented rejection (:class:`crane_ros.validation.Rejected`,
+range, or raises its documented rejection (:class:`crane_ros.contract.decode.Rejected`,
 ``ValueError`` for the CDR decoder); anything else is a bug that a message from the wire could
 trigger.
 
@@ -34,12 +34,13 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import names
+from crane_ros.contract import names
+from crane_ros.contract.decode import joint_vector, lambda1_vector, Rejected, stamp_ns
 from crane_ros.control.bhsmc import GAIN_SETS
 from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.pipeline import ControllerConfig
 from crane_ros.plant.model import CraneParams
-from crane_ros.validation import joint_vector, lambda1_vector, Rejected, setpoint_targets, stamp_ns
+from crane_ros.plant.workspace import setpoint_targets
 
 FUZZ = settings(max_examples=200, deadline=None)
 ACT = names.ACTUATED_JOINTS
@@ -189,7 +190,7 @@ def test_stamp_join_bounded_and_pairs_equal_stamps(events, max_pending):
 @example(b'\x00\x01\x00\x00')
 @example(b'\x00\x01\x00\x00' + b'\xff' * 40)
 def test_decode_joint_state_of_any_bytes_is_data_or_value_error(data):
-    from crane_ros import cdr as common
+    from crane_ros.contract import cdr as common
     try:
         msg = common.decode_joint_state(data)
     except ValueError:
@@ -213,7 +214,7 @@ def encoded_commands(draw):
 def test_command_path_round_trip_and_mutations(cmd, data):
     """encode -> decode is exact; a mutated or cut message is data or ValueError, and the
     plant's joint_vector then accepts finite efforts only."""
-    from crane_ros import cdr as common
+    from crane_ros.contract import cdr as common
     stamp, n, (pos, vel, eff) = cmd
     raw = common.encode_joint_state(stamp, n, pos, vel, eff)
     msg = common.decode_joint_state(raw)
@@ -227,7 +228,7 @@ def test_command_path_round_trip_and_mutations(cmd, data):
     for i, b in flips:
         if i < len(mutated):
             mutated[i] = b
-    from crane_ros.validation import decode_effort
+    from crane_ros.contract.decode import decode_effort
 
     fast = common.JointStateDecoder(ACT, len(pos or ()), len(vel or ()), len(eff or ()))
     for decoder in (fast, None):   # the plant's handler: the fast path, and without it

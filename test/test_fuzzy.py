@@ -23,7 +23,7 @@ from crane_ros.control.fuzzy import (
     RULES,
     SET_NAMES,
 )
-from crane_ros.params import from_dict, ParameterError, to_dict
+from crane_ros.parameters.fields import from_dict, ParameterError, to_dict
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 

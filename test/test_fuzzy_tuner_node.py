@@ -16,7 +16,7 @@ import yaml
 
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.nodes.fuzzy_tuner_node import StampJoin, TunerNodeParams
-from crane_ros.params import ParameterError, to_dict
+from crane_ros.parameters.fields import ParameterError, to_dict
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 S = ((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))
@@ -117,7 +117,7 @@ def test_node_joins_by_stamp_and_publishes_lambda1(rosenv, procs, tmp_path):
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
 

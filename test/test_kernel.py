@@ -23,8 +23,8 @@ import yaml
 from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.control.closed_loop import ControlKernel, StampJoin
 from crane_ros.control.pipeline import StepOutput
+from crane_ros.control.simulate import make_controller
 from crane_ros.nodes.local import local_subscriptions, LocalBus, LocalPublisher
-from crane_ros.simulate import make_controller
 
 MS = 1_000_000
 NOMINAL = tuple(TUNED_GAINS.lambda1)
@@ -264,7 +264,7 @@ def _run(tmp_path: Path, env: dict, name: str, layout: str, local: bool) -> Path
 
 def _by_stamp(bag: Path, topic: str) -> dict[int, bytes]:
     from crane_ros.bag.reader import read_raw
-    from crane_ros.cdr import stamp_from_cdr
+    from crane_ros.contract.cdr import stamp_from_cdr
     return {stamp_from_cdr(m.data): m.data for m in read_raw(bag, [topic])}
 
 
@@ -304,7 +304,7 @@ def _params(run_dir: Path):
     from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
     from crane_ros.control.fuzzy import FuzzyParams
     from crane_ros.control.pipeline import ControllerConfig
-    from crane_ros.params import from_dict
+    from crane_ros.parameters.fields import from_dict
     from crane_ros.plant.model import CraneParams
     from crane_ros.plant.simulator import PlantConfig
 
@@ -328,11 +328,11 @@ def _params(run_dir: Path):
 @pytest.mark.slow
 @pytest.mark.integration
 def test_simulate_gives_the_lockstep_graphs_states_bit_for_bit(two_runs):
-    from crane_ros import names
-    from crane_ros.cdr import decode_joint_state
+    from crane_ros.contract import names
+    from crane_ros.contract.cdr import decode_joint_state
     from crane_ros.control.fuzzy import FuzzyTuner
     from crane_ros.control.pipeline import Controller
-    from crane_ros.simulate import simulate
+    from crane_ros.control.simulate import simulate
 
     run_dir = two_runs[0]
     bag = run_dir / 'bag'
@@ -418,7 +418,7 @@ def test_the_recorder_expects_the_dds_publishers_of_its_layout(layout, mode, exp
     target, or what a composed publisher hands it locally."""
     from crane_ros.launcher import graph
     monkeypatch.delenv('CRANE_LOCAL_DELIVERY', raising=False)
-    from crane_ros.names import ALL_TOPICS
+    from crane_ros.contract.names import ALL_TOPICS
     params = {'crane_recorder': {'ros__parameters': {'topics': list(ALL_TOPICS)}},
               'crane_plant': {'ros__parameters': {'mode': mode}}}
     assert graph.recorder_publishers(graph.parse_layout(layout), params) == expected

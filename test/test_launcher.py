@@ -21,12 +21,12 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
-from crane_ros import paths
 from crane_ros.launcher import graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use
 from crane_ros.launcher.process import describe_exit, ProcessManager, ProcessSpec
 from crane_ros.launcher.progress import format_bar, Progress
-from crane_ros.scenario import load_scenario, parse_scenario, ScenarioError
+from crane_ros.runconfig import paths
+from crane_ros.runconfig.scenario import load_scenario, parse_scenario, ScenarioError
 
 PY = sys.executable
 
@@ -599,7 +599,7 @@ def test_end_to_end_paper_5_1_lockstep(tmp_path, freeenv):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from crane_ros.names import ALL_TOPICS
+    from crane_ros.contract.names import ALL_TOPICS
 
     out = tmp_path / 'runs'
     proc = subprocess.run(_cli('run', 'paper_5_1_step.yaml', '--mode', 'lockstep',
@@ -990,7 +990,7 @@ def test_a_plant_slower_than_real_time_keeps_reporting(tmp_path, freeenv):
     for 10 s'."""
     from rosgraph import ProgressReader
 
-    from crane_ros.paths import scenario_file
+    from crane_ros.runconfig.paths import scenario_file
     scenario = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
     scenario['parameters'] = {'crane_plant': {'substeps': 100}}
     (tmp_path / 'slow.yaml').write_text(yaml.safe_dump(scenario))

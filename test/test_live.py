@@ -15,12 +15,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from crane_ros import cdr, names
+from crane_ros.contract import cdr, names
+from crane_ros.contract.decode import Rejected
 from crane_ros.live.client_input import ClientInput, parse_setpoint
 from crane_ros.live.config import DECIMATED_TOPICS, is_loopback, LiveParams
 from crane_ros.live.feed import LiveFeed
-from crane_ros.params import ParameterError
-from crane_ros.validation import Rejected
+from crane_ros.parameters.fields import ParameterError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import itertools
@@ -59,7 +59,7 @@ def test_is_loopback(host, loopback):
 def test_shipped_live_yaml_equals_the_defaults():
     import yaml
 
-    from crane_ros.paths import config_file
+    from crane_ros.runconfig.paths import config_file
     shipped = yaml.safe_load(config_file('live.yaml').read_text())['crane_live']
     assert LiveParams(**shipped['ros__parameters']) == LiveParams()
 
@@ -250,7 +250,7 @@ def _wait_line(proc: subprocess.Popen, text: str, timeout: float, log: list[str]
 @pytest.mark.slow
 def test_up_is_served_live_and_a_client_setpoint_moves_the_crane(tmp_path, rosenv):
     from crane_ros.bag.reader import read_raw
-    from crane_ros.cdr import decode_joint_state
+    from crane_ros.contract.cdr import decode_joint_state
 
     env = {k: v for k, v in rosenv.items() if k != 'ROS_DOMAIN_ID'}
     port = _free_port()
@@ -323,8 +323,8 @@ def test_the_layouts_publish_panel_holds_a_setpoint_the_controller_accepts():
 
     from crane_ros.cli.launch import UP_SCENARIO
     from crane_ros.cli.live import layout_path
-    from crane_ros.scenario import parse_scenario
-    from crane_ros.validation import check_target
+    from crane_ros.plant.workspace import check_target
+    from crane_ros.runconfig.scenario import parse_scenario
 
     layout = json.loads(layout_path().read_text())
     panel = layout['configById']['Publish!setpoint']

@@ -10,7 +10,7 @@ import pytest
 
 from crane_ros.control.bhsmc import ControllerFault
 from crane_ros.control.lqr import design_gain, Lqr, LqrParams
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant import model
 from crane_ros.plant.model import CraneParams
 

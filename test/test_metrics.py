@@ -12,9 +12,9 @@ import pytest
 from scipy.optimize import brentq
 
 from crane_ros import metrics as M
-from crane_ros import names
 from crane_ros.bag.arrays import BagData, TopicData
-from crane_ros.params import ParameterError
+from crane_ros.contract import names
+from crane_ros.parameters.fields import ParameterError
 
 
 def second_order(t, zeta, wn):

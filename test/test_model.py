@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crane_ros.params import from_dict, ParameterError
+from crane_ros.parameters.fields import from_dict, ParameterError
 from crane_ros.plant import model
 from crane_ros.plant.model import CraneParams, ModelFault
 

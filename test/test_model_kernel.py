@@ -19,15 +19,14 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import jit
 from crane_ros.control import law_terms
 from crane_ros.control.bhsmc import TUNED_GAINS
-from crane_ros.plant import model
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.plant import jit, model
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.model_kernel import kernel as compiled_kernel
 from crane_ros.plant.model_kernel import kernel_params
 from crane_ros.plant.simulator import PlantConfig, PlantSim
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 DT = 1e-3

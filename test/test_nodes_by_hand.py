@@ -77,9 +77,9 @@ def test_a_recorder_started_with_a_runs_file_writes_its_own_run_info(tmp_path, p
     """The run's params.yaml as crane-sil writes it: the run info goes to the run's own
     recorder on its command line, so a recorder started by hand with the file describes
     itself, not that run."""
-    from crane_ros import paths
     from crane_ros.launcher import runner
-    from crane_ros.scenario import load_scenario
+    from crane_ros.runconfig import paths
+    from crane_ros.runconfig.scenario import load_scenario
 
     sc = load_scenario(paths.scenario_file('paper_5_1_step'))
     layout = (('plant', 'controller', 'recorder'),)
@@ -112,9 +112,9 @@ def _commands_only_bag(tmp_path: Path, keep_setpoints: bool, run_info: dict) -> 
     from bag_synth import write_synthetic_bag
     from mcap.reader import make_reader
 
-    from crane_ros import names
     from crane_ros.bag.recording import contract_qos
     from crane_ros.bag.writer import BagWriter
+    from crane_ros.contract import names
 
     src = tmp_path / 'full'
     write_synthetic_bag(src, 6.0)
@@ -139,7 +139,7 @@ def _commands_only_bag(tmp_path: Path, keep_setpoints: bool, run_info: dict) -> 
 ])
 def test_analyze_gives_step_metrics_without_crane_target(tmp_path, keep_setpoints, run_info,
                                                          source):
-    from crane_ros.analysis import analyze_bag
+    from crane_ros.analysis.report import analyze_bag
 
     bag = _commands_only_bag(tmp_path, keep_setpoints, run_info)
     text, _ = analyze_bag(bag, plots_dir=None)

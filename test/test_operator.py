@@ -18,9 +18,9 @@ import time
 import pytest
 import yaml
 
-from crane_ros import names
 from crane_ros.cli.launch import setpoint_answer
-from crane_ros.launcher.monitor import parse_fault, RECOVERABLE, rejected_stamp, SETPOINT_REJECTED
+from crane_ros.contract import names
+from crane_ros.contract.faults import parse_fault, RECOVERABLE, rejected_stamp, SETPOINT_REJECTED
 
 PY = sys.executable
 
@@ -92,7 +92,7 @@ def test_tail_report_names_the_exact_loss(states, recorded, lost, warned):
 
 @pytest.mark.parametrize('value', [-1.0, float('nan')])
 def test_lockstep_end_refuses_bad_values(value):
-    from crane_ros.params import ParameterError
+    from crane_ros.parameters.fields import ParameterError
     from crane_ros.plant.simulator import PlantConfig
     with pytest.raises(ParameterError, match='lockstep_end'):
         PlantConfig(lockstep_end=value)

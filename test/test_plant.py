@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant.simulator import DT_NS, model, PlantConfig, PlantSim
 
 P = model.CraneParams()

@@ -27,7 +27,7 @@ def _run_lockstep(rosenv, procs, steps, *, nan_steps=(), disturbance=None):
     """Answer every state with the holding torque; return the received joint/swing states."""
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_DEFAULT
     from crane_ros.plant import model
@@ -74,7 +74,7 @@ def test_realtime_publishes_contract_topics_with_joint_stamps(rosenv, procs):
     from geometry_msgs.msg import PointStamped
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
 
     with GraphProbe(rosenv) as probe:
         joints = probe.collect(JointState, names.TOPIC_JOINT_STATES)

@@ -9,9 +9,9 @@ from matplotlib.image import imread
 import numpy as np
 import pytest
 
-from crane_ros import names
+from crane_ros.analysis.plots import decimate, FIGURES, plot_runs
 from crane_ros.bag.reader import read_bag
-from crane_ros.plots import decimate, FIGURES, plot_runs
+from crane_ros.contract import names
 
 
 @pytest.fixture(scope='module')

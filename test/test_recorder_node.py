@@ -11,7 +11,7 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
-from crane_ros import names
+from crane_ros.contract import names
 
 HERE = Path(__file__).resolve().parent
 
@@ -240,7 +240,7 @@ import json, os, sys, time
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.duration import Duration
-from crane_ros.cdr import vector3_stamped
+from crane_ros.contract.cdr import vector3_stamped
 
 rclpy.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
 node = rclpy.create_node('match_probe')

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 import pytest
 
 from crane_ros.bag.recording import StateProgress
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant.simulator import DT_NS, PlantConfig, RecorderPacer
 
 MS = 1_000_000

@@ -10,8 +10,8 @@ from bag_synth import write_synthetic_bag
 import pytest
 from rosgraph import wait_for
 
-from crane_ros import names
 from crane_ros.bag.reader import bag_info, read_raw
+from crane_ros.contract import names
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

@@ -21,13 +21,13 @@ from bag_synth import write_synthetic_bag
 import pytest
 import yaml
 
-from crane_ros import cdr, names
-from crane_ros.input_files import MAX_INPUT_BYTES
+from crane_ros.contract import cdr, names
 from crane_ros.launcher.options import EXIT_FAILED, EXIT_OK, EXIT_SIGINT, RunOptions, RunResult
 from crane_ros.launcher.outcome import failure_cause, judge, partial_bag, write_result
 from crane_ros.launcher.process import ChildExit, ProcessSpec
 from crane_ros.launcher.report import bag_timing, final_line
-from crane_ros.scenario import parse_scenario
+from crane_ros.runconfig.input_files import MAX_INPUT_BYTES
+from crane_ros.runconfig.scenario import parse_scenario
 
 PY = sys.executable
 SCENARIO = {'name': 's', 'mode': 'lockstep', 'duration': 2.0,
@@ -168,7 +168,7 @@ def test_status_shows_graph_time_as_the_progress_does():
 # ----------------------------------------------------------------------------- input limits
 def test_a_scenario_above_the_limit_is_refused_before_parsing(tmp_path, capsys, monkeypatch):
     from crane_ros.cli.main import main
-    import crane_ros.scenario as scenario_module
+    import crane_ros.runconfig.scenario as scenario_module
 
     big = tmp_path / 'big.yaml'
     text = yaml.safe_dump(SCENARIO)
@@ -185,7 +185,7 @@ def test_a_scenario_above_the_limit_is_refused_before_parsing(tmp_path, capsys, 
 
 
 def test_a_file_at_the_limit_is_read(tmp_path):
-    from crane_ros.scenario import load_scenario
+    from crane_ros.runconfig.scenario import load_scenario
     path = tmp_path / 'edge.yaml'
     text = yaml.safe_dump(SCENARIO)
     path.write_text(text + '#' * (MAX_INPUT_BYTES - 1 - len(text)) + '\n')

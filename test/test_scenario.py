@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from crane_ros import paths
-from crane_ros.scenario import (
+from crane_ros.runconfig import paths
+from crane_ros.runconfig.scenario import (
     load_scenario,
     MAX_DURATION,
     parse_scenario,
@@ -423,13 +423,13 @@ def test_the_random_window_follows_the_duration():
 
 @pytest.mark.slow
 def test_no_module_redefines_the_choices():
-    """Every enum tuple lives in crane_ros.choices (argparse choices included)."""
+    """Every enum tuple lives in crane_ros.parameters.choices (argparse choices included)."""
     import ast
 
-    from crane_ros import choices
+    from crane_ros.parameters import choices
 
     sets = {frozenset(getattr(choices, n)): n for n in choices.__all__}
-    root = Path(choices.__file__).parent
+    root = Path(choices.__file__).parents[1]
     found = []
     for path in root.rglob('*.py'):
         if path.name in ('choices.py', '_model_generated.py'):
@@ -462,15 +462,16 @@ def test_shared_overrides_beat_the_shipped_node_sections(parameters, attr, expec
 
 @pytest.mark.slow
 def test_one_module_says_which_words_mean_unset():
-    """'' / 'auto' -> None is crane_ros.params.unset_to_none's rule; no module keeps a copy."""
+    """'' / 'auto' -> None is crane_ros.parameters.fields.unset_to_none's rule; no module keeps a
+    copy."""
     import ast
 
-    from crane_ros import params
+    from crane_ros.parameters import fields as params
 
-    root = Path(params.__file__).parent
+    root = Path(params.__file__).parents[1]
     found = []
     for path in root.rglob('*.py'):
-        if path.name == 'params.py':
+        if path.name == 'fields.py':
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.Tuple, ast.List, ast.Set)) and {'', 'auto'} <= {
@@ -505,7 +506,7 @@ def test_a_scenario_without_a_trajectory_gets_the_shipped_controllers(tmp_path):
     """The reference shape left out of a scenario is config/controller.yaml's, not a copy."""
     import yaml
 
-    from crane_ros.paths import config_file
+    from crane_ros.runconfig.paths import config_file
     shipped = yaml.safe_load(config_file('controller.yaml').read_text())
     path = tmp_path / 'x.yaml'
     path.write_text('name: x\nduration: 5.0\nsetpoints:\n'
@@ -532,7 +533,7 @@ _OWNED_TEXTS = {
 
 def test_launcher_owned_is_derived_from_the_scenario_keys():
     from crane_ros.runconfig import typed
-    from crane_ros.scenario import LAUNCHER_OWNED
+    from crane_ros.runconfig.scenario import LAUNCHER_OWNED
     assert LAUNCHER_OWNED == _OWNED_TEXTS
     for keys in typed.SCENARIO_KEYS.values():
         for param, key in keys.items():

@@ -1,7 +1,7 @@
 """Setpoint storms: coalesced re-plans, and no valid setpoint sequence faults the law.
 
 Against the pure pipeline (:class:`crane_ros.control.pipeline.Controller` in
-:func:`crane_ros.simulate.simulate`); the graph-level flood is in ``test_fault_latch.py``.
+:func:`crane_ros.control.simulate.simulate`); the graph-level flood is in ``test_fault_latch.py``.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import pytest
 
 from crane_ros.control.bhsmc import TUNED_GAINS
 from crane_ros.control.pipeline import Controller, ControllerConfig
-from crane_ros.params import ParameterError
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant.model import CraneParams
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 MS = 1_000_000
 
@@ -108,7 +108,7 @@ def test_a_setpoint_flood_against_the_graph_never_faults_the_law(tmp_path, rosen
     from rosgraph import GraphProbe
     from sensor_msgs.msg import JointState
 
-    from crane_ros import names
+    from crane_ros.contract import names
     from crane_ros.nodes.messages import make_joint_state
     from crane_ros.nodes.qos import QOS_SETPOINT
 

@@ -83,7 +83,7 @@ def test_the_check_can_fail(tmp_path, monkeypatch, lines, body_lines, expect):
 def test_load_file_imports_a_file_once_and_refuses_a_missing_one(tmp_path):
     import sys
 
-    from crane_ros._scripts import load_file
+    from crane_ros.devtools.loader import load_file
     (tmp_path / 'helper_mod_x.py').write_text('VALUE = 42\n')
     try:
         mod = load_file(tmp_path / 'helper_mod_x.py')

@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from crane_ros.paths import scenario_file
-from crane_ros.scenario import parse_scenario
+from crane_ros.runconfig.paths import scenario_file
+from crane_ros.runconfig.scenario import parse_scenario
 from crane_ros.sweep import engine, report, runner
 from crane_ros.sweep import spec as sp
 from crane_ros.sweep.spec import SweepError

@@ -8,20 +8,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from crane_ros import names
-from crane_ros.cdr import JointStateDecoder, JointStateEncoder
-from crane_ros.names import ACTUATED_JOINTS
-from crane_ros.validation import (
+from crane_ros.contract import names
+from crane_ros.contract.cdr import JointStateDecoder, JointStateEncoder
+from crane_ros.contract.decode import (
     decode_effort,
     decode_state_half,
     joint_vector,
     lambda1_vector,
-    psi_range,
     Rejected,
-    setpoint_targets,
     stamp_ns,
-    Workspace,
 )
+from crane_ros.contract.names import ACTUATED_JOINTS
+from crane_ros.plant.workspace import psi_range, setpoint_targets, Workspace
 
 WS = Workspace(x=(-1.0, 20.0), y=(0.0, 20.0), psi=(-0.2, 90.0))
 
@@ -125,7 +123,7 @@ def _default_workspace():
     ('swing_x', 0.0, "unknown joint 'swing_x'"),
 ])
 def test_check_target_names_the_joint_the_value_and_the_limit(joint, value, text):
-    from crane_ros.validation import check_target
+    from crane_ros.plant.workspace import check_target
     with pytest.raises(Rejected) as info:
         check_target(joint, value, _default_workspace())
     assert str(info.value).startswith(text), str(info.value)
@@ -152,7 +150,7 @@ def test_a_target_the_rule_accepts_never_faults_the_model_at_rest(crane, margin,
     accepted drum target is a valid rest state; with no margin they are the same test."""
     from crane_ros.control.pipeline import ControllerConfig
     from crane_ros.plant.model import check_state, ModelFault, rest_state
-    from crane_ros.validation import check_target
+    from crane_ros.plant.workspace import check_target
 
     ws = ControllerConfig(cable_margin=margin).workspace(crane)
     try:
@@ -172,7 +170,7 @@ def test_a_target_the_rule_accepts_never_faults_the_model_at_rest(crane, margin,
 
 
 def test_the_node_and_a_scenario_share_the_pulse_rule():
-    from crane_ros.params import ParameterError
+    from crane_ros.parameters.fields import ParameterError
     from crane_ros.plant.disturbance import DisturbanceConfig, Pulse
 
     with pytest.raises(ParameterError, match=r"'width' must be > 0, got -1.0"):
@@ -204,7 +202,7 @@ def test_the_nodes_own_messages_take_the_fast_path(layout):
     raw = JointStateEncoder(*spec).encode(1, *([0.25] * n for n in spec[1:]))
     assert JointStateDecoder(*spec).decode(raw) is not None
     pkg = Path(__file__).resolve().parent.parent / 'crane_ros'
-    files = [*(pkg / 'nodes').glob('*.py'), pkg / 'sources.py']   # sources: the run token's
+    files = [*(pkg / 'nodes').glob('*.py'), pkg / 'contract' / 'sources.py']   # the run token's
 
     def built_with_layout(n: ast.AST, kind: str) -> bool:
         return (isinstance(n, ast.Call) and getattr(n.func, 'id', '') == kind

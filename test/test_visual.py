@@ -14,17 +14,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import cdr, names
-from crane_ros.bag import BagFormatError, load_bag, RunArrays
-from crane_ros.bag.dataset import (
-    controller_name,
-    disturbance_windows,
-    effort_limits,
-    initial_target,
-    STATE_COLUMNS,
-)
-from crane_ros.params import ParameterError
-from crane_ros.scene import (
+from crane_ros.analysis.scene import (
     CONTRACT_TO_CRANE,
     crane_segments,
     scene_from_cdr,
@@ -33,6 +23,16 @@ from crane_ros.scene import (
     SceneSampler,
     to_crane_frame,
 )
+from crane_ros.bag import BagFormatError, load_bag, RunArrays
+from crane_ros.bag.dataset import (
+    controller_name,
+    disturbance_windows,
+    effort_limits,
+    initial_target,
+    STATE_COLUMNS,
+)
+from crane_ros.contract import cdr, names
+from crane_ros.parameters.fields import ParameterError
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -239,9 +239,9 @@ def test_example_script_rebuilds_fig_5_1(bag, tmp_path):
 def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_path):
     """A law without sliding surfaces (the LQR, most users' laws) publishes zeros there: no
     phase or norm plots, n/a in the table, whatever the controller's name."""
-    from crane_ros import names
+    from crane_ros.analysis.plots import FIGURES, plot_runs
     from crane_ros.bag.reader import read_bag
-    from crane_ros.plots import FIGURES, plot_runs
+    from crane_ros.contract import names
     data = read_bag(bag)
     paths = plot_runs({'bag': data}, tmp_path / 'a')
     assert [p.stem for p in paths] == list(FIGURES)
@@ -255,8 +255,8 @@ def test_plots_name_controller_show_limits_and_skip_surfaces_for_lqr(bag, tmp_pa
 
 
 def test_plot_titles_and_legends(bag):
+    from crane_ros.analysis.plots import _run_label, _title
     from crane_ros.bag.reader import read_bag
-    from crane_ros.plots import _run_label, _title
     data = read_bag(bag)
     assert _run_label('bag', data) == 'afbhsmc'
     assert _run_label('run2', data) == 'run2 (afbhsmc)'
@@ -269,7 +269,7 @@ def test_plot_titles_and_legends(bag):
 def test_animate_gif(bag, tmp_path):
     from PIL import Image
 
-    from crane_ros.animate import animate
+    from crane_ros.analysis.animate import animate
     res = animate(load_bag(bag), tmp_path / 'a.gif', speed=0.5, fps=10, size=(4, 2), dpi=50)
     assert res.frames == 21 and res.path.stat().st_size == res.size_bytes > 0
     with Image.open(res.path) as im:
@@ -279,7 +279,7 @@ def test_animate_gif(bag, tmp_path):
 @pytest.mark.parametrize('speed,fps', [(0.0, 10), (-1.0, 10), (math.nan, 10), (math.inf, 10),
                                        (1.0, 0), (1.0, 61)])
 def test_frame_times_refuse_bad_options(speed, fps):
-    from crane_ros.animate import AnimationError, frame_times
+    from crane_ros.analysis.animate import AnimationError, frame_times
     with pytest.raises(AnimationError, match='--speed' if fps == 10 else '--fps'):
         frame_times(0.0, 1.0, speed, fps)
 
@@ -287,7 +287,7 @@ def test_frame_times_refuse_bad_options(speed, fps):
 def test_mp4_without_ffmpeg_is_a_clear_error(bag, tmp_path, monkeypatch):
     import shutil
 
-    from crane_ros import animate as anim
+    from crane_ros.analysis import animate as anim
     monkeypatch.setattr(shutil, 'which', lambda name: None)
     with pytest.raises(anim.AnimationError, match='ffmpeg'):
         anim.animate(load_bag(bag), tmp_path / 'a.mp4')
@@ -364,13 +364,13 @@ def test_recorder_records_the_scene_by_default():
     shipped = yaml.safe_load((REPO / 'config' / 'recorder.yaml').read_text())
     assert names.TOPIC_SCENE in shipped['crane_recorder']['ros__parameters']['topics']
     shipped = yaml.safe_load((REPO / 'config' / 'scene.yaml').read_text())
-    from crane_ros.params import from_dict
+    from crane_ros.parameters.fields import from_dict
     assert from_dict(SceneParams, shipped['crane_scene']['ros__parameters']) == SceneParams()
 
 
 def test_launcher_starts_the_scene_when_recording_and_counts_it():
     from crane_ros.launcher import graph, runner
-    from crane_ros.scenario import load_scenario
+    from crane_ros.runconfig.scenario import load_scenario
     sc = load_scenario(REPO / 'config' / 'scenarios' / 'paper_5_1_step.yaml')
     assert 'scene' in runner._nodes_for(sc, True)
     assert 'scene' not in runner._nodes_for(sc, False)
@@ -466,8 +466,8 @@ def test_packed_marker_array_equals_rclpy_message():
     from rclpy.serialization import deserialize_message, serialize_message
     from visualization_msgs.msg import MarkerArray
 
+    from crane_ros.analysis.scene import encode_marker_array
     from crane_ros.nodes.scene_node import marker_array
-    from crane_ros.scene import encode_marker_array
     specs = scene_markers(1.5, -2.5, (1.6, -2.4, 5.0))
     packed = encode_marker_array(specs, 12_345_678_901)
     ref = bytes(serialize_message(marker_array(specs, 12_345_678_901)))

@@ -3,7 +3,8 @@
 See ``docs/contract.md`` section 15 for the contract. For your own analysis scripts:
 :func:`load_bag` gives a run as arrays joined on the state stamps
 (:class:`~crane_ros.bag.dataset.RunArrays`, pandas frames optional); the per-topic form is
-:func:`read_bag` (:class:`~crane_ros.bag.arrays.BagData`).
+:func:`read_bag` (:class:`~crane_ros.bag.arrays.BagData`). It imports only
+:mod:`crane_ros.contract`, :mod:`crane_ros.parameters` and :mod:`crane_ros.plant`.
 """
 
 from crane_ros.bag.arrays import BagData, TopicData

@@ -19,7 +19,7 @@ from typing import Any, TYPE_CHECKING
 import numpy as np
 
 from crane_ros.bag.metadata import BagFormatError
-from crane_ros.cdr import CdrError, decode_layout
+from crane_ros.contract.cdr import CdrError, decode_layout
 
 if TYPE_CHECKING:
     from crane_ros.bag.reader import BagInfo
@@ -42,7 +42,8 @@ Buckets = Mapping[str, tuple[str, list[int], list[int], list[bytes]]]
 
 def decode_cdr_layout(msgtype: str, buf: bytes
                       ) -> tuple[dict[str, Any], dict[str, tuple[int, int]]]:
-    """:func:`crane_ros.cdr.decode_layout` for the bag reader: the same ``(meta, floats)``,
+    """:func:`crane_ros.contract.cdr.decode_layout` for the bag reader: the same ``(meta,
+    floats)``,
     a :class:`BagFormatError` (not ``CdrError``) for an unsupported type or a malformed
     payload."""
     try:

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import names
 from crane_ros.bag.arrays import BagData, hold, join_on_stamp, TopicData
 from crane_ros.bag.metadata import BagFormatError
 from crane_ros.bag.reader import bag_info, read_bag
+from crane_ros.contract import names
 
 __all__ = [
     'STATE_COLUMNS',
@@ -146,7 +146,7 @@ def crane_params(run_info: Mapping[str, Any]) -> Any:
     import dataclasses as dc
     import typing
 
-    from crane_ros.params import from_dict, ParameterError, unset_to_none
+    from crane_ros.parameters.fields import from_dict, ParameterError, unset_to_none
     from crane_ros.plant.model import CraneParams
 
     hints = typing.get_type_hints(CraneParams)

@@ -183,7 +183,7 @@ class BagCheck:
     def graph_duration_ns(self, topic: str | None = None) -> int | None:
         """Graph time between the first and the last stamp of ``topic`` (default: the joint
         states, else ``/clock``, else every topic), None without messages."""
-        from crane_ros import names
+        from crane_ros.contract import names
         for t in ([topic] if topic else [names.TOPIC_JOINT_STATES, names.TOPIC_CLOCK]):
             if t in self.first_stamp_ns:
                 return self.last_stamp_ns[t] - self.first_stamp_ns[t]

@@ -15,10 +15,16 @@ from typing import Any
 
 import yaml
 
-from crane_ros import __version__, names
+from crane_ros import __version__
 from crane_ros.bag.metadata import QosSpec
 from crane_ros.bag.writer import COMPRESSIONS
-from crane_ros.params import ParameterError, require_in, require_nonnegative, require_positive
+from crane_ros.contract import names
+from crane_ros.parameters.fields import (
+    ParameterError,
+    require_in,
+    require_nonnegative,
+    require_positive,
+)
 
 __all__ = [
     'QOS_CONTRACT_DEFAULT',

@@ -35,7 +35,7 @@ from crane_ros.bag import metadata as md
 from crane_ros.bag.mcap_file import ChunkedMcapWriter
 from crane_ros.bag.mcap_file import COMPRESSIONS as _MCAP_COMPRESSIONS
 from crane_ros.bag.msgdefs import message_definition, type_hash
-from crane_ros.cdr import stamp_from_cdr
+from crane_ros.contract.cdr import stamp_from_cdr
 
 __all__ = [
     'COMPRESSIONS',

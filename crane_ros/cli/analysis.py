@@ -1,6 +1,6 @@
 """``crane-sil`` analysis sub-commands: analyze, compare, animate, replay, bag info/reindex.
 
-Thin wrappers over :mod:`crane_ros.analysis` (pure), :mod:`crane_ros.animate`,
+Thin wrappers over :mod:`crane_ros.analysis.report` (pure), :mod:`crane_ros.analysis.animate`,
 :mod:`crane_ros.bag` and :mod:`crane_ros.nodes.replay`. A problem is one
 ``crane-sil: error: ...`` line, never a traceback; the exit code is 2 for refused input (a
 missing, non-bag or damaged bag path, a bag without states, a bad option: as the
@@ -18,8 +18,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from crane_ros import names
-from crane_ros.analysis import (
+from crane_ros.analysis.report import (
     ANALYSIS_TOPICS,
     analyze_bag,
     compare_bags,
@@ -28,8 +27,9 @@ from crane_ros.analysis import (
 )
 from crane_ros.bag.metadata import BagFormatError
 from crane_ros.bag.reader import resolve_bag
+from crane_ros.contract import names
 from crane_ros.nodes.replay import replay
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 
 # the analysis API stays importable from here (the CLI is a thin layer over it)
 __all__ = [
@@ -124,7 +124,7 @@ def _first_line(fn: Callable[..., Any]) -> str:
 def _cmd_animate(args: argparse.Namespace) -> int:
     """``animate``: refused input (path, bag without states, options) is exit code 2; the
     rest goes through :func:`_guard` as every sub-command's."""
-    from crane_ros.animate import animate, AnimationError
+    from crane_ros.analysis.animate import animate, AnimationError
     from crane_ros.bag.dataset import load_bag as load_run
 
     try:

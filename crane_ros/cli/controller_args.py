@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from crane_ros import choices
+from crane_ros.parameters import choices
 
 __all__ = ['add_command_option', 'add_options', 'controller_command', 'law_params',
            'parse_controller_params']

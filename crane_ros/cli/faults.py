@@ -1,6 +1,6 @@
 """crane-sil reset, and the latched faults ``crane-sil status`` shows.
 
-Two faults latch (:mod:`crane_ros.fault_reset`): the controller's law faults (commanding
+Two faults latch (:mod:`crane_ros.plant.fault_reset`): the controller's law faults (commanding
 stopped) and the plant's model faults (integration stopped). While one holds, the controller
 refuses every setpoint naming it. ``crane-sil reset`` publishes ``/crane/reset``; the plant
 and the controller each clear theirs where the state allows and answer on ``/crane/fault``
@@ -14,9 +14,9 @@ import os
 import sys
 from typing import Any
 
-from crane_ros import names
 from crane_ros.cli.graph_client import Client, target_graph
-from crane_ros.diagnostics import PLANT_STATUS_NAME
+from crane_ros.contract import names
+from crane_ros.contract.diagnostics import PLANT_STATUS_NAME
 
 __all__ = ['cmd_reset', 'latched_lines', 'register', 'watch_faults']
 

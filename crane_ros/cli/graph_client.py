@@ -17,7 +17,7 @@ import sys
 import time
 from typing import Any, TYPE_CHECKING
 
-from crane_ros import names
+from crane_ros.contract import names
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -131,7 +131,7 @@ def graph_stamp(c: Client, timeout: float) -> int | None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from crane_ros.cdr import stamp_from_cdr
+    from crane_ros.contract.cdr import stamp_from_cdr
 
     seen: list[int] = []
 
@@ -212,7 +212,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 def _plant_t0(msg: Any) -> list[int]:
     """The plant's state-0 stamp from one ``/diagnostics`` message (empty: not in it)."""
-    from crane_ros.diagnostics import parse_plant, PLANT_STATUS_NAME
+    from crane_ros.contract.diagnostics import parse_plant, PLANT_STATUS_NAME
     out = []
     for st in msg.status:
         if st.name == PLANT_STATUS_NAME:

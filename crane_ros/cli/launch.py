@@ -11,7 +11,6 @@ import sys
 import time
 from typing import Any, TYPE_CHECKING
 
-from crane_ros import choices, names, paths
 from crane_ros.cli import controller_args
 from crane_ros.cli.graph_client import (
     Client,
@@ -21,11 +20,14 @@ from crane_ros.cli.graph_client import (
     target_graph,
 )
 from crane_ros.cli.live import add_live_options, live_params
+from crane_ros.contract import names
+from crane_ros.parameters import choices
+from crane_ros.runconfig import paths
 
 if TYPE_CHECKING:
 
     from crane_ros.launcher.options import RunOptions
-    from crane_ros.scenario import Scenario
+    from crane_ros.runconfig.scenario import Scenario
 
 __all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
            'setpoint_answer', 'setpoint_readers']
@@ -183,7 +185,7 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
 
 def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
           ) -> tuple[Scenario, str | None]:
-    from crane_ros.scenario import load_scenario, parse_scenario
+    from crane_ros.runconfig.scenario import load_scenario, parse_scenario
 
     if args.scenario is None and default is not None:
         return parse_scenario(default, '<crane-sil up>'), None
@@ -192,7 +194,7 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
 
 
 def _overrides(args: argparse.Namespace, sc: Scenario, source: str | None) -> Scenario:
-    from crane_ros.scenario import ScenarioError
+    from crane_ros.runconfig.scenario import ScenarioError
 
     try:
         return sc.with_overrides(mode=args.mode, controller_type=args.controller,
@@ -208,7 +210,7 @@ def _overrides(args: argparse.Namespace, sc: Scenario, source: str | None) -> Sc
 def _start(args: argparse.Namespace, *, open_ended: bool,
            default: dict[str, Any] | None = None) -> int:
     from crane_ros.launcher.runner import run
-    from crane_ros.scenario import ScenarioError
+    from crane_ros.runconfig.scenario import ScenarioError
 
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.WARNING, format='crane-sil: %(levelname)s: %(message)s')
@@ -276,7 +278,7 @@ def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen
     -------
     ``(True, target text)`` accepted, ``(False, reason)`` rejected, None: not an answer to it.
     """
-    from crane_ros.faults import parse_fault
+    from crane_ros.contract.faults import parse_fault
 
     if kind == 'target':
         if stamp_seen != stamp:
@@ -301,8 +303,9 @@ def _local_refusal(targets: dict[str, float], info: dict[str, Any]) -> tuple[int
     file gives the controller's workspace, and a target outside it is refused (1) as the
     controller would refuse it; without one (``--domain``) the controller decides.
     """
+    from crane_ros.contract.decode import Rejected
+    from crane_ros.plant.workspace import check_target, Workspace
     from crane_ros.runconfig import workspace_from_parameters
-    from crane_ros.validation import check_target, Rejected, Workspace
 
     unbounded = (-math.inf, math.inf)
     for joint, value in targets.items():

@@ -15,7 +15,7 @@ import shutil
 import socket
 import sys
 
-from crane_ros import paths
+from crane_ros.runconfig import paths
 
 __all__ = ['LAYOUT_FILE', 'add_live_options', 'cmd_layout', 'layout_path', 'live_params',
            'register']
@@ -49,7 +49,7 @@ def live_params(args: argparse.Namespace, *, default: bool) -> object | None:
         Naming the option: a bad value, or a port that is already in use.
     """
     from crane_ros.live.config import LiveParams
-    from crane_ros.params import ParameterError
+    from crane_ros.parameters.fields import ParameterError
 
     live = args.live if args.live is not None else default
     if not live:

@@ -25,10 +25,12 @@ What lives here (no rclpy, no ROS messages):
 * :mod:`crane_ros.control.pipeline`: :class:`~crane_ros.control.pipeline.Controller`,
   setpoints -> reference -> law -> limits, once per state;
 * :mod:`crane_ros.control.closed_loop`: the closed loop's step (state join, lambda1
-  arbitration, the tuner's join, :class:`~crane_ros.control.closed_loop.ClosedLoop`).
+  arbitration, the tuner's join, :class:`~crane_ros.control.closed_loop.ClosedLoop`);
+* :mod:`crane_ros.control.simulate`: the pure closed-loop simulation on it (tests, gain
+  design, sweeps, benchmarks).
 
-It imports :mod:`crane_ros.plant.simulator` and the leaf modules (parameters, names, choices); the
-nodes, the launcher, the sweep and the analysis import it, never the reverse.
+It imports :mod:`crane_ros.plant`, :mod:`crane_ros.contract` and :mod:`crane_ros.parameters`;
+the nodes, the launcher, the sweep and the analysis import it, never the reverse.
 ``docs/controllers.md`` is the user's guide.
 """
 

@@ -40,7 +40,6 @@ import math
 
 import numpy as np
 
-from crane_ros.choices import AFBHSMC_VARIANTS
 from crane_ros.control.bhsmc_gains import (
     afbhsmc_gains,
     BhsmcGains,
@@ -59,7 +58,8 @@ from crane_ros.control.law_terms import (
     solve3,
     terms_and_solves,
 )
-from crane_ros.params import ParameterError
+from crane_ros.parameters.choices import AFBHSMC_VARIANTS
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant import model
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.model_kernel import kernel

@@ -10,7 +10,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 import math
 
-from crane_ros.params import ParameterError, require_positive, require_range, require_vector
+from crane_ros.parameters.fields import (
+    ParameterError,
+    require_positive,
+    require_range,
+    require_vector,
+)
 
 __all__ = [
     'GAIN_SETS',
@@ -25,7 +30,8 @@ __all__ = [
 
 Vec3 = tuple[float, float, float]
 
-# AFBHSMC_VARIANTS (crane_ros.choices): what the tuner's lambda1 changes: ``paper`` eq (46)
+# AFBHSMC_VARIANTS (crane_ros.parameters.choices): what the tuner's lambda1 changes: ``paper`` eq
+# (46)
 # (alpha1, alpha2, lambda2 scale with lambda1: S = 0 unchanged), ``slope`` the slope of the
 # actuated first-layer surfaces.
 Vec6 = tuple[float, float, float, float, float, float]

@@ -11,7 +11,8 @@ reference that answered it and computes the next lambda1
 
 The nodes (``crane_plant``, ``crane_controller``, ``crane_fuzzy_tuner``) only convert messages
 and call these classes; :class:`ClosedLoop` wires the same classes together without any
-middleware, in the order a lock-step graph runs them, and :func:`crane_ros.simulate.simulate`
+middleware, in the order a lock-step graph runs them, and
+:func:`crane_ros.control.simulate.simulate`
 drives it. So a study and a lock-step graph run the same code and give the same states, bit
 for bit (``test/test_kernel.py`` compares a lock-step graph's bag with ``simulate``).
 """
@@ -26,10 +27,10 @@ from typing import TypeVar
 
 import numpy as np
 
+from crane_ros.contract.decode import lambda1_vector, Rejected
 from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.pipeline import Controller, ControllerFault, StepOutput
 from crane_ros.plant.simulator import DT_NS, PlantSim, StepResult
-from crane_ros.validation import lambda1_vector, Rejected
 
 __all__ = ['ClosedLoop', 'ControlKernel', 'LoopStep', 'StampJoin', 'TunerKernel']
 

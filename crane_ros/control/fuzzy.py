@@ -34,7 +34,12 @@ import math
 import numpy as np
 
 from crane_ros.control.bhsmc import TUNED_GAINS
-from crane_ros.params import ParameterError, require_positive, require_range, require_vector
+from crane_ros.parameters.fields import (
+    ParameterError,
+    require_positive,
+    require_range,
+    require_vector,
+)
 
 __all__ = [
     'INPUT_CLIP',

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from crane_ros.control.bhsmc import checked_state, ControllerFault, LawOutput
-from crane_ros.params import ParameterError, require_vector
+from crane_ros.parameters.fields import ParameterError, require_vector
 from crane_ros.plant import model
 from crane_ros.plant.model import CraneParams
 

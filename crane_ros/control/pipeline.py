@@ -1,7 +1,8 @@
 """The controller pipeline, free of rclpy: setpoint queue -> reference -> control law -> limits.
 
 :class:`Controller` is what ``crane_controller`` runs once per state and what the pure
-closed-loop simulation (:mod:`crane_ros.simulate`) runs at 1 kHz, so both behave identically.
+closed-loop simulation (:mod:`crane_ros.control.simulate`) runs at 1 kHz, so both behave
+identically.
 Parameters are :class:`ControllerConfig` (node-level), :class:`crane_ros.control.bhsmc.BhsmcGains`
 and :class:`crane_ros.control.lqr.LqrParams`; the model parameters are the shared
 :class:`crane_ros.plant.model.CraneParams`.
@@ -18,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros.choices import AFBHSMC_VARIANTS, GAIN_SET_NAMES, TRAJECTORIES
+from crane_ros.contract.decode import Rejected
+from crane_ros.contract.names import ACTUATED_JOINTS
 from crane_ros.control import registry
 from crane_ros.control.bhsmc import BhsmcGains
 from crane_ros.control.interface import (
@@ -38,8 +40,8 @@ from crane_ros.control.trajectory import (
     ReferenceGenerator,
     SetpointQueue,
 )
-from crane_ros.names import ACTUATED_JOINTS
-from crane_ros.params import (
+from crane_ros.parameters.choices import AFBHSMC_VARIANTS, GAIN_SET_NAMES, TRAJECTORIES
+from crane_ros.parameters.fields import (
     ParameterError,
     require_decimation,
     require_in,
@@ -50,7 +52,7 @@ from crane_ros.params import (
 )
 from crane_ros.plant.model import CraneParams, payload_jacobian
 from crane_ros.plant.simulator import DT_NS  # the stamps of consecutive states differ by it
-from crane_ros.validation import check_target, psi_range, Rejected, Workspace
+from crane_ros.plant.workspace import check_target, psi_range, Workspace
 
 __all__ = [
     'PROVIDED',

@@ -14,7 +14,8 @@ A controller spec is one of
 
 :func:`resolve` finds the class; :func:`check_params` checks a parameter mapping against the
 class's constructor ``Class(model, **params)`` (an unknown key, a missing required one or a
-value of the wrong type is refused with a :class:`crane_ros.params.ParameterError` naming the
+value of the wrong type is refused with a :class:`crane_ros.parameters.fields.ParameterError`
+naming the
 key); :func:`create` does both and constructs the law. :data:`EXTERNAL` is the reserved name
 of a controller outside the graph (no class: the graph runs the reference generator only).
 """
@@ -38,7 +39,7 @@ from typing import Any
 import yaml
 
 from crane_ros.control.interface import Adaptive, ControlLaw, CraneModel
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 
 __all__ = ['ENTRY_POINT_GROUP', 'EXTERNAL', 'LawClass', 'absolute_spec', 'check_params',
            'create', 'describe', 'format_law_params', 'is_adaptive', 'parse_law_params',

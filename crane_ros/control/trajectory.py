@@ -33,7 +33,6 @@ import heapq
 import itertools
 import math
 
-from crane_ros.choices import TRAJECTORIES
 from crane_ros.control.flat_reference import (
     flat_outputs,
     flat_stretch,
@@ -41,6 +40,7 @@ from crane_ros.control.flat_reference import (
     FlatReferenceGenerator,
 )
 from crane_ros.control.smooth_move import plan_smooth, SmoothMove
+from crane_ros.parameters.choices import TRAJECTORIES
 
 __all__ = [
     'AxisLimits',
@@ -265,7 +265,8 @@ class AxisLimits:
 
 def make_profile(mode: str, t0: float, state: tuple[float, float, float], target: float,
                  limits: AxisLimits) -> Profile:
-    """Start a profile of ``mode`` (:data:`crane_ros.choices.TRAJECTORIES`) from ``state``."""
+    """Start a profile of ``mode`` (:data:`crane_ros.parameters.choices.TRAJECTORIES`) from
+    ``state``."""
     p0, v0, a0 = state
     if mode == 'scurve':
         return scurve(t0, p0, target, limits.v_max, limits.a_max, limits.j_max, v0, a0)
@@ -282,7 +283,7 @@ class ReferenceGenerator:
     Parameters
     ----------
     mode
-        One of :data:`crane_ros.choices.TRAJECTORIES`.
+        One of :data:`crane_ros.parameters.choices.TRAJECTORIES`.
     limits
         One :class:`AxisLimits` per axis.
     """

@@ -17,7 +17,7 @@ A battery (YAML; the shipped one is ``config/batteries/standard.yaml``)::
 
 Every controller runs every case with the same document but ``controller.type`` (and the
 user's ``controller.params``): the same seeds, pulses and random draws (common random
-numbers). Each expanded document is checked by :func:`crane_ros.scenario.parse_scenario`
+numbers). Each expanded document is checked by :func:`crane_ros.runconfig.scenario.parse_scenario`
 before anything runs; a refusal names the case, the controller and the key.
 """
 
@@ -33,7 +33,7 @@ from typing import Any
 
 import yaml
 
-from crane_ros.scenario import parse_scenario, ScenarioError
+from crane_ros.runconfig.scenario import parse_scenario, ScenarioError
 from crane_ros.sweep.spec import (
     Case,
     case_hash,
@@ -204,7 +204,7 @@ def parse_battery(data: Any, *, where: Path | None = None, name: str = 'battery'
 
 def battery_file(name: str | Path) -> Path:
     """A battery file: a path, or a shipped name (``config/batteries/<name>.yaml``)."""
-    from crane_ros.paths import config_dir
+    from crane_ros.runconfig.paths import config_dir
 
     path = Path(name)
     if path.is_file():

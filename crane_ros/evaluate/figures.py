@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import metrics, names
+from crane_ros import metrics
+from crane_ros.contract import names
 from crane_ros.evaluate.yardstick import limits_of, move_yardstick, overshoot_floor
-from crane_ros.scenario import parse_scenario, Scenario
+from crane_ros.runconfig.scenario import parse_scenario, Scenario
 from crane_ros.sweep.engine import (
     CaseResult,
     fault_code,

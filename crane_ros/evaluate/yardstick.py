@@ -52,7 +52,7 @@ class YardstickLimits:
 
 
 def limits_of(sc: Any, swing_bound_rad: float) -> YardstickLimits:
-    """The limits of a scenario's case (:class:`crane_ros.scenario.Scenario`), with the
+    """The limits of a scenario's case (:class:`crane_ros.runconfig.scenario.Scenario`), with the
     plant's true masses and the swing bound ``swing_bound_rad``."""
     cfg = sc.config
     ctl, p = cfg.controller, cfg.plant_model

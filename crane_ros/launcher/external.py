@@ -26,7 +26,7 @@ from pathlib import Path
 import shlex
 import shutil
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.launcher.process import ProcessSpec
 
 __all__ = [

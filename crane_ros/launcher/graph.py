@@ -21,12 +21,12 @@ from typing import Any
 
 import yaml
 
+from crane_ros.contract.names import ACTUATED_JOINTS, TOPIC_JOINT_STATES
+from crane_ros.contract.sources import RUN_TOKEN_ENV
 from crane_ros.launcher.process import ProcessSpec
-from crane_ros.names import ACTUATED_JOINTS, TOPIC_JOINT_STATES
-from crane_ros.paths import config_file
 from crane_ros.runconfig import load_param_files, ros_parameters, shipped_param_files
-from crane_ros.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
-from crane_ros.sources import RUN_TOKEN_ENV
+from crane_ros.runconfig.paths import config_file
+from crane_ros.runconfig.scenario import LOCKSTEP_LAMBDA1_WAIT, Scenario
 
 __all__ = [
     'DIAGNOSTICS_PUBLISHERS',
@@ -185,7 +185,7 @@ def available_nodes() -> set[str]:
 
 def recorded_topics(params: Mapping[str, Any]) -> list[str]:
     """The recorder's topics in a run's parameters (unset: every contract topic)."""
-    from crane_ros.names import ALL_TOPICS
+    from crane_ros.contract.names import ALL_TOPICS
 
     rec = params.get('crane_recorder', {}).get('ros__parameters', {})
     return list(rec.get('topics') or ALL_TOPICS)
@@ -206,7 +206,7 @@ def prune_recorded_topics(params: dict[str, dict[str, Any]], wanted: Iterable[st
     subscribe to the scene (the start gate would then wait for a subscription that never
     comes).
     """
-    from crane_ros.names import TOPIC_SCENE, TOPIC_SURFACES
+    from crane_ros.contract.names import TOPIC_SCENE, TOPIC_SURFACES
 
     rec = params.get('crane_recorder', {}).get('ros__parameters')
     if rec is None:
@@ -228,7 +228,7 @@ def recorder_publishers(layout: Layout, params: Mapping[str, Any], *,
     latched topics (a late match still gets their last message), topics a composed
     publisher hands the recorder locally, and ``/clock`` in real time (no publisher).
     """
-    from crane_ros.names import (
+    from crane_ros.contract.names import (
         LATCHED_TOPICS,
         TOPIC_CLOCK,
         TOPIC_DIAGNOSTICS,
@@ -421,7 +421,7 @@ def child_env(base: Mapping[str, str], domain_id: int, ros_log_dir: Path, *,
               run_token: str | None = None) -> dict[str, str]:
     """Environment of the graph's processes: own domain, discovery range, logs in the run.
 
-    ``run_token`` goes to ``CRANE_RUN_TOKEN`` (:mod:`crane_ros.sources`: the controller
+    ``run_token`` goes to ``CRANE_RUN_TOKEN`` (:mod:`crane_ros.contract.sources`: the controller
     stamps its commands with it, the plant believes no others); None (a controller outside
     the graph) removes it, and the plant binds to the first command source.
     ``same_venv=False`` strips the rclpy-wheel bootstrap variables, which break a child

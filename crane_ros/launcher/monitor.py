@@ -1,7 +1,7 @@
 """The launcher's own ROS node: watches the graph and publishes the scenario's setpoints.
 
 It takes no 1 kHz topic: the plant's own health status on ``/diagnostics``
-(5 Hz, :mod:`crane_ros.diagnostics`) gives steps, graph time, commands and late commands
+(5 Hz, :mod:`crane_ros.contract.diagnostics`) gives steps, graph time, commands and late commands
 (the plant's counters: a command is late when the plant stepped before it arrived), so a
 launcher starved of CPU neither loses counts nor holds the plant's writers back. It also
 subscribes to ``/crane/fault`` and publishes ``/crane/setpoint``. Graph time is the plant's
@@ -35,10 +35,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from crane_ros import names
-from crane_ros.cdr import stamp_from_cdr
-from crane_ros.diagnostics import parse_plant, PLANT_STATUS_NAME, PlantReport
-from crane_ros.faults import (
+from crane_ros.contract import names
+from crane_ros.contract.cdr import stamp_from_cdr
+from crane_ros.contract.diagnostics import parse_plant, PLANT_STATUS_NAME, PlantReport
+from crane_ros.contract.faults import (
     Fault,
     parse_fault,
     RECOVERABLE,

@@ -11,7 +11,7 @@ from typing import TextIO
 
 from crane_ros.launcher import graph
 from crane_ros.launcher.process import ChildExit
-from crane_ros.scenario import Scenario
+from crane_ros.runconfig.scenario import Scenario
 
 __all__ = [
     'EXIT_FAILED',

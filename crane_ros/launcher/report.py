@@ -9,7 +9,7 @@ import re
 import signal
 from typing import Any, TextIO
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.launcher.options import EXIT_FAILED, EXIT_OK, RunOptions, RunResult, Say
 from crane_ros.launcher.outcome import (
     failure_cause,
@@ -207,7 +207,7 @@ def finish(options: RunOptions, result: RunResult, say: Say, out: TextIO) -> Non
 
 def _analyze(result: RunResult, run_dir: Path, say: Say, out: TextIO) -> None:
     try:
-        from crane_ros.analysis import analyze_bag
+        from crane_ros.analysis.report import analyze_bag
     except ImportError as exc:
         say(f'warning: analysis not available ({exc}); bag: {result.bag}')
         return

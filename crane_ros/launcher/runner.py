@@ -47,6 +47,7 @@ from typing import Any, TextIO
 from crane_ros import __version__
 from crane_ros.bag.recording import RecorderParams
 from crane_ros.bag.reindex import REINDEXED_SUFFIX
+from crane_ros.contract.sources import new_run_token
 from crane_ros.control import registry
 from crane_ros.launcher import external, graph
 from crane_ros.launcher.domain import acquire_domain, domain_port_in_use, DomainLock
@@ -74,10 +75,9 @@ from crane_ros.launcher.rundir import (
 )
 from crane_ros.launcher.supervise import Expectations, Signals, Supervisor
 from crane_ros.nodes.sched import CPU_DMA_LATENCY_ENV, hold_cpu_dma_latency
-from crane_ros.params import from_dict, ParameterError
+from crane_ros.parameters.fields import from_dict, ParameterError
 from crane_ros.plant.simulator import DT
-from crane_ros.scenario import Scenario, scenario_to_dict, ScenarioError
-from crane_ros.sources import new_run_token
+from crane_ros.runconfig.scenario import Scenario, scenario_to_dict, ScenarioError
 
 __all__ = ['run']   # options, result, exit codes: launcher.options; run directory: .rundir
 
@@ -352,7 +352,8 @@ def _environment(options: RunOptions, domain_id: int, logs: Path, *,
                  realtime: bool, run_token: str | None) -> dict[str, str]:
     """The children's environment; the monitor (this process) joins the same domain with the
     same discovery settings and transports (:func:`graph.child_env`); ``run_token``: the
-    identity the plant believes in commands (:mod:`crane_ros.sources`; from the scenario, so
+    identity the plant believes in commands (:mod:`crane_ros.contract.sources`; from the scenario,
+    so
     identical runs record identical bytes)."""
     env = graph.child_env(os.environ, domain_id, logs / 'ros',
                           discovery_range=options.discovery_range,
@@ -402,7 +403,7 @@ def _expectations(wanted: set[str], params: dict[str, Any], layout: graph.Layout
     ``--controller external`` the command publisher is the foreign node's (and the plant's
     ``min_subscribers`` counts its subscription of the states).
     """
-    from crane_ros import names as n
+    from crane_ros.contract import names as n
     exp: dict[str, tuple[int, int]] = {}
 
     def need(topic: str, pubs: int = 0, subs: int = 0) -> None:

@@ -11,7 +11,7 @@ import signal
 import time
 from typing import Any, TextIO
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.control import registry
 from crane_ros.launcher import graph
 from crane_ros.launcher.external import WAITING_FOR
@@ -26,7 +26,7 @@ from crane_ros.launcher.options import (
 from crane_ros.launcher.process import ProcessManager
 from crane_ros.launcher.progress import Progress
 from crane_ros.launcher.report import describe
-from crane_ros.scenario import Scenario
+from crane_ros.runconfig.scenario import Scenario
 
 __all__ = ['Expectations', 'Signals', 'Supervisor']
 

@@ -5,4 +5,5 @@ and the bounded hand-off from the graph's threads), :mod:`~crane_ros.live.client
 a client may publish: setpoints, checked by the controller's rule) and
 :mod:`~crane_ros.live.server` (the ``foxglove-sdk`` WebSocket server, channels with the bag's
 schemas). The node ``crane_live`` (:mod:`crane_ros.nodes.live_node`) wires them to the graph.
+It imports only ``contract``, ``parameters``, ``plant`` and ``bag`` (the bag's schemas).
 """

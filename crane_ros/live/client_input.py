@@ -4,7 +4,7 @@ A client (the Foxglove app's Publish panel) advertises a channel, then sends mes
 Only ``/crane/setpoint`` with the ``sensor_msgs/msg/JointState`` schema, in CDR (what the app
 sends to a ROS 2 server) or JSON (``{"name": ["trolley_x"], "position": [5.0]}``), is
 accepted. Each message is checked by the controller's rule
-(:func:`crane_ros.validation.setpoint_targets`: a non-empty subset of the actuated joints,
+(:func:`crane_ros.plant.workspace.setpoint_targets`: a non-empty subset of the actuated joints,
 each once, finite values; the short names ``trolley``, ``x``, ... are read as with
 ``crane-sil setpoint``); the controller then checks the workspace and answers on
 ``/crane/target`` or ``/crane/fault`` as for every setpoint. Refused input goes to ``refuse``
@@ -19,8 +19,9 @@ import json
 import math
 from typing import Any
 
-from crane_ros import names
-from crane_ros.validation import Rejected, setpoint_targets, Workspace
+from crane_ros.contract import names
+from crane_ros.contract.decode import Rejected
+from crane_ros.plant.workspace import setpoint_targets, Workspace
 
 __all__ = ['ENCODINGS', 'SCHEMA_NAMES', 'ClientInput', 'parse_setpoint']
 
@@ -35,7 +36,7 @@ _UNBOUNDED = Workspace((-math.inf, math.inf), (-math.inf, math.inf), (-math.inf,
 def _fields(encoding: str, data: bytes) -> tuple[list[str], list[float]]:
     """``(name, position)`` of a JointState in ``encoding``, or :class:`Rejected`."""
     if encoding == 'cdr':
-        from crane_ros.cdr import CdrError, decode_joint_state
+        from crane_ros.contract.cdr import CdrError, decode_joint_state
         try:
             js = decode_joint_state(bytes(data))
         except (CdrError, ValueError) as exc:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 
-from crane_ros import names
-from crane_ros.params import ParameterError, require_positive
+from crane_ros.contract import names
+from crane_ros.parameters.fields import ParameterError, require_positive
 
 __all__ = ['DECIMATED_TOPICS', 'LiveParams', 'is_loopback', 'served_topics']
 
@@ -17,7 +17,7 @@ DECIMATED_TOPICS: frozenset[str] = names.DEEP_PUBLISHER_TOPICS
 
 
 def served_topics() -> tuple[str, ...]:
-    """Every contract topic (the recorder's, :data:`crane_ros.names.ALL_TOPICS`)."""
+    """Every contract topic (the recorder's, :data:`crane_ros.contract.names.ALL_TOPICS`)."""
     return names.ALL_TOPICS
 
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from crane_ros import names
 from crane_ros.bag.msgdefs import message_definition
+from crane_ros.contract import names
 from crane_ros.live.client_input import ClientInput, ENCODINGS
 from crane_ros.live.config import DECIMATED_TOPICS, LiveParams
 

@@ -15,7 +15,8 @@ deviation), :mod:`~crane_ros.metrics.timing` (late / missed commands, lost state
 :mod:`~crane_ros.metrics.targets` (targets from the bag), :mod:`~crane_ros.metrics.moves`
 (moves: the targets accepted at one stamp, settling and overshoot of each from its
 acceptance; the fault's time), :mod:`~crane_ros.metrics.run`
-(:func:`run_metrics`, :func:`metric_table`); this package exports their public names.
+(:func:`run_metrics`, :func:`metric_table`); this package exports their public names. It
+imports only :mod:`crane_ros.contract` and :mod:`crane_ros.parameters`.
 """
 
 from crane_ros.metrics.moves import fault_time, move_metrics, MoveMetrics, moves

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.metrics.step import MetricsConfig, overshoot, settling_time
 from crane_ros.metrics.targets import target_changes
 

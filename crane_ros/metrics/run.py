@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import names
-from crane_ros.faults import is_refusal
+from crane_ros.contract import names
+from crane_ros.contract.faults import is_refusal
 from crane_ros.metrics.signals import (
     abs_stats,
     deviation,

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from crane_ros.params import ParameterError, require_positive, require_range
+from crane_ros.parameters.fields import ParameterError, require_positive, require_range
 
 __all__ = [
     'MetricsConfig',

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import names
+from crane_ros.contract import names
 
 __all__ = ['axis_changes', 'ramp_end', 'target_changes', 'targets_from_setpoints']
 

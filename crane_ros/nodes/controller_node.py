@@ -23,7 +23,8 @@ Thin node over :class:`crane_ros.control.pipeline.Controller`:
   reference; with afbhsmc and the tuner in another process ``reference_decimation`` must be
   1, or the tuner would join only every Nth state);
 * ``/crane/setpoint`` (TRANSIENT_LOCAL): any subset of the actuated joints, validated
-  (:func:`crane_ros.validation.setpoint_targets`), applied from its stamp on (stamp 0 or in the
+  (:func:`crane_ros.plant.workspace.setpoint_targets`), applied from its stamp on (stamp 0 or in
+  the
   past: from the next state). Every setpoint is answered: the full accepted target on latched
   ``/crane/target`` (stamp = the setpoint's), or ``setpoint_rejected`` with the reason and the
   setpoint's stamp on ``/crane/fault`` (the previous target stays); an ``initial_target``
@@ -31,8 +32,8 @@ Thin node over :class:`crane_ros.control.pipeline.Controller`:
   (``max_replan_rate``, :class:`crane_ros.control.pipeline.Controller`); while a fault latches (its
   own law fault, or a plant model fault seen on ``/crane/fault``) every setpoint is refused
   naming it; ``/crane/reset`` clears the law fault where the last state allows
-  (:mod:`crane_ros.fault_reset`) and restarts from there;
-* believed sources over DDS (:mod:`crane_ros.sources`): the states of the run's plant (the
+  (:mod:`crane_ros.plant.fault_reset`) and restarts from there;
+* believed sources over DDS (:mod:`crane_ros.contract.sources`): the states of the run's plant (the
   run token in ``header.frame_id``); its commands carry the same token;
 * ``afbhsmc``: ``/crane/lambda1``; the command for state k uses the lambda1 stamped k-1. In
   lock-step (``use_sim_time``) the node waits for it while a tuner publishes the topic, up to
@@ -62,20 +63,21 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
-from crane_ros import names
-from crane_ros.cdr import (
+from crane_ros.contract import names
+from crane_ros.contract.cdr import (
     decode_vector3_stamped,
     encode_float64_multi_array,
     JointStateEncoder,
     stamp_from_cdr,
 )
+from crane_ros.contract.decode import decode_state_half, Rejected
+from crane_ros.contract.diagnostics import controller_status, Status
+from crane_ros.contract.sources import frame_id_from_cdr, run_token, SourceBinding, state_decoders
 from crane_ros.control import registry
 from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.control.closed_loop import ControlKernel
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import Controller, ControllerConfig, StepOutput
-from crane_ros.diagnostics import controller_status, Status
-from crane_ros.fault_reset import at_rest, latched_plant_fault, reset_blocker
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
@@ -84,10 +86,10 @@ from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.polling import take_all
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP, QOS_SETPOINT, QOS_TARGET
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
+from crane_ros.plant.fault_reset import at_rest, latched_plant_fault, reset_blocker
 from crane_ros.plant.model import CraneParams
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_decoders
-from crane_ros.validation import decode_state_half, Rejected, setpoint_targets
+from crane_ros.plant.workspace import setpoint_targets
 
 __all__ = ['ControllerNode', 'main']
 
@@ -101,7 +103,7 @@ def _targets_text(targets: dict[int, float]) -> str:
 
 def _command_encoder() -> JointStateEncoder:
     """The command encoder; ``header.frame_id`` = the run token (``CRANE_RUN_TOKEN``), the
-    identity the plant believes (:mod:`crane_ros.sources`)."""
+    identity the plant believes (:mod:`crane_ros.contract.sources`)."""
     return JointStateEncoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=run_token(os.environ) or '')
 
 
@@ -142,7 +144,7 @@ class ControllerNode(Node):
         self._target_had_gaps = False          # the answered target named held axes (NaN)
         # Hot path (docs/performance.md): states and lambda1 arrive on raw
         # subscriptions and are parsed without rclpy message objects; the three outputs are
-        # published as packed CDR bytes (crane_ros.cdr). Composed peers: the local bus.
+        # published as packed CDR bytes (crane_ros.contract.cdr). Composed peers: the local bus.
         self._enc_ref = JointStateEncoder(*names.LAYOUT_REFERENCE)
         self._enc_cmd = _command_encoder()
         # the plant's own layouts of the two halves, parsed without the general decoder
@@ -273,7 +275,7 @@ class ControllerNode(Node):
 
     def _decode_half(self, side: int, data: bytes) -> tuple[int, list[float], list[float]] | None:
         """``(stamp, pos, vel)`` of a joint (side 0) or swing (1) half; None (warned) if bad
-        (:func:`crane_ros.validation.decode_state_half`; the plant's layout on its fast
+        (:func:`crane_ros.contract.decode.decode_state_half`; the plant's layout on its fast
         path)."""
         joints = names.ACTUATED_JOINTS if side == 0 else names.SWING_JOINTS
         if not self._state_source.admit(frame_id_from_cdr(data)):
@@ -391,7 +393,7 @@ class ControllerNode(Node):
 
     def _on_reset(self, msg: String) -> None:
         """``/crane/reset``: clear the latched law fault where the last state allows
-        (:func:`crane_ros.fault_reset.reset_blocker`) and restart bumplessly from the held
+        (:func:`crane_ros.plant.fault_reset.reset_blocker`) and restart bumplessly from the held
         positions at rest, as the plant resumes; answered on ``/crane/fault``."""
         last, x = self.kernel.last_stamp, self.kernel.last_x
         why = reset_blocker(x if last is not None else None, self.crane, self.cfg.max_swing)

@@ -1,4 +1,5 @@
-"""``/diagnostics`` publisher of a node: copies :class:`crane_ros.diagnostics.Status` values
+"""``/diagnostics`` publisher of a node: copies :class:`crane_ros.contract.diagnostics.Status`
+values
 into ``diagnostic_msgs/DiagnosticArray`` messages (the only rclpy part of the diagnostics)."""
 
 from __future__ import annotations
@@ -9,8 +10,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from crane_ros import names
-from crane_ros.diagnostics import DIAGNOSTICS_PERIOD, Status
+from crane_ros.contract import names
+from crane_ros.contract.diagnostics import DIAGNOSTICS_PERIOD, Status
 from crane_ros.nodes.qos import QOS_DEFAULT
 
 __all__ = ['DiagnosticsPublisher', 'to_message']

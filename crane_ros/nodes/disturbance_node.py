@@ -14,8 +14,8 @@ import sys
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from crane_ros import names
-from crane_ros.cdr import encode_joint_state
+from crane_ros.contract import names
+from crane_ros.contract.cdr import encode_joint_state
 from crane_ros.nodes import local
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.messages import stamp_to_ns

@@ -30,19 +30,19 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from crane_ros import names
-from crane_ros.cdr import encode_point_stamped, JointStateDecoder
+from crane_ros.contract import names
+from crane_ros.contract.cdr import encode_point_stamped, JointStateDecoder
+from crane_ros.contract.decode import decode_state_half
+from crane_ros.contract.diagnostics import Status, tuner_status
+from crane_ros.contract.sources import run_token, state_decoders
 from crane_ros.control.closed_loop import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
-from crane_ros.diagnostics import Status, tuner_status
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.sources import run_token, state_decoders
-from crane_ros.validation import decode_state_half
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
 

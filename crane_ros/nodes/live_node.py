@@ -37,8 +37,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from crane_ros import names
-from crane_ros.cdr import CdrError, Cursor, decode_joint_state, stamp_from_cdr
+from crane_ros.contract import names
+from crane_ros.contract.cdr import CdrError, Cursor, decode_joint_state, stamp_from_cdr
 from crane_ros.live.client_input import ClientInput
 from crane_ros.live.config import DECIMATED_TOPICS, is_loopback, LiveParams, served_topics
 from crane_ros.live.feed import LiveFeed
@@ -49,7 +49,7 @@ from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_SETPOINT
 from crane_ros.nodes.recorder_node import msg_class
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 
 __all__ = ['POLL_S', 'LiveNode', 'main']
 
@@ -169,7 +169,7 @@ class LiveNode(Node):
 
     def _answer(self, topic: str, data: bytes) -> None:
         """Log the controller's answer to a client's setpoint (target or rejection)."""
-        from crane_ros.launcher.monitor import parse_fault
+        from crane_ros.contract.faults import parse_fault
         try:
             if topic == names.TOPIC_TARGET:
                 js = decode_joint_state(data)

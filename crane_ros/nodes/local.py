@@ -29,7 +29,7 @@ import os
 import time
 from typing import Any
 
-from crane_ros import names
+from crane_ros.contract import names
 
 __all__ = [
     'COUNT_CACHE_S',

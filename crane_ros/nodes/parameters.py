@@ -21,7 +21,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 import yaml
 
-from crane_ros.params import from_dict, ParameterError, unset_to_none
+from crane_ros.parameters.fields import from_dict, ParameterError, unset_to_none
 
 __all__ = ['command_line_parameters', 'declare_dataclass', 'set_command_line', 'set_sim_time',
            'use_sim_time']

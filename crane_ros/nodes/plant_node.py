@@ -33,7 +33,7 @@ Time modes (docs/contract.md section 7):
 
 Hot path: the state messages are packed as CDR bytes and published raw, commands
 arrive on a raw subscription and are parsed without rclpy message objects
-(:mod:`crane_ros.cdr`); 1 kHz publishers keep a deep history
+(:mod:`crane_ros.contract.cdr`); 1 kHz publishers keep a deep history
 (``QOS_PUBLISH_DEEP``), so a subscriber stalled by CPU contention loses no state.
 
 Composed in a ``crane_graph`` process (:mod:`crane_ros.nodes.local`), the state goes to the
@@ -41,14 +41,15 @@ composed controller, tuner and disturbance node as one object, commands, disturb
 and the recorder's progress come from the local bus (no DDS subscription for them), the
 simulated time of the other nodes is set locally, and the DDS topics are written only while
 another process listens (a composed recorder gets the bytes directly).
-Health on ``/diagnostics`` (``crane_plant: simulation``, 5 Hz, :mod:`crane_ros.diagnostics`):
+Health on ``/diagnostics`` (``crane_plant: simulation``, 5 Hz,
+:mod:`crane_ros.contract.diagnostics`):
 steps, graph time, rate, commands, late commands, foreign commands, holds, faults,
 recorder waits; the launcher's monitor reads only that.
 
-Trust (:mod:`crane_ros.sources`): commands over DDS are applied only from the run token in
+Trust (:mod:`crane_ros.contract.sources`): commands over DDS are applied only from the run token in
 ``header.frame_id`` (``CRANE_RUN_TOKEN``; without one, the first source's), the others counted;
 the joint and swing states carry the same token. ``/crane/reset`` clears a latched model
-fault where the held state allows (:mod:`crane_ros.fault_reset`): the plant resumes from
+fault where the held state allows (:mod:`crane_ros.plant.fault_reset`): the plant resumes from
 the held positions at rest; answered on ``/crane/fault`` (``reset`` / ``reset_refused``).
 """
 
@@ -72,15 +73,16 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from crane_ros import names
-from crane_ros.cdr import (
+from crane_ros.contract import names
+from crane_ros.contract.cdr import (
     encode_clock,
     encode_point_stamped,
     JointStateDecoder,
     stamp_from_cdr,
 )
-from crane_ros.diagnostics import plant_status, PlantHealth, RateWindow, Status
-from crane_ros.fault_reset import reset_blocker
+from crane_ros.contract.decode import decode_effort, joint_vector, Rejected
+from crane_ros.contract.diagnostics import plant_status, PlantHealth, RateWindow, Status
+from crane_ros.contract.sources import frame_id_from_cdr, run_token, SourceBinding, state_encoders
 from crane_ros.nodes import local
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.local import LocalPublisher
@@ -89,10 +91,9 @@ from crane_ros.nodes.parameters import declare_dataclass, use_sim_time
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_LATCHED, QOS_PUBLISH_DEEP
 from crane_ros.nodes.sched import set_timer_slack, sleep_until
 from crane_ros.nodes.spin import run_nodes, StepLock
+from crane_ros.plant.fault_reset import reset_blocker
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.simulator import CatchUp, DT_NS, PlantConfig, PlantSim, RecorderPacer
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding, state_encoders
-from crane_ros.validation import decode_effort, joint_vector, Rejected
 
 __all__ = ['PLANT_THREAD_ENV', 'PlantNode', 'main']
 
@@ -106,7 +107,7 @@ _HIST_BINS = 10_000
 
 def _command_source() -> tuple[SourceBinding, JointStateDecoder]:
     """The commands the plant believes over DDS (the run token's, ``CRANE_RUN_TOKEN``, else
-    the first source's: :mod:`crane_ros.sources`) and the fast decoder of their layout."""
+    the first source's: :mod:`crane_ros.contract.sources`) and the fast decoder of their layout."""
     binding = SourceBinding(run_token(os.environ))
     return binding, JointStateDecoder(*names.LAYOUT_EFFORT_COMMAND, frame_id=binding.bound or '')
 
@@ -268,7 +269,8 @@ class PlantNode(Node):
         return out[0], out[1], self._period_max_ns / 1000, n
 
     def health(self) -> list[Status]:
-        """The plant's /diagnostics status (:func:`crane_ros.diagnostics.plant_status`)."""
+        """The plant's /diagnostics status
+        (:func:`crane_ros.contract.diagnostics.plant_status`)."""
         s = self.sim
         waiting = ('' if self._started else
                    f'{self.pub_joint.get_subscription_count()} of {self.cfg.min_subscribers} '
@@ -485,7 +487,7 @@ class PlantNode(Node):
 
     def _on_reset(self, msg: String) -> None:
         """``/crane/reset``: clear a latched model fault where the held state allows it
-        (:func:`crane_ros.fault_reset.reset_blocker`); answered on ``/crane/fault``."""
+        (:func:`crane_ros.plant.fault_reset.reset_blocker`); answered on ``/crane/fault``."""
         fault = self.sim.faulted
         why = reset_blocker(list(self.sim.x), self.params)
         if fault is not None and why is not None:

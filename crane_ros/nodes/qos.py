@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from crane_ros import names
+from crane_ros.contract import names
 
 __all__ = ['QOS_DEFAULT', 'QOS_LATCHED', 'QOS_PUBLISH_DEEP', 'QOS_SETPOINT', 'QOS_TARGET']
 
@@ -16,7 +16,7 @@ QOS_DEFAULT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 QOS_SETPOINT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""`/crane/setpoint` and `/crane/target` (:data:`crane_ros.names.LATCHED_TOPICS`):
+"""`/crane/setpoint` and `/crane/target` (:data:`crane_ros.contract.names.LATCHED_TOPICS`):
 TRANSIENT_LOCAL depth 1, so a late-joining controller (or CLI, or recorder) gets the last one."""
 
 QOS_TARGET = QOS_SETPOINT

@@ -54,7 +54,6 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from crane_ros import names
 from crane_ros.bag.backlog import PackedMessages
 from crane_ros.bag.recording import (
     contract_qos,
@@ -66,14 +65,15 @@ from crane_ros.bag.recording import (
     SUBSCRIPTION_DEPTH,
 )
 from crane_ros.bag.writer import BagExistsError, BagWriter
-from crane_ros.cdr import encode_clock, stamp_from_cdr
+from crane_ros.contract import names
+from crane_ros.contract.cdr import encode_clock, stamp_from_cdr
+from crane_ros.contract.sources import frame_id_from_cdr, run_token, SourceBinding
 from crane_ros.nodes import local
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_LATCHED
 from crane_ros.nodes.spin import node_main
-from crane_ros.params import ParameterError, to_dict
-from crane_ros.sources import frame_id_from_cdr, run_token, SourceBinding
+from crane_ros.parameters.fields import ParameterError, to_dict
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
 
@@ -88,7 +88,7 @@ _DRIVEN_S = 0.1            # [s] the step thread drained this recently: the time
 DRAIN_ON_STEPS_ENV = 'CRANE_RECORDER_ON_STEP_THREAD'
 
 
-#: topics recorded only from the plant of the run (:mod:`crane_ros.sources`)
+#: topics recorded only from the plant of the run (:mod:`crane_ros.contract.sources`)
 _PLANT_STATES = (names.TOPIC_JOINT_STATES, names.TOPIC_SWING_STATES)
 
 

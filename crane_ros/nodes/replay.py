@@ -13,7 +13,7 @@ from typing import Any
 
 from crane_ros.bag.metadata import BagFormatError, qos_from_yaml, QosSpec
 from crane_ros.bag.reader import bag_info, read_raw
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 
 __all__ = ['REPLAY_DEPTH', 'replay']
 

@@ -1,7 +1,8 @@
 """ROS 2 node ``crane_scene``: the crane as a 3D scene on ``/crane/scene`` (30-50 Hz).
 
 visualization_msgs/MarkerArray (rails, bridge, trolley, cable, payload; geometry in
-:mod:`crane_ros.scene`, frame ``crane``), stamped with the state it shows, one per ``1/rate``
+:mod:`crane_ros.analysis.scene`, frame ``crane``), stamped with the state it shows, one per
+``1/rate``
 of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
 
 Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
@@ -29,16 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from crane_ros import names
-from crane_ros.cdr import stamp_from_cdr
-from crane_ros.nodes import local
-from crane_ros.nodes.local import LocalPublisher
-from crane_ros.nodes.messages import ns_to_stamp
-from crane_ros.nodes.parameters import declare_dataclass
-from crane_ros.nodes.polling import create_polled_subscription, take_all
-from crane_ros.nodes.qos import QOS_DEFAULT
-from crane_ros.nodes.spin import run_nodes
-from crane_ros.scene import (
+from crane_ros.analysis.scene import (
     CONTRACT_TO_CRANE,
     encode_marker_array,
     FRAME_ID,
@@ -48,14 +40,24 @@ from crane_ros.scene import (
     SceneParams,
     SceneSampler,
 )
+from crane_ros.contract import names
+from crane_ros.contract.cdr import stamp_from_cdr
+from crane_ros.nodes import local
+from crane_ros.nodes.local import LocalPublisher
+from crane_ros.nodes.messages import ns_to_stamp
+from crane_ros.nodes.parameters import declare_dataclass
+from crane_ros.nodes.polling import create_polled_subscription, take_all
+from crane_ros.nodes.qos import QOS_DEFAULT
+from crane_ros.nodes.spin import run_nodes
 
 __all__ = ['SceneNode', 'main', 'marker_array']
 
 
 def marker_array(specs: list[MarkerSpec], stamp_ns: int) -> MarkerArray:
-    """The rclpy MarkerArray of ``specs`` (frame :data:`~crane_ros.scene.FRAME_ID`).
+    """The rclpy MarkerArray of ``specs`` (frame :data:`~crane_ros.analysis.scene.FRAME_ID`).
 
-    The node publishes :func:`crane_ros.scene.encode_marker_array` instead (the same message
+    The node publishes :func:`crane_ros.analysis.scene.encode_marker_array` instead (the same
+    message
     as packed CDR: building this one costs milliseconds, its texture and mesh fields).
     """
     stamp = ns_to_stamp(stamp_ns)

@@ -20,7 +20,7 @@ from rclpy.utilities import ok, try_shutdown
 
 from crane_ros.nodes.parameters import set_command_line
 from crane_ros.nodes.sched import apply_sched_priority, SCHED_PRIORITY_ENV
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 
 __all__ = ['StepLock', 'guard_callbacks', 'node_main', 'run_nodes']
 

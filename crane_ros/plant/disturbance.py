@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from crane_ros.names import ACTUATED_JOINTS
-from crane_ros.params import (
+from crane_ros.contract.names import ACTUATED_JOINTS
+from crane_ros.parameters.fields import (
     parameter_name,
     ParameterError,
     require_finite,
@@ -68,7 +68,7 @@ class Pulse:
 
     @property
     def index(self) -> int:
-        """Index of the joint in :data:`crane_ros.names.ACTUATED_JOINTS`."""
+        """Index of the joint in :data:`crane_ros.contract.names.ACTUATED_JOINTS`."""
         return ACTUATED_JOINTS.index(self.joint)
 
 

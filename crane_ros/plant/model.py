@@ -39,7 +39,7 @@ from typing import TypeAlias
 import numpy as np
 from numpy.typing import NDArray
 
-from crane_ros.params import ParameterError, require_nonnegative, require_positive
+from crane_ros.parameters.fields import ParameterError, require_nonnegative, require_positive
 
 __all__ = [
     'N_DOF',

@@ -4,7 +4,7 @@
 model's derivation) holds the plant step (``plant_step``) and the control laws' model terms
 and solves (``law_terms``). :func:`kernel` compiles both on first use (numba's disk cache
 makes that fast after the first time) or returns None: compiled kernels off
-(``CRANE_JIT=0``) or unavailable (one warning; :mod:`crane_ros.jit`). Callers then run the
+(``CRANE_JIT=0``) or unavailable (one warning; :mod:`crane_ros.plant.jit`). Callers then run the
 reference code, which is also what the kernels are tested against.
 """
 
@@ -14,7 +14,7 @@ from types import ModuleType
 
 import numpy as np
 
-from crane_ros import jit
+from crane_ros.plant import jit
 from crane_ros.plant.model import CraneParams, N_STATE, rest_state
 
 __all__ = ['MODULE', 'kernel', 'kernel_params']

@@ -21,9 +21,8 @@ from typing import cast
 
 import numpy as np
 
-from crane_ros.choices import TIME_MODES
-from crane_ros.fault_reset import at_rest
-from crane_ros.params import (
+from crane_ros.parameters.choices import TIME_MODES
+from crane_ros.parameters.fields import (
     ParameterError,
     require_decimation,
     require_in,
@@ -32,6 +31,7 @@ from crane_ros.params import (
     require_vector,
 )
 from crane_ros.plant import model
+from crane_ros.plant.fault_reset import at_rest
 from crane_ros.plant.model import CraneParams, ModelFault
 from crane_ros.plant.model_kernel import kernel, kernel_params
 
@@ -301,7 +301,7 @@ class PlantSim:
 
     def clear_fault(self) -> None:
         """Resume after a latched model fault from the held positions at rest (the caller
-        checked that the state allows it: :func:`crane_ros.fault_reset.reset_blocker`)."""
+        checked that the state allows it: :func:`crane_ros.plant.fault_reset.reset_blocker`)."""
         self.x = np.asarray(at_rest(_seq(self.x)), dtype=float)
         self.faulted = None
 

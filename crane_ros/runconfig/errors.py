@@ -1,7 +1,8 @@
 """Path-aware refusals of a run configuration (no rclpy).
 
 :class:`ScenarioError` names the file, the dotted key (``disturbance.pulses[0].width``) and
-the reason. The node parameter dataclasses raise :class:`crane_ros.params.ParameterError`
+the reason. The node parameter dataclasses raise
+:class:`crane_ros.parameters.fields.ParameterError`
 naming their own field (``parameter 'width' must be > 0, got -1.0``); :func:`wrap` turns
 that into a :class:`ScenarioError` at the key the value came from, so one rule (the node's)
 gives the scenario's error text too.
@@ -13,8 +14,8 @@ from collections.abc import Callable, Mapping, Sequence
 import math
 from typing import Any, ParamSpec, TypeVar
 
-from crane_ros.names import ACTUATED_JOINTS, JOINT_ALIASES
-from crane_ros.params import parameter_name, ParameterError
+from crane_ros.contract.names import ACTUATED_JOINTS, JOINT_ALIASES
+from crane_ros.parameters.fields import parameter_name, ParameterError
 
 __all__ = [
     'ScenarioError',

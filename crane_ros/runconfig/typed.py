@@ -23,20 +23,20 @@ from typing import Any
 
 import yaml
 
+from crane_ros.analysis.scene import SceneParams
 from crane_ros.bag.recording import RecorderParams
 from crane_ros.control.bhsmc import BhsmcGains, GAIN_SETS
 from crane_ros.control.fuzzy import FuzzyParams, TunerNodeParams
 from crane_ros.control.lqr import LqrParams
 from crane_ros.control.pipeline import ControllerConfig
-from crane_ros.input_files import InputTooLarge, read_input_text
 from crane_ros.live.config import LiveParams
-from crane_ros.params import from_dict, parameter_name, ParameterError, unset_to_none
+from crane_ros.parameters.fields import from_dict, parameter_name, ParameterError, unset_to_none
 from crane_ros.plant.disturbance import DisturbanceConfig
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.simulator import PlantConfig
+from crane_ros.plant.workspace import Workspace
 from crane_ros.runconfig.errors import ScenarioError
-from crane_ros.scene import SceneParams
-from crane_ros.validation import Workspace
+from crane_ros.runconfig.input_files import InputTooLarge, read_input_text
 
 __all__ = ['NODE_CLASSES', 'NODE_NAMES', 'OPTIONAL_SCENARIO_KEYS', 'SCENARIO_KEYS', 'RunConfig',
            'build', 'load_param_files', 'origin', 'ros_parameters', 'shipped_param_files',
@@ -97,7 +97,7 @@ SCENARIO_KEYS: dict[str, dict[str, str]] = {
 }
 #: Scenario keys a scenario may leave out; a ``parameters:`` override may then set the
 #: parameter. Every other parameter of :data:`SCENARIO_KEYS` is set only through its key
-#: (:data:`crane_ros.scenario.LAUNCHER_OWNED` is derived from both).
+#: (:data:`crane_ros.runconfig.scenario.LAUNCHER_OWNED` is derived from both).
 OPTIONAL_SCENARIO_KEYS: frozenset[str] = frozenset({'disturbance.lead_time'})
 
 

@@ -3,7 +3,7 @@
 :func:`run_case` is the one mapping from a scenario document to a run, used by the sweep, by
 ``scripts/study_afbhsmc.py`` and by anyone who wants a scenario without ROS:
 
-* ``engine='simulate'``: the pure closed loop (:func:`crane_ros.simulate.simulate`) on the
+* ``engine='simulate'``: the pure closed loop (:func:`crane_ros.control.simulate.simulate`) on the
   scenario's run configuration (``sc.config``, the parameter classes the graph's nodes are
   given): the plant model and configuration of ``crane_plant``, the controller's model,
   config, gains and LQR weights of ``crane_controller``, the tuner of ``crane_fuzzy_tuner``,
@@ -34,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import metrics, names
-from crane_ros.faults import is_refusal
-from crane_ros.scenario import parse_scenario, Scenario, scenario_to_dict
+from crane_ros import metrics
+from crane_ros.contract import names
+from crane_ros.contract.faults import is_refusal
+from crane_ros.runconfig.scenario import parse_scenario, Scenario, scenario_to_dict
 
 __all__ = [
     'ENGINES',
@@ -134,8 +135,8 @@ def sim_setup(sc: Scenario) -> SimSetup:
     configuration (``sc.config``: the parameter classes the nodes are given)."""
     from crane_ros.control.fuzzy import FuzzyTuner
     from crane_ros.control.pipeline import Controller
+    from crane_ros.control.simulate import DT
     from crane_ros.plant.disturbance import effort_at, schedule
-    from crane_ros.simulate import DT
 
     cfg = sc.config
     ctl = Controller(cfg.controller, cfg.gains, cfg.controller_model, lqr=cfg.lqr, dt=DT)
@@ -163,7 +164,8 @@ def _topic(topic: str, msgtype: str, stamp: np.ndarray, names_: Sequence[str] = 
 
 
 def sim_bag(res: Any, sc: Scenario) -> Any:
-    """A :class:`~crane_ros.bag.arrays.BagData` of a :class:`~crane_ros.simulate.SimResult`.
+    """A :class:`~crane_ros.bag.arrays.BagData` of a
+    :class:`~crane_ros.control.simulate.SimResult`.
 
     Holds what a lock-step bag of the run would hold for the metrics: joint and swing states
     (stamp ``k`` ms), the applied efforts, the reference, the surfaces, the scenario's
@@ -302,7 +304,7 @@ def run_sim_case(sc: Scenario) -> tuple[Any, Any]:
     ``SimResult.extra['law_cpu_ns']`` holds the thread CPU time of every call of the control
     law [ns], as :class:`crane_ros.control.runner.LawRunner` measures it around every law.
     """
-    from crane_ros import simulate
+    from crane_ros.control import simulate
 
     setup = sim_setup(sc)
     ctl, tuner = setup.controller, setup.tuner
@@ -336,7 +338,7 @@ def run_graph_case(sc: Scenario, out_dir: Path, *, timeout: float | None = None
     RuntimeError
         If the run fails without a usable bag (the message has the tail of its output).
     """
-    from crane_ros.analysis import ANALYSIS_TOPICS
+    from crane_ros.analysis.report import ANALYSIS_TOPICS
     from crane_ros.bag.reader import bag_info, read_bag
     from crane_ros.launcher.graph import dump_yaml, executable
 
@@ -377,7 +379,7 @@ def run_case(doc: Mapping[str, Any], engine: str = 'simulate', out_dir: str | No
     Parameters
     ----------
     doc
-        A scenario document (validated by :func:`crane_ros.scenario.parse_scenario`).
+        A scenario document (validated by :func:`crane_ros.runconfig.scenario.parse_scenario`).
     engine
         ``'simulate'`` (pure closed loop) or ``'graph'`` (lock-step SIL graph, bag kept).
     out_dir

@@ -24,7 +24,8 @@ controller keeps the nominal model), exactly as the graph merges parameters
 Each random key has its own generator (seeded by ``seed`` and the key), so adding a key does
 not change the draws of the others.
 
-:func:`expand` validates every case document with :func:`crane_ros.scenario.parse_scenario`
+:func:`expand` validates every case document with
+:func:`crane_ros.runconfig.scenario.parse_scenario`
 (every node's parameters, the one setpoint rule) before anything runs; a refusal is a
 :class:`SweepError` naming the spec key.
 """
@@ -46,8 +47,8 @@ import zlib
 import numpy as np
 import yaml
 
-from crane_ros.input_files import InputTooLarge, read_input_text
-from crane_ros.scenario import parse_scenario, Scenario, ScenarioError
+from crane_ros.runconfig.input_files import InputTooLarge, read_input_text
+from crane_ros.runconfig.scenario import parse_scenario, Scenario, ScenarioError
 
 __all__ = [
     'DISTRIBUTIONS',
@@ -242,7 +243,7 @@ def load_base(base: Any, spec_dir: Path | None, key: str = 'base'
               ) -> tuple[dict[str, Any], str]:
     """The scenario document named by ``base`` (a file, first relative to ``spec_dir``, or a
     shipped name) and its path; refused (naming ``key``) unless the scenario loads."""
-    from crane_ros.paths import scenario_file
+    from crane_ros.runconfig.paths import scenario_file
 
     if not isinstance(base, str) or not base:
         raise SweepError(key, f'must name a scenario (a shipped name or a file), got {base!r}')

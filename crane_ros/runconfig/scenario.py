@@ -23,7 +23,7 @@ per-node parameter overrides. Example (``config/scenarios/paper_5_1_step.yaml``)
 own parameter dataclasses (:class:`crane_ros.runconfig.RunConfig`, from ``config/*.yaml`` +
 the scenario's keys + its ``parameters``), its pulses are the disturbance node's
 :class:`crane_ros.plant.disturbance.Pulse` and its setpoints pass the one setpoint rule
-(:func:`crane_ros.validation.check_target`). A refusal is a :class:`ScenarioError` naming the
+(:func:`crane_ros.plant.workspace.check_target`). A refusal is a :class:`ScenarioError` naming the
 file, the key and the reason: ``x.yaml: disturbance.pulses[0].width: must be > 0, got -1.0``.
 """
 
@@ -37,18 +37,19 @@ from typing import Any
 
 import yaml
 
-from crane_ros import choices, paths
+from crane_ros.contract.decode import Rejected
+from crane_ros.contract.names import ACTUATED_JOINTS, JOINT_ALIASES
 from crane_ros.control import registry
 from crane_ros.control.pipeline import ControllerConfig
-from crane_ros.input_files import InputTooLarge, read_input_text
-from crane_ros.names import ACTUATED_JOINTS, JOINT_ALIASES
+from crane_ros.parameters import choices
 from crane_ros.plant.disturbance import DisturbanceConfig, Pulse
 from crane_ros.plant.model import check_state, ModelFault
+from crane_ros.plant.workspace import check_target
 from crane_ros.runconfig import errors as E
-from crane_ros.runconfig import typed
+from crane_ros.runconfig import paths, typed
 from crane_ros.runconfig.errors import ScenarioError
+from crane_ros.runconfig.input_files import InputTooLarge, read_input_text
 from crane_ros.runconfig.typed import NODE_NAMES, RunConfig
-from crane_ros.validation import check_target, Rejected
 
 __all__ = [
     'LAUNCHER_OWNED',
@@ -136,7 +137,7 @@ class Scenario:
 
     @property
     def mode(self) -> str:
-        """Time mode (:data:`crane_ros.choices.TIME_MODES`)."""
+        """Time mode (:data:`crane_ros.parameters.choices.TIME_MODES`)."""
         return self.config.plant.mode
 
     @property
@@ -481,7 +482,8 @@ def parse_scenario(data: Any, source: str | None = None, *,
     source
         File name used in error messages.
     config_dir
-        Where the shipped parameter files are (default :func:`crane_ros.paths.config_dir`).
+        Where the shipped parameter files are (default
+        :func:`crane_ros.runconfig.paths.config_dir`).
 
     Raises
     ------
@@ -501,7 +503,8 @@ def load_scenario(path: str | Path) -> Scenario:
     ------
     ScenarioError
         If the file cannot be read, is larger than
-        :data:`crane_ros.input_files.MAX_INPUT_BYTES` (refused before parsing), is not valid
+        :data:`crane_ros.runconfig.input_files.MAX_INPUT_BYTES` (refused before parsing), is not
+        valid
         YAML, or is refused (file, key, reason).
     """
     path = Path(path)

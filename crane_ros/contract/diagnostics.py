@@ -125,7 +125,7 @@ class PlantHealth:
         Commands refused (NaN, wrong names, malformed).
     foreign_commands
         Commands over DDS from another source than the bound one, never applied
-        (:class:`crane_ros.sources.SourceBinding`).
+        (:class:`crane_ros.contract.sources.SourceBinding`).
     holds
         Safe holds entered (command watchdog).
     holding
@@ -334,10 +334,10 @@ def decode_diagnostic_array(data: bytes) -> tuple[int, list[Status]]:
 
     Raises
     ------
-    crane_ros.cdr.CdrError
+    crane_ros.contract.cdr.CdrError
         For a payload that is not one.
     """
-    from crane_ros.cdr import CdrError, Cursor
+    from crane_ros.contract.cdr import CdrError, Cursor
 
     c = Cursor(data)
     stamp = c.stamp()
@@ -400,7 +400,7 @@ def worst_statuses(messages: Iterable[tuple[int, bytes]], t0_ns: int | None = No
     -------
     ``(statuses sorted by name, messages that could not be decoded)``.
     """
-    from crane_ros.cdr import CdrError
+    from crane_ros.contract.cdr import CdrError
 
     worst: dict[str, WorstStatus] = {}
     bad = 0

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
+from crane_ros.control.simulate import SimResult
 from crane_ros.plant.model import CraneParams
-from crane_ros.simulate import SimResult
 
 __all__ = [
     'ROBUSTNESS_CASES',

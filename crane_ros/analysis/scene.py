@@ -20,7 +20,12 @@ import math
 import struct
 
 from crane_ros.bag.arrays import decode_cdr_layout
-from crane_ros.params import ParameterError, require_positive, require_range, require_vector
+from crane_ros.parameters.fields import (
+    ParameterError,
+    require_positive,
+    require_range,
+    require_vector,
+)
 
 __all__ = [
     'CONTRACT_TO_CRANE',

@@ -2,7 +2,7 @@
 
 What ``crane-sil analyze``, ``compare`` and ``bag info`` print, and what the launcher runs
 after a completed run (:func:`analyze_bag`). Built on :mod:`crane_ros.bag`,
-:mod:`crane_ros.metrics` and :mod:`crane_ros.plots`.
+:mod:`crane_ros.metrics` and :mod:`crane_ros.analysis.plots`.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from crane_ros import names
 from crane_ros.bag.arrays import BagData
 from crane_ros.bag.reader import bag_info, check_bag, read_bag
+from crane_ros.contract import names
 from crane_ros.metrics import metric_table, run_deviation, run_metrics
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 
 __all__ = ['ANALYSIS_TOPICS', 'analyze_bag', 'compare_bags', 'export_csv', 'health_text',
            'info_text']
@@ -143,7 +143,7 @@ def analyze_bag(bag: Path, plots_dir: Path | None = None, csv_dir: Path | None =
         parts += ['', health]
     plots: list[Path] = []
     if plots_dir is not None:
-        from crane_ros.plots import plot_runs
+        from crane_ros.analysis.plots import plot_runs
         plots = plot_runs({label: data}, Path(plots_dir))
     if csv_dir is not None:
         export_csv(data, Path(csv_dir))
@@ -154,7 +154,7 @@ def health_text(bag: Path) -> str:
     """Node health over the run: per ``/diagnostics`` status, the worst level seen with its
     message and time ('' when the bag has no ``/diagnostics``)."""
     from crane_ros.bag.reader import read_raw
-    from crane_ros.diagnostics import format_health, worst_statuses
+    from crane_ros.contract.diagnostics import format_health, worst_statuses
 
     if names.TOPIC_DIAGNOSTICS not in bag_info(bag).topics:
         return ''
@@ -202,7 +202,7 @@ def compare_bags(bags: Sequence[Path], plots_dir: Path | None = None,
             parts.append(f'| {j} | {units[j]} | ' + ' | '.join(cells) + ' |')
     plots: list[Path] = []
     if plots_dir is not None:
-        from crane_ros.plots import plot_runs
+        from crane_ros.analysis.plots import plot_runs
         plots = plot_runs(datas, Path(plots_dir), prefix='compare_')
     return '\n'.join(parts) + '\n', plots
 

@@ -38,8 +38,8 @@ ACTUATED_JOINTS: tuple[str, str, str] = ('trolley_x', 'bridge_y', 'drum_psi')
 SWING_JOINTS: tuple[str, str, str] = ('swing_x', 'swing_y', 'cable_delta')
 
 #: CDR layouts ``(joint names, n_position, n_velocity, n_effort)`` of the JointState topics
-#: as this package's nodes write them (``crane_ros.cdr.JointStateEncoder``); their readers
-#: parse this layout on a fast path (``crane_ros.cdr.JointStateDecoder``).
+#: as this package's nodes write them (``crane_ros.contract.cdr.JointStateEncoder``); their readers
+#: parse this layout on a fast path (``crane_ros.contract.cdr.JointStateDecoder``).
 LAYOUT_JOINT_STATES = (ACTUATED_JOINTS, 3, 3, 3)
 LAYOUT_SWING_STATES = (SWING_JOINTS, 3, 3, 0)
 LAYOUT_EFFORT_COMMAND = (ACTUATED_JOINTS, 0, 0, 3)
@@ -65,11 +65,12 @@ TOPIC_CLOCK = '/clock'
 #: The target the controller accepted (full x, y, psi; stamp = the setpoint it answers),
 #: TRANSIENT_LOCAL depth 1; rejections go to :data:`TOPIC_FAULT` as ``setpoint_rejected``.
 TOPIC_TARGET = '/crane/target'
-#: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.diagnostics), published
+#: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.contract.diagnostics),
+#: published
 #: by the plant, the controller and the tuner; recorded like the ``/crane`` topics.
 TOPIC_DIAGNOSTICS = '/diagnostics'
 #: ``std_msgs/String`` (who asks, free text): clear latched faults where the state allows
-#: (:mod:`crane_ros.fault_reset`); answered on :data:`TOPIC_FAULT` as ``<node>: reset: ..``
+#: (:mod:`crane_ros.plant.fault_reset`); answered on :data:`TOPIC_FAULT` as ``<node>: reset: ..``
 #: or ``<node>: reset_refused: ..``. Not recorded (not in :data:`ALL_TOPICS`).
 TOPIC_RESET = '/crane/reset'
 #: 3D scene (rails, bridge, trolley, cable, payload), 30-50 Hz, from ``crane_scene``.

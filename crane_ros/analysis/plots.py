@@ -23,7 +23,6 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 import numpy as np
 
-from crane_ros import names
 from crane_ros.bag.dataset import (
     controller_name,
     crane_params,
@@ -32,6 +31,7 @@ from crane_ros.bag.dataset import (
     scenario_name,
     setpoint_steps,
 )
+from crane_ros.contract import names
 from crane_ros.metrics import manhattan_norms, SURFACES, surfaces_array
 
 __all__ = ['FIGURES', 'decimate', 'plot_runs']

@@ -20,8 +20,8 @@ import hashlib
 import secrets
 import struct
 
-from crane_ros import names
-from crane_ros.cdr import JointStateDecoder, JointStateEncoder
+from crane_ros.contract import names
+from crane_ros.contract.cdr import JointStateDecoder, JointStateEncoder
 
 __all__ = ['RUN_TOKEN_ENV', 'SourceBinding', 'frame_id_from_cdr', 'new_run_token', 'run_token',
            'state_decoders', 'state_encoders']

@@ -4,7 +4,7 @@
 above (x-y), the rails, the bridge, the trolley, the payload and its path, and from the side
 (x-z, z down), the cable and the payload, with the graph time and the setpoint in force.
 GIF through matplotlib's PillowWriter (Pillow comes with matplotlib), MP4 through ffmpeg
-when it is installed. The crane's parts come from :mod:`crane_ros.scene` (the geometry of
+when it is installed. The crane's parts come from :mod:`crane_ros.analysis.scene` (the geometry of
 ``/crane/scene``).
 """
 
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from crane_ros.analysis.scene import crane_segments, SceneParams
 from crane_ros.bag.dataset import crane_params, payload_path, RunArrays
-from crane_ros.scene import crane_segments, SceneParams
 
 __all__ = ['FORMATS', 'AnimationError', 'AnimationResult', 'animate', 'frame_times']
 

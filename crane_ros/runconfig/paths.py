@@ -33,7 +33,7 @@ def config_dir() -> Path:
     env = os.environ.get('CRANE_ROS_CONFIG')
     if env:
         candidates.append(Path(env))
-    candidates.append(Path(__file__).resolve().parent.parent / 'config')
+    candidates.append(Path(__file__).resolve().parents[2] / 'config')
     candidates.append(Path(sys.prefix) / 'share' / _PACKAGE / 'config')
     for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
         if prefix:
