@@ -12,7 +12,7 @@ from crane_ros.runconfig import paths
 
 COMMANDS = [('run',), ('up',), ('setpoint',), ('status',), ('analyze',), ('compare',),
             ('animate',), ('replay',), ('bag',), ('bag', 'info'), ('bag', 'reindex'),
-            ('sweep',)]
+            ('sweep',), ('reset',), ('layout',), ('evaluate',)]
 
 
 def _help(capsys, *command: str) -> str:

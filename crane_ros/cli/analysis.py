@@ -153,9 +153,12 @@ def register(subparsers: Any) -> None:
 
     p = subparsers.add_parser('compare', help='side-by-side metrics and overlay plots of bags',
                               description=_first_line(compare_bags))
-    p.add_argument('bags', nargs='+', help='bag directories')
+    p.add_argument('bags', nargs='+', metavar='bag',
+                   help='bag directories (or their .mcap files, or run directories); the '
+                        'first is the reference of the deviations')
     p.add_argument('--plots', type=Path, metavar='DIR', help='write overlay PNGs here')
-    p.add_argument('--labels', nargs='+', help='run labels (default: bag names)')
+    p.add_argument('--labels', nargs='+', metavar='LABEL',
+                   help='one label per bag, in order (default: the run or bag names)')
     p.set_defaults(func=_guard(_cmd_compare))
 
     p = subparsers.add_parser(

@@ -25,13 +25,23 @@ __all__ = ['evaluate_main', 'register']
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_SIGINT = 0, 1, 2, 130
 
+#: ``crane-sil evaluate --help``: what the command does, for its users (the module docstring is
+#: for readers of the code).
+DESCRIPTION = (
+    'Score controller X on a battery of cases beside the baselines. Every case of the battery '
+    '(a shipped name from config/batteries/ or a file) runs with X and with each baseline: '
+    'the same documents, seeds and draws, on a local process pool or an existing Dask '
+    'cluster with --scheduler. Written to DIR: results.csv (a rerun with the same --out '
+    'skips the finished cases), scorecard.md, scorecard.csv and scorecard.png. Exit code 0 '
+    'when evaluated (failed cases are results), 1 when the evaluation itself broke (a case '
+    'could not be computed, a worker died), 2 for refused input.')
+
 
 def register(sub: Any) -> None:
     """Add the ``evaluate`` sub-command to ``crane-sil``."""
     p = sub.add_parser('evaluate', help='scorecard of a controller on a battery of cases, '
                                         'beside the baselines',
-                       description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=DESCRIPTION)
     p.add_argument('--controller', required=True, metavar='X',
                    help='the controller to evaluate: a name (bhsmc, afbhsmc, lqr) or a '
                         'plugin spec, put into each case as controller.type')

@@ -35,8 +35,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                     'rest, the controller restarts from there. Exit 0 when both cleared (or '
                     'had nothing to clear), 1 when one refused (its reason printed) or did '
                     'not answer.')
-    p.add_argument('--domain', type=int, help='ROS_DOMAIN_ID of the graph')
-    p.add_argument('--run', help='run directory of the graph (its run_info.yaml)')
+    p.add_argument('--domain', type=int, metavar='ID', help='ROS_DOMAIN_ID of the graph')
+    p.add_argument('--run', metavar='DIR',
+                   help="the graph's run directory (its run_info.yaml names the domain)")
     p.add_argument('--timeout', type=float, default=5.0, metavar='S',
                    help='seconds to wait for the answers (default 5)')
     p.set_defaults(func=cmd_reset)

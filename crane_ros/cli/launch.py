@@ -55,9 +55,9 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
     p.add_argument('--mode', choices=choices.TIME_MODES, default=mode_default,
                    help="time mode (default: the scenario's)")
     controller_args.add_options(p)
-    p.add_argument('--out', type=Path, default=Path('runs'),
+    p.add_argument('--out', type=Path, default=Path('runs'), metavar='DIR',
                    help='parent of the run directory (default: ./runs)')
-    p.add_argument('--seed', type=int, help="random seed (default: the scenario's)")
+    p.add_argument('--seed', type=int, metavar='N', help="random seed (default: the scenario's)")
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
     p.add_argument('--layout', metavar='GROUPS',
                    help="process layout, e.g. 'plant,controller;fuzzy_tuner,disturbance;"
@@ -70,7 +70,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                         '(the graphs see each other; for a deliberate mixed graph)')
     p.add_argument('--network', choices=('localhost', 'subnet'), default='localhost',
                    help='discovery range (default: localhost; subnet opens the graph to the '
-                        'local network, see docs/)')
+                        'local network: docs/security.md)')
     p.add_argument('--static-peers', metavar='ADDRS',
                    help='ROS_STATIC_PEERS for a cross-host graph (semicolon-separated)')
     p.add_argument('--keep-going', action='store_true',
@@ -98,7 +98,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help=f'scenario file or shipped name (default: {DEFAULT_SCENARIO}); '
                         'shipped: ' + ', '.join(paths.shipped_scenarios()))
     _graph_options(p, mode_default=None)
-    p.add_argument('--duration', type=float, metavar='S', help='graph seconds to run')
+    p.add_argument('--duration', type=float, metavar='S',
+                   help="graph seconds to run (default: the scenario's)")
     p.add_argument('--no-analysis', action='store_true', help='skip metrics and plots')
     p.set_defaults(func=cmd_run)
 
