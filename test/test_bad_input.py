@@ -252,15 +252,9 @@ CASES: dict[str, Case] = {
 _NODE_CASES = {k for k in CASES if k.startswith('param-')}
 
 #: Bugs found by this table in other modules (strict: remove the entry once fixed).
-KNOWN_BUGS: dict[str, str] = {}
-
-
 def _marks(key: str) -> list:
     # the node cases start a real executable each: integration, and slow
-    marks = [pytest.mark.integration, pytest.mark.slow] if key in _NODE_CASES else []
-    if key in KNOWN_BUGS:
-        marks.append(pytest.mark.xfail(strict=True, reason=KNOWN_BUGS[key]))
-    return marks
+    return [pytest.mark.integration, pytest.mark.slow] if key in _NODE_CASES else []
 
 
 @pytest.mark.parametrize('case', [

@@ -367,7 +367,8 @@ def test_cli_writes_the_scorecard(local_run):
 @pytest.mark.slow
 @pytest.mark.filterwarnings('ignore::DeprecationWarning')
 def test_dask_local_cluster_gives_the_same_figures(local_run, tmp_path):
-    distributed = pytest.importorskip('distributed')
+    import distributed
+
     _, out = local_run
     _, local = runner.read_results(out / 'results.csv')
     b = bt.parse_battery(copy.deepcopy(TINY))

@@ -98,6 +98,22 @@ def _check_bag_valid(bag: Path) -> dict[str, int]:
     return BagTopics(counts, bag)
 
 
+def _held_span_ms(mcap: Path) -> float:
+    """Graph ms from the last command to the newest state in the flushed part of a bag being
+    written (0 before both are there)."""
+    from crane_ros.bag.scan import scan_mcap
+
+    scan = scan_mcap(mcap, tolerant=True)
+    newest: dict[str, int] = {}
+    for channel, _, _, _, data in scan.messages():
+        topic = scan.channels[channel].topic if channel in scan.channels else ''
+        if topic in (names.TOPIC_JOINT_STATES, names.TOPIC_EFFORT_COMMAND):
+            newest[topic] = max(newest.get(topic, 0), _js(data).stamp_ns)
+    if len(newest) < 2:
+        return 0.0
+    return (newest[names.TOPIC_JOINT_STATES] - newest[names.TOPIC_EFFORT_COMMAND]) / MS
+
+
 def _js(data: bytes):
     from crane_ros.contract.cdr import decode_joint_state
     return decode_joint_state(data)
@@ -257,7 +273,10 @@ def test_controller_sigkill_plant_holds_safely_and_bag_stays_valid(
     # The hold starts when the plant says so (lock-step: after its 1 s wall wait); waiting
     # for its log line instead of a fixed time keeps the test valid on a starved machine.
     assert wait_for(lambda: holds() > before, 30.0), plant.output()[-2000:]
-    time.sleep(1.5)   # >= 200 held states in real time; lock-step paced on the recorder
+    # Enough held states in the bag for the checks below (real time: the hold begins at most
+    # 120 ms after the last command; lock-step is paced on the recorder).
+    wanted_ms = (200 + 150) if mode == 'realtime' else (50 + 20)
+    wait_for(lambda: _held_span_ms(_mcap(bag)) >= wanted_ms, 60.0, 0.2)
     assert plant.popen.poll() is None, 'the plant must survive its controller'
     rec.signal(signal.SIGINT)
     assert rec.wait(20) == 0, rec.output()[-2000:]

@@ -163,14 +163,15 @@ def test_node_joins_by_stamp_and_publishes_lambda1(rosenv, procs, tmp_path):
             first[1].publish(first[0])
             second[1].publish(second[0])
             time.sleep(0.003)
-
-        def run():
-            return [m for m in out if _stamp_ns(m) < HANDSHAKE_NS]
-
-        assert wait_for(lambda: len(run()) >= len(expected_stamps), 10.0), \
+        # A last good state after the run: the tuner answers in order, so once its answer is
+        # here nothing of the run is still to come.
+        last = n * 1_000_000
+        (pos, vel), (rp, rv) = _case(0)
+        spub.publish(make_joint_state(last, names.ACTUATED_JOINTS, pos, vel, (0.0, 0.0, 0.0)))
+        rpub.publish(make_joint_state(last, names.ACTUATED_JOINTS, rp, rv))
+        assert wait_for(lambda: any(_stamp_ns(m) == last for m in list(out)), 10.0), \
             proc.output()[-2000:]
-        time.sleep(0.5)  # nothing else may come
-        got = run()
+        got = [m for m in list(out) if _stamp_ns(m) < last]
 
     assert len(got) == len(expected_stamps)
     assert [_stamp_ns(m) for m in got] == sorted(expected_stamps)  # in order, one per state

@@ -263,7 +263,6 @@ def test_no_writable_cache_compiles_in_memory(fresh_jit, caplog):
 
 @pytest.mark.slow
 def test_generated_kernel_is_up_to_date():
-    pytest.importorskip('sympy')
     spec = importlib.util.spec_from_file_location('derive_model',
                                                   ROOT / 'scripts' / 'derive_model.py')
     mod = importlib.util.module_from_spec(spec)
