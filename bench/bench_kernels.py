@@ -5,10 +5,9 @@
    ``model.step`` (the reference path at run time), the compiled kernel called bare, and
    ``PlantSim.advance`` (watchdog, limits, disturbance, checks) on either path; timed in
    alternating rounds so both see the same machine load.
-2. The pure closed loop (``crane_ros.control.simulate``, BHSMC, the paper's 5.1 step) in steps/s
-with
-   the compiled kernels (plant step, the law's model terms and solves) and on the reference
-   path (``CRANE_JIT=0``), alternated.
+2. The pure closed loop (``crane_ros.control.simulate``, BHSMC, the paper's 5.1 step) in
+   steps/s with the compiled kernels (plant step, the law's model terms and solves) and on the
+   reference path (``CRANE_JIT=0``), alternated.
 3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
    command, plant) with the law replaced by a constant answer.
 4. Compile cost: the first call in a fresh process with an empty cache, and with a warm cache.

@@ -21,8 +21,7 @@ at ``-rho_s``: ``lambda1 = 2 rho_s - lambda2/phi``, ``beta = rho_s^2``) are desi
 ``scipy.optimize`` (Nelder-Mead, two stages of MAXFEV evaluations each, deterministic) on the
 *robustness set*: the full closed loop (plant + law, 24 states) linearised at rest for the
 plants of ``crane_ros.analysis.acceptance.ROBUSTNESS_CASES`` (payload mass and cable stiffness +-30
-%
-in the plant, controller nominal) and the drum angles ``PSI_DESIGN`` (cable 0.11 .. 7.9 m).
+% in the plant, controller nominal) and the drum angles ``PSI_DESIGN`` (cable 0.11 .. 7.9 m).
 Cost: the worst decay rate over that set, each divided by ``min(1, 0.5 sqrt(g / L))`` (a
 long pendulum cannot decay fast), plus a mild penalty on gains far from 5. The slow real
 zero-dynamics pole of the old design (-0.29 1/s at every cable length) and the
@@ -281,8 +280,7 @@ def evaluate(cases=None, robustness=True) -> list[str]:
     """Run 5.1 and 5.2 in the pure closed loop (plants of the robustness set); Markdown rows.
 
     Figures of :func:`crane_ros.analysis.acceptance.move_figures` per set-point change (5.2:
-    settling
-    from the change, residual swing up to the next change).
+    settling from the change, residual swing up to the next change).
     """
     from crane_ros.analysis.acceptance import (
         plant,

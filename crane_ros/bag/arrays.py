@@ -43,8 +43,7 @@ Buckets = Mapping[str, tuple[str, list[int], list[int], list[bytes]]]
 def decode_cdr_layout(msgtype: str, buf: bytes
                       ) -> tuple[dict[str, Any], dict[str, tuple[int, int]]]:
     """:func:`crane_ros.contract.cdr.decode_layout` for the bag reader: the same ``(meta,
-    floats)``,
-    a :class:`BagFormatError` (not ``CdrError``) for an unsupported type or a malformed
+    floats)``, a :class:`BagFormatError` (not ``CdrError``) for an unsupported type or a malformed
     payload."""
     try:
         return decode_layout(msgtype, buf)

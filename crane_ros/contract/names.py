@@ -66,8 +66,7 @@ TOPIC_CLOCK = '/clock'
 #: TRANSIENT_LOCAL depth 1; rejections go to :data:`TOPIC_FAULT` as ``setpoint_rejected``.
 TOPIC_TARGET = '/crane/target'
 #: Node health (``diagnostic_msgs/DiagnosticArray``, 5 Hz; crane_ros.contract.diagnostics),
-#: published
-#: by the plant, the controller and the tuner; recorded like the ``/crane`` topics.
+#: published by the plant, the controller and the tuner; recorded like the ``/crane`` topics.
 TOPIC_DIAGNOSTICS = '/diagnostics'
 #: ``std_msgs/String`` (who asks, free text): clear latched faults where the state allows
 #: (:mod:`crane_ros.plant.fault_reset`); answered on :data:`TOPIC_FAULT` as ``<node>: reset: ..``

@@ -31,8 +31,7 @@ __all__ = [
 Vec3 = tuple[float, float, float]
 
 # AFBHSMC_VARIANTS (crane_ros.parameters.choices): what the tuner's lambda1 changes: ``paper`` eq
-# (46)
-# (alpha1, alpha2, lambda2 scale with lambda1: S = 0 unchanged), ``slope`` the slope of the
+# (46) (alpha1, alpha2, lambda2 scale with lambda1: S = 0 unchanged), ``slope`` the slope of the
 # actuated first-layer surfaces.
 Vec6 = tuple[float, float, float, float, float, float]
 

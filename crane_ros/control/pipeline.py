@@ -2,10 +2,9 @@
 
 :class:`Controller` is what ``crane_controller`` runs once per state and what the pure
 closed-loop simulation (:mod:`crane_ros.control.simulate`) runs at 1 kHz, so both behave
-identically.
-Parameters are :class:`ControllerConfig` (node-level), :class:`crane_ros.control.bhsmc.BhsmcGains`
-and :class:`crane_ros.control.lqr.LqrParams`; the model parameters are the shared
-:class:`crane_ros.plant.model.CraneParams`.
+identically. Parameters are :class:`ControllerConfig` (node-level),
+:class:`crane_ros.control.bhsmc.BhsmcGains` and :class:`crane_ros.control.lqr.LqrParams`; the
+model parameters are the shared :class:`crane_ros.plant.model.CraneParams`.
 """
 
 from __future__ import annotations

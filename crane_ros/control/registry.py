@@ -14,10 +14,10 @@ A controller spec is one of
 
 :func:`resolve` finds the class; :func:`check_params` checks a parameter mapping against the
 class's constructor ``Class(model, **params)`` (an unknown key, a missing required one or a
-value of the wrong type is refused with a :class:`crane_ros.parameters.fields.ParameterError`
-naming the
-key); :func:`create` does both and constructs the law. :data:`EXTERNAL` is the reserved name
-of a controller outside the graph (no class: the graph runs the reference generator only).
+value of the wrong type is refused with a
+:class:`crane_ros.parameters.fields.ParameterError` naming the key); :func:`create` does both
+and constructs the law. :data:`EXTERNAL` is the reserved name of a controller outside the
+graph (no class: the graph runs the reference generator only).
 """
 
 from __future__ import annotations

@@ -353,8 +353,7 @@ def _environment(options: RunOptions, domain_id: int, logs: Path, *,
     """The children's environment; the monitor (this process) joins the same domain with the
     same discovery settings and transports (:func:`graph.child_env`); ``run_token``: the
     identity the plant believes in commands (:mod:`crane_ros.contract.sources`; from the scenario,
-    so
-    identical runs record identical bytes)."""
+    so identical runs record identical bytes)."""
     env = graph.child_env(os.environ, domain_id, logs / 'ros',
                           discovery_range=options.discovery_range,
                           static_peers=options.static_peers, asynchronous=realtime,

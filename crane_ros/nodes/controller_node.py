@@ -24,8 +24,7 @@ Thin node over :class:`crane_ros.control.pipeline.Controller`:
   1, or the tuner would join only every Nth state);
 * ``/crane/setpoint`` (TRANSIENT_LOCAL): any subset of the actuated joints, validated
   (:func:`crane_ros.plant.workspace.setpoint_targets`), applied from its stamp on (stamp 0 or in
-  the
-  past: from the next state). Every setpoint is answered: the full accepted target on latched
+  the past: from the next state). Every setpoint is answered: the full accepted target on latched
   ``/crane/target`` (stamp = the setpoint's), or ``setpoint_rejected`` with the reason and the
   setpoint's stamp on ``/crane/fault`` (the previous target stays); an ``initial_target``
   parameter outside the workspace is refused at start (exit code 2). Bursts are coalesced

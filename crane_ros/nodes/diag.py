@@ -1,6 +1,6 @@
-"""``/diagnostics`` publisher of a node: copies :class:`crane_ros.contract.diagnostics.Status`
-values
-into ``diagnostic_msgs/DiagnosticArray`` messages (the only rclpy part of the diagnostics)."""
+"""``/diagnostics`` publisher of a node: copies the values of
+:class:`crane_ros.contract.diagnostics.Status` into ``diagnostic_msgs/DiagnosticArray``
+messages (the only rclpy part of the diagnostics)."""
 
 from __future__ import annotations
 

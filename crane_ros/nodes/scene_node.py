@@ -2,8 +2,7 @@
 
 visualization_msgs/MarkerArray (rails, bridge, trolley, cable, payload; geometry in
 :mod:`crane_ros.analysis.scene`, frame ``crane``), stamped with the state it shows, one per
-``1/rate``
-of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
+``1/rate`` of graph time, for Foxglove's 3D panel or RViz (fixed frame ``crane``).
 
 Off the 1 kHz path: ``/crane/joint_states`` and ``/crane/payload`` are raw subscriptions of a
 second node that no executor spins (:func:`crane_ros.nodes.polling.create_polled_subscription`);
@@ -57,8 +56,7 @@ def marker_array(specs: list[MarkerSpec], stamp_ns: int) -> MarkerArray:
     """The rclpy MarkerArray of ``specs`` (frame :data:`~crane_ros.analysis.scene.FRAME_ID`).
 
     The node publishes :func:`crane_ros.analysis.scene.encode_marker_array` instead (the same
-    message
-    as packed CDR: building this one costs milliseconds, its texture and mesh fields).
+    message as packed CDR: building this one costs milliseconds, its texture and mesh fields).
     """
     stamp = ns_to_stamp(stamp_ns)
     qx, qy, qz, qw = CONTRACT_TO_CRANE

@@ -504,8 +504,7 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         If the file cannot be read, is larger than
         :data:`crane_ros.runconfig.input_files.MAX_INPUT_BYTES` (refused before parsing), is not
-        valid
-        YAML, or is refused (file, key, reason).
+        valid YAML, or is refused (file, key, reason).
     """
     path = Path(path)
     try:
