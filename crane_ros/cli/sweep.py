@@ -59,7 +59,8 @@ def sweep_main(args: argparse.Namespace) -> int:
         spec = load_spec(args.spec)
         cases = expand(spec, args.engine)
     except SweepError as exc:
-        say.write(f'crane-sil sweep: error: {args.spec}: {exc}\n')
+        where = f'{exc.key}: ' if exc.key else ''   # the file itself: its path says it
+        say.write(f'crane-sil sweep: error: {args.spec}: {where}{exc.reason}\n')
         return EXIT_USAGE
     grid_keys = [k for k, _ in spec.grid]
     random_keys = [k for k, _, _ in spec.random]

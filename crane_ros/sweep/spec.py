@@ -396,11 +396,13 @@ def load_spec(path: str | Path) -> SweepSpec:
     try:
         data = yaml.safe_load(read_input_text(path))
     except InputTooLarge as exc:
-        raise SweepError('', f'{path}: refused: {exc}') from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError('', f'cannot read {path}: {exc}') from None
+        raise SweepError('', f'refused: {exc}') from None
+    except OSError as exc:
+        raise SweepError('', f'cannot read the file: {exc.strerror or exc}') from None
+    except UnicodeDecodeError as exc:
+        raise SweepError('', f'cannot read the file: {exc}') from None
     except yaml.YAMLError as exc:
-        raise SweepError('', f'{path}: not valid YAML: {exc}') from None
+        raise SweepError('', f'not valid YAML: {exc}') from None
     return parse_spec(data, spec_dir=path.parent, name=path.stem)
 
 
