@@ -13,13 +13,13 @@ from bag_synth import write_synthetic_bag
 import pytest
 import yaml
 
-from crane_ros import cdr, names
 from crane_ros.bag.metadata import BagFormatError
 from crane_ros.bag.reader import read_raw
 from crane_ros.bag.recording import contract_qos
 from crane_ros.bag.reindex import reindex
 from crane_ros.bag.scan import McapScan
 from crane_ros.bag.writer import BagWriter
+from crane_ros.contract import cdr, names
 
 
 def _killed_bag(tmp_path, n_flushed=400, n_lost=25, chunk_size=4096):
@@ -232,7 +232,7 @@ def test_a_zeroed_record_header_is_corruption_not_a_record_to_skip(tmp_path):
               'and says check: FAILED naming the SHA-256 (exit 1)',
     loss='nothing (the change is named)')
 def test_a_repaired_bags_metadata_lets_bag_info_check_it(tmp_path):
-    from crane_ros.analysis import info_text
+    from crane_ros.analysis.report import info_text
     from crane_ros.bag.metadata import file_sha256, SHA256_KEY
 
     bag, _ = _killed_bag(tmp_path)

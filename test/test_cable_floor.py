@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from crane_ros.control.cable_floor import CableFloor
+from crane_ros.control.simulate import make_controller, simulate
 from crane_ros.plant.model import cable_length, CraneParams
-from crane_ros.simulate import make_controller, simulate
 
 NOMINAL = CraneParams()
 TARGET = {0: 8.0, 1: 6.0, 2: 10.0}

@@ -7,12 +7,12 @@ import re
 
 import pytest
 
-from crane_ros import paths
 from crane_ros.cli.main import main
+from crane_ros.runconfig import paths
 
 COMMANDS = [('run',), ('up',), ('setpoint',), ('status',), ('analyze',), ('compare',),
             ('animate',), ('replay',), ('bag',), ('bag', 'info'), ('bag', 'reindex'),
-            ('sweep',)]
+            ('sweep',), ('reset',), ('layout',), ('evaluate',)]
 
 
 def _help(capsys, *command: str) -> str:

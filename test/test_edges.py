@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.nodes.edges import StepThread, Wiring
 
 ALL = ['plant', 'controller', 'fuzzy_tuner', 'disturbance', 'recorder', 'scene']

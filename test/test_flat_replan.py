@@ -12,8 +12,8 @@ import pytest
 
 from crane_ros.control.flat_replan import blend_coefficients, plan_axis, plan_pair, PolyMove
 from crane_ros.control.pipeline import ControllerConfig
+from crane_ros.control.simulate import make_controller
 from crane_ros.control.trajectory import FlatReferenceGenerator
-from crane_ros.simulate import make_controller
 
 CFG = ControllerConfig()
 
@@ -137,8 +137,8 @@ def test_a_target_every_tenth_of_a_second_keeps_the_efforts_within_their_limits(
     the bridge reference's ``l snap / g`` to 30 m/s^2 and ended ``diverged`` (3e5 N)."""
     import random
 
+    from crane_ros.control.simulate import paper_initial_state, simulate
     from crane_ros.plant.model import CraneParams
-    from crane_ros.simulate import paper_initial_state, simulate
 
     rng = random.Random(0)
     setpoints = [(0.0, {0: 10.0, 1: 10.0, 2: 15.0})] + [

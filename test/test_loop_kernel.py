@@ -18,18 +18,17 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from crane_ros import jit
 from crane_ros.control import compiled_loop
 from crane_ros.control import loop_kernel as L
 from crane_ros.control.bhsmc import Bhsmc, ControllerFault, TUNED_GAINS
 from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
 from crane_ros.control.lqr import Lqr, LqrParams
-from crane_ros.plant import model
+from crane_ros.control.simulate import make_controller, paper_initial_state, simulate
+from crane_ros.plant import jit, model
 from crane_ros.plant.model import CraneParams
 from crane_ros.plant.model_kernel import kernel_params
 from crane_ros.plant.simulator import PlantConfig, PlantSim
-from crane_ros.simulate import make_controller, paper_initial_state, simulate
 
 DT = 1e-3
 U_MAX = (10e3, 15e3, 30e3)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from crane_ros.control.payload_estimator import PayloadEstimator
-from crane_ros.params import ParameterError
+from crane_ros.control.simulate import make_controller, simulate
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant.model import CraneParams
-from crane_ros.simulate import make_controller, simulate
 
 NOMINAL = CraneParams()
 

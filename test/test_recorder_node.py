@@ -11,7 +11,7 @@ import pytest
 from rosgraph import wait_for
 import yaml
 
-from crane_ros import names
+from crane_ros.contract import names
 
 HERE = Path(__file__).resolve().parent
 
@@ -76,7 +76,7 @@ def _by_topic_mcap(mcap: Path) -> dict[str, list[tuple[bytes, object, int, int]]
 
 
 def _is_recorder_status(data: bytes) -> bool:
-    from crane_ros.diagnostics import decode_diagnostic_array
+    from crane_ros.contract.diagnostics import decode_diagnostic_array
     return any(s.name == 'crane_recorder: bag' for s in decode_diagnostic_array(data)[1])
 
 
@@ -249,7 +249,7 @@ import json, os, sys, time
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.duration import Duration
-from crane_ros.cdr import vector3_stamped
+from crane_ros.contract.cdr import vector3_stamped
 
 rclpy.init(domain_id=int(os.environ['ROS_DOMAIN_ID']))
 node = rclpy.create_node('match_probe')

@@ -1,5 +1,6 @@
 """Every consumer believes only its own run's messages on the token topics
-(:mod:`crane_ros.sources`): states, payload, references and lambda1 as well as commands."""
+(:mod:`crane_ros.contract.sources`): states, payload, references and lambda1 as well as
+commands."""
 
 from __future__ import annotations
 
@@ -13,9 +14,9 @@ import pytest
 from rosgraph import GraphProbe
 import yaml
 
-from crane_ros import diagnostics, names
-from crane_ros.cdr import encode_point_stamped
-from crane_ros.sources import TopicSources
+from crane_ros.contract import diagnostics, names
+from crane_ros.contract.cdr import encode_point_stamped
+from crane_ros.contract.sources import TopicSources
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what the foreign publisher sends: values no run of paper 5.3 ever has
@@ -119,7 +120,7 @@ def _free_port() -> int:
 def _bag_frames(bag_dir) -> dict[str, list[tuple[str, bytes]]]:
     from mcap.reader import make_reader
 
-    from crane_ros.sources import frame_id_from_cdr
+    from crane_ros.contract.sources import frame_id_from_cdr
 
     out: dict[str, list[tuple[str, bytes]]] = {}
     with open(next(bag_dir.glob('*.mcap')), 'rb') as fh:
@@ -144,7 +145,7 @@ def test_foreign_publishers_on_every_token_topic_are_counted_never_believed(tmp_
     payloads, references and lambda1 = 99 every 2 ms: the run ends cleanly, the bag holds
     only the run's messages on those topics (one frame_id, never a fake value), and every
     consumer (the live view too) reports its foreign counts on /diagnostics."""
-    from crane_ros.cdr import decode_joint_state
+    from crane_ros.contract.cdr import decode_joint_state
 
     out = tmp_path / 'runs'
     scenario = yaml.safe_load((ROOT / 'config' / 'scenarios' / 'paper_5_3_disturbed.yaml')

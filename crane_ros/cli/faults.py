@@ -1,6 +1,6 @@
 """crane-sil reset, and the latched faults ``crane-sil status`` shows.
 
-Two faults latch (:mod:`crane_ros.fault_reset`): the controller's law faults (commanding
+Two faults latch (:mod:`crane_ros.plant.fault_reset`): the controller's law faults (commanding
 stopped) and the plant's model faults (integration stopped). While one holds, the controller
 refuses every setpoint naming it. ``crane-sil reset`` publishes ``/crane/reset``; the plant
 and the controller each clear theirs where the state allows and answer on ``/crane/fault``
@@ -14,9 +14,9 @@ import os
 import sys
 from typing import Any
 
-from crane_ros import names
 from crane_ros.cli.graph_client import Client, target_graph
-from crane_ros.diagnostics import PLANT_STATUS_NAME
+from crane_ros.contract import names
+from crane_ros.contract.diagnostics import PLANT_STATUS_NAME
 
 __all__ = ['cmd_reset', 'latched_lines', 'register', 'watch_faults']
 
@@ -35,8 +35,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                     'rest, the controller restarts from there. Exit 0 when both cleared (or '
                     'had nothing to clear), 1 when one refused (its reason printed) or did '
                     'not answer.')
-    p.add_argument('--domain', type=int, help='ROS_DOMAIN_ID of the graph')
-    p.add_argument('--run', help='run directory of the graph (its run_info.yaml)')
+    p.add_argument('--domain', type=int, metavar='ID', help='ROS_DOMAIN_ID of the graph')
+    p.add_argument('--run', metavar='DIR',
+                   help="the graph's run directory (its run_info.yaml names the domain)")
     p.add_argument('--timeout', type=float, default=5.0, metavar='S',
                    help='seconds to wait for the answers (default 5)')
     p.set_defaults(func=cmd_reset)

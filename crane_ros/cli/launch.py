@@ -11,7 +11,6 @@ import sys
 import time
 from typing import Any, TYPE_CHECKING
 
-from crane_ros import choices, names, paths
 from crane_ros.cli import controller_args
 from crane_ros.cli.graph_client import (
     Client,
@@ -21,11 +20,14 @@ from crane_ros.cli.graph_client import (
     target_graph,
 )
 from crane_ros.cli.live import add_live_options, live_params
+from crane_ros.contract import names
+from crane_ros.parameters import choices
+from crane_ros.runconfig import paths
 
 if TYPE_CHECKING:
 
     from crane_ros.launcher.options import RunOptions
-    from crane_ros.scenario import Scenario
+    from crane_ros.runconfig.scenario import Scenario
 
 __all__ = ['UP_SCENARIO', 'cmd_run', 'cmd_setpoint', 'cmd_status', 'cmd_up', 'register',
            'setpoint_answer', 'setpoint_readers']
@@ -53,9 +55,9 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
     p.add_argument('--mode', choices=choices.TIME_MODES, default=mode_default,
                    help="time mode (default: the scenario's)")
     controller_args.add_options(p)
-    p.add_argument('--out', type=Path, default=Path('runs'),
+    p.add_argument('--out', type=Path, default=Path('runs'), metavar='DIR',
                    help='parent of the run directory (default: ./runs)')
-    p.add_argument('--seed', type=int, help="random seed (default: the scenario's)")
+    p.add_argument('--seed', type=int, metavar='N', help="random seed (default: the scenario's)")
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
     p.add_argument('--layout', metavar='GROUPS',
                    help="process layout, e.g. 'plant,controller;fuzzy_tuner,disturbance;"
@@ -68,7 +70,7 @@ def _graph_options(p: argparse.ArgumentParser, *, mode_default: str | None) -> N
                         '(the graphs see each other; for a deliberate mixed graph)')
     p.add_argument('--network', choices=('localhost', 'subnet'), default='localhost',
                    help='discovery range (default: localhost; subnet opens the graph to the '
-                        'local network, see docs/)')
+                        'local network: docs/security.md)')
     p.add_argument('--static-peers', metavar='ADDRS',
                    help='ROS_STATIC_PEERS for a cross-host graph (semicolon-separated)')
     p.add_argument('--keep-going', action='store_true',
@@ -96,7 +98,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help=f'scenario file or shipped name (default: {DEFAULT_SCENARIO}); '
                         'shipped: ' + ', '.join(paths.shipped_scenarios()))
     _graph_options(p, mode_default=None)
-    p.add_argument('--duration', type=float, metavar='S', help='graph seconds to run')
+    p.add_argument('--duration', type=float, metavar='S',
+                   help="graph seconds to run (default: the scenario's)")
     p.add_argument('--no-analysis', action='store_true', help='skip metrics and plots')
     p.set_defaults(func=cmd_run)
 
@@ -183,7 +186,7 @@ def _options(args: argparse.Namespace, sc: Scenario, scenario_file: str | None, 
 
 def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
           ) -> tuple[Scenario, str | None]:
-    from crane_ros.scenario import load_scenario, parse_scenario
+    from crane_ros.runconfig.scenario import load_scenario, parse_scenario
 
     if args.scenario is None and default is not None:
         return parse_scenario(default, '<crane-sil up>'), None
@@ -192,7 +195,7 @@ def _load(args: argparse.Namespace, default: dict[str, Any] | None = None
 
 
 def _overrides(args: argparse.Namespace, sc: Scenario, source: str | None) -> Scenario:
-    from crane_ros.scenario import ScenarioError
+    from crane_ros.runconfig.scenario import ScenarioError
 
     try:
         return sc.with_overrides(mode=args.mode, controller_type=args.controller,
@@ -208,7 +211,7 @@ def _overrides(args: argparse.Namespace, sc: Scenario, source: str | None) -> Sc
 def _start(args: argparse.Namespace, *, open_ended: bool,
            default: dict[str, Any] | None = None) -> int:
     from crane_ros.launcher.runner import run
-    from crane_ros.scenario import ScenarioError
+    from crane_ros.runconfig.scenario import ScenarioError
 
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.WARNING, format='crane-sil: %(levelname)s: %(message)s')
@@ -276,7 +279,7 @@ def setpoint_answer(stamp: int, targets: dict[str, float], kind: str, stamp_seen
     -------
     ``(True, target text)`` accepted, ``(False, reason)`` rejected, None: not an answer to it.
     """
-    from crane_ros.faults import parse_fault
+    from crane_ros.contract.faults import parse_fault
 
     if kind == 'target':
         if stamp_seen != stamp:
@@ -301,8 +304,9 @@ def _local_refusal(targets: dict[str, float], info: dict[str, Any]) -> tuple[int
     file gives the controller's workspace, and a target outside it is refused (1) as the
     controller would refuse it; without one (``--domain``) the controller decides.
     """
+    from crane_ros.contract.decode import Rejected
+    from crane_ros.plant.workspace import check_target, Workspace
     from crane_ros.runconfig import workspace_from_parameters
-    from crane_ros.validation import check_target, Rejected, Workspace
 
     unbounded = (-math.inf, math.inf)
     for joint, value in targets.items():

@@ -1,7 +1,7 @@
 """Run the segments between events of a :class:`ClosedLoop` in the compiled loop kernel.
 
-:func:`crane_ros.simulate.simulate` asks :meth:`CompiledLoop.create` for a compiled runner of
-its loop. There is one when the loop runs a built-in law (``bhsmc``, ``afbhsmc`` with the
+:func:`crane_ros.control.simulate.simulate` asks :meth:`CompiledLoop.create` for a compiled runner
+of its loop. There is one when the loop runs a built-in law (``bhsmc``, ``afbhsmc`` with the
 fuzzy tuner, ``lqr``) without Python hooks and compiled kernels are available; anything else
 (a user's law, a ``lambda1`` callable, ``CRANE_JIT=0``, a failed compile) gets None and
 today's Python path, the reference the compiled loop is tested against.
@@ -24,7 +24,6 @@ from types import ModuleType
 
 import numpy as np
 
-from crane_ros import jit
 from crane_ros.control import loop_kernel as lk_layout
 from crane_ros.control.bhsmc import Bhsmc
 from crane_ros.control.builtin import AfbhsmcLaw, BhsmcLaw, LqrLaw
@@ -33,6 +32,7 @@ from crane_ros.control.flat_reference import FlatReferenceGenerator
 from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.law_terms import LawOutput
 from crane_ros.control.lqr import Lqr
+from crane_ros.plant import jit
 from crane_ros.plant.model_kernel import kernel_params
 from crane_ros.plant.simulator import DT_NS
 
@@ -99,7 +99,8 @@ def law_arrays(law: Bhsmc | Lqr, adaptive: bool, bounds: tuple[Sequence[float],
 
 class SegmentRows:
     """The result rows :meth:`CompiledLoop.run` fills: state, command, demand, reference
-    position and velocity, surfaces (the arrays of :class:`crane_ros.simulate.SimResult`)."""
+    position and velocity, surfaces (the arrays of
+    :class:`crane_ros.control.simulate.SimResult`)."""
 
     def __init__(self, xs: np.ndarray, us: np.ndarray, ds: np.ndarray, rp: np.ndarray,
                  rv: np.ndarray, sf: np.ndarray) -> None:

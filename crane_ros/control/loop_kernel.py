@@ -34,8 +34,8 @@ from math import cos, exp, isfinite
 
 import numpy as np
 
-from crane_ros.jit import jit
 from crane_ros.plant._model_kernel_generated import law_terms, plant_step
+from crane_ros.plant.jit import jit
 
 __all__ = ['N_STATE_ARRAY', 'STOP_DONE', 'STOP_LAMBDA1', 'STOP_LAW', 'STOP_PLANT', 'run_steps']
 
@@ -326,8 +326,8 @@ def run_steps(n: int, x: np.ndarray, kp: np.ndarray, lim: np.ndarray, substeps: 
                     return k, STOP_LAMBDA1
                 work[S_LAM + i] = v
             work[S_LAM_VALID] = 1.0
-        if plant_step(x, u, dist[k], lim, kp, dt, substeps, x_next,  # type: ignore[no-untyped-call]
-                      applied):
+        if plant_step(x, u, dist[k], lim, kp, dt, substeps,  # type: ignore[no-untyped-call]
+                      x_next, applied):
             return k, STOP_PLANT
         xs[k] = x
         us[k] = u

@@ -33,7 +33,7 @@ import dataclasses
 import math
 
 from crane_ros.control.law_terms import terms_and_solves
-from crane_ros.params import ParameterError
+from crane_ros.parameters.fields import ParameterError
 from crane_ros.plant.model import CraneParams
 
 __all__ = ['PayloadEstimator']

@@ -3,8 +3,8 @@
 One message per edge of the schedule (:func:`crane_ros.plant.disturbance.edges`), stamped with the
 edge time and published ``lead_time`` ahead of it, so the plant applies it exactly at its
 stamp. Graph time 0 is the stamp of the first ``/crane/joint_states`` message of the run's
-plant (the run token in ``header.frame_id``, :mod:`crane_ros.sources`; another source's are
-counted as ``foreign /crane/joint_states`` on ``/diagnostics``). Composed with
+plant (the run token in ``header.frame_id``, :mod:`crane_ros.contract.sources`; another source's
+are counted as ``foreign /crane/joint_states`` on ``/diagnostics``). Composed with
 the plant (:mod:`crane_ros.nodes.edges`), it hands the plant every edge at the first state.
 """
 
@@ -16,9 +16,10 @@ import sys
 
 from sensor_msgs.msg import JointState
 
-from crane_ros import names
-from crane_ros.cdr import encode_joint_state
-from crane_ros.diagnostics import DISTURBANCE_SOURCES, disturbance_status, Status
+from crane_ros.contract import names
+from crane_ros.contract.cdr import encode_joint_state
+from crane_ros.contract.diagnostics import DISTURBANCE_SOURCES, disturbance_status, Status
+from crane_ros.contract.sources import run_token, TopicSources
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.messages import stamp_to_ns
@@ -26,7 +27,6 @@ from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT
 from crane_ros.nodes.spin import run_nodes
 from crane_ros.plant import disturbance
-from crane_ros.sources import run_token, TopicSources
 
 __all__ = ['DisturbanceNode', 'main']
 

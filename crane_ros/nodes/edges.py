@@ -42,7 +42,7 @@ from rclpy.subscription import Subscription
 from rclpy.time import Time
 from rclpy.time_source import TimeSource
 
-from crane_ros import names
+from crane_ros.contract import names
 from crane_ros.nodes import local
 from crane_ros.nodes.local import LocalBus, LocalPublisher, RecordFn
 from crane_ros.nodes.parameters import set_sim_time, use_sim_time

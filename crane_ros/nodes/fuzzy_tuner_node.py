@@ -13,8 +13,8 @@ plant it takes the states from the local bus; composed with the controller but n
 subscription: it joins exactly the states a reference answers, and a controller that skips
 stale states skips them for the tuner too).
 
-Only this run's states and references are believed (:mod:`crane_ros.sources`: the run token
-in ``header.frame_id``, else each topic's first source); the rest is counted as
+Only this run's states and references are believed (:mod:`crane_ros.contract.sources`: the run
+token in ``header.frame_id``, else each topic's first source); the rest is counted as
 ``foreign <topic>`` on ``/diagnostics``; lambda1 carries the run token too.
 
 Bad input (wrong names or lengths, NaN or infinity) is ignored with a throttled warning; no
@@ -33,18 +33,18 @@ import time
 from geometry_msgs.msg import Vector3Stamped
 from sensor_msgs.msg import JointState
 
-from crane_ros import names
-from crane_ros.cdr import encode_point_stamped, JointStateDecoder
+from crane_ros.contract import names
+from crane_ros.contract.cdr import encode_point_stamped, JointStateDecoder
+from crane_ros.contract.decode import decode_state_half
+from crane_ros.contract.diagnostics import Status, TUNER_SOURCES, tuner_status
+from crane_ros.contract.sources import run_token, state_decoders, TopicSources
 from crane_ros.control.closed_loop import Sample, StampJoin, state_sample, TunerKernel
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner, TunerNodeParams
-from crane_ros.diagnostics import Status, TUNER_SOURCES, tuner_status
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.parameters import declare_dataclass
 from crane_ros.nodes.qos import QOS_DEFAULT, QOS_PUBLISH_DEEP
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.sources import run_token, state_decoders, TopicSources
-from crane_ros.validation import decode_state_half
 
 __all__ = ['FuzzyTunerNode', 'StampJoin', 'TunerNodeParams', 'main']
 

@@ -14,8 +14,8 @@ hands them to the server, whose per-client queues are bounded (a stalled client 
 oldest messages and holds nothing else back). Everything else (targets, setpoints, faults,
 ``/diagnostics``, and the 1 kHz topics of a publisher in another process) from polled DDS
 subscriptions taken every :data:`POLL_S` (best effort, depth 1 for the 1 kHz ones: a reader
-that can never hold a writer back). Of the token topics (:mod:`crane_ros.sources`) only the
-run's own messages reach the clients (and stamp their setpoints); the rest is counted as
+that can never hold a writer back). Of the token topics (:mod:`crane_ros.contract.sources`) only
+the run's own messages reach the clients (and stamp their setpoints); the rest is counted as
 ``foreign <topic>`` in ``crane_live: view`` on ``/diagnostics``.
 
 Client publish: a setpoint a client sends on ``/crane/setpoint``
@@ -40,9 +40,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from crane_ros import names
-from crane_ros.cdr import CdrError, Cursor, decode_joint_state, stamp_from_cdr
-from crane_ros.diagnostics import LIVE_SOURCES, live_status, Status
+from crane_ros.contract import names
+from crane_ros.contract.cdr import CdrError, Cursor, decode_joint_state, stamp_from_cdr
+from crane_ros.contract.diagnostics import LIVE_SOURCES, live_status, Status
+from crane_ros.contract.sources import run_token, TopicSources
 from crane_ros.live.client_input import ClientInput
 from crane_ros.live.config import DECIMATED_TOPICS, is_loopback, LiveParams, served_topics
 from crane_ros.live.feed import LiveFeed
@@ -54,8 +55,7 @@ from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_SETPOINT
 from crane_ros.nodes.recorder_node import msg_class
 from crane_ros.nodes.spin import run_nodes
-from crane_ros.params import ParameterError
-from crane_ros.sources import run_token, TopicSources
+from crane_ros.parameters.fields import ParameterError
 
 __all__ = ['POLL_S', 'LiveNode', 'main']
 
@@ -181,7 +181,7 @@ class LiveNode(CraneNode):
 
     def _answer(self, topic: str, data: bytes) -> None:
         """Log the controller's answer to a client's setpoint (target or rejection)."""
-        from crane_ros.launcher.monitor import parse_fault
+        from crane_ros.contract.faults import parse_fault
         try:
             if topic == names.TOPIC_TARGET:
                 js = decode_joint_state(data)

@@ -35,7 +35,7 @@ signal is in the bag. (An earlier take-drain lost up to 17 % of a lock-step grap
 that was before the 1 kHz publishers kept 1000 samples and the plant was paced on the
 recorder. Now a lock-step bag is complete: test_faults.py, test_recorder_node.py.)
 
-Trust (:mod:`crane_ros.sources`): over DDS the token topics (states, payload, commands,
+Trust (:mod:`crane_ros.contract.sources`): over DDS the token topics (states, payload, commands,
 references, lambda1) are recorded only from the run's own publishers (the run token in
 ``header.frame_id``, else each topic's first source); the rest is not written, counted per
 topic (``foreign <topic>`` in ``crane_recorder: bag`` on ``/diagnostics``, 5 Hz) and named
@@ -60,7 +60,6 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from crane_ros import names
 from crane_ros.bag.backlog import PackedMessages
 from crane_ros.bag.recording import (
     contract_qos,
@@ -72,16 +71,17 @@ from crane_ros.bag.recording import (
     SUBSCRIPTION_DEPTH,
 )
 from crane_ros.bag.writer import BagExistsError, BagWriter
-from crane_ros.cdr import encode_clock, stamp_from_cdr
-from crane_ros.diagnostics import RECORDER_SOURCES, recorder_status, Status
+from crane_ros.contract import names
+from crane_ros.contract.cdr import encode_clock, stamp_from_cdr
+from crane_ros.contract.diagnostics import RECORDER_SOURCES, recorder_status, Status
+from crane_ros.contract.sources import run_token, TopicSources
 from crane_ros.nodes.diag import DiagnosticsPublisher
 from crane_ros.nodes.edges import CraneNode, Edges
 from crane_ros.nodes.parameters import declare_dataclass, set_sim_time
 from crane_ros.nodes.polling import create_polled_subscription, take_all
 from crane_ros.nodes.qos import QOS_LATCHED
 from crane_ros.nodes.spin import node_main
-from crane_ros.params import ParameterError, to_dict
-from crane_ros.sources import run_token, TopicSources
+from crane_ros.parameters.fields import ParameterError, to_dict
 
 __all__ = ['RecorderNode', 'main', 'msg_class', 'subscription_qos']
 
