@@ -192,8 +192,8 @@ def test_status_shows_graph_time_as_the_progress_does():
 @pytest.mark.reliability(
     case='scenario, parameter file or sweep spec above 1 MB (input_files.MAX_INPUT_BYTES)',
     behaviour='refused before it is parsed, exit 2 ("refused: the file has N bytes, more than '
-              'the limit of 1000000 bytes (1 MB) for an input file"); a 50 MB scenario took 87 '
-              's to load before and was copied into run_info.yaml and the bag',
+              'the limit of 1000000 bytes (1 MB) for an input file"), so a huge file is neither '
+              'loaded for minutes nor copied into run_info.yaml and the bag',
     loss='nothing')
 def test_a_scenario_above_the_limit_is_refused_before_parsing(tmp_path, capsys, monkeypatch):
     from crane_ros.cli.main import main
@@ -307,8 +307,7 @@ def _bound_domain():
          'another crane-sil run)',
     behaviour='refused before anything starts, exit 2: "ROS_DOMAIN_ID N (...) is in use: ...; '
               'Pick another with --domain ID (or unset ROS_DOMAIN_ID ...), or join it on '
-              'purpose with --join-domain"; --join-domain runs there with a warning. Before: a '
-              "warning, the first graph's clock in the progress, '0 states', exit 0",
+              'purpose with --join-domain"; --join-domain runs there with a warning',
     loss='nothing (no run directory)')
 def test_a_domain_in_use_is_refused_unless_joined_on_purpose(tmp_path, monkeypatch):
     from crane_ros.launcher.options import RefusedInput

@@ -29,8 +29,8 @@ def test_max_replan_rate_is_validated(value):
 
 @pytest.mark.parametrize('trajectory', ['flat', 'scurve'])
 @pytest.mark.reliability(
-    case='a burst of valid setpoints (a flood of hundreds a second; before: 64 random ones 2 ms '
-         'apart asked 3.0e5 N of the bridge, diverged, latched)')
+    case='a burst of valid setpoints (a flood of hundreds a second, or random ones 2 ms '
+         'apart)')
 def test_setpoints_due_within_one_slot_are_coalesced_latest_wins(trajectory):
     ctl = Controller(ControllerConfig(trajectory=trajectory, max_replan_rate=10.0),
                      TUNED_GAINS, CraneParams())
@@ -73,8 +73,8 @@ def storms(draw: st.DrawFn) -> list[tuple[float, dict[int, float]]]:
           derandomize=True, phases=(Phase.explicit, Phase.reuse, Phase.generate))
 @given(sequence=storms())
 @pytest.mark.reliability(
-    case='a burst of valid setpoints (a flood of hundreds a second; before: 64 random ones 2 ms '
-         'apart asked 3.0e5 N of the bridge, diverged, latched)',
+    case='a burst of valid setpoints (a flood of hundreds a second, or random ones 2 ms '
+         'apart)',
     behaviour='coalesced: at most max_replan_rate (10/s) re-plans, the latest target per axis '
               'wins; no law fault for any burst the property test draws (1-60 setpoints, 1-50 '
               'ms apart, any axes) nor for a setpoint every 1 ms of wall time against a '
@@ -93,8 +93,8 @@ def test_no_valid_setpoint_sequence_drives_the_law_to_a_fault(trajectory, sequen
 
 @pytest.mark.parametrize('rate, fault', [(1000.0, None), (10.0, None)])
 @pytest.mark.reliability(
-    case='a burst of valid setpoints (a flood of hundreds a second; before: 64 random ones 2 ms '
-         'apart asked 3.0e5 N of the bridge, diverged, latched)')
+    case='a burst of valid setpoints (a flood of hundreds a second, or random ones 2 ms '
+         'apart)')
 def test_a_staircase_burst_neither_diverges_nor_throws_the_load(rate, fault):
     # 40 setpoints 2 ms apart, x = 0.5, 1.0, ... 20 m: before the overlap bound of the flat
     # reference their moves superposed (accelerations added) and the short start-up cable
@@ -110,8 +110,8 @@ def test_a_staircase_burst_neither_diverges_nor_throws_the_load(rate, fault):
 @pytest.mark.integration
 @pytest.mark.slow
 @pytest.mark.reliability(
-    case='a burst of valid setpoints (a flood of hundreds a second; before: 64 random ones 2 ms '
-         'apart asked 3.0e5 N of the bridge, diverged, latched)')
+    case='a burst of valid setpoints (a flood of hundreds a second, or random ones 2 ms '
+         'apart)')
 def test_a_setpoint_flood_against_the_graph_never_faults_the_law(tmp_path, rosenv):
     """``plant;controller;recorder`` in lock-step, paper 5.1 for 3 s, while a foreign node
     publishes setpoints every 1 ms of wall time (as fast as its timer runs), valid random
