@@ -449,26 +449,29 @@ class ClosedLoop:
     def step(self) -> LoopStep:
         """Answer the current state, feed the tuner, advance the plant one step."""
         sim = self.plant
-        stamp, x = sim.stamp_ns, sim.x
-        xl = x.tolist()
+        kernel = self.kernel
+        x = sim.x
+        stamp = sim.k * DT_NS                  # sim.stamp_ns
         self._out = None
-        self.kernel.add_state(stamp, xl)
-        if self.kernel.waiting is not None:    # the tuner published nothing for k-1
-            self.kernel.expire()
+        xl = x.tolist()
+        kernel.add_state(stamp, xl)
+        if kernel.waiting is not None:         # the tuner published nothing for k-1
+            kernel.expire()
         out = self._out
         if out is None:
             return LoopStep(stamp, x, None, None, self.fault)
-        if isinstance(self.tuner, TunerKernel):
-            self.tuner.add(0, stamp, state_sample(xl))
-            lam = self.tuner.add(1, stamp, ((out.ref_pos[0], out.ref_pos[1], out.ref_pos[2]),
-                                            (out.ref_vel[0], out.ref_vel[1], out.ref_vel[2])))
-        elif self.tuner is not None:
-            lam = self.tuner(stamp // DT_NS, x, out.ref_pos)
-        else:
+        tuner = self.tuner
+        if tuner is None:
             lam = None
+        elif isinstance(tuner, TunerKernel):
+            tuner.add(0, stamp, state_sample(xl))
+            lam = tuner.add(1, stamp, ((out.ref_pos[0], out.ref_pos[1], out.ref_pos[2]),
+                                       (out.ref_vel[0], out.ref_vel[1], out.ref_vel[2])))
+        else:
+            lam = tuner(stamp // DT_NS, x, out.ref_pos)
         if lam is not None:
-            self.kernel.add_lambda1(stamp, lam)
-        sim.set_command(stamp, np.array(out.u, dtype=float))
+            kernel.add_lambda1(stamp, lam)
+        sim.set_command(stamp, out.u)          # the plant takes its own float64 copy
         res = sim.advance(command_fresh=True)
-        fault = None if res.fault is None else f'crane_plant: {res.fault}'
-        return LoopStep(stamp, x, out, res, fault)
+        return LoopStep(stamp, x, out, res,
+                        None if res.fault is None else f'crane_plant: {res.fault}')

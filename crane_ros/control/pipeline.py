@@ -25,10 +25,10 @@ from crane_ros.control.interface import (
     ControllerFault,
     CraneModel,
     Reference,
-    SwingReference,
 )
 from crane_ros.control.law_terms import LawOutput
 from crane_ros.control.lqr import LqrParams
+from crane_ros.control.reference_build import make_reference, make_swing
 from crane_ros.control.registry import parse_law_params
 from crane_ros.control.runner import LawRunner
 from crane_ros.control.trajectory import (
@@ -386,15 +386,16 @@ class Controller:
 
     def _sample(self, t: float, elapsed: float | None) -> Reference:
         """The reference at ``t`` as a law sees it (``elapsed``: None = one period)."""
-        pos, vel, acc = self.reference.sample(t)
+        gen = self.reference
+        pos, vel, acc = gen.sample(t)
         swing = None
-        if isinstance(self.reference, FlatReferenceGenerator):
-            th, thd, thdd = self.reference.swing(t)
-            swing = SwingReference(pos=(th[0], th[1], th[2]), vel=(thd[0], thd[1], thd[2]),
-                                   acc=(thdd[0], thdd[1], thdd[2]))
-        return Reference(target=self._in_force, pos=(pos[0], pos[1], pos[2]),
-                         vel=(vel[0], vel[1], vel[2]), acc=(acc[0], acc[1], acc[2]),
-                         swing=swing, dt=self.dt if elapsed is None else elapsed)
+        if isinstance(gen, FlatReferenceGenerator):
+            th, thd, thdd = gen.swing(t)
+            swing = make_swing((th[0], th[1], th[2]), (thd[0], thd[1], thd[2]),
+                               (thdd[0], thdd[1], thdd[2]))
+        return make_reference(self._in_force, (pos[0], pos[1], pos[2]),
+                              (vel[0], vel[1], vel[2]), (acc[0], acc[1], acc[2]), swing,
+                              self.dt if elapsed is None else elapsed)
 
     def _due_setpoints(self, t_ns: int) -> list[tuple[int, dict[int, float]]]:
         """The setpoints a re-plan applies at ``t_ns``, in order (empty: none now).

@@ -34,6 +34,13 @@ __all__ = ['CPU_WINDOW', 'LawRunner']
 #: Steps whose CPU time the percentiles cover (the latest ones) [steps].
 CPU_WINDOW = 10_000
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
+_PLAIN = (list, tuple)
+
+
+def _finite(values: Vec3) -> bool:
+    """Whether all three values are finite (NaN and inf fail the chained comparison)."""
+    return (-math.inf < values[0] < math.inf and -math.inf < values[1] < math.inf
+            and -math.inf < values[2] < math.inf)
 
 
 class LawRunner:
@@ -136,7 +143,8 @@ class LawRunner:
             The law's own, or ``law_error`` (it raised), ``bad_output`` (not three
             numbers), ``non_finite`` (NaN or inf), each naming the law and ``t``.
         """
-        start = time.thread_time_ns()
+        clock = time.thread_time_ns
+        start = clock()
         try:
             raw = self.law.step(t, x, ref)
         except ControllerFault:
@@ -144,24 +152,37 @@ class LawRunner:
         except Exception as exc:
             raise ControllerFault('law_error', f'{self.name}.step raised '
                                   f'{type(exc).__name__}: {exc} at t = {t:.3f} s') from exc
-        self.cpu_ns.append(time.thread_time_ns() - start)
+        self.cpu_ns.append(clock() - start)
         self.steps += 1
         demand = self._checked(raw, t)
-        u: list[float] = []
-        sat: list[bool] = []
-        for i in range(3):
-            d, lim = demand[i], self.u_max[i]
-            c = min(max(d, -lim), lim)
-            u.append(c)
-            sat.append(c != d)
-            if c != d:
-                self.saturated_steps[i] += 1
+        d0, d1, d2 = demand
+        l0, l1, l2 = self.u_max
+        c0 = min(max(d0, -l0), l0)
+        c1 = min(max(d1, -l1), l1)
+        c2 = min(max(d2, -l2), l2)
+        sat = (c0 != d0, c1 != d1, c2 != d2)
+        if sat[0] or sat[1] or sat[2]:
+            counts = self.saturated_steps
+            for i in range(3):
+                counts[i] += sat[i]
         s1, s2, s = cast(SlidingSurfaces, self.law).surfaces() if self._surfaces else (
             _ZERO, _ZERO, _ZERO)
-        return LawOutput(u=(u[0], u[1], u[2]), demand=demand, saturated=(sat[0], sat[1], sat[2]),
-                         s1=s1, s2=s2, S=s)
+        return LawOutput((c0, c1, c2), demand, sat, s1, s2, s)
 
     def _checked(self, raw: object, t: float) -> Vec3:
+        if type(raw) in _PLAIN and len(raw) == 3:   # type: ignore[arg-type]
+            # the usual answer (a list or tuple of three): no generic iteration
+            seq = cast(Sequence[object], raw)
+            try:
+                values = (float(seq[0]), float(seq[1]),  # type: ignore[arg-type]
+                          float(seq[2]))  # type: ignore[arg-type]
+            except Exception:
+                values = None
+            if values is not None and _finite(values):
+                return values
+        return self._checked_slow(raw, t)
+
+    def _checked_slow(self, raw: object, t: float) -> Vec3:
         try:
             values = [float(v) for v in raw]  # type: ignore[attr-defined]
         except Exception:

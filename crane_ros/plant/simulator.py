@@ -42,6 +42,8 @@ _log = logging.getLogger(__name__)
 DT_NS = 1_000_000
 """Fixed integration step of the contract [ns] (1 ms)."""
 DT = DT_NS * 1e-9
+_N_STATE = model.N_STATE
+_empty = np.empty
 
 
 def _seq(x: np.ndarray) -> Sequence[float]:
@@ -186,7 +188,7 @@ class PlantSim:
         """Stamp of the state the held command answers (None before the first command)."""
         return self._command_stamp_ns
 
-    def set_command(self, stamp_ns: int, effort: np.ndarray) -> None:
+    def set_command(self, stamp_ns: int, effort: np.ndarray | Sequence[float]) -> None:
         """Hold ``effort`` (validated by the caller) from now on (zero-order hold)."""
         self._command = np.array(effort, dtype=np.float64)    # own contiguous copy
         self._command_stamp_ns = int(stamp_ns)
@@ -224,7 +226,8 @@ class PlantSim:
             expired, True when the command answers this state); by default the command is
             stale when none arrived for ``command_timeout`` of graph time.
         """
-        result = StepResult(stamp_ns=self.stamp_ns + DT_NS, applied=self._command)
+        k = self.k
+        result = StepResult((k + 1) * DT_NS, self._command)
         if self.faulted is not None:
             # Integration stopped: hold the last valid state, keep the clock running.
             self.k += 1
@@ -250,10 +253,12 @@ class PlantSim:
             result.command_lost = True
         u = self._safe_hold_input() if self.holding else self._command
         # Disturbance edges whose stamp has come.
-        t_now = self.stamp_ns
-        while self._dist_times and self._dist_times[0] <= t_now:
-            self._dist_times.pop(0)
-            self.disturbance = self._dist_values.pop(0)
+        times = self._dist_times
+        if times:
+            t_now = k * DT_NS
+            while times and times[0] <= t_now:
+                times.pop(0)
+                self.disturbance = self._dist_values.pop(0)
         try:
             if self._kernel is not None:
                 x_next = self._step_compiled(u, result)
@@ -275,15 +280,16 @@ class PlantSim:
 
     def _step_compiled(self, u: np.ndarray, result: StepResult) -> np.ndarray:
         """The compiled kernel: limits, RK4, checks; a fault code raises check_state's fault."""
-        assert self._kernel is not None
-        x_next = np.empty(model.N_STATE)
-        applied = np.empty(3)
-        code = self._kernel.plant_step(self.x, u, self.disturbance, self.limit, self._kp, DT,
-                                       self.cfg.substeps, x_next, applied)
+        kern = self._kernel
+        assert kern is not None
+        x_next = _empty(_N_STATE)
+        applied = _empty(3)
+        code = kern.plant_step(self.x, u, self.disturbance, self.limit, self._kp, DT,
+                               self.cfg.substeps, x_next, applied)
         result.applied = applied
         if code:
             model.check_state(_seq(x_next), self.params)     # raises with the message
-            raise ModelFault(self._kernel.FAULT_CODES[code], 'compiled kernel check')
+            raise ModelFault(kern.FAULT_CODES[code], 'compiled kernel check')
         return x_next
 
     def _step_reference(self, u: np.ndarray, result: StepResult) -> np.ndarray:
