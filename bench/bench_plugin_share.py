@@ -3,8 +3,11 @@
 Per 1 ms step of :meth:`crane_ros.control.closed_loop.ClosedLoop.step` with a plugin law
 (``file.py:Class``) through the real controller pipeline: state join, setpoint check,
 ``Reference`` built, the law runner's checks and saturation, the command handed to the
-compiled plant kernel, bookkeeping. Three cases, the 5.1 step (10 m, 10 m, 15 rad) after
+compiled plant kernel, bookkeeping. Four cases, the 5.1 step (10 m, 10 m, 15 rad) after
 0.3 s of it:
+
+- ``join + command + plant``: the controller pipeline replaced by one fixed answer, as the
+  "SIL share" row of ``bench_kernels.py`` measures it (state join, command, plant);
 
 - ``share``: the law answers a constant command at no cost (:class:`FreeLaw`) and the flat
   reference planner's maths is left out (its ``sample`` / ``swing`` return fixed lists, as
@@ -37,7 +40,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve()
 ROOT = HERE.parent.parent
-CASES = ('share', 'share + flat planner', 'pd_antisway')
+CASES = ('join + command + plant', 'share', 'share + flat planner', 'pd_antisway')
 
 
 class FreeLaw:
@@ -48,6 +51,25 @@ class FreeLaw:
 
     def step(self, t: float, x: object, ref: object) -> tuple[float, float, float]:
         return self.u
+
+
+class _Fixed:
+    """The controller answering every state with one fixed output (no pipeline, no law)."""
+
+    def __init__(self, ctl: object) -> None:
+        from crane_ros.control.pipeline import StepOutput
+        self._ctl = ctl
+        u = (0.0, 0.0, float(ctl.model.holding_torque))  # type: ignore[attr-defined]
+        self._out = StepOutput(u=u, demand=u, saturated=(False, False, False),
+                               ref_pos=[0.0, 0.0, 15.0], ref_vel=[0.0, 0.0, 0.0],
+                               s1=(0.0,) * 3, s2=(0.0,) * 3, S=(0.0,) * 3,
+                               applied_setpoints=[])
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._ctl, name)
+
+    def step(self, t_ns: int, x: object, lambda1: object = None) -> object:
+        return self._out
 
 
 def _fixed_planner(gen: object) -> None:
@@ -73,6 +95,9 @@ def child(case: str, steps: int) -> float:
     law = (f'{ROOT / "examples" / "pd_antisway.py"}:PdAntiSway' if case == 'pd_antisway'
            else f'{HERE}:FreeLaw')
     ctl = make_controller(law)
+    loop_ctl: object = ctl
+    if case == 'join + command + plant':
+        loop_ctl = _Fixed(ctl)
     if case == 'share':
         _fixed_planner(ctl.reference)
     x0 = paper_initial_state()
@@ -80,7 +105,7 @@ def child(case: str, steps: int) -> float:
                                           initial_state=tuple(x0[:6].tolist())))
     assert sim.compiled, 'compiled plant kernel unavailable'
     ctl.push_setpoint(0, {0: 10.0, 1: 10.0, 2: 15.0})
-    loop = ClosedLoop(sim, ctl)
+    loop = ClosedLoop(sim, loop_ctl)  # type: ignore[arg-type]
     step = loop.step
     for _ in range(300):
         step()

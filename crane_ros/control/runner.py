@@ -35,12 +35,7 @@ __all__ = ['CPU_WINDOW', 'LawRunner']
 CPU_WINDOW = 10_000
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
 _PLAIN = (list, tuple)
-
-
-def _finite(values: Vec3) -> bool:
-    """Whether all three values are finite (NaN and inf fail the chained comparison)."""
-    return (-math.inf < values[0] < math.inf and -math.inf < values[1] < math.inf
-            and -math.inf < values[2] < math.inf)
+_INF = math.inf     # -inf < v < inf: False for NaN and either infinity
 
 
 class LawRunner:
@@ -154,8 +149,16 @@ class LawRunner:
                                   f'{type(exc).__name__}: {exc} at t = {t:.3f} s') from exc
         self.cpu_ns.append(clock() - start)
         self.steps += 1
-        demand = self._checked(raw, t)
-        d0, d1, d2 = demand
+        d0 = d1 = d2 = _INF
+        if type(raw) in _PLAIN and len(raw) == 3:
+            # the usual answer, three numbers in a list or tuple: no generic iteration
+            try:
+                r0, r1, r2 = raw
+                d0, d1, d2 = float(r0), float(r1), float(r2)
+            except Exception:
+                d0 = _INF
+        if not (-_INF < d0 < _INF and -_INF < d1 < _INF and -_INF < d2 < _INF):
+            d0, d1, d2 = self._checked(raw, t)    # raises, or an unusual container
         l0, l1, l2 = self.u_max
         c0 = min(max(d0, -l0), l0)
         c1 = min(max(d1, -l1), l1)
@@ -165,24 +168,11 @@ class LawRunner:
             counts = self.saturated_steps
             for i in range(3):
                 counts[i] += sat[i]
-        s1, s2, s = cast(SlidingSurfaces, self.law).surfaces() if self._surfaces else (
+        s1, s2, s = self.law.surfaces() if self._surfaces else (  # type: ignore[attr-defined]
             _ZERO, _ZERO, _ZERO)
-        return LawOutput((c0, c1, c2), demand, sat, s1, s2, s)
+        return LawOutput((c0, c1, c2), (d0, d1, d2), sat, s1, s2, s)
 
     def _checked(self, raw: object, t: float) -> Vec3:
-        if type(raw) in _PLAIN and len(raw) == 3:   # type: ignore[arg-type]
-            # the usual answer (a list or tuple of three): no generic iteration
-            seq = cast(Sequence[object], raw)
-            try:
-                values = (float(seq[0]), float(seq[1]),  # type: ignore[arg-type]
-                          float(seq[2]))  # type: ignore[arg-type]
-            except Exception:
-                values = None
-            if values is not None and _finite(values):
-                return values
-        return self._checked_slow(raw, t)
-
-    def _checked_slow(self, raw: object, t: float) -> Vec3:
         try:
             values = [float(v) for v in raw]  # type: ignore[attr-defined]
         except Exception:
