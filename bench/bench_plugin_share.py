@@ -17,8 +17,8 @@ compiled plant kernel, bookkeeping. Four cases, the 5.1 step (10 m, 10 m, 15 rad
   whole step.
 
 Each measurement is a child process, timed in its CPU time (``time.thread_time``: the time
-it waited for a core on a shared machine does not count); trees and cases alternate round
-by round, medians are shown (compare within one table).
+it waited for a core on a shared machine does not count) and in wall time; trees and cases
+alternate round by round, medians are shown (compare within one table).
 
     python bench/bench_plugin_share.py [--old DIR] [--rounds 5] [--steps 3000]
 
@@ -86,8 +86,8 @@ def _fixed_planner(gen: object) -> None:
     gen.__class__ = Fixed
 
 
-def child(case: str, steps: int) -> float:
-    """us per step of ``case`` in this process (``crane_ros`` from ``sys.path``)."""
+def child(case: str, steps: int) -> tuple[float, float]:
+    """(CPU, wall) us per step of ``case`` in this process (``crane_ros`` from ``sys.path``)."""
     from crane_ros.control.closed_loop import ClosedLoop
     from crane_ros.plant.simulator import PlantConfig, PlantSim
     from crane_ros.simulate import make_controller, paper_initial_state
@@ -109,19 +109,20 @@ def child(case: str, steps: int) -> float:
     step = loop.step
     for _ in range(300):
         step()
-    t = time.thread_time()          # CPU time: a descheduled child does not count
+    t, w = time.thread_time(), time.perf_counter()
     for _ in range(steps):
         step()
-    dt = time.thread_time() - t
+    cpu, wall = time.thread_time() - t, time.perf_counter() - w
     assert loop.fault is None and sim.faulted is None, (loop.fault, sim.faulted)
-    return dt / steps * 1e6
+    return cpu / steps * 1e6, wall / steps * 1e6
 
 
-def _run_child(tree: Path, case: str, steps: int) -> float:
+def _run_child(tree: Path, case: str, steps: int) -> tuple[float, float]:
     env = dict(os.environ, PYTHONPATH=str(tree))
     out = subprocess.run([sys.executable, str(HERE), '--child', case, '--steps', str(steps)],
                          env=env, check=True, capture_output=True, text=True).stdout
-    return float(out.split()[-1])
+    cpu, wall = out.split()[-2:]
+    return float(cpu), float(wall)
 
 
 def main() -> None:
@@ -132,14 +133,15 @@ def main() -> None:
     ap.add_argument('--child', choices=CASES, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(child(args.child, args.steps))
+        print(*child(args.child, args.steps))
         return
     trees = {'this tree': ROOT}
     if args.old is not None:
         trees = {'old': args.old.resolve(), 'this tree': ROOT}
     for tree in trees.values():            # compile / load the kernels outside the timing
         _run_child(tree, 'share', 10)
-    got: dict[tuple[str, str], list[float]] = {(n, c): [] for n in trees for c in CASES}
+    got: dict[tuple[str, str], list[tuple[float, float]]] = {
+        (n, c): [] for n in trees for c in CASES}
     for _ in range(args.rounds):
         for case in CASES:
             for name, tree in trees.items():
@@ -147,15 +149,16 @@ def main() -> None:
     print(f'machine: {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}; '
           f'{time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}; {args.rounds} rounds of '
           f'{args.steps} steps\n')
-    rows = []
-    for case in CASES:
-        med = [float(np.median(got[n, case])) for n in trees]
-        cells = ' | '.join(f'{m:.1f}' for m in med)
-        ratio = f' | {med[0] / med[1]:.1f}x' if len(med) == 2 else ''
-        rows.append(f'| {case} | {cells}{ratio} |')
-    head = ['CPU us per step', *trees] + (['old / this tree'] if len(trees) == 2 else [])
-    print(table(head, rows))
-
+    for i, kind in enumerate(('CPU', 'wall')):
+        rows = []
+        for case in CASES:
+            med = [float(np.median([v[i] for v in got[n, case]])) for n in trees]
+            cells = ' | '.join(f'{m:.1f}' for m in med)
+            ratio = f' | {med[0] / med[1]:.1f}x' if len(med) == 2 else ''
+            rows.append(f'| {case} | {cells}{ratio} |')
+        head = [f'{kind} us per step', *trees]
+        head += ['old / this tree'] if len(trees) == 2 else []
+        print(table(head, rows), '\n')
 
 if __name__ == '__main__':
     main()
