@@ -82,6 +82,7 @@ class ControlKernel:
         self.log = log
         self.lambda1_publishers = lambda1_publishers
         self.clock = clock
+        self._adaptive = ctl.adaptive           # fixed with the law: read once, not per state
         self.nominal: Vec3 = tuple(ctl.gains.lambda1)  # type: ignore[assignment]
         self.lam_lo, self.lam_hi = ctl.config.lambda1_bounds(ctl.gains.lambda1)
         self.timeout = ctl.config.lambda1_timeout
@@ -212,7 +213,7 @@ class ControlKernel:
         if self.waiting is not None:
             # a newer state overtook the one waiting for lambda1: answer it with what we have
             self._compute_waiting(reason='a newer state arrived')
-        if not self.ctl.adaptive or self.last_stamp is None:
+        if not self._adaptive or self.last_stamp is None:
             self._compute(stamp, x, None)
             return
         lam = self._lambda1_for(stamp)

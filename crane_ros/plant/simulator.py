@@ -115,7 +115,7 @@ class PlantConfig:
         require_decimation('payload_decimation', self.payload_decimation)
 
 
-@dataclass
+@dataclass(slots=True)      # built once per step: slots make that and the reads cheaper
 class StepResult:
     """What one :meth:`PlantSim.advance` did."""
 
