@@ -12,7 +12,8 @@
    kernel switched off in this process) and the compiled loop
    (``crane_ros/control/loop_kernel.py``, many steps per call).
 3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
-   command, plant) with the law replaced by a constant answer.
+   command, plant) with the law replaced by a constant answer (``bench_plugin_share.py``
+   measures the share through the real pipeline and runner, against another tree).
 4. With ``--battery``: the wall time of ``crane-sil evaluate --controller afbhsmc`` on the
    standard battery (51 runs, ``--workers 2``), the per-step kernels alone and the compiled
    loop, each in a child process.
