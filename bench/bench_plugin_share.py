@@ -8,7 +8,6 @@ compiled plant kernel, bookkeeping. Four cases, the 5.1 step (10 m, 10 m, 15 rad
 
 - ``join + command + plant``: the controller pipeline replaced by one fixed answer, as the
   "SIL share" row of ``bench_kernels.py`` measures it (state join, command, plant);
-
 - ``share``: the law answers a constant command at no cost (:class:`FreeLaw`) and the flat
   reference planner's maths is left out (its ``sample`` / ``swing`` return fixed lists, as
   a planner at zero cost): everything the SIL adds around a law's ``step``;
