@@ -36,6 +36,8 @@ __all__ = ['CPU_WINDOW', 'LawRunner']
 #: Steps whose CPU time the percentiles cover (the latest ones) [steps].
 CPU_WINDOW = 10_000
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
+_PLAIN = (list, tuple)
+_INF = math.inf     # -inf < v < inf: False for NaN and either infinity
 
 
 class LawRunner:
@@ -145,7 +147,8 @@ class LawRunner:
             The law's own, or ``law_error`` (it raised), ``bad_output`` (not three
             numbers), ``non_finite`` (NaN or inf), each naming the law and ``t``.
         """
-        start = time.thread_time_ns()
+        clock = time.thread_time_ns
+        start = clock()
         try:
             raw = self.law.step(t, x, ref)
         except ControllerFault:
@@ -153,22 +156,30 @@ class LawRunner:
         except Exception as exc:
             raise ControllerFault('law_error', f'{self.name}.step raised '
                                   f'{type(exc).__name__}: {exc} at t = {t:.3f} s') from exc
-        self.cpu_ns.append(time.thread_time_ns() - start)
+        self.cpu_ns.append(clock() - start)
         self.steps += 1
-        demand = self._checked(raw, t)
-        u: list[float] = []
-        sat: list[bool] = []
-        for i in range(3):
-            d, lim = demand[i], self.u_max[i]
-            c = min(max(d, -lim), lim)
-            u.append(c)
-            sat.append(c != d)
-            if c != d:
-                self.saturated_steps[i] += 1
-        s1, s2, s = cast(SlidingSurfaces, self.law).surfaces() if self._surfaces else (
+        d0 = d1 = d2 = _INF
+        if type(raw) in _PLAIN and len(raw) == 3:
+            # the usual answer, three numbers in a list or tuple: no generic iteration
+            try:
+                r0, r1, r2 = raw
+                d0, d1, d2 = float(r0), float(r1), float(r2)
+            except Exception:
+                d0 = _INF
+        if not (-_INF < d0 < _INF and -_INF < d1 < _INF and -_INF < d2 < _INF):
+            d0, d1, d2 = self._checked(raw, t)    # raises, or an unusual container
+        l0, l1, l2 = self.u_max
+        c0 = min(max(d0, -l0), l0)
+        c1 = min(max(d1, -l1), l1)
+        c2 = min(max(d2, -l2), l2)
+        sat = (c0 != d0, c1 != d1, c2 != d2)
+        if sat[0] or sat[1] or sat[2]:
+            counts = self.saturated_steps
+            for i in range(3):
+                counts[i] += sat[i]
+        s1, s2, s = self.law.surfaces() if self._surfaces else (  # type: ignore[attr-defined]
             _ZERO, _ZERO, _ZERO)
-        return LawOutput(u=(u[0], u[1], u[2]), demand=demand, saturated=(sat[0], sat[1], sat[2]),
-                         s1=s1, s2=s2, S=s)
+        return LawOutput((c0, c1, c2), (d0, d1, d2), sat, s1, s2, s)
 
     def _checked(self, raw: object, t: float) -> Vec3:
         try:
