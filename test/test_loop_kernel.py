@@ -21,6 +21,7 @@ import pytest
 from crane_ros import jit
 from crane_ros.control import compiled_loop
 from crane_ros.control import loop_kernel as L
+from crane_ros.control import payload_estimator as pe
 from crane_ros.control.bhsmc import Bhsmc, ControllerFault, TUNED_GAINS
 from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
 from crane_ros.control.fuzzy import FuzzyParams, FuzzyTuner
@@ -74,6 +75,10 @@ def states(draw):
 refs = st.lists(st.floats(-1.0, 1.0), min_size=18, max_size=18)
 
 
+#: the run_steps arguments of a loop without the payload estimate
+_NO_ESTIMATE = (np.zeros(L.N_EM), np.zeros(14), np.zeros(pe.N_CONST), np.zeros(pe.N_EST))
+
+
 def _one_step(mod, law, x, ref, p, plant_p, dist, st_in, fz=None, grid=None, gains=None):
     """One kernel step; ``(committed, x_next, demand, st_out)``."""
     g, gr, gn = compiled_loop.law_arrays(law, fz is not None, ([0.05] * 3, [1e3] * 3))
@@ -81,7 +86,7 @@ def _one_step(mod, law, x, ref, p, plant_p, dist, st_in, fz=None, grid=None, gai
     out = [np.empty((1, 12)), np.empty((1, 3)), np.empty((1, 3)), np.empty((1, 9))]
     done, _ = mod.run_steps(1, x, kernel_params(plant_p), np.array(U_MAX), 1, DT,
                             np.array([dist]), np.array([ref]), g, kernel_params(p), st_in, gr,
-                            gn, fz if fz is not None else np.zeros(102), *out)
+                            gn, fz if fz is not None else np.zeros(102), *out, *_NO_ESTIMATE)
     return done, x, out[2][0], st_in
 
 
@@ -250,7 +255,7 @@ def test_a_users_plugin_runs_in_python(tmp_path):
 
 def test_compile_failure_falls_back_with_one_warning(fresh_jit, caplog):
     def bad_probe(kern):
-        kern.run_steps(*['not an array'] * 18)     # a typing error inside numba
+        kern.run_steps(*['not an array'] * 22)     # a typing error inside numba
 
     fresh_jit.setattr(compiled_loop, '_probe', bad_probe)
     with caplog.at_level(logging.WARNING):

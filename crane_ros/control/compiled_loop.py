@@ -14,6 +14,18 @@ public ``sample`` / ``swing`` (and the disturbance callable, if any) into arrays
 law's, tuner's and plant's state into arrays, runs
 :func:`crane_ros.control.loop_kernel.run_steps` and moves the state back, so the next Python
 step continues as if every step had been a Python one.
+
+The payload estimate (``payload_estimation``, on by default) runs inside the kernel, per
+step before the law as in :meth:`crane_ros.control.pipeline.Controller.step`, on the
+estimator's own state array
+(:attr:`crane_ros.control.payload_estimator.PayloadEstimator.state`). A step whose estimate
+moves past the pipeline's ``model_update_tolerance`` is an event: the kernel stops before
+it and Python runs it, which updates the law's model (``set_model``) and the flat
+reference's mass as without compiled kernels; the next segment takes the updated model.
+
+While the cable floor holds the trolley and bridge targets (``cable_floor.active``: a start
+below the workspace's shortest cable, until the drum has paid out the clearance) every step
+runs in Python: the release is decided per step from the estimates, and it is brief.
 """
 
 from __future__ import annotations
@@ -33,6 +45,7 @@ from crane_ros.control.flat_reference import FlatReferenceGenerator
 from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.law_terms import LawOutput
 from crane_ros.control.lqr import Lqr
+from crane_ros.control.payload_estimator import N_CONST, N_EST
 from crane_ros.plant.model_kernel import kernel_params
 from crane_ros.plant.simulator import DT_NS
 
@@ -51,7 +64,8 @@ def _probe(mod: ModuleType) -> None:
     z = np.zeros
     mod.run_steps(0, z(12), z(14), z(3), 1, 1e-3, z((0, 3)), z((0, 18)), z(lk_layout.N_G),
                   z(14), z(lk_layout.N_STATE_ARRAY), z(2), z((2, 3, 15)), z(102),
-                  z((0, 12)), z((0, 3)), z((0, 3)), z((0, 9)))
+                  z((0, 12)), z((0, 3)), z((0, 3)), z((0, 9)), z(lk_layout.N_EM), z(14),
+                  z(N_CONST), z(N_EST))
 
 
 def loop_kernel() -> ModuleType | None:
@@ -121,6 +135,7 @@ class CompiledLoop:
         self.g, self.grid, self.gains = law_arrays(law, tuner is not None, bounds)
         self.fz = fuzzy_array(tuner.tuner) if tuner is not None else np.zeros(102)
         self.steps = 0                      # steps run in the kernel
+        self._no_estimator = (np.zeros(14), np.zeros(N_CONST), np.zeros(N_EST))
 
     @classmethod
     def create(cls, loop: ClosedLoop) -> CompiledLoop | None:
@@ -170,7 +185,7 @@ class CompiledLoop:
         last = sim.stamp_ns - DT_NS
         if (loop.fault is not None or kern.fault_code is not None or kern.waiting is not None
                 or sim.faulted is not None or sim.holding or kern.last_stamp != last
-                or self.ctl._last_ns != last or kern._pending):
+                or self.ctl._last_ns != last or kern._pending or self.ctl.cable_floor.active):
             return False
         if self.tuner is not None:
             lam = kern._lam_valid
@@ -228,11 +243,17 @@ class CompiledLoop:
         st = self._state_in()
         x = sim.x.copy()
         xs, us, ds, sf = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
-        lk = kernel_params(self.law.params if isinstance(self.law, Bhsmc) else self.law.crane)
+        law = self.law
+        if isinstance(law, Lqr):          # the payload estimate's model (set_model)
+            L, c = lk_layout, law.crane
+            self.g[L.G_MX], self.g[L.G_MY], self.g[L.G_JPSI] = law.m_x, law.m_y, law.j_psi
+            self.g[L.G_MC], self.g[L.G_G], self.g[L.G_R] = c.m_c, c.g, c.r
+        lk = kernel_params(law.params if isinstance(law, Bhsmc) else law.crane)
+        em, ku, ec, es = self._estimator_in()
         cpu0 = time.thread_time_ns()
         done, _stop = self.mod.run_steps(
             n, x, sim._kp, sim.limit, sim.cfg.substeps, DT, dist, ref, self.g, lk, st,
-            self.grid, self.gains, self.fz, xs, us, ds, sf)
+            self.grid, self.gains, self.fz, xs, us, ds, sf, em, ku, ec, es)
         cpu = time.thread_time_ns() - cpu0
         if done == 0:
             return 0
@@ -244,6 +265,19 @@ class CompiledLoop:
                         ds[:done], sf[done - 1], cpu)
         self.steps += done
         return int(done)
+
+    def _estimator_in(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(em, ku, ec, es)`` of the kernel: the pipeline's payload estimate (its state
+        array is updated in place, so the estimator object continues from the kernel's)."""
+        ctl, payload = self.ctl, self.ctl.payload
+        em = np.zeros(lk_layout.N_EM)
+        if payload is None:
+            return em, self._no_estimator[0], self._no_estimator[1], self._no_estimator[2]
+        em[lk_layout.EM_ON] = 1.0
+        em[lk_layout.EM_MODEL_MC] = ctl.model.m_c
+        em[lk_layout.EM_TOL] = ctl.model_update_tolerance * ctl.crane.m_c
+        em[lk_layout.EM_U_PSI] = ctl._u_psi
+        return em, payload.unit_params, payload.constants, payload.state
 
     def _state_in(self) -> np.ndarray:
         """The law's (and tuner's) state in the kernel's ``st`` layout."""
@@ -281,6 +315,7 @@ class CompiledLoop:
         sim.k = k_last + 1
         sim.disturbance = np.array(dist, dtype=np.float64)
         ctl._last_ns = stamp
+        ctl._u_psi = float(us[-1][2])
         kern.last_stamp = stamp
         kern.last_x = x_last.tolist()
         runner = ctl.runner

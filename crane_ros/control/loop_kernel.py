@@ -34,10 +34,13 @@ from math import cos, exp, isfinite
 
 import numpy as np
 
+from crane_ros.control.estimator_kernel import estimator_update
+from crane_ros.control.payload_estimator import E_MASS
 from crane_ros.jit import jit
 from crane_ros.plant._model_kernel_generated import law_terms, plant_step
 
-__all__ = ['N_STATE_ARRAY', 'STOP_DONE', 'STOP_LAMBDA1', 'STOP_LAW', 'STOP_PLANT', 'run_steps']
+__all__ = ['EM_MODEL_MC', 'EM_ON', 'EM_TOL', 'EM_U_PSI', 'N_EM', 'N_STATE_ARRAY', 'STOP_DONE',
+           'STOP_LAMBDA1', 'STOP_LAW', 'STOP_MODEL', 'STOP_PLANT', 'run_steps']
 
 # ``g``: gains and limits
 G_L1, G_L2, G_B1, G_B2 = 0, 6, 12, 15
@@ -59,7 +62,12 @@ N_STATE_ARRAY = 81
 # ``fz``: per system 33 values, then the three output gains
 FZ_SIZE = 33
 
-STOP_DONE, STOP_LAW, STOP_LAMBDA1, STOP_PLANT = 0, 1, 2, 3
+STOP_DONE, STOP_LAW, STOP_LAMBDA1, STOP_PLANT, STOP_MODEL = 0, 1, 2, 3, 4
+
+# ``em``: the pipeline's payload estimate: on (1) / off (0), the law's model mass, the
+# change that updates the model [kg], the drum torque answering the state before step 0
+EM_ON, EM_MODEL_MC, EM_TOL, EM_U_PSI = 0, 1, 2, 3
+N_EM = 4
 
 
 @jit
@@ -283,15 +291,23 @@ def _lqr(s: np.ndarray, r: np.ndarray, g: np.ndarray, grid: np.ndarray, gains: n
 def run_steps(n: int, x: np.ndarray, kp: np.ndarray, lim: np.ndarray, substeps: int,
               dt: float, dist: np.ndarray, ref: np.ndarray, g: np.ndarray, lk: np.ndarray,
               st: np.ndarray, grid: np.ndarray, gains: np.ndarray, fz: np.ndarray,
-              xs: np.ndarray, us: np.ndarray, ds: np.ndarray, sf: np.ndarray
+              xs: np.ndarray, us: np.ndarray, ds: np.ndarray, sf: np.ndarray,
+              em: np.ndarray, ku: np.ndarray, ec: np.ndarray, es: np.ndarray
               ) -> tuple[int, int]:
     """Run up to ``n`` steps; ``(steps committed, STOP_* code)``.
 
-    ``x`` (the plant state) and ``st`` (the law's state) hold the state after the last
-    committed step; row ``k`` of ``xs, us, ds, sf`` the state of step ``k``, the command,
-    the demand and the surfaces (s1, s2, S) answering it.
+    ``x`` (the plant state), ``st`` (the law's state) and ``es`` (the payload estimator's,
+    updated per step before the law when ``em[EM_ON]``; ``ku``, ``ec``: its unit-payload
+    model and constants) hold the state after the last committed step; row ``k`` of ``xs,
+    us, ds, sf`` the state of step ``k``, the command, the demand and the surfaces (s1, s2,
+    S) answering it. A step whose estimate moves more than ``em[EM_TOL]`` from the law's
+    model mass is not committed (``STOP_MODEL``): Python runs it and updates the model.
     """
     work = st.copy()
+    est = es.copy()
+    est_on = em[EM_ON] != 0.0
+    u_psi = em[EM_U_PSI]
+    scratch = np.empty(66)
     x_next = np.empty(12)
     applied = np.empty(3)
     demand = np.empty(3)
@@ -308,6 +324,12 @@ def run_steps(n: int, x: np.ndarray, kp: np.ndarray, lim: np.ndarray, substeps: 
                 return k, STOP_LAW
         if abs(x[3]) > max_swing or abs(x[4]) > max_swing:
             return k, STOP_LAW
+        if est_on:
+            est[:] = es
+            if not estimator_update(x, u_psi, dt, ku, ec, est, scratch):
+                return k, STOP_LAW
+            if not abs(est[E_MASS] - em[EM_MODEL_MC]) <= em[EM_TOL]:
+                return k, STOP_MODEL
         if kind == KIND_LQR:
             ok = _lqr(x, r, g, grid, gains, work, demand)
         else:
@@ -335,4 +357,7 @@ def run_steps(n: int, x: np.ndarray, kp: np.ndarray, lim: np.ndarray, substeps: 
         sf[k] = surf
         x[:] = x_next
         st[:] = work
+        if est_on:
+            es[:] = est
+            u_psi = u[2]
     return n, STOP_DONE

@@ -24,6 +24,13 @@ about ``d / (g r)`` (1 kN m: 330 kg) for as long as it lasts, filtered by
 
 The stretch row gives the cable's stiffness the same way once the stretch has moved
 (:attr:`PayloadEstimator.stiffness`; the cable floor uses it, the law's model does not).
+
+The state (sums, samples, the estimate, the previous pair's state and rows) is one float64
+array, :attr:`PayloadEstimator.state` (layout: the ``E_*`` offsets below), so that the
+compiled update (:func:`crane_ros.control.estimator_kernel.estimator_update`, run per step
+by :meth:`PayloadEstimator.update` and inside the compiled closed loop) and the Python
+reference update (:meth:`PayloadEstimator.update_reference`, used with ``CRANE_JIT=0`` and
+the oracle the kernel is tested against) continue each other's state.
 """
 
 from __future__ import annotations
@@ -31,12 +38,44 @@ from __future__ import annotations
 from collections.abc import Sequence
 import dataclasses
 import math
+from types import ModuleType
 
+import numpy as np
+
+from crane_ros import jit
 from crane_ros.control.law_terms import terms_and_solves
 from crane_ros.params import ParameterError
 from crane_ros.plant.model import CraneParams
+from crane_ros.plant.model_kernel import kernel_params
 
-__all__ = ['PayloadEstimator']
+__all__ = ['C_ETA_M', 'C_ETA_R', 'C_G', 'C_HI', 'C_J', 'C_LO', 'C_TAU', 'E_EXCITED', 'E_MASS',
+           'E_PREV_N', 'E_PREV_ROWS', 'E_PREV_S', 'E_PREV_VALID', 'E_SAMPLES', 'E_SDD',
+           'E_SDZ', 'E_SXX', 'E_SXY', 'KERNEL_MODULE', 'N_CONST', 'N_EST', 'PayloadEstimator',
+           'estimator_kernel']
+
+# ``state``: the sums, samples, the estimate, then the previous pair's state and rows
+E_SXX, E_SXY, E_SAMPLES, E_MASS, E_SDD, E_SDZ, E_EXCITED, E_PREV_VALID = range(8)
+E_PREV_S, E_PREV_ROWS, E_PREV_N = 8, 20, 32     # 12 state, drum + stretch rows, 2 n entries
+N_EST = 34
+# ``constants``: the nominal model's drum and stretch terms, forgetting and bounds
+C_J, C_ETA_M, C_ETA_R, C_G, C_TAU, C_LO, C_HI = range(7)
+N_CONST = 7
+
+KERNEL_MODULE = 'crane_ros.control.estimator_kernel'
+
+
+def _probe(mod: ModuleType) -> None:
+    """Compile the update (or load it from the disk cache) with one call at rest."""
+    est = PayloadEstimator(CraneParams())
+    x = np.zeros(12)
+    x[2] = 10.0
+    mod.estimator_update(x, math.nan, 1e-3, est.unit_params, est.constants, est.state,
+                         np.empty(66))
+
+
+def estimator_kernel() -> ModuleType | None:
+    """The compiled estimator update's module, or None (compiled kernels off or unavailable)."""
+    return jit.load(KERNEL_MODULE, _probe)
 
 
 class PayloadEstimator:
@@ -66,19 +105,30 @@ class PayloadEstimator:
         self.bounds = (lo * crane.m_c, hi * crane.m_c)
         # unit payload, the nominal static stretch: A and b of the drum row
         self._unit = dataclasses.replace(crane, m_c=1.0, static_stretch=crane.dd)
-        self.mass = crane.m_c
-        self.samples = 0
-        self._sxx = 0.0
-        self._sxy = 0.0
-        self._prev: tuple[list[list[float]], list[float], list[float]] | None = None
-        self._sdd = 0.0        # stiffness regression: sum delta^2, sum delta z, max |delta|
-        self._sdz = 0.0
-        self._excited = 0.0
+        #: the unit-payload model in the kernels' parameter layout
+        self.unit_params = kernel_params(self._unit)
+        #: the constants of the update in the ``C_*`` layout
+        self.constants = np.array([crane.J, crane.eta_m, crane.eta_r, crane.g,
+                                   self.time_constant, *self.bounds], dtype=np.float64)
+        #: the estimator's state in the ``E_*`` layout (the kernel updates it in place)
+        self.state = np.zeros(N_EST)
+        self.state[E_MASS] = crane.m_c
+        self._terms = np.empty(66)
 
     #: Axial stretch [m] the stiffness estimate needs to have seen before it counts.
     stiffness_excitation = 1e-3
     #: Pairs the stiffness estimate needs before it counts (the mass estimate settles first).
     stiffness_samples = 20
+
+    @property
+    def mass(self) -> float:
+        """The estimate [kg] (the nominal mass before the first pair)."""
+        return float(self.state[E_MASS])
+
+    @property
+    def samples(self) -> int:
+        """The pairs taken so far."""
+        return int(self.state[E_SAMPLES])
 
     @property
     def stiffness(self) -> float | None:
@@ -90,30 +140,56 @@ class PayloadEstimator:
         chi'' + n_delta) + m_c g + eta_r delta')`` (unit-payload terms), a least-squares
         ratio over every step so far.
         """
-        if (self._excited < self.stiffness_excitation or self._sdd <= 0.0
+        st = self.state
+        sdd = float(st[E_SDD])
+        if (st[E_EXCITED] < self.stiffness_excitation or sdd <= 0.0
                 or self.samples < self.stiffness_samples):
             return None
-        rho = self._sdz / self._sdd
+        rho = float(st[E_SDZ]) / sdd
         if not math.isfinite(rho):
             return None
         return min(max(rho, 0.2 * self.nominal.rho), 5.0 * self.nominal.rho)
 
     def restart(self) -> None:
         """Forget the previous state (after a gap in the states); the estimate is kept."""
-        self._prev = None
+        self.state[E_PREV_VALID] = 0.0
 
     def update(self, x: Sequence[float], u_psi: float, dt: float) -> float:
         """Take the state ``x`` (12,) and the drum torque ``u_psi`` [N m] applied since the
         previous state, ``dt`` [s] ago; returns the estimate [kg].
 
-        The first state (or the first after :meth:`restart`) only starts the pair.
+        The first state (or the first after :meth:`restart`) only starts the pair. The
+        compiled update when it is available, else :meth:`update_reference` (the same to
+        rounding).
+
+        Raises
+        ------
+        ControllerFault
+            ``singular`` if the unit-payload mass matrix is not positive definite.
         """
+        kern = estimator_kernel()
+        if kern is None or not kern.estimator_update(
+                np.asarray(x, dtype=np.float64), float(u_psi), float(dt), self.unit_params,
+                self.constants, self.state, self._terms):
+            return self.update_reference(x, u_psi, dt)     # (a singular model raises there)
+        return float(self.state[E_MASS])
+
+    def update_reference(self, x: Sequence[float], u_psi: float, dt: float) -> float:
+        """:meth:`update` in Python: the reference the compiled update is tested against."""
+        st = self.state
         s = [float(v) for v in x]
         rows, ns = self._rows(s)
-        prev, self._prev = self._prev, (rows, s, ns)
-        if prev is None or not (dt > 0.0 and math.isfinite(u_psi)):
+        valid = st[E_PREV_VALID] != 0.0
+        sp = st[E_PREV_S:E_PREV_S + 12].tolist()
+        mp = [st[E_PREV_ROWS:E_PREV_ROWS + 6].tolist(),
+              st[E_PREV_ROWS + 6:E_PREV_ROWS + 12].tolist()]
+        npv = st[E_PREV_N:E_PREV_N + 2].tolist()
+        st[E_PREV_VALID] = 1.0
+        st[E_PREV_S:E_PREV_S + 12] = s
+        st[E_PREV_ROWS:E_PREV_ROWS + 6], st[E_PREV_ROWS + 6:E_PREV_ROWS + 12] = rows
+        st[E_PREV_N:E_PREV_N + 2] = ns
+        if not valid or not (dt > 0.0 and math.isfinite(u_psi)):
             return self.mass
-        mp, sp, npv = prev
         p = self.nominal
         acc = [(s[6 + k] - sp[6 + k]) / dt for k in range(6)]
         drum = p.J * acc[2] + p.eta_m * 0.5 * (s[8] + sp[8])   # the drum's own terms
@@ -122,28 +198,31 @@ class PayloadEstimator:
             phi += 0.5 * (rows[0][k] + mp[0][k]) * acc[k]
         y = u_psi - drum
         self._stretch(rows[1], mp[1], ns[1], npv[1], acc, s, sp)
-        self.samples += 1
-        w = min(max(dt / self.time_constant, 1.0 / self.samples), 1.0)
-        self._sxx += w * (phi * phi - self._sxx)
-        self._sxy += w * (phi * y - self._sxy)
-        m = self._sxy / self._sxx if self._sxx > 0.0 else math.nan
+        samples = float(st[E_SAMPLES]) + 1.0
+        st[E_SAMPLES] = samples
+        w = min(max(dt / self.time_constant, 1.0 / samples), 1.0)
+        sxx, sxy = float(st[E_SXX]), float(st[E_SXY])
+        sxx += w * (phi * phi - sxx)
+        sxy += w * (phi * y - sxy)
+        st[E_SXX], st[E_SXY] = sxx, sxy
+        m = sxy / sxx if sxx > 0.0 else math.nan
         if math.isfinite(m):
-            self.mass = min(max(m, self.bounds[0]), self.bounds[1])
+            st[E_MASS] = min(max(m, self.bounds[0]), self.bounds[1])
         return self.mass
 
     def _stretch(self, row: list[float], row_prev: list[float], n5: float, n5_prev: float,
                  acc: list[float], s: list[float], sp: list[float]) -> None:
         """One pair of the stiffness regression (the stretch row at the mass estimate)."""
-        p = self.nominal
+        p, st = self.nominal, self.state
         delta = 0.5 * (s[5] + sp[5])
         rate = 0.5 * (s[11] + sp[11])
         inertial = 0.5 * (n5 + n5_prev)
         for k in range(6):
             inertial += 0.5 * (row[k] + row_prev[k]) * acc[k]
         z = -(self.mass * (inertial + p.g) + p.eta_r * rate)
-        self._sdd += delta * delta
-        self._sdz += delta * z
-        self._excited = max(self._excited, abs(s[5]))
+        st[E_SDD] = float(st[E_SDD]) + delta * delta
+        st[E_SDZ] = float(st[E_SDZ]) + delta * z
+        st[E_EXCITED] = max(float(st[E_EXCITED]), abs(s[5]))
 
     def _rows(self, s: list[float]) -> tuple[list[list[float]], list[float]]:
         """The drum and stretch rows of ``M`` and ``n`` of the unit-payload model at ``s``
