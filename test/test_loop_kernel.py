@@ -141,6 +141,46 @@ def test_fuzzy_output_matches_the_tuner(mod, e, r, sigma, scale):
     _close(got, want)
 
 
+@settings(max_examples=80, deadline=None)
+@given(p=crane_params(), x0=states(), x1=states(), u_psi=st.floats(-3e4, 3e4),
+       dt=st.sampled_from([1e-3, 2e-3, 0.0]), sums=st.lists(st.floats(0.0, 50.0), min_size=5,
+                                                           max_size=5),
+       samples=st.integers(0, 3000), tau=st.floats(0.01, 5.0))
+def test_the_estimator_kernel_matches_the_python_update(p, x0, x1, u_psi, dt, sums, samples,
+                                                        tau):
+    """``estimator_update`` (what ``PayloadEstimator.update`` and the compiled loop run)
+    against ``PayloadEstimator.update_reference`` from the same state."""
+    fast, oracle = pe.PayloadEstimator(p, tau), pe.PayloadEstimator(p, tau)
+    assert pe.estimator_kernel() is not None
+    for est in (fast, oracle):
+        est.update_reference(x0, float('nan'), dt)          # the first state of the pair
+        est.state[[pe.E_SXX, pe.E_SXY, pe.E_SDD, pe.E_SDZ, pe.E_EXCITED]] = sums
+        est.state[pe.E_SXY] *= p.m_c
+        est.state[pe.E_SAMPLES] = samples
+    try:
+        want = oracle.update_reference(x1, u_psi, dt)
+    except ControllerFault:
+        with pytest.raises(ControllerFault):
+            fast.update(x1, u_psi, dt)
+        return
+    assert fast.update(x1, u_psi, dt) == pytest.approx(want, rel=1e-12, abs=0)
+    _close(fast.state, oracle.state)
+    assert fast.stiffness == oracle.stiffness
+
+
+def test_the_estimator_takes_the_python_update_with_compiled_kernels_off(fresh_jit):
+    fresh_jit.setenv(jit.ENV, '0')
+    assert pe.estimator_kernel() is None
+    est = pe.PayloadEstimator(CraneParams())
+    calls = []
+    real = est.update_reference
+    fresh_jit.setattr(est, 'update_reference', lambda *a: calls.append(a) or real(*a))
+    x = paper_initial_state()
+    est.update(x, float('nan'), DT)
+    est.update(x, -14000.0, DT)
+    assert len(calls) == 2 and est.samples == 1 and est.mass != CraneParams().m_c
+
+
 @pytest.fixture(scope='module')
 def lqr_law():
     return Lqr(LqrParams(), CraneParams(), U_MAX, divergence_factor=np.inf)
@@ -163,14 +203,49 @@ def test_lqr_step_matches_the_law(mod, lqr_law, x, r, integral):
         _close(st_out[L.S_LQR_INT:L.S_LQR_INT + 3], lqr_law.integral)
 
 
-def _run(kind, t_end=15.0, **config):
+def _run(kind, t_end=15.0, crane=None, **config):
     ctl = make_controller(kind, TUNED_GAINS, **config)
     tuner = FuzzyTuner() if ctl.adaptive else None
     x0 = paper_initial_state()
-    return simulate(ctl, x0, t_end, setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0}),
-                                               (6.3004, {0: 6.0}), (6.35, {1: 12.0})],
-                    tuner=tuner, disturbance_edges=[(2_000_000_000, (800.0, -500.0, 300.0)),
-                                                    (2_500_000_000, (0.0, 0.0, 0.0))])
+    res = simulate(ctl, x0, t_end, setpoints=[(0.0, {0: 10.0, 1: 10.0, 2: 15.0}),
+                                              (6.3004, {0: 6.0}), (6.35, {1: 12.0})],
+                   crane=crane, tuner=tuner,
+                   disturbance_edges=[(2_000_000_000, (800.0, -500.0, 300.0)),
+                                      (2_500_000_000, (0.0, 0.0, 0.0))])
+    return res, ctl
+
+
+def _short_cable_run(kind):
+    """The standard battery's ``short_cable_start``: a lighter payload on a stiffer cable,
+    started 0.4 mm above the shortest cable (the cable floor holds trolley and bridge)."""
+    ctl = make_controller(kind, TUNED_GAINS)
+    tuner = FuzzyTuner() if ctl.adaptive else None
+    x0 = [0.0, 0.0, 0.03988] + [0.0] * 9
+    assert ctl.cable_floor.shortest > 0.1
+    res = simulate(ctl, x0, 15.0, setpoints=[(0.0, {0: 8.0, 1: 6.0, 2: 10.0})],
+                   crane=CraneParams(m_c=3500.0, rho=390000.0), tuner=tuner)
+    return res, ctl
+
+
+def _compiled_and_reference(fresh_jit, run):
+    """``run()`` through the compiled loop and through the reference path (``CRANE_JIT=0``,
+    the NumPy plant): ``(fast, fast controller, reference, steps the kernel ran)``."""
+    calls = []
+    real = compiled_loop.CompiledLoop.run
+    fresh_jit.setattr(compiled_loop.CompiledLoop, 'run',
+                      lambda self, *a, **k: calls.append(real(self, *a, **k)) or calls[-1])
+    fast, ctl = run()
+    fresh_jit.setenv(jit.ENV, '0')
+    fresh_jit.setattr(model, 'step', model.step_ref)
+    jit.reset()
+    oracle, _ = run()
+    assert fast.fault is None and oracle.fault is None
+    assert fast.x.shape == oracle.x.shape == (15001, 12)
+    np.testing.assert_allclose(fast.x, oracle.x, rtol=0, atol=1e-9)
+    for a, b in ((fast.u, oracle.u), (fast.demand, oracle.demand),
+                 (fast.surfaces, oracle.surfaces), (fast.ref_pos, oracle.ref_pos)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-6)
+    return fast, ctl, oracle, sum(calls)
 
 
 @pytest.mark.slow
@@ -178,22 +253,31 @@ def _run(kind, t_end=15.0, **config):
     ('bhsmc', {}), ('afbhsmc', {}), ('afbhsmc', {'afbhsmc_variant': 'paper'}),
     ('lqr', {}), ('bhsmc', {'trajectory': 'scurve'})])
 def test_fifteen_seconds_compiled_match_the_reference_path(fresh_jit, kind, config):
-    calls = []
-    real = compiled_loop.CompiledLoop.run
-    fresh_jit.setattr(compiled_loop.CompiledLoop, 'run',
-                      lambda self, *a, **k: calls.append(real(self, *a, **k)) or calls[-1])
-    fast = _run(kind, **config)
-    assert sum(calls) > 14_000               # the kernel ran almost every step
-    fresh_jit.setenv(jit.ENV, '0')
-    fresh_jit.setattr(model, 'step', model.step_ref)
-    jit.reset()
-    oracle = _run(kind, **config)
-    assert fast.fault is None and oracle.fault is None
-    assert fast.x.shape == oracle.x.shape == (15001, 12)
-    np.testing.assert_allclose(fast.x, oracle.x, rtol=0, atol=1e-9)
-    for a, b in ((fast.u, oracle.u), (fast.demand, oracle.demand),
-                 (fast.surfaces, oracle.surfaces), (fast.ref_pos, oracle.ref_pos)):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-6)
+    _, ctl, _, kernel_steps = _compiled_and_reference(fresh_jit, lambda: _run(kind, **config))
+    assert kernel_steps > 14_000               # the kernel ran almost every step
+    assert ctl.payload is not None and ctl.payload.samples > 14_000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('kind', ['bhsmc', 'lqr'])
+def test_an_off_nominal_payload_updates_the_model_mid_run_like_the_reference(fresh_jit,
+                                                                            kind):
+    """Payload +30 %: the estimate moves, the kernel stops at each step that updates the
+    model, Python updates it, and the run matches the reference path's."""
+    plant = CraneParams(m_c=6500.0)
+    _, ctl, _, kernel_steps = _compiled_and_reference(
+        fresh_jit, lambda: _run(kind, crane=plant))
+    assert kernel_steps > 14_000
+    assert ctl.model.m_c == pytest.approx(plant.m_c, rel=0.02)     # updated mid-run
+    assert ctl.model.m_c != ctl.crane.m_c
+
+
+@pytest.mark.slow
+def test_a_short_cable_start_runs_the_floor_in_python_then_the_kernel(fresh_jit):
+    _, ctl, _, kernel_steps = _compiled_and_reference(
+        fresh_jit, lambda: _short_cable_run('afbhsmc'))
+    assert not ctl.cable_floor.active          # released during the run
+    assert 13_000 < kernel_steps < 15_000      # the held start ran in Python
 
 
 def test_a_fault_inside_a_segment_is_the_python_fault(fresh_jit):
@@ -259,12 +343,12 @@ def test_compile_failure_falls_back_with_one_warning(fresh_jit, caplog):
 
     fresh_jit.setattr(compiled_loop, '_probe', bad_probe)
     with caplog.at_level(logging.WARNING):
-        fast_off = [_run('bhsmc', t_end=0.3) for _ in range(2)]
+        fast_off = [_run('bhsmc', t_end=0.3)[0] for _ in range(2)]
     warnings = [r for r in caplog.records if 'compiled kernels unavailable' in r.getMessage()]
     assert len(warnings) == 1 and 'TypingError' in warnings[0].getMessage()
     jit.reset()
     fresh_jit.undo()
-    fast = _run('bhsmc', t_end=0.3)
+    fast = _run('bhsmc', t_end=0.3)[0]
     np.testing.assert_allclose(fast_off[0].x, fast.x, rtol=0, atol=1e-12)
 
 
