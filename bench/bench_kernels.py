@@ -12,7 +12,9 @@
    kernel switched off in this process) and the compiled loop
    (``crane_ros/control/loop_kernel.py``, many steps per call).
 3. The SIL's own share per step with a user's Python law: ``ClosedLoop.step`` (state join,
-   command, plant) with the law replaced by a constant answer.
+   command, plant) with the law replaced by a constant answer; and a user's Python law
+   (a constant command) through the whole pipeline with the payload estimate on, its
+   update compiled or in Python (``PayloadEstimator.update_reference``), or off.
 4. With ``--battery``: the wall time of ``crane-sil evaluate --controller afbhsmc`` on the
    standard battery (51 runs, ``--workers 2``), the per-step kernels alone and the compiled
    loop, each in a child process.
@@ -193,14 +195,48 @@ def _sil_share_us(on: bool, n: int) -> float:
     return _per_call_us(loop.step, n)
 
 
+_PLUGIN = ('class Hold:\n    def __init__(self, model):\n        pass\n'
+           '    def step(self, t, x, ref):\n        return (0.0, 0.0, -15205.05)\n')
+
+
+def _plugin_us(on: bool, estimator: str, n: int) -> float:
+    """us per ``ClosedLoop.step`` of a user's Python law through the pipeline; ``estimator``:
+    ``kernel`` (its compiled update), ``python`` (``update_reference``) or ``off``."""
+    _set_jit(on)
+    path = os.path.join(tempfile.mkdtemp(prefix='crane_plugin_'), 'law.py')
+    with open(path, 'w') as f:
+        f.write(_PLUGIN)
+    ctl = make_controller(f'{path}:Hold', payload_estimation=estimator != 'off')
+    if estimator == 'python' and ctl.payload is not None:
+        ctl.payload.update = ctl.payload.update_reference  # type: ignore[method-assign]
+    p = model.CraneParams()
+    x0 = model.rest_state(psi=15.0, p=p)
+    sim = PlantSim(p, PlantConfig(mode='lockstep', initial_state=tuple(x0[:6])))
+    loop = ClosedLoop(sim, ctl)
+    return _per_call_us(loop.step, n)
+
+
 def share_rows(rounds: int) -> list[str]:
     share: dict[bool, list[float]] = {False: [], True: []}
+    modes = ('kernel', 'python', 'off')
+    plugin: dict[tuple[bool, str], list[float]] = {(on, m): [] for on in (False, True)
+                                                   for m in modes}
     for _ in range(rounds):
         for on in (False, True):
             share[on].append(_sil_share_us(on, 3000 if on else 1000))
+            for m in modes:
+                if on or m != 'kernel':
+                    plugin[on, m].append(_plugin_us(on, m, 2000))
     s = {on: float(np.median(v)) for on, v in share.items()}
-    return [f'| SIL share per step with a Python law (us: join + command + plant) | '
+    q = {key: float(np.median(v)) for key, v in plugin.items() if v}
+    rows = [f'| SIL share per step with a Python law (us: join + command + plant) | '
             f'{s[False]:.1f} | {s[True]:.1f} | {s[False] / s[True]:.1f}x |']
+    for m, label in (('kernel', 'compiled update'), ('python', 'Python update'),
+                     ('off', 'off')):
+        ref = q.get((False, m), q[False, 'python'])
+        rows.append(f'| a Python law through the pipeline, payload estimate {label} (us) | '
+                    f'{ref:.1f} | {q[True, m]:.1f} | {ref / q[True, m]:.1f}x |')
+    return rows
 
 
 _BATTERY = (

@@ -411,7 +411,9 @@ class Controller:
 
     def _released_by_floor(self, x: Sequence[float]) -> dict[int, float]:
         """The trolley and bridge targets the cable floor releases now (once the payload
-        estimate has its first sample, when it is on)."""
+        estimate has its first sample, when it is on; none once the floor holds none)."""
+        if not self.cable_floor.active:
+            return {}
         if self.payload is None:
             return self.cable_floor.released(x, self.model.params)
         if self.payload.samples == 0:
