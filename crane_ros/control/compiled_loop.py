@@ -49,7 +49,8 @@ from crane_ros.control.payload_estimator import N_CONST, N_EST
 from crane_ros.plant.model_kernel import kernel_params
 from crane_ros.plant.simulator import DT_NS
 
-__all__ = ['MODULE', 'CompiledLoop', 'SegmentRows', 'fuzzy_array', 'law_arrays', 'loop_kernel']
+__all__ = ['FIRST_CHUNK', 'MAX_CHUNK', 'MODULE', 'CompiledLoop', 'SegmentRows', 'fuzzy_array',
+           'law_arrays', 'loop_kernel']
 
 MODULE = 'crane_ros.control.loop_kernel'
 DT = DT_NS * 1e-9
@@ -57,6 +58,8 @@ DT = DT_NS * 1e-9
 _BUILTIN = (BhsmcLaw, AfbhsmcLaw, LqrLaw)
 _ZERO9 = [0.0] * 9
 _HOOKS = ('step', 'reset', 'restart', 'set_lambda1', 'surfaces')
+#: Steps of the first kernel call of a segment, and the most of any (the chunks double).
+FIRST_CHUNK, MAX_CHUNK = 64, 4096
 
 
 def _probe(mod: ModuleType) -> None:
@@ -231,18 +234,14 @@ class CompiledLoop:
             disturbance: Callable[[float], Sequence[float]] | None = None) -> int:
         """Run steps ``k0 .. k1 - 1`` (the plant at ``k0``); the number committed.
 
-        Fewer than ``k1 - k0``: the next step must run in Python (it faults or is unusual).
+        Fewer than ``k1 - k0``: the next step must run in Python (it faults, is unusual or
+        updates the payload model). The kernel runs in chunks of :data:`FIRST_CHUNK`
+        steps, doubling up to :data:`MAX_CHUNK`, each with its reference sampled just
+        before it: a segment the payload estimate ends early samples few rows it never uses.
         """
-        n = k1 - k0
-        ref = self._references(k0, n)
         sim = self.loop.plant
-        if disturbance is not None:
-            dist = np.array([disturbance(k * DT) for k in range(k0, k1)], dtype=np.float64)
-        else:
-            dist = np.tile(sim.disturbance, (n, 1))
         st = self._state_in()
         x = sim.x.copy()
-        xs, us, ds, sf = np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 9))
         law = self.law
         if isinstance(law, Lqr):          # the payload estimate's model (set_model)
             L, c = lk_layout, law.crane
@@ -250,21 +249,42 @@ class CompiledLoop:
             self.g[L.G_MC], self.g[L.G_G], self.g[L.G_R] = c.m_c, c.g, c.r
         lk = kernel_params(law.params if isinstance(law, Bhsmc) else law.crane)
         em, ku, ec, es = self._estimator_in()
-        cpu0 = time.thread_time_ns()
-        done, _stop = self.mod.run_steps(
-            n, x, sim._kp, sim.limit, sim.cfg.substeps, DT, dist, ref, self.g, lk, st,
-            self.grid, self.gains, self.fz, xs, us, ds, sf, em, ku, ec, es)
-        cpu = time.thread_time_ns() - cpu0
+        done, cpu, chunk = 0, 0, FIRST_CHUNK
+        last_dist = sim.disturbance
+        while k0 + done < k1:
+            a = k0 + done
+            n = min(chunk, k1 - a)
+            chunk = min(2 * chunk, MAX_CHUNK)
+            ref = self._references(a, n)
+            if disturbance is not None:
+                dist = np.array([disturbance(k * DT) for k in range(a, a + n)],
+                                dtype=np.float64)
+            else:
+                dist = np.tile(sim.disturbance, (n, 1))
+            xs, us, ds, sf = (np.empty((n, 12)), np.empty((n, 3)), np.empty((n, 3)),
+                              np.empty((n, 9)))
+            cpu0 = time.thread_time_ns()
+            got, _stop = self.mod.run_steps(
+                n, x, sim._kp, sim.limit, sim.cfg.substeps, DT, dist, ref, self.g, lk, st,
+                self.grid, self.gains, self.fz, xs, us, ds, sf, em, ku, ec, es)
+            cpu += time.thread_time_ns() - cpu0
+            if got:
+                sl = slice(a, a + got)
+                rows.xs[sl], rows.us[sl], rows.ds[sl] = xs[:got], us[:got], ds[:got]
+                rows.sf[sl], rows.rp[sl], rows.rv[sl] = sf[:got], ref[:got, 0:3], ref[:got, 3:6]
+                em[lk_layout.EM_U_PSI] = us[got - 1, 2]
+                last_dist = dist[got - 1]
+                done += got
+            if got < n:
+                break
         if done == 0:
             return 0
         sl = slice(k0, k0 + done)
-        rows.xs[sl], rows.us[sl], rows.ds[sl], rows.sf[sl] = xs[:done], us[:done], ds[:done], \
-            sf[:done]
-        rows.rp[sl], rows.rv[sl] = ref[:done, 0:3], ref[:done, 3:6]
-        self._state_out(k0 + done - 1, x, xs[done - 1], st, dist[done - 1], us[:done],
-                        ds[:done], sf[done - 1], cpu)
+        self._state_out(k0 + done - 1, x, rows.xs[k0 + done - 1], st, last_dist,
+                        np.asarray(rows.us[sl]), np.asarray(rows.ds[sl]),
+                        rows.sf[k0 + done - 1], cpu)
         self.steps += done
-        return int(done)
+        return done
 
     def _estimator_in(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(em, ku, ec, es)`` of the kernel: the pipeline's payload estimate (its state
