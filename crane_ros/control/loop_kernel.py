@@ -1,7 +1,10 @@
 """The compiled closed loop: many 1 ms steps of law + tuner + plant in one numba call.
 
 :func:`run_steps` runs the steps ``0 .. n-1`` of a segment (no setpoint, re-plan or
-disturbance edge inside it): per step the built-in law (BHSMC with its integrals,
+disturbance edge inside it): per step the payload estimate's update
+(:func:`crane_ros.control.estimator_kernel.estimator_update`, when the pipeline estimates
+the payload; a step whose estimate would update the law's model is not committed, Python
+runs it), the built-in law (BHSMC with its integrals,
 anti-windup and observer, in the ``slope`` or ``paper`` AFBHSMC schedule, or the LQR
 baseline), the runner's saturation, the fuzzy tuner's ``lambda1`` for the next step
 (AFBHSMC) and the plant's RK4 step with the disturbance, all in the order
