@@ -36,7 +36,7 @@ __all__ = ['CLEARANCE_SHARE', 'ESTIMATED_STIFFNESS_MARGIN', 'STIFFNESS_MARGIN', 
 
 #: Share of the swing's take-up ``r sin(swing_limit)`` the cable's room must have before
 #: the trolley and bridge start [-].
-CLEARANCE_SHARE = 0.25
+CLEARANCE_SHARE = 0.55
 #: Default share by which the plant's cable may be stiffer than modelled [-].
 STIFFNESS_MARGIN = 0.3
 #: The same share once the stiffness has been estimated from the stretch's dynamics [-].
