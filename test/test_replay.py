@@ -38,6 +38,9 @@ def test_replay_then_rerecord(procs, rosenv, tmp_path):
         return out
 
     want, got = by_topic(src), by_topic(out)
+    # the recorder records its own health too (crane_recorder: bag on /diagnostics)
+    own_health = got.pop('/diagnostics', [])
+    assert own_health and '/diagnostics' not in want
     assert set(got) == set(want)
     for topic in want:
         assert len(got[topic]) == len(want[topic]), topic

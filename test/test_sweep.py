@@ -24,13 +24,13 @@ from crane_ros.sweep.spec import SweepError
 PY = sys.executable
 BASE = yaml.safe_load(scenario_file('paper_5_1_step').read_text())
 
-#: 4 short cases: 2 controllers x 2 plant payloads; the light plant (-40 %) faults with both
-#: (cable_too_short: the drum starts at 0 rad, the cable 10.8 cm; -30 % no longer faults),
-#: so the sweep has fault rows.
+#: 4 short cases: 2 controllers x 2 plant payloads; the light plant (-44 %, outside the
+#: +-30 % the cable floor is designed for) faults with both (cable_too_short: the drum starts
+#: at 0 rad, the cable just above its minimum), so the sweep has fault rows.
 SMALL = {
     'base': 'paper_5_1_step', 'duration': 2.5,
     'vary': {'controller.type': ['bhsmc', 'lqr'],
-             'parameters.crane_plant.m_c': [3000.0, 6000.0]},
+             'parameters.crane_plant.m_c': [2800.0, 6000.0]},
 }
 
 
@@ -89,7 +89,7 @@ def test_set_path_refusals_name_the_path(path, words):
 def test_grid_is_the_cross_product_first_key_slowest():
     cases = sp.expand(_spec())
     assert [tuple(c.values.values()) for c in cases] == [
-        ('bhsmc', 3000.0), ('bhsmc', 6000.0), ('lqr', 3000.0), ('lqr', 6000.0)]
+        ('bhsmc', 2800.0), ('bhsmc', 6000.0), ('lqr', 2800.0), ('lqr', 6000.0)]
     assert cases[2].doc['controller']['type'] == 'lqr'
     assert cases[1].doc['parameters']['crane_plant']['m_c'] == 6000.0
     assert all(c.doc['duration'] == 2.5 for c in cases)
@@ -286,7 +286,7 @@ def test_local_sweep_rows(local_rows):
     assert len(rows) == 4
     by = {(r['controller.type'], float(r['parameters.crane_plant.m_c'])): r for r in rows}
     for ctl in ('bhsmc', 'lqr'):   # the light plant's start-up cable: a fault row, early
-        light = by[(ctl, 3000.0)]
+        light = by[(ctl, 2800.0)]
         assert light['status'] == 'cable_too_short' and 'cable_too_short' in light['fault']
         assert float(light['graph_time_s']) < 1.0
     for key in (('lqr', 6000.0), ('bhsmc', 6000.0)):
