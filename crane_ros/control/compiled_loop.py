@@ -29,7 +29,6 @@ from crane_ros.control import loop_kernel as lk_layout
 from crane_ros.control.bhsmc import Bhsmc
 from crane_ros.control.builtin import AfbhsmcLaw, BhsmcLaw, LqrLaw
 from crane_ros.control.closed_loop import ClosedLoop, TunerKernel
-from crane_ros.control.flat_reference import FlatReferenceGenerator
 from crane_ros.control.fuzzy import FuzzyTuner
 from crane_ros.control.law_terms import LawOutput
 from crane_ros.control.lqr import Lqr
@@ -42,7 +41,6 @@ MODULE = 'crane_ros.control.loop_kernel'
 DT = DT_NS * 1e-9
 
 _BUILTIN = (BhsmcLaw, AfbhsmcLaw, LqrLaw)
-_ZERO9 = [0.0] * 9
 _HOOKS = ('step', 'reset', 'restart', 'set_lambda1', 'surfaces')
 
 
@@ -188,28 +186,19 @@ class CompiledLoop:
         re-plan, an event) the reference is at rest: that row is sampled once and repeated.
         """
         gen = self.ctl.reference
-        times = [(k0 + k) * DT_NS * 1e-9 for k in range(n)]
+        times = (k0 + np.arange(n)) * DT_NS * 1e-9
         lo, hi = 0, n                 # first step at rest: binary search on moving(t)
         while lo < hi:
             mid = (lo + hi) // 2
-            if gen.moving(times[mid]):
+            if gen.moving(float(times[mid])):
                 lo = mid + 1
             else:
                 hi = mid
-        rows: list[list[float]] = []
-        flat = isinstance(gen, FlatReferenceGenerator)
-        for t in times[:min(lo + 1, n)]:
-            pos, vel, acc = gen.sample(t)
-            if flat:
-                assert isinstance(gen, FlatReferenceGenerator)
-                th, thd, thdd = gen.swing(t)
-                rows.append(pos + vel + acc + th + thd + thdd)
-            else:
-                rows.append(pos + vel + acc + _ZERO9)
+        live = min(lo + 1, n)         # the moving steps and the first at rest, at once
         ref = np.empty((n, 18))
-        ref[:len(rows)] = rows
-        if len(rows) < n:
-            ref[len(rows):] = ref[len(rows) - 1]
+        ref[:live] = gen.rows(times[:live])
+        if live < n:
+            ref[live:] = ref[live - 1]
         return ref
 
     def run(self, k0: int, k1: int, rows: SegmentRows,

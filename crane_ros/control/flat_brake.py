@@ -13,9 +13,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from crane_ros.control.flat_reference import FlatLimits
@@ -31,8 +32,12 @@ __all__ = [
     'stop_shape',
 ]
 
+F = TypeVar('F', float, NDArray[np.float64])
+Shape = tuple[F, F, F, F, F]
+"""A shape's value and its time derivatives up to the snap, at one ``u`` or at an array."""
 
-def stop_shape(u: float, dur: float) -> tuple[float, float, float, float, float]:
+
+def stop_shape(u: F, dur: float) -> Shape[F]:
     """Braking: ``s = 1 - 3 w^5 + 2 w^6``, ``w = 1 - u`` (dist = v0 dur / 3): rate 3/dur -> 0
     with every derivative up to the snap 0 at the end, acceleration 0 at the start."""
     w = 1.0 - u
@@ -41,7 +46,7 @@ def stop_shape(u: float, dur: float) -> tuple[float, float, float, float, float]
             (-360.0 + 720.0 * w) * w / dur ** 4)
 
 
-def settle_shape(u: float, dur: float) -> tuple[float, float, float, float, float]:
+def settle_shape(u: F, dur: float) -> Shape[F]:
     """From rest with a given acceleration to rest: ``s'' = 14 q(u) / dur^2``,
     ``q = (1 - u)^3 (1 + 3u - 24u^2) = 1 - 30u^2 + 80u^3 - 75u^4 + 24u^5`` (``q(0) = 1``,
     ``q'(0) = 0``, ``q = q' = q'' = 0`` at the end, ``int q = 0``), ``s(1) = 1``."""
@@ -54,10 +59,9 @@ def settle_shape(u: float, dur: float) -> tuple[float, float, float, float, floa
             14.0 * q2 / dur ** 4)
 
 
-def brake_shape(coef: Sequence[float], u: float, dur: float
-                 ) -> tuple[float, float, float, float, float]:
+def brake_shape(coef: Sequence[float], u: F, dur: float) -> Shape[F]:
     """``P(u) = sum coef[k] u^(k+1)`` and its time derivatives up to the snap."""
-    out = [0.0] * 5
+    out = [u * 0.0 for _ in range(5)]
     for k, c in enumerate(coef):
         n = k + 1                     # power of u
         fall = 1.0                    # n (n-1) ... (n-d+1)

@@ -3,9 +3,10 @@
 The payload's motion is planned within the limits (swing bound, velocity, effort) with
 :class:`crane_ros.control.smooth_move.SmoothMove`; the trolley, bridge and drum references and the
 swing references follow by differential flatness of the pendulum with the hoist's
-time-varying cable length (:func:`flat_outputs`, :func:`flat_stretch`).
-:class:`FlatReferenceGenerator` has the interface of
-:class:`crane_ros.control.trajectory.ReferenceGenerator` plus :meth:`FlatReferenceGenerator.swing`.
+time-varying cable length (:func:`flat_outputs`, :func:`flat_stretch`, in
+:mod:`crane_ros.control.flat_outputs`). :class:`FlatReferenceGenerator` has the interface of
+:class:`crane_ros.control.trajectory.ReferenceGenerator` plus :meth:`FlatReferenceGenerator.swing`;
+:meth:`FlatReferenceGenerator.rows` samples both at many times at once (NumPy).
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import math
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from crane_ros.control.flat_brake import brake_coefficients as _brake_coefficients
 from crane_ros.control.flat_brake import brake_duration as _brake_duration
 from crane_ros.control.flat_brake import brake_shape as _brake_shape
@@ -21,6 +25,12 @@ from crane_ros.control.flat_brake import drum_brake_duration as _drum_brake_dura
 from crane_ros.control.flat_brake import measured_load as _measured_load
 from crane_ros.control.flat_brake import settle_shape as _settle_shape
 from crane_ros.control.flat_brake import stop_shape as _stop_shape
+from crane_ros.control.flat_outputs import (
+    flat_output_rows,
+    flat_outputs,
+    flat_stretch,
+    flat_stretch_rows,
+)
 from crane_ros.control.flat_replan import effort_cap, plan_axis, plan_pair, PolyMove, ramp_time
 from crane_ros.control.smooth_move import (
     plan_smooth,
@@ -76,104 +86,6 @@ class FlatLimits:
     throw_share: float = 0.1
 
 
-def _jmul(a: tuple[float, float, float], b: tuple[float, float, float]
-          ) -> tuple[float, float, float]:
-    return (a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2.0 * a[1] * b[1] + a[0] * b[2])
-
-
-def _jatan2(y: tuple[float, float, float], x: tuple[float, float, float]
-            ) -> tuple[float, float, float]:
-    q = y[0] * y[0] + x[0] * x[0]
-    num = x[0] * y[1] - y[0] * x[1]
-    dq = 2.0 * (y[0] * y[1] + x[0] * x[1])
-    dnum = x[0] * y[2] - y[0] * x[2]
-    return math.atan2(y[0], x[0]), num / q, (dnum * q - num * dq) / (q * q)
-
-
-def _jsqrt(q: tuple[float, float, float]) -> tuple[float, float, float]:
-    v = math.sqrt(q[0])
-    d1 = q[1] / (2.0 * v)
-    return v, d1, (q[2] - 2.0 * d1 * d1) / (2.0 * v)
-
-
-def _jsincos(th: tuple[float, float, float]
-             ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    s, c = math.sin(th[0]), math.cos(th[0])
-    w1, w2 = th[1], th[2]
-    return ((s, c * w1, c * w2 - s * w1 * w1), (c, -s * w1, -s * w2 - c * w1 * w1))
-
-
-def flat_outputs(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
-                 r: float, dd: float, g: float
-                 ) -> tuple[tuple[float, float, float], tuple[float, float, float],
-                            tuple[float, float, float], tuple[float, float, float],
-                            tuple[float, float, float]]:
-    """Trolley, bridge, drum and swing references (value, rate, acceleration) from the plans.
-
-    Parameters
-    ----------
-    px, py
-        Payload plan per axis: ``(p, p', p'', p''', p'''')``, where ``p`` is the trolley
-        (bridge) position the payload hangs under at rest.
-    psi
-        Cable plan as a drum angle ``(psi, psi', psi'', psi''', psi'''')``: the cable length
-        is ``dd + r psi`` whatever the swing.
-    r, dd, g
-        Drum radius, static stretch, gravity of the controller's model.
-
-    Returns
-    -------
-    x, y, drum, thx, thy
-        Jets ``(value, first, second derivative)``.
-
-    Notes
-    -----
-    The payload (point mass) is pulled only along the cable, so the cable direction of
-    ``crane_ros.plant.model`` (``sin thx``, ``sin thy cos thx``, ``cos thy cos thx``), Z down, is
-    parallel to ``g e_z - a_c``: ``thy = atan2(-a_y, g - a_z)``,
-    ``thx = atan2(-a_x, hypot(a_y, g - a_z))`` (a load accelerating in +x trails: thx < 0).
-    ``a_z`` is taken as the cable's ``r psi''``. The model's cable length is
-    ``l = delta + dd + r (thx + psi_drum)``: the drum reference ``psi_drum = psi - thx`` keeps
-    ``l = dd + r psi`` (delta = 0) while the load swings (a trailing load, thx < 0, would
-    otherwise shorten a 12 cm start-up cable by 3 cm). With the payload position of the
-    model, the trolley is at ``x = p_x + r - l sin thx - r cos thx`` and the bridge at
-    ``y = p_y - l sin thy cos thx``.
-    """
-    ax = (-px[2], -px[3], -px[4])
-    ay = (-py[2], -py[3], -py[4])
-    az = (g - r * psi[2], -r * psi[3], -r * psi[4])
-    thy = _jatan2(ay, az)
-    h = _jsqrt((ay[0] * ay[0] + az[0] * az[0], 2.0 * (ay[0] * ay[1] + az[0] * az[1]),
-                2.0 * (ay[1] * ay[1] + ay[0] * ay[2] + az[1] * az[1] + az[0] * az[2])))
-    thx = _jatan2(ax, h)
-    sx, cx = _jsincos(thx)
-    sy, _cy = _jsincos(thy)
-    ln = (dd + r * psi[0], r * psi[1], r * psi[2])
-    lsx = _jmul(ln, sx)
-    x = (px[0] + r - lsx[0] - r * cx[0], px[1] - lsx[1] - r * cx[1],
-         px[2] - lsx[2] - r * cx[2])
-    lsy = _jmul(_jmul(ln, sy), cx)
-    y = (py[0] - lsy[0], py[1] - lsy[1], py[2] - lsy[2])
-    drum = (psi[0] - thx[0], psi[1] - thx[1], psi[2] - thx[2])
-    return x, y, drum, thx, thy
-
-
-def flat_stretch(px: Sequence[float], py: Sequence[float], psi: Sequence[float],
-                 r: float, g: float, m_c: float, rho: float) -> tuple[float, float, float]:
-    """Axial stretch reference ``delta = m_c (|g e_z - a_c| - g) / rho`` (value, rate,
-    acceleration): the cable tension that accelerates the load, quasi-static spring."""
-    fx = (-px[2], -px[3], -px[4])
-    fy = (-py[2], -py[3], -py[4])
-    fz = (g - r * psi[2], -r * psi[3], -r * psi[4])
-    q = (fx[0] * fx[0] + fy[0] * fy[0] + fz[0] * fz[0],
-         2.0 * (fx[0] * fx[1] + fy[0] * fy[1] + fz[0] * fz[1]),
-         2.0 * (fx[1] * fx[1] + fx[0] * fx[2] + fy[1] * fy[1] + fy[0] * fy[2]
-                + fz[1] * fz[1] + fz[0] * fz[2]))
-    n = _jsqrt(q)
-    k = m_c / rho
-    return k * (n[0] - g), k * n[1], k * n[2]
-
-
 class _Component:
     """One planned move: ``dist`` per axis times a normalised shape from 0 to 1.
 
@@ -212,6 +124,17 @@ class _Component:
             return (_stop_shape if self.shape == 'stop' else _settle_shape)(u, dur)
         assert self.move is not None
         return self.move.sample(t)
+
+    def sample_many(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`sample` at every time of ``t``: shape ``(5, len(t))``."""
+        if self.window is not None:
+            t0, dur = self.window
+            u = np.minimum(np.maximum((t - t0) / dur, 0.0), 1.0)
+            if self.shape == 'brake':
+                return np.array(_brake_shape(self.coef, u, dur))
+            return np.array((_stop_shape if self.shape == 'stop' else _settle_shape)(u, dur))
+        assert self.move is not None
+        return self.move.sample_many(t)
 
 
 class FlatReferenceGenerator:
@@ -582,6 +505,31 @@ class FlatReferenceGenerator:
         assert self._base is not None, 'reset() first'
         _, _, _, th, thd, thdd = self._eval(t)
         return list(th), list(thd), list(thdd)
+
+    def rows(self, times: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`sample` and :meth:`swing` at every time of ``times`` at once, shape
+        ``(len(times), 18)``: position, velocity, acceleration (3 each), then the swing's
+        values, rates and accelerations (3 each); the same arithmetic, vectorised."""
+        assert self._base is not None, 'reset() first'
+        t = np.asarray(times, dtype=np.float64)
+        raw = np.zeros((3, 5, t.size))
+        raw[:, 0] = np.array(self._base)[:, None]
+        for comps in self._comps[:2]:
+            for c in comps:
+                s = c.sample_many(t)
+                for i in range(2):
+                    if c.dist[i] != 0.0:
+                        raw[i] += c.dist[i] * s
+        for c in (c for c in self._comps[2] if c.dist[2] != 0.0):
+            raw[2] += c.dist[2] * c.sample_many(t)
+        f = self.flat
+        x, y, drum, thx, thy = flat_output_rows(raw[0], raw[1], raw[2], f.r, f.dd, f.g)
+        dl = flat_stretch_rows(raw[0], raw[1], raw[2], f.r, f.g, f.m_c, f.rho)
+        out = np.empty((t.size, 18))
+        for k in range(3):        # the drum also takes up the stretch, as in _eval
+            out[:, 3 * k:3 * k + 3] = np.stack((x[k], y[k], drum[k] - dl[k] / f.r), axis=1)
+            out[:, 9 + 3 * k:12 + 3 * k] = np.stack((thx[k], thy[k], dl[k]), axis=1)
+        return out
 
     def payload(self, t: float) -> list[list[float]]:
         """The payload and drum plans (5 derivatives per axis) at ``t`` (for analysis)."""

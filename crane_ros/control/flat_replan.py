@@ -19,6 +19,9 @@ from collections.abc import Callable, Mapping, Sequence
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+from numpy.typing import NDArray
+
 from crane_ros.control.smooth_move import S5_AT_PEAK_ACC, S5_PEAK_ACC, S5_PEAK_RATE
 
 if TYPE_CHECKING:
@@ -110,6 +113,37 @@ class PolyMove:
             vel += c * s ** (n + 1) / (n + 1)
             pos += c * s ** (n + 2) / ((n + 1) * (n + 2))
         return pos, vel, acc, jerk, snap
+
+    def sample_many(self, times: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`sample` at every time of ``times`` at once: rows ``(s, s', s'', s''',
+        s'''')``, shape ``(5, len(times))`` (the same arithmetic, vectorised)."""
+        t = np.asarray(times, dtype=np.float64)
+        out = np.zeros((5, t.size))
+        out[0] = self.end
+        if not self._segs:
+            return out
+        starts, p0, v0 = np.array([(seg[0], seg[2], seg[3]) for seg in self._segs]).T
+        width = max(len(seg[4]) for seg in self._segs)
+        coefs = np.zeros((len(self._segs), width))     # zero-padded: adds nothing
+        for i, seg in enumerate(self._segs):
+            coefs[i, :len(seg[4])] = seg[4]
+        k = np.maximum(np.searchsorted(starts, t, side='right') - 1, 0)
+        s = np.maximum(t - starts[k], 0.0)
+        pos, vel = p0[k] + v0[k] * s, v0[k]
+        acc, jerk, snap = np.zeros(t.size), np.zeros(t.size), np.zeros(t.size)
+        for n in range(width):
+            c = coefs[k, n]
+            acc += c * s ** n
+            if n >= 1:
+                jerk += n * c * s ** (n - 1)
+            if n >= 2:
+                snap += n * (n - 1) * c * s ** (n - 2)
+            vel += c * s ** (n + 1) / (n + 1)
+            pos += c * s ** (n + 2) / ((n + 1) * (n + 2))
+        live = t < self.t_end
+        for row, val in enumerate((pos, vel, acc, jerk, snap)):
+            out[row, live] = val[live]
+        return out
 
     def peak_acceleration(self) -> float:
         """Largest ``|s''|`` over the move (sampled, 40 points a segment)."""

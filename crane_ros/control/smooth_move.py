@@ -10,14 +10,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ['SmoothMove', 'plan_smooth']
 
 _EPS_T = 1e-12
+F = TypeVar('F', float, NDArray[np.float64])
 
 
-def _s5(u: float) -> tuple[float, float, float, float, float]:
-    """Quintic smoothstep ``S5 = 10u^3 - 15u^4 + 6u^5``: (I2, I1, S5, S5', S5'') at ``u``.
+def _s5(u: F) -> tuple[F, F, F, F, F]:
+    """Quintic smoothstep ``S5 = 10u^3 - 15u^4 + 6u^5``: (I2, I1, S5, S5', S5'') at ``u``
+    (a number or an array of them).
 
     ``I1``, ``I2`` are its first and second integrals from 0 (``I1(1) = 1/2``,
     ``I2(1) = 1/7``... see :class:`SmoothMove`).
@@ -105,6 +111,30 @@ class SmoothMove:
         return (s0 + v0 * tt + 0.5 * a0 * tt * tt + da * dur * dur * i2,
                 v0 + a0 * tt + da * dur * i1, a0 + da * sv, da * s1 / dur,
                 da * s2 / (dur * dur))
+
+    def sample_many(self, times: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`sample` at every time of ``times`` at once: rows ``(s, s', s'', s''',
+        s'''')``, shape ``(5, len(times))`` (the same arithmetic, vectorised)."""
+        t = np.asarray(times, dtype=np.float64)
+        out = np.zeros((5, t.size))
+        if not self._segs:
+            return out
+        seg = np.array(self._segs)
+        k = np.maximum(np.searchsorted(seg[:, 0], t, side='right') - 1, 0)
+        start, dur, s0, v0, a0, da = (seg[k, c] for c in range(6))
+        tt = t - start
+        u = np.minimum(tt / dur, 1.0)
+        i2, i1, sv, s1, s2 = _s5(u)
+        out[0] = s0 + v0 * tt + 0.5 * a0 * tt * tt + da * dur * dur * i2
+        out[1] = v0 + a0 * tt + da * dur * i1
+        out[2] = a0 + da * sv
+        out[3] = da * s1 / dur
+        out[4] = da * s2 / (dur * dur)
+        out[:, t <= self.t0] = 0.0
+        after = t >= self.t_end
+        out[:, after] = 0.0
+        out[0, after] = self.end
+        return out
 
     def ramp_windows(self) -> list[tuple[float, float]]:
         """``(start, end)`` of the acceleration ramps [s]."""

@@ -32,6 +32,10 @@ from dataclasses import dataclass
 import heapq
 import itertools
 import math
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from crane_ros.choices import TRAJECTORIES
 from crane_ros.control.flat_reference import (
@@ -63,6 +67,7 @@ __all__ = [
 
 
 _EPS_T = 1e-12
+F = TypeVar('F', float, NDArray[np.float64])
 
 
 class Profile:
@@ -120,8 +125,25 @@ class Profile:
         p, v, a = self._states[i]
         return _advance(p, v, a, self._jerks[i], t - self._starts[i])
 
+    def sample_many(self, times: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`sample` at every time of ``times`` at once: rows ``(position, velocity,
+        acceleration)``, shape ``(3, len(times))`` (the same arithmetic, vectorised)."""
+        t = np.asarray(times, dtype=np.float64)
+        out = np.zeros((3, t.size))
+        out[0] = self.target
+        if not self._starts:
+            return out
+        starts = np.array(self._starts)
+        states = np.array(self._states)
+        i = np.maximum(np.searchsorted(starts, t, side='right') - 1, 0)
+        dt = np.where(t <= self.t0, 0.0, t - starts[i])
+        p, v, a = states[i].T
+        live = t < self.t_end
+        out[:, live] = np.array(_advance(p, v, a, np.array(self._jerks)[i], dt))[:, live]
+        return out
 
-def _advance(p: float, v: float, a: float, j: float, dt: float) -> tuple[float, float, float]:
+
+def _advance(p: F, v: F, a: F, j: F, dt: F) -> tuple[F, F, F]:
     return (p + dt * (v + dt * (0.5 * a + dt * j / 6.0)), v + dt * (a + 0.5 * dt * j),
             a + dt * j)
 
@@ -344,6 +366,17 @@ class ReferenceGenerator:
             vel.append(v)
             acc.append(a)
         return pos, vel, acc
+
+    def rows(self, times: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`sample` at every time of ``times`` at once, shape ``(len(times), 18)``:
+        position, velocity, acceleration (3 each), then nine zeros (no swing reference), the
+        row layout of :meth:`FlatReferenceGenerator.rows`."""
+        assert self._profiles is not None, 'reset() first'
+        t = np.asarray(times, dtype=np.float64)
+        out = np.zeros((t.size, 18))
+        for axis, prof in enumerate(self._profiles):
+            out[:, axis:9:3] = prof.sample_many(t).T
+        return out
 
     def moving(self, t: float) -> bool:
         """Whether any axis is still inside its profile at ``t``."""
