@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>crane_ros</name>
-  <version>0.12.0</version>
+  <version>0.13.0</version>
   <description>
     Software-in-the-loop simulator and controller stack for a 6-DOF overhead crane:
     plant simulator, BHSMC/AFBHSMC controller, fuzzy tuner, disturbances, MCAP recorder,

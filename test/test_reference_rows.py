@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
+from crane_ros.control.simulate import make_controller
 from crane_ros.control.trajectory import FlatReferenceGenerator, ReferenceGenerator
-from crane_ros.simulate import make_controller
 
 TOL = 1e-12
 
