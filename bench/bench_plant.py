@@ -17,7 +17,8 @@ import time
 from _util import isolated_env, pct_row, table, time_calls
 import numpy as np
 
-from crane_ros.plant import model, PlantConfig, PlantSim
+from crane_ros.plant import model
+from crane_ros.plant.simulator import PlantConfig, PlantSim
 
 
 def component_costs() -> str:

@@ -41,3 +41,12 @@ def test_the_shipped_page_has_every_block_once(run_all):
     names = ['machine', 'targets', 'steps', *run_all.COMPONENTS, 'graph', 'graph-priority',
              'sil-targets']
     assert run_all.fill_blocks(page, {n: f'({n})' for n in names}).count('(machine)') == 1
+
+
+@pytest.mark.parametrize('script', sorted(p.name for p in BENCH.glob('*.py')))
+def test_every_benchmark_imports(script, monkeypatch):
+    """A moved module breaks a benchmark only when it runs: load each one as its runner
+    does (its ``main`` guarded by ``__name__``), so a stale import fails here."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    load_file(BENCH / '_util.py', '_util')
+    load_file(BENCH / script, f'bench_import_{script[:-3]}')
