@@ -153,7 +153,7 @@ def compare_table(reps: Sequence[dict[str, Any]], rt: dict[str, Any],
         f'| full graph, recording [steps/s] | {_median(rate_b):.0f}{_span(rate_b)} | '
         f'{_median(rate_a):.0f}{_span(rate_a)} | - |',
         f'| full / pure loop (same repeat) | {_median(ratio_b):.3f} | {_median(ratio_a):.3f} | '
-        f'>= 0.35 {_ok(_median(ratio_a), 0.35)} |',
+        '- |',
         f"| CPU per step, all processes [us] | {_median(col('before', _cpu_us)):.0f} | "
         f"{_median(col('after', _cpu_us)):.0f} | - |",
         f'| state -> command p50 / p99 [ms] | {lat("before", "p50")} / {lat("before", "p99")} | '
@@ -235,8 +235,9 @@ _TARGETS: tuple[tuple[str, str, Callable[[dict[str, Any]], float], str, float | 
      None, False),
     ('lock-step, full graph with recording [steps/s]', 'full', lambda s: s['rate_hz'], '.0f',
      None, None, True),
+    # no target: the pure loop is compiled, so the share is the graph's message cost alone
     ('lock-step, full graph / pure loop (same condition) [%]', 'ratio', lambda s: s['pct'],
-     '.1f', 35.0, 20.0, True),
+     '.1f', None, None, True),
     ('(beside) pure loop: plant + afbhsmc + tuner [steps/s]', 'pure', lambda s: s['rate'],
      '.0f', None, None, True),
     ('(beside) echo graph, no maths [steps/s]', 'echo', lambda s: s['rate_hz'], '.0f', None,
