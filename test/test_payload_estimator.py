@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
+from crane_ros.control import payload_estimator
 from crane_ros.control.payload_estimator import PayloadEstimator
 from crane_ros.control.simulate import make_controller, simulate
 from crane_ros.parameters.fields import ParameterError
@@ -110,3 +111,13 @@ def test_no_stiffness_estimate_from_rest():
     ctl = make_controller('bhsmc')
     simulate(ctl, _start(), 0.05, crane=CraneParams(m_c=3500.0))
     assert ctl.payload is not None and ctl.payload.stiffness is None
+
+
+def test_the_compiled_update_is_loaded_when_the_estimator_is_built(monkeypatch):
+    """A cold numba cache compiles for seconds: in the first step that would trip the
+    plant's command watchdog of a fresh checkout's first run, so it happens at construction."""
+    loaded = []
+    monkeypatch.setattr(payload_estimator.jit, 'load',
+                        lambda module, probe: loaded.append(module))
+    payload_estimator.PayloadEstimator(CraneParams())
+    assert loaded == [payload_estimator.KERNEL_MODULE]

@@ -66,11 +66,15 @@ KERNEL_MODULE = 'crane_ros.control.estimator_kernel'
 
 def _probe(mod: ModuleType) -> None:
     """Compile the update (or load it from the disk cache) with one call at rest."""
-    est = PayloadEstimator(CraneParams())
+    crane = CraneParams()
+    unit = kernel_params(dataclasses.replace(crane, m_c=1.0, static_stretch=crane.dd))
+    constants = np.array([crane.J, crane.eta_m, crane.eta_r, crane.g, 0.5,
+                          0.5 * crane.m_c, 2.0 * crane.m_c], dtype=np.float64)
+    state = np.zeros(N_EST)
+    state[E_MASS] = crane.m_c
     x = np.zeros(12)
     x[2] = 10.0
-    mod.estimator_update(x, math.nan, 1e-3, est.unit_params, est.constants, est.state,
-                         np.empty(66))
+    mod.estimator_update(x, math.nan, 1e-3, unit, constants, state, np.empty(66))
 
 
 def estimator_kernel() -> ModuleType | None:
@@ -114,6 +118,9 @@ class PayloadEstimator:
         self.state = np.zeros(N_EST)
         self.state[E_MASS] = crane.m_c
         self._terms = np.empty(66)
+        # compiled (or loaded from numba's disk cache) now, not in the first step: a cold
+        # cache takes seconds, which the plant's command watchdog would see as a lost command
+        estimator_kernel()
 
     #: Axial stretch [m] the stiffness estimate needs to have seen before it counts.
     stiffness_excitation = 1e-3
