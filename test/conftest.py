@@ -56,3 +56,13 @@ def procs(tmp_path):
     yield _Starter()
     for p in reversed(started):
         p.stop()
+
+
+@pytest.fixture
+def fresh_jit(monkeypatch):
+    """Forget the loaded compiled kernels before and after (tests that switch ``CRANE_JIT``
+    or break numba); yields ``monkeypatch``."""
+    from crane_ros.plant import jit
+    jit.reset()
+    yield monkeypatch
+    jit.reset()

@@ -42,13 +42,6 @@ def mod():
     return kern
 
 
-@pytest.fixture
-def fresh_jit(monkeypatch):
-    jit.reset()
-    yield monkeypatch
-    jit.reset()
-
-
 def _close(a, b, tol=1e-12):
     a, b = np.asarray(a, float), np.asarray(b, float)
     assert np.all(np.abs(a - b) <= tol * np.maximum(1.0, np.abs(b))), (a, b)

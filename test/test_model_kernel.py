@@ -39,14 +39,6 @@ def kernel():
     return mod
 
 
-@pytest.fixture
-def fresh_jit(monkeypatch):
-    """Forget the loaded kernels before and after (tests that switch or break them)."""
-    jit.reset()
-    yield monkeypatch
-    jit.reset()
-
-
 @st.composite
 def crane_params(draw):
     return CraneParams(
